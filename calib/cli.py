@@ -1,0 +1,123 @@
+"""The ``calib`` command line: a thin typer layer over the library.
+
+Each command parses its options, builds the library's option objects, calls
+the library and prints. Bad input ends with exit code 2 and a one-paragraph
+message (no traceback unless ``--debug``); a calibration that does not
+converge ends with exit code 1.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import sys
+from pathlib import Path
+from typing import Callable, Optional
+
+import typer
+from rich.console import Console
+
+from .errors import CalibError, InputError
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, rich_markup_mode=None,
+                  help="Kinematic calibration of robot arms with a laser module and a screen (Pinocchio + URDF).")
+console = Console()
+err_console = Console(stderr=True)
+_state = {"debug": False}
+
+
+@app.callback()
+def _main(debug: bool = typer.Option(False, "--debug", help="Show Python tracebacks for errors.")) -> None:
+    _state["debug"] = debug
+    logging.basicConfig(level=logging.DEBUG if debug else logging.WARNING, format="%(levelname)s: %(message)s")
+
+
+def guarded(func: Callable) -> Callable:
+    """Turn toolkit errors into messages and exit codes (2: bad input, 1: other failures)."""
+
+    @functools.wraps(func)
+    def wrapper(*args, **kwargs):
+        from ._blas import single_thread
+
+        try:
+            with single_thread():
+                return func(*args, **kwargs)
+        except typer.Exit:
+            raise
+        except InputError as e:
+            if _state["debug"]:
+                raise
+            err_console.print(f"error: {e.format()}", markup=False, highlight=False)
+            raise typer.Exit(2) from None
+        except CalibError as e:
+            if _state["debug"]:
+                raise
+            err_console.print(f"error: {e}", markup=False, highlight=False)
+            raise typer.Exit(1) from None
+        except KeyboardInterrupt:
+            err_console.print("interrupted: no partial output was written.", markup=False)
+            raise typer.Exit(130) from None
+
+    return wrapper
+
+
+def resolve_rig_paths(urdf: Optional[Path], setup: Optional[Path]) -> tuple[Path, Optional[Path]]:
+    """Default URDF: the embedded MyBot; default setup: ``<urdf stem>.toml`` beside it."""
+    from .data import mybot_urdf
+
+    return (urdf if urdf is not None else mybot_urdf()), setup
+
+
+URDF_OPT = typer.Option(None, "--urdf", help="Robot URDF. Default: the embedded MyBot (robots/mybot/mybot.urdf).")
+SETUP_OPT = typer.Option(None, "--setup", help="Rig setup TOML. Default: the .toml beside the URDF with the same stem.")
+SEED_OPT = typer.Option(0, "--seed", help="Seed of every random draw (numpy Generator).")
+FORCE_OPT = typer.Option(False, "--force", help="Overwrite existing output files.")
+
+
+@app.command()
+@guarded
+def simulate(
+    urdf: Optional[Path] = URDF_OPT,
+    setup: Optional[Path] = SETUP_OPT,
+    poses: int = typer.Option(150, "--poses", min=1, help="Number of measurable poses."),
+    seed: int = SEED_OPT,
+    errors: str = typer.Option("paper", "--errors", help="True errors: none, paper (10 mm / 1 deg on every "
+                                                          "parameter) or random (uniform within 10 mm / 1 deg)."),
+    noise: str = typer.Option("uniform:0.002", "--noise", help="Camera noise per coordinate: 0, uniform:HALF_WIDTH_M "
+                                                              "or gauss:SIGMA_M [m]."),
+    out: Path = typer.Option(..., "--out", help="Measurement CSV to write; the truth goes to <out stem>.truth.json."),
+    force: bool = FORCE_OPT,
+) -> None:
+    """Write a simulated measurement file and the JSON of its true errors."""
+    import numpy as np
+
+    from .noise import parse_noise
+    from .rig import load_rig
+    from .simulate import ERROR_CHOICES, simulate as run_simulation, write_simulation
+
+    if errors not in ERROR_CHOICES:
+        raise InputError(f"--errors must be one of {', '.join(ERROR_CHOICES)}, not '{errors}'.", key="--errors")
+    try:
+        noise_model = parse_noise(noise)
+    except ValueError as e:
+        raise InputError(f"{e}.", key="--noise") from None
+    urdf, setup = resolve_rig_paths(urdf, setup)
+    truth = out.with_suffix(".truth.json")
+    from .io import check_writable
+
+    inputs = [urdf, setup]
+    check_writable(out, force=force, inputs=inputs)
+    check_writable(truth, force=force, inputs=inputs)
+    rig = load_rig(urdf, setup)
+    sim = run_simulation(rig, poses, np.random.default_rng(seed), errors=errors, noise=noise_model)
+    write_simulation(rig, sim, out, truth, force=force, inputs=inputs, seed=seed, errors=errors)
+    console.print(f"wrote {out} ({poses} poses) and {truth}")
+
+
+def main() -> None:
+    """Console-script entry point."""
+    app()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,98 @@
+"""Least-squares estimation by Gauss-Newton, eq. (14).
+
+Each iteration solves ``J · step = e`` by a column-scaled QR least-squares
+solve (LAPACK ``gelsy``); ``JᵀJ`` is never inverted. Starting from the nominal
+robot (``dk = 0``), it stops by the paper's rule (both ``||step||`` and ``||e||``
+below ``tol``), or, for noisy data whose ``e`` cannot reach 0, on ``||step||``
+alone or on the relative change of the cost.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from . import result as R
+from .problem import Problem
+
+
+@dataclass(frozen=True)
+class GaussNewtonOptions:
+    """Options of :func:`gauss_newton`.
+
+    Attributes:
+        tol: Threshold of the paper's rule on ``||step||`` [m, rad] and ``||e||`` [m].
+        cost_tol: Stop when the cost changes by less than this fraction.
+        max_iterations: The paper's limit.
+        divergence_factor: Stop as diverged when the cost exceeds this multiple of the initial cost.
+    """
+
+    tol: float = 1e-7
+    cost_tol: float = 1e-14
+    max_iterations: int = 10_000
+    divergence_factor: float = 1e6
+
+
+def solve_step(J: np.ndarray, e: np.ndarray) -> np.ndarray:
+    """Least-squares ``step`` (p,) of ``J step = e``, with columns scaled to unit norm."""
+    scale = np.linalg.norm(J, axis=0)
+    scale[scale == 0] = 1.0
+    step, *_ = scipy.linalg.lstsq(J / scale, e, lapack_driver="gelsy", check_finite=False)
+    return step / scale
+
+
+def gauss_newton(problem: Problem, options: GaussNewtonOptions = GaussNewtonOptions(), *, sigma: float | None = None,
+                 dk0: np.ndarray | None = None) -> R.CalibrationResult:
+    """Estimate ``dk`` by Gauss-Newton (the paper's LSE).
+
+    Args:
+        problem: Data and rig.
+        options: Stopping rule.
+        sigma: Known noise standard deviation [m]; None = estimate it from the residuals.
+        dk0: Starting point; default the nominal robot.
+    """
+    start = time.perf_counter()
+    dk = np.zeros(problem.n_parameters) if dk0 is None else np.array(dk0, dtype=float)
+    best, best_cost, costs = dk.copy(), np.inf, []
+    reason, iterations = R.MAX_ITERATIONS, 0
+    for iterations in range(1, options.max_iterations + 1):
+        e, J = problem.evaluate(dk)
+        cost = float(e @ e)
+        costs.append(cost)
+        if not np.isfinite(cost) or cost > options.divergence_factor * max(costs[0], 1e-30):
+            reason = R.DIVERGED
+            break
+        if cost < best_cost:
+            best, best_cost = dk.copy(), cost
+        step = solve_step(J, e)
+        dk = dk + step
+        if np.linalg.norm(step) < options.tol:
+            reason = R.TOLERANCE if np.linalg.norm(e) < options.tol else R.STEP
+            break
+        if len(costs) > 1 and abs(costs[-2] - cost) <= options.cost_tol * cost:
+            reason = R.COST
+            break
+    diverged = reason == R.DIVERGED
+    if not diverged:
+        e = problem.residual(dk)
+        cost = float(e @ e)
+        if not np.isfinite(cost):
+            diverged, reason = True, R.DIVERGED
+        else:
+            costs.append(cost)
+    final = best if diverged else dk
+    converged = reason in (R.TOLERANCE, R.STEP, R.COST)
+    message = {
+        R.TOLERANCE: "||step|| and ||e|| below tol (the paper's rule).",
+        R.STEP: "||step|| below tol; the residual cannot reach zero (noisy data).",
+        R.COST: "the cost stopped changing.",
+        R.MAX_ITERATIONS: f"no convergence in {options.max_iterations} iterations.",
+        R.DIVERGED: "Gauss-Newton diverged (the cost exploded or became non-finite); the best earlier iterate is "
+                    "kept. Use the damped method 'lm', a prior, or more poses.",
+    }[reason]
+    return R.finish(problem, "lse", final, sigma=sigma, iterations=iterations, wall_time=time.perf_counter() - start,
+                    converged=converged, stop_reason=reason, message=message, cost_history=costs,
+                    best_is_last=not diverged)

@@ -1,0 +1,119 @@
+"""The one result type every estimator returns."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..parameters import ParameterSet
+from .problem import Problem
+
+# Stop reasons, recorded in every result.
+TOLERANCE = "tolerance"        # ||step|| and ||e|| both below tol (the paper's rule)
+STEP = "step"                  # ||step|| below step_tol: noisy data, e cannot reach 0
+COST = "cost"                  # relative change of the cost below cost_tol
+MAX_ITERATIONS = "max_iterations"
+DIVERGED = "diverged"          # non-finite or exploding cost; the best estimate is kept
+NO_PROGRESS = "no_progress"    # no decrease of the cost for many iterations
+SOLVER = "solver"              # scipy's own stopping test (message in `message`)
+STD_BELOW = "std_below"        # online EKF: every sigma below its threshold
+
+
+@dataclass(frozen=True)
+class CalibrationResult:
+    """Estimate, uncertainty and diagnostics of one calibration.
+
+    Attributes:
+        method: ``"lse"``, ``"lm"``, ``"ekf"`` or ``"online-ekf"``.
+        parameters: The estimated parameters: the layout of ``estimate``.
+        estimate: (p,) estimated errors ``dk`` [m, rad].
+        covariance: (p, p) covariance of the estimate [m², rad², m·rad]:
+            ``sigma² (JᵀJ + prior information)⁻¹`` at the estimate.
+        sigma: Noise standard deviation per spot coordinate used for
+            ``covariance`` [m]: given, or estimated from the residuals.
+        sigma_estimated: True when ``sigma`` was estimated from the residuals.
+        iterations: Iterations (Jacobian evaluations for ``lm``).
+        wall_time: Seconds spent in the estimator.
+        converged: True when a convergence test stopped it.
+        stop_reason: One of the constants of this module.
+        message: One sentence for people.
+        residuals: (n, L, 2) measured minus predicted spots at the estimate [m].
+        cost_history: (iterations + 1,) ``||e||²`` at each iterate [m²].
+        best_estimate_is_last: False when divergence made the result fall back to the best earlier iterate.
+        extra: Method-specific diagnostics (the EKF's own P, per-pose histories, ...).
+    """
+
+    method: str
+    parameters: ParameterSet
+    estimate: np.ndarray
+    covariance: np.ndarray
+    sigma: float
+    sigma_estimated: bool
+    iterations: int
+    wall_time: float
+    converged: bool
+    stop_reason: str
+    message: str
+    residuals: np.ndarray
+    cost_history: np.ndarray
+    best_estimate_is_last: bool = True
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def std(self) -> np.ndarray:
+        """(p,) standard deviation of each parameter [m or rad]."""
+        return np.sqrt(np.clip(np.diag(self.covariance), 0.0, None))
+
+    @property
+    def distances(self) -> np.ndarray:
+        """(n, L) distance between measured and predicted spots at the estimate [m]."""
+        return np.linalg.norm(self.residuals, axis=-1)
+
+    def as_dict(self) -> dict[str, float]:
+        """``{parameter name: estimate}``."""
+        return dict(zip(self.parameters.names, map(float, self.estimate)))
+
+
+def information(J: np.ndarray) -> np.ndarray:
+    """``JᵀJ`` (p, p) of a stacked Jacobian (m, p)."""
+    return J.T @ J
+
+
+def covariance(J: np.ndarray, sigma: float) -> np.ndarray:
+    """``sigma² (JᵀJ)⁻¹`` through an SVD of the column-scaled Jacobian.
+
+    Directions the data cannot see (singular values below 1e-10 of the largest)
+    get infinite variance, so that their standard deviations say so.
+    """
+    scale = np.linalg.norm(J, axis=0)
+    scale[scale == 0] = 1.0
+    _, s, Vt = np.linalg.svd(J / scale, full_matrices=False)
+    keep = s > 1e-10 * s[0] if s.size and s[0] > 0 else np.zeros_like(s, dtype=bool)
+    V = Vt[keep].T / s[keep]
+    C = (V @ V.T) / np.outer(scale, scale) * sigma**2
+    if not np.all(keep):
+        unseen = np.max(np.abs(Vt[~keep]), axis=0) > 1e-8
+        C[unseen, unseen] = np.inf
+    return C
+
+
+def finish(problem: Problem, method: str, dk: np.ndarray, *, sigma: float | None, iterations: int, wall_time: float,
+           converged: bool, stop_reason: str, message: str, cost_history: list[float],
+           best_is_last: bool = True, extra: dict | None = None) -> CalibrationResult:
+    """Build the result: residuals and covariance at ``dk``."""
+    e, J = problem.evaluate(dk)
+    residuals = problem.data_residual(e)
+    m, p = residuals.size, len(dk)
+    estimated = sigma is None
+    if estimated:
+        dof = m - p
+        sigma = float(np.sqrt(np.sum(residuals**2) / dof)) if dof > 0 else float("nan")
+    C = covariance(J, problem.sigma if problem.prior is not None else sigma)
+    if problem.prior is not None and problem.sigma != sigma:
+        C = C * (sigma / problem.sigma) ** 2
+    return CalibrationResult(method=method, parameters=problem.rig.parameters, estimate=np.array(dk, dtype=float),
+                             covariance=C, sigma=float(sigma), sigma_estimated=estimated, iterations=iterations,
+                             wall_time=wall_time, converged=converged, stop_reason=stop_reason, message=message,
+                             residuals=residuals, cost_history=np.array(cost_history), best_estimate_is_last=best_is_last,
+                             extra=extra or {})

@@ -1,0 +1,97 @@
+"""Homogeneous transforms in the paper's convention.
+
+A joint origin is the product ``Trans(x, y, z) · Rx(alpha) · Ry(beta) · Rz(theta)``
+(eqs. 1-3 of the paper, with ``x = a`` and ``z = d``). URDF writes rotations as
+roll-pitch-yaw, ``Rz(yaw) · Ry(pitch) · Rx(roll)``: a different Euler convention,
+converted here and nowhere else.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+ORIGIN_KINDS = ("x", "y", "z", "alpha", "beta", "theta")
+"""The six parameters of a joint origin, in the order of the product above."""
+
+
+def rot(axis: str, angle: float) -> np.ndarray:
+    """Rotation matrix about a principal axis.
+
+    Args:
+        axis: ``"x"``, ``"y"`` or ``"z"``.
+        angle: [rad].
+
+    Returns:
+        (3, 3) rotation matrix.
+    """
+    c, s = np.cos(angle), np.sin(angle)
+    if axis == "x":
+        return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+    if axis == "y":
+        return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+    if axis == "z":
+        return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    raise ValueError(f"axis must be 'x', 'y' or 'z', not {axis!r}")
+
+
+def homogeneous(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
+    """(4, 4) transform from a (3, 3) rotation and a (3,) translation [m]."""
+    T = np.eye(4)
+    T[:3, :3] = rotation
+    T[:3, 3] = translation
+    return T
+
+
+def origin_matrix(values: np.ndarray) -> np.ndarray:
+    """Transform of a joint origin from its six parameters.
+
+    Args:
+        values: (6,) ``x, y, z`` [m] and ``alpha, beta, theta`` [rad].
+
+    Returns:
+        (4, 4) ``Trans(x, y, z) · Rx(alpha) · Ry(beta) · Rz(theta)``.
+    """
+    x, y, z, alpha, beta, theta = np.asarray(values, dtype=float)
+    R = rot("x", alpha) @ rot("y", beta) @ rot("z", theta)
+    return homogeneous(R, np.array([x, y, z]))
+
+
+def origin_parameters(T: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`origin_matrix`: the six parameters of a transform.
+
+    Uses the branch ``|beta| <= pi/2``. At ``|beta| = pi/2`` (gimbal lock) the
+    split between alpha and theta is not unique; theta is then set to 0.
+
+    Args:
+        T: (4, 4) homogeneous transform.
+
+    Returns:
+        (6,) ``x, y, z`` [m], ``alpha, beta, theta`` [rad].
+    """
+    R = np.asarray(T, dtype=float)[:3, :3]
+    cb = np.hypot(R[0, 0], R[0, 1])
+    beta = np.arctan2(R[0, 2], cb)
+    if cb > 1e-12:
+        alpha = np.arctan2(-R[1, 2], R[2, 2])
+        theta = np.arctan2(-R[0, 1], R[0, 0])
+    else:
+        alpha = np.arctan2(R[2, 1], R[1, 1])
+        theta = 0.0
+    return np.array([T[0, 3], T[1, 3], T[2, 3], alpha, beta, theta])
+
+
+def rpy_matrix(rpy: np.ndarray) -> np.ndarray:
+    """(3, 3) rotation of URDF roll-pitch-yaw angles [rad]: ``Rz(y) · Ry(p) · Rx(r)``."""
+    r, p, y = np.asarray(rpy, dtype=float)
+    return rot("z", y) @ rot("y", p) @ rot("x", r)
+
+
+def xyz_rpy_matrix(xyz: np.ndarray, rpy: np.ndarray) -> np.ndarray:
+    """(4, 4) transform of a URDF ``<origin xyz=... rpy=...>``."""
+    return homogeneous(rpy_matrix(rpy), np.asarray(xyz, dtype=float))
+
+
+def inverse(T: np.ndarray) -> np.ndarray:
+    """Inverse of a (4, 4) rigid transform."""
+    R = T[:3, :3]
+    return homogeneous(R.T, -R.T @ T[:3, 3])
