@@ -68,7 +68,8 @@ def expected_norm(S: np.ndarray) -> np.ndarray:
     return np.sqrt(2.0 / np.pi) * np.sqrt(a2) * scipy.special.ellipe(m)
 
 
-def predicted_distances(rig: Rig, q: np.ndarray, dk: np.ndarray, covariance: np.ndarray) -> np.ndarray:
+def predicted_distances(rig: Rig, q: np.ndarray, dk: np.ndarray, covariance: np.ndarray,
+                        noise_sigma: float = 0.0) -> np.ndarray:
     """Expected spot error (n, L) [m] at poses q of a model estimated with ``covariance``.
 
     Args:
@@ -76,17 +77,20 @@ def predicted_distances(rig: Rig, q: np.ndarray, dk: np.ndarray, covariance: np.
         q: (n, n_joints) poses.
         dk: (p,) the estimate (where the Jacobian is evaluated) [m, rad].
         covariance: (p, p) covariance of the estimate.
+        noise_sigma: Add independent noise of this standard deviation per
+            coordinate [m]: the expected distance to *measured* (new, noisy) spots.
     """
     if not np.all(np.isfinite(covariance)):
         return np.full((len(q), rig.n_lasers), np.inf)
     _, J = rig.spots_and_jacobian(q, dk)
     J = J.reshape(len(q), rig.n_lasers, 2, -1)
-    S = J @ covariance @ np.swapaxes(J, -1, -2)
+    S = J @ covariance @ np.swapaxes(J, -1, -2) + noise_sigma**2 * np.eye(2)
     return expected_norm(S)
 
 
-def predicted_mean(rig: Rig, q: np.ndarray, dk: np.ndarray, covariance: np.ndarray) -> np.ndarray:
-    """(L,) predicted mean distance error per beam over the poses q [m]."""
+def predicted_mean(rig: Rig, q: np.ndarray, dk: np.ndarray, covariance: np.ndarray,
+                   noise_sigma: float = 0.0) -> np.ndarray:
+    """(L,) predicted mean distance error per beam over the poses q [m] (see :func:`predicted_distances`)."""
     if len(q) == 0:
         return np.full(rig.n_lasers, np.nan)
-    return predicted_distances(rig, q, dk, covariance).mean(axis=0)
+    return predicted_distances(rig, q, dk, covariance, noise_sigma).mean(axis=0)
