@@ -1,0 +1,87 @@
+"""The Jacobian of eq. (13) against central finite differences, for MyBot and other chains."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from calib.data import example_robot_data_dir
+from calib.rig import load_rig
+from calib.robot import load_robot
+
+
+def fd_jacobian(rig, q, dk, h=1e-6):
+    """Central differences of the spots with respect to dk: (n, 2L, p)."""
+    J = np.zeros((len(q), 2 * rig.n_lasers, len(dk)))
+    for k in range(len(dk)):
+        e = np.zeros(len(dk))
+        e[k] = h
+        J[:, :, k] = ((rig.spots(q, dk + e, check=False) - rig.spots(q, dk - e, check=False)) / (2 * h)).reshape(len(q), -1)
+    return J
+
+
+def check_jacobian(rig, seed):
+    rng = np.random.default_rng(seed)
+    lo, hi = rig.sampling_ranges.T
+    for _ in range(3):
+        q = rng.uniform(lo, hi, (4, len(lo)))
+        q = q[rig.measurable(q)][:2] if rig.measurable(q).any() else q[:2]
+        dk = rng.normal(0, 1, len(rig.parameters)) * rig.parameters.scale(0.01, np.deg2rad(1))
+        spots, J = rig.spots_and_jacobian(q, dk)
+        np.testing.assert_allclose(spots, rig.spots(q, dk, check=False), atol=1e-15)
+        J_fd = fd_jacobian(rig, q, dk)
+        rel = np.abs(J - J_fd).max() / np.abs(J_fd).max()
+        assert rel < 1e-6, rel
+
+
+def test_jacobian_mybot_paper_model(mybot):
+    """Jac2·Jac1 of the 34 paper parameters matches finite differences to 1e-6 (relative)."""
+    check_jacobian(mybot, 1)
+
+
+def test_jacobian_mybot_full_model(mybot):
+    """The same code differentiates all six parameters of every origin (48 for MyBot)."""
+    full = mybot.with_parameters(mybot.parameter_set("full"))
+    assert len(full.parameters) == 48
+    check_jacobian(full, 2)
+
+
+def test_jacobian_panda_attached_module():
+    """A Panda from example-robot-data with a setup-attached module: same accuracy."""
+    urdf = example_robot_data_dir() / "panda_description/urdf/panda.urdf"
+    rig = load_rig(urdf, "robots/panda/panda.toml")
+    assert rig.joint_names[0] == "panda_joint1" and len(rig.parameters) == 34
+    check_jacobian(rig, 3)
+    check_jacobian(rig.with_parameters(rig.parameter_set("full")), 4)
+
+
+@pytest.mark.parametrize("axis", ["0 0 1", "0 1 0", "0.6 0 -0.8"])
+def test_jacobian_prismatic_and_continuous(tmp_path, axis):
+    """Chains with continuous, prismatic and unaligned-axis joints are differentiated exactly too."""
+    urdf = tmp_path / "arm.urdf"
+    urdf.write_text(f"""<robot name="arm">
+  <link name="base"/><link name="a"/><link name="b"/><link name="c"/><link name="tool"/>
+  <joint name="spin" type="continuous"><parent link="base"/><child link="a"/>
+    <origin xyz="-1 0 0" rpy="0 1.5707963 0"/><axis xyz="0 0 1"/></joint>
+  <joint name="slide" type="prismatic"><parent link="a"/><child link="b"/>
+    <origin xyz="0 0 0.1" rpy="0.2 0 0"/><axis xyz="{axis}"/><limit lower="-0.1" upper="0.2" effort="1" velocity="1"/></joint>
+  <joint name="tilt" type="revolute"><parent link="b"/><child link="c"/>
+    <origin xyz="0.05 0 0.2" rpy="0 0 0.3"/><axis xyz="0 1 0"/><limit lower="-0.5" upper="0.5" effort="1" velocity="1"/></joint>
+  <joint name="flange" type="fixed"><parent link="c"/><child link="tool"/><origin xyz="0 0 0.1" rpy="0 0 0"/></joint>
+</robot>""")
+    setup = tmp_path / "arm.toml"
+    setup.write_text("""[module]
+mount = "tool"
+lasers = ["l1", "l2"]
+laser_rpy = [[-0.3, 0, 0], [0.3, 0, 0]]
+[screen]
+center = [0.0, 0.0]
+size = [4.0, 4.0]
+[parameters]
+preset = "full"
+""")
+    robot = load_robot(urdf)
+    assert robot.joints["spin"].continuous
+    rig = load_rig(urdf, setup)
+    assert rig.joint_names == ("spin", "slide", "tilt")
+    check_jacobian(rig, 5)
