@@ -186,11 +186,8 @@ def run(
 
 
 def _output_names(rig, measured: bool) -> list[str]:
-    from .urdf_out import module_is_in_setup
-
-    names = ["report.md", "results.json", "parameters.png", f"{rig.robot.name}_calibrated.urdf"]
-    if module_is_in_setup(rig):
-        names.append(f"{rig.robot.name}_calibrated.toml")
+    names = ["report.md", "results.json", "parameters.png", f"{rig.robot.name}_calibrated.urdf",
+             f"{rig.robot.name}_calibrated.toml"]
     if not measured:
         names.append("accuracy.png")
     return names

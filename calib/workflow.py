@@ -91,9 +91,13 @@ def _urdf_name(rig: Rig) -> str:
 
 
 def _calibrated_files(rig: Rig, dk: np.ndarray) -> dict[str, str]:
+    """The calibrated URDF and, beside it with the same stem, its setup (so that it loads as it is)."""
     files = {_urdf_name(rig): calibrated_urdf(rig, dk)}
-    if module_is_in_setup(rig):
-        files[f"{rig.robot.name}_calibrated.toml"] = calibrated_setup(rig, dk)
+    if rig.setup.path is not None:
+        setup = calibrated_setup(rig, dk) if module_is_in_setup(rig) else (
+            "# Setup of the calibrated URDF beside it (copied unchanged: the URDF holds the calibrated module).\n"
+            + Path(rig.setup.path).read_text(encoding="utf-8"))
+        files[f"{rig.robot.name}_calibrated.toml"] = setup
     return files
 
 

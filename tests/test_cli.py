@@ -1,0 +1,100 @@
+"""The command line end to end, through typer's CliRunner."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from calib.cli import app
+from calib.data import example_robot_data_dir
+from calib.measurements import read_measurements
+from calib.rig import load_rig
+
+runner = CliRunner()
+PANDA = (str(example_robot_data_dir() / "panda_description/urdf/panda.urdf"), "robots/panda/panda.toml")
+
+
+def invoke(*args):
+    return runner.invoke(app, [str(a) for a in args])
+
+
+def test_help_lists_units_and_defaults():
+    """--help on every command describes options with units and defaults."""
+    for cmd in ("run", "simulate"):
+        r = invoke(cmd, "--help")
+        assert r.exit_code == 0
+        assert "[m]" in r.output and "default" in r.output.lower()
+
+
+@pytest.mark.parametrize("robot", ["mybot", "panda"])
+def test_simulate_then_calibrate(tmp_path, robot):
+    """simulate -> run --measurements: the calibrated URDF predicts held-out spots within the noise,
+    and results.json is within 3 sigma of the truth for every parameter."""
+    urdf_args = [] if robot == "mybot" else ["--urdf", PANDA[0], "--setup", PANDA[1]]
+    data = tmp_path / "data.csv"
+    r = invoke("simulate", *urdf_args, "--poses", 120, "--seed", 3, "--noise", "gauss:0.0005", "--out", data)
+    assert r.exit_code == 0, r.output
+    out = tmp_path / "out"
+    r = invoke("run", *urdf_args, "--measurements", data, "--out", out, "--test-fraction", 0.25)
+    assert r.exit_code == 0, r.output
+    results = json.loads((out / "results.json").read_text())
+    truth = {p["name"]: p["true"] for p in json.loads(data.with_suffix(".truth.json").read_text())["parameters"]}
+    for p in results["parameters"]:
+        assert abs(p["estimate"] - truth[p["name"]]) < 3 * p["std"], p
+    # the calibrated URDF, loaded afresh, predicts the held-out measured spots within the noise
+    urdf = out / f"{results['robot']}_calibrated.urdf"
+    rig = load_rig(urdf)  # its setup, <stem>.toml, is written beside it
+    measured = read_measurements(data, rig)
+    test = np.isin(measured.lines, results["split"]["testing_lines"])
+    assert test.sum() == 30
+    d = np.linalg.norm(rig.spots(measured.q[test]) - measured.spots[test], axis=-1)
+    # Gaussian noise of sigma 0.5 mm: E||n|| = 0.63 mm; the model error adds a little on top
+    assert d.mean() < 0.0005 * 1.6
+    after = results["sets"]["testing"]["after"]
+    assert all(abs(after[l]["mean"] - d[:, i].mean() * 1e3) < 1e-9 for i, l in enumerate(rig.laser_names))
+
+
+def test_default_run_reproduces_study(tmp_path):
+    """`calib run` on the embedded MyBot writes every output; Table III shows exact recovery."""
+    out = tmp_path / "results"
+    r = invoke("run", "--out", out)
+    assert r.exit_code == 0, r.output
+    for name in ("report.md", "results.json", "accuracy.png", "parameters.png", "mybot_calibrated.urdf"):
+        assert (out / name).stat().st_size > 500, name
+    results = json.loads((out / "results.json").read_text())
+    t3 = results["trials"][0]["table3"]
+    assert set(t3) == {"10", "30", "50", "70", "100", "150"}
+    for n, row in t3.items():
+        assert row["lm"]["max_abs_error"] <= 1e-9, n
+        assert row["ekf"]["max_abs_error"] <= 1e-4, n
+    assert len(results["parameters"]) == 34 and results["parameters"][33]["paper_index"] == 34
+    assert {"name", "estimate", "std", "true", "paper_index"} <= set(results["parameters"][0])
+    report = (out / "report.md").read_text()
+    assert "Table II" in report and "Table III" in report and "Table IV" in report and "paper" in report
+    # a second run refuses to overwrite without --force
+    r = invoke("run", "--out", out)
+    assert r.exit_code == 2 and "--force" in r.output
+
+
+def test_trials_in_parallel(tmp_path):
+    """--trials with --jobs aggregates every figure as mean ± std over seeds."""
+    out = tmp_path / "r"
+    r = invoke("run", "--out", out, "--trials", 2, "--jobs", 2, "--poses", 40, "--seed", 5)
+    assert r.exit_code == 0, r.output
+    results = json.loads((out / "results.json").read_text())
+    assert [t["seed"] for t in results["trials"]] == [5, 6]
+    agg = results["aggregate"]["table4"]["10"]["lm"]["testing"]["l1"]["mean"]
+    one = [t["table4"]["10"]["lm"]["testing"]["l1"]["mean"] for t in results["trials"]]
+    assert abs(agg["mean"] - np.mean(one)) < 1e-12 and abs(agg["std"] - np.std(one)) < 1e-12
+    assert "±" in (out / "report.md").read_text()
+
+
+def test_bad_options_exit_2(tmp_path):
+    """Unknown method, loss without lm, and --prior without a noise level are refused with exit code 2."""
+    for args in (["--method", "magic"], ["--method", "ekf", "--loss", "huber"], ["--prior"]):
+        r = invoke("run", "--out", tmp_path / "x", *args)
+        assert r.exit_code == 2 and "error:" in r.output and "Traceback" not in r.output
+        assert not (tmp_path / "x").exists()
