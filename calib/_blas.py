@@ -13,15 +13,24 @@ import functools
 from contextlib import contextmanager
 from typing import Callable, Iterator, TypeVar
 
-from threadpoolctl import threadpool_limits
+import numpy  # noqa: F401  (load both OpenBLAS copies before the controller scans for them)
+import scipy.linalg  # noqa: F401
+from threadpoolctl import ThreadpoolController
 
 F = TypeVar("F", bound=Callable)
+_controller: list[ThreadpoolController] = []
 
 
 @contextmanager
 def single_thread() -> Iterator[None]:
-    """Limit every BLAS thread pool to one thread inside the block."""
-    with threadpool_limits(limits=1, user_api="blas"):
+    """Limit every BLAS thread pool to one thread inside the block.
+
+    The controller, which scans the loaded libraries (milliseconds), is made
+    once, on first use; entering the block is then a few microseconds.
+    """
+    if not _controller:
+        _controller.append(ThreadpoolController())
+    with _controller[0].limit(limits=1, user_api="blas"):
         yield
 
 

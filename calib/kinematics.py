@@ -185,8 +185,11 @@ class KinematicModel:
         p, z = self._laser_poses(oMi)
         J = J_world[:, :, self._dk_cols]  # (n, 6, p)
         v, w = J[:, None, :3], J[:, None, 3:]  # (n, 1, 3, p)
+        px, py, pz = (p[..., i, None] for i in range(3))  # (n, L, 1)
         jac1 = np.empty((n, self.n_lasers, 6, J.shape[-1]))
-        jac1[:, :, :3] = v + np.cross(w, p[..., :, None], axisa=-2, axisb=-2, axisc=-2)
+        jac1[:, :, 0] = v[:, :, 0] + w[:, :, 1] * pz - w[:, :, 2] * py  # v + w x p, by components
+        jac1[:, :, 1] = v[:, :, 1] + w[:, :, 2] * px - w[:, :, 0] * pz
+        jac1[:, :, 2] = v[:, :, 2] + w[:, :, 0] * py - w[:, :, 1] * px
         jac1[:, :, 3:] = w
         return p, z, jac1
 

@@ -165,7 +165,7 @@ class Rig:
         """
         p, z, jac1 = self.model.beams_and_jac1(self._q(q), self._dk(dk))
         spots = intersect(p, z)[1]
-        J = np.einsum("nlij,nljk->nlik", jac2(p, z), jac1)
+        J = jac2(p, z) @ jac1  # (n, L, 2, p): eq. (13), per pose and laser
         return spots, J.reshape(J.shape[0], -1, J.shape[-1])
 
     def _raise_unmeasurable(self, codes: np.ndarray) -> None:

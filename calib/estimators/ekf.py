@@ -123,7 +123,7 @@ def ekf(problem: Problem, options: EKFOptions = EKFOptions(), *, sigma: float | 
     }[reason]
     final = best if diverged else dk
     if not diverged:
-        costs.append(float(np.sum(problem.residual(final) ** 2)))
+        costs.append(float(np.sum(problem.evaluate(final)[0] ** 2)))  # cached for finish()
     return R.finish(problem, "ekf", final, sigma=sigma, iterations=iterations, wall_time=time.perf_counter() - start,
                     converged=converged, stop_reason=reason, message=message, cost_history=costs,
                     best_is_last=not diverged, extra={"P": P, "options": options})

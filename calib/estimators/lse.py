@@ -77,7 +77,7 @@ def gauss_newton(problem: Problem, options: GaussNewtonOptions = GaussNewtonOpti
             break
     diverged = reason == R.DIVERGED
     if not diverged:
-        e = problem.residual(dk)
+        e, _ = problem.evaluate(dk)  # cached: finish() needs the Jacobian here too
         cost = float(e @ e)
         if not np.isfinite(cost):
             diverged, reason = True, R.DIVERGED

@@ -81,19 +81,21 @@ def information(J: np.ndarray) -> np.ndarray:
 
 
 def covariance(J: np.ndarray, sigma: float) -> np.ndarray:
-    """``sigma² (JᵀJ)⁻¹`` through an SVD of the column-scaled Jacobian.
+    """``sigma² (JᵀJ)⁻¹`` from the eigen-decomposition of the column-scaled ``JᵀJ`` (p x p).
 
-    Directions the data cannot see (singular values below 1e-10 of the largest)
-    get infinite variance, so that their standard deviations say so.
+    Directions the data cannot see (eigenvalues below 1e-20 of the largest,
+    i.e. singular values below 1e-10) get infinite variance on the parameters
+    they involve, so that their standard deviations say so.
     """
     scale = np.linalg.norm(J, axis=0)
     scale[scale == 0] = 1.0
-    _, s, Vt = np.linalg.svd(J / scale, full_matrices=False)
-    keep = s > 1e-10 * s[0] if s.size and s[0] > 0 else np.zeros_like(s, dtype=bool)
-    V = Vt[keep].T / s[keep]
-    C = (V @ V.T) / np.outer(scale, scale) * sigma**2
+    Js = J / scale
+    lam, V = np.linalg.eigh(Js.T @ Js)
+    keep = lam > 1e-20 * lam[-1] if lam.size and lam[-1] > 0 else np.zeros_like(lam, dtype=bool)
+    W = V[:, keep] / np.sqrt(lam[keep])
+    C = (W @ W.T) / np.outer(scale, scale) * sigma**2
     if not np.all(keep):
-        unseen = np.max(np.abs(Vt[~keep]), axis=0) > 1e-8
+        unseen = np.max(np.abs(V[:, ~keep]), axis=1) > 1e-8
         C[unseen, unseen] = np.inf
     return C
 

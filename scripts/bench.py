@@ -1,0 +1,133 @@
+"""Benchmarks of calib, each against a baseline measured in the same run.
+
+    python scripts/bench.py [--json FILE] [--repeats N] [--quick]
+
+Medians over repeats, in milliseconds:
+
+* ``jacobian_150_ms``: spots + Jacobian (eq. 13) for 150 poses;
+* ``floor_150_ms``: 150 bare ``pin.computeJointJacobians`` + ``pin.updateFramePlacements``
+  on the same augmented model (what Pinocchio alone costs);
+* ``spots_150_ms``: spots only, 150 poses;
+* ``lse_case6_ms`` / ``ekf_case6_ms`` / ``lm_case6_ms``: time to convergence on the
+  paper's case 6 (150 noise-free poses, paper errors), with iteration counts;
+* ``scipy_fd_case6_ms``: the usual toolbox baseline, ``scipy.optimize.least_squares(method="lm")``
+  with its own finite-difference Jacobian on the same residual, to the same solution;
+* per case (10 ... 150 poses) and method, time to convergence.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import scipy.optimize
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from calib._blas import single_thread  # noqa: E402
+from calib.data import mybot_urdf  # noqa: E402
+from calib.estimators import Problem, calibrate  # noqa: E402
+from calib.noise import NoiseModel  # noqa: E402
+from calib.paper_tables import CASES  # noqa: E402
+from calib.rig import load_rig  # noqa: E402
+from calib.simulate import simulate  # noqa: E402
+
+
+def median_ms(fn, repeats: int) -> float:
+    """Median wall time of ``fn()`` in ms, after one warm-up call."""
+    fn()
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append((time.perf_counter() - t) * 1e3)
+    return statistics.median(times)
+
+
+def floor(rig, q, dk):
+    """150 bare Pinocchio calls on the same augmented model."""
+    model, data = rig.model.model, rig.model.data
+    Q = rig.model.configurations(q, dk)
+
+    def run():
+        for qa in Q:
+            pin.computeJointJacobians(model, data, qa)
+            pin.updateFramePlacements(model, data)
+    return run
+
+
+def scipy_fd(problem: Problem):
+    """scipy's MINPACK LM with its own forward-difference Jacobian, on the same residual."""
+    def run():
+        return scipy.optimize.least_squares(lambda x: -problem.residual(x), np.zeros(problem.n_parameters),
+                                            method="lm", xtol=1e-12, ftol=1e-12, gtol=1e-12)
+    return run
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--json", type=Path, help="write the figures here")
+    ap.add_argument("--repeats", type=int, default=21)
+    ap.add_argument("--quick", action="store_true", help="fewer repeats for the slow solvers")
+    args = ap.parse_args()
+    slow = 3 if args.quick else 7
+    out: dict = {}
+    with single_thread():
+        rig = load_rig(mybot_urdf())
+        sim = simulate(rig, 150, np.random.default_rng(0), errors="paper", noise=NoiseModel("none"))
+        q, dk = sim.measurements.q, sim.dk_true
+        out["jacobian_150_ms"] = median_ms(lambda: rig.spots_and_jacobian(q, dk), args.repeats)
+        out["floor_150_ms"] = median_ms(floor(rig, q, dk), args.repeats)
+        out["spots_150_ms"] = median_ms(lambda: rig.spots(q, dk, check=False), args.repeats)
+        out["jacobian_over_floor"] = out["jacobian_150_ms"] / out["floor_150_ms"]
+
+        per_case: dict = {}
+        for n in CASES:
+            data = sim.measurements.subset(np.arange(n))
+            row = {}
+            for method in ("lse", "lm", "ekf"):
+                result = calibrate(rig, data, method)
+                row[method] = {"ms": median_ms(lambda: calibrate(rig, data, method), slow),
+                               "iterations": result.iterations,
+                               "max_abs_error": float(np.abs(result.estimate - dk).max())}
+            per_case[n] = row
+        out["cases"] = per_case
+        case6 = per_case[150]
+        for method in ("lse", "lm", "ekf"):
+            out[f"{method}_case6_ms"] = case6[method]["ms"]
+            out[f"{method}_case6_iterations"] = case6[method]["iterations"]
+        problem = Problem(rig, sim.measurements)
+        sol = scipy_fd(problem)()
+        out["scipy_fd_case6_ms"] = median_ms(scipy_fd(problem), slow)
+        out["scipy_fd_case6_nfev"] = int(sol.nfev)
+        out["scipy_fd_case6_max_abs_error"] = float(np.abs(sol.x - dk).max())
+        out["lse_speedup_vs_scipy_fd"] = out["scipy_fd_case6_ms"] / out["lse_case6_ms"]
+        out["lm_speedup_vs_scipy_fd"] = out["scipy_fd_case6_ms"] / out["lm_case6_ms"]
+        try:  # identifiability analysis, when the analysis module is present
+            from calib.analysis import analyze  # type: ignore
+
+            out["analyze_150_ms"] = median_ms(lambda: analyze(rig, q), slow)
+        except ImportError:
+            pass
+
+    print(f"{'figure':34s} {'value':>12s}")
+    for key, value in out.items():
+        if key != "cases":
+            print(f"{key:34s} {value:12.4g}")
+    print("\ntime to convergence [ms] (iterations, max |dk error|), paper errors, no noise")
+    print(f"{'poses':>6s} " + " ".join(f"{m:>28s}" for m in ("lse", "lm", "ekf")))
+    for n, row in out["cases"].items():
+        print(f"{n:6d} " + " ".join(f"{row[m]['ms']:10.2f} ({row[m]['iterations']:5d}, {row[m]['max_abs_error']:7.1e})"
+                                    for m in ("lse", "lm", "ekf")))
+    if args.json:
+        args.json.write_text(json.dumps(out, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
