@@ -6,6 +6,8 @@ from .paper_tables import TABLE_II, TABLE_III, TABLE_IV
 from .tables import Table, cell
 
 SETS = ("calibration", "testing")
+RECOVERED = {"lse": 1e-9, "lm": 1e-9, "ekf": 1e-5}
+"""Largest max |dk error| [m, rad] counted as exact recovery in Table III."""
 METHOD_LABELS = {"lm": "LSE (damped LM)", "lse": "LSE (Gauss-Newton)", "ekf": "EKF (paper settings)"}
 
 
@@ -61,6 +63,10 @@ def table3(figures: dict, paper: bool) -> Table:
         for method in ("lse", "lm", "ekf"):
             r = row[method]
             err = cell(r["max_abs_error"], 1, sci=True)
+            worst = r["max_abs_error"]["mean"] + r["max_abs_error"]["std"] if isinstance(r["max_abs_error"], dict) \
+                else r["max_abs_error"]
+            if worst > RECOVERED[method]:
+                err += " ✗ not recovered"
             if not _all_converged(r):
                 err += f" (stopped: {', '.join(r['stop_reason']) if isinstance(r['stop_reason'], list) else r['stop_reason']})"
             cells += [cell(r["iterations"], 0), cell(r["time_s"], 4), err]
@@ -68,7 +74,8 @@ def table3(figures: dict, paper: bool) -> Table:
             p = TABLE_III.get(int(n))
             cells += [str(p["lse"][0]), f"{p['lse'][1]}", f"{p['ekf'][0]:,}", f"{p['ekf'][1]:.0f}"] if p else ["—"] * 4
         rows.append(tuple(cells))
-    note = ("Without noise: exact recovery means max abs(δk − δk_true) near machine precision (≤ 1e-9 m, rad). "
+    note = ("Without noise: exact recovery means max abs(δk − δk_true) ≤ 1e-9 (m, rad) for LSE and LM, ≤ 1e-5 for "
+            "the EKF; '✗ not recovered' marks a case that misses it (with several trials: mean + std). "
             "The EKF's steps shrink geometrically near the solution, so the paper's stopping rule (||step|| and ||e|| "
             "< 1e-7) ends it before machine precision. Paper times are MATLAB's.")
     return Table("Table III — convergence without measurement noise", header, tuple(rows), note=note)
