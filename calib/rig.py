@@ -14,13 +14,13 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from .errors import FrameNotFound, NotMeasurable, SetupError, UrdfError
+from .errors import FrameNotFound, NotMeasurable, SetupError, UrdfError, suggest
 from .kinematics import KinematicModel, Origin, origin_of
 from .parameters import ParameterSet, from_names, select
 from .robot import Joint, Robot, check_chain, load_robot
 from .screen import OK, REASONS, Screen, classify, intersect, jac2
 from .setup import Setup, load_setup
-from .transforms import inverse, rpy_matrix, xyz_rpy_matrix
+from .transforms import ORIGIN_KINDS, inverse, rpy_matrix, xyz_rpy_matrix
 
 MODULE_JOINT = "module"
 """Name of the laser module's joint when the setup attaches the module."""
@@ -295,8 +295,7 @@ def _preset(preset: str, names: tuple[str, ...], origins: tuple[Origin, ...], la
             return from_names(names, joints, labels)
         except KeyError as e:
             bad = e.args[0]
-            known = [f"{j}.{k}" for j in joints for k in ("x", "y", "z", "alpha", "beta", "theta")]
-            from .errors import suggest
+            known = [f"{j}.{k}" for j in joints for k in ORIGIN_KINDS]
             raise SetupError(f"'{bad}' is not a parameter of this chain.{suggest(bad, known)}", path=path,
                              key="parameters.estimate",
                              hint=f"Names are <joint>.<kind> with kind x, y, z, alpha, beta or theta; joints on the "
@@ -304,7 +303,7 @@ def _preset(preset: str, names: tuple[str, ...], origins: tuple[Origin, ...], la
         except ValueError as e:
             raise SetupError(str(e), path=path, key="parameters.estimate") from e
     if preset == "full":
-        kinds = [("x", "y", "z", "alpha", "beta", "theta")] * len(origins)
+        kinds = [ORIGIN_KINDS] * len(origins)
         return select(joints, kinds, labels)
     first = next(i for i, o in enumerate(origins) if o.motion != "fixed")
     kinds = []

@@ -228,12 +228,12 @@ def _module(r: _Reader) -> ModuleSpec:
         r.fail("laser_rpy", f"'module.laser_rpy' must hold {len(lasers)} rotations, one per laser in 'module.lasers', "
                f"not {len(rows) if isinstance(rows, list) else repr(rows)}.")
     laser_rpy = np.array([r.vector(3)("laser_rpy", row) for row in rows])
-    for name in ("rpy", "laser_rpy"):
-        values = r.get(name, r.vector(3)) if name == "rpy" else laser_rpy
-        if values is not None and np.any(np.abs(values) > 2 * np.pi):
+    rpy = r.get("rpy", r.vector(3), np.zeros(3))
+    for name, values in (("rpy", rpy), ("laser_rpy", laser_rpy)):
+        if np.any(np.abs(values) > 2 * np.pi):
             r.fail(name, f"'module.{name}' has an angle above 2π: angles are in radians, not degrees.")
     return ModuleSpec(frame=None, mount=mount, lasers=lasers, xyz=r.get("xyz", r.vector(3), np.zeros(3)),
-                      rpy=r.get("rpy", r.vector(3), np.zeros(3)), laser_rpy=laser_rpy)
+                      rpy=rpy, laser_rpy=laser_rpy)
 
 
 def _screen(r: _Reader) -> ScreenSpec:

@@ -24,8 +24,8 @@ from . import plots
 from .accuracy import distance_stats, predicted_mean
 from .estimators import CalibrationResult, LMOptions, Prior, calibrate
 from .io import atomic_write, check_writable
-from .measurements import MeasurementSet, read_measurements
-from .rig import Rig, load_rig
+from .measurements import MeasurementSet
+from .rig import Rig
 from .study import StudyOptions, TrialOutput, aggregate, run_study
 from .study_report import table2, table3, table4
 from .tables import Table, cell
@@ -285,14 +285,3 @@ def write_outputs(run: RunOutput, out_dir: str | Path, *, force: bool = False,
     out_dir.mkdir(parents=True, exist_ok=True)
     return [atomic_write(out_dir / name, data, force=force, inputs=inputs) for name, data in run.files.items()]
 
-
-def load(urdf: str | Path | None, setup: str | Path | None = None) -> Rig:
-    """:func:`calib.rig.load_rig` with the embedded MyBot as the default URDF."""
-    from .data import mybot_urdf
-
-    return load_rig(mybot_urdf() if urdf is None else urdf, setup)
-
-
-def read(rig: Rig, path: str | Path) -> MeasurementSet:
-    """:func:`calib.measurements.read_measurements`."""
-    return read_measurements(path, rig)
