@@ -21,7 +21,7 @@ _EXPORTS = {
     "mybot_urdf": "calib.data", "example_robot_data_dir": "calib.data",
     "read_measurements": "calib.measurements", "write_measurements": "calib.measurements",
     "MeasurementSet": "calib.measurements",
-    "simulate": "calib.simulate", "sample_poses": "calib.simulate", "NoiseModel": "calib.noise",
+    "simulate": "calib.simulation", "sample_poses": "calib.simulation", "NoiseModel": "calib.noise",
     "calibrate": "calib.estimators", "CalibrationResult": "calib.estimators", "Prior": "calib.estimators",
     "LMOptions": "calib.estimators", "GaussNewtonOptions": "calib.estimators", "EKFOptions": "calib.estimators",
     "OnlineOptions": "calib.estimators", "OnlineEKF": "calib.estimators",

@@ -93,7 +93,7 @@ def simulate(
 
     from .noise import parse_noise
     from .rig import load_rig
-    from .simulate import ERROR_CHOICES, simulate as run_simulation, write_simulation
+    from .simulation import ERROR_CHOICES, simulate as run_simulation, write_simulation
 
     if errors not in ERROR_CHOICES:
         raise InputError(f"--errors must be one of {', '.join(ERROR_CHOICES)}, not '{errors}'.", key="--errors")

@@ -29,7 +29,7 @@ from .measurements import MeasurementSet
 from .noise import NoiseModel
 from .paper_tables import CASES
 from .rig import Rig, load_rig
-from .simulate import make_errors, sample_poses
+from .simulation import make_errors, sample_poses
 
 METHODS_NOISE_FREE = ("lse", "lm", "ekf")
 METHODS_NOISY = ("lm", "lse", "ekf")

@@ -36,7 +36,7 @@ from calib.estimators import Problem, calibrate  # noqa: E402
 from calib.noise import NoiseModel  # noqa: E402
 from calib.paper_tables import CASES  # noqa: E402
 from calib.rig import load_rig  # noqa: E402
-from calib.simulate import simulate  # noqa: E402
+from calib.simulation import simulate  # noqa: E402
 
 
 def median_ms(fn, repeats: int) -> float:

@@ -25,7 +25,7 @@ from calib.estimators import EKFOptions, Prior, calibrate  # noqa: E402
 from calib.noise import NoiseModel  # noqa: E402
 from calib.paper_tables import CASES, TABLE_III, TABLE_IV  # noqa: E402
 from calib.rig import load_rig  # noqa: E402
-from calib.simulate import simulate  # noqa: E402
+from calib.simulation import simulate  # noqa: E402
 
 NOISE = NoiseModel("uniform", 0.002)
 

@@ -9,7 +9,7 @@ from calib.accuracy import distance_stats, predicted_mean
 from calib.estimators import EKFOptions, OnlineOptions, Prior, Problem, calibrate
 from calib.estimators.ekf import information_step, literal_step
 from calib.noise import NoiseModel
-from calib.simulate import simulate
+from calib.simulation import simulate
 
 CLEAN = NoiseModel("none")
 PAPER_NOISE = NoiseModel("uniform", 0.002)

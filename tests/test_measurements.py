@@ -7,7 +7,7 @@ import pytest
 
 from calib.errors import MeasurementFileError
 from calib.measurements import parse_measurements, read_measurements, write_measurements
-from calib.simulate import simulate
+from calib.simulation import simulate
 
 
 @pytest.fixture(scope="module")

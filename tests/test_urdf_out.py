@@ -11,7 +11,7 @@ import pytest
 from calib.data import example_robot_data_dir
 from calib.io import OutputExists
 from calib.rig import load_rig
-from calib.simulate import sample_poses
+from calib.simulation import sample_poses
 from calib.urdf_out import calibrated_setup, calibrated_urdf, module_is_in_setup, write_calibrated_urdf
 
 

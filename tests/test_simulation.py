@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from calib.noise import NoiseModel, parse_noise
-from calib.simulate import make_errors, sample_poses, simulate
+from calib.simulation import make_errors, sample_poses, simulate
 
 
 def test_sampling_reproducible(mybot):
