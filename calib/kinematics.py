@@ -157,21 +157,18 @@ class KinematicModel:
             oMi[i] = data.oMi[parent].homogeneous
         return self._laser_poses(oMi)
 
-    def beams_and_jac1(self, q: np.ndarray, dk: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Like :meth:`beams`, plus Jac1 of eq. (7) for every laser.
+    def beams_and_joint_jacobian(self, q: np.ndarray, dk: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Like :meth:`beams`, plus the lasers' common joint Jacobian in ``pin.WORLD``.
 
-        One ``pin.computeJointJacobians`` per pose gives the joint Jacobian of the
-        lasers' parent joint in ``pin.WORLD`` (the spatial velocity ``(v_O, w)``
-        of the point at the screen origin). The frame Jacobian of laser l in
-        ``pin.LOCAL_WORLD_ALIGNED`` is then ``v_l = v_O + w x p_l``: exactly what
-        ``pin.getFrameJacobian`` computes, done here for all poses at once.
+        One ``pin.computeJointJacobians`` per pose. All lasers hang on the same
+        joint, whose world Jacobian gives, per error parameter, the spatial
+        velocity ``(v_O, w)``: the velocity of the point at the screen origin and
+        the angular velocity, both in the screen frame.
 
         Returns:
             p: (n, n_lasers, 3) laser origins [m].
             z: (n, n_lasers, 3) unit beam directions.
-            jac1: (n, n_lasers, 6, p) d(v, w)/d(dk) of each laser frame, with
-                ``v`` the origin's velocity and ``w`` the angular velocity, both
-                in the screen frame.
+            J: (n, 6, p) rows ``v_O``, then ``w``, columns the selected parameters.
         """
         model, data, parent = self.model, self.data, self._parent
         Q = self.configurations(q, dk)
@@ -183,15 +180,37 @@ class KinematicModel:
             oMi[i] = data.oMi[parent].homogeneous
             J_world[i] = data.J
         p, z = self._laser_poses(oMi)
-        J = J_world[:, :, self._dk_cols]  # (n, 6, p)
+        return p, z, J_world[:, :, self._dk_cols]
+
+    def beams_and_jac1(self, q: np.ndarray, dk: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Like :meth:`beams`, plus Jac1 of eq. (7) for every laser.
+
+        The frame Jacobian of laser l in ``pin.LOCAL_WORLD_ALIGNED`` is
+        ``v_l = v_O + w x p_l`` from the joint Jacobian: exactly what
+        ``pin.getFrameJacobian`` computes (the tests check it), for all poses at once.
+
+        Returns:
+            p: (n, n_lasers, 3) laser origins [m].
+            z: (n, n_lasers, 3) unit beam directions.
+            jac1: (n, n_lasers, 6, p) d(v, w)/d(dk) of each laser frame, with
+                ``v`` the origin's velocity and ``w`` the angular velocity, both
+                in the screen frame.
+        """
+        p, z, J = self.beams_and_joint_jacobian(q, dk)
         v, w = J[:, None, :3], J[:, None, 3:]  # (n, 1, 3, p)
-        px, py, pz = (p[..., i, None] for i in range(3))  # (n, L, 1)
-        jac1 = np.empty((n, self.n_lasers, 6, J.shape[-1]))
-        jac1[:, :, 0] = v[:, :, 0] + w[:, :, 1] * pz - w[:, :, 2] * py  # v + w x p, by components
-        jac1[:, :, 1] = v[:, :, 1] + w[:, :, 2] * px - w[:, :, 0] * pz
-        jac1[:, :, 2] = v[:, :, 2] + w[:, :, 0] * py - w[:, :, 1] * px
+        jac1 = np.empty((J.shape[0], self.n_lasers, 6, J.shape[-1]))
+        jac1[:, :, :3] = v - skew(p) @ w  # v + w x p
         jac1[:, :, 3:] = w
         return p, z, jac1
+
+
+def skew(p: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) cross-product matrices: ``skew(p) @ w = p x w``."""
+    S = np.zeros(p.shape + (3,))
+    S[..., 0, 1], S[..., 0, 2] = -p[..., 2], p[..., 1]
+    S[..., 1, 0], S[..., 1, 2] = p[..., 2], -p[..., 0]
+    S[..., 2, 0], S[..., 2, 1] = -p[..., 1], p[..., 0]
+    return S
 
 
 def origin_of(joint_name: str, origin_M: np.ndarray, motion: str, axis: np.ndarray) -> Origin:

@@ -15,7 +15,7 @@ import numpy as np
 import pinocchio as pin
 
 from .errors import FrameNotFound, NotMeasurable, SetupError, UrdfError, suggest
-from .kinematics import KinematicModel, Origin, origin_of
+from .kinematics import KinematicModel, Origin, origin_of, skew
 from .parameters import ParameterSet, from_names, select
 from .robot import Joint, Robot, check_chain, load_robot
 from .screen import OK, REASONS, Screen, classify, intersect, jac2
@@ -163,9 +163,13 @@ class Rig:
             spots: (n, L, 2) [m].
             J: (n, 2L, p) d(spots)/d(dk); rows ``l1_y, l1_z, l2_y, ...``.
         """
-        p, z, jac1 = self.model.beams_and_jac1(self._q(q), self._dk(dk))
+        p, z, J_joint = self.model.beams_and_joint_jacobian(self._q(q), self._dk(dk))
         spots = intersect(p, z)[1]
-        J = jac2(p, z) @ jac1  # (n, L, 2, p): eq. (13), per pose and laser
+        A = jac2(p, z)  # (n, L, 2, 6)
+        A_v, A_w = A[..., :3], A[..., 3:]
+        # eq. (13), Jac2 · Jac1 with Jac1 = [v_O + w x p; w], reassociated so that Jac1 (n, L, 6, p)
+        # is never built: Jac2 · Jac1 = A_v v_O + (A_w - A_v skew(p)) w
+        J = A_v @ J_joint[:, None, :3] + (A_w - A_v @ skew(p)) @ J_joint[:, None, 3:]
         return spots, J.reshape(J.shape[0], -1, J.shape[-1])
 
     def _raise_unmeasurable(self, codes: np.ndarray) -> None:

@@ -85,3 +85,23 @@ preset = "full"
     rig = load_rig(urdf, setup)
     assert rig.joint_names == ("spin", "slide", "tilt")
     check_jacobian(rig, 5)
+
+
+def test_jac1_is_pinocchio_frame_jacobian(mybot, rng):
+    """Jac1 equals pin.getFrameJacobian(LOCAL_WORLD_ALIGNED) of each laser frame, and Jac2·Jac1 is J."""
+    import pinocchio as pin
+
+    from calib.screen import jac2
+
+    q = rng.uniform(-0.5, 0.5, (3, 7))
+    dk = rng.normal(0, 0.01, 34)
+    m = mybot.model
+    p, z, jac1 = m.beams_and_jac1(q, dk)
+    for i, qa in enumerate(m.configurations(q, dk)):
+        pin.computeJointJacobians(m.model, m.data, qa)
+        pin.updateFramePlacements(m.model, m.data)
+        for j, fid in enumerate(m.frame_ids):
+            ref = pin.getFrameJacobian(m.model, m.data, fid, pin.LOCAL_WORLD_ALIGNED)[:, m._dk_cols]
+            np.testing.assert_allclose(jac1[i, j], ref, atol=1e-14)
+    _, J = mybot.spots_and_jacobian(q, dk)
+    np.testing.assert_allclose(J, (jac2(p, z) @ jac1).reshape(3, 6, 34), atol=1e-13)
