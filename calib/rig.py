@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from .errors import FrameNotFound, NotMeasurable, SetupError, UrdfError
+from .errors import FrameNotFound, NotMeasurable, SetupError, UrdfError, suggest
 from .kinematics import KinematicModel, Origin, origin_of
 from .parameters import ParameterSet, from_names, select
 from .robot import Joint, Robot, check_chain, load_robot
@@ -92,7 +92,13 @@ class Rig:
                 else:
                     raise SetupError(f"joint '{j.name}' has no limits; give its sampling range.",
                                      path=self.setup.path, key=f"sampling.ranges.{j.name}")
-            ranges.append((lo + self.setup.min_limit_margin, hi - self.setup.min_limit_margin))
+            margin = self.setup.min_limit_margin
+            if not lo + margin < hi - margin:
+                raise SetupError(f"'sampling.min_limit_margin' = {margin:g} leaves nothing of the range "
+                                 f"[{lo:g}, {hi:g}] of joint '{j.name}'.", path=self.setup.path,
+                                 key="sampling.min_limit_margin",
+                                 hint=f"Use a margin below {(hi - lo) / 2:g}, or widen 'sampling.ranges.{j.name}'.")
+            ranges.append((lo + margin, hi - margin))
         return np.array(ranges)
 
     @property
@@ -220,7 +226,13 @@ def load_rig(urdf: str | Path, setup: str | Path | Setup | None = None) -> Rig:
 
 
 def build_rig(robot: Robot, setup: Setup) -> Rig:
-    """Combine a parsed URDF and a parsed setup; check that they fit together."""
+    """Combine a parsed URDF and a parsed setup; check that they fit together.
+
+    Raises:
+        InputError: (a subclass) a frame the setup names is missing or not on a
+            path from the root, a joint on the chain is refused, or no beam of
+            the nominal robot reaches the screen (:func:`calib.checks.check_reachable`).
+    """
     spec = setup.module
     if spec.frame is not None:
         chain = robot.chain(spec.frame, key="module.frame", setup_path=setup.path)
@@ -244,17 +256,27 @@ def build_rig(robot: Robot, setup: Setup) -> Rig:
     joints = tuple(j for j in arm if j.movable)
     if not joints:
         raise UrdfError("no revolute or prismatic joint between the root and the laser module.", path=robot.path)
-    for name in setup.ranges:
-        if name not in {j.name for j in joints}:
-            raise SetupError(f"'sampling.ranges.{name}' names a joint that is not an actuated joint of the chain.",
-                             path=setup.path, key=f"sampling.ranges.{name}",
+    by_name = {j.name: j for j in joints}
+    for name, (lo, hi) in setup.ranges.items():
+        if name not in by_name:
+            raise SetupError(f"'sampling.ranges.{name}' names a joint that is not an actuated joint of the chain."
+                             f"{suggest(name, by_name)}", path=setup.path, key=f"sampling.ranges.{name}",
                              hint=f"Actuated joints: {', '.join(j.name for j in joints)}.")
+        j = by_name[name]
+        if lo < j.lower - 1e-9 or hi > j.upper + 1e-9:
+            raise SetupError(f"'sampling.ranges.{name}' = [{lo:g}, {hi:g}] goes beyond the URDF limits "
+                             f"[{j.lower:g}, {j.upper:g}] of joint '{name}'.", path=setup.path,
+                             key=f"sampling.ranges.{name}", hint="Sample within the limits (radians or metres).")
     labels = _labels(origins, joints)
     sc = setup.screen
     screen = Screen(root_M_screen=xyz_rpy_matrix(sc.xyz, sc.rpy), center=sc.center, size=sc.size,
                     max_incidence=np.deg2rad(sc.max_incidence_deg))
     parameters = _preset(setup.preset, setup.estimate, origins, labels, setup.path)
-    return Rig(robot, setup, chain, origins, lasers, screen, parameters, joints, labels)
+    rig = Rig(robot, setup, chain, origins, lasers, screen, parameters, joints, labels)
+    from .checks import check_reachable
+
+    check_reachable(rig)
+    return rig
 
 
 def _fixed_below(robot: Robot, module_link: str, name: str, setup: Setup) -> np.ndarray:
@@ -296,7 +318,6 @@ def _preset(preset: str, names: tuple[str, ...], origins: tuple[Origin, ...], la
         except KeyError as e:
             bad = e.args[0]
             known = [f"{j}.{k}" for j in joints for k in ("x", "y", "z", "alpha", "beta", "theta")]
-            from .errors import suggest
             raise SetupError(f"'{bad}' is not a parameter of this chain.{suggest(bad, known)}", path=path,
                              key="parameters.estimate",
                              hint=f"Names are <joint>.<kind> with kind x, y, z, alpha, beta or theta; joints on the "

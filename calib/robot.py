@@ -10,14 +10,17 @@ from __future__ import annotations
 import contextlib
 import io
 import logging
-from dataclasses import dataclass, field
+import math
+import os
+import re
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 import yourdfpy
 from lxml import etree
 
-from .errors import FrameNotFound, UrdfError
+from .errors import FrameNotFound, UrdfError, suggest
 
 log = logging.getLogger(__name__)
 
@@ -68,6 +71,10 @@ class Robot:
         joints: Every joint by name, in file order.
         links: Every link name, in file order.
         urdf: The yourdfpy object, kept for writing a calibrated copy. Never mutated.
+        roots: The root link of every tree, the largest first; more than one
+            only for a URDF whose links are not all connected.
+        missing_meshes: Mesh files the URDF references that do not exist.
+        lines: ``{link or joint name: line}`` in the file, for messages.
     """
 
     name: str
@@ -76,6 +83,9 @@ class Robot:
     joints: dict[str, Joint]
     links: tuple[str, ...]
     urdf: yourdfpy.URDF = field(repr=False)
+    roots: tuple[str, ...] = ()
+    missing_meshes: tuple[str, ...] = ()
+    lines: dict[str, int] = field(default_factory=dict, repr=False)
 
     @property
     def frames(self) -> tuple[str, ...]:
@@ -100,10 +110,16 @@ class Robot:
             raise FrameNotFound(link, self.frames, path=setup_path, key=key)
         by_child = {j.child: j for j in self.joints.values()}
         chain: list[Joint] = []
+        target = link
         while link != self.root:
             joint = by_child.get(link)
-            if joint is None:  # pragma: no cover - prevented by _root()
-                raise UrdfError(f"no path from the root link '{self.root}' to '{link}'.", path=self.path)
+            if joint is None:  # ``link`` is the root of another tree
+                where = f"'{target}' hangs from '{link}'" if link != target else f"'{target}' is the root of a tree"
+                raise UrdfError(f"no path from the root link '{self.root}' to '{target}': {where} "
+                                f"that no joint attaches to the rest of the robot (the URDF has "
+                                f"{len(self.roots)} unconnected trees, rooted at {', '.join(self.roots)}).",
+                                path=self.path, key=key, hint=f"Add a joint whose child is '{link}' and whose parent is a "
+                                f"link of the arm (for a laser module: a fixed joint from the flange).")
             chain.append(joint)
             link = joint.parent
         return tuple(reversed(chain))
@@ -112,43 +128,171 @@ class Robot:
 def load_robot(path: str | Path) -> Robot:
     """Read a URDF file.
 
+    The calibration never loads meshes. A mesh file that the URDF references
+    but that does not exist is logged as one warning (``logging``) and listed
+    in :attr:`Robot.missing_meshes`; the robot loads without those visuals.
+
     Args:
         path: The ``.urdf`` file.
 
     Raises:
-        UrdfError: the file is missing, is not well-formed XML, is not a
-            URDF tree, or has a joint kind the calibration refuses.
+        UrdfError: the file is missing, unreadable, empty or not well-formed
+            XML, is not a URDF tree (with the line of the offending element),
+            or has a joint kind the calibration refuses.
     """
     path = Path(path)
-    if not path.is_file():
-        raise UrdfError("the URDF file does not exist.", path=path)
+    text = _read_bytes(path)
     try:
-        etree.parse(str(path), etree.XMLParser(remove_comments=True))
+        root = etree.fromstring(text, etree.XMLParser(remove_comments=True, resolve_entities=False,
+                                                      no_network=True))
     except etree.XMLSyntaxError as e:
         line, col = e.position if e.position else (None, None)
-        raise UrdfError(f"malformed XML: {e.msg}.", path=path, line=line, column=col,
+        msg = _LXML_POSITION.sub("", e.msg or "syntax error")
+        raise UrdfError(f"malformed XML: {msg}.", path=path, line=line, column=col,
                         hint="Fix the XML syntax; check that every tag is closed.") from e
+    lines = _check_xml(root, path)
     try:
-        with contextlib.redirect_stdout(io.StringIO()):
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
             urdf = yourdfpy.URDF.load(str(path), build_scene_graph=False, load_meshes=False,
                                       build_collision_scene_graph=False, load_collision_meshes=False)
     except Exception as e:  # yourdfpy raises many kinds; all are bad input here
-        raise UrdfError(f"not a valid URDF: {e}.", path=path) from e
-    return _robot_from_urdf(urdf, path)
+        raise UrdfError(f"not a valid URDF: {type(e).__name__}: {e}.", path=path) from e
+    robot = _robot_from_urdf(urdf, path, lines)
+    missing = _missing_meshes(root, path)
+    if missing:
+        shown = ", ".join(f"'{name}' (line {line})" for name, line in missing[:3])
+        more = f" and {len(missing) - 3} more" if len(missing) > 3 else ""
+        log.warning("%s: %d mesh file%s not found: %s%s. The robot is loaded without them; the calibration "
+                    "does not use meshes, but a 3-D view will miss those visuals.", path, len(missing),
+                    "s" if len(missing) > 1 else "", shown, more)
+    return replace(robot, missing_meshes=tuple(name for name, _ in missing))
 
 
-def _robot_from_urdf(urdf: yourdfpy.URDF, path: Path | None) -> Robot:
+_LXML_POSITION = re.compile(r",? line \d+, column \d+$")
+_JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
+
+
+def _read_bytes(path: Path) -> bytes:
+    if path.is_dir():
+        raise UrdfError("is a folder, not a URDF file.", path=path)
+    if not path.is_file():
+        raise UrdfError("the URDF file does not exist.", path=path)
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise UrdfError(f"the URDF file cannot be read: {e.strerror or e}.", path=path) from e
+    if not data.strip():
+        raise UrdfError("the URDF file is empty.", path=path, hint="Export the robot description again.")
+    return data
+
+
+def _check_xml(root, path: Path) -> dict[str, int]:
+    """Check the URDF structure yourdfpy assumes, with the line of each offending element.
+
+    Returns:
+        ``{link or joint name: line}`` for later messages.
+    """
+    if not isinstance(root.tag, str) or root.tag != "robot":
+        raise UrdfError(f"the top element is <{root.tag}>, not <robot>: this is not a URDF file.", path=path,
+                        line=root.sourceline)
+    if not root.get("name"):
+        raise UrdfError("the <robot> element has no 'name' attribute.", path=path, line=root.sourceline,
+                        hint='Write <robot name="...">.')
+    lines: dict[str, int] = {}
+    for kind in ("link", "joint"):
+        for element in root.findall(kind):
+            name = element.get("name")
+            if not name:
+                raise UrdfError(f"a <{kind}> has no 'name' attribute.", path=path, line=element.sourceline)
+            if (kind, name) in lines:
+                raise UrdfError(f"{kind} '{name}' is defined twice (first at line {lines[kind, name]}).", path=path,
+                                line=element.sourceline, hint=f"{kind.capitalize()} names must be unique.")
+            lines[kind, name] = element.sourceline
+            if kind == "joint":
+                _check_joint_xml(element, name, path)
+            else:
+                for origin in element.iter("origin"):
+                    _numbers(origin, "xyz", 3, f"link '{name}'", path)
+                    _numbers(origin, "rpy", 3, f"link '{name}'", path)
+    return {name: line for (_, name), line in lines.items()}
+
+
+def _check_joint_xml(element, name: str, path: Path) -> None:
+    where = f"joint '{name}'"
+    kind = element.get("type")
+    if kind not in _JOINT_TYPES:
+        raise UrdfError(f"{where} has {'no type' if kind is None else f'unknown type {kind!r}'}.", path=path,
+                        line=element.sourceline, hint=f"URDF joint types: {', '.join(_JOINT_TYPES)}.")
+    for tag in ("parent", "child"):
+        found = element.find(tag)
+        if found is None or not found.get("link"):
+            raise UrdfError(f"{where} has no <{tag} link=\"...\"/>.", path=path,
+                            line=(found if found is not None else element).sourceline)
+    for tag, attrs in (("origin", (("xyz", 3), ("rpy", 3))), ("axis", (("xyz", 3),)),
+                       ("limit", (("lower", 1), ("upper", 1), ("effort", 1), ("velocity", 1))),
+                       ("mimic", (("multiplier", 1), ("offset", 1)))):
+        found = element.find(tag)
+        if found is not None:
+            for attr, n in attrs:
+                _numbers(found, attr, n, where, path)
+    mimic = element.find("mimic")
+    if mimic is not None and not mimic.get("joint"):
+        raise UrdfError(f"{where} has a <mimic> without a 'joint' attribute.", path=path, line=mimic.sourceline)
+
+
+def _numbers(element, attr: str, n: int, where: str, path: Path) -> None:
+    """Check that ``element``'s ``attr``, when present, holds ``n`` finite numbers."""
+    text = element.get(attr)
+    if text is None:
+        return
+    try:
+        values = [float(v) for v in text.split()]
+    except ValueError:
+        values = []
+    if len(values) != n or not all(math.isfinite(v) for v in values):
+        what = "a finite number" if n == 1 else f"{n} finite numbers"
+        raise UrdfError(f"{where}: <{element.tag} {attr}=\"{text}\"> must be {what}.", path=path,
+                        line=element.sourceline)
+
+
+def _missing_meshes(root, path: Path) -> list[tuple[str, int]]:
+    """``(filename, line)`` of every referenced mesh file that cannot be found.
+
+    Names are resolved as yourdfpy does: relative to the URDF, with
+    ``package://`` and ``file://`` stripped, in the URDF's folder and its parents.
+    """
+    missing, seen = [], set()
+    quiet = logging.getLogger("yourdfpy")  # it warns per unresolved file; we warn once, below
+    level, quiet.level = quiet.level, logging.ERROR
+    try:
+        for mesh in root.iter("mesh"):
+            name = mesh.get("filename")
+            if not name or name in seen:
+                continue
+            seen.add(name)
+            resolved = yourdfpy.filename_handler_magic(name, dir=str(path.parent))
+            if not os.path.isfile(resolved):
+                missing.append((name, mesh.sourceline))
+    finally:
+        quiet.level = level
+    return missing
+
+
+def _robot_from_urdf(urdf: yourdfpy.URDF, path: Path | None, lines: dict[str, int] | None = None) -> Robot:
+    lines = lines or {}
     robot = urdf.robot
     links = tuple(link.name for link in robot.links)
     if not links:
         raise UrdfError("the URDF has no links.", path=path)
     joints: dict[str, Joint] = {}
     for j in robot.joints:
-        joints[j.name] = _joint(j, path)
-    return Robot(name=robot.name, path=path, root=_root(links, joints, path), joints=joints, links=links, urdf=urdf)
+        joints[j.name] = _joint(j, path, lines.get(j.name))
+    roots = _roots(links, joints, path, lines)
+    return Robot(name=robot.name, path=path, root=roots[0], joints=joints, links=links, urdf=urdf, roots=roots,
+                 lines=lines)
 
 
-def _joint(j, path: Path | None) -> Joint:
+def _joint(j, path: Path | None, line: int | None = None) -> Joint:
     origin = np.eye(4) if j.origin is None else np.array(j.origin, dtype=float)
     axis = np.array([1.0, 0.0, 0.0]) if j.axis is None else np.array(j.axis, dtype=float)
     kind = j.type
@@ -156,37 +300,60 @@ def _joint(j, path: Path | None) -> Joint:
     if continuous:
         kind = "revolute"
     if kind not in ("revolute", "prismatic", "fixed", "floating", "planar"):
-        raise UrdfError(f"joint '{j.name}' has unknown type '{j.type}'.", path=path)
+        raise UrdfError(f"joint '{j.name}' has unknown type '{j.type}'.", path=path, line=line)
+    if origin.shape != (4, 4) or not np.all(np.isfinite(origin)):
+        raise UrdfError(f"joint '{j.name}' has an invalid <origin>.", path=path, line=line)
     lower, upper = -np.inf, np.inf
     if kind in MOVABLE:
-        norm = np.linalg.norm(axis)
+        norm = np.linalg.norm(axis) if axis.shape == (3,) else np.nan
         if not np.isfinite(norm) or norm < 1e-9:
-            raise UrdfError(f"joint '{j.name}' has a zero axis.", path=path)
+            raise UrdfError(f"joint '{j.name}' has a zero axis.", path=path, line=line,
+                            hint='Give a unit vector, e.g. <axis xyz="0 0 1"/>.')
         axis = axis / norm
         if not continuous and j.limit is not None:
             lower = -np.inf if j.limit.lower is None else float(j.limit.lower)
             upper = np.inf if j.limit.upper is None else float(j.limit.upper)
             if lower > upper:
-                raise UrdfError(f"joint '{j.name}' has lower limit {lower} above its upper limit {upper}.", path=path)
+                raise UrdfError(f"joint '{j.name}' has lower limit {lower} above its upper limit {upper}.", path=path,
+                                line=line)
     return Joint(name=j.name, type=kind, parent=j.parent, child=j.child, origin=origin, axis=axis,
                  lower=lower, upper=upper, continuous=continuous)
 
 
-def _root(links: tuple[str, ...], joints: dict[str, Joint], path: Path | None) -> str:
+def _roots(links: tuple[str, ...], joints: dict[str, Joint], path: Path | None,
+           lines: dict[str, int]) -> tuple[str, ...]:
+    """The root link of each tree, the largest tree first.
+
+    A URDF is normally one tree. A forest (say, a laser module whose link is not
+    attached to the arm) loads; asking for a chain into a tree other than the
+    first then names the problem (:meth:`Robot.chain`).
+    """
     children: dict[str, str] = {}
     for j in joints.values():
         for link in (j.parent, j.child):
             if link not in links:
-                raise UrdfError(f"joint '{j.name}' names link '{link}', which the URDF does not define.", path=path)
+                raise UrdfError(f"joint '{j.name}' names link '{link}', which the URDF does not define.{suggest(link, links)}",
+                                path=path, line=lines.get(j.name))
         if j.child in children:
             raise UrdfError(f"link '{j.child}' is the child of two joints, '{children[j.child]}' and '{j.name}'.",
-                            path=path, hint="A URDF must be a tree.")
+                            path=path, line=lines.get(j.name), hint="A URDF must be a tree.")
         children[j.child] = j.name
     roots = [link for link in links if link not in children]
-    if len(roots) != 1:
-        raise UrdfError(f"the URDF must have exactly one root link, found {len(roots)}: {', '.join(roots) or 'none (a loop)'}.",
-                        path=path)
-    return roots[0]
+    if not roots:
+        raise UrdfError("the URDF has no root link: its joints form a loop.", path=path,
+                        hint="A URDF must be a tree; every link but one is the child of exactly one joint.")
+    parent_of = {j.child: j.parent for j in joints.values()}
+    size = dict.fromkeys(roots, 0)
+    for link in links:
+        seen = set()
+        while link in parent_of:
+            if link in seen:
+                raise UrdfError(f"the joints around link '{link}' form a loop.", path=path,
+                                line=lines.get(children[link]), hint="A URDF must be a tree.")
+            seen.add(link)
+            link = parent_of[link]
+        size[link] += 1
+    return tuple(sorted(roots, key=lambda r: -size[r]))
 
 
 def check_chain(chain: tuple[Joint, ...], robot: Robot) -> None:
@@ -199,9 +366,12 @@ def check_chain(chain: tuple[Joint, ...], robot: Robot) -> None:
     for joint in chain:
         if joint.type in ("floating", "planar"):
             raise UrdfError(f"joint '{joint.name}' on the chain is {joint.type}; only revolute, continuous, "
-                            "prismatic and fixed joints are supported.", path=robot.path)
+                            "prismatic and fixed joints are supported.", path=robot.path,
+                            line=robot.lines.get(joint.name),
+                            hint="Make it fixed at its measured value, or cut the chain before it.")
         urdf_joint = robot.urdf.joint_map[joint.name]
         if urdf_joint.mimic is not None:
             raise UrdfError(f"joint '{joint.name}' on the chain mimics '{urdf_joint.mimic.joint}'; mimic joints "
-                            "are not supported.", path=robot.path,
-                            hint="Replace it by a fixed joint at the pose of the measurement, or calibrate without it.")
+                            "are not supported on the chain.", path=robot.path, line=robot.lines.get(joint.name),
+                            hint="Remove the <mimic> element and give the joint its own column in the measurement "
+                                 "file, or make the joint fixed.")

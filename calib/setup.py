@@ -168,13 +168,27 @@ def load_setup(path: str | Path) -> Setup:
             wrong type or out of range; the message names the key.
     """
     path = Path(path)
+    if path.is_dir():
+        raise SetupError("is a folder, not a setup file.", path=path)
     if not path.is_file():
         raise SetupError("the setup file does not exist.", path=path,
                          hint="Give one with --setup, or put <urdf stem>.toml beside the URDF.")
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        raw = path.read_bytes()
+    except OSError as e:
+        raise SetupError(f"the setup file cannot be read: {e.strerror or e}.", path=path) from e
+    try:
+        text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as e:
-        raise SetupError("the setup file is not UTF-8 text.", path=path) from e
+        raise SetupError("the setup file is not UTF-8 text.", path=path,
+                         line=raw[: e.start].count(b"\n") + 1) from e
+    return parse_setup_text(text, path)
+
+
+def parse_setup_text(text: str, path: Path | None = None) -> Setup:
+    """Parse and check setup TOML text (see :func:`load_setup`)."""
+    try:
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         m = re.search(r"\(at line (\d+), column (\d+)\)", str(e))
         line, col = (int(m.group(1)), int(m.group(2))) if m else (None, None)

@@ -1,0 +1,249 @@
+"""Checks that a rig and a data set can work at all, before any estimation.
+
+* :func:`check_reachable`: some beam of the nominal robot, at some pose within
+  the sampling ranges, lands on the screen. Run by :func:`calib.rig.build_rig`.
+* :func:`check_identifiable`: the data determine every selected parameter: at
+  least ``ceil(p / 2L)`` poses (each pose gives 2 coordinates per laser), and a
+  stacked Jacobian of full rank. Run before estimating without a prior.
+
+Both raise the toolkit's :class:`~calib.errors.InputError` subclasses with a
+message that says what to change.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+import scipy.linalg
+
+from .errors import IdentifiabilityError, SetupError
+from .screen import BEHIND, GRAZING, OK, OUTSIDE, intersect
+
+if TYPE_CHECKING:  # rig imports this module
+    from .measurements import MeasurementSet
+    from .rig import Rig
+
+log = logging.getLogger(__name__)
+
+REACH_SAMPLES = 512
+"""Poses drawn by :func:`check_reachable` (about 4 ms for MyBot)."""
+RANK_RTOL = 1e-9
+"""A singular value of the unit-column Jacobian below this fraction of the largest counts as zero."""
+
+
+# ---------------------------------------------------------------- reachability
+def check_reachable(rig: "Rig", n_samples: int = REACH_SAMPLES, seed: int = 0) -> float:
+    """Check that the screen is reachable by at least one beam of the nominal robot.
+
+    The poses are the centre of the sampling ranges and ``n_samples`` poses
+    drawn uniformly within them (seeded, so the check is repeatable). A rig
+    where none of these beams is measurable (in front of the laser, within the
+    incidence limit and inside the screen area) cannot produce data: that is a
+    setup error. When beams land but no pose puts every beam on the screen,
+    a warning is logged (pose sampling may still succeed with more draws).
+
+    Args:
+        rig: The rig, nominal (``dk = 0``).
+        n_samples: Number of random poses.
+        seed: Seed of the pose draw.
+
+    Returns:
+        The fraction of sampled poses whose every beam is measurable.
+
+    Raises:
+        SetupError: (key ``screen``) no sampled beam is measurable; the message
+            says whether the beams point away, graze, or land beside the area.
+    """
+    ranges = rig.sampling_ranges
+    rng = np.random.default_rng(seed)
+    q = np.vstack([ranges.mean(axis=1), rng.uniform(ranges[:, 0], ranges[:, 1], (n_samples, len(ranges)))])
+    p, z = rig.beams(q)
+    from .screen import classify
+
+    codes = classify(p, z, rig.screen)
+    if np.any(codes == OK):
+        fraction = float(np.mean(np.all(codes == OK, axis=1)))
+        if fraction == 0.0:
+            log.warning("%s: some beams reach the screen but no sampled pose puts all %d on it; pose sampling may "
+                        "fail. Check the screen size and the sampling ranges.", rig.setup.path or "setup",
+                        rig.n_lasers)
+        return fraction
+    raise SetupError(f"no beam of the nominal robot reaches the screen at any of {len(q)} poses sampled within the "
+                     f"joint ranges: {_diagnose(codes, p, z, rig)}", path=rig.setup.path, key="screen",
+                     hint="Check screen.xyz and screen.rpy (the screen's normal is its x axis, the plane is x = 0), "
+                          "screen.center and screen.size, and the module's orientation.")
+
+
+def _diagnose(codes: np.ndarray, p: np.ndarray, z: np.ndarray, rig: "Rig") -> str:
+    """One sentence on why no beam is measurable."""
+    n = codes.size
+    share = {name: np.count_nonzero(codes == c) / n for c, name in ((BEHIND, "behind"), (GRAZING, "grazing"),
+                                                                    (OUTSIDE, "outside"))}
+    text = (f"{share['behind']:.0%} of the beams point away from the screen plane, {share['grazing']:.0%} meet it "
+            f"beyond the {np.rad2deg(rig.screen.max_incidence):g} deg incidence limit, {share['outside']:.0%} "
+            "land outside the screen area")
+    landed = codes == OUTSIDE
+    if np.any(landed):
+        spots = intersect(p[landed], z[landed])[1]
+        lo, hi = np.percentile(spots, 5, axis=0), np.percentile(spots, 95, axis=0)
+        b = rig.screen.bounds
+        text += (f" (most at y in [{lo[0]:.3g}, {hi[0]:.3g}] m, z in [{lo[1]:.3g}, {hi[1]:.3g}] m, while the "
+                 f"area is y in [{b[0, 0]:.3g}, {b[0, 1]:.3g}] m, z in [{b[1, 0]:.3g}, {b[1, 1]:.3g}] m)")
+    return text + "."
+
+
+# ---------------------------------------------------------------- identifiability
+@dataclass(frozen=True)
+class Identifiability:
+    """What a data set can determine, from the stacked Jacobian at the nominal robot.
+
+    Attributes:
+        n_poses: Number of poses.
+        n_parameters: Number of selected parameters ``p``.
+        rank: Numerical rank of the unit-column stacked Jacobian (6n x p for 3 lasers).
+        min_poses: ``ceil(p / (2 L))``: fewer poses give fewer equations than unknowns.
+        condition: Largest over smallest singular value of the unit-column Jacobian (inf when singular).
+        unidentifiable: ``p - rank`` parameters whose Jacobian columns are
+            combinations of the others (found by QR with column pivoting): each
+            could be removed from the selection without losing anything.
+        partners: ``{unidentifiable name: the identifiable parameters it moves the spots like}``.
+        structural: True when a large generic sample of poses has the same
+            deficiency (more poses will not help), False when it does not (the
+            poses are too few or too alike), None when not determined.
+    """
+
+    n_poses: int
+    n_parameters: int
+    rank: int
+    min_poses: int
+    condition: float
+    unidentifiable: tuple[str, ...] = ()
+    partners: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    structural: bool | None = None
+
+    @property
+    def identifiable(self) -> bool:
+        """True when the data determine every selected parameter."""
+        return self.rank == self.n_parameters
+
+
+def min_poses(rig: "Rig") -> int:
+    """``ceil(p / (2 L))``: the fewest poses that give as many equations as parameters."""
+    return math.ceil(len(rig.parameters) / (2 * rig.n_lasers))
+
+
+def identifiability(rig: "Rig", data: "MeasurementSet", *, rtol: float = RANK_RTOL,
+                    generic_seed: int = 0) -> Identifiability:
+    """Rank analysis of the data's stacked Jacobian at the nominal robot (``dk = 0``).
+
+    Columns are scaled to unit norm first, so that lengths [m] and angles [rad]
+    compare. Near the nominal robot the rank is that of any nearby estimate.
+
+    Args:
+        rig: The rig and its parameter selection.
+        data: The poses (the measured spots are not used).
+        rtol: Relative singular-value threshold of the rank.
+        generic_seed: Seed of the generic pose sample used to tell structural
+            deficiencies from pose-limited ones.
+    """
+    p = len(rig.parameters)
+    rank, condition, dependent, partners = _rank(rig, data.q, rtol)
+    structural = None
+    if dependent:
+        generic = _generic_rank(rig, max(4 * min_poses(rig), 20), generic_seed, rtol)
+        structural = None if generic is None else generic == rank
+    return Identifiability(n_poses=len(data), n_parameters=p, rank=rank, min_poses=min_poses(rig),
+                           condition=condition, unidentifiable=dependent, partners=partners, structural=structural)
+
+
+def check_identifiable(rig: "Rig", data: "MeasurementSet", *, rtol: float = RANK_RTOL) -> Identifiability:
+    """Raise when the data cannot determine every selected parameter.
+
+    Returns:
+        The :class:`Identifiability` report, when the data are sufficient.
+
+    Raises:
+        IdentifiabilityError: too few poses (the message names the minimum;
+            which parameters are then undetermined is arbitrary, so none is
+            named) or
+            a rank-deficient Jacobian (the message names the parameters that
+            cannot be identified, and whether more poses would help).
+    """
+    report = identifiability(rig, data, rtol=rtol)
+    if report.identifiable:
+        return report
+    p, n, m = report.n_parameters, report.n_poses, report.min_poses
+    names = _names(report)
+    if n < m:
+        raise IdentifiabilityError(
+            f"{n} pose{'s' if n != 1 else ''} give {2 * rig.n_lasers * n} equations for {p} parameters: at least "
+            f"{m} poses are needed (ceil({p} / {2 * rig.n_lasers})).", unidentifiable=(),
+            min_poses=m, path=data.source,
+            hint=f"Measure at least {m} poses (many more, spread over the workspace, for accuracy with noise), or "
+                 "estimate with a prior.")
+    if report.structural:
+        advice = ("More poses will not help: these parameters move the spots exactly like others. Remove them from "
+                  "the selection ([parameters] preset = \"paper\", or a custom 'estimate' list), or estimate with a "
+                  "prior.")
+    else:
+        advice = (f"Add poses that move every joint (the {n} poses are too alike), or remove these parameters "
+                  "from the selection, or estimate with a prior.")
+    raise IdentifiabilityError(
+        f"the data cannot determine {p - report.rank} of the {p} parameters (Jacobian rank {report.rank}): "
+        f"{names}.", unidentifiable=report.unidentifiable, min_poses=m, path=data.source, hint=advice)
+
+
+def _names(report: Identifiability, limit: int = 8) -> str:
+    parts = []
+    for name in report.unidentifiable[:limit]:
+        like = report.partners.get(name, ())
+        parts.append(f"{name} (like {' and '.join(like)})" if like else name)
+    more = len(report.unidentifiable) - limit
+    return ", ".join(parts) + (f" and {more} more" if more > 0 else "")
+
+
+def _unit_jacobian(rig: "Rig", q: np.ndarray) -> np.ndarray:
+    """(2Ln, p) stacked Jacobian at the nominal robot with unit-norm columns (zero columns stay zero)."""
+    _, J = rig.spots_and_jacobian(q)
+    J = J.reshape(-1, J.shape[-1])
+    norm = np.linalg.norm(J, axis=0)
+    return J / np.where(norm > 0, norm, 1.0)
+
+
+def _rank(rig: "Rig", q: np.ndarray, rtol: float) -> tuple[int, float, tuple[str, ...], dict[str, tuple[str, ...]]]:
+    names = rig.parameters.names
+    p = len(names)
+    if len(q) == 0:
+        return 0, math.inf, names, {}
+    J = _unit_jacobian(rig, q)
+    s = np.linalg.svd(J, compute_uv=False)
+    rank = int(np.count_nonzero(s > rtol * s[0])) if s.size and s[0] > 0 else 0
+    condition = float(s[0] / s[-1]) if rank == p and s[-1] > 0 else math.inf
+    if rank == p:
+        return rank, condition, (), {}
+    _, _, pivots = scipy.linalg.qr(J, mode="economic", pivoting=True)
+    independent, dependent = pivots[:rank], pivots[rank:]
+    partners = {}
+    if rank:
+        coef, *_ = scipy.linalg.lstsq(J[:, independent], J[:, dependent])
+        for k, col in enumerate(dependent):
+            c = np.abs(coef[:, k])
+            big = np.argsort(-c)[:3]
+            partners[names[col]] = tuple(names[independent[i]] for i in big if c[i] > 0.1 * max(c.max(), 1e-300))
+    ordered = tuple(names[i] for i in sorted(dependent))
+    return rank, condition, ordered, {n: partners.get(n, ()) for n in ordered}
+
+
+def _generic_rank(rig: "Rig", n: int, seed: int, rtol: float) -> int | None:
+    """Rank at ``n`` random measurable poses, or None when they cannot be drawn."""
+    from .simulate import sample_poses
+
+    try:
+        q = sample_poses(rig, n, np.random.default_rng(seed))
+    except SetupError:
+        return None
+    return _rank(rig, q, rtol)[0]
