@@ -93,6 +93,9 @@ def _diagnose(codes: np.ndarray, p: np.ndarray, z: np.ndarray, rig: "Rig") -> st
         b = rig.screen.bounds
         text += (f" (most at y in [{lo[0]:.3g}, {hi[0]:.3g}] m, z in [{lo[1]:.3g}, {hi[1]:.3g}] m, while the "
                  f"area is y in [{b[0, 0]:.3g}, {b[0, 1]:.3g}] m, z in [{b[1, 0]:.3g}, {b[1, 1]:.3g}] m)")
+    distance = float(np.linalg.norm(rig.screen.root_M_screen[:3, 3]))
+    if distance > 50.0:
+        text += f"; the screen is {distance:g} m from the root: is screen.xyz in millimetres? It is in metres"
     return text + "."
 
 
@@ -104,12 +107,12 @@ class Identifiability:
     Attributes:
         n_poses: Number of poses.
         n_parameters: Number of selected parameters ``p``.
-        rank: Numerical rank of the unit-column stacked Jacobian (6n x p for 3 lasers).
+        rank: Numerical rank of the unit-column stacked Jacobian (2Ln x p).
         min_poses: ``ceil(p / (2 L))``: fewer poses give fewer equations than unknowns.
         condition: Largest over smallest singular value of the unit-column Jacobian (inf when singular).
-        unidentifiable: ``p - rank`` parameters whose Jacobian columns are
-            combinations of the others (found by QR with column pivoting): each
-            could be removed from the selection without losing anything.
+        unidentifiable: ``p - rank`` parameters whose Jacobian column is a
+            combination of the columns before it (in ``dk`` order): each could
+            be removed from the selection without losing anything.
         partners: ``{unidentifiable name: the identifiable parameters it moves the spots like}``.
         structural: True when a large generic sample of poses has the same
             deficiency (more poses will not help), False when it does not (the
@@ -215,27 +218,42 @@ def _unit_jacobian(rig: "Rig", q: np.ndarray) -> np.ndarray:
 
 
 def _rank(rig: "Rig", q: np.ndarray, rtol: float) -> tuple[int, float, tuple[str, ...], dict[str, tuple[str, ...]]]:
+    """Rank, condition number, dependent parameters and their partners.
+
+    The columns are taken in ``dk`` order (root first) and a column is
+    dependent when, after removing its projection on the columns kept before
+    it, less than ``sqrt(rtol)`` of its unit norm is left: of two parameters
+    that move the spots alike, the one further from the root is named.
+    """
     names = rig.parameters.names
     p = len(names)
     if len(q) == 0:
         return 0, math.inf, names, {}
     J = _unit_jacobian(rig, q)
     s = np.linalg.svd(J, compute_uv=False)
-    rank = int(np.count_nonzero(s > rtol * s[0])) if s.size and s[0] > 0 else 0
-    condition = float(s[0] / s[-1]) if rank == p and s[-1] > 0 else math.inf
-    if rank == p:
-        return rank, condition, (), {}
-    _, _, pivots = scipy.linalg.qr(J, mode="economic", pivoting=True)
-    independent, dependent = pivots[:rank], pivots[rank:]
-    partners = {}
-    if rank:
-        coef, *_ = scipy.linalg.lstsq(J[:, independent], J[:, dependent])
+    basis = np.zeros((J.shape[0], 0))
+    independent, dependent = [], []
+    for col in range(p):
+        c = J[:, col]
+        r = c - basis @ (basis.T @ c)
+        r = r - basis @ (basis.T @ r)  # twice: Gram-Schmidt loses orthogonality otherwise
+        norm = np.linalg.norm(r)
+        if norm > np.sqrt(rtol) and np.linalg.norm(c) > 0:
+            basis = np.column_stack([basis, r / norm])
+            independent.append(col)
+        else:
+            dependent.append(col)
+    rank = len(independent)
+    condition = float(s[0] / s[-1]) if rank == p and s.size == p and s[-1] > 0 else math.inf
+    partners: dict[str, tuple[str, ...]] = {}
+    if dependent:
+        coef = (scipy.linalg.lstsq(J[:, independent], J[:, dependent])[0] if independent
+                else np.zeros((0, len(dependent))))
         for k, col in enumerate(dependent):
             c = np.abs(coef[:, k])
-            big = np.argsort(-c)[:3]
-            partners[names[col]] = tuple(names[independent[i]] for i in big if c[i] > 0.1 * max(c.max(), 1e-300))
-    ordered = tuple(names[i] for i in sorted(dependent))
-    return rank, condition, ordered, {n: partners.get(n, ()) for n in ordered}
+            big = [i for i in np.argsort(-c)[:3] if c[i] > 0.1 * c.max()] if c.size and c.max() > 0 else []
+            partners[names[col]] = tuple(names[independent[i]] for i in big)
+    return rank, condition, tuple(names[i] for i in dependent), partners
 
 
 def _generic_rank(rig: "Rig", n: int, seed: int, rtol: float) -> int | None:

@@ -243,7 +243,7 @@ def _check_joints(q: np.ndarray, lines: np.ndarray, rig: Rig, path: Path | None)
     if np.any(np.abs(q[:, revolute]) > DEGREE_HINT):
         r, c = np.argwhere(np.abs(q[:, revolute]) > DEGREE_HINT)[0]
         c = np.flatnonzero(revolute)[c]
-        raise MeasurementFileError(f"joint value {q[r, c]:g} is above 2π: it looks like degrees, but the file is in "
+        raise MeasurementFileError(f"joint value {q[r, c]:g} is beyond ±2π: it looks like degrees, but the file is in "
                                    "radians.", path=path, line=int(lines[r]), column=rig.joint_names[c],
                                    hint="Convert the joint columns to radians (multiply by π/180)."
                                    + (" A continuous joint turned more than once: wrap the value into [-π, π]."
