@@ -151,10 +151,17 @@ def load_robot(path: str | Path) -> Robot:
         raise UrdfError(f"malformed XML: {msg}.", path=path, line=line, column=col,
                         hint="Fix the XML syntax; check that every tag is closed.") from e
     lines = _check_xml(root, path)
+    source: str | io.BytesIO = str(path)
+    if not root.get("name"):  # some exporters omit it (example-robot-data's ur3.urdf); yourdfpy needs one
+        log.warning("%s:%d: the <robot> element has no 'name' attribute; using '%s'.", path, root.sourceline,
+                    path.stem)
+        root.set("name", path.stem)
+        source = io.BytesIO(etree.tostring(root))
     try:
         with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
-            urdf = yourdfpy.URDF.load(str(path), build_scene_graph=False, load_meshes=False,
-                                      build_collision_scene_graph=False, load_collision_meshes=False)
+            urdf = yourdfpy.URDF.load(source, mesh_dir=str(path.parent), build_scene_graph=False,
+                                      load_meshes=False, build_collision_scene_graph=False,
+                                      load_collision_meshes=False)
     except Exception as e:  # yourdfpy raises many kinds; all are bad input here
         raise UrdfError(f"not a valid URDF: {type(e).__name__}: {e}.", path=path) from e
     robot = _robot_from_urdf(urdf, path, lines)
@@ -195,9 +202,6 @@ def _check_xml(root, path: Path) -> dict[str, int]:
     if not isinstance(root.tag, str) or root.tag != "robot":
         raise UrdfError(f"the top element is <{root.tag}>, not <robot>: this is not a URDF file.", path=path,
                         line=root.sourceline)
-    if not root.get("name"):
-        raise UrdfError("the <robot> element has no 'name' attribute.", path=path, line=root.sourceline,
-                        hint='Write <robot name="...">.')
     lines: dict[str, int] = {}
     for kind in ("link", "joint"):
         for element in root.findall(kind):
@@ -211,10 +215,18 @@ def _check_xml(root, path: Path) -> dict[str, int]:
             if kind == "joint":
                 _check_joint_xml(element, name, path)
             else:
-                for origin in element.iter("origin"):
-                    _numbers(origin, "xyz", 3, f"link '{name}'", path)
-                    _numbers(origin, "rpy", 3, f"link '{name}'", path)
+                for child in element.iter():
+                    for attr, n in _LINK_NUMBERS.get(child.tag, ()):
+                        _numbers(child, attr, n, f"link '{name}'", path)
     return {name: line for (_, name), line in lines.items()}
+
+
+_LINK_NUMBERS = {
+    "origin": (("xyz", 3), ("rpy", 3)), "box": (("size", 3),), "cylinder": (("radius", 1), ("length", 1)),
+    "sphere": (("radius", 1),), "mesh": (("scale", 3),), "color": (("rgba", 4),), "mass": (("value", 1),),
+    "inertia": tuple((a, 1) for a in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")),
+}
+"""Numeric attributes of the elements inside a <link>, and how many numbers each holds."""
 
 
 def _check_joint_xml(element, name: str, path: Path) -> None:

@@ -375,6 +375,15 @@ def test_missing_mesh_warns_and_loads(tmp_path: Path, caplog):
     assert str(tmp_path / URDF) in warnings[0].getMessage()
 
 
+def test_robot_without_name_loads_with_warning(tmp_path: Path, caplog):
+    """A <robot> without a name (as some exporters write) loads under the file's stem, with a warning."""
+    (tmp_path / URDF).write_text(urdf_edit('<robot name="mybot">', "<robot>"))
+    with caplog.at_level(logging.WARNING):
+        robot = load_robot(tmp_path / URDF)
+    assert robot.name == "robot" and len(robot.joints) == 11
+    assert any("no 'name' attribute" in r.getMessage() for r in caplog.records)
+
+
 def test_present_mesh_does_not_warn(tmp_path: Path, caplog):
     """A mesh file that exists beside the URDF (package:// resolved upwards) gives no warning."""
     (tmp_path / "mybot" / "meshes").mkdir(parents=True)

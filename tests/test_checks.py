@@ -1,0 +1,61 @@
+"""Checks before estimation: the screen is reachable, the data determine the parameters."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from calib.checks import check_identifiable, check_reachable, identifiability, min_poses
+from calib.errors import IdentifiabilityError
+from calib.measurements import MeasurementSet
+from calib.simulate import sample_poses
+
+
+def poses(rig, q: np.ndarray) -> MeasurementSet:
+    return MeasurementSet(rig.joint_names, rig.laser_names, q, rig.spots(q, check=False))
+
+
+def test_min_poses_is_p_over_2L(mybot):
+    """MyBot's 34 parameters and 3 beams need ceil(34 / 6) = 6 poses."""
+    assert min_poses(mybot) == 6
+
+
+def test_reachable_fraction_is_repeatable(mybot):
+    """MyBot's screen is reachable; the fraction of fully measurable poses is seeded."""
+    fraction = check_reachable(mybot)
+    assert 0.02 < fraction < 0.3 and check_reachable(mybot) == fraction
+
+
+def test_six_varied_poses_identify_the_paper_model(mybot, rng):
+    """Six random measurable poses give the paper's 34 parameters full rank and a finite condition number."""
+    report = check_identifiable(mybot, poses(mybot, sample_poses(mybot, 6, rng)))
+    assert report.identifiable and report.rank == 34 and np.isfinite(report.condition)
+
+
+def test_alike_poses_are_not_structural(mybot, rng):
+    """Poses that move one joint only are rank deficient, and more varied poses would fix it (structural False)."""
+    q = np.tile(sample_poses(mybot, 1, rng), (20, 1))
+    q[:, 0] += np.linspace(-0.05, 0.05, 20)
+    report = identifiability(mybot, poses(mybot, q))
+    assert not report.identifiable and report.structural is False
+
+
+def test_removing_the_named_parameters_restores_full_rank(mybot, rng):
+    """For the redundant 'full' preset, the parameters named unidentifiable are exactly those to drop."""
+    full = mybot.with_parameters(mybot.parameter_set("full"))
+    data = poses(full, sample_poses(full, 20, rng))
+    with pytest.raises(IdentifiabilityError) as e:
+        check_identifiable(full, data)
+    dropped = e.value.unidentifiable
+    assert len(dropped) == len(full.parameters) - 34
+    kept = tuple(n for n in full.parameters.names if n not in dropped)
+    reduced = full.with_parameters(full.parameter_set("custom", kept))
+    assert check_identifiable(reduced, data).rank == len(kept)
+
+
+def test_no_poses(mybot):
+    """An empty data set is refused with the minimum number of poses."""
+    empty = MeasurementSet(mybot.joint_names, mybot.laser_names, np.zeros((0, 7)), np.zeros((0, 3, 2)))
+    with pytest.raises(IdentifiabilityError) as e:
+        check_identifiable(mybot, empty)
+    assert e.value.min_poses == 6 and "0 poses give 0 equations" in e.value.format()

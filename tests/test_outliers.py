@@ -1,0 +1,106 @@
+"""Outliers: found after a robust fit, named by pose, file line and beam, and
+removed by iterative rejection."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from calib.errors import IdentifiabilityError
+from calib.estimators import LMOptions, calibrate
+from calib.measurements import read_measurements, write_measurements
+from calib.outliers import THRESHOLD, find_outliers, outliers_in, reject_outliers, robust_sigma
+from calib.simulate import simulate
+
+
+def displace(spots: np.ndarray, rng: np.random.Generator, fraction: float = 0.05,
+             low: float = 0.020, high: float = 0.050) -> tuple[np.ndarray, np.ndarray]:
+    """Move ``fraction`` of the spots by ``low``-``high`` m in a random direction; (spots, flat indices moved)."""
+    out = spots.copy()
+    flat = out.reshape(-1, 2)
+    k = int(round(fraction * len(flat)))
+    idx = np.sort(rng.choice(len(flat), k, replace=False))
+    angle = rng.uniform(0, 2 * np.pi, k)
+    flat[idx] += np.c_[np.cos(angle), np.sin(angle)] * rng.uniform(low, high, k)[:, None]
+    return out, idx
+
+
+@pytest.fixture(scope="module")
+def contaminated(mybot):
+    """100 MyBot poses with the paper's errors and noise, 5 % of spots moved by 20-50 mm (seeded)."""
+    rng = np.random.default_rng(3)
+    sim = simulate(mybot, 100, rng)
+    spots, moved = displace(sim.measurements.spots, rng)
+    return sim, replace(sim.measurements, spots=spots), moved
+
+
+def test_robust_sigma_ignores_outliers(rng):
+    """The MAD-based sigma of Gaussian residuals with 5 % huge outliers is within 10 % of the true sigma."""
+    e = rng.normal(0.0, 1e-3, (500, 3, 2))
+    e.reshape(-1)[rng.choice(e.size, e.size // 20, replace=False)] += 0.05
+    assert robust_sigma(e) == pytest.approx(1e-3, rel=0.1)
+    assert np.sqrt(np.mean(e**2)) > 5e-3  # the plain RMS is ruined
+
+
+def test_robust_fit_flags_exactly_the_moved_spots(mybot, contaminated):
+    """After a Huber fit the outlier list is exactly the displaced spots, with their pose, beam and size."""
+    sim, data, moved = contaminated
+    result = calibrate(mybot, data, options=LMOptions(loss="huber"), sigma=mybot.setup.noise.sigma)
+    report = find_outliers(result, data)
+    found = {o.pose * mybot.n_lasers + mybot.laser_names.index(o.beam) for o in report.outliers}
+    assert found == set(moved.tolist())
+    for o in report.outliers:
+        assert 15.0 < o.distance_mm < 55.0 and o.sigmas > THRESHOLD and o.line is None
+    assert [o.distance for o in report.outliers] == sorted((o.distance for o in report.outliers), reverse=True)
+    assert report.sigma_estimated and report.sigma == pytest.approx(mybot.setup.noise.sigma, rel=0.35)
+
+
+def test_clean_data_has_no_outliers(mybot):
+    """A fit of clean data (the paper's uniform 2 mm noise) reports no outlier."""
+    sim = simulate(mybot, 60, np.random.default_rng(11))
+    assert len(find_outliers(calibrate(mybot, sim.measurements), sim.measurements)) == 0
+
+
+def test_outliers_carry_file_lines(mybot, contaminated, tmp_path):
+    """Outliers of data read from a file carry the line of their pose in that file."""
+    _, data, moved = contaminated
+    path = write_measurements(tmp_path / "m.csv", data.subset(np.arange(40)), comments=["a", "b"])
+    back = read_measurements(path, mybot)
+    result = calibrate(mybot, back, options=LMOptions(loss="cauchy"), sigma=mybot.setup.noise.sigma)
+    report = find_outliers(result, back)
+    assert len(report) == np.count_nonzero(moved < 40 * mybot.n_lasers)
+    for o in report.outliers:
+        assert o.line == o.pose + 4  # two comments and the header come first
+        assert report.rows()[0].keys() == {"pose", "line", "beam", "residual_mm", "sigmas"}
+
+
+def test_rejection_drops_the_bad_poses_and_recovers(mybot, contaminated):
+    """Iterative rejection from plain least squares drops exactly the poses with a moved spot and beats least squares."""
+    sim, data, moved = contaminated
+    outcome = reject_outliers(mybot, data)
+    assert outcome.stable and outcome.rounds >= 2
+    assert set(outcome.rejected.tolist()) == set((moved // mybot.n_lasers).tolist())
+    assert len(outcome.kept) + len(outcome.rejected) == len(data)
+    ls = calibrate(mybot, data)
+    err = lambda dk: np.linalg.norm(dk - sim.dk_true)  # noqa: E731
+    assert err(outcome.result.estimate) < 0.5 * err(ls.estimate)
+    assert len(outcome.outliers) == len(moved)  # the final fit still sees every moved spot
+
+
+def test_rejection_refuses_to_drop_everything(mybot, contaminated):
+    """When rejection would leave fewer than ceil(p / 2L) poses it raises, naming the minimum."""
+    _, data, _ = contaminated
+    with pytest.raises(IdentifiabilityError) as e:
+        reject_outliers(mybot, data, threshold=0.01)
+    assert e.value.min_poses == 6 and "at least 6" in e.value.format()
+
+
+def test_outliers_in_checks_its_arguments(mybot, contaminated):
+    """Residuals of the wrong shape and a non-positive threshold are refused."""
+    _, data, _ = contaminated
+    with pytest.raises(ValueError, match="shape"):
+        outliers_in(np.zeros((3, 3, 2)), data)
+    with pytest.raises(ValueError, match="threshold"):
+        outliers_in(np.zeros(data.spots.shape), data, threshold=0.0)
