@@ -21,7 +21,7 @@ import numpy as np
 import scipy.linalg
 
 from .errors import IdentifiabilityError, SetupError
-from .screen import BEHIND, GRAZING, OK, OUTSIDE, intersect
+from .screen import BEHIND, GRAZING, OK, OUTSIDE, classify, intersect
 
 if TYPE_CHECKING:  # rig imports this module
     from .measurements import MeasurementSet
@@ -62,8 +62,6 @@ def check_reachable(rig: "Rig", n_samples: int = REACH_SAMPLES, seed: int = 0) -
     rng = np.random.default_rng(seed)
     q = np.vstack([ranges.mean(axis=1), rng.uniform(ranges[:, 0], ranges[:, 1], (n_samples, len(ranges)))])
     p, z = rig.beams(q)
-    from .screen import classify
-
     codes = classify(p, z, rig.screen)
     if np.any(codes == OK):
         fraction = float(np.mean(np.all(codes == OK, axis=1)))

@@ -10,9 +10,6 @@ from __future__ import annotations
 import contextlib
 import io
 import logging
-import math
-import os
-import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -21,6 +18,7 @@ import yourdfpy
 from lxml import etree
 
 from .errors import FrameNotFound, UrdfError, suggest
+from .urdf_checks import check_structure, missing_meshes, parse_xml
 
 log = logging.getLogger(__name__)
 
@@ -130,7 +128,8 @@ def load_robot(path: str | Path) -> Robot:
 
     The calibration never loads meshes. A mesh file that the URDF references
     but that does not exist is logged as one warning (``logging``) and listed
-    in :attr:`Robot.missing_meshes`; the robot loads without those visuals.
+    in :attr:`Robot.missing_meshes`; the robot loads without those visuals. A
+    ``<robot>`` without a name loads under the file's stem, with a warning.
 
     Args:
         path: The ``.urdf`` file.
@@ -141,31 +140,10 @@ def load_robot(path: str | Path) -> Robot:
             or has a joint kind the calibration refuses.
     """
     path = Path(path)
-    text = _read_bytes(path)
-    try:
-        root = etree.fromstring(text, etree.XMLParser(remove_comments=True, resolve_entities=False,
-                                                      no_network=True))
-    except etree.XMLSyntaxError as e:
-        line, col = e.position if e.position else (None, None)
-        msg = _LXML_POSITION.sub("", e.msg or "syntax error")
-        raise UrdfError(f"malformed XML: {msg}.", path=path, line=line, column=col,
-                        hint="Fix the XML syntax; check that every tag is closed.") from e
-    lines = _check_xml(root, path)
-    source: str | io.BytesIO = str(path)
-    if not root.get("name"):  # some exporters omit it (example-robot-data's ur3.urdf); yourdfpy needs one
-        log.warning("%s:%d: the <robot> element has no 'name' attribute; using '%s'.", path, root.sourceline,
-                    path.stem)
-        root.set("name", path.stem)
-        source = io.BytesIO(etree.tostring(root))
-    try:
-        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
-            urdf = yourdfpy.URDF.load(source, mesh_dir=str(path.parent), build_scene_graph=False,
-                                      load_meshes=False, build_collision_scene_graph=False,
-                                      load_collision_meshes=False)
-    except Exception as e:  # yourdfpy raises many kinds; all are bad input here
-        raise UrdfError(f"not a valid URDF: {type(e).__name__}: {e}.", path=path) from e
-    robot = _robot_from_urdf(urdf, path, lines)
-    missing = _missing_meshes(root, path)
+    root = parse_xml(path)
+    lines = check_structure(root, path)
+    robot = _robot_from_urdf(_yourdfpy(root, path), path, lines)
+    missing = missing_meshes(root, path)
     if missing:
         shown = ", ".join(f"'{name}' (line {line})" for name, line in missing[:3])
         more = f" and {len(missing) - 3} more" if len(missing) > 3 else ""
@@ -175,119 +153,21 @@ def load_robot(path: str | Path) -> Robot:
     return replace(robot, missing_meshes=tuple(name for name, _ in missing))
 
 
-_LXML_POSITION = re.compile(r",? line \d+, column \d+$")
-_JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
-
-
-def _read_bytes(path: Path) -> bytes:
-    if path.is_dir():
-        raise UrdfError("is a folder, not a URDF file.", path=path)
-    if not path.is_file():
-        raise UrdfError("the URDF file does not exist.", path=path)
+def _yourdfpy(root, path: Path) -> yourdfpy.URDF:
+    """The yourdfpy object of a checked tree (no meshes, no scene graph)."""
+    source: str | io.BytesIO = str(path)
+    if not root.get("name"):  # some exporters omit it (example-robot-data's ur3.urdf); yourdfpy needs one
+        log.warning("%s:%d: the <robot> element has no 'name' attribute; using '%s'.", path, root.sourceline,
+                    path.stem)
+        root.set("name", path.stem)
+        source = io.BytesIO(etree.tostring(root))
     try:
-        data = path.read_bytes()
-    except OSError as e:
-        raise UrdfError(f"the URDF file cannot be read: {e.strerror or e}.", path=path) from e
-    if not data.strip():
-        raise UrdfError("the URDF file is empty.", path=path, hint="Export the robot description again.")
-    return data
-
-
-def _check_xml(root, path: Path) -> dict[str, int]:
-    """Check the URDF structure yourdfpy assumes, with the line of each offending element.
-
-    Returns:
-        ``{link or joint name: line}`` for later messages.
-    """
-    if not isinstance(root.tag, str) or root.tag != "robot":
-        raise UrdfError(f"the top element is <{root.tag}>, not <robot>: this is not a URDF file.", path=path,
-                        line=root.sourceline)
-    lines: dict[str, int] = {}
-    for kind in ("link", "joint"):
-        for element in root.findall(kind):
-            name = element.get("name")
-            if not name:
-                raise UrdfError(f"a <{kind}> has no 'name' attribute.", path=path, line=element.sourceline)
-            if (kind, name) in lines:
-                raise UrdfError(f"{kind} '{name}' is defined twice (first at line {lines[kind, name]}).", path=path,
-                                line=element.sourceline, hint=f"{kind.capitalize()} names must be unique.")
-            lines[kind, name] = element.sourceline
-            if kind == "joint":
-                _check_joint_xml(element, name, path)
-            else:
-                for child in element.iter():
-                    for attr, n in _LINK_NUMBERS.get(child.tag, ()):
-                        _numbers(child, attr, n, f"link '{name}'", path)
-    return {name: line for (_, name), line in lines.items()}
-
-
-_LINK_NUMBERS = {
-    "origin": (("xyz", 3), ("rpy", 3)), "box": (("size", 3),), "cylinder": (("radius", 1), ("length", 1)),
-    "sphere": (("radius", 1),), "mesh": (("scale", 3),), "color": (("rgba", 4),), "mass": (("value", 1),),
-    "inertia": tuple((a, 1) for a in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")),
-}
-"""Numeric attributes of the elements inside a <link>, and how many numbers each holds."""
-
-
-def _check_joint_xml(element, name: str, path: Path) -> None:
-    where = f"joint '{name}'"
-    kind = element.get("type")
-    if kind not in _JOINT_TYPES:
-        raise UrdfError(f"{where} has {'no type' if kind is None else f'unknown type {kind!r}'}.", path=path,
-                        line=element.sourceline, hint=f"URDF joint types: {', '.join(_JOINT_TYPES)}.")
-    for tag in ("parent", "child"):
-        found = element.find(tag)
-        if found is None or not found.get("link"):
-            raise UrdfError(f"{where} has no <{tag} link=\"...\"/>.", path=path,
-                            line=(found if found is not None else element).sourceline)
-    for tag, attrs in (("origin", (("xyz", 3), ("rpy", 3))), ("axis", (("xyz", 3),)),
-                       ("limit", (("lower", 1), ("upper", 1), ("effort", 1), ("velocity", 1))),
-                       ("mimic", (("multiplier", 1), ("offset", 1)))):
-        found = element.find(tag)
-        if found is not None:
-            for attr, n in attrs:
-                _numbers(found, attr, n, where, path)
-    mimic = element.find("mimic")
-    if mimic is not None and not mimic.get("joint"):
-        raise UrdfError(f"{where} has a <mimic> without a 'joint' attribute.", path=path, line=mimic.sourceline)
-
-
-def _numbers(element, attr: str, n: int, where: str, path: Path) -> None:
-    """Check that ``element``'s ``attr``, when present, holds ``n`` finite numbers."""
-    text = element.get(attr)
-    if text is None:
-        return
-    try:
-        values = [float(v) for v in text.split()]
-    except ValueError:
-        values = []
-    if len(values) != n or not all(math.isfinite(v) for v in values):
-        what = "a finite number" if n == 1 else f"{n} finite numbers"
-        raise UrdfError(f"{where}: <{element.tag} {attr}=\"{text}\"> must be {what}.", path=path,
-                        line=element.sourceline)
-
-
-def _missing_meshes(root, path: Path) -> list[tuple[str, int]]:
-    """``(filename, line)`` of every referenced mesh file that cannot be found.
-
-    Names are resolved as yourdfpy does: relative to the URDF, with
-    ``package://`` and ``file://`` stripped, in the URDF's folder and its parents.
-    """
-    missing, seen = [], set()
-    quiet = logging.getLogger("yourdfpy")  # it warns per unresolved file; we warn once, below
-    level, quiet.level = quiet.level, logging.ERROR
-    try:
-        for mesh in root.iter("mesh"):
-            name = mesh.get("filename")
-            if not name or name in seen:
-                continue
-            seen.add(name)
-            resolved = yourdfpy.filename_handler_magic(name, dir=str(path.parent))
-            if not os.path.isfile(resolved):
-                missing.append((name, mesh.sourceline))
-    finally:
-        quiet.level = level
-    return missing
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+            return yourdfpy.URDF.load(source, mesh_dir=str(path.parent), build_scene_graph=False,
+                                      load_meshes=False, build_collision_scene_graph=False,
+                                      load_collision_meshes=False)
+    except Exception as e:  # yourdfpy raises many kinds; all are bad input here
+        raise UrdfError(f"not a valid URDF: {type(e).__name__}: {e}.", path=path) from e
 
 
 def _robot_from_urdf(urdf: yourdfpy.URDF, path: Path | None, lines: dict[str, int] | None = None) -> Robot:
