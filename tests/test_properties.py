@@ -8,8 +8,10 @@ import os
 import re
 import tempfile
 import tomllib
+from contextlib import contextmanager
 from functools import lru_cache
 from pathlib import Path
+from typing import Iterator
 
 import numpy as np
 import tomli_w
@@ -49,11 +51,13 @@ def good_csv_rows() -> tuple[str, ...]:
     return tuple(data.to_csv().splitlines()[1:])
 
 
-def scratch_file(data: bytes, name: str) -> Path:
-    folder = Path(tempfile.mkdtemp(prefix="calib-fuzz-"))
-    path = folder / name
-    path.write_bytes(data)
-    return path
+@contextmanager
+def scratch_file(data: bytes, name: str) -> Iterator[Path]:
+    """``data`` written to ``name`` in a temporary folder, removed afterwards."""
+    with tempfile.TemporaryDirectory(prefix="calib-fuzz-") as folder:
+        path = Path(folder) / name
+        path.write_bytes(data)
+        yield path
 
 
 def check_measurements(text: str) -> None:
@@ -82,10 +86,11 @@ def test_measurements_arbitrary_text(text):
 @given(st.binary(max_size=2000))
 def test_measurements_arbitrary_bytes(data):
     """Any bytes in a file are either a valid measurement set or a MeasurementFileError."""
-    try:
-        read_measurements(scratch_file(data, "fuzz.csv"), rig())
-    except MeasurementFileError:
-        pass
+    with scratch_file(data, "fuzz.csv") as path:
+        try:
+            read_measurements(path, rig())
+        except MeasurementFileError:
+            pass
 
 
 CELL = st.one_of(
@@ -149,10 +154,11 @@ def test_setup_arbitrary_text(text):
 @given(st.binary(max_size=2000))
 def test_setup_arbitrary_bytes(data):
     """Any bytes in a file are either a valid setup or a SetupError."""
-    try:
-        load_setup(scratch_file(data, "fuzz.toml"))
-    except SetupError:
-        pass
+    with scratch_file(data, "fuzz.toml") as path:
+        try:
+            load_setup(path)
+        except SetupError:
+            pass
 
 
 TOML_VALUE = st.recursive(
@@ -192,10 +198,11 @@ def test_setup_near_valid_documents(edits, remove):
         text = tomli_w.dumps(doc)
     except (TypeError, ValueError):  # NaN keys and the like that TOML cannot write
         assume(False)
-    try:
-        build_rig(load_robot(mybot_urdf()), load_setup(scratch_file(text.encode(), "fuzz.toml")))
-    except InputError as e:
-        return outcome(e)
+    with scratch_file(text.encode(), "fuzz.toml") as path:
+        try:
+            build_rig(load_robot(mybot_urdf()), load_setup(path))
+        except InputError as e:
+            return outcome(e)
     outcome(None)
 
 
@@ -204,10 +211,11 @@ def test_setup_near_valid_documents(edits, remove):
 @given(st.binary(max_size=3000))
 def test_urdf_arbitrary_bytes(data):
     """Any bytes in a .urdf file either load or raise UrdfError."""
-    try:
-        load_robot(scratch_file(data, "fuzz.urdf"))
-    except UrdfError:
-        pass
+    with scratch_file(data, "fuzz.urdf") as path:
+        try:
+            load_robot(path)
+        except UrdfError:
+            pass
 
 
 ATTRIBUTES = [m.span(1) for m in re.finditer(r'="([^"]*)"', mybot_urdf().read_text())]
@@ -228,12 +236,12 @@ def test_urdf_near_valid(edits, cut):
         text = text[:start] + value.replace("&", "&amp;").replace('"', "&quot;").replace("<", "&lt;") + text[end:]
     if cut is not None:
         text = text[:cut]
-    path = scratch_file(text.encode("utf-8", "surrogatepass"), "fuzz.urdf")
-    (path.parent / "fuzz.toml").write_text(mybot_urdf().with_suffix(".toml").read_text())
-    try:
-        load_rig(path)
-    except InputError as e:
-        return outcome(e)
+    with scratch_file(text.encode("utf-8", "surrogatepass"), "fuzz.urdf") as path:
+        (path.parent / "fuzz.toml").write_text(mybot_urdf().with_suffix(".toml").read_text())
+        try:
+            load_rig(path)
+        except InputError as e:
+            return outcome(e)
     outcome(None)
 
 
