@@ -135,6 +135,10 @@ def run(
     noise_sigma: Optional[float] = typer.Option(None, "--noise-sigma", help="Camera noise per coordinate [m] for "
                                                                            "--measurements. Default: estimated from "
                                                                            "the residuals."),
+    reject: bool = typer.Option(False, "--reject", help="Iterative outlier rejection: drop poses with a spot beyond "
+                                                        "--outlier-sigmas, refit, until stable."),
+    outlier_sigmas: float = typer.Option(3.5, "--outlier-sigmas", min=1.0, help="Outlier threshold [σ of the noise] "
+                                                                                 "for the reported outlier list."),
     trials: int = typer.Option(1, "--trials", min=1, help="Study: repeat over this many seeds (seed, seed+1, ...)."),
     jobs: int = typer.Option(1, "--jobs", min=1, help="Study: trials run in this many parallel processes."),
     poses: int = typer.Option(150, "--poses", min=10, help="Study: measurable poses per trial (paper: 150)."),
@@ -170,7 +174,8 @@ def run(
         check_outputs(out, _output_names(rig, measured=True), force=force, inputs=inputs)
         data = read_measurements(measurements, rig)
         options = CalibrationOptions(method=method, test_fraction=test_fraction, seed=seed, loss=loss,
-                                     use_prior=prior, sigma=noise_sigma)
+                                     use_prior=prior, sigma=noise_sigma, reject=reject,
+                                     outlier_threshold=outlier_sigmas)
         with _progress("calibrating", None):
             result = calibrate_measurements(rig, data, options)
     else:

@@ -13,6 +13,7 @@ would overwrite an input or (without ``force``) an existing file.
 from __future__ import annotations
 
 import json
+import logging
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,13 +24,17 @@ import numpy as np
 from . import plots
 from .accuracy import distance_stats, predicted_mean
 from .estimators import CalibrationResult, LMOptions, Prior, calibrate
-from .io import atomic_write, check_writable
+from .checks import check_identifiable, identifiability
+from .io import atomic_write_all, check_writable
+from .outliers import THRESHOLD, OutlierReport, find_outliers, reject_outliers
 from .measurements import MeasurementSet
 from .rig import Rig
 from .study import StudyOptions, TrialOutput, aggregate, run_study
 from .study_report import table2, table3, table4
 from .tables import Table, cell
 from .urdf_out import calibrated_setup, calibrated_urdf, module_is_in_setup
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -166,6 +171,8 @@ class CalibrationOptions:
         loss: ``linear``, ``huber``, ``soft_l1`` or ``cauchy`` (``lm`` only).
         use_prior: Add the setup's Gaussian prior (MAP); needs ``sigma``.
         sigma: Camera noise per coordinate [m]; None = estimated from the residuals.
+        reject: Iterative outlier rejection (whole poses; see :func:`calib.outliers.reject_outliers`).
+        outlier_threshold: Spots further than this many σ from the model are listed as outliers.
     """
 
     method: str = "lm"
@@ -174,6 +181,8 @@ class CalibrationOptions:
     loss: str = "linear"
     use_prior: bool = False
     sigma: float | None = None
+    reject: bool = False
+    outlier_threshold: float = THRESHOLD
 
 
 def split(n: int, test_fraction: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -189,8 +198,23 @@ def calibrate_measurements(rig: Rig, data: MeasurementSet, options: CalibrationO
     cal_idx, test_idx = split(len(data), options.test_fraction, np.random.default_rng(options.seed))
     cal, test = data.subset(cal_idx), data.subset(test_idx)
     prior = Prior.from_spec(rig) if options.use_prior else None
+    if prior is None:
+        check_identifiable(rig, cal)  # raises, naming the minimum poses or the parameters
+    else:
+        report = identifiability(rig, cal)
+        if report.unidentifiable:
+            log.warning("only the prior determines %s", ", ".join(report.unidentifiable))
     lm_options = LMOptions(loss=options.loss) if options.method == "lm" else None
-    result = calibrate(rig, cal, options.method, sigma=options.sigma, prior=prior, options=lm_options)
+    rejected_lines: list[int] = []
+    if options.reject:
+        rejection = reject_outliers(rig, cal, options.method, sigma=options.sigma, prior=prior, options=lm_options,
+                                    threshold=options.outlier_threshold)
+        result = rejection.result
+        rejected_lines = cal.lines[rejection.rejected].tolist()
+        cal = cal.subset(rejection.kept)
+    else:
+        result = calibrate(rig, cal, options.method, sigma=options.sigma, prior=prior, options=lm_options)
+    outliers = find_outliers(result, cal, threshold=options.outlier_threshold)
     sets = {"calibration": cal, "testing": test}
     figures = {}
     for name, s in sets.items():
@@ -201,7 +225,7 @@ def calibrate_measurements(rig: Rig, data: MeasurementSet, options: CalibrationO
         figures[name] = {"poses": len(s), "before": before, "after": after,
                          "predicted_model_error": {l: float(v * 1e3) for l, v in zip(rig.laser_names, model)},
                          "predicted_measured_distance": {l: float(v * 1e3) for l, v in zip(rig.laser_names, measured)}}
-    tables = (_measured_table(figures, rig.laser_names, result),
+    tables = (_measured_table(figures, rig.laser_names, result), _outlier_table(outliers, rejected_lines),
               _parameter_table(rig, result))
     status = "converged" if result.converged else "did NOT converge — the file holds the last good estimate"
     results = {
@@ -217,6 +241,8 @@ def calibrate_measurements(rig: Rig, data: MeasurementSet, options: CalibrationO
                   "calibration_lines": data.lines[cal_idx].tolist(), "testing_lines": data.lines[test_idx].tolist()},
         "units": {"distances": "mm", "parameters": "m, rad"},
         "sets": figures,
+        "outliers": {"threshold_sigmas": outliers.threshold, "sigma_m": outliers.sigma,
+                     "spots": outliers.rows(), "rejected_lines": rejected_lines},
         "parameters": parameter_entries(rig, result.estimate, result.std),
     }
     files: dict[str, str | bytes] = {
@@ -254,6 +280,17 @@ def _measured_table(figures: dict, lasers: tuple[str, ...], result: CalibrationR
                       "the camera noise, and is what 'after' should show on the testing set.")
 
 
+def _outlier_table(report: OutlierReport, rejected_lines: list[int], limit: int = 20) -> Table:
+    rows = tuple((str(o.line or o.pose), o.beam, f"{o.distance_mm:.2f}", f"{o.sigmas:.1f}")
+                 for o in report.outliers[:limit])
+    note = (f"{len(report)} of {report.n_spots} spots lie beyond {report.threshold:g} σ "
+            f"(σ = {report.sigma * 1e3:.3f} mm, {'robust estimate from the residuals' if report.sigma_estimated else 'given'})"
+            + (f"; showing the {limit} largest" if len(report) > limit else "") + ".")
+    if rejected_lines:
+        note += f" Rejected poses (file lines): {', '.join(map(str, rejected_lines))}."
+    return Table("Outliers in the calibration set", ("Line", "Beam", "Residual [mm]", "Residual [σ]"), rows, note=note)
+
+
 def _parameter_table(rig: Rig, result: CalibrationResult) -> Table:
     rows = []
     for p, v, s in zip(rig.parameters, result.estimate, result.std):
@@ -278,10 +315,15 @@ def check_outputs(out_dir: Path, names: Iterable[str], *, force: bool, inputs: I
 
 def write_outputs(run: RunOutput, out_dir: str | Path, *, force: bool = False,
                   inputs: Iterable[str | Path] = ()) -> list[Path]:
-    """Write every file of ``run`` into ``out_dir`` (created if missing), each atomically."""
+    """Write every file of ``run`` into ``out_dir`` (created if missing), all or none.
+
+    Every file goes to a temporary file first; the renames follow with Ctrl-C
+    held back (:func:`calib.io.atomic_write_all`), so an interrupted run leaves
+    the old outputs or the complete new ones.
+    """
     out_dir = Path(out_dir)
     inputs = [Path(p) for p in inputs if p is not None]
     check_outputs(out_dir, run.files, force=force, inputs=inputs)
     out_dir.mkdir(parents=True, exist_ok=True)
-    return [atomic_write(out_dir / name, data, force=force, inputs=inputs) for name, data in run.files.items()]
+    return atomic_write_all({out_dir / name: data for name, data in run.files.items()}, force=force, inputs=inputs)
 

@@ -61,20 +61,22 @@ def test_no_poses(mybot):
     assert e.value.min_poses == 6 and "0 poses give 0 equations" in e.value.format()
 
 
-def test_panda_example_has_two_redundant_parameters(rng):
-    """The Panda example is reachable, but its 'paper' preset holds two redundant parameters, named with partners."""
+def test_panda_paper_preset_has_two_redundant_parameters(rng):
+    """On the Panda, the 'paper' rule holds two redundant parameters, named with partners; the shipped setup drops them."""
     from pathlib import Path
 
     from calib.data import example_robot_data_dir
     from calib.rig import load_rig
 
     setup = Path(__file__).resolve().parent.parent / "robots" / "panda" / "panda.toml"
-    panda = load_rig(example_robot_data_dir() / "panda_description/urdf/panda.urdf", setup)
-    assert check_reachable(panda) > 0.01
+    shipped = load_rig(example_robot_data_dir() / "panda_description/urdf/panda.urdf", setup)
+    assert check_reachable(shipped) > 0.01
+    panda = shipped.with_parameters(shipped.parameter_set("paper"))
     data = poses(panda, sample_poses(panda, 30, rng))
     report = identifiability(panda, data)
     # joint 2's origin translates along joint 1's axis, and the module's yaw adds to joint 7's angle
     assert report.unidentifiable == ("panda_joint2.z", "module.theta") and report.structural
     assert report.partners == {"panda_joint2.z": ("panda_joint1.z",), "module.theta": ("panda_joint7.theta",)}
     kept = tuple(n for n in panda.parameters.names if n not in report.unidentifiable)
-    assert check_identifiable(panda.with_parameters(panda.parameter_set("custom", kept)), data).rank == 32
+    assert kept == shipped.parameters.names
+    assert check_identifiable(shipped, data).rank == 32

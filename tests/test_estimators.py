@@ -156,3 +156,15 @@ def test_robust_loss_resists_outliers(mybot):
     err = lambda r: np.linalg.norm(mybot.spots(q, r.estimate, check=False) - sim.true_spots, axis=-1).mean()
     assert err(hub) < 0.5 * err(ls)
     assert hub.extra["weights"].shape == (100, 3, 2)
+
+
+def test_std_is_calibrated(mybot):
+    """Across seeds, (estimate - truth) / std is standard normal: the reported sigmas are right."""
+    z = []
+    for seed in range(10):
+        sim = simulate(mybot, 60, np.random.default_rng(300 + seed), errors="paper", noise=NoiseModel("gauss", 0.0005))
+        r = calibrate(mybot, sim.measurements)  # sigma estimated from the residuals
+        z.append((r.estimate - sim.dk_true) / r.std)
+    z = np.concatenate(z)
+    assert abs(z.mean()) < 0.15 and 0.85 < z.std() < 1.2
+    assert np.mean(np.abs(z) > 2) < 0.1

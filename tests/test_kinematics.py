@@ -50,7 +50,7 @@ def test_jacobian_panda_attached_module():
     """A Panda from example-robot-data with a setup-attached module: same accuracy."""
     urdf = example_robot_data_dir() / "panda_description/urdf/panda.urdf"
     rig = load_rig(urdf, "robots/panda/panda.toml")
-    assert rig.joint_names[0] == "panda_joint1" and len(rig.parameters) == 34
+    assert rig.joint_names[0] == "panda_joint1" and len(rig.parameters) == 32
     check_jacobian(rig, 3)
     check_jacobian(rig.with_parameters(rig.parameter_set("full")), 4)
 
