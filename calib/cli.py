@@ -29,7 +29,22 @@ _state = {"debug": False}
 @app.callback()
 def _main(debug: bool = typer.Option(False, "--debug", help="Show Python tracebacks for errors.")) -> None:
     _state["debug"] = debug
-    logging.basicConfig(level=logging.DEBUG if debug else logging.WARNING, format="%(levelname)s: %(message)s")
+    _configure_logging(logging.DEBUG if debug else logging.WARNING)
+
+
+def _configure_logging(level: int) -> None:
+    """Library log records go to stderr through rich, once per process.
+
+    The handler writes through ``err_console``, which looks up ``sys.stderr``
+    at each write, so it keeps working when a test runner swaps the streams.
+    """
+    from rich.logging import RichHandler
+
+    logger = logging.getLogger("calib")
+    logger.setLevel(level)
+    if not any(isinstance(h, RichHandler) for h in logger.handlers):
+        logger.addHandler(RichHandler(console=err_console, show_time=False, show_path=False, markup=False))
+        logger.propagate = False
 
 
 def guarded(func: Callable) -> Callable:
@@ -218,14 +233,14 @@ def _study(rig, seed, trials, jobs, poses, errors, noise, out, force, inputs):
 
 
 class _progress:
-    """A rich progress bar on stderr; ``total=None`` shows a spinner."""
+    """A rich progress bar on stderr when it is a terminal; ``total=None`` shows a spinner."""
 
     def __init__(self, label: str, total: int | None) -> None:
         from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
         self.progress = Progress(SpinnerColumn(), TextColumn("{task.description}"), BarColumn(),
                                  TextColumn("{task.completed}/{task.total}" if total else ""), TimeElapsedColumn(),
-                                 console=err_console, transient=True)
+                                 console=err_console, transient=True, disable=not err_console.is_terminal)
         self.task = self.progress.add_task(label, total=total)
 
     def __enter__(self):

@@ -428,3 +428,27 @@ def test_cli_debug_shows_the_exception(tmp_path: Path):
     result = CliRunner().invoke(app, ["--debug", "simulate", "--urdf", str(tmp_path / URDF), "--setup",
                                       str(tmp_path / SETUP), "--out", str(tmp_path / "out.csv")])
     assert result.exit_code != 0 and isinstance(result.exception, UrdfError)
+
+
+FILE_CASES = [c for c in CASES if c.load in ("measurements", "data")]
+
+
+@pytest.mark.parametrize("case", FILE_CASES, ids=[c.id for c in FILE_CASES])
+def test_cli_run_measurements_exit_code_2(case: Case, tmp_path: Path):
+    """`calib run --measurements` on each bad measurement file or undeterminable data exits 2, names the file,
+    shows no traceback and writes no output."""
+    from typer.testing import CliRunner
+
+    from calib.cli import app
+
+    case.write(tmp_path)
+    rig_args = ["--urdf", str(tmp_path / URDF), "--setup", str(tmp_path / SETUP)] if (tmp_path / URDF).exists() else []
+    out = tmp_path / "results"
+    result = CliRunner().invoke(app, ["run", *rig_args, "--measurements", str(tmp_path / CSV), "--test-fraction", "0",
+                                      "--out", str(out)])
+    assert result.exit_code == 2, result.output
+    assert "Traceback" not in result.output and result.output.startswith("error: ")
+    assert CSV in result.output
+    for phrase in case.contains:
+        assert phrase in " ".join(result.output.split()), phrase
+    assert not out.exists()
