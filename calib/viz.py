@@ -1,0 +1,172 @@
+"""See the rig: the arm, the screen, the beams and the spots, in a browser.
+
+:func:`show` starts a meshcat server on 127.0.0.1 and returns a
+:class:`Viewer` with the page's URL; :func:`write_html` writes the same scene
+as a standalone HTML file that needs no server. Both step through the poses
+as a meshcat animation (open the viewer's controls, then *Animations*; the
+time [s] is the pose index).
+
+Example::
+
+    from calib.data import mybot_urdf
+    from calib.rig import load_rig
+    from calib import viz
+
+    rig = load_rig(mybot_urdf())
+    viz.write_html(rig, "scene.html")          # simulated poses: paper errors + noise
+    with viz.show(rig) as viewer:              # live; the server ends with the block
+        print(viewer.url)
+        viewer.wait(60)
+
+The colours are :class:`~calib.viz_scene.Palette`'s, listed in
+docs/visualization.md.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+from typing import Iterable
+
+import meshcat
+import numpy as np
+
+from .io import atomic_write
+from .measurements import MeasurementSet
+from .rig import Rig
+from .viz_draw import draw
+from .viz_scene import Palette, Scene, SceneOptions, build_scene, results_calibration
+from .viz_server import MeshcatServer, SceneRecorder, ViewerError, static_html
+
+log = logging.getLogger(__name__)
+
+
+def record(scene: Scene) -> SceneRecorder:
+    """Draw the scene into a recording of meshcat commands."""
+    recorder = SceneRecorder()
+    draw(meshcat.Visualizer(window=recorder), scene)
+    return recorder
+
+
+def title(scene: Scene) -> str:
+    """A one-line caption: robot, poses, where they come from."""
+    what = f"{scene.n_poses} simulated poses" if scene.simulated else f"{scene.n_poses} poses of {Path(scene.source).name}"
+    cal = ", calibrated" if scene.calibrated is not None else ""
+    return f"calib: {scene.display.rig.robot.name}, {what}{cal}"
+
+
+def scene_html(scene: Scene) -> str:
+    """The scene as a standalone HTML page (meshcat's viewer and the scene inlined)."""
+    return static_html(record(scene).messages, title(scene))
+
+
+def write_html(rig: Rig, path: str | Path, *, measurements: MeasurementSet | None = None,
+               dk: np.ndarray | None = None, calibrated: Rig | None = None, options: SceneOptions | None = None,
+               force: bool = False, inputs: Iterable[str | Path] = ()) -> Path:
+    """Write the scene as a standalone HTML file that opens in any browser with no server.
+
+    Args:
+        rig: The nominal rig.
+        path: The ``.html`` file to write (atomically).
+        measurements: The poses and measured spots; None simulates
+            ``options.poses`` poses with the paper's errors and the setup's noise.
+        dk: (p,) calibrated errors in ``rig.parameters`` order [m, rad], if known.
+        calibrated: A rig of the calibrated robot, instead of ``dk``.
+        options: Scene options (colours, sizes, error scale, simulation).
+        force: Overwrite an existing file.
+        inputs: Files that must never be overwritten.
+
+    Returns:
+        The path written.
+    """
+    scene = build_scene(rig, measurements, dk, calibrated=calibrated, options=options)
+    out = atomic_write(path, scene_html(scene), force=force, inputs=inputs)
+    log.info("wrote %s (%d poses)", out, scene.n_poses)
+    return out
+
+
+class Viewer:
+    """A live meshcat view of a scene; :meth:`close` ends its server.
+
+    Use it as a context manager, or call :meth:`close`: the server is also
+    ended when Python exits.
+
+    Attributes:
+        url: The page to open in a browser (http://127.0.0.1:<port>/static/).
+        scene: What is shown.
+        pid: The meshcat server's process id.
+    """
+
+    def __init__(self, scene: Scene, server: MeshcatServer, recorder: SceneRecorder) -> None:
+        self.scene = scene
+        self._server = server
+        self._recorder = recorder
+        self.url = server.web_url
+        self.pid = server.pid
+
+    @property
+    def running(self) -> bool:
+        return self._server.running
+
+    def html(self) -> str:
+        """The shown scene as a standalone HTML page."""
+        return static_html(self._recorder.messages, title(self.scene))
+
+    def wait(self, duration: float | None = None) -> None:
+        """Serve for ``duration`` seconds, or until Ctrl-C when None.
+
+        Raises:
+            KeyboardInterrupt: on Ctrl-C (the server keeps running until :meth:`close`).
+            ViewerError: the server died.
+        """
+        end = None if duration is None else time.monotonic() + duration
+        while end is None or time.monotonic() < end:
+            if not self._server.running:
+                raise ViewerError("the meshcat server exited while serving.")
+            time.sleep(0.1 if end is None else max(0.0, min(0.1, end - time.monotonic())))
+
+    def close(self) -> None:
+        """End the meshcat server; safe to call twice."""
+        self._server.close()
+
+    def __enter__(self) -> "Viewer":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"<calib.viz.Viewer {self.url} ({'running' if self.running else 'closed'})>"
+
+
+def show(rig: Rig, measurements: MeasurementSet | None = None, dk: np.ndarray | None = None, *,
+         calibrated: Rig | None = None, options: SceneOptions | None = None, timeout: float = 30.0) -> Viewer:
+    """Start a meshcat server on 127.0.0.1 and show the scene in it.
+
+    Nothing opens a browser: open ``viewer.url`` yourself (or, in a notebook,
+    ``IPython.display.IFrame(viewer.url, 900, 600)``).
+
+    Args:
+        rig, measurements, dk, calibrated, options: As for :func:`write_html`.
+        timeout: Seconds to wait for the server to start and to answer.
+
+    Returns:
+        The running :class:`Viewer`; close it (or use ``with``) to end the server.
+
+    Raises:
+        ViewerError: the server did not start or did not answer.
+    """
+    scene = build_scene(rig, measurements, dk, calibrated=calibrated, options=options)
+    recorder = record(scene)
+    server = MeshcatServer(timeout=timeout)
+    try:
+        server.send(recorder.messages)
+    except BaseException:
+        server.close()
+        raise
+    return Viewer(scene, server, recorder)
+
+
+__all__ = ["show", "write_html", "scene_html", "record", "title", "Viewer", "Scene", "SceneOptions", "Palette",
+           "build_scene", "results_calibration", "ViewerError"]

@@ -1,0 +1,354 @@
+"""Meshcat drawing of a :class:`~calib.viz_scene.Scene`.
+
+The robot comes from its URDF's visual geometry through Pinocchio's
+``MeshcatVisualizer``; the screen, beams, spots, error lines and legend are
+unlit meshcat objects under ``/meshcat/calib``. Every moving node gets one
+key frame per pose in a meshcat animation with discrete steps, one pose per
+second: the animation time [s] is the pose index.
+
+The meshcat world frame is the screen frame {0}; the robot's URDF root is
+placed in it by ``screen_M_root = inverse(root_M_screen)``.
+"""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import meshcat
+import meshcat.geometry as mg
+import numpy as np
+import pinocchio as pin
+
+from .errors import UrdfError
+from .transforms import inverse
+from .viz_scene import Palette, Prediction, Scene, rgb
+
+ROOT = "calib"
+ROBOT = "robot"
+FPS = 1
+"""Poses per second of animation time: the time scrubber reads the pose index."""
+_DISCRETE = 2300  # THREE.InterpolateDiscrete: step from pose to pose, no blending
+_FRONT, _DOUBLE = 0, 2  # THREE.FrontSide, THREE.DoubleSide
+
+
+def draw(vis: meshcat.Visualizer, scene: Scene) -> dict[str, np.ndarray]:
+    """Draw the scene at its first pose and animate it through every pose.
+
+    Args:
+        vis: A meshcat visualizer (live, or on a :class:`~calib.viz_server.SceneRecorder`).
+        scene: What to draw.
+
+    Returns:
+        ``{node path: (n, 4, 4) placement per pose}`` of every moving node.
+    """
+    pal = scene.options.palette
+    robot = RobotView(scene.display)
+    robot.load(vis)
+    _draw_screen(vis, scene, pal)
+    tracks = robot.placements(scene.q)
+    for path, geometry, material, placements in calib_nodes(scene):
+        vis[path].set_object(geometry, material)
+        tracks[path] = placements
+    if scene.options.legend:
+        _draw_legend(vis, scene)
+    for path, placements in tracks.items():
+        vis[path].set_transform(placements[0])
+    if scene.n_poses > 1:
+        vis.window.send(PoseAnimation({vis[p].path.lower(): T for p, T in tracks.items()}))
+    _set_view(vis, scene)
+    return tracks
+
+
+# ---------------------------------------------------------------- calib objects
+def _basic(color: int, **kw) -> mg.MeshBasicMaterial:
+    return mg.MeshBasicMaterial(color=color, reflectivity=0.0, **kw)
+
+
+class _Plane(mg.Geometry):
+    """three.js ``PlaneGeometry``: a ``width`` x ``height`` [m] rectangle in its xy plane, facing +z."""
+
+    def __init__(self, width: float, height: float) -> None:
+        super().__init__()
+        self.width, self.height = float(width), float(height)
+
+    def lower(self, object_data) -> dict:
+        return {"uuid": self.uuid, "type": "PlaneGeometry", "width": self.width, "height": self.height,
+                "widthSegments": 1, "heightSegments": 1}
+
+
+def _node(name: str) -> str:
+    return name.replace("/", "_")
+
+
+def calib_nodes(scene: Scene) -> list[tuple[str, mg.Geometry, mg.Material, np.ndarray]]:
+    """``(path, geometry, material, (n, 4, 4) placements)`` of the beams, spots, error lines and module."""
+    opt, pal = scene.options, scene.options.palette
+    shown = scene.display
+    nodes = []
+    for l, laser in enumerate(scene.laser_names):
+        nodes.append((f"{ROOT}/beams/{_node(laser)}", mg.Cylinder(1.0, opt.beam_radius), _basic(pal.beam),
+                      segments(shown.sources[:, l], shown.beam_ends[:, l])))
+    spot_sets = [("measured", scene.measured, pal.measured)]
+    spot_sets += [(p.name, p.spots, getattr(pal, p.name)) for p in scene.predictions]
+    for name, spots, color in spot_sets:
+        for l, laser in enumerate(scene.laser_names):
+            nodes.append((f"{ROOT}/spots/{name}/{_node(laser)}", mg.Sphere(opt.spot_radius), _basic(color),
+                          translations(_on_screen(spots[:, l]))))
+    for p in scene.predictions:
+        tips = p.spots + scene.error_scale * scene.errors(p)
+        for l, laser in enumerate(scene.laser_names):
+            nodes.append((f"{ROOT}/errors/{p.name}/{_node(laser)}", mg.Cylinder(1.0, opt.error_radius),
+                          _basic(pal.error), segments(_on_screen(p.spots[:, l]), _on_screen(tips[:, l]))))
+    if shown.modules is not None:
+        nodes.append((f"{ROOT}/module", mg.Box([0.06, 0.06, 0.03]), mg.MeshPhongMaterial(color=pal.module),
+                      shown.modules))
+    return nodes
+
+
+def _on_screen(yz: np.ndarray) -> np.ndarray:
+    """(..., 3) points (0, y, z) from (..., 2) spots [m]."""
+    return np.concatenate([np.zeros(yz.shape[:-1] + (1,)), yz], axis=-1)
+
+
+def translations(points: np.ndarray) -> np.ndarray:
+    """(n, 4, 4) pure translations to (n, 3) points."""
+    T = np.tile(np.eye(4), (len(points), 1, 1))
+    T[:, :3, 3] = points
+    return T
+
+
+def segments(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(n, 4, 4) placements of meshcat's unit cylinder (height 1 along its y axis) from a to b.
+
+    Args:
+        a, b: (n, 3) end points [m].
+
+    Returns:
+        Rotation taking y to ``b - a``, scaled by the length along y, at the midpoint.
+    """
+    d = b - a
+    length = np.maximum(np.linalg.norm(d, axis=-1), 1e-9)
+    u = d / length[:, None]
+    helper = np.where(np.abs(u[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    w = np.cross(u, helper)
+    w /= np.linalg.norm(w, axis=-1, keepdims=True)
+    T = np.tile(np.eye(4), (len(a), 1, 1))
+    T[:, :3, 0] = w
+    T[:, :3, 1] = u * length[:, None]
+    T[:, :3, 2] = np.cross(w, u)
+    T[:, :3, 3] = (a + b) / 2
+    return T
+
+
+def _draw_screen(vis: meshcat.Visualizer, scene: Scene, pal: Palette) -> None:
+    """The measurable area: a translucent rectangle in the plane x = 0, with its outline."""
+    (y0, y1), (z0, z1) = scene.screen.bounds
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([[0, 1, 0], [0, 0, 1], [1, 0, 0]])  # plane x, y, normal -> screen y, z, x
+    T[:3, 3] = [0.0, (y0 + y1) / 2, (z0 + z1) / 2]
+    material = _basic(pal.screen, side=_DOUBLE, transparent=True, opacity=pal.screen_opacity, depthWrite=False)
+    vis[f"{ROOT}/screen"].set_object(_Plane(y1 - y0, z1 - z0), material)
+    vis[f"{ROOT}/screen"].set_transform(T)
+    corners = np.array([[0, y0, z0], [0, y1, z0], [0, y1, z1], [0, y0, z1]], dtype=np.float32).T
+    vis[f"{ROOT}/screen_outline"].set_object(mg.LineLoop(mg.PointsGeometry(corners),
+                                                         mg.LineBasicMaterial(color=pal.border)))
+
+
+# ---------------------------------------------------------------- legend and camera
+def front_side(scene: Scene) -> float:
+    """+1 or -1: the side of the screen (sign of x) the lasers shine from."""
+    return -1.0 if np.mean(scene.display.sources[..., 0]) < 0 else 1.0
+
+
+def _legend_placement(scene: Scene, width: float, height: float) -> np.ndarray:
+    """screen_M_legend: above the screen, centred, in its plane, facing the lasers' side."""
+    s = front_side(scene)
+    (y0, y1), (z0, z1) = scene.screen.bounds
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([[0, s, 0], [0, 0, 1], [s, 0, 0]])  # text right, up, normal to the viewer
+    T[:3, 3] = [0.0, (y0 + y1) / 2, z1 + 0.03 * (z1 - z0) + height / 2]
+    return T
+
+
+def _legend_size(scene: Scene) -> tuple[float, float]:
+    height = 0.3 * float(np.ptp(scene.screen.bounds[1]))
+    return height * LEGEND_ASPECT, height
+
+
+def _draw_legend(vis: meshcat.Visualizer, scene: Scene) -> None:
+    from .viz_legend import legend_png
+
+    width, height = _legend_size(scene)
+    texture = mg.ImageTexture(mg.PngImage(legend_png(scene)))
+    material = mg.MeshBasicMaterial(color=0xFFFFFF, map=texture, side=_FRONT)
+    vis[f"{ROOT}/legend"].set_object(_Plane(width, height), material)
+    vis[f"{ROOT}/legend"].set_transform(_legend_placement(scene, width, height))
+
+
+LEGEND_ASPECT = 1.9
+"""Width / height of the legend image."""
+
+
+def scene_points(scene: Scene) -> np.ndarray:
+    """(m, 3) points the camera must see: screen corners, legend, laser sources, robot base [m]."""
+    (y0, y1), (z0, z1) = scene.screen.bounds
+    points = [np.array([[0, y, z] for y in (y0, y1) for z in (z0, z1)], dtype=float)]
+    if scene.options.legend:
+        width, height = _legend_size(scene)
+        T = _legend_placement(scene, width, height)
+        points.append((T[:3, :3] @ np.array([[sx * width / 2, sz * height / 2, 0] for sx in (-1, 1)
+                                             for sz in (-1, 1)]).T).T + T[:3, 3])
+    points.append(scene.display.sources.reshape(-1, 3))
+    points.append(inverse(scene.display.rig.screen.root_M_screen)[None, :3, 3])
+    return np.concatenate(points)
+
+
+def camera(scene: Scene, fov_deg: float = 75.0) -> tuple[np.ndarray, np.ndarray]:
+    """Target and eye [m], screen frame: from the lasers' side, to one side and above.
+
+    Meshcat's default camera has a vertical field of view of 75 deg; the eye is
+    far enough for the sphere around :func:`scene_points` to fit in it.
+    """
+    pts = scene_points(scene)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    target = (lo + hi) / 2
+    radius = float(np.linalg.norm(hi - lo)) / 2
+    s = front_side(scene)
+    direction = np.array([s * 1.0, -s * 1.4, 0.9])
+    direction /= np.linalg.norm(direction)
+    distance = 1.2 * radius / np.tan(np.deg2rad(fov_deg) / 2)
+    return target, target + distance * direction
+
+
+def _set_view(vis: meshcat.Visualizer, scene: Scene) -> None:
+    """Flat background, no grid or axes (meshcat's floor is not the room's), the camera on the scene."""
+    pal = scene.options.palette
+    background = [c / 255 for c in rgb(pal.background)]
+    vis["/Background"].set_property("top_color", background)
+    vis["/Background"].set_property("bottom_color", background)
+    vis["/Grid"].set_property("visible", False)
+    vis["/Axes"].set_property("visible", False)
+    target, eye = camera(scene)
+    vis["/Cameras/default"].set_transform(_translation(target))
+    x, y, z = eye - target
+    vis["/Cameras/default/rotated/<object>"].set_property("position", [float(x), float(z), float(-y)])  # y-up
+
+
+def _translation(p: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, 3] = p
+    return T
+
+
+# ---------------------------------------------------------------- robot
+def package_dirs(urdf: Path) -> list[str]:
+    """Folders where ``package://`` mesh URIs are looked up: every folder above the URDF."""
+    return [str(p) for p in Path(urdf).resolve().parents]
+
+
+class RobotView:
+    """The robot's visual geometry, from its URDF through Pinocchio.
+
+    Args:
+        prediction: The model to draw; a calibrated one is drawn from its
+            calibrated URDF text.
+
+    Raises:
+        UrdfError: Pinocchio cannot load the URDF's visual geometry.
+    """
+
+    def __init__(self, prediction: Prediction) -> None:
+        rig = prediction.rig
+        text = prediction.urdf_text()
+        try:
+            self.model = pin.buildModelFromXML(text)
+            self.visual_model = pin.buildGeomFromUrdfString(self.model, text, pin.GeometryType.VISUAL,
+                                                            package_dirs=package_dirs(rig.robot.path))
+        except (RuntimeError, ValueError, OSError) as e:
+            raise UrdfError(f"Pinocchio cannot load the visual geometry: {e}", path=rig.robot.path,
+                            hint="package:// mesh URIs are looked up in the folders above the URDF.") from e
+        self.data = self.model.createData()
+        self.visual_data = pin.GeometryData(self.visual_model)
+        self.screen_M_root = inverse(rig.screen.root_M_screen)
+        self._columns = [self._column(name, rig.robot.path) for name in rig.joint_names]
+        self._viz = None
+
+    def _column(self, name: str, path: Path) -> tuple[int, int]:
+        jid = self.model.getJointId(name)
+        if jid >= self.model.njoints:
+            raise UrdfError(f"joint '{name}' is not in the URDF Pinocchio loaded.", path=path)
+        joint = self.model.joints[jid]
+        return joint.idx_q, joint.nq
+
+    def configuration(self, q: np.ndarray) -> np.ndarray:
+        """(nq,) Pinocchio configuration from joint values (n_joints,); other joints stay neutral."""
+        config = pin.neutral(self.model)
+        for value, (idx, nq) in zip(q, self._columns):
+            config[idx:idx + nq] = [np.cos(value), np.sin(value)] if nq == 2 else value  # continuous: (cos, sin)
+        return config
+
+    def load(self, vis: meshcat.Visualizer) -> None:
+        """Send the visual geometry to the viewer, under ``/meshcat/robot``."""
+        from pinocchio.visualize import MeshcatVisualizer
+
+        self._viz = MeshcatVisualizer(self.model, None, self.visual_model)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # unsupported geometry is skipped, not fatal
+            self._viz.initViewer(viewer=vis)
+            self._viz.loadViewerModel(rootNodeName=ROBOT)
+        vis[ROBOT].set_transform(self.screen_M_root)
+
+    def placements(self, q: np.ndarray) -> dict[str, np.ndarray]:
+        """``{node path: (n, 4, 4)}`` placements of every visual in the robot's root frame, per pose."""
+        n = len(q)
+        out = {self._viz.getViewerNodeName(g, pin.GeometryType.VISUAL): np.empty((n, 4, 4))
+               for g in self.visual_model.geometryObjects}
+        for i, qi in enumerate(q):
+            pin.forwardKinematics(self.model, self.data, self.configuration(qi))
+            pin.updateGeometryPlacements(self.model, self.data, self.visual_model, self.visual_data)
+            for g_id, g in enumerate(self.visual_model.geometryObjects):
+                T = self.visual_data.oMg[g_id].homogeneous.copy()
+                T[:3, :3] = T[:3, :3] * np.asarray(g.meshScale)  # as Pinocchio's MeshcatVisualizer does
+                out[self._viz.getViewerNodeName(g, pin.GeometryType.VISUAL)][i] = T
+        return out
+
+
+# ---------------------------------------------------------------- animation
+class PoseAnimation:
+    """A meshcat ``set_animation`` command: one discrete key frame per pose, not playing.
+
+    Args:
+        tracks: ``{absolute node path: (n, 4, 4) placements}``.
+    """
+
+    def __init__(self, tracks: dict[str, np.ndarray]) -> None:
+        self.tracks = tracks
+
+    def lower(self) -> dict:
+        clips = [{"path": path, "clip": {"fps": FPS, "name": "default", "tracks": _tracks(T)}}
+                 for path, T in self.tracks.items()]
+        return {"type": "set_animation", "path": "", "animations": clips,
+                "options": {"play": False, "repetitions": 1}}
+
+
+def decompose(T: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Position (n, 3), quaternion (n, 4) as (x, y, z, w), and scale (n, 3) of (n, 4, 4) placements."""
+    scale = np.linalg.norm(T[:, :3, :3], axis=1)
+    R = T[:, :3, :3] / np.maximum(scale, 1e-12)[:, None, :]
+    quats = np.array([pin.Quaternion(r).coeffs() for r in R])  # Eigen order: x, y, z, w
+    return T[:, :3, 3], quats, scale
+
+
+def _tracks(T: np.ndarray) -> list[dict]:
+    position, quaternion, scale = decompose(T)
+    return [_track(".position", "vector3", position), _track(".quaternion", "quaternion", quaternion),
+            _track(".scale", "vector3", scale)]
+
+
+def _track(name: str, kind: str, values: np.ndarray) -> dict:
+    keys = [{"time": i, "value": [float(v) for v in row]} for i, row in enumerate(values)]
+    return {"name": name, "type": kind, "keys": keys, "interpolation": _DISCRETE}
+
+
+__all__ = ["draw", "calib_nodes", "segments", "translations", "camera", "RobotView", "PoseAnimation", "decompose"]

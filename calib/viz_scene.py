@@ -1,0 +1,340 @@
+"""What the viewer draws, as plain arrays: poses, beams, spots and errors.
+
+Nothing here talks to meshcat; :mod:`calib.viz_draw` turns a :class:`Scene`
+into meshcat commands. Every point is in the screen frame {0}, whose plane
+x = 0 is the screen; a spot (y, z) is the 3-D point (0, y, z).
+
+Two models predict spots: the *nominal* one (the URDF and setup as given) and,
+when a calibration is known, the *calibrated* one. The robot and its beams are
+drawn with the *display* model: the calibrated one when there is one (the best
+knowledge of the real arm), else the nominal one.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import InputError, SetupError
+from .measurements import MeasurementSet
+from .rig import Rig
+from .screen import Screen
+from .transforms import inverse
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Palette:
+    """Colours of the scene, ``0xRRGGBB`` (listed in docs/visualization.md).
+
+    The calib objects are unlit (meshcat ``MeshBasicMaterial``), so a pixel
+    shows the colour exactly; the screen is blended with the background at
+    ``screen_opacity``.
+    """
+
+    background: int = 0xFFFFFF  # flat white
+    screen: int = 0x2E8B57  # sea green, translucent
+    screen_opacity: float = 0.35
+    border: int = 0x1B4D3E  # screen outline
+    beam: int = 0xFF0000  # laser red
+    measured: int = 0xE6007E  # magenta
+    nominal: int = 0xFF8C00  # orange
+    calibrated: int = 0x00BFFF  # deep sky blue
+    error: int = 0x000000  # black error lines
+    module: int = 0x262626  # laser module box (setups that attach the module)
+
+    def screen_on_background(self) -> tuple[int, int, int]:
+        """(r, g, b) 0-255 of the translucent screen seen over the background."""
+        a = self.screen_opacity
+        return tuple(int(round(a * s + (1 - a) * b)) for s, b in zip(rgb(self.screen), rgb(self.background)))
+
+
+def rgb(color: int) -> tuple[int, int, int]:
+    """``0xRRGGBB`` as (r, g, b) 0-255."""
+    return (color >> 16) & 0xFF, (color >> 8) & 0xFF, color & 0xFF
+
+
+@dataclass(frozen=True)
+class SceneOptions:
+    """How the scene is built and drawn.
+
+    Attributes:
+        poses: Number of simulated poses when no measurements are given.
+        seed: Seed of the simulation (paper errors, pose sampling, noise).
+        error_scale: Error lines are this many times the error; None picks the
+            largest of 1, 2, 5, 10, 20, ... that keeps every line within a
+            quarter of the screen's smaller side.
+        spot_radius: Radius of a spot marker [m].
+        beam_radius: Radius of a beam [m].
+        error_radius: Radius of an error line [m].
+        legend: Draw the legend (colours and error scale) beside the screen.
+        palette: The colours.
+    """
+
+    poses: int = 8
+    seed: int = 0
+    error_scale: float | None = None
+    spot_radius: float = 0.025
+    beam_radius: float = 0.006
+    error_radius: float = 0.005
+    legend: bool = True
+    palette: Palette = field(default_factory=Palette)
+
+    def __post_init__(self) -> None:
+        if self.poses < 1:
+            raise InputError(f"the number of simulated poses must be at least 1, not {self.poses}.", key="--poses")
+        if self.error_scale is not None and not (np.isfinite(self.error_scale) and self.error_scale > 0):
+            raise InputError(f"the error scale must be a positive number, not {self.error_scale}.",
+                             key="--error-scale")
+
+
+@dataclass(frozen=True, eq=False)
+class Prediction:
+    """One model's beams and spots for every pose, in the screen frame {0}.
+
+    Attributes:
+        name: ``"nominal"`` or ``"calibrated"``.
+        rig: The rig of the model (its parameter selection is the layout of ``dk``).
+        dk: (p,) errors applied to the rig [m, rad]; zeros for the nominal model.
+        sources: (n, L, 3) laser origins [m].
+        spots: (n, L, 2) spots (y, z) [m].
+        modules: (n, 4, 4) screen_M_module, or None when the URDF draws the module.
+    """
+
+    name: str
+    rig: Rig
+    dk: np.ndarray
+    sources: np.ndarray
+    spots: np.ndarray
+    modules: np.ndarray | None
+
+    @property
+    def beam_ends(self) -> np.ndarray:
+        """(n, L, 3) the spots as 3-D points (0, y, z) [m]."""
+        return np.concatenate([np.zeros(self.spots.shape[:-1] + (1,)), self.spots], axis=-1)
+
+    def urdf_text(self) -> str:
+        """URDF text of this model's robot, for its visual geometry."""
+        if not np.any(self.dk):
+            return Path(self.rig.robot.path).read_text(encoding="utf-8")
+        from .urdf_out import calibrated_urdf
+
+        return calibrated_urdf(self.rig, self.dk)
+
+
+@dataclass(frozen=True, eq=False)
+class Scene:
+    """Everything the viewer draws.
+
+    Attributes:
+        q: (n, n_joints) joint values of the poses [rad or m].
+        joint_names: Names of the columns of ``q`` (URDF joints).
+        laser_names: Laser order of the spot arrays.
+        measured: (n, L, 2) measured spots (y, z) [m].
+        nominal: The nominal model's prediction.
+        calibrated: The calibrated model's prediction, or None.
+        screen: The rig's screen (placement, centre and size [m]).
+        error_scale: Error lines are this many times the error.
+        simulated: True when ``measured`` was simulated (no measurement file).
+        source: Where the measurements came from, for captions.
+        options: The options the scene was built with.
+    """
+
+    q: np.ndarray
+    joint_names: tuple[str, ...]
+    laser_names: tuple[str, ...]
+    measured: np.ndarray
+    nominal: Prediction
+    calibrated: Prediction | None
+    screen: Screen
+    error_scale: float
+    simulated: bool
+    source: str
+    options: SceneOptions
+
+    @property
+    def n_poses(self) -> int:
+        return len(self.q)
+
+    @property
+    def display(self) -> Prediction:
+        """The model whose robot and beams are drawn: calibrated if known, else nominal."""
+        return self.calibrated if self.calibrated is not None else self.nominal
+
+    @property
+    def predictions(self) -> tuple[Prediction, ...]:
+        return (self.nominal,) if self.calibrated is None else (self.nominal, self.calibrated)
+
+    def errors(self, prediction: Prediction) -> np.ndarray:
+        """(n, L, 2) measured minus predicted spots [m]."""
+        return self.measured - prediction.spots
+
+    def rms_error(self, prediction: Prediction) -> float:
+        """RMS distance between predicted and measured spots [m]."""
+        return float(np.sqrt(np.mean(np.sum(self.errors(prediction) ** 2, axis=-1))))
+
+
+# ---------------------------------------------------------------- building
+def build_scene(rig: Rig, measurements: MeasurementSet | None = None, dk: np.ndarray | None = None, *,
+                calibrated: Rig | None = None, options: SceneOptions | None = None) -> Scene:
+    """Predict every spot the viewer shows.
+
+    Args:
+        rig: The nominal rig.
+        measurements: Measured poses; None simulates ``options.poses`` poses with
+            the paper's errors (10 mm / 1 deg on every parameter) and the setup's
+            camera noise, seeded by ``options.seed``.
+        dk: (p,) calibrated errors in ``rig.parameters`` order [m, rad].
+        calibrated: A rig of the calibrated robot (from a calibrated URDF),
+            instead of ``dk``.
+        options: Scene options.
+
+    Raises:
+        InputError: both ``dk`` and ``calibrated`` are given, or the
+            measurements do not belong to the rig.
+    """
+    options = options or SceneOptions()
+    if dk is not None and calibrated is not None:
+        raise InputError("give the calibration either as dk (results) or as a calibrated robot, not both.",
+                         key="--results")
+    simulated = measurements is None
+    if simulated:
+        measurements = simulated_measurements(rig, options.poses, options.seed)
+    _check_measurements(measurements, rig)
+    nominal = predict("nominal", rig, measurements.q)
+    cal = None
+    if dk is not None:
+        cal = predict("calibrated", rig, measurements.q, dk)
+    elif calibrated is not None:
+        _check_measurements(measurements, calibrated)
+        cal = predict("calibrated", calibrated, measurements.q)
+    preds = (nominal,) if cal is None else (nominal, cal)
+    errors = np.concatenate([measurements.spots - p.spots for p in preds])
+    scale = options.error_scale or auto_error_scale(errors, rig.screen.size)
+    source = "simulated" if simulated else str(measurements.source or "measurements")
+    return Scene(np.asarray(measurements.q, dtype=float), rig.joint_names, rig.laser_names,
+                 np.asarray(measurements.spots, dtype=float), nominal, cal, rig.screen, float(scale), simulated,
+                 source, options)
+
+
+def simulated_measurements(rig: Rig, poses: int, seed: int) -> MeasurementSet:
+    """``poses`` simulated measurements: the paper's errors and the setup's noise, seeded."""
+    from .simulate import simulate
+
+    log.info("no measurements given: simulating %d poses (seed %d, paper errors, %s noise)", poses, seed,
+             rig.setup.noise.describe())
+    return simulate(rig, poses, np.random.default_rng(seed), errors="paper").measurements
+
+
+def predict(name: str, rig: Rig, q: np.ndarray, dk: np.ndarray | None = None) -> Prediction:
+    """Beams, spots and (when the setup attaches it) the module placement of a model."""
+    dk = np.zeros(len(rig.parameters)) if dk is None else np.asarray(dk, dtype=float)
+    sources, _ = rig.beams(q, dk)
+    spots = rig.spots(q, dk, check=False)
+    return Prediction(name, rig, dk, sources, spots, _module_poses(rig, q, dk))
+
+
+def _module_poses(rig: Rig, q: np.ndarray, dk: np.ndarray) -> np.ndarray | None:
+    """(n, 4, 4) screen_M_module when the setup (not the URDF) places the module, else None."""
+    from .urdf_out import module_is_in_setup
+
+    if not module_is_in_setup(rig):
+        return None
+    model = rig.pinocchio_model(dk)
+    data = model.createData()
+    name, module_M_laser = rig.lasers[0]
+    frame = model.getFrameId(name)
+    laser_M_module = inverse(module_M_laser)
+    out = np.empty((len(q), 4, 4))
+    for i, qi in enumerate(np.atleast_2d(q)):
+        pin.forwardKinematics(model, data, qi)
+        out[i] = pin.updateFramePlacement(model, data, frame).homogeneous @ laser_M_module
+    return out
+
+
+def _check_measurements(measurements: MeasurementSet, rig: Rig) -> None:
+    if tuple(measurements.joint_names) != rig.joint_names or tuple(measurements.laser_names) != rig.laser_names:
+        raise InputError("the measurements do not belong to this rig: joints "
+                         f"{', '.join(measurements.joint_names)} and lasers {', '.join(measurements.laser_names)}, "
+                         f"where the rig has {', '.join(rig.joint_names)} and {', '.join(rig.laser_names)}.",
+                         path=measurements.source)
+
+
+def auto_error_scale(errors: np.ndarray, screen_size: np.ndarray, fraction: float = 0.25) -> float:
+    """The largest of 1, 2, 5, 10, 20, ... that keeps every error line within ``fraction`` of the screen.
+
+    Args:
+        errors: (..., 2) spot errors [m].
+        screen_size: (2,) width and height of the screen [m].
+        fraction: Longest line, as a fraction of the screen's smaller side.
+    """
+    longest = float(np.max(np.linalg.norm(errors, axis=-1), initial=0.0))
+    if longest <= 0:
+        return 1.0
+    limit = fraction * float(np.min(screen_size)) / longest
+    scale = 1.0
+    for decade in 10.0 ** np.arange(0, 7):
+        for step in (1.0, 2.0, 5.0):
+            if step * decade <= limit:
+                scale = step * decade
+    return scale
+
+
+# ---------------------------------------------------------------- results
+def results_calibration(path: str | Path, rig: Rig) -> tuple[Rig, np.ndarray]:
+    """The calibrated model of a ``results.json`` written by ``calib run``.
+
+    The file's parameter names select the parameters, so the results may use
+    another selection than the setup's preset.
+
+    Args:
+        path: The results file: ``{"parameters": [{"name": "<joint>.<kind>",
+            "estimate": <SI value>, ...}, ...], ...}``.
+        rig: The nominal rig.
+
+    Returns:
+        The rig with the file's parameter selection, and its (p,) dk [m, rad].
+
+    Raises:
+        InputError: the file is missing, is not JSON, has no ``parameters``
+            list, or names a parameter that is not on the chain.
+    """
+    path = Path(path)
+    entries = _parameter_entries(path)
+    values: dict[str, float] = {}
+    for i, entry in enumerate(entries):
+        if not isinstance(entry, dict) or not isinstance(entry.get("name"), str):
+            raise InputError(f"entry {i} of 'parameters' has no name.", path=path, key=f"parameters[{i}]")
+        estimate = entry.get("estimate")
+        if isinstance(estimate, bool) or not isinstance(estimate, (int, float)) or not np.isfinite(estimate):
+            raise InputError(f"parameter '{entry['name']}' has no finite estimate.", path=path,
+                             key=f"parameters[{i}].estimate")
+        values[entry["name"]] = float(estimate)
+    try:
+        selected = rig.with_parameters(rig.parameter_set("custom", tuple(values)))
+    except SetupError as e:
+        raise InputError(f"the results do not fit this robot: {e.message}", path=path, key="parameters",
+                         hint="Give the URDF and setup the results were computed with.") from e
+    return selected, selected.parameters.vector(values)
+
+
+def _parameter_entries(path: Path) -> list:
+    if not path.is_file():
+        raise InputError("the results file does not exist.", path=path)
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as e:
+        raise InputError(f"not valid JSON: {e.msg}.", path=path, line=e.lineno, column=e.colno) from e
+    except UnicodeDecodeError as e:
+        raise InputError("the results file is not UTF-8 text.", path=path) from e
+    entries = doc.get("parameters") if isinstance(doc, dict) else None
+    if not isinstance(entries, list) or not entries:
+        raise InputError("no 'parameters' list: this is not a results file of `calib run`.", path=path,
+                         key="parameters", hint='Expected {"parameters": [{"name": ..., "estimate": ...}, ...]}.')
+    return entries
