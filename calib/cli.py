@@ -47,12 +47,12 @@ def guarded(func: Callable) -> Callable:
         except InputError as e:
             if _state["debug"]:
                 raise
-            err_console.print(f"error: {e.format()}", markup=False, highlight=False)
+            err_console.print(f"error: {e.format()}", markup=False, highlight=False, soft_wrap=True)
             raise typer.Exit(2) from None
         except CalibError as e:
             if _state["debug"]:
                 raise
-            err_console.print(f"error: {e}", markup=False, highlight=False)
+            err_console.print(f"error: {e}", markup=False, highlight=False, soft_wrap=True)
             raise typer.Exit(1) from None
         except KeyboardInterrupt:
             err_console.print("interrupted: no partial output was written.", markup=False)
@@ -117,6 +117,87 @@ def simulate(
 def main() -> None:
     """Console-script entry point."""
     app()
+
+
+# --- show (issue 5) ---
+@app.command()
+@guarded
+def show(
+    urdf: Optional[Path] = URDF_OPT,
+    setup: Optional[Path] = SETUP_OPT,
+    measurements: Optional[Path] = typer.Option(None, "--measurements", help="Measurement CSV to show. Default: "
+                                                "simulate --poses poses with the paper's errors and noise."),
+    results: Optional[Path] = typer.Option(None, "--results", help="results.json of `calib run`: also show the "
+                                           "calibrated model's spots (and draw the calibrated robot)."),
+    calibrated_urdf: Optional[Path] = typer.Option(None, "--calibrated-urdf", help="A calibrated URDF, instead of "
+                                                   "--results; its setup is the .toml beside it, else --setup."),
+    poses: int = typer.Option(8, "--poses", min=1, help="Number of simulated poses (without --measurements)."),
+    seed: int = SEED_OPT,
+    error_scale: Optional[float] = typer.Option(None, "--error-scale", help="Draw error lines this many times the "
+                                                "error. Default: the largest of 1, 2, 5, 10, ... that fits."),
+    html: Optional[Path] = typer.Option(None, "--html", help="Write the scene as a standalone HTML file (no server "
+                                        "needed) and exit; add --serve to also serve it live."),
+    serve: bool = typer.Option(False, "--serve", help="With --html: also start the live viewer."),
+    duration: Optional[float] = typer.Option(None, "--duration", min=0.0, help="Serve for this many seconds, then "
+                                             "exit. Default: until Ctrl-C."),
+    force: bool = FORCE_OPT,
+) -> None:
+    """Show the arm, the screen and the beams in a browser (meshcat on 127.0.0.1), or write them as HTML.
+
+    Nothing opens a browser: open the printed URL. The poses are a meshcat
+    animation: Open Controls > Animations > time, in seconds = pose index.
+    """
+    import signal
+
+    from . import viz
+    from .measurements import read_measurements
+    from .rig import default_setup_path, load_rig
+
+    urdf, setup = resolve_rig_paths(urdf, setup)
+    if results is not None and calibrated_urdf is not None:
+        raise InputError("give either --results or --calibrated-urdf, not both.", key="--results")
+    inputs = [p for p in (urdf, setup, measurements, results, calibrated_urdf) if p is not None]
+    if html is not None:
+        from .io import check_writable
+
+        check_writable(html, force=force, inputs=inputs)
+    rig = load_rig(urdf, setup)
+    data = read_measurements(measurements, rig) if measurements is not None else None
+    cal_rig, dk = (viz.results_calibration(results, rig) if results is not None else (rig, None))
+    calibrated = None
+    if calibrated_urdf is not None:
+        beside = default_setup_path(calibrated_urdf)
+        calibrated = load_rig(calibrated_urdf, beside if beside.is_file() else (setup or default_setup_path(urdf)))
+    options = viz.SceneOptions(poses=poses, seed=seed, error_scale=error_scale)
+    scene = viz.build_scene(cal_rig, data, dk, calibrated=calibrated, options=options)
+    for line in viz.summary(scene):
+        console.print(line, markup=False, highlight=False, soft_wrap=True)
+    if html is not None:
+        from .io import atomic_write
+
+        atomic_write(html, viz.scene_html(scene), force=force, inputs=inputs)
+        console.print(f"wrote {html}", markup=False, highlight=False, soft_wrap=True)
+        if not serve:
+            return
+    previous = signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        with viz.show_scene(scene) as viewer:
+            console.print(f"meshcat viewer (server pid {viewer.pid}): {viewer.url}", markup=False, highlight=False, soft_wrap=True)
+            console.print("open it in a browser; " + (f"serving for {duration:g} s." if duration is not None
+                                                      else "press Ctrl-C to stop."), markup=False, highlight=False, soft_wrap=True)
+            try:
+                viewer.wait(duration)
+            except KeyboardInterrupt:
+                pass
+        console.print("meshcat server stopped.", markup=False, highlight=False, soft_wrap=True)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _interrupt(signum, frame) -> None:
+    """SIGTERM ends `calib show` like Ctrl-C: the server is shut down on the way out."""
+    raise KeyboardInterrupt
+# --- end show ---
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -56,6 +56,27 @@ def title(scene: Scene) -> str:
     return f"calib: {scene.display.rig.robot.name}, {what}{cal}"
 
 
+def summary(scene: Scene) -> list[str]:
+    """What the scene shows, as lines for a terminal: data, errors, scale and colours."""
+    pal = scene.options.palette
+    if scene.simulated:
+        noise = scene.nominal.rig.setup.noise.describe()
+        data = (f"{scene.n_poses} simulated poses (no measurement file): seed {scene.options.seed}, the paper's "
+                f"errors (10 mm / 1 deg on every parameter), camera noise {noise}")
+    else:
+        data = f"{scene.n_poses} poses of {scene.source}"
+    lines = [f"{scene.nominal.rig.robot.name}: {data}"]
+    for p in scene.predictions:
+        s = scene.error_scales[p.name]
+        lines.append(f"{p.name} model: RMS spot error {1e3 * scene.rms_error(p):.2f} mm; its error lines are drawn "
+                     f"{s:g} times the error (1 mm = {s:g} mm)")
+    colours = [("screen", pal.screen), ("beams", pal.beam), ("measured", pal.measured), ("nominal", pal.nominal)]
+    colours += [("calibrated", pal.calibrated)] if scene.calibrated is not None else []
+    colours += [("error lines", pal.error)]
+    lines.append("colours: " + ", ".join(f"{name} #{c:06x}" for name, c in colours))
+    return lines
+
+
 def scene_html(scene: Scene) -> str:
     """The scene as a standalone HTML page (meshcat's viewer and the scene inlined)."""
     return static_html(record(scene).messages, title(scene))
@@ -157,7 +178,11 @@ def show(rig: Rig, measurements: MeasurementSet | None = None, dk: np.ndarray | 
     Raises:
         ViewerError: the server did not start or did not answer.
     """
-    scene = build_scene(rig, measurements, dk, calibrated=calibrated, options=options)
+    return show_scene(build_scene(rig, measurements, dk, calibrated=calibrated, options=options), timeout=timeout)
+
+
+def show_scene(scene: Scene, *, timeout: float = 30.0) -> Viewer:
+    """Like :func:`show`, for a scene already built by :func:`~calib.viz_scene.build_scene`."""
     recorder = record(scene)
     server = MeshcatServer(timeout=timeout)
     try:
@@ -168,5 +193,5 @@ def show(rig: Rig, measurements: MeasurementSet | None = None, dk: np.ndarray | 
     return Viewer(scene, server, recorder)
 
 
-__all__ = ["show", "write_html", "scene_html", "record", "title", "Viewer", "Scene", "SceneOptions", "Palette",
+__all__ = ["show", "show_scene", "write_html", "scene_html", "record", "title", "summary", "Viewer", "Scene", "SceneOptions", "Palette",
            "build_scene", "results_calibration", "ViewerError"]

@@ -6,8 +6,10 @@ unlit meshcat objects under ``/meshcat/calib``. Every moving node gets one
 key frame per pose in a meshcat animation with discrete steps, one pose per
 second: the animation time [s] is the pose index.
 
-The meshcat world frame is the screen frame {0}; the robot's URDF root is
-placed in it by ``screen_M_root = inverse(root_M_screen)``.
+Everything is placed in the screen frame {0}: the robot's URDF root by
+``screen_M_root = inverse(root_M_screen)``. The node ``/meshcat`` holding it
+all is shifted so that the camera's orbit centre (meshcat's world origin) is
+the middle of the scene.
 """
 
 from __future__ import annotations
@@ -77,6 +79,18 @@ class _Plane(mg.Geometry):
                 "widthSegments": 1, "heightSegments": 1}
 
 
+class _Ring(mg.Geometry):
+    """three.js ``RingGeometry``: a flat annulus [m] in its xy plane, facing +z."""
+
+    def __init__(self, inner: float, outer: float) -> None:
+        super().__init__()
+        self.inner, self.outer = float(inner), float(outer)
+
+    def lower(self, object_data) -> dict:
+        return {"uuid": self.uuid, "type": "RingGeometry", "innerRadius": self.inner, "outerRadius": self.outer,
+                "thetaSegments": 40, "phiSegments": 1}
+
+
 def _node(name: str) -> str:
     return name.replace("/", "_")
 
@@ -87,18 +101,24 @@ def calib_nodes(scene: Scene) -> list[tuple[str, mg.Geometry, mg.Material, np.nd
     shown = scene.display
     nodes = []
     for l, laser in enumerate(scene.laser_names):
-        nodes.append((f"{ROOT}/beams/{_node(laser)}", mg.Cylinder(1.0, opt.beam_radius), _basic(pal.beam),
+        nodes.append((f"{ROOT}/beams/{_node(laser)}", mg.Cylinder(1.0, scene.size(opt.beam_width)), _basic(pal.beam),
                       segments(shown.sources[:, l], shown.beam_ends[:, l])))
-    spot_sets = [("measured", scene.measured, pal.measured)]
-    spot_sets += [(p.name, p.spots, getattr(pal, p.name)) for p in scene.predictions]
-    for name, spots, color in spot_sets:
-        for l, laser in enumerate(scene.laser_names):
-            nodes.append((f"{ROOT}/spots/{name}/{_node(laser)}", mg.Sphere(opt.spot_radius), _basic(color),
-                          translations(_on_screen(spots[:, l]))))
+    # Measured spots are rings in the screen plane, predicted ones smaller balls: a ball inside its ring is a hit.
+    radius = scene.size(opt.spot_size)
+    ring = _Ring(0.6 * radius, radius)
+    facing = _screen_rotation()
+    for l, laser in enumerate(scene.laser_names):
+        T = translations(_on_screen(scene.measured[:, l]))
+        T[:, :3, :3] = facing
+        nodes.append((f"{ROOT}/spots/measured/{_node(laser)}", ring, _basic(pal.measured, side=_DOUBLE), T))
     for p in scene.predictions:
-        tips = p.spots + scene.error_scale * scene.errors(p)
         for l, laser in enumerate(scene.laser_names):
-            nodes.append((f"{ROOT}/errors/{p.name}/{_node(laser)}", mg.Cylinder(1.0, opt.error_radius),
+            nodes.append((f"{ROOT}/spots/{p.name}/{_node(laser)}", mg.Sphere(0.45 * radius),
+                          _basic(getattr(pal, p.name)), translations(_on_screen(p.spots[:, l]))))
+    for p in scene.predictions:
+        tips = p.spots + scene.error_scales[p.name] * scene.errors(p)
+        for l, laser in enumerate(scene.laser_names):
+            nodes.append((f"{ROOT}/errors/{p.name}/{_node(laser)}", mg.Cylinder(1.0, scene.size(opt.error_width)),
                           _basic(pal.error), segments(_on_screen(p.spots[:, l]), _on_screen(tips[:, l]))))
     if shown.modules is not None:
         nodes.append((f"{ROOT}/module", mg.Box([0.06, 0.06, 0.03]), mg.MeshPhongMaterial(color=pal.module),
@@ -141,11 +161,16 @@ def segments(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return T
 
 
+def _screen_rotation() -> np.ndarray:
+    """(3, 3) rotation taking a flat three.js geometry (xy plane, normal z) into the screen (y, z, normal x)."""
+    return np.column_stack([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
+
+
 def _draw_screen(vis: meshcat.Visualizer, scene: Scene, pal: Palette) -> None:
     """The measurable area: a translucent rectangle in the plane x = 0, with its outline."""
     (y0, y1), (z0, z1) = scene.screen.bounds
     T = np.eye(4)
-    T[:3, :3] = np.column_stack([[0, 1, 0], [0, 0, 1], [1, 0, 0]])  # plane x, y, normal -> screen y, z, x
+    T[:3, :3] = _screen_rotation()
     T[:3, 3] = [0.0, (y0 + y1) / 2, (z0 + z1) / 2]
     material = _basic(pal.screen, side=_DOUBLE, transparent=True, opacity=pal.screen_opacity, depthWrite=False)
     vis[f"{ROOT}/screen"].set_object(_Plane(y1 - y0, z1 - z0), material)
@@ -172,7 +197,7 @@ def _legend_placement(scene: Scene, width: float, height: float) -> np.ndarray:
 
 
 def _legend_size(scene: Scene) -> tuple[float, float]:
-    height = 0.3 * float(np.ptp(scene.screen.bounds[1]))
+    height = 0.38 * float(np.ptp(scene.screen.bounds[1]))
     return height * LEGEND_ASPECT, height
 
 
@@ -204,25 +229,41 @@ def scene_points(scene: Scene) -> np.ndarray:
     return np.concatenate(points)
 
 
-def camera(scene: Scene, fov_deg: float = 75.0) -> tuple[np.ndarray, np.ndarray]:
+def camera(scene: Scene, fov_deg: float = 75.0, aspect: float = 4 / 3, fill: float = 0.9) -> tuple[np.ndarray, np.ndarray]:
     """Target and eye [m], screen frame: from the lasers' side, to one side and above.
 
-    Meshcat's default camera has a vertical field of view of 75 deg; the eye is
-    far enough for the sphere around :func:`scene_points` to fit in it.
+    The view direction is fixed; the target and the distance are iterated so
+    that :func:`scene_points` are centred and span ``fill`` of the picture of a
+    pinhole camera like meshcat's (vertical field of view 75 deg).
     """
     pts = scene_points(scene)
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
-    target = (lo + hi) / 2
-    radius = float(np.linalg.norm(hi - lo)) / 2
     s = front_side(scene)
-    direction = np.array([s * 1.0, -s * 1.4, 0.9])
-    direction /= np.linalg.norm(direction)
-    distance = 1.2 * radius / np.tan(np.deg2rad(fov_deg) / 2)
-    return target, target + distance * direction
+    back = np.array([s * 1.2, -s * 1.0, 0.7])  # from the target towards the eye
+    back /= np.linalg.norm(back)
+    right = np.cross(-back, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, -back)
+    tan_v = np.tan(np.deg2rad(fov_deg) / 2)
+    tans = np.array([tan_v * aspect, tan_v])
+    target = (pts.min(axis=0) + pts.max(axis=0)) / 2
+    distance = np.linalg.norm(np.ptp(pts, axis=0)) / 2 / tan_v
+    for _ in range(20):
+        v = pts - (target + distance * back)
+        depth = np.maximum(v @ -back, 1e-6)
+        ndc = np.stack([v @ right, v @ up], axis=1) / depth[:, None] / tans  # -1..1 across the picture
+        lo, hi = ndc.min(axis=0), ndc.max(axis=0)
+        center = (lo + hi) / 2
+        target = target + distance * (center[0] * tans[0] * right + center[1] * tans[1] * up)
+        distance *= max(float(np.max((hi - lo) / 2)) / fill, 0.05)
+    return target, target + distance * back
 
 
 def _set_view(vis: meshcat.Visualizer, scene: Scene) -> None:
-    """Flat background, no grid or axes (meshcat's floor is not the room's), the camera on the scene."""
+    """Flat background, no grid or axes (meshcat's floor is not the room's), the camera on the scene.
+
+    Meshcat's camera always orbits the world origin, so ``/meshcat`` is shifted
+    to put the camera target there: the scene's centre is the orbit centre.
+    """
     pal = scene.options.palette
     background = [c / 255 for c in rgb(pal.background)]
     vis["/Background"].set_property("top_color", background)
@@ -230,7 +271,7 @@ def _set_view(vis: meshcat.Visualizer, scene: Scene) -> None:
     vis["/Grid"].set_property("visible", False)
     vis["/Axes"].set_property("visible", False)
     target, eye = camera(scene)
-    vis["/Cameras/default"].set_transform(_translation(target))
+    vis.set_transform(_translation(-target))
     x, y, z = eye - target
     vis["/Cameras/default/rotated/<object>"].set_property("position", [float(x), float(z), float(-y)])  # y-up
 
@@ -316,7 +357,10 @@ class RobotView:
 
 # ---------------------------------------------------------------- animation
 class PoseAnimation:
-    """A meshcat ``set_animation`` command: one discrete key frame per pose, not playing.
+    """A meshcat ``set_animation`` command: one discrete key frame per pose.
+
+    It plays once when the page opens (three.js only applies a scrubbed time
+    to actions that have been played), then rests and can be scrubbed.
 
     Args:
         tracks: ``{absolute node path: (n, 4, 4) placements}``.
@@ -329,7 +373,7 @@ class PoseAnimation:
         clips = [{"path": path, "clip": {"fps": FPS, "name": "default", "tracks": _tracks(T)}}
                  for path, T in self.tracks.items()]
         return {"type": "set_animation", "path": "", "animations": clips,
-                "options": {"play": False, "repetitions": 1}}
+                "options": {"play": True, "repetitions": 1}}
 
 
 def decompose(T: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

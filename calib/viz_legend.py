@@ -20,17 +20,17 @@ def _hex(color: int) -> str:
 
 
 def legend_rows(scene: Scene) -> list[tuple[str, int, str]]:
-    """``(kind, colour, text)`` per row; kind is ``"patch"``, ``"line"`` or ``"dot"``."""
+    """``(kind, colour, text)`` per row; kind is ``"patch"``, ``"line"``, ``"ring"`` or ``"dot"``."""
     pal = scene.options.palette
     w, h = scene.screen.size
     measured = "measured spots" + (" (simulated: paper errors + camera noise)" if scene.simulated else "")
     rows = [("patch", pal.screen, f"screen, {w:g} m x {h:g} m (plane x = 0 of frame {{0}})"),
             ("line", pal.beam, f"beams of the {scene.display.name} model"),
-            ("dot", pal.measured, measured)]
+            ("ring", pal.measured, measured)]
     for p in scene.predictions:
         rows.append(("dot", getattr(pal, p.name), f"{p.name} prediction, RMS error {1e3 * scene.rms_error(p):.2f} mm"))
-    s = scene.error_scale
-    rows.append(("line", pal.error, f"error lines x {s:g}: 1 mm error is drawn {s:g} mm long"))
+    scales = ", ".join(f"{name} x {s:g}" for name, s in scene.error_scales.items())
+    rows.append(("line", pal.error, f"error lines, predicted to measured: {scales}"))
     return rows
 
 
@@ -64,8 +64,10 @@ def _swatch(ax, kind: str, color: int, y: float, screen_opacity: float) -> None:
         ax.fill_between([x0, x1], y - 0.04, y + 0.04, color=_hex(color), alpha=screen_opacity, lw=0)
     elif kind == "line":
         ax.plot([x0, x1], [y, y], color=_hex(color), lw=3, solid_capstyle="butt")
+    elif kind == "ring":
+        ax.plot([np.mean([x0, x1])], [y], "o", mfc="none", mec=_hex(color), mew=3, ms=13)
     else:
-        ax.plot([np.mean([x0, x1])], [y], "o", color=_hex(color), ms=11)
+        ax.plot([np.mean([x0, x1])], [y], "o", color=_hex(color), ms=7)
 
 
 def _source(scene: Scene) -> str:

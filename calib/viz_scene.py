@@ -67,12 +67,13 @@ class SceneOptions:
     Attributes:
         poses: Number of simulated poses when no measurements are given.
         seed: Seed of the simulation (paper errors, pose sampling, noise).
-        error_scale: Error lines are this many times the error; None picks the
-            largest of 1, 2, 5, 10, 20, ... that keeps every line within a
-            quarter of the screen's smaller side.
-        spot_radius: Radius of a spot marker [m].
-        beam_radius: Radius of a beam [m].
-        error_radius: Radius of an error line [m].
+        error_scale: Error lines are this many times the error; None picks,
+            for each model, the largest of 1, 2, 5, 10, 20, ... that keeps its
+            longest line within 15 % of the screen's smaller side.
+        spot_size: Outer radius of a measured-spot ring, as a fraction of the
+            screen's larger side [-]; predicted spots are balls of 0.45 times it.
+        beam_width: Radius of a beam, as a fraction of the screen's larger side [-].
+        error_width: Radius of an error line, as a fraction of the screen's larger side [-].
         legend: Draw the legend (colours and error scale) beside the screen.
         palette: The colours.
     """
@@ -80,9 +81,9 @@ class SceneOptions:
     poses: int = 8
     seed: int = 0
     error_scale: float | None = None
-    spot_radius: float = 0.025
-    beam_radius: float = 0.006
-    error_radius: float = 0.005
+    spot_size: float = 0.012
+    beam_width: float = 0.0018
+    error_width: float = 0.0012
     legend: bool = True
     palette: Palette = field(default_factory=Palette)
 
@@ -140,7 +141,7 @@ class Scene:
         nominal: The nominal model's prediction.
         calibrated: The calibrated model's prediction, or None.
         screen: The rig's screen (placement, centre and size [m]).
-        error_scale: Error lines are this many times the error.
+        error_scales: ``{model name: factor}``: its error lines are this many times the error.
         simulated: True when ``measured`` was simulated (no measurement file).
         source: Where the measurements came from, for captions.
         options: The options the scene was built with.
@@ -153,7 +154,7 @@ class Scene:
     nominal: Prediction
     calibrated: Prediction | None
     screen: Screen
-    error_scale: float
+    error_scales: dict[str, float]
     simulated: bool
     source: str
     options: SceneOptions
@@ -170,6 +171,10 @@ class Scene:
     @property
     def predictions(self) -> tuple[Prediction, ...]:
         return (self.nominal,) if self.calibrated is None else (self.nominal, self.calibrated)
+
+    def size(self, fraction: float) -> float:
+        """``fraction`` of the screen's larger side [m]: marker sizes follow the screen."""
+        return fraction * float(np.max(self.screen.size))
 
     def errors(self, prediction: Prediction) -> np.ndarray:
         """(n, L, 2) measured minus predicted spots [m]."""
@@ -215,11 +220,11 @@ def build_scene(rig: Rig, measurements: MeasurementSet | None = None, dk: np.nda
         _check_measurements(measurements, calibrated)
         cal = predict("calibrated", calibrated, measurements.q)
     preds = (nominal,) if cal is None else (nominal, cal)
-    errors = np.concatenate([measurements.spots - p.spots for p in preds])
-    scale = options.error_scale or auto_error_scale(errors, rig.screen.size)
+    scales = {p.name: options.error_scale or auto_error_scale(measurements.spots - p.spots, rig.screen.size)
+              for p in preds}
     source = "simulated" if simulated else str(measurements.source or "measurements")
     return Scene(np.asarray(measurements.q, dtype=float), rig.joint_names, rig.laser_names,
-                 np.asarray(measurements.spots, dtype=float), nominal, cal, rig.screen, float(scale), simulated,
+                 np.asarray(measurements.spots, dtype=float), nominal, cal, rig.screen, scales, simulated,
                  source, options)
 
 
@@ -266,7 +271,7 @@ def _check_measurements(measurements: MeasurementSet, rig: Rig) -> None:
                          path=measurements.source)
 
 
-def auto_error_scale(errors: np.ndarray, screen_size: np.ndarray, fraction: float = 0.25) -> float:
+def auto_error_scale(errors: np.ndarray, screen_size: np.ndarray, fraction: float = 0.15) -> float:
     """The largest of 1, 2, 5, 10, 20, ... that keeps every error line within ``fraction`` of the screen.
 
     Args:

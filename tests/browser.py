@@ -159,15 +159,9 @@ class Browser:
 
     # ------------------------------------------------------------ ending
     def close(self) -> None:
-        """End Chromium and every process it started (its process group), remove its profile."""
+        """Kill Chromium and every process it started (its process group), remove its profile."""
         try:
-            if self.process.poll() is None:
-                try:
-                    os.write(self._to_browser, json.dumps({"id": 0, "method": "Browser.close"}).encode() + b"\0")
-                    self.process.wait(timeout=5)
-                except (OSError, subprocess.TimeoutExpired):
-                    pass
-            try:
+            try:  # no graceful Browser.close: the profile is thrown away, and SIGKILL is 1.5 s faster
                 os.killpg(self.process.pid, signal.SIGKILL)  # the group we created: renderer, GPU, zygote
             except ProcessLookupError:
                 pass

@@ -1,0 +1,374 @@
+"""The meshcat view of the rig: scene geometry, animation, HTML export, the CLI,
+and real rendering in headless Chromium (static file and live server)."""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import umsgpack
+from PIL import Image
+from typer.testing import CliRunner
+
+from calib import viz
+from calib.cli import app
+from calib.data import example_robot_data_dir
+from calib.errors import InputError
+from calib.io import OutputExists
+from calib.rig import load_rig
+from calib.simulate import simulate, write_simulation
+from calib.transforms import inverse
+from calib.urdf_out import write_calibrated_urdf
+from calib.viz_draw import decompose, segments
+from calib.viz_scene import Palette, SceneOptions, auto_error_scale, build_scene, results_calibration, rgb
+
+from browser import Browser, find_chromium, group_alive
+
+ROOT = Path(__file__).resolve().parent.parent
+PANDA_SETUP = ROOT / "robots" / "panda" / "panda.toml"
+MESHES = "(() => { let n = 0; viewer.scene.traverse(o => { if (o.isMesh) n++; }); return n; })()"
+
+
+# ---------------------------------------------------------------- fixtures
+@pytest.fixture(scope="module")
+def dataset(mybot, tmp_path_factory):
+    """12 simulated poses with the paper's errors, their CSV and a results.json holding the true errors."""
+    folder = tmp_path_factory.mktemp("viz")
+    sim = simulate(mybot, 12, np.random.default_rng(3), errors="paper")
+    csv, truth = folder / "data.csv", folder / "data.truth.json"
+    write_simulation(mybot, sim, csv, truth)
+    results = folder / "results.json"
+    entries = [{"name": n, "estimate": float(v), "std": 1e-4} for n, v in zip(mybot.parameters.names, sim.dk_true)]
+    results.write_text(json.dumps({"parameters": entries}))
+    return sim, csv, results
+
+
+@pytest.fixture(scope="module")
+def scene(mybot, dataset):
+    """The scene of the data set with its calibration (the true errors)."""
+    sim = dataset[0]
+    return build_scene(mybot, sim.measurements, sim.dk_true)
+
+
+def _messages(recorder, kind):
+    return [umsgpack.unpackb(data) for k, _, data in recorder.messages if k == kind]
+
+
+# ---------------------------------------------------------------- geometry
+def test_segments_put_the_unit_cylinder_between_the_end_points(rng):
+    """segments() maps meshcat's unit cylinder (y from -1/2 to 1/2) exactly onto a-b, with a proper rotation."""
+    a, b = rng.normal(size=(20, 3)), rng.normal(size=(20, 3))
+    a[0], b[0] = [0, 0, 0], [3, 0, 0]  # along x, where the helper axis switches
+    T = segments(a, b)
+    np.testing.assert_allclose(T[:, :3, :3] @ [0, -0.5, 0] + T[:, :3, 3], a, atol=1e-12)
+    np.testing.assert_allclose(T[:, :3, :3] @ [0, 0.5, 0] + T[:, :3, 3], b, atol=1e-12)
+    _, _, scale = decompose(T)
+    np.testing.assert_allclose(scale[:, 1], np.linalg.norm(b - a, axis=1), rtol=1e-12)
+    R = T[:, :3, :3] / scale[:, None, :]
+    np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-12)
+
+
+def test_decompose_recomposes_the_placement(rng):
+    """Position, quaternion (x, y, z, w) and scale given to the animation rebuild each placement."""
+    import pinocchio as pin
+
+    T = np.array([pin.SE3.Random().homogeneous for _ in range(10)])
+    T[:, :3, :3] *= rng.uniform(0.1, 3.0, size=(10, 1, 3))
+    position, quat, scale = decompose(T)
+    for i in range(10):
+        R = pin.Quaternion(quat[i, 3], *quat[i, :3]).toRotationMatrix()
+        np.testing.assert_allclose(R * scale[i], T[i, :3, :3], atol=1e-12)
+    np.testing.assert_allclose(position, T[:, :3, 3])
+
+
+def test_auto_error_scale_is_the_largest_1_2_5_step_that_fits():
+    """The automatic error scale keeps the longest line within 15 % of the screen and is the largest such step."""
+    size = np.array([3.0, 2.0])
+    for longest, expected in [(0.3, 1.0), (0.004, 50.0), (0.0015, 200.0), (0.0, 1.0), (1.0, 1.0)]:
+        errors = np.array([[[longest, 0.0], [0.0, longest / 2]]])
+        assert auto_error_scale(errors, size) == expected
+
+
+# ---------------------------------------------------------------- scene
+def test_scene_predicts_the_rigs_spots_and_beams(mybot, dataset, scene):
+    """Nominal and calibrated spots are rig.spots without and with dk; each beam ends on its spot, on the screen."""
+    sim = dataset[0]
+    q = sim.measurements.q
+    np.testing.assert_allclose(scene.nominal.spots, mybot.spots(q), atol=1e-12)
+    np.testing.assert_allclose(scene.calibrated.spots, mybot.spots(q, sim.dk_true), atol=1e-12)
+    p, z = mybot.beams(q, sim.dk_true)
+    np.testing.assert_allclose(scene.display.sources, p, atol=1e-12)
+    ends = scene.display.beam_ends
+    assert np.all(ends[..., 0] == 0.0)
+    along = np.einsum("nli,nli->nl", ends - p, z)
+    np.testing.assert_allclose(ends, p + along[..., None] * z, atol=1e-9)  # on the beam line
+    assert np.all(along > 0)
+    assert scene.display is scene.calibrated
+
+
+def test_calibration_with_true_errors_leaves_only_the_camera_noise(scene):
+    """With the true errors, the calibrated RMS error is the noise's (uniform 2 mm: about 1.6 mm), the nominal one cm."""
+    assert scene.rms_error(scene.nominal) > 0.02
+    assert 0.8e-3 < scene.rms_error(scene.calibrated) < 2.5e-3
+    assert scene.error_scales["calibrated"] > scene.error_scales["nominal"]
+
+
+def test_without_measurements_the_scene_is_simulated_with_paper_errors_and_seeded(mybot):
+    """No measurements: `poses` simulated poses; the same seed gives the same spots; measured and nominal differ visibly."""
+    a = build_scene(mybot, options=SceneOptions(poses=5, seed=7))
+    b = build_scene(mybot, options=SceneOptions(poses=5, seed=7))
+    c = build_scene(mybot, options=SceneOptions(poses=5, seed=8))
+    assert a.simulated and a.n_poses == 5 and a.calibrated is None
+    np.testing.assert_array_equal(a.measured, b.measured)
+    assert not np.allclose(a.measured, c.measured)
+    assert a.rms_error(a.nominal) > 0.02  # > 2 cm: the paper's errors, not just noise
+
+
+def test_results_file_gives_the_calibrated_errors(mybot, dataset, tmp_path):
+    """results.json round-trips to dk; a file without parameters, a missing file or an unknown name is an InputError."""
+    sim, _, results = dataset
+    rig, dk = results_calibration(results, mybot)
+    np.testing.assert_allclose(rig.spots(sim.measurements.q, dk), mybot.spots(sim.measurements.q, sim.dk_true),
+                               atol=1e-12)
+    partial = tmp_path / "partial.json"
+    partial.write_text(json.dumps({"parameters": [{"name": "j2.x", "estimate": 0.01}]}))
+    rig2, dk2 = results_calibration(partial, mybot)
+    assert rig2.parameters.names == ("j2.x",) and dk2.tolist() == [0.01]
+    bad = {"no_parameters.json": {"rms": 1.0}, "unknown.json": {"parameters": [{"name": "j99.x", "estimate": 0.0}]},
+           "no_estimate.json": {"parameters": [{"name": "j2.x"}]}}
+    for name, doc in bad.items():
+        (tmp_path / name).write_text(json.dumps(doc))
+        with pytest.raises(InputError) as err:
+            results_calibration(tmp_path / name, mybot)
+        assert err.value.path == tmp_path / name
+    with pytest.raises(InputError, match="does not exist"):
+        results_calibration(tmp_path / "missing.json", mybot)
+    (tmp_path / "broken.json").write_text("{")
+    with pytest.raises(InputError, match="not valid JSON"):
+        results_calibration(tmp_path / "broken.json", mybot)
+
+
+# ---------------------------------------------------------------- meshcat commands
+def test_animation_has_one_discrete_key_per_pose_for_every_moving_node(scene):
+    """The animation steps (discrete keys at t = 0..n-1) the beams, spots, error lines and every robot visual."""
+    recorder = viz.record(scene)
+    (anim,) = _messages(recorder, "set_animation")
+    clips = {a["path"]: a["clip"] for a in anim["animations"]}
+    assert anim["options"]["play"] is True  # three.js scrubs only actions that have played
+    n = scene.n_poses
+    for path in ["/meshcat/calib/beams/l1", "/meshcat/calib/spots/measured/l2", "/meshcat/calib/spots/nominal/l3",
+                 "/meshcat/calib/spots/calibrated/l1", "/meshcat/calib/errors/calibrated/l3",
+                 "/meshcat/robot/visuals/laser_module_0"]:
+        tracks = {t["name"]: t for t in clips[path]["tracks"]}
+        assert set(tracks) == {".position", ".quaternion", ".scale"}
+        assert [k["time"] for k in tracks[".position"]["keys"]] == list(range(n))
+        assert tracks[".position"]["interpolation"] == 2300  # THREE.InterpolateDiscrete
+    beam = {t["name"]: t for t in clips["/meshcat/calib/beams/l2"]["tracks"]}
+    mid = (scene.display.sources[:, 1] + scene.display.beam_ends[:, 1]) / 2
+    np.testing.assert_allclose([k["value"] for k in beam[".position"]["keys"]], mid, atol=1e-12)
+    tip = {t["name"]: t for t in clips["/meshcat/calib/errors/nominal/l1"]["tracks"]}
+    length = np.linalg.norm(scene.errors(scene.nominal)[:, 0], axis=1) * scene.error_scales["nominal"]
+    np.testing.assert_allclose([k["value"][1] for k in tip[".scale"]["keys"]], length, rtol=1e-9)
+
+
+def test_robot_visuals_follow_the_rigs_kinematics(mybot, scene):
+    """MyBot's laser-module visual (from Pinocchio's URDF model) sits on the rig's laser origins at every pose."""
+    clips = {a["path"]: a["clip"] for a in _messages(viz.record(scene), "set_animation")[0]["animations"]}
+    tracks = {t["name"]: t for t in clips["/meshcat/robot/visuals/laser_module_0"]["tracks"]}
+    module = np.array([k["value"] for k in tracks[".position"]["keys"]])
+    nominal = build_scene(mybot, scene_measurements(scene))  # the drawn robot is the display model: calibrated
+    assert not np.allclose(module, nominal.display.sources[:, 0], atol=1e-3)
+    np.testing.assert_allclose(module, scene.display.sources[:, 0], atol=1e-9)
+
+
+def scene_measurements(scene):
+    from calib.measurements import MeasurementSet
+
+    return MeasurementSet(scene.joint_names, scene.laser_names, scene.q, scene.measured)
+
+
+def test_panda_is_placed_by_the_screen_placement():
+    """Panda (meshes, module from the setup): the robot node is inverse(root_M_screen), the module box on the lasers."""
+    rig = load_rig(example_robot_data_dir() / "panda_description/urdf/panda.urdf", PANDA_SETUP)
+    scene = build_scene(rig, options=SceneOptions(poses=3, seed=1))
+    recorder = viz.record(scene)
+    placed = {m["path"]: np.array(m["matrix"]).reshape(4, 4).T for m in _messages(recorder, "set_transform")}
+    np.testing.assert_allclose(placed["/meshcat/robot"], inverse(rig.screen.root_M_screen), atol=1e-12)
+    np.testing.assert_allclose(scene.display.modules[:, :3, 3], scene.display.sources[:, 0], atol=1e-12)
+    meshes = [m for m in _messages(recorder, "set_object") if m["path"].startswith("/meshcat/robot/visuals/")]
+    assert len(meshes) >= 10  # link0..link7, hand, fingers: the DAE meshes were found through package://
+
+
+def test_write_html_is_standalone_and_refuses_to_overwrite(mybot, dataset, tmp_path):
+    """The HTML inlines meshcat's viewer (no external script), and is not written over an existing file or an input."""
+    sim, csv, _ = dataset
+    out = viz.write_html(mybot, tmp_path / "scene.html", measurements=sim.measurements)
+    text = out.read_text()
+    assert "MeshCat.Viewer" in text and "handle_command_bytearray" in text
+    assert not re.search(r"<script[^>]+src=", text) and "http://" not in text.split("<script>")[0]
+    with pytest.raises(OutputExists):
+        viz.write_html(mybot, out, measurements=sim.measurements)
+    viz.write_html(mybot, out, measurements=sim.measurements, force=True)
+    with pytest.raises(InputError, match="input"):
+        viz.write_html(mybot, csv, measurements=sim.measurements, force=True, inputs=[csv])
+
+
+# ---------------------------------------------------------------- CLI
+def test_cli_show_html_writes_the_scene_and_says_it_simulated(tmp_path):
+    """`calib show --html` writes the file, says the poses are simulated with the paper's errors, and starts no server."""
+    out = tmp_path / "s.html"
+    result = CliRunner().invoke(app, ["show", "--html", str(out), "--poses", "3"])
+    assert result.exit_code == 0, result.output
+    assert "3 simulated poses" in result.output and "paper's errors" in result.output
+    assert "meshcat viewer" not in result.output
+    assert out.stat().st_size > 100_000
+    again = CliRunner().invoke(app, ["show", "--html", str(out), "--poses", "3"])
+    assert again.exit_code == 2 and "--force" in again.output
+
+
+def test_cli_show_with_results_and_calibrated_urdf(mybot, dataset, tmp_path):
+    """--results and --calibrated-urdf both add the calibrated spots; both together, or a bad results file, exit 2."""
+    sim, csv, results = dataset
+    cal = write_calibrated_urdf(tmp_path / "cal.urdf", mybot, sim.dk_true)
+    runner = CliRunner()
+    for extra in (["--results", str(results)], ["--calibrated-urdf", str(cal), "--setup", str(mybot.setup.path)]):
+        out = tmp_path / f"{extra[0][2:]}.html"
+        result = runner.invoke(app, ["show", "--measurements", str(csv), "--html", str(out), *extra])
+        assert result.exit_code == 0, result.output
+        rms = float(re.search(r"calibrated model: RMS spot error ([0-9.]+) mm", result.output).group(1))
+        assert rms < 2.5
+    both = runner.invoke(app, ["show", "--results", str(results), "--calibrated-urdf", str(cal)])
+    assert both.exit_code == 2 and "not both" in both.output
+    (tmp_path / "bad.json").write_text("{}")
+    bad = runner.invoke(app, ["show", "--results", str(tmp_path / "bad.json"), "--html", str(tmp_path / "b.html")])
+    assert bad.exit_code == 2 and "parameters" in bad.output
+    assert not (tmp_path / "b.html").exists()
+
+
+# ---------------------------------------------------------------- browser
+def _chromium() -> str:
+    exe = find_chromium()
+    if exe is None:
+        if os.environ.get("CALIB_SKIP_BROWSER") == "1":
+            pytest.skip("CALIB_SKIP_BROWSER=1 and no chromium: the viewer is not rendered")
+        pytest.fail("no chromium: install the Debian package 'chromium' (.ci/run does), or set CALIB_SKIP_BROWSER=1")
+    return exe
+
+
+def _processes(word: str) -> set[int]:
+    """Pids whose command line contains ``word``."""
+    found = set()
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                if word.encode() in (entry / "cmdline").read_bytes():
+                    found.add(int(entry.name))
+            except OSError:
+                pass
+    return found
+
+
+def _near(pixels: np.ndarray, color: tuple[int, int, int], tol: int = 8) -> int:
+    return int(np.sum(np.all(np.abs(pixels.astype(int) - color) <= tol, axis=-1)))
+
+
+def _check_rendered(png: bytes, palette: Palette) -> dict[str, int]:
+    """Assert the picture shows the screen plane and the beams, and is not blank; return the pixel counts."""
+    pixels = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
+    flat = pixels.reshape(-1, 3)
+    colors, counts = np.unique(flat, axis=0, return_counts=True)
+    counts_by = {"screen": _near(pixels, palette.screen_on_background()), "beam": _near(pixels, rgb(palette.beam)),
+                 "colors": len(colors), "dominant": int(counts.max()), "total": len(flat)}
+    assert counts_by["screen"] > 0.03 * counts_by["total"], counts_by
+    assert counts_by["beam"] > 150, counts_by
+    assert counts_by["colors"] > 50 and counts_by["dominant"] < 0.9 * counts_by["total"], counts_by
+    return counts_by
+
+
+def _render(browser: Browser, url: str, expected_meshes: int) -> None:
+    browser.open(url)
+    browser.wait_for(f"typeof viewer !== 'undefined' && {MESHES} >= {expected_meshes}", timeout=60)
+    browser.evaluate("viewer.animator.pause(); viewer.animator.seek(0)")  # hold pose 0
+    browser.evaluate("viewer.scene_tree.find(['meshcat', 'calib', 'legend']).set_property('visible', false)")
+    browser.evaluate("viewer.set_dirty()")
+    browser.next_frames(4)
+
+
+def _hide(browser: Browser, *path: str) -> None:
+    browser.evaluate(f"viewer.scene_tree.find({list(path)!r}).set_property('visible', false); viewer.set_dirty()")
+    browser.next_frames(4)
+
+
+def test_static_html_renders_in_headless_chromium(mybot, scene, tmp_path):
+    """The standalone file, opened from disk, draws the screen and beams; hiding them removes their colours; it scrubs."""
+    _chromium()
+    out = viz.write_html(mybot, tmp_path / "scene.html", measurements=scene_measurements(scene),
+                         dk=scene.calibrated.dk)
+    n_meshes = 15 + 3 + 3 * 3 + 2 * 3 + 1  # robot visuals, beams, spots, error lines, screen
+    with Browser(1200, 900) as browser:
+        _render(browser, out.as_uri(), n_meshes)
+        png = browser.screenshot()
+        (tmp_path / "static.png").write_bytes(png)
+        seen = _check_rendered(png, scene.options.palette)
+        k = 5
+        browser.evaluate(f"viewer.animator.seek({k})")
+        position = browser.evaluate("viewer.scene_tree.find(['meshcat', 'calib', 'beams', 'l3']).object.position"
+                                    ".toArray()")
+        np.testing.assert_allclose(position, (scene.display.sources[k, 2] + scene.display.beam_ends[k, 2]) / 2,
+                                   atol=1e-6)
+        _hide(browser, "meshcat", "calib", "beams")
+        _hide(browser, "meshcat", "calib", "screen")
+        pixels = np.asarray(Image.open(io.BytesIO(browser.screenshot())).convert("RGB"))
+        chromium_group = browser.process.pid
+    assert _near(pixels, rgb(scene.options.palette.beam)) < 0.05 * seen["beam"]
+    assert _near(pixels, scene.options.palette.screen_on_background()) < 0.01 * seen["screen"]
+    assert not group_alive(chromium_group)
+
+
+def test_live_server_renders_and_ends_with_the_command(tmp_path):
+    """`calib show` serves a page Chromium renders; on Ctrl-C, or after --duration, no server or browser remains."""
+    _chromium()
+    servers_before = _processes("meshcat.servers.zmqserver")
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    cmd = [sys.executable, "-m", "calib.cli", "show", "--poses", "4", "--seed", "2"]
+    proc = subprocess.Popen(cmd + ["--duration", "120"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=env)
+    try:
+        lines = []
+        while not any("meshcat viewer" in line for line in lines):
+            line = proc.stdout.readline()
+            assert line, f"calib show exited: {proc.stderr.read()}"
+            lines.append(line)
+        match = re.search(r"server pid (\d+)\): (http://127\.0\.0\.1:\d+/static/)", lines[-1])
+        pid, url = int(match.group(1)), match.group(2)
+        with Browser(1200, 900) as browser:
+            _render(browser, url, 15 + 3 + 3 * 2 + 3 + 1)
+            png = browser.screenshot()
+            (tmp_path / "live.png").write_bytes(png)
+            _check_rendered(png, Palette())
+            chromium_group = browser.process.pid
+        assert pid in _processes("meshcat.servers.zmqserver")  # still serving
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, err
+    assert "meshcat server stopped" in out
+    assert not Path(f"/proc/{pid}").exists()
+    assert not group_alive(chromium_group)
+    t0 = time.monotonic()
+    quick = subprocess.run(cmd + ["--duration", "0.5"], capture_output=True, text=True, env=env, timeout=60)
+    assert quick.returncode == 0 and "serving for 0.5 s" in quick.stdout, quick.stderr
+    assert time.monotonic() - t0 < 30
+    assert _processes("meshcat.servers.zmqserver") <= servers_before
