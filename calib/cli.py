@@ -47,12 +47,12 @@ def guarded(func: Callable) -> Callable:
         except InputError as e:
             if _state["debug"]:
                 raise
-            err_console.print(f"error: {e.format()}", markup=False, highlight=False, soft_wrap=True)
+            err_console.print(f"error: {e.format()}")
             raise typer.Exit(2) from None
         except CalibError as e:
             if _state["debug"]:
                 raise
-            err_console.print(f"error: {e}", markup=False, highlight=False, soft_wrap=True)
+            err_console.print(f"error: {e}")
             raise typer.Exit(1) from None
         except KeyboardInterrupt:
             err_console.print("interrupted: no partial output was written.", markup=False)
@@ -150,48 +150,44 @@ def show(
     import signal
 
     from . import viz
+    from .io import atomic_write, check_writable
     from .measurements import read_measurements
-    from .rig import default_setup_path, load_rig
+    from .rig import load_rig
 
     urdf, setup = resolve_rig_paths(urdf, setup)
-    if results is not None and calibrated_urdf is not None:
-        raise InputError("give either --results or --calibrated-urdf, not both.", key="--results")
     inputs = [p for p in (urdf, setup, measurements, results, calibrated_urdf) if p is not None]
     if html is not None:
-        from .io import check_writable
-
         check_writable(html, force=force, inputs=inputs)
     rig = load_rig(urdf, setup)
     data = read_measurements(measurements, rig) if measurements is not None else None
-    cal_rig, dk = (viz.results_calibration(results, rig) if results is not None else (rig, None))
-    calibrated = None
-    if calibrated_urdf is not None:
-        beside = default_setup_path(calibrated_urdf)
-        calibrated = load_rig(calibrated_urdf, beside if beside.is_file() else (setup or default_setup_path(urdf)))
+    cal_rig, dk, calibrated = viz.load_calibration(rig, results=results, calibrated_urdf=calibrated_urdf, setup=setup)
     options = viz.SceneOptions(poses=poses, seed=seed, error_scale=error_scale)
     scene = viz.build_scene(cal_rig, data, dk, calibrated=calibrated, options=options)
     for line in viz.summary(scene):
-        console.print(line, markup=False, highlight=False, soft_wrap=True)
+        _say(line)
     if html is not None:
-        from .io import atomic_write
-
         atomic_write(html, viz.scene_html(scene), force=force, inputs=inputs)
-        console.print(f"wrote {html}", markup=False, highlight=False, soft_wrap=True)
+        _say(f"wrote {html}")
         if not serve:
             return
     previous = signal.signal(signal.SIGTERM, _interrupt)
     try:
         with viz.show_scene(scene) as viewer:
-            console.print(f"meshcat viewer (server pid {viewer.pid}): {viewer.url}", markup=False, highlight=False, soft_wrap=True)
-            console.print("open it in a browser; " + (f"serving for {duration:g} s." if duration is not None
-                                                      else "press Ctrl-C to stop."), markup=False, highlight=False, soft_wrap=True)
+            _say(f"meshcat viewer (server pid {viewer.pid}): {viewer.url}")
+            _say("open it in a browser; " + (f"serving for {duration:g} s." if duration is not None
+                                             else "press Ctrl-C to stop."))
             try:
                 viewer.wait(duration)
             except KeyboardInterrupt:
                 pass
-        console.print("meshcat server stopped.", markup=False, highlight=False, soft_wrap=True)
+        _say("meshcat server stopped.")
     finally:
         signal.signal(signal.SIGTERM, previous)
+
+
+def _say(text: str) -> None:
+    """One line on stdout, verbatim (no markup, no wrapping: URLs stay whole)."""
+    console.print(text, markup=False, highlight=False, soft_wrap=True)
 
 
 def _interrupt(signum, frame) -> None:

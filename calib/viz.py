@@ -36,7 +36,8 @@ from .io import atomic_write
 from .measurements import MeasurementSet
 from .rig import Rig
 from .viz_draw import draw
-from .viz_scene import Palette, Scene, SceneOptions, build_scene, results_calibration
+from .viz_results import load_calibration, results_calibration
+from .viz_scene import Palette, Scene, SceneOptions, build_scene
 from .viz_server import MeshcatServer, SceneRecorder, ViewerError, static_html
 
 log = logging.getLogger(__name__)
@@ -51,7 +52,8 @@ def record(scene: Scene) -> SceneRecorder:
 
 def title(scene: Scene) -> str:
     """A one-line caption: robot, poses, where they come from."""
-    what = f"{scene.n_poses} simulated poses" if scene.simulated else f"{scene.n_poses} poses of {Path(scene.source).name}"
+    source = "simulated poses" if scene.simulated else f"poses of {Path(scene.source).name}"
+    what = f"{scene.n_poses} {source}"
     cal = ", calibrated" if scene.calibrated is not None else ""
     return f"calib: {scene.display.rig.robot.name}, {what}{cal}"
 
@@ -193,5 +195,5 @@ def show_scene(scene: Scene, *, timeout: float = 30.0) -> Viewer:
     return Viewer(scene, server, recorder)
 
 
-__all__ = ["show", "show_scene", "write_html", "scene_html", "record", "title", "summary", "Viewer", "Scene", "SceneOptions", "Palette",
-           "build_scene", "results_calibration", "ViewerError"]
+__all__ = ["show", "show_scene", "write_html", "scene_html", "record", "title", "summary", "Viewer", "Scene",
+           "SceneOptions", "Palette", "build_scene", "results_calibration", "load_calibration", "ViewerError"]

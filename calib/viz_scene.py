@@ -12,7 +12,6 @@ knowledge of the real arm), else the nominal one.
 
 from __future__ import annotations
 
-import json
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from .errors import InputError, SetupError
+from .errors import InputError
 from .measurements import MeasurementSet
 from .rig import Rig
 from .screen import Screen
@@ -289,57 +288,3 @@ def auto_error_scale(errors: np.ndarray, screen_size: np.ndarray, fraction: floa
             if step * decade <= limit:
                 scale = step * decade
     return scale
-
-
-# ---------------------------------------------------------------- results
-def results_calibration(path: str | Path, rig: Rig) -> tuple[Rig, np.ndarray]:
-    """The calibrated model of a ``results.json`` written by ``calib run``.
-
-    The file's parameter names select the parameters, so the results may use
-    another selection than the setup's preset.
-
-    Args:
-        path: The results file: ``{"parameters": [{"name": "<joint>.<kind>",
-            "estimate": <SI value>, ...}, ...], ...}``.
-        rig: The nominal rig.
-
-    Returns:
-        The rig with the file's parameter selection, and its (p,) dk [m, rad].
-
-    Raises:
-        InputError: the file is missing, is not JSON, has no ``parameters``
-            list, or names a parameter that is not on the chain.
-    """
-    path = Path(path)
-    entries = _parameter_entries(path)
-    values: dict[str, float] = {}
-    for i, entry in enumerate(entries):
-        if not isinstance(entry, dict) or not isinstance(entry.get("name"), str):
-            raise InputError(f"entry {i} of 'parameters' has no name.", path=path, key=f"parameters[{i}]")
-        estimate = entry.get("estimate")
-        if isinstance(estimate, bool) or not isinstance(estimate, (int, float)) or not np.isfinite(estimate):
-            raise InputError(f"parameter '{entry['name']}' has no finite estimate.", path=path,
-                             key=f"parameters[{i}].estimate")
-        values[entry["name"]] = float(estimate)
-    try:
-        selected = rig.with_parameters(rig.parameter_set("custom", tuple(values)))
-    except SetupError as e:
-        raise InputError(f"the results do not fit this robot: {e.message}", path=path, key="parameters",
-                         hint="Give the URDF and setup the results were computed with.") from e
-    return selected, selected.parameters.vector(values)
-
-
-def _parameter_entries(path: Path) -> list:
-    if not path.is_file():
-        raise InputError("the results file does not exist.", path=path)
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as e:
-        raise InputError(f"not valid JSON: {e.msg}.", path=path, line=e.lineno, column=e.colno) from e
-    except UnicodeDecodeError as e:
-        raise InputError("the results file is not UTF-8 text.", path=path) from e
-    entries = doc.get("parameters") if isinstance(doc, dict) else None
-    if not isinstance(entries, list) or not entries:
-        raise InputError("no 'parameters' list: this is not a results file of `calib run`.", path=path,
-                         key="parameters", hint='Expected {"parameters": [{"name": ..., "estimate": ...}, ...]}.')
-    return entries

@@ -29,7 +29,8 @@ from calib.simulate import simulate, write_simulation
 from calib.transforms import inverse
 from calib.urdf_out import write_calibrated_urdf
 from calib.viz_draw import decompose, segments
-from calib.viz_scene import Palette, SceneOptions, auto_error_scale, build_scene, results_calibration, rgb
+from calib.viz_results import results_calibration
+from calib.viz_scene import Palette, SceneOptions, auto_error_scale, build_scene, rgb
 
 from browser import Browser, find_chromium, group_alive
 
@@ -116,14 +117,14 @@ def test_scene_predicts_the_rigs_spots_and_beams(mybot, dataset, scene):
 
 
 def test_calibration_with_true_errors_leaves_only_the_camera_noise(scene):
-    """With the true errors, the calibrated RMS error is the noise's (uniform 2 mm: about 1.6 mm), the nominal one cm."""
+    """With the true errors the calibrated RMS error is the noise's (uniform 2 mm: about 1.6 mm); nominal is cm."""
     assert scene.rms_error(scene.nominal) > 0.02
     assert 0.8e-3 < scene.rms_error(scene.calibrated) < 2.5e-3
     assert scene.error_scales["calibrated"] > scene.error_scales["nominal"]
 
 
 def test_without_measurements_the_scene_is_simulated_with_paper_errors_and_seeded(mybot):
-    """No measurements: `poses` simulated poses; the same seed gives the same spots; measured and nominal differ visibly."""
+    """No measurements: `poses` simulated poses, seeded; measured and nominal spots differ visibly."""
     a = build_scene(mybot, options=SceneOptions(poses=5, seed=7))
     b = build_scene(mybot, options=SceneOptions(poses=5, seed=7))
     c = build_scene(mybot, options=SceneOptions(poses=5, seed=8))
@@ -224,7 +225,7 @@ def test_write_html_is_standalone_and_refuses_to_overwrite(mybot, dataset, tmp_p
 
 # ---------------------------------------------------------------- CLI
 def test_cli_show_html_writes_the_scene_and_says_it_simulated(tmp_path):
-    """`calib show --html` writes the file, says the poses are simulated with the paper's errors, and starts no server."""
+    """`calib show --html` writes the file, says the poses are simulated with the paper's errors, starts no server."""
     out = tmp_path / "s.html"
     result = CliRunner().invoke(app, ["show", "--html", str(out), "--poses", "3"])
     assert result.exit_code == 0, result.output
@@ -309,7 +310,7 @@ def _hide(browser: Browser, *path: str) -> None:
 
 
 def test_static_html_renders_in_headless_chromium(mybot, scene, tmp_path):
-    """The standalone file, opened from disk, draws the screen and beams; hiding them removes their colours; it scrubs."""
+    """The file, opened from disk, draws the screen and beams (hiding them removes their colours) and scrubs poses."""
     _chromium()
     out = viz.write_html(mybot, tmp_path / "scene.html", measurements=scene_measurements(scene),
                          dk=scene.calibrated.dk)

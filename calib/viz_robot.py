@@ -1,0 +1,95 @@
+"""The robot in the viewer: its URDF's visual geometry, loaded and drawn by
+Pinocchio (``buildGeomFromUrdfString`` and ``MeshcatVisualizer``), placed in
+the screen frame by ``screen_M_root = inverse(root_M_screen)``.
+
+Joint values map to the URDF model's joints by name; joints off the chain
+(e.g. Panda's fingers) stay at Pinocchio's neutral configuration.
+"""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import meshcat
+import numpy as np
+import pinocchio as pin
+
+from .errors import UrdfError
+from .transforms import inverse
+from .viz_scene import Prediction
+
+ROBOT = "robot"
+"""The robot's node under ``/meshcat``."""
+
+
+def package_dirs(urdf: Path) -> list[str]:
+    """Folders where ``package://`` mesh URIs are looked up: every folder above the URDF."""
+    return [str(p) for p in Path(urdf).resolve().parents]
+
+
+class RobotView:
+    """The robot's visual geometry, from its URDF through Pinocchio.
+
+    Args:
+        prediction: The model to draw; a calibrated one is drawn from its
+            calibrated URDF text.
+
+    Raises:
+        UrdfError: Pinocchio cannot load the URDF's visual geometry.
+    """
+
+    def __init__(self, prediction: Prediction) -> None:
+        rig = prediction.rig
+        text = prediction.urdf_text()
+        try:
+            self.model = pin.buildModelFromXML(text)
+            self.visual_model = pin.buildGeomFromUrdfString(self.model, text, pin.GeometryType.VISUAL,
+                                                            package_dirs=package_dirs(rig.robot.path))
+        except (RuntimeError, ValueError, OSError) as e:
+            raise UrdfError(f"Pinocchio cannot load the visual geometry: {e}", path=rig.robot.path,
+                            hint="package:// mesh URIs are looked up in the folders above the URDF.") from e
+        self.data = self.model.createData()
+        self.visual_data = pin.GeometryData(self.visual_model)
+        self.screen_M_root = inverse(rig.screen.root_M_screen)
+        self._columns = [self._column(name, rig.robot.path) for name in rig.joint_names]
+        self._viz = None
+
+    def _column(self, name: str, path: Path) -> tuple[int, int]:
+        jid = self.model.getJointId(name)
+        if jid >= self.model.njoints:
+            raise UrdfError(f"joint '{name}' is not in the URDF Pinocchio loaded.", path=path)
+        joint = self.model.joints[jid]
+        return joint.idx_q, joint.nq
+
+    def configuration(self, q: np.ndarray) -> np.ndarray:
+        """(nq,) Pinocchio configuration from joint values (n_joints,); other joints stay neutral."""
+        config = pin.neutral(self.model)
+        for value, (idx, nq) in zip(q, self._columns):
+            config[idx:idx + nq] = [np.cos(value), np.sin(value)] if nq == 2 else value  # continuous: (cos, sin)
+        return config
+
+    def load(self, vis: meshcat.Visualizer) -> None:
+        """Send the visual geometry to the viewer, under ``/meshcat/robot``."""
+        from pinocchio.visualize import MeshcatVisualizer
+
+        self._viz = MeshcatVisualizer(self.model, None, self.visual_model)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # unsupported geometry is skipped, not fatal
+            self._viz.initViewer(viewer=vis)
+            self._viz.loadViewerModel(rootNodeName=ROBOT)
+        vis[ROBOT].set_transform(self.screen_M_root)
+
+    def placements(self, q: np.ndarray) -> dict[str, np.ndarray]:
+        """``{node path: (n, 4, 4)}`` placements of every visual in the robot's root frame, per pose."""
+        n = len(q)
+        out = {self._viz.getViewerNodeName(g, pin.GeometryType.VISUAL): np.empty((n, 4, 4))
+               for g in self.visual_model.geometryObjects}
+        for i, qi in enumerate(q):
+            pin.forwardKinematics(self.model, self.data, self.configuration(qi))
+            pin.updateGeometryPlacements(self.model, self.data, self.visual_model, self.visual_data)
+            for g_id, g in enumerate(self.visual_model.geometryObjects):
+                T = self.visual_data.oMg[g_id].homogeneous.copy()
+                T[:3, :3] = T[:3, :3] * np.asarray(g.meshScale)  # as Pinocchio's MeshcatVisualizer does
+                out[self._viz.getViewerNodeName(g, pin.GeometryType.VISUAL)][i] = T
+        return out
