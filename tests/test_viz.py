@@ -338,7 +338,6 @@ def test_static_html_renders_in_headless_chromium(mybot, scene, tmp_path):
 def test_live_server_renders_and_ends_with_the_command(tmp_path):
     """`calib show` serves a page Chromium renders; on Ctrl-C, or after --duration, no server or browser remains."""
     _chromium()
-    servers_before = _processes("meshcat.servers.zmqserver")
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     cmd = [sys.executable, "-m", "calib.cli", "show", "--poses", "4", "--seed", "2"]
     proc = subprocess.Popen(cmd + ["--duration", "120"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -366,10 +365,35 @@ def test_live_server_renders_and_ends_with_the_command(tmp_path):
             proc.wait()
     assert proc.returncode == 0, err
     assert "meshcat server stopped" in out
-    assert not Path(f"/proc/{pid}").exists()
+    assert pid not in _processes("meshcat.servers.zmqserver")
     assert not group_alive(chromium_group)
     t0 = time.monotonic()
     quick = subprocess.run(cmd + ["--duration", "0.5"], capture_output=True, text=True, env=env, timeout=60)
     assert quick.returncode == 0 and "serving for 0.5 s" in quick.stdout, quick.stderr
     assert time.monotonic() - t0 < 30
-    assert _processes("meshcat.servers.zmqserver") <= servers_before
+    quick_pid = int(re.search(r"server pid (\d+)\)", quick.stdout).group(1))
+    assert quick_pid not in _processes("meshcat.servers.zmqserver")
+
+
+def test_killed_show_takes_its_server_along():
+    """Even a SIGKILLed `calib show` (no cleanup runs) leaves no meshcat server: it dies with its parent."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen([sys.executable, "-m", "calib.cli", "show", "--poses", "2", "--duration", "120"],
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=env)
+    try:
+        line = ""
+        while "server pid" not in line:
+            line = proc.stdout.readline()
+            assert line, "calib show exited before serving"
+        pid = int(re.search(r"server pid (\d+)\)", line).group(1))
+        assert pid in _processes("meshcat.servers.zmqserver")
+        proc.kill()
+        proc.wait(timeout=10)
+        deadline = time.monotonic() + 10
+        while pid in _processes("meshcat.servers.zmqserver") and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert pid not in _processes("meshcat.servers.zmqserver")
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
