@@ -20,6 +20,7 @@ import numpy as np
 import pinocchio as pin
 
 from .transforms import inverse
+from .viz_legend import LEGEND_ASPECT, legend_png
 from .viz_robot import RobotView
 from .viz_scene import Palette, Scene, rgb
 
@@ -41,7 +42,7 @@ def draw(vis: meshcat.Visualizer, scene: Scene) -> dict[str, np.ndarray]:
         ``{node path: (n, 4, 4) placement per pose}`` of every moving node.
     """
     pal = scene.options.palette
-    robot = RobotView(scene.display)
+    robot = RobotView(scene.display, search=(scene.nominal.rig.robot.path,))
     robot.load(vis)
     _draw_screen(vis, scene, pal)
     tracks = robot.placements(scene.q)
@@ -91,34 +92,51 @@ def _node(name: str) -> str:
     return name.replace("/", "_")
 
 
-def calib_nodes(scene: Scene) -> list[tuple[str, mg.Geometry, mg.Material, np.ndarray]]:
-    """``(path, geometry, material, (n, 4, 4) placements)`` of the beams, spots, error lines and module."""
-    opt, pal = scene.options, scene.options.palette
-    shown = scene.display
+Node = tuple[str, mg.Geometry, mg.Material, np.ndarray]
+"""A calib object: its path under ``/meshcat``, geometry, material and (n, 4, 4) placement per pose."""
+
+
+def calib_nodes(scene: Scene) -> list[Node]:
+    """The beams, spots, error lines and (when the setup places it) the laser module."""
+    nodes = _beam_nodes(scene) + _spot_nodes(scene) + _error_nodes(scene)
+    modules = scene.display.modules
+    if modules is not None:
+        box = mg.Box([0.06, 0.06, 0.03])
+        nodes.append((f"{ROOT}/module", box, mg.MeshPhongMaterial(color=scene.options.palette.module), modules))
+    return nodes
+
+
+def _beam_nodes(scene: Scene) -> list[Node]:
+    """One cylinder per laser, from the display model's laser origin to its spot."""
+    shown, cylinder = scene.display, mg.Cylinder(1.0, scene.size(scene.options.beam_width))
+    return [(f"{ROOT}/beams/{_node(laser)}", cylinder, _basic(scene.options.palette.beam),
+             segments(shown.sources[:, l], shown.beam_ends[:, l])) for l, laser in enumerate(scene.laser_names)]
+
+
+def _spot_nodes(scene: Scene) -> list[Node]:
+    """Measured spots as rings in the screen plane, predictions as smaller balls: a ball in its ring is a hit."""
+    pal, radius = scene.options.palette, scene.size(scene.options.spot_size)
+    ring, ball = _Ring(0.6 * radius, radius), mg.Sphere(0.45 * radius)
     nodes = []
     for l, laser in enumerate(scene.laser_names):
-        nodes.append((f"{ROOT}/beams/{_node(laser)}", mg.Cylinder(1.0, scene.size(opt.beam_width)), _basic(pal.beam),
-                      segments(shown.sources[:, l], shown.beam_ends[:, l])))
-    # Measured spots are rings in the screen plane, predicted ones smaller balls: a ball inside its ring is a hit.
-    radius = scene.size(opt.spot_size)
-    ring = _Ring(0.6 * radius, radius)
-    facing = _screen_rotation()
-    for l, laser in enumerate(scene.laser_names):
         T = translations(_on_screen(scene.measured[:, l]))
-        T[:, :3, :3] = facing
+        T[:, :3, :3] = _screen_rotation()
         nodes.append((f"{ROOT}/spots/measured/{_node(laser)}", ring, _basic(pal.measured, side=_DOUBLE), T))
     for p in scene.predictions:
-        for l, laser in enumerate(scene.laser_names):
-            nodes.append((f"{ROOT}/spots/{p.name}/{_node(laser)}", mg.Sphere(0.45 * radius),
-                          _basic(getattr(pal, p.name)), translations(_on_screen(p.spots[:, l]))))
+        nodes += [(f"{ROOT}/spots/{p.name}/{_node(laser)}", ball, _basic(getattr(pal, p.name)),
+                   translations(_on_screen(p.spots[:, l]))) for l, laser in enumerate(scene.laser_names)]
+    return nodes
+
+
+def _error_nodes(scene: Scene) -> list[Node]:
+    """From each predicted spot towards its measured one, ``error_scales[model]`` times the error."""
+    cylinder = mg.Cylinder(1.0, scene.size(scene.options.error_width))
+    nodes = []
     for p in scene.predictions:
         tips = p.spots + scene.error_scales[p.name] * scene.errors(p)
-        for l, laser in enumerate(scene.laser_names):
-            nodes.append((f"{ROOT}/errors/{p.name}/{_node(laser)}", mg.Cylinder(1.0, scene.size(opt.error_width)),
-                          _basic(pal.error), segments(_on_screen(p.spots[:, l]), _on_screen(tips[:, l]))))
-    if shown.modules is not None:
-        nodes.append((f"{ROOT}/module", mg.Box([0.06, 0.06, 0.03]), mg.MeshPhongMaterial(color=pal.module),
-                      shown.modules))
+        nodes += [(f"{ROOT}/errors/{p.name}/{_node(laser)}", cylinder, _basic(scene.options.palette.error),
+                   segments(_on_screen(p.spots[:, l]), _on_screen(tips[:, l])))
+                  for l, laser in enumerate(scene.laser_names)]
     return nodes
 
 
@@ -198,17 +216,11 @@ def _legend_size(scene: Scene) -> tuple[float, float]:
 
 
 def _draw_legend(vis: meshcat.Visualizer, scene: Scene) -> None:
-    from .viz_legend import legend_png
-
     width, height = _legend_size(scene)
     texture = mg.ImageTexture(mg.PngImage(legend_png(scene)))
     material = mg.MeshBasicMaterial(color=0xFFFFFF, map=texture, side=_FRONT)
     vis[f"{ROOT}/legend"].set_object(_Plane(width, height), material)
     vis[f"{ROOT}/legend"].set_transform(_legend_placement(scene, width, height))
-
-
-LEGEND_ASPECT = 1.9
-"""Width / height of the legend image."""
 
 
 def scene_points(scene: Scene) -> np.ndarray:

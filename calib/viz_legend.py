@@ -13,6 +13,8 @@ from .viz_scene import Scene
 
 WIDTH_IN, DPI = 7.6, 100
 """Image width [in] and resolution; the height follows the legend's aspect ratio."""
+LEGEND_ASPECT = 1.9
+"""Width / height of the legend image (and of its rectangle in the scene)."""
 
 
 def _hex(color: int) -> str:
@@ -36,8 +38,6 @@ def legend_rows(scene: Scene) -> list[tuple[str, int, str]]:
 
 def legend_png(scene: Scene) -> bytes:
     """The legend as PNG bytes, with an opaque white background."""
-    from .viz_draw import LEGEND_ASPECT
-
     rows = legend_rows(scene)
     fig = Figure(figsize=(WIDTH_IN, WIDTH_IN / LEGEND_ASPECT), dpi=DPI, facecolor="white")
     FigureCanvasAgg(fig)

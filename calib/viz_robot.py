@@ -8,6 +8,7 @@ Joint values map to the URDF model's joints by name; joints off the chain
 
 from __future__ import annotations
 
+import logging
 import warnings
 from pathlib import Path
 
@@ -19,13 +20,18 @@ from .errors import UrdfError
 from .transforms import inverse
 from .viz_scene import Prediction
 
+log = logging.getLogger(__name__)
+
 ROBOT = "robot"
 """The robot's node under ``/meshcat``."""
 
 
-def package_dirs(urdf: Path) -> list[str]:
-    """Folders where ``package://`` mesh URIs are looked up: every folder above the URDF."""
-    return [str(p) for p in Path(urdf).resolve().parents]
+def package_dirs(*urdfs: Path) -> list[str]:
+    """Folders where mesh URIs (``package://``, relative) are looked up: every folder above each URDF."""
+    dirs: list[str] = []
+    for urdf in urdfs:
+        dirs += [str(p) for p in Path(urdf).resolve().parents if str(p) not in dirs]
+    return dirs
 
 
 class RobotView:
@@ -34,21 +40,25 @@ class RobotView:
     Args:
         prediction: The model to draw; a calibrated one is drawn from its
             calibrated URDF text.
+        search: More URDFs whose folders (and the folders above) hold meshes,
+            e.g. the nominal URDF when a calibrated copy was written elsewhere.
 
     Raises:
         UrdfError: Pinocchio cannot load the URDF's visual geometry.
     """
 
-    def __init__(self, prediction: Prediction) -> None:
+    def __init__(self, prediction: Prediction, search: tuple[Path, ...] = ()) -> None:
         rig = prediction.rig
         text = prediction.urdf_text()
+        dirs = package_dirs(rig.robot.path, *search)
         try:
             self.model = pin.buildModelFromXML(text)
             self.visual_model = pin.buildGeomFromUrdfString(self.model, text, pin.GeometryType.VISUAL,
-                                                            package_dirs=package_dirs(rig.robot.path))
+                                                            package_dirs=dirs)
         except (RuntimeError, ValueError, OSError) as e:
             raise UrdfError(f"Pinocchio cannot load the visual geometry: {e}", path=rig.robot.path,
-                            hint="package:// mesh URIs are looked up in the folders above the URDF.") from e
+                            hint="Mesh URIs (package:// or relative) are looked up in the folders above the "
+                                 "URDF.") from e
         self.data = self.model.createData()
         self.visual_data = pin.GeometryData(self.visual_model)
         self.screen_M_root = inverse(rig.screen.root_M_screen)
@@ -74,14 +84,21 @@ class RobotView:
         from pinocchio.visualize import MeshcatVisualizer
 
         self._viz = MeshcatVisualizer(self.model, None, self.visual_model)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", UserWarning)  # unsupported geometry is skipped, not fatal
+        with warnings.catch_warnings(record=True) as caught:  # unsupported geometry is skipped, not fatal
+            warnings.simplefilter("always", UserWarning)
             self._viz.initViewer(viewer=vis)
             self._viz.loadViewerModel(rootNodeName=ROBOT)
+        for w in caught:
+            log.warning("robot visual skipped: %s", w.message)
         vis[ROBOT].set_transform(self.screen_M_root)
 
     def placements(self, q: np.ndarray) -> dict[str, np.ndarray]:
-        """``{node path: (n, 4, 4)}`` placements of every visual in the robot's root frame, per pose."""
+        """``{node path: (n, 4, 4)}`` placements of every visual in the robot's root frame, per pose.
+
+        Call :meth:`load` first: the node paths are the ones Pinocchio's visualizer chose.
+        """
+        if self._viz is None:
+            raise RuntimeError("RobotView.load() must be called before placements()")
         n = len(q)
         out = {self._viz.getViewerNodeName(g, pin.GeometryType.VISUAL): np.empty((n, 4, 4))
                for g in self.visual_model.geometryObjects}

@@ -22,7 +22,7 @@ import pinocchio as pin
 from .errors import InputError
 from .measurements import MeasurementSet
 from .rig import Rig
-from .screen import Screen
+from .screen import Screen, intersect
 from .transforms import inverse
 
 log = logging.getLogger(__name__)
@@ -125,7 +125,13 @@ class Prediction:
             return Path(self.rig.robot.path).read_text(encoding="utf-8")
         from .urdf_out import calibrated_urdf
 
-        return calibrated_urdf(self.rig, self.dk)
+        yourdfpy_log = logging.getLogger("yourdfpy")
+        level = yourdfpy_log.level
+        yourdfpy_log.setLevel(logging.ERROR)  # it warns about every package:// mesh it does not need to open
+        try:
+            return calibrated_urdf(self.rig, self.dk)
+        finally:
+            yourdfpy_log.setLevel(level)
 
 
 @dataclass(frozen=True, eq=False)
@@ -205,8 +211,7 @@ def build_scene(rig: Rig, measurements: MeasurementSet | None = None, dk: np.nda
     """
     options = options or SceneOptions()
     if dk is not None and calibrated is not None:
-        raise InputError("give the calibration either as dk (results) or as a calibrated robot, not both.",
-                         key="--results")
+        raise InputError("give the calibration either as dk (results) or as a calibrated robot, not both.")
     simulated = measurements is None
     if simulated:
         measurements = simulated_measurements(rig, options.poses, options.seed)
@@ -239,8 +244,8 @@ def simulated_measurements(rig: Rig, poses: int, seed: int) -> MeasurementSet:
 def predict(name: str, rig: Rig, q: np.ndarray, dk: np.ndarray | None = None) -> Prediction:
     """Beams, spots and (when the setup attaches it) the module placement of a model."""
     dk = np.zeros(len(rig.parameters)) if dk is None else np.asarray(dk, dtype=float)
-    sources, _ = rig.beams(q, dk)
-    spots = rig.spots(q, dk, check=False)
+    sources, directions = rig.beams(q, dk)
+    spots = intersect(sources, directions)[1]  # as rig.spots(check=False), without a second forward pass
     return Prediction(name, rig, dk, sources, spots, _module_poses(rig, q, dk))
 
 

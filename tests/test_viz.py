@@ -197,9 +197,11 @@ def scene_measurements(scene):
     return MeasurementSet(scene.joint_names, scene.laser_names, scene.q, scene.measured)
 
 
-def test_panda_is_placed_by_the_screen_placement():
-    """Panda (meshes, module from the setup): the robot node is inverse(root_M_screen), the module box on the lasers."""
-    rig = load_rig(example_robot_data_dir() / "panda_description/urdf/panda.urdf", PANDA_SETUP)
+def test_panda_is_placed_by_the_screen_placement(tmp_path):
+    """Panda (meshes, module from the setup): the robot node is inverse(root_M_screen), the module box on the lasers;
+    a calibrated copy written elsewhere still finds its package:// meshes."""
+    urdf = example_robot_data_dir() / "panda_description/urdf/panda.urdf"
+    rig = load_rig(urdf, PANDA_SETUP)
     scene = build_scene(rig, options=SceneOptions(poses=3, seed=1))
     recorder = viz.record(scene)
     placed = {m["path"]: np.array(m["matrix"]).reshape(4, 4).T for m in _messages(recorder, "set_transform")}
@@ -207,6 +209,11 @@ def test_panda_is_placed_by_the_screen_placement():
     np.testing.assert_allclose(scene.display.modules[:, :3, 3], scene.display.sources[:, 0], atol=1e-12)
     meshes = [m for m in _messages(recorder, "set_object") if m["path"].startswith("/meshcat/robot/visuals/")]
     assert len(meshes) >= 10  # link0..link7, hand, fingers: the DAE meshes were found through package://
+    cal = write_calibrated_urdf(tmp_path / "panda_calibrated.urdf", rig, rig.parameters.paper_errors())
+    cal_scene = build_scene(rig, scene_measurements(scene), calibrated=load_rig(cal, PANDA_SETUP))
+    cal_meshes = [m for m in _messages(viz.record(cal_scene), "set_object")
+                  if m["path"].startswith("/meshcat/robot/visuals/")]
+    assert len(cal_meshes) == len(meshes)
 
 
 def test_write_html_is_standalone_and_refuses_to_overwrite(mybot, dataset, tmp_path):
