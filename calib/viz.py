@@ -32,7 +32,7 @@ from typing import Iterable
 import meshcat
 import numpy as np
 
-from .io import atomic_write
+from .io import atomic_write, check_writable
 from .measurements import MeasurementSet
 from .rig import Rig
 from .viz_draw import draw
@@ -103,6 +103,8 @@ def write_html(rig: Rig, path: str | Path, *, measurements: MeasurementSet | Non
     Returns:
         The path written.
     """
+    inputs = tuple(inputs)
+    check_writable(path, force=force, inputs=inputs)  # before any work
     scene = build_scene(rig, measurements, dk, calibrated=calibrated, options=options)
     out = atomic_write(path, scene_html(scene), force=force, inputs=inputs)
     log.info("wrote %s (%d poses)", out, scene.n_poses)

@@ -110,7 +110,8 @@ class MeshcatServer:
     """A ``meshcat-server`` subprocess on 127.0.0.1, ended by :meth:`close`.
 
     It is also ended when this Python process exits (``atexit``) or, on Linux,
-    dies: nothing outlives the command or the notebook kernel.
+    dies (``PR_SET_PDEATHSIG``; strictly, when the *thread* that started it
+    ends): nothing outlives the command or the notebook kernel.
 
     Args:
         timeout: Seconds to wait for the server to start and for each answer.

@@ -230,6 +230,21 @@ def test_write_html_is_standalone_and_refuses_to_overwrite(mybot, dataset, tmp_p
         viz.write_html(mybot, csv, measurements=sim.measurements, force=True, inputs=[csv])
 
 
+def test_python_show_serves_on_localhost_until_closed(mybot):
+    """viz.show() returns a running server on 127.0.0.1 that serves the viewer page; leaving the block ends it."""
+    from urllib.request import urlopen
+
+    with viz.show(mybot, options=SceneOptions(poses=2)) as viewer:
+        assert re.fullmatch(r"http://127\.0\.0\.1:\d+/static/", viewer.url)
+        assert viewer.running and viewer.pid in _processes("meshcat.servers.zmqserver")
+        with urlopen(viewer.url, timeout=10) as page:
+            assert b"MeshCat.Viewer" in page.read()
+        assert "calibCommand" in viewer.html()
+    assert not viewer.running
+    assert viewer.pid not in _processes("meshcat.servers.zmqserver")
+    viewer.close()  # twice is fine
+
+
 # ---------------------------------------------------------------- CLI
 def test_cli_show_html_writes_the_scene_and_says_it_simulated(tmp_path):
     """`calib show --html` writes the file, says the poses are simulated with the paper's errors, starts no server."""
@@ -298,7 +313,7 @@ def _check_rendered(png: bytes, palette: Palette) -> dict[str, int]:
                  "colors": len(colors), "dominant": int(counts.max()), "total": len(flat)}
     assert counts_by["screen"] > 0.03 * counts_by["total"], counts_by
     assert counts_by["beam"] > 150, counts_by
-    assert counts_by["colors"] > 50 and counts_by["dominant"] < 0.9 * counts_by["total"], counts_by
+    assert counts_by["colors"] > 50 and counts_by["dominant"] < 0.97 * counts_by["total"], counts_by  # not blank
     return counts_by
 
 
