@@ -234,7 +234,7 @@ def build_scene(rig: Rig, measurements: MeasurementSet | None = None, dk: np.nda
 
 def simulated_measurements(rig: Rig, poses: int, seed: int) -> MeasurementSet:
     """``poses`` simulated measurements: the paper's errors and the setup's noise, seeded."""
-    from .simulate import simulate
+    from .simulation import simulate
 
     log.info("no measurements given: simulating %d poses (seed %d, paper errors, %s noise)", poses, seed,
              rig.setup.noise.describe())

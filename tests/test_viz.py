@@ -25,7 +25,7 @@ from calib.data import example_robot_data_dir
 from calib.errors import InputError
 from calib.io import OutputExists
 from calib.rig import load_rig
-from calib.simulate import simulate, write_simulation
+from calib.simulation import simulate, write_simulation
 from calib.transforms import inverse
 from calib.urdf_out import write_calibrated_urdf
 from calib.viz_draw import decompose, segments
