@@ -29,6 +29,7 @@ _EXPORTS = {
     "calibrated_urdf": "calib.urdf_out", "write_calibrated_urdf": "calib.urdf_out",
     "paper_study": "calib.workflow", "calibrate_measurements": "calib.workflow", "write_outputs": "calib.workflow",
     "CalibrationOptions": "calib.workflow", "StudyOptions": "calib.study",
+    "show": "calib.viz", "write_html": "calib.viz",
     "CalibError": "calib.errors", "InputError": "calib.errors", "NotMeasurable": "calib.errors",
 }
 

@@ -206,7 +206,7 @@ def run(
 
 
 def _output_names(rig, measured: bool) -> list[str]:
-    names = ["report.md", "results.json", "parameters.png", f"{rig.robot.name}_calibrated.urdf",
+    names = ["report.md", "results.json", "parameters.png", "scene.html", f"{rig.robot.name}_calibrated.urdf",
              f"{rig.robot.name}_calibrated.toml"]
     if not measured:
         names.append("accuracy.png")

@@ -70,6 +70,7 @@ class TrialOutput:
         dk_true: (p,) true errors [m, rad].
         estimate: (p,) noisy estimate of the largest case (damped least squares) [m, rad].
         std: (p,) its standard deviations [m, rad].
+        measurements: All poses of the trial with their noisy spots.
     """
 
     seed: int
@@ -77,6 +78,7 @@ class TrialOutput:
     dk_true: np.ndarray
     estimate: np.ndarray
     std: np.ndarray
+    measurements: MeasurementSet
 
 
 def _stats_mm(rig: Rig, a: np.ndarray, b: np.ndarray) -> dict:
@@ -130,7 +132,8 @@ def _run_trial(rig: Rig, seed: int, options: StudyOptions, progress: Callable[[i
                 last = r
         figures["table4"][n] = row4
         progress(1)
-    return TrialOutput(seed, figures, dk_true, last.estimate, last.std)
+    return TrialOutput(seed, figures, dk_true, last.estimate, last.std,
+                       MeasurementSet(rig.joint_names, rig.laser_names, q, noisy))
 
 
 def _trial_in_process(urdf: str, setup: str | None, seed: int, options: StudyOptions) -> TrialOutput:

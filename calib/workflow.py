@@ -106,6 +106,17 @@ def _calibrated_files(rig: Rig, dk: np.ndarray) -> dict[str, str]:
     return files
 
 
+SCENE_POSES = 30
+"""Poses animated in ``scene.html`` (the file grows by about 13 kB a pose for MyBot)."""
+
+
+def _scene(rig: Rig, data: MeasurementSet, dk: np.ndarray) -> str:
+    """The meshcat scene of the rig as a standalone HTML page (docs/visualization.md)."""
+    from .viz import build_scene, scene_html
+
+    return scene_html(build_scene(rig, data, dk))
+
+
 def _report(title: str, intro: list[str], tables: Iterable[Table], images: Iterable[tuple[str, str]]) -> str:
     parts = [f"# {title}", "", *intro, ""]
     for name, caption in images:
@@ -145,6 +156,8 @@ def paper_study(rig: Rig, options: StudyOptions = StudyOptions(),
         "parameters.png": plots.parameters_png(rig.parameters.names, rig.parameters.is_length, first.estimate,
                                                first.std, first.dk_true, title),
         **_calibrated_files(rig, first.estimate),
+        "scene.html": _scene(rig, first.measurements.subset(np.arange(min(SCENE_POSES, len(first.measurements)))),
+                             first.estimate),
     }
     intro = [f"Simulated study of the paper's Section V on `{rig.robot.name}` ({len(rig.parameters)} parameters, "
              f"{options.n_poses} measurable poses, errors `{options.errors}`, noise `{noise}`, "
@@ -152,6 +165,8 @@ def paper_study(rig: Rig, options: StudyOptions = StudyOptions(),
              "With several trials every figure is mean ± standard deviation over the seeds.",
              f"The calibrated URDF `{_urdf_name(rig)}` holds the damped least-squares estimate of the {largest}-pose "
              "noisy case of the first trial."]
+    intro.append(f"`scene.html` shows the rig in 3-D (meshcat, no server needed) for the first {SCENE_POSES} poses: "
+                 "measured, nominal and calibrated spots, and magnified error lines.")
     files["report.md"] = _report(f"calib run — {rig.robot.name}", intro, tables,
                                  [("accuracy.png", "Fig. 4: accuracy after calibration"),
                                   ("parameters.png", "estimated against true errors")])
@@ -249,6 +264,7 @@ def calibrate_measurements(rig: Rig, data: MeasurementSet, options: CalibrationO
         "parameters.png": plots.parameters_png(rig.parameters.names, rig.parameters.is_length, result.estimate,
                                                result.std, None, f"{rig.robot.name}: estimated errors ({status})"),
         **_calibrated_files(rig, result.estimate),
+        "scene.html": _scene(rig, data.subset(np.arange(min(SCENE_POSES, len(data)))), result.estimate),
     }
     intro = [f"Calibration of `{rig.robot.name}` from `{data.source}` with `{result.method}` "
              f"(loss `{options.loss}`, prior {'on' if options.use_prior else 'off'}): {status}; "
@@ -257,6 +273,7 @@ def calibrate_measurements(rig: Rig, data: MeasurementSet, options: CalibrationO
              f"{result.sigma * 1e3:.3f} mm per coordinate ({'estimated from the residuals' if result.sigma_estimated else 'given'}).",
              "Distances are against the measured spots, so even a perfect model shows the camera noise "
              f"(about {1.2533 * result.sigma * 1e3:.2f} mm for Gaussian noise of that σ)."]
+    intro.append(f"`scene.html` shows the rig in 3-D (meshcat, no server needed) for the first {SCENE_POSES} poses.")
     files["report.md"] = _report(f"calib run — {rig.robot.name} from measurements", intro, tables,
                                  [("parameters.png", "estimated errors ± 2σ")])
     files["results.json"] = json.dumps(_jsonable(results), indent=1) + "\n"

@@ -65,7 +65,8 @@ def test_default_run_reproduces_study(tmp_path):
     out = tmp_path / "results"
     r = invoke("run", "--out", out)
     assert r.exit_code == 0, r.output
-    for name in ("report.md", "results.json", "accuracy.png", "parameters.png", "mybot_calibrated.urdf"):
+    for name in ("report.md", "results.json", "accuracy.png", "parameters.png", "mybot_calibrated.urdf",
+                 "mybot_calibrated.toml", "scene.html"):
         assert (out / name).stat().st_size > 500, name
     results = json.loads((out / "results.json").read_text())
     t3 = results["trials"][0]["table3"]
