@@ -27,6 +27,7 @@ import numpy as np
 import scipy.linalg
 
 from . import result as R
+from .iterate import iterate
 from .problem import Problem
 
 
@@ -88,42 +89,24 @@ def ekf(problem: Problem, options: EKFOptions = EKFOptions(), *, sigma: float | 
     """
     start = time.perf_counter()
     p = problem.n_parameters
-    dk = np.zeros(p) if dk0 is None else np.array(dk0, dtype=float)
-    P = options.p0 * np.eye(p)
+    dk0 = np.zeros(p) if dk0 is None else dk0
+    state = {"P": options.p0 * np.eye(p)}
     Q = options.q * np.eye(p)
     step_fn = information_step if options.form == "information" else literal_step
-    costs: list[float] = []
-    best, best_cost = dk.copy(), np.inf
-    reason, iterations = R.MAX_ITERATIONS, 0
-    for iterations in range(1, options.max_iterations + 1):
-        e, J = problem.evaluate(dk)
-        cost = float(e @ e)
-        costs.append(cost)
-        if not np.isfinite(cost) or cost > options.divergence_factor * max(costs[0], 1e-30):
-            reason = R.DIVERGED
-            break
-        if cost < best_cost:
-            best, best_cost = dk.copy(), cost
-        step, P = step_fn(P, J, e, options.r, Q)
-        dk = dk + step
-        small = np.linalg.norm(step) < options.tol
-        if small and np.linalg.norm(e) < options.tol:
-            reason = R.TOLERANCE
-            break
-        if small and len(costs) > 1 and abs(costs[-2] - cost) <= options.cost_tol * cost:
-            reason = R.COST
-            break
-    diverged = reason == R.DIVERGED
-    converged = reason in (R.TOLERANCE, R.COST)
+
+    def step(J: np.ndarray, e: np.ndarray) -> np.ndarray:
+        delta, state["P"] = step_fn(state["P"], J, e, options.r, Q)
+        return delta
+
+    out = iterate(problem, dk0, step, tol=options.tol, cost_tol=options.cost_tol,
+                  max_iterations=options.max_iterations, divergence_factor=options.divergence_factor, step_alone=False)
     message = {
         R.TOLERANCE: "||step|| and ||e|| below tol (the paper's rule).",
         R.COST: "||step|| below tol and the cost stopped changing (noisy data).",
         R.MAX_ITERATIONS: f"no convergence in {options.max_iterations} iterations.",
         R.DIVERGED: "the EKF diverged; the best earlier iterate is kept.",
-    }[reason]
-    final = best if diverged else dk
-    if not diverged:
-        costs.append(float(np.sum(problem.evaluate(final)[0] ** 2)))  # cached for finish()
-    return R.finish(problem, "ekf", final, sigma=sigma, iterations=iterations, wall_time=time.perf_counter() - start,
-                    converged=converged, stop_reason=reason, message=message, cost_history=costs,
-                    best_is_last=not diverged, extra={"P": P, "options": options})
+    }[out.reason]
+    return R.finish(problem, "ekf", out.estimate, sigma=sigma, iterations=out.iterations,
+                    wall_time=time.perf_counter() - start, converged=out.reason in (R.TOLERANCE, R.COST),
+                    stop_reason=out.reason, message=message, cost_history=out.costs, best_is_last=not out.diverged,
+                    extra={"P": state["P"], "options": options})

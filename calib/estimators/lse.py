@@ -16,6 +16,7 @@ import numpy as np
 import scipy.linalg
 
 from . import result as R
+from .iterate import iterate
 from .problem import Problem
 
 
@@ -55,36 +56,9 @@ def gauss_newton(problem: Problem, options: GaussNewtonOptions = GaussNewtonOpti
         dk0: Starting point; default the nominal robot.
     """
     start = time.perf_counter()
-    dk = np.zeros(problem.n_parameters) if dk0 is None else np.array(dk0, dtype=float)
-    best, best_cost, costs = dk.copy(), np.inf, []
-    reason, iterations = R.MAX_ITERATIONS, 0
-    for iterations in range(1, options.max_iterations + 1):
-        e, J = problem.evaluate(dk)
-        cost = float(e @ e)
-        costs.append(cost)
-        if not np.isfinite(cost) or cost > options.divergence_factor * max(costs[0], 1e-30):
-            reason = R.DIVERGED
-            break
-        if cost < best_cost:
-            best, best_cost = dk.copy(), cost
-        step = solve_step(J, e)
-        dk = dk + step
-        if np.linalg.norm(step) < options.tol:
-            reason = R.TOLERANCE if np.linalg.norm(e) < options.tol else R.STEP
-            break
-        if len(costs) > 1 and abs(costs[-2] - cost) <= options.cost_tol * cost:
-            reason = R.COST
-            break
-    diverged = reason == R.DIVERGED
-    if not diverged:
-        e, _ = problem.evaluate(dk)  # cached: finish() needs the Jacobian here too
-        cost = float(e @ e)
-        if not np.isfinite(cost):
-            diverged, reason = True, R.DIVERGED
-        else:
-            costs.append(cost)
-    final = best if diverged else dk
-    converged = reason in (R.TOLERANCE, R.STEP, R.COST)
+    dk0 = np.zeros(problem.n_parameters) if dk0 is None else dk0
+    out = iterate(problem, dk0, solve_step, tol=options.tol, cost_tol=options.cost_tol,
+                  max_iterations=options.max_iterations, divergence_factor=options.divergence_factor, step_alone=True)
     message = {
         R.TOLERANCE: "||step|| and ||e|| below tol (the paper's rule).",
         R.STEP: "||step|| below tol; the residual cannot reach zero (noisy data).",
@@ -92,7 +66,7 @@ def gauss_newton(problem: Problem, options: GaussNewtonOptions = GaussNewtonOpti
         R.MAX_ITERATIONS: f"no convergence in {options.max_iterations} iterations.",
         R.DIVERGED: "Gauss-Newton diverged (the cost exploded or became non-finite); the best earlier iterate is "
                     "kept. Use the damped method 'lm', a prior, or more poses.",
-    }[reason]
-    return R.finish(problem, "lse", final, sigma=sigma, iterations=iterations, wall_time=time.perf_counter() - start,
-                    converged=converged, stop_reason=reason, message=message, cost_history=costs,
-                    best_is_last=not diverged)
+    }[out.reason]
+    return R.finish(problem, "lse", out.estimate, sigma=sigma, iterations=out.iterations,
+                    wall_time=time.perf_counter() - start, converged=out.reason in (R.TOLERANCE, R.STEP, R.COST),
+                    stop_reason=out.reason, message=message, cost_history=out.costs, best_is_last=not out.diverged)
