@@ -176,3 +176,32 @@ def _sigint_held() -> Iterator[None]:
             previous(*caught[0])  # the usual handler raises KeyboardInterrupt here
         else:
             raise KeyboardInterrupt
+
+
+def read_input(path: Path, error: type[InputError], what: str, hint: str | None = None) -> bytes:
+    """The bytes of an input file, or ``error`` saying why they cannot be had.
+
+    Args:
+        path: The file.
+        error: The :class:`InputError` subclass to raise.
+        what: How to call the file in messages (``"measurement file"``).
+        hint: Extra advice when the file does not exist.
+    """
+    if path.is_dir():
+        raise error(f"is a folder, not a {what}.", path=path)
+    if not path.is_file():
+        raise error(f"the {what} does not exist.", path=path, hint=hint)
+    try:
+        return path.read_bytes()
+    except OSError as e:
+        raise error(f"the {what} cannot be read: {e.strerror or e}.", path=path) from e
+
+
+def decode_text(raw: bytes, path: Path, error: type[InputError], what: str, hint: str | None = None) -> str:
+    """UTF-8 text (a BOM is dropped), or ``error`` naming the line of the first bad byte."""
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        raise error(f"the {what} is not UTF-8 text.", path=path, line=raw[: e.start].count(b"\n") + 1,
+                    hint=hint) from e
+

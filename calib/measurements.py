@@ -23,7 +23,7 @@ from typing import Iterable
 import numpy as np
 
 from .errors import MeasurementFileError, suggest
-from .io import atomic_write
+from .io import atomic_write, decode_text, read_input
 from .rig import Rig
 from .screen import OK, OUTSIDE, REASONS
 
@@ -103,20 +103,8 @@ def read_measurements(path: str | Path, rig: Rig) -> MeasurementSet:
             model cannot bring to the screen.
     """
     path = Path(path)
-    if path.is_dir():
-        raise MeasurementFileError("is a folder, not a measurement file.", path=path)
-    if not path.is_file():
-        raise MeasurementFileError("the measurement file does not exist.", path=path)
-    try:
-        raw = path.read_bytes()
-    except OSError as e:
-        raise MeasurementFileError(f"the measurement file cannot be read: {e.strerror or e}.", path=path) from e
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as e:
-        line = raw[: e.start].count(b"\n") + 1
-        raise MeasurementFileError("the measurement file is not UTF-8 text.", path=path, line=line,
-                                   hint="Save it as UTF-8 CSV.") from e
+    raw = read_input(path, MeasurementFileError, "measurement file")
+    text = decode_text(raw, path, MeasurementFileError, "measurement file", hint="Save it as UTF-8 CSV.")
     return parse_measurements(text, rig, path)
 
 

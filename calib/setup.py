@@ -19,6 +19,7 @@ from typing import Any, Callable
 import numpy as np
 
 from .errors import SetupError, suggest
+from .io import decode_text, read_input
 from .noise import NoiseModel
 
 PRESETS = ("paper", "full", "custom")
@@ -168,20 +169,8 @@ def load_setup(path: str | Path) -> Setup:
             wrong type or out of range; the message names the key.
     """
     path = Path(path)
-    if path.is_dir():
-        raise SetupError("is a folder, not a setup file.", path=path)
-    if not path.is_file():
-        raise SetupError("the setup file does not exist.", path=path,
-                         hint="Give one with --setup, or put <urdf stem>.toml beside the URDF.")
-    try:
-        raw = path.read_bytes()
-    except OSError as e:
-        raise SetupError(f"the setup file cannot be read: {e.strerror or e}.", path=path) from e
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as e:
-        raise SetupError("the setup file is not UTF-8 text.", path=path,
-                         line=raw[: e.start].count(b"\n") + 1) from e
+    raw = read_input(path, SetupError, "setup file", hint="Give one with --setup, or put <urdf stem>.toml beside the URDF.")
+    text = decode_text(raw, path, SetupError, "setup file")
     return parse_setup_text(text, path)
 
 

@@ -16,6 +16,7 @@ from pathlib import Path
 import yourdfpy
 from lxml import etree
 
+from .io import read_input
 from .errors import UrdfError
 
 _LXML_POSITION = re.compile(r",? line \d+, column \d+$")
@@ -40,14 +41,7 @@ def parse_xml(path: Path):
 
 
 def _read_bytes(path: Path) -> bytes:
-    if path.is_dir():
-        raise UrdfError("is a folder, not a URDF file.", path=path)
-    if not path.is_file():
-        raise UrdfError("the URDF file does not exist.", path=path)
-    try:
-        data = path.read_bytes()
-    except OSError as e:
-        raise UrdfError(f"the URDF file cannot be read: {e.strerror or e}.", path=path) from e
+    data = read_input(path, UrdfError, "URDF file")
     if not data.strip():
         raise UrdfError("the URDF file is empty.", path=path, hint="Export the robot description again.")
     return data
