@@ -1,0 +1,391 @@
+"""Pose selection: which poses to measure (issue 6, part 2).
+
+From a seeded pool of measurable candidate poses, choose N that maximise an
+observability criterion of the information matrix
+
+    M = Σ_i G_iᵀ G_i + Λ,    G_i = J_i · diag(scale) / σ   (2L, p) per pose,
+
+with J_i the spot Jacobian at the nominal robot, ``scale`` the parameter units
+of :mod:`calib.analysis` (10 mm, 1 deg), σ the camera noise and Λ the prior's
+information in the same units (``diag(scale² / σ_prior²)``), or a tiny ridge
+``ε I`` without a prior so that the first picks are well defined. ``M⁻¹`` is
+then the covariance of the scaled estimate.
+
+Criteria (``SelectionOptions.criterion``):
+
+* ``"d"``: D-optimality, ``log det M`` (the default).
+* ``"o1"``: Sun & Hollerbach's O1, the geometric mean of the singular values
+  over √N. For a fixed N it orders designs as ``log det M`` does, so it
+  selects the same poses as ``"d"``; it is offered for completeness.
+* ``"o3"``: O3 = the smallest singular value (E-optimality). Not smooth;
+  each step evaluates it exactly on a shortlist of candidates.
+* ``"i"``: I-optimality, ``tr(W M⁻¹)`` with ``W`` the mean of ``G_rᵀ G_r σ² / 2L``
+  over a reference set of measurable poses: the predicted spot variance
+  averaged over the workspace [m²], the quantity a held-out test measures.
+
+The search is greedy (one pose at a time, rank-2L updates through the
+Cholesky factor of M, no inverse) followed by exchange passes in the manner of
+Fedorov and Mitchell's DETMAX: each chosen pose in turn is swapped for the
+candidate that improves the criterion most, until a whole pass changes
+nothing. Every step only accepts improvements, so the result is never worse
+than the greedy design.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable
+
+import numpy as np
+import scipy.linalg
+
+from ._blas import single_threaded
+from .errors import InputError, MeasurementFileError, SetupError
+from .estimators.problem import Prior
+from .io import atomic_write
+from .rig import Rig
+from .screen import OK, classify, intersect, jac2
+
+CRITERIA = ("d", "o1", "o3", "i")
+"""Criterion names of :class:`SelectionOptions`."""
+
+
+@dataclass(frozen=True)
+class PoolOptions:
+    """How the candidate pool is drawn.
+
+    Attributes:
+        size: Number of candidate poses.
+        limit_margin: Extra distance from both ends of every joint's sampling
+            range [rad or m], on top of the setup's ``min_limit_margin``.
+        screen_margin: Every nominal spot at least this far inside the screen
+            bounds [m], so that the actual robot's spot, off by the unknown
+            errors, still lands on the screen.
+        incidence_margin_deg: Every beam at least this far below the setup's
+            incidence limit [deg].
+        robust_sigmas: Keep poses whose beams stay measurable when the spots
+            and incidences move by this many first-order standard deviations
+            of the prior's errors (0 = the nominal robot only).
+        max_draws: Give up after this many random draws; None = ``max(20000, 200 size)``.
+    """
+
+    size: int = 2000
+    limit_margin: float = 0.0
+    screen_margin: float = 0.0
+    incidence_margin_deg: float = 0.0
+    robust_sigmas: float = 2.0
+    max_draws: int | None = None
+
+
+@dataclass(frozen=True)
+class SelectionOptions:
+    """Options of :func:`select_poses`.
+
+    Attributes:
+        criterion: One of :data:`CRITERIA`.
+        max_passes: Exchange passes at most (0 = greedy only).
+        tol: An exchange must improve the criterion by this fraction.
+        sigma: Camera noise per spot coordinate [m]; None = the setup's (1 mm
+            when the setup has no noise). It weighs the data against a prior.
+        length_scale: Scaled unit of lengths [m].
+        angle_scale: Scaled unit of angles [rad].
+        regularization: Ridge ε [1/scaled unit²] when there is no prior.
+        shortlist: Candidates evaluated exactly per step by ``"o3"``.
+    """
+
+    criterion: str = "d"
+    max_passes: int = 20
+    tol: float = 1e-9
+    sigma: float | None = None
+    length_scale: float = 0.010
+    angle_scale: float = float(np.deg2rad(1.0))
+    regularization: float = 1e-6
+    shortlist: int = 64
+
+    def __post_init__(self) -> None:
+        if self.criterion not in CRITERIA:
+            raise InputError(f"criterion must be one of {', '.join(CRITERIA)}, not '{self.criterion}'.",
+                             key="criterion")
+        if self.max_passes < 0 or self.shortlist < 1:
+            raise InputError("max_passes must be >= 0 and shortlist >= 1.")
+
+
+@dataclass(frozen=True)
+class PoseSelection:
+    """The chosen poses and how the search went.
+
+    Attributes:
+        q: (N, n_joints) chosen poses [rad or m], in the order chosen.
+        index: (N,) their rows in the pool.
+        criterion: The criterion used.
+        value: Its value at the design: ``log det M`` (``d``); O1 or O3 [m per
+            scaled unit] (``o1``, ``o3``); RMS predicted spot-coordinate error
+            over the reference set [m] (``i``).
+        greedy_value: The value after the greedy phase.
+        history: The value after the greedy phase and after each exchange pass.
+        exchanges: Number of accepted swaps.
+        stop_reason: ``"no_improvement"``, ``"max_passes"`` or ``"greedy_only"``.
+        log_det: ``log det M`` of the design (comparable across criteria).
+        wall_time: Seconds spent.
+    """
+
+    q: np.ndarray
+    index: np.ndarray
+    criterion: str
+    value: float
+    greedy_value: float
+    history: tuple[float, ...]
+    exchanges: int
+    stop_reason: str
+    log_det: float
+    wall_time: float
+
+
+# ------------------------------------------------------------------ the pool
+def candidate_pool(rig: Rig, rng: np.random.Generator, options: PoolOptions = PoolOptions(), *,
+                   prior: Prior | None = None) -> np.ndarray:
+    """Draw ``options.size`` poses, uniform within the margins, that stay measurable under the prior.
+
+    A pose is kept when every nominal beam is measurable with the margins and,
+    when ``options.robust_sigmas`` k > 0, still is after the spot moves by k
+    prior standard deviations along y and z and the beam's ``|z_x|`` (the
+    cosine of its incidence) drops by k standard deviations (both to first
+    order, per beam). The actual robot differs from the nominal one by errors
+    of the prior's size: without this margin, the poses an optimal design
+    likes best, near the screen's edges and the incidence limit, are the
+    ones the actual robot loses.
+
+    Args:
+        rig: The rig.
+        rng: The only source of randomness.
+        options: Size and margins.
+        prior: The errors' prior; None = the setup's (``Prior.from_spec``).
+
+    Returns:
+        (size, n_joints) poses [rad or m], in the order drawn.
+
+    Raises:
+        SetupError: too few draws are measurable: the margins are too large
+            for this screen and these ranges.
+    """
+    ranges = rig.sampling_ranges + np.array([options.limit_margin, -options.limit_margin])
+    if np.any(ranges[:, 0] >= ranges[:, 1]):
+        raise InputError(f"limit_margin {options.limit_margin:g} leaves no room in some joint's range.",
+                         key="limit_margin")
+    screen = dataclasses.replace(rig.screen, size=np.asarray(rig.screen.size) - 2 * options.screen_margin,
+                                 max_incidence=rig.screen.max_incidence - np.deg2rad(options.incidence_margin_deg))
+    if np.any(screen.size <= 0) or screen.max_incidence <= 0:
+        raise InputError("the screen or incidence margin leaves no measurable area.", key="screen_margin")
+    prior_sigma = (Prior.from_spec(rig) if prior is None else prior).sigma
+    max_draws = max(20000, 200 * options.size) if options.max_draws is None else options.max_draws
+    kept, count, drawn = [], 0, 0
+    while count < options.size and drawn < max_draws:
+        q = rng.uniform(ranges[:, 0], ranges[:, 1], size=(4096, len(ranges)))
+        drawn += len(q)
+        ok = _robustly_measurable(rig, q, screen, prior_sigma, options.robust_sigmas)
+        kept.append(q[ok])
+        count += int(ok.sum())
+    if count < options.size:
+        raise SetupError(f"only {count} of {drawn} random poses are measurable with the margins; {options.size} "
+                         "were asked for.", path=rig.setup.path, key="screen",
+                         hint="Reduce the margins, robust_sigmas or the pool size, or check the screen placement.")
+    return np.concatenate(kept)[: options.size]
+
+
+def _robustly_measurable(rig: Rig, q: np.ndarray, screen, prior_sigma: np.ndarray, k: float) -> np.ndarray:
+    """(n,) every beam measurable on ``screen`` with a margin of ``k`` first-order prior standard deviations."""
+    p, z, jac1 = rig.model.beams_and_jac1(q, np.zeros(len(rig.parameters)))
+    ok = np.all(classify(p, z, screen) == OK, axis=1)
+    if k <= 0:
+        return ok
+    spots = intersect(p, z)[1]  # (n, L, 2)
+    J = np.einsum("nlij,nljk->nlik", jac2(p, z), jac1)  # (n, L, 2, p), as Rig.spots_and_jacobian
+    sd_spot = np.sqrt(np.einsum("nlik,k->nli", J**2, prior_sigma**2))
+    lo, hi = screen.bounds[:, 0], screen.bounds[:, 1]
+    inside = np.all((spots - k * sd_spot >= lo) & (spots + k * sd_spot <= hi), axis=(1, 2))
+    # d z = w x z, so d z_x = z_z w_y - z_y w_z
+    w = jac1[:, :, 3:]  # (n, L, 3, p)
+    dzx = z[..., 2, None] * w[:, :, 1] - z[..., 1, None] * w[:, :, 2]
+    sd_zx = np.sqrt(np.einsum("nlk,k->nl", dzx**2, prior_sigma**2))
+    steep = np.all(np.abs(z[..., 0]) - k * sd_zx >= np.cos(screen.max_incidence), axis=1)
+    return ok & inside & steep
+
+
+# ------------------------------------------------------------------ information
+def _sigma(rig: Rig, options: SelectionOptions) -> float:
+    sigma = options.sigma if options.sigma is not None else rig.setup.noise.sigma
+    return sigma if sigma > 0 else 0.001
+
+
+def information_blocks(rig: Rig, q: np.ndarray, options: SelectionOptions = SelectionOptions()) -> np.ndarray:
+    """(n, 2L, p) ``G_i = J_i diag(scale) / σ`` at the nominal robot [1/scaled unit]."""
+    _, J = rig.spots_and_jacobian(q)
+    return J * rig.parameters.scale(options.length_scale, options.angle_scale) / _sigma(rig, options)
+
+
+def prior_information(rig: Rig, prior: Prior | None, options: SelectionOptions = SelectionOptions()) -> np.ndarray:
+    """(p, p) Λ: the prior's information in scaled units, or ``ε I`` without a prior."""
+    p = len(rig.parameters)
+    if prior is None:
+        return options.regularization * np.eye(p)
+    scale = rig.parameters.scale(options.length_scale, options.angle_scale)
+    return np.diag((scale / np.asarray(prior.sigma, dtype=float)) ** 2)
+
+
+def reference_weight(rig: Rig, q_reference: np.ndarray, options: SelectionOptions = SelectionOptions()) -> np.ndarray:
+    """(p, p) W of the I-criterion: mean ``J_sᵀ J_s`` per spot coordinate over the reference poses [m²]."""
+    G = information_blocks(rig, q_reference, options) * _sigma(rig, options)
+    flat = G.reshape(-1, G.shape[-1])
+    return flat.T @ flat / flat.shape[0]
+
+
+def design_covariance(rig: Rig, q: np.ndarray, prior: Prior | None = None,
+                      options: SelectionOptions = SelectionOptions()) -> np.ndarray:
+    """(p, p) predicted covariance of the estimate from the poses ``q`` [m², rad²]: ``diag(s) M⁻¹ diag(s)``.
+
+    Without a prior the ridge ε is left out; a singular design gives inf.
+    """
+    G = information_blocks(rig, q, options).reshape(-1, len(rig.parameters))
+    Lam = prior_information(rig, prior, options) if prior is not None else 0.0
+    scale = rig.parameters.scale(options.length_scale, options.angle_scale)
+    M = G.T @ G + Lam
+    lam = np.linalg.eigvalsh(M)
+    if not lam[0] > 1e-12 * lam[-1]:
+        return np.full(M.shape, np.inf)
+    C = scipy.linalg.cho_solve(scipy.linalg.cho_factor(M), np.eye(len(scale)))
+    return C * np.outer(scale, scale)
+
+
+# ------------------------------------------------------------------ selection
+def _criterion(rig: Rig, options: SelectionOptions, reference: np.ndarray | None):
+    from . import _design
+
+    if options.criterion in ("d", "o1"):
+        return _design.DOptimal()
+    if options.criterion == "o3":
+        return _design.EOptimal(options.shortlist)
+    if reference is None or len(reference) == 0:
+        raise InputError("the I-criterion needs a reference set of measurable poses.", key="reference",
+                         hint="Pass reference=candidate_pool(rig, rng, PoolOptions(size=500)).")
+    return _design.IOptimal(reference_weight(rig, reference, options))
+
+
+def _value(criterion: str, score: float, n: int, p: int, sigma: float) -> float:
+    """The reported value of a criterion from its internal score."""
+    if criterion == "o1":
+        return sigma * math.exp(score / (2 * p)) / math.sqrt(n)
+    if criterion == "o3":
+        return sigma * math.sqrt(max(score, 0.0))
+    if criterion == "i":
+        return math.sqrt(max(-score, 0.0))
+    return score
+
+
+@single_threaded
+def select_poses(rig: Rig, pool: np.ndarray, count: int, options: SelectionOptions = SelectionOptions(), *,
+                 prior: Prior | None = None, reference: np.ndarray | None = None) -> PoseSelection:
+    """Choose ``count`` poses of ``pool`` that optimise the criterion: greedy, then exchange passes.
+
+    Args:
+        rig: The rig; its parameter selection is what the poses must determine.
+        pool: (n_pool, n_joints) candidate poses [rad or m] (see :func:`candidate_pool`).
+        count: Number of poses to choose, at most ``n_pool``.
+        options: Criterion and search settings.
+        prior: Include this prior's information (Bayesian design); None = no prior.
+        reference: (n_ref, n_joints) workspace poses for the ``"i"`` criterion.
+
+    Raises:
+        InputError: ``count`` is not in ``1..n_pool``, or ``"i"`` without a reference.
+    """
+    from . import _design
+
+    start = time.perf_counter()
+    pool = np.atleast_2d(np.asarray(pool, dtype=float))
+    if not 1 <= count <= len(pool):
+        raise InputError(f"count must be between 1 and the pool size {len(pool)}, not {count}.", key="count")
+    criterion = _criterion(rig, options, reference)
+    G = information_blocks(rig, pool, options)
+    Lam = prior_information(rig, prior, options)
+    design = _design.greedy(G, count, Lam, criterion)
+    design, history, swaps, reason = _design.exchange(G, design, Lam, criterion, options.max_passes, options.tol)
+    if options.max_passes == 0:
+        reason = "greedy_only"
+    M = _design.information(G, np.array(design), Lam)
+    p, sigma = len(rig.parameters), _sigma(rig, options)
+    values = tuple(_value(options.criterion, h, count, p, sigma) for h in history)
+    index = np.array(design, dtype=int)
+    return PoseSelection(q=pool[index], index=index, criterion=options.criterion, value=values[-1],
+                         greedy_value=values[0], history=values, exchanges=swaps, stop_reason=reason,
+                         log_det=_design.DOptimal().score(M), wall_time=time.perf_counter() - start)
+
+
+@single_threaded
+def design_value(rig: Rig, q: np.ndarray, options: SelectionOptions = SelectionOptions(), *,
+                 prior: Prior | None = None, reference: np.ndarray | None = None) -> float:
+    """The criterion value (as in :attr:`PoseSelection.value`) of any set of poses, e.g. a random one."""
+    from . import _design
+
+    criterion = _criterion(rig, options, reference)
+    G = information_blocks(rig, np.atleast_2d(q), options)
+    M = _design.information(G, np.arange(len(G)), prior_information(rig, prior, options))
+    return _value(options.criterion, criterion.score(M), len(G), len(rig.parameters), _sigma(rig, options))
+
+
+# ------------------------------------------------------------------ pose files
+def poses_csv(rig: Rig, q: np.ndarray, comments: Iterable[str] = ()) -> str:
+    """Joint-only CSV text: ``#`` comment lines, a header of joint names, one pose per line [rad or m]."""
+    out = io.StringIO()
+    for line in comments:
+        out.write(f"# {line}\n")
+    out.write(",".join(rig.joint_names) + "\n")
+    for row in np.atleast_2d(q):
+        out.write(",".join(repr(float(v)) for v in row) + "\n")
+    return out.getvalue()
+
+
+def write_poses(path: str | Path, rig: Rig, q: np.ndarray, *, comments: Iterable[str] = (), force: bool = False,
+                inputs: Iterable[str | Path] = ()) -> Path:
+    """Write the poses atomically (the measurement file's joint columns); never over an existing file unless ``force``."""
+    return atomic_write(path, poses_csv(rig, q, comments), force=force, inputs=inputs)
+
+
+def read_poses(path: str | Path, rig: Rig) -> np.ndarray:
+    """Read a joint-only pose file (or the joint columns of a measurement file).
+
+    Returns:
+        (n, n_joints) poses in the rig's joint order [rad or m].
+
+    Raises:
+        MeasurementFileError: missing file or joint column, or a cell that is not a finite number.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise MeasurementFileError("the pose file does not exist.", path=path)
+    rows = [(n, next(csv.reader([line]))) for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1)
+            if line.strip() and not line.strip().startswith("#")]
+    if len(rows) < 2:
+        raise MeasurementFileError("the pose file has no header or no poses.", path=path,
+                                   hint=f"The header must be: {','.join(rig.joint_names)}.")
+    header = [h.strip() for h in rows[0][1]]
+    missing = [j for j in rig.joint_names if j not in header]
+    if missing:
+        raise MeasurementFileError(f"missing joint column{'s' if len(missing) > 1 else ''} {', '.join(missing)}.",
+                                   path=path, line=rows[0][0], hint=f"The header must be: {','.join(rig.joint_names)}.")
+    cols = [header.index(j) for j in rig.joint_names]
+    q = np.empty((len(rows) - 1, len(cols)))
+    for r, (line, cells) in enumerate(rows[1:]):
+        for c, col in enumerate(cols):
+            try:
+                q[r, c] = float(cells[col])
+            except (ValueError, IndexError):
+                raise MeasurementFileError("not a number, or a missing cell.", path=path, line=line,
+                                           column=rig.joint_names[c]) from None
+            if not math.isfinite(q[r, c]):
+                raise MeasurementFileError("not a finite number.", path=path, line=line, column=rig.joint_names[c])
+    return q
