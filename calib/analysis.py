@@ -39,7 +39,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from ._blas import single_threaded
-from .base_parameters import BASE_METHODS, base_columns, null_directions, NullDirection
+from .base_parameters import BASE_METHODS, NullDirection, base_columns, intermediate_fixed_origins, null_directions
 from .errors import IdentifiabilityError, InputError
 from .rig import Rig
 
@@ -269,7 +269,7 @@ def analyze(rig: Rig, q: np.ndarray, dk: np.ndarray | None = None,
     _, s, Vt = np.linalg.svd(A, full_matrices=False)
     s = np.concatenate([s, np.zeros(len(names) - s.size)])  # fewer rows than parameters
     rank = numerical_rank(s, options.rtol)
-    base = base_columns(A, rank, options.base_method, rig.parameters)
+    base = base_columns(A, rank, options.base_method, rig.parameters, intermediate_fixed_origins(rig))
     V_null = _null_basis(A, Vt, rank)
     in_null = np.sum(V_null**2, axis=1) > options.null_tol
     directions = null_directions(A, base, names, options.term_threshold, options.max_terms)

@@ -18,8 +18,9 @@ Two selection rules, both on the unit-scaled Jacobian ``A``:
   is kept when its distance from the span of the earlier ones
   (``|R_kk|``) is above the rank tolerance. The default order keeps the
   Denavit-Hartenberg kinds (x, z, alpha, theta) first, then beta, then y,
-  each in chain order: the rule behind the paper's own 34 parameters, and
-  one that does not depend on the poses.
+  each in chain order, and the parameters of fixed joints inside the chain
+  (a flange) last: the rule behind the paper's own 34 parameters, and one
+  that does not depend on the poses.
 
 Each redundant parameter ``d`` gives one null direction: ``A_d = A_B β``
 with ``B`` the base, so ``e_d - Σ β_b e_b`` is invisible to the data. Its
@@ -75,13 +76,25 @@ class NullDirection:
         return text
 
 
-def preference_order(parameters: ParameterSet) -> np.ndarray:
-    """(p,) column order of the ``"ordered"`` rule: D-H kinds first, then beta, then y, chain order within."""
-    keys = [(KIND_PREFERENCE[p.kind], i) for i, p in enumerate(parameters)]
-    return np.array([i for _, i in sorted(keys)], dtype=int)
+def preference_order(parameters: ParameterSet, demoted_origins: Iterable[int] = ()) -> np.ndarray:
+    """(p,) column order of the ``"ordered"`` rule.
+
+    D-H kinds first, then beta, then y, each in chain order; parameters of
+    the ``demoted_origins`` (fixed joints inside the chain, such as a
+    flange, whose errors the next origin can absorb) come after all others.
+    """
+    demoted = set(demoted_origins)
+    keys = [(p.origin in demoted, KIND_PREFERENCE[p.kind], i) for i, p in enumerate(parameters)]
+    return np.array([k[-1] for k in sorted(keys)], dtype=int)
 
 
-def base_columns(A: np.ndarray, rank: int, method: str, parameters: ParameterSet) -> tuple[int, ...]:
+def intermediate_fixed_origins(rig: Rig) -> tuple[int, ...]:
+    """Indices of the chain's fixed joint origins other than the laser module's (the last)."""
+    return tuple(i for i, o in enumerate(rig.origins[:-1]) if o.motion == "fixed")
+
+
+def base_columns(A: np.ndarray, rank: int, method: str, parameters: ParameterSet,
+                 demoted_origins: Iterable[int] = ()) -> tuple[int, ...]:
     """Indices (ascending) of ``rank`` independent columns of ``A`` (m, p).
 
     Args:
@@ -89,6 +102,7 @@ def base_columns(A: np.ndarray, rank: int, method: str, parameters: ParameterSet
         rank: Its numerical rank.
         method: ``"qr"`` or ``"ordered"`` (see the module docstring).
         parameters: The columns' parameters (for the preference order).
+        demoted_origins: Origins whose parameters ``"ordered"`` keeps last.
     """
     if method not in BASE_METHODS:
         raise ValueError(f"method must be one of {BASE_METHODS}, not {method!r}")
@@ -97,7 +111,7 @@ def base_columns(A: np.ndarray, rank: int, method: str, parameters: ParameterSet
     if method == "qr":
         piv = scipy.linalg.qr(A, mode="r", pivoting=True)[1]
         return tuple(sorted(int(i) for i in piv[:rank]))
-    order = preference_order(parameters)
+    order = preference_order(parameters, demoted_origins)
     R = scipy.linalg.qr(A[:, order], mode="r")[0]
     distance = np.zeros(len(order))  # |R_kk|: distance of column k from the span of the earlier ones
     distance[: min(R.shape)] = np.abs(np.diag(R))

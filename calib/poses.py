@@ -28,7 +28,11 @@ Cholesky factor of M, no inverse) followed by exchange passes in the manner of
 Fedorov and Mitchell's DETMAX: each chosen pose in turn is swapped for the
 candidate that improves the criterion most, until a whole pass changes
 nothing. Every step only accepts improvements, so the result is never worse
-than the greedy design.
+than the greedy design. For ``o3`` and ``i`` the exchange also runs from the
+D-optimal design and the better result is kept: their own greedy phase
+starts from an information matrix that sees nothing, and the test suite
+caught it leading I-optimality to a design worse, on its own criterion, than
+the D-optimal one.
 """
 
 from __future__ import annotations
@@ -127,8 +131,13 @@ class PoseSelection:
         value: Its value at the design: ``log det M`` (``d``); O1 or O3 [m per
             scaled unit] (``o1``, ``o3``); RMS predicted spot-coordinate error
             over the reference set [m] (``i``).
-        greedy_value: The value after the greedy phase.
-        history: The value after the greedy phase and after each exchange pass.
+        greedy_value: The value of the criterion's own greedy design.
+        history: The value at the start of the exchange and after each pass.
+        start: Where the kept exchange run started: ``"greedy"`` (the
+            criterion's greedy design) or ``"d-optimal"`` (the D-optimal
+            design, greedy + exchange; tried as well for ``o3`` and ``i``,
+            whose own greedy phase starts from the blind ridge ``ε I`` and can
+            lead the exchange to a poor local optimum).
         exchanges: Number of accepted swaps.
         stop_reason: ``"no_improvement"``, ``"max_passes"`` or ``"greedy_only"``.
         log_det: ``log det M`` of the design (comparable across criteria).
@@ -141,6 +150,7 @@ class PoseSelection:
     value: float
     greedy_value: float
     history: tuple[float, ...]
+    start: str
     exchanges: int
     stop_reason: str
     log_det: float
@@ -312,17 +322,24 @@ def select_poses(rig: Rig, pool: np.ndarray, count: int, options: SelectionOptio
     criterion = _criterion(rig, options, reference)
     G = information_blocks(rig, pool, options)
     Lam = prior_information(rig, prior, options)
-    design = _design.greedy(G, count, Lam, criterion)
-    design, history, swaps, reason = _design.exchange(G, design, Lam, criterion, options.max_passes, options.tol)
+    starts = {"greedy": _design.greedy(G, count, Lam, criterion)}
+    if options.criterion in ("o3", "i"):  # their greedy phase starts blind (M = ε I); D's does not
+        d_greedy = _design.greedy(G, count, Lam, _design.DOptimal())
+        starts["d-optimal"] = _design.exchange(G, d_greedy, Lam, _design.DOptimal(), options.max_passes, options.tol)[0]
+    runs = {name: _design.exchange(G, d, Lam, criterion, options.max_passes, options.tol) for name, d in starts.items()}
+    best = max(runs, key=lambda name: runs[name][1][-1])
+    design, history, swaps, reason = runs[best]
     if options.max_passes == 0:
         reason = "greedy_only"
     M = _design.information(G, np.array(design), Lam)
     p, sigma = len(rig.parameters), _sigma(rig, options)
     values = tuple(_value(options.criterion, h, count, p, sigma) for h in history)
+    greedy_score = criterion.score(_design.information(G, np.array(starts["greedy"]), Lam))
     index = np.array(design, dtype=int)
     return PoseSelection(q=pool[index], index=index, criterion=options.criterion, value=values[-1],
-                         greedy_value=values[0], history=values, exchanges=swaps, stop_reason=reason,
-                         log_det=_design.DOptimal().score(M), wall_time=time.perf_counter() - start)
+                         greedy_value=_value(options.criterion, greedy_score, count, p, sigma), history=values,
+                         start=best, exchanges=swaps, stop_reason=reason, log_det=_design.DOptimal().score(M),
+                         wall_time=time.perf_counter() - start)
 
 
 @single_threaded
