@@ -196,6 +196,10 @@ def poses_command(
     robust_sigmas: float = typer.Option(2.0, "--robust-sigmas", min=0.0, help="Candidates stay measurable when spots "
                                         "and incidences move by this many prior sigmas (0 = nominal only)."),
     prior: bool = typer.Option(False, "--prior/--no-prior", help="Bayesian design: include the setup's [prior]."),
+    given: Optional[Path] = typer.Option(None, "--given", help="Poses already measured (measurement or pose file): "
+                                                               "choose --count more that complement them."),
+    exclude: Optional[Path] = typer.Option(None, "--exclude", help="Pose file whose poses must not be chosen, e.g. "
+                                                                   "an earlier selection whose poses were lost."),
     out: Optional[Path] = typer.Option(None, "--out", help="Write the poses as a CSV of joint values [rad]."),
     force: bool = FORCE_OPT,
 ) -> None:
@@ -205,27 +209,33 @@ def poses_command(
     from .accuracy import predicted_mean
     from .estimators import Prior
     from .io import check_writable
-    from .poses import PoolOptions, SelectionOptions, candidate_pool, design_covariance, select_poses, write_poses
+    from .poses import (PoolOptions, SelectionOptions, candidate_pool, design_covariance, read_poses, select_poses,
+                        without_poses, write_poses)
     from .rig import default_setup_path, load_rig
 
     if count > pool:
         raise InputError(f"--count {count} is larger than the pool of {pool} candidates.", key="--count")
     options = SelectionOptions(criterion=criterion)
     urdf, setup = resolve_rig_paths(urdf, setup)
-    inputs = [urdf, setup if setup is not None else default_setup_path(urdf)]
+    inputs = [urdf, setup if setup is not None else default_setup_path(urdf), given, exclude]
     if out is not None:
         check_writable(out, force=force, inputs=inputs)
     rig = load_rig(urdf, setup)
+    given_q = read_poses(given, rig) if given is not None else np.zeros((0, len(rig.joints)))
     rng = np.random.default_rng(seed)
     pool_q = candidate_pool(rig, rng, PoolOptions(size=pool, limit_margin=limit_margin, screen_margin=screen_margin,
                                                   robust_sigmas=robust_sigmas))
     ref_q = candidate_pool(rig, rng, PoolOptions(size=reference, limit_margin=limit_margin, robust_sigmas=0.0))
+    if exclude is not None:
+        pool_q = without_poses(pool_q, read_poses(exclude, rig))
     the_prior = Prior.from_spec(rig) if prior else None
-    sel = select_poses(rig, pool_q, count, options, prior=the_prior, reference=ref_q)
+    sel = select_poses(rig, pool_q, count, options, prior=the_prior, reference=ref_q, given=given_q)
     zero = np.zeros(len(rig.parameters))
-    mm = {name: 1e3 * float(np.mean(predicted_mean(rig, ref_q, zero, design_covariance(rig, q, the_prior))))
+    mm = {name: 1e3 * float(np.mean(predicted_mean(rig, ref_q, zero,
+                                                   design_covariance(rig, np.vstack([given_q, q]), the_prior))))
           for name, q in (("selected", sel.q), ("random", pool_q[:count]))}
-    lines = [f"chose {count} of {pool} measurable candidates by criterion '{criterion}' (seed {seed}): value "
+    lines = [(f"given {len(given_q)} measured poses, " if len(given_q) else "") +
+             f"chose {count} of {len(pool_q)} measurable candidates by criterion '{criterion}' (seed {seed}): value "
              f"{sel.value:.6g} after greedy {sel.greedy_value:.6g}, {sel.exchanges} exchanges ({sel.stop_reason}), "
              f"log det {sel.log_det:.2f}, {sel.wall_time:.2f} s",
              f"predicted mean spot error over {reference} reference poses: {mm['selected']:.3f} mm "

@@ -124,6 +124,8 @@ class SelectionOptions:
 class PoseSelection:
     """The chosen poses and how the search went.
 
+    Values are those of the whole design: the chosen poses plus any ``given`` ones.
+
     Attributes:
         q: (N, n_joints) chosen poses [rad or m], in the order chosen.
         index: (N,) their rows in the pool.
@@ -299,7 +301,8 @@ def _value(criterion: str, score: float, n: int, p: int, sigma: float) -> float:
 
 @single_threaded
 def select_poses(rig: Rig, pool: np.ndarray, count: int, options: SelectionOptions = SelectionOptions(), *,
-                 prior: Prior | None = None, reference: np.ndarray | None = None) -> PoseSelection:
+                 prior: Prior | None = None, reference: np.ndarray | None = None,
+                 given: np.ndarray | None = None) -> PoseSelection:
     """Choose ``count`` poses of ``pool`` that optimise the criterion: greedy, then exchange passes.
 
     Args:
@@ -309,6 +312,10 @@ def select_poses(rig: Rig, pool: np.ndarray, count: int, options: SelectionOptio
         options: Criterion and search settings.
         prior: Include this prior's information (Bayesian design); None = no prior.
         reference: (n_ref, n_joints) workspace poses for the ``"i"`` criterion.
+        given: (n_given, n_joints) poses already measured: their information
+            is counted and the ``count`` new poses complement them (for
+            instance to replace chosen poses the actual robot could not bring
+            to the screen; remove those from ``pool`` first).
 
     Raises:
         InputError: ``count`` is not in ``1..n_pool``, or ``"i"`` without a reference.
@@ -322,6 +329,10 @@ def select_poses(rig: Rig, pool: np.ndarray, count: int, options: SelectionOptio
     criterion = _criterion(rig, options, reference)
     G = information_blocks(rig, pool, options)
     Lam = prior_information(rig, prior, options)
+    n_given = 0
+    if given is not None and len(given):
+        G_given = information_blocks(rig, np.atleast_2d(given), options)
+        Lam, n_given = _design.information(G_given, np.arange(len(G_given)), Lam), len(G_given)
     starts = {"greedy": _design.greedy(G, count, Lam, criterion)}
     if options.criterion in ("o3", "i"):  # their greedy phase starts blind (M = ε I); D's does not
         d_greedy = _design.greedy(G, count, Lam, _design.DOptimal())
@@ -333,11 +344,12 @@ def select_poses(rig: Rig, pool: np.ndarray, count: int, options: SelectionOptio
         reason = "greedy_only"
     M = _design.information(G, np.array(design), Lam)
     p, sigma = len(rig.parameters), _sigma(rig, options)
-    values = tuple(_value(options.criterion, h, count, p, sigma) for h in history)
+    values = tuple(_value(options.criterion, h, count + n_given, p, sigma) for h in history)
     greedy_score = criterion.score(_design.information(G, np.array(starts["greedy"]), Lam))
     index = np.array(design, dtype=int)
     return PoseSelection(q=pool[index], index=index, criterion=options.criterion, value=values[-1],
-                         greedy_value=_value(options.criterion, greedy_score, count, p, sigma), history=values,
+                         greedy_value=_value(options.criterion, greedy_score, count + n_given, p, sigma),
+                         history=values,
                          start=best, exchanges=swaps, stop_reason=reason, log_det=_design.DOptimal().score(M),
                          wall_time=time.perf_counter() - start)
 
@@ -352,6 +364,15 @@ def design_value(rig: Rig, q: np.ndarray, options: SelectionOptions = SelectionO
     G = information_blocks(rig, np.atleast_2d(q), options)
     M = _design.information(G, np.arange(len(G)), prior_information(rig, prior, options))
     return _value(options.criterion, criterion.score(M), len(G), len(rig.parameters), _sigma(rig, options))
+
+
+def without_poses(pool: np.ndarray, q: np.ndarray, atol: float = 1e-9) -> np.ndarray:
+    """The rows of ``pool`` that are not (within ``atol`` per joint) rows of ``q``: drop lost or used poses."""
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    if q.size == 0:
+        return pool
+    same = np.all(np.abs(pool[:, None, :] - q[None, :, :]) <= atol, axis=-1).any(axis=1)
+    return pool[~same]
 
 
 # ------------------------------------------------------------------ pose files

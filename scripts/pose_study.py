@@ -5,14 +5,17 @@ angle +1 deg) and the paper's camera noise (uniform on [-2 mm, 2 mm]):
 
 * a held-out test set of 200 poses measurable by the actual robot;
 * random designs: the first N of 50 random poses measurable by the actual
-  robot (the paper's protocol, which favours the random arm: a design
-  chosen on the nominal model can lose poses the actual robot cannot show);
+  robot (the paper's protocol: a random pose the actual robot cannot show is
+  simply drawn again);
 * selected designs from a 2000-pose candidate pool (``calib.poses``, nominal
   model, robust margin of 2 prior sigmas), by D-optimality and by
-  I-optimality (reference set: 500 other measurable poses); poses the actual
-  robot cannot bring to the screen are dropped, as they would be on the rig;
-* "+ prior" arms: the setup's prior (10 mm, 1 deg) in the selection
-  (Bayesian design) and in the estimate (MAP).
+  I-optimality (reference set: 500 other measurable poses). A chosen pose
+  the actual robot cannot bring to the screen is lost, as on the rig; it is
+  replaced by choosing again given the poses that were measured (``given=``),
+  so that both arms measure N poses (``--no-replace``: keep the loss);
+* ``+MAP`` arms: the same poses and measurements, estimated with the setup's
+  prior (10 mm, 1 deg); ``-bayes+MAP``: the prior's information also in the
+  selection criterion (Bayesian design).
 
 Every arm is calibrated with the damped ``lm`` method from the nominal
 robot; the score is the mean distance between the calibrated model's spots
@@ -46,16 +49,38 @@ from calib.accuracy import predicted_mean  # noqa: E402
 from calib.data import mybot_urdf  # noqa: E402
 from calib.estimators import Prior, calibrate  # noqa: E402
 from calib.noise import NoiseModel  # noqa: E402
-from calib.poses import PoolOptions, SelectionOptions, candidate_pool, design_covariance, select_poses  # noqa: E402
+from calib.poses import (PoolOptions, SelectionOptions, candidate_pool, design_covariance, select_poses,  # noqa: E402
+                         without_poses)
 from calib.rig import load_rig  # noqa: E402
 from calib.simulate import sample_poses, simulate  # noqa: E402
 
-ARMS = ("random", "random+prior", "D", "D+prior", "I", "I+prior")
+ARMS = ("random", "random+MAP", "D", "D+MAP", "D-bayes+MAP", "I", "I+MAP", "I-bayes+MAP")
+"""``X+MAP``: the poses of arm X, estimated with the prior; ``X-bayes+MAP``: poses chosen with the prior's
+information in the criterion (Bayesian design), estimated with the prior."""
 NOISE = NoiseModel("uniform", 0.002)
 N_TEST, N_POOL, N_REFERENCE, N_RANDOM = 200, 2000, 500, 50
 
 
-def run_seed(seed: int, counts: tuple[int, ...]) -> dict:
+def measured_design(rig, pool, n, options, prior, reference, dk_true, replace: bool, max_rounds: int = 5):
+    """Choose n poses; when ``replace``, re-choose the ones the actual robot cannot show, given the others.
+
+    Returns:
+        The measurable poses (n of them unless the rounds run out) and the number of chosen poses lost.
+    """
+    chosen = select_poses(rig, pool, n, options, prior=prior, reference=reference).q
+    seen = rig.measurable(chosen, dk_true)
+    kept, lost, tried = chosen[seen], int((~seen).sum()), chosen
+    for _ in range(max_rounds if replace else 0):
+        if len(kept) == n:
+            break
+        pool = without_poses(pool, tried)
+        extra = select_poses(rig, pool, n - len(kept), options, prior=prior, reference=reference, given=kept).q
+        ok = rig.measurable(extra, dk_true)
+        kept, lost, tried = np.vstack([kept, extra[ok]]), lost + int((~ok).sum()), np.vstack([tried, extra])
+    return kept, lost
+
+
+def run_seed(seed: int, counts: tuple[int, ...], replace: bool = True, noise_draws: int = 1) -> dict:
     """Every arm and count for one seed: held-out error [m], poses lost, predicted error [m]."""
     with single_thread():
         rig = load_rig(mybot_urdf())
@@ -68,29 +93,30 @@ def run_seed(seed: int, counts: tuple[int, ...]) -> dict:
         pool = candidate_pool(rig, rng_pool, PoolOptions(size=N_POOL))
         reference = candidate_pool(rig, rng_ref, PoolOptions(size=N_REFERENCE, robust_sigmas=0.0))
         random_q = sample_poses(rig, max(N_RANDOM, max(counts)), rng_random, dk_true=dk_true)
-        noise_seeds = iter(rng_noise.integers(0, 2**63, size=len(ARMS) * len(counts)))
         out = {}
         for n in counts:
-            designs, times = {"random": random_q[:n]}, {}
+            designs = {"random": (random_q[:n], 0, 0.0)}
             for crit in ("D", "I"):
-                for with_prior in (False, True):
+                for bayes in (False, True):
                     t = time.perf_counter()
-                    sel = select_poses(rig, pool, n, SelectionOptions(criterion=crit.lower()),
-                                       prior=prior if with_prior else None, reference=reference)
-                    name = crit + ("+prior" if with_prior else "")
-                    designs[name], times[name] = sel.q, time.perf_counter() - t
-            designs["random+prior"] = designs["random"]
-            for arm in ARMS:
-                q = designs[arm]
-                use_prior = arm.endswith("+prior")
-                seen = rig.measurable(q, dk_true)
-                sim = simulate(rig, 0, np.random.default_rng(next(noise_seeds)), errors=dk_true, noise=NOISE, q=q[seen])
-                res = calibrate(rig, sim.measurements, "lm", sigma=NOISE.sigma, prior=prior if use_prior else None)
-                err = np.linalg.norm(rig.spots(test, res.estimate, check=False) - true_test, axis=-1).mean()
-                C = design_covariance(rig, q[seen], prior if use_prior else None)
-                out[f"{arm}/{n}"] = {"error": float(err), "lost": int((~seen).sum()), "converged": bool(res.converged),
-                                     "predicted": float(predicted_mean(rig, test, np.zeros(len(dk_true)), C).mean()),
-                                     "select_time": times.get(arm, 0.0)}
+                    q, lost = measured_design(rig, pool, n, SelectionOptions(criterion=crit.lower()),
+                                              prior if bayes else None, reference, dk_true, replace)
+                    designs[crit + ("-bayes" if bayes else "")] = (q, lost, time.perf_counter() - t)
+            for design, (q, lost, select_time) in designs.items():
+                arms = [a for a in ARMS if a.removesuffix("+MAP") == design]
+                errors = {a: [] for a in arms}
+                for _ in range(noise_draws):  # one simulation, estimated with and without the prior
+                    sim = simulate(rig, 0, rng_noise, errors=dk_true, noise=NOISE, q=q)
+                    for arm in arms:
+                        res = calibrate(rig, sim.measurements, "lm", sigma=NOISE.sigma,
+                                        prior=prior if arm.endswith("+MAP") else None)
+                        spots = rig.spots(test, res.estimate, check=False)
+                        errors[arm].append(np.linalg.norm(spots - true_test, axis=-1).mean())
+                for arm in arms:
+                    C = design_covariance(rig, q, prior if arm.endswith("+MAP") else None)
+                    out[f"{arm}/{n}"] = {"error": float(np.mean(errors[arm])), "lost": lost, "n_measured": len(q),
+                                         "select_time": select_time,
+                                         "predicted": float(predicted_mean(rig, test, np.zeros(len(dk_true)), C).mean())}
         return out
 
 
@@ -106,7 +132,7 @@ def summarise(results: list[dict], counts: tuple[int, ...]) -> dict:
     return table
 
 
-def print_tables(table: dict, counts: tuple[int, ...], n_seeds: int) -> None:
+def print_tables(table: dict, results: list[dict], counts: tuple[int, ...], n_seeds: int) -> None:
     mm = 1e3
     print(f"\nHeld-out mean distance error [mm], mean over {n_seeds} seeds (sd over seeds; worst seed)")
     print("| N | " + " | ".join(ARMS) + " |")
@@ -115,24 +141,28 @@ def print_tables(table: dict, counts: tuple[int, ...], n_seeds: int) -> None:
         cells = [f"{table[(a, n)]['error'] * mm:.3f} ({table[(a, n)]['error_sd'] * mm:.2f}; "
                  f"{table[(a, n)]['max_error'] * mm:.2f})" for a in ARMS]
         print(f"| {n} | " + " | ".join(cells) + " |")
-    print("\nPredicted (Cramér-Rao) mean distance error on the test poses [mm]; poses lost per design")
+    print("\nPredicted (Cramér-Rao) mean distance error on the test poses [mm]; chosen poses the actual robot lost "
+          "per design (replaced unless --no-replace)")
     print("| N | " + " | ".join(ARMS) + " |")
     print("|---:|" + "---:|" * len(ARMS))
     for n in counts:
         cells = [f"{table[(a, n)]['predicted'] * mm:.3f}; {table[(a, n)]['lost']:.1f}" for a in ARMS]
         print(f"| {n} | " + " | ".join(cells) + " |")
-    print("\nTargets (lm, no prior unless stated):")
-    err = {k: v["error"] * mm for k, v in table.items()}
+    print("\nTargets (lm; MAP = with the prior); difference = selected - random, paired by seed, mean ± SE:")
     for sel_n, rand_n in ((20, 30), (30, 50), (10, 20)):
-        if (("random", rand_n) not in err) or (("D", sel_n) not in err):
+        if ("random", rand_n) not in table or ("D", sel_n) not in table:
             continue
-        r = err[("random", rand_n)]
-        for arm in ("D", "I", "D+prior", "I+prior"):
-            s = err[(arm, sel_n)]
-            verdict = "met" if s <= r else f"NOT met by {s - r:.3f} mm ({100 * (s - r) / r:.0f}%)"
-            print(f"  {arm} {sel_n} poses: {s:.3f} mm vs random {rand_n}: {r:.3f} mm -> {verdict}")
+        r = table[("random", rand_n)]["error"] * mm
+        for arm in ("D", "I", "D+MAP", "I+MAP", "D-bayes+MAP", "I-bayes+MAP"):
+            s = table[(arm, sel_n)]["error"] * mm
+            d = np.array([x[f"{arm}/{sel_n}"]["error"] - x[f"random/{rand_n}"]["error"] for x in results]) * mm
+            se = d.std(ddof=1) / np.sqrt(len(d)) if len(d) > 1 else float("nan")
+            verdict = "met" if s <= r else f"NOT met, by {s - r:.3f} mm ({100 * (s - r) / r:.0f}%)"
+            print(f"  {arm:12s} {sel_n} poses: {s:.3f} mm vs random {rand_n}: {r:.3f} mm; difference "
+                  f"{d.mean():+.3f} ± {se:.3f} mm -> {verdict}")
     print("\nMean selection time per design [s]: " + ", ".join(
-        f"{a} {np.mean([table[(a, n)]['select_time'] for n in counts]):.2f}" for a in ("D", "D+prior", "I", "I+prior")))
+        f"{a} {np.mean([table[(a, n)]['select_time'] for n in counts]):.2f}" for a in ("D", "D-bayes+MAP", "I",
+                                                                                        "I-bayes+MAP")))
 
 
 def plot(table: dict, counts: tuple[int, ...], n_seeds: int, path: Path) -> None:
@@ -142,9 +172,9 @@ def plot(table: dict, counts: tuple[int, ...], n_seeds: int, path: Path) -> None
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7, 4.5))
-    style = {"random": ("k", "o", "-"), "random+prior": ("k", "o", ":"), "D": ("tab:blue", "s", "-"),
-             "D+prior": ("tab:blue", "s", ":"), "I": ("tab:red", "^", "-"), "I+prior": ("tab:red", "^", ":")}
-    for arm in ARMS:
+    style = {"random": ("k", "o", "-"), "random+MAP": ("k", "o", ":"), "D": ("tab:blue", "s", "-"),
+             "D+MAP": ("tab:blue", "s", ":"), "I": ("tab:red", "^", "-"), "I+MAP": ("tab:red", "^", ":")}
+    for arm in style:
         color, marker, ls = style[arm]
         y = np.array([table[(arm, n)]["error"] for n in counts]) * 1e3
         ax.plot(counts, y, color=color, marker=marker, ls=ls, label=arm)
@@ -188,16 +218,21 @@ def main() -> None:
     parser.add_argument("--plot", type=Path, default=None)
     parser.add_argument("--json", type=Path, default=None, help="write per-seed results here")
     parser.add_argument("--no-timing", action="store_true")
+    parser.add_argument("--no-replace", action="store_true",
+                        help="do not re-choose selected poses the actual robot cannot bring to the screen")
+    parser.add_argument("--noise-draws", type=int, default=1, help="noise draws per design (the score is their mean)")
     args = parser.parse_args()
     counts = tuple(sorted(args.counts))
     start = time.perf_counter()
     with ProcessPoolExecutor(max_workers=args.jobs) as ex:
-        results = list(ex.map(run_seed, range(args.seeds), [counts] * args.seeds))
+        results = list(ex.map(run_seed, range(args.seeds), [counts] * args.seeds, [not args.no_replace] * args.seeds,
+                              [args.noise_draws] * args.seeds))
     table = summarise(results, counts)
-    print_tables(table, counts, args.seeds)
+    print_tables(table, results, counts, args.seeds)
     print(f"\nstudy wall time: {time.perf_counter() - start:.0f} s ({args.jobs} processes)")
     if args.json:
-        args.json.write_text(json.dumps({"counts": counts, "seeds": args.seeds, "per_seed": results}, indent=1))
+        args.json.write_text(json.dumps({"counts": counts, "seeds": args.seeds, "replace": not args.no_replace,
+                                         "noise_draws": args.noise_draws, "per_seed": results}, indent=1))
     if args.plot:
         plot(table, counts, args.seeds, args.plot)
         print(f"wrote {args.plot}")
