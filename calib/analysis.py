@@ -154,7 +154,7 @@ class IdentifiabilityReport:
         return self.rank == self.n_parameters
 
     def as_dict(self) -> dict:
-        """The report as plain JSON-ready types (floats, lists, dicts)."""
+        """The report as plain JSON-ready types (floats, lists, dicts; an infinite condition number is None)."""
         return {
             "n_parameters": self.n_parameters, "n_poses": self.n_poses, "n_rows": self.n_rows, "rank": self.rank,
             "identifiable": self.identifiable, "parameters": list(self.parameters),
@@ -191,8 +191,9 @@ class IdentifiabilityReport:
         return "\n".join(lines)
 
 
-def _json_float(x: float) -> float | str:
-    return float(x) if np.isfinite(x) else "inf"
+def _json_float(x: float) -> float | None:
+    """JSON has no infinity: an infinite condition number (rank deficient) is written as null."""
+    return float(x) if np.isfinite(x) else None
 
 
 # ------------------------------------------------------------------ pieces

@@ -86,8 +86,8 @@ def run_seed(seed: int, counts: tuple[int, ...], replace: bool = True, noise_dra
         rig = load_rig(mybot_urdf())
         dk_true = rig.parameters.paper_errors()
         prior = Prior.from_spec(rig)
-        streams = np.random.SeedSequence(seed).spawn(5)
-        rng_pool, rng_ref, rng_test, rng_random, rng_noise = (np.random.default_rng(s) for s in streams)
+        streams = np.random.SeedSequence(seed).spawn(4)
+        rng_pool, rng_ref, rng_test, rng_random = (np.random.default_rng(s) for s in streams)
         test = sample_poses(rig, N_TEST, rng_test, dk_true=dk_true)
         true_test = rig.spots(test, dk_true)
         pool = candidate_pool(rig, rng_pool, PoolOptions(size=N_POOL))
@@ -102,7 +102,9 @@ def run_seed(seed: int, counts: tuple[int, ...], replace: bool = True, noise_dra
                     q, lost = measured_design(rig, pool, n, SelectionOptions(criterion=crit.lower()),
                                               prior if bayes else None, reference, dk_true, replace)
                     designs[crit + ("-bayes" if bayes else "")] = (q, lost, time.perf_counter() - t)
-            for design, (q, lost, select_time) in designs.items():
+            for k, (design, (q, lost, select_time)) in enumerate(designs.items()):
+                # the noise of each (seed, N, design) has its own stream: the same across protocols and options
+                rng_noise = np.random.default_rng([seed, n, k, 2024])
                 arms = [a for a in ARMS if a.removesuffix("+MAP") == design]
                 errors = {a: [] for a in arms}
                 for _ in range(noise_draws):  # one simulation, estimated with and without the prior
@@ -170,6 +172,7 @@ def plot(table: dict, counts: tuple[int, ...], n_seeds: int, path: Path) -> None
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     fig, ax = plt.subplots(figsize=(7, 4.5))
     style = {"random": ("k", "o", "-"), "random+MAP": ("k", "o", ":"), "D": ("tab:blue", "s", "-"),
@@ -179,9 +182,11 @@ def plot(table: dict, counts: tuple[int, ...], n_seeds: int, path: Path) -> None
         y = np.array([table[(arm, n)]["error"] for n in counts]) * 1e3
         ax.plot(counts, y, color=color, marker=marker, ls=ls, label=arm)
     ax.set_yscale("log")
+    ax.yaxis.set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
+    ax.yaxis.set_minor_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
     ax.set_xlabel("calibration poses N")
     ax.set_ylabel("held-out mean distance error [mm]")
-    ax.set_title(f"MyBot, paper errors, uniform ±2 mm noise, lm; mean of {n_seeds} seeds")
+    ax.set_title(f"MyBot, paper errors, uniform ±2 mm noise, lm; mean of {n_seeds} seeds", fontsize=10)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
     fig.tight_layout()
@@ -221,16 +226,22 @@ def main() -> None:
     parser.add_argument("--no-replace", action="store_true",
                         help="do not re-choose selected poses the actual robot cannot bring to the screen")
     parser.add_argument("--noise-draws", type=int, default=1, help="noise draws per design (the score is their mean)")
+    parser.add_argument("--from-json", type=Path, default=None, help="print and plot the results saved by --json")
     args = parser.parse_args()
-    counts = tuple(sorted(args.counts))
     start = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=args.jobs) as ex:
-        results = list(ex.map(run_seed, range(args.seeds), [counts] * args.seeds, [not args.no_replace] * args.seeds,
-                              [args.noise_draws] * args.seeds))
+    if args.from_json:  # tables and plot of an earlier run, no recomputation
+        saved = json.loads(args.from_json.read_text())
+        counts, results, args.seeds = tuple(saved["counts"]), saved["per_seed"], saved["seeds"]
+        print(f"results of {args.from_json}: replace={saved['replace']}, noise_draws={saved['noise_draws']}")
+    else:
+        counts = tuple(sorted(args.counts))
+        with ProcessPoolExecutor(max_workers=args.jobs) as ex:
+            results = list(ex.map(run_seed, range(args.seeds), [counts] * args.seeds,
+                                  [not args.no_replace] * args.seeds, [args.noise_draws] * args.seeds))
     table = summarise(results, counts)
     print_tables(table, results, counts, args.seeds)
     print(f"\nstudy wall time: {time.perf_counter() - start:.0f} s ({args.jobs} processes)")
-    if args.json:
+    if args.json and not args.from_json:
         args.json.write_text(json.dumps({"counts": counts, "seeds": args.seeds, "replace": not args.no_replace,
                                          "noise_draws": args.noise_draws, "per_seed": results}, indent=1))
     if args.plot:

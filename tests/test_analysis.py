@@ -159,7 +159,7 @@ def test_cli_matches_api(mybot, full, tmp_path, full_model):
     assert doc["rank"] == api.rank and doc["n_parameters"] == api.n_parameters
     np.testing.assert_allclose(doc["singular_values"], api.singular_values, rtol=1e-10, atol=1e-14)
     assert doc["unidentifiable"] == list(api.unidentifiable) and doc["base_parameters"] == list(api.base)
-    assert (doc["condition_number"] == "inf") == (not np.isfinite(api.condition_number))
+    assert (doc["condition_number"] is None) == (not np.isfinite(api.condition_number))
 
 
 def test_cli_measurements_file(mybot, tmp_path):
