@@ -162,7 +162,8 @@ class IdentifiabilityReport:
             "condition_number": _json_float(self.condition_number),
             "observability_indices": {k: float(v) for k, v in asdict(self.indices).items()},
             "unidentifiable": list(self.unidentifiable),
-            "null_space": [{"dependent": d.dependent, "terms": [{"name": n, "coefficient": float(c)} for n, c in d.terms]}
+            "null_space": [{"dependent": d.dependent,
+                            "terms": [{"name": n, "coefficient": float(c)} for n, c in d.terms]}
                            for d in self.null_space],
             "correlated": [{"a": a, "b": b, "rho": float(r)} for a, b, r in self.correlated],
             "base_parameters": list(self.base), "redundant": list(self.redundant), "min_poses": self.min_poses,

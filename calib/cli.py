@@ -177,7 +177,8 @@ def analyze(
                          comments=[f"base parameter set ({len(report.base)} of {report.n_parameters}, rule "
                                    f"'{base_method}') from calib analyze on {source}",
                                    f"copied from {rig.setup.path}; only [parameters] differs"])
-        console.print(f"wrote {base_setup} ({len(report.base)} parameters)", markup=False, highlight=False, soft_wrap=True)
+        console.print(f"wrote {base_setup} ({len(report.base)} parameters)", markup=False, highlight=False,
+                      soft_wrap=True)
 
 
 @app.command("poses")
@@ -207,6 +208,7 @@ def poses_command(
     import numpy as np
 
     from .accuracy import predicted_mean
+    from .analysis import analyze as analyze_poses
     from .estimators import Prior
     from .io import check_writable
     from .poses import (PoolOptions, SelectionOptions, candidate_pool, design_covariance, read_poses, select_poses,
@@ -241,6 +243,12 @@ def poses_command(
              f"predicted mean spot error over {reference} reference poses: {mm['selected']:.3f} mm "
              f"(the first {count} pool poses, a random design: {mm['random']:.3f} mm)"]
     console.print("\n".join(lines), markup=False, highlight=False, soft_wrap=True)
+    report = analyze_poses(rig, np.vstack([given_q, sel.q]))
+    if not report.identifiable and the_prior is None:
+        err_console.print("warning: these poses cannot determine every parameter (rank "
+                          f"{report.rank} of {report.n_parameters}); not identifiable: "
+                          + "; ".join(d.describe() for d in report.null_space)
+                          + ". See `calib analyze`, or use --prior.", markup=False, highlight=False, soft_wrap=True)
     if out is not None:
         write_poses(out, rig, sel.q, force=force, inputs=inputs,
                     comments=[f"{count} poses chosen by calib poses --criterion {criterion} --seed {seed} --pool {pool}"

@@ -106,7 +106,7 @@ def run_seed(seed: int, counts: tuple[int, ...], replace: bool = True, noise_dra
                 # the noise of each (seed, N, design) has its own stream: the same across protocols and options
                 rng_noise = np.random.default_rng([seed, n, k, 2024])
                 arms = [a for a in ARMS if a.removesuffix("+MAP") == design]
-                errors = {a: [] for a in arms}
+                errors, converged = {a: [] for a in arms}, {a: [] for a in arms}
                 for _ in range(noise_draws):  # one simulation, estimated with and without the prior
                     sim = simulate(rig, 0, rng_noise, errors=dk_true, noise=NOISE, q=q)
                     for arm in arms:
@@ -114,11 +114,13 @@ def run_seed(seed: int, counts: tuple[int, ...], replace: bool = True, noise_dra
                                         prior=prior if arm.endswith("+MAP") else None)
                         spots = rig.spots(test, res.estimate, check=False)
                         errors[arm].append(np.linalg.norm(spots - true_test, axis=-1).mean())
+                        converged[arm].append(res.converged)
                 for arm in arms:
                     C = design_covariance(rig, q, prior if arm.endswith("+MAP") else None)
+                    predicted = float(predicted_mean(rig, test, np.zeros(len(dk_true)), C).mean())
                     out[f"{arm}/{n}"] = {"error": float(np.mean(errors[arm])), "lost": lost, "n_measured": len(q),
-                                         "select_time": select_time,
-                                         "predicted": float(predicted_mean(rig, test, np.zeros(len(dk_true)), C).mean())}
+                                         "select_time": select_time, "predicted": predicted,
+                                         "converged": float(np.mean(converged[arm]))}
         return out
 
 
@@ -129,7 +131,8 @@ def summarise(results: list[dict], counts: tuple[int, ...]) -> dict:
         for n in counts:
             rows = [r[f"{arm}/{n}"] for r in results]
             table[(arm, n)] = {k: float(np.mean([row[k] for row in rows])) for k in rows[0]}
-            table[(arm, n)]["error_sd"] = float(np.std([row["error"] for row in rows], ddof=1)) if len(rows) > 1 else 0.0
+            errors = [row["error"] for row in rows]
+            table[(arm, n)]["error_sd"] = float(np.std(errors, ddof=1)) if len(rows) > 1 else 0.0
             table[(arm, n)]["max_error"] = float(np.max([row["error"] for row in rows]))
     return table
 
@@ -162,6 +165,8 @@ def print_tables(table: dict, results: list[dict], counts: tuple[int, ...], n_se
             verdict = "met" if s <= r else f"NOT met, by {s - r:.3f} mm ({100 * (s - r) / r:.0f}%)"
             print(f"  {arm:12s} {sel_n} poses: {s:.3f} mm vs random {rand_n}: {r:.3f} mm; difference "
                   f"{d.mean():+.3f} ± {se:.3f} mm -> {verdict}")
+    failed = sum(1 for (a, n), row in table.items() if row.get("converged", 1.0) < 1.0)
+    print(f"\nArm/N cells with an lm run that did not converge: {failed} of {len(table)}")
     print("\nMean selection time per design [s]: " + ", ".join(
         f"{a} {np.mean([table[(a, n)]['select_time'] for n in counts]):.2f}" for a in ("D", "D-bayes+MAP", "I",
                                                                                         "I-bayes+MAP")))
