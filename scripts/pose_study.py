@@ -198,6 +198,28 @@ def plot(table: dict, counts: tuple[int, ...], n_seeds: int, path: Path) -> None
     fig.savefig(path, dpi=120)
 
 
+def pool_losses(seed: int) -> tuple[float, float, int, int]:
+    """Fraction of a 2000-pose pool, and poses of a D-optimal 30-pose design, the actual robot loses: plain, robust."""
+    with single_thread():
+        rig = load_rig(mybot_urdf())
+        dk_true = rig.parameters.paper_errors()
+        out = []
+        for k in (0.0, 2.0):
+            pool = candidate_pool(rig, np.random.default_rng([seed, 99]), PoolOptions(size=N_POOL, robust_sigmas=k))
+            design = select_poses(rig, pool, 30).q
+            out.append((float(np.mean(~rig.measurable(pool, dk_true))), int(np.sum(~rig.measurable(design, dk_true)))))
+        return out[0][0], out[1][0], out[0][1], out[1][1]
+
+
+def print_pool_losses(seeds: int, jobs: int) -> None:
+    with ProcessPoolExecutor(max_workers=jobs) as ex:
+        rows = np.array(list(ex.map(pool_losses, range(seeds))))
+    print(f"\nLost by the actual robot, mean over {seeds} seeds: pool {100 * rows[:, 0].mean():.1f} % without the "
+          f"robust margin, {100 * rows[:, 1].mean():.1f} % with 2 sigma; a D-optimal 30-pose design "
+          f"{rows[:, 2].mean():.1f} poses without, {rows[:, 3].mean():.1f} with (per seed: "
+          f"{rows[:, 2].astype(int).tolist()} vs {rows[:, 3].astype(int).tolist()})")
+
+
 def timing() -> None:
     """Wall time of `analyze` on 150 poses: API (median of 7) and the whole CLI process (median of 3)."""
     from calib.analysis import analyze
@@ -252,6 +274,7 @@ def main() -> None:
     if args.plot:
         plot(table, counts, args.seeds, args.plot)
         print(f"wrote {args.plot}")
+    print_pool_losses(args.seeds, args.jobs)  # ~30 s; cheap enough to repeat with --from-json
     if not args.no_timing:
         timing()
 
