@@ -168,3 +168,10 @@ def test_std_is_calibrated(mybot):
     z = np.concatenate(z)
     assert abs(z.mean()) < 0.15 and 0.85 < z.std() < 1.2
     assert np.mean(np.abs(z) > 2) < 0.1
+
+
+def test_too_few_poses_give_infinite_std(mybot):
+    """With 3 poses (18 equations, 34 unknowns) the reported std is infinite, not a meaningless finite number."""
+    sim = simulate(mybot, 3, np.random.default_rng(11), errors="paper", noise=PAPER_NOISE)
+    r = calibrate(mybot, sim.measurements, "lm", sigma=PAPER_NOISE.sigma)
+    assert np.isinf(r.std).sum() >= 16

@@ -80,18 +80,23 @@ def information(J: np.ndarray) -> np.ndarray:
     return J.T @ J
 
 
+RANK_RTOL = 1e-12
+"""Eigenvalues of the scaled ``JᵀJ`` below this fraction of the largest count as zero."""
+
+
 def covariance(J: np.ndarray, sigma: float) -> np.ndarray:
     """``sigma² (JᵀJ)⁻¹`` from the eigen-decomposition of the column-scaled ``JᵀJ`` (p x p).
 
-    Directions the data cannot see (eigenvalues below 1e-20 of the largest,
-    i.e. singular values below 1e-10) get infinite variance on the parameters
-    they involve, so that their standard deviations say so.
+    Directions the data cannot see (eigenvalues below 1e-12 of the largest,
+    i.e. singular values below 1e-6 of the largest, well above rounding) get
+    infinite variance on the parameters they involve, so that their standard
+    deviations say so; with fewer rows than parameters there always are some.
     """
     scale = np.linalg.norm(J, axis=0)
     scale[scale == 0] = 1.0
     Js = J / scale
     lam, V = np.linalg.eigh(Js.T @ Js)
-    keep = lam > 1e-20 * lam[-1] if lam.size and lam[-1] > 0 else np.zeros_like(lam, dtype=bool)
+    keep = lam > RANK_RTOL * lam[-1] if lam.size and lam[-1] > 0 else np.zeros_like(lam, dtype=bool)
     W = V[:, keep] / np.sqrt(lam[keep])
     C = (W @ W.T) / np.outer(scale, scale) * sigma**2
     if not np.all(keep):
