@@ -152,9 +152,10 @@ class KinematicModel:
         model, data, parent = self.model, self.data, self._parent
         Q = self.configurations(q, dk)
         oMi = np.empty((Q.shape[0], 4, 4))
+        placements, forward = data.oMi, pin.forwardKinematics
         for i, qa in enumerate(Q):
-            pin.forwardKinematics(model, data, qa)
-            oMi[i] = data.oMi[parent].homogeneous
+            forward(model, data, qa)
+            oMi[i] = placements[parent].homogeneous
         return self._laser_poses(oMi)
 
     def beams_and_joint_jacobian(self, q: np.ndarray, dk: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -175,10 +176,12 @@ class KinematicModel:
         n = Q.shape[0]
         oMi = np.empty((n, 4, 4))
         J_world = np.empty((n, 6, model.nv))
+        placements, J_live = data.oMi, data.J  # looked up once: J_live views data.J, which each call overwrites
+        joint_jacobians = pin.computeJointJacobians
         for i, qa in enumerate(Q):
-            pin.computeJointJacobians(model, data, qa)
-            oMi[i] = data.oMi[parent].homogeneous
-            J_world[i] = data.J
+            joint_jacobians(model, data, qa)
+            oMi[i] = placements[parent].homogeneous
+            J_world[i] = J_live
         p, z = self._laser_poses(oMi)
         return p, z, J_world[:, :, self._dk_cols]
 

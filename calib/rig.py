@@ -171,12 +171,12 @@ class Rig:
         """
         p, z, J_joint = self.model.beams_and_joint_jacobian(self._q(q), self._dk(dk))
         spots = intersect(p, z)[1]
-        A = jac2(p, z)  # (n, L, 2, 6)
-        A_v, A_w = A[..., :3], A[..., 3:]
-        # eq. (13), Jac2 · Jac1 with Jac1 = [v_O + w x p; w], reassociated so that Jac1 (n, L, 6, p)
-        # is never built: Jac2 · Jac1 = A_v v_O + (A_w - A_v skew(p)) w
-        J = A_v @ J_joint[:, None, :3] + (A_w - A_v @ skew(p)) @ J_joint[:, None, 3:]
-        return spots, J.reshape(J.shape[0], -1, J.shape[-1])
+        # eq. (13), Jac2 · Jac1 with Jac1 = [v_O + w x p; w], reassociated so that Jac1 (n, L, 6, p) is
+        # never built: Jac2 · Jac1 = [A_v, A_w - A_v skew(p)] · [v_O; w], one (2L x 6)(6 x p) product per pose
+        A = jac2(p, z)  # (n, L, 2, 6) = [A_v, A_w]
+        A[..., 3:] -= A[..., :3] @ skew(p)
+        n, L = p.shape[:2]
+        return spots, A.reshape(n, 2 * L, 6) @ J_joint
 
     def _raise_unmeasurable(self, codes: np.ndarray) -> None:
         bad = np.argwhere(codes != OK)

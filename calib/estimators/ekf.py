@@ -108,5 +108,5 @@ def ekf(problem: Problem, options: EKFOptions = EKFOptions(), *, sigma: float | 
     }[out.reason]
     return R.finish(problem, "ekf", out.estimate, sigma=sigma, iterations=out.iterations,
                     wall_time=time.perf_counter() - start, converged=out.reason in (R.TOLERANCE, R.COST),
-                    stop_reason=out.reason, message=message, cost_history=out.costs, best_is_last=not out.diverged,
+                    stop_reason=out.reason, message=message, cost_history=out.costs, best_is_last=not out.diverged, jacobian=out.jacobian,
                     extra={"P": state["P"], "options": options})

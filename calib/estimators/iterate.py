@@ -26,12 +26,16 @@ class Outcome:
         reason: A stop reason of :mod:`calib.estimators.result`.
         iterations: Linearisations done.
         costs: ``||e||²`` at each iterate, the final one included [m²].
+        jacobian: The last Jacobian, when the last step was below ``tol`` (it then
+            differs from the one at ``estimate`` by O(tol), far below what the
+            covariance needs); None otherwise.
     """
 
     estimate: np.ndarray
     reason: str
     iterations: int
     costs: list[float]
+    jacobian: np.ndarray | None = None
 
     @property
     def diverged(self) -> bool:
@@ -81,8 +85,7 @@ def iterate(problem: Problem, dk0: np.ndarray, step: Callable[[np.ndarray, np.nd
         break
     if reason == R.DIVERGED:
         return Outcome(best, reason, iterations, costs)
-    e, _ = problem.evaluate(dk)  # cached: the result needs the Jacobian here too
-    cost = float(e @ e)
+    cost = float(np.sum(problem.residual(dk) ** 2))
     if not np.isfinite(cost):
         return Outcome(best, R.DIVERGED, iterations, costs)
-    return Outcome(dk, reason, iterations, costs + [cost])
+    return Outcome(dk, reason, iterations, costs + [cost], J if reason in (R.TOLERANCE, R.STEP) else None)

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
+from scipy.linalg import lapack
 
 from . import result as R
 from .iterate import iterate
@@ -38,9 +39,25 @@ class GaussNewtonOptions:
 
 
 def solve_step(J: np.ndarray, e: np.ndarray) -> np.ndarray:
-    """Least-squares ``step`` (p,) of ``J step = e``, with columns scaled to unit norm."""
+    """Least-squares ``step`` (p,) of ``J step = e`` by Householder QR, columns scaled to unit norm.
+
+    LAPACK ``dgeqrf`` / ``dormqr`` / ``dtrtrs`` directly: half the time of
+    ``scipy.linalg.lstsq`` on these tall, thin systems. When R is numerically
+    singular (a rank-deficient selection) it falls back to the rank-revealing
+    ``gelsy`` (QR with column pivoting), which returns the minimum-norm step.
+    """
     scale = np.linalg.norm(J, axis=0)
     scale[scale == 0] = 1.0
+    A = np.asfortranarray(J / scale)
+    m, p = A.shape
+    if m >= p:
+        qr, tau, _, info = lapack.dgeqrf(A, overwrite_a=True)
+        diag = np.abs(np.diag(qr[:p, :p]))
+        if info == 0 and diag.min() > 1e-10 * diag.max():
+            qte, _, info = lapack.dormqr("L", "T", qr, tau, e[:, None], lwork=max(1, 64 * p), overwrite_c=False)
+            step, info_t = lapack.dtrtrs(qr[:p, :p], qte[:p])
+            if info == 0 and info_t == 0:
+                return step.ravel() / scale
     step, *_ = scipy.linalg.lstsq(J / scale, e, lapack_driver="gelsy", check_finite=False)
     return step / scale
 
@@ -69,4 +86,4 @@ def gauss_newton(problem: Problem, options: GaussNewtonOptions = GaussNewtonOpti
     }[out.reason]
     return R.finish(problem, "lse", out.estimate, sigma=sigma, iterations=out.iterations,
                     wall_time=time.perf_counter() - start, converged=out.reason in (R.TOLERANCE, R.STEP, R.COST),
-                    stop_reason=out.reason, message=message, cost_history=out.costs, best_is_last=not out.diverged)
+                    stop_reason=out.reason, message=message, cost_history=out.costs, best_is_last=not out.diverged, jacobian=out.jacobian)

@@ -107,9 +107,12 @@ def covariance(J: np.ndarray, sigma: float) -> np.ndarray:
 
 def finish(problem: Problem, method: str, dk: np.ndarray, *, sigma: float | None, iterations: int, wall_time: float,
            converged: bool, stop_reason: str, message: str, cost_history: list[float],
-           best_is_last: bool = True, extra: dict | None = None) -> CalibrationResult:
-    """Build the result: residuals and covariance at ``dk``."""
-    e, J = problem.evaluate(dk)
+           best_is_last: bool = True, extra: dict | None = None, jacobian: np.ndarray | None = None) -> CalibrationResult:
+    """Build the result: residuals at ``dk``, and the covariance from ``jacobian`` (default: J at ``dk``)."""
+    if jacobian is None:
+        e, J = problem.evaluate(dk)
+    else:
+        e, J = problem.residual(dk), jacobian
     residuals = problem.data_residual(e)
     m, p = residuals.size, len(dk)
     estimated = sigma is None
