@@ -25,3 +25,13 @@ def test_python_blocks_run(page, tmp_path, monkeypatch):
     assert blocks, page
     for code in blocks:
         exec(compile(code, f"{page}", "exec"), {})
+
+
+def test_identifiability_page_runs(tmp_path, monkeypatch):
+    """docs/identifiability.md's analysis and pose-selection blocks run in sequence (one namespace)."""
+    monkeypatch.chdir(tmp_path)
+    blocks = re.findall(r"```python\n(.*?)```", (DOCS / "identifiability.md").read_text(), flags=re.S)
+    namespace: dict = {}
+    for code in blocks[:2]:
+        exec(compile(code, "identifiability.md", "exec"), namespace)
+    assert (tmp_path / "base.toml").exists() and (tmp_path / "poses.csv").exists()
