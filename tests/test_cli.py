@@ -23,10 +23,13 @@ def invoke(*args):
 
 def test_help_lists_units_and_defaults():
     """--help on every command describes options with units and defaults."""
-    for cmd in ("run", "simulate"):
+    top = invoke("--help")
+    for cmd in ("run", "simulate", "analyze", "poses", "show"):
+        assert cmd in top.output
         r = invoke(cmd, "--help")
-        assert r.exit_code == 0
-        assert "[m]" in r.output and "default" in r.output.lower()
+        assert r.exit_code == 0 and "default" in r.output.lower(), cmd
+    for cmd in ("run", "simulate", "poses"):
+        assert "[m]" in invoke(cmd, "--help").output, cmd
 
 
 @pytest.mark.parametrize("robot", ["mybot", "panda"])
