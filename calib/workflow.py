@@ -29,7 +29,7 @@ from .io import atomic_write_all, check_writable
 from .outliers import THRESHOLD, OutlierReport, find_outliers, reject_outliers
 from .measurements import MeasurementSet
 from .rig import Rig
-from .study import StudyOptions, TrialOutput, aggregate, run_study
+from .study import StudyOptions, aggregate, run_study
 from .study_report import table2, table3, table4
 from .tables import Table, cell
 from .urdf_out import calibrated_setup, calibrated_urdf, module_is_in_setup

@@ -88,9 +88,11 @@ def test_measurements_arbitrary_bytes(data):
     """Any bytes in a file are either a valid measurement set or a MeasurementFileError."""
     with scratch_file(data, "fuzz.csv") as path:
         try:
-            read_measurements(path, rig())
-        except MeasurementFileError:
-            pass
+            data_set = read_measurements(path, rig())
+        except MeasurementFileError as e:
+            assert e.path == path and e.format()
+        else:
+            assert np.all(np.isfinite(data_set.q)) and np.all(np.isfinite(data_set.spots))
 
 
 CELL = st.one_of(
@@ -156,9 +158,11 @@ def test_setup_arbitrary_bytes(data):
     """Any bytes in a file are either a valid setup or a SetupError."""
     with scratch_file(data, "fuzz.toml") as path:
         try:
-            load_setup(path)
-        except SetupError:
-            pass
+            setup = load_setup(path)
+        except SetupError as e:
+            assert e.path == path and e.format()
+        else:
+            assert setup.module.lasers and np.all(setup.screen.size > 0)
 
 
 TOML_VALUE = st.recursive(
@@ -213,9 +217,11 @@ def test_urdf_arbitrary_bytes(data):
     """Any bytes in a .urdf file either load or raise UrdfError."""
     with scratch_file(data, "fuzz.urdf") as path:
         try:
-            load_robot(path)
-        except UrdfError:
-            pass
+            robot = load_robot(path)
+        except UrdfError as e:
+            assert e.path == path and e.format()
+        else:
+            assert robot.links and robot.root in robot.links
 
 
 ATTRIBUTES = [m.span(1) for m in re.finditer(r'="([^"]*)"', mybot_urdf().read_text())]

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from calib.errors import NotMeasurable
-from calib.rig import load_rig
 from calib.transforms import origin_matrix, rot
 
 DEG = np.pi / 180
