@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Iterator
 
 import numpy as np
+import pytest
 import tomli_w
 from hypothesis import HealthCheck, assume, event, given, settings
 from hypothesis import strategies as st
@@ -82,19 +83,6 @@ def test_measurements_arbitrary_text(text):
     check_measurements(text)
 
 
-@FUZZ
-@given(st.binary(max_size=2000))
-def test_measurements_arbitrary_bytes(data):
-    """Any bytes in a file are either a valid measurement set or a MeasurementFileError."""
-    with scratch_file(data, "fuzz.csv") as path:
-        try:
-            data_set = read_measurements(path, rig())
-        except MeasurementFileError as e:
-            assert e.path == path and e.format()
-        else:
-            assert np.all(np.isfinite(data_set.q)) and np.all(np.isfinite(data_set.spots))
-
-
 CELL = st.one_of(
     st.floats(allow_nan=True, allow_infinity=True).map(repr),
     st.floats(-1.0, 1.0).map(repr),
@@ -152,19 +140,6 @@ def test_setup_arbitrary_text(text):
         assert e.path == Path("fuzz.toml")
 
 
-@FUZZ
-@given(st.binary(max_size=2000))
-def test_setup_arbitrary_bytes(data):
-    """Any bytes in a file are either a valid setup or a SetupError."""
-    with scratch_file(data, "fuzz.toml") as path:
-        try:
-            setup = load_setup(path)
-        except SetupError as e:
-            assert e.path == path and e.format()
-        else:
-            assert setup.module.lasers and np.all(setup.screen.size > 0)
-
-
 TOML_VALUE = st.recursive(
     st.one_of(st.integers(-10**6, 10**6), st.floats(allow_nan=True, allow_infinity=True), st.booleans(),
               st.text(max_size=10), st.dates()),
@@ -211,19 +186,6 @@ def test_setup_near_valid_documents(edits, remove):
 
 
 # ---------------------------------------------------------------- URDF files
-@FUZZ
-@given(st.binary(max_size=3000))
-def test_urdf_arbitrary_bytes(data):
-    """Any bytes in a .urdf file either load or raise UrdfError."""
-    with scratch_file(data, "fuzz.urdf") as path:
-        try:
-            robot = load_robot(path)
-        except UrdfError as e:
-            assert e.path == path and e.format()
-        else:
-            assert robot.links and robot.root in robot.links
-
-
 ATTRIBUTES = [m.span(1) for m in re.finditer(r'="([^"]*)"', mybot_urdf().read_text())]
 
 
@@ -312,3 +274,27 @@ def test_spots_finite_for_any_origin_and_direction(p, v):
     v = np.array(v)
     assume(np.linalg.norm(v) > 1e-6)
     assert_finite_spots(np.array(p), v / np.linalg.norm(v))
+
+
+# ---------------------------------------------------------------- any bytes, every reader
+READERS = {
+    "measurements": ("fuzz.csv", lambda path: read_measurements(path, rig()), MeasurementFileError,
+                     lambda d: np.all(np.isfinite(d.q)) and np.all(np.isfinite(d.spots))),
+    "setup": ("fuzz.toml", load_setup, SetupError, lambda d: d.module.lasers and np.all(d.screen.size > 0)),
+    "urdf": ("fuzz.urdf", load_robot, UrdfError, lambda d: d.links and d.root in d.links),
+}
+
+
+@pytest.mark.parametrize("reader", READERS)
+@FUZZ
+@given(data=st.binary(max_size=3000))
+def test_arbitrary_bytes(reader, data):
+    """Any bytes in a measurement, setup or URDF file either parse to valid data or raise that reader's own error."""
+    name, read, error, valid = READERS[reader]
+    with scratch_file(data, name) as path:
+        try:
+            parsed = read(path)
+        except error as e:
+            assert e.path == path and e.format()
+        else:
+            assert valid(parsed)

@@ -14,6 +14,7 @@ for inspection.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 
@@ -146,4 +147,4 @@ def online_ekf(rig: Rig, data: MeasurementSet, *, prior: Prior | None = None, si
                       extra={"history": np.array(history), "std_history": np.array(std_history), "poses_used": used,
                              "P": f.P})
     # the filter's own covariance is the right one here: it includes the prior
-    return R.CalibrationResult(**{**result.__dict__, "covariance": f.P})
+    return dataclasses.replace(result, covariance=f.P)
