@@ -17,19 +17,19 @@ import importlib
 __version__ = "0.1.0"
 
 _EXPORTS = {
-    "load_rig": "calib.rig", "Rig": "calib.rig", "load_robot": "calib.robot", "load_setup": "calib.setup",
-    "mybot_urdf": "calib.data", "example_robot_data_dir": "calib.data",
-    "read_measurements": "calib.measurements", "write_measurements": "calib.measurements",
-    "MeasurementSet": "calib.measurements",
-    "simulate": "calib.simulation", "sample_poses": "calib.simulation", "NoiseModel": "calib.noise",
+    "load_rig": "calib.model.rig", "Rig": "calib.model.rig", "load_robot": "calib.model.urdf", "load_setup": "calib.model.setup_file",
+    "mybot_urdf": "calib.model.bundled", "example_robot_data_dir": "calib.model.bundled",
+    "read_measurements": "calib.measurements.dataset", "write_measurements": "calib.measurements.dataset",
+    "MeasurementSet": "calib.measurements.dataset",
+    "simulate": "calib.measurements.simulation", "sample_poses": "calib.measurements.simulation", "NoiseModel": "calib.model.noise",
     "calibrate": "calib.estimators", "CalibrationResult": "calib.estimators", "Prior": "calib.estimators",
     "LMOptions": "calib.estimators", "GaussNewtonOptions": "calib.estimators", "EKFOptions": "calib.estimators",
     "OnlineOptions": "calib.estimators", "OnlineEKF": "calib.estimators",
-    "distance_stats": "calib.accuracy", "predicted_mean": "calib.accuracy", "predicted_distances": "calib.accuracy",
-    "calibrated_urdf": "calib.urdf_out", "write_calibrated_urdf": "calib.urdf_out",
-    "paper_study": "calib.workflow", "calibrate_measurements": "calib.workflow", "write_outputs": "calib.workflow",
-    "CalibrationOptions": "calib.workflow", "StudyOptions": "calib.study",
-    "show": "calib.viz", "write_html": "calib.viz",
+    "distance_stats": "calib.analysis.accuracy", "predicted_mean": "calib.analysis.accuracy", "predicted_distances": "calib.analysis.accuracy",
+    "calibrated_urdf": "calib.model.urdf_writer", "write_calibrated_urdf": "calib.model.urdf_writer",
+    "paper_study": "calib.report.workflow", "calibrate_measurements": "calib.report.workflow", "write_outputs": "calib.report.workflow",
+    "CalibrationOptions": "calib.report.workflow", "StudyOptions": "calib.study.trials",
+    "show": "calib.viz.show", "write_html": "calib.viz.show",
     "CalibError": "calib.errors", "InputError": "calib.errors", "NotMeasurable": "calib.errors",
 }
 

@@ -56,7 +56,7 @@ def message(case) -> tuple[str, str]:
 
 def mesh_warning() -> str:
     """The warning for a missing mesh file (not an error: the robot loads)."""
-    from calib.robot import load_robot
+    from calib.model.urdf import load_robot
 
     records: list[logging.LogRecord] = []
     handler = logging.Handler()

@@ -30,13 +30,13 @@ import scipy.optimize
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from calib._blas import single_thread  # noqa: E402
-from calib.data import mybot_urdf  # noqa: E402
+from calib.threads import single_thread  # noqa: E402
+from calib.model.bundled import mybot_urdf  # noqa: E402
 from calib.estimators import Problem, calibrate  # noqa: E402
-from calib.noise import NoiseModel  # noqa: E402
-from calib.paper_tables import CASES  # noqa: E402
-from calib.rig import load_rig  # noqa: E402
-from calib.simulation import simulate  # noqa: E402
+from calib.model.noise import NoiseModel  # noqa: E402
+from calib.study.paper_figures import CASES  # noqa: E402
+from calib.model.rig import load_rig  # noqa: E402
+from calib.measurements.simulation import simulate  # noqa: E402
 
 
 def median_ms(fn, repeats: int) -> float:
@@ -110,7 +110,7 @@ def main() -> None:
         out["lse_speedup_vs_scipy_fd"] = out["scipy_fd_case6_ms"] / out["lse_case6_ms"]
         out["lm_speedup_vs_scipy_fd"] = out["scipy_fd_case6_ms"] / out["lm_case6_ms"]
         try:  # identifiability analysis, when the analysis module is present
-            from calib.analysis import analyze  # type: ignore
+            from calib.analysis.identifiability import analyze  # type: ignore
 
             out["analyze_150_ms"] = median_ms(lambda: analyze(rig, q), slow)
         except ImportError:

@@ -18,14 +18,14 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from calib._blas import single_thread  # noqa: E402
-from calib.accuracy import distance_stats, predicted_mean  # noqa: E402
-from calib.data import mybot_urdf  # noqa: E402
+from calib.threads import single_thread  # noqa: E402
+from calib.analysis.accuracy import distance_stats, predicted_mean  # noqa: E402
+from calib.model.bundled import mybot_urdf  # noqa: E402
 from calib.estimators import EKFOptions, Prior, calibrate  # noqa: E402
-from calib.noise import NoiseModel  # noqa: E402
-from calib.paper_tables import CASES, TABLE_III, TABLE_IV  # noqa: E402
-from calib.rig import load_rig  # noqa: E402
-from calib.simulation import simulate  # noqa: E402
+from calib.model.noise import NoiseModel  # noqa: E402
+from calib.study.paper_figures import CASES, TABLE_III, TABLE_IV  # noqa: E402
+from calib.model.rig import load_rig  # noqa: E402
+from calib.measurements.simulation import simulate  # noqa: E402
 
 NOISE = NoiseModel("uniform", 0.002)
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from calib.transforms import origin_matrix, rot
+from calib.model.transforms import origin_matrix, rot
 
 DEG = np.pi / 180.0
 

@@ -7,7 +7,7 @@ angle +1 deg) and the paper's camera noise (uniform on [-2 mm, 2 mm]):
 * random designs: the first N of 50 random poses measurable by the actual
   robot (the paper's protocol: a random pose the actual robot cannot show is
   simply drawn again);
-* selected designs from a 2000-pose candidate pool (``calib.poses``, nominal
+* selected designs from a 2000-pose candidate pool (``calib.analysis.pose_selection``, nominal
   model, robust margin of 2 prior sigmas), by D-optimality and by
   I-optimality (reference set: 500 other measurable poses). A chosen pose
   the actual robot cannot bring to the screen is lost, as on the rig; it is
@@ -44,15 +44,15 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from calib._blas import single_thread  # noqa: E402
-from calib.accuracy import predicted_mean  # noqa: E402
-from calib.data import mybot_urdf  # noqa: E402
+from calib.threads import single_thread  # noqa: E402
+from calib.analysis.accuracy import predicted_mean  # noqa: E402
+from calib.model.bundled import mybot_urdf  # noqa: E402
 from calib.estimators import Prior, calibrate  # noqa: E402
-from calib.noise import NoiseModel  # noqa: E402
-from calib.poses import (PoolOptions, SelectionOptions, candidate_pool, design_covariance, select_poses,  # noqa: E402
+from calib.model.noise import NoiseModel  # noqa: E402
+from calib.analysis.pose_selection import (PoolOptions, SelectionOptions, candidate_pool, design_covariance, select_poses,  # noqa: E402
                          without_poses)
-from calib.rig import load_rig  # noqa: E402
-from calib.simulation import sample_poses, simulate  # noqa: E402
+from calib.model.rig import load_rig  # noqa: E402
+from calib.measurements.simulation import sample_poses, simulate  # noqa: E402
 
 ARMS = ("random", "random+MAP", "D", "D+MAP", "D-bayes+MAP", "I", "I+MAP", "I-bayes+MAP")
 """``X+MAP``: the poses of arm X, estimated with the prior; ``X-bayes+MAP``: poses chosen with the prior's
@@ -222,7 +222,7 @@ def print_pool_losses(seeds: int, jobs: int) -> None:
 
 def timing() -> None:
     """Wall time of `analyze` on 150 poses: API (median of 7) and the whole CLI process (median of 3)."""
-    from calib.analysis import analyze
+    from calib.analysis.identifiability import analyze
 
     rig = load_rig(mybot_urdf())
     q = sample_poses(rig, 150, np.random.default_rng(0))

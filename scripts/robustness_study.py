@@ -28,13 +28,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from calib._blas import single_thread  # noqa: E402
-from calib.data import mybot_urdf  # noqa: E402
+from calib.threads import single_thread  # noqa: E402
+from calib.model.bundled import mybot_urdf  # noqa: E402
 from calib.estimators import LMOptions, calibrate  # noqa: E402
-from calib.measurements import MeasurementSet  # noqa: E402
-from calib.outliers import find_outliers, reject_outliers  # noqa: E402
-from calib.rig import Rig, load_rig  # noqa: E402
-from calib.simulation import make_errors, sample_poses  # noqa: E402
+from calib.measurements.dataset import MeasurementSet  # noqa: E402
+from calib.analysis.outliers import find_outliers, reject_outliers  # noqa: E402
+from calib.model.rig import Rig, load_rig  # noqa: E402
+from calib.measurements.simulation import make_errors, sample_poses  # noqa: E402
 
 
 @dataclass(frozen=True)

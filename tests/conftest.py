@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calib.data import mybot_urdf
-from calib.rig import load_rig
+from calib.model.bundled import mybot_urdf
+from calib.model.rig import load_rig
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from calib.accuracy import distance_stats, expected_norm
+from calib.analysis.accuracy import distance_stats, expected_norm
 
 
 def test_expected_norm_monte_carlo():

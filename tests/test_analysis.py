@@ -8,17 +8,17 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from calib.analysis import AnalysisOptions, analyze, observability_indices, require_identifiable, scaled_jacobian
-from calib.base_parameters import write_base_setup
+from calib.analysis.identifiability import AnalysisOptions, analyze, observability_indices, require_identifiable, scaled_jacobian
+from calib.analysis.base_parameters import write_base_setup
 from calib.cli import app
-from calib.data import mybot_urdf
+from calib.model.bundled import mybot_urdf
 from calib.errors import IdentifiabilityError, SetupError
-from calib.io import OutputExists
+from calib.files import OutputExists
 from calib.estimators import Prior, calibrate
-from calib.noise import NoiseModel
-from calib.rig import load_rig
-from calib.setup import PriorSpec
-from calib.simulation import sample_poses, simulate
+from calib.model.noise import NoiseModel
+from calib.model.rig import load_rig
+from calib.model.setup_file import PriorSpec
+from calib.measurements.simulation import sample_poses, simulate
 
 DEG = np.pi / 180
 
@@ -164,7 +164,7 @@ def test_cli_matches_api(mybot, full, tmp_path, full_model):
 
 def test_cli_measurements_file(mybot, tmp_path):
     """--measurements analyses the file's poses; giving --poses as well is refused with exit code 2."""
-    from calib.measurements import write_measurements
+    from calib.measurements.dataset import write_measurements
 
     sim = simulate(mybot, 12, np.random.default_rng(5), errors="paper", noise=NoiseModel("uniform", 0.002))
     path = tmp_path / "m.csv"

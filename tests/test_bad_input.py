@@ -18,13 +18,13 @@ from typing import Callable
 import numpy as np
 import pytest
 
-from calib.checks import check_identifiable
-from calib.data import mybot_urdf
+from calib.analysis.rank_check import check_identifiable
+from calib.model.bundled import mybot_urdf
 from calib.errors import (FrameNotFound, IdentifiabilityError, InputError, MeasurementFileError, SetupError,
                           UrdfError)
-from calib.measurements import MeasurementSet, read_measurements
-from calib.rig import load_rig
-from calib.robot import load_robot
+from calib.measurements.dataset import MeasurementSet, read_measurements
+from calib.model.rig import load_rig
+from calib.model.urdf import load_robot
 
 URDF = "robot.urdf"
 SETUP = "robot.toml"
@@ -45,7 +45,7 @@ def mybot_rig():
 @lru_cache(maxsize=None)
 def good_poses() -> MeasurementSet:
     """Eight measurable MyBot poses with their nominal spots (seeded)."""
-    from calib.simulation import simulate
+    from calib.measurements.simulation import simulate
 
     return simulate(mybot_rig(), 8, np.random.default_rng(7), errors="none").measurements
 

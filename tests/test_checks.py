@@ -5,10 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calib.checks import check_identifiable, check_reachable, identifiability, min_poses
+from calib.analysis.rank_check import check_identifiable, identifiability, min_poses
+from calib.model.reach import check_reachable
 from calib.errors import IdentifiabilityError
-from calib.measurements import MeasurementSet
-from calib.simulation import sample_poses
+from calib.measurements.dataset import MeasurementSet
+from calib.measurements.simulation import sample_poses
 
 
 def poses(rig, q: np.ndarray) -> MeasurementSet:
@@ -65,8 +66,8 @@ def test_panda_paper_preset_has_two_redundant_parameters(rng):
     """On the Panda, the 'paper' rule holds two redundant parameters, named with partners; the shipped setup drops them."""
     from pathlib import Path
 
-    from calib.data import example_robot_data_dir
-    from calib.rig import load_rig
+    from calib.model.bundled import example_robot_data_dir
+    from calib.model.rig import load_rig
 
     setup = Path(__file__).resolve().parent.parent / "robots" / "panda" / "panda.toml"
     shipped = load_rig(example_robot_data_dir() / "panda_description/urdf/panda.urdf", setup)

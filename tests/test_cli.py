@@ -9,9 +9,9 @@ import pytest
 from typer.testing import CliRunner
 
 from calib.cli import app
-from calib.data import example_robot_data_dir
-from calib.measurements import read_measurements
-from calib.rig import load_rig
+from calib.model.bundled import example_robot_data_dir
+from calib.measurements.dataset import read_measurements
+from calib.model.rig import load_rig
 
 runner = CliRunner()
 PANDA = (str(example_robot_data_dir() / "panda_description/urdf/panda.urdf"), "robots/panda/panda.toml")

@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calib.accuracy import distance_stats, predicted_mean
+from calib.analysis.accuracy import distance_stats, predicted_mean
 from calib.estimators import EKFOptions, OnlineOptions, Prior, Problem, calibrate
 from calib.estimators.ekf import information_step, literal_step
-from calib.noise import NoiseModel
-from calib.simulation import simulate
+from calib.model.noise import NoiseModel
+from calib.measurements.simulation import simulate
 
 CLEAN = NoiseModel("none")
 PAPER_NOISE = NoiseModel("uniform", 0.002)
@@ -148,7 +148,7 @@ def test_robust_loss_resists_outliers(mybot):
     flat = spots.reshape(-1, 2)
     flat[bad] += rng.uniform(0.02, 0.05, (15, 1)) * rng.choice([-1, 1], (15, 2))
     from calib.estimators import LMOptions
-    from calib.measurements import MeasurementSet
+    from calib.measurements.dataset import MeasurementSet
     dirty = MeasurementSet(mybot.joint_names, mybot.laser_names, sim.measurements.q, spots)
     ls = calibrate(mybot, dirty, "lm", sigma=PAPER_NOISE.sigma)
     hub = calibrate(mybot, dirty, "lm", sigma=PAPER_NOISE.sigma, options=LMOptions(loss="huber"))

@@ -10,11 +10,11 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-import calib.io as cio
+import calib.files as cio
 from calib.cli import app
-from calib.data import mybot_urdf
+from calib.model.bundled import mybot_urdf
 from calib.errors import InputError
-from calib.io import OutputError, OutputExists, atomic_write, atomic_write_all, check_writable
+from calib.files import OutputError, OutputExists, atomic_write, atomic_write_all, check_writable
 
 
 def debris(folder: Path) -> list[Path]:
@@ -185,12 +185,12 @@ def test_cli_never_overwrites_an_input(robot_copy):
 
 def test_cli_ctrl_c_writes_nothing(robot_copy, tmp_path, monkeypatch):
     """A Ctrl-C during the simulation exits 130 and leaves no output and no temporary file."""
-    import calib.simulation
+    import calib.measurements.simulation
 
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(calib.simulation, "simulate", interrupted)
+    monkeypatch.setattr(calib.measurements.simulation, "simulate", interrupted)
     out = tmp_path / "data.csv"
     result = simulate("--urdf", str(robot_copy), "--out", str(out))
     assert result.exit_code == 130 and not out.exists() and debris(tmp_path) == []

@@ -8,12 +8,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calib.checks import check_identifiable, identifiability
+from calib.analysis.rank_check import check_identifiable, identifiability
 from calib.errors import IdentifiabilityError, UrdfError
 from calib.estimators import calibrate
-from calib.noise import NoiseModel
-from calib.rig import load_rig
-from calib.simulation import sample_poses, simulate
+from calib.model.noise import NoiseModel
+from calib.model.rig import load_rig
+from calib.measurements.simulation import sample_poses, simulate
 
 DATA = Path(__file__).resolve().parent / "data"
 

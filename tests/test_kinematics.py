@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calib.data import example_robot_data_dir
-from calib.rig import load_rig
-from calib.robot import load_robot
+from calib.model.bundled import example_robot_data_dir
+from calib.model.rig import load_rig
+from calib.model.urdf import load_robot
 
 
 def fd_jacobian(rig, q, dk, h=1e-6):
@@ -91,7 +91,7 @@ def test_jac1_is_pinocchio_frame_jacobian(mybot, rng):
     """Jac1 equals pin.getFrameJacobian(LOCAL_WORLD_ALIGNED) of each laser frame, and Jac2·Jac1 is J."""
     import pinocchio as pin
 
-    from calib.screen import jac2
+    from calib.model.screen import jac2
 
     q = rng.uniform(-0.5, 0.5, (3, 7))
     dk = rng.normal(0, 0.01, 34)

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from calib.errors import MeasurementFileError
-from calib.measurements import parse_measurements, read_measurements, write_measurements
-from calib.simulation import simulate
+from calib.measurements.dataset import parse_measurements, read_measurements, write_measurements
+from calib.measurements.simulation import simulate
 
 
 @pytest.fixture(scope="module")

@@ -10,9 +10,9 @@ import pytest
 
 from calib.errors import IdentifiabilityError
 from calib.estimators import LMOptions, calibrate
-from calib.measurements import read_measurements, write_measurements
-from calib.outliers import THRESHOLD, find_outliers, outliers_in, reject_outliers, robust_sigma
-from calib.simulation import simulate
+from calib.measurements.dataset import read_measurements, write_measurements
+from calib.analysis.outliers import THRESHOLD, find_outliers, outliers_in, reject_outliers, robust_sigma
+from calib.measurements.simulation import simulate
 
 
 def displace(spots: np.ndarray, rng: np.random.Generator, fraction: float = 0.05,

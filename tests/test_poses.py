@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from calib import _design
+from calib.analysis import exchange as _design
 from calib.cli import app
 from calib.errors import InputError
 from calib.estimators import Prior
-from calib.io import OutputExists
-from calib.poses import (PoolOptions, SelectionOptions, candidate_pool, design_value, information_blocks,
+from calib.files import OutputExists
+from calib.analysis.pose_selection import (PoolOptions, SelectionOptions, candidate_pool, design_value, information_blocks,
                          prior_information, read_poses, reference_weight, select_poses, write_poses)
 
 

@@ -19,13 +19,13 @@ import tomli_w
 from hypothesis import HealthCheck, assume, event, given, settings
 from hypothesis import strategies as st
 
-from calib.data import mybot_urdf
+from calib.model.bundled import mybot_urdf
 from calib.errors import InputError, MeasurementFileError, SetupError, UrdfError
-from calib.measurements import MeasurementSet, columns_for, parse_measurements, read_measurements
-from calib.rig import build_rig, load_rig
-from calib.robot import load_robot
-from calib.screen import BEHIND, OK, OUTSIDE, Screen, classify, intersect, jac2
-from calib.setup import load_setup, parse_setup_text
+from calib.measurements.dataset import MeasurementSet, columns_for, parse_measurements, read_measurements
+from calib.model.rig import build_rig, load_rig
+from calib.model.urdf import load_robot
+from calib.model.screen import BEHIND, OK, OUTSIDE, Screen, classify, intersect, jac2
+from calib.model.setup_file import load_setup, parse_setup_text
 
 settings.register_profile("calib-quick", max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 settings.register_profile("calib-deep", max_examples=3000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -46,7 +46,7 @@ def rig():
 
 @lru_cache(maxsize=None)
 def good_csv_rows() -> tuple[str, ...]:
-    from calib.simulation import simulate
+    from calib.measurements.simulation import simulate
 
     data = simulate(rig(), 6, np.random.default_rng(5), errors="none").measurements
     return tuple(data.to_csv().splitlines()[1:])

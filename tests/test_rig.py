@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from calib.errors import NotMeasurable
-from calib.transforms import origin_matrix, rot
+from calib.model.transforms import origin_matrix, rot
 
 DEG = np.pi / 180
 

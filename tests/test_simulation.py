@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from calib.noise import NoiseModel, parse_noise
-from calib.simulation import make_errors, sample_poses, simulate
+from calib.model.noise import NoiseModel, parse_noise
+from calib.measurements.simulation import make_errors, sample_poses, simulate
 
 
 def test_sampling_reproducible(mybot):

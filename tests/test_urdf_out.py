@@ -8,11 +8,11 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from calib.data import example_robot_data_dir
-from calib.io import OutputExists
-from calib.rig import load_rig
-from calib.simulation import sample_poses
-from calib.urdf_out import calibrated_setup, calibrated_urdf, module_is_in_setup, write_calibrated_urdf
+from calib.model.bundled import example_robot_data_dir
+from calib.files import OutputExists
+from calib.model.rig import load_rig
+from calib.measurements.simulation import sample_poses
+from calib.model.urdf_writer import calibrated_setup, calibrated_urdf, module_is_in_setup, write_calibrated_urdf
 
 
 def _pin_spots(urdf_path, q, lasers, screen_M_root=np.eye(4)):

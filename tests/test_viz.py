@@ -19,18 +19,18 @@ import umsgpack
 from PIL import Image
 from typer.testing import CliRunner
 
-from calib import viz
+from calib.viz import show as viz
 from calib.cli import app
-from calib.data import example_robot_data_dir
+from calib.model.bundled import example_robot_data_dir
 from calib.errors import InputError
-from calib.io import OutputExists
-from calib.rig import load_rig
-from calib.simulation import simulate, write_simulation
-from calib.transforms import inverse
-from calib.urdf_out import write_calibrated_urdf
-from calib.viz_draw import decompose, segments
-from calib.viz_results import results_calibration
-from calib.viz_scene import Palette, SceneOptions, auto_error_scale, build_scene, rgb
+from calib.files import OutputExists
+from calib.model.rig import load_rig
+from calib.measurements.simulation import simulate, write_simulation
+from calib.model.transforms import inverse
+from calib.model.urdf_writer import write_calibrated_urdf
+from calib.viz.draw import decompose, segments
+from calib.viz.results import results_calibration
+from calib.viz.scene import Palette, SceneOptions, auto_error_scale, build_scene, rgb
 
 from browser import Browser, find_chromium, group_alive
 
@@ -192,7 +192,7 @@ def test_robot_visuals_follow_the_rigs_kinematics(mybot, scene):
 
 
 def scene_measurements(scene):
-    from calib.measurements import MeasurementSet
+    from calib.measurements.dataset import MeasurementSet
 
     return MeasurementSet(scene.joint_names, scene.laser_names, scene.q, scene.measured)
 

@@ -3,9 +3,9 @@
 
 from __future__ import annotations
 
-from .._blas import single_threaded
-from ..measurements import MeasurementSet
-from ..rig import Rig
+from calib.threads import single_threaded
+from calib.measurements.dataset import MeasurementSet
+from calib.model.rig import Rig
 from .ekf import EKFOptions, ekf
 from .lm import LOSSES, LMOptions, levenberg_marquardt
 from .lse import GaussNewtonOptions, gauss_newton

@@ -21,8 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from ..measurements import MeasurementSet
-from ..rig import Rig
+from calib.measurements.dataset import MeasurementSet
+from calib.model.rig import Rig
 from . import result as R
 from .problem import Prior, Problem
 

@@ -7,10 +7,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import SetupError, suggest
-from ..measurements import MeasurementSet
-from ..rig import Rig
-from ..setup import PriorSpec
+from calib.errors import SetupError, suggest
+from calib.measurements.dataset import MeasurementSet
+from calib.model.rig import Rig
+from calib.model.setup_file import PriorSpec
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..parameters import ParameterSet
+from calib.model.parameters import ParameterSet
 from .problem import Problem
 
 # Stop reasons, recorded in every result.

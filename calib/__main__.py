@@ -1,0 +1,5 @@
+"""``python -m calib``: the ``calib`` command."""
+
+from calib.cli import main
+
+main()

@@ -1,0 +1,154 @@
+"""The `calib analyze` and `calib poses` commands (registered on :data:`calib.cli.common.app`); a thin layer over calib.analysis.identifiability and calib.analysis.pose_selection."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from calib.cli.common import FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, console, err_console, guarded, resolve_rig_paths
+from calib.errors import InputError
+
+# --- analyze/poses (issue 6) ---
+def _poses_for_analysis(rig, measurements: Optional[Path], poses: Optional[int], seed: int):
+    """The poses to analyse: a measurement file's, or N random measurable ones (default 150)."""
+    import numpy as np
+
+    from calib.measurements.dataset import read_measurements
+    from calib.measurements.simulation import sample_poses
+
+    if measurements is not None:
+        return read_measurements(measurements, rig).q
+    return sample_poses(rig, 150 if poses is None else poses, np.random.default_rng(seed))
+
+
+@app.command()
+@guarded
+def analyze(
+    urdf: Optional[Path] = URDF_OPT,
+    setup: Optional[Path] = SETUP_OPT,
+    measurements: Optional[Path] = typer.Option(None, "--measurements", help="Analyse the poses of this measurement "
+                                                                              "file (its spots are not used)."),
+    poses: Optional[int] = typer.Option(None, "--poses", min=1, help="Analyse N random measurable poses drawn with "
+                                                                     "--seed (default 150)."),
+    seed: int = SEED_OPT,
+    full: bool = typer.Option(False, "--full", help="Analyse the generic model (all six parameters on every joint "
+                                                    "origin) instead of the setup's selection."),
+    base_method: str = typer.Option("ordered", "--base-method", help="Base parameter rule: ordered (D-H kinds first, "
+                                                                     "pose-independent) or qr (column pivoting)."),
+    base_setup: Optional[Path] = typer.Option(None, "--base-setup", help="Write a copy of the setup that estimates "
+                                                                         "the base parameter set."),
+    json_out: Optional[Path] = typer.Option(None, "--json", help="Write the report as JSON."),
+    force: bool = FORCE_OPT,
+) -> None:
+    """Identifiability: rank, singular values, observability indices, null space, correlations, base parameters."""
+    import json
+
+    from calib.analysis.identifiability import AnalysisOptions, analyze as run_analysis
+    from calib.analysis.base_parameters import write_base_setup
+    from calib.files import atomic_write, check_writable
+    from calib.model.rig import default_setup_path, load_rig
+
+    if measurements is not None and poses is not None:
+        raise InputError("give either --measurements FILE or --poses N, not both.", key="--poses")
+    options = AnalysisOptions(base_method=base_method)
+    urdf, setup = resolve_rig_paths(urdf, setup)
+    inputs = [urdf, setup if setup is not None else default_setup_path(urdf), measurements]
+    for out in (json_out, base_setup):
+        if out is not None:
+            check_writable(out, force=force, inputs=inputs)
+    rig = load_rig(urdf, setup)
+    if full:
+        rig = rig.with_parameters(rig.parameter_set("full"))
+    q = _poses_for_analysis(rig, measurements, poses, seed)
+    report = run_analysis(rig, q, options=options)
+    console.print(report.to_text(), markup=False, highlight=False, soft_wrap=True)
+    if json_out is not None:
+        atomic_write(json_out, json.dumps(report.as_dict(), indent=2) + "\n", force=force, inputs=inputs)
+        console.print(f"wrote {json_out}", markup=False, highlight=False, soft_wrap=True)
+    if base_setup is not None:
+        source = f"measurements {measurements}" if measurements is not None else f"{len(q)} random poses, seed {seed}"
+        write_base_setup(rig, report.base, base_setup, force=force,
+                         comments=[f"base parameter set ({len(report.base)} of {report.n_parameters}, rule "
+                                   f"'{base_method}') from calib analyze on {source}",
+                                   f"copied from {rig.setup.path}; only [parameters] differs"])
+        console.print(f"wrote {base_setup} ({len(report.base)} parameters)", markup=False, highlight=False,
+                      soft_wrap=True)
+
+
+@app.command("poses")
+@guarded
+def poses_command(
+    urdf: Optional[Path] = URDF_OPT,
+    setup: Optional[Path] = SETUP_OPT,
+    count: int = typer.Option(..., "--count", min=1, help="Number of poses to choose."),
+    criterion: str = typer.Option("d", "--criterion", help="d (log det), o1, o3 (smallest singular value) or i "
+                                                           "(mean predicted spot variance over reference poses)."),
+    pool: int = typer.Option(2000, "--pool", min=1, help="Candidate poses drawn with --seed."),
+    reference: int = typer.Option(500, "--reference", min=1, help="Reference poses for -c i and for the report."),
+    seed: int = SEED_OPT,
+    limit_margin: float = typer.Option(0.0, "--limit-margin", min=0.0, help="Extra joint-limit margin [rad or m]."),
+    screen_margin: float = typer.Option(0.0, "--screen-margin", min=0.0, help="Spots this far inside the screen [m]."),
+    robust_sigmas: float = typer.Option(2.0, "--robust-sigmas", min=0.0, help="Candidates stay measurable when spots "
+                                        "and incidences move by this many prior sigmas (0 = nominal only)."),
+    prior: bool = typer.Option(False, "--prior/--no-prior", help="Bayesian design: include the setup's [prior]."),
+    given: Optional[Path] = typer.Option(None, "--given", help="Poses already measured (measurement or pose file): "
+                                                               "choose --count more that complement them."),
+    exclude: Optional[Path] = typer.Option(None, "--exclude", help="Pose file whose poses must not be chosen, e.g. "
+                                                                   "an earlier selection whose poses were lost."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Write the poses as a CSV of joint values [rad]."),
+    force: bool = FORCE_OPT,
+) -> None:
+    """Choose poses to measure: greedy + exchange on an observability criterion, from a measurable pool."""
+    import numpy as np
+
+    from calib.analysis.accuracy import predicted_mean
+    from calib.analysis.identifiability import analyze as analyze_poses
+    from calib.estimators import Prior
+    from calib.files import check_writable
+    from calib.analysis.pose_selection import (PoolOptions, SelectionOptions, candidate_pool, design_covariance, read_poses, select_poses,
+                        without_poses, write_poses)
+    from calib.model.rig import default_setup_path, load_rig
+
+    if count > pool:
+        raise InputError(f"--count {count} is larger than the pool of {pool} candidates.", key="--count")
+    options = SelectionOptions(criterion=criterion)
+    urdf, setup = resolve_rig_paths(urdf, setup)
+    inputs = [urdf, setup if setup is not None else default_setup_path(urdf), given, exclude]
+    if out is not None:
+        check_writable(out, force=force, inputs=inputs)
+    rig = load_rig(urdf, setup)
+    given_q = read_poses(given, rig) if given is not None else np.zeros((0, len(rig.joints)))
+    rng = np.random.default_rng(seed)
+    pool_q = candidate_pool(rig, rng, PoolOptions(size=pool, limit_margin=limit_margin, screen_margin=screen_margin,
+                                                  robust_sigmas=robust_sigmas))
+    ref_q = candidate_pool(rig, rng, PoolOptions(size=reference, limit_margin=limit_margin, robust_sigmas=0.0))
+    if exclude is not None:
+        pool_q = without_poses(pool_q, read_poses(exclude, rig))
+    the_prior = Prior.from_spec(rig) if prior else None
+    sel = select_poses(rig, pool_q, count, options, prior=the_prior, reference=ref_q, given=given_q)
+    zero = np.zeros(len(rig.parameters))
+    mm = {name: 1e3 * float(np.mean(predicted_mean(rig, ref_q, zero,
+                                                   design_covariance(rig, np.vstack([given_q, q]), the_prior))))
+          for name, q in (("selected", sel.q), ("random", pool_q[:count]))}
+    lines = [(f"given {len(given_q)} measured poses, " if len(given_q) else "") +
+             f"chose {count} of {len(pool_q)} measurable candidates by criterion '{criterion}' (seed {seed}): value "
+             f"{sel.value:.6g} after greedy {sel.greedy_value:.6g}, {sel.exchanges} exchanges ({sel.stop_reason}), "
+             f"log det {sel.log_det:.2f}, {sel.wall_time:.2f} s",
+             f"predicted mean spot error over {reference} reference poses: {mm['selected']:.3f} mm "
+             f"(the first {count} pool poses, a random design: {mm['random']:.3f} mm)"]
+    console.print("\n".join(lines), markup=False, highlight=False, soft_wrap=True)
+    report = analyze_poses(rig, np.vstack([given_q, sel.q]))
+    if not report.identifiable and the_prior is None:
+        err_console.print("warning: these poses cannot determine every parameter (rank "
+                          f"{report.rank} of {report.n_parameters}); not identifiable: "
+                          + "; ".join(d.describe() for d in report.null_space)
+                          + ". See `calib analyze`, or use --prior.", markup=False, highlight=False, soft_wrap=True)
+    if out is not None:
+        write_poses(out, rig, sel.q, force=force, inputs=inputs,
+                    comments=[f"{count} poses chosen by calib poses --criterion {criterion} --seed {seed} --pool {pool}"
+                              f" --robust-sigmas {robust_sigmas:g}" + (" --prior" if prior else ""),
+                              "joint values [rad or m], in the measurement file's joint columns", *lines])
+        console.print(f"wrote {out}", markup=False, highlight=False, soft_wrap=True)
+# --- end analyze/poses ---

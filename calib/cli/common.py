@@ -1,0 +1,108 @@
+"""What every ``calib`` command shares: the typer app, the consoles, the error guard, common options.
+
+Each command parses its options, builds the library's option objects, calls
+the library and prints. Bad input ends with exit code 2 and a one-paragraph
+message (no traceback unless ``--debug``); a calibration that does not
+converge ends with exit code 1.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import sys
+from pathlib import Path
+from typing import Callable, Optional
+
+import typer
+from rich.console import Console
+
+from calib.errors import CalibError, InputError
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, rich_markup_mode=None,
+                  help="Kinematic calibration of robot arms with a laser module and a screen (Pinocchio + URDF).")
+console = Console(width=None if sys.stdout.isatty() else 160)
+err_console = Console(stderr=True)
+_state = {"debug": False}
+
+
+@app.callback()
+def _main(debug: bool = typer.Option(False, "--debug", help="Show Python tracebacks for errors.")) -> None:
+    _state["debug"] = debug
+    _configure_logging(logging.DEBUG if debug else logging.WARNING)
+
+
+def _configure_logging(level: int) -> None:
+    """Library log records go to stderr through rich, once per process.
+
+    The handler writes through ``err_console``, which looks up ``sys.stderr``
+    at each write, so it keeps working when a test runner swaps the streams.
+    """
+    from rich.logging import RichHandler
+
+    logger = logging.getLogger("calib")
+    logger.setLevel(level)
+    if not any(isinstance(h, RichHandler) for h in logger.handlers):
+        logger.addHandler(RichHandler(console=err_console, show_time=False, show_path=False, markup=False))
+        logger.propagate = False
+
+
+def guarded(func: Callable) -> Callable:
+    """Turn toolkit errors into messages and exit codes (2: bad input, 1: other failures)."""
+
+    @functools.wraps(func)
+    def wrapper(*args, **kwargs):
+        from calib.threads import single_thread
+
+        try:
+            with single_thread():
+                return func(*args, **kwargs)
+        except typer.Exit:
+            raise
+        except InputError as e:
+            if _state["debug"]:
+                raise
+            err_console.print(f"error: {e.format()}")
+            raise typer.Exit(2) from None
+        except CalibError as e:
+            if _state["debug"]:
+                raise
+            err_console.print(f"error: {e}")
+            raise typer.Exit(1) from None
+        except KeyboardInterrupt:
+            err_console.print("interrupted: no partial output was written.", markup=False)
+            raise typer.Exit(130) from None
+
+    return wrapper
+
+
+def resolve_rig_paths(urdf: Optional[Path], setup: Optional[Path]) -> tuple[Path, Optional[Path]]:
+    """Default URDF: the embedded MyBot; default setup: ``<urdf stem>.toml`` beside it."""
+    from calib.model.bundled import mybot_urdf
+
+    return (urdf if urdf is not None else mybot_urdf()), setup
+
+
+URDF_OPT = typer.Option(None, "--urdf", help="Robot URDF. Default: the embedded MyBot (robots/mybot/mybot.urdf).")
+SETUP_OPT = typer.Option(None, "--setup", help="Rig setup TOML. Default: the .toml beside the URDF with the same stem.")
+SEED_OPT = typer.Option(0, "--seed", help="Seed of every random draw (numpy Generator).")
+FORCE_OPT = typer.Option(False, "--force", help="Overwrite existing output files.")
+
+
+class progress:
+    """A rich progress bar on stderr when it is a terminal; ``total=None`` shows a spinner."""
+
+    def __init__(self, label: str, total: int | None) -> None:
+        from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+
+        self.progress = Progress(SpinnerColumn(), TextColumn("{task.description}"), BarColumn(),
+                                 TextColumn("{task.completed}/{task.total}" if total else ""), TimeElapsedColumn(),
+                                 console=err_console, transient=True, disable=not err_console.is_terminal)
+        self.task = self.progress.add_task(label, total=total)
+
+    def __enter__(self):
+        self.progress.start()
+        return lambda n=1: self.progress.advance(self.task, n)
+
+    def __exit__(self, *exc) -> None:
+        self.progress.stop()

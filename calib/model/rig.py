@@ -1,0 +1,342 @@
+"""The calibration rig: a URDF chain, its laser module, the screen and the
+selected error parameters, ready to compute spots and the Jacobian of eq. (13).
+
+:func:`load_rig` is the one entry point from files. A :class:`Rig` never
+changes; :meth:`Rig.with_parameters` returns a new one with another selection.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from calib.errors import FrameNotFound, NotMeasurable, SetupError, UrdfError, suggest
+from calib.model.chain import KinematicModel, Origin, origin_of, skew
+from calib.model.reach import check_reachable
+from calib.model.parameters import ParameterSet, from_names, select
+from calib.model.urdf import Joint, Robot, check_chain, load_robot
+from calib.model.screen import OK, REASONS, Screen, classify, intersect, jac2
+from calib.model.setup_file import Setup, load_setup
+from calib.model.transforms import ORIGIN_KINDS, inverse, rpy_matrix, xyz_rpy_matrix
+
+MODULE_JOINT = "module"
+"""Name of the laser module's joint when the setup attaches the module."""
+
+
+@dataclass(frozen=True, eq=False)
+class Rig:
+    """Everything needed to predict the spots of a pose.
+
+    Attributes:
+        robot: The parsed URDF.
+        setup: The parsed setup.
+        chain: URDF joints from the root to the module (the module's own fixed
+            joint last, when the module is in the URDF).
+        origins: The parameterised joint origins, root first; the last is the module's.
+        lasers: ``(name, module_M_laser)`` per laser, (4, 4) each.
+        screen: The screen and its measurable area.
+        parameters: The selected error parameters: the layout of ``dk``.
+        joints: The actuated joints, in measurement-file column order.
+    """
+
+    robot: Robot
+    setup: Setup
+    chain: tuple[Joint, ...]
+    origins: tuple[Origin, ...]
+    lasers: tuple[tuple[str, np.ndarray], ...]
+    screen: Screen
+    parameters: ParameterSet
+    joints: tuple[Joint, ...]
+    _labels: tuple[str, ...] = field(repr=False)
+
+    # ------------------------------------------------------------ structure
+    @cached_property
+    def model(self) -> KinematicModel:
+        """The error-augmented model of the selected parameters (nominal placements)."""
+        return KinematicModel(self.origins, self.lasers, inverse(self.screen.root_M_screen), self.parameters)
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return tuple(j.name for j in self.joints)
+
+    @property
+    def laser_names(self) -> tuple[str, ...]:
+        return tuple(name for name, _ in self.lasers)
+
+    @property
+    def n_lasers(self) -> int:
+        return len(self.lasers)
+
+    @property
+    def lower(self) -> np.ndarray:
+        """(n_joints,) URDF lower limits [rad or m]."""
+        return np.array([j.lower for j in self.joints])
+
+    @property
+    def upper(self) -> np.ndarray:
+        """(n_joints,) URDF upper limits [rad or m]."""
+        return np.array([j.upper for j in self.joints])
+
+    @property
+    def sampling_ranges(self) -> np.ndarray:
+        """(n_joints, 2) sampling range of each joint [rad or m], margin applied."""
+        ranges = []
+        for j in self.joints:
+            lo, hi = self.setup.ranges.get(j.name, (j.lower, j.upper))
+            if not (np.isfinite(lo) and np.isfinite(hi)):
+                if j.type == "revolute":
+                    lo, hi = max(lo, -np.pi), min(hi, np.pi)
+                else:
+                    raise SetupError(f"joint '{j.name}' has no limits; give its sampling range.",
+                                     path=self.setup.path, key=f"sampling.ranges.{j.name}")
+            margin = self.setup.min_limit_margin
+            if not lo + margin < hi - margin:
+                raise SetupError(f"'sampling.min_limit_margin' = {margin:g} leaves nothing of the range "
+                                 f"[{lo:g}, {hi:g}] of joint '{j.name}'.", path=self.setup.path,
+                                 key="sampling.min_limit_margin",
+                                 hint=f"Use a margin below {(hi - lo) / 2:g}, or widen 'sampling.ranges.{j.name}'.")
+            ranges.append((lo + margin, hi - margin))
+        return np.array(ranges)
+
+    @property
+    def origin_joints(self) -> tuple[str, ...]:
+        return tuple(o.joint for o in self.origins)
+
+    def with_parameters(self, parameters: ParameterSet) -> "Rig":
+        """The same rig with another parameter selection."""
+        return Rig(self.robot, self.setup, self.chain, self.origins, self.lasers, self.screen, parameters,
+                   self.joints, self._labels)
+
+    def parameter_set(self, preset: str, names: tuple[str, ...] = ()) -> ParameterSet:
+        """A selection on this chain: ``"paper"``, ``"full"`` or ``"custom"`` with ``names``."""
+        return _preset(preset, names, self.origins, self._labels, self.setup.path)
+
+    # ------------------------------------------------------------ numerics
+    def _dk(self, dk: np.ndarray | None) -> np.ndarray:
+        if dk is None:
+            return np.zeros(len(self.parameters))
+        dk = np.asarray(dk, dtype=float)
+        if dk.shape != (len(self.parameters),):
+            raise ValueError(f"dk must have shape ({len(self.parameters)},), not {dk.shape}")
+        return dk
+
+    def _q(self, q: np.ndarray) -> np.ndarray:
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        if q.ndim != 2 or q.shape[1] != len(self.joints):
+            raise ValueError(f"q must have shape (n, {len(self.joints)}), not {np.shape(q)}")
+        return q
+
+    def beams(self, q: np.ndarray, dk: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Laser origins (n, L, 3) [m] and beam directions (n, L, 3) in the screen frame."""
+        return self.model.beams(self._q(q), self._dk(dk))
+
+    def spots(self, q: np.ndarray, dk: np.ndarray | None = None, *, check: bool = True) -> np.ndarray:
+        """Spots of every beam (eqs. 5, 8-9).
+
+        Args:
+            q: (n, n_joints) joint values [rad or m].
+            dk: (p,) errors of the selected parameters [m, rad]; None = nominal.
+            check: Raise :class:`NotMeasurable` for a beam that is not measurable.
+
+        Returns:
+            (n, L, 2) spots (y, z) in the screen frame [m]; always finite.
+        """
+        p, z = self.beams(q, dk)
+        if check:
+            self._raise_unmeasurable(classify(p, z, self.screen))
+        return intersect(p, z)[1]
+
+    def measurability(self, q: np.ndarray, dk: np.ndarray | None = None) -> np.ndarray:
+        """(n, L) int8 codes of :mod:`calib.model.screen` (0 = measurable)."""
+        p, z = self.beams(q, dk)
+        return classify(p, z, self.screen)
+
+    def measurable(self, q: np.ndarray, dk: np.ndarray | None = None) -> np.ndarray:
+        """(n,) True where every beam of the pose is measurable."""
+        return np.all(self.measurability(q, dk) == OK, axis=1)
+
+    def spots_and_jacobian(self, q: np.ndarray, dk: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Spots and the per-pose Jacobian J of eq. (13), ``Jac2 · Jac1`` per laser.
+
+        Args:
+            q: (n, n_joints) joint values [rad or m].
+            dk: (p,) errors of the selected parameters [m, rad]; None = nominal.
+
+        Returns:
+            spots: (n, L, 2) [m].
+            J: (n, 2L, p) d(spots)/d(dk); rows ``l1_y, l1_z, l2_y, ...``.
+        """
+        p, z, J_joint = self.model.beams_and_joint_jacobian(self._q(q), self._dk(dk))
+        spots = intersect(p, z)[1]
+        # eq. (13), Jac2 · Jac1 with Jac1 = [v_O + w x p; w], reassociated so that Jac1 (n, L, 6, p) is
+        # never built: Jac2 · Jac1 = [A_v, A_w - A_v skew(p)] · [v_O; w], one (2L x 6)(6 x p) product per pose
+        A = jac2(p, z)  # (n, L, 2, 6) = [A_v, A_w]
+        A[..., 3:] -= A[..., :3] @ skew(p)
+        n, L = p.shape[:2]
+        return spots, A.reshape(n, 2 * L, 6) @ J_joint
+
+    def _raise_unmeasurable(self, codes: np.ndarray) -> None:
+        bad = np.argwhere(codes != OK)
+        if bad.size:
+            i, j = bad[0]
+            raise NotMeasurable(int(i), self.laser_names[j], REASONS[int(codes[i, j])])
+
+    # ------------------------------------------------------------ perturbed robot
+    def actual_origins(self, dk: np.ndarray | None = None) -> np.ndarray:
+        """(n_origins, 6) nominal plus error of every origin parameter [m, rad]."""
+        return np.array([o.nominal for o in self.origins]) + self.parameters.offsets(self._dk(dk))
+
+    def perturbed_model(self, dk: np.ndarray | None = None) -> KinematicModel:
+        """A model of the actual robot, with ``dk`` folded into its placements.
+
+        The nominal model is not touched: this builds a new one, with no
+        virtual joints, whose configuration is the joint values alone.
+        """
+        empty = ParameterSet((), len(self.origins))
+        return KinematicModel(self.origins, self.lasers, inverse(self.screen.root_M_screen), empty,
+                              offsets=self.parameters.offsets(self._dk(dk)))
+
+    def pinocchio_model(self, dk: np.ndarray | None = None) -> pin.Model:
+        """The plain ``pin.Model`` of the actual robot (universe = screen frame)."""
+        return self.perturbed_model(dk).model
+
+
+# ---------------------------------------------------------------- building
+def default_setup_path(urdf: str | Path) -> Path:
+    """The setup beside a URDF: same stem, ``.toml``."""
+    return Path(urdf).with_suffix(".toml")
+
+
+def load_rig(urdf: str | Path, setup: str | Path | Setup | None = None) -> Rig:
+    """Build a :class:`Rig` from a URDF and its setup file.
+
+    Args:
+        urdf: The URDF file.
+        setup: A setup file, an already parsed :class:`Setup`, or None for the
+            ``.toml`` beside the URDF with the same stem.
+
+    Raises:
+        InputError: (a subclass) for any problem with either file.
+    """
+    robot = load_robot(urdf)
+    if setup is None:
+        setup = default_setup_path(urdf)
+    if not isinstance(setup, Setup):
+        setup = load_setup(setup)
+    return build_rig(robot, setup)
+
+
+def build_rig(robot: Robot, setup: Setup) -> Rig:
+    """Combine a parsed URDF and a parsed setup; check that they fit together.
+
+    Raises:
+        InputError: (a subclass) a frame the setup names is missing or not on a
+            path from the root, a joint on the chain is refused, or no beam of
+            the nominal robot reaches the screen (:func:`calib.model.reach.check_reachable`).
+    """
+    spec = setup.module
+    if spec.frame is not None:
+        chain = robot.chain(spec.frame, key="module.frame", setup_path=setup.path)
+        if not chain or chain[-1].type != "fixed":
+            raise SetupError(f"'module.frame' = '{spec.frame}' must be a link whose parent joint is fixed (the laser "
+                             "module's own joint).", path=setup.path, key="module.frame")
+        module_link = chain[-1].child
+        lasers = tuple((name, _fixed_below(robot, module_link, name, setup)) for name in spec.lasers)
+        module_origin = chain[-1].origin
+        module_joint = chain[-1].name
+        arm = chain[:-1]
+    else:
+        arm = robot.chain(spec.mount, key="module.mount", setup_path=setup.path)
+        module_origin = xyz_rpy_matrix(spec.xyz, spec.rpy)
+        module_joint = MODULE_JOINT
+        lasers = tuple((name, _rotation(rpy)) for name, rpy in zip(spec.lasers, spec.laser_rpy))
+        chain = arm
+    check_chain(arm, robot)
+    origins = tuple(origin_of(j.name, j.origin, j.type, j.axis) for j in arm)
+    origins += (origin_of(module_joint, module_origin, "fixed", np.zeros(3)),)
+    joints = tuple(j for j in arm if j.movable)
+    if not joints:
+        raise UrdfError("no revolute or prismatic joint between the root and the laser module.", path=robot.path)
+    by_name = {j.name: j for j in joints}
+    for name, (lo, hi) in setup.ranges.items():
+        if name not in by_name:
+            raise SetupError(f"'sampling.ranges.{name}' names a joint that is not an actuated joint of the chain."
+                             f"{suggest(name, by_name)}", path=setup.path, key=f"sampling.ranges.{name}",
+                             hint=f"Actuated joints: {', '.join(j.name for j in joints)}.")
+        j = by_name[name]
+        if lo < j.lower - 1e-9 or hi > j.upper + 1e-9:
+            raise SetupError(f"'sampling.ranges.{name}' = [{lo:g}, {hi:g}] goes beyond the URDF limits "
+                             f"[{j.lower:g}, {j.upper:g}] of joint '{name}'.", path=setup.path,
+                             key=f"sampling.ranges.{name}", hint="Sample within the limits (radians or metres).")
+    labels = _labels(origins, joints)
+    sc = setup.screen
+    screen = Screen(root_M_screen=xyz_rpy_matrix(sc.xyz, sc.rpy), center=sc.center, size=sc.size,
+                    max_incidence=np.deg2rad(sc.max_incidence_deg))
+    parameters = _preset(setup.preset, setup.estimate, origins, labels, setup.path)
+    rig = Rig(robot, setup, chain, origins, lasers, screen, parameters, joints, labels)
+    check_reachable(rig)
+    return rig
+
+
+def _fixed_below(robot: Robot, module_link: str, name: str, setup: Setup) -> np.ndarray:
+    """module_M_laser for a laser link that hangs below the module through fixed joints."""
+    if name not in robot.links:
+        raise FrameNotFound(name, robot.links, path=setup.path, key="module.lasers")
+    chain = robot.chain(name)
+    links = [j.parent for j in chain]
+    if module_link not in links:
+        raise SetupError(f"laser '{name}' is not below the module link '{module_link}'.", path=setup.path,
+                         key="module.lasers")
+    M = np.eye(4)
+    for joint in chain[links.index(module_link):]:
+        if joint.type != "fixed":
+            raise SetupError(f"laser '{name}' hangs below the module through the movable joint '{joint.name}'.",
+                             path=setup.path, key="module.lasers")
+        M = M @ joint.origin
+    return M
+
+
+def _rotation(rpy: np.ndarray) -> np.ndarray:
+    M = np.eye(4)
+    M[:3, :3] = rpy_matrix(rpy)
+    return M
+
+
+def _labels(origins: tuple[Origin, ...], joints: tuple[Joint, ...]) -> tuple[str, ...]:
+    """Short labels for symbols: actuated joints numbered from 1, the module 'LM', fixed joints by name."""
+    number = {j.name: str(i + 1) for i, j in enumerate(joints)}
+    return tuple("LM" if k == len(origins) - 1 else number.get(o.joint, o.joint) for k, o in enumerate(origins))
+
+
+def _preset(preset: str, names: tuple[str, ...], origins: tuple[Origin, ...], labels: tuple[str, ...],
+            path: Path | None) -> ParameterSet:
+    joints = [o.joint for o in origins]
+    if preset == "custom":
+        try:
+            return from_names(names, joints, labels)
+        except KeyError as e:
+            bad = e.args[0]
+            known = [f"{j}.{k}" for j in joints for k in ORIGIN_KINDS]
+            raise SetupError(f"'{bad}' is not a parameter of this chain.{suggest(bad, known)}", path=path,
+                             key="parameters.estimate",
+                             hint=f"Names are <joint>.<kind> with kind x, y, z, alpha, beta or theta; joints on the "
+                                  f"chain: {', '.join(joints)}.") from e
+        except ValueError as e:
+            raise SetupError(str(e), path=path, key="parameters.estimate") from e
+    if preset == "full":
+        kinds = [ORIGIN_KINDS] * len(origins)
+        return select(joints, kinds, labels)
+    first = next(i for i, o in enumerate(origins) if o.motion != "fixed")
+    kinds = []
+    for i, o in enumerate(origins):
+        if i == first or i == len(origins) - 1:
+            kinds.append(("x", "z", "alpha", "beta", "theta"))
+        elif o.motion != "fixed" and i > first:
+            kinds.append(("x", "z", "alpha", "theta"))
+        else:
+            kinds.append(())
+    return select(joints, kinds, labels, paper=True)

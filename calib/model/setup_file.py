@@ -1,0 +1,319 @@
+"""The rig setup file (TOML): what a URDF cannot say about the calibration.
+
+It names the laser sources, places the screen, selects the error parameters,
+bounds the pose sampling and describes the measurement noise. Every key is
+documented in ``docs/setup.md``. Parsing happens here, once, into frozen
+dataclasses; an unknown key, a wrong type or an impossible value raises
+:class:`~calib.errors.SetupError` naming the key.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from calib.errors import SetupError, suggest
+from calib.files import decode_text, read_input
+from calib.model.noise import NoiseModel
+
+PRESETS = ("paper", "full", "custom")
+
+
+@dataclass(frozen=True)
+class ModuleSpec:
+    """Where the laser module is and where its beams point.
+
+    Either ``frame`` names a URDF link that is the module (its parent joint is
+    the module's fixed joint, and ``lasers`` are URDF links below it), or
+    ``mount`` names the URDF link the module is fixed to, with the module's
+    nominal placement ``xyz``/``rpy`` and one ``laser_rpy`` per laser.
+
+    Attributes:
+        frame: URDF link of the module, or None.
+        mount: URDF link carrying the module, or None.
+        xyz: (3,) module origin in the mount frame [m] (mount form).
+        rpy: (3,) module orientation in the mount frame, URDF roll-pitch-yaw [rad].
+        lasers: Laser names (URDF links in the frame form).
+        laser_rpy: (n_lasers, 3) laser orientations in the module frame [rad] (mount form).
+    """
+
+    frame: str | None
+    mount: str | None
+    lasers: tuple[str, ...]
+    xyz: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    rpy: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    laser_rpy: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class ScreenSpec:
+    """The screen as written in the setup (see :class:`calib.model.screen.Screen`)."""
+
+    xyz: np.ndarray
+    rpy: np.ndarray
+    center: np.ndarray
+    size: np.ndarray
+    max_incidence_deg: float
+
+
+@dataclass(frozen=True)
+class PriorSpec:
+    """Gaussian prior on the errors (MAP estimation).
+
+    Attributes:
+        length_sigma: Prior standard deviation of length errors [m].
+        angle_sigma: Prior standard deviation of angle errors [rad].
+        overrides: ``{parameter name: sigma}`` in SI units.
+    """
+
+    length_sigma: float = 0.010
+    angle_sigma: float = math.radians(1.0)
+    overrides: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Setup:
+    """A parsed setup file.
+
+    Attributes:
+        path: The file, or None for a setup built in code.
+        module: The laser module.
+        screen: The screen.
+        preset: ``"paper"``, ``"full"`` or ``"custom"``.
+        estimate: Parameter names for the ``custom`` preset, in ``dk`` order.
+        ranges: ``{joint: (lower, upper)}`` sampling ranges [rad or m]; joints
+            not listed use their URDF limits.
+        min_limit_margin: Sampled poses keep this distance from the ranges' ends [rad or m].
+        noise: The measurement noise of the camera, per spot coordinate.
+        prior: The prior used when estimation asks for one.
+    """
+
+    path: Path | None
+    module: ModuleSpec
+    screen: ScreenSpec
+    preset: str = "paper"
+    estimate: tuple[str, ...] = ()
+    ranges: dict[str, tuple[float, float]] = field(default_factory=dict)
+    min_limit_margin: float = 0.0
+    noise: NoiseModel = field(default_factory=lambda: NoiseModel("uniform", 0.002))
+    prior: PriorSpec = field(default_factory=PriorSpec)
+
+
+# --------------------------------------------------------------------- checks
+class _Reader:
+    """Typed access to one TOML table, with errors that name the key."""
+
+    def __init__(self, table: dict, prefix: str, path: Path | None, known: tuple[str, ...]) -> None:
+        self.table, self.prefix, self.path = table, prefix, path
+        for key in table:
+            if key not in known:
+                raise SetupError(f"unknown key '{self.key(key)}'.{suggest(key, known)}", path=path, key=self.key(key),
+                                 hint=f"Known keys in [{prefix}]: {', '.join(known)}." if prefix else
+                                 f"Known sections: {', '.join(known)}.")
+
+    def key(self, name: str) -> str:
+        return f"{self.prefix}.{name}" if self.prefix else name
+
+    def fail(self, name: str, message: str, hint: str | None = None):
+        raise SetupError(message, path=self.path, key=self.key(name), hint=hint)
+
+    def get(self, name: str, check: Callable[[str, Any], Any], default: Any = None) -> Any:
+        if name not in self.table:
+            return default
+        return check(name, self.table[name])
+
+    def number(self, name: str, value: Any) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            self.fail(name, f"'{self.key(name)}' must be a finite number, not {value!r}.")
+        return float(value)
+
+    def string(self, name: str, value: Any) -> str:
+        if not isinstance(value, str) or not value:
+            self.fail(name, f"'{self.key(name)}' must be a non-empty string, not {value!r}.")
+        return value
+
+    def vector(self, n: int) -> Callable[[str, Any], np.ndarray]:
+        def check(name: str, value: Any) -> np.ndarray:
+            if not isinstance(value, list) or len(value) != n:
+                self.fail(name, f"'{self.key(name)}' must be a list of {n} numbers, not {value!r}.")
+            return np.array([self.number(name, v) for v in value])
+        return check
+
+    def strings(self, name: str, value: Any) -> tuple[str, ...]:
+        if not isinstance(value, list) or not value or not all(isinstance(v, str) and v for v in value):
+            self.fail(name, f"'{self.key(name)}' must be a non-empty list of strings, not {value!r}.")
+        if len(set(value)) != len(value):
+            self.fail(name, f"'{self.key(name)}' lists a name twice.")
+        return tuple(value)
+
+    def table_of(self, name: str, value: Any) -> dict:
+        if not isinstance(value, dict):
+            self.fail(name, f"'{self.key(name)}' must be a table, not {value!r}.")
+        return value
+
+
+_SECTIONS = ("description", "module", "screen", "parameters", "sampling", "noise", "prior")
+
+
+def load_setup(path: str | Path) -> Setup:
+    """Read and check a setup TOML file.
+
+    Raises:
+        SetupError: the file is missing or not TOML, or a key is unknown, of a
+            wrong type or out of range; the message names the key.
+    """
+    path = Path(path)
+    raw = read_input(path, SetupError, "setup file", hint="Give one with --setup, or put <urdf stem>.toml beside the URDF.")
+    text = decode_text(raw, path, SetupError, "setup file")
+    return parse_setup_text(text, path)
+
+
+def parse_setup_text(text: str, path: Path | None = None) -> Setup:
+    """Parse and check setup TOML text (see :func:`load_setup`)."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        m = re.search(r"\(at line (\d+), column (\d+)\)", str(e))
+        line, col = (int(m.group(1)), int(m.group(2))) if m else (None, None)
+        raise SetupError(f"not valid TOML: {str(e).split(' (at line')[0]}.", path=path, line=line, column=col) from e
+    return parse_setup(data, path)
+
+
+def parse_setup(data: dict, path: Path | None = None) -> Setup:
+    """Check a setup already parsed from TOML (see :func:`load_setup`)."""
+    top = _Reader(data, "", path, _SECTIONS)
+    top.get("description", top.string)
+    if "module" not in data:
+        top.fail("module", "the setup has no [module] section.", hint="Name the laser frames, see docs/setup.md.")
+    if "screen" not in data:
+        top.fail("screen", "the setup has no [screen] section.", hint="Place the screen, see docs/setup.md.")
+    kwargs: dict[str, Any] = {}
+    module = _module(_Reader(top.get("module", top.table_of), "module", path,
+                             ("frame", "lasers", "mount", "xyz", "rpy", "laser_rpy")))
+    screen = _screen(_Reader(top.get("screen", top.table_of), "screen", path,
+                             ("xyz", "rpy", "center", "size", "max_incidence_deg")))
+    if "parameters" in data:
+        kwargs.update(_parameters(_Reader(top.get("parameters", top.table_of), "parameters", path, ("preset", "estimate"))))
+    if "sampling" in data:
+        kwargs.update(_sampling(_Reader(top.get("sampling", top.table_of), "sampling", path, ("ranges", "min_limit_margin"))))
+    if "noise" in data:
+        kwargs["noise"] = _noise(_Reader(top.get("noise", top.table_of), "noise", path, ("model", "half_width", "sigma")))
+    if "prior" in data:
+        kwargs["prior"] = _prior(_Reader(top.get("prior", top.table_of), "prior", path,
+                                         ("length_sigma", "angle_sigma_deg", "sigma")))
+    return Setup(path=path, module=module, screen=screen, **kwargs)
+
+
+def _module(r: _Reader) -> ModuleSpec:
+    lasers = r.get("lasers", r.strings)
+    if lasers is None:
+        r.fail("lasers", "'module.lasers' is missing.", hint='List the laser names, e.g. lasers = ["l1", "l2", "l3"].')
+    frame, mount = r.get("frame", r.string), r.get("mount", r.string)
+    if (frame is None) == (mount is None):
+        r.fail("frame" if frame else "mount", "give exactly one of 'module.frame' (the module is in the URDF) and "
+               "'module.mount' (the setup attaches it).")
+    if frame is not None:
+        for extra in ("xyz", "rpy", "laser_rpy"):
+            if extra in r.table:
+                r.fail(extra, f"'module.{extra}' only goes with 'module.mount'; with 'module.frame' the URDF places "
+                       "the module and its lasers.")
+        return ModuleSpec(frame=frame, mount=None, lasers=lasers)
+    if "laser_rpy" not in r.table:
+        r.fail("laser_rpy", "'module.laser_rpy' is missing: give one [roll, pitch, yaw] per laser [rad].")
+    rows = r.table["laser_rpy"]
+    if not isinstance(rows, list) or len(rows) != len(lasers):
+        r.fail("laser_rpy", f"'module.laser_rpy' must hold {len(lasers)} rotations, one per laser in 'module.lasers', "
+               f"not {len(rows) if isinstance(rows, list) else repr(rows)}.")
+    laser_rpy = np.array([r.vector(3)("laser_rpy", row) for row in rows])
+    rpy = r.get("rpy", r.vector(3), np.zeros(3))
+    for name, values in (("rpy", rpy), ("laser_rpy", laser_rpy)):
+        if np.any(np.abs(values) > 2 * np.pi):
+            r.fail(name, f"'module.{name}' has an angle above 2π: angles are in radians, not degrees.")
+    return ModuleSpec(frame=None, mount=mount, lasers=lasers, xyz=r.get("xyz", r.vector(3), np.zeros(3)),
+                      rpy=rpy, laser_rpy=laser_rpy)
+
+
+def _screen(r: _Reader) -> ScreenSpec:
+    for required in ("center", "size"):
+        if required not in r.table:
+            r.fail(required, f"'screen.{required}' is missing: give [y, z] in metres.")
+    size = r.get("size", r.vector(2))
+    if np.any(size <= 0):
+        r.fail("size", f"'screen.size' must be positive, not {size.tolist()}.")
+    rpy = r.get("rpy", r.vector(3), np.zeros(3))
+    if np.any(np.abs(rpy) > 2 * np.pi):
+        r.fail("rpy", "'screen.rpy' has an angle above 2π: angles are in radians, not degrees.")
+    inc = r.get("max_incidence_deg", r.number, 60.0)
+    if not 0.0 < inc < 90.0:
+        r.fail("max_incidence_deg", f"'screen.max_incidence_deg' must be between 0 and 90 degrees, not {inc}.")
+    return ScreenSpec(xyz=r.get("xyz", r.vector(3), np.zeros(3)), rpy=rpy, center=r.get("center", r.vector(2)),
+                      size=size, max_incidence_deg=inc)
+
+
+def _parameters(r: _Reader) -> dict:
+    preset = r.get("preset", r.string, "paper")
+    if preset not in PRESETS:
+        r.fail("preset", f"'parameters.preset' must be one of {', '.join(PRESETS)}, not '{preset}'.{suggest(preset, PRESETS)}")
+    estimate = r.get("estimate", r.strings, ())
+    if preset == "custom" and not estimate:
+        r.fail("estimate", "'parameters.estimate' must list the parameters when preset = \"custom\".")
+    if preset != "custom" and estimate:
+        r.fail("estimate", "'parameters.estimate' only goes with preset = \"custom\".")
+    return {"preset": preset, "estimate": estimate}
+
+
+def _sampling(r: _Reader) -> dict:
+    out: dict[str, Any] = {}
+    ranges = r.get("ranges", r.table_of, {})
+    parsed = {}
+    for joint, value in ranges.items():
+        key = f"ranges.{joint}"
+        lo, hi = r.vector(2)(key, value)
+        if lo >= hi:
+            r.fail(key, f"'sampling.{key}' must be [lower, upper] with lower < upper, not {[lo, hi]}.")
+        parsed[joint] = (lo, hi)
+    out["ranges"] = parsed
+    margin = r.get("min_limit_margin", r.number, 0.0)
+    if margin < 0:
+        r.fail("min_limit_margin", "'sampling.min_limit_margin' must not be negative.")
+    out["min_limit_margin"] = margin
+    return out
+
+
+def _noise(r: _Reader) -> NoiseModel:
+    kind = r.get("model", r.string, "uniform")
+    if kind not in ("none", "uniform", "gauss"):
+        r.fail("model", f"'noise.model' must be none, uniform or gauss, not '{kind}'.")
+    if kind == "none":
+        return NoiseModel("none", 0.0)
+    name = "half_width" if kind == "uniform" else "sigma"
+    other = "sigma" if kind == "uniform" else "half_width"
+    if other in r.table:
+        r.fail(other, f"'noise.{other}' does not go with model = \"{kind}\"; use 'noise.{name}'.")
+    value = r.get(name, r.number, 0.002 if kind == "uniform" else 0.001)
+    if value <= 0:
+        r.fail(name, f"'noise.{name}' must be positive [m].")
+    if value > 0.1:
+        r.fail(name, f"'noise.{name}' = {value} m is more than 10 cm: the unit is metres, not millimetres.")
+    return NoiseModel(kind, value)
+
+
+def _prior(r: _Reader) -> PriorSpec:
+    length = r.get("length_sigma", r.number, 0.010)
+    angle_deg = r.get("angle_sigma_deg", r.number, 1.0)
+    for name, value in (("length_sigma", length), ("angle_sigma_deg", angle_deg)):
+        if value <= 0:
+            r.fail(name, f"'prior.{name}' must be positive.")
+    overrides = {}
+    for name, value in r.get("sigma", r.table_of, {}).items():
+        sigma = r.number(f"sigma.{name}", value)
+        if sigma <= 0:
+            r.fail(f"sigma.{name}", f"'prior.sigma.{name}' must be positive (SI units: m or rad).")
+        overrides[name] = sigma
+    return PriorSpec(length_sigma=length, angle_sigma=math.radians(angle_deg), overrides=overrides)

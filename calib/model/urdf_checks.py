@@ -1,0 +1,144 @@
+"""Checks of a URDF file at the XML level, before yourdfpy reads it.
+
+yourdfpy trusts its input: a missing attribute is a ``KeyError``, a word where
+a number belongs a ``ValueError``, NaN goes through. These checks find those
+problems first and name the line of the offending element.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import re
+from pathlib import Path
+
+import yourdfpy
+from lxml import etree
+
+from calib.files import read_input
+from calib.errors import UrdfError
+
+_LXML_POSITION = re.compile(r",? line \d+, column \d+$")
+_JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
+
+
+def parse_xml(path: Path):
+    """The root element of a URDF file, comments removed, entities not fetched.
+
+    Raises:
+        UrdfError: the file is a folder, missing, unreadable, empty or not
+            well-formed XML (with line and column).
+    """
+    text = _read_bytes(path)
+    try:
+        return etree.fromstring(text, etree.XMLParser(remove_comments=True, resolve_entities=False, no_network=True))
+    except etree.XMLSyntaxError as e:
+        line, col = e.position if e.position else (None, None)
+        msg = _LXML_POSITION.sub("", e.msg or "syntax error")
+        raise UrdfError(f"malformed XML: {msg}.", path=path, line=line, column=col,
+                        hint="Fix the XML syntax; check that every tag is closed.") from e
+
+
+def _read_bytes(path: Path) -> bytes:
+    data = read_input(path, UrdfError, "URDF file")
+    if not data.strip():
+        raise UrdfError("the URDF file is empty.", path=path, hint="Export the robot description again.")
+    return data
+
+
+def check_structure(root, path: Path) -> dict[str, int]:
+    """Check the URDF structure yourdfpy assumes, with the line of each offending element.
+
+    Returns:
+        ``{link or joint name: line}`` for later messages.
+    """
+    if not isinstance(root.tag, str) or root.tag != "robot":
+        raise UrdfError(f"the top element is <{root.tag}>, not <robot>: this is not a URDF file.", path=path,
+                        line=root.sourceline)
+    lines: dict[str, int] = {}
+    for kind in ("link", "joint"):
+        for element in root.findall(kind):
+            name = element.get("name")
+            if not name:
+                raise UrdfError(f"a <{kind}> has no 'name' attribute.", path=path, line=element.sourceline)
+            if (kind, name) in lines:
+                raise UrdfError(f"{kind} '{name}' is defined twice (first at line {lines[kind, name]}).", path=path,
+                                line=element.sourceline, hint=f"{kind.capitalize()} names must be unique.")
+            lines[kind, name] = element.sourceline
+            if kind == "joint":
+                _check_joint_xml(element, name, path)
+            else:
+                for child in element.iter():
+                    for attr, n in _LINK_NUMBERS.get(child.tag, ()):
+                        _numbers(child, attr, n, f"link '{name}'", path)
+    return {name: line for (_, name), line in lines.items()}
+
+
+_LINK_NUMBERS = {
+    "origin": (("xyz", 3), ("rpy", 3)), "box": (("size", 3),), "cylinder": (("radius", 1), ("length", 1)),
+    "sphere": (("radius", 1),), "mesh": (("scale", 3),), "color": (("rgba", 4),), "mass": (("value", 1),),
+    "inertia": tuple((a, 1) for a in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")),
+}
+"""Numeric attributes of the elements inside a <link>, and how many numbers each holds."""
+
+
+def _check_joint_xml(element, name: str, path: Path) -> None:
+    where = f"joint '{name}'"
+    kind = element.get("type")
+    if kind not in _JOINT_TYPES:
+        raise UrdfError(f"{where} has {'no type' if kind is None else f'unknown type {kind!r}'}.", path=path,
+                        line=element.sourceline, hint=f"URDF joint types: {', '.join(_JOINT_TYPES)}.")
+    for tag in ("parent", "child"):
+        found = element.find(tag)
+        if found is None or not found.get("link"):
+            raise UrdfError(f"{where} has no <{tag} link=\"...\"/>.", path=path,
+                            line=(found if found is not None else element).sourceline)
+    for tag, attrs in (("origin", (("xyz", 3), ("rpy", 3))), ("axis", (("xyz", 3),)),
+                       ("limit", (("lower", 1), ("upper", 1), ("effort", 1), ("velocity", 1))),
+                       ("mimic", (("multiplier", 1), ("offset", 1)))):
+        found = element.find(tag)
+        if found is not None:
+            for attr, n in attrs:
+                _numbers(found, attr, n, where, path)
+    mimic = element.find("mimic")
+    if mimic is not None and not mimic.get("joint"):
+        raise UrdfError(f"{where} has a <mimic> without a 'joint' attribute.", path=path, line=mimic.sourceline)
+
+
+def _numbers(element, attr: str, n: int, where: str, path: Path) -> None:
+    """Check that ``element``'s ``attr``, when present, holds ``n`` finite numbers."""
+    text = element.get(attr)
+    if text is None:
+        return
+    try:
+        values = [float(v) for v in text.split()]
+    except ValueError:
+        values = []
+    if len(values) != n or not all(math.isfinite(v) for v in values):
+        what = "a finite number" if n == 1 else f"{n} finite numbers"
+        raise UrdfError(f"{where}: <{element.tag} {attr}=\"{text}\"> must be {what}.", path=path,
+                        line=element.sourceline)
+
+
+def missing_meshes(root, path: Path) -> list[tuple[str, int]]:
+    """``(filename, line)`` of every referenced mesh file that cannot be found.
+
+    Names are resolved as yourdfpy does: relative to the URDF, with
+    ``package://`` and ``file://`` stripped, in the URDF's folder and its parents.
+    """
+    missing, seen = [], set()
+    quiet = logging.getLogger("yourdfpy")  # it warns per unresolved file; we warn once, below
+    level, quiet.level = quiet.level, logging.ERROR
+    try:
+        for mesh in root.iter("mesh"):
+            name = mesh.get("filename")
+            if not name or name in seen:
+                continue
+            seen.add(name)
+            resolved = yourdfpy.filename_handler_magic(name, dir=str(path.parent))
+            if not os.path.isfile(resolved):
+                missing.append((name, mesh.sourceline))
+    finally:
+        quiet.level = level
+    return missing

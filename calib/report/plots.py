@@ -1,0 +1,87 @@
+"""Figures of the study and of a calibration (matplotlib, Agg backend, PNG)."""
+
+from __future__ import annotations
+
+import io
+from typing import Sequence
+
+import numpy as np
+
+from calib.study.paper_figures import TABLE_IV
+
+
+def _figure(*args, **kwargs):
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    return plt, plt.subplots(*args, **kwargs)
+
+
+def _png(plt, fig) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def _mean_std(v) -> tuple[float, float]:
+    if isinstance(v, dict):
+        return float(v["mean"]), float(v["std"])
+    return float(v), 0.0
+
+
+def accuracy_png(table4: dict, lasers: Sequence[str], paper: bool, title: str) -> bytes:
+    """Fig. 4: mean testing-set distance error [mm] against calibration poses, per beam.
+
+    Args:
+        table4: ``figures["table4"]`` of a study (one trial or aggregated).
+        lasers: Beam names.
+        paper: Also mark the paper's Table IV testing-set means.
+        title: Figure title.
+    """
+    cases = [n for n, row in table4.items() if np.isfinite(_mean_std(row["lm"]["testing"][lasers[0]]["mean"])[0])]
+    plt, (fig, axes) = _figure(1, len(lasers), figsize=(4.2 * len(lasers), 3.8), sharey=True, squeeze=False)
+    for ax, laser in zip(axes[0], lasers):
+        for key, label, style, size in (("lm", "LSE (damped LM)", "o-", 10), ("ekf", "EKF", "s--", 5)):
+            m, s = zip(*[_mean_std(table4[n][key]["testing"][laser]["mean"]) for n in cases])
+            ax.errorbar(cases, m, yerr=s, fmt=style, ms=size, mfc="none" if key == "lm" else None, capsize=3,
+                        label=label)
+        pred = [_mean_std(table4[n]["predicted"]["testing"][laser])[0] for n in cases]
+        ax.plot(cases, pred, "k:", lw=2, label="Cramér–Rao prediction")
+        if paper and laser in ("l1", "l2", "l3"):
+            for key, marker, label in (("lse", "x", "paper LSE"), ("ekf", "+", "paper EKF")):
+                pts = [(n, TABLE_IV["testing"][key][int(n)][laser]["mean"]) for n in cases if int(n) in TABLE_IV["testing"][key]]
+                if pts:
+                    ax.plot(*zip(*pts), marker, ms=9, mew=2, alpha=0.7, label=label)
+        ax.set_yscale("log")
+        ax.set_xlabel("calibration poses")
+        ax.set_title(f"beam {laser}")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0][0].set_ylabel("mean distance error, testing set [mm]")
+    axes[0][-1].legend(fontsize=8)
+    fig.suptitle(title)
+    return _png(plt, fig)
+
+
+def parameters_png(names: Sequence[str], is_length: np.ndarray, estimate: np.ndarray, std: np.ndarray,
+                   true: np.ndarray | None, title: str) -> bytes:
+    """Bar chart of estimated (± 2σ) against true errors; lengths in mm, angles in degrees."""
+    is_length = np.asarray(is_length, dtype=bool)
+    plt, (fig, axes) = _figure(2, 1, figsize=(max(8.0, 0.32 * len(names)), 6.5), squeeze=False)
+    for ax, mask, unit, factor in ((axes[0][0], is_length, "mm", 1e3), (axes[1][0], ~is_length, "deg", 180 / np.pi)):
+        idx = np.flatnonzero(mask)
+        x = np.arange(len(idx))
+        if true is not None:
+            ax.bar(x - 0.2, np.asarray(true)[idx] * factor, 0.4, label="true", color="0.7")
+        ax.bar(x + 0.2, estimate[idx] * factor, 0.4, yerr=2 * std[idx] * factor, capsize=2, label="estimate ± 2σ",
+               color="tab:blue")
+        ax.set_xticks(x, [names[i] for i in idx], rotation=90, fontsize=7)
+        ax.set_ylabel(f"error [{unit}]")
+        ax.axhline(0, color="k", lw=0.5)
+        ax.grid(True, axis="y", alpha=0.3)
+    axes[0][0].legend(fontsize=8)
+    axes[0][0].set_title(title)
+    fig.tight_layout()
+    return _png(plt, fig)

@@ -1,0 +1,98 @@
+"""The calibrated model of a ``results.json`` written by ``calib run``, for the viewer."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from calib.errors import InputError, SetupError
+from calib.model.rig import Rig
+
+
+def results_calibration(path: str | Path, rig: Rig) -> tuple[Rig, np.ndarray]:
+    """The calibrated model of a ``results.json`` written by ``calib run``.
+
+    The file's parameter names select the parameters, so the results may use
+    another selection than the setup's preset.
+
+    Args:
+        path: The results file: ``{"parameters": [{"name": "<joint>.<kind>",
+            "estimate": <SI value>, ...}, ...], ...}``.
+        rig: The nominal rig.
+
+    Returns:
+        The rig with the file's parameter selection, and its (p,) dk [m, rad].
+
+    Raises:
+        InputError: the file is missing, is not JSON, has no ``parameters``
+            list, or names a parameter that is not on the chain.
+    """
+    path = Path(path)
+    entries = _parameter_entries(path)
+    values: dict[str, float] = {}
+    for i, entry in enumerate(entries):
+        if not isinstance(entry, dict) or not isinstance(entry.get("name"), str):
+            raise InputError(f"entry {i} of 'parameters' has no name.", path=path, key=f"parameters[{i}]")
+        estimate = entry.get("estimate")
+        if isinstance(estimate, bool) or not isinstance(estimate, (int, float)) or not np.isfinite(estimate):
+            raise InputError(f"parameter '{entry['name']}' has no finite estimate.", path=path,
+                             key=f"parameters[{i}].estimate")
+        values[entry["name"]] = float(estimate)
+    try:
+        selected = rig.with_parameters(rig.parameter_set("custom", tuple(values)))
+    except SetupError as e:
+        raise InputError(f"the results do not fit this robot: {e.message}", path=path, key="parameters",
+                         hint="Give the URDF and setup the results were computed with.") from e
+    return selected, selected.parameters.vector(values)
+
+
+def _parameter_entries(path: Path) -> list:
+    if not path.is_file():
+        raise InputError("the results file does not exist.", path=path)
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as e:
+        raise InputError(f"not valid JSON: {e.msg}.", path=path, line=e.lineno, column=e.colno) from e
+    except UnicodeDecodeError as e:
+        raise InputError("the results file is not UTF-8 text.", path=path) from e
+    entries = doc.get("parameters") if isinstance(doc, dict) else None
+    if not isinstance(entries, list) or not entries:
+        raise InputError("no 'parameters' list: this is not a results file of `calib run`.", path=path,
+                         key="parameters", hint='Expected {"parameters": [{"name": ..., "estimate": ...}, ...]}.')
+    return entries
+
+
+def load_calibration(rig: Rig, *, results: str | Path | None = None, calibrated_urdf: str | Path | None = None,
+                     setup: str | Path | None = None) -> tuple[Rig, np.ndarray | None, Rig | None]:
+    """The calibration to show, from a results file or a calibrated URDF (at most one).
+
+    Args:
+        rig: The nominal rig.
+        results: A ``results.json`` of ``calib run``.
+        calibrated_urdf: A calibrated URDF; its setup is the ``.toml`` beside
+            it when there is one (``calib run`` writes one when the setup
+            places the module), else ``setup``, else the nominal rig's setup.
+        setup: The setup to use with ``calibrated_urdf`` when none is beside it.
+
+    Returns:
+        ``(rig, dk, calibrated)`` for :func:`~calib.viz_scene.build_scene`: the
+        rig to predict with (with the results' parameter selection), its dk or
+        None, and the calibrated URDF's rig or None.
+
+    Raises:
+        InputError: both sources are given, or either cannot be used.
+    """
+    from calib.model.rig import default_setup_path, load_rig
+
+    if results is not None and calibrated_urdf is not None:
+        raise InputError("give either --results or --calibrated-urdf, not both.", key="--results")
+    if results is not None:
+        selected, dk = results_calibration(results, rig)
+        return selected, dk, None
+    if calibrated_urdf is not None:
+        beside = default_setup_path(calibrated_urdf)
+        cal_setup = beside if beside.is_file() else (setup if setup is not None else rig.setup.path)
+        return rig, None, load_rig(calibrated_urdf, cal_setup)
+    return rig, None, None

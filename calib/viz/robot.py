@@ -1,0 +1,112 @@
+"""The robot in the viewer: its URDF's visual geometry, loaded and drawn by
+Pinocchio (``buildGeomFromUrdfString`` and ``MeshcatVisualizer``), placed in
+the screen frame by ``screen_M_root = inverse(root_M_screen)``.
+
+Joint values map to the URDF model's joints by name; joints off the chain
+(e.g. Panda's fingers) stay at Pinocchio's neutral configuration.
+"""
+
+from __future__ import annotations
+
+import logging
+import warnings
+from pathlib import Path
+
+import meshcat
+import numpy as np
+import pinocchio as pin
+
+from calib.errors import UrdfError
+from calib.model.transforms import inverse
+from calib.viz.scene import Prediction
+
+log = logging.getLogger(__name__)
+
+ROBOT = "robot"
+"""The robot's node under ``/meshcat``."""
+
+
+def package_dirs(*urdfs: Path) -> list[str]:
+    """Folders where mesh URIs (``package://``, relative) are looked up: every folder above each URDF."""
+    dirs: list[str] = []
+    for urdf in urdfs:
+        dirs += [str(p) for p in Path(urdf).resolve().parents if str(p) not in dirs]
+    return dirs
+
+
+class RobotView:
+    """The robot's visual geometry, from its URDF through Pinocchio.
+
+    Args:
+        prediction: The model to draw; a calibrated one is drawn from its
+            calibrated URDF text.
+        search: More URDFs whose folders (and the folders above) hold meshes,
+            e.g. the nominal URDF when a calibrated copy was written elsewhere.
+
+    Raises:
+        UrdfError: Pinocchio cannot load the URDF's visual geometry.
+    """
+
+    def __init__(self, prediction: Prediction, search: tuple[Path, ...] = ()) -> None:
+        rig = prediction.rig
+        text = prediction.urdf_text()
+        dirs = package_dirs(rig.robot.path, *search)
+        try:
+            self.model = pin.buildModelFromXML(text)
+            self.visual_model = pin.buildGeomFromUrdfString(self.model, text, pin.GeometryType.VISUAL,
+                                                            package_dirs=dirs)
+        except (RuntimeError, ValueError, OSError) as e:
+            raise UrdfError(f"Pinocchio cannot load the visual geometry: {e}", path=rig.robot.path,
+                            hint="Mesh URIs (package:// or relative) are looked up in the folders above the "
+                                 "URDF.") from e
+        self.data = self.model.createData()
+        self.visual_data = pin.GeometryData(self.visual_model)
+        self.screen_M_root = inverse(rig.screen.root_M_screen)
+        self._columns = [self._column(name, rig.robot.path) for name in rig.joint_names]
+        self._viz = None
+
+    def _column(self, name: str, path: Path) -> tuple[int, int]:
+        jid = self.model.getJointId(name)
+        if jid >= self.model.njoints:
+            raise UrdfError(f"joint '{name}' is not in the URDF Pinocchio loaded.", path=path)
+        joint = self.model.joints[jid]
+        return joint.idx_q, joint.nq
+
+    def configuration(self, q: np.ndarray) -> np.ndarray:
+        """(nq,) Pinocchio configuration from joint values (n_joints,); other joints stay neutral."""
+        config = pin.neutral(self.model)
+        for value, (idx, nq) in zip(q, self._columns):
+            config[idx:idx + nq] = [np.cos(value), np.sin(value)] if nq == 2 else value  # continuous: (cos, sin)
+        return config
+
+    def load(self, vis: meshcat.Visualizer) -> None:
+        """Send the visual geometry to the viewer, under ``/meshcat/robot``."""
+        from pinocchio.visualize import MeshcatVisualizer
+
+        self._viz = MeshcatVisualizer(self.model, None, self.visual_model)
+        with warnings.catch_warnings(record=True) as caught:  # unsupported geometry is skipped, not fatal
+            warnings.simplefilter("always", UserWarning)
+            self._viz.initViewer(viewer=vis)
+            self._viz.loadViewerModel(rootNodeName=ROBOT)
+        for w in caught:
+            log.warning("robot visual skipped: %s", w.message)
+        vis[ROBOT].set_transform(self.screen_M_root)
+
+    def placements(self, q: np.ndarray) -> dict[str, np.ndarray]:
+        """``{node path: (n, 4, 4)}`` placements of every visual in the robot's root frame, per pose.
+
+        Call :meth:`load` first: the node paths are the ones Pinocchio's visualizer chose.
+        """
+        if self._viz is None:
+            raise RuntimeError("RobotView.load() must be called before placements()")
+        n = len(q)
+        out = {self._viz.getViewerNodeName(g, pin.GeometryType.VISUAL): np.empty((n, 4, 4))
+               for g in self.visual_model.geometryObjects}
+        for i, qi in enumerate(q):
+            pin.forwardKinematics(self.model, self.data, self.configuration(qi))
+            pin.updateGeometryPlacements(self.model, self.data, self.visual_model, self.visual_data)
+            for g_id, g in enumerate(self.visual_model.geometryObjects):
+                T = self.visual_data.oMg[g_id].homogeneous.copy()
+                T[:3, :3] = T[:3, :3] * np.asarray(g.meshScale)  # as Pinocchio's MeshcatVisualizer does
+                out[self._viz.getViewerNodeName(g, pin.GeometryType.VISUAL)][i] = T
+        return out
