@@ -8,15 +8,10 @@ beam is measurable.
 from __future__ import annotations
 
 import logging
-from typing import TYPE_CHECKING
-
 import numpy as np
 
 from calib.errors import SetupError
 from calib.model.screen import BEHIND, GRAZING, OK, OUTSIDE, classify, intersect
-
-if TYPE_CHECKING:  # the rig calls this module while it is built
-    from calib.model.rig import Rig
 
 log = logging.getLogger(__name__)
 
@@ -24,7 +19,7 @@ REACH_SAMPLES = 512
 """Poses drawn by :func:`check_reachable` (about 4 ms for MyBot)."""
 
 
-def check_reachable(rig: "Rig", n_samples: int = REACH_SAMPLES, seed: int = 0) -> float:
+def check_reachable(rig, n_samples: int = REACH_SAMPLES, seed: int = 0) -> float:
     """Check that the screen is reachable by at least one beam of the nominal robot.
 
     The poses are the centre of the sampling ranges and ``n_samples`` poses
@@ -35,7 +30,8 @@ def check_reachable(rig: "Rig", n_samples: int = REACH_SAMPLES, seed: int = 0) -
     a warning is logged (pose sampling may still succeed with more draws).
 
     Args:
-        rig: The rig, nominal (``dk = 0``).
+        rig: The :class:`~calib.model.rig.Rig` being built, nominal (``dk = 0``);
+            this module sits below the rig, so the type is not imported.
         n_samples: Number of random poses.
         seed: Seed of the pose draw.
 
@@ -64,7 +60,7 @@ def check_reachable(rig: "Rig", n_samples: int = REACH_SAMPLES, seed: int = 0) -
                           "screen.center and screen.size, and the module's orientation.")
 
 
-def _diagnose(codes: np.ndarray, p: np.ndarray, z: np.ndarray, rig: "Rig") -> str:
+def _diagnose(codes: np.ndarray, p: np.ndarray, z: np.ndarray, rig) -> str:
     """One sentence on why no beam is measurable."""
     n = codes.size
     share = {name: np.count_nonzero(codes == c) / n for c, name in ((BEHIND, "behind"), (GRAZING, "grazing"),
