@@ -1,4 +1,4 @@
-"""Does choosing the poses beat measuring more random ones? The seeded experiment of issue 6.
+"""Does choosing the poses beat measuring more random ones? A seeded experiment.
 
 For each seed, on MyBot with the paper's errors (every length +10 mm, every
 angle +1 deg) and the paper's camera noise (uniform on [-2 mm, 2 mm]):

@@ -1,4 +1,4 @@
-"""Outlier study of issue 7, section 3: robust losses and rejection on MyBot.
+"""Outlier study: robust losses and rejection on MyBot.
 
 Per seed: the paper's errors (10 mm, 1 deg on all 34 parameters) and camera
 noise (uniform, +-2 mm per coordinate); 100 calibration poses and 200 held-out

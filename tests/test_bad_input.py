@@ -1,4 +1,4 @@
-"""Every bad input of issue 7, section 1, ends in the toolkit's own error with a
+"""Every bad input ends in the toolkit's own error with a
 message that names the file and the line, column or key.
 
 The cases are a table (``CASES``): each writes its files into a folder and

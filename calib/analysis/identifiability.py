@@ -1,4 +1,4 @@
-"""Identifiability: what a set of poses can estimate (issue 6, part 1).
+"""Identifiability: what a set of poses can estimate. 
 
 Everything here works on the stacked Jacobian of eq. (15) at a set of poses,
 with its columns **scaled by parameter units**: a length column is multiplied

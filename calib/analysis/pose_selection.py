@@ -1,4 +1,4 @@
-"""Pose selection: which poses to measure (issue 6, part 2).
+"""Pose selection: which poses to measure. 
 
 From a seeded pool of measurable candidate poses, choose N that maximise an
 observability criterion of the information matrix

@@ -10,7 +10,6 @@ import typer
 from calib.cli.common import FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, console, err_console, guarded, resolve_rig_paths
 from calib.errors import InputError
 
-# --- analyze/poses (issue 6) ---
 def _poses_for_analysis(rig, measurements: Optional[Path], poses: Optional[int], seed: int):
     """The poses to analyse: a measurement file's, or N random measurable ones (default 150)."""
     import numpy as np

@@ -9,7 +9,6 @@ import typer
 
 from calib.cli.common import FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, console, guarded, resolve_rig_paths
 
-# --- show (issue 5) ---
 @app.command()
 @guarded
 def show(
