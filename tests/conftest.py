@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import os
 from pathlib import Path
 
 import numpy as np
@@ -13,15 +12,12 @@ from calib.model.bundled import mybot_urdf
 from calib.model.rig import load_rig
 
 ROOT = Path(__file__).resolve().parent.parent
+DATA = Path(__file__).resolve().parent / "data"
+"""Test data shipped with the repository (each file says where it comes from)."""
 
 
-def shared_dir() -> Path:
-    """The project's shared folder (../shared beside the repository)."""
-    candidates = [os.environ.get("CALIB_SHARED_DIR"), ROOT.parent / "shared", Path("/work/shared")]
-    for c in candidates:
-        if c and (Path(c) / "mybot_vectors.csv").is_file():
-            return Path(c)
-    raise FileNotFoundError("../shared/mybot_vectors.csv not found; set CALIB_SHARED_DIR to the shared folder")
+def pytest_configure(config):
+    config.addinivalue_line("markers", "browser: renders the viewer in headless Chromium (skip with -m 'not browser')")
 
 
 @pytest.fixture(scope="session")
@@ -32,8 +28,8 @@ def mybot():
 
 @pytest.fixture(scope="session")
 def paper_vectors():
-    """Rows of ../shared/mybot_vectors.csv: (errors, q (7,), spots (3, 2))."""
-    with open(shared_dir() / "mybot_vectors.csv", newline="") as f:
+    """Rows of tests/data/mybot_vectors.csv: (errors, q (7,), spots (3, 2))."""
+    with open(DATA / "mybot_vectors.csv", newline="") as f:
         rows = [r for r in csv.reader(f) if r and not r[0].startswith("#")]
     header, body = rows[0], rows[1:]
     assert header[:8] == ["errors", "j1", "j2", "j3", "j4", "j5", "j6", "j7"]

@@ -12,7 +12,7 @@ DEG = np.pi / 180
 
 
 def test_reproduces_shared_vectors(mybot, paper_vectors):
-    """Spots match ../shared/mybot_vectors.csv to 1e-12 m, nominal and with the paper's errors."""
+    """Spots match tests/data/mybot_vectors.csv (the paper's equations, computed independently) to 1e-12 m, nominal and with the paper's errors."""
     assert len(paper_vectors) >= 4
     for errors, q, expected in paper_vectors:
         dk = mybot.parameters.paper_errors() if errors == "paper" else None

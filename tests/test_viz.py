@@ -331,6 +331,7 @@ def _hide(browser: Browser, *path: str) -> None:
     browser.next_frames(4)
 
 
+@pytest.mark.browser
 def test_static_html_renders_in_headless_chromium(mybot, scene, tmp_path):
     """The file, opened from disk, draws the screen and beams (hiding them removes their colours) and scrubs poses."""
     _chromium()
@@ -357,6 +358,7 @@ def test_static_html_renders_in_headless_chromium(mybot, scene, tmp_path):
     assert not group_alive(chromium_group)
 
 
+@pytest.mark.browser
 def test_live_server_renders_and_ends_with_the_command(tmp_path):
     """`calib show` serves a page Chromium renders; on Ctrl-C, or after --duration, no server or browser remains."""
     _chromium()

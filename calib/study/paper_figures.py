@@ -1,6 +1,6 @@
 """The paper's published figures (Tables II-IV), shown beside ours in reports.
 
-Transcribed from ../shared/paper.txt. They are displayed, never used to tune
+Transcribed from the paper. They are displayed, never used to tune
 anything. Distances in mm, times in seconds.
 """
 
