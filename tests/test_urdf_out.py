@@ -5,6 +5,7 @@ from __future__ import annotations
 import shutil
 
 import numpy as np
+from lxml import etree
 import pinocchio as pin
 import pytest
 
@@ -42,11 +43,12 @@ def test_round_trip_mybot(mybot, tmp_path, rng):
 
 def test_round_trip_keeps_everything_else(mybot):
     """Joints off the calibration, visuals and limits survive; the nominal URDF object is not modified."""
-    before = {j.name: j.origin.copy() for j in mybot.robot.urdf.robot.joints}
+    before = etree.tostring(mybot.robot.xml)
+    origins = {name: j.origin.copy() for name, j in mybot.robot.joints.items()}
     text = calibrated_urdf(mybot, mybot.parameters.paper_errors())
-    after = {j.name: j.origin for j in mybot.robot.urdf.robot.joints}
-    assert all(np.array_equal(before[k], after[k]) for k in before)
-    assert text.count("<visual>") == mybot.robot.urdf.write_xml_string().decode().count("<visual>")
+    assert etree.tostring(mybot.robot.xml) == before
+    assert all(np.array_equal(origins[name], j.origin) for name, j in mybot.robot.joints.items())
+    assert text.count("<visual>") == before.decode().count("<visual>") > 0
     assert 'lower="-3.14159' in text and "l1_joint" in text
 
 

@@ -1,23 +1,24 @@
 """Loading a URDF and extracting the serial chain that carries the laser module.
 
-The URDF is read once with yourdfpy (for its structure, and later for writing
-the calibrated copy). Everything downstream works on :class:`Joint` records of
-the chain from the URDF root to one link, so any serial-chain URDF works.
+The URDF is read once with lxml, checked element by element
+(:mod:`calib.model.urdf_checks`), and kept as its XML tree for writing the
+calibrated copy (:mod:`calib.model.urdf_writer`, which uses yourdfpy). Reading
+needs neither yourdfpy nor trimesh, so loading a robot is fast. Everything
+downstream works on :class:`Joint` records of the chain from the URDF root to
+one link, so any serial-chain URDF works.
 """
 
 from __future__ import annotations
 
-import contextlib
-import io
+import copy
 import logging
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
-import yourdfpy
-from lxml import etree
 
 from calib.errors import FrameNotFound, UrdfError, suggest
+from calib.model.transforms import xyz_rpy_matrix
 from calib.model.urdf_checks import check_structure, missing_meshes, parse_xml
 
 log = logging.getLogger(__name__)
@@ -40,6 +41,7 @@ class Joint:
         lower: Lower limit [rad] or [m]; ``-inf`` when unbounded.
         upper: Upper limit [rad] or [m]; ``+inf`` when unbounded.
         continuous: True for a URDF ``continuous`` joint.
+        mimic: The joint this one mimics, or None.
     """
 
     name: str
@@ -51,6 +53,7 @@ class Joint:
     lower: float = -np.inf
     upper: float = np.inf
     continuous: bool = False
+    mimic: str | None = None
 
     @property
     def movable(self) -> bool:
@@ -68,7 +71,8 @@ class Robot:
         root: Name of the root link.
         joints: Every joint by name, in file order.
         links: Every link name, in file order.
-        urdf: The yourdfpy object, kept for writing a calibrated copy. Never mutated.
+        xml: The URDF's root ``<robot>`` element (lxml, comments removed), kept for
+            writing a calibrated copy. Never mutated: writers copy it.
         roots: The root link of every tree, the largest first; more than one
             only for a URDF whose links are not all connected.
         missing_meshes: Mesh files the URDF references that do not exist.
@@ -80,7 +84,7 @@ class Robot:
     root: str
     joints: dict[str, Joint]
     links: tuple[str, ...]
-    urdf: yourdfpy.URDF = field(repr=False)
+    xml: object = field(repr=False)
     roots: tuple[str, ...] = ()
     missing_meshes: tuple[str, ...] = ()
     lines: dict[str, int] = field(default_factory=dict, repr=False)
@@ -142,7 +146,7 @@ def load_robot(path: str | Path) -> Robot:
     path = Path(path)
     root = parse_xml(path)
     lines = check_structure(root, path)
-    robot = _robot_from_urdf(_yourdfpy(root, path), path, lines)
+    robot = _robot_from_xml(_named(root, path), path, lines)
     missing = missing_meshes(root, path)
     if missing:
         shown = ", ".join(f"'{name}' (line {line})" for name, line in missing[:3])
@@ -153,63 +157,61 @@ def load_robot(path: str | Path) -> Robot:
     return replace(robot, missing_meshes=tuple(name for name, _ in missing))
 
 
-def _yourdfpy(root, path: Path) -> yourdfpy.URDF:
-    """The yourdfpy object of a checked tree (no meshes, no scene graph)."""
-    source: str | io.BytesIO = str(path)
-    if not root.get("name"):  # some exporters omit it (example-robot-data's ur3.urdf); yourdfpy needs one
-        log.warning("%s:%d: the <robot> element has no 'name' attribute; using '%s'.", path, root.sourceline,
-                    path.stem)
-        root.set("name", path.stem)
-        source = io.BytesIO(etree.tostring(root))
-    try:
-        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
-            return yourdfpy.URDF.load(source, mesh_dir=str(path.parent), build_scene_graph=False,
-                                      load_meshes=False, build_collision_scene_graph=False,
-                                      load_collision_meshes=False)
-    except Exception as e:  # yourdfpy raises many kinds; all are bad input here
-        raise UrdfError(f"not a valid URDF: {type(e).__name__}: {e}.", path=path) from e
+def _named(root, path: Path):
+    """The tree itself, or a copy named after the file when ``<robot>`` has no name."""
+    if root.get("name"):
+        return root
+    # some exporters omit it (example-robot-data's ur3.urdf); writers need one
+    log.warning("%s:%d: the <robot> element has no 'name' attribute; using '%s'.", path, root.sourceline, path.stem)
+    root = copy.deepcopy(root)
+    root.set("name", path.stem)
+    return root
 
 
-def _robot_from_urdf(urdf: yourdfpy.URDF, path: Path | None, lines: dict[str, int] | None = None) -> Robot:
+def _robot_from_xml(root, path: Path | None, lines: dict[str, int] | None = None) -> Robot:
+    """The :class:`Robot` of a checked ``<robot>`` tree."""
     lines = lines or {}
-    robot = urdf.robot
-    links = tuple(link.name for link in robot.links)
+    links = tuple(link.get("name") for link in root.findall("link"))
     if not links:
         raise UrdfError("the URDF has no links.", path=path)
-    joints: dict[str, Joint] = {}
-    for j in robot.joints:
-        joints[j.name] = _joint(j, path, lines.get(j.name))
+    joints = {element.get("name"): _joint(element, path, lines.get(element.get("name"))) for element in root.findall("joint")}
     roots = _roots(links, joints, path, lines)
-    return Robot(name=robot.name, path=path, root=roots[0], joints=joints, links=links, urdf=urdf, roots=roots,
+    return Robot(name=root.get("name"), path=path, root=roots[0], joints=joints, links=links, xml=root, roots=roots,
                  lines=lines)
 
 
-def _joint(j, path: Path | None, line: int | None = None) -> Joint:
-    origin = np.eye(4) if j.origin is None else np.array(j.origin, dtype=float)
-    axis = np.array([1.0, 0.0, 0.0]) if j.axis is None else np.array(j.axis, dtype=float)
-    kind = j.type
+def _floats(element, attr: str, default: tuple[float, ...]) -> np.ndarray:
+    """The numbers of an attribute (checked by :func:`check_structure`), or ``default``."""
+    text = None if element is None else element.get(attr)
+    return np.array(default if text is None else [float(v) for v in text.split()], dtype=float)
+
+
+def _joint(element, path: Path | None, line: int | None = None) -> Joint:
+    name, kind = element.get("name"), element.get("type")
+    origin_element = element.find("origin")
+    origin = xyz_rpy_matrix(_floats(origin_element, "xyz", (0.0, 0.0, 0.0)), _floats(origin_element, "rpy", (0.0, 0.0, 0.0)))
+    axis = _floats(element.find("axis"), "xyz", (1.0, 0.0, 0.0))
     continuous = kind == "continuous"
     if continuous:
         kind = "revolute"
-    if kind not in ("revolute", "prismatic", "fixed", "floating", "planar"):
-        raise UrdfError(f"joint '{j.name}' has unknown type '{j.type}'.", path=path, line=line)
-    if origin.shape != (4, 4) or not np.all(np.isfinite(origin)):
-        raise UrdfError(f"joint '{j.name}' has an invalid <origin>.", path=path, line=line)
     lower, upper = -np.inf, np.inf
     if kind in MOVABLE:
-        norm = np.linalg.norm(axis) if axis.shape == (3,) else np.nan
-        if not np.isfinite(norm) or norm < 1e-9:
-            raise UrdfError(f"joint '{j.name}' has a zero axis.", path=path, line=line,
+        norm = np.linalg.norm(axis)
+        if norm < 1e-9:
+            raise UrdfError(f"joint '{name}' has a zero axis.", path=path, line=line,
                             hint='Give a unit vector, e.g. <axis xyz="0 0 1"/>.')
         axis = axis / norm
-        if not continuous and j.limit is not None:
-            lower = -np.inf if j.limit.lower is None else float(j.limit.lower)
-            upper = np.inf if j.limit.upper is None else float(j.limit.upper)
+        limit = element.find("limit")
+        if not continuous and limit is not None:
+            lower = float(limit.get("lower")) if limit.get("lower") is not None else -np.inf
+            upper = float(limit.get("upper")) if limit.get("upper") is not None else np.inf
             if lower > upper:
-                raise UrdfError(f"joint '{j.name}' has lower limit {lower} above its upper limit {upper}.", path=path,
+                raise UrdfError(f"joint '{name}' has lower limit {lower} above its upper limit {upper}.", path=path,
                                 line=line)
-    return Joint(name=j.name, type=kind, parent=j.parent, child=j.child, origin=origin, axis=axis,
-                 lower=lower, upper=upper, continuous=continuous)
+    mimic = element.find("mimic")
+    return Joint(name=name, type=kind, parent=element.find("parent").get("link"), child=element.find("child").get("link"),
+                 origin=origin, axis=axis, lower=lower, upper=upper, continuous=continuous,
+                 mimic=None if mimic is None else mimic.get("joint"))
 
 
 def _roots(links: tuple[str, ...], joints: dict[str, Joint], path: Path | None,
@@ -261,9 +263,8 @@ def check_chain(chain: tuple[Joint, ...], robot: Robot) -> None:
                             "prismatic and fixed joints are supported.", path=robot.path,
                             line=robot.lines.get(joint.name),
                             hint="Make it fixed at its measured value, or cut the chain before it.")
-        urdf_joint = robot.urdf.joint_map[joint.name]
-        if urdf_joint.mimic is not None:
-            raise UrdfError(f"joint '{joint.name}' on the chain mimics '{urdf_joint.mimic.joint}'; mimic joints "
+        if joint.mimic is not None:
+            raise UrdfError(f"joint '{joint.name}' on the chain mimics '{joint.mimic}'; mimic joints "
                             "are not supported on the chain.", path=robot.path, line=robot.lines.get(joint.name),
                             hint="Remove the <mimic> element and give the joint its own column in the measurement "
                                  "file, or make the joint fixed.")

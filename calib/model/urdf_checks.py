@@ -1,8 +1,8 @@
-"""Checks of a URDF file at the XML level, before yourdfpy reads it.
+"""Checks of a URDF file at the XML level, before its joints are read.
 
-yourdfpy trusts its input: a missing attribute is a ``KeyError``, a word where
-a number belongs a ``ValueError``, NaN goes through. These checks find those
-problems first and name the line of the offending element.
+A missing attribute, a word where a number belongs, or NaN would otherwise
+surface as a ``KeyError``, a ``ValueError`` or a silent NaN; these checks find
+those problems first and name the line of the offending element.
 """
 
 from __future__ import annotations
@@ -13,7 +13,6 @@ import os
 import re
 from pathlib import Path
 
-import yourdfpy
 from lxml import etree
 
 from calib.files import read_input
@@ -122,23 +121,34 @@ def _numbers(element, attr: str, n: int, where: str, path: Path) -> None:
 
 
 def missing_meshes(root, path: Path) -> list[tuple[str, int]]:
-    """``(filename, line)`` of every referenced mesh file that cannot be found.
-
-    Names are resolved as yourdfpy does: relative to the URDF, with
-    ``package://`` and ``file://`` stripped, in the URDF's folder and its parents.
-    """
+    """``(filename, line)`` of every referenced mesh file that cannot be found (:func:`resolve_mesh`)."""
     missing, seen = [], set()
-    quiet = logging.getLogger("yourdfpy")  # it warns per unresolved file; we warn once, below
-    level, quiet.level = quiet.level, logging.ERROR
-    try:
-        for mesh in root.iter("mesh"):
-            name = mesh.get("filename")
-            if not name or name in seen:
-                continue
-            seen.add(name)
-            resolved = yourdfpy.filename_handler_magic(name, dir=str(path.parent))
-            if not os.path.isfile(resolved):
-                missing.append((name, mesh.sourceline))
-    finally:
-        quiet.level = level
+    for mesh in root.iter("mesh"):
+        name = mesh.get("filename")
+        if not name or name in seen:
+            continue
+        seen.add(name)
+        if resolve_mesh(name, path.parent) is None:
+            missing.append((name, mesh.sourceline))
     return missing
+
+
+def resolve_mesh(name: str, urdf_dir: Path) -> Path | None:
+    """The file a URDF mesh name refers to, or None.
+
+    ``package://PKG/rel`` and ``file://`` names are tried as they are, then with
+    the scheme stripped and each leading folder dropped in turn, relative to the
+    URDF's folder and to each of its parents (a URDF in ``PKG/urdf/`` finds
+    ``PKG/meshes/...``).
+    """
+    rest = name.split("://", 1)[1] if "://" in name else name
+    if name.startswith("file://") and os.path.isfile(rest):
+        return Path(rest)
+    parts = Path(rest).parts
+    tails = [Path(*parts[k:]) for k in range(len(parts))]
+    for folder in (urdf_dir, *urdf_dir.parents):
+        for tail in tails:
+            candidate = folder / tail
+            if candidate.is_file():
+                return candidate
+    return None

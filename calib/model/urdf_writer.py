@@ -4,19 +4,20 @@ module, as a calibrated setup file).
 Each calibrated joint origin is rewritten as ``Trans(x, y, z) · Rx · Ry · Rz`` of
 its actual parameters, converted to URDF xyz/rpy by yourdfpy. Everything else in
 the URDF (visuals, inertias, joints off the chain) is kept. The nominal URDF
-object is deep-copied, never modified.
+tree is copied, never modified.
 """
 
 from __future__ import annotations
 
-import copy
+import contextlib
+import io
+import logging
 from pathlib import Path
 from typing import Iterable
 
 import numpy as np
 import pinocchio as pin
 import tomli_w
-import yourdfpy
 from lxml import etree
 
 from calib.files import atomic_write
@@ -26,14 +27,31 @@ from calib.model.transforms import origin_matrix
 
 def calibrated_urdf(rig: Rig, dk: np.ndarray) -> str:
     """URDF text of the robot with the estimated errors ``dk`` (p,) [m, rad] applied."""
-    robot = copy.deepcopy(rig.robot.urdf.robot)
+    robot = _yourdfpy_robot(rig.robot.xml)
     joints = {j.name: j for j in robot.joints}
     for origin, values in zip(rig.origins, rig.actual_origins(dk)):
         if origin.joint in joints:
             joints[origin.joint].origin = origin_matrix(values)
+    import yourdfpy  # heavy (trimesh, networkx): imported only when a URDF is written
+
     out = yourdfpy.URDF(robot=robot, build_scene_graph=False, load_meshes=False)
     text = etree.tostring(out.write_xml(), xml_declaration=True, pretty_print=True, encoding="utf-8")
     return text.decode("utf-8")
+
+
+def _yourdfpy_robot(xml):
+    """A fresh yourdfpy robot description of a URDF tree (the tree is only serialised, not changed)."""
+    import yourdfpy  # heavy (trimesh, networkx): imported only when a URDF is written
+
+    quiet = logging.getLogger("yourdfpy")  # meshes are not loaded; its per-file warnings would only be noise
+    level, quiet.level = quiet.level, logging.ERROR
+    try:
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+            urdf = yourdfpy.URDF.load(io.BytesIO(etree.tostring(xml)), build_scene_graph=False, load_meshes=False,
+                                      build_collision_scene_graph=False, load_collision_meshes=False)
+    finally:
+        quiet.level = level
+    return urdf.robot
 
 
 def write_calibrated_urdf(path: str | Path, rig: Rig, dk: np.ndarray, *, force: bool = False,
