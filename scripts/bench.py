@@ -12,7 +12,12 @@ Medians over repeats, in milliseconds:
   paper's case 6 (150 noise-free poses, paper errors), with iteration counts;
 * ``scipy_fd_case6_ms``: the usual toolbox baseline, ``scipy.optimize.least_squares(method="lm")``
   with its own finite-difference Jacobian on the same residual, to the same solution;
-* per case (10 ... 150 poses) and method, time to convergence.
+* per case (10 ... 150 poses) and method, time to convergence;
+* ``startup``: whole-process wall times, interleaved run by run with the baseline
+  ``python -c "import pinocchio"``: ``calib --help`` and ``calib analyze --poses 150``
+  (medians of ``--startup-runs`` runs each, and the median of the per-pair ratios).
+
+``--only startup`` runs that section alone.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -70,14 +76,49 @@ def scipy_fd(problem: Problem):
     return run
 
 
+def wall_s(cmd: list[str]) -> float:
+    """Wall time of one whole process [s], its output discarded."""
+    t = time.perf_counter()
+    subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True)
+    return time.perf_counter() - t
+
+
+def startup(runs: int) -> dict:
+    """Whole-process wall times [s] of the CLI against ``import pinocchio``, run in turn, after one warm-up each."""
+    py = sys.executable
+    commands = {"import_pinocchio": [py, "-c", "import pinocchio"],
+                "calib_help": [py, "-m", "calib", "--help"],
+                "calib_analyze_150": [py, "-m", "calib", "analyze", "--poses", "150"]}
+    times: dict[str, list[float]] = {name: [] for name in commands}
+    for cmd in commands.values():
+        wall_s(cmd)
+    for _ in range(runs):
+        for name, cmd in commands.items():
+            times[name].append(wall_s(cmd))
+    out = {f"{name}_s": statistics.median(t) for name, t in times.items()}
+    base = times["import_pinocchio"]
+    out["help_over_import_pinocchio"] = statistics.median(h / b for h, b in zip(times["calib_help"], base))
+    out["analyze_over_import_pinocchio"] = statistics.median(a / b for a, b in zip(times["calib_analyze_150"], base))
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--json", type=Path, help="write the figures here")
     ap.add_argument("--repeats", type=int, default=21)
     ap.add_argument("--quick", action="store_true", help="fewer repeats for the slow solvers")
+    ap.add_argument("--startup-runs", type=int, default=5)
+    ap.add_argument("--only", choices=("startup",), help="run one section alone")
     args = ap.parse_args()
     slow = 3 if args.quick else 7
-    out: dict = {}
+    out: dict = {"startup": startup(args.startup_runs)}
+    print("whole-process wall time [s], median of runs interleaved with the baseline")
+    for key, value in out["startup"].items():
+        print(f"  {key:34s} {value:10.3f}")
+    if args.only == "startup":
+        if args.json:
+            args.json.write_text(json.dumps(out, indent=1) + "\n")
+        return
     with single_thread():
         rig = load_rig(mybot_urdf())
         sim = simulate(rig, 150, np.random.default_rng(0), errors="paper", noise=NoiseModel("none"))
@@ -118,7 +159,7 @@ def main() -> None:
 
     print(f"{'figure':34s} {'value':>12s}")
     for key, value in out.items():
-        if key != "cases":
+        if key not in ("cases", "startup"):
             print(f"{key:34s} {value:12.4g}")
     print("\ntime to convergence [ms] (iterations, max |dk error|), paper errors, no noise")
     print(f"{'poses':>6s} " + " ".join(f"{m:>28s}" for m in ("lse", "lm", "ekf")))

@@ -12,7 +12,8 @@ from calib.errors import InputError
 from calib.estimators import Prior
 from calib.files import OutputExists
 from calib.analysis.pose_selection import (PoolOptions, SelectionOptions, candidate_pool, design_value, information_blocks,
-                         prior_information, read_poses, reference_weight, select_poses, write_poses)
+                         prior_information, reference_weight, select_poses)
+from calib.measurements.dataset import read_poses, write_poses
 
 
 @pytest.fixture(scope="module")

@@ -37,21 +37,16 @@ the D-optimal one.
 
 from __future__ import annotations
 
-import csv
-import io
 import math
 import time
 from dataclasses import dataclass
-from pathlib import Path
-from typing import Iterable
 
 import numpy as np
 import scipy.linalg
 
 from calib.threads import single_threaded
-from calib.errors import InputError, MeasurementFileError
+from calib.errors import InputError
 from calib.estimators.problem import Prior
-from calib.files import atomic_write
 from calib.analysis.pose_pool import PoolOptions, candidate_pool, without_poses
 from calib.model.rig import Rig
 
@@ -59,8 +54,8 @@ CRITERIA = ("d", "o1", "o3", "i")
 """Criterion names of :class:`SelectionOptions`."""
 
 __all__ = ["CRITERIA", "PoolOptions", "PoseSelection", "SelectionOptions", "candidate_pool", "design_covariance",
-           "design_value", "information_blocks", "poses_csv", "prior_information", "read_poses", "reference_weight",
-           "select_poses", "without_poses", "write_poses"]
+           "design_value", "information_blocks", "prior_information", "reference_weight",
+           "select_poses", "without_poses"]
 
 
 @dataclass(frozen=True)
@@ -270,57 +265,3 @@ def design_value(rig: Rig, q: np.ndarray, options: SelectionOptions = SelectionO
     G = information_blocks(rig, np.atleast_2d(q), options)
     M = _design.information(G, np.arange(len(G)), prior_information(rig, prior, options))
     return _value(options.criterion, criterion.score(M), len(G), len(rig.parameters), _sigma(rig, options))
-
-
-# ------------------------------------------------------------------ pose files
-def poses_csv(rig: Rig, q: np.ndarray, comments: Iterable[str] = ()) -> str:
-    """Joint-only CSV text: ``#`` comment lines, a header of joint names, one pose per line [rad or m]."""
-    out = io.StringIO()
-    for line in comments:
-        out.write(f"# {line}\n")
-    out.write(",".join(rig.joint_names) + "\n")
-    for row in np.atleast_2d(q):
-        out.write(",".join(repr(float(v)) for v in row) + "\n")
-    return out.getvalue()
-
-
-def write_poses(path: str | Path, rig: Rig, q: np.ndarray, *, comments: Iterable[str] = (), force: bool = False,
-                inputs: Iterable[str | Path] = ()) -> Path:
-    """Write the poses atomically as the measurement file's joint columns; an existing file only with ``force``."""
-    return atomic_write(path, poses_csv(rig, q, comments), force=force, inputs=inputs)
-
-
-def read_poses(path: str | Path, rig: Rig) -> np.ndarray:
-    """Read a joint-only pose file (or the joint columns of a measurement file).
-
-    Returns:
-        (n, n_joints) poses in the rig's joint order [rad or m].
-
-    Raises:
-        MeasurementFileError: missing file or joint column, or a cell that is not a finite number.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise MeasurementFileError("the pose file does not exist.", path=path)
-    rows = [(n, next(csv.reader([line]))) for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1)
-            if line.strip() and not line.strip().startswith("#")]
-    if len(rows) < 2:
-        raise MeasurementFileError("the pose file has no header or no poses.", path=path,
-                                   hint=f"The header must be: {','.join(rig.joint_names)}.")
-    header = [h.strip() for h in rows[0][1]]
-    missing = [j for j in rig.joint_names if j not in header]
-    if missing:
-        raise MeasurementFileError(f"missing joint column{'s' if len(missing) > 1 else ''} {', '.join(missing)}.",
-                                   path=path, line=rows[0][0], hint=f"The header must be: {','.join(rig.joint_names)}.")
-    cols = [header.index(j) for j in rig.joint_names]
-    q = np.empty((len(rows) - 1, len(cols)))
-    for r, (line, cells) in enumerate(rows[1:]):
-        for c, col in enumerate(cols):
-            try:
-                q[r, c] = float(cells[col])
-            except (ValueError, IndexError):
-                raise MeasurementFileError("not a number, or a missing cell.", path=path, line=line,
-                                           column=rig.joint_names[c]) from None
-            if not math.isfinite(q[r, c]):
-                raise MeasurementFileError("not a finite number.", path=path, line=line, column=rig.joint_names[c])
-    return q

@@ -106,8 +106,9 @@ def poses_command(
     from calib.analysis.identifiability import analyze as analyze_poses
     from calib.estimators import Prior
     from calib.files import check_writable
-    from calib.analysis.pose_selection import (PoolOptions, SelectionOptions, candidate_pool, design_covariance, read_poses, select_poses,
-                        without_poses, write_poses)
+    from calib.analysis.pose_selection import (PoolOptions, SelectionOptions, candidate_pool, design_covariance,
+                                              select_poses, without_poses)
+    from calib.measurements.dataset import read_poses, write_poses
     from calib.model.rig import default_setup_path, load_rig
 
     if count > pool:

@@ -70,13 +70,18 @@ class MeasurementSet:
 
     def to_csv(self, comments: Iterable[str] = ()) -> str:
         """The set as CSV text, with ``repr`` floats (exact round trip)."""
-        out = io.StringIO()
-        for line in comments:
-            out.write(f"# {line}\n")
-        out.write(",".join(self.columns) + "\n")
-        for q, s in zip(self.q, self.spots.reshape(len(self), -1)):
-            out.write(",".join(repr(float(v)) for v in np.concatenate([q, s])) + "\n")
-        return out.getvalue()
+        return csv_text(self.columns, np.hstack([self.q, self.spots.reshape(len(self), -1)]), comments)
+
+
+def csv_text(columns: Iterable[str], values: np.ndarray, comments: Iterable[str] = ()) -> str:
+    """CSV text: ``#`` comment lines, the header, one row of ``values`` (n, n_columns) per line, ``repr`` floats."""
+    out = io.StringIO()
+    for line in comments:
+        out.write(f"# {line}\n")
+    out.write(",".join(columns) + "\n")
+    for row in np.atleast_2d(values):
+        out.write(",".join(repr(float(v)) for v in row) + "\n")
+    return out.getvalue()
 
 
 def columns_for(rig: Rig) -> tuple[str, ...]:
@@ -110,19 +115,7 @@ def read_measurements(path: str | Path, rig: Rig) -> MeasurementSet:
 
 def parse_measurements(text: str, rig: Rig, path: Path | None = None) -> MeasurementSet:
     """Parse measurement CSV text (see :func:`read_measurements`)."""
-    if "\x00" in text:
-        raise MeasurementFileError("the file holds NUL bytes; it is not a CSV text file.", path=path)
-    rows = _rows(text.removeprefix("\ufeff"), path)
-    if not rows:
-        raise MeasurementFileError("the file is empty: no header and no poses.", path=path,
-                                   hint=f"The header must be: {','.join(columns_for(rig))}.")
-    header_line, header = rows[0]
-    order = _header(header, header_line, rig, path)
-    if len(rows) == 1:
-        raise MeasurementFileError("the file has a header but no poses.", path=path, line=header_line,
-                                   hint="Add one line of joint values and spots per pose.")
-    values, lines = _cells(rows[1:], header, path, last_line=len(text.splitlines()))
-    values = values[:, order]
+    values, lines = _table(text, columns_for(rig), (), path, "one line of joint values and spots per pose")
     nj = len(rig.joints)
     q, spots = values[:, :nj], values[:, nj:].reshape(len(values), rig.n_lasers, 2)
     _check_joints(q, lines, rig, path)
@@ -130,6 +123,59 @@ def parse_measurements(text: str, rig: Rig, path: Path | None = None) -> Measure
     _check_duplicates(values, lines, path)
     _check_nominal(q, spots, lines, rig, path)
     return MeasurementSet(rig.joint_names, rig.laser_names, q, spots, path, lines)
+
+
+def read_poses(path: str | Path, rig: Rig) -> np.ndarray:
+    """Read a pose file: the joint columns alone, or a whole measurement file (its spots are ignored).
+
+    Returns:
+        (n, n_joints) poses in the rig's joint order [rad or m].
+
+    Raises:
+        MeasurementFileError: as :func:`read_measurements` for the joint columns.
+    """
+    path = Path(path)
+    raw = read_input(path, MeasurementFileError, "pose file")
+    text = decode_text(raw, path, MeasurementFileError, "pose file", hint="Save it as UTF-8 CSV.")
+    spot_columns = columns_for(rig)[len(rig.joints):]
+    values, lines = _table(text, rig.joint_names, spot_columns, path, "one line of joint values per pose")
+    q = values[:, :len(rig.joints)]
+    _check_joints(q, lines, rig, path)
+    return q
+
+
+def write_poses(path: str | Path, rig: Rig, q: np.ndarray, *, comments: Iterable[str] = (), force: bool = False,
+                inputs: Iterable[str | Path] = ()) -> Path:
+    """Write poses (n, n_joints) [rad or m] atomically as the measurement file's joint columns."""
+    return atomic_write(path, csv_text(rig.joint_names, q, comments), force=force, inputs=inputs)
+
+
+def _table(text: str, required: tuple[str, ...], optional: tuple[str, ...], path: Path | None,
+           what: str) -> tuple[np.ndarray, np.ndarray]:
+    """The checked numeric table of a CSV text.
+
+    Args:
+        required: Columns that must be present.
+        optional: Columns that may be present (all or none of them).
+        what: What one line holds, for the hint of a file without rows.
+
+    Returns:
+        values: (n, len(required) [+ len(optional)]) in that column order.
+        lines: (n,) the file line of each row.
+    """
+    if "\x00" in text:
+        raise MeasurementFileError("the file holds NUL bytes; it is not a CSV text file.", path=path)
+    rows = _rows(text.removeprefix("\ufeff"), path)
+    if not rows:
+        raise MeasurementFileError("the file is empty: no header and no poses.", path=path,
+                                   hint=f"The header must be: {','.join(required)}.")
+    header_line, header = rows[0]
+    order = _header(header, header_line, required, optional, path)
+    if len(rows) == 1:
+        raise MeasurementFileError("the file has a header but no poses.", path=path, line=header_line,
+                                   hint=f"Add {what}.")
+    values, lines = _cells(rows[1:], header, path, last_line=len(text.splitlines()))
+    return values[:, order], lines
 
 
 def _rows(text: str, path: Path | None) -> list[tuple[int, list[str]]]:
@@ -153,10 +199,13 @@ def _is_number(text: str) -> bool:
     return True
 
 
-def _header(header: list[str], line: int, rig: Rig, path: Path | None) -> np.ndarray:
+def _header(header: list[str], line: int, required: tuple[str, ...], optional: tuple[str, ...],
+            path: Path | None) -> np.ndarray:
+    """Column index of each required column (then of each optional one, when the file has them)."""
     names = [h.strip() for h in header]
-    expected = columns_for(rig)
-    must = f"The header must be: {','.join(expected)}."
+    expected = required + optional
+    must = f"The header must be: {','.join(required)}" + (f" (optionally followed by {','.join(optional)})."
+                                                          if optional else ".")
     if all(_is_number(name) for name in names if name):
         raise MeasurementFileError("the first line holds numbers, not column names: the header line is missing.",
                                    path=path, line=line, hint=f"Add it above the first pose. {must}")
@@ -177,11 +226,11 @@ def _header(header: list[str], line: int, rig: Rig, path: Path | None) -> np.nda
         if name not in expected:
             raise MeasurementFileError(f"unknown column '{name}'.{suggest(name, expected)}", path=path, line=line,
                                        column=col, hint=must)
-    missing = [name for name in expected if name not in seen]
+    missing = [name for name in required if name not in seen]
     if missing:
         raise MeasurementFileError(f"missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)}.",
                                    path=path, line=line, hint=must)
-    return np.array([names.index(name) for name in expected])
+    return np.array([names.index(name) for name in required])
 
 
 def _cells(rows: list[tuple[int, list[str]]], header: list[str], path: Path | None,

@@ -7,7 +7,6 @@ those problems first and name the line of the offending element.
 
 from __future__ import annotations
 
-import logging
 import math
 import os
 import re
