@@ -27,7 +27,7 @@ import numpy as np
 import scipy.linalg
 
 from . import result as R
-from .iterate import iterate
+from .iterate import iterate, stop_message
 from .problem import Problem
 
 
@@ -100,12 +100,7 @@ def ekf(problem: Problem, options: EKFOptions = EKFOptions(), *, sigma: float | 
 
     out = iterate(problem, dk0, step, tol=options.tol, cost_tol=options.cost_tol,
                   max_iterations=options.max_iterations, divergence_factor=options.divergence_factor, step_alone=False)
-    message = {
-        R.TOLERANCE: "||step|| and ||e|| below tol (the paper's rule).",
-        R.COST: "||step|| below tol and the cost stopped changing (noisy data).",
-        R.MAX_ITERATIONS: f"no convergence in {options.max_iterations} iterations.",
-        R.DIVERGED: "the EKF diverged; the best earlier iterate is kept.",
-    }[out.reason]
+    message = stop_message(out.reason, "The EKF", options.max_iterations)
     return R.finish(problem, "ekf", out.estimate, sigma=sigma, iterations=out.iterations,
                     wall_time=time.perf_counter() - start, converged=out.reason in (R.TOLERANCE, R.COST),
                     stop_reason=out.reason, message=message, cost_history=out.costs, best_is_last=not out.diverged, jacobian=out.jacobian,

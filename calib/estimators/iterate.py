@@ -17,6 +17,21 @@ from . import result as R
 from .problem import Problem
 
 
+STOP_MESSAGES = {
+    R.TOLERANCE: "||step|| and ||e|| below tol (the paper's rule).",
+    R.STEP: "||step|| below tol; the residual cannot reach zero (noisy data).",
+    R.COST: "the cost stopped changing (noisy data).",
+    R.MAX_ITERATIONS: "no convergence in {max_iterations} iterations.",
+    R.DIVERGED: "{name} diverged (the cost exploded or became non-finite); the best earlier iterate is kept.{advice}",
+}
+"""One sentence per stop reason of the loop, for :attr:`CalibrationResult.message`."""
+
+
+def stop_message(reason: str, name: str, max_iterations: int, advice: str = "") -> str:
+    """The sentence for a stop ``reason`` of the estimator ``name`` (``advice`` follows a divergence)."""
+    return STOP_MESSAGES[reason].format(name=name, max_iterations=max_iterations, advice=advice)
+
+
 @dataclass(frozen=True)
 class Outcome:
     """Where an iteration ended.

@@ -17,7 +17,7 @@ import scipy.linalg
 from scipy.linalg import lapack
 
 from . import result as R
-from .iterate import iterate
+from .iterate import iterate, stop_message
 from .problem import Problem
 
 
@@ -76,14 +76,8 @@ def gauss_newton(problem: Problem, options: GaussNewtonOptions = GaussNewtonOpti
     dk0 = np.zeros(problem.n_parameters) if dk0 is None else dk0
     out = iterate(problem, dk0, solve_step, tol=options.tol, cost_tol=options.cost_tol,
                   max_iterations=options.max_iterations, divergence_factor=options.divergence_factor, step_alone=True)
-    message = {
-        R.TOLERANCE: "||step|| and ||e|| below tol (the paper's rule).",
-        R.STEP: "||step|| below tol; the residual cannot reach zero (noisy data).",
-        R.COST: "the cost stopped changing.",
-        R.MAX_ITERATIONS: f"no convergence in {options.max_iterations} iterations.",
-        R.DIVERGED: "Gauss-Newton diverged (the cost exploded or became non-finite); the best earlier iterate is "
-                    "kept. Use the damped method 'lm', a prior, or more poses.",
-    }[out.reason]
+    message = stop_message(out.reason, "Gauss-Newton", options.max_iterations,
+                           " Use the damped method 'lm', a prior, or more poses.")
     return R.finish(problem, "lse", out.estimate, sigma=sigma, iterations=out.iterations,
                     wall_time=time.perf_counter() - start, converged=out.reason in (R.TOLERANCE, R.STEP, R.COST),
                     stop_reason=out.reason, message=message, cost_history=out.costs, best_is_last=not out.diverged, jacobian=out.jacobian)

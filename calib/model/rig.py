@@ -103,6 +103,15 @@ class Rig:
         return np.array(ranges)
 
     @property
+    def is_paper_model(self) -> bool:
+        """True for the paper's rig and model: MyBot, lasers l1-l3, the 34 parameters of Table I's errors.
+
+        Only then are the paper's printed figures shown beside ours.
+        """
+        return (self.robot.name == "mybot" and self.laser_names == ("l1", "l2", "l3") and len(self.parameters) == 34
+                and all(p.paper_index is not None for p in self.parameters))
+
+    @property
     def origin_joints(self) -> tuple[str, ...]:
         return tuple(o.joint for o in self.origins)
 

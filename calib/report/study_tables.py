@@ -24,10 +24,6 @@ def _mean_only(values: dict | None, lasers: tuple[str, ...], digits: int = 2) ->
     return ["—" if not values else f"{cell(values[l], digits)}" for l in lasers]
 
 
-def _paper_ok(lasers: tuple[str, ...], robot_is_mybot: bool) -> bool:
-    return robot_is_mybot and lasers == ("l1", "l2", "l3")
-
-
 def table2(figures: dict, lasers: tuple[str, ...], paper: bool) -> list[Table]:
     """Table II: distance errors before calibration, per set."""
     tables = []
