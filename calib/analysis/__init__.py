@@ -1,0 +1,1 @@
+"""The analysis layer: identifiability, base parameters, predicted accuracy, outliers and pose selection."""

@@ -1,0 +1,1 @@
+"""The measurement layer: measurement sets, their file formats, and simulation."""
