@@ -21,6 +21,7 @@ LAYERS = {
     "calib.estimators": 3,
     "calib.analysis": 4,
     "calib.study": 5,
+    "calib.runs": 5.5,  # the two jobs of `calib run`, computed: above the study, below viewer and report
     "calib.viz": 6,
     "calib.report": 7,
     "calib.cli": 8,

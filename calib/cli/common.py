@@ -83,6 +83,19 @@ def resolve_rig_paths(urdf: Optional[Path], setup: Optional[Path]) -> tuple[Path
     return (urdf if urdf is not None else mybot_urdf()), setup
 
 
+def given(ctx: typer.Context, name: str) -> bool:
+    """True when the option ``name`` was set on the command line (or by its environment variable)."""
+    source = ctx.get_parameter_source(name)
+    return source is not None and source.name in ("COMMANDLINE", "ENVIRONMENT")
+
+
+def refuse(ctx: typer.Context, flags: dict[str, str], why: str) -> None:
+    """Exit 2 (through InputError) when any of ``flags`` was given: it would be ignored."""
+    bad = [flag for name, flag in flags.items() if given(ctx, name)]
+    if bad:
+        raise InputError(f"{', '.join(bad)} {'does' if len(bad) == 1 else 'do'} not apply {why}.", key=bad[0])
+
+
 URDF_OPT = typer.Option(None, "--urdf", help="Robot URDF. Default: the embedded MyBot (robots/mybot/mybot.urdf).")
 SETUP_OPT = typer.Option(None, "--setup", help="Rig setup TOML. Default: the .toml beside the URDF with the same stem.")
 SEED_OPT = typer.Option(0, "--seed", help="Seed of every random draw (numpy Generator).")

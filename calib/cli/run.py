@@ -8,7 +8,7 @@ from typing import Optional
 import typer
 
 from calib.cli.common import (FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, console, err_console, guarded, progress,
-                              resolve_rig_paths)
+                              refuse, resolve_rig_paths)
 from calib.errors import InputError
 
 
@@ -52,9 +52,17 @@ def simulate(
     console.print(f"wrote {out} ({poses} poses) and {truth}")
 
 
+STUDY_FLAGS = {"trials": "--trials", "jobs": "--jobs", "poses": "--poses", "errors": "--errors", "noise": "--noise"}
+"""Flags of the simulated study only."""
+MEASUREMENT_FLAGS = {"method": "--method", "test_fraction": "--test-fraction", "loss": "--loss", "prior": "--prior",
+                     "noise_sigma": "--noise-sigma", "reject": "--reject", "outlier_sigmas": "--outlier-sigmas"}
+"""Flags of the calibration from --measurements only."""
+
+
 @app.command()
 @guarded
 def run(
+    ctx: typer.Context,
     urdf: Optional[Path] = URDF_OPT,
     setup: Optional[Path] = SETUP_OPT,
     measurements: Optional[Path] = typer.Option(
@@ -62,21 +70,25 @@ def run(
                                      "paper's simulated study."),
     out: Path = typer.Option(Path("results"), "--out", help="Output folder (created if missing)."),
     seed: int = SEED_OPT,
-    method: str = typer.Option("lm", "--method", help="Estimator for --measurements: lm (damped least squares, "
-                                                      "default), lse (Gauss-Newton), ekf (paper) or online-ekf."),
+    method: str = typer.Option("lm", "--method", help="With --measurements: lm (damped least squares, default), "
+                                                      "lse (Gauss-Newton, the paper's LSE), ekf (the paper's EKF) "
+                                                      "or online-ekf."),
     test_fraction: float = typer.Option(0.2, "--test-fraction", min=0.0, max=0.9,
-                                        help="Fraction of the measured poses held out for testing (seeded)."),
-    loss: str = typer.Option("linear", "--loss", help="lm only: linear, huber, soft_l1 or cauchy (robust to "
-                                                      "outliers)."),
-    prior: bool = typer.Option(False, "--prior", help="Add the setup's Gaussian prior on the errors (MAP; default "
-                                                      "10 mm, 1 deg). Needs --noise-sigma."),
-    noise_sigma: Optional[float] = typer.Option(None, "--noise-sigma", help="Camera noise per coordinate [m] for "
-                                                                           "--measurements. Default: estimated from "
+                                        help="With --measurements: fraction of the poses held out for testing "
+                                             "(seeded)."),
+    loss: str = typer.Option("linear", "--loss", help="With --measurements and --method lm: linear, huber, soft_l1 "
+                                                      "or cauchy (robust to outliers)."),
+    prior: bool = typer.Option(False, "--prior", help="With --measurements: add the setup's Gaussian prior on the "
+                                                      "errors (MAP; default 10 mm, 1 deg). Needs --noise-sigma."),
+    noise_sigma: Optional[float] = typer.Option(None, "--noise-sigma", help="With --measurements: camera noise per "
+                                                                           "coordinate [m]. Default: estimated from "
                                                                            "the residuals."),
-    reject: bool = typer.Option(False, "--reject", help="Iterative outlier rejection: drop poses with a spot beyond "
-                                                        "--outlier-sigmas, refit, until stable."),
-    outlier_sigmas: float = typer.Option(3.5, "--outlier-sigmas", min=1.0, help="Outlier threshold [σ of the noise] "
-                                                                                 "for the reported outlier list."),
+    reject: bool = typer.Option(False, "--reject", help="With --measurements: iterative outlier rejection: drop "
+                                                        "poses with a spot beyond --outlier-sigmas, refit, until "
+                                                        "stable."),
+    outlier_sigmas: float = typer.Option(3.5, "--outlier-sigmas", min=1.0, help="With --measurements: outlier "
+                                                                                 "threshold [σ of the noise] for the "
+                                                                                 "reported outlier list."),
     trials: int = typer.Option(1, "--trials", min=1, help="Study: repeat over this many seeds (seed, seed+1, ...)."),
     jobs: int = typer.Option(1, "--jobs", min=1, help="Study: trials run in this many parallel processes."),
     poses: int = typer.Option(150, "--poses", min=10, help="Study: measurable poses per trial (paper: 150)."),
@@ -86,60 +98,60 @@ def run(
                                                               "uniform:0.002)."),
     force: bool = FORCE_OPT,
 ) -> None:
-    """Run the paper's simulated study (default), or calibrate from a measurement file."""
-    from calib.estimators import LOSSES, METHODS
-    from calib.report.workflow import CalibrationOptions, calibrate_measurements, check_outputs, write_outputs
+    """Run the paper's simulated study (default), or calibrate from a measurement file.
 
-    urdf, setup = resolve_rig_paths(urdf, setup)
-    if method not in METHODS:
-        raise InputError(f"--method must be one of {', '.join(METHODS)}, not '{method}'.", key="--method")
-    if loss not in LOSSES:
-        raise InputError(f"--loss must be one of {', '.join(LOSSES)}, not '{loss}'.", key="--loss")
-    if loss != "linear" and method != "lm":
-        raise InputError("--loss needs --method lm.", key="--loss")
-    if prior and noise_sigma is None:
-        raise InputError("--prior needs --noise-sigma, to weigh the prior against the data.", key="--prior")
-    if noise_sigma is not None and not noise_sigma > 0:
-        raise InputError("--noise-sigma must be a positive number of metres.", key="--noise-sigma")
-    inputs = [urdf, setup, measurements]
+    A flag of the other job is refused (exit 2), never ignored.
+    """
     from calib.model.rig import default_setup_path, load_rig
+    from calib.report.outputs import check_outputs, output_names, write_outputs
 
-    inputs.append(default_setup_path(urdf))
-    rig = load_rig(urdf, setup)
     if measurements is not None:
-        from calib.measurements.dataset import read_measurements
-
-        check_outputs(out, _output_names(rig, measured=True), force=force, inputs=inputs)
-        data = read_measurements(measurements, rig)
-        options = CalibrationOptions(method=method, test_fraction=test_fraction, seed=seed, loss=loss,
-                                     use_prior=prior, sigma=noise_sigma, reject=reject,
-                                     outlier_threshold=outlier_sigmas)
-        with progress("calibrating", None):
-            result = calibrate_measurements(rig, data, options)
+        refuse(ctx, STUDY_FLAGS, "to a calibration from --measurements (they set up the simulated study)")
+        job = _calibration_job(measurements, seed, method, test_fraction, loss, prior, noise_sigma, reject,
+                               outlier_sigmas)
     else:
-        result = _study(rig, seed, trials, jobs, poses, errors, noise, out, force, inputs)
-    for table in result.tables:
+        refuse(ctx, MEASUREMENT_FLAGS, "to the simulated study (they need --measurements)")
+        job = _study_job(seed, trials, jobs, poses, errors, noise)
+    urdf, setup = resolve_rig_paths(urdf, setup)
+    inputs = [urdf, setup, measurements, default_setup_path(urdf)]
+    rig = load_rig(urdf, setup)
+    check_outputs(out, output_names(rig, study=measurements is None), force=force, inputs=inputs)
+    output = job(rig)
+    for table in output.terminal:
         console.print(table.rich())
-    written = write_outputs(result, out, force=force, inputs=inputs)
-    console.print(f"wrote {len(written)} files to {out}/: {', '.join(p.name for p in written)}")
-    if not result.converged:
-        err_console.print(f"calibration did not converge: {result.message} The outputs hold the last good estimate, "
+    written = write_outputs(output, out, force=force, inputs=inputs)
+    console.print(f"wrote {len(written)} files to {out}/: {', '.join(p.name for p in written)}; full tables in "
+                  f"{out}/report.md")
+    if not output.converged:
+        err_console.print(f"calibration did not converge: {output.message} The outputs hold the last good estimate, "
                           "labelled as such in results.json.", markup=False)
         raise typer.Exit(1)
 
 
-def _output_names(rig, measured: bool) -> list[str]:
-    names = ["report.md", "results.json", "parameters.png", "scene.html", f"{rig.robot.name}_calibrated.urdf",
-             f"{rig.robot.name}_calibrated.toml"]
-    if not measured:
-        names.append("accuracy.png")
-    return names
+def _calibration_job(measurements, seed, method, test_fraction, loss, prior, noise_sigma, reject, outlier_sigmas):
+    """Check the options now (the library does), calibrate once the rig is loaded."""
+    from calib.measurements.dataset import read_measurements
+    from calib.report.outputs import calibration_outputs
+    from calib.runs.calibration import CalibrationOptions, calibrate_measurements
+
+    options = CalibrationOptions(method=method, test_fraction=test_fraction, seed=seed, loss=loss, use_prior=prior,
+                                 sigma=noise_sigma, reject=reject, outlier_threshold=outlier_sigmas)
+
+    def job(rig):
+        data = read_measurements(measurements, rig)
+        with progress("calibrating", None):
+            return calibration_outputs(calibrate_measurements(rig, data, options))
+
+    return job
 
 
-def _study(rig, seed, trials, jobs, poses, errors, noise, out, force, inputs):
+def _study_job(seed, trials, jobs, poses, errors, noise):
+    """Check the options now, run the study once the rig is loaded."""
     from calib.model.noise import parse_noise
+    from calib.report.outputs import study_outputs
+    from calib.runs.study import paper_study
+    from calib.study.paper_figures import CASES
     from calib.study.trials import StudyOptions
-    from calib.report.workflow import check_outputs, paper_study
 
     if errors not in ("paper", "random"):
         raise InputError(f"--errors must be paper or random, not '{errors}'.", key="--errors")
@@ -147,9 +159,12 @@ def _study(rig, seed, trials, jobs, poses, errors, noise, out, force, inputs):
         noise_model = parse_noise(noise) if noise is not None else None
     except ValueError as e:
         raise InputError(f"{e}.", key="--noise") from None
-    check_outputs(out, _output_names(rig, measured=False), force=force, inputs=inputs)
-    cases = tuple(n for n in (10, 30, 50, 70, 100, 150) if n < poses) + (poses,)
+    cases = tuple(n for n in CASES if n < poses) + (poses,)
     options = StudyOptions(seed=seed, trials=trials, jobs=jobs, n_poses=poses, cases=cases, errors=errors,
                            noise=noise_model)
-    with progress("study", trials * len(cases)) as advance:
-        return paper_study(rig, options, progress=advance)
+
+    def job(rig):
+        with progress("study", trials * len(cases)) as advance:
+            return study_outputs(paper_study(rig, options, progress=advance))
+
+    return job

@@ -7,11 +7,13 @@ from typing import Optional
 
 import typer
 
-from calib.cli.common import FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, console, guarded, resolve_rig_paths
+from calib.cli.common import (FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, console, guarded, refuse,
+                              resolve_rig_paths)
 
 @app.command()
 @guarded
 def show(
+    ctx: typer.Context,
     urdf: Optional[Path] = URDF_OPT,
     setup: Optional[Path] = SETUP_OPT,
     measurements: Optional[Path] = typer.Option(None, "--measurements", help="Measurement CSV to show. Default: "
@@ -43,15 +45,23 @@ def show(
     from calib.measurements.dataset import read_measurements
     from calib.model.rig import load_rig
 
+    if measurements is not None:
+        refuse(ctx, {"poses": "--poses", "seed": "--seed"}, "with --measurements (they set up simulated poses)")
+    if html is None:
+        refuse(ctx, {"serve": "--serve"}, "without --html (the live viewer is the default)")
+    elif not serve:
+        refuse(ctx, {"duration": "--duration"}, "to --html alone (add --serve to serve for that long)")
     urdf, setup = resolve_rig_paths(urdf, setup)
     inputs = [p for p in (urdf, setup, measurements, results, calibrated_urdf) if p is not None]
     if html is not None:
         check_writable(html, force=force, inputs=inputs)
+    options = viz.SceneOptions(error_scale=error_scale)
     rig = load_rig(urdf, setup)
-    data = read_measurements(measurements, rig) if measurements is not None else None
+    data = read_measurements(measurements, rig) if measurements is not None else _simulated(rig, poses, seed)
     cal_rig, dk, calibrated = viz.load_calibration(rig, results=results, calibrated_urdf=calibrated_urdf, setup=setup)
-    options = viz.SceneOptions(poses=poses, seed=seed, error_scale=error_scale)
-    scene = viz.build_scene(cal_rig, data, dk, calibrated=calibrated, options=options)
+    urdf_text = _calibrated_urdf(cal_rig, dk) if dk is not None else None
+    scene = viz.build_scene(cal_rig, data, dk, calibrated=calibrated, calibrated_urdf=urdf_text, options=options,
+                            simulated_seed=None if measurements is not None else seed)
     for line in viz.summary(scene):
         _say(line)
     if html is not None:
@@ -72,6 +82,30 @@ def show(
         _say("meshcat server stopped.")
     finally:
         signal.signal(signal.SIGTERM, previous)
+
+
+def _simulated(rig, poses: int, seed: int):
+    """``poses`` simulated measurements: the paper's errors and the setup's noise, seeded."""
+    import numpy as np
+
+    from calib.measurements.simulation import simulate
+
+    return simulate(rig, poses, np.random.default_rng(seed), errors="paper").measurements
+
+
+def _calibrated_urdf(rig, dk) -> str:
+    """The calibrated URDF text of a results file, for the robot's visual geometry."""
+    import logging
+
+    from calib.model.urdf_writer import calibrated_urdf
+
+    yourdfpy_log = logging.getLogger("yourdfpy")
+    level = yourdfpy_log.level
+    yourdfpy_log.setLevel(logging.ERROR)  # it warns about every package:// mesh it does not need to open
+    try:
+        return calibrated_urdf(rig, dk)
+    finally:
+        yourdfpy_log.setLevel(level)
 
 
 def _say(text: str) -> None:

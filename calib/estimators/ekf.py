@@ -26,9 +26,13 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
+from calib.errors import InputError
 from . import result as R
 from .iterate import iterate
 from .problem import Problem
+
+FORMS = ("information", "literal")
+"""The two algebraic forms of eqs. (16)-(17)."""
 
 
 @dataclass(frozen=True)
@@ -57,6 +61,10 @@ class EKFOptions:
     max_iterations: int = 10_000
     form: str = "information"
     divergence_factor: float = 1e6
+
+    def __post_init__(self) -> None:
+        if self.form not in FORMS:
+            raise InputError(f"unknown EKF form {self.form!r}.", key="form", hint=f"Pass one of {', '.join(FORMS)}.")
 
 
 def information_step(P: np.ndarray, J: np.ndarray, e: np.ndarray, r: float, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

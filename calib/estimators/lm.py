@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.optimize
 
+from calib.errors import InputError, suggest
 from . import result as R
 from .problem import Problem
 
@@ -48,7 +49,8 @@ class LMOptions:
 
     def __post_init__(self) -> None:
         if self.loss not in LOSSES:
-            raise ValueError(f"loss must be one of {LOSSES}, not {self.loss!r}")
+            raise InputError(f"unknown loss {self.loss!r}.{suggest(str(self.loss), LOSSES)}", key="loss",
+                             hint=f"Pass one of {', '.join(LOSSES)}.")
 
 
 def levenberg_marquardt(problem: Problem, options: LMOptions = LMOptions(), *, sigma: float | None = None,

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
+from calib.errors import InputError
 from calib.measurements.dataset import MeasurementSet
 from calib.model.rig import Rig
 from . import result as R
@@ -126,7 +127,8 @@ def online_ekf(rig: Rig, data: MeasurementSet, *, prior: Prior | None = None, si
     prior = Prior.from_spec(rig) if prior is None else prior
     sigma = rig.setup.noise.sigma if sigma is None else sigma
     if not sigma > 0:
-        raise ValueError("the online EKF needs the camera noise sigma > 0 (set [noise] in the setup)")
+        raise InputError("the online EKF needs the camera noise sigma > 0.", key="sigma",
+                         hint="Pass sigma=<noise standard deviation per coordinate, m>, or set [noise] in the setup.")
     f = OnlineEKF(rig, prior, sigma, options)
     history, std_history = [], []
     reason, used = R.MAX_ITERATIONS, 0

@@ -7,11 +7,13 @@ from typing import Sequence
 
 import numpy as np
 
+from calib.report.study_tables import METHOD_LABELS, PAPER_LABELS
+from calib.study.figures import Spread, StudyFigures
 from calib.study.paper_figures import TABLE_IV
 
 
 def _figure(*args, **kwargs):
-    import matplotlib
+    import matplotlib  # heavy (about 0.3 s): only runs that draw a figure pay for it
 
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt
@@ -27,34 +29,36 @@ def _png(plt, fig) -> bytes:
 
 
 def _mean_std(v) -> tuple[float, float]:
-    if isinstance(v, dict):
-        return float(v["mean"]), float(v["std"])
+    if isinstance(v, Spread):
+        return float(v.mean), float(v.std)
     return float(v), 0.0
 
 
-def accuracy_png(table4: dict, lasers: Sequence[str], paper: bool, title: str) -> bytes:
+def accuracy_png(figures: StudyFigures, lasers: Sequence[str], paper: bool, title: str) -> bytes:
     """Fig. 4: mean testing-set distance error [mm] against calibration poses, per beam.
 
     Args:
-        table4: ``figures["table4"]`` of a study (one trial or aggregated).
+        figures: The study's figures (one trial or aggregated).
         lasers: Beam names.
         paper: Also mark the paper's Table IV testing-set means.
         title: Figure title.
     """
-    cases = [n for n, row in table4.items() if np.isfinite(_mean_std(row["lm"]["testing"][lasers[0]]["mean"])[0])]
+    cases = [c for c in figures.cases if not c.noisy["lm"].after.testing[lasers[0]].empty]
+    x = [c.n_calibration for c in cases]
     plt, (fig, axes) = _figure(1, len(lasers), figsize=(4.2 * len(lasers), 3.8), sharey=True, squeeze=False)
     for ax, laser in zip(axes[0], lasers):
-        for key, label, style, size in (("lm", "LSE (damped LM)", "o-", 10), ("ekf", "EKF", "s--", 5)):
-            m, s = zip(*[_mean_std(table4[n][key]["testing"][laser]["mean"]) for n in cases])
-            ax.errorbar(cases, m, yerr=s, fmt=style, ms=size, mfc="none" if key == "lm" else None, capsize=3,
-                        label=label)
-        pred = [_mean_std(table4[n]["predicted"]["testing"][laser])[0] for n in cases]
-        ax.plot(cases, pred, "k:", lw=2, label="Cramér–Rao prediction")
+        for key, style, size in (("lm", "o-", 10), ("ekf", "s--", 5)):
+            m, s = zip(*[_mean_std(c.noisy[key].after.testing[laser].mean) for c in cases])
+            ax.errorbar(x, m, yerr=s, fmt=style, ms=size, mfc="none" if key == "lm" else None, capsize=3,
+                        label=METHOD_LABELS[key])
+        pred = [_mean_std(c.predicted.testing[laser])[0] for c in cases]
+        ax.plot(x, pred, "k:", lw=2, label="Cramér–Rao prediction")
         if paper and laser in ("l1", "l2", "l3"):
-            for key, marker, label in (("lse", "x", "paper LSE"), ("ekf", "+", "paper EKF")):
-                pts = [(n, TABLE_IV["testing"][key][int(n)][laser]["mean"]) for n in cases if int(n) in TABLE_IV["testing"][key]]
+            for key, marker in (("lse", "x"), ("ekf", "+")):
+                table = TABLE_IV["testing"][key]
+                pts = [(n, table[n][laser]["mean"]) for n in x if n in table]
                 if pts:
-                    ax.plot(*zip(*pts), marker, ms=9, mew=2, alpha=0.7, label=label)
+                    ax.plot(*zip(*pts), marker, ms=9, mew=2, alpha=0.7, label=PAPER_LABELS[key])
         ax.set_yscale("log")
         ax.set_xlabel("calibration poses")
         ax.set_title(f"beam {laser}")

@@ -1,7 +1,9 @@
 """Tables as data: one header and rows of cells, rendered to Markdown or rich.
 
-Cells are strings already; :func:`cell` formats numbers, and aggregated
-``{"mean", "std"}`` figures as ``mean ± std``.
+Cells are strings already; :func:`cell` formats numbers, and figures
+aggregated over trials (:class:`~calib.study.figures.Spread`) as ``mean ± std``.
+Terminal tables are rendered compact (no outer border, one space of padding)
+so that they fit 100 columns; :data:`TERMINAL_WIDTH`.
 """
 
 from __future__ import annotations
@@ -9,7 +11,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from rich import box
 from rich.table import Table as RichTable
+from rich.text import Text
+
+from calib.study.figures import Share, Spread
+
+TERMINAL_WIDTH = 100
+"""Columns every terminal table fits in, without folding a cell."""
 
 
 @dataclass(frozen=True)
@@ -37,23 +46,24 @@ class Table:
         return "\n".join(lines) + "\n"
 
     def rich(self) -> RichTable:
-        t = RichTable(title=self.title, caption=self.note or None, title_justify="left", caption_justify="left")
+        """The table for a terminal: compact, left-aligned title, the note as its caption."""
+        t = RichTable(title=Text(self.title), caption=Text(self.note) if self.note else None, title_justify="left",
+                      caption_justify="left", box=box.SIMPLE_HEAD, pad_edge=False, padding=(0, 1))
         for h in self.header:
-            t.add_column(h, overflow="fold")
+            t.add_column(Text(h), overflow="fold")  # Text: units in brackets are not console markup
         for r in self.rows:
-            t.add_row(*r)
+            t.add_row(*(Text(c) for c in r))
         return t
 
 
 def cell(value, digits: int = 2, sci: bool = False) -> str:
-    """Format a number, an aggregated ``{"mean", "std"}`` figure, or None (as an em dash)."""
+    """Format a number, a :class:`Spread` (``mean ± std``), a :class:`Share` (percent), or None (an em dash)."""
     if value is None:
         return "—"
-    if isinstance(value, dict) and "mean" in value:
-        m, s = value["mean"], value["std"]
-        return f"{_num(m, digits, sci)} ± {_num(s, digits, sci)}"
-    if isinstance(value, dict) and "fraction_true" in value:
-        return f"{100 * value['fraction_true']:.0f}%"
+    if isinstance(value, Spread):
+        return f"{_num(value.mean, digits, sci)} ± {_num(value.std, digits, sci)}"
+    if isinstance(value, Share):
+        return f"{100 * value.fraction_true:.0f}%"
     if isinstance(value, bool):
         return "yes" if value else "no"
     if isinstance(value, (int, float)):

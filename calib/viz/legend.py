@@ -72,7 +72,7 @@ def _swatch(ax, kind: str, color: int, y: float, screen_opacity: float) -> None:
 
 def _source(scene: Scene) -> str:
     if scene.simulated:
-        return f"simulated, seed {scene.options.seed}"
+        return f"simulated, seed {scene.seed}"
     from pathlib import Path
 
     return Path(scene.source).name

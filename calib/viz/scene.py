@@ -4,6 +4,10 @@ Nothing here talks to meshcat; :mod:`calib.viz.draw` turns a :class:`Scene`
 into meshcat commands. Every point is in the screen frame {0}, whose plane
 x = 0 is the screen; a spot (y, z) is the 3-D point (0, y, z).
 
+The caller passes what it has: the measurements (measured or simulated: the
+viewer neither simulates nor writes URDFs) and, for a calibration given as
+``dk``, the calibrated URDF text, whose visual geometry is drawn.
+
 Two models predict spots: the *nominal* one (the URDF and setup as given) and,
 when a calibration is known, the *calibrated* one. The robot and its beams are
 drawn with the *display* model: the calibrated one when there is one (the best
@@ -12,7 +16,6 @@ knowledge of the real arm), else the nominal one.
 
 from __future__ import annotations
 
-import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -24,9 +27,6 @@ from calib.measurements.dataset import MeasurementSet
 from calib.model.rig import Rig
 from calib.model.screen import Screen, intersect
 from calib.model.transforms import inverse
-
-log = logging.getLogger(__name__)
-
 
 @dataclass(frozen=True)
 class Palette:
@@ -64,8 +64,6 @@ class SceneOptions:
     """How the scene is built and drawn.
 
     Attributes:
-        poses: Number of simulated poses when no measurements are given.
-        seed: Seed of the simulation (paper errors, pose sampling, noise).
         error_scale: Error lines are this many times the error; None picks,
             for each model, the largest of 1, 2, 5, 10, 20, ... that keeps its
             longest line within 15 % of the screen's smaller side.
@@ -77,8 +75,6 @@ class SceneOptions:
         palette: The colours.
     """
 
-    poses: int = 8
-    seed: int = 0
     error_scale: float | None = None
     spot_size: float = 0.012
     beam_width: float = 0.0018
@@ -87,8 +83,6 @@ class SceneOptions:
     palette: Palette = field(default_factory=Palette)
 
     def __post_init__(self) -> None:
-        if self.poses < 1:
-            raise InputError(f"the number of simulated poses must be at least 1, not {self.poses}.", key="--poses")
         if self.error_scale is not None and not (np.isfinite(self.error_scale) and self.error_scale > 0):
             raise InputError(f"the error scale must be a positive number, not {self.error_scale}.",
                              key="--error-scale")
@@ -105,6 +99,7 @@ class Prediction:
         sources: (n, L, 3) laser origins [m].
         spots: (n, L, 2) spots (y, z) [m].
         modules: (n, 4, 4) screen_M_module, or None when the URDF draws the module.
+        urdf: URDF text of this model's robot, for its visual geometry.
     """
 
     name: str
@@ -113,6 +108,7 @@ class Prediction:
     sources: np.ndarray
     spots: np.ndarray
     modules: np.ndarray | None
+    urdf: str
 
     @property
     def beam_ends(self) -> np.ndarray:
@@ -121,17 +117,7 @@ class Prediction:
 
     def urdf_text(self) -> str:
         """URDF text of this model's robot, for its visual geometry."""
-        if not np.any(self.dk):
-            return Path(self.rig.robot.path).read_text(encoding="utf-8")
-        from calib.model.urdf_writer import calibrated_urdf
-
-        yourdfpy_log = logging.getLogger("yourdfpy")
-        level = yourdfpy_log.level
-        yourdfpy_log.setLevel(logging.ERROR)  # it warns about every package:// mesh it does not need to open
-        try:
-            return calibrated_urdf(self.rig, self.dk)
-        finally:
-            yourdfpy_log.setLevel(level)
+        return self.urdf
 
 
 @dataclass(frozen=True, eq=False)
@@ -150,6 +136,7 @@ class Scene:
         simulated: True when ``measured`` was simulated (no measurement file).
         source: Where the measurements came from, for captions.
         options: The options the scene was built with.
+        seed: The simulation's seed when ``simulated``, else None.
     """
 
     q: np.ndarray
@@ -163,6 +150,7 @@ class Scene:
     simulated: bool
     source: str
     options: SceneOptions
+    seed: int | None = None
 
     @property
     def n_poses(self) -> int:
@@ -191,62 +179,71 @@ class Scene:
 
 
 # ---------------------------------------------------------------- building
-def build_scene(rig: Rig, measurements: MeasurementSet | None = None, dk: np.ndarray | None = None, *,
-                calibrated: Rig | None = None, options: SceneOptions | None = None) -> Scene:
+def build_scene(rig: Rig, measurements: MeasurementSet, dk: np.ndarray | None = None, *,
+                calibrated: Rig | None = None, calibrated_urdf: str | None = None,
+                options: SceneOptions | None = None, simulated_seed: int | None = None) -> Scene:
     """Predict every spot the viewer shows.
 
     Args:
         rig: The nominal rig.
-        measurements: Measured poses; None simulates ``options.poses`` poses with
-            the paper's errors (10 mm / 1 deg on every parameter) and the setup's
-            camera noise, seeded by ``options.seed``.
+        measurements: The poses and their measured (or simulated) spots.
         dk: (p,) calibrated errors in ``rig.parameters`` order [m, rad].
         calibrated: A rig of the calibrated robot (from a calibrated URDF),
             instead of ``dk``.
+        calibrated_urdf: With ``dk``: the calibrated URDF text
+            (:func:`calib.model.urdf_writer.calibrated_urdf`), whose visual
+            geometry is drawn.
         options: Scene options.
+        simulated_seed: The seed, when ``measurements`` were simulated (the
+            paper's errors and the setup's noise); captions say so.
 
     Raises:
-        InputError: both ``dk`` and ``calibrated`` are given, or the
-            measurements do not belong to the rig.
+        InputError: both ``dk`` and ``calibrated`` are given, ``dk`` without
+            ``calibrated_urdf``, or measurements that do not belong to the rig.
     """
     options = options or SceneOptions()
     if dk is not None and calibrated is not None:
         raise InputError("give the calibration either as dk (results) or as a calibrated robot, not both.")
-    simulated = measurements is None
-    if simulated:
-        measurements = simulated_measurements(rig, options.poses, options.seed)
+    if dk is not None and calibrated_urdf is None:
+        raise InputError("a calibration given as dk needs its URDF text, for the robot's visual geometry.",
+                         hint="Pass calibrated_urdf=calib.calibrated_urdf(rig, dk), or calibrated=<the calibrated "
+                              "URDF's rig> instead of dk.")
     _check_measurements(measurements, rig)
     nominal = predict("nominal", rig, measurements.q)
     cal = None
     if dk is not None:
-        cal = predict("calibrated", rig, measurements.q, dk)
+        cal = predict("calibrated", rig, measurements.q, dk, urdf=calibrated_urdf)
     elif calibrated is not None:
         _check_measurements(measurements, calibrated)
         cal = predict("calibrated", calibrated, measurements.q)
     preds = (nominal,) if cal is None else (nominal, cal)
     scales = {p.name: options.error_scale or auto_error_scale(measurements.spots - p.spots, rig.screen.size)
               for p in preds}
+    simulated = simulated_seed is not None
     source = "simulated" if simulated else str(measurements.source or "measurements")
     return Scene(np.asarray(measurements.q, dtype=float), rig.joint_names, rig.laser_names,
                  np.asarray(measurements.spots, dtype=float), nominal, cal, rig.screen, scales, simulated,
-                 source, options)
+                 source, options, simulated_seed)
 
 
-def simulated_measurements(rig: Rig, poses: int, seed: int) -> MeasurementSet:
-    """``poses`` simulated measurements: the paper's errors and the setup's noise, seeded."""
-    from calib.measurements.simulation import simulate
+def predict(name: str, rig: Rig, q: np.ndarray, dk: np.ndarray | None = None, urdf: str | None = None) -> Prediction:
+    """Beams, spots and (when the setup attaches it) the module placement of a model.
 
-    log.info("no measurements given: simulating %d poses (seed %d, paper errors, %s noise)", poses, seed,
-             rig.setup.noise.describe())
-    return simulate(rig, poses, np.random.default_rng(seed), errors="paper").measurements
-
-
-def predict(name: str, rig: Rig, q: np.ndarray, dk: np.ndarray | None = None) -> Prediction:
-    """Beams, spots and (when the setup attaches it) the module placement of a model."""
+    Args:
+        name: ``"nominal"`` or ``"calibrated"``.
+        rig: The model's rig.
+        q: (n, n_joints) joint values.
+        dk: (p,) errors applied to the rig [m, rad]; None = zeros.
+        urdf: URDF text of the model's robot; None = the rig's URDF file, which must then hold the model.
+    """
     dk = np.zeros(len(rig.parameters)) if dk is None else np.asarray(dk, dtype=float)
+    if urdf is None:
+        if np.any(dk):
+            raise InputError("a model with non-zero errors needs its URDF text.", hint="Pass urdf=<calibrated URDF>.")
+        urdf = Path(rig.robot.path).read_text(encoding="utf-8")
     sources, directions = rig.beams(q, dk)
     spots = intersect(sources, directions)[1]  # as rig.spots(check=False), without a second forward pass
-    return Prediction(name, rig, dk, sources, spots, _module_poses(rig, q, dk))
+    return Prediction(name, rig, dk, sources, spots, _module_poses(rig, q, dk), urdf)
 
 
 def _module_poses(rig: Rig, q: np.ndarray, dk: np.ndarray) -> np.ndarray | None:

@@ -8,17 +8,20 @@ time [s] is the pose index).
 
 Example::
 
+    import numpy as np
+    from calib.measurements.simulation import simulate
     from calib.model.bundled import mybot_urdf
     from calib.model.rig import load_rig
-    from calib import viz
+    from calib.viz import show as viz
 
     rig = load_rig(mybot_urdf())
-    viz.write_html(rig, "scene.html")          # simulated poses: paper errors + noise
-    with viz.show(rig) as viewer:              # live; the server ends with the block
+    data = simulate(rig, 8, np.random.default_rng(0)).measurements     # paper errors + noise
+    viz.write_html(rig, "scene.html", measurements=data)
+    with viz.show(rig, data) as viewer:        # live; the server ends with the block
         print(viewer.url)
         viewer.wait(60)
 
-The colours are :class:`~calib.viz_scene.Palette`'s, listed in
+The colours are :class:`~calib.viz.scene.Palette`'s, listed in
 docs/visualization.md.
 """
 
@@ -63,7 +66,7 @@ def summary(scene: Scene) -> list[str]:
     pal = scene.options.palette
     if scene.simulated:
         noise = scene.nominal.rig.setup.noise.describe()
-        data = (f"{scene.n_poses} simulated poses (no measurement file): seed {scene.options.seed}, the paper's "
+        data = (f"{scene.n_poses} simulated poses (no measurement file): seed {scene.seed}, the paper's "
                 f"errors (10 mm / 1 deg on every parameter), camera noise {noise}")
     else:
         data = f"{scene.n_poses} poses of {scene.source}"
@@ -84,19 +87,19 @@ def scene_html(scene: Scene) -> str:
     return static_html(record(scene).messages, title(scene))
 
 
-def write_html(rig: Rig, path: str | Path, *, measurements: MeasurementSet | None = None,
-               dk: np.ndarray | None = None, calibrated: Rig | None = None, options: SceneOptions | None = None,
-               force: bool = False, inputs: Iterable[str | Path] = ()) -> Path:
+def write_html(rig: Rig, path: str | Path, *, measurements: MeasurementSet, dk: np.ndarray | None = None,
+               calibrated: Rig | None = None, calibrated_urdf: str | None = None,
+               options: SceneOptions | None = None, force: bool = False, inputs: Iterable[str | Path] = ()) -> Path:
     """Write the scene as a standalone HTML file that opens in any browser with no server.
 
     Args:
         rig: The nominal rig.
         path: The ``.html`` file to write (atomically).
-        measurements: The poses and measured spots; None simulates
-            ``options.poses`` poses with the paper's errors and the setup's noise.
+        measurements: The poses and measured (or simulated) spots.
         dk: (p,) calibrated errors in ``rig.parameters`` order [m, rad], if known.
         calibrated: A rig of the calibrated robot, instead of ``dk``.
-        options: Scene options (colours, sizes, error scale, simulation).
+        calibrated_urdf: With ``dk``: the calibrated URDF text (:func:`calib.model.urdf_writer.calibrated_urdf`).
+        options: Scene options (colours, sizes, error scale).
         force: Overwrite an existing file.
         inputs: Files that must never be overwritten.
 
@@ -105,7 +108,8 @@ def write_html(rig: Rig, path: str | Path, *, measurements: MeasurementSet | Non
     """
     inputs = tuple(inputs)
     check_writable(path, force=force, inputs=inputs)  # before any work
-    scene = build_scene(rig, measurements, dk, calibrated=calibrated, options=options)
+    scene = build_scene(rig, measurements, dk, calibrated=calibrated, calibrated_urdf=calibrated_urdf,
+                        options=options)
     out = atomic_write(path, scene_html(scene), force=force, inputs=inputs)
     log.info("wrote %s (%d poses)", out, scene.n_poses)
     return out
@@ -165,15 +169,15 @@ class Viewer:
         return f"<calib.viz.Viewer {self.url} ({'running' if self.running else 'closed'})>"
 
 
-def show(rig: Rig, measurements: MeasurementSet | None = None, dk: np.ndarray | None = None, *,
-         calibrated: Rig | None = None, options: SceneOptions | None = None, timeout: float = 30.0) -> Viewer:
+def show(rig: Rig, measurements: MeasurementSet, dk: np.ndarray | None = None, *, calibrated: Rig | None = None,
+         calibrated_urdf: str | None = None, options: SceneOptions | None = None, timeout: float = 30.0) -> Viewer:
     """Start a meshcat server on 127.0.0.1 and show the scene in it.
 
     Nothing opens a browser: open ``viewer.url`` yourself (or, in a notebook,
     ``IPython.display.IFrame(viewer.url, 900, 600)``).
 
     Args:
-        rig, measurements, dk, calibrated, options: As for :func:`write_html`.
+        rig, measurements, dk, calibrated, calibrated_urdf, options: As for :func:`write_html`.
         timeout: Seconds to wait for the server to start and to answer.
 
     Returns:
@@ -182,11 +186,12 @@ def show(rig: Rig, measurements: MeasurementSet | None = None, dk: np.ndarray | 
     Raises:
         ViewerError: the server did not start or did not answer.
     """
-    return show_scene(build_scene(rig, measurements, dk, calibrated=calibrated, options=options), timeout=timeout)
+    scene = build_scene(rig, measurements, dk, calibrated=calibrated, calibrated_urdf=calibrated_urdf, options=options)
+    return show_scene(scene, timeout=timeout)
 
 
 def show_scene(scene: Scene, *, timeout: float = 30.0) -> Viewer:
-    """Like :func:`show`, for a scene already built by :func:`~calib.viz_scene.build_scene`."""
+    """Like :func:`show`, for a scene already built by :func:`~calib.viz.scene.build_scene`."""
     recorder = record(scene)
     server = MeshcatServer(timeout=timeout)
     try:

@@ -1,0 +1,213 @@
+"""The files of ``calib run``, written from a :class:`~calib.runs.study.StudyRun`
+or a :class:`~calib.runs.calibration.CalibrationRun`.
+
+:func:`output_names` is the one list of the files a run writes;
+:func:`study_outputs` and :func:`calibration_outputs` build their contents
+(the calibrated URDF once, shared by the file and the 3-D scene);
+:func:`write_outputs` writes them all or none, after checking that none would
+overwrite an input or (without ``force``) an existing file.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterable
+
+import numpy as np
+
+from calib.files import atomic_write_all, check_writable
+from calib.measurements.dataset import MeasurementSet
+from calib.model.rig import Rig
+from calib.model.urdf_writer import calibrated_setup, calibrated_urdf, module_is_in_setup
+from calib.report import calibration_tables, plots, study_tables
+from calib.report.results_json import calibration_results, dumps, study_results
+from calib.report.tables import Table
+from calib.runs.calibration import CalibrationRun
+from calib.runs.study import StudyRun
+from calib.viz.scene import build_scene
+from calib.viz.show import scene_html
+
+SCENE_POSES = 30
+"""Poses animated in ``scene.html`` (the file grows by about 13 kB a pose for MyBot)."""
+
+
+def urdf_name(rig: Rig) -> str:
+    """File name of the calibrated URDF."""
+    return f"{rig.robot.name}_calibrated.urdf"
+
+
+def setup_name(rig: Rig) -> str:
+    """File name of the calibrated URDF's setup, beside it with the same stem."""
+    return f"{rig.robot.name}_calibrated.toml"
+
+
+def output_names(rig: Rig, study: bool) -> tuple[str, ...]:
+    """Every file a run writes: the study's (``study=True``) or a calibration's.
+
+    The calibrated setup is written when the rig's setup comes from a file.
+    """
+    names = ["report.md", "results.json", "parameters.png", "scene.html", urdf_name(rig)]
+    if rig.setup.path is not None:
+        names.append(setup_name(rig))
+    if study:
+        names.append("accuracy.png")
+    return tuple(names)
+
+
+@dataclass(frozen=True, eq=False)
+class RunOutput:
+    """A run and everything written from it.
+
+    Attributes:
+        run: The study or calibration run.
+        tables: The full tables of ``report.md``.
+        terminal: The same figures condensed for a 100-column terminal.
+        results: The JSON document (``results.json``).
+        files: ``{file name: contents}`` (str or bytes), written by :func:`write_outputs`;
+            its names are :func:`output_names`.
+    """
+
+    run: StudyRun | CalibrationRun
+    tables: tuple[Table, ...]
+    terminal: tuple[Table, ...]
+    results: dict
+    files: dict[str, str | bytes] = field(repr=False)
+
+    @property
+    def rig(self) -> Rig:
+        return self.run.rig
+
+    @property
+    def converged(self) -> bool:
+        """False when the calibration did not converge (exit code 1); a study always is."""
+        return getattr(self.run, "converged", True)
+
+    @property
+    def message(self) -> str:
+        """How the calibration ended, or empty for a study."""
+        return self.run.result.message if isinstance(self.run, CalibrationRun) else ""
+
+
+def _calibrated_files(rig: Rig, dk: np.ndarray, urdf_text: str) -> dict[str, str]:
+    """The calibrated URDF and, beside it with the same stem, its setup (so that it loads as it is)."""
+    files = {urdf_name(rig): urdf_text}
+    if rig.setup.path is not None:
+        setup = calibrated_setup(rig, dk) if module_is_in_setup(rig) else (
+            "# Setup of the calibrated URDF beside it (copied unchanged: the URDF holds the calibrated module).\n"
+            + Path(rig.setup.path).read_text(encoding="utf-8"))
+        files[setup_name(rig)] = setup
+    return files
+
+
+def _scene(rig: Rig, data: MeasurementSet, dk: np.ndarray, urdf_text: str) -> str:
+    """The meshcat scene of the first poses as a standalone HTML page (docs/visualization.md)."""
+    shown = data.subset(np.arange(min(SCENE_POSES, len(data))))
+    return scene_html(build_scene(rig, shown, dk, calibrated_urdf=urdf_text))
+
+
+def _report(title: str, intro: list[str], tables: Iterable[Table], images: Iterable[tuple[str, str]]) -> str:
+    parts = [f"# {title}", "", *intro, ""]
+    for name, caption in images:
+        parts += [f"![{caption}]({name})", ""]
+    parts += [t.markdown() for t in tables]
+    return "\n".join(parts)
+
+
+def _checked(rig: Rig, files: dict[str, str | bytes], study: bool) -> dict[str, str | bytes]:
+    expected = set(output_names(rig, study))
+    if set(files) != expected:  # a programming error, not bad input
+        raise RuntimeError(f"outputs {sorted(files)} differ from output_names {sorted(expected)}")
+    return files
+
+
+# ------------------------------------------------------------------ study
+def study_outputs(run: StudyRun) -> RunOutput:
+    """The study's tables, JSON, plots, calibrated URDF, scene and report."""
+    rig, o, first = run.rig, run.options, run.first
+    noise = run.noise.describe()
+    tables = study_tables.report_tables(run)
+    results = study_results(run)
+    urdf_text = calibrated_urdf(rig, first.estimate)
+    title = f"{rig.robot.name}: estimated against true errors, {run.largest_case} noisy poses (seed {first.seed})"
+    files: dict[str, str | bytes] = {
+        "accuracy.png": plots.accuracy_png(run.figures, rig.laser_names, run.paper,
+                                           f"{rig.robot.name}: accuracy after calibration (noise {noise})"),
+        "parameters.png": plots.parameters_png(rig.parameters.names, rig.parameters.is_length, first.estimate,
+                                               first.std, first.dk_true, title),
+        **_calibrated_files(rig, first.estimate, urdf_text),
+        "scene.html": _scene(rig, first.measurements, first.estimate, urdf_text),
+    }
+    intro = [f"Simulated study of the paper's Section V on `{rig.robot.name}` ({len(rig.parameters)} parameters, "
+             f"{o.n_poses} measurable poses, errors `{o.errors}`, noise `{noise}`, "
+             f"{o.trials} trial(s) from seed {o.seed}).",
+             "With several trials every figure is mean ± standard deviation over the seeds.",
+             "Estimators: LM is damped least squares (Levenberg-Marquardt, our default); GN is Gauss-Newton, the "
+             "paper's LSE; the EKF is the paper's.",
+             f"The calibrated URDF `{urdf_name(rig)}` holds the LM estimate of the {run.largest_case}-pose "
+             "noisy case of the first trial.",
+             f"`scene.html` shows the rig in 3-D (meshcat, no server needed) for the first {SCENE_POSES} poses: "
+             "measured, nominal and calibrated spots, and magnified error lines."]
+    files["report.md"] = _report(f"calib run — {rig.robot.name}", intro, tables,
+                                 [("accuracy.png", "Fig. 4: accuracy after calibration"),
+                                  ("parameters.png", "estimated against true errors")])
+    files["results.json"] = dumps(results)
+    return RunOutput(run, tables, study_tables.terminal_tables(run), results, _checked(rig, files, study=True))
+
+
+# ------------------------------------------------------------------ calibration
+def calibration_outputs(run: CalibrationRun) -> RunOutput:
+    """The calibration's tables, JSON, parameter plot, calibrated URDF, scene and report."""
+    rig, data, o, result = run.rig, run.data, run.options, run.result
+    status = "converged" if result.converged else "did NOT converge — the file holds the last good estimate"
+    tables = calibration_tables.report_tables(run)
+    results = calibration_results(run)
+    urdf_text = calibrated_urdf(rig, result.estimate)
+    files: dict[str, str | bytes] = {
+        "parameters.png": plots.parameters_png(rig.parameters.names, rig.parameters.is_length, result.estimate,
+                                               result.std, None, f"{rig.robot.name}: estimated errors ({status})"),
+        **_calibrated_files(rig, result.estimate, urdf_text),
+        "scene.html": _scene(rig, data, result.estimate, urdf_text),
+    }
+    sigma_how = "estimated from the residuals" if result.sigma_estimated else "given"
+    intro = [f"Calibration of `{rig.robot.name}` from `{data.source}` with `{result.method}` "
+             f"(loss `{o.loss}`, prior {'on' if o.use_prior else 'off'}): {status}; {result.message}",
+             f"{len(run.kept)} calibration poses, {run.testing.poses} held-out poses (seed {o.seed}). Noise σ = "
+             f"{result.sigma * 1e3:.3f} mm per coordinate ({sigma_how}).",
+             "Distances are against the measured spots, so even a perfect model shows the camera noise "
+             f"(about {1.2533 * result.sigma * 1e3:.2f} mm for Gaussian noise of that σ).",
+             f"`scene.html` shows the rig in 3-D (meshcat, no server needed) for the first {SCENE_POSES} poses."]
+    files["report.md"] = _report(f"calib run — {rig.robot.name} from measurements", intro, tables,
+                                 [("parameters.png", "estimated errors ± 2σ")])
+    files["results.json"] = dumps(results)
+    return RunOutput(run, tables, calibration_tables.terminal_tables(run), results, _checked(rig, files, study=False))
+
+
+# ------------------------------------------------------------------ writing
+def check_outputs(out_dir: Path, names: Iterable[str], *, force: bool, inputs: Iterable[Path]) -> None:
+    """Fail before any work when an output would overwrite an input, or an existing file without ``force``."""
+    out_dir = Path(out_dir)
+    inputs = [p for p in inputs if p is not None]
+    for name in names:
+        path = out_dir / name
+        if out_dir.exists():
+            check_writable(path, force=force, inputs=inputs)
+        else:
+            for item in inputs:
+                if Path(item).resolve() == path.resolve():
+                    check_writable(path, force=force, inputs=inputs)
+
+
+def write_outputs(output: RunOutput, out_dir: str | Path, *, force: bool = False,
+                  inputs: Iterable[str | Path] = ()) -> list[Path]:
+    """Write every file of ``output`` into ``out_dir`` (created if missing), all or none.
+
+    Every file goes to a temporary file first; the renames follow with Ctrl-C
+    held back (:func:`calib.files.atomic_write_all`), so an interrupted run leaves
+    the old outputs or the complete new ones.
+    """
+    out_dir = Path(out_dir)
+    inputs = [Path(p) for p in inputs if p is not None]
+    check_outputs(out_dir, output.files, force=force, inputs=inputs)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    return atomic_write_all({out_dir / name: data for name, data in output.files.items()}, force=force, inputs=inputs)

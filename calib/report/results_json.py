@@ -1,0 +1,133 @@
+"""``results.json`` of ``calib run``, written from the typed run objects.
+
+The keys are documented in docs/running.md. Distances are in mm, times in s,
+parameters in m and rad; a number that is not finite (an empty testing set)
+is ``null``. Figures aggregated over trials are ``{"mean", "std", "n"}``,
+yes/no figures ``{"fraction_true"}``, stop reasons the list of distinct reasons.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from typing import Mapping
+
+import numpy as np
+
+from calib.model.rig import Rig
+from calib.runs.calibration import CalibrationRun, SetFigures
+from calib.runs.study import StudyRun
+from calib.study.figures import StudyCase, StudyFigures
+
+
+def plain(obj):
+    """``obj`` as JSON-ready data: dataclasses and mappings as dicts, NaN and inf as None."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, Mapping):
+        return {str(k): plain(v) for k, v in obj.items()}
+    if isinstance(obj, np.ndarray):
+        return plain(obj.tolist())
+    if isinstance(obj, (list, tuple)):
+        return [plain(v) for v in obj]
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if math.isfinite(obj) else None
+    return obj
+
+
+def dumps(doc: dict) -> str:
+    """The JSON text of ``doc``, indented, with a final newline."""
+    return json.dumps(plain(doc), indent=1) + "\n"
+
+
+def parameter_entries(rig: Rig, estimate: np.ndarray, std: np.ndarray, true: np.ndarray | None = None) -> list[dict]:
+    """``results.json`` entries: name, symbol, unit, estimate, std, true (if known), paper_index (paper model)."""
+    out = []
+    for i, p in enumerate(rig.parameters):
+        entry = {"name": p.name, "symbol": p.symbol, "unit": p.unit, "estimate": float(estimate[i]),
+                 "std": plain(float(std[i]))}
+        if true is not None:
+            entry["true"] = float(true[i])
+        if p.paper_index is not None:
+            entry["paper_index"] = p.paper_index
+        out.append(entry)
+    return out
+
+
+# ------------------------------------------------------------------ study
+def _table4_row(case: StudyCase) -> dict:
+    row: dict = {}
+    for method, fit in case.noisy.items():
+        row[method] = {"calibration": fit.after.calibration, "testing": fit.after.testing,
+                       "iterations": fit.iterations, "time_s": fit.time_s, "converged": fit.converged,
+                       "stop_reason": fit.stop_reason}
+    row["predicted"] = {"calibration": case.predicted.calibration, "testing": case.predicted.testing}
+    return row
+
+
+def figures_json(figures: StudyFigures) -> dict:
+    """Tables II-IV keyed as ``table2[n][set][laser]``, ``table3[n][method]``, ``table4[n][method][set][laser]``."""
+    return plain({
+        "table2": {c.n_calibration: {"calibration": c.before.calibration, "testing": c.before.testing}
+                   for c in figures.cases},
+        "table3": {c.n_calibration: c.noise_free for c in figures.cases},
+        "table4": {c.n_calibration: _table4_row(c) for c in figures.cases},
+    })
+
+
+def study_results(run: StudyRun) -> dict:
+    """The study's ``results.json`` document."""
+    o, rig, first = run.options, run.rig, run.first
+    return plain({
+        "kind": "simulated study",
+        "robot": rig.robot.name, "urdf": str(rig.robot.path), "setup": str(rig.setup.path),
+        "options": {"seed": o.seed, "trials": o.trials, "n_poses": o.n_poses, "cases": list(o.cases),
+                    "errors": o.errors, "noise": run.noise.describe(),
+                    "ekf": {"q": o.ekf.q, "r": o.ekf.r, "p0": o.ekf.p0, "tol": o.ekf.tol}},
+        "units": {"distances": "mm", "times": "s", "parameters": "m, rad"},
+        "methods": {"lm": "damped least squares (Levenberg-Marquardt)", "lse": "Gauss-Newton (the paper's LSE)",
+                    "ekf": "the paper's iterated EKF"},
+        "trials": [{"seed": t.seed, **figures_json(t.figures)} for t in run.trials],
+        **({"aggregate": figures_json(run.figures)} if run.aggregated else {}),
+        "parameters_case": run.largest_case, "parameters_seed": first.seed,
+        "parameters": parameter_entries(rig, first.estimate, first.std, first.dk_true),
+    })
+
+
+# ------------------------------------------------------------------ calibration
+def _set_json(rig: Rig, f: SetFigures) -> dict:
+    mm = {l: float(v * 1e3) for l, v in zip(rig.laser_names, f.predicted_model_error)}
+    measured = {l: float(v * 1e3) for l, v in zip(rig.laser_names, f.predicted_measured_distance)}
+    return {"poses": f.poses, "before": f.before.as_dict(), "after": f.after.as_dict(),
+            "predicted_model_error": mm, "predicted_measured_distance": measured}
+
+
+def calibration_results(run: CalibrationRun) -> dict:
+    """The calibration's ``results.json`` document."""
+    rig, data, o, r = run.rig, run.data, run.options, run.result
+    return plain({
+        "kind": "calibration from measurements",
+        "robot": rig.robot.name, "urdf": str(rig.robot.path), "setup": str(rig.setup.path),
+        "measurements": str(data.source) if data.source else None,
+        "method": r.method, "loss": o.loss, "prior": o.use_prior,
+        "converged": r.converged, "stop_reason": r.stop_reason, "message": r.message,
+        "estimate_is_last_good": not r.converged or not r.best_estimate_is_last,
+        "iterations": r.iterations, "wall_time_s": r.wall_time,
+        "sigma_m": r.sigma, "sigma_estimated": r.sigma_estimated,
+        "split": {"seed": run.split.seed, "test_fraction": run.split.test_fraction,
+                  "calibration_lines": data.lines[run.split.calibration].tolist(),
+                  "testing_lines": data.lines[run.split.testing].tolist()},
+        "identifiability": {"rank": run.identifiability.rank, "n_parameters": run.identifiability.n_parameters,
+                            "condition": run.identifiability.condition,
+                            "unidentifiable": list(run.identifiability.unidentifiable)},
+        "units": {"distances": "mm", "parameters": "m, rad"},
+        "sets": {"calibration": _set_json(rig, run.calibration), "testing": _set_json(rig, run.testing)},
+        "outliers": {"threshold_sigmas": run.outliers.threshold, "sigma_m": run.outliers.sigma,
+                     "spots": run.outliers.rows(), "rejected_lines": list(run.rejected_lines)},
+        "parameters": parameter_entries(rig, r.estimate, r.std),
+    })
