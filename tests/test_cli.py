@@ -123,3 +123,49 @@ def test_divergence_exit_1_keeps_last_good_estimate(tmp_path):
     assert (out / "mybot_calibrated.urdf").exists()
     r = invoke("run", "--measurements", data, "--test-fraction", 0, "--out", tmp_path / "lm")
     assert r.exit_code == 0, r.output
+
+
+@pytest.mark.parametrize("args, flag", [
+    (["--method", "ekf"], "--method"),              # a calibration flag without --measurements
+    (["--reject"], "--reject"),
+    (["--noise-sigma", "0.001"], "--noise-sigma"),
+    (["--test-fraction", "0.3"], "--test-fraction"),
+])
+def test_calibration_flags_without_measurements_are_refused(tmp_path, args, flag):
+    """`calib run` without --measurements runs the study: a calibration flag would be ignored, so it is refused."""
+    r = invoke("run", "--out", tmp_path / "x", *args)
+    assert r.exit_code == 2 and flag in r.output and "--measurements" in r.output, r.output
+    assert not (tmp_path / "x").exists()
+
+
+@pytest.fixture(scope="module")
+def small_csv(tmp_path_factory):
+    data = tmp_path_factory.mktemp("flags") / "d.csv"
+    assert invoke("simulate", "--poses", 30, "--seed", 1, "--out", data).exit_code == 0
+    return data
+
+
+@pytest.mark.parametrize("args, flag", [
+    (["--trials", "2"], "--trials"), (["--jobs", "2"], "--jobs"), (["--poses", "40"], "--poses"),
+    (["--errors", "random"], "--errors"), (["--noise", "0"], "--noise"),
+    (["--method", "ekf", "--loss", "huber"], "loss"), (["--method", "ekf", "--prior", "--noise-sigma", "0.001"],
+                                                       "P0"),
+    (["--method", "magic"], "lm"), (["--prior"], "--noise-sigma"),
+])
+def test_flags_that_do_not_apply_to_a_calibration_are_refused(tmp_path, small_csv, args, flag):
+    """With --measurements, study flags, a loss without lm, a prior with the EKF or without a noise level, and an
+    unknown method exit 2 with a message, before any output."""
+    r = invoke("run", "--measurements", small_csv, "--out", tmp_path / "x", *args)
+    assert r.exit_code == 2 and "error:" in r.output and flag in r.output, r.output
+    assert "Traceback" not in r.output and not (tmp_path / "x").exists()
+
+
+def test_show_refuses_flags_it_would_ignore(tmp_path, small_csv):
+    """`calib show`: --poses or --seed with --measurements, --serve without --html, --duration with --html alone."""
+    for args, flag in ((["--measurements", small_csv, "--poses", 3], "--poses"),
+                       (["--measurements", small_csv, "--seed", 3], "--seed"),
+                       (["--serve"], "--serve"),
+                       (["--html", tmp_path / "s.html", "--duration", 1], "--duration")):
+        r = invoke("show", *args)
+        assert r.exit_code == 2 and flag in r.output, r.output
+    assert not (tmp_path / "s.html").exists()

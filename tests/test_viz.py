@@ -21,13 +21,14 @@ from typer.testing import CliRunner
 
 from calib.viz import show as viz
 from calib.cli import app
+from calib.cli.show import _simulated as simulated  # what `calib show` draws without --measurements
 from calib.model.bundled import example_robot_data_dir
 from calib.errors import InputError
 from calib.files import OutputExists
 from calib.model.rig import load_rig
 from calib.measurements.simulation import simulate, write_simulation
 from calib.model.transforms import inverse
-from calib.model.urdf_writer import write_calibrated_urdf
+from calib.model.urdf_writer import calibrated_urdf, write_calibrated_urdf
 from calib.viz.draw import decompose, segments
 from calib.viz.results import results_calibration
 from calib.viz.scene import Palette, SceneOptions, auto_error_scale, build_scene, rgb
@@ -57,7 +58,7 @@ def dataset(mybot, tmp_path_factory):
 def scene(mybot, dataset):
     """The scene of the data set with its calibration (the true errors)."""
     sim = dataset[0]
-    return build_scene(mybot, sim.measurements, sim.dk_true)
+    return build_scene(mybot, sim.measurements, sim.dk_true, calibrated_urdf=calibrated_urdf(mybot, sim.dk_true))
 
 
 def _messages(recorder, kind):
@@ -124,14 +125,32 @@ def test_calibration_with_true_errors_leaves_only_the_camera_noise(scene):
 
 
 def test_without_measurements_the_scene_is_simulated_with_paper_errors_and_seeded(mybot):
-    """No measurements: `poses` simulated poses, seeded; measured and nominal spots differ visibly."""
-    a = build_scene(mybot, options=SceneOptions(poses=5, seed=7))
-    b = build_scene(mybot, options=SceneOptions(poses=5, seed=7))
-    c = build_scene(mybot, options=SceneOptions(poses=5, seed=8))
-    assert a.simulated and a.n_poses == 5 and a.calibrated is None
+    """No measurement file: `calib show` simulates `poses` seeded poses; measured and nominal spots differ visibly,
+    and the scene says it was simulated, with which seed."""
+    a = build_scene(mybot, simulated(mybot, 5, 7), simulated_seed=7)
+    b = build_scene(mybot, simulated(mybot, 5, 7), simulated_seed=7)
+    c = build_scene(mybot, simulated(mybot, 5, 8), simulated_seed=8)
+    assert a.simulated and a.n_poses == 5 and a.calibrated is None and a.seed == 7
+    assert "seed 7" in viz.summary(a)[0] and "paper's errors" in viz.summary(a)[0]
     np.testing.assert_array_equal(a.measured, b.measured)
     assert not np.allclose(a.measured, c.measured)
     assert a.rms_error(a.nominal) > 0.02  # > 2 cm: the paper's errors, not just noise
+
+
+def test_the_viewer_neither_simulates_nor_writes_urdfs(mybot, dataset):
+    """The viewer draws what its caller passes: no calib.viz module imports the simulation or the URDF serialiser,
+    and a calibration as dk without its URDF text is refused with a message saying what to pass."""
+    import ast
+
+    for path in (ROOT / "calib" / "viz").glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom):
+                names = {a.name for a in node.names}
+                assert node.module != "calib.measurements.simulation", path
+                assert "calibrated_urdf" not in names and "write_calibrated_urdf" not in names, path
+    sim = dataset[0]
+    with pytest.raises(InputError, match="calibrated_urdf="):
+        build_scene(mybot, sim.measurements, sim.dk_true)
 
 
 def test_results_file_gives_the_calibrated_errors(mybot, dataset, tmp_path):
@@ -202,7 +221,7 @@ def test_panda_is_placed_by_the_screen_placement(tmp_path):
     a calibrated copy written elsewhere still finds its package:// meshes."""
     urdf = example_robot_data_dir() / "panda_description/urdf/panda.urdf"
     rig = load_rig(urdf, PANDA_SETUP)
-    scene = build_scene(rig, options=SceneOptions(poses=3, seed=1))
+    scene = build_scene(rig, simulated(rig, 3, 1), simulated_seed=1)
     recorder = viz.record(scene)
     placed = {m["path"]: np.array(m["matrix"]).reshape(4, 4).T for m in _messages(recorder, "set_transform")}
     np.testing.assert_allclose(placed["/meshcat/robot"], inverse(rig.screen.root_M_screen), atol=1e-12)
@@ -234,7 +253,7 @@ def test_python_show_serves_on_localhost_until_closed(mybot):
     """viz.show() returns a running server on 127.0.0.1 that serves the viewer page; leaving the block ends it."""
     from urllib.request import urlopen
 
-    with viz.show(mybot, options=SceneOptions(poses=2)) as viewer:
+    with viz.show(mybot, simulated(mybot, 2, 0)) as viewer:
         assert re.fullmatch(r"http://127\.0\.0\.1:\d+/static/", viewer.url)
         assert viewer.running and viewer.pid in _processes("meshcat.servers.zmqserver")
         with urlopen(viewer.url, timeout=10) as page:
@@ -335,7 +354,7 @@ def test_static_html_renders_in_headless_chromium(mybot, scene, tmp_path):
     """The file, opened from disk, draws the screen and beams (hiding them removes their colours) and scrubs poses."""
     _chromium()
     out = viz.write_html(mybot, tmp_path / "scene.html", measurements=scene_measurements(scene),
-                         dk=scene.calibrated.dk)
+                         dk=scene.calibrated.dk, calibrated_urdf=scene.calibrated.urdf)
     n_meshes = 15 + 3 + 3 * 3 + 2 * 3 + 1  # robot visuals, beams, spots, error lines, screen
     with Browser(1200, 900) as browser:
         _render(browser, out.as_uri(), n_meshes)

@@ -1,0 +1,121 @@
+"""The typed run objects of `calib run`: the study's figures, their aggregation, and a calibration run's steps."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from calib.analysis.accuracy import distance_stats
+from calib.errors import InputError
+from calib.measurements.simulation import simulate
+from calib.model.noise import NoiseModel
+from calib.report.results_json import calibration_results, study_results
+from calib.runs.calibration import CalibrationOptions, CalibrationRun, calibrate_measurements, split_poses
+from calib.runs.study import StudyRun, paper_study
+from calib.study.figures import BeamStats, Share, Spread, StudyFigures, aggregate
+from calib.study.trials import StudyOptions
+
+SMALL = StudyOptions(seed=4, trials=2, n_poses=30, cases=(10, 30))
+
+
+@pytest.fixture(scope="module")
+def study(mybot) -> StudyRun:
+    """Two trials of a small study on MyBot."""
+    return paper_study(mybot, SMALL)
+
+
+@pytest.fixture(scope="module")
+def calibration(mybot) -> CalibrationRun:
+    """A calibration from 60 simulated poses (Gaussian noise 0.5 mm), a quarter held out."""
+    sim = simulate(mybot, 60, np.random.default_rng(8), errors="paper", noise=NoiseModel("gauss", 0.0005))
+    return calibrate_measurements(mybot, sim.measurements, CalibrationOptions(test_fraction=0.25, seed=3))
+
+
+def test_study_run_holds_typed_figures(study, mybot):
+    """Every figure is a named, frozen field: one trial's numbers are floats; its cases are the options' cases."""
+    assert isinstance(study.figures, StudyFigures) and study.aggregated and study.paper
+    trial = study.trials[0].figures
+    assert [c.n_calibration for c in trial.cases] == [10, 30]
+    case = trial.case(10)
+    stats = case.noisy["lm"].after.testing["l1"]
+    assert isinstance(stats, BeamStats) and isinstance(stats.mean, float) and stats.mean > 0
+    assert case.noise_free["lse"].max_abs_error < 1e-9 and case.noise_free["lse"].converged is True
+    assert trial.case(30).noisy["lm"].after.testing["l1"].empty  # 30 of 30 poses calibrate: no testing set
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        case.n_calibration = 3
+    with pytest.raises(KeyError, match="10, 30"):
+        trial.case(50)
+
+
+def test_aggregate_is_mean_and_std_over_trials(study):
+    """The aggregate's numbers are mean and std (ddof 0) of the trials', bools the fraction true, reasons sorted."""
+    per_trial = [t.figures.case(10).noisy["ekf"].after.calibration["l2"].max for t in study.trials]
+    agg = study.figures.case(10).noisy["ekf"].after.calibration["l2"].max
+    assert isinstance(agg, Spread) and agg.n == 2
+    assert agg.mean == pytest.approx(np.mean(per_trial), abs=1e-12) and agg.std == pytest.approx(np.std(per_trial))
+    fit = study.figures.case(10).noise_free["lm"]
+    assert isinstance(fit.converged, Share) and fit.converged.fraction_true == 1.0
+    assert fit.stop_reason == tuple(sorted({t.figures.case(10).noise_free["lm"].stop_reason for t in study.trials}))
+    with pytest.raises(ValueError, match="n_calibration"):
+        aggregate([study.trials[0].figures.case(10), study.trials[0].figures.case(30)])
+
+
+def test_study_json_is_written_from_the_run(study):
+    """results.json keeps its keys: table2/3/4 per case, per method, per set, per beam; aggregate as mean/std/n."""
+    doc = study_results(study)
+    t0 = study.trials[0].figures.case(10)
+    row = doc["trials"][0]["table4"]["10"]
+    assert row["lm"]["testing"]["l1"]["mean"] == t0.noisy["lm"].after.testing["l1"].mean
+    assert row["predicted"]["testing"]["l3"] == t0.predicted.testing["l3"]
+    assert set(row["lse"]) == {"calibration", "testing", "iterations", "time_s", "converged", "stop_reason"}
+    assert doc["trials"][0]["table2"]["30"]["testing"]["l1"]["mean"] is None  # empty set: null, not NaN
+    assert set(doc["trials"][0]["table3"]["30"]["ekf"]) == {"iterations", "time_s", "converged", "stop_reason",
+                                                            "max_abs_error"}
+    agg = doc["aggregate"]["table4"]["10"]["lm"]["testing"]["l1"]["mean"]
+    assert set(agg) == {"mean", "std", "n"} and agg["n"] == 2
+    assert doc["aggregate"]["table3"]["10"]["lm"]["converged"] == {"fraction_true": 1.0}
+
+
+def test_split_is_seeded_disjoint_and_complete():
+    """The split covers every pose once, holds out round(fraction * n), and depends only on the seed."""
+    a, b = split_poses(50, 0.2, 7), split_poses(50, 0.2, 7)
+    np.testing.assert_array_equal(a.calibration, b.calibration)
+    assert len(a.testing) == 10 and np.array_equal(np.sort(np.r_[a.calibration, a.testing]), np.arange(50))
+    assert not np.array_equal(split_poses(50, 0.2, 8).testing, a.testing)
+
+
+def test_calibration_run_steps_and_figures(calibration, mybot):
+    """The run's figures are the distances on each set, recomputed here from its estimate; the JSON matches them."""
+    run = calibration
+    assert run.converged and run.identifiability.identifiable and run.rejected_lines == ()
+    assert run.calibration.poses == 45 and run.testing.poses == 15 and len(run.kept) == 45
+    test = run.data.subset(run.split.testing)
+    after = distance_stats(mybot.spots(test.q, run.result.estimate, check=False), test.spots, mybot.laser_names)
+    np.testing.assert_allclose(run.testing.after.mean, after.mean, rtol=1e-12)
+    assert np.all(run.testing.after.mean < run.testing.before.mean / 10)
+    # the prediction with noise is what the held-out distances should show (Gaussian 0.5 mm: about 0.63 mm);
+    # over 15 poses x 3 beams the sample mean has a relative spread of about 6 %
+    ratio = run.testing.after.mean.mean() / run.testing.predicted_measured_distance.mean()
+    assert abs(ratio - 1) < 0.2, ratio
+    doc = calibration_results(run)
+    assert doc["sets"]["testing"]["after"]["l2"]["mean"] == pytest.approx(after.mean[1] * 1e3, rel=1e-12)
+    assert doc["split"]["testing_lines"] == run.data.lines[run.split.testing].tolist()
+    assert {"method", "converged", "stop_reason", "sets", "outliers", "parameters", "split"} <= set(doc)
+
+
+@pytest.mark.parametrize("kwargs, key", [
+    (dict(method="magic"), "method"),
+    (dict(method="ekf", loss="huber"), "loss"),
+    (dict(loss="tukey"), "loss"),
+    (dict(use_prior=True), "use_prior"),
+    (dict(use_prior=True, sigma=0.001, method="ekf"), "use_prior"),
+    (dict(sigma=-1.0), "sigma"),
+    (dict(test_fraction=1.0), "test_fraction"),
+])
+def test_calibration_options_are_checked_when_built(kwargs, key):
+    """Options that cannot run are refused at once, naming the option."""
+    with pytest.raises(InputError) as err:
+        CalibrationOptions(**kwargs)
+    assert err.value.key == key
