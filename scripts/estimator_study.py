@@ -37,7 +37,7 @@ def held_out(rig, sim, n, result):
 
 def noise_free(rig, seeds):
     print("\n## 1. Noise-free: max |dk - dk_true| and iterations (median over seeds; worst error)\n")
-    print("| poses | LSE (GN) it. | GN worst err | GN seeds not recovered | LM it. | LM worst err | EKF it. (median, min–max) | EKF worst err | paper LSE it. | paper EKF it. |")
+    print("| poses | GN it. | GN worst err | GN seeds not recovered | LM it. | LM worst err | EKF it. (median, min–max) | EKF worst err | paper LSE (GN) it. | paper EKF it. |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for n in CASES:
         rows = {m: [] for m in ("lse", "lm", "ekf")}
@@ -55,7 +55,7 @@ def noise_free(rig, seeds):
 
 def noisy(rig, seeds):
     print("\n## 2. Paper noise (uniform ±2 mm): testing-set mean distance [mm], mean over seeds (l1 / l2 / l3)\n")
-    print("| poses | LSE (ours) | Cramér–Rao prediction | ours / prediction | EKF (ours) | paper LSE | paper EKF |")
+    print("| poses | LM (ours) | Cramér–Rao prediction | ours / prediction | EKF (ours) | paper LSE | paper EKF |")
     print("|---|---|---|---|---|---|---|")
     fmt = lambda v: " / ".join(f"{x:.2f}" for x in v)
     for n in (10, 30, 50, 70, 100):
@@ -76,7 +76,7 @@ def noisy(rig, seeds):
 
 def ekf_advantage(rig, seeds):
     print("\n## 3. Where could an EKF advantage come from? Testing-set mean distance [mm], all beams, mean over seeds\n")
-    print("| poses | LSE converged | EKF converged | EKF stopped at 10 it. | EKF at 30 it. | EKF at 100 it. | MAP (prior 10 mm, 1°) |")
+    print("| poses | LM converged | EKF converged | EKF stopped at 10 it. | EKF at 30 it. | EKF at 100 it. | MAP (prior 10 mm, 1°) |")
     print("|---|---|---|---|---|---|---|")
     for n in (10, 30, 50):
         out = {k: [] for k in ("lse", "ekf", "e10", "e30", "e100", "map")}

@@ -66,10 +66,12 @@ def _tables(study_output, calibration_output) -> list[Table]:
 def test_terminal_tables_fit_100_columns(study_output, calibration_output):
     """Rendered on a 100-column console no line is longer, and no table needs more (no cell is folded)."""
     console = Console(width=TERMINAL_WIDTH, record=True, file=open("/dev/null", "w"), color_system=None)
+    wide = Console(width=1000, file=open("/dev/null", "w"))  # measures the natural width, not clamped to 100
     for table in _tables(study_output, calibration_output):
         rich = table.rich()
-        assert console.measure(rich).maximum <= TERMINAL_WIDTH, table.title
+        assert wide.measure(rich).maximum <= TERMINAL_WIDTH, table.title
         console.print(rich)
+    assert max(wide.measure(t.rich()).maximum for t in study_output.tables) > TERMINAL_WIDTH  # report.md's
     lines = console.export_text().splitlines()
     assert len(lines) > 60
     assert max(len(line) for line in lines) <= TERMINAL_WIDTH
