@@ -169,3 +169,10 @@ def test_show_refuses_flags_it_would_ignore(tmp_path, small_csv):
         r = invoke("show", *args)
         assert r.exit_code == 2 and flag in r.output, r.output
     assert not (tmp_path / "s.html").exists()
+
+
+def test_analyze_refuses_a_seed_it_would_ignore(small_csv):
+    """`calib analyze --measurements F --seed S`: the seed draws random poses only, so it is refused."""
+    r = invoke("analyze", "--measurements", small_csv, "--seed", 3)
+    assert r.exit_code == 2 and "--seed" in r.output, r.output
+    assert invoke("analyze", "--measurements", small_csv).exit_code == 0

@@ -7,7 +7,8 @@ from typing import Optional
 
 import typer
 
-from calib.cli.common import FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, console, err_console, guarded, resolve_rig_paths
+from calib.cli.common import (FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, console, err_console, guarded, refuse,
+                              resolve_rig_paths)
 from calib.errors import InputError
 
 def _poses_for_analysis(rig, measurements: Optional[Path], poses: Optional[int], seed: int):
@@ -25,6 +26,7 @@ def _poses_for_analysis(rig, measurements: Optional[Path], poses: Optional[int],
 @app.command()
 @guarded
 def analyze(
+    ctx: typer.Context,
     urdf: Optional[Path] = URDF_OPT,
     setup: Optional[Path] = SETUP_OPT,
     measurements: Optional[Path] = typer.Option(None, "--measurements", help="Analyse the poses of this measurement "
@@ -51,6 +53,8 @@ def analyze(
 
     if measurements is not None and poses is not None:
         raise InputError("give either --measurements FILE or --poses N, not both.", key="--poses")
+    if measurements is not None:
+        refuse(ctx, {"seed": "--seed"}, "with --measurements (it seeds the random poses)")
     options = AnalysisOptions(base_method=base_method)
     urdf, setup = resolve_rig_paths(urdf, setup)
     inputs = [urdf, setup if setup is not None else default_setup_path(urdf), measurements]
