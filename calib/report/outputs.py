@@ -81,7 +81,7 @@ class RunOutput:
     @property
     def converged(self) -> bool:
         """False when the calibration did not converge (exit code 1); a study always is."""
-        return getattr(self.run, "converged", True)
+        return self.run.converged if isinstance(self.run, CalibrationRun) else True
 
     @property
     def message(self) -> str:

@@ -77,8 +77,7 @@ class BeamStats:
 
 def beam_stats_mm(stats: DistanceStats) -> dict[str, BeamStats]:
     """``{laser: BeamStats}`` in mm from distance statistics in m."""
-    return {l: BeamStats(float(stats.mean[i] * 1e3), float(stats.std[i] * 1e3), float(stats.max[i] * 1e3))
-            for i, l in enumerate(stats.lasers)}
+    return {l: BeamStats(**v) for l, v in stats.as_dict(1e-3).items()}
 
 
 @dataclass(frozen=True)

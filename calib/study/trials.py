@@ -25,7 +25,7 @@ import numpy as np
 
 from calib.threads import single_thread
 from calib.analysis.accuracy import distance_stats, predicted_mean
-from calib.estimators import EKFOptions, calibrate
+from calib.estimators import CalibrationResult, EKFOptions, calibrate
 from calib.measurements.dataset import MeasurementSet
 from calib.model.noise import NoiseModel
 from calib.study.figures import (BeamStats, NoiseFreeFit, NoisyFit, SetDistances, SetMeans, StudyCase,
@@ -101,36 +101,48 @@ def _run_trial(rig: Rig, seed: int, options: StudyOptions, progress: Callable[[i
     dk_true = make_errors(rig, options.errors, rng)
     q = sample_poses(rig, options.n_poses, rng, dk_true=dk_true)
     true_spots = rig.spots(q, dk_true)
-    noisy = true_spots + noise.sample(rng, true_spots.shape)
-    nominal = rig.spots(q, check=False)
+    noisy = MeasurementSet(rig.joint_names, rig.laser_names, q, true_spots + noise.sample(rng, true_spots.shape))
+    clean = MeasurementSet(rig.joint_names, rig.laser_names, q, true_spots)
     sigma = noise.sigma if noise.sigma > 0 else None
     cases, last = [], None
     for n in options.cases:
-        cal, test = slice(0, n), slice(n, None)
-
-        def distances(spots: np.ndarray) -> SetDistances:
-            return SetDistances(_stats_mm(rig, spots[cal], true_spots[cal]), _stats_mm(rig, spots[test], true_spots[test]))
-
-        clean = MeasurementSet(rig.joint_names, rig.laser_names, q[cal], true_spots[cal])
-        noise_free = {}
-        for method in METHODS_NOISE_FREE:
-            r = calibrate(rig, clean, method, options=_estimator_options(method, options))
-            noise_free[method] = NoiseFreeFit(r.iterations, r.wall_time, r.converged, r.stop_reason,
-                                              float(np.max(np.abs(r.estimate - dk_true))))
-        data = MeasurementSet(rig.joint_names, rig.laser_names, q[cal], noisy[cal])
-        noisy_fits = {}
-        for method in METHODS_NOISY:
-            r = calibrate(rig, data, method, sigma=sigma, options=_estimator_options(method, options))
-            noisy_fits[method] = NoisyFit(distances(rig.spots(q, r.estimate, check=False)), r.iterations,
-                                          r.wall_time, r.converged, r.stop_reason)
-            if method == "lm":
-                last = r
-        predicted = SetMeans(_mm(rig, predicted_mean(rig, q[cal], last.estimate, last.covariance)),
-                             _mm(rig, predicted_mean(rig, q[test], last.estimate, last.covariance)))
-        cases.append(StudyCase(n, distances(nominal), noise_free, noisy_fits, predicted))
+        before = _distances(rig, rig.spots(q, check=False), true_spots, n)
+        noise_free = _noise_free_fits(rig, clean.subset(np.arange(n)), dk_true, options)
+        noisy_fits, last = _noisy_fits(rig, noisy, true_spots, n, sigma, options)
+        predicted = SetMeans(_mm(rig, predicted_mean(rig, q[:n], last.estimate, last.covariance)),
+                             _mm(rig, predicted_mean(rig, q[n:], last.estimate, last.covariance)))
+        cases.append(StudyCase(n, before, noise_free, noisy_fits, predicted))
         progress(1)
-    return Trial(seed, StudyFigures(tuple(cases)), dk_true, last.estimate, last.std,
-                 MeasurementSet(rig.joint_names, rig.laser_names, q, noisy))
+    return Trial(seed, StudyFigures(tuple(cases)), dk_true, last.estimate, last.std, noisy)
+
+
+def _distances(rig: Rig, spots: np.ndarray, true_spots: np.ndarray, n: int) -> SetDistances:
+    """Distances to the true spots on the first ``n`` poses (calibration) and the rest (testing)."""
+    return SetDistances(_stats_mm(rig, spots[:n], true_spots[:n]), _stats_mm(rig, spots[n:], true_spots[n:]))
+
+
+def _noise_free_fits(rig: Rig, clean: MeasurementSet, dk_true: np.ndarray,
+                     options: StudyOptions) -> dict[str, NoiseFreeFit]:
+    """Table III: every estimator on the noise-free calibration spots."""
+    fits = {}
+    for method in METHODS_NOISE_FREE:
+        r = calibrate(rig, clean, method, options=_estimator_options(method, options))
+        fits[method] = NoiseFreeFit(r.iterations, r.wall_time, r.converged, r.stop_reason,
+                                    float(np.max(np.abs(r.estimate - dk_true))))
+    return fits
+
+
+def _noisy_fits(rig: Rig, noisy: MeasurementSet, true_spots: np.ndarray, n: int, sigma: float | None,
+                options: StudyOptions) -> tuple[dict[str, NoisyFit], CalibrationResult]:
+    """Table IV: every estimator on the first ``n`` noisy poses; also the ``lm`` result."""
+    data = noisy.subset(np.arange(n))
+    fits, lm = {}, None
+    for method in METHODS_NOISY:
+        r = calibrate(rig, data, method, sigma=sigma, options=_estimator_options(method, options))
+        after = _distances(rig, rig.spots(noisy.q, r.estimate, check=False), true_spots, n)
+        fits[method] = NoisyFit(after, r.iterations, r.wall_time, r.converged, r.stop_reason)
+        lm = r if method == "lm" else lm
+    return fits, lm
 
 
 def _stats_mm(rig: Rig, a: np.ndarray, b: np.ndarray) -> dict[str, BeamStats]:
