@@ -18,7 +18,7 @@ from typing import Callable
 import numpy as np
 import pytest
 
-from calib.analysis.rank_check import check_identifiable
+from calib.analysis.identifiability import check_identifiable
 from calib.model.bundled import mybot_urdf
 from calib.errors import (FrameNotFound, IdentifiabilityError, InputError, MeasurementFileError, SetupError,
                           UrdfError)
@@ -328,7 +328,7 @@ CASES = [
     Case("data", "parameters no pose can separate (the 'full' preset)", lambda root: (
         rig_files(setup=setup_edit('preset = "paper"', 'preset = "full"'))(root),
         csv_file(lambda: "\n".join(csv_lines()))(root)) and None, "data", IdentifiabilityError, CSV,
-         contains=("j2.z (like j1.y)", "More poses will not help")),
+         contains=("j1.y: moves the spots like j2.z", "More poses will not help")),
 ]
 
 

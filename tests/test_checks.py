@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calib.analysis.rank_check import check_identifiable, identifiability, min_poses
+from calib.analysis.identifiability import analyze, check_identifiable, min_poses
 from calib.model.reach import check_reachable
 from calib.errors import IdentifiabilityError
 from calib.measurements.dataset import MeasurementSet
@@ -27,18 +27,22 @@ def test_reachable_fraction_is_repeatable(mybot):
     assert 0.02 < fraction < 0.3 and check_reachable(mybot) == fraction
 
 
-def test_six_varied_poses_identify_the_paper_model(mybot, rng):
-    """Six random measurable poses give the paper's 34 parameters full rank and a finite condition number."""
-    report = check_identifiable(mybot, poses(mybot, sample_poses(mybot, 6, rng)))
-    assert report.identifiable and report.rank == 34 and np.isfinite(report.condition)
+def test_twenty_varied_poses_identify_the_paper_model(mybot, rng):
+    """Twenty random measurable poses identify the paper's 34 parameters; six, the bare minimum, do not at 2 mm noise."""
+    report = check_identifiable(mybot, poses(mybot, sample_poses(mybot, 20, rng)))
+    assert report.identifiable and report.rank == 34 and np.isfinite(report.condition_number)
+    with pytest.raises(IdentifiabilityError) as e:
+        check_identifiable(mybot, poses(mybot, sample_poses(mybot, 6, rng)))
+    assert "exceeds 10x its prior scale" in e.value.format()
 
 
 def test_alike_poses_are_not_structural(mybot, rng):
     """Poses that move one joint only are rank deficient, and more varied poses would fix it (structural False)."""
     q = np.tile(sample_poses(mybot, 1, rng), (20, 1))
     q[:, 0] += np.linspace(-0.05, 0.05, 20)
-    report = identifiability(mybot, poses(mybot, q))
-    assert not report.identifiable and report.structural is False
+    with pytest.raises(IdentifiabilityError) as e:
+        check_identifiable(mybot, poses(mybot, q))
+    assert "too alike" in e.value.format() and len(e.value.unidentifiable) > 0
 
 
 def test_removing_the_named_parameters_restores_full_rank(mybot, rng):
@@ -74,10 +78,15 @@ def test_panda_paper_preset_has_two_redundant_parameters(rng):
     assert check_reachable(shipped) > 0.01
     panda = shipped.with_parameters(shipped.parameter_set("paper"))
     data = poses(panda, sample_poses(panda, 30, rng))
-    report = identifiability(panda, data)
+    report = analyze(panda, data.q)
     # joint 2's origin translates along joint 1's axis, and the module's yaw adds to joint 7's angle
-    assert report.unidentifiable == ("panda_joint2.z", "module.theta") and report.structural
+    assert report.redundant == ("panda_joint2.z", "module.theta")
     assert report.partners == {"panda_joint2.z": ("panda_joint1.z",), "module.theta": ("panda_joint7.theta",)}
-    kept = tuple(n for n in panda.parameters.names if n not in report.unidentifiable)
+    with pytest.raises(IdentifiabilityError) as e:
+        check_identifiable(panda, data)
+    text = e.value.format()
+    assert "More poses will not help" in text and 'preset = "auto"' in text and "--base-setup FILE" in text
+    assert "panda_joint2.z: moves the spots like panda_joint1.z" in text
+    kept = tuple(n for n in panda.parameters.names if n not in report.redundant)
     assert kept == shipped.parameters.names
     assert check_identifiable(shipped, data).rank == 32

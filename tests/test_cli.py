@@ -109,11 +109,12 @@ def test_bad_options_exit_2(tmp_path):
 
 def test_divergence_exit_1_keeps_last_good_estimate(tmp_path):
     """Plain Gauss-Newton diverges on 6 noisy poses: exit 1, the reason, outputs labelled as the last good estimate;
-    the damped default converges on the same file."""
+    the damped default converges on the same file. (A claimed noise of 10 um lets the rank rule accept 6 poses.)"""
     data = tmp_path / "six.csv"
     assert invoke("simulate", "--poses", 6, "--seed", 0, "--out", data).exit_code == 0
     out = tmp_path / "gn"
-    r = invoke("run", "--measurements", data, "--method", "lse", "--test-fraction", 0, "--out", out)
+    r = invoke("run", "--measurements", data, "--method", "lse", "--test-fraction", 0, "--out", out, "--noise-sigma",
+               "1e-5")
     assert r.exit_code == 1, r.output
     assert "did not converge" in r.output and "diverged" in r.output
     results = json.loads((out / "results.json").read_text())
@@ -121,5 +122,5 @@ def test_divergence_exit_1_keeps_last_good_estimate(tmp_path):
     assert results["stop_reason"] == "diverged"
     assert "did NOT converge" in (out / "report.md").read_text()
     assert (out / "mybot_calibrated.urdf").exists()
-    r = invoke("run", "--measurements", data, "--test-fraction", 0, "--out", tmp_path / "lm")
+    r = invoke("run", "--measurements", data, "--test-fraction", 0, "--out", tmp_path / "lm", "--noise-sigma", "1e-5")
     assert r.exit_code == 0, r.output

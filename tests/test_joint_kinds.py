@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calib.analysis.rank_check import check_identifiable, identifiability
+from calib.analysis.identifiability import analyze, check_identifiable
 from calib.errors import IdentifiabilityError, UrdfError
 from calib.estimators import calibrate
 from calib.model.noise import NoiseModel
@@ -57,8 +57,8 @@ def test_jacobian_matches_finite_differences(kinds, rng):
 
 def test_round_trip_with_identifiable_selection(kinds, rng):
     """Simulating and estimating the identifiable parameters of that chain recovers the true errors."""
-    report = identifiability(kinds, simulate(kinds, 30, rng, errors="none").measurements)
-    names = tuple(n for n in kinds.parameters.names if n not in report.unidentifiable)
+    report = analyze(kinds, simulate(kinds, 30, rng, errors="none").measurements.q)
+    names = tuple(n for n in kinds.parameters.names if n not in report.redundant)
     rig = kinds.with_parameters(kinds.parameter_set("custom", names))
     sim = simulate(rig, 30, rng, errors="paper", noise=NoiseModel("none"))
     check_identifiable(rig, sim.measurements)

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calib.analysis.rank_check import min_poses
+from calib.analysis.identifiability import min_poses
 from calib.errors import IdentifiabilityError
 from calib.estimators import CalibrationResult, calibrate
 from calib.estimators.problem import Prior

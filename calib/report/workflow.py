@@ -24,7 +24,7 @@ import numpy as np
 from calib.report import plots
 from calib.analysis.accuracy import distance_stats, predicted_mean
 from calib.estimators import CalibrationResult, LMOptions, Prior, calibrate
-from calib.analysis.rank_check import check_identifiable, identifiability
+from calib.analysis.identifiability import AnalysisOptions, analyze, check_identifiable
 from calib.files import atomic_write_all, check_writable
 from calib.analysis.outliers import THRESHOLD, OutlierReport, find_outliers, reject_outliers
 from calib.measurements.dataset import MeasurementSet
@@ -213,12 +213,13 @@ def calibrate_measurements(rig: Rig, data: MeasurementSet, options: CalibrationO
     cal_idx, test_idx = split(len(data), options.test_fraction, np.random.default_rng(options.seed))
     cal, test = data.subset(cal_idx), data.subset(test_idx)
     prior = Prior.from_spec(rig) if options.use_prior else None
+    rule = AnalysisOptions(noise_sigma=options.sigma)  # the one rank rule (calib.analysis.identifiability)
     if prior is None:
-        check_identifiable(rig, cal)  # raises, naming the minimum poses or the parameters
-    else:
-        report = identifiability(rig, cal)
-        if report.unidentifiable:
-            log.warning("only the prior determines %s", ", ".join(report.unidentifiable))
+        check_identifiable(rig, cal, rule)  # raises, naming the minimum poses or the parameters and the fix
+    elif len(cal):
+        report = analyze(rig, cal.q, options=rule)
+        if report.redundant:
+            log.warning("only the prior determines %s", ", ".join(report.redundant))
     lm_options = LMOptions(loss=options.loss) if options.method == "lm" else None
     rejected_lines: list[int] = []
     if options.reject:
