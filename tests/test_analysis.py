@@ -30,7 +30,8 @@ def q150(mybot):
 
 @pytest.fixture(scope="module")
 def full(mybot):
-    return mybot.with_parameters(mybot.parameter_set("full"))
+    """The generic 48-parameter model in the paper's additive-Euler error model (the null space below is its)."""
+    return mybot.with_parameters(mybot.parameter_set("full", error_model="euler"))
 
 
 def direction(rig, coefficients: dict[str, float]) -> np.ndarray:
@@ -153,7 +154,7 @@ def test_cli_matches_api(mybot, full, tmp_path, full_model):
     result = run_cli(*args)
     assert result.exit_code == 0, result.output
     doc = json.loads(out.read_text())
-    rig = full if full_model else mybot
+    rig = mybot.with_parameters(mybot.parameter_set("full")) if full_model else mybot
     api = analyze(rig, sample_poses(rig, 40, np.random.default_rng(3)))
     assert doc["rank"] == api.rank and doc["n_parameters"] == api.n_parameters
     np.testing.assert_allclose(doc["singular_values"], api.singular_values, rtol=1e-10, atol=1e-14)

@@ -54,7 +54,7 @@ def test_removing_the_named_parameters_restores_full_rank(mybot, rng):
     dropped = e.value.unidentifiable
     assert len(dropped) == len(full.parameters) - 34
     kept = tuple(n for n in full.parameters.names if n not in dropped)
-    reduced = full.with_parameters(full.parameter_set("custom", kept))
+    reduced = full.with_parameters(full.parameter_set("custom", kept, error_model=full.parameters.error_model))
     assert check_identifiable(reduced, data).rank == len(kept)
 
 

@@ -152,8 +152,8 @@ def write_base_setup(rig: Rig, names: Iterable[str], path: str | Path, *, force:
     """Write a copy of the rig's setup file that estimates exactly ``names``.
 
     The copy keeps every other section and sets ``[parameters] preset =
-    "custom"`` with ``estimate = names``, so that ``calib run --setup path``
-    calibrates the base set.
+    "custom"`` with ``estimate = names`` and the rig's ``error_model``, so
+    that ``calib run --setup path`` calibrates the base set.
 
     Raises:
         InputError: the rig's setup was not read from a file, or a name is not
@@ -167,6 +167,6 @@ def write_base_setup(rig: Rig, names: Iterable[str], path: str | Path, *, force:
                          hint="Load the rig with load_rig(urdf, setup_file).")
     rig.parameter_set("custom", tuple(names))  # raises SetupError naming an unknown parameter
     data = tomllib.loads(Path(rig.setup.path).read_text(encoding="utf-8"))
-    data["parameters"] = {"preset": "custom", "estimate": names}
+    data["parameters"] = {"preset": "custom", "error_model": rig.parameters.error_model, "estimate": names}
     header = "".join(f"# {line}\n" for line in comments)
     return atomic_write(path, header + tomli_w.dumps(data), force=force, inputs=[rig.setup.path])

@@ -1,13 +1,18 @@
 """The error-augmented Pinocchio model: frame placements and Jac1 (eqs. 5-7).
 
-Each joint origin ``Trans(x, y, z) · Rx(alpha) · Ry(beta) · Rz(theta)`` is split
-into its six elementary factors. A selected error parameter becomes a virtual
-1-DOF joint placed right after its nominal factor: ``Px(dx)`` after the
-translation, ``Rx(dalpha)`` after ``Rx(alpha)``, and so on. Because
-``Rx(alpha) · Rx(dalpha) = Rx(alpha + dalpha)``, the virtual joints reproduce the
-perturbed transform exactly, and one ``computeJointJacobians`` call per pose
-yields Jac1 of eq. (7) for all parameters: the columns of the virtual joints.
-Unselected parameters are folded into the neighbouring placements.
+Each joint origin is split into elementary factors, one per error kind, and a
+selected error parameter becomes a virtual 1-DOF joint right after its factor.
+One ``computeJointJacobians`` call per pose then yields Jac1 of eq. (7) for all
+parameters: the columns of the virtual joints. Unselected errors are folded
+into the factors. The two error models (:mod:`calib.model.parameters`):
+
+* ``"euler"``: ``Trans(x, y, z) · Rx(alpha) · Ry(beta) · Rz(theta)`` is split into
+  its six factors; ``Px(dx)`` follows the translation, ``Rx(dalpha)`` follows
+  ``Rx(alpha)``, and so on. Because ``Rx(alpha) · Rx(dalpha) = Rx(alpha + dalpha)``,
+  the virtual joints reproduce the additive-Euler perturbation exactly.
+* ``"local"``: the whole nominal origin ``N`` comes first, then ``Px, Py, Pz,
+  Rx, Ry, Rz``: ``N · Trans(dx, dy, dz) · Rx(dalpha) · Ry(dbeta) · Rz(dtheta)``
+  exactly, with no singularity at any nominal orientation.
 
 The model never changes after construction; its ``pin.Data`` is scratch space.
 """
@@ -20,7 +25,7 @@ import numpy as np
 import pinocchio as pin
 
 from calib.model.parameters import ParameterSet
-from calib.model.transforms import ORIGIN_KINDS, homogeneous, rot
+from calib.model.transforms import ORIGIN_KINDS, homogeneous, origin_matrix, origin_parameters, rot
 
 _VIRTUAL = {
     "x": pin.JointModelPX, "y": pin.JointModelPY, "z": pin.JointModelPZ,
@@ -38,17 +43,31 @@ class Origin:
         nominal: (6,) nominal ``x, y, z`` [m], ``alpha, beta, theta`` [rad].
         motion: ``"revolute"``, ``"prismatic"`` or ``"fixed"``: the joint after the origin.
         axis: (3,) unit motion axis in the joint frame.
+        placement: (4, 4) the nominal origin as given (exact for the
+            ``"local"`` error model); None = rebuilt from ``nominal``.
     """
 
     joint: str
     nominal: np.ndarray
     motion: str
     axis: np.ndarray
+    placement: np.ndarray | None = None
+
+    @property
+    def matrix(self) -> np.ndarray:
+        """(4, 4) the nominal origin."""
+        return origin_matrix(self.nominal) if self.placement is None else self.placement
 
 
-def _factors(values: np.ndarray) -> list[tuple[str, np.ndarray]]:
-    """The elementary factors of an origin, with the kind each one is followed by."""
-    x, y, z, alpha, beta, theta = values
+def _factors(origin: Origin, offset: np.ndarray, error_model: str) -> list[tuple[str, np.ndarray]]:
+    """The elementary factors of an origin with ``offset`` (6,) folded in, with the kind each one is followed by."""
+    if error_model == "local":
+        dx, dy, dz, da, db, dt = offset
+        return [("x", origin.matrix @ homogeneous(np.eye(3), [dx, 0.0, 0.0])),
+                ("y", homogeneous(np.eye(3), [0.0, dy, 0.0])), ("z", homogeneous(np.eye(3), [0.0, 0.0, dz])),
+                ("alpha", homogeneous(rot("x", da), np.zeros(3))), ("beta", homogeneous(rot("y", db), np.zeros(3))),
+                ("theta", homogeneous(rot("z", dt), np.zeros(3)))]
+    x, y, z, alpha, beta, theta = origin.nominal + offset
     return [
         ("x", homogeneous(np.eye(3), [x, y, z])),
         ("y", np.eye(4)),
@@ -98,7 +117,7 @@ class KinematicModel:
         virtual_joint = np.empty(len(parameters), dtype=int)
         actuated, actuated_joint = [], []
         for o_idx, origin in enumerate(origins):
-            for kind, factor in _factors(origin.nominal + offsets[o_idx]):
+            for kind, factor in _factors(origin, offsets[o_idx], parameters.error_model):
                 pending = pending @ factor
                 if (o_idx, kind) in selected:
                     parent = model.addJoint(parent, _VIRTUAL[kind](), pin.SE3(pending), f"d:{origin.joint}.{kind}")
@@ -218,9 +237,20 @@ def skew(p: np.ndarray) -> np.ndarray:
 
 def origin_of(joint_name: str, origin_M: np.ndarray, motion: str, axis: np.ndarray) -> Origin:
     """An :class:`Origin` from a joint's (4, 4) origin, decomposed in the paper's convention."""
-    from calib.model.transforms import origin_parameters
+    origin_M = np.array(origin_M, dtype=float)
+    return Origin(joint=joint_name, nominal=origin_parameters(origin_M), motion=motion,
+                  axis=np.asarray(axis, dtype=float), placement=origin_M)
 
-    return Origin(joint=joint_name, nominal=origin_parameters(origin_M), motion=motion, axis=np.asarray(axis, dtype=float))
+
+def actual_placement(origin: Origin, offset: np.ndarray, error_model: str) -> np.ndarray:
+    """(4, 4) the origin with its errors ``offset`` (6,) [m, rad] applied in ``error_model``.
+
+    ``"euler"``: ``origin_matrix(nominal + offset)``; ``"local"``:
+    ``N · origin_matrix(offset)``. Both are the product of :func:`_factors`.
+    """
+    if error_model == "local":
+        return origin.matrix @ origin_matrix(offset)
+    return origin_matrix(origin.nominal + np.asarray(offset, dtype=float))
 
 
-__all__ = ["KinematicModel", "Origin", "origin_of", "ORIGIN_KINDS"]
+__all__ = ["KinematicModel", "Origin", "actual_placement", "origin_of", "ORIGIN_KINDS"]

@@ -1,7 +1,15 @@
 """The named geometric error parameters.
 
-Every joint origin on the chain is ``Trans(x, y, z) · Rx(alpha) · Ry(beta) · Rz(theta)``;
-its six error parameters are named ``<joint>.<kind>``, for instance ``j2.alpha``.
+Every joint origin on the chain has six error parameters, named
+``<joint>.<kind>`` with kind ``x, y, z, alpha, beta, theta``, for instance
+``j2.alpha``. What they perturb is the selection's **error model**:
+
+* ``"euler"`` (the paper's): the origin is ``Trans(x, y, z) · Rx(alpha) ·
+  Ry(beta) · Rz(theta)`` and the errors are added to these six numbers.
+* ``"local"`` (gimbal-free): the actual origin is ``N · Trans(dx, dy, dz) ·
+  Rx(dalpha) · Ry(dbeta) · Rz(dtheta)``, N the nominal origin: a small rigid
+  correction in the origin's own frame, composed on its right.
+
 A :class:`ParameterSet` is an ordered selection of them: the order is the order
 of the error vector ``dk``. Parameters are looked up by exact name through one
 table, never by substring or position.
@@ -19,6 +27,9 @@ from calib.model.transforms import ORIGIN_KINDS
 LENGTH_KINDS = ("x", "y", "z")
 ANGLE_KINDS = ("alpha", "beta", "theta")
 PAPER_SYMBOLS = {"x": "a", "y": "y", "z": "d", "alpha": "α", "beta": "β", "theta": "θ"}
+
+ERROR_MODELS = ("euler", "local")
+"""The two error models (see the module docstring and docs/model.md)."""
 
 PAPER_ERROR_LENGTH = 0.010
 """Section V: every length error of the simulation [m]."""
@@ -65,10 +76,14 @@ class ParameterSet:
     Attributes:
         parameters: The parameters, in ``dk`` order.
         n_origins: Number of joint origins on the chain.
+        error_model: ``"euler"`` (errors added to the paper's x, y, z, alpha,
+            beta, theta of each origin) or ``"local"`` (a rigid correction on
+            the right of each nominal origin); see the module docstring.
     """
 
     parameters: tuple[Parameter, ...]
     n_origins: int
+    error_model: str = "euler"
     _index: dict[str, int] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -77,6 +92,8 @@ class ParameterSet:
             dupes = sorted({p.name for p in self.parameters if sum(q.name == p.name for q in self.parameters) > 1})
             raise ValueError(f"parameters selected twice: {', '.join(dupes)}")
         object.__setattr__(self, "_index", index)
+        if self.error_model not in ERROR_MODELS:
+            raise ValueError(f"error_model must be one of {ERROR_MODELS}, not {self.error_model!r}")
 
     def __len__(self) -> int:
         return len(self.parameters)
@@ -135,7 +152,7 @@ def make_parameter(joint: str, kind: str, origin: int, label: str, paper_index: 
 
 
 def select(origin_joints: Sequence[str], kinds_per_origin: Sequence[Iterable[str]], labels: Sequence[str],
-           paper: bool = False) -> ParameterSet:
+           paper: bool = False, error_model: str = "euler") -> ParameterSet:
     """Build a :class:`ParameterSet` in chain order.
 
     Args:
@@ -143,16 +160,18 @@ def select(origin_joints: Sequence[str], kinds_per_origin: Sequence[Iterable[str
         kinds_per_origin: For each origin, the kinds to estimate.
         labels: For each origin, its short label for symbols (``"1"``, ``"LM"``).
         paper: Number the parameters 1..p as the paper's ``δk`` indices.
+        error_model: ``"euler"`` or ``"local"``.
     """
     params = []
     for i, (joint, kinds, label) in enumerate(zip(origin_joints, kinds_per_origin, labels)):
         for kind in ORIGIN_KINDS:
             if kind in set(kinds):
                 params.append(make_parameter(joint, kind, i, label, len(params) + 1 if paper else None))
-    return ParameterSet(tuple(params), len(origin_joints))
+    return ParameterSet(tuple(params), len(origin_joints), error_model)
 
 
-def from_names(names: Sequence[str], origin_joints: Sequence[str], labels: Sequence[str]) -> ParameterSet:
+def from_names(names: Sequence[str], origin_joints: Sequence[str], labels: Sequence[str],
+               error_model: str = "euler") -> ParameterSet:
     """Build a :class:`ParameterSet` in the given order from ``<joint>.<kind>`` names.
 
     Raises:
@@ -166,4 +185,4 @@ def from_names(names: Sequence[str], origin_joints: Sequence[str], labels: Seque
         if joint not in where or kind not in ORIGIN_KINDS:
             raise KeyError(name)
         params.append(make_parameter(joint, kind, where[joint], labels[where[joint]]))
-    return ParameterSet(tuple(params), len(origin_joints))
+    return ParameterSet(tuple(params), len(origin_joints), error_model)

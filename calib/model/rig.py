@@ -15,7 +15,8 @@ import numpy as np
 import pinocchio as pin
 
 from calib.errors import FrameNotFound, NotMeasurable, SetupError, UrdfError, suggest
-from calib.model.chain import KinematicModel, Origin, origin_of, skew
+from calib.model.bundled import mybot_urdf
+from calib.model.chain import KinematicModel, Origin, actual_placement, origin_of, skew
 from calib.model.reach import check_reachable
 from calib.model.parameters import ParameterSet, from_names, select
 from calib.model.urdf import Joint, Robot, check_chain, load_robot
@@ -40,7 +41,12 @@ class Rig:
         lasers: ``(name, module_M_laser)`` per laser, (4, 4) each.
         screen: The screen and its measurable area.
         parameters: The selected error parameters: the layout of ``dk``.
+            For ``preset = "auto"`` this is the full six-per-origin model
+            until :func:`calib.analysis.auto_selection.resolve_parameters`
+            replaces it by its base set (the model layer cannot compute it).
         joints: The actuated joints, in measurement-file column order.
+        preset: The setup's preset after defaults: ``"paper"``, ``"full"``,
+            ``"custom"`` or ``"auto"``.
     """
 
     robot: Robot
@@ -52,6 +58,7 @@ class Rig:
     parameters: ParameterSet
     joints: tuple[Joint, ...]
     _labels: tuple[str, ...] = field(repr=False)
+    preset: str = "paper"
 
     # ------------------------------------------------------------ structure
     @cached_property
@@ -109,11 +116,13 @@ class Rig:
     def with_parameters(self, parameters: ParameterSet) -> "Rig":
         """The same rig with another parameter selection."""
         return Rig(self.robot, self.setup, self.chain, self.origins, self.lasers, self.screen, parameters,
-                   self.joints, self._labels)
+                   self.joints, self._labels, self.preset)
 
-    def parameter_set(self, preset: str, names: tuple[str, ...] = ()) -> ParameterSet:
-        """A selection on this chain: ``"paper"``, ``"full"`` or ``"custom"`` with ``names``."""
-        return _preset(preset, names, self.origins, self._labels, self.setup.path)
+    def parameter_set(self, preset: str, names: tuple[str, ...] = (), error_model: str | None = None) -> ParameterSet:
+        """A selection on this chain: ``"paper"``, ``"full"`` (also what ``"auto"`` starts from) or
+        ``"custom"`` with ``names``; ``error_model`` None = the preset's default (:func:`error_model_of`)."""
+        return _preset(preset, names, self.origins, self._labels, self.setup.path,
+                       error_model_of(preset, error_model, self.setup.path))
 
     # ------------------------------------------------------------ numerics
     def _dk(self, dk: np.ndarray | None) -> np.ndarray:
@@ -187,8 +196,14 @@ class Rig:
 
     # ------------------------------------------------------------ perturbed robot
     def actual_origins(self, dk: np.ndarray | None = None) -> np.ndarray:
-        """(n_origins, 6) nominal plus error of every origin parameter [m, rad]."""
+        """(n_origins, 6) nominal plus error of every origin parameter [m, rad] (the ``"euler"`` reading)."""
         return np.array([o.nominal for o in self.origins]) + self.parameters.offsets(self._dk(dk))
+
+    def actual_placements(self, dk: np.ndarray | None = None) -> np.ndarray:
+        """(n_origins, 4, 4) every origin of the actual robot, in the selection's error model."""
+        offsets = self.parameters.offsets(self._dk(dk))
+        return np.array([actual_placement(o, off, self.parameters.error_model)
+                         for o, off in zip(self.origins, offsets)])
 
     def perturbed_model(self, dk: np.ndarray | None = None) -> KinematicModel:
         """A model of the actual robot, with ``dk`` folded into its placements.
@@ -196,7 +211,7 @@ class Rig:
         The nominal model is not touched: this builds a new one, with no
         virtual joints, whose configuration is the joint values alone.
         """
-        empty = ParameterSet((), len(self.origins))
+        empty = ParameterSet((), len(self.origins), self.parameters.error_model)
         return KinematicModel(self.origins, self.lasers, inverse(self.screen.root_M_screen), empty,
                               offsets=self.parameters.offsets(self._dk(dk)))
 
@@ -276,8 +291,10 @@ def build_rig(robot: Robot, setup: Setup) -> Rig:
     sc = setup.screen
     screen = Screen(root_M_screen=xyz_rpy_matrix(sc.xyz, sc.rpy), center=sc.center, size=sc.size,
                     max_incidence=np.deg2rad(sc.max_incidence_deg))
-    parameters = _preset(setup.preset, setup.estimate, origins, labels, setup.path)
-    rig = Rig(robot, setup, chain, origins, lasers, screen, parameters, joints, labels)
+    preset = default_preset(robot, setup)
+    parameters = _preset(preset if preset != "auto" else "full", setup.estimate, origins, labels, setup.path,
+                         error_model_of(preset, setup.error_model, setup.path))
+    rig = Rig(robot, setup, chain, origins, lasers, screen, parameters, joints, labels, preset)
     check_reachable(rig)
     return rig
 
@@ -312,12 +329,38 @@ def _labels(origins: tuple[Origin, ...], joints: tuple[Joint, ...]) -> tuple[str
     return tuple("LM" if k == len(origins) - 1 else number.get(o.joint, o.joint) for k, o in enumerate(origins))
 
 
+def default_preset(robot: Robot, setup: Setup) -> str:
+    """The setup's preset, or its default: ``"paper"`` for the embedded MyBot, ``"auto"`` for any other URDF."""
+    if setup.preset is not None:
+        return setup.preset
+    mybot = robot.path is not None and Path(robot.path).resolve() == mybot_urdf().resolve()
+    return "paper" if mybot else "auto"
+
+
+def error_model_of(preset: str, error_model: str | None, path: Path | None = None) -> str:
+    """The error model of a preset: ``"euler"`` for ``"paper"`` (always) and, by default, ``"custom"``;
+    ``"local"`` by default for ``"full"`` and ``"auto"``.
+
+    Raises:
+        SetupError: ``"local"`` asked with ``preset = "paper"`` (the paper's rule is defined in its Euler angles).
+    """
+    if preset == "paper":
+        if error_model == "local":
+            raise SetupError("'parameters.error_model' = \"local\" does not go with preset = \"paper\": the paper's "
+                             "parameters are its additive Euler angles.", path=path, key="parameters.error_model",
+                             hint='Use preset = "auto" (local, gimbal-free) or drop error_model.')
+        return "euler"
+    if error_model is not None:
+        return error_model
+    return "euler" if preset == "custom" else "local"
+
+
 def _preset(preset: str, names: tuple[str, ...], origins: tuple[Origin, ...], labels: tuple[str, ...],
-            path: Path | None) -> ParameterSet:
+            path: Path | None, error_model: str = "euler") -> ParameterSet:
     joints = [o.joint for o in origins]
     if preset == "custom":
         try:
-            return from_names(names, joints, labels)
+            return from_names(names, joints, labels, error_model)
         except KeyError as e:
             bad = e.args[0]
             known = [f"{j}.{k}" for j in joints for k in ORIGIN_KINDS]
@@ -327,9 +370,9 @@ def _preset(preset: str, names: tuple[str, ...], origins: tuple[Origin, ...], la
                                   f"chain: {', '.join(joints)}.") from e
         except ValueError as e:
             raise SetupError(str(e), path=path, key="parameters.estimate") from e
-    if preset == "full":
+    if preset in ("full", "auto"):
         kinds = [ORIGIN_KINDS] * len(origins)
-        return select(joints, kinds, labels)
+        return select(joints, kinds, labels, error_model=error_model)
     first = next(i for i, o in enumerate(origins) if o.motion != "fixed")
     kinds = []
     for i, o in enumerate(origins):

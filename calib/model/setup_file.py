@@ -22,7 +22,8 @@ from calib.errors import SetupError, suggest
 from calib.files import decode_text, read_input
 from calib.model.noise import NoiseModel
 
-PRESETS = ("paper", "full", "custom")
+PRESETS = ("auto", "paper", "full", "custom")
+ERROR_MODELS = ("euler", "local")
 
 
 @dataclass(frozen=True)
@@ -85,7 +86,10 @@ class Setup:
         path: The file, or None for a setup built in code.
         module: The laser module.
         screen: The screen.
-        preset: ``"paper"``, ``"full"`` or ``"custom"``.
+        preset: ``"auto"``, ``"paper"``, ``"full"`` or ``"custom"``; None when
+            the file does not say (the rig then uses ``"paper"`` for the
+            embedded MyBot and ``"auto"`` for any other URDF).
+        error_model: ``"euler"`` or ``"local"``; None = the preset's default.
         estimate: Parameter names for the ``custom`` preset, in ``dk`` order.
         ranges: ``{joint: (lower, upper)}`` sampling ranges [rad or m]; joints
             not listed use their URDF limits.
@@ -97,8 +101,9 @@ class Setup:
     path: Path | None
     module: ModuleSpec
     screen: ScreenSpec
-    preset: str = "paper"
+    preset: str | None = None
     estimate: tuple[str, ...] = ()
+    error_model: str | None = None
     ranges: dict[str, tuple[float, float]] = field(default_factory=dict)
     min_limit_margin: float = 0.0
     noise: NoiseModel = field(default_factory=lambda: NoiseModel("uniform", 0.002))
@@ -199,7 +204,8 @@ def parse_setup(data: dict, path: Path | None = None) -> Setup:
     screen = _screen(_Reader(top.get("screen", top.table_of), "screen", path,
                              ("xyz", "rpy", "center", "size", "max_incidence_deg")))
     if "parameters" in data:
-        kwargs.update(_parameters(_Reader(top.get("parameters", top.table_of), "parameters", path, ("preset", "estimate"))))
+        kwargs.update(_parameters(_Reader(top.get("parameters", top.table_of), "parameters", path,
+                                              ("preset", "estimate", "error_model"))))
     if "sampling" in data:
         kwargs.update(_sampling(_Reader(top.get("sampling", top.table_of), "sampling", path, ("ranges", "min_limit_margin"))))
     if "noise" in data:
@@ -257,15 +263,19 @@ def _screen(r: _Reader) -> ScreenSpec:
 
 
 def _parameters(r: _Reader) -> dict:
-    preset = r.get("preset", r.string, "paper")
-    if preset not in PRESETS:
+    preset = r.get("preset", r.string, None)
+    if preset is not None and preset not in PRESETS:
         r.fail("preset", f"'parameters.preset' must be one of {', '.join(PRESETS)}, not '{preset}'.{suggest(preset, PRESETS)}")
     estimate = r.get("estimate", r.strings, ())
     if preset == "custom" and not estimate:
         r.fail("estimate", "'parameters.estimate' must list the parameters when preset = \"custom\".")
     if preset != "custom" and estimate:
         r.fail("estimate", "'parameters.estimate' only goes with preset = \"custom\".")
-    return {"preset": preset, "estimate": estimate}
+    error_model = r.get("error_model", r.string, None)
+    if error_model is not None and error_model not in ERROR_MODELS:
+        r.fail("error_model", f"'parameters.error_model' must be euler or local, not '{error_model}'."
+               f"{suggest(error_model, ERROR_MODELS)}")
+    return {"preset": preset, "estimate": estimate, "error_model": error_model}
 
 
 def _sampling(r: _Reader) -> dict:

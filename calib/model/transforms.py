@@ -86,6 +86,20 @@ def rpy_matrix(rpy: np.ndarray) -> np.ndarray:
     return rot("z", y) @ rot("y", p) @ rot("x", r)
 
 
+def matrix_rpy(R: np.ndarray) -> np.ndarray:
+    """URDF roll-pitch-yaw [rad] of a (3, 3) rotation: the inverse of :func:`rpy_matrix`.
+
+    Branch ``|pitch| <= pi/2``. At pitch ±90° only ``roll ∓ yaw`` is defined;
+    yaw is then 0, and the rotation is still reproduced exactly.
+    """
+    R = np.asarray(R, dtype=float)
+    cp = np.hypot(R[0, 0], R[1, 0])
+    pitch = np.arctan2(-R[2, 0], cp)
+    if cp > 1e-12:
+        return np.array([np.arctan2(R[2, 1], R[2, 2]), pitch, np.arctan2(R[1, 0], R[0, 0])])
+    return np.array([np.arctan2(-R[1, 2], R[1, 1]), pitch, 0.0])
+
+
 def xyz_rpy_matrix(xyz: np.ndarray, rpy: np.ndarray) -> np.ndarray:
     """(4, 4) transform of a URDF ``<origin xyz=... rpy=...>``."""
     return homogeneous(rpy_matrix(rpy), np.asarray(xyz, dtype=float))

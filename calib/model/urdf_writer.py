@@ -1,10 +1,13 @@
 """The calibrated robot as a URDF (and, when the setup attaches the laser
 module, as a calibrated setup file).
 
-Each calibrated joint origin is rewritten as ``Trans(x, y, z) · Rx · Ry · Rz`` of
-its actual parameters, converted to URDF xyz/rpy by yourdfpy. Everything else in
-the URDF (visuals, inertias, joints off the chain) is kept. The nominal URDF
-object is deep-copied, never modified.
+Each calibrated joint origin is rewritten as the (4, 4) placement of the
+actual robot in the selection's error model (:meth:`calib.model.rig.Rig.actual_placements`:
+``"euler"`` or ``"local"``) and converted to URDF xyz/rpy: by yourdfpy for the
+URDF (``transformations.euler_from_matrix``, which handles pitch ±90°), by
+:func:`calib.model.transforms.matrix_rpy` for the setup. Both write full
+``repr`` precision. Everything else in the URDF (visuals, inertias, joints off
+the chain) is kept. The nominal URDF object is deep-copied, never modified.
 """
 
 from __future__ import annotations
@@ -14,23 +17,22 @@ from pathlib import Path
 from typing import Iterable
 
 import numpy as np
-import pinocchio as pin
 import tomli_w
 import yourdfpy
 from lxml import etree
 
 from calib.files import atomic_write
 from calib.model.rig import MODULE_JOINT, Rig
-from calib.model.transforms import origin_matrix
+from calib.model.transforms import matrix_rpy
 
 
 def calibrated_urdf(rig: Rig, dk: np.ndarray) -> str:
     """URDF text of the robot with the estimated errors ``dk`` (p,) [m, rad] applied."""
     robot = copy.deepcopy(rig.robot.urdf.robot)
     joints = {j.name: j for j in robot.joints}
-    for origin, values in zip(rig.origins, rig.actual_origins(dk)):
+    for origin, placement in zip(rig.origins, rig.actual_placements(dk)):
         if origin.joint in joints:
-            joints[origin.joint].origin = origin_matrix(values)
+            joints[origin.joint].origin = placement
     out = yourdfpy.URDF(robot=robot, build_scene_graph=False, load_meshes=False)
     text = etree.tostring(out.write_xml(), xml_declaration=True, pretty_print=True, encoding="utf-8")
     return text.decode("utf-8")
@@ -54,8 +56,8 @@ def calibrated_setup(rig: Rig, dk: np.ndarray) -> str:
     if rig.setup.path is None:
         raise ValueError("the rig's setup has no file to start from")
     doc = tomllib.loads(Path(rig.setup.path).read_text(encoding="utf-8"))
-    M = origin_matrix(rig.actual_origins(dk)[-1])
+    M = rig.actual_placements(dk)[-1]
     doc["module"]["xyz"] = [float(v) for v in M[:3, 3]]
-    doc["module"]["rpy"] = [float(v) for v in pin.rpy.matrixToRpy(M[:3, :3])]
+    doc["module"]["rpy"] = [float(v) for v in matrix_rpy(M[:3, :3])]
     header = "# Calibrated by calib: module.xyz and module.rpy hold the estimated laser-module placement.\n"
     return header + tomli_w.dumps(doc)
