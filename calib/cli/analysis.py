@@ -47,7 +47,8 @@ def analyze(
     from calib.analysis.identifiability import AnalysisOptions, analyze as run_analysis
     from calib.analysis.base_parameters import write_base_setup
     from calib.files import atomic_write, check_writable
-    from calib.model.rig import default_setup_path, load_rig
+    from calib.analysis.auto_selection import load_calibration_rig
+    from calib.model.rig import default_setup_path
 
     if measurements is not None and poses is not None:
         raise InputError("give either --measurements FILE or --poses N, not both.", key="--poses")
@@ -57,9 +58,11 @@ def analyze(
     for out in (json_out, base_setup):
         if out is not None:
             check_writable(out, force=force, inputs=inputs)
-    rig = load_rig(urdf, setup)
+    rig, selection = load_calibration_rig(urdf, setup)
+    if selection is not None:
+        console.print("\n".join(selection.lines()), markup=False, highlight=False, soft_wrap=True)
     if full:
-        rig = rig.with_parameters(rig.parameter_set("full"))
+        rig = rig.with_parameters(rig.parameter_set("full"))  # the generic model, gimbal-free (local)
     q = _poses_for_analysis(rig, measurements, poses, seed)
     report = run_analysis(rig, q, options=options)
     console.print(report.to_text(), markup=False, highlight=False, soft_wrap=True)
@@ -108,7 +111,8 @@ def poses_command(
     from calib.files import check_writable
     from calib.analysis.pose_selection import (PoolOptions, SelectionOptions, candidate_pool, design_covariance, read_poses, select_poses,
                         without_poses, write_poses)
-    from calib.model.rig import default_setup_path, load_rig
+    from calib.analysis.auto_selection import load_calibration_rig
+    from calib.model.rig import default_setup_path
 
     if count > pool:
         raise InputError(f"--count {count} is larger than the pool of {pool} candidates.", key="--count")
@@ -117,7 +121,7 @@ def poses_command(
     inputs = [urdf, setup if setup is not None else default_setup_path(urdf), given, exclude]
     if out is not None:
         check_writable(out, force=force, inputs=inputs)
-    rig = load_rig(urdf, setup)
+    rig, _ = load_calibration_rig(urdf, setup)
     given_q = read_poses(given, rig) if given is not None else np.zeros((0, len(rig.joints)))
     rng = np.random.default_rng(seed)
     pool_q = candidate_pool(rig, rng, PoolOptions(size=pool, limit_margin=limit_margin, screen_margin=screen_margin,

@@ -21,22 +21,22 @@ def simulate(
     seed: int = SEED_OPT,
     errors: str = typer.Option("paper", "--errors", help="True errors: none, paper (10 mm / 1 deg on every "
                                                           "parameter) or random (uniform within 10 mm / 1 deg)."),
-    noise: str = typer.Option("uniform:0.002", "--noise", help="Camera noise per coordinate: 0, uniform:HALF_WIDTH_M "
-                                                              "or gauss:SIGMA_M [m]."),
+    noise: Optional[str] = typer.Option(None, "--noise", help="Camera noise per coordinate: 0, uniform:HALF_WIDTH_M "
+                                                              "or gauss:SIGMA_M [m]. Default: the setup's [noise]."),
     out: Path = typer.Option(..., "--out", help="Measurement CSV to write; the truth goes to <out stem>.truth.json."),
     force: bool = FORCE_OPT,
 ) -> None:
     """Write a simulated measurement file and the JSON of its true errors."""
     import numpy as np
 
+    from calib.analysis.auto_selection import load_calibration_rig
     from calib.model.noise import parse_noise
-    from calib.model.rig import load_rig
     from calib.measurements.simulation import ERROR_CHOICES, simulate as run_simulation, write_simulation
 
     if errors not in ERROR_CHOICES:
         raise InputError(f"--errors must be one of {', '.join(ERROR_CHOICES)}, not '{errors}'.", key="--errors")
     try:
-        noise_model = parse_noise(noise)
+        noise_model = parse_noise(noise) if noise is not None else None
     except ValueError as e:
         raise InputError(f"{e}.", key="--noise") from None
     urdf, setup = resolve_rig_paths(urdf, setup)
@@ -46,10 +46,17 @@ def simulate(
     inputs = [urdf, setup]
     check_writable(out, force=force, inputs=inputs)
     check_writable(truth, force=force, inputs=inputs)
-    rig = load_rig(urdf, setup)
-    sim = run_simulation(rig, poses, np.random.default_rng(seed), errors=errors, noise=noise_model)
+    rig, selection = load_calibration_rig(urdf, setup)
+    _print_selection(selection)
+    sim = run_simulation(rig, poses, np.random.default_rng(seed), errors=errors, noise=noise_model)  # None: setup's
     write_simulation(rig, sim, out, truth, force=force, inputs=inputs, seed=seed, errors=errors)
-    console.print(f"wrote {out} ({poses} poses) and {truth}")
+    console.print(f"wrote {out} ({poses} poses, noise {sim.noise.describe()}) and {truth}")
+
+
+def _print_selection(selection) -> None:
+    """What preset auto chose, one line per dropped parameter (nothing for other presets)."""
+    if selection is not None:
+        console.print("\n".join(selection.lines()), markup=False, highlight=False, soft_wrap=True)
 
 
 @app.command()
@@ -102,10 +109,12 @@ def run(
     if noise_sigma is not None and not noise_sigma > 0:
         raise InputError("--noise-sigma must be a positive number of metres.", key="--noise-sigma")
     inputs = [urdf, setup, measurements]
-    from calib.model.rig import default_setup_path, load_rig
+    from calib.analysis.auto_selection import load_calibration_rig
+    from calib.model.rig import default_setup_path
 
     inputs.append(default_setup_path(urdf))
-    rig = load_rig(urdf, setup)
+    rig, selection = load_calibration_rig(urdf, setup)
+    _print_selection(selection)
     if measurements is not None:
         from calib.measurements.dataset import read_measurements
 
@@ -115,9 +124,9 @@ def run(
                                      use_prior=prior, sigma=noise_sigma, reject=reject,
                                      outlier_threshold=outlier_sigmas)
         with progress("calibrating", None):
-            result = calibrate_measurements(rig, data, options)
+            result = calibrate_measurements(rig, data, options, selection=selection)
     else:
-        result = _study(rig, seed, trials, jobs, poses, errors, noise, out, force, inputs)
+        result = _study(rig, seed, trials, jobs, poses, errors, noise, out, force, inputs, selection)
     for table in result.tables:
         console.print(table.rich())
     written = write_outputs(result, out, force=force, inputs=inputs)
@@ -129,14 +138,16 @@ def run(
 
 
 def _output_names(rig, measured: bool) -> list[str]:
-    names = ["report.md", "results.json", "parameters.png", "scene.html", f"{rig.robot.name}_calibrated.urdf",
-             f"{rig.robot.name}_calibrated.toml"]
+    from calib.report.workflow import output_stem
+
+    names = ["report.md", "results.json", "parameters.png", "scene.html", f"{output_stem(rig)}_calibrated.urdf",
+             f"{output_stem(rig)}_calibrated.toml"]
     if not measured:
         names.append("accuracy.png")
     return names
 
 
-def _study(rig, seed, trials, jobs, poses, errors, noise, out, force, inputs):
+def _study(rig, seed, trials, jobs, poses, errors, noise, out, force, inputs, selection=None):
     from calib.model.noise import parse_noise
     from calib.study.trials import StudyOptions
     from calib.report.workflow import check_outputs, paper_study
@@ -152,4 +163,4 @@ def _study(rig, seed, trials, jobs, poses, errors, noise, out, force, inputs):
     options = StudyOptions(seed=seed, trials=trials, jobs=jobs, n_poses=poses, cases=cases, errors=errors,
                            noise=noise_model)
     with progress("study", trials * len(cases)) as advance:
-        return paper_study(rig, options, progress=advance)
+        return paper_study(rig, options, progress=advance, selection=selection)

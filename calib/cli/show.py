@@ -41,13 +41,13 @@ def show(
     from calib.viz import show as viz
     from calib.files import atomic_write, check_writable
     from calib.measurements.dataset import read_measurements
-    from calib.model.rig import load_rig
+    from calib.analysis.auto_selection import load_calibration_rig
 
     urdf, setup = resolve_rig_paths(urdf, setup)
     inputs = [p for p in (urdf, setup, measurements, results, calibrated_urdf) if p is not None]
     if html is not None:
         check_writable(html, force=force, inputs=inputs)
-    rig = load_rig(urdf, setup)
+    rig, _ = load_calibration_rig(urdf, setup)  # preset auto: the base set, as calib run estimated it
     data = read_measurements(measurements, rig) if measurements is not None else None
     cal_rig, dk, calibrated = viz.load_calibration(rig, results=results, calibrated_urdf=calibrated_urdf, setup=setup)
     options = viz.SceneOptions(poses=poses, seed=seed, error_scale=error_scale)

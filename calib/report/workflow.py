@@ -23,6 +23,7 @@ import numpy as np
 
 from calib.report import plots
 from calib.analysis.accuracy import distance_stats, predicted_mean
+from calib.analysis.auto_selection import BaseSelection
 from calib.estimators import CalibrationResult, LMOptions, Prior, calibrate
 from calib.analysis.identifiability import AnalysisOptions, analyze, check_identifiable
 from calib.files import atomic_write_all, check_writable
@@ -91,8 +92,13 @@ def _jsonable(obj):
     return obj
 
 
+def output_stem(rig: Rig) -> str:
+    """Stem of the calibrated files: the URDF file's stem (the ``<robot name>`` only for a URDF built in code)."""
+    return Path(rig.robot.path).stem if rig.robot.path is not None else rig.robot.name
+
+
 def _urdf_name(rig: Rig) -> str:
-    return f"{rig.robot.name}_calibrated.urdf"
+    return f"{output_stem(rig)}_calibrated.urdf"
 
 
 def _calibrated_files(rig: Rig, dk: np.ndarray) -> dict[str, str]:
@@ -102,7 +108,7 @@ def _calibrated_files(rig: Rig, dk: np.ndarray) -> dict[str, str]:
         setup = calibrated_setup(rig, dk) if module_is_in_setup(rig) else (
             "# Setup of the calibrated URDF beside it (copied unchanged: the URDF holds the calibrated module).\n"
             + Path(rig.setup.path).read_text(encoding="utf-8"))
-        files[f"{rig.robot.name}_calibrated.toml"] = setup
+        files[f"{output_stem(rig)}_calibrated.toml"] = setup
     return files
 
 
@@ -127,14 +133,14 @@ def _report(title: str, intro: list[str], tables: Iterable[Table], images: Itera
 
 # ------------------------------------------------------------------ simulated study
 def paper_study(rig: Rig, options: StudyOptions = StudyOptions(),
-                progress: Callable[[int], None] | None = None) -> RunOutput:
-    """The paper's Section V on ``rig``: see :mod:`calib.study.trials`."""
+                progress: Callable[[int], None] | None = None, selection: BaseSelection | None = None) -> RunOutput:
+    """The paper's Section V on ``rig``: see :mod:`calib.study.trials`; ``selection``: what ``preset = "auto"`` chose."""
     trials = run_study(rig, options, progress)
     figures = trials[0].figures if len(trials) == 1 else aggregate([t.figures for t in trials])
     paper = rig.robot.name == "mybot" and rig.laser_names == ("l1", "l2", "l3") and len(rig.parameters) == 34
     noise = (rig.setup.noise if options.noise is None else options.noise).describe()
     tables = (*table2(figures["table2"], rig.laser_names, paper), table3(figures["table3"], paper),
-              *table4(figures["table4"], rig.laser_names, paper, noise))
+              *table4(figures["table4"], rig.laser_names, paper, noise), *_selection_table(selection))
     first = trials[0]
     largest = max(options.cases)
     results = {
@@ -148,6 +154,7 @@ def paper_study(rig: Rig, options: StudyOptions = StudyOptions(),
         **({"aggregate": figures} if len(trials) > 1 else {}),
         "parameters_case": largest, "parameters_seed": first.seed,
         "parameters": parameter_entries(rig, first.estimate, first.std, first.dk_true),
+        **_selection_entry(rig, selection),
     }
     title = f"{rig.robot.name}: estimated against true errors, {largest} noisy poses (seed {first.seed})"
     files: dict[str, str | bytes] = {
@@ -207,9 +214,12 @@ def split(n: int, test_fraction: float, rng: np.random.Generator) -> tuple[np.nd
     return np.sort(order[n_test:]), np.sort(order[:n_test])
 
 
-def calibrate_measurements(rig: Rig, data: MeasurementSet, options: CalibrationOptions = CalibrationOptions()
-                           ) -> RunOutput:
-    """Calibrate from measured spots, hold out a test set, report before/after and the prediction."""
+def calibrate_measurements(rig: Rig, data: MeasurementSet, options: CalibrationOptions = CalibrationOptions(),
+                           selection: BaseSelection | None = None) -> RunOutput:
+    """Calibrate from measured spots, hold out a test set, report before/after and the prediction.
+
+    ``selection``: what ``preset = "auto"`` chose (:mod:`calib.analysis.auto_selection`), for the outputs.
+    """
     cal_idx, test_idx = split(len(data), options.test_fraction, np.random.default_rng(options.seed))
     cal, test = data.subset(cal_idx), data.subset(test_idx)
     prior = Prior.from_spec(rig) if options.use_prior else None
@@ -234,6 +244,8 @@ def calibrate_measurements(rig: Rig, data: MeasurementSet, options: CalibrationO
     sets = {"calibration": cal, "testing": test}
     figures = {}
     for name, s in sets.items():
+        if len(s) == 0:
+            continue  # --test-fraction 0: no held-out set, no row of nan
         before = distance_stats(rig.spots(s.q, check=False), s.spots, rig.laser_names).as_dict()
         after = distance_stats(rig.spots(s.q, result.estimate, check=False), s.spots, rig.laser_names).as_dict()
         model = predicted_mean(rig, s.q, result.estimate, result.covariance)
@@ -242,7 +254,7 @@ def calibrate_measurements(rig: Rig, data: MeasurementSet, options: CalibrationO
                          "predicted_model_error": {l: float(v * 1e3) for l, v in zip(rig.laser_names, model)},
                          "predicted_measured_distance": {l: float(v * 1e3) for l, v in zip(rig.laser_names, measured)}}
     tables = (_measured_table(figures, rig.laser_names, result), _outlier_table(outliers, rejected_lines),
-              _parameter_table(rig, result))
+              _parameter_table(rig, result), *_selection_table(selection))
     status = "converged" if result.converged else "did NOT converge — the file holds the last good estimate"
     results = {
         "kind": "calibration from measurements",
@@ -260,6 +272,7 @@ def calibrate_measurements(rig: Rig, data: MeasurementSet, options: CalibrationO
         "outliers": {"threshold_sigmas": outliers.threshold, "sigma_m": outliers.sigma,
                      "spots": outliers.rows(), "rejected_lines": rejected_lines},
         "parameters": parameter_entries(rig, result.estimate, result.std),
+        **_selection_entry(rig, selection),
     }
     files: dict[str, str | bytes] = {
         "parameters.png": plots.parameters_png(rig.parameters.names, rig.parameters.is_length, result.estimate,
@@ -296,6 +309,23 @@ def _measured_table(figures: dict, lasers: tuple[str, ...], result: CalibrationR
                  note="Predictions come from the estimate's covariance σ²(JᵀJ)⁻¹: the model error is the expected "
                       "distance between the calibrated model and the true spots; the distance to measured spots adds "
                       "the camera noise, and is what 'after' should show on the testing set.")
+
+
+def _selection_entry(rig: Rig, selection: BaseSelection | None) -> dict:
+    """``results.json``'s ``parameter_selection``: what was estimated, and for ``auto`` what was dropped and why."""
+    if selection is not None:
+        return {"parameter_selection": selection.as_dict()}
+    return {"parameter_selection": {"preset": rig.preset, "error_model": rig.parameters.error_model,
+                                    "n_base": len(rig.parameters), "base": list(rig.parameters.names)}}
+
+
+def _selection_table(selection: BaseSelection | None) -> tuple[Table, ...]:
+    """The report's table of the parameters ``preset = "auto"`` left out (none for other presets)."""
+    if selection is None:
+        return ()
+    rows = tuple((name, " and ".join(like) or "not seen by the measurements") for name, like in selection.dropped)
+    return (Table(f"Parameters left out by preset auto ({len(selection.base)} of {selection.n_full} estimated)",
+                  ("Parameter", "Moves the spots like"), rows, note=f"Rank rule: {selection.rule}."),)
 
 
 def _outlier_table(report: OutlierReport, rejected_lines: list[int], limit: int = 20) -> Table:
