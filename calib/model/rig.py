@@ -245,8 +245,11 @@ def load_rig(urdf: str | Path, setup: str | Path | Setup | None = None) -> Rig:
     return build_rig(robot, setup)
 
 
-def build_rig(robot: Robot, setup: Setup) -> Rig:
+def build_rig(robot: Robot, setup: Setup, *, check_reach: bool = True) -> Rig:
     """Combine a parsed URDF and a parsed setup; check that they fit together.
+
+    ``check_reach=False`` skips the reachability check (for code that places
+    the screen itself, such as :mod:`calib.model.starter`).
 
     Raises:
         InputError: (a subclass) a frame the setup names is missing or not on a
@@ -295,7 +298,8 @@ def build_rig(robot: Robot, setup: Setup) -> Rig:
     parameters = _preset(preset if preset != "auto" else "full", setup.estimate, origins, labels, setup.path,
                          error_model_of(preset, setup.error_model, setup.path))
     rig = Rig(robot, setup, chain, origins, lasers, screen, parameters, joints, labels, preset)
-    check_reachable(rig)
+    if check_reach:
+        check_reachable(rig)
     return rig
 
 

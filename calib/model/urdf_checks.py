@@ -18,6 +18,7 @@ from lxml import etree
 
 from calib.files import read_input
 from calib.errors import UrdfError
+from calib.model.bundled import example_robot_data_dir
 
 _LXML_POSITION = re.compile(r",? line \d+, column \d+$")
 _JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
@@ -121,11 +122,26 @@ def _numbers(element, attr: str, n: int, where: str, path: Path) -> None:
                         line=element.sourceline)
 
 
+def _in_example_robot_data(name: str) -> bool:
+    """True when a ``package://`` URI names a file of the installed example-robot-data."""
+    if not name.startswith("package://"):
+        return False
+    try:
+        robots = example_robot_data_dir()
+    except (FileNotFoundError, ImportError):  # not installed (PackageNotFoundError is an ImportError)
+        return False
+    rest = name[len("package://"):]
+    return (robots.parent.parent / rest).is_file() or (robots / rest).is_file()
+
+
 def missing_meshes(root, path: Path) -> list[tuple[str, int]]:
     """``(filename, line)`` of every referenced mesh file that cannot be found.
 
     Names are resolved as yourdfpy does: relative to the URDF, with
-    ``package://`` and ``file://`` stripped, in the URDF's folder and its parents.
+    ``package://`` and ``file://`` stripped, in the URDF's folder and its
+    parents; then ``package://PKG/rest`` as ``PKG/rest`` in the folder that
+    holds example-robot-data's share folder (``package://example-robot-data/robots/...``)
+    and as ``rest`` in its ``robots/`` folder (``package://panda_description/...``).
     """
     missing, seen = [], set()
     quiet = logging.getLogger("yourdfpy")  # it warns per unresolved file; we warn once, below
@@ -137,7 +153,7 @@ def missing_meshes(root, path: Path) -> list[tuple[str, int]]:
                 continue
             seen.add(name)
             resolved = yourdfpy.filename_handler_magic(name, dir=str(path.parent))
-            if not os.path.isfile(resolved):
+            if not os.path.isfile(resolved) and not _in_example_robot_data(name):
                 missing.append((name, mesh.sourceline))
     finally:
         quiet.level = level

@@ -13,6 +13,7 @@ the chain) is kept. The nominal URDF object is deep-copied, never modified.
 from __future__ import annotations
 
 import copy
+import logging
 from pathlib import Path
 from typing import Iterable
 
@@ -33,8 +34,13 @@ def calibrated_urdf(rig: Rig, dk: np.ndarray) -> str:
     for origin, placement in zip(rig.origins, rig.actual_placements(dk)):
         if origin.joint in joints:
             joints[origin.joint].origin = placement
-    out = yourdfpy.URDF(robot=robot, build_scene_graph=False, load_meshes=False)
-    text = etree.tostring(out.write_xml(), xml_declaration=True, pretty_print=True, encoding="utf-8")
+    quiet = logging.getLogger("yourdfpy")  # it warns per mesh it cannot resolve without a file; load_robot warned once
+    level, quiet.level = quiet.level, logging.ERROR
+    try:
+        out = yourdfpy.URDF(robot=robot, build_scene_graph=False, load_meshes=False)
+        text = etree.tostring(out.write_xml(), xml_declaration=True, pretty_print=True, encoding="utf-8")
+    finally:
+        quiet.level = level
     return text.decode("utf-8")
 
 

@@ -1,0 +1,67 @@
+"""Any arm, out of the box: calib init, simulate and run with default settings on four example-robot-data arms.
+
+Each arm: ``calib init`` writes a starter setup, ``calib simulate`` measures it,
+``calib run`` calibrates it; every command exits 0, and the held-out mean
+distance between the calibrated URDF's spots and the true (noise-free) spots
+is within 1.3x of the Cramér-Rao prediction ``run`` reports.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from calib.analysis.auto_selection import load_calibration_rig
+from calib.cli import app
+from calib.measurements.dataset import read_measurements
+from calib.model.bundled import example_robot_data_dir
+from calib.model.rig import load_rig
+
+ARMS = {  # name: (URDF under example-robot-data's robots/, mount link, poses)
+    "xarm7": ("xarm_description/urdf/xarm7.urdf", "link_eef", 60),
+    "kinova": ("kinova_description/robots/kinova.urdf", "j2s6s200_end_effector", 60),
+    "z1": ("z1_description/urdf/z1.urdf", "gripperStator", 60),
+    "so101": ("so_arm_description/urdf/so101.urdf", "gripper_frame_link", 60),
+}
+
+
+def invoke(*args) -> str:
+    result = CliRunner().invoke(app, [str(a) for a in args], catch_exceptions=False)
+    assert result.exit_code == 0, result.output
+    return result.output
+
+
+def held_out(urdf, setup, csv, out) -> tuple[float, float]:
+    """(measured, predicted) mean model error [mm] of the calibrated URDF on the held-out poses."""
+    results = json.loads((out / "results.json").read_text())
+    rig, _ = load_calibration_rig(urdf, setup)
+    truth = json.loads(csv.with_suffix(".truth.json").read_text())
+    dk_true = rig.parameters.vector({p["name"]: p["true"] for p in truth["parameters"]})
+    data = read_measurements(csv, rig)
+    test = np.isin(data.lines, results["split"]["testing_lines"])
+    q = data.q[test]
+    stem = urdf.stem
+    calibrated = load_rig(out / f"{stem}_calibrated.urdf", out / f"{stem}_calibrated.toml")
+    distance = np.linalg.norm(calibrated.spots(q, check=False) - rig.spots(q, dk_true, check=False), axis=-1)
+    predicted = np.mean(list(results["sets"]["testing"]["predicted_model_error"].values()))
+    return 1e3 * float(distance.mean()), float(predicted)
+
+
+@pytest.mark.parametrize("arm", list(ARMS))
+def test_init_simulate_run(arm, tmp_path):
+    """init -> simulate -> run exit 0; held-out model error within 1.3x of the Cramér-Rao prediction."""
+    path, mount, poses = ARMS[arm]
+    urdf = example_robot_data_dir() / path
+    setup, csv, out = tmp_path / f"{arm}.toml", tmp_path / f"{arm}.csv", tmp_path / "out"
+    text = invoke("init", "--urdf", urdf, "--mount", mount, "--out", setup)
+    assert "identifiable:" in text and "measurable:" in text
+    invoke("simulate", "--urdf", urdf, "--setup", setup, "--poses", poses, "--out", csv)
+    printed = invoke("run", "--urdf", urdf, "--setup", setup, "--measurements", csv, "--out", out)
+    assert "preset auto:" in printed and "Unable to resolve" not in printed
+    results = json.loads((out / "results.json").read_text())
+    assert results["converged"] and results["parameter_selection"]["dropped"]
+    measured, predicted = held_out(urdf, setup, csv, out)
+    assert measured < 1.3 * predicted, (measured, predicted)
