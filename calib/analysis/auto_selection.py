@@ -97,7 +97,7 @@ def select_base(rig: Rig, *, pool: int = AUTO_POOL, seed: int = AUTO_SEED) -> Ba
         SetupError: too few random poses are measurable (from :func:`sample_poses`).
     """
     full = rig.with_parameters(rig.parameter_set("full", error_model=rig.parameters.error_model))
-    q = sample_poses(full, pool, np.random.default_rng(seed))
+    q = sample_poses(full, pool, np.random.default_rng(seed), max_draws=max(20000, 200 * pool))
     multiple = STD_MULTIPLE * math.sqrt(AUTO_DESIGN_POSES / pool)
     for method in ("ordered", "qr"):
         options = AnalysisOptions(std_multiple=multiple, base_method=method)

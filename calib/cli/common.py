@@ -62,7 +62,7 @@ def guarded(func: Callable) -> Callable:
         except InputError as e:
             if _state["debug"]:
                 raise
-            err_console.print(f"error: {e.format()}")
+            err_console.print(f"error: {e.format()}", markup=False, highlight=False)  # keeps [section] names
             raise typer.Exit(2) from None
         except CalibError as e:
             if _state["debug"]:

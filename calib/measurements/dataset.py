@@ -5,6 +5,8 @@ The file is what real data comes in, so its format is exact (docs/measurements.m
 * ``#`` starts a comment line; blank lines are skipped;
 * the first other line is the header: one column per actuated joint, named as
   in the URDF [rad or m], and ``<laser>_y``, ``<laser>_z`` per laser [m, screen frame];
+  a column named after a URDF joint off the calibrated chain (a gripper) is
+  read, checked as numbers and ignored, with one logged note;
 * every further line is one pose.
 
 The reader rejects what it cannot trust with a :class:`MeasurementFileError`
@@ -15,6 +17,7 @@ from __future__ import annotations
 
 import csv
 import io
+import logging
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,6 +29,8 @@ from calib.errors import MeasurementFileError, suggest
 from calib.files import atomic_write, decode_text, read_input
 from calib.model.rig import Rig
 from calib.model.screen import OK, OUTSIDE, REASONS
+
+log = logging.getLogger(__name__)
 
 DEGREE_HINT = 2 * math.pi + 1e-9
 
@@ -166,6 +171,7 @@ def _header(header: list[str], line: int, rig: Rig, path: Path | None) -> np.nda
                 raise MeasurementFileError(f"the header is separated by {label}, not commas.", path=path, line=line,
                                            hint=f"Save the file as comma-separated values. {must}")
     seen: set[str] = set()
+    off_chain = []
     for col, name in enumerate(names, start=1):
         if name in seen:
             raise MeasurementFileError(f"column '{name}' appears twice in the header.", path=path, line=line,
@@ -174,9 +180,15 @@ def _header(header: list[str], line: int, rig: Rig, path: Path | None) -> np.nda
         if not name:
             raise MeasurementFileError(f"header column {col} has no name (a stray comma?).", path=path, line=line,
                                        column=col, hint=must)
-        if name not in expected:
+        if name not in expected and name in rig.robot.joints:
+            off_chain.append(name)
+        elif name not in expected:
             raise MeasurementFileError(f"unknown column '{name}'.{suggest(name, expected)}", path=path, line=line,
                                        column=col, hint=must)
+    if off_chain:
+        log.warning("%s: column%s %s: URDF joint%s off the calibrated chain (root to the laser module), ignored.",
+                    path or "measurements", "s" if len(off_chain) > 1 else "", ", ".join(off_chain),
+                    "s" if len(off_chain) > 1 else "")
     missing = [name for name in expected if name not in seen]
     if missing:
         raise MeasurementFileError(f"missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)}.",

@@ -50,9 +50,9 @@ def check_reachable(rig, n_samples: int = REACH_SAMPLES, seed: int = 0) -> float
     if np.any(codes == OK):
         fraction = float(np.mean(np.all(codes == OK, axis=1)))
         if fraction == 0.0:
-            log.warning("%s: some beams reach the screen but no sampled pose puts all %d on it; pose sampling may "
-                        "fail. Check the screen size and the sampling ranges.", rig.setup.path or "setup",
-                        rig.n_lasers)
+            log.warning("%s: some beams reach the screen but none of %d sampled poses puts all %d on it: measurable "
+                        "poses are rare, and pose sampling stops with an error when it cannot find enough. Check the "
+                        "screen size and the sampling ranges.", rig.setup.path or "setup", len(q), rig.n_lasers)
         return fraction
     raise SetupError(f"no beam of the nominal robot reaches the screen at any of {len(q)} poses sampled within the "
                      f"joint ranges: {_diagnose(codes, p, z, rig)}", path=rig.setup.path, key="screen",
