@@ -35,3 +35,27 @@ def test_identifiability_page_runs(tmp_path, monkeypatch):
     for code in blocks[:2]:
         exec(compile(code, "identifiability.md", "exec"), namespace)
     assert (tmp_path / "base.toml").exists() and (tmp_path / "poses.csv").exists()
+
+
+def test_setup_page_starts_with_calib_init(tmp_path, monkeypatch):
+    """docs/setup.md opens with calib init; its first bash block (init, simulate, run) runs and exits 0."""
+    import shlex
+
+    from typer.testing import CliRunner
+
+    from calib.cli import app
+    from calib.model.bundled import example_robot_data_dir
+
+    monkeypatch.chdir(tmp_path)
+    text = (DOCS / "setup.md").read_text()
+    first = re.search(r"^## (.*)$", text, flags=re.M).group(1)
+    assert "calib init" in first
+    block = re.findall(r"```bash\n(.*?)```", text, flags=re.S)[0]
+    env = {"KINOVA": str(example_robot_data_dir() / "kinova_description/robots/kinova.urdf")}
+    commands = [line for line in block.splitlines() if line.startswith("calib ")]
+    assert [c.split()[1] for c in commands] == ["init", "simulate", "run"]
+    for line in commands:
+        args = [env.get(a.strip('"$'), a) if a.startswith('"$') else a for a in shlex.split(line, posix=False)]
+        result = CliRunner().invoke(app, [a.strip('"') for a in args[1:]])
+        assert result.exit_code == 0, (line, result.output)
+    assert (tmp_path / "kinova_results" / "kinova_calibrated.urdf").exists()
