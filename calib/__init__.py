@@ -35,8 +35,9 @@ _EXPORTS = {
     # analysis
     "analyze": "calib.analysis.identifiability", "AnalysisOptions": "calib.analysis.identifiability",
     "IdentifiabilityReport": "calib.analysis.identifiability",
-    "check_identifiable": "calib.analysis.rank_check", "identifiability": "calib.analysis.rank_check",
-    "Identifiability": "calib.analysis.rank_check",
+    "check_identifiable": "calib.analysis.identifiability",
+    "select_base": "calib.analysis.auto_selection", "BaseSelection": "calib.analysis.auto_selection",
+    "load_calibration_rig": "calib.analysis.auto_selection",
     "select_poses": "calib.analysis.pose_selection", "SelectionOptions": "calib.analysis.pose_selection",
     "PoseSelection": "calib.analysis.pose_selection", "candidate_pool": "calib.analysis.pose_pool",
     "find_outliers": "calib.analysis.outliers", "reject_outliers": "calib.analysis.outliers",
@@ -60,11 +61,11 @@ __all__ = sorted(_EXPORTS)
 
 if TYPE_CHECKING:  # the same names, for IDEs and type checkers; at run time they load on first use
     from calib.analysis.accuracy import distance_stats, predicted_distances, predicted_mean
-    from calib.analysis.identifiability import AnalysisOptions, IdentifiabilityReport, analyze
+    from calib.analysis.auto_selection import BaseSelection, load_calibration_rig, select_base
+    from calib.analysis.identifiability import AnalysisOptions, IdentifiabilityReport, analyze, check_identifiable
     from calib.analysis.outliers import find_outliers, reject_outliers
     from calib.analysis.pose_pool import candidate_pool
     from calib.analysis.pose_selection import PoseSelection, SelectionOptions, select_poses
-    from calib.analysis.rank_check import Identifiability, check_identifiable, identifiability
     from calib.errors import CalibError, IdentifiabilityError, InputError, NotMeasurable
     from calib.estimators import (METHODS, CalibrationResult, EKFOptions, GaussNewtonOptions, LMOptions, OnlineEKF,
                                   OnlineOptions, Prior, calibrate)

@@ -21,22 +21,22 @@ def simulate(
     seed: int = SEED_OPT,
     errors: str = typer.Option("paper", "--errors", help="True errors: none, paper (10 mm / 1 deg on every "
                                                           "parameter) or random (uniform within 10 mm / 1 deg)."),
-    noise: str = typer.Option("uniform:0.002", "--noise", help="Camera noise per coordinate: 0, uniform:HALF_WIDTH_M "
-                                                              "or gauss:SIGMA_M [m]."),
+    noise: Optional[str] = typer.Option(None, "--noise", help="Camera noise per coordinate: 0, uniform:HALF_WIDTH_M "
+                                                              "or gauss:SIGMA_M [m]. Default: the setup's [noise]."),
     out: Path = typer.Option(..., "--out", help="Measurement CSV to write; the truth goes to <out stem>.truth.json."),
     force: bool = FORCE_OPT,
 ) -> None:
     """Write a simulated measurement file and the JSON of its true errors."""
     import numpy as np
 
+    from calib.analysis.auto_selection import load_calibration_rig
     from calib.model.noise import parse_noise
-    from calib.model.rig import load_rig
     from calib.measurements.simulation import ERROR_CHOICES, simulate as run_simulation, write_simulation
 
     if errors not in ERROR_CHOICES:
         raise InputError(f"--errors must be one of {', '.join(ERROR_CHOICES)}, not '{errors}'.", key="--errors")
     try:
-        noise_model = parse_noise(noise)
+        noise_model = parse_noise(noise) if noise is not None else None
     except ValueError as e:
         raise InputError(f"{e}.", key="--noise") from None
     urdf, setup = resolve_rig_paths(urdf, setup)
@@ -46,10 +46,17 @@ def simulate(
     inputs = [urdf, setup]
     check_writable(out, force=force, inputs=inputs)
     check_writable(truth, force=force, inputs=inputs)
-    rig = load_rig(urdf, setup)
-    sim = run_simulation(rig, poses, np.random.default_rng(seed), errors=errors, noise=noise_model)
+    rig, selection = load_calibration_rig(urdf, setup)
+    _print_selection(selection)
+    sim = run_simulation(rig, poses, np.random.default_rng(seed), errors=errors, noise=noise_model)  # None: setup's
     write_simulation(rig, sim, out, truth, force=force, inputs=inputs, seed=seed, errors=errors)
-    console.print(f"wrote {out} ({poses} poses) and {truth}")
+    console.print(f"wrote {out} ({poses} poses, noise {sim.noise.describe()}) and {truth}")
+
+
+def _print_selection(selection) -> None:
+    """What preset auto chose, one line per dropped parameter (nothing for other presets)."""
+    if selection is not None:
+        console.print("\n".join(selection.lines()), markup=False, highlight=False, soft_wrap=True)
 
 
 STUDY_FLAGS = {"trials": "--trials", "jobs": "--jobs", "poses": "--poses", "errors": "--errors", "noise": "--noise"}
@@ -102,7 +109,8 @@ def run(
 
     A flag of the other job is refused (exit 2), never ignored.
     """
-    from calib.model.rig import default_setup_path, load_rig
+    from calib.analysis.auto_selection import load_calibration_rig
+    from calib.model.rig import default_setup_path
     from calib.report.outputs import check_outputs, output_names, write_outputs
 
     if measurements is not None:
@@ -114,9 +122,10 @@ def run(
         job = _study_job(seed, trials, jobs, poses, errors, noise)
     urdf, setup = resolve_rig_paths(urdf, setup)
     inputs = [urdf, setup, measurements, default_setup_path(urdf)]
-    rig = load_rig(urdf, setup)
+    rig, selection = load_calibration_rig(urdf, setup)
+    _print_selection(selection)
     check_outputs(out, output_names(rig, study=measurements is None), force=force, inputs=inputs)
-    output = job(rig)
+    output = job(rig, selection)
     for table in output.terminal:
         console.print(table.rich())
     written = write_outputs(output, out, force=force, inputs=inputs)
@@ -137,10 +146,10 @@ def _calibration_job(measurements, seed, method, test_fraction, loss, prior, noi
     options = CalibrationOptions(method=method, test_fraction=test_fraction, seed=seed, loss=loss, use_prior=prior,
                                  sigma=noise_sigma, reject=reject, outlier_threshold=outlier_sigmas)
 
-    def job(rig):
+    def job(rig, selection):
         data = read_measurements(measurements, rig)
         with progress("calibrating", None):
-            return calibration_outputs(calibrate_measurements(rig, data, options))
+            return calibration_outputs(calibrate_measurements(rig, data, options, selection))
 
     return job
 
@@ -163,8 +172,8 @@ def _study_job(seed, trials, jobs, poses, errors, noise):
     options = StudyOptions(seed=seed, trials=trials, jobs=jobs, n_poses=poses, cases=cases, errors=errors,
                            noise=noise_model)
 
-    def job(rig):
+    def job(rig, selection):
         with progress("study", trials * len(cases)) as advance:
-            return study_outputs(paper_study(rig, options, progress=advance))
+            return study_outputs(paper_study(rig, options, progress=advance, selection=selection))
 
     return job

@@ -43,7 +43,7 @@ def show(
     from calib.viz import show as viz
     from calib.files import atomic_write, check_writable
     from calib.measurements.dataset import read_measurements
-    from calib.model.rig import load_rig
+    from calib.analysis.auto_selection import load_calibration_rig
 
     if measurements is not None:
         refuse(ctx, {"poses": "--poses", "seed": "--seed"}, "with --measurements (they set up simulated poses)")
@@ -56,7 +56,7 @@ def show(
     if html is not None:
         check_writable(html, force=force, inputs=inputs)
     options = viz.SceneOptions(error_scale=error_scale)
-    rig = load_rig(urdf, setup)
+    rig, _ = load_calibration_rig(urdf, setup)  # preset auto: the base set, as calib run estimated it
     data = read_measurements(measurements, rig) if measurements is not None else _simulated(rig, poses, seed)
     cal_rig, dk, calibrated = viz.load_calibration(rig, results=results, calibrated_urdf=calibrated_urdf, setup=setup)
     urdf_text = _calibrated_urdf(cal_rig, dk) if dk is not None else None

@@ -5,6 +5,8 @@ The file is what real data comes in, so its format is exact (docs/measurements.m
 * ``#`` starts a comment line; blank lines are skipped;
 * the first other line is the header: one column per actuated joint, named as
   in the URDF [rad or m], and ``<laser>_y``, ``<laser>_z`` per laser [m, screen frame];
+  a column named after a URDF joint off the calibrated chain (a gripper) is
+  read, checked as numbers and ignored, with one logged note;
 * every further line is one pose.
 
 The reader rejects what it cannot trust with a :class:`MeasurementFileError`
@@ -15,6 +17,7 @@ from __future__ import annotations
 
 import csv
 import io
+import logging
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,6 +29,8 @@ from calib.errors import MeasurementFileError, suggest
 from calib.files import atomic_write, decode_text, read_input
 from calib.model.rig import Rig
 from calib.model.screen import OK, OUTSIDE, REASONS
+
+log = logging.getLogger(__name__)
 
 DEGREE_HINT = 2 * math.pi + 1e-9
 
@@ -115,7 +120,8 @@ def read_measurements(path: str | Path, rig: Rig) -> MeasurementSet:
 
 def parse_measurements(text: str, rig: Rig, path: Path | None = None) -> MeasurementSet:
     """Parse measurement CSV text (see :func:`read_measurements`)."""
-    values, lines = _table(text, columns_for(rig), (), path, "one line of joint values and spots per pose")
+    values, lines = _table(text, columns_for(rig), (), off_chain_joints(rig), path,
+                           "one line of joint values and spots per pose")
     nj = len(rig.joints)
     q, spots = values[:, :nj], values[:, nj:].reshape(len(values), rig.n_lasers, 2)
     _check_joints(q, lines, rig, path)
@@ -138,7 +144,8 @@ def read_poses(path: str | Path, rig: Rig) -> np.ndarray:
     raw = read_input(path, MeasurementFileError, "pose file")
     text = decode_text(raw, path, MeasurementFileError, "pose file", hint="Save it as UTF-8 CSV.")
     spot_columns = columns_for(rig)[len(rig.joints):]
-    values, lines = _table(text, rig.joint_names, spot_columns, path, "one line of joint values per pose")
+    values, lines = _table(text, rig.joint_names, spot_columns, off_chain_joints(rig), path,
+                           "one line of joint values per pose")
     q = values[:, :len(rig.joints)]
     _check_joints(q, lines, rig, path)
     return q
@@ -150,13 +157,19 @@ def write_poses(path: str | Path, rig: Rig, q: np.ndarray, *, comments: Iterable
     return atomic_write(path, csv_text(rig.joint_names, q, comments), force=force, inputs=inputs)
 
 
-def _table(text: str, required: tuple[str, ...], optional: tuple[str, ...], path: Path | None,
-           what: str) -> tuple[np.ndarray, np.ndarray]:
+def off_chain_joints(rig: Rig) -> frozenset[str]:
+    """URDF joints that are not actuated joints of the calibrated chain (a gripper's): their columns are ignored."""
+    return frozenset(rig.robot.joints) - set(rig.joint_names)
+
+
+def _table(text: str, required: tuple[str, ...], optional: tuple[str, ...], ignored: frozenset[str],
+           path: Path | None, what: str) -> tuple[np.ndarray, np.ndarray]:
     """The checked numeric table of a CSV text.
 
     Args:
         required: Columns that must be present.
         optional: Columns that may be present (all or none of them).
+        ignored: Columns that may be present and are skipped, with a logged note.
         what: What one line holds, for the hint of a file without rows.
 
     Returns:
@@ -170,7 +183,7 @@ def _table(text: str, required: tuple[str, ...], optional: tuple[str, ...], path
         raise MeasurementFileError("the file is empty: no header and no poses.", path=path,
                                    hint=f"The header must be: {','.join(required)}.")
     header_line, header = rows[0]
-    order = _header(header, header_line, required, optional, path)
+    order = _header(header, header_line, required, optional, ignored, path)
     if len(rows) == 1:
         raise MeasurementFileError("the file has a header but no poses.", path=path, line=header_line,
                                    hint=f"Add {what}.")
@@ -200,8 +213,8 @@ def _is_number(text: str) -> bool:
 
 
 def _header(header: list[str], line: int, required: tuple[str, ...], optional: tuple[str, ...],
-            path: Path | None) -> np.ndarray:
-    """Column index of each required column (then of each optional one, when the file has them)."""
+            ignored: frozenset[str], path: Path | None) -> np.ndarray:
+    """Column index of each required column; ``ignored`` names (URDF joints off the chain) are noted and skipped."""
     names = [h.strip() for h in header]
     expected = required + optional
     must = f"The header must be: {','.join(required)}" + (f" (optionally followed by {','.join(optional)})."
@@ -215,6 +228,7 @@ def _header(header: list[str], line: int, required: tuple[str, ...], optional: t
                 raise MeasurementFileError(f"the header is separated by {label}, not commas.", path=path, line=line,
                                            hint=f"Save the file as comma-separated values. {must}")
     seen: set[str] = set()
+    off_chain = []
     for col, name in enumerate(names, start=1):
         if name in seen:
             raise MeasurementFileError(f"column '{name}' appears twice in the header.", path=path, line=line,
@@ -223,9 +237,15 @@ def _header(header: list[str], line: int, required: tuple[str, ...], optional: t
         if not name:
             raise MeasurementFileError(f"header column {col} has no name (a stray comma?).", path=path, line=line,
                                        column=col, hint=must)
-        if name not in expected:
+        if name not in expected and name in ignored:
+            off_chain.append(name)
+        elif name not in expected:
             raise MeasurementFileError(f"unknown column '{name}'.{suggest(name, expected)}", path=path, line=line,
                                        column=col, hint=must)
+    if off_chain:
+        log.warning("%s: column%s %s: URDF joint%s off the calibrated chain (root to the laser module), ignored.",
+                    path or "measurements", "s" if len(off_chain) > 1 else "", ", ".join(off_chain),
+                    "s" if len(off_chain) > 1 else "")
     missing = [name for name in required if name not in seen]
     if missing:
         raise MeasurementFileError(f"missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)}.",

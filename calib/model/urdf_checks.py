@@ -16,6 +16,7 @@ from lxml import etree
 
 from calib.files import read_input
 from calib.errors import UrdfError
+from calib.model.bundled import example_robot_data_dir
 
 _LXML_POSITION = re.compile(r",? line \d+, column \d+$")
 _JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
@@ -119,15 +120,33 @@ def _numbers(element, attr: str, n: int, where: str, path: Path) -> None:
                         line=element.sourceline)
 
 
+def _in_example_robot_data(name: str) -> bool:
+    """True when a ``package://`` URI names a file of the installed example-robot-data."""
+    if not name.startswith("package://"):
+        return False
+    try:
+        robots = example_robot_data_dir()
+    except (FileNotFoundError, ImportError):  # not installed (PackageNotFoundError is an ImportError)
+        return False
+    rest = name[len("package://"):]
+    return (robots.parent.parent / rest).is_file() or (robots / rest).is_file()
+
+
 def missing_meshes(root, path: Path) -> list[tuple[str, int]]:
-    """``(filename, line)`` of every referenced mesh file that cannot be found (:func:`resolve_mesh`)."""
+    """``(filename, line)`` of every referenced mesh file that cannot be found.
+
+    Names are resolved by :func:`resolve_mesh`, then ``package://PKG/rest`` as
+    ``PKG/rest`` in the folder that holds example-robot-data's share folder
+    (``package://example-robot-data/robots/...``) and as ``rest`` in its
+    ``robots/`` folder (``package://panda_description/...``).
+    """
     missing, seen = [], set()
     for mesh in root.iter("mesh"):
         name = mesh.get("filename")
         if not name or name in seen:
             continue
         seen.add(name)
-        if resolve_mesh(name, path.parent) is None:
+        if resolve_mesh(name, path.parent) is None and not _in_example_robot_data(name):
             missing.append((name, mesh.sourceline))
     return missing
 

@@ -10,7 +10,7 @@ import numpy as np
 
 from calib.analysis.accuracy import DistanceStats
 from calib.analysis.outliers import OutlierReport
-from calib.report.tables import Table, cell
+from calib.report.tables import Table, cell, selection_table
 from calib.runs.calibration import CalibrationRun, SetFigures
 
 SETS = ("calibration", "testing")
@@ -29,7 +29,8 @@ def _stats_cells(stats: DistanceStats) -> list[str]:
 
 
 def _sets(run: CalibrationRun) -> list[tuple[str, SetFigures]]:
-    return [("calibration", run.calibration), ("testing", run.testing)]
+    """The sets with figures: no testing row when no pose is held out."""
+    return [(name, f) for name, f in (("calibration", run.calibration), ("testing", run.testing)) if f is not None]
 
 
 def measured_table(run: CalibrationRun) -> Table:
@@ -70,7 +71,8 @@ def parameter_table(run: CalibrationRun) -> Table:
 
 def report_tables(run: CalibrationRun) -> tuple[Table, ...]:
     """Every table of the calibration's ``report.md``."""
-    return measured_table(run), outlier_table(run.outliers, run.rejected_lines), parameter_table(run)
+    return (measured_table(run), outlier_table(run.outliers, run.rejected_lines), parameter_table(run),
+            *selection_table(run.selection))
 
 
 def terminal_measured_table(run: CalibrationRun) -> Table:

@@ -32,14 +32,19 @@ SCENE_POSES = 30
 """Poses animated in ``scene.html`` (the file grows by about 13 kB a pose for MyBot)."""
 
 
+def output_stem(rig: Rig) -> str:
+    """Stem of the calibrated files: the URDF file's stem (the ``<robot name>`` only for a URDF built in code)."""
+    return Path(rig.robot.path).stem if rig.robot.path is not None else rig.robot.name
+
+
 def urdf_name(rig: Rig) -> str:
     """File name of the calibrated URDF."""
-    return f"{rig.robot.name}_calibrated.urdf"
+    return f"{output_stem(rig)}_calibrated.urdf"
 
 
 def setup_name(rig: Rig) -> str:
     """File name of the calibrated URDF's setup, beside it with the same stem."""
-    return f"{rig.robot.name}_calibrated.toml"
+    return f"{output_stem(rig)}_calibrated.toml"
 
 
 def output_names(rig: Rig, study: bool) -> tuple[str, ...]:
@@ -172,7 +177,7 @@ def calibration_outputs(run: CalibrationRun) -> RunOutput:
     sigma_how = "estimated from the residuals" if result.sigma_estimated else "given"
     intro = [f"Calibration of `{rig.robot.name}` from `{data.source}` with `{result.method}` "
              f"(loss `{o.loss}`, prior {'on' if o.use_prior else 'off'}): {status}; {result.message}",
-             f"{len(run.kept)} calibration poses, {run.testing.poses} held-out poses (seed {o.seed}). Noise σ = "
+             f"{len(run.kept)} calibration poses, {len(run.split.testing)} held-out poses (seed {o.seed}). Noise σ = "
              f"{result.sigma * 1e3:.3f} mm per coordinate ({sigma_how}).",
              "Distances are against the measured spots, so even a perfect model shows the camera noise "
              f"(about {1.2533 * result.sigma * 1e3:.2f} mm for Gaussian noise of that σ).",

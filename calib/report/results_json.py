@@ -15,6 +15,7 @@ from typing import Mapping
 
 import numpy as np
 
+from calib.analysis.auto_selection import BaseSelection
 from calib.model.rig import Rig
 from calib.runs.calibration import CalibrationRun, SetFigures
 from calib.runs.study import StudyRun
@@ -96,6 +97,7 @@ def study_results(run: StudyRun) -> dict:
         **({"aggregate": figures_json(run.figures)} if run.aggregated else {}),
         "parameters_case": run.largest_case, "parameters_seed": first.seed,
         "parameters": parameter_entries(rig, first.estimate, first.std, first.dk_true),
+        **selection_entry(rig, run.selection),
     })
 
 
@@ -123,11 +125,22 @@ def calibration_results(run: CalibrationRun) -> dict:
                   "calibration_lines": data.lines[run.split.calibration].tolist(),
                   "testing_lines": data.lines[run.split.testing].tolist()},
         "identifiability": {"rank": run.identifiability.rank, "n_parameters": run.identifiability.n_parameters,
-                            "condition": run.identifiability.condition,
-                            "unidentifiable": list(run.identifiability.unidentifiable)},
+                            "condition": run.identifiability.condition_number,
+                            "unidentifiable": list(run.identifiability.redundant),
+                            "rule": run.identifiability.rule_text()},
         "units": {"distances": "mm", "parameters": "m, rad"},
-        "sets": {"calibration": _set_json(rig, run.calibration), "testing": _set_json(rig, run.testing)},
+        "sets": {"calibration": _set_json(rig, run.calibration),
+                 **({"testing": _set_json(rig, run.testing)} if run.testing is not None else {})},
         "outliers": {"threshold_sigmas": run.outliers.threshold, "sigma_m": run.outliers.sigma,
                      "spots": run.outliers.rows(), "rejected_lines": list(run.rejected_lines)},
         "parameters": parameter_entries(rig, r.estimate, r.std),
+        **selection_entry(rig, run.selection),
     })
+
+
+def selection_entry(rig: Rig, selection: BaseSelection | None) -> dict:
+    """``parameter_selection``: what was estimated, and for ``preset = "auto"`` what was dropped and why."""
+    if selection is not None:
+        return {"parameter_selection": selection.as_dict()}
+    return {"parameter_selection": {"preset": rig.preset, "error_model": rig.parameters.error_model,
+                                    "n_base": len(rig.parameters), "base": list(rig.parameters.names)}}

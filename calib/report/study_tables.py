@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Mapping
 
-from calib.report.tables import Table, cell
+from calib.report.tables import Table, cell, selection_table
 from calib.runs.study import StudyRun
 from calib.study.figures import BeamStats, NoiseFreeFit, Number, Spread
 from calib.study.paper_figures import TABLE_II, TABLE_III, TABLE_IV
@@ -152,7 +152,7 @@ def table4(run: StudyRun) -> list[Table]:
 
 def report_tables(run: StudyRun) -> tuple[Table, ...]:
     """Every table of the study's ``report.md``."""
-    return (*table2(run), table3(run), *table4(run))
+    return (*table2(run), table3(run), *table4(run), *selection_table(run.selection))
 
 
 # ------------------------------------------------------------------ terminal

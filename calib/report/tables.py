@@ -77,3 +77,13 @@ def _num(v: float, digits: int, sci: bool) -> str:
     if not math.isfinite(v):
         return str(v)
     return f"{v:.{digits}e}" if sci else f"{v:.{digits}f}"
+
+
+def selection_table(selection) -> tuple[Table, ...]:
+    """The table of the parameters ``preset = "auto"`` left out, for a
+    :class:`~calib.analysis.auto_selection.BaseSelection` (none for other presets, ``selection`` None)."""
+    if selection is None:
+        return ()
+    rows = tuple((name, " and ".join(like) or "not seen by the measurements") for name, like in selection.dropped)
+    return (Table(f"Parameters left out by preset auto ({len(selection.base)} of {selection.n_full} estimated)",
+                  ("Parameter", "Moves the spots like"), rows, note=f"Rank rule: {selection.rule}."),)

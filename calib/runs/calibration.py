@@ -18,7 +18,8 @@ import numpy as np
 
 from calib.analysis.accuracy import DistanceStats, distance_stats, predicted_mean
 from calib.analysis.outliers import THRESHOLD, OutlierReport, find_outliers, reject_outliers
-from calib.analysis.rank_check import Identifiability, check_identifiable, identifiability
+from calib.analysis.auto_selection import BaseSelection
+from calib.analysis.identifiability import AnalysisOptions, IdentifiabilityReport, analyze, check_identifiable
 from calib.errors import InputError
 from calib.estimators import CalibrationResult, LMOptions, Prior, calibrate, check_method
 from calib.measurements.dataset import MeasurementSet
@@ -133,20 +134,22 @@ class CalibrationRun:
         rejected_lines: File lines (or pose indices) of the poses dropped by outlier rejection.
         outliers: Outlying spots of the kept calibration poses against the estimate.
         calibration: Figures on the kept calibration poses.
-        testing: Figures on the held-out poses.
+        testing: Figures on the held-out poses; None when none is held out.
+        selection: What ``preset = "auto"`` chose (:mod:`calib.analysis.auto_selection`); None for other presets.
     """
 
     rig: Rig
     data: MeasurementSet
     options: CalibrationOptions
     split: Split
-    identifiability: Identifiability
+    identifiability: IdentifiabilityReport
     result: CalibrationResult
     kept: MeasurementSet
     rejected_lines: tuple[int, ...]
     outliers: OutlierReport
     calibration: SetFigures
-    testing: SetFigures
+    testing: SetFigures | None
+    selection: BaseSelection | None = None
 
     @property
     def converged(self) -> bool:
@@ -166,20 +169,24 @@ def split_poses(n: int, test_fraction: float, seed: int) -> Split:
     return Split(np.sort(order[n_test:]), np.sort(order[:n_test]), seed, test_fraction)
 
 
-def check_data(rig: Rig, data: MeasurementSet, prior: Prior | None) -> Identifiability:
-    """The rank check of the calibration poses.
+def check_data(rig: Rig, data: MeasurementSet, prior: Prior | None, sigma: float | None = None) -> IdentifiabilityReport:
+    """The rank check of the calibration poses, by the one rank rule of :mod:`calib.analysis.identifiability`.
 
     Without a prior the data must determine every parameter; with one, the
     parameters only the prior determines are logged as a warning.
 
+    Args:
+        sigma: Camera noise per coordinate [m] for the rule; None = the setup's.
+
     Raises:
         IdentifiabilityError: no prior and too few or too alike poses.
     """
+    rule = AnalysisOptions(noise_sigma=sigma)
     if prior is None:
-        return check_identifiable(rig, data)
-    report = identifiability(rig, data)
-    if report.unidentifiable:
-        log.warning("only the prior determines %s", ", ".join(report.unidentifiable))
+        return check_identifiable(rig, data, rule)
+    report = analyze(rig, data.q, options=rule)
+    if report.redundant:
+        log.warning("only the prior determines %s", ", ".join(report.redundant))
     return report
 
 
@@ -208,9 +215,11 @@ def set_figures(rig: Rig, data: MeasurementSet, result: CalibrationResult) -> Se
     return SetFigures(len(data), before, after, model, measured)
 
 
-def calibrate_measurements(rig: Rig, data: MeasurementSet,
-                           options: CalibrationOptions = CalibrationOptions()) -> CalibrationRun:
+def calibrate_measurements(rig: Rig, data: MeasurementSet, options: CalibrationOptions = CalibrationOptions(),
+                           selection: BaseSelection | None = None) -> CalibrationRun:
     """Calibrate from measured spots, hold out a test set, and measure before, after and the prediction.
+
+    ``selection``: what ``preset = "auto"`` chose for ``rig``, carried to the outputs.
 
     Raises:
         IdentifiabilityError: the calibration poses cannot determine the parameters (without a prior).
@@ -219,8 +228,9 @@ def calibrate_measurements(rig: Rig, data: MeasurementSet,
     split = split_poses(len(data), options.test_fraction, options.seed)
     cal, test = data.subset(split.calibration), data.subset(split.testing)
     prior = Prior.from_spec(rig) if options.use_prior else None
-    rank = check_data(rig, cal, prior)
+    rank = check_data(rig, cal, prior, options.sigma)
     result, kept, rejected = estimate(rig, cal, options, prior)
     outliers = find_outliers(result, kept, threshold=options.outlier_threshold)
+    testing = set_figures(rig, test, result) if len(test) else None  # --test-fraction 0: no held-out set
     return CalibrationRun(rig, data, options, split, rank, result, kept, rejected, outliers,
-                          set_figures(rig, kept, result), set_figures(rig, test, result))
+                          set_figures(rig, kept, result), testing, selection)

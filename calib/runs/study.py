@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable
 
+from calib.analysis.auto_selection import BaseSelection
 from calib.model.noise import NoiseModel
 from calib.model.rig import Rig
 from calib.study.figures import StudyFigures, aggregate
@@ -22,6 +23,7 @@ class StudyRun:
         trials: Every trial, in seed order.
         figures: Tables II-IV: the one trial's, or aggregated over the trials
             (:func:`calib.study.figures.aggregate`).
+        selection: What ``preset = "auto"`` chose; None for other presets.
     """
 
     rig: Rig
@@ -29,6 +31,7 @@ class StudyRun:
     noise: NoiseModel
     trials: tuple[Trial, ...]
     figures: StudyFigures
+    selection: BaseSelection | None = None
 
     @property
     def aggregated(self) -> bool:
@@ -51,16 +54,17 @@ class StudyRun:
         return self.trials[0]
 
 
-def paper_study(rig: Rig, options: StudyOptions = StudyOptions(),
-                progress: Callable[[int], None] | None = None) -> StudyRun:
+def paper_study(rig: Rig, options: StudyOptions = StudyOptions(), progress: Callable[[int], None] | None = None,
+                selection: BaseSelection | None = None) -> StudyRun:
     """The paper's Section V on ``rig`` (see :mod:`calib.study.trials`).
 
     Args:
         rig: The rig.
         options: Seeds, trials, poses, cases, errors, noise and EKF settings.
         progress: Called with the number of cases completed, as work completes.
+        selection: What ``preset = "auto"`` chose for ``rig``, carried to the outputs.
     """
     trials = tuple(run_study(rig, options, progress))
     figures = trials[0].figures if len(trials) == 1 else aggregate([t.figures for t in trials])
     noise = rig.setup.noise if options.noise is None else options.noise
-    return StudyRun(rig, options, noise, trials, figures)
+    return StudyRun(rig, options, noise, trials, figures, selection)
