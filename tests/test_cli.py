@@ -148,9 +148,9 @@ def small_csv(tmp_path_factory):
 @pytest.mark.parametrize("args, flag", [
     (["--trials", "2"], "--trials"), (["--jobs", "2"], "--jobs"), (["--poses", "40"], "--poses"),
     (["--errors", "random"], "--errors"), (["--noise", "0"], "--noise"),
-    (["--method", "ekf", "--loss", "huber"], "loss"), (["--method", "ekf", "--prior", "--noise-sigma", "0.001"],
-                                                       "P0"),
-    (["--method", "magic"], "lm"), (["--prior"], "--noise-sigma"),
+    (["--method", "ekf", "--loss", "huber"], "key '--loss'"),
+    (["--method", "ekf", "--prior", "--noise-sigma", "0.001"], "P0"),
+    (["--method", "magic"], "key '--method'"), (["--prior"], "--noise-sigma"),
 ])
 def test_flags_that_do_not_apply_to_a_calibration_are_refused(tmp_path, small_csv, args, flag):
     """With --measurements, study flags, a loss without lm, a prior with the EKF or without a noise level, and an

@@ -57,6 +57,9 @@ STUDY_FLAGS = {"trials": "--trials", "jobs": "--jobs", "poses": "--poses", "erro
 MEASUREMENT_FLAGS = {"method": "--method", "test_fraction": "--test-fraction", "loss": "--loss", "prior": "--prior",
                      "noise_sigma": "--noise-sigma", "reject": "--reject", "outlier_sigmas": "--outlier-sigmas"}
 """Flags of the calibration from --measurements only."""
+OPTION_FLAGS = {"method": "--method", "loss": "--loss", "use_prior": "--prior", "sigma": "--noise-sigma",
+                "test_fraction": "--test-fraction"}
+"""The flag of each CalibrationOptions field, for messages."""
 
 
 @app.command()
@@ -134,8 +137,12 @@ def _calibration_job(measurements, seed, method, test_fraction, loss, prior, noi
     from calib.report.outputs import calibration_outputs
     from calib.runs.calibration import CalibrationOptions, calibrate_measurements
 
-    options = CalibrationOptions(method=method, test_fraction=test_fraction, seed=seed, loss=loss, use_prior=prior,
-                                 sigma=noise_sigma, reject=reject, outlier_threshold=outlier_sigmas)
+    try:
+        options = CalibrationOptions(method=method, test_fraction=test_fraction, seed=seed, loss=loss,
+                                     use_prior=prior, sigma=noise_sigma, reject=reject,
+                                     outlier_threshold=outlier_sigmas)
+    except InputError as e:  # the library checked it: name the flag instead of the option
+        raise InputError(e.message, key=OPTION_FLAGS.get(e.key, e.key), hint=e.hint) from None
 
     def job(rig):
         data = read_measurements(measurements, rig)
