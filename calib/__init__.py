@@ -19,42 +19,34 @@ from typing import TYPE_CHECKING
 
 __version__ = "0.1.0"
 
-_EXPORTS = {
-    # model
-    "load_rig": "calib.model.rig", "Rig": "calib.model.rig", "load_robot": "calib.model.urdf",
-    "load_setup": "calib.model.setup_file", "mybot_urdf": "calib.model.bundled", "NoiseModel": "calib.model.noise",
-    "calibrated_urdf": "calib.model.urdf_writer", "write_calibrated_urdf": "calib.model.urdf_writer",
-    # measurements
-    "read_measurements": "calib.measurements.dataset", "write_measurements": "calib.measurements.dataset",
-    "MeasurementSet": "calib.measurements.dataset",
-    "simulate": "calib.measurements.simulation", "sample_poses": "calib.measurements.simulation",
-    # estimators
-    "calibrate": "calib.estimators", "METHODS": "calib.estimators", "CalibrationResult": "calib.estimators",
-    "Prior": "calib.estimators", "LMOptions": "calib.estimators", "GaussNewtonOptions": "calib.estimators",
-    "EKFOptions": "calib.estimators", "OnlineOptions": "calib.estimators", "OnlineEKF": "calib.estimators",
-    # analysis
-    "analyze": "calib.analysis.identifiability", "AnalysisOptions": "calib.analysis.identifiability",
-    "IdentifiabilityReport": "calib.analysis.identifiability",
-    "check_identifiable": "calib.analysis.rank_check", "identifiability": "calib.analysis.rank_check",
-    "Identifiability": "calib.analysis.rank_check",
-    "select_poses": "calib.analysis.pose_selection", "SelectionOptions": "calib.analysis.pose_selection",
-    "PoseSelection": "calib.analysis.pose_selection", "candidate_pool": "calib.analysis.pose_pool",
-    "find_outliers": "calib.analysis.outliers", "reject_outliers": "calib.analysis.outliers",
-    "distance_stats": "calib.analysis.accuracy", "predicted_mean": "calib.analysis.accuracy",
-    "predicted_distances": "calib.analysis.accuracy",
-    # the two jobs of `calib run`, and their outputs
-    "paper_study": "calib.runs.study", "StudyRun": "calib.runs.study", "StudyOptions": "calib.study.trials",
-    "StudyFigures": "calib.study.figures",
-    "calibrate_measurements": "calib.runs.calibration", "CalibrationRun": "calib.runs.calibration",
-    "CalibrationOptions": "calib.runs.calibration",
-    "study_outputs": "calib.report.outputs", "calibration_outputs": "calib.report.outputs",
-    "write_outputs": "calib.report.outputs", "output_names": "calib.report.outputs",
-    # viewer
-    "show": "calib.viz.show", "write_html": "calib.viz.show",
-    # errors
-    "CalibError": "calib.errors", "InputError": "calib.errors", "NotMeasurable": "calib.errors",
-    "IdentifiabilityError": "calib.errors",
+_MODULES = {
+    "calib.model.rig": ("load_rig", "Rig"),
+    "calib.model.urdf": ("load_robot",),
+    "calib.model.setup_file": ("load_setup",),
+    "calib.model.bundled": ("mybot_urdf",),
+    "calib.model.noise": ("NoiseModel",),
+    "calib.model.urdf_writer": ("calibrated_urdf", "write_calibrated_urdf"),
+    "calib.measurements.dataset": ("read_measurements", "write_measurements", "MeasurementSet"),
+    "calib.measurements.simulation": ("simulate", "sample_poses"),
+    "calib.estimators": ("calibrate", "METHODS", "CalibrationResult", "Prior", "LMOptions", "GaussNewtonOptions",
+                         "EKFOptions", "OnlineOptions", "OnlineEKF"),
+    "calib.analysis.identifiability": ("analyze", "AnalysisOptions", "IdentifiabilityReport"),
+    "calib.analysis.rank_check": ("check_identifiable", "identifiability", "Identifiability"),
+    "calib.analysis.pose_selection": ("select_poses", "SelectionOptions", "PoseSelection"),
+    "calib.analysis.pose_pool": ("candidate_pool",),
+    "calib.analysis.outliers": ("find_outliers", "reject_outliers"),
+    "calib.analysis.accuracy": ("distance_stats", "predicted_mean", "predicted_distances"),
+    "calib.runs.study": ("paper_study", "StudyRun"),
+    "calib.study.trials": ("StudyOptions",),
+    "calib.study.figures": ("StudyFigures",),
+    "calib.runs.calibration": ("calibrate_measurements", "CalibrationRun", "CalibrationOptions"),
+    "calib.report.outputs": ("study_outputs", "calibration_outputs", "write_outputs", "output_names"),
+    "calib.viz.show": ("show", "write_html"),
+    "calib.errors": ("CalibError", "InputError", "NotMeasurable", "IdentifiabilityError"),
 }
+"""Where each public name lives: ``{module: names}``."""
+
+_EXPORTS = {name: module for module, names in _MODULES.items() for name in names}
 
 __all__ = sorted(_EXPORTS)
 

@@ -138,7 +138,7 @@ def test_without_measurements_the_scene_is_simulated_with_paper_errors_and_seede
 
 
 def test_the_viewer_neither_simulates_nor_writes_urdfs(mybot, dataset):
-    """The viewer draws what its caller passes: no calib.viz module imports the simulation or the URDF serialiser,
+    """The viewer draws what its caller passes: no calib.viz module imports the simulation or the URDF writer,
     and a calibration as dk without its URDF text is refused with a message saying what to pass."""
     import ast
 
@@ -147,7 +147,7 @@ def test_the_viewer_neither_simulates_nor_writes_urdfs(mybot, dataset):
             if isinstance(node, ast.ImportFrom):
                 names = {a.name for a in node.names}
                 assert node.module != "calib.measurements.simulation", path
-                assert "calibrated_urdf" not in names and "write_calibrated_urdf" not in names, path
+                assert node.module != "calib.model.urdf_writer", path  # the URDF writer (and yourdfpy) stay out
     sim = dataset[0]
     with pytest.raises(InputError, match="calibrated_urdf="):
         build_scene(mybot, sim.measurements, sim.dk_true)

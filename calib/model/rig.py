@@ -340,3 +340,8 @@ def _preset(preset: str, names: tuple[str, ...], origins: tuple[Origin, ...], la
         else:
             kinds.append(())
     return select(joints, kinds, labels, paper=True)
+
+
+def module_is_in_setup(rig: Rig) -> bool:
+    """True when the setup (not the URDF) places the laser module."""
+    return rig.origins[-1].joint == MODULE_JOINT

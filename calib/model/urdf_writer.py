@@ -20,7 +20,7 @@ import yourdfpy
 from lxml import etree
 
 from calib.files import atomic_write
-from calib.model.rig import MODULE_JOINT, Rig
+from calib.model.rig import Rig, module_is_in_setup  # noqa: F401 (re-exported: callers import it from here)
 from calib.model.transforms import origin_matrix
 
 
@@ -40,11 +40,6 @@ def write_calibrated_urdf(path: str | Path, rig: Rig, dk: np.ndarray, *, force: 
                           inputs: Iterable[str | Path] = ()) -> Path:
     """Write :func:`calibrated_urdf` atomically."""
     return atomic_write(path, calibrated_urdf(rig, dk), force=force, inputs=inputs)
-
-
-def module_is_in_setup(rig: Rig) -> bool:
-    """True when the setup (not the URDF) places the laser module."""
-    return rig.origins[-1].joint == MODULE_JOINT
 
 
 def calibrated_setup(rig: Rig, dk: np.ndarray) -> str:

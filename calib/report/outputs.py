@@ -18,8 +18,8 @@ import numpy as np
 
 from calib.files import atomic_write_all, check_writable
 from calib.measurements.dataset import MeasurementSet
-from calib.model.rig import Rig
-from calib.model.urdf_writer import calibrated_setup, calibrated_urdf, module_is_in_setup
+from calib.model.rig import Rig, module_is_in_setup
+from calib.model.urdf_writer import calibrated_setup, calibrated_urdf
 from calib.report import calibration_tables, plots, study_tables
 from calib.report.results_json import calibration_results, dumps, study_results
 from calib.report.tables import Table

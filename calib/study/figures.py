@@ -13,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from typing import Mapping, Sequence, TypeVar, Union
+from typing import Generic, Mapping, Sequence, TypeVar, Union
 
 import numpy as np
 
@@ -80,38 +80,30 @@ def beam_stats_mm(stats: DistanceStats) -> dict[str, BeamStats]:
     return {l: BeamStats(**v) for l, v in stats.as_dict(1e-3).items()}
 
 
+V = TypeVar("V")
+
+
 @dataclass(frozen=True)
-class SetDistances:
-    """Per-beam distances on the calibration and testing sets of a case.
+class PerSet(Generic[V]):
+    """A per-beam figure on the calibration and testing sets of a case.
 
     Attributes:
-        calibration: ``{laser: BeamStats}`` on the calibration poses [mm].
-        testing: ``{laser: BeamStats}`` on the held-out poses [mm]; NaN when there are none.
+        calibration: ``{laser: figure}`` on the calibration poses.
+        testing: ``{laser: figure}`` on the held-out poses (NaN when there are none).
     """
 
-    calibration: Mapping[str, BeamStats]
-    testing: Mapping[str, BeamStats]
+    calibration: Mapping[str, V]
+    testing: Mapping[str, V]
 
-    def of(self, name: str) -> Mapping[str, BeamStats]:
+    def of(self, name: str) -> Mapping[str, V]:
         """The set called ``name`` (``"calibration"`` or ``"testing"``)."""
         return getattr(self, name)
 
 
-@dataclass(frozen=True)
-class SetMeans:
-    """A per-beam mean distance on the calibration and testing sets.
-
-    Attributes:
-        calibration: ``{laser: mean distance [mm]}`` on the calibration poses.
-        testing: ``{laser: mean distance [mm]}`` on the held-out poses (NaN when there are none).
-    """
-
-    calibration: Mapping[str, Number]
-    testing: Mapping[str, Number]
-
-    def of(self, name: str) -> Mapping[str, Number]:
-        """The set called ``name`` (``"calibration"`` or ``"testing"``)."""
-        return getattr(self, name)
+SetDistances = PerSet[BeamStats]
+"""Per-beam distance statistics on both sets [mm]."""
+SetMeans = PerSet[Number]
+"""A per-beam mean distance on both sets [mm]."""
 
 
 @dataclass(frozen=True)

@@ -24,7 +24,7 @@ import pinocchio as pin
 
 from calib.errors import InputError
 from calib.measurements.dataset import MeasurementSet
-from calib.model.rig import Rig
+from calib.model.rig import Rig, module_is_in_setup
 from calib.model.screen import Screen, intersect
 from calib.model.transforms import inverse
 
@@ -248,8 +248,6 @@ def predict(name: str, rig: Rig, q: np.ndarray, dk: np.ndarray | None = None, ur
 
 def _module_poses(rig: Rig, q: np.ndarray, dk: np.ndarray) -> np.ndarray | None:
     """(n, 4, 4) screen_M_module when the setup (not the URDF) places the module, else None."""
-    from calib.model.urdf_writer import module_is_in_setup
-
     if not module_is_in_setup(rig):
         return None
     model = rig.pinocchio_model(dk)
