@@ -36,6 +36,7 @@ from typing import Iterable
 
 import numpy as np
 import scipy.linalg
+import tomli_w
 
 from calib.errors import InputError
 from calib.files import atomic_write
@@ -159,8 +160,6 @@ def write_base_setup(rig: Rig, names: Iterable[str], path: str | Path, *, force:
         InputError: the rig's setup was not read from a file, or a name is not
             a parameter of the chain.
     """
-    import tomli_w
-
     names = list(names)
     if rig.setup.path is None:
         raise InputError("the rig's setup was built in code, not read from a file; there is nothing to copy.",

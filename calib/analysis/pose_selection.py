@@ -47,6 +47,7 @@ import scipy.linalg
 from calib.threads import single_threaded
 from calib.errors import InputError
 from calib.estimators.problem import Prior
+from calib.analysis import exchange as _design
 from calib.analysis.pose_pool import PoolOptions, candidate_pool, without_poses
 from calib.model.rig import Rig
 
@@ -177,8 +178,6 @@ def design_covariance(rig: Rig, q: np.ndarray, prior: Prior | None = None,
 
 # ------------------------------------------------------------------ selection
 def _criterion(rig: Rig, options: SelectionOptions, reference: np.ndarray | None):
-    from calib.analysis import exchange as _design
-
     if options.criterion in ("d", "o1"):
         return _design.DOptimal()
     if options.criterion == "o3":
@@ -221,8 +220,6 @@ def select_poses(rig: Rig, pool: np.ndarray, count: int, options: SelectionOptio
     Raises:
         InputError: ``count`` is not in ``1..n_pool``, or ``"i"`` without a reference.
     """
-    from calib.analysis import exchange as _design
-
     start = time.perf_counter()
     pool = np.atleast_2d(np.asarray(pool, dtype=float))
     if not 1 <= count <= len(pool):
@@ -259,8 +256,6 @@ def select_poses(rig: Rig, pool: np.ndarray, count: int, options: SelectionOptio
 def design_value(rig: Rig, q: np.ndarray, options: SelectionOptions = SelectionOptions(), *,
                  prior: Prior | None = None, reference: np.ndarray | None = None) -> float:
     """The criterion value (as in :attr:`PoseSelection.value`) of any set of poses, e.g. a random one."""
-    from calib.analysis import exchange as _design
-
     criterion = _criterion(rig, options, reference)
     G = information_blocks(rig, np.atleast_2d(q), options)
     M = _design.information(G, np.arange(len(G)), prior_information(rig, prior, options))

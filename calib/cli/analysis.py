@@ -13,6 +13,7 @@ from calib.errors import InputError
 
 def _poses_for_analysis(rig, measurements: Optional[Path], poses: Optional[int], seed: int):
     """The poses to analyse: a measurement file's, or N random measurable ones (default 150)."""
+    # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     import numpy as np
 
     from calib.measurements.dataset import read_measurements
@@ -44,6 +45,7 @@ def analyze(
     force: bool = FORCE_OPT,
 ) -> None:
     """Identifiability: rank, singular values, observability indices, null space, correlations, base parameters."""
+    # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     import json
 
     from calib.analysis.identifiability import AnalysisOptions, analyze as run_analysis
@@ -107,6 +109,7 @@ def poses_command(
     force: bool = FORCE_OPT,
 ) -> None:
     """Choose poses to measure: greedy + exchange on an observability criterion, from a measurable pool."""
+    # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     import numpy as np
 
     from calib.analysis.accuracy import predicted_mean

@@ -38,7 +38,7 @@ def _configure_logging(level: int) -> None:
     The handler writes through ``err_console``, which looks up ``sys.stderr``
     at each write, so it keeps working when a test runner swaps the streams.
     """
-    from rich.logging import RichHandler
+    from rich.logging import RichHandler  # loaded once logging is set up, not for `calib --help`
 
     logger = logging.getLogger("calib")
     logger.setLevel(level)
@@ -52,7 +52,7 @@ def guarded(func: Callable) -> Callable:
 
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
-        from calib.threads import single_thread
+        from calib.threads import single_thread  # numpy + scipy: loaded when a command runs, not for --help
 
         try:
             with single_thread():
@@ -78,7 +78,7 @@ def guarded(func: Callable) -> Callable:
 
 def resolve_rig_paths(urdf: Optional[Path], setup: Optional[Path]) -> tuple[Path, Optional[Path]]:
     """Default URDF: the embedded MyBot; default setup: ``<urdf stem>.toml`` beside it."""
-    from calib.model.bundled import mybot_urdf
+    from calib.model.bundled import mybot_urdf  # importlib.metadata: only when a command runs
 
     return (urdf if urdf is not None else mybot_urdf()), setup
 
@@ -106,7 +106,7 @@ class progress:
     """A rich progress bar on stderr when it is a terminal; ``total=None`` shows a spinner."""
 
     def __init__(self, label: str, total: int | None) -> None:
-        from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+        from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn  # for long work only
 
         self.progress = Progress(SpinnerColumn(), TextColumn("{task.description}"), BarColumn(),
                                  TextColumn("{task.completed}/{task.total}" if total else ""), TimeElapsedColumn(),

@@ -25,6 +25,7 @@ def init(
     force: bool = FORCE_OPT,
 ) -> None:
     """Write a starter setup: the default three-beam module on MOUNT, a screen the beams reach, preset auto."""
+    # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     from calib.analysis.auto_selection import select_base
     from calib.files import atomic_write, check_writable
     from calib.model.starter import StarterOptions, starter_setup

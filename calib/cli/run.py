@@ -27,6 +27,7 @@ def simulate(
     force: bool = FORCE_OPT,
 ) -> None:
     """Write a simulated measurement file and the JSON of its true errors."""
+    # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     import numpy as np
 
     from calib.analysis.auto_selection import load_calibration_rig
@@ -112,6 +113,7 @@ def run(
 
     A flag of the other job is refused (exit 2), never ignored.
     """
+    # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     from calib.analysis.auto_selection import load_calibration_rig
     from calib.model.rig import default_setup_path
     from calib.report.outputs import check_outputs, output_names, write_outputs
@@ -142,6 +144,7 @@ def run(
 
 def _calibration_job(measurements, seed, method, test_fraction, loss, prior, noise_sigma, reject, outlier_sigmas):
     """Check the options now (the library does), calibrate once the rig is loaded."""
+    # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     from calib.measurements.dataset import read_measurements
     from calib.report.outputs import calibration_outputs
     from calib.runs.calibration import CalibrationOptions, calibrate_measurements
@@ -163,6 +166,7 @@ def _calibration_job(measurements, seed, method, test_fraction, loss, prior, noi
 
 def _study_job(seed, trials, jobs, poses, errors, noise):
     """Check the options now, run the study once the rig is loaded."""
+    # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     from calib.model.noise import parse_noise
     from calib.report.outputs import study_outputs
     from calib.runs.study import paper_study

@@ -38,6 +38,7 @@ def show(
     Nothing opens a browser: open the printed URL. The poses are a meshcat
     animation: Open Controls > Animations > time, in seconds = pose index.
     """
+    # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     import signal
 
     from calib.viz import show as viz
@@ -86,6 +87,7 @@ def show(
 
 def _simulated(rig, poses: int, seed: int):
     """``poses`` simulated measurements: the paper's errors and the setup's noise, seeded."""
+    # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     import numpy as np
 
     from calib.measurements.simulation import simulate
@@ -95,6 +97,7 @@ def _simulated(rig, poses: int, seed: int):
 
 def _calibrated_urdf(rig, dk) -> str:
     """The calibrated URDF text of a results file, for the robot's visual geometry."""
+    # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     import logging
 
     from calib.model.urdf_writer import calibrated_urdf

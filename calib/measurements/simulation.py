@@ -16,7 +16,7 @@ import numpy as np
 
 from calib.errors import SetupError
 from calib.files import atomic_write
-from calib.measurements.dataset import MeasurementSet
+from calib.measurements.dataset import MeasurementSet, write_measurements
 from calib.model.noise import NoiseModel
 from calib.model.rig import Rig
 
@@ -143,8 +143,6 @@ def truth_json(rig: Rig, sim: Simulation, **info) -> str:
 def write_simulation(rig: Rig, sim: Simulation, csv_path: str | Path, truth_path: str | Path, *, force: bool = False,
                      inputs: Iterable[str | Path] = (), **info) -> None:
     """Write the measurement file and its truth JSON, both atomically."""
-    from calib.measurements.dataset import write_measurements
-
     comments = [f"simulated by calib: robot {rig.robot.name}, {len(sim.measurements)} poses, noise "
                 f"{sim.noise.describe()}", "joint values [rad or m]; spots (y, z) [m] in the screen frame"]
     write_measurements(csv_path, sim.measurements, comments=comments, force=force, inputs=inputs)

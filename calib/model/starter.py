@@ -27,7 +27,7 @@ the poses facing the screen whose spots all land inside its area.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np

@@ -15,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import io
 import logging
+import tomllib
 from pathlib import Path
 from typing import Iterable
 
@@ -69,8 +70,6 @@ def write_calibrated_urdf(path: str | Path, rig: Rig, dk: np.ndarray, *, force: 
 
 def calibrated_setup(rig: Rig, dk: np.ndarray) -> str:
     """Setup TOML with the module placement corrected; for setups that attach the module."""
-    import tomllib
-
     if rig.setup.path is None:
         raise ValueError("the rig's setup has no file to start from")
     doc = tomllib.loads(Path(rig.setup.path).read_text(encoding="utf-8"))

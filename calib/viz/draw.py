@@ -1,4 +1,4 @@
-"""Meshcat drawing of a :class:`~calib.viz_scene.Scene`.
+"""Meshcat drawing of a :class:`~calib.viz.scene.Scene`.
 
 The robot comes from its URDF's visual geometry through Pinocchio's
 ``MeshcatVisualizer``; the screen, beams, spots, error lines and legend are
@@ -35,7 +35,7 @@ def draw(vis: meshcat.Visualizer, scene: Scene) -> dict[str, np.ndarray]:
     """Draw the scene at its first pose and animate it through every pose.
 
     Args:
-        vis: A meshcat visualizer (live, or on a :class:`~calib.viz_server.SceneRecorder`).
+        vis: A meshcat visualizer (live, or on a :class:`~calib.viz.server.SceneRecorder`).
         scene: What to draw.
 
     Returns:

@@ -4,6 +4,7 @@ the error-line scale, as a PNG image (matplotlib, no screen needed)."""
 from __future__ import annotations
 
 import io
+from pathlib import Path
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -73,6 +74,4 @@ def _swatch(ax, kind: str, color: int, y: float, screen_opacity: float) -> None:
 def _source(scene: Scene) -> str:
     if scene.simulated:
         return f"simulated, seed {scene.seed}"
-    from pathlib import Path
-
     return Path(scene.source).name

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from calib.errors import InputError, SetupError
-from calib.model.rig import Rig
+from calib.model.rig import Rig, default_setup_path, load_rig
 
 
 def results_calibration(path: str | Path, rig: Rig) -> tuple[Rig, np.ndarray]:
@@ -77,15 +77,13 @@ def load_calibration(rig: Rig, *, results: str | Path | None = None, calibrated_
         setup: The setup to use with ``calibrated_urdf`` when none is beside it.
 
     Returns:
-        ``(rig, dk, calibrated)`` for :func:`~calib.viz_scene.build_scene`: the
+        ``(rig, dk, calibrated)`` for :func:`~calib.viz.scene.build_scene`: the
         rig to predict with (with the results' parameter selection), its dk or
         None, and the calibrated URDF's rig or None.
 
     Raises:
         InputError: both sources are given, or either cannot be used.
     """
-    from calib.model.rig import default_setup_path, load_rig
-
     if results is not None and calibrated_urdf is not None:
         raise InputError("give either --results or --calibrated-urdf, not both.", key="--results")
     if results is not None:

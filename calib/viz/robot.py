@@ -81,7 +81,7 @@ class RobotView:
 
     def load(self, vis: meshcat.Visualizer) -> None:
         """Send the visual geometry to the viewer, under ``/meshcat/robot``."""
-        from pinocchio.visualize import MeshcatVisualizer
+        from pinocchio.visualize import MeshcatVisualizer  # loads meshcat: only when the robot is drawn
 
         self._viz = MeshcatVisualizer(self.model, None, self.visual_model)
         with warnings.catch_warnings(record=True) as caught:  # unsupported geometry is skipped, not fatal

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import atexit
 import base64
+import ctypes
 import html
 import logging
 import queue
@@ -81,7 +82,7 @@ function calibCommand(b64) {{
 
 def viewer_js() -> str:
     """The meshcat viewer's JavaScript bundle (three.js included), from the meshcat package."""
-    import meshcat
+    import meshcat  # with its tornado server stack: loaded only when a scene is served or inlined
 
     return (Path(meshcat.__file__).parent / "viewer" / "dist" / "main.min.js").read_text(encoding="utf-8")
 
@@ -99,8 +100,6 @@ def static_html(messages: list[Message], title: str = "calib") -> str:
 def _die_with_parent() -> None:  # pragma: no cover - runs in the child
     """Linux: end the server when the process that started it dies, even by SIGKILL."""
     try:
-        import ctypes
-
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
     except (OSError, AttributeError):
         pass
