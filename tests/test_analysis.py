@@ -92,7 +92,7 @@ def test_adding_one_redundant_parameter_is_caught(mybot, q150):
 def test_too_few_poses_give_min_poses(mybot, q150):
     """Four poses (24 rows) give rank at most 24 of 34, and the error says 6 poses are needed at least."""
     report = analyze(mybot, q150[:4])
-    assert report.rank <= 24 and report.min_poses == 6 and len(report.null_space) == 34 - report.rank
+    assert report.rank <= 24 and report.min_poses == 6 and len(report.null_space) == 34 - len(report.base)
     with pytest.raises(IdentifiabilityError) as e:
         require_identifiable(report)
     assert e.value.min_poses == 6

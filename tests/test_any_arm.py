@@ -63,5 +63,21 @@ def test_init_simulate_run(arm, tmp_path):
     assert "preset auto:" in printed and "Unable to resolve" not in printed
     results = json.loads((out / "results.json").read_text())
     assert results["converged"] and results["parameter_selection"]["dropped"]
+    assert "Parameters left out by preset auto" in (out / "report.md").read_text()
     measured, predicted = held_out(urdf, setup, csv, out)
     assert measured < 1.3 * predicted, (measured, predicted)
+
+
+def test_base_setup_from_analyze_is_accepted_by_run(tmp_path):
+    """SO-101: the base set `calib analyze --full --base-setup` writes on 30 poses, `calib run` accepts on 48
+    (one rank rule; more poses only shrink the predicted standard deviations)."""
+    path, mount, _ = ARMS["so101"]
+    urdf = example_robot_data_dir() / path
+    setup, base, csv = tmp_path / "so101.toml", tmp_path / "base.toml", tmp_path / "m.csv"
+    invoke("init", "--urdf", urdf, "--mount", mount, "--out", setup)
+    text = invoke("analyze", "--urdf", urdf, "--setup", setup, "--full", "--poses", 30, "--base-setup", base)
+    # 4R + 6 = 26 for its five joints: the direction the nearly parallel axes almost see counts as redundant
+    assert len(load_rig(urdf, base).parameters) == 26
+    assert "rank rule:" in text
+    invoke("simulate", "--urdf", urdf, "--setup", base, "--poses", 60, "--out", csv)
+    invoke("run", "--urdf", urdf, "--setup", base, "--measurements", csv, "--out", tmp_path / "out")

@@ -328,7 +328,7 @@ CASES = [
     Case("data", "parameters no pose can separate (the 'full' preset)", lambda root: (
         rig_files(setup=setup_edit('preset = "paper"', 'preset = "full"'))(root),
         csv_file(lambda: "\n".join(csv_lines()))(root)) and None, "data", IdentifiabilityError, CSV,
-         contains=("j2.x: moves the spots like j1.z", "More poses will not help")),
+         contains=("cannot determine 14 of the 48", ": moves the spots like", "More poses will not help")),
 ]
 
 

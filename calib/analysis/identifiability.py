@@ -369,7 +369,7 @@ def analyze(rig: Rig, q: np.ndarray, dk: np.ndarray | None = None,
     sigma = options.sigma(rig)
     threshold = rank_threshold(s, sigma, options.std_multiple, options.rtol)
     rank = numerical_rank(s, threshold)
-    base = base_columns(A, rank, options.base_method, rig.parameters, intermediate_fixed_origins(rig))
+    base = identifiable_base(A, rank, threshold, options.base_method, rig)
     V_null = _null_basis(A, Vt, rank)
     in_null = np.sum(V_null**2, axis=1) > options.null_tol
     directions = null_directions(A, base, names, options.term_threshold, options.max_terms)
@@ -384,6 +384,25 @@ def analyze(rig: Rig, q: np.ndarray, dk: np.ndarray | None = None,
         base=base_names, redundant=tuple(n for n in names if n not in set(base_names)),
         min_poses=min_poses(rig) if rank < len(names) and n_rows < len(names) else None,
         options=options)
+
+
+def identifiable_base(A: np.ndarray, rank: int, threshold: float, method: str, rig: Rig) -> tuple[int, ...]:
+    """Base columns of ``A`` that are themselves identifiable by the rank rule.
+
+    The ``method``'s choice of ``rank`` columns (:func:`base_columns`) is kept when
+    the smallest singular value of those columns is at or above ``threshold``;
+    otherwise QR with column pivoting is tried, and then one column fewer, until
+    the set passes. (The ``ordered`` rule can keep a column that is only nearly
+    independent of its predecessors when a better-conditioned member of the
+    same redundancy exists.)
+    """
+    demoted = intermediate_fixed_origins(rig)
+    for r in range(rank, 0, -1):
+        for m in dict.fromkeys((method, "qr")):
+            base = base_columns(A, r, m, rig.parameters, demoted)
+            if np.linalg.svd(A[:, list(base)], compute_uv=False)[-1] >= threshold:
+                return base
+    return ()
 
 
 def _null_basis(A: np.ndarray, Vt: np.ndarray, rank: int) -> np.ndarray:
