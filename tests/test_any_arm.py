@@ -77,7 +77,7 @@ def test_base_setup_from_analyze_is_accepted_by_run(tmp_path):
     invoke("init", "--urdf", urdf, "--mount", mount, "--out", setup)
     text = invoke("analyze", "--urdf", urdf, "--setup", setup, "--full", "--poses", 30, "--base-setup", base)
     # 4R + 6 = 26 for its five joints: the direction the nearly parallel axes almost see counts as redundant
-    assert len(load_rig(urdf, base).parameters) == 26
+    assert len(load_rig(urdf, base).parameters) == 26 and load_rig(urdf, base).parameters.error_model == "local"
     assert "rank rule:" in text
     invoke("simulate", "--urdf", urdf, "--setup", base, "--poses", 60, "--out", csv)
     invoke("run", "--urdf", urdf, "--setup", base, "--measurements", csv, "--out", tmp_path / "out")

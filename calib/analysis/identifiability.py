@@ -462,8 +462,9 @@ def check_identifiable(rig: Rig, data: MeasurementSet, options: AnalysisOptions 
         rig: The rig and its parameter selection.
         data: The poses (the measured spots are not used).
         options: The rank rule (default: the setup's prior scales and noise).
-        generic_seed: Seed of the larger generic pose sample that tells structural
-            deficiencies (more poses will not help) from pose-limited ones.
+        generic_seed: Seed of the generic pose sample, ten times the data's size (at
+            least 200 poses), that tells structural deficiencies (more poses will not
+            help) from pose-limited ones.
 
     Returns:
         The :class:`IdentifiabilityReport`, when the data are sufficient.
@@ -480,7 +481,8 @@ def check_identifiable(rig: Rig, data: MeasurementSet, options: AnalysisOptions 
     if not report.identifiable and report.min_poses is None:
         structural = None
         try:
-            generic = sample_poses(rig, max(4 * min_poses(rig), 2 * len(data), 20), np.random.default_rng(generic_seed))
+            n = max(10 * len(data), 200, 4 * min_poses(rig))  # ten times the data: "more poses" as a user would try
+            generic = sample_poses(rig, n, np.random.default_rng(generic_seed))
             structural = analyze(rig, generic, options=options).rank <= report.rank
         except SetupError:
             pass
