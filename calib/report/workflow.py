@@ -137,7 +137,8 @@ def paper_study(rig: Rig, options: StudyOptions = StudyOptions(),
     """The paper's Section V on ``rig``: see :mod:`calib.study.trials`; ``selection``: what ``preset = "auto"`` chose."""
     trials = run_study(rig, options, progress)
     figures = trials[0].figures if len(trials) == 1 else aggregate([t.figures for t in trials])
-    paper = rig.robot.name == "mybot" and rig.laser_names == ("l1", "l2", "l3") and len(rig.parameters) == 34
+    paper = (rig.robot.name == "mybot" and rig.laser_names == ("l1", "l2", "l3") and len(rig.parameters) == 34
+             and rig.preset == "paper")
     noise = (rig.setup.noise if options.noise is None else options.noise).describe()
     tables = (*table2(figures["table2"], rig.laser_names, paper), table3(figures["table3"], paper),
               *table4(figures["table4"], rig.laser_names, paper, noise), *_selection_table(selection))
