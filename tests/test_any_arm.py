@@ -65,7 +65,7 @@ def test_init_simulate_run(arm, tmp_path):
     assert results["converged"] and results["parameter_selection"]["dropped"]
     assert "Parameters left out by preset auto" in (out / "report.md").read_text()
     measured, predicted = held_out(urdf, setup, csv, out)
-    assert measured < 1.3 * predicted, (measured, predicted)
+    assert predicted / 1.3 < measured < 1.3 * predicted, (measured, predicted)
 
 
 def test_base_setup_from_analyze_is_accepted_by_run(tmp_path):
