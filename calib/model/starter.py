@@ -199,9 +199,18 @@ def _fit_screen(p: np.ndarray, z: np.ndarray, options: StarterOptions) -> Screen
     return ScreenSpec(origin, matrix_rpy(R), (lo + hi) / 2, size, options.max_incidence_deg)
 
 
-def _floats(values) -> str:
-    """A TOML list at full precision (an exact pi/2 stays exact); round-off below 1e-12 is written as 0."""
-    return "[" + ", ".join(repr(float(v)) if abs(v) > 1e-12 else "0.0" for v in values) + "]"
+def _floats(values, digits: int | None = None) -> str:
+    """A TOML list; full precision by default (an exact pi/2 stays exact), round-off below 1e-12 written as 0."""
+    out = []
+    for v in values:
+        v = 0.0 if abs(v) < 1e-12 else float(v)
+        out.append(repr(round(v, digits) if digits is not None else v))
+    return "[" + ", ".join(out) + "]"
+
+
+def _line(key: str, value: str, comment: str) -> str:
+    """``key = value`` with its comment in column 46."""
+    return f"{f'{key} = {value}':<45} # {comment}"
 
 
 def _toml(robot: Robot, module: ModuleSpec, axis: str, detected: bool, screen: ScreenSpec,
@@ -209,32 +218,29 @@ def _toml(robot: Robot, module: ModuleSpec, axis: str, detected: bool, screen: S
     """The commented setup TOML (every key is documented in docs/setup.md)."""
     how = "detected from the last joint's axis" if detected else "given with --axis"
     lasers = ",\n             ".join(_floats(r) for r in module.laser_rpy)
-    return f"""# Starter setup written by `calib init` for {robot.path.name if robot.path else robot.name}.
-# Every key is documented in docs/setup.md. Units: m and rad unless a key says otherwise.
-# Measure the real module and screen placements and put them here before calibrating a real robot.
-description = "{robot.name}: three-beam laser module on {module.mount}, screen fitted in front of the workspace"
-
-[module]
-mount = "{module.mount}"             # the link the module is fixed to
-xyz = {_floats(module.xyz)}          # [m] {options.offset:g} m along the approach axis {axis} ({how})
-rpy = {_floats(module.rpy)}          # [rad] turns the module's z axis onto {axis}
-lasers = ["l1", "l2", "l3"]
-laser_rpy = [{lasers}]   # [rad] rot(x, -30 deg), rot(y, -30 deg), rot(x, +30 deg)
-
-[screen]
-xyz = {_floats(screen.xyz)}          # [m] screen frame in the URDF root frame, {options.standoff:g} m beyond the workspace
-rpy = {_floats(screen.rpy)}          # [rad] the screen is the plane x = 0 of that frame; x points back at the robot
-center = {_floats(screen.center)}    # [m] (y, z) centre of the area the camera sees
-size = {_floats(screen.size)}        # [m] width (y) and height (z) of that area
-max_incidence_deg = {screen.max_incidence_deg:g}
-
-[parameters]
-preset = "auto"                      # the identifiable base set of the full, gimbal-free model (docs/setup.md)
-
-[noise]
-model = "uniform"                    # the camera noise per spot coordinate, as in the paper
-half_width = 0.002                   # [m]
-"""
+    lines = [
+        f"# Starter setup written by `calib init` for {robot.path.name if robot.path else robot.name}.",
+        "# Every key is documented in docs/setup.md. Units: m and rad unless a key says otherwise.",
+        "# Measure the real module and screen placements and put them here before calibrating a real robot.",
+        f'description = "{robot.name}: three-beam laser module on {module.mount}, screen fitted in front of the '
+        'workspace"', "", "[module]",
+        _line("mount", f'"{module.mount}"', "the link the module is fixed to"),
+        _line("xyz", _floats(module.xyz), f"[m] {options.offset:g} m along the approach axis {axis} ({how})"),
+        _line("rpy", _floats(module.rpy), f"[rad] turns the module's z axis onto {axis}"),
+        _line("lasers", '["l1", "l2", "l3"]', "the beams are the z axes of their frames"),
+        f"laser_rpy = [{lasers}]   # [rad] rot(x, -30 deg), rot(y, -30 deg), rot(x, +30 deg)", "", "[screen]",
+        _line("xyz", _floats(screen.xyz, 4), f"[m] in the URDF root frame, {options.standoff:g} m beyond the workspace"),
+        _line("rpy", _floats(screen.rpy), "[rad] the screen is the plane x = 0; x points back at the robot"),
+        _line("center", _floats(screen.center, 4), "[m] (y, z) centre of the area the camera sees"),
+        _line("size", _floats(screen.size, 4), "[m] width (y) and height (z) of that area"),
+        _line("max_incidence_deg", f"{screen.max_incidence_deg:g}", "[deg] steeper beams are not measured"), "",
+        "[parameters]",
+        _line("preset", '"auto"', "identifiable base set of the full, gimbal-free model (docs/setup.md)"), "",
+        "[noise]",
+        _line("model", '"uniform"', "camera noise per spot coordinate, as in the paper"),
+        _line("half_width", "0.002", "[m]"),
+    ]
+    return "\n".join(lines) + "\n"
 
 
 __all__ = ["AXES", "StarterOptions", "StarterSetup", "approach_axis", "starter_setup"]
