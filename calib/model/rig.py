@@ -115,8 +115,8 @@ class Rig:
 
         Only then are the paper's printed figures shown beside ours.
         """
-        return (self.robot.name == "mybot" and self.laser_names == ("l1", "l2", "l3") and len(self.parameters) == 34
-                and all(p.paper_index is not None for p in self.parameters))
+        return (self.robot.name == "mybot" and self.laser_names == ("l1", "l2", "l3") and self.preset == "paper"
+                and len(self.parameters) == 34 and all(p.paper_index is not None for p in self.parameters))
 
     @property
     def origin_joints(self) -> tuple[str, ...]:
