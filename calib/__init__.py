@@ -31,7 +31,8 @@ _MODULES = {
     "calib.estimators": ("calibrate", "METHODS", "CalibrationResult", "Prior", "LMOptions", "GaussNewtonOptions",
                          "EKFOptions", "OnlineOptions", "OnlineEKF"),
     "calib.analysis.identifiability": ("analyze", "AnalysisOptions", "IdentifiabilityReport", "check_identifiable"),
-    "calib.analysis.auto_selection": ("select_base", "BaseSelection", "load_calibration_rig"),
+    "calib.analysis.auto_selection": ("select_base", "BaseSelection", "load_calibration_rig", "resolve_parameters"),
+    "calib.model.starter": ("starter_setup", "StarterOptions", "StarterSetup"),
     "calib.analysis.pose_selection": ("select_poses", "SelectionOptions", "PoseSelection"),
     "calib.analysis.pose_pool": ("candidate_pool",),
     "calib.analysis.outliers": ("find_outliers", "reject_outliers"),
@@ -52,7 +53,7 @@ __all__ = sorted(_EXPORTS)
 
 if TYPE_CHECKING:  # the same names, for IDEs and type checkers; at run time they load on first use
     from calib.analysis.accuracy import distance_stats, predicted_distances, predicted_mean
-    from calib.analysis.auto_selection import BaseSelection, load_calibration_rig, select_base
+    from calib.analysis.auto_selection import BaseSelection, load_calibration_rig, resolve_parameters, select_base
     from calib.analysis.identifiability import AnalysisOptions, IdentifiabilityReport, analyze, check_identifiable
     from calib.analysis.outliers import find_outliers, reject_outliers
     from calib.analysis.pose_pool import candidate_pool
@@ -66,6 +67,7 @@ if TYPE_CHECKING:  # the same names, for IDEs and type checkers; at run time the
     from calib.model.noise import NoiseModel
     from calib.model.rig import Rig, load_rig
     from calib.model.setup_file import load_setup
+    from calib.model.starter import StarterOptions, StarterSetup, starter_setup
     from calib.model.urdf import load_robot
     from calib.model.urdf_writer import calibrated_urdf, write_calibrated_urdf
     from calib.report.outputs import calibration_outputs, output_names, study_outputs, write_outputs
