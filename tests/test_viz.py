@@ -440,3 +440,25 @@ def test_killed_show_takes_its_server_along():
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def test_copied_urdf_finds_example_robot_data_meshes_and_missing_meshes_only_drop_visuals(tmp_path, caplog):
+    """A Panda URDF copied out of example-robot-data still finds its package:// meshes; a mesh found nowhere
+    costs its visual alone (one warning), not the scene."""
+    source = example_robot_data_dir() / "panda_description/urdf/panda.urdf"
+    copied = tmp_path / "panda.urdf"
+    copied.write_text(source.read_text())
+    rig = load_rig(copied, PANDA_SETUP)
+    meshes = [m for m in _messages(viz.record(build_scene(rig, simulated(rig, 2, 1), simulated_seed=1)), "set_object")
+              if m["path"].startswith("/meshcat/robot/visuals/")]
+    assert len(meshes) >= 10
+    broken = tmp_path / "broken" / "panda.urdf"
+    broken.parent.mkdir()
+    text = source.read_text()
+    first = text.index('filename="', text.index("<visual>")) + len('filename="')
+    broken.write_text(text[:first] + "package://nowhere/" + text[first:])
+    rig = load_rig(broken, PANDA_SETUP)
+    with caplog.at_level("WARNING", logger="calib"):
+        recorder = viz.record(build_scene(rig, simulated(rig, 2, 1), simulated_seed=1))
+    assert any("drawn without its meshes" in r.getMessage() for r in caplog.records)
+    assert any(m["path"] == "/meshcat/robot" for m in _messages(recorder, "set_transform"))

@@ -15,8 +15,10 @@ from pathlib import Path
 import meshcat
 import numpy as np
 import pinocchio as pin
+from lxml import etree
 
 from calib.errors import UrdfError
+from calib.model.bundled import example_robot_data_dir
 from calib.model.transforms import inverse
 from calib.viz.scene import Prediction
 
@@ -27,11 +29,30 @@ ROBOT = "robot"
 
 
 def package_dirs(*urdfs: Path) -> list[str]:
-    """Folders where mesh URIs (``package://``, relative) are looked up: every folder above each URDF."""
+    """Folders where mesh URIs (``package://``, relative) are looked up.
+
+    Every folder above each URDF, then example-robot-data's ``share/`` and
+    ``robots/`` folders, so that a URDF copied out of that package still finds
+    ``package://example-robot-data/robots/...`` and ``package://ur_description/...``.
+    """
     dirs: list[str] = []
     for urdf in urdfs:
         dirs += [str(p) for p in Path(urdf).resolve().parents if str(p) not in dirs]
+    try:
+        robots = example_robot_data_dir()
+        dirs += [d for d in (str(robots.parent.parent), str(robots)) if d not in dirs]
+    except (FileNotFoundError, ImportError):  # example-robot-data is not installed
+        pass
     return dirs
+
+
+def without_meshes(urdf_text: str) -> str:
+    """The URDF text with every ``<visual>`` whose geometry is a mesh removed (primitives are kept)."""
+    root = etree.fromstring(urdf_text.encode("utf-8"))
+    for visual in root.iter("visual"):
+        if visual.find("geometry/mesh") is not None:
+            visual.getparent().remove(visual)
+    return etree.tostring(root, encoding="unicode")
 
 
 class RobotView:
@@ -53,12 +74,16 @@ class RobotView:
         dirs = package_dirs(rig.robot.path, *search)
         try:
             self.model = pin.buildModelFromXML(text)
+        except (RuntimeError, ValueError) as e:
+            raise UrdfError(f"Pinocchio cannot load the URDF: {e}", path=rig.robot.path) from e
+        try:
             self.visual_model = pin.buildGeomFromUrdfString(self.model, text, pin.GeometryType.VISUAL,
                                                             package_dirs=dirs)
         except (RuntimeError, ValueError, OSError) as e:
-            raise UrdfError(f"Pinocchio cannot load the visual geometry: {e}", path=rig.robot.path,
-                            hint="Mesh URIs (package:// or relative) are looked up in the folders above the "
-                                 "URDF.") from e
+            log.warning("%s: the robot is drawn without its meshes, which Pinocchio cannot load (%s). Mesh URIs "
+                        "(package:// or relative) are looked up in the folders above the URDF and in "
+                        "example-robot-data.", rig.robot.path, str(e).strip().splitlines()[0])
+            self.visual_model = pin.buildGeomFromUrdfString(self.model, without_meshes(text), pin.GeometryType.VISUAL)
         self.data = self.model.createData()
         self.visual_data = pin.GeometryData(self.visual_model)
         self.screen_M_root = inverse(rig.screen.root_M_screen)
