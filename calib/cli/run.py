@@ -84,6 +84,9 @@ def run(
     noise: Optional[str] = typer.Option(None, "--noise", help="Study: camera noise 0, uniform:HALF_WIDTH_M or "
                                                               "gauss:SIGMA_M [m]. Default: the setup's (paper: "
                                                               "uniform:0.002)."),
+    test: Optional[Path] = typer.Option(None, "--test", help="Held-out measurement file of the same kind (sockets: "
+                                                             "other placements), evaluated with the calibrated "
+                                                             "kinematics fixed."),
     force: bool = FORCE_OPT,
 ) -> None:
     """Run the paper's simulated study (default), or calibrate from a measurement file."""
@@ -106,7 +109,9 @@ def run(
 
     inputs.append(default_setup_path(urdf))
     rig = load_rig(urdf, setup)
-    if measurements is not None:
+    if rig.kind != "spots":  # measurement kinds with nuisance parameters: calib.report.kind_run
+        result = _kind_run(rig, measurements, test, loss, noise_sigma, outlier_sigmas, out, force, inputs)
+    elif measurements is not None:
         from calib.measurements.dataset import read_measurements
 
         check_outputs(out, _output_names(rig, measured=True), force=force, inputs=inputs)
@@ -126,6 +131,22 @@ def run(
         err_console.print(f"calibration did not converge: {result.message} The outputs hold the last good estimate, "
                           "labelled as such in results.json.", markup=False)
         raise typer.Exit(1)
+
+
+def _kind_run(rig, measurements, test, loss, noise_sigma, outlier_sigmas, out, force, inputs):
+    from calib.measurements.kinds import read_data
+    from calib.report.kind_run import KindRunOptions, calibrate_kind, output_names
+    from calib.report.workflow import check_outputs
+
+    if measurements is None:
+        raise InputError(f"measurement.kind = \"{rig.kind}\" needs --measurements FILE.csv.", key="--measurements")
+    inputs.append(test)
+    check_outputs(out, output_names(rig), force=force, inputs=inputs)
+    data = read_data(measurements, rig)
+    held_out = read_data(test, rig) if test is not None else None
+    options = KindRunOptions(loss=loss, sigma=noise_sigma, outlier_threshold=outlier_sigmas)
+    with progress("calibrating", None):
+        return calibrate_kind(rig, data, options, held_out)
 
 
 def _output_names(rig, measured: bool) -> list[str]:

@@ -89,7 +89,7 @@ def ekf(problem: Problem, options: EKFOptions = EKFOptions(), *, sigma: float | 
     """
     start = time.perf_counter()
     p = problem.n_parameters
-    dk0 = np.zeros(p) if dk0 is None else dk0
+    dk0 = problem.x0 if dk0 is None else dk0
     state = {"P": options.p0 * np.eye(p)}
     Q = options.q * np.eye(p)
     step_fn = information_step if options.form == "information" else literal_step

@@ -59,12 +59,12 @@ def levenberg_marquardt(problem: Problem, options: LMOptions = LMOptions(), *, s
         problem: Data and rig.
         options: Loss, scaling and tolerances.
         sigma: Known noise standard deviation [m]; None = estimate it from the residuals.
-        dk0: Starting point; default the nominal robot.
+        dk0: Starting point (p + k,); default the nominal robot and the kind's initial nuisance values.
     """
     start = time.perf_counter()
     p = problem.n_parameters
-    x0 = np.zeros(p) if dk0 is None else np.array(dk0, dtype=float)
-    x_scale = problem.rig.parameters.scale(options.length_scale, options.angle_scale)
+    x0 = problem.x0 if dk0 is None else np.array(dk0, dtype=float)
+    x_scale = problem.scale(options.length_scale, options.angle_scale)
     costs: list[float] = []
 
     def fun(x: np.ndarray) -> np.ndarray:
@@ -81,7 +81,7 @@ def levenberg_marquardt(problem: Problem, options: LMOptions = LMOptions(), *, s
         f_scale = 3.0 * sigma if sigma else 0.003
     kwargs = dict(jac=jac, x_scale=x_scale, xtol=options.xtol, ftol=options.ftol, gtol=options.gtol,
                   max_nfev=options.max_nfev)
-    m = problem.n_data + (p if problem.prior is not None else 0)
+    m = problem.n_data + (problem.n_robot if problem.prior is not None else 0)
     if robust or m < p:
         kwargs.update(method="trf", loss=options.loss, f_scale=f_scale)
     else:
@@ -95,8 +95,7 @@ def levenberg_marquardt(problem: Problem, options: LMOptions = LMOptions(), *, s
     extra = {"nfev": int(sol.nfev), "njev": int(sol.njev or 0), "scipy_status": int(sol.status), "loss": options.loss,
              "f_scale": float(f_scale)}
     if robust:
-        extra["weights"] = _robust_weights(sol.fun, options.loss, f_scale)[: problem.n_data].reshape(
-            problem.data.spots.shape)
+        extra["weights"] = problem.data_residual(_robust_weights(sol.fun, options.loss, f_scale))
     return R.finish(problem, "lm", dk, sigma=sigma, iterations=int(sol.njev or sol.nfev),
                     wall_time=time.perf_counter() - start, converged=converged, stop_reason=reason,
                     message=str(sol.message), cost_history=costs, best_is_last=finite, extra=extra)

@@ -73,7 +73,7 @@ def gauss_newton(problem: Problem, options: GaussNewtonOptions = GaussNewtonOpti
         dk0: Starting point; default the nominal robot.
     """
     start = time.perf_counter()
-    dk0 = np.zeros(problem.n_parameters) if dk0 is None else dk0
+    dk0 = problem.x0 if dk0 is None else dk0
     out = iterate(problem, dk0, solve_step, tol=options.tol, cost_tol=options.cost_tol,
                   max_iterations=options.max_iterations, divergence_factor=options.divergence_factor, step_alone=True)
     message = {

@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from calib.measurements.kinds.base import Nuisance
 from calib.model.parameters import ParameterSet
 from .problem import Problem
 
@@ -26,9 +27,10 @@ class CalibrationResult:
 
     Attributes:
         method: ``"lse"``, ``"lm"``, ``"ekf"`` or ``"online-ekf"``.
-        parameters: The estimated parameters: the layout of ``estimate``.
-        estimate: (p,) estimated errors ``dk`` [m, rad].
-        covariance: (p, p) covariance of the estimate [m², rad², m·rad]:
+        parameters: The estimated robot parameters: the layout of ``dk``, the first p entries of ``estimate``.
+        estimate: (p + k,) estimated errors ``dk`` [m, rad], then the k nuisance
+            parameters of the measurement kind (none for laser spots).
+        covariance: (p + k, p + k) covariance of the estimate [m², rad², m·rad]:
             ``sigma² (JᵀJ + prior information)⁻¹`` at the estimate.
         sigma: Noise standard deviation per spot coordinate used for
             ``covariance`` [m]: given, or estimated from the residuals.
@@ -42,6 +44,7 @@ class CalibrationResult:
         cost_history: (iterations + 1,) ``||e||²`` at each iterate [m²].
         best_estimate_is_last: False when divergence made the result fall back to the best earlier iterate.
         extra: Method-specific diagnostics (the EKF's own P, per-pose histories, ...).
+        nuisance: The nuisance parameters: the layout of ``estimate`` after ``dk``.
     """
 
     method: str
@@ -59,6 +62,17 @@ class CalibrationResult:
     cost_history: np.ndarray
     best_estimate_is_last: bool = True
     extra: dict = field(default_factory=dict)
+    nuisance: Nuisance = field(default_factory=Nuisance)
+
+    @property
+    def dk(self) -> np.ndarray:
+        """(p,) the robot's estimated errors [m, rad]."""
+        return self.estimate[: len(self.parameters)]
+
+    @property
+    def nuisance_estimate(self) -> np.ndarray:
+        """(k,) the estimated nuisance parameters [m, rad]."""
+        return self.estimate[len(self.parameters):]
 
     @property
     def std(self) -> np.ndarray:
@@ -126,4 +140,4 @@ def finish(problem: Problem, method: str, dk: np.ndarray, *, sigma: float | None
                              covariance=C, sigma=float(sigma), sigma_estimated=estimated, iterations=iterations,
                              wall_time=wall_time, converged=converged, stop_reason=stop_reason, message=message,
                              residuals=residuals, cost_history=np.array(cost_history), best_estimate_is_last=best_is_last,
-                             extra=extra or {})
+                             extra=extra or {}, nuisance=problem.nuisance)

@@ -1,4 +1,4 @@
-"""The error-augmented Pinocchio model: frame placements and Jac1 (eqs. 5-7).
+"""The error-augmented Pinocchio model: tool-frame placements and Jac1 (eqs. 5-7).
 
 Each joint origin ``Trans(x, y, z) · Rx(alpha) · Ry(beta) · Rz(theta)`` is split
 into its six elementary factors. A selected error parameter becomes a virtual
@@ -71,30 +71,37 @@ def _motion_joint(origin: Origin):
 
 
 class KinematicModel:
-    """Laser placements and Jac1 for a chain, a parameter selection and fixed offsets.
+    """Tool-frame placements and their Jacobians for a chain, a parameter selection and fixed offsets.
+
+    Tool frames are named frames fixed to the chain's last origin: the lasers
+    of a laser module, a ball in a socket, a tracker marker, a camera. The
+    model knows nothing about what measures them.
 
     Args:
         origins: The joint origins on the chain, root first; the last one is the
-            laser module's fixed joint.
-        lasers: ``(name, module_M_laser)`` for each laser; ``module_M_laser`` is (4, 4).
-        screen_M_root: (4, 4) placement of the URDF root in the screen frame.
+            tool's fixed joint (a laser module, a ball, a flange).
+        tools: ``(name, last_M_tool)`` for each tool frame; ``last_M_tool`` is
+            (4, 4), its placement in the frame after the last origin.
+        world_M_root: (4, 4) placement of the URDF root in the world frame of the
+            measurement (the screen frame for laser spots).
         parameters: The selected error parameters: the layout of ``dk``.
         offsets: (n_origins, 6) errors folded into the placements (not estimated).
 
     Attributes:
-        model: The augmented ``pin.Model``; its universe is the screen frame.
+        model: The augmented ``pin.Model``; its universe is the world frame.
         actuated: Names of the chain's actuated joints, in ``q`` column order.
+        tool_names: Names of the tool frames, in the order of every ``T`` axis.
     """
 
-    def __init__(self, origins: tuple[Origin, ...], lasers: tuple[tuple[str, np.ndarray], ...],
-                 screen_M_root: np.ndarray, parameters: ParameterSet, offsets: np.ndarray | None = None) -> None:
+    def __init__(self, origins: tuple[Origin, ...], tools: tuple[tuple[str, np.ndarray], ...],
+                 world_M_root: np.ndarray, parameters: ParameterSet, offsets: np.ndarray | None = None) -> None:
         self.origins = origins
         self.parameters = parameters
         offsets = np.zeros((len(origins), 6)) if offsets is None else np.asarray(offsets, dtype=float)
         selected = {(p.origin, p.kind): i for i, p in enumerate(parameters)}
         model = pin.Model()
         model.name = "calib_augmented"
-        parent, pending = 0, np.asarray(screen_M_root, dtype=float)
+        parent, pending = 0, np.asarray(world_M_root, dtype=float)
         virtual_joint = np.empty(len(parameters), dtype=int)
         actuated, actuated_joint = [], []
         for o_idx, origin in enumerate(origins):
@@ -109,11 +116,11 @@ class KinematicModel:
                 actuated.append(origin.joint)
                 actuated_joint.append(parent)
                 pending = np.eye(4)
-        self.laser_names = tuple(name for name, _ in lasers)
+        self.tool_names = tuple(name for name, _ in tools)
         self.frame_ids = tuple(
-            model.addFrame(pin.Frame(name, parent, pin.SE3(pending @ M), pin.FrameType.OP_FRAME)) for name, M in lasers)
+            model.addFrame(pin.Frame(name, parent, pin.SE3(pending @ M), pin.FrameType.OP_FRAME)) for name, M in tools)
         self._parent = parent
-        self._jMf = np.array([model.frames[f].placement.homogeneous for f in self.frame_ids])  # (L, 4, 4)
+        self._jMf = np.array([model.frames[f].placement.homogeneous for f in self.frame_ids]).reshape(-1, 4, 4)
         self.model = model
         self.data = model.createData()
         self.actuated = tuple(actuated)
@@ -122,8 +129,17 @@ class KinematicModel:
         self._q_cols = np.array([model.joints[j].idx_q for j in actuated_joint], dtype=int)
 
     @property
-    def n_lasers(self) -> int:
+    def n_tools(self) -> int:
         return len(self.frame_ids)
+
+    @property
+    def laser_names(self) -> tuple[str, ...]:
+        """The tool names (the lasers, for a laser module)."""
+        return self.tool_names
+
+    @property
+    def n_lasers(self) -> int:
+        return self.n_tools
 
     def configurations(self, q: np.ndarray, dk: np.ndarray) -> np.ndarray:
         """(n, nq) augmented configurations from joint values (n, n_joints) and ``dk`` (p,)."""
@@ -133,22 +149,8 @@ class KinematicModel:
         Q[:, self._dk_q] = np.asarray(dk, dtype=float)
         return Q
 
-    def _laser_poses(self, oMi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Laser origins and directions (n, L, 3) from the (n, 4, 4) placements of their parent joint."""
-        oMf = oMi[:, None] @ self._jMf[None]  # (n, L, 4, 4)
-        return oMf[..., :3, 3], oMf[..., :3, 2]
-
-    def beams(self, q: np.ndarray, dk: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Laser origins and beam directions in the screen frame (eq. 5).
-
-        Args:
-            q: (n, n_joints) joint values [rad or m].
-            dk: (p,) errors of the selected parameters [m, rad].
-
-        Returns:
-            p: (n, n_lasers, 3) laser origins [m].
-            z: (n, n_lasers, 3) unit beam directions.
-        """
+    def last_placements(self, q: np.ndarray, dk: np.ndarray) -> np.ndarray:
+        """(n, 4, 4) world placement of the frame after the last origin (the tools' parent joint)."""
         model, data, parent = self.model, self.data, self._parent
         Q = self.configurations(q, dk)
         oMi = np.empty((Q.shape[0], 4, 4))
@@ -156,19 +158,18 @@ class KinematicModel:
         for i, qa in enumerate(Q):
             forward(model, data, qa)
             oMi[i] = placements[parent].homogeneous
-        return self._laser_poses(oMi)
+        return oMi
 
-    def beams_and_joint_jacobian(self, q: np.ndarray, dk: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Like :meth:`beams`, plus the lasers' common joint Jacobian in ``pin.WORLD``.
+    def last_placements_and_joint_jacobian(self, q: np.ndarray, dk: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Like :meth:`last_placements`, plus the tools' common joint Jacobian in ``pin.WORLD``.
 
-        One ``pin.computeJointJacobians`` per pose. All lasers hang on the same
+        One ``pin.computeJointJacobians`` per pose. All tools hang on the same
         joint, whose world Jacobian gives, per error parameter, the spatial
-        velocity ``(v_O, w)``: the velocity of the point at the screen origin and
-        the angular velocity, both in the screen frame.
+        velocity ``(v_O, w)``: the velocity of the point at the world origin and
+        the angular velocity, both in the world frame.
 
         Returns:
-            p: (n, n_lasers, 3) laser origins [m].
-            z: (n, n_lasers, 3) unit beam directions.
+            oMi: (n, 4, 4) placements.
             J: (n, 6, p) rows ``v_O``, then ``w``, columns the selected parameters.
         """
         model, data, parent = self.model, self.data, self._parent
@@ -182,8 +183,46 @@ class KinematicModel:
             joint_jacobians(model, data, qa)
             oMi[i] = placements[parent].homogeneous
             J_world[i] = J_live
+        return oMi, J_world[:, :, self._dk_cols]
+
+    def tool_placements(self, q: np.ndarray, dk: np.ndarray) -> np.ndarray:
+        """(n, T, 4, 4) world placements of the tool frames."""
+        return self.last_placements(q, dk)[:, None] @ self._jMf[None]
+
+    def tool_placements_and_joint_jacobian(self, q: np.ndarray, dk: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(n, T, 4, 4) tool placements and the (n, 6, p) joint Jacobian of :meth:`last_placements_and_joint_jacobian`."""
+        oMi, J = self.last_placements_and_joint_jacobian(q, dk)
+        return oMi[:, None] @ self._jMf[None], J
+
+    def _laser_poses(self, oMi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Laser origins and directions (n, L, 3) from the (n, 4, 4) placements of their parent joint."""
+        oMf = oMi[:, None] @ self._jMf[None]  # (n, L, 4, 4)
+        return oMf[..., :3, 3], oMf[..., :3, 2]
+
+    def beams(self, q: np.ndarray, dk: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Laser origins and beam directions in the screen frame (eq. 5): the tools' origins and z axes.
+
+        Args:
+            q: (n, n_joints) joint values [rad or m].
+            dk: (p,) errors of the selected parameters [m, rad].
+
+        Returns:
+            p: (n, n_lasers, 3) laser origins [m].
+            z: (n, n_lasers, 3) unit beam directions.
+        """
+        return self._laser_poses(self.last_placements(q, dk))
+
+    def beams_and_joint_jacobian(self, q: np.ndarray, dk: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Like :meth:`beams`, plus the joint Jacobian of :meth:`last_placements_and_joint_jacobian`.
+
+        Returns:
+            p: (n, n_lasers, 3) laser origins [m].
+            z: (n, n_lasers, 3) unit beam directions.
+            J: (n, 6, p) rows ``v_O``, then ``w``, columns the selected parameters.
+        """
+        oMi, J = self.last_placements_and_joint_jacobian(q, dk)
         p, z = self._laser_poses(oMi)
-        return p, z, J_world[:, :, self._dk_cols]
+        return p, z, J
 
     def beams_and_jac1(self, q: np.ndarray, dk: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Like :meth:`beams`, plus Jac1 of eq. (7) for every laser.
@@ -200,11 +239,29 @@ class KinematicModel:
                 in the screen frame.
         """
         p, z, J = self.beams_and_joint_jacobian(q, dk)
-        v, w = J[:, None, :3], J[:, None, 3:]  # (n, 1, 3, p)
-        jac1 = np.empty((J.shape[0], self.n_lasers, 6, J.shape[-1]))
-        jac1[:, :, :3] = v - skew(p) @ w  # v + w x p
-        jac1[:, :, 3:] = w
-        return p, z, jac1
+        return p, z, frame_jacobians(p, J)
+
+
+def point_velocities(p: np.ndarray, J: np.ndarray) -> np.ndarray:
+    """d p / d dk of world points rigidly attached to the tools' joint.
+
+    Args:
+        p: (n, T, 3) world positions of the points [m].
+        J: (n, 6, p) joint Jacobian ``(v_O; w)`` in ``pin.WORLD``.
+
+    Returns:
+        (n, T, 3, p) ``v_O + w x p`` per point and parameter.
+    """
+    return J[:, None, :3] - skew(p) @ J[:, None, 3:]
+
+
+def frame_jacobians(p: np.ndarray, J: np.ndarray) -> np.ndarray:
+    """(n, T, 6, p) ``(v, w)`` of frames with origins ``p`` (n, T, 3), in ``pin.LOCAL_WORLD_ALIGNED``."""
+    v, w = J[:, None, :3], J[:, None, 3:]  # (n, 1, 3, p)
+    jac1 = np.empty((J.shape[0], p.shape[1], 6, J.shape[-1]))
+    jac1[:, :, :3] = v - skew(p) @ w  # v + w x p
+    jac1[:, :, 3:] = w
+    return jac1
 
 
 def skew(p: np.ndarray) -> np.ndarray:
@@ -223,4 +280,4 @@ def origin_of(joint_name: str, origin_M: np.ndarray, motion: str, axis: np.ndarr
     return Origin(joint=joint_name, nominal=origin_parameters(origin_M), motion=motion, axis=np.asarray(axis, dtype=float))
 
 
-__all__ = ["KinematicModel", "Origin", "origin_of", "ORIGIN_KINDS"]
+__all__ = ["KinematicModel", "Origin", "origin_of", "ORIGIN_KINDS", "frame_jacobians", "point_velocities", "skew"]

@@ -25,6 +25,8 @@ from calib.model.transforms import ORIGIN_KINDS, inverse, rpy_matrix, xyz_rpy_ma
 
 MODULE_JOINT = "module"
 """Name of the laser module's joint when the setup attaches the module."""
+TOOL_JOINT = "tool"
+"""Name of the identity fixed origin appended when a measured link hangs from a movable joint."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -36,9 +38,11 @@ class Rig:
         setup: The parsed setup.
         chain: URDF joints from the root to the module (the module's own fixed
             joint last, when the module is in the URDF).
-        origins: The parameterised joint origins, root first; the last is the module's.
-        lasers: ``(name, module_M_laser)`` per laser, (4, 4) each.
-        screen: The screen and its measurable area.
+        origins: The parameterised joint origins, root first; the last is the
+            module's (spots) or the measured link's fixed joint (other kinds).
+        lasers: ``(name, module_M_laser)`` per tool frame, (4, 4) each: the
+            lasers for spots, the measured link (identity) for other kinds.
+        screen: The screen and its measurable area (None unless the kind is spots).
         parameters: The selected error parameters: the layout of ``dk``.
         joints: The actuated joints, in measurement-file column order.
     """
@@ -48,7 +52,7 @@ class Rig:
     chain: tuple[Joint, ...]
     origins: tuple[Origin, ...]
     lasers: tuple[tuple[str, np.ndarray], ...]
-    screen: Screen
+    screen: Screen | None
     parameters: ParameterSet
     joints: tuple[Joint, ...]
     _labels: tuple[str, ...] = field(repr=False)
@@ -57,7 +61,17 @@ class Rig:
     @cached_property
     def model(self) -> KinematicModel:
         """The error-augmented model of the selected parameters (nominal placements)."""
-        return KinematicModel(self.origins, self.lasers, inverse(self.screen.root_M_screen), self.parameters)
+        return KinematicModel(self.origins, self.lasers, self.world_M_root, self.parameters)
+
+    @property
+    def world_M_root(self) -> np.ndarray:
+        """(4, 4) the URDF root in the measurement's world frame: the screen frame for spots, else the root itself."""
+        return np.eye(4) if self.screen is None else inverse(self.screen.root_M_screen)
+
+    @property
+    def kind(self) -> str:
+        """The measurement kind of the setup (``"spots"``, ``"sockets"``, ...)."""
+        return self.setup.measurement.kind
 
     @property
     def joint_names(self) -> tuple[str, ...]:
@@ -197,7 +211,7 @@ class Rig:
         virtual joints, whose configuration is the joint values alone.
         """
         empty = ParameterSet((), len(self.origins))
-        return KinematicModel(self.origins, self.lasers, inverse(self.screen.root_M_screen), empty,
+        return KinematicModel(self.origins, self.lasers, self.world_M_root, empty,
                               offsets=self.parameters.offsets(self._dk(dk)))
 
     def pinocchio_model(self, dk: np.ndarray | None = None) -> pin.Model:
@@ -238,6 +252,8 @@ def build_rig(robot: Robot, setup: Setup) -> Rig:
             path from the root, a joint on the chain is refused, or no beam of
             the nominal robot reaches the screen (:func:`calib.model.reach.check_reachable`).
     """
+    if setup.measurement.kind != "spots":
+        return _build_tool_rig(robot, setup)
     spec = setup.module
     if spec.frame is not None:
         chain = robot.chain(spec.frame, key="module.frame", setup_path=setup.path)
@@ -261,6 +277,18 @@ def build_rig(robot: Robot, setup: Setup) -> Rig:
     joints = tuple(j for j in arm if j.movable)
     if not joints:
         raise UrdfError("no revolute or prismatic joint between the root and the laser module.", path=robot.path)
+    _check_ranges(setup, joints)
+    labels = _labels(origins, joints)
+    sc = setup.screen
+    screen = Screen(root_M_screen=xyz_rpy_matrix(sc.xyz, sc.rpy), center=sc.center, size=sc.size,
+                    max_incidence=np.deg2rad(sc.max_incidence_deg))
+    parameters = _preset(setup.preset, setup.estimate, origins, labels, setup.path)
+    rig = Rig(robot, setup, chain, origins, lasers, screen, parameters, joints, labels)
+    check_reachable(rig)
+    return rig
+
+
+def _check_ranges(setup: Setup, joints: tuple[Joint, ...]) -> None:
     by_name = {j.name: j for j in joints}
     for name, (lo, hi) in setup.ranges.items():
         if name not in by_name:
@@ -272,14 +300,28 @@ def build_rig(robot: Robot, setup: Setup) -> Rig:
             raise SetupError(f"'sampling.ranges.{name}' = [{lo:g}, {hi:g}] goes beyond the URDF limits "
                              f"[{j.lower:g}, {j.upper:g}] of joint '{name}'.", path=setup.path,
                              key=f"sampling.ranges.{name}", hint="Sample within the limits (radians or metres).")
+
+
+def _build_tool_rig(robot: Robot, setup: Setup) -> Rig:
+    """A rig whose chain ends at the measurement's link (a ball, a marker carrier, a tool flange).
+
+    The link's own fixed joint is the chain's last origin; when the link hangs
+    from a movable joint, an identity fixed origin named :data:`TOOL_JOINT` is
+    appended. The one tool frame is the link frame itself.
+    """
+    spec = setup.measurement
+    chain = robot.chain(spec.link, key=spec.link_key, setup_path=setup.path)
+    check_chain(chain, robot)
+    origins = tuple(origin_of(j.name, j.origin, j.type, j.axis) for j in chain)
+    if not chain or chain[-1].type != "fixed":
+        origins += (origin_of(TOOL_JOINT, np.eye(4), "fixed", np.zeros(3)),)
+    joints = tuple(j for j in chain if j.movable)
+    if not joints:
+        raise UrdfError(f"no revolute or prismatic joint between the root and '{spec.link}'.", path=robot.path)
+    _check_ranges(setup, joints)
     labels = _labels(origins, joints)
-    sc = setup.screen
-    screen = Screen(root_M_screen=xyz_rpy_matrix(sc.xyz, sc.rpy), center=sc.center, size=sc.size,
-                    max_incidence=np.deg2rad(sc.max_incidence_deg))
     parameters = _preset(setup.preset, setup.estimate, origins, labels, setup.path)
-    rig = Rig(robot, setup, chain, origins, lasers, screen, parameters, joints, labels)
-    check_reachable(rig)
-    return rig
+    return Rig(robot, setup, chain, origins, ((spec.link, np.eye(4)),), None, parameters, joints, labels)
 
 
 def _fixed_below(robot: Robot, module_link: str, name: str, setup: Setup) -> np.ndarray:

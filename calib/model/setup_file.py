@@ -23,6 +23,10 @@ from calib.files import decode_text, read_input
 from calib.model.noise import NoiseModel
 
 PRESETS = ("paper", "full", "custom")
+KINDS = ("spots", "sockets")
+"""Measurement kinds the ``[measurement]`` table can name (``calib.measurements.kinds`` implements them)."""
+_CHAIN_END = {"sockets": "point_link", "plane": "point_link", "points": "markers", "poses": "tool_link"}
+"""The ``[measurement]`` key that names the link at the end of the chain, per kind other than spots."""
 
 
 @dataclass(frozen=True)
@@ -63,6 +67,30 @@ class ScreenSpec:
 
 
 @dataclass(frozen=True)
+class MeasurementSpec:
+    """The ``[measurement]`` table: what kind of measurement the data are.
+
+    The kind's own keys are checked by the kind (``calib.measurements.kinds``);
+    here only the kind and the link that ends the chain are read.
+
+    Attributes:
+        kind: One of :data:`KINDS`; ``"spots"`` (laser module and screen) by default.
+        link: The URDF link the measured point, marker or tool is fixed to
+            (None for spots, whose chain ends at the laser module).
+        options: The table's other keys, as parsed from TOML.
+    """
+
+    kind: str = "spots"
+    link: str | None = None
+    options: dict = field(default_factory=dict)
+
+    @property
+    def link_key(self) -> str:
+        """The dotted setup key that names :attr:`link`."""
+        return f"measurement.{_CHAIN_END.get(self.kind, 'kind')}"
+
+
+@dataclass(frozen=True)
 class PriorSpec:
     """Gaussian prior on the errors (MAP estimation).
 
@@ -83,8 +111,8 @@ class Setup:
 
     Attributes:
         path: The file, or None for a setup built in code.
-        module: The laser module.
-        screen: The screen.
+        module: The laser module (None unless the kind is spots).
+        screen: The screen (None unless the kind is spots).
         preset: ``"paper"``, ``"full"`` or ``"custom"``.
         estimate: Parameter names for the ``custom`` preset, in ``dk`` order.
         ranges: ``{joint: (lower, upper)}`` sampling ranges [rad or m]; joints
@@ -92,17 +120,19 @@ class Setup:
         min_limit_margin: Sampled poses keep this distance from the ranges' ends [rad or m].
         noise: The measurement noise of the camera, per spot coordinate.
         prior: The prior used when estimation asks for one.
+        measurement: The kind of measurement and its options.
     """
 
     path: Path | None
-    module: ModuleSpec
-    screen: ScreenSpec
+    module: ModuleSpec | None
+    screen: ScreenSpec | None
     preset: str = "paper"
     estimate: tuple[str, ...] = ()
     ranges: dict[str, tuple[float, float]] = field(default_factory=dict)
     min_limit_margin: float = 0.0
     noise: NoiseModel = field(default_factory=lambda: NoiseModel("uniform", 0.002))
     prior: PriorSpec = field(default_factory=PriorSpec)
+    measurement: MeasurementSpec = field(default_factory=MeasurementSpec)
 
 
 # --------------------------------------------------------------------- checks
@@ -158,7 +188,7 @@ class _Reader:
         return value
 
 
-_SECTIONS = ("description", "module", "screen", "parameters", "sampling", "noise", "prior")
+_SECTIONS = ("description", "measurement", "module", "screen", "parameters", "sampling", "noise", "prior")
 
 
 def load_setup(path: str | Path) -> Setup:
@@ -189,15 +219,23 @@ def parse_setup(data: dict, path: Path | None = None) -> Setup:
     """Check a setup already parsed from TOML (see :func:`load_setup`)."""
     top = _Reader(data, "", path, _SECTIONS)
     top.get("description", top.string)
-    if "module" not in data:
-        top.fail("module", "the setup has no [module] section.", hint="Name the laser frames, see docs/setup.md.")
-    if "screen" not in data:
-        top.fail("screen", "the setup has no [screen] section.", hint="Place the screen, see docs/setup.md.")
-    kwargs: dict[str, Any] = {}
-    module = _module(_Reader(top.get("module", top.table_of), "module", path,
-                             ("frame", "lasers", "mount", "xyz", "rpy", "laser_rpy")))
-    screen = _screen(_Reader(top.get("screen", top.table_of), "screen", path,
-                             ("xyz", "rpy", "center", "size", "max_incidence_deg")))
+    measurement = _measurement(top.get("measurement", top.table_of, {}), path)
+    kwargs: dict[str, Any] = {"measurement": measurement}
+    module = screen = None
+    if measurement.kind == "spots":
+        if "module" not in data:
+            top.fail("module", "the setup has no [module] section.", hint="Name the laser frames, see docs/setup.md.")
+        if "screen" not in data:
+            top.fail("screen", "the setup has no [screen] section.", hint="Place the screen, see docs/setup.md.")
+        module = _module(_Reader(top.get("module", top.table_of), "module", path,
+                                 ("frame", "lasers", "mount", "xyz", "rpy", "laser_rpy")))
+        screen = _screen(_Reader(top.get("screen", top.table_of), "screen", path,
+                                 ("xyz", "rpy", "center", "size", "max_incidence_deg")))
+    else:
+        for section in ("module", "screen"):
+            if section in data:
+                top.fail(section, f"[{section}] only goes with the laser-spot measurement; this setup's "
+                         f"measurement.kind is '{measurement.kind}'.")
     if "parameters" in data:
         kwargs.update(_parameters(_Reader(top.get("parameters", top.table_of), "parameters", path, ("preset", "estimate"))))
     if "sampling" in data:
@@ -208,6 +246,37 @@ def parse_setup(data: dict, path: Path | None = None) -> Setup:
         kwargs["prior"] = _prior(_Reader(top.get("prior", top.table_of), "prior", path,
                                          ("length_sigma", "angle_sigma_deg", "sigma")))
     return Setup(path=path, module=module, screen=screen, **kwargs)
+
+
+def _measurement(table: dict, path: Path | None) -> MeasurementSpec:
+    kind = table.get("kind", "spots")
+    if kind not in KINDS:
+        raise SetupError(f"'measurement.kind' must be one of {', '.join(KINDS)}, not {kind!r}.{suggest(str(kind), KINDS)}",
+                         path=path, key="measurement.kind")
+    options = {k: v for k, v in table.items() if k != "kind"}
+    if kind == "spots":
+        if options:
+            name = next(iter(options))
+            raise SetupError(f"unknown key 'measurement.{name}': the spots kind takes its options from [module] and "
+                             "[screen].", path=path, key=f"measurement.{name}")
+        return MeasurementSpec()
+    key = _CHAIN_END[kind]
+    value = options.get(key)
+    if key == "markers":
+        if not isinstance(value, dict) or not value or not all(isinstance(v, str) and v for v in value.values()):
+            raise SetupError("'measurement.markers' must be a table of marker name = link name, e.g. "
+                             "markers = { m1 = \"tool0\" }.", path=path, key="measurement.markers")
+        links = sorted(set(value.values()))
+        if len(links) > 1:
+            raise SetupError(f"'measurement.markers' fixes markers to several links ({', '.join(links)}); all markers "
+                             "must be fixed to one link.", path=path, key="measurement.markers")
+        link = links[0]
+    else:
+        if not isinstance(value, str) or not value:
+            raise SetupError(f"'measurement.{key}' is missing or not a link name; kind = \"{kind}\" needs it.",
+                             path=path, key=f"measurement.{key}")
+        link = value
+    return MeasurementSpec(kind=kind, link=link, options=options)
 
 
 def _module(r: _Reader) -> ModuleSpec:

@@ -1,0 +1,95 @@
+"""The gauge and the base parameters of a measurement kind with nuisance parameters.
+
+Kinds such as sockets or tracked points measure the robot against unknowns of
+their own (socket centres, a tracker's pose). Those unknowns absorb any rigid
+motion of the robot's base, so the errors of the chain's first origin cannot
+be told from them: that is the *gauge*.
+
+A numerical rank alone misses part of it. The three base translations are
+exactly null (the centres move with them), but a base rotation turns every
+ball position about the world origin while a centre can only translate: the
+column keeps a component ``w x (p_i - c_s)``, as small as the scatter of the
+points about their centre. The cost does not change (the data are rotated
+rigidly), but the Jacobian column is not null: its singular value is about
+1e-3 of the largest on MUKCa's data, far above any rank tolerance.
+
+So the selection here is explicit:
+
+1. the kind names its gauge origins (``GAUGE_ORIGINS``); their errors are
+   fixed at nominal (they are dropped, not estimated);
+2. the nuisance columns are projected out of the unit-scaled Jacobian and the
+   base parameters of what remains are chosen by
+   :func:`calib.analysis.base_parameters.base_columns` (rule ``"ordered"``,
+   flange-type fixed origins demoted);
+3. the estimation adds the setup's weak Gaussian prior on ``dk`` (10 mm,
+   1 deg by default), which bounds any direction that is left nearly flat.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from calib.analysis.base_parameters import NullDirection, base_columns, intermediate_fixed_origins, null_directions
+from calib.estimators.problem import Problem
+from calib.measurements.kinds import kind_of
+from calib.model.rig import Rig
+
+
+@dataclass(frozen=True)
+class GaugeSelection:
+    """The base parameters of a kind with nuisance parameters.
+
+    Attributes:
+        rig: The rig with the base parameters as its selection.
+        gauge: Names of the parameters fixed at nominal as the gauge.
+        gauge_sigma_ratio: ``{name: σ / σ_max}``: how visible each gauge column is
+            once the nuisance columns are projected out (near zero, but not zero, for base rotations).
+        rank: Rank of the robot columns once the nuisance columns are projected out.
+        null: The directions among the non-gauge parameters that the base set drops.
+    """
+
+    rig: Rig
+    gauge: tuple[str, ...]
+    gauge_sigma_ratio: dict[str, float]
+    rank: int
+    null: tuple[NullDirection, ...]
+
+
+def gauge_names(rig: Rig) -> tuple[str, ...]:
+    """The selected parameters on the kind's gauge origins (none for laser spots)."""
+    origins = set(getattr(kind_of(rig), "GAUGE_ORIGINS", ()))
+    return tuple(p.name for p in rig.parameters if p.origin in origins)
+
+
+def select_base(rig: Rig, data, *, length_scale: float = 0.010, angle_scale: float = float(np.deg2rad(1.0)),
+                rtol: float = 1e-8) -> GaugeSelection:
+    """Fix the gauge and choose the base parameters of the rig's selection for ``data``.
+
+    Args:
+        rig: The rig; its selection is the candidate set.
+        data: The calibration data (any kind).
+        length_scale: One scaled unit of a length [m].
+        angle_scale: One scaled unit of an angle [rad].
+        rtol: Singular values below ``rtol · σ_max`` count as zero.
+    """
+    gauge = gauge_names(rig)
+    problem = Problem(rig, data)
+    _, J = problem.evaluate(problem.x0)
+    A = J * problem.scale(length_scale, angle_scale)
+    p = problem.n_robot
+    Q, _ = np.linalg.qr(A[:, p:]) if A.shape[1] > p else (np.zeros((A.shape[0], 0)), None)
+    A_robot = A[:, :p] - Q @ (Q.T @ A[:, :p])
+    s_max = float(np.linalg.svd(A, compute_uv=False)[0])
+    where = {name: i for i, name in enumerate(rig.parameters.names)}
+    ratios = {name: float(np.linalg.norm(A_robot[:, where[name]]) / s_max) for name in gauge}
+    keep = [i for i, name in enumerate(rig.parameters.names) if name not in set(gauge)]
+    free = rig.with_parameters(rig.parameter_set("custom", tuple(rig.parameters.names[i] for i in keep)))
+    A_free = A_robot[:, keep]
+    s = np.linalg.svd(A_free, compute_uv=False)
+    rank = int(np.sum(s > rtol * s_max))
+    cols = base_columns(A_free, rank, "ordered", free.parameters, intermediate_fixed_origins(free))
+    null = null_directions(A_free, cols, free.parameters.names)
+    base = free.with_parameters(free.parameter_set("custom", tuple(free.parameters.names[i] for i in cols)))
+    return GaugeSelection(base, gauge, ratios, rank, null)

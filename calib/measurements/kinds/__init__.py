@@ -1,0 +1,45 @@
+"""The measurement kinds and their registry.
+
+Each kind is one module with the same small interface:
+
+* ``NAME``: the ``[measurement] kind`` that selects it;
+* ``DATA``: its data-set class (``q`` (n, n_joints), ``source``, ``lines``, ``subset``);
+* ``read(path, rig)``: its file reader, raising errors that name file, line and column;
+* ``observe(rig, data)``: an :class:`~calib.measurements.kinds.base.Observation`,
+  the residual and analytic Jacobian over ``[dk; nuisance]``.
+
+Adding a kind is one module here and one line in :data:`KINDS`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from types import ModuleType
+
+from calib.measurements.kinds import sockets, spots
+from calib.measurements.kinds.base import Nuisance, Observation
+from calib.model.rig import Rig
+
+KINDS: dict[str, ModuleType] = {m.NAME: m for m in (spots, sockets)}
+"""Kind name -> module."""
+
+
+def kind_of(rig: Rig) -> ModuleType:
+    """The kind module that the rig's setup names."""
+    return KINDS[rig.kind]
+
+
+def read_data(path: str | Path, rig: Rig):
+    """Read a measurement file of the rig's kind."""
+    return kind_of(rig).read(path, rig)
+
+
+def observe(rig: Rig, data) -> Observation:
+    """The observation model of ``data`` (a data set of any kind) on ``rig``."""
+    for module in KINDS.values():
+        if isinstance(data, module.DATA):
+            return module.observe(rig, data)
+    raise TypeError(f"no measurement kind reads {type(data).__name__}")
+
+
+__all__ = ["KINDS", "Nuisance", "Observation", "kind_of", "observe", "read_data"]

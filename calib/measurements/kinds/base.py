@@ -1,0 +1,93 @@
+"""What every measurement kind provides: an observation model over the robot's
+error parameters and the kind's own nuisance parameters.
+
+An :class:`Observation` binds a rig to a data set of one kind. Its unknowns are
+``x = [dk; nu]``: the selected robot errors ``dk`` (p,) and the nuisance
+parameters ``nu`` (k,) of the kind (socket centres, a tracker's pose, planes).
+It returns the residual ``e = measured - predicted`` and ``J = d predicted / d x``,
+so that a Gauss-Newton step solves ``J · step = e``, as for the laser spots.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Nuisance:
+    """The nuisance parameters of one observation.
+
+    Attributes:
+        names: (k,) e.g. ``socket.frontleft.0.x``, ``tracker.alpha``, ``marker.m1.z``.
+        units: (k,) ``"m"`` or ``"rad"``.
+        initial: (k,) starting values [m, rad] (for the nominal robot).
+        groups: ``{group name: (start, stop)}`` slices of related parameters
+            (one socket centre, one tracker pose), for reports.
+    """
+
+    names: tuple[str, ...] = ()
+    units: tuple[str, ...] = ()
+    initial: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    groups: dict[str, tuple[int, int]] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    @property
+    def is_length(self) -> np.ndarray:
+        """(k,) bool: True for lengths [m]."""
+        return np.array([u == "m" for u in self.units], dtype=bool)
+
+    def scale(self, length: float, angle: float) -> np.ndarray:
+        """(k,) ``length`` for lengths, ``angle`` for angles."""
+        return np.where(self.is_length, length, angle)
+
+
+class Observation(Protocol):
+    """A rig and a data set of one kind, as the estimators see them.
+
+    Attributes:
+        rig: The rig.
+        data: The data set.
+        nuisance: The kind's nuisance parameters for this data set.
+        n_data: Number of measurement residuals (rows of ``e`` without a prior).
+        sigma: Noise standard deviation per residual [m] from the setup, or None.
+    """
+
+    rig: object
+    data: object
+    nuisance: Nuisance
+    n_data: int
+
+    def evaluate(self, dk: np.ndarray, nu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``e`` (n_data,) and ``J`` (n_data, p + k) at ``(dk, nu)``."""
+
+    def data_residual(self, e: np.ndarray) -> np.ndarray:
+        """The measurement rows of ``e``, in the kind's natural shape."""
+
+    def fit_nuisance(self, dk: np.ndarray) -> np.ndarray:
+        """(k,) the nuisance parameters that best explain the data for fixed robot errors ``dk``."""
+
+
+def gauss_newton_nuisance(observation: Observation, dk: np.ndarray, nu0: np.ndarray, iterations: int = 20,
+                          tol: float = 1e-13) -> np.ndarray:
+    """Least-squares ``nu`` for fixed ``dk``, by Gauss-Newton on the nuisance columns alone.
+
+    Args:
+        observation: The observation.
+        dk: (p,) robot errors, held fixed [m, rad].
+        nu0: (k,) starting point.
+        iterations: At most this many steps.
+        tol: Stop when the step norm falls below this [m, rad].
+    """
+    p, nu = len(dk), np.array(nu0, dtype=float)
+    for _ in range(iterations):
+        e, J = observation.evaluate(dk, nu)
+        step = np.linalg.lstsq(J[:, p:], e, rcond=None)[0]
+        nu += step
+        if np.linalg.norm(step) < tol:
+            break
+    return nu

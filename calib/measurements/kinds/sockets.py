@@ -1,0 +1,291 @@
+"""A ball on the flange placed by hand in sockets of a fixture (MUKCa's method).
+
+Only joint values are recorded. The ball's forward-kinematics position must be
+the same for every pose in one socket, and the two sockets of a pair must be
+a known distance apart.
+
+File: header ``<joint columns>,placement,socket``, one row per pose
+(:mod:`calib.measurements.table_file`). ``placement`` and ``socket`` are labels;
+a socket is identified by both, since each placement of the fixture puts its
+sockets elsewhere.
+
+Setup::
+
+    [measurement]
+    kind = "sockets"
+    point_link = "ball_link"            # its origin sits in the sockets
+    distances = [["0", "1", 0.050]]     # socket pairs of one placement [m]
+    sigma = 0.0002                      # [m] per coordinate (optional)
+
+Unknowns: the robot errors ``dk`` and, per socket and placement, its centre
+``c`` (3 nuisance coordinates, in the URDF root frame [m]).
+
+Residuals, ``e = measured - predicted``:
+
+* per pose, ``c_s - p_i(dk)`` (3,): the socket centre minus the ball;
+* per placement and pair, ``d - ||c_a - c_b||``.
+
+Gauge: the centres absorb any rigid motion of the robot's base, so the six
+errors of the chain's first origin are not identifiable; :data:`GAUGE_ORIGINS`
+names them for the base-parameter selection (:mod:`calib.analysis.gauge`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from calib.errors import MeasurementFileError, SetupError
+from calib.measurements.kinds.base import Nuisance, gauss_newton_nuisance
+from calib.measurements.table_file import read_table, table_csv
+from calib.model.chain import point_velocities
+from calib.model.rig import Rig
+
+NAME = "sockets"
+GAUGE_ORIGINS = (0,)
+"""Chain origins whose errors a rigid motion of the base reproduces (the first one)."""
+DEFAULT_SIGMA = 0.0002
+_KEYS = ("point_link", "distances", "sigma")
+
+
+@dataclass(frozen=True)
+class SocketOptions:
+    """The kind's setup keys.
+
+    Attributes:
+        distances: ``(socket_a, socket_b, distance [m])`` per known pair.
+        sigma: Noise standard deviation per coordinate [m].
+    """
+
+    distances: tuple[tuple[str, str, float], ...] = ()
+    sigma: float = DEFAULT_SIGMA
+
+
+def options(rig: Rig) -> SocketOptions:
+    """Parse the ``[measurement]`` keys of a sockets setup.
+
+    Raises:
+        SetupError: an unknown key, a malformed ``distances`` entry or a non-positive ``sigma``.
+    """
+    table, path = rig.setup.measurement.options, rig.setup.path
+    for key in table:
+        if key not in _KEYS:
+            raise SetupError(f"unknown key 'measurement.{key}' for kind = \"sockets\".", path=path,
+                             key=f"measurement.{key}", hint=f"Known keys: kind, {', '.join(_KEYS)}.")
+    pairs = []
+    for i, entry in enumerate(table.get("distances", [])):
+        ok = (isinstance(entry, list) and len(entry) == 3 and all(isinstance(v, str) for v in entry[:2])
+              and isinstance(entry[2], (int, float)) and not isinstance(entry[2], bool) and entry[2] > 0)
+        if not ok or entry[0] == entry[1]:
+            raise SetupError(f"'measurement.distances[{i}]' must be [\"socket_a\", \"socket_b\", distance_m] with two "
+                             f"different socket labels and a positive distance, not {entry!r}.", path=path,
+                             key="measurement.distances")
+        pairs.append((entry[0], entry[1], float(entry[2])))
+    sigma = table.get("sigma", DEFAULT_SIGMA)
+    if isinstance(sigma, bool) or not isinstance(sigma, (int, float)) or not (0 < sigma < 0.1) or not math.isfinite(sigma):
+        raise SetupError(f"'measurement.sigma' must be a positive number of metres below 0.1, not {sigma!r}.",
+                         path=path, key="measurement.sigma")
+    return SocketOptions(tuple(pairs), float(sigma))
+
+
+@dataclass(frozen=True)
+class SocketSet:
+    """Joint values of poses with the ball in a socket.
+
+    Attributes:
+        joint_names: Column names of ``q``.
+        q: (n, n_joints) joint values [rad or m].
+        placement: (n,) placement label of each pose.
+        socket: (n,) socket label of each pose.
+        source: The file the set was read from, if any.
+        lines: (n,) line of each pose in ``source`` (0 when not from a file).
+    """
+
+    joint_names: tuple[str, ...]
+    q: np.ndarray
+    placement: np.ndarray
+    socket: np.ndarray
+    source: Path | None = None
+    lines: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.lines is None:
+            object.__setattr__(self, "lines", np.zeros(len(self.q), dtype=int))
+
+    def __len__(self) -> int:
+        return len(self.q)
+
+    def subset(self, index: np.ndarray) -> "SocketSet":
+        """The poses at ``index`` (an integer array or a boolean mask)."""
+        index = np.asarray(index)
+        return SocketSet(self.joint_names, self.q[index], self.placement[index], self.socket[index], self.source,
+                         self.lines[index])
+
+    @property
+    def placements(self) -> tuple[str, ...]:
+        """Placement labels in order of first appearance."""
+        return tuple(dict.fromkeys(self.placement.tolist()))
+
+    def of_placements(self, labels) -> "SocketSet":
+        """The poses of the placements ``labels``."""
+        return self.subset(np.isin(self.placement, list(labels)))
+
+    def to_csv(self, comments: tuple[str, ...] = ()) -> str:
+        return table_csv(self.joint_names, self.q, {}, {"placement": self.placement, "socket": self.socket}, comments)
+
+
+DATA = SocketSet
+
+
+def read(path: str | Path, rig: Rig) -> SocketSet:
+    """Read a sockets file for ``rig`` (header ``<joints>,placement,socket``).
+
+    Raises:
+        MeasurementFileError: see :func:`calib.measurements.table_file.read_table`; also a socket
+            with a single pose (it cannot show any inconsistency) and a placement with a single socket
+            when the setup gives distances (its scale is unknown).
+    """
+    table = read_table(path, rig, (), ("placement", "socket"))
+    data = SocketSet(rig.joint_names, table.q, table.labels["placement"], table.labels["socket"], table.path,
+                     table.lines)
+    check(data, rig)
+    return data
+
+
+def check(data: SocketSet, rig: Rig) -> None:
+    """Refuse a socket with one pose, and a placement with one socket when distances are given."""
+    opts = options(rig)
+    for placement in data.placements:
+        here = data.placement == placement
+        sockets = dict.fromkeys(data.socket[here].tolist())
+        for s in sockets:
+            rows = np.flatnonzero(here & (data.socket == s))
+            if len(rows) < 2:
+                raise MeasurementFileError(f"socket '{s}' of placement '{placement}' has a single pose: its centre "
+                                           "would fit it exactly.", path=data.source, line=int(data.lines[rows[0]]),
+                                           column="socket", hint="Record several poses per socket, or drop this one.")
+        if opts.distances and len(sockets) < 2:
+            row = np.flatnonzero(here)[0]
+            raise MeasurementFileError(f"placement '{placement}' has a single socket ('{next(iter(sockets))}'); the "
+                                       "setup's distances need both sockets of a pair.", path=data.source,
+                                       line=int(data.lines[row]), column="placement",
+                                       hint="Record poses in the other socket too, or drop the placement.")
+
+
+class SocketObservation:
+    """Ball positions against socket centres, and the pairs' distances."""
+
+    def __init__(self, rig: Rig, data: SocketSet, with_distances: bool = True) -> None:
+        self.rig, self.data = rig, data
+        self.options = options(rig)
+        keys = list(zip(data.placement.tolist(), data.socket.tolist()))
+        self.groups = tuple(dict.fromkeys(keys))
+        index = {g: i for i, g in enumerate(self.groups)}
+        self.group = np.array([index[k] for k in keys], dtype=int)  # (n,)
+        pairs = []
+        if with_distances:
+            for placement in data.placements:
+                for a, b, d in self.options.distances:
+                    if (placement, a) in index and (placement, b) in index:
+                        pairs.append((index[(placement, a)], index[(placement, b)], d))
+        self.pairs = tuple(pairs)
+        self.n_data = 3 * len(data) + len(self.pairs)
+        self.sigma = self.options.sigma
+        names, groups = [], {}
+        for g, (placement, socket) in enumerate(self.groups):
+            groups[f"socket.{placement}.{socket}"] = (3 * g, 3 * g + 3)
+            names += [f"socket.{placement}.{socket}.{c}" for c in "xyz"]
+        p = self.points(np.zeros(len(rig.parameters)))
+        self.nuisance = Nuisance(tuple(names), ("m",) * len(names), self._means(p).ravel(), groups)
+
+    def points(self, dk: np.ndarray) -> np.ndarray:
+        """(n, 3) ball positions in the root frame [m]."""
+        return self.rig.model.tool_placements(self.data.q, dk)[:, 0, :3, 3]
+
+    def _means(self, p: np.ndarray) -> np.ndarray:
+        counts = np.bincount(self.group, minlength=len(self.groups))[:, None]
+        sums = np.zeros((len(self.groups), 3))
+        np.add.at(sums, self.group, p)
+        return sums / counts
+
+    def evaluate(self, dk: np.ndarray, nu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``e`` (3n + pairs,) and ``J`` (3n + pairs, p + 3 groups) at ``(dk, nu)``."""
+        model = self.rig.model
+        oMf, J_joint = model.tool_placements_and_joint_jacobian(self.data.q, dk)
+        p = oMf[:, 0, :3, 3]
+        dp = point_velocities(p[:, None], J_joint)[:, 0]  # (n, 3, p)
+        c = np.asarray(nu, dtype=float).reshape(-1, 3)
+        n, n_dk = len(p), dk.shape[0]
+        J = np.zeros((self.n_data, n_dk + c.size))
+        J[: 3 * n, :n_dk] = dp.reshape(3 * n, n_dk)
+        rows = np.arange(3 * n)
+        J[rows, n_dk + 3 * np.repeat(self.group, 3) + np.tile(np.arange(3), n)] = -1.0
+        e = np.empty(self.n_data)
+        e[: 3 * n] = (c[self.group] - p).ravel()
+        for k, (a, b, d) in enumerate(self.pairs):
+            delta = c[a] - c[b]
+            norm = np.linalg.norm(delta)
+            u = delta / norm
+            e[3 * n + k] = d - norm
+            J[3 * n + k, n_dk + 3 * a: n_dk + 3 * a + 3] = u
+            J[3 * n + k, n_dk + 3 * b: n_dk + 3 * b + 3] = -u
+        return e, J
+
+    def data_residual(self, e: np.ndarray) -> np.ndarray:
+        """(n, 3) socket centre minus ball position per pose [m] (distance rows left out)."""
+        return e[: 3 * len(self.data)].reshape(-1, 3)
+
+    def fit_nuisance(self, dk: np.ndarray) -> np.ndarray:
+        """(3 groups,) centres that best fit the data (with the distances) for fixed ``dk``."""
+        start = self._means(self.points(dk)).ravel()
+        return gauss_newton_nuisance(self, dk, start) if self.pairs else start
+
+
+def observe(rig: Rig, data: SocketSet) -> SocketObservation:
+    return SocketObservation(rig, data)
+
+
+@dataclass(frozen=True)
+class PlacementFigures:
+    """Held-out figures of one placement, for one robot model.
+
+    Attributes:
+        placement: The label.
+        poses: Number of poses.
+        consistency_rms: RMS distance of the ball positions to their socket's centre [m].
+        distance_errors: ``| ||c_a - c_b|| - d |`` per known pair present [m].
+    """
+
+    placement: str
+    poses: int
+    consistency_rms: float
+    distance_errors: tuple[float, ...]
+
+    @property
+    def distance_error(self) -> float:
+        """The largest of :attr:`distance_errors` [m] (nan without a pair)."""
+        return max(self.distance_errors) if self.distance_errors else float("nan")
+
+
+def evaluate_placements(rig: Rig, data: SocketSet, dk: np.ndarray) -> tuple[PlacementFigures, ...]:
+    """Held-out figures per placement, the robot errors ``dk`` fixed.
+
+    Each socket's centre is re-estimated as the mean of its ball positions (the
+    least-squares centre of the position residuals alone: the known distance is
+    not imposed, so that it can be checked).
+    """
+    out = []
+    for placement in data.placements:
+        part = data.of_placements([placement])
+        obs = SocketObservation(rig, part, with_distances=False)
+        p = obs.points(np.asarray(dk, dtype=float))
+        c = obs._means(p)
+        rms = float(np.sqrt(np.mean(np.sum((p - c[obs.group]) ** 2, axis=1))))
+        index = {g[1]: i for i, g in enumerate(obs.groups)}
+        errors = tuple(abs(float(np.linalg.norm(c[index[a]] - c[index[b]])) - d)
+                       for a, b, d in obs.options.distances if a in index and b in index)
+        out.append(PlacementFigures(placement, len(part), rms, errors))
+    return tuple(out)

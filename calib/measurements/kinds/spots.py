@@ -1,0 +1,51 @@
+"""Laser spots on a screen (the paper's measurement): no nuisance parameters.
+
+The file format is :mod:`calib.measurements.dataset`; simulation is
+:mod:`calib.measurements.simulation`; the residual and Jacobian (eqs. 12-13)
+are :meth:`calib.model.rig.Rig.spots_and_jacobian`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from calib.measurements.dataset import MeasurementSet, read_measurements
+from calib.measurements.kinds.base import Nuisance
+from calib.model.rig import Rig
+
+NAME = "spots"
+DATA = MeasurementSet
+
+
+class SpotsObservation:
+    """Measured spots ``(n, L, 2)`` against the rig's predicted spots [m]."""
+
+    def __init__(self, rig: Rig, data: MeasurementSet) -> None:
+        self.rig, self.data = rig, data
+        self.nuisance = Nuisance()
+        self.n_data = data.spots.size
+
+    def residual(self, dk: np.ndarray, nu: np.ndarray) -> np.ndarray:
+        """(n_data,) ``e`` alone (one forward kinematics per pose, no Jacobian)."""
+        return (self.data.spots - self.rig.spots(self.data.q, dk, check=False)).ravel()
+
+    def evaluate(self, dk: np.ndarray, nu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        spots, J = self.rig.spots_and_jacobian(self.data.q, dk)
+        return (self.data.spots - spots).ravel(), J.reshape(-1, J.shape[-1])
+
+    def data_residual(self, e: np.ndarray) -> np.ndarray:
+        """(n, L, 2) measured minus predicted spots [m]."""
+        return e[: self.n_data].reshape(self.data.spots.shape)
+
+    def fit_nuisance(self, dk: np.ndarray) -> np.ndarray:
+        return np.zeros(0)
+
+
+def observe(rig: Rig, data: MeasurementSet) -> SpotsObservation:
+    return SpotsObservation(rig, data)
+
+
+def read(path: str | Path, rig: Rig) -> MeasurementSet:
+    return read_measurements(path, rig)
