@@ -29,3 +29,8 @@ def example_robot_data_dir() -> Path:
     if not path.is_dir():
         raise FileNotFoundError(f"example-robot-data's robots folder is not at {path}")
     return path
+
+
+def mukca_panda_dir() -> Path:
+    """MUKCa's real Panda data (two sockets, six placements; MIT licence): URDF, setup and ``panda_3/``."""
+    return robots_dir() / "mukca_panda"
