@@ -12,7 +12,11 @@ Medians over repeats, in milliseconds:
   paper's case 6 (150 noise-free poses, paper errors), with iteration counts;
 * ``scipy_fd_case6_ms``: the usual toolbox baseline, ``scipy.optimize.least_squares(method="lm")``
   with its own finite-difference Jacobian on the same residual, to the same solution;
-* per case (10 ... 150 poses) and method, time to convergence.
+* per case (10 ... 150 poses) and method, time to convergence;
+* ``mukca_5_placements_ms``: calibration of MUKCa's real Panda sockets data on five placements
+  (321 poses, 26 base parameters + 30 socket coordinates, LM with the setup's prior), with
+  ``mukca_floor_ms``, one bare ``pin.computeJointJacobians`` pass over the same poses on the same
+  augmented model, and ``mukca_evaluations`` (Jacobian evaluations of the solver).
 """
 
 from __future__ import annotations
@@ -70,14 +74,50 @@ def scipy_fd(problem: Problem):
     return run
 
 
+def mukca(repeats: int) -> dict:
+    """Calibration on five of MUKCa's six placements, and its same-run floor."""
+    import logging
+
+    from calib.analysis.gauge import select_base
+    from calib.estimators import Prior
+    from calib.measurements.mukca import read_mukca
+    from calib.model.bundled import mukca_panda_dir
+
+    logging.disable(logging.WARNING)  # the shipped URDF references meshes that are not shipped
+    folder = mukca_panda_dir()
+    rig = load_rig(folder / "mukca_panda.urdf", folder / "mukca_panda.toml")
+    data = read_mukca(folder / "panda_3")
+    train = data.of_placements(data.placements[1:])
+    base = select_base(rig, train).rig
+    prior = Prior.from_spec(base)
+    result = calibrate(base, train, "lm", sigma=2e-4, prior=prior)
+    model, pdata = base.model.model, base.model.data
+    Q = base.model.configurations(train.q, result.dk)
+
+    def bare():
+        for qa in Q:
+            pin.computeJointJacobians(model, pdata, qa)
+
+    return {"mukca_5_placements_ms": median_ms(lambda: calibrate(base, train, "lm", sigma=2e-4, prior=prior), repeats),
+            "mukca_floor_ms": median_ms(bare, repeats), "mukca_evaluations": result.extra["njev"],
+            "mukca_poses": len(train)}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--json", type=Path, help="write the figures here")
     ap.add_argument("--repeats", type=int, default=21)
     ap.add_argument("--quick", action="store_true", help="fewer repeats for the slow solvers")
+    ap.add_argument("--mukca-only", action="store_true", help="only the MUKCa sockets figures")
     args = ap.parse_args()
     slow = 3 if args.quick else 7
     out: dict = {}
+    with single_thread():
+        out.update(mukca(args.repeats))
+    if args.mukca_only:
+        for key, value in out.items():
+            print(f"{key:34s} {value:12.4g}")
+        return
     with single_thread():
         rig = load_rig(mybot_urdf())
         sim = simulate(rig, 150, np.random.default_rng(0), errors="paper", noise=NoiseModel("none"))
