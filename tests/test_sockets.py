@@ -1,0 +1,198 @@
+"""The sockets kind on MUKCa's real Panda data: Jacobian, reader, gauge, a held-out split, the written URDF."""
+
+from __future__ import annotations
+
+import json
+import logging
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from typer.testing import CliRunner
+
+from calib.cli import app
+from calib.errors import InputError, MeasurementFileError
+from calib.estimators.problem import Problem
+from calib.measurements.kinds import read_data, sockets
+from calib.measurements.mukca import read_mukca
+from calib.model.bundled import mukca_panda_dir
+from calib.model.rig import load_rig
+from calib.model.setup_file import parse_setup_text
+from calib.model.urdf_writer import calibrated_urdf
+from calib.report.kind_run import fit
+
+FOLDER = mukca_panda_dir()
+SETUP = (FOLDER / "mukca_panda.toml").read_text()
+
+
+@pytest.fixture(scope="module")
+def rig():
+    logging.disable(logging.WARNING)  # the shipped URDF references meshes that are not shipped
+    yield load_rig(FOLDER / "mukca_panda.urdf", FOLDER / "mukca_panda.toml")
+    logging.disable(logging.NOTSET)
+
+
+@pytest.fixture(scope="module")
+def data():
+    return read_mukca(FOLDER / "panda_3")
+
+
+@pytest.fixture(scope="module")
+def split(rig, data):
+    """Train on five placements, hold out 'backcenter'."""
+    train = data.of_placements([p for p in data.placements if p != "backcenter"])
+    return fit(rig, train), data.of_placements(["backcenter"])
+
+
+def test_jacobian_matches_finite_differences(rig, data):
+    """J over [dk; socket centres] (point rows and distance rows) matches central differences to 1e-6."""
+    rng = np.random.default_rng(3)
+    part = data.subset(rng.choice(len(data), 40, replace=False))
+    part = part.subset(np.argsort(part.placement, kind="stable"))
+    obs = sockets.SocketObservation(rig, data)
+    x = np.concatenate([rng.normal(0, 1e-3, len(rig.parameters)), obs.nuisance.initial + rng.normal(0, 1e-3, len(obs.nuisance))])
+    p = len(rig.parameters)
+    _, J = obs.evaluate(x[:p], x[p:])
+    J_fd = np.empty_like(J)
+    for k in range(len(x)):
+        h = np.zeros(len(x))
+        h[k] = 1e-6
+        J_fd[:, k] = -(obs.evaluate(*np.split(x + h, [p]))[0] - obs.evaluate(*np.split(x - h, [p]))[0]) / 2e-6
+    assert np.abs(J - J_fd).max() < 1e-6 * np.abs(J_fd).max()
+    assert obs.n_data == 3 * len(data) + len(data.placements)
+
+
+def test_nominal_figures_match_mukca(rig, data):
+    """The nominal URDF leaves 3.3-3.9 mm RMS and a median distance error near 0.8 mm, as MUKCa reports."""
+    figures = sockets.evaluate_placements(rig, data, np.zeros(len(rig.parameters)))
+    rms = [f.consistency_rms for f in figures]
+    assert len(figures) == 6 and 3.3e-3 < min(rms) and max(rms) < 3.9e-3
+    assert 0.6e-3 < np.median([f.distance_error for f in figures]) < 1.0e-3
+
+
+def test_gauge_base_rotations_are_small_but_not_null(split):
+    """Base translations are exactly null once the centres are free; base rotations are ~1e-3 σmax, not 0."""
+    ratio = split[0].selection.gauge_sigma_ratio
+    for axis in "xyz":
+        assert ratio[f"panda_joint1.{axis}"] < 1e-12
+    for angle in ("alpha", "beta", "theta"):
+        assert 1e-4 < ratio[f"panda_joint1.{angle}"] < 1e-2
+    assert not any(name.startswith("panda_joint1.") for name in split[0].rig.parameters.names)
+
+
+def test_held_out_placement_improves(split):
+    """Trained on five placements, the held-out one drops from 3.8 mm to below 0.3 mm RMS, 0.70 to below 0.1 mm."""
+    cal, held = split
+    nominal = sockets.evaluate_placements(cal.rig, held, np.zeros(len(cal.rig.parameters)))[0]
+    after = sockets.evaluate_placements(cal.rig, held, cal.result.dk)[0]
+    assert cal.result.converged
+    assert after.consistency_rms < 0.3e-3 < 3.5e-3 < nominal.consistency_rms
+    assert after.distance_error < 0.1e-3 < nominal.distance_error
+
+
+def test_calibrated_urdf_in_plain_pinocchio(split):
+    """The written URDF, parsed by Pinocchio alone, puts ball_link where the estimator does (1e-12 m)."""
+    cal, held = split
+    model = pin.buildModelFromXML(calibrated_urdf(cal.rig, cal.result.dk))
+    pdata, frame = model.createData(), model.getFrameId("ball_link")
+    points = []
+    for q in held.q:
+        pin.forwardKinematics(model, pdata, np.concatenate([q, np.zeros(model.nq - 7)]))
+        points.append(pin.updateFramePlacement(model, pdata, frame).translation.copy())
+    obs = sockets.SocketObservation(cal.rig, held, with_distances=False)
+    np.testing.assert_allclose(np.array(points), obs.points(cal.result.dk), atol=1e-12, rtol=0)
+    ball = calibrated_urdf(cal.rig, cal.result.dk)
+    assert 'name="ball_joint"' in ball
+
+
+def test_problem_has_nuisance_columns(rig, data):
+    """The estimators' Problem spans [robot errors; 3 coordinates per socket and placement]."""
+    problem = Problem(rig, data)
+    assert problem.n_parameters == len(rig.parameters) + 3 * 12
+    assert problem.names[-1] == "socket.frontright.1.z"
+    e, J = problem.evaluate(problem.x0)
+    assert J.shape == (len(e), problem.n_parameters)
+
+
+def test_import_and_run_cli(tmp_path, data):
+    """`calib import mukca` then `calib run --test`: the same poses, held-out figures and SI nuisance in results.json."""
+    runner = CliRunner()
+    out = tmp_path / "all.csv"
+    assert runner.invoke(app, ["import", "mukca", str(FOLDER / "panda_3"), "--out", str(out)]).exit_code == 0
+    text = out.read_text().splitlines()
+    header = next(line for line in text if not line.startswith("#"))
+    assert header == ",".join([*data.joint_names, "placement", "socket"])
+    rows = [line for line in text[text.index(header) + 1:]]
+    train, test = tmp_path / "train.csv", tmp_path / "test.csv"
+    train.write_text("\n".join([header] + [r for r in rows if ",backcenter," not in r]) + "\n")
+    test.write_text("\n".join([header] + [r for r in rows if ",backcenter," in r]) + "\n")
+    args = ["run", "--urdf", str(FOLDER / "mukca_panda.urdf"), "--setup", str(FOLDER / "mukca_panda.toml"),
+            "--measurements", str(train), "--test", str(test), "--out", str(tmp_path / "out")]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    doc = json.loads((tmp_path / "out" / "results.json").read_text())
+    held = doc["sets"]["testing"][0]
+    assert held["placement"] == "backcenter" and held["calibrated"]["consistency_rms_mm"] < 0.3
+    centres = [n for n in doc["nuisance"] if n["name"].startswith("socket.frontcenter.0.")]
+    assert len(centres) == 3 and all(n["unit"] == "m" and 0 < n["std"] < 2e-2 for n in centres)
+    assert doc["gauge"]["fixed_at_nominal"][0] == "panda_joint1.x"
+
+
+def _write(tmp_path, rows: list[str], header: str | None = None):
+    path = tmp_path / "s.csv"
+    header = header or ",".join([f"panda_joint{i}" for i in range(1, 8)] + ["placement", "socket"])
+    path.write_text("\n".join([header, *rows]) + "\n")
+    return path
+
+
+Q = "0,0,0,-1.5,0,1.5,0"
+
+
+@pytest.mark.parametrize("rows, header, line, column", [
+    ([f"{Q},a,0", f"0.1,0,0,-1.5,0,1.5,0,a,0", f"0.2,0,0,-1.5,0,1.5,0,a,1"], None, 4, "socket"),
+    ([f"{Q},a,0", "0.1,0,0,-1.5,0,1.5,0,a,0"], None, 2, "placement"),
+    ([f"{Q},a"], ",".join([f"panda_joint{i}" for i in range(1, 8)] + ["placement"]), 1, None),
+    ([f"{Q},a,"], None, 2, "socket"),
+])
+def test_bad_sockets_files(tmp_path, rig, rows, header, line, column):
+    """A socket with one pose, a placement with one socket, a missing column, an empty label: file and line named."""
+    with pytest.raises(MeasurementFileError) as err:
+        read_data(_write(tmp_path, rows, header), rig)
+    assert err.value.line == line and err.value.column == column and err.value.path is not None
+
+
+@pytest.mark.parametrize("replace, key", [
+    (('point_link = "ball_link"', 'point_link = "bal_link"'), "measurement.point_link"),
+    (('distances = [["0", "1", 0.050]]', 'distances = [["0", "0", 0.050]]'), "measurement.distances"),
+    (("sigma = 0.0002", "sigma = -1"), "measurement.sigma"),
+    (("sigma = 0.0002", "sigma = 0.0002\nsgima = 1"), "measurement.sgima"),
+    (('kind = "sockets"', 'kind = "socket"'), "measurement.kind"),
+])
+def test_bad_sockets_setups(tmp_path, replace, key):
+    """An unknown point_link, a bad distance, sigma or key, an unknown kind: an InputError naming the key."""
+    path = tmp_path / "bad.toml"
+    path.write_text(SETUP.replace(*replace))
+    with pytest.raises(InputError) as err:
+        logging.disable(logging.WARNING)
+        try:
+            rig = load_rig(FOLDER / "mukca_panda.urdf", path)
+            sockets.options(rig)
+        finally:
+            logging.disable(logging.NOTSET)
+    assert err.value.key == key and err.value.path == path
+
+
+def test_bad_input_exits_2(tmp_path):
+    """Through the CLI a socket with a single pose ends with exit code 2 and a message naming file and line."""
+    path = _write(tmp_path, [f"{Q},a,0", "0.1,0,0,-1.5,0,1.5,0,a,0", "0.2,0,0,-1.5,0,1.5,0,a,1"])
+    result = CliRunner().invoke(app, ["run", "--urdf", str(FOLDER / "mukca_panda.urdf"), "--setup",
+                                      str(FOLDER / "mukca_panda.toml"), "--measurements", str(path), "--out",
+                                      str(tmp_path / "out")])
+    assert result.exit_code == 2 and f"{path}:4" in result.output and not (tmp_path / "out").exists()
+
+
+def test_spots_setup_still_parses_without_measurement_table():
+    """A setup without [measurement] is the laser-spot kind, as before."""
+    setup = parse_setup_text('[module]\nmount = "a"\nxyz = [0, 0, 0]\nlasers = ["l1"]\nlaser_rpy = [[0, 0, 0]]\n'
+                             '[screen]\ncenter = [0, 0]\nsize = [1, 1]\n')
+    assert setup.measurement.kind == "spots" and setup.module is not None
