@@ -17,7 +17,7 @@ def test_api_page_doctest():
     assert tried > 5 and failures == 0
 
 
-@pytest.mark.parametrize("page", ["model.md", "estimators.md", "measurements.md"])
+@pytest.mark.parametrize("page", ["model.md", "estimators.md", "measurements.md", "real-data.md"])
 def test_python_blocks_run(page, tmp_path, monkeypatch):
     """Every ```python block of the page runs without error."""
     monkeypatch.chdir(tmp_path)
