@@ -1,0 +1,251 @@
+"""3-D positions of markers fixed to one link, measured by a tracker or a motion-capture system.
+
+File: header ``<joint columns>,<marker>_x,<marker>_y,<marker>_z`` per marker [m],
+in the tracker's frame (:mod:`calib.measurements.table_file`).
+
+Setup::
+
+    [measurement]
+    kind = "points"
+    markers = { m1 = "tool0" }          # marker name -> the link it is fixed to (one link for all)
+    offsets = { m1 = [0.0, 0.0, 0.1] }  # [m] nominal offsets in that link (optional, default 0)
+    sigma = 0.0001                      # [m] per coordinate (optional)
+
+Unknowns besides ``dk``: the tracker frame's pose in the robot's root frame (6:
+``tracker.x, y, z`` [m], ``tracker.alpha, beta, theta`` [rad]) and each marker's
+offset in its link (3: ``marker.<name>.x, y, z`` [m]). The tracker pose is
+``root_M_tracker = Trans(x, y, z) · R0 · Rx(alpha) · Ry(beta) · Rz(theta)``, with
+``R0`` the rotation of a rigid fit of the nominal positions to the measured ones
+(so that the three angles stay small, far from gimbal lock).
+
+Residual per pose and marker, in the root frame: ``root_M_tracker · m - p(dk, o)``,
+the measured point mapped by the tracker pose minus the marker's forward
+kinematics; the tracker pose absorbs any rigid motion of the base (gauge: the
+first origin's six errors).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from calib.errors import SetupError
+from calib.measurements.kinds.base import Nuisance, gauss_newton_nuisance
+from calib.measurements.table_file import read_table, table_csv
+from calib.model.chain import point_velocities
+from calib.model.rig import Rig
+from calib.model.transforms import rot
+
+NAME = "points"
+GAUGE_ORIGINS = (0,)
+DEFAULT_SIGMA = 0.0001
+_KEYS = ("markers", "offsets", "sigma")
+_AXES = "xyz"
+
+
+@dataclass(frozen=True)
+class PointOptions:
+    """The kind's setup keys.
+
+    Attributes:
+        markers: Marker names, in file-column order.
+        offsets: (n_markers, 3) nominal offsets in the link [m].
+        sigma: Noise per coordinate [m].
+    """
+
+    markers: tuple[str, ...]
+    offsets: np.ndarray
+    sigma: float = DEFAULT_SIGMA
+
+
+def options(rig: Rig) -> PointOptions:
+    """Parse the ``[measurement]`` keys of a points setup.
+
+    Raises:
+        SetupError: an unknown key, an offset for an unknown marker or not 3 numbers, a bad ``sigma``.
+    """
+    table, path = rig.setup.measurement.options, rig.setup.path
+    for key in table:
+        if key not in _KEYS:
+            raise SetupError(f"unknown key 'measurement.{key}' for kind = \"points\".", path=path,
+                             key=f"measurement.{key}", hint=f"Known keys: kind, {', '.join(_KEYS)}.")
+    markers = tuple(table["markers"])
+    given = table.get("offsets", {})
+    if not isinstance(given, dict):
+        raise SetupError("'measurement.offsets' must be a table of marker = [x, y, z].", path=path,
+                         key="measurement.offsets")
+    offsets = np.zeros((len(markers), 3))
+    for name, value in given.items():
+        key = f"measurement.offsets.{name}"
+        if name not in markers:
+            raise SetupError(f"'{key}' names no marker of 'measurement.markers'.", path=path, key=key)
+        if not (isinstance(value, list) and len(value) == 3 and all(isinstance(v, (int, float)) and
+                                                                     not isinstance(v, bool) for v in value)):
+            raise SetupError(f"'{key}' must be [x, y, z] in metres, not {value!r}.", path=path, key=key)
+        offsets[markers.index(name)] = value
+    sigma = table.get("sigma", DEFAULT_SIGMA)
+    if isinstance(sigma, bool) or not isinstance(sigma, (int, float)) or not (0 < sigma < 0.1) or not math.isfinite(sigma):
+        raise SetupError(f"'measurement.sigma' must be a positive number of metres below 0.1, not {sigma!r}.",
+                         path=path, key="measurement.sigma")
+    return PointOptions(markers, offsets, float(sigma))
+
+
+@dataclass(frozen=True)
+class PointSet:
+    """Joint values and measured marker positions.
+
+    Attributes:
+        joint_names: Column names of ``q``.
+        markers: Marker names.
+        q: (n, n_joints) joint values [rad or m].
+        points: (n, n_markers, 3) measured positions in the tracker frame [m].
+        source: The file, if any.
+        lines: (n,) line of each pose in ``source`` (0 when not from a file).
+    """
+
+    joint_names: tuple[str, ...]
+    markers: tuple[str, ...]
+    q: np.ndarray
+    points: np.ndarray
+    source: Path | None = None
+    lines: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.lines is None:
+            object.__setattr__(self, "lines", np.zeros(len(self.q), dtype=int))
+
+    def __len__(self) -> int:
+        return len(self.q)
+
+    def subset(self, index: np.ndarray) -> "PointSet":
+        index = np.asarray(index)
+        return PointSet(self.joint_names, self.markers, self.q[index], self.points[index], self.source,
+                        self.lines[index])
+
+    def to_csv(self, comments: tuple[str, ...] = ()) -> str:
+        columns = {f"{m}_{a}": self.points[:, k, i] for k, m in enumerate(self.markers) for i, a in enumerate(_AXES)}
+        return table_csv(self.joint_names, self.q, columns, {}, comments)
+
+
+DATA = PointSet
+
+
+def columns(markers: tuple[str, ...]) -> tuple[str, ...]:
+    """The marker columns of the file."""
+    return tuple(f"{m}_{a}" for m in markers for a in _AXES)
+
+
+def read(path: str | Path, rig: Rig) -> PointSet:
+    """Read a points file for ``rig`` (see :func:`calib.measurements.table_file.read_table` for the errors)."""
+    markers = options(rig).markers
+    table = read_table(path, rig, columns(markers))
+    return PointSet(rig.joint_names, markers, table.q, table.values.reshape(len(table.q), len(markers), 3),
+                    table.path, table.lines)
+
+
+def _drot(axis: str, angle: float) -> np.ndarray:
+    """d rot(axis, angle) / d angle (3, 3): ``rot(axis, angle) · [e_axis]x``."""
+    K = np.zeros((3, 3))
+    i = _AXES.index(axis)
+    j, k = (i + 1) % 3, (i + 2) % 3
+    K[k, j], K[j, k] = 1.0, -1.0
+    return rot(axis, angle) @ K
+
+
+def rigid_fit(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``R, t`` minimising ``||R a_i + t - b_i||`` over (m, 3) point sets (Kabsch)."""
+    ca, cb = a.mean(axis=0), b.mean(axis=0)
+    U, _, Vt = np.linalg.svd((a - ca).T @ (b - cb))
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
+    R = Vt.T @ D @ U.T
+    return R, cb - R @ ca
+
+
+class PointObservation:
+    """Measured marker positions, mapped to the root frame, against their forward kinematics."""
+
+    def __init__(self, rig: Rig, data: PointSet) -> None:
+        self.rig, self.data = rig, data
+        self.options = options(rig)
+        self.sigma = self.options.sigma
+        self.n_markers = len(data.markers)
+        self.n_data = 3 * self.n_markers * len(data)
+        nominal = self.marker_points(np.zeros(len(rig.parameters)), self.options.offsets)
+        R0, t0 = rigid_fit(data.points.reshape(-1, 3), nominal.reshape(-1, 3))
+        self.R0 = R0
+        names = [f"tracker.{k}" for k in ("x", "y", "z", "alpha", "beta", "theta")]
+        names += [f"marker.{m}.{a}" for m in data.markers for a in _AXES]
+        units = ("m",) * 3 + ("rad",) * 3 + ("m",) * (3 * self.n_markers)
+        groups = {"tracker": (0, 6), **{f"marker.{m}": (6 + 3 * k, 9 + 3 * k) for k, m in enumerate(data.markers)}}
+        self.nuisance = Nuisance(tuple(names), units, np.concatenate([t0, np.zeros(3), self.options.offsets.ravel()]),
+                                 groups)
+
+    def root_M_tracker(self, nu: np.ndarray) -> np.ndarray:
+        """(4, 4) the tracker pose of nuisance values ``nu``."""
+        M = np.eye(4)
+        M[:3, :3] = self.R0 @ rot("x", nu[3]) @ rot("y", nu[4]) @ rot("z", nu[5])
+        M[:3, 3] = nu[:3]
+        return M
+
+    def marker_points(self, dk: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+        """(n, n_markers, 3) marker positions in the root frame [m]."""
+        oMl = self.rig.model.tool_placements(self.data.q, dk)[:, 0]
+        return np.einsum("nij,kj->nki", oMl[:, :3, :3], np.asarray(offsets, dtype=float)) + oMl[:, None, :3, 3]
+
+    def evaluate(self, dk: np.ndarray, nu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``e`` (3 n_markers n,) and ``J`` (same rows, p + 6 + 3 n_markers)."""
+        n, K, n_dk = len(self.data), self.n_markers, len(dk)
+        offsets = nu[6:].reshape(K, 3)
+        oMl, J_joint = self.rig.model.tool_placements_and_joint_jacobian(self.data.q, dk)
+        oMl = oMl[:, 0]
+        R_l = oMl[:, :3, :3]
+        p = np.einsum("nij,kj->nki", R_l, offsets) + oMl[:, None, :3, 3]  # (n, K, 3)
+        Rx, Ry, Rz = rot("x", nu[3]), rot("y", nu[4]), rot("z", nu[5])
+        R = self.R0 @ Rx @ Ry @ Rz
+        m = self.data.points  # (n, K, 3)
+        measured = m @ R.T + nu[:3]
+        J = np.zeros((n, K, 3, n_dk + len(nu)))
+        J[..., :n_dk] = point_velocities(p, J_joint)
+        J[..., n_dk: n_dk + 3] = -np.eye(3)
+        for c, dR in enumerate((self.R0 @ _drot("x", nu[3]) @ Ry @ Rz, self.R0 @ Rx @ _drot("y", nu[4]) @ Rz,
+                                self.R0 @ Rx @ Ry @ _drot("z", nu[5]))):
+            J[..., n_dk + 3 + c] = -(m @ dR.T)
+        for k in range(K):
+            J[:, k, :, n_dk + 6 + 3 * k: n_dk + 9 + 3 * k] = R_l
+        return (measured - p).ravel(), J.reshape(-1, n_dk + len(nu))
+
+    def data_residual(self, e: np.ndarray) -> np.ndarray:
+        """(n, n_markers, 3) tracker-mapped measurement minus forward kinematics [m]."""
+        return e[: self.n_data].reshape(len(self.data), self.n_markers, 3)
+
+    def fit_nuisance(self, dk: np.ndarray) -> np.ndarray:
+        """(6 + 3 n_markers,) tracker pose and offsets that best fit the data for fixed ``dk``."""
+        return gauss_newton_nuisance(self, dk, self.nuisance.initial)
+
+
+def observe(rig: Rig, data: PointSet) -> PointObservation:
+    return PointObservation(rig, data)
+
+
+def simulate(rig: Rig, q: np.ndarray, dk: np.ndarray, root_M_tracker: np.ndarray, offsets: np.ndarray,
+             rng: np.random.Generator, sigma: float = 0.0) -> PointSet:
+    """Measured positions of the actual robot's markers in the tracker frame, with Gaussian noise ``sigma`` [m].
+
+    Args:
+        rig: The rig (its setup names the markers).
+        q: (n, n_joints) poses.
+        dk: (p,) the actual robot's errors [m, rad].
+        root_M_tracker: (4, 4) the actual tracker pose.
+        offsets: (n_markers, 3) the actual marker offsets [m].
+        rng: The only source of randomness.
+        sigma: Noise per coordinate [m].
+    """
+    markers = options(rig).markers
+    oMl = rig.model.tool_placements(q, dk)[:, 0]
+    p = np.einsum("nij,kj->nki", oMl[:, :3, :3], offsets) + oMl[:, None, :3, 3]
+    tracker_M_root = np.linalg.inv(root_M_tracker)
+    m = p @ tracker_M_root[:3, :3].T + tracker_M_root[:3, 3]
+    return PointSet(rig.joint_names, markers, np.asarray(q, dtype=float), m + rng.normal(0, sigma, m.shape) if sigma else m)
