@@ -3,7 +3,8 @@
 Kinds such as sockets or tracked points measure the robot against unknowns of
 their own (socket centres, a tracker's pose). Those unknowns absorb any rigid
 motion of the robot's base, so the errors of the chain's first origin cannot
-be told from them: that is the *gauge*.
+be told from them: that is the *gauge*. (With a fixed joint before the first
+movable one, as the UR10's ``world_joint``, both origins are part of it.)
 
 A numerical rank alone misses part of it. The three base translations are
 exactly null (the centres move with them), but a base rotation turns every
@@ -15,8 +16,9 @@ rigidly), but the Jacobian column is not null: its singular value is about
 
 So the selection here is explicit:
 
-1. the kind names its gauge origins (``GAUGE_ORIGINS``); their errors are
-   fixed at nominal (they are dropped, not estimated);
+1. the kind declares that its nuisance parameters absorb a rigid motion of the
+   base (``GAUGE = "base"``); the errors of every origin up to the first movable
+   joint's are then fixed at nominal (dropped, not estimated);
 2. the nuisance columns are projected out of the unit-scaled Jacobian and the
    base parameters of what remains are chosen by
    :func:`calib.analysis.base_parameters.base_columns` (rule ``"ordered"``,
@@ -47,6 +49,7 @@ class GaugeSelection:
         gauge_sigma_ratio: ``{name: σ / σ_max}``: how visible each gauge column is
             once the nuisance columns are projected out (near zero, but not zero, for base rotations).
         rank: Rank of the robot columns once the nuisance columns are projected out.
+        total_rank: Rank of the whole Jacobian (robot and nuisance columns, gauge included).
         null: The directions among the non-gauge parameters that the base set drops.
     """
 
@@ -55,11 +58,24 @@ class GaugeSelection:
     gauge_sigma_ratio: dict[str, float]
     rank: int
     null: tuple[NullDirection, ...]
+    total_rank: int = 0
+
+
+def gauge_origins(rig: Rig) -> tuple[int, ...]:
+    """Indices of the origins a rigid motion of the base reproduces, for a kind whose ``GAUGE`` is ``"base"``.
+
+    Every origin up to and including the first movable joint's: nothing before that
+    joint's motion moves, so all of it is one rigid transform of the base.
+    """
+    if getattr(kind_of(rig), "GAUGE", None) != "base":
+        return ()
+    first = next(i for i, o in enumerate(rig.origins) if o.motion != "fixed")
+    return tuple(range(first + 1))
 
 
 def gauge_names(rig: Rig) -> tuple[str, ...]:
     """The selected parameters on the kind's gauge origins (none for laser spots)."""
-    origins = set(getattr(kind_of(rig), "GAUGE_ORIGINS", ()))
+    origins = set(gauge_origins(rig))
     return tuple(p.name for p in rig.parameters if p.origin in origins)
 
 
@@ -81,7 +97,8 @@ def select_base(rig: Rig, data, *, length_scale: float = 0.010, angle_scale: flo
     p = problem.n_robot
     Q, _ = np.linalg.qr(A[:, p:]) if A.shape[1] > p else (np.zeros((A.shape[0], 0)), None)
     A_robot = A[:, :p] - Q @ (Q.T @ A[:, :p])
-    s_max = float(np.linalg.svd(A, compute_uv=False)[0])
+    s_all = np.linalg.svd(A, compute_uv=False)
+    s_max = float(s_all[0])
     where = {name: i for i, name in enumerate(rig.parameters.names)}
     ratios = {name: float(np.linalg.norm(A_robot[:, where[name]]) / s_max) for name in gauge}
     keep = [i for i, name in enumerate(rig.parameters.names) if name not in set(gauge)]
@@ -92,4 +109,10 @@ def select_base(rig: Rig, data, *, length_scale: float = 0.010, angle_scale: flo
     cols = base_columns(A_free, rank, "ordered", free.parameters, intermediate_fixed_origins(free))
     null = null_directions(A_free, cols, free.parameters.names)
     base = free.with_parameters(free.parameter_set("custom", tuple(free.parameters.names[i] for i in cols)))
-    return GaugeSelection(base, gauge, ratios, rank, null)
+    return GaugeSelection(base, gauge, ratios, rank, null, int(np.sum(s_all > rtol * s_max)))
+
+
+def without_gauge(rig: Rig) -> Rig:
+    """The rig with every selected parameter but the gauge's (for estimation over a redundant set)."""
+    gauge = set(gauge_names(rig))
+    return rig.with_parameters(rig.parameter_set("custom", tuple(n for n in rig.parameters.names if n not in gauge)))

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calib.analysis.gauge import GaugeSelection, select_base
+from calib.analysis.gauge import GaugeSelection, select_base, without_gauge
 from calib.analysis.outliers import MAD_TO_SIGMA, THRESHOLD
 from calib.estimators import CalibrationResult, LMOptions, Prior, calibrate
 from calib.estimators.problem import Problem
@@ -36,12 +36,21 @@ class KindRunOptions:
             near-null directions).
         sigma: Noise per coordinate [m]; None = the setup's ``measurement.sigma``.
         outlier_threshold: Poses whose residual distance exceeds this many σ are listed.
+        selection: ``"base"`` (the gauge fixed and a base set of the rest, :mod:`calib.analysis.gauge`) or
+            ``"all"`` (the gauge fixed, every other candidate estimated: the damped solver handles the
+            redundant directions, and the fit is exact where a base set of the Rx·Ry·Rz convention is only
+            first-order exact, see docs/real-data.md).
     """
 
     loss: str = "linear"
     use_prior: bool = True
     sigma: float | None = None
     outlier_threshold: float = THRESHOLD
+    selection: str = "base"
+
+    def __post_init__(self) -> None:
+        if self.selection not in ("base", "all"):
+            raise ValueError(f"selection must be 'base' or 'all', not {self.selection!r}")
 
 
 @dataclass(frozen=True)
@@ -52,25 +61,23 @@ class KindCalibration:
         selection: The gauge and the base set (``selection.rig`` is the calibrated rig).
         result: The estimator's result (``result.dk`` on ``selection.rig.parameters``).
         sigma: Noise per coordinate used for the prior and the covariance [m].
+        rig: The rig whose selection was estimated (``result.dk``'s layout).
     """
 
     selection: GaugeSelection
     result: CalibrationResult
     sigma: float
-
-    @property
-    def rig(self) -> Rig:
-        return self.selection.rig
+    rig: Rig
 
 
 def fit(rig: Rig, data, options: KindRunOptions = KindRunOptions()) -> KindCalibration:
     """Fix the gauge, choose the base set, and estimate it with the nuisance parameters."""
     selection = select_base(rig, data)
-    base = selection.rig
+    base = selection.rig if options.selection == "base" else without_gauge(rig)
     sigma = options.sigma if options.sigma is not None else Problem(base, data).observation.sigma
     prior = Prior.from_spec(base) if options.use_prior else None
     result = calibrate(base, data, "lm", sigma=sigma, prior=prior, options=LMOptions(loss=options.loss))
-    return KindCalibration(selection, result, sigma)
+    return KindCalibration(selection, result, sigma, base)
 
 
 def pose_outliers(result: CalibrationResult, data, threshold: float = THRESHOLD) -> list[dict]:
@@ -124,8 +131,8 @@ def calibrate_kind(rig: Rig, data, options: KindRunOptions = KindRunOptions(), t
     base, result = cal.rig, cal.result
     lines = pose_outliers(result, data, options.outlier_threshold)
     sigma_robust = lines.pop()["sigma_m"]
-    figures = {"calibration": _placements(base, data, result.dk)}
-    if test is not None:
+    figures = {"calibration": _placements(base, data, result.dk)} if rig.kind == "sockets" else {}
+    if test is not None and rig.kind == "sockets":
         figures["testing"] = _placements(base, test, result.dk)
     tables = [_table(f"{name.capitalize()} placements", rows) for name, rows in figures.items()]
     tables.append(Table("Outlying poses", ("Line", "Residual [mm]", "Residual [σ]"),
@@ -144,7 +151,7 @@ def calibrate_kind(rig: Rig, data, options: KindRunOptions = KindRunOptions(), t
         "units": {"distances": "mm", "parameters": "m, rad", "nuisance": "m, rad"},
         "gauge": {"fixed_at_nominal": list(cal.selection.gauge),
                   "sigma_over_sigma_max": cal.selection.gauge_sigma_ratio,
-                  "rank_without_gauge": cal.selection.rank,
+                  "rank_without_gauge": cal.selection.rank, "rank_total": cal.selection.total_rank,
                   "dropped": [d.describe() for d in cal.selection.null]},
         "sets": figures,
         "outliers": {"threshold_sigmas": options.outlier_threshold, "sigma_m": sigma_robust, "poses": lines},

@@ -21,7 +21,7 @@ offset in its link (3: ``marker.<name>.x, y, z`` [m]). The tracker pose is
 Residual per pose and marker, in the root frame: ``root_M_tracker · m - p(dk, o)``,
 the measured point mapped by the tracker pose minus the marker's forward
 kinematics; the tracker pose absorbs any rigid motion of the base (gauge: the
-first origin's six errors).
+errors of every origin up to the first movable joint).
 """
 
 from __future__ import annotations
@@ -40,7 +40,8 @@ from calib.model.rig import Rig
 from calib.model.transforms import rot
 
 NAME = "points"
-GAUGE_ORIGINS = (0,)
+GAUGE = "base"
+"""The tracker pose absorbs a rigid motion of the base (:func:`calib.analysis.gauge.gauge_names`)."""
 DEFAULT_SIGMA = 0.0001
 _KEYS = ("markers", "offsets", "sigma")
 _AXES = "xyz"
@@ -165,17 +166,24 @@ def rigid_fit(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 class PointObservation:
-    """Measured marker positions, mapped to the root frame, against their forward kinematics."""
+    """Measured marker positions, mapped to the root frame, against their forward kinematics.
 
-    def __init__(self, rig: Rig, data: PointSet) -> None:
+    Args:
+        rig: The rig.
+        data: The measurements.
+        R0: (3, 3) the tracker's reference rotation; default a rigid fit of the nominal
+            positions to ``data``. Give a calibration's ``R0`` to evaluate held-out data with its nuisance values.
+    """
+
+    def __init__(self, rig: Rig, data: PointSet, R0: np.ndarray | None = None) -> None:
         self.rig, self.data = rig, data
         self.options = options(rig)
         self.sigma = self.options.sigma
         self.n_markers = len(data.markers)
         self.n_data = 3 * self.n_markers * len(data)
         nominal = self.marker_points(np.zeros(len(rig.parameters)), self.options.offsets)
-        R0, t0 = rigid_fit(data.points.reshape(-1, 3), nominal.reshape(-1, 3))
-        self.R0 = R0
+        R_fit, t0 = rigid_fit(data.points.reshape(-1, 3), nominal.reshape(-1, 3))
+        self.R0 = R_fit if R0 is None else np.asarray(R0, dtype=float)
         names = [f"tracker.{k}" for k in ("x", "y", "z", "alpha", "beta", "theta")]
         names += [f"marker.{m}.{a}" for m in data.markers for a in _AXES]
         units = ("m",) * 3 + ("rad",) * 3 + ("m",) * (3 * self.n_markers)
@@ -216,6 +224,11 @@ class PointObservation:
         for k in range(K):
             J[:, k, :, n_dk + 6 + 3 * k: n_dk + 9 + 3 * k] = R_l
         return (measured - p).ravel(), J.reshape(-1, n_dk + len(nu))
+
+    def predicted(self, dk: np.ndarray, nu: np.ndarray) -> np.ndarray:
+        """(n, n_markers, 3) the marker positions the model predicts in the tracker frame [m]."""
+        M = self.root_M_tracker(nu)
+        return (self.marker_points(dk, nu[6:].reshape(self.n_markers, 3)) - M[:3, 3]) @ M[:3, :3]
 
     def data_residual(self, e: np.ndarray) -> np.ndarray:
         """(n, n_markers, 3) tracker-mapped measurement minus forward kinematics [m]."""

@@ -26,7 +26,7 @@ Residuals, ``e = measured - predicted``:
 * per placement and pair, ``d - ||c_a - c_b||``.
 
 Gauge: the centres absorb any rigid motion of the robot's base, so the six
-errors of the chain's first origin are not identifiable; :data:`GAUGE_ORIGINS`
+errors of the origins up to the first movable joint are not identifiable; :data:`GAUGE`
 names them for the base-parameter selection (:mod:`calib.analysis.gauge`).
 """
 
@@ -45,8 +45,9 @@ from calib.model.chain import point_velocities
 from calib.model.rig import Rig
 
 NAME = "sockets"
-GAUGE_ORIGINS = (0,)
-"""Chain origins whose errors a rigid motion of the base reproduces (the first one)."""
+GAUGE = "base"
+"""The nuisance parameters absorb a rigid motion of the base: the errors of every origin up to the first
+movable joint's are the gauge (:func:`calib.analysis.gauge.gauge_names`)."""
 DEFAULT_SIGMA = 0.0002
 _KEYS = ("point_link", "distances", "sigma")
 
