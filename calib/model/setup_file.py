@@ -23,7 +23,7 @@ from calib.files import decode_text, read_input
 from calib.model.noise import NoiseModel
 
 PRESETS = ("paper", "full", "custom")
-KINDS = ("spots", "sockets", "points")
+KINDS = ("spots", "sockets", "points", "poses", "plane")
 """Measurement kinds the ``[measurement]`` table can name (``calib.measurements.kinds`` implements them)."""
 _CHAIN_END = {"sockets": "point_link", "plane": "point_link", "points": "markers", "poses": "tool_link"}
 """The ``[measurement]`` key that names the link at the end of the chain, per kind other than spots."""

@@ -91,3 +91,42 @@ def gauss_newton_nuisance(observation: Observation, dk: np.ndarray, nu0: np.ndar
         if np.linalg.norm(step) < tol:
             break
     return nu
+
+
+def small_rotation(R0: np.ndarray, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``R = R0 · Rx(a) · Ry(b) · Rz(c)`` and its derivatives, for angles kept small about a reference ``R0``.
+
+    Args:
+        R0: (3, 3) the reference rotation.
+        angles: (3,) ``a, b, c`` [rad].
+
+    Returns:
+        R: (3, 3).
+        dR: (3, 3, 3) ``dR[k] = dR / d angles[k]``.
+    """
+    a, b, c = (float(v) for v in angles)
+    Rs = [_rot(0, a), _rot(1, b), _rot(2, c)]
+    Ds = [Rs[i] @ _generator(i) for i in range(3)]
+    R = R0 @ Rs[0] @ Rs[1] @ Rs[2]
+    dR = np.stack([R0 @ Ds[0] @ Rs[1] @ Rs[2], R0 @ Rs[0] @ Ds[1] @ Rs[2], R0 @ Rs[0] @ Rs[1] @ Ds[2]])
+    return R, dR
+
+
+def _generator(i: int) -> np.ndarray:
+    K = np.zeros((3, 3))
+    j, k = (i + 1) % 3, (i + 2) % 3
+    K[k, j], K[j, k] = 1.0, -1.0
+    return K
+
+
+def _rot(i: int, angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    j, k = (i + 1) % 3, (i + 2) % 3
+    R = np.eye(3)
+    R[j, j], R[k, k], R[j, k], R[k, j] = c, c, -s, s
+    return R
+
+
+def vee(S: np.ndarray) -> np.ndarray:
+    """(..., 3) the vector of (..., 3, 3) skew-symmetric matrices."""
+    return np.stack([S[..., 2, 1], S[..., 0, 2], S[..., 1, 0]], axis=-1)

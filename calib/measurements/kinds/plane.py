@@ -1,0 +1,247 @@
+"""A tool point pressed on unknown planes, like a gripper tip touching a table.
+
+File: header ``<joint columns>,plane``: one row per pose, ``plane`` a label
+(:mod:`calib.measurements.table_file`).
+
+Setup::
+
+    [measurement]
+    kind = "plane"
+    point_link = "tool0"          # the link the touching point is fixed to
+    offset = [0.0, 0.0, 0.1]      # [m] nominal point in that link (optional; estimated)
+    sigma = 0.0001                # [m] along the normal (optional)
+
+Unknowns besides ``dk``: the point's offset in its link (``point.x, y, z`` [m]) and 3 per plane: the
+unit normal ``n = normalise(n0 + a u + b v)`` about a reference ``n0`` (a fit to the nominal points; ``u, v``
+span the plane) and the distance ``d`` [m] of the plane from the root origin (``plane.<label>.a, b, d``).
+
+Residual per pose: ``d - n · p_i``, the signed distance of the plane from the point.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from calib.errors import MeasurementFileError, SetupError
+from calib.measurements.kinds.base import Nuisance, gauss_newton_nuisance
+from calib.measurements.table_file import read_table, table_csv
+from calib.model.chain import point_velocities
+from calib.model.rig import Rig
+
+NAME = "plane"
+GAUGE = "base"
+"""The planes absorb a rigid motion of the base (:func:`calib.analysis.gauge.gauge_names`)."""
+DEFAULT_SELECTION = "all"
+_KEYS = ("point_link", "offset", "sigma")
+
+
+@dataclass(frozen=True)
+class PlaneOptions:
+    """The kind's setup keys: ``offset`` (3,) [m] and ``sigma`` [m]."""
+
+    offset: np.ndarray
+    sigma: float = 0.0001
+
+
+def options(rig: Rig) -> PlaneOptions:
+    """Parse the ``[measurement]`` keys of a plane setup.
+
+    Raises:
+        SetupError: an unknown key, an ``offset`` that is not 3 numbers, or a bad ``sigma``.
+    """
+    table, path = rig.setup.measurement.options, rig.setup.path
+    for key in table:
+        if key not in _KEYS:
+            raise SetupError(f"unknown key 'measurement.{key}' for kind = \"plane\".", path=path,
+                             key=f"measurement.{key}", hint=f"Known keys: kind, {', '.join(_KEYS)}.")
+    offset = table.get("offset", [0.0, 0.0, 0.0])
+    if not (isinstance(offset, list) and len(offset) == 3 and all(isinstance(v, (int, float)) and
+                                                                   not isinstance(v, bool) for v in offset)):
+        raise SetupError(f"'measurement.offset' must be [x, y, z] in metres, not {offset!r}.", path=path,
+                         key="measurement.offset")
+    sigma = table.get("sigma", 0.0001)
+    if isinstance(sigma, bool) or not isinstance(sigma, (int, float)) or not (0 < sigma < 0.1) or not math.isfinite(sigma):
+        raise SetupError(f"'measurement.sigma' must be a positive number of metres below 0.1, not {sigma!r}.",
+                         path=path, key="measurement.sigma")
+    return PlaneOptions(np.array(offset, dtype=float), float(sigma))
+
+
+@dataclass(frozen=True)
+class PlaneSet:
+    """Joint values of poses with the tool point on a plane.
+
+    Attributes:
+        joint_names: Column names of ``q``.
+        q: (n, n_joints) joint values [rad or m].
+        plane: (n,) plane label of each pose.
+        source: The file, if any.
+        lines: (n,) line of each pose in ``source`` (0 when not from a file).
+    """
+
+    joint_names: tuple[str, ...]
+    q: np.ndarray
+    plane: np.ndarray
+    source: Path | None = None
+    lines: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.lines is None:
+            object.__setattr__(self, "lines", np.zeros(len(self.q), dtype=int))
+
+    def __len__(self) -> int:
+        return len(self.q)
+
+    def subset(self, index: np.ndarray) -> "PlaneSet":
+        index = np.asarray(index)
+        return PlaneSet(self.joint_names, self.q[index], self.plane[index], self.source, self.lines[index])
+
+    @property
+    def planes(self) -> tuple[str, ...]:
+        """Plane labels in order of first appearance."""
+        return tuple(dict.fromkeys(self.plane.tolist()))
+
+    def to_csv(self, comments: tuple[str, ...] = ()) -> str:
+        return table_csv(self.joint_names, self.q, {}, {"plane": self.plane}, comments)
+
+
+DATA = PlaneSet
+MIN_POSES = 4
+"""Fewer poses on one plane than this cannot tell its tilt from the robot's errors."""
+
+
+def read(path: str | Path, rig: Rig) -> PlaneSet:
+    """Read a plane file for ``rig``.
+
+    Raises:
+        MeasurementFileError: see :func:`calib.measurements.table_file.read_table`; also a plane with fewer
+            than :data:`MIN_POSES` poses (naming its first line).
+    """
+    options(rig)
+    table = read_table(path, rig, (), ("plane",))
+    data = PlaneSet(rig.joint_names, table.q, table.labels["plane"], table.path, table.lines)
+    for label in data.planes:
+        rows = np.flatnonzero(data.plane == label)
+        if len(rows) < MIN_POSES:
+            raise MeasurementFileError(f"plane '{label}' has {len(rows)} pose(s); at least {MIN_POSES} are needed.",
+                                       path=data.source, line=int(data.lines[rows[0]]), column="plane")
+    return data
+
+
+def _basis(n0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    helper = np.eye(3)[np.argmin(np.abs(n0))]
+    u = np.cross(n0, helper)
+    u /= np.linalg.norm(u)
+    return u, np.cross(n0, u)
+
+
+class PlaneObservation:
+    """Signed distances of the touching point to its plane."""
+
+    def __init__(self, rig: Rig, data: PlaneSet) -> None:
+        self.rig, self.data = rig, data
+        self.options = options(rig)
+        self.sigma = self.options.sigma
+        self.n_data = len(data)
+        labels = data.planes
+        self.index = np.array([labels.index(label) for label in data.plane], dtype=int)
+        p = self.points(np.zeros(len(rig.parameters)), self.options.offset)
+        self.frames, initial, names, groups = [], [self.options.offset], ["point.x", "point.y", "point.z"], {}
+        for k, label in enumerate(labels):
+            pts = p[self.index == k]
+            centre = pts.mean(axis=0)
+            n0 = np.linalg.svd(pts - centre)[2][-1]
+            self.frames.append((n0, *_basis(n0)))
+            initial.append([0.0, 0.0, float(n0 @ centre)])
+            groups[f"plane.{label}"] = (3 + 3 * k, 6 + 3 * k)
+            names += [f"plane.{label}.{c}" for c in ("a", "b", "d")]
+        units = ("m",) * 3 + tuple(u for _ in labels for u in ("rad", "rad", "m"))
+        self.nuisance = Nuisance(tuple(names), units, np.concatenate(initial), groups)
+
+    def points(self, dk: np.ndarray, offset: np.ndarray) -> np.ndarray:
+        """(n, 3) touching-point positions in the root frame [m]."""
+        oMl = self.rig.model.tool_placements(self.data.q, dk)[:, 0]
+        return oMl[:, :3, :3] @ np.asarray(offset, dtype=float) + oMl[:, :3, 3]
+
+    def normals(self, nu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(planes, 3) unit normals and (planes, 3, 2) their derivatives with respect to ``a, b``."""
+        out, d_out = [], []
+        for k, (n0, u, v) in enumerate(self.frames):
+            a, b = nu[3 + 3 * k: 5 + 3 * k]
+            m = n0 + a * u + b * v
+            norm = np.linalg.norm(m)
+            n = m / norm
+            P = (np.eye(3) - np.outer(n, n)) / norm
+            out.append(n)
+            d_out.append(np.stack([P @ u, P @ v], axis=1))
+        return np.array(out), np.array(d_out)
+
+    def evaluate(self, dk: np.ndarray, nu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``e`` (n,) and ``J`` (n, p + 3 + 3 planes)."""
+        n_dk = len(dk)
+        oMl, J_joint = self.rig.model.tool_placements_and_joint_jacobian(self.data.q, dk)
+        oMl = oMl[:, 0]
+        p = oMl[:, :3, :3] @ nu[:3] + oMl[:, :3, 3]
+        normals, d_normals = self.normals(nu)
+        n_i = normals[self.index]
+        d = nu[5::3][self.index]
+        e = d - np.einsum("ni,ni->n", n_i, p)
+        J = np.zeros((len(p), n_dk + len(nu)))
+        J[:, :n_dk] = np.einsum("ni,nip->np", n_i, point_velocities(p[:, None], J_joint)[:, 0])
+        J[:, n_dk: n_dk + 3] = np.einsum("ni,nij->nj", n_i, oMl[:, :3, :3])
+        rows = np.arange(len(p))
+        cols = n_dk + 3 + 3 * self.index
+        J[rows, cols] = np.einsum("ni,nij->nj", p, d_normals[self.index])[:, 0]
+        J[rows, cols + 1] = np.einsum("ni,nij->nj", p, d_normals[self.index])[:, 1]
+        J[rows, cols + 2] = -1.0
+        return e, J
+
+    def data_residual(self, e: np.ndarray) -> np.ndarray:
+        """(n,) plane minus point distance along the normal [m]."""
+        return e[: self.n_data]
+
+    def fit_nuisance(self, dk: np.ndarray) -> np.ndarray:
+        """(3 + 3 planes,) point offset and planes that best fit the data for fixed ``dk``."""
+        return gauss_newton_nuisance(self, dk, self.nuisance.initial)
+
+
+def observe(rig: Rig, data: PlaneSet) -> PlaneObservation:
+    return PlaneObservation(rig, data)
+
+
+def simulate(rig: Rig, q: np.ndarray, dk: np.ndarray, offset: np.ndarray, planes: dict[str, tuple[np.ndarray, float]],
+             labels: np.ndarray, rng: np.random.Generator, sigma: float = 0.0, joint: int = 1) -> PlaneSet:
+    """Poses of the actual robot with its point on the given planes, by moving one joint of each pose.
+
+    Args:
+        rig: The rig.
+        q: (n, n_joints) starting poses; joint ``joint`` of each is moved until the point touches its plane.
+        dk: (p,) the actual robot's errors [m, rad].
+        offset: (3,) the actual point in its link [m].
+        planes: ``{label: (unit normal (3,), distance d [m])}``: the plane ``n · p = d`` in the root frame.
+        labels: (n,) the plane of each pose.
+        rng: The only source of randomness.
+        sigma: Noise along the normal [m] (the point is placed ``N(0, sigma)`` off the plane).
+        joint: Column of ``q`` that is moved (Newton's method on the signed distance).
+    """
+    q = np.array(q, dtype=float)
+    target = rng.normal(0, sigma, len(q)) if sigma else np.zeros(len(q))
+    normal = np.array([planes[label][0] for label in labels])
+    dist = np.array([planes[label][1] for label in labels]) + target
+
+    def gap(qq: np.ndarray) -> np.ndarray:
+        oMl = rig.model.tool_placements(qq, dk)[:, 0]
+        return np.einsum("ni,ni->n", normal, oMl[:, :3, :3] @ offset + oMl[:, :3, 3]) - dist
+
+    for _ in range(50):
+        g = gap(q)
+        if np.abs(g).max() < 1e-14:
+            break
+        h = np.zeros_like(q)
+        h[:, joint] = 1e-7
+        slope = (gap(q + h) - gap(q - h)) / 2e-7
+        q[:, joint] -= g / np.where(np.abs(slope) < 1e-9, 1e-9, slope)
+    return PlaneSet(rig.joint_names, q, np.asarray(labels).astype(str))

@@ -1,0 +1,240 @@
+"""Full poses of a tool-side frame, measured in a base-side frame: a tracked rigid body, or a camera on the
+flange seeing a fixed board.
+
+File: header ``<joint columns>,x,y,z,qx,qy,qz,qw``: the measured frame's position [m] and unit quaternion
+in the measuring frame (:mod:`calib.measurements.table_file`).
+
+Setup::
+
+    [measurement]
+    kind = "poses"
+    tool_link = "tool0"          # the link the measured frame is fixed to
+    sigma = 0.0001               # [m] per position coordinate (optional)
+    sigma_angle = 0.0005         # [rad] per rotation coordinate (optional)
+
+Unknowns besides ``dk``: the base-side transform, the measuring frame in the root frame
+(``base.x, y, z, alpha, beta, theta``), and the tool-side transform, the measured frame in
+``tool_link`` (``tool.x, y, z, alpha, beta, theta``); each rotation is ``R0 · Rx · Ry · Rz`` about a
+reference from a rigid fit, so that its angles stay small.
+
+Residual per pose, in the root frame, with ``A = root_M_base · measured`` and
+``B = root_M_link(dk) · link_M_tool``: ``p_A - p_B`` (3) and ``w · log(R_A R_Bᵀ)`` (3), where
+``w = sigma / sigma_angle`` [m/rad] puts both in metres of equal noise.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from calib.errors import MeasurementFileError, SetupError
+from calib.measurements.kinds.base import Nuisance, gauss_newton_nuisance, small_rotation, vee
+from calib.measurements.kinds.points import rigid_fit
+from calib.measurements.table_file import read_table, table_csv
+from calib.model.chain import point_velocities
+from calib.model.rig import Rig
+
+NAME = "poses"
+GAUGE = "base"
+"""The base-side transform absorbs a rigid motion of the base (:func:`calib.analysis.gauge.gauge_names`)."""
+DEFAULT_SELECTION = "all"
+COLUMNS = ("x", "y", "z", "qx", "qy", "qz", "qw")
+UNIT_TOLERANCE = 1e-3
+"""A quaternion whose norm differs from 1 by more than this is refused."""
+_KEYS = ("tool_link", "sigma", "sigma_angle")
+_NAMES = ("x", "y", "z", "alpha", "beta", "theta")
+
+
+@dataclass(frozen=True)
+class PoseOptions:
+    """The kind's setup keys: ``sigma`` [m] and ``sigma_angle`` [rad]."""
+
+    sigma: float = 0.0001
+    sigma_angle: float = 0.0005
+
+    @property
+    def weight(self) -> float:
+        """``sigma / sigma_angle`` [m/rad]: the rotation residual's weight."""
+        return self.sigma / self.sigma_angle
+
+
+def options(rig: Rig) -> PoseOptions:
+    """Parse the ``[measurement]`` keys of a poses setup.
+
+    Raises:
+        SetupError: an unknown key, or a ``sigma`` / ``sigma_angle`` that is not positive.
+    """
+    table, path = rig.setup.measurement.options, rig.setup.path
+    for key in table:
+        if key not in _KEYS:
+            raise SetupError(f"unknown key 'measurement.{key}' for kind = \"poses\".", path=path,
+                             key=f"measurement.{key}", hint=f"Known keys: kind, {', '.join(_KEYS)}.")
+    values = {}
+    for key, default, limit in (("sigma", 0.0001, 0.1), ("sigma_angle", 0.0005, 0.5)):
+        v = table.get(key, default)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (0 < v < limit) or not math.isfinite(v):
+            raise SetupError(f"'measurement.{key}' must be a positive number below {limit}, not {v!r}.", path=path,
+                             key=f"measurement.{key}")
+        values[key] = float(v)
+    return PoseOptions(**values)
+
+
+@dataclass(frozen=True)
+class PoseSet:
+    """Joint values and measured poses.
+
+    Attributes:
+        joint_names: Column names of ``q``.
+        q: (n, n_joints) joint values [rad or m].
+        poses: (n, 4, 4) measured frames in the measuring frame [m].
+        source: The file, if any.
+        lines: (n,) line of each pose in ``source`` (0 when not from a file).
+    """
+
+    joint_names: tuple[str, ...]
+    q: np.ndarray
+    poses: np.ndarray
+    source: Path | None = None
+    lines: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.lines is None:
+            object.__setattr__(self, "lines", np.zeros(len(self.q), dtype=int))
+
+    def __len__(self) -> int:
+        return len(self.q)
+
+    def subset(self, index: np.ndarray) -> "PoseSet":
+        index = np.asarray(index)
+        return PoseSet(self.joint_names, self.q[index], self.poses[index], self.source, self.lines[index])
+
+    def to_csv(self, comments: tuple[str, ...] = ()) -> str:
+        quats = np.array([pin.Quaternion(M[:3, :3]).coeffs() for M in self.poses])  # x, y, z, w
+        columns = {"x": self.poses[:, 0, 3], "y": self.poses[:, 1, 3], "z": self.poses[:, 2, 3],
+                   **{c: quats[:, i] for i, c in enumerate(("qx", "qy", "qz", "qw"))}}
+        return table_csv(self.joint_names, self.q, columns, {}, comments)
+
+
+DATA = PoseSet
+
+
+def read(path: str | Path, rig: Rig) -> PoseSet:
+    """Read a poses file for ``rig``.
+
+    Raises:
+        MeasurementFileError: see :func:`calib.measurements.table_file.read_table`; also a quaternion whose
+            norm is not 1 within :data:`UNIT_TOLERANCE` (naming its line).
+    """
+    options(rig)
+    table = read_table(path, rig, COLUMNS)
+    xyz, quat = table.values[:, :3], table.values[:, 3:]
+    norms = np.linalg.norm(quat, axis=1)
+    bad = np.flatnonzero(np.abs(norms - 1.0) > UNIT_TOLERANCE)
+    if bad.size:
+        i = int(bad[0])
+        raise MeasurementFileError(f"the quaternion (qx, qy, qz, qw) has norm {norms[i]:.6g}, not 1.", path=table.path,
+                                   line=int(table.lines[i]), column="qw",
+                                   hint="Write unit quaternions in the order qx, qy, qz, qw.")
+    poses = np.tile(np.eye(4), (len(xyz), 1, 1))
+    for i, (p, qv) in enumerate(zip(xyz, quat)):
+        poses[i, :3, :3] = pin.Quaternion(np.array(qv) / np.linalg.norm(qv)).toRotationMatrix()
+        poses[i, :3, 3] = p
+    return PoseSet(rig.joint_names, table.q, poses, table.path, table.lines)
+
+
+def _placement(values: np.ndarray, R0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    R, dR = small_rotation(R0, values[3:])
+    M = np.eye(4)
+    M[:3, :3], M[:3, 3] = R, values[:3]
+    return M, dR
+
+
+class PoseObservation:
+    """Measured poses, mapped to the root frame, against the tool frame's forward kinematics."""
+
+    def __init__(self, rig: Rig, data: PoseSet, references: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+        self.rig, self.data = rig, data
+        self.options = options(rig)
+        self.sigma = self.options.sigma
+        self.n_data = 6 * len(data)
+        oMl = rig.model.tool_placements(data.q, np.zeros(len(rig.parameters)))[:, 0]
+        if references is None:
+            R_base, t_base = rigid_fit(data.poses[:, :3, 3], oMl[:, :3, 3])
+            rel = np.einsum("nji,njk->nik", oMl[:, :3, :3], np.einsum("ij,njk->nik", R_base, data.poses[:, :3, :3]))
+            U, _, Vt = np.linalg.svd(rel.sum(axis=0))
+            R_tool = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+        else:
+            (R_base, R_tool), t_base = references, np.zeros(3)
+        self.references = (R_base, R_tool)
+        names = tuple(f"base.{k}" for k in _NAMES) + tuple(f"tool.{k}" for k in _NAMES)
+        units = ("m",) * 3 + ("rad",) * 3 + ("m",) * 3 + ("rad",) * 3
+        self.nuisance = Nuisance(names, units, np.concatenate([t_base, np.zeros(9)]), {"base": (0, 6), "tool": (6, 12)})
+
+    def evaluate(self, dk: np.ndarray, nu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``e`` (6n,) and ``J`` (6n, p + 12): position rows, then weighted rotation rows, per pose."""
+        n, n_dk, w = len(self.data), len(dk), self.options.weight
+        base, dR_base = _placement(nu[:6], self.references[0])
+        tool, dR_tool = _placement(nu[6:], self.references[1])
+        oMl, J_joint = self.rig.model.tool_placements_and_joint_jacobian(self.data.q, dk)
+        oMl = oMl[:, 0]
+        A = base @ self.data.poses
+        B = oMl @ tool
+        E = A[:, :3, :3] @ B[:, :3, :3].transpose(0, 2, 1)
+        log = np.array([pin.log3(e) for e in E])
+        Jlog = np.array([pin.Jlog3(e) for e in E])  # d log(E Exp(d)) / d d
+        e = np.concatenate([A[:, :3, 3] - B[:, :3, 3], w * log], axis=1)
+        J = np.zeros((n, 6, n_dk + 12))
+        # predicted side B: link twist, tool offset and tool angles
+        J[:, :3, :n_dk] = point_velocities(B[:, None, :3, 3], J_joint)[:, 0]
+        J[:, 3:, :n_dk] = w * Jlog @ J_joint[:, 3:]
+        J[:, :3, n_dk + 6: n_dk + 9] = oMl[:, :3, :3]
+        for k in range(3):
+            omega = vee(oMl[:, :3, :3] @ dR_tool[k] @ tool[:3, :3].T @ oMl[:, :3, :3].transpose(0, 2, 1))
+            J[:, 3:, n_dk + 9 + k] = w * np.einsum("nij,nj->ni", Jlog, omega)
+        # measured side A: base offset and base angles (J = -de/dx)
+        J[:, :3, n_dk: n_dk + 3] = -np.eye(3)
+        ET = E.transpose(0, 2, 1)
+        for k in range(3):
+            J[:, :3, n_dk + 3 + k] = -(self.data.poses[:, :3, 3] @ dR_base[k].T)
+            omega = vee(dR_base[k] @ base[:3, :3].T)
+            J[:, 3:, n_dk + 3 + k] = -w * np.einsum("nij,njk,k->ni", Jlog, ET, omega)
+        return e.ravel(), J.reshape(6 * n, -1)
+
+    def data_residual(self, e: np.ndarray) -> np.ndarray:
+        """(n, 6) position [m] and weighted rotation [m] residuals."""
+        return e[: self.n_data].reshape(-1, 6)
+
+    def fit_nuisance(self, dk: np.ndarray) -> np.ndarray:
+        """(12,) base-side and tool-side transforms that best fit the data for fixed ``dk``."""
+        return gauss_newton_nuisance(self, dk, self.nuisance.initial)
+
+
+def observe(rig: Rig, data: PoseSet) -> PoseObservation:
+    return PoseObservation(rig, data)
+
+
+def simulate(rig: Rig, q: np.ndarray, dk: np.ndarray, root_M_base: np.ndarray, link_M_tool: np.ndarray,
+             rng: np.random.Generator, sigma: float = 0.0, sigma_angle: float = 0.0) -> PoseSet:
+    """Measured poses of the actual robot's tool frame in the base-side frame, with Gaussian noise.
+
+    Args:
+        rig: The rig.
+        q: (n, n_joints) poses.
+        dk: (p,) the actual robot's errors [m, rad].
+        root_M_base: (4, 4) the actual measuring frame in the root frame.
+        link_M_tool: (4, 4) the actual measured frame in the tool link.
+        rng: The only source of randomness.
+        sigma: Position noise per coordinate [m].
+        sigma_angle: Rotation noise per axis [rad].
+    """
+    oMl = rig.model.tool_placements(q, dk)[:, 0]
+    poses = np.linalg.inv(root_M_base) @ oMl @ link_M_tool
+    if sigma or sigma_angle:
+        for M in poses:
+            M[:3, 3] += rng.normal(0, sigma, 3)
+            M[:3, :3] = M[:3, :3] @ pin.exp3(rng.normal(0, sigma_angle, 3))
+    return PoseSet(rig.joint_names, np.asarray(q, dtype=float), poses)
