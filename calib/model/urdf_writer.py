@@ -59,3 +59,30 @@ def calibrated_setup(rig: Rig, dk: np.ndarray) -> str:
     doc["module"]["rpy"] = [float(v) for v in pin.rpy.matrixToRpy(M[:3, :3])]
     header = "# Calibrated by calib: module.xyz and module.rpy hold the estimated laser-module placement.\n"
     return header + tomli_w.dumps(doc)
+
+
+def with_fixed_links(urdf_text: str, links: Iterable[tuple[str, str, np.ndarray]]) -> str:
+    """URDF text with fixed links added: ``(name, parent link, parent_M_link (4, 4))`` each.
+
+    Each becomes ``<link name=name/>`` and a fixed joint ``<name>_joint`` from
+    ``parent``, so that estimated frames (markers, a tracked tool frame) load
+    as frames of the calibrated robot.
+
+    Raises:
+        ValueError: a name that is already a link of the URDF.
+    """
+    root = etree.fromstring(urdf_text.encode("utf-8"))
+    existing = {link.get("name") for link in root.iter("link")}
+    for name, parent, M in links:
+        if name in existing:
+            raise ValueError(f"the URDF already has a link named '{name}'")
+        etree.SubElement(root, "link", name=name)
+        joint = etree.SubElement(root, "joint", name=f"{name}_joint", type="fixed")
+        etree.SubElement(joint, "parent", link=parent)
+        etree.SubElement(joint, "child", link=name)
+        rpy = pin.rpy.matrixToRpy(np.asarray(M)[:3, :3])
+        etree.SubElement(joint, "origin", xyz=" ".join(repr(float(v)) for v in np.asarray(M)[:3, 3]),
+                         rpy=" ".join(repr(float(v)) for v in rpy))
+        existing.add(name)
+    text = etree.tostring(root, xml_declaration=True, pretty_print=True, encoding="utf-8")
+    return text.decode("utf-8")

@@ -19,9 +19,9 @@ from calib.analysis.gauge import GaugeSelection, select_base, without_gauge
 from calib.analysis.outliers import MAD_TO_SIGMA, THRESHOLD
 from calib.estimators import CalibrationResult, LMOptions, Prior, calibrate
 from calib.estimators.problem import Problem
-from calib.measurements.kinds import sockets
+from calib.measurements.kinds import kind_of, sockets
 from calib.model.rig import Rig
-from calib.model.urdf_writer import calibrated_urdf
+from calib.model.urdf_writer import calibrated_urdf, with_fixed_links
 from calib.report.tables import Table
 from calib.report.workflow import RunOutput
 
@@ -39,17 +39,17 @@ class KindRunOptions:
         selection: ``"base"`` (the gauge fixed and a base set of the rest, :mod:`calib.analysis.gauge`) or
             ``"all"`` (the gauge fixed, every other candidate estimated: the damped solver handles the
             redundant directions, and the fit is exact where a base set of the Rx·Ry·Rz convention is only
-            first-order exact, see docs/real-data.md).
+            first-order exact, see docs/real-data.md). None: the kind's ``DEFAULT_SELECTION``.
     """
 
     loss: str = "linear"
     use_prior: bool = True
     sigma: float | None = None
     outlier_threshold: float = THRESHOLD
-    selection: str = "base"
+    selection: str | None = None
 
     def __post_init__(self) -> None:
-        if self.selection not in ("base", "all"):
+        if self.selection not in (None, "base", "all"):
             raise ValueError(f"selection must be 'base' or 'all', not {self.selection!r}")
 
 
@@ -73,7 +73,8 @@ class KindCalibration:
 def fit(rig: Rig, data, options: KindRunOptions = KindRunOptions()) -> KindCalibration:
     """Fix the gauge, choose the base set, and estimate it with the nuisance parameters."""
     selection = select_base(rig, data)
-    base = selection.rig if options.selection == "base" else without_gauge(rig)
+    rule = options.selection or kind_of(rig).DEFAULT_SELECTION
+    base = selection.rig if rule == "base" else without_gauge(rig)
     sigma = options.sigma if options.sigma is not None else Problem(base, data).observation.sigma
     prior = Prior.from_spec(base) if options.use_prior else None
     result = calibrate(base, data, "lm", sigma=sigma, prior=prior, options=LMOptions(loss=options.loss))
@@ -113,6 +114,22 @@ def _table(title: str, rows: list[dict]) -> Table:
                       "the kinematics fixed); distance error: | ||c0 - c1|| - d |.")
 
 
+def held_out_residuals(rig: Rig, train, test, result: CalibrationResult) -> dict:
+    """Residuals of held-out data with every estimate of the calibration fixed (nuisance included) [mm]."""
+    observation = Problem(rig, train).observation.held_out(test)
+    e, _ = observation.evaluate(result.dk, result.nuisance_estimate)
+    r = np.asarray(observation.data_residual(e)).reshape(len(test), -1)
+    distance = np.linalg.norm(r, axis=1)
+    return {"poses": len(test), "rms_mm": 1e3 * float(np.sqrt(np.mean(distance**2))),
+            "max_mm": 1e3 * float(distance.max())}
+
+
+def _residual_table(figures: dict) -> Table:
+    return Table("Held-out poses", ("Poses", "RMS residual [mm]", "Max residual [mm]"),
+                 ((str(figures["poses"]), f"{figures['rms_mm']:.4f}", f"{figures['max_mm']:.4f}"),),
+                 note="Every estimate of the calibration is kept fixed, the nuisance parameters included.")
+
+
 def nuisance_entries(result: CalibrationResult) -> list[dict]:
     """``results.json`` entries of the nuisance parameters: name, unit, estimate, std (SI)."""
     std = result.std[len(result.parameters):]
@@ -134,7 +151,10 @@ def calibrate_kind(rig: Rig, data, options: KindRunOptions = KindRunOptions(), t
     figures = {"calibration": _placements(base, data, result.dk)} if rig.kind == "sockets" else {}
     if test is not None and rig.kind == "sockets":
         figures["testing"] = _placements(base, test, result.dk)
-    tables = [_table(f"{name.capitalize()} placements", rows) for name, rows in figures.items()]
+    elif test is not None:
+        figures["testing"] = held_out_residuals(base, data, test, result)
+    tables = [_table(f"{name.capitalize()} placements", rows) if rig.kind == "sockets" else _residual_table(rows)
+              for name, rows in figures.items()]
     tables.append(Table("Outlying poses", ("Line", "Residual [mm]", "Residual [σ]"),
                         tuple((str(o["line"]), f"{o['residual_mm']:.3f}", f"{o['sigmas']:.1f}") for o in lines[:20]),
                         note=f"{len(lines)} of {len(data)} poses beyond {options.outlier_threshold:g} σ "
@@ -160,7 +180,9 @@ def calibrate_kind(rig: Rig, data, options: KindRunOptions = KindRunOptions(), t
                        for p, v, s in zip(base.parameters, result.dk, std)],
         "nuisance": nuisance_entries(result),
     }
-    files = {f"{rig.robot.name}_calibrated.urdf": calibrated_urdf(base, result.dk)}
+    observation = Problem(base, data).observation
+    links = observation.fixed_links(result.nuisance_estimate) if hasattr(observation, "fixed_links") else []
+    files = {f"{rig.robot.name}_calibrated.urdf": with_fixed_links(calibrated_urdf(base, result.dk), links)}
     intro = [f"Calibration of `{rig.robot.name}` from `{data.source}` ({rig.kind}, {len(data)} poses) with "
              f"damped least squares, loss `{options.loss}`, prior {'on' if options.use_prior else 'off'}: "
              f"{'converged' if result.converged else 'did NOT converge'}; {result.message}",

@@ -141,21 +141,29 @@ def _basis(n0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 class PlaneObservation:
     """Signed distances of the touching point to its plane."""
 
-    def __init__(self, rig: Rig, data: PlaneSet) -> None:
+    def __init__(self, rig: Rig, data: PlaneSet, like: "PlaneObservation | None" = None) -> None:
         self.rig, self.data = rig, data
         self.options = options(rig)
         self.sigma = self.options.sigma
         self.n_data = len(data)
-        labels = data.planes
+        labels = data.planes if like is None else like.labels
+        unknown = sorted(set(data.plane.tolist()) - set(labels))
+        if unknown:
+            raise ValueError(f"planes {unknown} are not among the calibration's {list(labels)}")
+        self.labels = labels
         self.index = np.array([labels.index(label) for label in data.plane], dtype=int)
         p = self.points(np.zeros(len(rig.parameters)), self.options.offset)
         self.frames, initial, names, groups = [], [self.options.offset], ["point.x", "point.y", "point.z"], {}
         for k, label in enumerate(labels):
-            pts = p[self.index == k]
-            centre = pts.mean(axis=0)
-            n0 = np.linalg.svd(pts - centre)[2][-1]
-            self.frames.append((n0, *_basis(n0)))
-            initial.append([0.0, 0.0, float(n0 @ centre)])
+            if like is not None:
+                self.frames.append(like.frames[k])
+                initial.append(like.nuisance.initial[3 + 3 * k: 6 + 3 * k])
+            else:
+                pts = p[self.index == k]
+                centre = pts.mean(axis=0)
+                n0 = np.linalg.svd(pts - centre)[2][-1]
+                self.frames.append((n0, *_basis(n0)))
+                initial.append([0.0, 0.0, float(n0 @ centre)])
             groups[f"plane.{label}"] = (3 + 3 * k, 6 + 3 * k)
             names += [f"plane.{label}.{c}" for c in ("a", "b", "d")]
         units = ("m",) * 3 + tuple(u for _ in labels for u in ("rad", "rad", "m"))
@@ -203,9 +211,28 @@ class PlaneObservation:
         """(n,) plane minus point distance along the normal [m]."""
         return e[: self.n_data]
 
+    def held_out(self, data: PlaneSet) -> "PlaneObservation":
+        """The observation of held-out ``data`` on this one's planes, whose nuisance values mean what these do."""
+        return PlaneObservation(self.rig, data, like=self)
+
+    def fixed_links(self, nu: np.ndarray) -> list[tuple[str, str, np.ndarray]]:
+        """The touching point as a fixed link, at its estimated offset in ``point_link``."""
+        return fixed_links(self.rig, nu)
+
     def fit_nuisance(self, dk: np.ndarray) -> np.ndarray:
         """(3 + 3 planes,) point offset and planes that best fit the data for fixed ``dk``."""
         return gauss_newton_nuisance(self, dk, self.nuisance.initial)
+
+
+POINT_FRAME = "plane_point"
+"""Name of the fixed link the calibrated URDF gets for the touching point."""
+
+
+def fixed_links(rig: Rig, nu: np.ndarray) -> list[tuple[str, str, np.ndarray]]:
+    """The touching point as a fixed link, at its estimated offset in ``point_link``."""
+    M = np.eye(4)
+    M[:3, 3] = nu[:3]
+    return [(POINT_FRAME, rig.setup.measurement.link, M)]
 
 
 def observe(rig: Rig, data: PlaneSet) -> PlaneObservation:
@@ -244,4 +271,6 @@ def simulate(rig: Rig, q: np.ndarray, dk: np.ndarray, offset: np.ndarray, planes
         h[:, joint] = 1e-7
         slope = (gap(q + h) - gap(q - h)) / 2e-7
         q[:, joint] -= g / np.where(np.abs(slope) < 1e-9, 1e-9, slope)
+    if rig.joints[joint].type == "revolute":
+        q[:, joint] = (q[:, joint] + np.pi) % (2 * np.pi) - np.pi  # the same pose, within one turn
     return PlaneSet(rig.joint_names, q, np.asarray(labels).astype(str))

@@ -42,6 +42,8 @@ from calib.model.transforms import rot
 NAME = "points"
 GAUGE = "base"
 """The tracker pose absorbs a rigid motion of the base (:func:`calib.analysis.gauge.gauge_names`)."""
+DEFAULT_SELECTION = "all"
+"""Every non-gauge candidate: exact where a base set is only first-order exact (docs/real-data.md)."""
 DEFAULT_SIGMA = 0.0001
 _KEYS = ("markers", "offsets", "sigma")
 _AXES = "xyz"
@@ -234,9 +236,27 @@ class PointObservation:
         """(n, n_markers, 3) tracker-mapped measurement minus forward kinematics [m]."""
         return e[: self.n_data].reshape(len(self.data), self.n_markers, 3)
 
+    def held_out(self, data: PointSet) -> "PointObservation":
+        """The observation of held-out ``data`` whose nuisance values mean what this one's do (same ``R0``)."""
+        return PointObservation(self.rig, data, R0=self.R0)
+
+    def fixed_links(self, nu: np.ndarray) -> list[tuple[str, str, np.ndarray]]:
+        """Each marker as a fixed link named after it, at its estimated offset in its link."""
+        return fixed_links(self.rig, nu)
+
     def fit_nuisance(self, dk: np.ndarray) -> np.ndarray:
         """(6 + 3 n_markers,) tracker pose and offsets that best fit the data for fixed ``dk``."""
         return gauss_newton_nuisance(self, dk, self.nuisance.initial)
+
+
+def fixed_links(rig: Rig, nu: np.ndarray) -> list[tuple[str, str, np.ndarray]]:
+    """Each marker as a fixed link named after it, at its estimated offset in its link."""
+    out = []
+    for k, name in enumerate(options(rig).markers):
+        M = np.eye(4)
+        M[:3, 3] = nu[6 + 3 * k: 9 + 3 * k]
+        out.append((name, rig.setup.measurement.link, M))
+    return out
 
 
 def observe(rig: Rig, data: PointSet) -> PointObservation:

@@ -208,9 +208,26 @@ class PoseObservation:
         """(n, 6) position [m] and weighted rotation [m] residuals."""
         return e[: self.n_data].reshape(-1, 6)
 
+    def held_out(self, data: PoseSet) -> "PoseObservation":
+        """The observation of held-out ``data`` whose nuisance values mean what this one's do."""
+        return PoseObservation(self.rig, data, references=self.references)
+
+    def fixed_links(self, nu: np.ndarray) -> list[tuple[str, str, np.ndarray]]:
+        """The measured frame as a fixed link, at its estimated placement in ``tool_link``."""
+        return fixed_links(self.rig, nu, self.references)
+
     def fit_nuisance(self, dk: np.ndarray) -> np.ndarray:
         """(12,) base-side and tool-side transforms that best fit the data for fixed ``dk``."""
         return gauss_newton_nuisance(self, dk, self.nuisance.initial)
+
+
+TOOL_FRAME = "tracked_frame"
+"""Name of the fixed link the calibrated URDF gets for the measured frame."""
+
+
+def fixed_links(rig: Rig, nu: np.ndarray, references: tuple[np.ndarray, np.ndarray]) -> list[tuple[str, str, np.ndarray]]:
+    """The measured (tool-side) frame as a fixed link, at its estimated placement in ``tool_link``."""
+    return [(TOOL_FRAME, rig.setup.measurement.link, _placement(nu[6:], references[1])[0])]
 
 
 def observe(rig: Rig, data: PoseSet) -> PoseObservation:

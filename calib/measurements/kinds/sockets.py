@@ -48,6 +48,8 @@ NAME = "sockets"
 GAUGE = "base"
 """The nuisance parameters absorb a rigid motion of the base: the errors of every origin up to the first
 movable joint's are the gauge (:func:`calib.analysis.gauge.gauge_names`)."""
+DEFAULT_SELECTION = "base"
+"""The gauge fixed and a base set of the rest (the MUKCa figures of docs/real-data.md)."""
 DEFAULT_SIGMA = 0.0002
 _KEYS = ("point_link", "distances", "sigma")
 
