@@ -171,3 +171,30 @@ def test_points_run_writes_marker_link(tmp_path):
         pin.forwardKinematics(model, pdata, q)
         p = pin.updateFramePlacement(model, pdata, frame).translation
         assert np.linalg.norm(T[:3, :3] @ m + T[:3, 3] - p) < 1e-3
+
+
+@pytest.mark.parametrize("setup, header, row, where", [
+    ("ur10_points", "m1_x,m1_y", "0.1,0.2", ":2"),                      # missing column m1_z (header line 2)
+    ("ur10_poses", "x,y,z,qx,qy,qz,qw", "0.1,0.2,0.3,0,0,0,2", ":3"),  # quaternion of norm 2 (line 3)
+    ("ur10_plane", "plane", "table", ":3"),                           # one pose on the plane (line 3)
+])
+def test_bad_files_exit_2(tmp_path, setup, header, row, where):
+    """Through the CLI, a bad file of each kind ends with exit code 2, naming the file and line, writing nothing."""
+    setup_path = robots_dir() / "ur10_points" / "ur10_points.toml" if setup == "ur10_points" else DATA / f"{setup}.toml"
+    joints = "shoulder_pan_joint,shoulder_lift_joint,elbow_joint,wrist_1_joint,wrist_2_joint,wrist_3_joint"
+    path = tmp_path / "bad.csv"
+    path.write_text(f"# a comment\n{joints},{header}\n0,-1,1,0,1,0,{row}\n")
+    out = tmp_path / "out"
+    result = CliRunner().invoke(app, ["run", "--urdf", str(UR10), "--setup", str(setup_path), "--measurements",
+                                      str(path), "--out", str(out)])
+    assert result.exit_code == 2, result.output
+    assert f"{path}{where}" in result.output.replace("\n", "") and not out.exists()
+
+
+def test_unknown_link_exits_2(tmp_path):
+    """A point_link that is not in the URDF ends with exit code 2 and names the key."""
+    path = tmp_path / "bad.toml"
+    path.write_text((DATA / "ur10_plane.toml").read_text().replace('point_link = "tool0"', 'point_link = "tool9"'))
+    result = CliRunner().invoke(app, ["run", "--urdf", str(UR10), "--setup", str(path), "--measurements",
+                                      str(path), "--out", str(tmp_path / "out")])
+    assert result.exit_code == 2 and "measurement.point_link" in result.output.replace("\n", "")

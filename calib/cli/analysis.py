@@ -7,7 +7,8 @@ from typing import Optional
 
 import typer
 
-from calib.cli.common import FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, console, err_console, guarded, resolve_rig_paths
+from calib.cli.common import (FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, console, err_console, guarded,
+                              resolve_rig_paths, spots_only)
 from calib.errors import InputError
 
 def _poses_for_analysis(rig, measurements: Optional[Path], poses: Optional[int], seed: int):
@@ -58,6 +59,7 @@ def analyze(
         if out is not None:
             check_writable(out, force=force, inputs=inputs)
     rig = load_rig(urdf, setup)
+    spots_only(rig, "analyze")
     if full:
         rig = rig.with_parameters(rig.parameter_set("full"))
     q = _poses_for_analysis(rig, measurements, poses, seed)
@@ -118,6 +120,7 @@ def poses_command(
     if out is not None:
         check_writable(out, force=force, inputs=inputs)
     rig = load_rig(urdf, setup)
+    spots_only(rig, "poses")
     given_q = read_poses(given, rig) if given is not None else np.zeros((0, len(rig.joints)))
     rng = np.random.default_rng(seed)
     pool_q = candidate_pool(rig, rng, PoolOptions(size=pool, limit_margin=limit_margin, screen_margin=screen_margin,

@@ -106,3 +106,13 @@ class progress:
 
     def __exit__(self, *exc) -> None:
         self.progress.stop()
+
+
+def spots_only(rig, command: str) -> None:
+    """Refuse a command that only knows laser spots for a setup of another measurement kind (exit code 2)."""
+    from calib.errors import SetupError
+
+    if rig.kind != "spots":
+        raise SetupError(f"`calib {command}` works with laser spots only; this setup's measurement.kind is "
+                         f"'{rig.kind}'.", path=rig.setup.path, key="measurement.kind",
+                         hint="Calibrate it with `calib run --measurements FILE.csv` (docs/real-data.md).")

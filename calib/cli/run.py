@@ -8,7 +8,7 @@ from typing import Optional
 import typer
 
 from calib.cli.common import (FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, console, err_console, guarded, progress,
-                              resolve_rig_paths)
+                              resolve_rig_paths, spots_only)
 from calib.errors import InputError
 
 
@@ -47,6 +47,7 @@ def simulate(
     check_writable(out, force=force, inputs=inputs)
     check_writable(truth, force=force, inputs=inputs)
     rig = load_rig(urdf, setup)
+    spots_only(rig, "simulate")
     sim = run_simulation(rig, poses, np.random.default_rng(seed), errors=errors, noise=noise_model)
     write_simulation(rig, sim, out, truth, force=force, inputs=inputs, seed=seed, errors=errors)
     console.print(f"wrote {out} ({poses} poses) and {truth}")
@@ -113,6 +114,10 @@ def run(
         result = _kind_run(rig, measurements, test, loss, noise_sigma, outlier_sigmas, out, force, inputs)
     elif measurements is not None:
         from calib.measurements.dataset import read_measurements
+
+        if test is not None:
+            raise InputError("--test goes with the measurement kinds that have nuisance parameters; for laser spots "
+                             "use --test-fraction.", key="--test")
 
         check_outputs(out, _output_names(rig, measured=True), force=force, inputs=inputs)
         data = read_measurements(measurements, rig)

@@ -7,7 +7,7 @@ from typing import Optional
 
 import typer
 
-from calib.cli.common import FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, console, guarded, resolve_rig_paths
+from calib.cli.common import FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, console, guarded, resolve_rig_paths, spots_only
 
 @app.command()
 @guarded
@@ -48,6 +48,7 @@ def show(
     if html is not None:
         check_writable(html, force=force, inputs=inputs)
     rig = load_rig(urdf, setup)
+    spots_only(rig, "show")
     data = read_measurements(measurements, rig) if measurements is not None else None
     cal_rig, dk, calibrated = viz.load_calibration(rig, results=results, calibrated_urdf=calibrated_urdf, setup=setup)
     options = viz.SceneOptions(poses=poses, seed=seed, error_scale=error_scale)
