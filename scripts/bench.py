@@ -14,7 +14,9 @@ Medians over repeats, in milliseconds:
   with its own finite-difference Jacobian on the same residual, to the same solution;
 * per case (10 ... 150 poses) and method, time to convergence;
 * ``mukca_5_placements_ms``: calibration of MUKCa's real Panda sockets data on five placements
-  (321 poses, 26 base parameters + 30 socket coordinates, LM with the setup's prior), with
+  (321 poses, 26 base parameters + 30 socket coordinates, the setup's prior), as ``calib run`` does it:
+  ``mukca_select_ms`` (gauge and base set) plus ``mukca_estimate_ms`` (normal-equations LM);
+  ``mukca_minpack_ms`` is scipy's MINPACK LM on the same problem, for comparison; with
   ``mukca_floor_ms``, one bare ``pin.computeJointJacobians`` pass over the same poses on the same
   augmented model, and ``mukca_evaluations`` (Jacobian evaluations of the solver).
 """
@@ -80,8 +82,10 @@ def mukca(repeats: int) -> dict:
 
     from calib.analysis.gauge import select_base
     from calib.estimators import Prior
+    from calib.estimators.lm_normal import normal_lm
     from calib.measurements.mukca import read_mukca
     from calib.model.bundled import mukca_panda_dir
+    from calib.report.kind_run import fit
 
     logging.disable(logging.WARNING)  # the shipped URDF references meshes that are not shipped
     folder = mukca_panda_dir()
@@ -90,7 +94,7 @@ def mukca(repeats: int) -> dict:
     train = data.of_placements(data.placements[1:])
     base = select_base(rig, train).rig
     prior = Prior.from_spec(base)
-    result = calibrate(base, train, "lm", sigma=2e-4, prior=prior)
+    result = normal_lm(Problem(base, train, prior=prior, sigma=2e-4), sigma=2e-4)
     model, pdata = base.model.model, base.model.data
     Q = base.model.configurations(train.q, result.dk)
 
@@ -98,8 +102,12 @@ def mukca(repeats: int) -> dict:
         for qa in Q:
             pin.computeJointJacobians(model, pdata, qa)
 
-    return {"mukca_5_placements_ms": median_ms(lambda: calibrate(base, train, "lm", sigma=2e-4, prior=prior), repeats),
-            "mukca_floor_ms": median_ms(bare, repeats), "mukca_evaluations": result.extra["njev"],
+    return {"mukca_5_placements_ms": median_ms(lambda: fit(rig, train), repeats),
+            "mukca_select_ms": median_ms(lambda: select_base(rig, train), repeats),
+            "mukca_estimate_ms": median_ms(lambda: normal_lm(Problem(base, train, prior=prior, sigma=2e-4),
+                                                             sigma=2e-4), repeats),
+            "mukca_minpack_ms": median_ms(lambda: calibrate(base, train, "lm", sigma=2e-4, prior=prior), repeats),
+            "mukca_floor_ms": median_ms(bare, repeats), "mukca_evaluations": result.iterations,
             "mukca_poses": len(train)}
 
 

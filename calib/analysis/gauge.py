@@ -99,16 +99,18 @@ def select_base(rig: Rig, data, *, length_scale: float = 0.010, angle_scale: flo
     A_robot = A[:, :p] - Q @ (Q.T @ A[:, :p])
     s_all = np.linalg.svd(A, compute_uv=False)
     s_max = float(s_all[0])
-    where = {name: i for i, name in enumerate(rig.parameters.names)}
+    names = rig.parameters.names
+    where = {name: i for i, name in enumerate(names)}
     ratios = {name: float(np.linalg.norm(A_robot[:, where[name]]) / s_max) for name in gauge}
-    keep = [i for i, name in enumerate(rig.parameters.names) if name not in set(gauge)]
-    free = rig.with_parameters(rig.parameter_set("custom", tuple(rig.parameters.names[i] for i in keep)))
+    keep = [i for i, name in enumerate(names) if name not in set(gauge)]
+    free = rig.with_parameters(rig.parameter_set("custom", tuple(names[i] for i in keep)))
+    free_names = free.parameters.names
     A_free = A_robot[:, keep]
     s = np.linalg.svd(A_free, compute_uv=False)
     rank = int(np.sum(s > rtol * s_max))
     cols = base_columns(A_free, rank, "ordered", free.parameters, intermediate_fixed_origins(free))
-    null = null_directions(A_free, cols, free.parameters.names)
-    base = free.with_parameters(free.parameter_set("custom", tuple(free.parameters.names[i] for i in cols)))
+    null = null_directions(A_free, cols, free_names)
+    base = free.with_parameters(free.parameter_set("custom", tuple(free_names[i] for i in cols)))
     return GaugeSelection(base, gauge, ratios, rank, null, int(np.sum(s_all > rtol * s_max)))
 
 

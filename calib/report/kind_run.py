@@ -18,12 +18,14 @@ import numpy as np
 from calib.analysis.gauge import GaugeSelection, select_base, without_gauge
 from calib.analysis.outliers import MAD_TO_SIGMA, THRESHOLD
 from calib.estimators import CalibrationResult, LMOptions, Prior, calibrate
+from calib.estimators.lm_normal import normal_lm
 from calib.estimators.problem import Problem
 from calib.measurements.kinds import kind_of, sockets
 from calib.model.rig import Rig
 from calib.model.urdf_writer import calibrated_urdf, with_fixed_links
 from calib.report.tables import Table
 from calib.report.workflow import RunOutput
+from calib.threads import single_threaded
 
 
 @dataclass(frozen=True)
@@ -70,14 +72,23 @@ class KindCalibration:
     rig: Rig
 
 
+@single_threaded
 def fit(rig: Rig, data, options: KindRunOptions = KindRunOptions()) -> KindCalibration:
-    """Fix the gauge, choose the base set, and estimate it with the nuisance parameters."""
+    """Fix the gauge, choose the base set, and estimate it with the nuisance parameters.
+
+    The linear loss uses Levenberg-Marquardt on the normal equations (:mod:`calib.estimators.lm_normal`,
+    the same minimum as scipy's MINPACK LM in a fraction of the time on these tall problems); a robust
+    loss uses scipy's ``trf`` through :func:`calib.estimators.calibrate`.
+    """
     selection = select_base(rig, data)
     rule = options.selection or kind_of(rig).DEFAULT_SELECTION
     base = selection.rig if rule == "base" else without_gauge(rig)
     sigma = options.sigma if options.sigma is not None else Problem(base, data).observation.sigma
     prior = Prior.from_spec(base) if options.use_prior else None
-    result = calibrate(base, data, "lm", sigma=sigma, prior=prior, options=LMOptions(loss=options.loss))
+    if options.loss == "linear":
+        result = normal_lm(Problem(base, data, prior=prior, sigma=sigma), sigma=sigma)
+    else:
+        result = calibrate(base, data, "lm", sigma=sigma, prior=prior, options=LMOptions(loss=options.loss))
     return KindCalibration(selection, result, sigma, base)
 
 

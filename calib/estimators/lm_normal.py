@@ -1,0 +1,103 @@
+"""Levenberg-Marquardt on the normal equations, for tall problems with many nuisance parameters.
+
+scipy's MINPACK LM factors the whole ``(m, p)`` Jacobian by an unblocked QR at
+every iteration; for the measurement kinds with nuisance parameters (hundreds
+of poses, tens of socket or tracker coordinates) that dominates the run. Here
+each iteration forms ``AᵀA`` of the scaled Jacobian with one BLAS product and
+solves the damped ``(AᵀA + μ I) δ = Aᵀe`` by Cholesky (p x p). The squared
+condition number is harmless for gauge-free problems (cond(A) ~ 1e3 on
+MUKCa's data); the damping keeps the system positive definite when the
+selection is redundant.
+
+Damping follows Nielsen's rule: a step is accepted when the cost decreases;
+then ``μ ← μ · max(1/3, 1 - (2ρ - 1)³)`` with ``ρ`` the actual over the
+predicted decrease, else ``μ ← μ ν`` and ``ν ← 2ν``. It stops when the relative
+cost decrease, the scaled step or the gradient falls below its tolerance.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from . import result as R
+from .problem import Problem
+
+
+@dataclass(frozen=True)
+class NormalLMOptions:
+    """Options of :func:`normal_lm`.
+
+    Attributes:
+        length_scale: Typical size of a length unknown [m] (variable scaling).
+        angle_scale: Typical size of an angle unknown [rad].
+        ftol: Stop when an accepted step lowers the cost by less than this fraction.
+        xtol: Stop when the scaled step is below ``xtol · (xtol + ||scaled x||)``.
+        gtol: Stop when the scaled gradient's largest entry is below this [m].
+        tau: Initial damping, relative to the largest diagonal entry of ``AᵀA``.
+        max_iterations: Cap on Jacobian evaluations.
+    """
+
+    length_scale: float = 0.010
+    angle_scale: float = float(np.deg2rad(1.0))
+    ftol: float = 1e-12
+    xtol: float = 1e-12
+    gtol: float = 1e-14
+    tau: float = 1e-6
+    max_iterations: int = 200
+
+
+def normal_lm(problem: Problem, options: NormalLMOptions = NormalLMOptions(), *, sigma: float | None = None,
+              x0: np.ndarray | None = None) -> R.CalibrationResult:
+    """Estimate ``[dk; nuisance]`` by damped least squares on the normal equations (linear loss).
+
+    Args:
+        problem: Residuals and Jacobian (any kind, with or without a prior).
+        options: Scaling, tolerances, damping.
+        sigma: Known noise standard deviation [m]; None = estimated from the residuals.
+        x0: Starting point (p + k,); default the nominal robot and the kind's initial nuisance values.
+    """
+    start = time.perf_counter()
+    scale = problem.scale(options.length_scale, options.angle_scale)
+    x = problem.x0 if x0 is None else np.array(x0, dtype=float)
+    e, J = problem.evaluate(x)
+    cost = float(e @ e)
+    costs, mu, nu, iterations = [cost], None, 2.0, 1
+    reason, message = R.MAX_ITERATIONS, f"no convergence in {options.max_iterations} evaluations."
+    while iterations < options.max_iterations:
+        A = J * scale
+        H, g = A.T @ A, A.T @ e
+        if np.max(np.abs(g)) < options.gtol:
+            reason, message = R.SOLVER, "the gradient is below gtol."
+            break
+        mu = options.tau * float(np.max(np.diag(H))) if mu is None else mu
+        try:
+            step = scipy.linalg.cho_solve(scipy.linalg.cho_factor(H + mu * np.eye(len(g))), g)
+        except np.linalg.LinAlgError:
+            mu, nu = mu * nu, 2 * nu
+            continue
+        x_new = x + scale * step
+        e_new, J_new = problem.evaluate(x_new)
+        iterations += 1
+        cost_new = float(e_new @ e_new)
+        predicted = float(step @ (mu * step + g))
+        rho = (cost - cost_new) / predicted if predicted > 0 else -1.0
+        if np.isfinite(cost_new) and rho > 0:
+            small_step = np.linalg.norm(step) <= options.xtol * (options.xtol + np.linalg.norm(x / scale))
+            small_gain = cost - cost_new <= options.ftol * cost
+            x, e, J, cost = x_new, e_new, J_new, cost_new
+            costs.append(cost)
+            mu *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
+            nu = 2.0
+            if small_gain or small_step:
+                reason = R.SOLVER
+                message = "the cost stopped decreasing (ftol)." if small_gain else "the step is below xtol."
+                break
+        else:
+            mu, nu = mu * nu, 2 * nu
+    return R.finish(problem, "lm", x, sigma=sigma, iterations=iterations, wall_time=time.perf_counter() - start,
+                    converged=reason == R.SOLVER, stop_reason=reason, message=message, cost_history=costs,
+                    extra={"solver": "normal-equations LM"})
