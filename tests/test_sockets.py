@@ -196,3 +196,18 @@ def test_spots_setup_still_parses_without_measurement_table():
     setup = parse_setup_text('[module]\nmount = "a"\nxyz = [0, 0, 0]\nlasers = ["l1"]\nlaser_rpy = [[0, 0, 0]]\n'
                              '[screen]\ncenter = [0, 0]\nsize = [1, 1]\n')
     assert setup.measurement.kind == "spots" and setup.module is not None
+
+
+def test_normal_lm_matches_minpack(split):
+    """The normal-equations LM of the run reaches MINPACK's minimum: same cost (1e-9) and held-out RMS (1e-8 m)."""
+    from calib.estimators import Prior, calibrate
+
+    cal, held = split
+    prior = Prior.from_spec(cal.rig)
+    train = read_mukca(FOLDER / "panda_3")
+    train = train.of_placements([p for p in train.placements if p != "backcenter"])
+    minpack = calibrate(cal.rig, train, "lm", sigma=cal.sigma, prior=prior)
+    assert abs(minpack.cost_history[-1] - cal.result.cost_history[-1]) < 1e-9 * minpack.cost_history[-1]
+    a = sockets.evaluate_placements(cal.rig, held, minpack.dk)[0].consistency_rms
+    b = sockets.evaluate_placements(cal.rig, held, cal.result.dk)[0].consistency_rms
+    assert abs(a - b) < 1e-8

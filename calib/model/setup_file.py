@@ -236,6 +236,8 @@ def parse_setup(data: dict, path: Path | None = None) -> Setup:
             if section in data:
                 top.fail(section, f"[{section}] only goes with the laser-spot measurement; this setup's "
                          f"measurement.kind is '{measurement.kind}'.")
+    if measurement.kind != "spots":
+        kwargs["preset"] = "full"  # the laser-module rule of "paper" means nothing here; the run picks a base set
     if "parameters" in data:
         kwargs.update(_parameters(_Reader(top.get("parameters", top.table_of), "parameters", path, ("preset", "estimate"))))
     if "sampling" in data:
