@@ -17,7 +17,14 @@ Medians over repeats, in milliseconds:
   ``python -c "import pinocchio"``: ``calib --help`` and ``calib analyze --poses 150``
   (medians of ``--startup-runs`` runs each, and the median of the per-pair ratios).
 
-``--only startup`` runs that section alone.
+* ``mukca_5_placements_ms``: calibration of MUKCa's real Panda sockets data on five placements
+  (321 poses, 26 base parameters + 30 socket coordinates, the setup's prior), as ``calib run`` does it:
+  ``mukca_select_ms`` (gauge and base set) plus ``mukca_estimate_ms`` (normal-equations LM);
+  ``mukca_minpack_ms`` is scipy's MINPACK LM on the same problem, for comparison; with
+  ``mukca_floor_ms``, one bare ``pin.computeJointJacobians`` pass over the same poses on the same
+  augmented model, and ``mukca_evaluations`` (Jacobian evaluations of the solver).
+
+``--only startup`` or ``--only mukca`` runs that section alone.
 """
 
 from __future__ import annotations
@@ -102,22 +109,65 @@ def startup(runs: int) -> dict:
     return out
 
 
+def mukca(repeats: int) -> dict:
+    """Calibration on five of MUKCa's six placements, and its same-run floor."""
+    import logging
+
+    from calib.analysis.gauge import select_base
+    from calib.estimators import Prior
+    from calib.estimators.lm_normal import normal_lm
+    from calib.measurements.mukca import read_mukca
+    from calib.model.bundled import mukca_panda_dir
+    from calib.report.kind_run import fit
+
+    logging.disable(logging.WARNING)  # the shipped URDF references meshes that are not shipped
+    folder = mukca_panda_dir()
+    rig = load_rig(folder / "mukca_panda.urdf", folder / "mukca_panda.toml")
+    data = read_mukca(folder / "panda_3")
+    train = data.of_placements(data.placements[1:])
+    base = select_base(rig, train).rig
+    prior = Prior.from_spec(base)
+    result = normal_lm(Problem(base, train, prior=prior, sigma=2e-4), sigma=2e-4)
+    model, pdata = base.model.model, base.model.data
+    Q = base.model.configurations(train.q, result.dk)
+
+    def bare():
+        for qa in Q:
+            pin.computeJointJacobians(model, pdata, qa)
+
+    return {"mukca_5_placements_ms": median_ms(lambda: fit(rig, train), repeats),
+            "mukca_select_ms": median_ms(lambda: select_base(rig, train), repeats),
+            "mukca_estimate_ms": median_ms(lambda: normal_lm(Problem(base, train, prior=prior, sigma=2e-4),
+                                                             sigma=2e-4), repeats),
+            "mukca_minpack_ms": median_ms(lambda: calibrate(base, train, "lm", sigma=2e-4, prior=prior), repeats),
+            "mukca_floor_ms": median_ms(bare, repeats), "mukca_evaluations": result.iterations,
+            "mukca_poses": len(train)}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--json", type=Path, help="write the figures here")
     ap.add_argument("--repeats", type=int, default=21)
     ap.add_argument("--quick", action="store_true", help="fewer repeats for the slow solvers")
     ap.add_argument("--startup-runs", type=int, default=5)
-    ap.add_argument("--only", choices=("startup",), help="run one section alone")
+    ap.add_argument("--only", choices=("startup", "mukca"), help="run one section alone")
     args = ap.parse_args()
     slow = 3 if args.quick else 7
-    out: dict = {"startup": startup(args.startup_runs)}
-    print("whole-process wall time [s], median of runs interleaved with the baseline")
-    for key, value in out["startup"].items():
-        print(f"  {key:34s} {value:10.3f}")
+    out: dict = {}
+    if args.only in (None, "startup"):
+        out["startup"] = startup(args.startup_runs)
+        print("whole-process wall time [s], median of runs interleaved with the baseline")
+        for key, value in out["startup"].items():
+            print(f"  {key:34s} {value:10.3f}")
     if args.only == "startup":
         if args.json:
             args.json.write_text(json.dumps(out, indent=1) + "\n")
+        return
+    with single_thread():
+        out.update(mukca(args.repeats))
+    if args.only == "mukca":
+        for key, value in out.items():
+            print(f"{key:34s} {value:12.4g}")
         return
     with single_thread():
         rig = load_rig(mybot_urdf())

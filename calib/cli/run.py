@@ -8,7 +8,7 @@ from typing import Optional
 import typer
 
 from calib.cli.common import (FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, console, err_console, guarded, progress,
-                              refuse, resolve_rig_paths)
+                              refuse, resolve_rig_paths, spots_only)
 from calib.errors import InputError
 
 
@@ -49,6 +49,7 @@ def simulate(
     check_writable(truth, force=force, inputs=inputs)
     rig, selection = load_calibration_rig(urdf, setup)
     _print_selection(selection)
+    spots_only(rig, "simulate")
     sim = run_simulation(rig, poses, np.random.default_rng(seed), errors=errors, noise=noise_model)  # None: setup's
     write_simulation(rig, sim, out, truth, force=force, inputs=inputs, seed=seed, errors=errors)
     console.print(f"wrote {out} ({poses} poses, noise {sim.noise.describe()}) and {truth}")
@@ -65,6 +66,9 @@ STUDY_FLAGS = {"trials": "--trials", "jobs": "--jobs", "poses": "--poses", "erro
 MEASUREMENT_FLAGS = {"method": "--method", "test_fraction": "--test-fraction", "loss": "--loss", "prior": "--prior",
                      "noise_sigma": "--noise-sigma", "reject": "--reject", "outlier_sigmas": "--outlier-sigmas"}
 """Flags of the calibration from --measurements only."""
+SPOTS_CALIBRATION_FLAGS = {"method": "--method", "test_fraction": "--test-fraction", "prior": "--prior",
+                           "reject": "--reject"}
+"""Flags of the laser-spot calibration that the other measurement kinds do not take."""
 OPTION_FLAGS = {"method": "--method", "loss": "--loss", "use_prior": "--prior", "sigma": "--noise-sigma",
                 "test_fraction": "--test-fraction"}
 """The flag of each CalibrationOptions field, for messages."""
@@ -107,6 +111,9 @@ def run(
     noise: Optional[str] = typer.Option(None, "--noise", help="Study: camera noise 0, uniform:HALF_WIDTH_M or "
                                                               "gauss:SIGMA_M [m]. Default: the setup's (paper: "
                                                               "uniform:0.002)."),
+    test: Optional[Path] = typer.Option(None, "--test", help="Held-out measurement file of the same kind (sockets: "
+                                                             "other placements), evaluated with the calibrated "
+                                                             "kinematics fixed."),
     force: bool = FORCE_OPT,
 ) -> None:
     """Run the paper's simulated study (default), or calibrate from a measurement file.
@@ -116,6 +123,7 @@ def run(
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     from calib.analysis.auto_selection import load_calibration_rig
     from calib.model.rig import default_setup_path
+    from calib.report.kind_run import output_names as kind_output_names
     from calib.report.outputs import check_outputs, output_names, write_outputs
 
     if measurements is not None:
@@ -123,13 +131,25 @@ def run(
         job = _calibration_job(measurements, seed, method, test_fraction, loss, prior, noise_sigma, reject,
                                outlier_sigmas)
     else:
-        refuse(ctx, MEASUREMENT_FLAGS, "to the simulated study (they need --measurements)")
+        refuse(ctx, {**MEASUREMENT_FLAGS, "test": "--test"}, "to the simulated study (they need --measurements)")
         job = _study_job(seed, trials, jobs, poses, errors, noise)
     urdf, setup = resolve_rig_paths(urdf, setup)
-    inputs = [urdf, setup, measurements, default_setup_path(urdf)]
+    inputs = [urdf, setup, measurements, test, default_setup_path(urdf)]
     rig, selection = load_calibration_rig(urdf, setup)
     _print_selection(selection)
-    check_outputs(out, output_names(rig, study=measurements is None), force=force, inputs=inputs)
+    if rig.kind != "spots":
+        if measurements is None:
+            raise InputError(f"measurement.kind = \"{rig.kind}\" needs --measurements FILE.csv.", key="--measurements")
+        refuse(ctx, SPOTS_CALIBRATION_FLAGS, f"to measurement.kind = \"{rig.kind}\" (its run estimates with the "
+                                            "damped least squares and a held-out --test file)")
+        job = _kind_job(measurements, test, loss, noise_sigma, outlier_sigmas)
+        names = kind_output_names(rig)
+    else:
+        if test is not None:
+            raise InputError("--test goes with the measurement kinds that have nuisance parameters; for laser spots "
+                             "use --test-fraction.", key="--test")
+        names = output_names(rig, study=measurements is None)
+    check_outputs(out, names, force=force, inputs=inputs)
     output = job(rig, selection)
     for table in output.terminal:
         console.print(table.rich())
@@ -160,6 +180,23 @@ def _calibration_job(measurements, seed, method, test_fraction, loss, prior, noi
         data = read_measurements(measurements, rig)
         with progress("calibrating", None):
             return calibration_outputs(calibrate_measurements(rig, data, options, selection))
+
+    return job
+
+
+def _kind_job(measurements, test, loss, noise_sigma, outlier_sigmas):
+    """Calibrate a measurement kind with nuisance parameters (sockets, points, poses, plane) once the rig is loaded."""
+    # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
+    from calib.measurements.kinds import read_data
+    from calib.report.kind_run import KindRunOptions, calibrate_kind
+
+    options = KindRunOptions(loss=loss, sigma=noise_sigma, outlier_threshold=outlier_sigmas)
+
+    def job(rig, selection):
+        data = read_data(measurements, rig)
+        held_out = read_data(test, rig) if test is not None else None
+        with progress("calibrating", None):
+            return calibrate_kind(rig, data, options, held_out)
 
     return job
 

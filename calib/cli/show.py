@@ -8,7 +8,7 @@ from typing import Optional
 import typer
 
 from calib.cli.common import (FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, console, guarded, refuse,
-                              resolve_rig_paths)
+                              resolve_rig_paths, spots_only)
 
 @app.command()
 @guarded
@@ -58,6 +58,7 @@ def show(
         check_writable(html, force=force, inputs=inputs)
     options = viz.SceneOptions(error_scale=error_scale)
     rig, _ = load_calibration_rig(urdf, setup)  # preset auto: the base set, as calib run estimated it
+    spots_only(rig, "show")
     data = read_measurements(measurements, rig) if measurements is not None else _simulated(rig, poses, seed)
     cal_rig, dk, calibrated = viz.load_calibration(rig, results=results, calibrated_urdf=calibrated_urdf, setup=setup)
     urdf_text = _calibrated_urdf(cal_rig, dk) if dk is not None else None

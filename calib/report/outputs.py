@@ -65,7 +65,7 @@ class RunOutput:
     """A run and everything written from it.
 
     Attributes:
-        run: The study or calibration run.
+        run: The study or calibration run (of laser spots, or of a kind with nuisance parameters).
         tables: The full tables of ``report.md``.
         terminal: The same figures condensed for a 100-column terminal.
         results: The JSON document (``results.json``).
@@ -86,12 +86,13 @@ class RunOutput:
     @property
     def converged(self) -> bool:
         """False when the calibration did not converge (exit code 1); a study always is."""
-        return self.run.converged if isinstance(self.run, CalibrationRun) else True
+        return getattr(self.run, "converged", True)
 
     @property
     def message(self) -> str:
         """How the calibration ended, or empty for a study."""
-        return self.run.result.message if isinstance(self.run, CalibrationRun) else ""
+        result = getattr(self.run, "result", None)
+        return result.message if result is not None else ""
 
 
 def _calibrated_files(rig: Rig, dk: np.ndarray, urdf_text: str) -> dict[str, str]:

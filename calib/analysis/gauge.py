@@ -1,0 +1,120 @@
+"""The gauge and the base parameters of a measurement kind with nuisance parameters.
+
+Kinds such as sockets or tracked points measure the robot against unknowns of
+their own (socket centres, a tracker's pose). Those unknowns absorb any rigid
+motion of the robot's base, so the errors of the chain's first origin cannot
+be told from them: that is the *gauge*. (With a fixed joint before the first
+movable one, as the UR10's ``world_joint``, both origins are part of it.)
+
+A numerical rank alone misses part of it. The three base translations are
+exactly null (the centres move with them), but a base rotation turns every
+ball position about the world origin while a centre can only translate: the
+column keeps a component ``w x (p_i - c_s)``, as small as the scatter of the
+points about their centre. The cost does not change (the data are rotated
+rigidly), but the Jacobian column is not null: its singular value is about
+1e-3 of the largest on MUKCa's data, far above any rank tolerance.
+
+So the selection here is explicit:
+
+1. the kind declares that its nuisance parameters absorb a rigid motion of the
+   base (``GAUGE = "base"``); the errors of every origin up to the first movable
+   joint's are then fixed at nominal (dropped, not estimated);
+2. the nuisance columns are projected out of the unit-scaled Jacobian and the
+   base parameters of what remains are chosen by
+   :func:`calib.analysis.base_parameters.base_columns` (rule ``"ordered"``,
+   flange-type fixed origins demoted);
+3. the estimation adds the setup's weak Gaussian prior on ``dk`` (10 mm,
+   1 deg by default), which bounds any direction that is left nearly flat.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from calib.analysis.base_parameters import NullDirection, base_columns, intermediate_fixed_origins, null_directions
+from calib.estimators.problem import Problem
+from calib.measurements.kinds import kind_of
+from calib.model.rig import Rig
+
+
+@dataclass(frozen=True)
+class GaugeSelection:
+    """The base parameters of a kind with nuisance parameters.
+
+    Attributes:
+        rig: The rig with the base parameters as its selection.
+        gauge: Names of the parameters fixed at nominal as the gauge.
+        gauge_sigma_ratio: ``{name: σ / σ_max}``: how visible each gauge column is
+            once the nuisance columns are projected out (near zero, but not zero, for base rotations).
+        rank: Rank of the robot columns once the nuisance columns are projected out.
+        total_rank: Rank of the whole Jacobian (robot and nuisance columns, gauge included).
+        null: The directions among the non-gauge parameters that the base set drops.
+    """
+
+    rig: Rig
+    gauge: tuple[str, ...]
+    gauge_sigma_ratio: dict[str, float]
+    rank: int
+    null: tuple[NullDirection, ...]
+    total_rank: int = 0
+
+
+def gauge_origins(rig: Rig) -> tuple[int, ...]:
+    """Indices of the origins a rigid motion of the base reproduces, for a kind whose ``GAUGE`` is ``"base"``.
+
+    Every origin up to and including the first movable joint's: nothing before that
+    joint's motion moves, so all of it is one rigid transform of the base.
+    """
+    if getattr(kind_of(rig), "GAUGE", None) != "base":
+        return ()
+    first = next(i for i, o in enumerate(rig.origins) if o.motion != "fixed")
+    return tuple(range(first + 1))
+
+
+def gauge_names(rig: Rig) -> tuple[str, ...]:
+    """The selected parameters on the kind's gauge origins (none for laser spots)."""
+    origins = set(gauge_origins(rig))
+    return tuple(p.name for p in rig.parameters if p.origin in origins)
+
+
+def select_base(rig: Rig, data, *, length_scale: float = 0.010, angle_scale: float = float(np.deg2rad(1.0)),
+                rtol: float = 1e-8) -> GaugeSelection:
+    """Fix the gauge and choose the base parameters of the rig's selection for ``data``.
+
+    Args:
+        rig: The rig; its selection is the candidate set.
+        data: The calibration data (any kind).
+        length_scale: One scaled unit of a length [m].
+        angle_scale: One scaled unit of an angle [rad].
+        rtol: Singular values below ``rtol · σ_max`` count as zero.
+    """
+    gauge = gauge_names(rig)
+    problem = Problem(rig, data)
+    _, J = problem.evaluate(problem.x0)
+    A = J * problem.scale(length_scale, angle_scale)
+    p = problem.n_robot
+    Q, _ = np.linalg.qr(A[:, p:]) if A.shape[1] > p else (np.zeros((A.shape[0], 0)), None)
+    A_robot = A[:, :p] - Q @ (Q.T @ A[:, :p])
+    s_all = np.linalg.svd(A, compute_uv=False)
+    s_max = float(s_all[0])
+    names = rig.parameters.names
+    where = {name: i for i, name in enumerate(names)}
+    ratios = {name: float(np.linalg.norm(A_robot[:, where[name]]) / s_max) for name in gauge}
+    keep = [i for i, name in enumerate(names) if name not in set(gauge)]
+    free = rig.with_parameters(rig.parameter_set("custom", tuple(names[i] for i in keep)))
+    free_names = free.parameters.names
+    A_free = A_robot[:, keep]
+    s = np.linalg.svd(A_free, compute_uv=False)
+    rank = int(np.sum(s > rtol * s_max))
+    cols = base_columns(A_free, rank, "ordered", free.parameters, intermediate_fixed_origins(free))
+    null = null_directions(A_free, cols, free_names)
+    base = free.with_parameters(free.parameter_set("custom", tuple(free_names[i] for i in cols)))
+    return GaugeSelection(base, gauge, ratios, rank, null, int(np.sum(s_all > rtol * s_max)))
+
+
+def without_gauge(rig: Rig) -> Rig:
+    """The rig with every selected parameter but the gauge's (for estimation over a redundant set)."""
+    gauge = set(gauge_names(rig))
+    return rig.with_parameters(rig.parameter_set("custom", tuple(n for n in rig.parameters.names if n not in gauge)))
