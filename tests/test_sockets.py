@@ -211,3 +211,23 @@ def test_normal_lm_matches_minpack(split):
     a = sockets.evaluate_placements(cal.rig, held, minpack.dk)[0].consistency_rms
     b = sockets.evaluate_placements(cal.rig, held, cal.result.dk)[0].consistency_rms
     assert abs(a - b) < 1e-8
+
+
+def test_simulated_round_trip(rig):
+    """Simulated sockets, noise-free, random errors on every origin: a held-out placement is reproduced to 1e-9 m."""
+    from calib.report.kind_run import KindRunOptions
+
+    rng = np.random.default_rng(0)
+    dk = rng.uniform(-1, 1, len(rig.parameters)) * rig.parameters.scale(0.002, np.deg2rad(0.2))
+    centres = {}
+    for k in range(3):
+        c = np.array([0.45, -0.25 + 0.25 * k, 0.05])
+        centres[(f"p{k}", "0")], centres[(f"p{k}", "1")] = c, c + np.array([0.05, 0.0, 0.0])
+    data = sockets.simulate(rig, dk, centres, 12, rng)
+    assert np.abs(sockets.SocketObservation(rig, data).evaluate(dk, np.concatenate(
+        [centres[g] for g in sockets.SocketObservation(rig, data).groups]))[0]).max() < 1e-11
+    train, test = data.of_placements(["p0", "p1"]), data.of_placements(["p2"])
+    nominal = sockets.evaluate_placements(rig, test, np.zeros(len(rig.parameters)))[0]
+    cal = fit(rig, train, KindRunOptions(use_prior=False))
+    after = sockets.evaluate_placements(cal.rig, test, cal.result.dk)[0]
+    assert nominal.consistency_rms > 1e-4 and after.consistency_rms < 1e-9 and after.distance_error < 1e-9

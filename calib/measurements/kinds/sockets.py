@@ -292,3 +292,71 @@ def evaluate_placements(rig: Rig, data: SocketSet, dk: np.ndarray) -> tuple[Plac
                        for a, b, d in obs.options.distances if a in index and b in index)
         out.append(PlacementFigures(placement, len(part), rms, errors))
     return tuple(out)
+
+
+def simulate(rig: Rig, dk: np.ndarray, centres: dict[tuple[str, str], np.ndarray], poses_per_socket: int,
+             rng: np.random.Generator, sigma: float = 0.0, spread: float = 0.6, joints: tuple[int, ...] = (0, 1, 3)
+             ) -> SocketSet:
+    """Poses of the actual robot with its ball in the given sockets, by moving three joints of random poses.
+
+    Each pose starts from joint values drawn ``spread`` [rad] wide about a seed configuration per socket (the
+    closest to the centre of 500 random draws in the sampling ranges); Newton's method on three joints then
+    brings the ball to the socket centre, plus Gaussian noise ``sigma`` [m] per coordinate (the hand
+    placement). Poses that do not converge to 1e-12 m within the joint limits are drawn again, up to
+    ``50 · poses_per_socket`` times.
+
+    Raises:
+        ValueError: a socket the arm does not reach often enough from its seed.
+
+    Args:
+        rig: The rig (kind sockets).
+        dk: (p,) the actual robot's errors [m, rad].
+        centres: ``{(placement, socket): (3,) centre in the root frame [m]}``.
+        poses_per_socket: Poses per socket.
+        rng: The only source of randomness.
+        sigma: Placement noise per coordinate [m].
+        spread: Width of the draw about each socket's random configuration [rad or m].
+        joints: The three columns of ``q`` that Newton's method moves.
+    """
+    lo, hi = rig.sampling_ranges.T
+    cols = list(joints)
+    q_all, placement, socket = [], [], []
+    for (place, name), centre in centres.items():
+        draws = rng.uniform(lo, hi, (500, len(lo)))
+        seed_q = draws[np.argmin(np.linalg.norm(rig.model.tool_placements(draws, dk)[:, 0, :3, 3] - centre, axis=1))]
+        found, attempts = 0, 0
+        while found < poses_per_socket:
+            attempts += 1
+            if attempts > 50 * poses_per_socket:
+                raise ValueError(f"socket {name!r} of placement {place!r} is out of reach from its seed")
+            q = np.clip(seed_q + rng.uniform(-spread / 2, spread / 2, len(lo)), lo, hi)
+            target = np.asarray(centre, dtype=float) + (rng.normal(0, sigma, 3) if sigma else 0.0)
+            q = _reach(rig, dk, q, target, cols)
+            if q is not None and np.all((q >= lo) & (q <= hi)):
+                q_all.append(q)
+                placement.append(place)
+                socket.append(name)
+                found += 1
+    return SocketSet(rig.joint_names, np.array(q_all), np.array(placement), np.array(socket))
+
+
+def _reach(rig: Rig, dk: np.ndarray, q: np.ndarray, target: np.ndarray, cols: list[int]) -> np.ndarray | None:
+    """Joint values with the ball at ``target`` (Newton on ``cols``, finite-difference Jacobian), or None."""
+    q = q.copy()
+
+    def ball(qq: np.ndarray) -> np.ndarray:
+        return rig.model.tool_placements(qq[None], dk)[0, 0, :3, 3]
+
+    for _ in range(30):
+        gap = ball(q) - target
+        if np.linalg.norm(gap) < 1e-12:
+            return q
+        J = np.empty((3, 3))
+        for k, c in enumerate(cols):
+            h = np.zeros(len(q))
+            h[c] = 1e-7
+            J[:, k] = (ball(q + h) - ball(q - h)) / 2e-7
+        if abs(np.linalg.det(J)) < 1e-9:
+            return None
+        q[cols] -= np.linalg.solve(J, gap)
+    return None
