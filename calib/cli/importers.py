@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Optional
 
 import typer
 
@@ -20,14 +21,40 @@ def mukca(
     out: Path = typer.Option(..., "--out", help="Sockets measurement CSV to write (<joints>,placement,socket)."),
     joints: str = typer.Option(",".join(f"panda_joint{i}" for i in range(1, 8)), "--joints",
                                help="Comma-separated joint names of the columns, as in the URDF."),
+    placements: Optional[str] = typer.Option(None, "--placements", help="Comma-separated placements to keep "
+                                                                        "(e.g. one held-out placement for --test)."),
+    exclude: Optional[str] = typer.Option(None, "--exclude", help="Comma-separated placements to leave out (e.g. "
+                                                                  "the held-out one, for the training file)."),
     force: bool = FORCE_OPT,
 ) -> None:
-    """Convert MUKCa's two-socket data (platonics-delft/kinematics_calibration) to a sockets file."""
+    """Convert MUKCa's two-socket data (platonics-delft/kinematics_calibration) to a sockets file.
+
+    ``--placements`` / ``--exclude`` write one part of it: a training file and a held-out file for
+    ``calib run --measurements TRAIN --test TEST``.
+    """
+    # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
+    from calib.errors import InputError
     from calib.files import atomic_write
     from calib.measurements.mukca import read_mukca
 
-    data = read_mukca(folder, tuple(j.strip() for j in joints.split(",") if j.strip()))
+    data = read_mukca(folder, _labels(joints))
+    for key, labels in (("--placements", _labels(placements)), ("--exclude", _labels(exclude))):
+        unknown = [label for label in labels if label not in data.placements]
+        if unknown:
+            raise InputError(f"no placement {', '.join(repr(u) for u in unknown)} in {folder}.", key=key,
+                             hint=f"Placements: {', '.join(data.placements)}.")
+    if placements is not None:
+        data = data.of_placements(_labels(placements))
+    if exclude is not None:
+        data = data.of_placements([p for p in data.placements if p not in _labels(exclude)])
+    if len(data) == 0:
+        raise InputError("no pose is left after --placements and --exclude.", key="--exclude")
     comments = (f"imported by calib from MUKCa folder {folder}: {len(data)} poses, placements "
                 f"{', '.join(data.placements)}", "joint values [rad]; placement and socket are labels")
     atomic_write(out, data.to_csv(comments), force=force, inputs=[folder])
-    console.print(f"wrote {out} ({len(data)} poses, {len(data.placements)} placements)")
+    console.print(f"wrote {out} ({len(data)} poses, {len(data.placements)} placements: {', '.join(data.placements)})")
+
+
+def _labels(text: str | None) -> tuple[str, ...]:
+    """The comma-separated labels of an option, stripped; () for None."""
+    return () if text is None else tuple(t.strip() for t in text.split(",") if t.strip())
