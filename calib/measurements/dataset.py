@@ -25,6 +25,7 @@ from typing import Iterable
 
 import numpy as np
 
+from calib.measurements.records import PoseRecords
 from calib.errors import MeasurementFileError, suggest
 from calib.files import atomic_write, decode_text, read_input
 from calib.model.rig import Rig
@@ -36,7 +37,7 @@ DEGREE_HINT = 2 * math.pi + 1e-9
 
 
 @dataclass(frozen=True)
-class MeasurementSet:
+class MeasurementSet(PoseRecords):
     """Joint values and measured spots of n poses.
 
     Attributes:
@@ -55,18 +56,7 @@ class MeasurementSet:
     source: Path | None = None
     lines: np.ndarray | None = None
 
-    def __post_init__(self) -> None:
-        if self.lines is None:
-            object.__setattr__(self, "lines", np.zeros(len(self.q), dtype=int))
-
-    def __len__(self) -> int:
-        return len(self.q)
-
-    def subset(self, index: np.ndarray) -> "MeasurementSet":
-        """The poses at ``index`` (an integer array or a boolean mask)."""
-        index = np.asarray(index)
-        return MeasurementSet(self.joint_names, self.laser_names, self.q[index], self.spots[index], self.source,
-                              self.lines[index])
+    PER_POSE = ("q", "spots", "lines")
 
     @property
     def columns(self) -> tuple[str, ...]:

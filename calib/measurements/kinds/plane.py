@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from calib.measurements.records import PoseRecords
 from calib.errors import MeasurementFileError, SetupError
 from calib.measurements.kinds.base import Nuisance, gauss_newton_nuisance
 from calib.measurements.table_file import read_table, table_csv
@@ -71,7 +72,7 @@ def options(rig: Rig) -> PlaneOptions:
 
 
 @dataclass(frozen=True)
-class PlaneSet:
+class PlaneSet(PoseRecords):
     """Joint values of poses with the tool point on a plane.
 
     Attributes:
@@ -88,16 +89,7 @@ class PlaneSet:
     source: Path | None = None
     lines: np.ndarray | None = None
 
-    def __post_init__(self) -> None:
-        if self.lines is None:
-            object.__setattr__(self, "lines", np.zeros(len(self.q), dtype=int))
-
-    def __len__(self) -> int:
-        return len(self.q)
-
-    def subset(self, index: np.ndarray) -> "PlaneSet":
-        index = np.asarray(index)
-        return PlaneSet(self.joint_names, self.q[index], self.plane[index], self.source, self.lines[index])
+    PER_POSE = ("q", "plane", "lines")
 
     @property
     def planes(self) -> tuple[str, ...]:

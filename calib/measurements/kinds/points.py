@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from calib.measurements.records import PoseRecords
 from calib.errors import SetupError
 from calib.measurements.kinds.base import Nuisance, gauss_newton_nuisance
 from calib.measurements.table_file import read_table, table_csv
@@ -97,7 +98,7 @@ def options(rig: Rig) -> PointOptions:
 
 
 @dataclass(frozen=True)
-class PointSet:
+class PointSet(PoseRecords):
     """Joint values and measured marker positions.
 
     Attributes:
@@ -116,17 +117,7 @@ class PointSet:
     source: Path | None = None
     lines: np.ndarray | None = None
 
-    def __post_init__(self) -> None:
-        if self.lines is None:
-            object.__setattr__(self, "lines", np.zeros(len(self.q), dtype=int))
-
-    def __len__(self) -> int:
-        return len(self.q)
-
-    def subset(self, index: np.ndarray) -> "PointSet":
-        index = np.asarray(index)
-        return PointSet(self.joint_names, self.markers, self.q[index], self.points[index], self.source,
-                        self.lines[index])
+    PER_POSE = ("q", "points", "lines")
 
     def to_csv(self, comments: tuple[str, ...] = ()) -> str:
         columns = {f"{m}_{a}": self.points[:, k, i] for k, m in enumerate(self.markers) for i, a in enumerate(_AXES)}

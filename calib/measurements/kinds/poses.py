@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from calib.measurements.records import PoseRecords
 from calib.errors import MeasurementFileError, SetupError
 from calib.measurements.kinds.base import Nuisance, gauss_newton_nuisance, small_rotation, vee
 from calib.measurements.kinds.points import rigid_fit
@@ -84,7 +85,7 @@ def options(rig: Rig) -> PoseOptions:
 
 
 @dataclass(frozen=True)
-class PoseSet:
+class PoseSet(PoseRecords):
     """Joint values and measured poses.
 
     Attributes:
@@ -101,16 +102,7 @@ class PoseSet:
     source: Path | None = None
     lines: np.ndarray | None = None
 
-    def __post_init__(self) -> None:
-        if self.lines is None:
-            object.__setattr__(self, "lines", np.zeros(len(self.q), dtype=int))
-
-    def __len__(self) -> int:
-        return len(self.q)
-
-    def subset(self, index: np.ndarray) -> "PoseSet":
-        index = np.asarray(index)
-        return PoseSet(self.joint_names, self.q[index], self.poses[index], self.source, self.lines[index])
+    PER_POSE = ("q", "poses", "lines")
 
     def to_csv(self, comments: tuple[str, ...] = ()) -> str:
         quats = np.array([pin.Quaternion(M[:3, :3]).coeffs() for M in self.poses])  # x, y, z, w

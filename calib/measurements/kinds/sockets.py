@@ -38,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
+from calib.measurements.records import PoseRecords
 from calib.errors import MeasurementFileError, SetupError
 from calib.measurements.kinds.base import Nuisance, gauss_newton_nuisance
 from calib.measurements.table_file import read_table, table_csv
@@ -95,7 +96,7 @@ def options(rig: Rig) -> SocketOptions:
 
 
 @dataclass(frozen=True)
-class SocketSet:
+class SocketSet(PoseRecords):
     """Joint values of poses with the ball in a socket.
 
     Attributes:
@@ -114,18 +115,7 @@ class SocketSet:
     source: Path | None = None
     lines: np.ndarray | None = None
 
-    def __post_init__(self) -> None:
-        if self.lines is None:
-            object.__setattr__(self, "lines", np.zeros(len(self.q), dtype=int))
-
-    def __len__(self) -> int:
-        return len(self.q)
-
-    def subset(self, index: np.ndarray) -> "SocketSet":
-        """The poses at ``index`` (an integer array or a boolean mask)."""
-        index = np.asarray(index)
-        return SocketSet(self.joint_names, self.q[index], self.placement[index], self.socket[index], self.source,
-                         self.lines[index])
+    PER_POSE = ("q", "placement", "socket", "lines")
 
     @property
     def placements(self) -> tuple[str, ...]:
