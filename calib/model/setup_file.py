@@ -103,6 +103,8 @@ class Setup:
     min_limit_margin: float = 0.0
     noise: NoiseModel = field(default_factory=lambda: NoiseModel("uniform", 0.002))
     prior: PriorSpec = field(default_factory=PriorSpec)
+    camera: "CameraSpec | None" = None
+    markers: "MarkerSpec | None" = None
 
 
 # --------------------------------------------------------------------- checks
@@ -158,7 +160,7 @@ class _Reader:
         return value
 
 
-_SECTIONS = ("description", "module", "screen", "parameters", "sampling", "noise", "prior")
+_SECTIONS = ("description", "module", "screen", "parameters", "sampling", "noise", "prior", "camera")
 
 
 def load_setup(path: str | Path) -> Setup:
@@ -197,7 +199,7 @@ def parse_setup(data: dict, path: Path | None = None) -> Setup:
     module = _module(_Reader(top.get("module", top.table_of), "module", path,
                              ("frame", "lasers", "mount", "xyz", "rpy", "laser_rpy")))
     screen = _screen(_Reader(top.get("screen", top.table_of), "screen", path,
-                             ("xyz", "rpy", "center", "size", "max_incidence_deg")))
+                             ("xyz", "rpy", "center", "size", "max_incidence_deg", "markers")))
     if "parameters" in data:
         kwargs.update(_parameters(_Reader(top.get("parameters", top.table_of), "parameters", path, ("preset", "estimate"))))
     if "sampling" in data:
@@ -207,6 +209,7 @@ def parse_setup(data: dict, path: Path | None = None) -> Setup:
     if "prior" in data:
         kwargs["prior"] = _prior(_Reader(top.get("prior", top.table_of), "prior", path,
                                          ("length_sigma", "angle_sigma_deg", "sigma")))
+    kwargs.update(_camera_and_markers(top, data, path))  # [camera] and [screen.markers]: the images' keys
     return Setup(path=path, module=module, screen=screen, **kwargs)
 
 
@@ -317,3 +320,131 @@ def _prior(r: _Reader) -> PriorSpec:
             r.fail(f"sigma.{name}", f"'prior.sigma.{name}' must be positive (SI units: m or rad).")
         overrides[name] = sigma
     return PriorSpec(length_sigma=length, angle_sigma=math.radians(angle_deg), overrides=overrides)
+
+
+# ------------------------------------------------- [camera] and [screen.markers]
+@dataclass(frozen=True)
+class CameraSpec:
+    """The stationary camera as written in ``[camera]`` (see ``docs/camera.md``).
+
+    Either ``calibration`` names the file ``calib camera`` writes (relative to
+    the setup file's folder), or ``size``, ``matrix`` and ``distortion`` give
+    the model. ``position``, ``look_at`` and ``up`` place the camera for
+    ``calib simulate --images`` only: ``calib spots`` finds the camera from the
+    markers.
+
+    Attributes:
+        size: (width, height) [px], or None with ``calibration``.
+        matrix: (3, 3) camera matrix [px], or None.
+        distortion: (5,) OpenCV coefficients (k1, k2, p1, p2, k3), or None.
+        calibration: Path of a camera TOML file, or None.
+        position: (3,) camera centre in the screen frame [m], or None.
+        look_at: (3,) point the optical axis goes through, screen frame [m].
+        up: (3,) direction that appears up in the image, screen frame.
+    """
+
+    size: tuple[int, int] | None = None
+    matrix: np.ndarray | None = None
+    distortion: np.ndarray | None = None
+    calibration: Path | None = None
+    position: np.ndarray | None = None
+    look_at: np.ndarray | None = None
+    up: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))
+
+
+@dataclass(frozen=True)
+class MarkerSpec:
+    """The ArUco markers on the screen, ``[screen.markers]``.
+
+    Attributes:
+        dictionary: Name of a ``cv2.aruco`` predefined dictionary (``"DICT_4X4_50"``).
+        size: Side of the marker's outer black square [m].
+        ids: Marker ids, one per centre.
+        centers: (n, 2) marker centres (y, z) in the screen frame [m].
+        facing: ``"+x"`` or ``"-x"``: the side of the plane x = 0 the markers read correctly from.
+    """
+
+    dictionary: str
+    size: float
+    ids: tuple[int, ...]
+    centers: np.ndarray
+    facing: str = "+x"
+
+
+_CAMERA_KEYS = ("size", "matrix", "distortion", "calibration", "position", "look_at", "up")
+_MARKER_KEYS = ("dictionary", "size", "ids", "centers", "facing")
+
+
+def _camera_and_markers(top: _Reader, data: dict, path: Path | None) -> dict:
+    out: dict[str, Any] = {}
+    if "camera" in data:
+        out["camera"] = _camera(_Reader(top.get("camera", top.table_of), "camera", path, _CAMERA_KEYS))
+    screen = data.get("screen", {})
+    if isinstance(screen, dict) and "markers" in screen:
+        r = _Reader(screen, "screen", path, ("xyz", "rpy", "center", "size", "max_incidence_deg", "markers"))
+        out["markers"] = _markers(_Reader(r.get("markers", r.table_of), "screen.markers", path, _MARKER_KEYS))
+    return out
+
+
+def _matrix(r: _Reader, name: str, rows: int, cols: int) -> np.ndarray:
+    value = r.table[name]
+    if not isinstance(value, list) or len(value) != rows or not all(isinstance(v, list) and len(v) == cols
+                                                                     for v in value):
+        r.fail(name, f"'{r.key(name)}' must be {rows} rows of {cols} numbers, not {value!r}.")
+    return np.array([[r.number(name, v) for v in row] for row in value])
+
+
+def _camera(r: _Reader) -> CameraSpec:
+    given = [k for k in ("size", "matrix", "distortion") if k in r.table]
+    calibration = r.get("calibration", r.string)
+    if calibration is not None and given:
+        r.fail(given[0], f"'camera.{given[0]}' does not go with 'camera.calibration': the file holds the model.")
+    if calibration is None and len(given) < 3:
+        missing = [k for k in ("size", "matrix", "distortion") if k not in r.table]
+        r.fail(missing[0], f"'camera.{missing[0]}' is missing: give size, matrix and distortion, or calibration.")
+    kwargs: dict[str, Any] = {}
+    for name in ("position", "look_at", "up"):
+        if name in r.table:
+            kwargs[name] = r.vector(3)(name, r.table[name])
+    if ("position" in kwargs) != ("look_at" in kwargs):
+        r.fail("position" if "look_at" in kwargs else "look_at",
+               "'camera.position' and 'camera.look_at' go together (they place the camera for simulation).")
+    if calibration is not None:
+        base = r.path.parent if r.path is not None else Path(".")
+        return CameraSpec(calibration=base / calibration, **kwargs)
+    size = r.vector(2)("size", r.table["size"])
+    if np.any(size < 1) or np.any(size != np.round(size)):
+        r.fail("size", f"'camera.size' must be [width, height] in whole pixels, not {r.table['size']!r}.")
+    matrix = _matrix(r, "matrix", 3, 3)
+    if not (matrix[0, 0] > 0 and matrix[1, 1] > 0 and np.allclose(matrix[2], [0, 0, 1]) and matrix[1, 0] == 0):
+        r.fail("matrix", "'camera.matrix' must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0 [px].")
+    dist = r.table["distortion"]
+    if not isinstance(dist, list) or len(dist) not in (4, 5, 8, 12, 14):
+        r.fail("distortion", f"'camera.distortion' must hold 4, 5, 8, 12 or 14 numbers in OpenCV's order "
+               f"(k1, k2, p1, p2, k3, ...), not {dist!r}.")
+    distortion = np.array([r.number("distortion", v) for v in dist])
+    return CameraSpec(size=(int(size[0]), int(size[1])), matrix=matrix, distortion=distortion, **kwargs)
+
+
+def _markers(r: _Reader) -> MarkerSpec:
+    for required in ("dictionary", "size", "ids", "centers"):
+        if required not in r.table:
+            r.fail(required, f"'screen.markers.{required}' is missing (see docs/camera.md).")
+    size = r.get("size", r.number)
+    if not size > 0:
+        r.fail("size", f"'screen.markers.size' must be a positive side length [m], not {size}.")
+    ids = r.table["ids"]
+    if not isinstance(ids, list) or not ids or not all(isinstance(i, int) and not isinstance(i, bool) and i >= 0
+                                                      for i in ids):
+        r.fail("ids", f"'screen.markers.ids' must be a non-empty list of marker ids (integers >= 0), not {ids!r}.")
+    if len(set(ids)) != len(ids):
+        r.fail("ids", "'screen.markers.ids' lists an id twice.")
+    centers = r.table["centers"]
+    if not isinstance(centers, list) or len(centers) != len(ids):
+        r.fail("centers", f"'screen.markers.centers' must hold {len(ids)} [y, z] pairs, one per id.")
+    centers = np.array([r.vector(2)("centers", c) for c in centers])
+    facing = r.get("facing", r.string, "+x")
+    if facing not in ("+x", "-x"):
+        r.fail("facing", f"'screen.markers.facing' must be \"+x\" or \"-x\", not '{facing}'.")
+    return MarkerSpec(dictionary=r.get("dictionary", r.string), size=size, ids=tuple(ids), centers=centers,
+                      facing=facing)
