@@ -8,7 +8,7 @@ converge ends with exit code 1.
 
 from __future__ import annotations
 
-from calib.cli import analysis, run, show  # noqa: F401  (each module registers its commands on `app`)
+from calib.cli import analysis, images, run, show  # noqa: F401  (each module registers its commands on `app`)
 from calib.cli.common import app
 
 

@@ -9,6 +9,8 @@ import typer
 
 from calib.cli.common import (FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, console, err_console, guarded, progress,
                               resolve_rig_paths)
+from calib.cli.images import (IMAGE_OUTPUTS, IMAGES_RUN_OPT, IMAGES_SIM_OPT, RENDER_OPT, extract_images,  # images
+                               image_renderer, with_image_report)
 from calib.errors import InputError
 
 
@@ -24,9 +26,11 @@ def simulate(
     noise: str = typer.Option("uniform:0.002", "--noise", help="Camera noise per coordinate: 0, uniform:HALF_WIDTH_M "
                                                               "or gauss:SIGMA_M [m]."),
     out: Path = typer.Option(..., "--out", help="Measurement CSV to write; the truth goes to <out stem>.truth.json."),
+    images: Optional[Path] = IMAGES_SIM_OPT,  # images: rendered camera views (calib.cli.images)
+    render: str = RENDER_OPT,  # images
     force: bool = FORCE_OPT,
 ) -> None:
-    """Write a simulated measurement file and the JSON of its true errors."""
+    """Write a simulated measurement file and the JSON of its true errors (and, with --images, the camera's images)."""
     import numpy as np
 
     from calib.model.noise import parse_noise
@@ -47,9 +51,12 @@ def simulate(
     check_writable(out, force=force, inputs=inputs)
     check_writable(truth, force=force, inputs=inputs)
     rig = load_rig(urdf, setup)
+    renderer = image_renderer(rig, images, render, seed, force)  # images: checked before any work
     sim = run_simulation(rig, poses, np.random.default_rng(seed), errors=errors, noise=noise_model)
     write_simulation(rig, sim, out, truth, force=force, inputs=inputs, seed=seed, errors=errors)
     console.print(f"wrote {out} ({poses} poses) and {truth}")
+    if renderer is not None:  # images
+        renderer(sim)
 
 
 @app.command()
@@ -61,6 +68,7 @@ def run(
         None, "--measurements", help="Measurement CSV of a real robot (docs/measurements.md). Without it, run the "
                                      "paper's simulated study."),
     out: Path = typer.Option(Path("results"), "--out", help="Output folder (created if missing)."),
+    images: Optional[Path] = IMAGES_RUN_OPT,  # images: spots from camera images (calib.cli.images)
     seed: int = SEED_OPT,
     method: str = typer.Option("lm", "--method", help="Estimator for --measurements: lm (damped least squares, "
                                                       "default), lse (Gauss-Newton), ekf (paper) or online-ekf."),
@@ -78,7 +86,8 @@ def run(
     outlier_sigmas: float = typer.Option(3.5, "--outlier-sigmas", min=1.0, help="Outlier threshold [σ of the noise] "
                                                                                  "for the reported outlier list."),
     trials: int = typer.Option(1, "--trials", min=1, help="Study: repeat over this many seeds (seed, seed+1, ...)."),
-    jobs: int = typer.Option(1, "--jobs", min=1, help="Study: trials run in this many parallel processes."),
+    jobs: int = typer.Option(1, "--jobs", min=1, help="Study: trials run in this many parallel processes; "
+                                                      "--images: images read by this many processes."),
     poses: int = typer.Option(150, "--poses", min=10, help="Study: measurable poses per trial (paper: 150)."),
     errors: str = typer.Option("paper", "--errors", help="Study: true errors, paper or random."),
     noise: Optional[str] = typer.Option(None, "--noise", help="Study: camera noise 0, uniform:HALF_WIDTH_M or "
@@ -106,11 +115,17 @@ def run(
 
     inputs.append(default_setup_path(urdf))
     rig = load_rig(urdf, setup)
-    if measurements is not None:
+    if measurements is not None and images is not None:  # images
+        raise InputError("give --measurements or --images, not both.", key="--images")
+    extraction = None  # images
+    if measurements is not None or images is not None:
         from calib.measurements.dataset import read_measurements
 
-        check_outputs(out, _output_names(rig, measured=True), force=force, inputs=inputs)
-        data = read_measurements(measurements, rig)
+        check_outputs(out, _output_names(rig, measured=True) + list(IMAGE_OUTPUTS if images else ()), force=force,
+                      inputs=inputs)
+        if images is not None:  # images
+            extraction = extract_images(rig, images, jobs)
+        data = read_measurements(measurements, rig) if images is None else extraction.measurements()
         options = CalibrationOptions(method=method, test_fraction=test_fraction, seed=seed, loss=loss,
                                      use_prior=prior, sigma=noise_sigma, reject=reject,
                                      outlier_threshold=outlier_sigmas)
@@ -118,6 +133,8 @@ def run(
             result = calibrate_measurements(rig, data, options)
     else:
         result = _study(rig, seed, trials, jobs, poses, errors, noise, out, force, inputs)
+    if extraction is not None:  # images: the per-image report goes into report.md
+        result = with_image_report(result, extraction)
     for table in result.tables:
         console.print(table.rich())
     written = write_outputs(result, out, force=force, inputs=inputs)
