@@ -12,7 +12,10 @@ Medians over repeats, in milliseconds:
   paper's case 6 (150 noise-free poses, paper errors), with iteration counts;
 * ``scipy_fd_case6_ms``: the usual toolbox baseline, ``scipy.optimize.least_squares(method="lm")``
   with its own finite-difference Jacobian on the same residual, to the same solution;
-* per case (10 ... 150 poses) and method, time to convergence.
+* per case (10 ... 150 poses) and method, time to convergence;
+* ``spots_image_ms``: ``calib spots`` on one 12-megapixel image (4096 x 3000 JPEG 95 of MyBot's screen, read
+  from disk, markers, homography, spots, labels) on one core, against ``imread_blur_ms``: a plain
+  ``cv2.imread`` + ``cv2.GaussianBlur`` (sigma 2 px) of the same file (``imread_ms``: the read alone).
 """
 
 from __future__ import annotations
@@ -70,12 +73,54 @@ def scipy_fd(problem: Problem):
     return run
 
 
+def image_bench(repeats: int) -> dict:
+    """One 12-MP image through the per-image pipeline, against imread (+ blur) of the same file, one core."""
+    import tempfile
+
+    import cv2
+
+    from calib.images.extract import extract_image, read_gray
+    from calib.images.render import RenderOptions, encode, render_spots, screen_scene
+    from calib.images.simulation import setup_camera
+
+    cv2.setNumThreads(1)
+    rig = load_rig(mybot_urdf())
+    sim = simulate(rig, 1, np.random.default_rng(0), errors="paper")
+    camera, layout, pose = setup_camera(rig, for_rendering=True)
+    scene = screen_scene(camera, pose, layout, RenderOptions())
+    _, beams = rig.beams(sim.measurements.q, sim.dk_true)
+    image = render_spots(scene, sim.measurements.spots[0], beams[0], np.random.default_rng(1))
+    predicted = rig.spots(sim.measurements.q)[0]
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "screen.jpg"
+        path.write_bytes(encode(image, 95))
+        result = extract_image(read_gray(path), camera, layout, 3, predicted)
+        out = {"spots_image_ms": median_ms(lambda: extract_image(read_gray(path, camera), camera, layout, 3,
+                                                                 predicted), repeats),
+               "imread_ms": median_ms(lambda: cv2.imread(str(path), cv2.IMREAD_GRAYSCALE), repeats),
+               "imread_blur_ms": median_ms(lambda: cv2.GaussianBlur(cv2.imread(str(path), cv2.IMREAD_GRAYSCALE),
+                                                                    (0, 0), 2.0), repeats)}
+    out["spots_image_accepted"] = float(result.accepted)
+    out["spots_image_max_error_mm"] = float(np.abs(result.spots_screen - sim.measurements.spots[0]).max() * 1e3)
+    out["spots_image_over_imread_blur"] = out["spots_image_ms"] / out["imread_blur_ms"]
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--json", type=Path, help="write the figures here")
     ap.add_argument("--repeats", type=int, default=21)
     ap.add_argument("--quick", action="store_true", help="fewer repeats for the slow solvers")
+    ap.add_argument("--only-images", action="store_true", help="run the image benchmark alone")
     args = ap.parse_args()
+    if args.only_images:
+        with single_thread():
+            out = image_bench(args.repeats)
+        for key, value in out.items():
+            print(f"{key:34s} {value:12.4g}")
+        if args.json:
+            args.json.write_text(json.dumps(out, indent=1) + "\n")
+        return
     slow = 3 if args.quick else 7
     out: dict = {}
     with single_thread():
@@ -115,6 +160,7 @@ def main() -> None:
             out["analyze_150_ms"] = median_ms(lambda: analyze(rig, q), slow)
         except ImportError:
             pass
+        out.update(image_bench(args.repeats))
 
     print(f"{'figure':34s} {'value':>12s}")
     for key, value in out.items():

@@ -217,3 +217,20 @@ def test_camera_bad_board_option_exits_2(tmp_path):
     """--board must be COLSxROWS."""
     r = invoke("camera", "--images", tmp_path, "--board", "nine", "--square", 0.03, "--out", tmp_path / "c.toml")
     assert r.exit_code == 2 and "--board" in r.output
+
+
+def test_camera_page_example_runs(tmp_path, monkeypatch):
+    """docs/camera.md's Python example runs and prints an accepted image with spots within 1 mm."""
+    import contextlib
+    import io
+    import re
+    from pathlib import Path
+
+    monkeypatch.chdir(tmp_path)
+    page = Path(__file__).resolve().parent.parent / "docs" / "camera.md"
+    blocks = re.findall(r"```python\n(.*?)```", page.read_text(), flags=re.S)
+    assert len(blocks) == 1
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        exec(compile(blocks[0], "camera.md", "exec"), {})
+    assert out.getvalue().split() == ["True", "6", "True"]

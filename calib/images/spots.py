@@ -1,8 +1,11 @@
 """Laser spots in an image: bright blobs above the local background, refined to sub-pixel.
 
 Candidates are the connected regions (``cv2.connectedComponentsWithStats``)
-where a shrunk copy of the image exceeds its own local mean (``cv2.blur`` over
-a box four times the largest spot radius) by ``min_contrast``. Each candidate is then refined on the
+where a shrunk copy of the image exceeds the local mean of the pixels off the
+markers (``cv2.blur`` over a box four times the largest spot radius) by half
+``min_contrast`` (shrinking dims a small spot); a candidate is kept when its
+peak (3 x 3 mean) on the full image exceeds the local background by
+``min_contrast``, and when it is not a piece of a brighter spot already found. Each candidate is then refined on the
 full-resolution image: a plane fitted to the window's border is the local
 background, and the centroid of the intensity above it (minus three times the
 border's noise, which keeps the weights symmetric about the spot) is the spot
@@ -61,10 +64,10 @@ def find_blobs(gray: np.ndarray, exclude_small: np.ndarray | None = None, *, min
     factor = shrink_factor(gray.shape, long_side)
     small = shrink(gray, factor) if small is None else small
     k = 2 * int(np.ceil(2 * max_spot_px / factor)) + 1  # the box is large beside a spot: a spot barely lifts it
-    background = cv2.blur(small, (k, k))
-    mask = cv2.subtract(small, background) > min_contrast * 255
-    if exclude_small is not None:
-        mask &= ~exclude_small
+    valid = np.ones(small.shape, np.float32) if exclude_small is None else (~exclude_small).astype(np.float32)
+    with np.errstate(invalid="ignore", divide="ignore"):  # the mean of the valid pixels only: markers do not darken it
+        background = cv2.blur(small.astype(np.float32) * valid, (k, k)) / cv2.blur(valid, (k, k))
+    mask = (small - np.nan_to_num(background, nan=255.0) > 0.5 * min_contrast * 255) & (valid > 0)
     n, _, stats, centroids = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
     blobs = []
     for i in range(1, n):
@@ -73,9 +76,13 @@ def find_blobs(gray: np.ndarray, exclude_small: np.ndarray | None = None, *, min
         guess = centroids[i] * factor + (factor - 1) / 2
         half = int(max(stats[i, cv2.CC_STAT_WIDTH], stats[i, cv2.CC_STAT_HEIGHT]) * factor + 4)
         blob = refine(gray, guess, half, saturation)
-        if blob is not None:
-            blobs.append(blob)
-    return sorted(blobs, key=lambda b: -b.contrast)
+        if blob is not None and blob.contrast >= min_contrast:
+            blobs.append((blob, half))
+    kept: list[Blob] = []
+    for blob, half in sorted(blobs, key=lambda b: -b[0].contrast):  # pieces of one spot refine to one centre
+        if all(np.linalg.norm(blob.centre_px - k.centre_px) > half / 2 for k in kept):
+            kept.append(blob)
+    return kept
 
 
 def refine(gray: np.ndarray, guess_px: np.ndarray, half: int, saturation: int = 250,
@@ -101,7 +108,8 @@ def refine(gray: np.ndarray, guess_px: np.ndarray, half: int, saturation: int = 
         centre = np.array([c0 + m["m10"] / m["m00"], r0 + m["m01"] / m["m00"]])
         cov = np.array([[m["mu20"], m["mu11"]], [m["mu11"], m["mu02"]]]) / m["m00"]
         low, high = np.linalg.eigvalsh(cov)
-        blob = Blob(centre, float(np.sqrt(high / max(low, 1e-12))), float(resid.max() / 255.0),
+        peak = float(cv2.blur(resid, (3, 3)).max())  # a 3 x 3 mean: a noise pixel does not pass for a spot
+        blob = Blob(centre, float(np.sqrt(max(high, 0.0) / max(low, 1e-12))), peak / 255.0,
                     int(np.count_nonzero((window >= saturation) & (weights > 0))), on_border)
     return blob
 
