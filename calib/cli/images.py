@@ -64,15 +64,15 @@ def image_renderer(rig, folder: Optional[Path], render: str, seed: int, force: b
         return None
     import numpy as np
 
-    from calib.files import check_writable
     from calib.images.simulation import render_simulation, setup_camera, write_rendered
 
     options, per_laser = _options_from(render)
     setup_camera(rig, for_rendering=True)  # a missing or bad [camera] fails before any work
     if folder.exists() and not folder.is_dir():
         raise InputError("--images must be a folder.", path=folder, key="--images")
-    if folder.is_dir():
-        check_writable(folder / "poses.csv", force=force)
+    if folder.is_dir() and any(folder.iterdir()) and not force:
+        raise InputError("the image folder is not empty.", path=folder, key="--images",
+                         hint="Pass --force to overwrite its images, or give a new folder.")
 
     def render(sim) -> None:
         n = len(sim.measurements)

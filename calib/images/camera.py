@@ -15,7 +15,7 @@ import numpy as np
 
 from calib.errors import SetupError
 from calib.files import decode_text, read_input
-from calib.model.setup_file import CameraSpec, parse_setup
+from calib.model.setup_file import CameraSpec, parse_camera_table
 
 UNDISTORT_CRITERIA = (3, 50, 1e-14)  # cv2.TERM_CRITERIA_COUNT | EPS, 50 iterations, 1e-14: converged, not 5 steps
 
@@ -84,14 +84,15 @@ class CameraModel:
         return "\n".join(lines) + "\n" + extra
 
 
-def camera_model(spec: CameraSpec, setup_path: Path | None = None) -> CameraModel:
+def camera_model(spec: CameraSpec) -> CameraModel:
     """The camera of a parsed ``[camera]`` table, reading its calibration file when it names one."""
     if spec.calibration is not None:
         return load_camera_file(spec.calibration)
     return CameraModel(spec.size, np.asarray(spec.matrix, float), np.asarray(spec.distortion, float))
 
 
-CAMERA_FILE_KEYS = ("size", "matrix", "distortion", "rms_px", "views", "board", "square", "per_view_rms_px")
+CAMERA_FILE_FIGURES = ("rms_px", "views", "board", "square", "per_view_rms_px")
+"""Keys of a camera file that report how it was made; they do not change the model."""
 
 
 def load_camera_file(path: str | Path) -> CameraModel:
@@ -108,11 +109,8 @@ def load_camera_file(path: str | Path) -> CameraModel:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise SetupError(f"not valid TOML: {e}.", path=path) from e
-    unknown = [k for k in data if k not in CAMERA_FILE_KEYS]
-    if unknown:
-        raise SetupError(f"unknown key '{unknown[0]}' in the camera file.", path=path, key=unknown[0],
-                         hint=f"Known keys: {', '.join(CAMERA_FILE_KEYS)}.")
-    model = {k: data[k] for k in ("size", "matrix", "distortion") if k in data}
-    setup = parse_setup({"module": {"frame": "m", "lasers": ["l"]}, "screen": {"center": [0, 0], "size": [1, 1]},
-                         "camera": model}, path)
-    return camera_model(setup.camera)  # the [camera] table was given, so it is parsed
+    spec = parse_camera_table(data, path, prefix="", ignored=CAMERA_FILE_FIGURES)
+    if spec.calibration is not None:
+        raise SetupError("a camera file gives size, matrix and distortion, not another calibration file.",
+                         path=path, key="calibration")
+    return camera_model(spec)

@@ -116,13 +116,14 @@ class _Task:
     names: tuple[str, ...]
     line: int
     predicted: np.ndarray
+    per_laser: bool
     camera: CameraModel
     layout: MarkerLayout
     options: ExtractionOptions
 
 
 def _extract_pose(task: _Task) -> PoseResult:
-    per_laser = len(task.names) > 1 or len(task.predicted) == 1
+    per_laser = task.per_laser or len(task.predicted) == 1
     results = []
     for name in task.names:
         gray = read_gray(task.folder / name, task.camera)
@@ -158,7 +159,7 @@ def extract_folder(poses: PoseImages, camera: CameraModel, layout: MarkerLayout,
     Raises:
         ImageFileError: an image is missing, unreadable or not the camera's size.
     """
-    tasks = [_Task(poses.folder, names, int(line), np.asarray(p), camera, layout, options)
+    tasks = [_Task(poses.folder, names, int(line), np.asarray(p), poses.per_laser, camera, layout, options)
              for names, line, p in zip(poses.images, poses.lines, predicted)]
     results = []
     if jobs <= 1:

@@ -386,6 +386,14 @@ def _camera_and_markers(top: _Reader, data: dict, path: Path | None) -> dict:
     return out
 
 
+def parse_camera_table(table: dict, path: Path | None, prefix: str = "camera", ignored: tuple[str, ...] = ()
+                       ) -> CameraSpec:
+    """Check a camera table: ``[camera]`` of a setup, or (``prefix=""``) a camera file whose ``ignored`` keys are
+    informative only."""
+    _Reader(table, prefix, path, _CAMERA_KEYS + ignored)  # raises on an unknown key
+    return _camera(_Reader({k: v for k, v in table.items() if k not in ignored}, prefix, path, _CAMERA_KEYS))
+
+
 def _matrix(r: _Reader, name: str, rows: int, cols: int) -> np.ndarray:
     value = r.table[name]
     if not isinstance(value, list) or len(value) != rows or not all(isinstance(v, list) and len(v) == cols
@@ -398,29 +406,29 @@ def _camera(r: _Reader) -> CameraSpec:
     given = [k for k in ("size", "matrix", "distortion") if k in r.table]
     calibration = r.get("calibration", r.string)
     if calibration is not None and given:
-        r.fail(given[0], f"'camera.{given[0]}' does not go with 'camera.calibration': the file holds the model.")
+        r.fail(given[0], f"'{r.key(given[0])}' does not go with '{r.key('calibration')}': the file holds the model.")
     if calibration is None and len(given) < 3:
         missing = [k for k in ("size", "matrix", "distortion") if k not in r.table]
-        r.fail(missing[0], f"'camera.{missing[0]}' is missing: give size, matrix and distortion, or calibration.")
+        r.fail(missing[0], f"'{r.key(missing[0])}' is missing: give size, matrix and distortion, or calibration.")
     kwargs: dict[str, Any] = {}
     for name in ("position", "look_at", "up"):
         if name in r.table:
             kwargs[name] = r.vector(3)(name, r.table[name])
     if ("position" in kwargs) != ("look_at" in kwargs):
         r.fail("position" if "look_at" in kwargs else "look_at",
-               "'camera.position' and 'camera.look_at' go together (they place the camera for simulation).")
+               f"'{r.key('position')}' and '{r.key('look_at')}' go together (they place the camera for simulation).")
     if calibration is not None:
         base = r.path.parent if r.path is not None else Path(".")
         return CameraSpec(calibration=base / calibration, **kwargs)
     size = r.vector(2)("size", r.table["size"])
     if np.any(size < 1) or np.any(size != np.round(size)):
-        r.fail("size", f"'camera.size' must be [width, height] in whole pixels, not {r.table['size']!r}.")
+        r.fail("size", f"'{r.key('size')}' must be [width, height] in whole pixels, not {r.table['size']!r}.")
     matrix = _matrix(r, "matrix", 3, 3)
     if not (matrix[0, 0] > 0 and matrix[1, 1] > 0 and np.allclose(matrix[2], [0, 0, 1]) and matrix[1, 0] == 0):
-        r.fail("matrix", "'camera.matrix' must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0 [px].")
+        r.fail("matrix", f"'{r.key('matrix')}' must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0 [px].")
     dist = r.table["distortion"]
     if not isinstance(dist, list) or len(dist) not in (4, 5, 8, 12, 14):
-        r.fail("distortion", f"'camera.distortion' must hold 4, 5, 8, 12 or 14 numbers in OpenCV's order "
+        r.fail("distortion", f"'{r.key('distortion')}' must hold 4, 5, 8, 12 or 14 numbers in OpenCV's order "
                f"(k1, k2, p1, p2, k3, ...), not {dist!r}.")
     distortion = np.array([r.number("distortion", v) for v in dist])
     return CameraSpec(size=(int(size[0]), int(size[1])), matrix=matrix, distortion=distortion, **kwargs)
