@@ -130,12 +130,14 @@ def detections_figure(example, layout_path: Path, rig) -> None:
     ax.set_axis_off()
     ax.set_title("rendered 4096x3000 JPEG-95 image; markers (red dot: corner 0) and labelled spots", fontsize=9)
     for k, (name, px, yz, true) in enumerate(zip(rig.laser_names, result.spots_px, result.spots_screen, truth)):
-        sub = fig.add_axes([0.65, 0.68 - 0.32 * k, 0.3, 0.28])
+        sub = fig.add_axes([0.68, 0.70 - 0.33 * k, 0.25, 0.24])
         c, r = int(px[0]), int(px[1])
         sub.imshow(gray[r - 20:r + 21, c - 20:c + 21], cmap="gray", extent=(c - 20.5, c + 20.5, r + 20.5, r - 20.5))
         sub.plot(*px, "+", color="cyan", ms=12)
         err = np.linalg.norm(yz - true) * 1e3
-        sub.set_title(f"{name}: error {err:.3f} mm", fontsize=9)
+        sub.set_title(f"{name}: 41 x 41 px around the spot, error {err:.3f} mm", fontsize=8)
+        sub.set_xticks([c - 15, c, c + 15])
+        sub.set_yticks([r - 15, r, r + 15])
         sub.tick_params(labelsize=7)
     fig.savefig(layout_path, dpi=110)
     plt.close(fig)

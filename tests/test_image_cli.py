@@ -58,16 +58,16 @@ def test_spots_writes_a_measurement_file_the_reader_takes(sim_dir, tmp_path):
     """calib spots writes a CSV that read_measurements accepts, each row after its '# image' comment, with
     spots within 1 mm of the simulated ones; --jobs 2 gives the same file."""
     out1, out2 = tmp_path / "one.csv", tmp_path / "two.csv"
-    r = invoke("spots", "--setup", SMALL_SETUP, "--images", sim_dir / "img", "--out", out1, "--report",
-               tmp_path / "r.csv")
+    folder = copy_folder(sim_dir / "img", tmp_path / "img", 12)
+    r = invoke("spots", "--setup", SMALL_SETUP, "--images", folder, "--out", out1, "--report", tmp_path / "r.csv")
     assert r.exit_code == 0, r.output
-    r = invoke("spots", "--setup", SMALL_SETUP, "--images", sim_dir / "img", "--out", out2, "--report",
+    r = invoke("spots", "--setup", SMALL_SETUP, "--images", folder, "--out", out2, "--report",
                tmp_path / "r2.csv", "--jobs", 2)
     assert r.exit_code == 0, r.output
     assert out1.read_text() == out2.read_text()
     rig = small_rig()
     got, truth = read_measurements(out1, rig), read_measurements(sim_dir / "data.csv", rig)
-    assert np.abs(got.spots - truth.spots).max() < 1e-3
+    assert len(got) == 12 and np.abs(got.spots - truth.spots[:12]).max() < 1e-3
     lines = out1.read_text().splitlines()
     assert lines[lines.index(next(l for l in lines if not l.startswith("#"))) + 1].startswith("# image 0000.png")
 

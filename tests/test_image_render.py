@@ -56,6 +56,19 @@ def test_grazing_beam_gives_elongated_spot():
     assert 2.3 < blob.elongation < 3.3
 
 
+def test_look_at_keeps_up_up():
+    """A camera at -x looking at +x with up = +z sees +z at the top of the image and -y to its right."""
+    from calib.images.camera import CameraModel
+
+    camera = CameraModel((640, 480), np.array([[500.0, 0, 319.5], [0, 500.0, 239.5], [0, 0, 1]]), np.zeros(5))
+    pose = look_at(np.array([-3.0, 0, 0]), np.zeros(3), np.array([0.0, 0.0, 1.0]))
+    centre, above, minus_y = (camera.project(pose.to_camera(p)) for p in
+                              (np.zeros(3), np.array([0, 0, 0.5]), np.array([0, -0.5, 0])))
+    assert above[1] < centre[1] - 50 and abs(above[0] - centre[0]) < 1e-9
+    assert minus_y[0] > centre[0] + 50 and abs(minus_y[1] - centre[1]) < 1e-9
+    assert np.isclose(np.linalg.det(pose.screen_R_camera), 1.0)
+
+
 def test_look_at_rejects_up_along_the_axis():
     """A camera whose 'up' is its optical axis has no defined roll."""
     with pytest.raises(ValueError):

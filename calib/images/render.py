@@ -59,11 +59,11 @@ def look_at(position: np.ndarray, target: np.ndarray, up: np.ndarray = np.array(
     if np.linalg.norm(z) == 0:
         raise ValueError("the camera looks at its own position")
     z /= np.linalg.norm(z)
-    x = np.cross(z, -up)
-    if np.linalg.norm(x) < 1e-9:
+    y = -up + (up @ z) * z  # image down: -up, made orthogonal to the optical axis
+    if np.linalg.norm(y) < 1e-9 * max(np.linalg.norm(up), 1e-300):
         raise ValueError("'up' is parallel to the optical axis")
-    x /= np.linalg.norm(x)
-    return CameraPose(np.stack([x, np.cross(z, x), z], axis=1), position)
+    y /= np.linalg.norm(y)
+    return CameraPose(np.stack([np.cross(y, z), y, z], axis=1), position)
 
 
 @dataclass(frozen=True)
