@@ -9,6 +9,9 @@ every angle +1 deg). Images show the true spots (no measurement noise is added),
 Each row of the table changes one thing from the reference: spot size, sensor noise or distortion (the distortion
 changes both the renderer and the camera model given to the pipeline, as a calibrated camera would).
 
+``--chessboard`` renders 15 views of a 9 x 6 board (30 mm squares) with the setup's camera, at full size and at
+640 x 480 (the test's size), runs the ``calib camera`` fit and prints its errors against the renderer's model.
+
 ``--end-to-end`` runs the commands: ``calib simulate --images`` (with the setup's measurement noise), then
 ``calib run --images`` and ``calib run --measurements`` on the simulated CSV, and compares their held-out errors
 (against the measured spots, as report.md shows them, and against the true spots from the truth file).
@@ -229,6 +232,34 @@ def end_to_end(poses: int, work: Path, seed: int) -> dict:
     return out
 
 
+def chessboard(views: int, seed: int) -> dict:
+    """calib camera's fit on rendered views, full size and 640 x 480, against the renderer's camera."""
+    from calib.images.chessboard import Board, board_views, calibrate_camera, render_board
+    from calib.images.render import pixel_grid
+
+    rig = load_rig(mybot_urdf())
+    full, _, _ = setup_camera(rig)
+    small = CameraModel((640, 480), np.diag([640 / 4096, 640 / 4096, 1.0]) @ full.matrix, full.distortion)
+    small = CameraModel(small.size, small.matrix + np.array([[0, 0, 319.5 - small.matrix[0, 2]],
+                                                             [0, 0, 239.5 - small.matrix[1, 2]], [0, 0, 0]]),
+                        small.distortion)
+    out = {}
+    for name, camera in (("4096x3000", full), ("640x480", small)):
+        board, rng = Board(9, 6, 0.03), np.random.default_rng(seed)
+        xy = camera.normalized(pixel_grid(camera))
+        images = [(f"view{i:02d}", render_board(camera, board, r, t, rng, xy=xy))
+                  for i, (r, t) in enumerate(board_views(board, camera, views, rng))]
+        fit = calibrate_camera(images, board)
+        k, k0 = fit.camera.matrix, camera.matrix
+        out[name] = {"rms_px": fit.rms_px, "found": len(fit.per_view_rms_px),
+                     **{f"{p}_error_percent": float(100 * (k[i, j] - k0[i, j]) / k0[i, j])
+                        for p, (i, j) in (("fx", (0, 0)), ("fy", (1, 1)), ("cx", (0, 2)), ("cy", (1, 2)))},
+                     "k1": float(fit.camera.distortion[0]), "k1_error": float(fit.camera.distortion[0]
+                                                                              - camera.distortion[0])}
+        print(name, json.dumps(out[name]), flush=True)
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--poses", type=int, default=100)
@@ -237,12 +268,15 @@ def main() -> None:
     ap.add_argument("--json", type=Path)
     ap.add_argument("--figures", type=Path, help="write camera_detections.png and corner_convention.png here")
     ap.add_argument("--end-to-end", action="store_true")
+    ap.add_argument("--chessboard", action="store_true")
     ap.add_argument("--work", type=Path, default=Path("camera_e2e"))
     args = ap.parse_args()
     import cv2
 
     cv2.setNumThreads(1)
-    if args.end_to_end:
+    if args.chessboard:
+        out = chessboard(15, args.seed)
+    elif args.end_to_end:
         out = end_to_end(args.poses, args.work, args.seed)
         print(json.dumps(out, indent=1))
     else:

@@ -234,3 +234,16 @@ def test_camera_page_example_runs(tmp_path, monkeypatch):
     with contextlib.redirect_stdout(out):
         exec(compile(blocks[0], "camera.md", "exec"), {})
     assert out.getvalue().split() == ["True", "6", "True"]
+
+
+@pytest.mark.parametrize("args, expect", [
+    (("simulate", "--poses", 2, "--render", "spot_size=3"), "unknown render setting"),
+    (("simulate", "--poses", 2, "--render", "jpeg_quality=0"), "between 1 and 100"),
+    (("run", "--measurements", "x.csv"), "not both"),
+])
+def test_bad_image_options_exit_2(tmp_path, args, expect):
+    """A bad --render setting, or --images with --measurements, exits 2 before any output."""
+    out = ("--out", tmp_path / "d.csv") if args[0] == "simulate" else ("--out", tmp_path / "res")
+    r = invoke(*args, "--setup", SMALL_SETUP, "--images", tmp_path / "img", *out)
+    assert r.exit_code == 2 and expect in r.output, r.output
+    assert not any(tmp_path.iterdir())
