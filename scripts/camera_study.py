@@ -20,7 +20,6 @@ changes both the renderer and the camera model given to the pipeline, as a calib
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import subprocess
 import sys
@@ -109,7 +108,6 @@ def _rejected(row: dict) -> str:
 
 def detections_figure(example, layout_path: Path, rig) -> None:
     """The reference image, shrunk, with markers, their ids and the labelled spots drawn; zooms on the spots."""
-    import cv2
     import matplotlib
 
     matplotlib.use("Agg")
