@@ -9,6 +9,8 @@ import typer
 
 from calib.cli.common import (FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, console, err_console, guarded, progress,
                               refuse, resolve_rig_paths, spots_only)
+from calib.cli.images import (IMAGE_OUTPUTS, IMAGES_RUN_OPT, IMAGES_SIM_OPT, RENDER_OPT, extract_images,  # images
+                              image_renderer, with_image_report)
 from calib.errors import InputError
 
 
@@ -24,9 +26,11 @@ def simulate(
     noise: Optional[str] = typer.Option(None, "--noise", help="Camera noise per coordinate: 0, uniform:HALF_WIDTH_M "
                                                               "or gauss:SIGMA_M [m]. Default: the setup's [noise]."),
     out: Path = typer.Option(..., "--out", help="Measurement CSV to write; the truth goes to <out stem>.truth.json."),
+    images: Optional[Path] = IMAGES_SIM_OPT,  # images: rendered camera views (calib.cli.images)
+    render: str = RENDER_OPT,  # images
     force: bool = FORCE_OPT,
 ) -> None:
-    """Write a simulated measurement file and the JSON of its true errors."""
+    """Write a simulated measurement file and the JSON of its true errors (and, with --images, the camera's images)."""
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     import numpy as np
 
@@ -50,9 +54,12 @@ def simulate(
     rig, selection = load_calibration_rig(urdf, setup)
     _print_selection(selection)
     spots_only(rig, "simulate")
+    renderer = image_renderer(rig, images, render, seed, force)  # images: checked before any work
     sim = run_simulation(rig, poses, np.random.default_rng(seed), errors=errors, noise=noise_model)  # None: setup's
     write_simulation(rig, sim, out, truth, force=force, inputs=inputs, seed=seed, errors=errors)
     console.print(f"wrote {out} ({poses} poses, noise {sim.noise.describe()}) and {truth}")
+    if renderer is not None:  # images
+        renderer(sim)
 
 
 def _print_selection(selection) -> None:
@@ -84,6 +91,7 @@ def run(
         None, "--measurements", help="Measurement CSV of a real robot (docs/measurements.md). Without it, run the "
                                      "paper's simulated study."),
     out: Path = typer.Option(Path("results"), "--out", help="Output folder (created if missing)."),
+    images: Optional[Path] = IMAGES_RUN_OPT,  # images: spots from camera images (calib.cli.images)
     seed: int = SEED_OPT,
     method: str = typer.Option("lm", "--method", help="With --measurements: lm (damped least squares, default), "
                                                       "lse (Gauss-Newton, the paper's LSE), ekf (the paper's EKF) "
@@ -105,7 +113,8 @@ def run(
                                                                                  "threshold [σ of the noise] for the "
                                                                                  "reported outlier list."),
     trials: int = typer.Option(1, "--trials", min=1, help="Study: repeat over this many seeds (seed, seed+1, ...)."),
-    jobs: int = typer.Option(1, "--jobs", min=1, help="Study: trials run in this many parallel processes."),
+    jobs: int = typer.Option(1, "--jobs", min=1, help="Study: trials run in this many parallel processes; "
+                                                      "--images: images read by this many processes."),
     poses: int = typer.Option(150, "--poses", min=10, help="Study: measurable poses per trial (paper: 150)."),
     errors: str = typer.Option("paper", "--errors", help="Study: true errors, paper or random."),
     noise: Optional[str] = typer.Option(None, "--noise", help="Study: camera noise 0, uniform:HALF_WIDTH_M or "
@@ -126,10 +135,13 @@ def run(
     from calib.report.kind_run import output_names as kind_output_names
     from calib.report.outputs import check_outputs, output_names, write_outputs
 
-    if measurements is not None:
-        refuse(ctx, STUDY_FLAGS, "to a calibration from --measurements (they set up the simulated study)")
+    if measurements is not None and images is not None:  # images
+        raise InputError("give --measurements or --images, not both.", key="--images")
+    if measurements is not None or images is not None:
+        study_flags = {k: v for k, v in STUDY_FLAGS.items() if images is None or k != "jobs"}  # images: --jobs reads
+        refuse(ctx, study_flags, "to a calibration from --measurements or --images (they set up the simulated study)")
         job = _calibration_job(measurements, seed, method, test_fraction, loss, prior, noise_sigma, reject,
-                               outlier_sigmas)
+                               outlier_sigmas, images, jobs)
     else:
         refuse(ctx, {**MEASUREMENT_FLAGS, "test": "--test"}, "to the simulated study (they need --measurements)")
         job = _study_job(seed, trials, jobs, poses, errors, noise)
@@ -138,6 +150,9 @@ def run(
     rig, selection = load_calibration_rig(urdf, setup)
     _print_selection(selection)
     if rig.kind != "spots":
+        if images is not None:
+            raise InputError(f"--images gives laser spots; this setup's measurement.kind is \"{rig.kind}\".",
+                             key="--images")
         if measurements is None:
             raise InputError(f"measurement.kind = \"{rig.kind}\" needs --measurements FILE.csv.", key="--measurements")
         refuse(ctx, SPOTS_CALIBRATION_FLAGS, f"to measurement.kind = \"{rig.kind}\" (its run estimates with the "
@@ -148,7 +163,7 @@ def run(
         if test is not None:
             raise InputError("--test goes with the measurement kinds that have nuisance parameters; for laser spots "
                              "use --test-fraction.", key="--test")
-        names = output_names(rig, study=measurements is None)
+        names = output_names(rig, study=measurements is None and images is None) + (IMAGE_OUTPUTS if images else ())
     check_outputs(out, names, force=force, inputs=inputs)
     output = job(rig, selection)
     for table in output.terminal:
@@ -162,7 +177,8 @@ def run(
         raise typer.Exit(1)
 
 
-def _calibration_job(measurements, seed, method, test_fraction, loss, prior, noise_sigma, reject, outlier_sigmas):
+def _calibration_job(measurements, seed, method, test_fraction, loss, prior, noise_sigma, reject, outlier_sigmas,
+                     images=None, jobs=1):
     """Check the options now (the library does), calibrate once the rig is loaded."""
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     from calib.measurements.dataset import read_measurements
@@ -177,9 +193,11 @@ def _calibration_job(measurements, seed, method, test_fraction, loss, prior, noi
         raise InputError(e.message, key=OPTION_FLAGS.get(e.key, e.key), hint=e.hint) from None
 
     def job(rig, selection):
-        data = read_measurements(measurements, rig)
+        extraction = extract_images(rig, images, jobs) if images is not None else None  # images
+        data = read_measurements(measurements, rig) if extraction is None else extraction.measurements()
         with progress("calibrating", None):
-            return calibration_outputs(calibrate_measurements(rig, data, options, selection))
+            output = calibration_outputs(calibrate_measurements(rig, data, options, selection))
+        return output if extraction is None else with_image_report(output, extraction)  # images: report.md
 
     return job
 
