@@ -13,7 +13,6 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.optimize
 
 from calib.errors import InputError, suggest
 from . import result as R
@@ -89,6 +88,8 @@ def levenberg_marquardt(problem: Problem, options: LMOptions = LMOptions(), *, s
     else:
         kwargs.update(method="lm")
     with np.errstate(all="ignore"):
+        import scipy.optimize  # about 0.1 s to import: commands that never estimate (analyze, poses) skip it
+
         sol = scipy.optimize.least_squares(fun, x0, **kwargs)
     finite = bool(np.all(np.isfinite(sol.x)) and np.isfinite(sol.cost))
     converged = bool(sol.status > 0) and finite
