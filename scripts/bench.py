@@ -118,7 +118,7 @@ def mukca(repeats: int) -> dict:
     from calib.estimators.lm_normal import normal_lm
     from calib.measurements.mukca import read_mukca
     from calib.model.bundled import mukca_panda_dir
-    from calib.report.kind_run import fit
+    from calib.runs.kinds import fit
 
     logging.disable(logging.WARNING)  # the shipped URDF references meshes that are not shipped
     folder = mukca_panda_dir()

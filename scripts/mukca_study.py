@@ -29,7 +29,7 @@ from calib.measurements.mukca import read_mukca
 from calib.model.bundled import mukca_panda_dir
 from calib.model.rig import load_rig
 from calib.model.urdf_writer import calibrated_urdf
-from calib.report.kind_run import KindRunOptions, fit
+from calib.runs.kinds import KindRunOptions, fit
 
 MODELS = {"calibrated": KindRunOptions(), "calibrated, soft_l1": KindRunOptions(loss="soft_l1")}
 

@@ -19,7 +19,7 @@ from calib.model.bundled import mukca_panda_dir
 from calib.model.rig import load_rig
 from calib.model.setup_file import parse_setup_text
 from calib.model.urdf_writer import calibrated_urdf
-from calib.report.kind_run import fit
+from calib.runs.kinds import fit
 
 FOLDER = mukca_panda_dir()
 SETUP = (FOLDER / "mukca_panda.toml").read_text()
@@ -215,7 +215,7 @@ def test_normal_lm_matches_minpack(split):
 
 def test_simulated_round_trip(rig):
     """Simulated sockets, noise-free, random errors on every origin: a held-out placement is reproduced to 1e-9 m."""
-    from calib.report.kind_run import KindRunOptions
+    from calib.runs.kinds import KindRunOptions
 
     rng = np.random.default_rng(0)
     dk = rng.uniform(-1, 1, len(rig.parameters)) * rig.parameters.scale(0.002, np.deg2rad(0.2))

@@ -123,7 +123,6 @@ def run(
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     from calib.analysis.auto_selection import load_calibration_rig
     from calib.model.rig import default_setup_path
-    from calib.report.kind_run import output_names as kind_output_names
     from calib.report.outputs import check_outputs, output_names, write_outputs
 
     if measurements is not None:
@@ -143,12 +142,10 @@ def run(
         refuse(ctx, SPOTS_CALIBRATION_FLAGS, f"to measurement.kind = \"{rig.kind}\" (its run estimates with the "
                                             "damped least squares and a held-out --test file)")
         job = _kind_job(measurements, test, loss, noise_sigma, outlier_sigmas)
-        names = kind_output_names(rig)
-    else:
-        if test is not None:
-            raise InputError("--test goes with the measurement kinds that have nuisance parameters; for laser spots "
-                             "use --test-fraction.", key="--test")
-        names = output_names(rig, study=measurements is None)
+    elif test is not None:
+        raise InputError("--test goes with the measurement kinds that have nuisance parameters; for laser spots "
+                         "use --test-fraction.", key="--test")
+    names = output_names(rig, study=measurements is None)
     check_outputs(out, names, force=force, inputs=inputs)
     output = job(rig, selection)
     for table in output.terminal:
@@ -188,7 +185,8 @@ def _kind_job(measurements, test, loss, noise_sigma, outlier_sigmas):
     """Calibrate a measurement kind with nuisance parameters (sockets, points, poses, plane) once the rig is loaded."""
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     from calib.measurements.kinds import read_data
-    from calib.report.kind_run import KindRunOptions, calibrate_kind
+    from calib.report.outputs import kind_outputs
+    from calib.runs.kinds import KindRunOptions, calibrate_kind
 
     options = KindRunOptions(loss=loss, sigma=noise_sigma, outlier_threshold=outlier_sigmas)
 
@@ -196,7 +194,7 @@ def _kind_job(measurements, test, loss, noise_sigma, outlier_sigmas):
         data = read_data(measurements, rig)
         held_out = read_data(test, rig) if test is not None else None
         with progress("calibrating", None):
-            return calibrate_kind(rig, data, options, held_out)
+            return kind_outputs(calibrate_kind(rig, data, options, held_out))
 
     return job
 

@@ -1,8 +1,8 @@
-"""The files of ``calib run``, written from a :class:`~calib.runs.study.StudyRun`
-or a :class:`~calib.runs.calibration.CalibrationRun`.
+"""The files of ``calib run``, written from a :class:`~calib.runs.study.StudyRun`,
+a :class:`~calib.runs.calibration.CalibrationRun` or a :class:`~calib.runs.kinds.KindRun`.
 
 :func:`output_names` is the one list of the files a run writes;
-:func:`study_outputs` and :func:`calibration_outputs` build their contents
+:func:`study_outputs`, :func:`calibration_outputs` and :func:`kind_outputs` build their contents
 (the calibrated URDF once, shared by the file and the 3-D scene);
 :func:`write_outputs` writes them all or none, after checking that none would
 overwrite an input or (without ``force``) an existing file.
@@ -19,11 +19,12 @@ import numpy as np
 from calib.files import atomic_write_all, check_writable
 from calib.measurements.dataset import MeasurementSet
 from calib.model.rig import Rig, module_is_in_setup
-from calib.model.urdf_writer import calibrated_setup, calibrated_urdf
-from calib.report import calibration_tables, plots, study_tables
-from calib.report.results_json import calibration_results, dumps, study_results
+from calib.model.urdf_writer import calibrated_setup, calibrated_urdf, with_fixed_links
+from calib.report import calibration_tables, kind_tables, plots, study_tables
+from calib.report.results_json import calibration_results, dumps, kind_results, study_results
 from calib.report.tables import Table
 from calib.runs.calibration import CalibrationRun
+from calib.runs.kinds import KindRun
 from calib.runs.study import StudyRun
 from calib.viz.scene import build_scene
 from calib.viz.show import scene_html
@@ -50,8 +51,13 @@ def setup_name(rig: Rig) -> str:
 def output_names(rig: Rig, study: bool) -> tuple[str, ...]:
     """Every file a run writes: the study's (``study=True``) or a calibration's.
 
-    The calibrated setup is written when the rig's setup comes from a file.
+    A calibration of laser spots also writes the parameter plot, the scene and, when
+    the rig's setup comes from a file, the calibrated setup; a calibration of a kind
+    with nuisance parameters (``rig.kind != "spots"``) writes the report, the JSON and
+    the calibrated URDF.
     """
+    if rig.kind != "spots" and not study:
+        return ("report.md", "results.json", urdf_name(rig))
     names = ["report.md", "results.json", "parameters.png", "scene.html", urdf_name(rig)]
     if rig.setup.path is not None:
         names.append(setup_name(rig))
@@ -73,7 +79,7 @@ class RunOutput:
             its names are :func:`output_names`.
     """
 
-    run: StudyRun | CalibrationRun
+    run: StudyRun | CalibrationRun | KindRun
     tables: tuple[Table, ...]
     terminal: tuple[Table, ...]
     results: dict
@@ -187,6 +193,29 @@ def calibration_outputs(run: CalibrationRun) -> RunOutput:
                                  [("parameters.png", "estimated errors ± 2σ")])
     files["results.json"] = dumps(results)
     return RunOutput(run, tables, calibration_tables.terminal_tables(run), results, _checked(rig, files, study=False))
+
+
+# ------------------------------------------------------------------ kinds with nuisance parameters
+def kind_outputs(run: KindRun) -> RunOutput:
+    """The report, JSON and calibrated URDF of a kind with nuisance parameters (sockets, points, poses, plane).
+
+    The calibrated URDF writes every estimated origin in place and adds each
+    estimated frame (markers, the tracked frame, the touching point) as a fixed link.
+    """
+    rig, data, o, result, base = run.rig, run.data, run.options, run.result, run.base
+    tables = kind_tables.report_tables(run)
+    results = kind_results(run)
+    files: dict[str, str | bytes] = {urdf_name(rig): with_fixed_links(calibrated_urdf(base, result.dk),
+                                                                        list(run.fixed_links))}
+    gauge = run.calibration.selection.gauge
+    intro = [f"Calibration of `{rig.robot.name}` from `{data.source}` ({rig.kind}, {len(data)} poses) with "
+             f"damped least squares, loss `{o.loss}`, prior {'on' if o.use_prior else 'off'}: "
+             f"{'converged' if result.converged else 'did NOT converge'}; {result.message}",
+             f"Gauge fixed at nominal: {', '.join(gauge) or 'none'}; {len(base.parameters)} base "
+             f"parameters estimated with {len(result.nuisance)} nuisance parameters (docs/real-data.md)."]
+    files["report.md"] = _report(f"calib run — {rig.robot.name} ({rig.kind})", intro, tables, ())
+    files["results.json"] = dumps(results)
+    return RunOutput(run, tables, kind_tables.terminal_tables(run), results, _checked(rig, files, study=False))
 
 
 # ------------------------------------------------------------------ writing

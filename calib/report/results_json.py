@@ -18,6 +18,7 @@ import numpy as np
 from calib.analysis.auto_selection import BaseSelection
 from calib.model.rig import Rig
 from calib.runs.calibration import CalibrationRun, SetFigures
+from calib.runs.kinds import HeldOutResiduals, KindRun, PlacementRow
 from calib.runs.study import StudyRun
 from calib.study.figures import StudyCase, StudyFigures
 
@@ -135,6 +136,62 @@ def calibration_results(run: CalibrationRun) -> dict:
                      "spots": run.outliers.rows(), "rejected_lines": list(run.rejected_lines)},
         "parameters": parameter_entries(rig, r.estimate, r.std),
         **selection_entry(rig, run.selection),
+    })
+
+
+# ------------------------------------------------------------------ kinds with nuisance parameters
+def _placement_json(row: PlacementRow) -> dict:
+    def figures(f) -> dict:
+        return {"consistency_rms_mm": 1e3 * f.consistency_rms, "distance_error_mm": 1e3 * f.distance_error}
+
+    return {"placement": row.placement, "poses": row.poses, "nominal": figures(row.nominal),
+            "calibrated": figures(row.calibrated)}
+
+
+def _kind_set_json(figures) -> dict | list:
+    if isinstance(figures, HeldOutResiduals):
+        return {"poses": figures.poses, "rms_mm": 1e3 * figures.rms, "max_mm": 1e3 * figures.max}
+    return [_placement_json(row) for row in figures]
+
+
+def nuisance_entries(run: KindRun) -> list[dict]:
+    """``nuisance``: name, unit, estimate, std of each nuisance parameter (SI; std None when not finite)."""
+    r = run.result
+    std = r.std[len(r.parameters):]
+    return [{"name": n, "unit": u, "estimate": float(v), "std": plain(float(s))}
+            for n, u, v, s in zip(r.nuisance.names, r.nuisance.units, r.nuisance_estimate, std)]
+
+
+def kind_results(run: KindRun) -> dict:
+    """The ``results.json`` document of a kind with nuisance parameters (sockets, points, poses, plane).
+
+    ``parameters`` are the estimated base set; ``nuisance`` the nuisance values about their references;
+    ``geometry`` the frames and points they place, in the URDF root frame
+    (:class:`~calib.measurements.kinds.geometry.KindGeometry`).
+    """
+    rig, data, test, o, r, cal = run.rig, run.data, run.test, run.options, run.result, run.calibration
+    outliers = run.outliers
+    return plain({
+        "kind": f"calibration from {rig.kind}",
+        "robot": rig.robot.name, "urdf": str(rig.robot.path), "setup": str(rig.setup.path),
+        "measurements": str(data.source) if data.source else None,
+        "test_measurements": str(test.source) if test is not None and test.source else None,
+        "method": r.method, "loss": o.loss, "prior": o.use_prior,
+        "converged": r.converged, "stop_reason": r.stop_reason, "message": r.message,
+        "wall_time_s": r.wall_time, "sigma_m": cal.sigma,
+        "units": {"distances": "mm", "parameters": "m, rad", "nuisance": "m, rad"},
+        "gauge": {"fixed_at_nominal": list(cal.selection.gauge),
+                  "sigma_over_sigma_max": cal.selection.gauge_sigma_ratio,
+                  "rank_without_gauge": cal.selection.rank, "rank_total": cal.selection.total_rank,
+                  "dropped": [d.describe() for d in cal.selection.null]},
+        "sets": {name: _kind_set_json(f) for name, f in run.sets.items()},
+        "outliers": {"threshold_sigmas": outliers.threshold, "sigma_m": outliers.sigma,
+                     "poses": [{"pose": p.pose, "line": p.line, "residual_mm": round(1e3 * p.residual, 3),
+                                "sigmas": round(p.sigmas, 2)} for p in outliers.poses]},
+        "parameters": [{"name": p.name, "unit": p.unit, "estimate": float(v), "std": plain(float(s))}
+                       for p, v, s in zip(run.base.parameters, r.dk, r.std)],
+        "nuisance": nuisance_entries(run),
+        "geometry": run.geometry.as_dict(),
     })
 
 

@@ -1,0 +1,50 @@
+"""Tables of a calibration from a kind with nuisance parameters, from a :class:`~calib.runs.kinds.KindRun`.
+
+The same tables go to ``report.md`` and to the terminal (each fits 100 columns).
+"""
+
+from __future__ import annotations
+
+from calib.report.tables import Table
+from calib.runs.kinds import HeldOutResiduals, KindRun, PlacementRow, PoseOutliers
+
+PLACEMENT_NOTE = ("RMS: distance of the ball positions to their socket centre (the centres re-estimated with the "
+                  "kinematics fixed); distance error: | ||c0 - c1|| - d |.")
+
+
+def placement_table(title: str, rows: tuple[PlacementRow, ...]) -> Table:
+    """Per placement: RMS to the socket centre and distance error, nominal against calibrated [mm]."""
+    cells = tuple((r.placement, str(r.poses), f"{1e3 * r.nominal.consistency_rms:.3f}",
+                   f"{1e3 * r.calibrated.consistency_rms:.3f}", f"{1e3 * r.nominal.distance_error:.3f}",
+                   f"{1e3 * r.calibrated.distance_error:.3f}") for r in rows)
+    return Table(title, ("Placement", "Poses", "RMS nominal [mm]", "RMS calibrated [mm]", "Distance error nominal [mm]",
+                         "Distance error calibrated [mm]"), cells, note=PLACEMENT_NOTE)
+
+
+def residual_table(figures: HeldOutResiduals) -> Table:
+    """Held-out residuals with every estimate fixed [mm]."""
+    return Table("Held-out poses", ("Poses", "RMS residual [mm]", "Max residual [mm]"),
+                 ((str(figures.poses), f"{1e3 * figures.rms:.4f}", f"{1e3 * figures.max:.4f}"),),
+                 note="Every estimate of the calibration is kept fixed, the nuisance parameters included.")
+
+
+def outlier_table(outliers: PoseOutliers, limit: int = 20) -> Table:
+    """The largest outlying poses of the calibration data."""
+    rows = tuple((str(o.line), f"{1e3 * o.residual:.3f}", f"{o.sigmas:.1f}") for o in outliers.poses[:limit])
+    return Table("Outlying poses", ("Line", "Residual [mm]", "Residual [σ]"), rows,
+                 note=f"{len(outliers)} of {outliers.n_poses} poses beyond {outliers.threshold:g} σ "
+                      f"(σ = {outliers.sigma * 1e3:.3f} mm, robust estimate).")
+
+
+def report_tables(run: KindRun) -> tuple[Table, ...]:
+    """Every table of the run's ``report.md`` (and of the terminal)."""
+    tables = []
+    for name, figures in run.sets.items():
+        tables.append(residual_table(figures) if isinstance(figures, HeldOutResiduals)
+                      else placement_table(f"{name.capitalize()} placements", figures))
+    return (*tables, outlier_table(run.outliers))
+
+
+def terminal_tables(run: KindRun) -> tuple[Table, ...]:
+    """The run's tables for a 100-column terminal: the same as :func:`report_tables`."""
+    return report_tables(run)
