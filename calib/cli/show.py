@@ -8,7 +8,8 @@ from typing import Optional
 import typer
 
 from calib.cli.common import (FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, console, guarded, refuse,
-                              resolve_rig_paths, spots_only)
+                              resolve_rig_paths)
+from calib.errors import InputError
 
 @app.command()
 @guarded
@@ -42,8 +43,8 @@ def show(
     import signal
 
     from calib.viz import show as viz
+    from calib.viz.kind_scene import summary as kind_summary
     from calib.files import atomic_write, check_writable
-    from calib.measurements.dataset import read_measurements
     from calib.analysis.auto_selection import load_calibration_rig
 
     if measurements is not None:
@@ -58,13 +59,11 @@ def show(
         check_writable(html, force=force, inputs=inputs)
     options = viz.SceneOptions(error_scale=error_scale)
     rig, _ = load_calibration_rig(urdf, setup)  # preset auto: the base set, as calib run estimated it
-    spots_only(rig, "show")
-    data = read_measurements(measurements, rig) if measurements is not None else _simulated(rig, poses, seed)
-    cal_rig, dk, calibrated = viz.load_calibration(rig, results=results, calibrated_urdf=calibrated_urdf, setup=setup)
-    urdf_text = _calibrated_urdf(cal_rig, dk) if dk is not None else None
-    scene = viz.build_scene(cal_rig, data, dk, calibrated=calibrated, calibrated_urdf=urdf_text, options=options,
-                            simulated_seed=None if measurements is not None else seed)
-    for line in viz.summary(scene):
+    if rig.kind != "spots":
+        scene = _kind_scene(rig, measurements, results, calibrated_urdf, setup, error_scale)
+    else:
+        scene = _spots_scene(rig, measurements, results, calibrated_urdf, setup, options, poses, seed)
+    for line in (viz.summary(scene) if isinstance(scene, viz.Scene) else kind_summary(scene)):
         _say(line)
     if html is not None:
         atomic_write(html, viz.scene_html(scene), force=force, inputs=inputs)
@@ -84,6 +83,39 @@ def show(
         _say("meshcat server stopped.")
     finally:
         signal.signal(signal.SIGTERM, previous)
+
+
+def _spots_scene(rig, measurements, results, calibrated_urdf, setup, options, poses, seed):
+    """The laser-spot scene: the file's spots, or simulated ones, with the calibration if given."""
+    # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
+    from calib.measurements.dataset import read_measurements
+    from calib.viz import show as viz
+
+    data = read_measurements(measurements, rig) if measurements is not None else _simulated(rig, poses, seed)
+    cal_rig, dk, calibrated = viz.load_calibration(rig, results=results, calibrated_urdf=calibrated_urdf, setup=setup)
+    urdf_text = _calibrated_urdf(cal_rig, dk) if dk is not None else None
+    return viz.build_scene(cal_rig, data, dk, calibrated=calibrated, calibrated_urdf=urdf_text, options=options,
+                           simulated_seed=None if measurements is not None else seed)
+
+
+def _kind_scene(rig, measurements, results, calibrated_urdf, setup, error_scale):
+    """The scene of a kind with nuisance parameters (docs/visualization.md): it needs a measurement file."""
+    # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
+    from calib.measurements.kinds import read_data
+    from calib.viz import show as viz
+    from calib.viz.kind_scene import KindSceneOptions, build_kind_scene
+    from calib.viz.results import results_geometry
+
+    if measurements is None:
+        raise InputError(f"measurement.kind = \"{rig.kind}\": `calib show` draws a measurement file of that kind, "
+                         "it does not simulate one.", key="--measurements", hint="Pass --measurements FILE.csv.")
+    options = KindSceneOptions(error_scale=error_scale)
+    data = read_data(measurements, rig)
+    cal_rig, dk, calibrated = viz.load_calibration(rig, results=results, calibrated_urdf=calibrated_urdf, setup=setup)
+    geometry = results_geometry(results) if results is not None else None
+    urdf_text = _calibrated_urdf(cal_rig, dk) if dk is not None else None
+    return build_kind_scene(cal_rig, data, dk, calibrated=calibrated, calibrated_urdf=urdf_text,
+                            geometry_given=geometry, options=options)
 
 
 def _simulated(rig, poses: int, seed: int):

@@ -60,11 +60,12 @@ def draw(vis: meshcat.Visualizer, scene: Scene) -> dict[str, np.ndarray]:
 
 
 # ---------------------------------------------------------------- calib objects
-def _basic(color: int, **kw) -> mg.MeshBasicMaterial:
+def basic(color: int, **kw) -> mg.MeshBasicMaterial:
+    """An unlit material: every pixel shows ``color`` (``0xRRGGBB``) exactly."""
     return mg.MeshBasicMaterial(color=color, reflectivity=0.0, **kw)
 
 
-class _Plane(mg.Geometry):
+class PlaneGeometry(mg.Geometry):
     """three.js ``PlaneGeometry``: a ``width`` x ``height`` [m] rectangle in its xy plane, facing +z."""
 
     def __init__(self, width: float, height: float) -> None:
@@ -109,7 +110,7 @@ def calib_nodes(scene: Scene) -> list[Node]:
 def _beam_nodes(scene: Scene) -> list[Node]:
     """One cylinder per laser, from the display model's laser origin to its spot."""
     shown, cylinder = scene.display, mg.Cylinder(1.0, scene.size(scene.options.beam_width))
-    return [(f"{ROOT}/beams/{_node(laser)}", cylinder, _basic(scene.options.palette.beam),
+    return [(f"{ROOT}/beams/{_node(laser)}", cylinder, basic(scene.options.palette.beam),
              segments(shown.sources[:, l], shown.beam_ends[:, l])) for l, laser in enumerate(scene.laser_names)]
 
 
@@ -121,9 +122,9 @@ def _spot_nodes(scene: Scene) -> list[Node]:
     for l, laser in enumerate(scene.laser_names):
         T = translations(_on_screen(scene.measured[:, l]))
         T[:, :3, :3] = _screen_rotation()
-        nodes.append((f"{ROOT}/spots/measured/{_node(laser)}", ring, _basic(pal.measured, side=_DOUBLE), T))
+        nodes.append((f"{ROOT}/spots/measured/{_node(laser)}", ring, basic(pal.measured, side=_DOUBLE), T))
     for p in scene.predictions:
-        nodes += [(f"{ROOT}/spots/{p.name}/{_node(laser)}", ball, _basic(getattr(pal, p.name)),
+        nodes += [(f"{ROOT}/spots/{p.name}/{_node(laser)}", ball, basic(getattr(pal, p.name)),
                    translations(_on_screen(p.spots[:, l]))) for l, laser in enumerate(scene.laser_names)]
     return nodes
 
@@ -134,7 +135,7 @@ def _error_nodes(scene: Scene) -> list[Node]:
     nodes = []
     for p in scene.predictions:
         tips = p.spots + scene.error_scales[p.name] * scene.errors(p)
-        nodes += [(f"{ROOT}/errors/{p.name}/{_node(laser)}", cylinder, _basic(scene.options.palette.error),
+        nodes += [(f"{ROOT}/errors/{p.name}/{_node(laser)}", cylinder, basic(scene.options.palette.error),
                    segments(_on_screen(p.spots[:, l]), _on_screen(tips[:, l])))
                   for l, laser in enumerate(scene.laser_names)]
     return nodes
@@ -186,8 +187,8 @@ def _draw_screen(vis: meshcat.Visualizer, scene: Scene, pal: Palette) -> None:
     T = np.eye(4)
     T[:3, :3] = _screen_rotation()
     T[:3, 3] = [0.0, (y0 + y1) / 2, (z0 + z1) / 2]
-    material = _basic(pal.screen, side=_DOUBLE, transparent=True, opacity=pal.screen_opacity, depthWrite=False)
-    vis[f"{ROOT}/screen"].set_object(_Plane(y1 - y0, z1 - z0), material)
+    material = basic(pal.screen, side=_DOUBLE, transparent=True, opacity=pal.screen_opacity, depthWrite=False)
+    vis[f"{ROOT}/screen"].set_object(PlaneGeometry(y1 - y0, z1 - z0), material)
     vis[f"{ROOT}/screen"].set_transform(T)
     corners = np.array([[0, y0, z0], [0, y1, z0], [0, y1, z1], [0, y0, z1]], dtype=np.float32).T
     vis[f"{ROOT}/screen_outline"].set_object(mg.LineLoop(mg.PointsGeometry(corners),
@@ -219,7 +220,7 @@ def _draw_legend(vis: meshcat.Visualizer, scene: Scene) -> None:
     width, height = _legend_size(scene)
     texture = mg.ImageTexture(mg.PngImage(legend_png(scene)))
     material = mg.MeshBasicMaterial(color=0xFFFFFF, map=texture, side=_FRONT)
-    vis[f"{ROOT}/legend"].set_object(_Plane(width, height), material)
+    vis[f"{ROOT}/legend"].set_object(PlaneGeometry(width, height), material)
     vis[f"{ROOT}/legend"].set_transform(_legend_placement(scene, width, height))
 
 
@@ -241,21 +242,29 @@ def camera(scene: Scene, fov_deg: float = 75.0, aspect: float = 4 / 3,
            fill: float = 0.9) -> tuple[np.ndarray, np.ndarray]:
     """Target and eye [m], screen frame: from the lasers' side, to one side and above.
 
-    The view direction is fixed; the target and the distance are iterated so
-    that :func:`scene_points` are centred and span ``fill`` of the picture of a
-    pinhole camera like meshcat's (vertical field of view 75 deg).
+    The view direction is fixed; :func:`fit_camera` centres :func:`scene_points`.
     """
-    pts = scene_points(scene)
     s = front_side(scene)
-    back = np.array([s * 1.2, -s * 1.0, 0.7])  # from the target towards the eye
-    back /= np.linalg.norm(back)
+    return fit_camera(scene_points(scene), np.array([s * 1.2, -s * 1.0, 0.7]), fov_deg, aspect, fill)
+
+
+def fit_camera(pts: np.ndarray, back: np.ndarray, fov_deg: float = 75.0, aspect: float = 4 / 3,
+               fill: float = 0.9, start: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+    """Target and eye [m] looking along ``-back`` so that the (m, 3) points ``pts`` fill the picture.
+
+    The target and the distance are iterated so that the points are centred and
+    span ``fill`` of the picture of a pinhole camera like meshcat's (vertical
+    field of view 75 deg), from a distance of ``start`` times the points'
+    diagonal over ``tan(fov / 2)``: far enough that every point is in front of the camera.
+    """
+    back = np.asarray(back, dtype=float) / np.linalg.norm(back)  # from the target towards the eye
     right = np.cross(-back, [0.0, 0.0, 1.0])
     right /= np.linalg.norm(right)
     up = np.cross(right, -back)
     tan_v = np.tan(np.deg2rad(fov_deg) / 2)
     tans = np.array([tan_v * aspect, tan_v])
     target = (pts.min(axis=0) + pts.max(axis=0)) / 2
-    distance = np.linalg.norm(np.ptp(pts, axis=0)) / 2 / tan_v
+    distance = start * max(float(np.linalg.norm(np.ptp(pts, axis=0))), 1e-3) / tan_v
     for _ in range(20):
         v = pts - (target + distance * back)
         depth = np.maximum(v @ -back, 1e-6)
@@ -273,13 +282,16 @@ def _set_view(vis: meshcat.Visualizer, scene: Scene) -> None:
     Meshcat's camera always orbits the world origin, so ``/meshcat`` is shifted
     to put the camera target there: the scene's centre is the orbit centre.
     """
-    pal = scene.options.palette
-    background = [c / 255 for c in rgb(pal.background)]
+    set_view(vis, scene.options.palette.background, *camera(scene))
+
+
+def set_view(vis: meshcat.Visualizer, background_color: int, target: np.ndarray, eye: np.ndarray) -> None:
+    """A flat background, no grid or axes, and the camera at ``eye`` orbiting ``target`` (scene frame [m])."""
+    background = [c / 255 for c in rgb(background_color)]
     vis["/Background"].set_property("top_color", background)
     vis["/Background"].set_property("bottom_color", background)
     vis["/Grid"].set_property("visible", False)
     vis["/Axes"].set_property("visible", False)
-    target, eye = camera(scene)
     vis.set_transform(_translation(-target))
     x, y, z = eye - target
     vis["/Cameras/default/rotated/<object>"].set_property("position", [float(x), float(z), float(-y)])  # y-up
@@ -331,4 +343,5 @@ def _track(name: str, kind: str, values: np.ndarray) -> dict:
     return {"name": name, "type": kind, "keys": keys, "interpolation": _DISCRETE}
 
 
-__all__ = ["draw", "calib_nodes", "segments", "translations", "camera", "PoseAnimation", "decompose"]
+__all__ = ["draw", "calib_nodes", "segments", "translations", "camera", "fit_camera", "set_view", "basic",
+           "PlaneGeometry", "PoseAnimation", "decompose", "Node", "ROOT"]

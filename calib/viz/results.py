@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from calib.errors import InputError, SetupError
+from calib.measurements.kinds.geometry import KindGeometry
 from calib.model.rig import Rig, default_setup_path, load_rig
 
 
@@ -48,7 +49,24 @@ def results_calibration(path: str | Path, rig: Rig) -> tuple[Rig, np.ndarray]:
     return selected, selected.parameters.vector(values)
 
 
-def _parameter_entries(path: Path) -> list:
+def results_geometry(path: str | Path) -> KindGeometry | None:
+    """The estimated nuisance geometry of a kind's ``results.json`` (key ``geometry``), or None without one.
+
+    Raises:
+        InputError: the file cannot be read, or its ``geometry`` is malformed.
+    """
+    path = Path(path)
+    doc = _document(path)
+    if not isinstance(doc, dict) or "geometry" not in doc:
+        return None
+    try:
+        return KindGeometry.from_dict(doc["geometry"])
+    except (KeyError, TypeError, ValueError, AttributeError) as e:
+        raise InputError(f"malformed 'geometry': {e}.", path=path, key="geometry",
+                         hint="Use the results.json that `calib run` wrote.") from e
+
+
+def _document(path: Path):
     if not path.is_file():
         raise InputError("the results file does not exist.", path=path)
     try:
@@ -57,6 +75,11 @@ def _parameter_entries(path: Path) -> list:
         raise InputError(f"not valid JSON: {e.msg}.", path=path, line=e.lineno, column=e.colno) from e
     except UnicodeDecodeError as e:
         raise InputError("the results file is not UTF-8 text.", path=path) from e
+    return doc
+
+
+def _parameter_entries(path: Path) -> list:
+    doc = _document(path)
     entries = doc.get("parameters") if isinstance(doc, dict) else None
     if not isinstance(entries, list) or not entries:
         raise InputError("no 'parameters' list: this is not a results file of `calib run`.", path=path,

@@ -1,6 +1,7 @@
 """The robot in the viewer: its URDF's visual geometry, loaded and drawn by
 Pinocchio (``buildGeomFromUrdfString`` and ``MeshcatVisualizer``), placed in
-the screen frame by ``screen_M_root = inverse(root_M_screen)``.
+the screen frame by ``screen_M_root = inverse(root_M_screen)`` (at the origin
+for the measurement kinds without a screen).
 
 Joint values map to the URDF model's joints by name; joints off the chain
 (e.g. Panda's fingers) stay at Pinocchio's neutral configuration.
@@ -26,6 +27,12 @@ log = logging.getLogger(__name__)
 
 ROBOT = "robot"
 """The robot's node under ``/meshcat``."""
+
+
+def scene_M_root(rig) -> np.ndarray:
+    """(4, 4) the robot's root frame in the scene: ``inverse(root_M_screen)`` with a screen, else the identity
+    (the measurement kinds without a screen are drawn in the root frame)."""
+    return inverse(rig.screen.root_M_screen) if rig.screen is not None else np.eye(4)
 
 
 def package_dirs(*urdfs: Path) -> list[str]:
@@ -86,7 +93,7 @@ class RobotView:
             self.visual_model = pin.buildGeomFromUrdfString(self.model, without_meshes(text), pin.GeometryType.VISUAL)
         self.data = self.model.createData()
         self.visual_data = pin.GeometryData(self.visual_model)
-        self.screen_M_root = inverse(rig.screen.root_M_screen)
+        self.screen_M_root = scene_M_root(rig)
         self._columns = [self._column(name, rig.robot.path) for name in rig.joint_names]
         self._viz = None
 

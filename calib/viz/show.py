@@ -39,6 +39,8 @@ from calib.files import atomic_write, check_writable
 from calib.measurements.dataset import MeasurementSet
 from calib.model.rig import Rig
 from calib.viz.draw import draw
+from calib.viz.kind_draw import draw_kind
+from calib.viz.kind_scene import KindScene
 from calib.viz.results import load_calibration, results_calibration
 from calib.viz.scene import Palette, Scene, SceneOptions, build_scene
 from calib.viz.server import MeshcatServer, SceneRecorder, ViewerError, static_html
@@ -46,15 +48,18 @@ from calib.viz.server import MeshcatServer, SceneRecorder, ViewerError, static_h
 log = logging.getLogger(__name__)
 
 
-def record(scene: Scene) -> SceneRecorder:
-    """Draw the scene into a recording of meshcat commands."""
+def record(scene: Scene | KindScene) -> SceneRecorder:
+    """Draw the scene (of laser spots, or of another kind) into a recording of meshcat commands."""
     recorder = SceneRecorder()
-    draw(meshcat.Visualizer(window=recorder), scene)
+    (draw_kind if isinstance(scene, KindScene) else draw)(meshcat.Visualizer(window=recorder), scene)
     return recorder
 
 
-def title(scene: Scene) -> str:
+def title(scene: Scene | KindScene) -> str:
     """A one-line caption: robot, poses, where they come from."""
+    if isinstance(scene, KindScene):
+        return (f"calib: {scene.nominal_rig.robot.name}, {scene.n_poses} poses of {Path(scene.source).name} "
+                f"({scene.kind}, {scene.model.name})")
     source = "simulated poses" if scene.simulated else f"poses of {Path(scene.source).name}"
     what = f"{scene.n_poses} {source}"
     cal = ", calibrated" if scene.calibrated is not None else ""
@@ -82,7 +87,7 @@ def summary(scene: Scene) -> list[str]:
     return lines
 
 
-def scene_html(scene: Scene) -> str:
+def scene_html(scene: Scene | KindScene) -> str:
     """The scene as a standalone HTML page (meshcat's viewer and the scene inlined)."""
     return static_html(record(scene).messages, title(scene))
 
@@ -190,7 +195,7 @@ def show(rig: Rig, measurements: MeasurementSet, dk: np.ndarray | None = None, *
     return show_scene(scene, timeout=timeout)
 
 
-def show_scene(scene: Scene, *, timeout: float = 30.0) -> Viewer:
+def show_scene(scene: Scene | KindScene, *, timeout: float = 30.0) -> Viewer:
     """Like :func:`show`, for a scene already built by :func:`~calib.viz.scene.build_scene`."""
     recorder = record(scene)
     server = MeshcatServer(timeout=timeout)
