@@ -59,3 +59,14 @@ def test_setup_page_starts_with_calib_init(tmp_path, monkeypatch):
         result = CliRunner().invoke(app, [a.strip('"') for a in args[1:]])
         assert result.exit_code == 0, (line, result.output)
     assert (tmp_path / "kinova_results" / "kinova_calibrated.urdf").exists()
+
+
+def test_visualization_kinds_example_runs(tmp_path, monkeypatch):
+    """docs/visualization.md's Python example for the measurement kinds runs and writes its page (the page's
+    other example starts a live server, tested in tests/test_viz.py)."""
+    monkeypatch.chdir(tmp_path)
+    blocks = [b for b in re.findall(r"```python\n(.*?)```", (DOCS / "visualization.md").read_text(), flags=re.S)
+              if "build_kind_scene" in b]
+    assert len(blocks) == 1
+    exec(compile(blocks[0], "visualization.md", "exec"), {})
+    assert (tmp_path / "sockets.html").stat().st_size > 100_000

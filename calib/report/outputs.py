@@ -26,6 +26,7 @@ from calib.report.tables import Table
 from calib.runs.calibration import CalibrationRun
 from calib.runs.kinds import KindRun
 from calib.runs.study import StudyRun
+from calib.viz.kind_scene import build_kind_scene
 from calib.viz.scene import build_scene
 from calib.viz.show import scene_html
 
@@ -53,11 +54,11 @@ def output_names(rig: Rig, study: bool) -> tuple[str, ...]:
 
     A calibration of laser spots also writes the parameter plot, the scene and, when
     the rig's setup comes from a file, the calibrated setup; a calibration of a kind
-    with nuisance parameters (``rig.kind != "spots"``) writes the report, the JSON and
-    the calibrated URDF.
+    with nuisance parameters (``rig.kind != "spots"``) writes the report, the JSON, the
+    scene and the calibrated URDF.
     """
     if rig.kind != "spots" and not study:
-        return ("report.md", "results.json", urdf_name(rig))
+        return ("report.md", "results.json", "scene.html", urdf_name(rig))
     names = ["report.md", "results.json", "parameters.png", "scene.html", urdf_name(rig)]
     if rig.setup.path is not None:
         names.append(setup_name(rig))
@@ -197,22 +198,28 @@ def calibration_outputs(run: CalibrationRun) -> RunOutput:
 
 # ------------------------------------------------------------------ kinds with nuisance parameters
 def kind_outputs(run: KindRun) -> RunOutput:
-    """The report, JSON and calibrated URDF of a kind with nuisance parameters (sockets, points, poses, plane).
+    """The report, JSON, scene and calibrated URDF of a kind with nuisance parameters (sockets, points, poses,
+    plane).
 
+    The scene shows every calibration pose (:mod:`calib.viz.kind_scene`).
     The calibrated URDF writes every estimated origin in place and adds each
     estimated frame (markers, the tracked frame, the touching point) as a fixed link.
     """
     rig, data, o, result, base = run.rig, run.data, run.options, run.result, run.base
     tables = kind_tables.report_tables(run)
     results = kind_results(run)
-    files: dict[str, str | bytes] = {urdf_name(rig): with_fixed_links(calibrated_urdf(base, result.dk),
-                                                                        list(run.fixed_links))}
+    urdf_text = calibrated_urdf(base, result.dk)
+    scene = build_kind_scene(base, data, result.dk, calibrated_urdf=urdf_text, geometry_given=run.geometry)
+    files: dict[str, str | bytes] = {urdf_name(rig): with_fixed_links(urdf_text, list(run.fixed_links)),
+                                     "scene.html": scene_html(scene)}
     gauge = run.calibration.selection.gauge
     intro = [f"Calibration of `{rig.robot.name}` from `{data.source}` ({rig.kind}, {len(data)} poses) with "
              f"damped least squares, loss `{o.loss}`, prior {'on' if o.use_prior else 'off'}: "
              f"{'converged' if result.converged else 'did NOT converge'}; {result.message}",
              f"Gauge fixed at nominal: {', '.join(gauge) or 'none'}; {len(base.parameters)} base "
-             f"parameters estimated with {len(result.nuisance)} nuisance parameters (docs/real-data.md)."]
+             f"parameters estimated with {len(result.nuisance)} nuisance parameters (docs/real-data.md).",
+             f"`scene.html` shows the calibration poses in 3-D (meshcat, no server needed) with the calibrated "
+             f"kinematics and the estimated {rig.kind} geometry (docs/visualization.md)."]
     files["report.md"] = _report(f"calib run — {rig.robot.name} ({rig.kind})", intro, tables, ())
     files["results.json"] = dumps(results)
     return RunOutput(run, tables, kind_tables.terminal_tables(run), results, _checked(rig, files, study=False))
