@@ -14,7 +14,8 @@ import meshcat.geometry as mg
 import numpy as np
 
 from calib.viz.draw import ROOT, Node, PlaneGeometry, PoseAnimation, basic, fit_camera, segments, set_view, translations
-from calib.viz.kind_scene import KindScene, Lines, Marker, Patch, Spheres, Triads
+from calib.viz.kind_scene import KindScene
+from calib.viz.marks import Lines, Marker, Patch, Spheres, Triads
 from calib.viz.robot import RobotView, scene_M_root
 
 _DOUBLE = 2  # THREE.DoubleSide
@@ -99,9 +100,17 @@ def scene_points(scene: KindScene) -> np.ndarray:
     return root @ M[:3, :3].T + M[:3, 3]
 
 
+MIN_DISTANCE = 0.15
+"""Closest camera distance [m]: meshcat's camera clips what is nearer than 1 cm (its ``near`` plane)."""
+
+
 def camera(scene: KindScene) -> tuple[np.ndarray, np.ndarray]:
-    """Target and eye [m], scene frame: from the front right and above, framing :func:`scene_points`."""
-    return fit_camera(scene_points(scene), np.array([1.2, -1.0, 0.7]), start=3.0)
+    """Target and eye [m], scene frame: from the front right and above, framing :func:`scene_points`,
+    at least :data:`MIN_DISTANCE` away."""
+    target, eye = fit_camera(scene_points(scene), np.array([1.2, -1.0, 0.7]), start=3.0)
+    back = eye - target
+    distance = float(np.linalg.norm(back))
+    return target, target + back * max(1.0, MIN_DISTANCE / max(distance, 1e-9))
 
 
 __all__ = ["draw_kind", "kind_nodes", "scene_points", "camera", "root_placement"]

@@ -2,7 +2,7 @@
 
 Nothing here talks to meshcat; :mod:`calib.viz.kind_draw` turns a
 :class:`KindScene` into meshcat commands. Every point is in the robot's URDF
-root frame [m]; the drawing places it like the robot (``inverse(root_M_screen)``).
+root frame [m], which is the scene frame: these setups have no screen.
 
 One model is drawn: the *calibrated* one when a calibration is given (a
 ``results.json`` of ``calib run``, or a calibrated URDF), else the *nominal*
@@ -11,20 +11,12 @@ the results where they hold it, and is otherwise fitted to the shown data with
 the model's kinematics fixed (:meth:`~calib.measurements.kinds.base.Observation.fit_nuisance`),
 as ``calib run --test`` re-estimates the socket centres of held-out placements.
 
-What each kind shows (:func:`kind_marks`):
-
-* sockets: the forward-kinematics ``point_link`` position of every pose, coloured by
-  placement and socket, and the socket centres (larger, translucent, same colour);
-* points: the measured marker positions, mapped into the root frame by the tracker
-  pose, against the predicted ones, with magnified error lines;
-* poses: the measured and predicted tool frames of the current pose as triads, and
-  the origins of every pose with magnified error lines;
-* plane: the touch points of every pose, coloured by plane, and a patch of each plane.
+What each kind shows is :mod:`calib.viz.kind_marks`'s.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -33,138 +25,8 @@ from calib.errors import InputError
 from calib.measurements.kinds import observe, plane, points, poses, sockets
 from calib.measurements.kinds.geometry import KindGeometry, geometry
 from calib.model.rig import Rig
-from calib.viz.scene import Palette, auto_error_scale
-
-PAIRED = (0xA6CEE3, 0x1F78B4, 0xB2DF8A, 0x33A02C, 0xFB9A99, 0xE31A1C, 0xFDBF6F, 0xFF7F00, 0xCAB2D6, 0x6A3D9A,
-          0xFFFF99, 0xB15928)
-"""ColorBrewer's *Paired*: placement k gets pair k (light for its first socket, dark for its second)."""
-AXES = (0xFF0000, 0x00A000, 0x0000FF)
-"""Colours of a measured triad's x, y and z axes."""
-
-
-@dataclass(frozen=True)
-class KindSceneOptions:
-    """Sizes [m] and colours of a kind's scene.
-
-    Attributes:
-        point_radius: Radius of a point sphere.
-        centre_radius: Radius of a socket-centre sphere.
-        frame_length: Length of a triad's axes.
-        line_width: Radius of an error line or triad axis.
-        error_scale: Error lines are this many times the error; None picks the largest of 1, 2, 5, ...
-            that keeps the longest within ``error_length``.
-        error_length: Longest error line with the automatic scale.
-        palette: The colours of the spots scene (measured, nominal, calibrated, error, background).
-    """
-
-    point_radius: float = 0.0008
-    centre_radius: float = 0.003
-    frame_length: float = 0.05
-    line_width: float = 0.0004
-    error_scale: float | None = None
-    error_length: float = 0.03
-    palette: Palette = field(default_factory=Palette)
-
-    def __post_init__(self) -> None:
-        if self.error_scale is not None and not (np.isfinite(self.error_scale) and self.error_scale > 0):
-            raise InputError(f"the error scale must be a positive number, not {self.error_scale}.",
-                             key="--error-scale")
-
-
-@dataclass(frozen=True)
-class Spheres:
-    """Static spheres, one node each: ``<path>/<i>`` at ``points[i]``.
-
-    Attributes:
-        path: Node path under ``calib/``.
-        points: (m, 3) centres, root frame [m].
-        radius: [m].
-        color: ``0xRRGGBB``.
-        opacity: 1 is opaque.
-    """
-
-    path: str
-    points: np.ndarray
-    radius: float
-    color: int
-    opacity: float = 1.0
-
-
-@dataclass(frozen=True)
-class Lines:
-    """Static thin cylinders, one node each: ``<path>/<i>`` from ``a[i]`` to ``b[i]`` (root frame [m])."""
-
-    path: str
-    a: np.ndarray
-    b: np.ndarray
-    width: float
-    color: int
-
-
-@dataclass(frozen=True)
-class Triads:
-    """Animated frames: three axes ``<path>/x``, ``y``, ``z`` at ``placements[pose]`` (root frame).
-
-    Attributes:
-        path: Node path under ``calib/``.
-        placements: (n, 4, 4) one frame per pose.
-        length: Axis length [m].
-        width: Axis radius [m].
-        colors: Colours of the x, y and z axes.
-    """
-
-    path: str
-    placements: np.ndarray
-    length: float
-    width: float
-    colors: tuple[int, int, int]
-
-
-@dataclass(frozen=True)
-class Patch:
-    """A static translucent rectangle: its placement (the rectangle in the local xy plane, centred) and size [m]."""
-
-    path: str
-    placement: np.ndarray
-    width: float
-    height: float
-    color: int
-    opacity: float = 0.35
-
-
-@dataclass(frozen=True)
-class Marker:
-    """An animated sphere at ``points[pose]`` (n, 3), root frame [m]: the current pose's point."""
-
-    path: str
-    points: np.ndarray
-    radius: float
-    color: int
-
-
-Mark = Spheres | Lines | Triads | Patch | Marker
-"""A drawable item of a kind's scene."""
-
-
-@dataclass(frozen=True)
-class KindModel:
-    """The model drawn: its rig, errors and URDF text (whose visual geometry is drawn).
-
-    Attributes:
-        name: ``"nominal"`` or ``"calibrated"``.
-        rig: The rig (its parameter selection is ``dk``'s layout).
-        dk: (p,) errors applied to the rig [m, rad].
-        urdf: URDF text of the model's robot.
-    """
-
-    name: str
-    rig: Rig
-    dk: np.ndarray
-    urdf: str
-
-    def urdf_text(self) -> str:
-        """URDF text of this model's robot, for its visual geometry."""
-        return self.urdf
+from calib.viz.kind_marks import kind_marks
+from calib.viz.marks import KindModel, KindSceneOptions, Mark
 
 
 @dataclass(frozen=True, eq=False)
@@ -256,116 +118,6 @@ def build_kind_scene(rig: Rig, data, dk: np.ndarray | None = None, *, calibrated
     return KindScene(rig.kind, np.asarray(data.q, dtype=float), model, rig, geo, marks, rms, scale, source, options)
 
 
-def kind_marks(model: KindModel, data, geo: KindGeometry,
-               options: KindSceneOptions) -> tuple[tuple[Mark, ...], float, float]:
-    """The marks of ``data`` for the model and geometry, the RMS residual [m] and the error scale."""
-    builders = {sockets.NAME: _socket_marks, points.NAME: _point_marks, poses.NAME: _pose_marks,
-                plane.NAME: _plane_marks}
-    return builders[model.rig.kind](model, data, geo, options)
-
-
-def _scale(errors: np.ndarray, options: KindSceneOptions) -> float:
-    if options.error_scale is not None:
-        return options.error_scale
-    side = options.error_length / 0.15  # auto_error_scale keeps the longest line within 15 % of a side
-    return auto_error_scale(errors, np.array([side, side]))
-
-
-def _rms(errors: np.ndarray) -> float:
-    return float(np.sqrt(np.mean(np.sum(np.asarray(errors).reshape(-1, 3) ** 2, axis=-1))))
-
-
-def _label(text: str) -> str:
-    return str(text).replace("/", "_")
-
-
-def _socket_marks(model, data, geo, options):
-    obs = sockets.SocketObservation(model.rig, data)
-    p = obs.points(model.dk)
-    marks: list[Mark] = []
-    errors = []
-    places = data.placements
-    for g, (place, sock) in enumerate(obs.groups):
-        pair = places.index(place) % 6
-        socks = list(dict.fromkeys(data.socket[data.placement == place].tolist()))
-        color = PAIRED[2 * pair + socks.index(sock) % 2]
-        at = obs.group == g
-        centre = geo.centres[(place, sock)]
-        errors.append(p[at] - centre)
-        path = f"sockets/{_label(place)}/{_label(sock)}"
-        marks.append(Spheres(f"{path}/points", p[at], options.point_radius, color))
-        marks.append(Spheres(f"{path}/centre", centre[None], options.centre_radius, color, opacity=0.4))
-    marks.append(Marker("sockets/current", p, 1.6 * options.point_radius, options.palette.error))
-    return tuple(marks), _rms(np.concatenate(errors)), 1.0
-
-
-def _point_marks(model, data, geo, options):
-    obs = points.PointObservation(model.rig, data)
-    offsets = np.array([geo.offsets[m] for m in data.markers])
-    predicted = obs.marker_points(model.dk, offsets)  # (n, K, 3)
-    M = geo.root_M_tracker
-    measured = data.points @ M[:3, :3].T + M[:3, 3]
-    scale = _scale(measured - predicted, options)
-    pal, marks = options.palette, []
-    for k, marker in enumerate(data.markers):
-        m = _label(marker)
-        marks.append(Spheres(f"points/measured/{m}", measured[:, k], options.point_radius, pal.measured))
-        marks.append(Spheres(f"points/{model.name}/{m}", predicted[:, k], 0.7 * options.point_radius,
-                             getattr(pal, model.name)))
-        tips = predicted[:, k] + scale * (measured[:, k] - predicted[:, k])
-        marks.append(Lines(f"points/errors/{m}", predicted[:, k], tips, options.line_width, pal.error))
-    return tuple(marks), _rms(measured - predicted), scale
-
-
-def _pose_marks(model, data, geo, options):
-    oMl = model.rig.model.tool_placements(data.q, model.dk)[:, 0]
-    predicted = oMl @ geo.link_M_tool
-    measured = geo.root_M_base @ data.poses
-    a, b = predicted[:, :3, 3], measured[:, :3, 3]
-    scale = _scale(b - a, options)
-    pal, color = options.palette, getattr(options.palette, model.name)
-    marks = (Triads("poses/measured", measured, options.frame_length, options.line_width, AXES),
-             Triads(f"poses/{model.name}", predicted, 0.8 * options.frame_length, 1.5 * options.line_width,
-                    (color,) * 3),
-             Spheres("poses/origins/measured", b, options.point_radius, pal.measured),
-             Spheres(f"poses/origins/{model.name}", a, 0.7 * options.point_radius, color),
-             Lines("poses/errors", a, a + scale * (b - a), options.line_width, pal.error))
-    return marks, _rms(b - a), scale
-
-
-def _plane_marks(model, data, geo, options):
-    obs = plane.PlaneObservation(model.rig, data)
-    p = obs.points(model.dk, geo.offsets["point"])
-    marks: list[Mark] = []
-    distances = np.empty(len(p))
-    for k, label in enumerate(data.planes):
-        color = PAIRED[(2 * k + 1) % len(PAIRED)]
-        at = data.plane == label
-        normal, d = geo.planes[label]
-        distances[at] = d - p[at] @ normal
-        marks.append(Spheres(f"plane/{_label(label)}/points", p[at], options.point_radius, color))
-        marks.append(plane_patch(f"plane/{_label(label)}/patch", p[at], normal, d, color))
-    marks.append(Marker("plane/current", p, 1.6 * options.point_radius, options.palette.error))
-    return tuple(marks), float(np.sqrt(np.mean(distances**2))), 1.0
-
-
-def plane_patch(path: str, pts: np.ndarray, normal: np.ndarray, d: float, color: int, margin: float = 0.2) -> Patch:
-    """The rectangle of the plane ``n · p = d`` that covers the points' projections, ``margin`` wider each way."""
-    n = np.asarray(normal, dtype=float) / np.linalg.norm(normal)
-    helper = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    u = np.cross(n, helper)
-    u /= np.linalg.norm(u)
-    v = np.cross(n, u)
-    on = pts - np.outer(pts @ n - d, n)  # projections onto the plane
-    cu, cv = on @ u, on @ v
-    width = max(float(np.ptp(cu)), 0.02) * (1 + 2 * margin)
-    height = max(float(np.ptp(cv)), 0.02) * (1 + 2 * margin)
-    M = np.eye(4)
-    M[:3, :3] = np.column_stack([u, v, n])
-    M[:3, 3] = d * n + u * (cu.min() + cu.max()) / 2 + v * (cv.min() + cv.max()) / 2
-    return Patch(path, M, width, height, color)
-
-
 def summary(scene: KindScene) -> list[str]:
     """What the scene shows, as lines for a terminal."""
     what = {sockets.NAME: "RMS distance of the FK points to their socket centre",
@@ -387,5 +139,4 @@ def summary(scene: KindScene) -> list[str]:
     return lines
 
 
-__all__ = ["KindScene", "KindSceneOptions", "KindModel", "build_kind_scene", "kind_marks", "plane_patch", "summary",
-           "Spheres", "Lines", "Triads", "Patch", "Marker"]
+__all__ = ["KindScene", "KindSceneOptions", "KindModel", "build_kind_scene", "summary"]
