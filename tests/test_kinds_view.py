@@ -86,6 +86,9 @@ def test_sockets_scene_draws_fk_points_and_centres(mukca):
     clips = {a["path"]: a["clip"] for a in anim["animations"]}
     keys = {t["name"]: t for t in clips["/meshcat/calib/sockets/current"]["tracks"]}[".position"]["keys"]
     np.testing.assert_allclose([k["value"] for k in keys], fk, atol=1e-12)
+    (ball,) = [path for path in clips if path.startswith("/meshcat/robot/") and "ball_link" in path]
+    keys = {t["name"]: t for t in clips[ball]["tracks"]}[".position"]["keys"]
+    np.testing.assert_allclose([k["value"] for k in keys], fk, atol=1e-9)  # the robot's ball sits on its FK point
     assert 2.5e-3 < scene.rms < 5e-3  # nominal kinematics: millimetres off the centres (MUKCa: 3.6 mm)
 
 
@@ -232,3 +235,45 @@ def test_show_html_on_a_sockets_setup(tmp_path):
     missing = runner.invoke(app, ["show", *setup, "--html", str(tmp_path / "none.html")])
     assert missing.exit_code == 2 and "--measurements" in missing.output
     assert not (tmp_path / "none.html").exists()
+
+
+@pytest.mark.browser
+def test_sockets_page_renders_in_headless_chromium(mukca, tmp_path):
+    """The standalone page of a held-out placement, opened from disk in Chromium, shows both socket colours;
+    hiding one socket's node removes its colour (the pixels are its points and centre)."""
+    import io
+    import os
+
+    from PIL import Image
+
+    from browser import Browser, find_chromium
+    from calib.viz.kind_marks import PAIRED
+
+    if find_chromium() is None:
+        if os.environ.get("CALIB_SKIP_BROWSER") == "1":
+            pytest.skip("CALIB_SKIP_BROWSER=1 and no chromium: the viewer is not rendered")
+        pytest.fail("no chromium: install the Debian package 'chromium', or set CALIB_SKIP_BROWSER=1")
+    rig, _, held = mukca
+    page = tmp_path / "sockets.html"
+    page.write_text(viz.scene_html(build_kind_scene(rig, held)))
+
+    def count(png: bytes, color: int) -> int:
+        pixels = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
+        rgb = np.array([(color >> 16) & 0xFF, (color >> 8) & 0xFF, color & 0xFF])
+        return int(np.sum(np.all(np.abs(pixels - rgb) <= 8, axis=-1)))
+
+    with Browser(900, 600) as browser:
+        browser.open(page.as_uri())
+        browser.wait_for("typeof viewer !== 'undefined'", timeout=60)
+        browser.evaluate("viewer.animator.pause(); viewer.animator.seek(0); "
+                         "viewer.scene_tree.find(['meshcat', 'robot']).set_property('visible', false); "
+                         "viewer.set_dirty()")
+        browser.next_frames(4)
+        before = browser.screenshot()
+        browser.evaluate("viewer.scene_tree.find(['meshcat', 'calib', 'sockets', 'backcenter', '0'])"
+                         ".set_property('visible', false); viewer.set_dirty()")
+        browser.next_frames(4)
+        after = browser.screenshot()
+    light, dark = PAIRED[0], PAIRED[1]  # first placement: its socket 0, its socket 1
+    assert count(before, light) > 50 and count(before, dark) > 50, (count(before, light), count(before, dark))
+    assert count(after, light) < 0.1 * count(before, light) and count(after, dark) > 0.5 * count(before, dark)
