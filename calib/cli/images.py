@@ -23,7 +23,6 @@ RENDER_OPT = typer.Option("", "--render", help="With --images: comma-separated K
                                                "scale), jpeg_quality (none = PNG), ambient (0.6), gradient (0.2), "
                                                "per_laser (0/1: one image per laser).")
 JOBS_OPT = typer.Option(1, "--jobs", min=1, help="Worker processes for the images.")
-IMAGE_OUTPUTS = ("spots.csv", "spots_report.csv")
 """Files `calib run --images` adds to its output folder."""
 
 
@@ -99,24 +98,6 @@ def extract_images(rig, folder: Path, jobs: int = 1):
     if not result.accepted.any():
         raise InputError("no image was accepted; see the reasons in the report.", path=poses.path)
     return result
-
-
-def with_image_report(run, extraction):
-    """``run`` (a :class:`calib.report.workflow.RunOutput`) with the images' report in report.md and two more files."""
-    from calib.images.extract import REASONS
-
-    rows = [f"| {code} | {REASONS[code]} | {n} |" for code, n in extraction.reason_counts().items()]
-    rejected = [f"{i.image} ({', '.join(i.reasons)})" for r in extraction.results for i in r.images if i.reasons]
-    section = ["", "### Images", "", f"{extraction.summary()} (folder `{extraction.poses.folder}`). "
-               "Every image is listed in `spots_report.csv`; `spots.csv` holds the extracted spots.", "",
-               "| Reason | Meaning | Images |", "|---|---|---|", *rows, ""]
-    if rejected:
-        section += ["Rejected: " + "; ".join(rejected[:50]) + (" ..." if len(rejected) > 50 else ""), ""]
-    files = dict(run.files)
-    files["report.md"] = files["report.md"] + "\n".join(section)
-    files["spots.csv"] = extraction.measurements_csv(("spots extracted by calib run --images",))
-    files["spots_report.csv"] = extraction.report_csv()
-    return dataclasses.replace(run, files=files)
 
 
 @app.command()

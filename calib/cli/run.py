@@ -9,8 +9,7 @@ import typer
 
 from calib.cli.common import (FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, console, err_console, guarded, progress,
                               refuse, resolve_rig_paths, spots_only)
-from calib.cli.images import (IMAGE_OUTPUTS, IMAGES_RUN_OPT, IMAGES_SIM_OPT, RENDER_OPT, extract_images,  # images
-                              image_renderer, with_image_report)
+from calib.cli.images import IMAGES_RUN_OPT, IMAGES_SIM_OPT, RENDER_OPT, extract_images, image_renderer  # images
 from calib.errors import InputError
 
 
@@ -160,7 +159,7 @@ def run(
     elif test is not None:
         raise InputError("--test goes with the measurement kinds that have nuisance parameters; for laser spots "
                          "use --test-fraction.", key="--test")
-    names = output_names(rig, study=measurements is None and images is None) + (IMAGE_OUTPUTS if images else ())
+    names = output_names(rig, study=measurements is None and images is None, images=images is not None)
     check_outputs(out, names, force=force, inputs=inputs)
     output = job(rig, selection)
     for table in output.terminal:
@@ -179,7 +178,7 @@ def _calibration_job(measurements, seed, method, test_fraction, loss, prior, noi
     """Check the options now (the library does), calibrate once the rig is loaded."""
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     from calib.measurements.dataset import read_measurements
-    from calib.report.outputs import calibration_outputs
+    from calib.report.outputs import calibration_outputs, with_image_report
     from calib.runs.calibration import CalibrationOptions, calibrate_measurements
 
     try:
@@ -194,7 +193,7 @@ def _calibration_job(measurements, seed, method, test_fraction, loss, prior, noi
         data = read_measurements(measurements, rig) if extraction is None else extraction.measurements()
         with progress("calibrating", None):
             output = calibration_outputs(calibrate_measurements(rig, data, options, selection))
-        return output if extraction is None else with_image_report(output, extraction)  # images: report.md
+        return output if extraction is None else with_image_report(output, extraction)  # images: report.md, spots
 
     return job
 

@@ -10,6 +10,7 @@ overwrite an input or (without ``force``) an existing file.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable
@@ -18,6 +19,7 @@ import numpy as np
 
 from calib.files import atomic_write_all, check_writable
 from calib.measurements.dataset import MeasurementSet
+from calib.images.extract import REASONS
 from calib.model.rig import Rig, module_is_in_setup
 from calib.model.urdf_writer import calibrated_setup, calibrated_urdf, with_fixed_links
 from calib.report import calibration_tables, kind_tables, plots, study_tables
@@ -49,8 +51,12 @@ def setup_name(rig: Rig) -> str:
     return f"{output_stem(rig)}_calibrated.toml"
 
 
-def output_names(rig: Rig, study: bool) -> tuple[str, ...]:
-    """Every file a run writes: the study's (``study=True``) or a calibration's.
+IMAGE_OUTPUTS = ("spots.csv", "spots_report.csv")
+"""What a calibration from camera images writes besides (:func:`with_image_report`)."""
+
+
+def output_names(rig: Rig, study: bool, images: bool = False) -> tuple[str, ...]:
+    """Every file a run writes: the study's (``study=True``) or a calibration's (``images``: from camera images).
 
     A calibration of laser spots also writes the parameter plot, the scene and, when
     the rig's setup comes from a file, the calibrated setup; a calibration of a kind
@@ -64,7 +70,29 @@ def output_names(rig: Rig, study: bool) -> tuple[str, ...]:
         names.append(setup_name(rig))
     if study:
         names.append("accuracy.png")
+    if images:
+        names += IMAGE_OUTPUTS
     return tuple(names)
+
+
+def with_image_report(output: RunOutput, extraction) -> RunOutput:
+    """``output`` with the images' report in report.md, the extracted spots and the per-image report.
+
+    Args:
+        extraction: The :class:`calib.images.folder.FolderResult` the calibration's spots came from.
+    """
+    rows = [f"| {code} | {REASONS[code]} | {n} |" for code, n in extraction.reason_counts().items()]
+    rejected = [f"{i.image} ({', '.join(i.reasons)})" for r in extraction.results for i in r.images if i.reasons]
+    section = ["", "### Images", "", f"{extraction.summary()} (folder `{extraction.poses.folder}`). "
+               "Every image is listed in `spots_report.csv`; `spots.csv` holds the extracted spots.", "",
+               "| Reason | Meaning | Images |", "|---|---|---|", *rows, ""]
+    if rejected:
+        section += ["Rejected: " + "; ".join(rejected[:50]) + (" ..." if len(rejected) > 50 else ""), ""]
+    files = dict(output.files)
+    files["report.md"] = files["report.md"] + "\n".join(section)
+    files["spots.csv"] = extraction.measurements_csv(("spots extracted by calib run --images",))
+    files["spots_report.csv"] = extraction.report_csv()
+    return dataclasses.replace(output, files=files)
 
 
 @dataclass(frozen=True, eq=False)
