@@ -20,6 +20,8 @@ from calib.model.transforms import xyz_rpy_matrix
 
 UR10 = example_robot_data_dir() / "ur_description/urdf/ur10_robot.urdf"
 DATA = __import__("pathlib").Path(__file__).parent / "data"
+OFFSET = np.array([0.01, -0.02, 0.11])
+"""The actual touching point in its link [m]."""
 PLANES = {"table": (np.array([0.0, 0.0, 1.0]), 0.1), "wall": (np.array([1.0, 0.0, 0.0]), 0.6),
           "slope": (np.array([0.0, 0.6, 0.8]), 0.5)}
 
@@ -60,7 +62,7 @@ def plane_case():
     rng = np.random.default_rng(1)
     dk = _errors(rig, rng)
     labels = np.array(list(PLANES))[np.arange(300) % 3]
-    data = plane.simulate(rig, _q(rig, rng, 300), dk, np.array([0.01, -0.02, 0.11]), PLANES, labels, rng)
+    data = plane.simulate(rig, _q(rig, rng, 300), dk, OFFSET, PLANES, labels, rng)
     return rig, dk, data
 
 
@@ -91,10 +93,22 @@ def test_plane_jacobian(plane_case):
     _fd_check(obs, np.concatenate([dk, obs.nuisance.initial + rng.normal(0, 1e-2, len(obs.nuisance))]), len(dk))
 
 
+def test_plane_simulation_touches_its_planes(plane_case):
+    """Every simulated pose puts the actual point on its plane (plain forward kinematics); most poses make it."""
+    rig, dk, data = plane_case
+    oMl = rig.model.tool_placements(data.q, dk)[:, 0]
+    point = oMl[:, :3, :3] @ OFFSET + oMl[:, :3, 3]
+    normal = np.array([PLANES[label][0] for label in data.plane])
+    distance = np.array([PLANES[label][1] for label in data.plane])
+    assert np.abs(np.einsum("ni,ni->n", normal, point) - distance).max() < 1e-12
+    assert len(data) > 200 and set(data.plane) == set(PLANES)
+
+
 def test_plane_round_trip(plane_case):
-    """Noise-free, three planes: the simulated poses touch them and held-out distances come back to 1e-9 m."""
+    """Noise-free, three planes: held-out distances come back to 1e-9 m."""
     rig, _, data = plane_case
-    train, test = data.subset(np.arange(240)), data.subset(np.arange(240, 300))
+    n_train = int(0.8 * len(data))
+    train, test = data.subset(np.arange(n_train)), data.subset(np.arange(n_train, len(data)))
     full = without_gauge(rig)
     result = calibrate(full, train, "lm")
     held = plane.observe(full, train).held_out(test)

@@ -245,6 +245,10 @@ def simulate(rig: Rig, q: np.ndarray, dk: np.ndarray, offset: np.ndarray, planes
         rng: The only source of randomness.
         sigma: Noise along the normal [m] (the point is placed ``N(0, sigma)`` off the plane).
         joint: Column of ``q`` that is moved (Newton's method on the signed distance).
+
+    Returns:
+        The poses whose point reaches its plane (within 1e-12 m of the target) by moving that
+        joint; the others, where Newton's method finds no contact, are left out.
     """
     q = np.array(q, dtype=float)
     target = rng.normal(0, sigma, len(q)) if sigma else np.zeros(len(q))
@@ -265,4 +269,5 @@ def simulate(rig: Rig, q: np.ndarray, dk: np.ndarray, offset: np.ndarray, planes
         q[:, joint] -= g / np.where(np.abs(slope) < 1e-9, 1e-9, slope)
     if rig.joints[joint].type == "revolute":
         q[:, joint] = (q[:, joint] + np.pi) % (2 * np.pi) - np.pi  # the same pose, within one turn
-    return PlaneSet(rig.joint_names, q, np.asarray(labels).astype(str))
+    touching = np.abs(gap(q)) < 1e-12
+    return PlaneSet(rig.joint_names, q[touching], np.asarray(labels).astype(str)[touching])
