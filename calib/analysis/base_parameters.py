@@ -35,7 +35,6 @@ from pathlib import Path
 from typing import Iterable
 
 import numpy as np
-import scipy.linalg
 import tomli_w
 
 from calib.errors import InputError
@@ -110,10 +109,12 @@ def base_columns(A: np.ndarray, rank: int, method: str, parameters: ParameterSet
     if rank == 0:
         return ()
     if method == "qr":
+        import scipy.linalg  # about 0.3 s to import; numpy has no pivoted QR, and the default rule needs none
+
         piv = scipy.linalg.qr(A, mode="r", pivoting=True)[1]
         return tuple(sorted(int(i) for i in piv[:rank]))
     order = preference_order(parameters, demoted_origins)
-    R = scipy.linalg.qr(A[:, order], mode="r")[0]
+    R = np.linalg.qr(A[:, order], mode="r")
     distance = np.zeros(len(order))  # |R_kk|: distance of column k from the span of the earlier ones
     distance[: min(R.shape)] = np.abs(np.diag(R))
     keep = order[np.argsort(-distance, kind="stable")[:rank]]  # the rank largest: above the tolerance
@@ -135,7 +136,7 @@ def null_directions(A: np.ndarray, base: tuple[int, ...], names: tuple[str, ...]
     if not redundant:
         return ()
     B = list(base)
-    beta = scipy.linalg.lstsq(A[:, B], A[:, redundant])[0] if B else np.zeros((0, len(redundant)))
+    beta = np.linalg.lstsq(A[:, B], A[:, redundant], rcond=None)[0] if B else np.zeros((0, len(redundant)))
     out = []
     for k, d in enumerate(redundant):
         v = np.zeros(A.shape[1])

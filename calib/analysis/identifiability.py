@@ -57,7 +57,7 @@ import math
 from calib.threads import single_threaded
 from calib.analysis.base_parameters import BASE_METHODS, NullDirection, base_columns, intermediate_fixed_origins, null_directions
 from calib.errors import IdentifiabilityError, InputError, SetupError
-from calib.estimators.problem import Prior
+from calib.model.prior import Prior
 from calib.measurements.dataset import MeasurementSet
 from calib.measurements.simulation import sample_poses
 from calib.model.rig import Rig

@@ -29,7 +29,7 @@ import numpy as np
 from calib.analysis.identifiability import min_poses
 from calib.errors import IdentifiabilityError
 from calib.estimators import CalibrationResult, calibrate
-from calib.estimators.problem import Prior
+from calib.model.prior import Prior
 from calib.measurements.dataset import MeasurementSet
 from calib.model.rig import Rig
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from calib.errors import InputError, SetupError
-from calib.estimators.problem import Prior
+from calib.model.prior import Prior
 from calib.model.rig import Rig
 from calib.model.screen import OK, classify, intersect, jac2
 

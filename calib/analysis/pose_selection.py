@@ -46,7 +46,7 @@ import scipy.linalg
 
 from calib.threads import single_threaded
 from calib.errors import InputError
-from calib.estimators.problem import Prior
+from calib.model.prior import Prior
 from calib.analysis import exchange as _design
 from calib.analysis.pose_pool import PoolOptions, candidate_pool, without_poses
 from calib.model.rig import Rig

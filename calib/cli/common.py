@@ -52,7 +52,7 @@ def guarded(func: Callable) -> Callable:
 
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
-        from calib.threads import single_thread  # numpy + scipy: loaded when a command runs, not for --help
+        from calib.threads import single_thread  # numpy: loaded when a command runs, not for --help
 
         try:
             with single_thread():
