@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 import pytest
 
-from calib.model.bundled import example_robot_data_dir
+from calib.model.bundled import example_robot_data_dir, mukca_panda_dir, mybot_urdf
 from calib.model.rig import load_rig
 from calib.model.urdf import load_robot
 
@@ -58,6 +60,13 @@ def test_jacobian_panda_attached_module():
 @pytest.mark.parametrize("axis", ["0 0 1", "0 1 0", "0.6 0 -0.8"])
 def test_jacobian_prismatic_and_continuous(tmp_path, axis):
     """Chains with continuous, prismatic and unaligned-axis joints are differentiated exactly too."""
+    rig = arm_rig(tmp_path, axis)
+    assert rig.joint_names == ("spin", "slide", "tilt")
+    check_jacobian(rig, 5)
+
+
+def arm_rig(tmp_path, axis):
+    """A three-joint arm (continuous, prismatic along ``axis``, revolute) with a two-laser module."""
     urdf = tmp_path / "arm.urdf"
     urdf.write_text(f"""<robot name="arm">
   <link name="base"/><link name="a"/><link name="b"/><link name="c"/><link name="tool"/>
@@ -82,9 +91,41 @@ preset = "full"
 """)
     robot = load_robot(urdf)
     assert robot.joints["spin"].continuous
-    rig = load_rig(urdf, setup)
-    assert rig.joint_names == ("spin", "slide", "tilt")
-    check_jacobian(rig, 5)
+    return load_rig(urdf, setup)
+
+
+def batch_chains(tmp_path):
+    """Rigs of every joint kind and both error models, each with its full parameter set too."""
+    mybot = load_rig(mybot_urdf())
+    logging.disable(logging.WARNING)  # the MUKCa URDF names meshes that are not shipped
+    try:
+        panda = load_rig(mukca_panda_dir() / "mukca_panda.urdf", mukca_panda_dir() / "mukca_panda.toml")
+    finally:
+        logging.disable(logging.NOTSET)
+    ur10 = load_rig(example_robot_data_dir() / "ur_description/urdf/ur10_robot.urdf",
+                    "robots/ur10_points/ur10_points.toml")  # a fixed world_joint before the first movable one
+    rigs = [mybot, ur10, mybot.with_parameters(mybot.parameter_set("full")),
+            mybot.with_parameters(mybot.parameter_set("full", error_model="local")), panda,
+            panda.with_parameters(panda.parameter_set("full")), arm_rig(tmp_path, "0.6 0 -0.8"),
+            mybot.with_parameters(mybot.parameter_set("custom", ()))]
+    return rigs
+
+
+def test_batch_chain_equals_pinocchio_per_pose(tmp_path):
+    """The all-poses-at-once placements and joint Jacobian equal one pin.computeJointJacobians per pose."""
+    rng = np.random.default_rng(7)
+    for rig in batch_chains(tmp_path):
+        lo, hi = rig.sampling_ranges.T
+        q = rng.uniform(lo, hi, (25, len(lo)))
+        dk = rng.normal(0, 1, len(rig.parameters)) * rig.parameters.scale(0.01, np.deg2rad(2))
+        m = rig.model
+        oMi_ref, J_ref = m.reference_placements_and_joint_jacobian(q, dk)
+        oMi, J = m.last_placements_and_joint_jacobian(q, dk)
+        assert J.shape == J_ref.shape == (25, 6, len(rig.parameters))
+        np.testing.assert_allclose(oMi, oMi_ref, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(J, J_ref, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(m.last_placements(q, dk), oMi_ref, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(m.last_placements(q[3], dk), oMi_ref[3:4], rtol=0, atol=1e-14)
 
 
 def test_jac1_is_pinocchio_frame_jacobian(mybot, rng):

@@ -32,6 +32,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg
 
 from calib.analysis.base_parameters import NullDirection, base_columns, intermediate_fixed_origins, null_directions
 from calib.estimators.problem import Problem
@@ -93,25 +94,45 @@ def select_base(rig: Rig, data, *, length_scale: float = 0.010, angle_scale: flo
     gauge = gauge_names(rig)
     problem = Problem(rig, data)
     _, J = problem.evaluate(problem.x0)
-    A = J * problem.scale(length_scale, angle_scale)
     p = problem.n_robot
-    Q, _ = np.linalg.qr(A[:, p:]) if A.shape[1] > p else (np.zeros((A.shape[0], 0)), None)
-    A_robot = A[:, :p] - Q @ (Q.T @ A[:, :p])
-    s_all = np.linalg.svd(A, compute_uv=False)
+    R22, s_all = _projected_robot_block(J * problem.scale(length_scale, angle_scale), p)
     s_max = float(s_all[0])
     names = rig.parameters.names
     where = {name: i for i, name in enumerate(names)}
-    ratios = {name: float(np.linalg.norm(A_robot[:, where[name]]) / s_max) for name in gauge}
+    ratios = {name: float(np.linalg.norm(R22[:, where[name]]) / s_max) for name in gauge}
     keep = [i for i, name in enumerate(names) if name not in set(gauge)]
     free = rig.with_parameters(rig.parameter_set("custom", tuple(names[i] for i in keep)))
     free_names = free.parameters.names
-    A_free = A_robot[:, keep]
+    A_free = R22[:, keep]
     s = np.linalg.svd(A_free, compute_uv=False)
     rank = int(np.sum(s > rtol * s_max))
     cols = base_columns(A_free, rank, "ordered", free.parameters, intermediate_fixed_origins(free))
     null = null_directions(A_free, cols, free_names)
     base = free.with_parameters(free.parameter_set("custom", tuple(free_names[i] for i in cols)))
     return GaugeSelection(base, gauge, ratios, rank, null, int(np.sum(s_all > rtol * s_max)))
+
+
+def _projected_robot_block(A: np.ndarray, p: int) -> tuple[np.ndarray, np.ndarray]:
+    """The robot columns with the nuisance columns projected out, compressed to at most ``p + k`` rows.
+
+    One Householder QR of ``[A_nuisance | A_robot]`` gives ``R = [[R11, R12], [0, R22]]``:
+    ``R22`` is ``Q2ᵀ (I - P) A_robot`` with ``Q2`` orthonormal and ``P`` the projector on the
+    nuisance columns, so its column norms, singular values, the ``|R_kk|`` of any QR of its columns and
+    least-squares fits between its columns are those of the (m, p) projected block itself.
+
+    Args:
+        A: (m, p + k) unit-scaled Jacobian, robot columns first.
+        p: Number of robot columns.
+
+    Returns:
+        R22: (r, p) with r = min(m, p + k) - k (at least 0).
+        s_all: (min(m, p + k),) singular values of ``A``, largest first.
+    """
+    k = A.shape[1] - p
+    R = scipy.linalg.qr(np.hstack([A[:, p:], A[:, :p]]), mode="r", check_finite=False)[0]
+    R = R[: min(A.shape)]
+    s_all = np.linalg.svd(R, compute_uv=False)
+    return R[min(k, len(R)):, k:], s_all
 
 
 def without_gauge(rig: Rig) -> Rig:

@@ -71,9 +71,13 @@ class Problem:
             raise ValueError("a prior needs the noise standard deviation sigma > 0 to weigh it against the data")
         self.rig, self.data, self.prior, self.sigma = rig, data, prior, sigma
         self.observation = observe(rig, data)
-        self.nuisance = self.observation.nuisance
         self.n_data = self.observation.n_data
         self._cache: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+
+    @property
+    def nuisance(self):
+        """The kind's nuisance parameters (:class:`calib.measurements.kinds.base.Nuisance`)."""
+        return self.observation.nuisance
 
     @property
     def n_robot(self) -> int:

@@ -123,17 +123,25 @@ class KinematicModel:
         parent, pending = 0, np.asarray(world_M_root, dtype=float)
         virtual_joint = np.empty(len(parameters), dtype=int)
         actuated, actuated_joint = [], []
+        virtual_axis = np.zeros((len(parameters), 3))
+        virtual_revolute = np.zeros(len(parameters), dtype=bool)
+        actuated_axis, actuated_revolute = [], []
         for o_idx, origin in enumerate(origins):
             for kind, factor in _factors(origin, offsets[o_idx], parameters.error_model):
                 pending = pending @ factor
                 if (o_idx, kind) in selected:
                     parent = model.addJoint(parent, _VIRTUAL[kind](), pin.SE3(pending), f"d:{origin.joint}.{kind}")
-                    virtual_joint[selected[(o_idx, kind)]] = parent
+                    i = selected[(o_idx, kind)]
+                    virtual_joint[i] = parent
+                    virtual_axis[i, _KIND_AXIS[kind]] = 1.0
+                    virtual_revolute[i] = kind in ("alpha", "beta", "theta")
                     pending = np.eye(4)
             if origin.motion != "fixed":
                 parent = model.addJoint(parent, _motion_joint(origin), pin.SE3(pending), origin.joint)
                 actuated.append(origin.joint)
                 actuated_joint.append(parent)
+                actuated_axis.append(np.asarray(origin.axis, dtype=float) / np.linalg.norm(origin.axis))
+                actuated_revolute.append(origin.motion == "revolute")
                 pending = np.eye(4)
         self.tool_names = tuple(name for name, _ in tools)
         self.frame_ids = tuple(
@@ -146,6 +154,9 @@ class KinematicModel:
         self._dk_cols = np.array([model.joints[int(j)].idx_v for j in virtual_joint], dtype=int)
         self._dk_q = np.array([model.joints[int(j)].idx_q for j in virtual_joint], dtype=int)
         self._q_cols = np.array([model.joints[j].idx_q for j in actuated_joint], dtype=int)
+        self._batch = _BatchChain(tuple(actuated_joint), np.array(actuated_axis).reshape(-1, 3),
+                                  np.array(actuated_revolute, dtype=bool), virtual_joint, virtual_axis,
+                                  virtual_revolute, parent)
 
     @property
     def n_tools(self) -> int:
@@ -170,38 +181,35 @@ class KinematicModel:
 
     def last_placements(self, q: np.ndarray, dk: np.ndarray) -> np.ndarray:
         """(n, 4, 4) world placement of the frame after the last origin (the tools' parent joint)."""
-        model, data, parent = self.model, self.data, self._parent
-        Q = self.configurations(q, dk)
-        oMi = np.empty((Q.shape[0], 4, 4))
-        placements, forward = data.oMi, pin.forwardKinematics
-        for i, qa in enumerate(Q):
-            forward(model, data, qa)
-            oMi[i] = placements[parent].homogeneous
-        return oMi
+        return self._batch.evaluate(self, q, dk, jacobian=False)[0]
 
     def last_placements_and_joint_jacobian(self, q: np.ndarray, dk: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Like :meth:`last_placements`, plus the tools' common joint Jacobian in ``pin.WORLD``.
 
-        One ``pin.computeJointJacobians`` per pose. All tools hang on the same
-        joint, whose world Jacobian gives, per error parameter, the spatial
-        velocity ``(v_O, w)``: the velocity of the point at the world origin and
-        the angular velocity, both in the world frame.
+        All tools hang on the same joint, whose world Jacobian gives, per error
+        parameter, the spatial velocity ``(v_O, w)``: the velocity of the point
+        at the world origin and the angular velocity, both in the world frame.
+        Computed for all poses at once (:class:`_BatchChain`); equal to
+        :meth:`reference_placements_and_joint_jacobian` to rounding.
 
         Returns:
             oMi: (n, 4, 4) placements.
             J: (n, 6, p) rows ``v_O``, then ``w``, columns the selected parameters.
         """
+        return self._batch.evaluate(self, q, dk, jacobian=True)
+
+    def reference_placements_and_joint_jacobian(self, q: np.ndarray, dk: np.ndarray
+                                                ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`last_placements_and_joint_jacobian` by one ``pin.computeJointJacobians`` per pose (the reference)."""
         model, data, parent = self.model, self.data, self._parent
         Q = self.configurations(q, dk)
         n = Q.shape[0]
         oMi = np.empty((n, 4, 4))
         J_world = np.empty((n, 6, model.nv))
-        placements, J_live = data.oMi, data.J  # looked up once: J_live views data.J, which each call overwrites
-        joint_jacobians = pin.computeJointJacobians
-        for i, qa in enumerate(Q):
-            joint_jacobians(model, data, qa)
+        placements, joint_jacobians = data.oMi, pin.computeJointJacobians  # looked up once, outside the loop
+        for i in range(n):
+            J_world[i] = joint_jacobians(model, data, Q[i])  # returns data.J (copied here: each call overwrites it)
             oMi[i] = placements[parent].homogeneous
-            J_world[i] = J_live
         return oMi, J_world[:, :, self._dk_cols]
 
     def tool_placements(self, q: np.ndarray, dk: np.ndarray) -> np.ndarray:
@@ -261,6 +269,137 @@ class KinematicModel:
         return p, z, frame_jacobians(p, J)
 
 
+_KIND_AXIS = {"x": 0, "y": 1, "z": 2, "alpha": 0, "beta": 1, "theta": 2}
+
+
+class _BatchChain:
+    """The augmented chain's placements and joint Jacobian for all poses at once.
+
+    The virtual joints take the same values (``dk``) in every pose; only the
+    actuated joints move. So the chain splits, at its actuated joints, into
+    segments whose inner placements are the same for every pose: one
+    ``pin.forwardKinematics`` at ``q = 0`` gives them (``D_j``, the placement of
+    joint ``j`` in the frame after the segment's actuated joint). Then, for
+    all ``n`` poses at once, ``T_{k+1} = T_k · D_{a_k} · X_k(q_k)`` with ``X_k``
+    the motion of actuated joint ``a_k``, and a virtual joint ``j`` of segment
+    ``k`` sits at ``T_k · D_j``: its world column is ``(o x w, w)`` (revolute
+    about ``w`` through ``o``) or ``(w, 0)`` (prismatic along ``w``), as in
+    ``pin.computeJointJacobians`` with ``pin.WORLD``.
+    """
+
+    def __init__(self, actuated_joint: tuple[int, ...], actuated_axis: np.ndarray, actuated_revolute: np.ndarray,
+                 virtual_joint: np.ndarray, virtual_axis: np.ndarray, virtual_revolute: np.ndarray,
+                 parent: int) -> None:
+        self.actuated_joint, self.actuated_axis = actuated_joint, actuated_axis
+        self.actuated_revolute = actuated_revolute
+        K = skew(actuated_axis)  # (K, 3, 3)
+        self.actuated_K = np.zeros((len(K), 6, 6))  # diag(K, K) for a revolute joint, [[0, K], [0, 0]] for a prismatic one
+        rev = np.asarray(actuated_revolute, dtype=bool)
+        self.actuated_K[rev, :3, :3] = self.actuated_K[rev, 3:, 3:] = K[rev]
+        self.actuated_K[~rev, :3, 3:] = K[~rev]
+        ids = np.array(actuated_joint, dtype=int)
+        starts = np.array((0, *actuated_joint), dtype=int)  # the joint each segment's placements are relative to
+        segment = np.searchsorted(ids, virtual_joint)  # actuated joints before each virtual joint
+        self.segments = tuple(np.flatnonzero(segment == k) for k in range(len(ids) + 1))
+        self.order = np.concatenate(self.segments).astype(int)  # the parameters, segment by segment
+        self.in_order = bool(np.array_equal(self.order, np.arange(len(self.order))))
+        self.inverse_order = np.argsort(self.order)
+        sizes = np.cumsum([0] + [len(i) for i in self.segments])
+        self.bounds = tuple(zip(sizes[:-1].tolist(), sizes[1:].tolist()))  # each segment's slice of the order
+        self.starts = tuple(starts.tolist())
+        self.virtual_joint, self.virtual_axis = virtual_joint.astype(int), virtual_axis
+        self.revolute_ordered = virtual_revolute[self.order]
+        self.parent = parent
+        self.parent_is_actuated = parent in actuated_joint
+        self._last_q: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        # each joint's segment start: the last actuated joint before it (an actuated joint ends the segment before it)
+        self.start_of = starts[np.searchsorted(ids, np.arange(parent + 1), side="left")]
+
+    def evaluate(self, chain: "KinematicModel", q: np.ndarray, dk: np.ndarray, jacobian: bool
+                 ) -> tuple[np.ndarray, np.ndarray | None]:
+        """``(n, 4, 4)`` placements of the last joint and, with ``jacobian``, the ``(n, 6, p)`` joint Jacobian."""
+        model, data = chain.model, chain.data
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        n = q.shape[0]
+        pin.forwardKinematics(model, data, chain.configurations(np.zeros(q.shape[1]), dk)[0])
+        M0 = np.array([data.oMi[j].homogeneous for j in range(self.parent + 1)])  # (joints, 4, 4) at q = 0
+        Rs, ts = M0[self.start_of, :3, :3], M0[self.start_of, :3, 3]
+        R_rel = np.einsum("jki,jkl->jil", Rs, M0[:, :3, :3])  # D_j: the joint in its segment's start frame
+        t_rel = np.einsum("jki,jk->ji", Rs, M0[:, :3, 3] - ts)
+        if jacobian:
+            local = self._local_columns(R_rel, t_rel)
+            J = np.empty((n, 6, len(self.virtual_joint)))
+        cos, sin = self._trig(q)
+        # G = [R | [t]x R] (n, 3, 6): the top rows of the adjoint of each pose's segment frame (R, t)
+        G, t = np.zeros((n, 3, 6)), np.zeros((n, 3))
+        G[:, :, :3] = np.eye(3)
+        for k in range(len(self.starts)):
+            if jacobian:
+                self._segment_columns(J, G, local, k)
+            if k == len(self.actuated_joint):
+                break
+            a = self.actuated_joint[k]
+            t = (G[:, :, :3].reshape(-1, 3) @ t_rel[a]).reshape(n, 3) + t
+            G = (G.reshape(-1, 6) @ _adjoint(R_rel[a], t_rel[a])).reshape(n, 3, 6)  # at q = 0 its motion is I
+            if self.actuated_revolute[k]:  # G Ad(Rot(u, q)) = G + sin(q) G diag(K, K) + (1 - cos(q)) G diag(K, K)²
+                GK = (G.reshape(-1, 6) @ self.actuated_K[k]).reshape(n, 3, 6)
+                GKK = (GK.reshape(-1, 6) @ self.actuated_K[k]).reshape(n, 3, 6)
+                G = G + sin[:, k, None, None] * GK + (1.0 - cos[:, k, None, None]) * GKK
+            else:  # G Ad(Trans(q u)) = G + q G [[0, K], [0, 0]]
+                t = t + q[:, k, None] * (G[:, :, :3].reshape(-1, 3) @ self.actuated_axis[k]).reshape(n, 3)
+                G = G + q[:, k, None, None] * (G.reshape(-1, 6) @ self.actuated_K[k]).reshape(n, 3, 6)
+        R = G[:, :, :3]
+        last = np.empty((n, 4, 4))
+        if self.parent_is_actuated:  # the tools hang on the last actuated joint: its frame is the last one
+            last[:, :3, :3], last[:, :3, 3] = R, t
+        else:
+            last[:, :3, :3] = (R.reshape(-1, 3) @ R_rel[self.parent]).reshape(n, 3, 3)
+            last[:, :3, 3] = (R.reshape(-1, 3) @ t_rel[self.parent]).reshape(n, 3) + t
+        last[:, 3] = (0.0, 0.0, 0.0, 1.0)
+        if not jacobian:
+            return last, None
+        return last, (J if self.in_order else J[:, :, self.inverse_order])
+
+    def _trig(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``cos(q), sin(q)``, kept for the last ``q`` (an estimator evaluates the same poses again and again)."""
+        if self._last_q is None or self._last_q[0].shape != q.shape or not np.array_equal(self._last_q[0], q):
+            self._last_q = (q.copy(), np.cos(q), np.sin(q))
+        return self._last_q[1], self._last_q[2]
+
+    def _local_columns(self, R_rel: np.ndarray, t_rel: np.ndarray) -> np.ndarray:
+        """(6, 2, p) each virtual joint's column in its segment's frame, in :attr:`order`.
+
+        A column is ``(R c1 + t x (R c2), R c2)`` in a segment frame ``(R, t)``: ``c1 = o x a`` and
+        ``c2 = a`` for a revolute joint about ``a`` through ``o``, ``c1 = a`` and ``c2 = 0`` for a
+        prismatic one.
+        """
+        vj = self.virtual_joint[self.order]
+        axes = np.einsum("pij,pj->pi", R_rel[vj], self.virtual_axis[self.order])
+        rev = self.revolute_ordered[:, None]
+        c1, c2 = np.where(rev, cross(t_rel[vj].T, axes.T).T, axes), axes * rev
+        local = np.zeros((6, 2, len(vj)))  # G @ local[:, 0] = v = R c1 + [t]x R c2, G @ local[:, 1] = w = R c2
+        local[:3, 0], local[3:, 0], local[:3, 1] = c1.T, c2.T, c2.T
+        return local
+
+    def _segment_columns(self, J: np.ndarray, G: np.ndarray, local, k: int) -> None:
+        """Fill the columns of segment ``k`` (contiguous in :attr:`order`) from ``G = [R | [t]x R]`` (n, 3, 6)."""
+        lo, hi = self.bounds[k]
+        if lo == hi:
+            return
+        n, m = len(G), hi - lo
+        out = (G.reshape(-1, 6) @ local[:, :, lo:hi].reshape(6, -1)).reshape(n, 3, 2, m)  # v = R c1 + [t]x R c2, w = R c2
+        J[:, :3, lo:hi] = out[:, :, 0]
+        J[:, 3:, lo:hi] = out[:, :, 1]
+
+
+def _adjoint(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """(6, 6) ``[[R, [t]x R], [0, R]]``: right-multiplying ``[R0 | [t0]x R0]`` composes the placements."""
+    A = np.zeros((6, 6))
+    A[:3, :3] = A[3:, 3:] = R
+    A[:3, 3:] = skew(t) @ R
+    return A
+
+
 def point_velocities(p: np.ndarray, J: np.ndarray) -> np.ndarray:
     """d p / d dk of world points rigidly attached to the tools' joint.
 
@@ -271,16 +410,32 @@ def point_velocities(p: np.ndarray, J: np.ndarray) -> np.ndarray:
     Returns:
         (n, T, 3, p) ``v_O + w x p`` per point and parameter.
     """
-    return J[:, None, :3] - skew(p) @ J[:, None, 3:]
+    return J[:, None, :3] - cross(p[..., None], J[:, None, 3:])
 
 
 def frame_jacobians(p: np.ndarray, J: np.ndarray) -> np.ndarray:
     """(n, T, 6, p) ``(v, w)`` of frames with origins ``p`` (n, T, 3), in ``pin.LOCAL_WORLD_ALIGNED``."""
     v, w = J[:, None, :3], J[:, None, 3:]  # (n, 1, 3, p)
     jac1 = np.empty((J.shape[0], p.shape[1], 6, J.shape[-1]))
-    jac1[:, :, :3] = v - skew(p) @ w  # v + w x p
+    jac1[:, :, :3] = v - cross(p[..., None], w)  # v + w x p
     jac1[:, :, 3:] = w
     return jac1
+
+
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a x b`` along axis -2 (the vectors' axis), broadcast over the others.
+
+    Args:
+        a: (..., 3, k) or (..., 3, 1).
+        b: (..., 3, k) or (..., 3, 1).
+
+    Returns:
+        (..., 3, k) the cross products, column by column (the same as ``skew(a) @ b`` for a (..., 3, 1) ``a``,
+        without a batch of small matrix products).
+    """
+    a0, a1, a2 = a[..., 0, :], a[..., 1, :], a[..., 2, :]
+    b0, b1, b2 = b[..., 0, :], b[..., 1, :], b[..., 2, :]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-2)
 
 
 def skew(p: np.ndarray) -> np.ndarray:
@@ -310,5 +465,5 @@ def actual_placement(origin: Origin, offset: np.ndarray, error_model: str) -> np
     return origin_matrix(origin.nominal + np.asarray(offset, dtype=float))
 
 
-__all__ = ["KinematicModel", "Origin", "actual_placement", "origin_of", "ORIGIN_KINDS", "frame_jacobians",
+__all__ = ["KinematicModel", "Origin", "actual_placement", "origin_of", "ORIGIN_KINDS", "cross", "frame_jacobians",
            "point_velocities", "skew"]

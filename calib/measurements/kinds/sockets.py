@@ -32,6 +32,7 @@ names them for the base-parameter selection (:mod:`calib.analysis.gauge`).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -197,35 +198,48 @@ class SocketObservation:
         self.pairs = tuple(pairs)
         self.n_data = 3 * len(data) + len(self.pairs)
         self.sigma = self.options.sigma
+        n = len(data)
+        self._centre_cols = (3 * np.repeat(self.group, 3) + np.tile(np.arange(3), n)).astype(int)  # (3n,)
+        self._last: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+
+    @functools.cached_property
+    def nuisance(self) -> Nuisance:
+        """The socket centres, started at the mean ball position of each socket on the nominal robot."""
         names, groups = [], {}
         for g, (placement, socket) in enumerate(self.groups):
             groups[f"socket.{placement}.{socket}"] = (3 * g, 3 * g + 3)
             names += [f"socket.{placement}.{socket}.{c}" for c in "xyz"]
-        p = self.points(np.zeros(len(rig.parameters)))
-        self.nuisance = Nuisance(tuple(names), ("m",) * len(names), self._means(p).ravel(), groups)
+        p, _ = self._kinematics(np.zeros(len(self.rig.parameters)))
+        return Nuisance(tuple(names), ("m",) * len(names), self._means(p).ravel(), groups)
 
     def points(self, dk: np.ndarray) -> np.ndarray:
         """(n, 3) ball positions in the root frame [m]."""
+        if self._last is not None and np.array_equal(self._last[0], dk):
+            return self._last[1]
         return self.rig.model.tool_placements(self.data.q, dk)[:, 0, :3, 3]
+
+    def _kinematics(self, dk: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(n, 3) ball positions and (n, 3, p) their derivatives in ``dk``, kept for the last ``dk``."""
+        dk = np.asarray(dk, dtype=float)
+        if self._last is None or not np.array_equal(self._last[0], dk):
+            oMf, J_joint = self.rig.model.tool_placements_and_joint_jacobian(self.data.q, dk)
+            p = oMf[:, 0, :3, 3]
+            self._last = (dk.copy(), p, point_velocities(p[:, None], J_joint)[:, 0])
+        return self._last[1], self._last[2]
 
     def _means(self, p: np.ndarray) -> np.ndarray:
         counts = np.bincount(self.group, minlength=len(self.groups))[:, None]
-        sums = np.zeros((len(self.groups), 3))
-        np.add.at(sums, self.group, p)
+        sums = np.stack([np.bincount(self.group, weights=p[:, i], minlength=len(self.groups)) for i in range(3)], 1)
         return sums / counts
 
     def evaluate(self, dk: np.ndarray, nu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``e`` (3n + pairs,) and ``J`` (3n + pairs, p + 3 groups) at ``(dk, nu)``."""
-        model = self.rig.model
-        oMf, J_joint = model.tool_placements_and_joint_jacobian(self.data.q, dk)
-        p = oMf[:, 0, :3, 3]
-        dp = point_velocities(p[:, None], J_joint)[:, 0]  # (n, 3, p)
+        p, dp = self._kinematics(dk)
         c = np.asarray(nu, dtype=float).reshape(-1, 3)
-        n, n_dk = len(p), dk.shape[0]
+        n, n_dk = len(p), dp.shape[-1]
         J = np.zeros((self.n_data, n_dk + c.size))
         J[: 3 * n, :n_dk] = dp.reshape(3 * n, n_dk)
-        rows = np.arange(3 * n)
-        J[rows, n_dk + 3 * np.repeat(self.group, 3) + np.tile(np.arange(3), n)] = -1.0
+        J[np.arange(3 * n), n_dk + self._centre_cols] = -1.0
         e = np.empty(self.n_data)
         e[: 3 * n] = (c[self.group] - p).ravel()
         for k, (a, b, d) in enumerate(self.pairs):
