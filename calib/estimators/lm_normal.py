@@ -75,7 +75,8 @@ def normal_lm(problem: Problem, options: NormalLMOptions = NormalLMOptions(), *,
             break
         mu = options.tau * float(np.max(np.diag(H))) if mu is None else mu
         try:
-            step = scipy.linalg.cho_solve(scipy.linalg.cho_factor(H + mu * np.eye(len(g))), g)
+            factor = scipy.linalg.cho_factor(H + mu * np.eye(len(g)), check_finite=False)
+            step = scipy.linalg.cho_solve(factor, g, check_finite=False)
         except np.linalg.LinAlgError:
             mu, nu = mu * nu, 2 * nu
             continue
