@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from calib.model.bundled import example_robot_data_dir, mukca_panda_dir, mybot_urdf
+from calib.model.chain import cross, skew
 from calib.model.rig import load_rig
 from calib.model.urdf import load_robot
 
@@ -146,3 +147,11 @@ def test_jac1_is_pinocchio_frame_jacobian(mybot, rng):
             np.testing.assert_allclose(jac1[i, j], ref, atol=1e-14)
     _, J = mybot.spots_and_jacobian(q, dk)
     np.testing.assert_allclose(J, (jac2(p, z) @ jac1).reshape(3, 6, 34), atol=1e-13)
+
+
+def test_cross_is_numpy_cross_along_the_vector_axis(rng):
+    """``cross`` of (..., 3, k) stacks, broadcast, equals ``np.cross`` column by column."""
+    a, b = rng.normal(size=(5, 2, 3, 1)), rng.normal(size=(5, 1, 3, 4))
+    ref = np.cross(np.broadcast_to(a, (5, 2, 3, 4)), np.broadcast_to(b, (5, 2, 3, 4)), axis=-2)
+    np.testing.assert_allclose(cross(a, b), ref, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(cross(a, b), skew(a[..., 0]) @ b, rtol=0, atol=1e-15)

@@ -10,6 +10,8 @@ import pinocchio as pin
 import pytest
 from typer.testing import CliRunner
 
+from calib.analysis.base_parameters import base_columns, null_directions
+from calib.analysis.gauge import _projected_robot_block
 from calib.cli import app
 from calib.errors import InputError, MeasurementFileError
 from calib.estimators.problem import Problem
@@ -78,6 +80,30 @@ def test_gauge_base_rotations_are_small_but_not_null(split):
     for angle in ("alpha", "beta", "theta"):
         assert 1e-4 < ratio[f"panda_joint1.{angle}"] < 1e-2
     assert not any(name.startswith("panda_joint1.") for name in split[0].rig.parameters.names)
+
+
+def test_projected_block_is_the_explicit_projection(rig, data):
+    """The (p + k)-row R22 of one QR has the column norms, singular values, base set and null directions of the
+    explicitly projected (m, p) robot block, on the real Jacobian with every candidate parameter."""
+    problem = Problem(rig, data.of_placements(data.placements[:3]))
+    _, J = problem.evaluate(problem.x0)
+    A, p = J * problem.scale(0.010, np.deg2rad(1.0)), problem.n_robot
+    Q = np.linalg.qr(A[:, p:])[0]
+    explicit = A[:, :p] - Q @ (Q.T @ A[:, :p])
+    R22, s_all = _projected_robot_block(A, p)
+    assert R22.shape == (p, p)
+    np.testing.assert_allclose(s_all, np.linalg.svd(A, compute_uv=False), rtol=1e-12, atol=1e-15 * s_all[0])
+    norms = np.linalg.norm(explicit, axis=0)
+    np.testing.assert_allclose(np.linalg.norm(R22, axis=0), norms, rtol=0, atol=1e-13 * norms.max())
+    s, s_ref = np.linalg.svd(R22, compute_uv=False), np.linalg.svd(explicit, compute_uv=False)
+    np.testing.assert_allclose(s, s_ref, rtol=0, atol=1e-13 * s_ref[0])
+    rank = int(np.sum(s_ref > 1e-8 * s_all[0]))
+    assert 20 < rank < p
+    cols = base_columns(R22, rank, "ordered", rig.parameters)
+    assert cols == base_columns(explicit, rank, "ordered", rig.parameters)
+    names = rig.parameters.names
+    assert [d.describe() for d in null_directions(R22, cols, names)] == \
+        [d.describe() for d in null_directions(explicit, cols, names)]
 
 
 def test_held_out_placement_improves(split):

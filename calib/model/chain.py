@@ -2,7 +2,7 @@
 
 Each joint origin is split into elementary factors, one per error kind, and a
 selected error parameter becomes a virtual 1-DOF joint right after its factor.
-One ``computeJointJacobians`` call per pose then yields Jac1 of eq. (7) for all
+The world Jacobian of the tools' joint then yields Jac1 of eq. (7) for all
 parameters: the columns of the virtual joints. Unselected errors are folded
 into the factors. The two error models (:mod:`calib.model.parameters`):
 
@@ -13,6 +13,13 @@ into the factors. The two error models (:mod:`calib.model.parameters`):
 * ``"local"``: the whole nominal origin ``N`` comes first, then ``Px, Py, Pz,
   Rx, Ry, Rz``: ``N · Trans(dx, dy, dz) · Rx(dalpha) · Ry(dbeta) · Rz(dtheta)``
   exactly, with no singularity at any nominal orientation.
+
+Every pose is evaluated at once (:class:`_BatchChain`): the virtual joints have
+the same value in every pose, so one ``pin.forwardKinematics`` gives the
+placements between actuated joints and the rest is a few (3n x 6)(6 x 6)
+products per actuated joint. One ``pin.computeJointJacobians`` per pose
+(:meth:`KinematicModel.reference_placements_and_joint_jacobian`) is the reference
+it is tested against.
 
 The model never changes after construction; its ``pin.Data`` is scratch space.
 """
