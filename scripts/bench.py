@@ -22,7 +22,14 @@ Medians over repeats, in milliseconds:
   ``mukca_select_ms`` (gauge and base set) plus ``mukca_estimate_ms`` (normal-equations LM);
   ``mukca_minpack_ms`` is scipy's MINPACK LM on the same problem, for comparison; with
   ``mukca_floor_ms``, one bare ``pin.computeJointJacobians`` pass over the same poses on the same
-  augmented model, and ``mukca_evaluations`` (Jacobian evaluations of the solver).
+  augmented model, and ``mukca_evaluations`` (Jacobian evaluations of the solver);
+  ``mukca_evaluation_ms`` is one residual and Jacobian of the sockets problem (all poses at once),
+  ``mukca_per_pose_jacobian_ms`` the same placements and joint Jacobian by one
+  ``pin.computeJointJacobians`` per pose (the reference path), and ``mukca_fit_over_floor`` the ratio of
+  the whole calibration to the floor.
+
+The ``mukca`` figures are timed in turn, one call of each per round (``--repeats`` rounds), so that
+the machine's load falls on the calibration and its floor alike.
 
 ``--only startup`` or ``--only mukca`` runs that section alone.
 """
@@ -30,6 +37,7 @@ Medians over repeats, in milliseconds:
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import statistics
 import subprocess
@@ -61,6 +69,20 @@ def median_ms(fn, repeats: int) -> float:
         fn()
         times.append((time.perf_counter() - t) * 1e3)
     return statistics.median(times)
+
+
+def interleaved_medians_ms(fns: dict, repeats: int) -> dict:
+    """Median wall time [ms] of each ``fns[name]()``, the calls taken in turn (one of each per round, after one
+    warm-up each), so that a change in the machine's load falls on all of them alike."""
+    times: dict[str, list[float]] = {name: [] for name in fns}
+    for fn in fns.values():
+        fn()
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            t = time.perf_counter()
+            fn()
+            times[name].append((time.perf_counter() - t) * 1e3)
+    return {name: statistics.median(t) for name, t in times.items()}
 
 
 def floor(rig, q, dk):
@@ -135,13 +157,24 @@ def mukca(repeats: int) -> dict:
         for qa in Q:
             pin.computeJointJacobians(model, pdata, qa)
 
-    return {"mukca_5_placements_ms": median_ms(lambda: fit(rig, train), repeats),
-            "mukca_select_ms": median_ms(lambda: select_base(rig, train), repeats),
-            "mukca_estimate_ms": median_ms(lambda: normal_lm(Problem(base, train, prior=prior, sigma=2e-4),
-                                                             sigma=2e-4), repeats),
-            "mukca_minpack_ms": median_ms(lambda: calibrate(base, train, "lm", sigma=2e-4, prior=prior), repeats),
-            "mukca_floor_ms": median_ms(bare, repeats), "mukca_evaluations": result.iterations,
-            "mukca_poses": len(train)}
+    def evaluation():  # a new dk each time, so that no kept kinematics is reused
+        dk = result.dk * (1.0 + 1e-9 * next(counter))
+        return observation.evaluate(dk, result.nuisance_estimate)
+
+    counter = itertools.count()
+    observation = Problem(base, train).observation
+    out = interleaved_medians_ms({
+        "mukca_5_placements_ms": lambda: fit(rig, train),
+        "mukca_select_ms": lambda: select_base(rig, train),
+        "mukca_estimate_ms": lambda: normal_lm(Problem(base, train, prior=prior, sigma=2e-4), sigma=2e-4),
+        "mukca_minpack_ms": lambda: calibrate(base, train, "lm", sigma=2e-4, prior=prior),
+        "mukca_floor_ms": bare,
+        "mukca_evaluation_ms": evaluation,
+        "mukca_per_pose_jacobian_ms": lambda: base.model.reference_placements_and_joint_jacobian(train.q, result.dk),
+    }, repeats)
+    out.update({"mukca_evaluations": result.iterations, "mukca_poses": len(train),
+                "mukca_fit_over_floor": out["mukca_5_placements_ms"] / out["mukca_floor_ms"]})
+    return out
 
 
 def main() -> None:

@@ -14,6 +14,7 @@ from calib.analysis.base_parameters import base_columns, null_directions
 from calib.analysis.gauge import _projected_robot_block
 from calib.cli import app
 from calib.errors import InputError, MeasurementFileError
+from calib.estimators import Prior
 from calib.estimators.problem import Problem
 from calib.measurements.kinds import read_data, sockets
 from calib.measurements.mukca import read_mukca
@@ -104,6 +105,30 @@ def test_projected_block_is_the_explicit_projection(rig, data):
     names = rig.parameters.names
     assert [d.describe() for d in null_directions(R22, cols, names)] == \
         [d.describe() for d in null_directions(explicit, cols, names)]
+
+
+@pytest.mark.parametrize("with_prior", [False, True])
+def test_structured_normal_equations_equal_the_dense_ones(rig, data, with_prior):
+    """``Problem.normal_equations`` from the centres' structure equals (J S)ᵀ(J S) and (J S)ᵀe of the dense J,
+    with the pairs' distance rows and without them, at a point off the nominal."""
+    rng = np.random.default_rng(3)
+    part = data.of_placements(data.placements[:2])
+    for with_distances in (True, False):
+        problem = Problem(rig, part, prior=Prior.from_spec(rig) if with_prior else None,
+                          sigma=2e-4 if with_prior else None)
+        if not with_distances:
+            problem.observation = sockets.SocketObservation(rig, part, with_distances=False)
+            problem.n_data = problem.observation.n_data
+        assert bool(problem.observation.pairs) == with_distances
+        scale = problem.scale(0.010, np.deg2rad(1.0))
+        x = problem.x0 + scale * rng.normal(size=problem.n_parameters)
+        e, J = problem.evaluate(x)
+        A = J * scale
+        cost, H, g = problem.normal_equations(x, scale)
+        H_ref = A.T @ A
+        np.testing.assert_allclose(H, H_ref, rtol=0, atol=1e-12 * np.abs(H_ref).max())
+        np.testing.assert_allclose(g, A.T @ e, rtol=0, atol=1e-12 * np.abs(A.T @ e).max())
+        assert cost == pytest.approx(float(e @ e), rel=1e-12)
 
 
 def test_held_out_placement_improves(split):

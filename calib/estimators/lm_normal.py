@@ -3,7 +3,9 @@
 scipy's MINPACK LM factors the whole ``(m, p)`` Jacobian by an unblocked QR at
 every iteration; for the measurement kinds with nuisance parameters (hundreds
 of poses, tens of socket or tracker coordinates) that dominates the run. Here
-each iteration forms ``AᵀA`` of the scaled Jacobian with one BLAS product and
+each iteration forms ``AᵀA`` and ``Aᵀe`` of the scaled Jacobian
+(:meth:`calib.estimators.problem.Problem.normal_equations`: from the kind's own
+structure when it has one, as the sockets' centres, else with one BLAS product) and
 solves the damped ``(AᵀA + μ I) δ = Aᵀe`` by Cholesky (p x p). The squared
 condition number is harmless for gauge-free problems (cond(A) ~ 1e3 on
 MUKCa's data); the damping keeps the system positive definite when the
@@ -63,13 +65,10 @@ def normal_lm(problem: Problem, options: NormalLMOptions = NormalLMOptions(), *,
     start = time.perf_counter()
     scale = problem.scale(options.length_scale, options.angle_scale)
     x = problem.x0 if x0 is None else np.array(x0, dtype=float)
-    e, J = problem.evaluate(x)
-    cost = float(e @ e)
+    cost, H, g = problem.normal_equations(x, scale)
     costs, mu, nu, iterations = [cost], None, 2.0, 1
     reason, message = R.MAX_ITERATIONS, f"no convergence in {options.max_iterations} evaluations."
     while iterations < options.max_iterations:
-        A = J * scale
-        H, g = A.T @ A, A.T @ e
         if np.max(np.abs(g)) < options.gtol:
             reason, message = R.SOLVER, "the gradient is below gtol."
             break
@@ -81,15 +80,14 @@ def normal_lm(problem: Problem, options: NormalLMOptions = NormalLMOptions(), *,
             mu, nu = mu * nu, 2 * nu
             continue
         x_new = x + scale * step
-        e_new, J_new = problem.evaluate(x_new)
+        cost_new, H_new, g_new = problem.normal_equations(x_new, scale)
         iterations += 1
-        cost_new = float(e_new @ e_new)
         predicted = float(step @ (mu * step + g))
         rho = (cost - cost_new) / predicted if predicted > 0 else -1.0
         if np.isfinite(cost_new) and rho > 0:
             small_step = np.linalg.norm(step) <= options.xtol * (options.xtol + np.linalg.norm(x / scale))
             small_gain = cost - cost_new <= options.ftol * cost
-            x, e, J, cost = x_new, e_new, J_new, cost_new
+            x, H, g, cost = x_new, H_new, g_new, cost_new
             costs.append(cost)
             mu *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
             nu = 2.0

@@ -135,6 +135,31 @@ class Problem:
         self._cache = (np.array(x, dtype=float), e, J)
         return e, J
 
+    def normal_equations(self, x: np.ndarray, scale: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        """The cost ``e·e``, ``H = AᵀA`` and ``g = Aᵀe`` of the column-scaled ``A = J · diag(scale)`` at ``x``.
+
+        From the observation's own ``normal_equations`` when it has one (without building ``J``), else from
+        :meth:`evaluate`; the prior's rows are added as the diagonal they are.
+
+        Args:
+            x: (p + k,) the unknowns.
+            scale: (p + k,) the column scale [m, rad].
+        """
+        if not hasattr(self.observation, "normal_equations"):
+            e, J = self.evaluate(x)
+            A = J * scale
+            return float(e @ e), A.T @ A, A.T @ e
+        dk, nu = self.split(x)
+        e, H, g = self.observation.normal_equations(dk, nu)
+        cost = float(e @ e)
+        if self.prior is not None:
+            w = self.sigma / self.prior.sigma
+            r = w * (self.prior.mean - dk)
+            H[np.diag_indices(self.n_robot)] += w**2
+            g[: self.n_robot] += w * r
+            cost += float(r @ r)
+        return cost, H * np.outer(scale, scale), g * scale
+
     def _with_prior(self, e: np.ndarray, dk: np.ndarray) -> np.ndarray:
         if self.prior is None:
             return e

@@ -42,7 +42,6 @@ import numpy as np
 from calib.errors import MeasurementFileError, SetupError
 from calib.measurements.kinds.base import Nuisance, gauss_newton_nuisance
 from calib.measurements.table_file import read_table, table_csv
-from calib.model.chain import point_velocities
 from calib.model.rig import Rig
 
 NAME = "sockets"
@@ -198,8 +197,13 @@ class SocketObservation:
         self.pairs = tuple(pairs)
         self.n_data = 3 * len(data) + len(self.pairs)
         self.sigma = self.options.sigma
-        n = len(data)
-        self._centre_cols = (3 * np.repeat(self.group, 3) + np.tile(np.arange(3), n)).astype(int)  # (3n,)
+        n, p = len(data), len(rig.parameters)
+        self._J_template = np.zeros((self.n_data, p + 3 * len(self.groups)))  # the constant -1 of each centre
+        self._J_template[np.arange(3 * n), p + 3 * np.repeat(self.group, 3) + np.tile(np.arange(3), n)] = -1.0
+        self._pair_index = np.array([(a, b) for a, b, _ in self.pairs], dtype=int).reshape(-1, 2)
+        self._indicator = (self.group[None, :] == np.arange(len(self.groups))[:, None]).astype(float)  # (groups, n)
+        self._counts = self._indicator.sum(axis=1)
+        self._pair_distance = np.array([d for _, _, d in self.pairs], dtype=float)
         self._last: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     @functools.cached_property
@@ -219,12 +223,11 @@ class SocketObservation:
         return self.rig.model.tool_placements(self.data.q, dk)[:, 0, :3, 3]
 
     def _kinematics(self, dk: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(n, 3) ball positions and (n, 3, p) their derivatives in ``dk``, kept for the last ``dk``."""
+        """(n, 3) ball positions and the (n, 6, p) joint Jacobian of their link, kept for the last ``dk``."""
         dk = np.asarray(dk, dtype=float)
         if self._last is None or not np.array_equal(self._last[0], dk):
             oMf, J_joint = self.rig.model.tool_placements_and_joint_jacobian(self.data.q, dk)
-            p = oMf[:, 0, :3, 3]
-            self._last = (dk.copy(), p, point_velocities(p[:, None], J_joint)[:, 0])
+            self._last = (dk.copy(), np.ascontiguousarray(oMf[:, 0, :3, 3]), J_joint)
         return self._last[1], self._last[2]
 
     def _means(self, p: np.ndarray) -> np.ndarray:
@@ -232,24 +235,74 @@ class SocketObservation:
         sums = np.stack([np.bincount(self.group, weights=p[:, i], minlength=len(self.groups)) for i in range(3)], 1)
         return sums / counts
 
+    def _ball_jacobian(self, p: np.ndarray, J_joint: np.ndarray, out: np.ndarray) -> None:
+        """``out`` (n, 3, p) ``d p / d dk = v_O + w x p`` of the ball positions ``p`` (n, 3)."""
+        v, w = J_joint[:, :3], J_joint[:, 3:]
+        for i, (j, k) in enumerate(((1, 2), (2, 0), (0, 1))):  # (w x p)_i = w_j p_k - w_k p_j
+            np.add(v[:, i], w[:, j] * p[:, k, None], out=out[:, i])
+            out[:, i] -= w[:, k] * p[:, j, None]
+
+    def _pair_rows(self, c: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Per pair: its residual ``d - ||c_a - c_b||``, the unit ``u`` (pairs, 3), and the groups ``a``, ``b``."""
+        a, b = self._pair_index.T
+        delta = c[a] - c[b]
+        norm = np.linalg.norm(delta, axis=1)
+        return self._pair_distance - norm, delta / norm[:, None], a, b
+
     def evaluate(self, dk: np.ndarray, nu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``e`` (3n + pairs,) and ``J`` (3n + pairs, p + 3 groups) at ``(dk, nu)``."""
-        p, dp = self._kinematics(dk)
+        p, J_joint = self._kinematics(dk)
         c = np.asarray(nu, dtype=float).reshape(-1, 3)
-        n, n_dk = len(p), dp.shape[-1]
-        J = np.zeros((self.n_data, n_dk + c.size))
-        J[: 3 * n, :n_dk] = dp.reshape(3 * n, n_dk)
-        J[np.arange(3 * n), n_dk + self._centre_cols] = -1.0
+        n, n_dk = len(p), J_joint.shape[-1]
+        J = self._J_template.copy()
+        self._ball_jacobian(p, J_joint, J[: 3 * n].reshape(n, 3, -1)[:, :, :n_dk])  # written in place
         e = np.empty(self.n_data)
         e[: 3 * n] = (c[self.group] - p).ravel()
-        for k, (a, b, d) in enumerate(self.pairs):
-            delta = c[a] - c[b]
-            norm = np.linalg.norm(delta)
-            u = delta / norm
-            e[3 * n + k] = d - norm
-            J[3 * n + k, n_dk + 3 * a: n_dk + 3 * a + 3] = u
-            J[3 * n + k, n_dk + 3 * b: n_dk + 3 * b + 3] = -u
+        if len(self.pairs):
+            e[3 * n:], u, a, b = self._pair_rows(c)
+            rows = 3 * n + np.arange(len(self.pairs))[:, None]
+            J[rows, n_dk + 3 * a[:, None] + np.arange(3)] = u
+            J[rows, n_dk + 3 * b[:, None] + np.arange(3)] = -u
         return e, J
+
+    def normal_equations(self, dk: np.ndarray, nu: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``e`` (3n + pairs,), ``JᵀJ`` and ``Jᵀe`` ((p + 3 groups) square and long) at ``(dk, nu)``.
+
+        The same as from :meth:`evaluate`'s ``J``, without building it: a centre's columns are ``-I`` on
+        its own poses' rows (plus the pairs' rows), so its blocks of ``JᵀJ`` are counts and per-socket
+        sums of the ball Jacobian ``D`` (3n, p); only ``DᵀD`` is a dense product.
+        """
+        p, J_joint = self._kinematics(dk)
+        c = np.asarray(nu, dtype=float).reshape(-1, 3)
+        n, n_dk, g = len(p), J_joint.shape[-1], len(self.groups)
+        D = np.empty((n, 3, n_dk))
+        self._ball_jacobian(p, J_joint, D)
+        r = c[self.group] - p  # (n, 3)
+        e = np.empty(self.n_data)
+        e[: 3 * n] = r.ravel()
+        H = np.empty((n_dk + 3 * g, n_dk + 3 * g))
+        Dr = D.reshape(3 * n, n_dk)
+        H[:n_dk, :n_dk] = Dr.T @ Dr
+        sums = (self._indicator @ D.reshape(n, 3 * n_dk)).reshape(3 * g, n_dk)  # per socket and axis
+        H[n_dk:, :n_dk] = -sums
+        H[:n_dk, n_dk:] = -sums.T
+        H[n_dk:, n_dk:] = np.diag(np.repeat(self._counts, 3))
+        grad = np.empty(n_dk + 3 * g)
+        grad[:n_dk] = Dr.T @ e[: 3 * n]
+        grad[n_dk:] = -(self._indicator @ r).ravel()
+        if len(self.pairs):
+            e_pair, u, a, b = self._pair_rows(c)
+            e[3 * n:] = e_pair
+            uu = u[:, :, None] * u[:, None, :]
+            for k in range(len(self.pairs)):
+                ia, ib = n_dk + 3 * a[k], n_dk + 3 * b[k]
+                H[ia:ia + 3, ia:ia + 3] += uu[k]
+                H[ib:ib + 3, ib:ib + 3] += uu[k]
+                H[ia:ia + 3, ib:ib + 3] -= uu[k]
+                H[ib:ib + 3, ia:ia + 3] -= uu[k]
+                grad[ia:ia + 3] += u[k] * e_pair[k]
+                grad[ib:ib + 3] -= u[k] * e_pair[k]
+        return e, H, grad
 
     def data_residual(self, e: np.ndarray) -> np.ndarray:
         """(n, 3) socket centre minus ball position per pose [m] (distance rows left out)."""
