@@ -23,8 +23,8 @@ Medians over repeats, in milliseconds:
   ``mukca_minpack_ms`` is scipy's MINPACK LM on the same problem, for comparison; with
   ``mukca_floor_ms``, one bare ``pin.computeJointJacobians`` pass over the same poses on the same
   augmented model, and ``mukca_evaluations`` (Jacobian evaluations of the solver);
-  ``mukca_evaluation_ms`` is one residual and Jacobian of the sockets problem (all poses at once),
-  ``mukca_per_pose_jacobian_ms`` the same placements and joint Jacobian by one
+  ``mukca_evaluation_ms`` is one residual and Jacobian of the sockets problem, ``mukca_kinematics_ms``
+  its placements and joint Jacobian (all poses at once), ``mukca_per_pose_kinematics_ms`` the same by one
   ``pin.computeJointJacobians`` per pose (the reference path), and ``mukca_fit_over_floor`` the ratio of
   the whole calibration to the floor.
 
@@ -170,7 +170,8 @@ def mukca(repeats: int) -> dict:
         "mukca_minpack_ms": lambda: calibrate(base, train, "lm", sigma=2e-4, prior=prior),
         "mukca_floor_ms": bare,
         "mukca_evaluation_ms": evaluation,
-        "mukca_per_pose_jacobian_ms": lambda: base.model.reference_placements_and_joint_jacobian(train.q, result.dk),
+        "mukca_kinematics_ms": lambda: base.model.last_placements_and_joint_jacobian(train.q, result.dk),
+        "mukca_per_pose_kinematics_ms": lambda: base.model.reference_placements_and_joint_jacobian(train.q, result.dk),
     }, repeats)
     out.update({"mukca_evaluations": result.iterations, "mukca_poses": len(train),
                 "mukca_fit_over_floor": out["mukca_5_placements_ms"] / out["mukca_floor_ms"]})
