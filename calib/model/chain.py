@@ -300,7 +300,8 @@ class _BatchChain:
         self.actuated_joint, self.actuated_axis = actuated_joint, actuated_axis
         self.actuated_revolute = actuated_revolute
         K = skew(actuated_axis)  # (K, 3, 3)
-        self.actuated_K = np.zeros((len(K), 6, 6))  # diag(K, K) for a revolute joint, [[0, K], [0, 0]] for a prismatic one
+        # G · actuated_K[k] is d(G · Ad(X_k)) / dq: diag(K, K) for a revolute joint, [[0, K], [0, 0]] for a prismatic one
+        self.actuated_K = np.zeros((len(K), 6, 6))
         rev = np.asarray(actuated_revolute, dtype=bool)
         self.actuated_K[rev, :3, :3] = self.actuated_K[rev, 3:, 3:] = K[rev]
         self.actuated_K[~rev, :3, 3:] = K[~rev]
@@ -394,7 +395,8 @@ class _BatchChain:
         if lo == hi:
             return
         n, m = len(G), hi - lo
-        out = (G.reshape(-1, 6) @ local[:, :, lo:hi].reshape(6, -1)).reshape(n, 3, 2, m)  # v = R c1 + [t]x R c2, w = R c2
+        # v = R c1 + [t]x R c2 and w = R c2, both from one product
+        out = (G.reshape(-1, 6) @ local[:, :, lo:hi].reshape(6, -1)).reshape(n, 3, 2, m)
         J[:, :3, lo:hi] = out[:, :, 0]
         J[:, 3:, lo:hi] = out[:, :, 1]
 

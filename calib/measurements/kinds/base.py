@@ -71,6 +71,9 @@ class Observation(Protocol):
     def fit_nuisance(self, dk: np.ndarray) -> np.ndarray:
         """(k,) the nuisance parameters that best explain the data for fixed robot errors ``dk``."""
 
+    # Optional: ``normal_equations(dk, nu) -> (e, JᵀJ, Jᵀe)`` from the kind's own structure, without building
+    # ``J`` (:meth:`calib.estimators.problem.Problem.normal_equations` uses it when present).
+
 
 def gauss_newton_nuisance(observation: Observation, dk: np.ndarray, nu0: np.ndarray, iterations: int = 20,
                           tol: float = 1e-13) -> np.ndarray:
