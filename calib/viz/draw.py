@@ -164,7 +164,7 @@ def segments(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """
     d = b - a
     length = np.maximum(np.linalg.norm(d, axis=-1), 1e-9)
-    u = d / length[:, None]
+    u = np.where(length[:, None] > 1e-9, d / length[:, None], [[0.0, 1.0, 0.0]])  # a zero-length segment: any axis
     helper = np.where(np.abs(u[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
     w = np.cross(u, helper)
     w /= np.linalg.norm(w, axis=-1, keepdims=True)
