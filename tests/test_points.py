@@ -6,6 +6,7 @@ import logging
 
 import numpy as np
 import pytest
+from fd import assert_jacobian_matches_fd
 
 from calib.analysis.gauge import select_base, without_gauge
 from calib.errors import InputError, MeasurementFileError
@@ -50,13 +51,7 @@ def test_jacobian_matches_finite_differences(rig):
     obs = points.observe(rig, data)
     x = np.concatenate([dk, obs.nuisance.initial + rng.normal(0, 1e-2, len(obs.nuisance))])
     p = len(dk)
-    _, J = obs.evaluate(x[:p], x[p:])
-    J_fd = np.empty_like(J)
-    for k in range(len(x)):
-        h = np.zeros(len(x))
-        h[k] = 1e-6
-        J_fd[:, k] = -(obs.evaluate(*np.split(x + h, [p]))[0] - obs.evaluate(*np.split(x - h, [p]))[0]) / 2e-6
-    assert np.abs(J - J_fd).max() < 1e-6 * np.abs(J_fd).max()
+    assert_jacobian_matches_fd(obs, x, p)
 
 
 def test_rank_27(rig):

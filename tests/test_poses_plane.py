@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pinocchio as pin
 import pytest
+from fd import assert_jacobian_matches_fd
 from typer.testing import CliRunner
 
 from calib.analysis.gauge import without_gauge
@@ -35,17 +36,6 @@ def _errors(rig, rng):
     return rng.uniform(-1, 1, len(rig.parameters)) * rig.parameters.scale(0.01, np.deg2rad(1))
 
 
-def _fd_check(observation, x, p):
-    _, J = observation.evaluate(x[:p], x[p:])
-    J_fd = np.empty_like(J)
-    for k in range(len(x)):
-        h = np.zeros(len(x))
-        h[k] = 1e-6
-        J_fd[:, k] = -(observation.evaluate(*np.split(x + h, [p]))[0]
-                       - observation.evaluate(*np.split(x - h, [p]))[0]) / 2e-6
-    assert np.abs(J - J_fd).max() < 1e-6 * np.abs(J_fd).max()
-
-
 @pytest.fixture(scope="module")
 def pose_case():
     rig = load_rig(UR10, DATA / "ur10_poses.toml")
@@ -71,7 +61,7 @@ def test_poses_jacobian(pose_case):
     rig, dk, data = pose_case
     obs = poses.observe(rig, data.subset(np.arange(10)))
     rng = np.random.default_rng(2)
-    _fd_check(obs, np.concatenate([dk, obs.nuisance.initial + rng.normal(0, 1e-2, 12)]), len(dk))
+    assert_jacobian_matches_fd(obs, np.concatenate([dk, obs.nuisance.initial + rng.normal(0, 1e-2, 12)]), len(dk))
 
 
 def test_poses_round_trip(pose_case):
@@ -90,7 +80,7 @@ def test_plane_jacobian(plane_case):
     rig, dk, data = plane_case
     obs = plane.observe(rig, data.subset(np.arange(30)))
     rng = np.random.default_rng(3)
-    _fd_check(obs, np.concatenate([dk, obs.nuisance.initial + rng.normal(0, 1e-2, len(obs.nuisance))]), len(dk))
+    assert_jacobian_matches_fd(obs, np.concatenate([dk, obs.nuisance.initial + rng.normal(0, 1e-2, len(obs.nuisance))]), len(dk))
 
 
 def test_plane_simulation_touches_its_planes(plane_case):

@@ -8,6 +8,7 @@ import logging
 import numpy as np
 import pinocchio as pin
 import pytest
+from fd import assert_jacobian_matches_fd
 from typer.testing import CliRunner
 
 from calib.analysis.base_parameters import base_columns, null_directions
@@ -55,13 +56,7 @@ def test_jacobian_matches_finite_differences(rig, data):
     obs = sockets.SocketObservation(rig, data)
     x = np.concatenate([rng.normal(0, 1e-3, len(rig.parameters)), obs.nuisance.initial + rng.normal(0, 1e-3, len(obs.nuisance))])
     p = len(rig.parameters)
-    _, J = obs.evaluate(x[:p], x[p:])
-    J_fd = np.empty_like(J)
-    for k in range(len(x)):
-        h = np.zeros(len(x))
-        h[k] = 1e-6
-        J_fd[:, k] = -(obs.evaluate(*np.split(x + h, [p]))[0] - obs.evaluate(*np.split(x - h, [p]))[0]) / 2e-6
-    assert np.abs(J - J_fd).max() < 1e-6 * np.abs(J_fd).max()
+    assert_jacobian_matches_fd(obs, x, p)
     assert obs.n_data == 3 * len(data) + len(data.placements)
 
 
