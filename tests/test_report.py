@@ -106,3 +106,30 @@ def test_labels_name_the_methods(study_output):
     for line in report.splitlines():
         for match in re.finditer(r"LSE", line):
             assert "paper" in line[max(0, match.start() - 12):match.start()], line
+
+
+def test_kind_terminal_tables_fit_100_columns():
+    """A sockets run's terminal tables (MUKCa, two placements, one held out) fit 100 columns; report.md's keep
+    the full headers."""
+    import logging
+
+    from calib.measurements.mukca import read_mukca
+    from calib.model.bundled import mukca_panda_dir
+    from calib.model.rig import load_rig
+    from calib.report import kind_tables
+    from calib.runs.kinds import calibrate_kind
+
+    logging.disable(logging.WARNING)  # the shipped URDF names meshes that are not shipped
+    try:
+        folder = mukca_panda_dir()
+        rig = load_rig(folder / "mukca_panda.urdf", folder / "mukca_panda.toml")
+        data = read_mukca(folder / "panda_3")
+        run = calibrate_kind(rig, data.of_placements(data.placements[1:3]), test=data.of_placements(data.placements[:1]))
+    finally:
+        logging.disable(logging.NOTSET)
+    wide = Console(width=1000, file=open("/dev/null", "w"))
+    terminal = kind_tables.terminal_tables(run)
+    assert len(terminal) == 3
+    for table in terminal:
+        assert wide.measure(table.rich()).maximum <= TERMINAL_WIDTH, table.title
+    assert max(wide.measure(t.rich()).maximum for t in kind_tables.report_tables(run)) > TERMINAL_WIDTH

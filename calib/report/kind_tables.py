@@ -1,6 +1,7 @@
 """Tables of a calibration from a kind with nuisance parameters, from a :class:`~calib.runs.kinds.KindRun`.
 
-The same tables go to ``report.md`` and to the terminal (each fits 100 columns).
+``report.md`` gets the tables with full headers; the terminal gets the same figures under short
+headers, so that each fits 100 columns.
 """
 
 from __future__ import annotations
@@ -12,13 +13,21 @@ PLACEMENT_NOTE = ("RMS: distance of the ball positions to their socket centre (t
                   "kinematics fixed); distance error: | ||c0 - c1|| - d |.")
 
 
-def placement_table(title: str, rows: tuple[PlacementRow, ...]) -> Table:
+PLACEMENT_HEADER = ("Placement", "Poses", "RMS nominal [mm]", "RMS calibrated [mm]", "Distance error nominal [mm]",
+                    "Distance error calibrated [mm]")
+TERMINAL_PLACEMENT_HEADER = ("Placement", "Poses", "RMS nom. [mm]", "RMS cal. [mm]", "Dist. err. nom. [mm]",
+                             "Dist. err. cal. [mm]")
+TERMINAL_PLACEMENT_NOTE = "RMS: ball positions to their socket centre; dist. err.: | ||c0 - c1|| - d |."
+
+
+def placement_table(title: str, rows: tuple[PlacementRow, ...], terminal: bool = False) -> Table:
     """Per placement: RMS to the socket centre and distance error, nominal against calibrated [mm]."""
     cells = tuple((r.placement, str(r.poses), f"{1e3 * r.nominal.consistency_rms:.3f}",
                    f"{1e3 * r.calibrated.consistency_rms:.3f}", f"{1e3 * r.nominal.distance_error:.3f}",
                    f"{1e3 * r.calibrated.distance_error:.3f}") for r in rows)
-    return Table(title, ("Placement", "Poses", "RMS nominal [mm]", "RMS calibrated [mm]", "Distance error nominal [mm]",
-                         "Distance error calibrated [mm]"), cells, note=PLACEMENT_NOTE)
+    if terminal:
+        return Table(title, TERMINAL_PLACEMENT_HEADER, cells, note=TERMINAL_PLACEMENT_NOTE)
+    return Table(title, PLACEMENT_HEADER, cells, note=PLACEMENT_NOTE)
 
 
 def residual_table(figures: HeldOutResiduals) -> Table:
@@ -36,15 +45,15 @@ def outlier_table(outliers: PoseOutliers, limit: int = 20) -> Table:
                       f"(σ = {outliers.sigma * 1e3:.3f} mm, robust estimate).")
 
 
-def report_tables(run: KindRun) -> tuple[Table, ...]:
-    """Every table of the run's ``report.md`` (and of the terminal)."""
+def report_tables(run: KindRun, terminal: bool = False) -> tuple[Table, ...]:
+    """Every table of the run's ``report.md`` (``terminal``: with the terminal's short headers)."""
     tables = []
     for name, figures in run.sets.items():
         tables.append(residual_table(figures) if isinstance(figures, HeldOutResiduals)
-                      else placement_table(f"{name.capitalize()} placements", figures))
+                      else placement_table(f"{name.capitalize()} placements", figures, terminal))
     return (*tables, outlier_table(run.outliers))
 
 
 def terminal_tables(run: KindRun) -> tuple[Table, ...]:
-    """The run's tables for a 100-column terminal: the same as :func:`report_tables`."""
-    return report_tables(run)
+    """The run's tables for a 100-column terminal."""
+    return report_tables(run, terminal=True)
