@@ -8,7 +8,8 @@ converge ends with exit code 1.
 
 from __future__ import annotations
 
-from calib.cli import analysis, images, importers, init, run, show  # noqa: F401  (each module registers its commands on `app`)
+# each module registers its commands on `app`; `calib --help` lists them in this order
+from calib.cli import init, run, show, analysis, images, importers  # noqa: F401, I001
 from calib.cli.common import app
 
 
