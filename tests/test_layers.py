@@ -84,8 +84,9 @@ def graph() -> dict[str, set[str]]:
 
 
 def test_every_module_has_a_layer():
-    for name in modules():
-        layer_of(name)
+    """Every module of calib/ falls in a package of the LAYERS table (a new package must be placed)."""
+    placed = {name: any(name == prefix or name.startswith(prefix + ".") for prefix in LAYERS) for name in modules()}
+    assert len(placed) > 50 and all(placed.values()), [name for name, ok in placed.items() if not ok]
 
 
 def test_no_upward_imports():
