@@ -7,8 +7,8 @@ from typing import Optional
 
 import typer
 
-from calib.cli.common import (FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, console, err_console, guarded, refuse,
-                              resolve_rig_paths, spots_only)
+from calib.cli.common import (FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, console, err_console, guarded,
+                              print_selection, refuse, resolve_rig_paths, spots_only)
 from calib.errors import InputError
 
 def _poses_for_analysis(rig, measurements: Optional[Path], poses: Optional[int], seed: int):
@@ -65,8 +65,7 @@ def analyze(
         if out is not None:
             check_writable(out, force=force, inputs=inputs)
     rig, selection = load_calibration_rig(urdf, setup)
-    if selection is not None:
-        console.print("\n".join(selection.lines()), markup=False, highlight=False, soft_wrap=True)
+    print_selection(selection)
     spots_only(rig, "analyze")
     if full:
         rig = rig.with_parameters(rig.parameter_set("full"))  # the generic model, gimbal-free (local)

@@ -129,3 +129,9 @@ def spots_only(rig, command: str) -> None:
         raise SetupError(f"`calib {command}` works with laser spots only; this setup's measurement.kind is "
                          f"'{rig.kind}'.", path=rig.setup.path, key="measurement.kind",
                          hint="Calibrate it with `calib run --measurements FILE.csv` (docs/real-data.md).")
+
+
+def print_selection(selection) -> None:
+    """What ``preset = "auto"`` chose, one line per dropped parameter; nothing for other presets (None)."""
+    if selection is not None:
+        console.print("\n".join(selection.lines()), markup=False, highlight=False, soft_wrap=True)

@@ -7,8 +7,8 @@ from typing import Optional
 
 import typer
 
-from calib.cli.common import (FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, console, err_console, guarded, progress,
-                              refuse, resolve_rig_paths, spots_only)
+from calib.cli.common import (FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, console, err_console, guarded,
+                              print_selection, progress, refuse, resolve_rig_paths, spots_only)
 from calib.cli.images import IMAGES_RUN_OPT, IMAGES_SIM_OPT, RENDER_OPT, extract_images, image_renderer  # images
 from calib.errors import InputError
 
@@ -51,7 +51,7 @@ def simulate(
     check_writable(out, force=force, inputs=inputs)
     check_writable(truth, force=force, inputs=inputs)
     rig, selection = load_calibration_rig(urdf, setup)
-    _print_selection(selection)
+    print_selection(selection)
     spots_only(rig, "simulate")
     renderer = image_renderer(rig, images, render, seed, force)  # images: checked before any work
     sim = run_simulation(rig, poses, np.random.default_rng(seed), errors=errors, noise=noise_model)  # None: setup's
@@ -59,12 +59,6 @@ def simulate(
     console.print(f"wrote {out} ({poses} poses, noise {sim.noise.describe()}) and {truth}")
     if renderer is not None:  # images
         renderer(sim)
-
-
-def _print_selection(selection) -> None:
-    """What preset auto chose, one line per dropped parameter (nothing for other presets)."""
-    if selection is not None:
-        console.print("\n".join(selection.lines()), markup=False, highlight=False, soft_wrap=True)
 
 
 STUDY_FLAGS = {"trials": "--trials", "jobs": "--jobs", "poses": "--poses", "errors": "--errors", "noise": "--noise"}
@@ -146,7 +140,7 @@ def run(
     urdf, setup = resolve_rig_paths(urdf, setup)
     inputs = [urdf, setup, measurements, test, default_setup_path(urdf)]
     rig, selection = load_calibration_rig(urdf, setup)
-    _print_selection(selection)
+    print_selection(selection)
     if rig.kind != "spots":
         if images is not None:
             raise InputError(f"--images gives laser spots; this setup's measurement.kind is \"{rig.kind}\".",

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from calib.errors import SetupError, suggest
 from calib.measurements.kinds import observe
 from calib.model.rig import Rig
 from calib.model.prior import Prior  # noqa: F401  (the estimators' prior; defined with the model)

@@ -48,7 +48,7 @@ class CameraPose:
         return (np.asarray(points_screen) - self.position) @ self.screen_R_camera
 
 
-def look_at(position: np.ndarray, target: np.ndarray, up: np.ndarray = np.array([0.0, 0.0, 1.0])) -> CameraPose:
+def look_at(position: np.ndarray, target: np.ndarray, up: np.ndarray = (0.0, 0.0, 1.0)) -> CameraPose:
     """The pose of a camera at ``position`` whose optical axis goes through ``target``, ``up`` up in the image.
 
     Raises:
