@@ -179,6 +179,7 @@ def kind_results(run: KindRun) -> dict:
         "method": r.method, "loss": o.loss, "prior": o.use_prior,
         "converged": r.converged, "stop_reason": r.stop_reason, "message": r.message,
         "wall_time_s": r.wall_time, "sigma_m": cal.sigma,
+        **selection_entry(run.base, None),
         "units": {"distances": "mm", "parameters": "m, rad", "nuisance": "m, rad"},
         "gauge": {"fixed_at_nominal": list(cal.selection.gauge),
                   "sigma_over_sigma_max": cal.selection.gauge_sigma_ratio,

@@ -9,14 +9,18 @@ import numpy as np
 
 from calib.errors import InputError, SetupError
 from calib.measurements.kinds.geometry import KindGeometry
+from calib.model.parameters import ERROR_MODELS
 from calib.model.rig import Rig, default_setup_path, load_rig
 
 
 def results_calibration(path: str | Path, rig: Rig) -> tuple[Rig, np.ndarray]:
     """The calibrated model of a ``results.json`` written by ``calib run``.
 
-    The file's parameter names select the parameters, so the results may use
-    another selection than the setup's preset.
+    The model is rebuilt from what the file says: its parameter names select
+    the parameters (the results may use another selection than the setup's
+    preset), and ``parameter_selection.error_model`` (``"euler"`` or
+    ``"local"``) says how they compose with the nominal origins. A file
+    without it (a kind's results) is read in the rig's own error model.
 
     Args:
         path: The results file: ``{"parameters": [{"name": "<joint>.<kind>",
@@ -28,10 +32,12 @@ def results_calibration(path: str | Path, rig: Rig) -> tuple[Rig, np.ndarray]:
 
     Raises:
         InputError: the file is missing, is not JSON, has no ``parameters``
-            list, or names a parameter that is not on the chain.
+            list, names a parameter that is not on the chain, or names an
+            unknown error model.
     """
     path = Path(path)
     entries = _parameter_entries(path)
+    error_model = _error_model(path, rig)
     values: dict[str, float] = {}
     for i, entry in enumerate(entries):
         if not isinstance(entry, dict) or not isinstance(entry.get("name"), str):
@@ -42,11 +48,23 @@ def results_calibration(path: str | Path, rig: Rig) -> tuple[Rig, np.ndarray]:
                              key=f"parameters[{i}].estimate")
         values[entry["name"]] = float(estimate)
     try:
-        selected = rig.with_parameters(rig.parameter_set("custom", tuple(values)))
+        selected = rig.with_parameters(rig.parameter_set("custom", tuple(values), error_model))
     except SetupError as e:
         raise InputError(f"the results do not fit this robot: {e.message}", path=path, key="parameters",
                          hint="Give the URDF and setup the results were computed with.") from e
     return selected, selected.parameters.vector(values)
+
+
+def _error_model(path: Path, rig: Rig) -> str:
+    """The error model the results were estimated in: ``parameter_selection.error_model``, else the rig's."""
+    selection = _document(path).get("parameter_selection")
+    model = selection.get("error_model") if isinstance(selection, dict) else None
+    if model is None:
+        return rig.parameters.error_model
+    if model not in ERROR_MODELS:
+        raise InputError(f"unknown error model {model!r}; expected one of {', '.join(ERROR_MODELS)}.", path=path,
+                         key="parameter_selection.error_model", hint="Use the results.json that `calib run` wrote.")
+    return model
 
 
 def results_geometry(path: str | Path) -> KindGeometry | None:

@@ -1,0 +1,69 @@
+"""What `calib run` writes for an arm whose URDF origins have a nonzero rpy (UR10 of example-robot-data), and
+what `calib show` rebuilds from it."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from calib.cli import app
+from calib.measurements.dataset import read_measurements
+from calib.model.bundled import example_robot_data_dir
+from calib.model.rig import load_rig
+from calib.viz.results import load_calibration
+
+UR10 = example_robot_data_dir() / "ur_description/urdf/ur10_robot.urdf"
+
+
+def invoke(*args):
+    result = CliRunner().invoke(app, [str(a) for a in args])
+    assert result.exit_code == 0, result.output
+    return result
+
+
+@pytest.fixture(scope="module")
+def ur10_run(tmp_path_factory):
+    """calib init, simulate (40 poses, the paper's errors) and run on a copy of the UR10 URDF."""
+    folder = tmp_path_factory.mktemp("ur10")
+    urdf = folder / "ur10_robot.urdf"
+    shutil.copyfile(UR10, urdf)
+    invoke("init", "--urdf", urdf, "--mount", "tool0", "--out", folder / "ur10_robot.toml")
+    invoke("simulate", "--urdf", urdf, "--poses", 40, "--out", folder / "ur10.csv")
+    invoke("run", "--urdf", urdf, "--measurements", folder / "ur10.csv", "--out", folder / "out")
+    return folder
+
+
+def test_the_ur10_has_origins_with_rpy(ur10_run):
+    """The case is the one that matters: some chain origins are rotated, and the run estimates in "local"."""
+    rig = load_rig(ur10_run / "ur10_robot.urdf")
+    assert any(np.abs(j.origin[:3, :3] - np.eye(3)).max() > 0.1 for j in rig.chain)
+    doc = json.loads((ur10_run / "out" / "results.json").read_text())
+    assert doc["parameter_selection"]["error_model"] == "local"
+
+
+def test_show_results_and_calibrated_urdf_give_one_model(ur10_run):
+    """--results rebuilds the run's model (its error model and selection): its spots are those of the calibrated
+    URDF to 1e-9 m at every measured pose."""
+    rig = load_rig(ur10_run / "ur10_robot.urdf")
+    data = read_measurements(ur10_run / "ur10.csv", rig)
+    from_results, dk, _ = load_calibration(rig, results=ur10_run / "out" / "results.json")
+    _, _, from_urdf = load_calibration(rig, calibrated_urdf=ur10_run / "out" / "ur10_robot_calibrated.urdf")
+    assert from_results.parameters.error_model == "local"
+    a = from_results.spots(data.q, dk, check=False)
+    b = from_urdf.spots(data.q, check=False)
+    assert np.abs(a - b).max() < 1e-9
+
+
+def test_show_results_prints_the_runs_accuracy(ur10_run):
+    """`calib show --results` and `--calibrated-urdf` print the same RMS spot error of the calibrated model."""
+    common = ["show", "--urdf", ur10_run / "ur10_robot.urdf", "--measurements", ur10_run / "ur10.csv", "--force"]
+    out = ur10_run / "out"
+    lines = []
+    for extra in (["--results", out / "results.json"], ["--calibrated-urdf", out / "ur10_robot_calibrated.urdf"]):
+        text = invoke(*common, *extra, "--html", ur10_run / "shown.html").output
+        lines.append(next(line for line in text.splitlines() if line.startswith("calibrated model: RMS")))
+    assert lines[0].split(";")[0] == lines[1].split(";")[0]
