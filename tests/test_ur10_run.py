@@ -4,6 +4,7 @@ what `calib show` rebuilds from it."""
 from __future__ import annotations
 
 import json
+import re
 import shutil
 
 import numpy as np
@@ -43,6 +44,17 @@ def test_the_ur10_has_origins_with_rpy(ur10_run):
     assert any(np.abs(j.origin[:3, :3] - np.eye(3)).max() > 0.1 for j in rig.chain)
     doc = json.loads((ur10_run / "out" / "results.json").read_text())
     assert doc["parameter_selection"]["error_model"] == "local"
+
+
+def test_the_calibrated_urdf_is_the_input_with_new_origins(ur10_run):
+    """The URDF `calib run` wrote differs from its input only in origin lines, and in their xyz/rpy values."""
+    before = (ur10_run / "ur10_robot.urdf").read_text().splitlines()
+    after = (ur10_run / "out" / "ur10_robot_calibrated.urdf").read_text().splitlines()
+    assert len(before) == len(after)
+    changed = [(a, b) for a, b in zip(before, after) if a != b]
+    assert 3 <= len(changed) <= 7  # the chain's joints with a nonzero estimated error
+    values = re.compile(r'((?:xyz|rpy)=)"[^"]*"')
+    assert all("<origin" in a and values.sub(r"\1", a) == values.sub(r"\1", b) for a, b in changed)
 
 
 def test_show_results_and_calibrated_urdf_give_one_model(ur10_run):

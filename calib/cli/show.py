@@ -131,17 +131,9 @@ def _simulated(rig, poses: int, seed: int):
 def _calibrated_urdf(rig, dk) -> str:
     """The calibrated URDF text of a results file, for the robot's visual geometry."""
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
-    import logging
-
     from calib.model.urdf_writer import calibrated_urdf
 
-    yourdfpy_log = logging.getLogger("yourdfpy")
-    level = yourdfpy_log.level
-    yourdfpy_log.setLevel(logging.ERROR)  # it warns about every package:// mesh it does not need to open
-    try:
-        return calibrated_urdf(rig, dk)
-    finally:
-        yourdfpy_log.setLevel(level)
+    return calibrated_urdf(rig, dk)
 
 
 def _say(text: str) -> None:

@@ -2,8 +2,9 @@
 
 The URDF is read once with lxml, checked element by element
 (:mod:`calib.model.urdf_checks`), and kept as its XML tree for writing the
-calibrated copy (:mod:`calib.model.urdf_writer`, which uses yourdfpy). Reading
-needs neither yourdfpy nor trimesh, so loading a robot is fast. Everything
+calibrated copy; the file's bytes are kept too, since the calibrated URDF is
+that text with new numbers (:mod:`calib.model.urdf_writer`). Reading needs
+neither yourdfpy nor trimesh, so loading a robot is fast. Everything
 downstream works on :class:`Joint` records of the chain from the URDF root to
 one link, so any serial-chain URDF works.
 """
@@ -19,7 +20,7 @@ import numpy as np
 
 from calib.errors import FrameNotFound, UrdfError, suggest
 from calib.model.transforms import xyz_rpy_matrix
-from calib.model.urdf_checks import check_structure, missing_meshes, parse_xml
+from calib.model.urdf_checks import check_structure, missing_meshes, parse_bytes, read_urdf_bytes
 
 log = logging.getLogger(__name__)
 
@@ -77,6 +78,8 @@ class Robot:
             only for a URDF whose links are not all connected.
         missing_meshes: Mesh files the URDF references that do not exist.
         lines: ``{link or joint name: line}`` in the file, for messages.
+        source: The file's bytes as read (empty for a robot built in code), the text
+            the calibrated URDF is edited from.
     """
 
     name: str
@@ -88,6 +91,7 @@ class Robot:
     roots: tuple[str, ...] = ()
     missing_meshes: tuple[str, ...] = ()
     lines: dict[str, int] = field(default_factory=dict, repr=False)
+    source: bytes = field(default=b"", repr=False)
 
     @property
     def frames(self) -> tuple[str, ...]:
@@ -144,7 +148,8 @@ def load_robot(path: str | Path) -> Robot:
             or has a joint kind the calibration refuses.
     """
     path = Path(path)
-    root = parse_xml(path)
+    source = read_urdf_bytes(path)
+    root = parse_bytes(source, path)
     lines = check_structure(root, path)
     robot = _robot_from_xml(_named(root, path), path, lines)
     missing = missing_meshes(root, path)
@@ -154,7 +159,7 @@ def load_robot(path: str | Path) -> Robot:
         log.warning("%s: %d mesh file%s not found: %s%s. The robot is loaded without them; the calibration "
                     "does not use meshes, but a 3-D view will miss those visuals.", path, len(missing),
                     "s" if len(missing) > 1 else "", shown, more)
-    return replace(robot, missing_meshes=tuple(name for name, _ in missing))
+    return replace(robot, missing_meshes=tuple(name for name, _ in missing), source=source)
 
 
 def _named(root, path: Path):

@@ -29,7 +29,20 @@ def parse_xml(path: Path):
         UrdfError: the file is a folder, missing, unreadable, empty or not
             well-formed XML (with line and column).
     """
-    text = _read_bytes(path)
+    return parse_bytes(_read_bytes(path), path)
+
+
+def read_urdf_bytes(path: Path) -> bytes:
+    """The bytes of a URDF file.
+
+    Raises:
+        UrdfError: the file is a folder, missing, unreadable or empty.
+    """
+    return _read_bytes(path)
+
+
+def parse_bytes(text: bytes, path: Path):
+    """The root element of a URDF file's bytes, comments removed, entities not fetched (see :func:`parse_xml`)."""
     try:
         return etree.fromstring(text, etree.XMLParser(remove_comments=True, resolve_entities=False, no_network=True))
     except etree.XMLSyntaxError as e:

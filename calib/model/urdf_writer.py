@@ -1,20 +1,23 @@
 """The calibrated robot as a URDF (and, when the setup attaches the laser
 module, as a calibrated setup file).
 
-Each calibrated joint origin is rewritten as the (4, 4) placement of the
-actual robot in the selection's error model (:meth:`calib.model.rig.Rig.actual_placements`:
-``"euler"`` or ``"local"``) and converted to URDF xyz/rpy: by yourdfpy for the
-URDF (``transformations.euler_from_matrix``, which handles pitch ±90°), by
-:func:`calib.model.transforms.matrix_rpy` for the setup. Both write full
-``repr`` precision. Everything else in the URDF (visuals, inertias, joints off
-the chain) is kept. The nominal URDF tree is copied, never modified.
+The calibrated URDF is the user's file byte for byte except the numbers the
+calibration changed (:mod:`calib.model.urdf_text` edits the text in place):
+the ``xyz`` of each joint origin with a nonzero estimated translation error,
+the ``rpy`` of each one with a nonzero estimated angle error, and the fixed
+links a kind adds (markers, a tracked frame), each after a comment that says
+calib added it, when, and from which results file. The new origin is the
+(4, 4) placement of the actual robot in the selection's error model
+(:meth:`calib.model.rig.Rig.actual_placements`: ``"euler"`` or ``"local"``),
+converted to URDF xyz/rpy by :func:`calib.model.transforms.matrix_rpy` and
+written with ``repr`` precision. Origins that are not in the URDF (a laser
+module placed by the setup) go to the calibrated setup instead. Nothing here
+imports yourdfpy.
 """
 
 from __future__ import annotations
 
-import contextlib
-import io
-import logging
+import datetime
 import tomllib
 from pathlib import Path
 from typing import Iterable
@@ -26,40 +29,35 @@ from lxml import etree
 from calib.files import atomic_write
 from calib.model.rig import Rig, module_is_in_setup  # noqa: F401 (re-exported: callers import it from here)
 from calib.model.transforms import matrix_rpy
+from calib.model.urdf_text import AddedLink, OriginEdit, edit_urdf
 
 
 def calibrated_urdf(rig: Rig, dk: np.ndarray) -> str:
-    """URDF text of the robot with the estimated errors ``dk`` (p,) [m, rad] applied."""
-    robot = _yourdfpy_robot(rig.robot.xml)
-    joints = {j.name: j for j in robot.joints}
-    for origin, placement in zip(rig.origins, rig.actual_placements(dk)):
-        if origin.joint in joints:
-            joints[origin.joint].origin = placement
-    import yourdfpy  # heavy (trimesh, networkx): imported only when a URDF is written
+    """URDF text of the robot with the estimated errors ``dk`` (p,) [m, rad] applied.
 
-    quiet = logging.getLogger("yourdfpy")  # it warns per mesh it cannot resolve without a file; load_robot warned once
-    level, quiet.level = quiet.level, logging.ERROR
-    try:
-        out = yourdfpy.URDF(robot=robot, build_scene_graph=False, load_meshes=False)
-        text = etree.tostring(out.write_xml(), xml_declaration=True, pretty_print=True, encoding="utf-8")
-    finally:
-        quiet.level = level
-    return text.decode("utf-8")
+    The text is the rig's URDF file as read, with only the changed origin
+    attributes rewritten (:func:`origin_edits`).
+    """
+    return edit_urdf(_source(rig), origin_edits(rig, dk))
 
 
-def _yourdfpy_robot(xml):
-    """A fresh yourdfpy robot description of a URDF tree (the tree is only serialised, not changed)."""
-    import yourdfpy  # heavy (trimesh, networkx): imported only when a URDF is written
+def origin_edits(rig: Rig, dk: np.ndarray) -> list[OriginEdit]:
+    """The URDF origins that ``dk`` changes: ``xyz`` when a translation error is nonzero, ``rpy`` when an angle is."""
+    offsets = rig.parameters.offsets(np.asarray(dk, dtype=float))
+    edits = []
+    for origin, offset, M in zip(rig.origins, offsets, rig.actual_placements(dk)):
+        moved, turned = bool(np.any(offset[:3] != 0.0)), bool(np.any(offset[3:] != 0.0))
+        if origin.joint in rig.robot.joints and (moved or turned):
+            edits.append(OriginEdit(origin.joint, xyz=tuple(M[:3, 3]) if moved else None,
+                                    rpy=tuple(matrix_rpy(M[:3, :3])) if turned else None))
+    return edits
 
-    quiet = logging.getLogger("yourdfpy")  # meshes are not loaded; its per-file warnings would only be noise
-    level, quiet.level = quiet.level, logging.ERROR
-    try:
-        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
-            urdf = yourdfpy.URDF.load(io.BytesIO(etree.tostring(xml)), build_scene_graph=False, load_meshes=False,
-                                      build_collision_scene_graph=False, load_collision_meshes=False)
-    finally:
-        quiet.level = level
-    return urdf.robot
+
+def _source(rig: Rig) -> bytes:
+    """The URDF's bytes as read; for a robot built in code, its tree serialised."""
+    if rig.robot.source:
+        return rig.robot.source
+    return etree.tostring(rig.robot.xml, xml_declaration=True, encoding="utf-8")
 
 
 def write_calibrated_urdf(path: str | Path, rig: Rig, dk: np.ndarray, *, force: bool = False,
@@ -80,28 +78,24 @@ def calibrated_setup(rig: Rig, dk: np.ndarray) -> str:
     return header + tomli_w.dumps(doc)
 
 
-def with_fixed_links(urdf_text: str, links: Iterable[tuple[str, str, np.ndarray]]) -> str:
+def with_fixed_links(urdf_text: str, links: Iterable[tuple[str, str, np.ndarray]], *,
+                     results: str = "results.json") -> str:
     """URDF text with fixed links added: ``(name, parent link, parent_M_link (4, 4))`` each.
 
     Each becomes ``<link name=name/>`` and a fixed joint ``<name>_joint`` from
     ``parent``, so that estimated frames (markers, a tracked tool frame) load
-    as frames of the calibrated robot.
+    as frames of the calibrated robot. They go at the end of ``<robot>``, each
+    after a comment naming calib, today's date (UTC) and ``results``, the file
+    that holds the estimate; the rest of the text is kept as it is.
 
     Raises:
-        ValueError: a name that is already a link of the URDF.
+        ValueError: a name that is already a link or joint of the URDF.
     """
-    root = etree.fromstring(urdf_text.encode("utf-8"))
-    existing = {link.get("name") for link in root.iter("link")}
+    today = datetime.datetime.now(datetime.timezone.utc).date().isoformat()
+    added = []
     for name, parent, M in links:
-        if name in existing:
-            raise ValueError(f"the URDF already has a link named '{name}'")
-        etree.SubElement(root, "link", name=name)
-        joint = etree.SubElement(root, "joint", name=f"{name}_joint", type="fixed")
-        etree.SubElement(joint, "parent", link=parent)
-        etree.SubElement(joint, "child", link=name)
-        rpy = matrix_rpy(np.asarray(M)[:3, :3])
-        etree.SubElement(joint, "origin", xyz=" ".join(repr(float(v)) for v in np.asarray(M)[:3, 3]),
-                         rpy=" ".join(repr(float(v)) for v in rpy))
-        existing.add(name)
-    text = etree.tostring(root, xml_declaration=True, pretty_print=True, encoding="utf-8")
-    return text.decode("utf-8")
+        M = np.asarray(M, dtype=float)
+        added.append(AddedLink(name, parent, tuple(M[:3, 3]), tuple(matrix_rpy(M[:3, :3])),
+                               f"Added by calib on {today}: the estimated frame '{name}' fixed to '{parent}' "
+                               f"(estimate in {results})."))
+    return edit_urdf(urdf_text.encode("utf-8"), (), added)
