@@ -32,6 +32,15 @@ def test_help_lists_units_and_defaults():
         assert "[m]" in invoke(cmd, "--help").output, cmd
 
 
+def test_help_lists_commands_in_the_order_of_the_work():
+    """`calib --help` lists init, simulate, run, show, analyze, poses, spots, camera, import, in that order."""
+    import re
+
+    out = invoke("--help").output
+    listed = re.findall(r"^  (\w+)  ", out.split("Commands:", 1)[1], flags=re.M)
+    assert listed == ["init", "simulate", "run", "show", "analyze", "poses", "spots", "camera", "import"], listed
+
+
 @pytest.mark.parametrize("robot", ["mybot", "panda"])
 def test_simulate_then_calibrate(tmp_path, robot):
     """simulate -> run --measurements: the calibrated URDF predicts held-out spots within the noise,

@@ -4,6 +4,7 @@ with a unit on every number, and estimator labels that say which method is which
 from __future__ import annotations
 
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -133,3 +134,91 @@ def test_kind_terminal_tables_fit_100_columns():
     for table in terminal:
         assert wide.measure(table.rich()).maximum <= TERMINAL_WIDTH, table.title
     assert max(wide.measure(t.rich()).maximum for t in kind_tables.report_tables(run)) > TERMINAL_WIDTH
+
+
+# ------------------------------------------------------------------ report.md renders, says each thing once
+@pytest.fixture(scope="module")
+def panda_calibration_output():
+    """A calibration of the example-robot-data Panda (not MyBot: no paper index k) from uniform-noise spots."""
+    from calib.model.bundled import example_robot_data_dir
+    from calib.model.rig import load_rig
+
+    root = Path(__file__).resolve().parent.parent
+    rig = load_rig(example_robot_data_dir() / "panda_description/urdf/panda.urdf", root / "robots/panda/panda.toml")
+    sim = simulate(rig, 40, np.random.default_rng(3), errors="paper", noise=NoiseModel("uniform", 0.002))
+    return calibration_outputs(calibrate_measurements(rig, sim.measurements, CalibrationOptions(seed=1)))
+
+
+def _markdown_tables(text: str) -> list[tuple[int, list[int]]]:
+    """(header cells, [cells of each body row]) of every table markdown-it-py finds in ``text``."""
+    from markdown_it import MarkdownIt
+
+    tokens = MarkdownIt("commonmark").enable("table").parse(text)
+    tables, cells, row = [], None, 0
+    for t in tokens:
+        if t.type == "table_open":
+            cells = []
+        elif t.type == "tr_open":
+            row = 0
+        elif t.type in ("th_open", "td_open"):
+            row += 1
+        elif t.type == "tr_close":
+            cells.append(row)
+        elif t.type == "table_close":
+            tables.append((cells[0], cells[1:]))
+    return tables
+
+
+def _source_rows(text: str) -> int:
+    """Lines of ``text`` that are Markdown table rows (start and end with a pipe), separators included."""
+    return sum(1 for line in text.splitlines() if line.startswith("|") and line.rstrip().endswith("|"))
+
+
+def test_report_tables_render(study_output, calibration_output, panda_calibration_output):
+    """markdown-it-py finds every table of report.md, and every row has as many cells as the header: pipes in a
+    cell (Table III's max |δk err|) are escaped."""
+    for output in (study_output, calibration_output, panda_calibration_output):
+        report = output.files["report.md"]
+        tables = _markdown_tables(report)
+        assert sum(1 + len(rows) for _, rows in tables) + len(tables) == _source_rows(report)  # + separators
+        for header, rows in tables:
+            assert rows and all(n == header for n in rows), (header, rows)
+    table3 = next(t for t in study_output.tables if t.title.startswith("Table III"))
+    assert any("|δk err|" in h for h in table3.header)
+    assert r"max \|δk err\|" in study_output.files["report.md"]
+
+
+def test_empty_outlier_table_says_so(panda_calibration_output):
+    """Uniform noise has no outliers: the report and the terminal say "No outliers beyond 3.5 σ", no empty table."""
+    report = panda_calibration_output.files["report.md"]
+    section = report.split("### Outliers in the calibration set", 1)[1].split("###", 1)[0]
+    assert "No outliers beyond 3.5 σ" in section and "|" not in section
+    table = next(t for t in panda_calibration_output.terminal if t.title.startswith("Outliers"))
+    console = Console(width=TERMINAL_WIDTH, record=True, file=open("/dev/null", "w"), color_system=None)
+    console.print(table.rich())
+    assert "No outliers beyond 3.5 σ" in console.export_text() and "Residual" not in console.export_text()
+
+
+def test_paper_index_column_only_for_mybot(calibration_output, panda_calibration_output):
+    """The "Estimated errors" table has the paper's index k for MyBot, and no empty k column for another arm."""
+    mybot = next(t for t in calibration_output.tables if t.title == "Estimated errors")
+    panda = next(t for t in panda_calibration_output.tables if t.title == "Estimated errors")
+    assert mybot.header[0] == "k" and all(row[0] for row in mybot.rows)
+    assert "k" not in panda.header and panda.header[0] == "Parameter" and len(panda.rows[0]) == len(panda.header)
+
+
+def test_noise_is_written_with_its_unit(study_output):
+    """The study's report and plot title write uniform noise as "uniform ±2 mm", never "uniform:0.002"."""
+    assert NoiseModel("uniform", 0.002).label() == "uniform ±2 mm"
+    assert NoiseModel("gauss", 0.0005).label() == "Gaussian σ = 0.5 mm"
+    report = study_output.files["report.md"]
+    assert "uniform ±2 mm" in report and "uniform:0.002" not in report
+    assert any("uniform ±2 mm" in t.note for t in study_output.terminal)
+
+
+def test_plot_title_writes_noise_with_unit(mybot, monkeypatch):
+    """The accuracy plot's title says "noise uniform ±2 mm"."""
+    titles = []
+    monkeypatch.setattr(outputs.plots, "accuracy_png", lambda *a: titles.append(a[-1]) or b"")
+    study_outputs(paper_study(mybot, StudyOptions(seed=1, n_poses=15, cases=(10,))))
+    assert titles and "noise uniform ±2 mm" in titles[0], titles

@@ -15,11 +15,24 @@ from pathlib import Path
 from typing import Callable, Optional
 
 import typer
+import typer.core
 from rich.console import Console
 
 from calib.errors import CalibError, InputError
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, rich_markup_mode=None,
+COMMANDS = ("init", "simulate", "run", "show", "analyze", "poses", "spots", "camera", "import")
+"""The commands in the order of the work, as `calib --help` lists them."""
+
+
+class _Commands(typer.core.TyperGroup):
+    """Lists the commands in the order of :data:`COMMANDS` (click sorts them by name; typer by registration)."""
+
+    def list_commands(self, ctx) -> list[str]:
+        names = list(super().list_commands(ctx))
+        return sorted(names, key=lambda n: COMMANDS.index(n) if n in COMMANDS else len(COMMANDS))
+
+
+app = typer.Typer(cls=_Commands, add_completion=False, no_args_is_help=True, rich_markup_mode=None,
                   help="Kinematic calibration of robot arms with a laser module and a screen (Pinocchio + URDF).")
 console = Console(width=None if sys.stdout.isatty() else 160)
 err_console = Console(stderr=True)

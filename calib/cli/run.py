@@ -56,7 +56,7 @@ def simulate(
     renderer = image_renderer(rig, images, render, seed, force)  # images: checked before any work
     sim = run_simulation(rig, poses, np.random.default_rng(seed), errors=errors, noise=noise_model)  # None: setup's
     write_simulation(rig, sim, out, truth, force=force, inputs=inputs, seed=seed, errors=errors)
-    console.print(f"wrote {out} ({poses} poses, noise {sim.noise.describe()}) and {truth}")
+    console.print(f"wrote {out} ({poses} poses, noise {sim.noise.label()}) and {truth}")
     if renderer is not None:  # images
         renderer(sim)
 

@@ -48,6 +48,11 @@ class NoiseModel:
         """``none``, ``uniform:0.002`` or ``gauss:0.001``: the CLI spelling."""
         return "none" if self.kind == "none" else f"{self.kind}:{self.scale:g}"
 
+    def label(self) -> str:
+        """For people, with the unit: ``none``, ``uniform ±2 mm`` or ``Gaussian σ = 1 mm``."""
+        mm = f"{self.scale * 1e3:.6g} mm"
+        return {"none": "none", "uniform": f"uniform ±{mm}", "gauss": f"Gaussian σ = {mm}"}[self.kind]
+
 
 def parse_noise(text: str) -> NoiseModel:
     """Parse the CLI spelling: ``0``, ``none``, ``uniform:HALF_WIDTH_M`` or ``gauss:SIGMA_M``.

@@ -51,10 +51,12 @@ def outlier_table(report: OutlierReport, rejected_lines: tuple[int, ...], limit:
     """The largest outlying spots of the calibration set, and the rejected poses."""
     rows = tuple((str(o.line or o.pose), o.beam, f"{o.distance_mm:.2f}", f"{o.sigmas:.1f}")
                  for o in report.outliers[:limit])
-    note = (f"{len(report)} of {report.n_spots} spots lie beyond {report.threshold:g} σ "
-            f"(σ = {report.sigma * 1e3:.3f} mm, "
-            f"{'robust estimate from the residuals' if report.sigma_estimated else 'given'})"
-            + (f"; showing the {limit} largest" if len(report) > limit else "") + ".")
+    sigma = f"σ = {report.sigma * 1e3:.3f} mm, {'estimated' if report.sigma_estimated else 'given'}"
+    if rows:
+        note = (f"{len(report)} of {report.n_spots} spots lie beyond {report.threshold:g} σ ({sigma})"
+                + (f"; showing the {limit} largest" if len(report) > limit else "") + ".")
+    else:
+        note = f"No outliers beyond {report.threshold:g} σ among the {report.n_spots} spots ({sigma})."
     if rejected_lines:
         note += f" Rejected poses (file lines): {', '.join(map(str, rejected_lines))}."
     return Table("Outliers in the calibration set", ("Line", "Beam", "Residual [mm]", "Residual [σ]"), rows, note=note)
@@ -62,11 +64,14 @@ def outlier_table(report: OutlierReport, rejected_lines: tuple[int, ...], limit:
 
 def parameter_table(run: CalibrationRun) -> Table:
     """Every estimated error with its standard deviation, lengths in mm and angles in degrees."""
+    paper = any(p.paper_index for p in run.rig.parameters)  # the paper's index k: MyBot's parameters only
     rows = []
     for p, v, s in zip(run.rig.parameters, run.result.estimate, run.result.std):
         f, unit = (1e3, "mm") if p.unit == "m" else (180 / np.pi, "deg")
-        rows.append((str(p.paper_index or ""), p.name, p.symbol, f"{v * f:+.4f} {unit}", f"{s * f:.4f} {unit}"))
-    return Table("Estimated errors", ("k", "Parameter", "Symbol", "Estimate", "σ"), tuple(rows))
+        k = (str(p.paper_index or ""),) if paper else ()
+        rows.append((*k, p.name, p.symbol, f"{v * f:+.4f} {unit}", f"{s * f:.4f} {unit}"))
+    header = ("k",) * paper + ("Parameter", "Symbol", "Estimate", "σ")
+    return Table("Estimated errors", header, tuple(rows))
 
 
 def report_tables(run: CalibrationRun) -> tuple[Table, ...]:

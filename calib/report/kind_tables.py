@@ -40,9 +40,10 @@ def residual_table(figures: HeldOutResiduals) -> Table:
 def outlier_table(outliers: PoseOutliers, limit: int = 20) -> Table:
     """The largest outlying poses of the calibration data."""
     rows = tuple((str(o.line), f"{1e3 * o.residual:.3f}", f"{o.sigmas:.1f}") for o in outliers.poses[:limit])
-    return Table("Outlying poses", ("Line", "Residual [mm]", "Residual [σ]"), rows,
-                 note=f"{len(outliers)} of {outliers.n_poses} poses beyond {outliers.threshold:g} σ "
-                      f"(σ = {outliers.sigma * 1e3:.3f} mm, robust estimate).")
+    sigma = f"σ = {outliers.sigma * 1e3:.3f} mm, robust estimate: 1.4826 · median |residual|"
+    note = (f"{len(outliers)} of {outliers.n_poses} poses beyond {outliers.threshold:g} σ ({sigma})." if rows else
+            f"No outliers beyond {outliers.threshold:g} σ among the {outliers.n_poses} poses ({sigma}).")
+    return Table("Outlying poses", ("Line", "Residual [mm]", "Residual [σ]"), rows, note=note)
 
 
 def report_tables(run: KindRun, terminal: bool = False) -> tuple[Table, ...]:

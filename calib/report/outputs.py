@@ -24,7 +24,7 @@ from calib.model.rig import Rig, module_is_in_setup
 from calib.model.urdf_writer import calibrated_setup, calibrated_urdf, with_fixed_links
 from calib.report import calibration_tables, kind_tables, plots, study_tables
 from calib.report.results_json import calibration_results, dumps, kind_results, study_results
-from calib.report.tables import Table
+from calib.report.tables import Table, markdown_row
 from calib.runs.calibration import CalibrationRun
 from calib.runs.kinds import KindRun
 from calib.runs.study import StudyRun
@@ -81,7 +81,7 @@ def with_image_report(output: RunOutput, extraction) -> RunOutput:
     Args:
         extraction: The :class:`calib.images.folder.FolderResult` the calibration's spots came from.
     """
-    rows = [f"| {code} | {REASONS[code]} | {n} |" for code, n in extraction.reason_counts().items()]
+    rows = [markdown_row((code, REASONS[code], n)) for code, n in extraction.reason_counts().items()]
     rejected = [f"{i.image} ({', '.join(i.reasons)})" for r in extraction.results for i in r.images if i.reasons]
     section = ["", "### Images", "", f"{extraction.summary()} (folder `{extraction.poses.folder}`). "
                "Every image is listed in `spots_report.csv`; `spots.csv` holds the extracted spots.", "",
@@ -166,7 +166,7 @@ def _checked(rig: Rig, files: dict[str, str | bytes], study: bool) -> dict[str, 
 def study_outputs(run: StudyRun) -> RunOutput:
     """The study's tables, JSON, plots, calibrated URDF, scene and report."""
     rig, o, first = run.rig, run.options, run.first
-    noise = run.noise.describe()
+    noise = run.noise.label()
     tables = study_tables.report_tables(run)
     results = study_results(run)
     urdf_text = calibrated_urdf(rig, first.estimate)
@@ -180,7 +180,7 @@ def study_outputs(run: StudyRun) -> RunOutput:
         "scene.html": _scene(rig, first.measurements, first.estimate, urdf_text),
     }
     intro = [f"Simulated study of the paper's Section V on `{rig.robot.name}` ({len(rig.parameters)} parameters, "
-             f"{o.n_poses} measurable poses, errors `{o.errors}`, noise `{noise}`, "
+             f"{o.n_poses} measurable poses, errors `{o.errors}`, noise {noise}, "
              f"{o.trials} trial(s) from seed {o.seed}).",
              "With several trials every figure is mean ± standard deviation over the seeds.",
              "Estimators: LM is damped least squares (Levenberg-Marquardt, our default); GN is Gauss-Newton, the "

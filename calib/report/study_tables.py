@@ -146,7 +146,7 @@ def table4(run: StudyRun) -> list[Table]:
                         rows.append((f"{k}", f"{case.n_calibration}", PAPER_LABELS[method], *_beams(paper, lasers)))
         tables.append(Table(f"Table IV — distance errors after calibration, {name} set (mm: mean / STD / max)",
                             ("Case", "Cal. poses", "Method", *(f"{l} [mm]" for l in lasers)), tuple(rows),
-                            note=_table4_note(run.noise.describe())))
+                            note=_table4_note(run.noise.label())))
     return tables
 
 
@@ -217,7 +217,7 @@ def terminal_table4(run: StudyRun) -> list[Table]:
                         rows.append((n, PAPER_LABELS[method], *_means(paper, lasers)))
         tables.append(Table(f"Table IV — mean distance after calibration, {name} set",
                             ("Cal. poses", "Method", *(f"{l} [mm]" for l in lasers)), tuple(rows),
-                            note=f"Noise {run.noise.describe()}; against the noise-free true spots. "
+                            note=f"Noise {run.noise.label()}; against the noise-free true spots. "
                                  "Mean / STD / max: report.md."))
     return tables
 

@@ -38,15 +38,20 @@ class Table:
     note: str = ""
 
     def markdown(self) -> str:
-        lines = [f"### {self.title}", "", "| " + " | ".join(self.header) + " |",
-                 "|" + "|".join("---" for _ in self.header) + "|"]
-        lines += ["| " + " | ".join(r) + " |" for r in self.rows]
+        """The table in Markdown; with no rows, its note alone (or a sentence saying it is empty)."""
+        if not self.rows:
+            return "\n".join([f"### {self.title}", "", self.note or "None."]) + "\n"
+        lines = [f"### {self.title}", "", markdown_row(self.header), "|" + "|".join("---" for _ in self.header) + "|"]
+        lines += [markdown_row(r) for r in self.rows]
         if self.note:
             lines += ["", self.note]
         return "\n".join(lines) + "\n"
 
-    def rich(self) -> RichTable:
-        """The table for a terminal: compact, left-aligned title, the note as its caption."""
+    def rich(self) -> RichTable | Text:
+        """The table for a terminal: compact, left-aligned title, the note as its caption (with no rows: the
+        title and the note)."""
+        if not self.rows:
+            return Text(f"{self.title}\n{self.note or 'None.'}")
         t = RichTable(title=Text(self.title), caption=Text(self.note) if self.note else None, title_justify="left",
                       caption_justify="left", box=box.SIMPLE_HEAD, pad_edge=False, padding=(0, 1))
         for h in self.header:
@@ -54,6 +59,12 @@ class Table:
         for r in self.rows:
             t.add_row(*(Text(c) for c in r))
         return t
+
+
+def markdown_row(cells) -> str:
+    """One Markdown table row; pipes and line breaks in a cell are escaped so that they do not split it."""
+    return "| " + " | ".join(str(c).replace("\\", "\\\\").replace("|", "\\|").replace("\n", " ")
+                             for c in cells) + " |"
 
 
 def cell(value, digits: int = 2, sci: bool = False) -> str:

@@ -70,7 +70,7 @@ def summary(scene: Scene) -> list[str]:
     """What the scene shows, as lines for a terminal: data, errors, scale and colours."""
     pal = scene.options.palette
     if scene.simulated:
-        noise = scene.nominal.rig.setup.noise.describe()
+        noise = scene.nominal.rig.setup.noise.label()
         data = (f"{scene.n_poses} simulated poses (no measurement file): seed {scene.seed}, the paper's "
                 f"errors (10 mm / 1 deg on every parameter), camera noise {noise}")
     else:
