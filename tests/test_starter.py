@@ -16,7 +16,7 @@ from calib.measurements.dataset import parse_measurements
 from calib.measurements.simulation import sample_poses
 from calib.model.bundled import example_robot_data_dir
 from calib.model.rig import load_rig
-from calib.model.starter import StarterOptions, approach_axis, starter_setup
+from calib.model.starter import StarterOptions, approach_axis, detect_axis, starter_setup
 from calib.model.urdf import load_robot
 
 ERD = example_robot_data_dir()
@@ -34,6 +34,41 @@ def test_approach_axis_is_detected():
     """The approach axis: the Panda flange's z; Kinova's end-effector frame turns it onto x (pitch 90 deg)."""
     assert approach_axis(load_robot(PANDA), "panda_link8") == "z"
     assert approach_axis(load_robot(KINOVA), "j2s6s200_end_effector") == "x"
+
+
+TALOS_ARM = ERD / "talos_data/robots/talos_left_arm.urdf"
+TIAGO = ERD / "tiago_description/robots/tiago.urdf"
+ARMS_AXES = {  # URDF, mount: the approach axis (the arms of tests/test_any_arm.py and test_ur10_run.py keep theirs)
+    (TALOS_ARM, "arm_left_7_link"): ("-z", "links beyond"),  # wrist ends in a pitch joint; the gripper hangs along -z
+    (TIAGO, "arm_7_link"): ("z", "links beyond"),
+    (PANDA, "panda_link8"): ("z", "links beyond"),
+    (ERD / "z1_description/urdf/z1.urdf", "gripperStator"): ("x", "links beyond"),
+    (KINOVA, "j2s6s200_end_effector"): ("x", "last joint"),
+    (ERD / "ur_description/urdf/ur10_robot.urdf", "tool0"): ("z", "last joint"),
+    (ERD / "xarm_description/urdf/xarm7.urdf", "link_eef"): ("z", "last joint"),
+    (ERD / "so_arm_description/urdf/so101.urdf", "gripper_frame_link"): ("z", "last joint"),
+}
+
+
+@pytest.mark.parametrize("urdf, mount", list(ARMS_AXES))
+def test_approach_axis_uses_the_links_beyond_the_mount(urdf, mount):
+    """What the URDF says beyond the mount (tool frames, gripper links) gives the axis; the last joint's axis
+    only when nothing hangs below the mount."""
+    axis, rule = ARMS_AXES[urdf, mount]
+    found, how = detect_axis(load_robot(urdf), mount)
+    assert (found, rule in how) == (axis, True), how
+
+
+def test_talos_arm_starter_measures_more_along_its_gripper(tmp_path):
+    """On TALOS's left arm the detected axis (-z) is the given -z, and it measures more poses than the y axis the
+    last joint's axis pointed to."""
+    robot = load_robot(TALOS_ARM)
+    detected = starter_setup(robot, "arm_left_7_link")
+    assert detected.axis == "-z" and detected.axis_detected and "beyond the mount" in detected.axis_how
+    along_y = starter_setup(robot, "arm_left_7_link", StarterOptions(axis="y"))
+    assert detected.measurable_fraction > 1.5 * along_y.measurable_fraction
+    r = invoke("init", "--urdf", TALOS_ARM, "--mount", "arm_left_7_link", "--out", tmp_path / "talos.toml")
+    assert "beams along its -z axis (detected from the links beyond the mount)" in r.output
 
 
 def test_starter_setup_is_measurable_and_exact():

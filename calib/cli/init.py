@@ -16,7 +16,8 @@ def init(
     urdf: Path = typer.Option(..., "--urdf", help="Robot URDF."),
     mount: str = typer.Option(..., "--mount", help="URDF link the laser module is fixed to (e.g. the flange)."),
     axis: Optional[str] = typer.Option(None, "--axis", help="Approach axis of the mount link: x, -x, y, -y, z or -z. "
-                                                            "Default: detected from the last joint's axis."),
+                                                            "Default: detected from the links beyond the mount (a "
+                                                            "tool frame, a gripper), else from the last joint's axis."),
     out: Optional[Path] = typer.Option(None, "--out", help="Setup TOML to write. Default: <urdf stem>.toml in the "
                                                             "current folder."),
     standoff: float = typer.Option(0.25, "--standoff", min=0.01, help="Screen distance beyond the sampled "
@@ -38,8 +39,7 @@ def init(
     starter = starter_setup(robot, mount, options, path=out)
     selection = select_base(starter.rig)
     sc = starter.setup.screen
-    lines = [f"module on {mount}, beams along its {starter.axis} axis "
-             f"({'detected' if starter.axis_detected else 'given'})",
+    lines = [f"module on {mount}, beams along its {starter.axis} axis ({starter.axis_how})",
              f"screen at {[round(float(v), 3) for v in sc.xyz]} m, rpy {[round(float(v), 3) for v in sc.rpy]} rad, "
              f"area {sc.size[0]:.2f} m x {sc.size[1]:.2f} m",
              f"measurable: {starter.measurable_fraction:.1%} of uniformly drawn poses; {starter.coverage:.0%} of the "

@@ -5,9 +5,11 @@
 * **The module** is fixed to the mount link, :attr:`StarterOptions.offset`
   along the link's approach axis, its z axis along that axis, with MyBot's
   three beams (``rot(x, -30°)``, ``rot(y, -30°)``, ``rot(x, +30°)`` in the
-  module frame). The approach axis is the mount frame's principal axis
-  closest to the last movable joint's axis, pointing away from the arm
-  (:func:`approach_axis`), or the one given.
+  module frame). The approach axis is what the URDF says beyond the mount:
+  the principal axis of the mount frame along which the farthest link below
+  it lies (a tool frame, a gripper's fingertips); without such links, the
+  principal axis closest to the last movable joint's axis, pointing away from
+  the arm (:func:`approach_axis`); or the one given.
 * **The screen** is a plane in front of the sampled workspace. Poses are drawn
   uniformly within the joint ranges; for each of 36 candidate normals
   (azimuth every 30°, elevation −30°, 0°, +30° in the root frame), the plane
@@ -88,6 +90,8 @@ class StarterSetup:
         rig: The rig it gives (``preset = "auto"``: the full model until resolved).
         axis: The approach axis used.
         axis_detected: True when detected, False when given.
+        axis_how: How the axis was chosen, for messages (``"detected from the links beyond the mount"``,
+            ``"detected from the last joint's axis"``, ``"given with --axis"``, ...).
         measurable_fraction: Share of uniform pose draws that are measurable (0 to 1).
         coverage: Share of the draws whose beams all face the screen that land inside its area.
     """
@@ -99,17 +103,66 @@ class StarterSetup:
     axis_detected: bool
     measurable_fraction: float
     coverage: float
+    axis_how: str = ""
+
+
+BEYOND_MIN_DISTANCE = 0.01
+"""[m] The farthest link below the mount must be at least this far from it to give the approach axis."""
+BEYOND_MIN_ALIGNMENT = 0.7
+"""Share of that link's distance that must lie along one principal axis (cos 45.6°)."""
 
 
 def approach_axis(robot: Robot, mount: str) -> str:
-    """The mount frame's principal axis along the last movable joint's axis, pointing away from the arm.
+    """The mount frame's approach axis: where the tool is, as the URDF says (:func:`detect_axis`)."""
+    return detect_axis(robot, mount)[0]
 
-    Falls back to ``z`` when that joint's axis is not along a principal axis of the mount frame.
+
+def detect_axis(robot: Robot, mount: str) -> tuple[str, str]:
+    """The mount frame's approach axis and how it was found.
+
+    First what the URDF says beyond the mount: the links below it (a tool
+    frame, a force sensor, a gripper and its fingertips), placed at the zero
+    configuration. The farthest of them, if at least
+    :data:`BEYOND_MIN_DISTANCE` away and mostly (:data:`BEYOND_MIN_ALIGNMENT`)
+    along one principal axis, gives that axis, signed towards it (TALOS's
+    gripper hangs along ``-z`` of ``arm_left_7_link``). Otherwise the mount
+    frame's principal axis along the last movable joint's axis, pointing away
+    from the arm; ``z`` when that axis is not a principal one.
+
+    Returns:
+        ``(axis, how)``: one of :data:`AXES`, and a phrase for messages.
 
     Raises:
         FrameNotFound: ``mount`` is not a link or joint of the URDF.
     """
     chain = robot.chain(mount, key="--mount")
+    beyond = _beyond_axis(robot, chain[-1].child if chain else robot.root)
+    if beyond is not None:
+        return beyond, "detected from the links beyond the mount"
+    return _last_joint_axis(chain), "detected from the last joint's axis"
+
+
+def _beyond_axis(robot: Robot, mount_link: str) -> str | None:
+    """The signed principal axis towards the farthest link below ``mount_link``, or None."""
+    children: dict[str, list] = {}
+    for joint in robot.joints.values():
+        children.setdefault(joint.parent, []).append(joint)
+    far, stack = np.zeros(3), [(mount_link, np.eye(4))]
+    while stack:  # every link below the mount, at the zero configuration
+        link, M = stack.pop()
+        for joint in children.get(link, ()):
+            child_M = M @ joint.origin
+            if np.linalg.norm(child_M[:3, 3]) > np.linalg.norm(far):
+                far = child_M[:3, 3]
+            stack.append((joint.child, child_M))
+    k = int(np.argmax(np.abs(far)))
+    if np.linalg.norm(far) < BEYOND_MIN_DISTANCE or abs(far[k]) < BEYOND_MIN_ALIGNMENT * np.linalg.norm(far):
+        return None
+    return ("" if far[k] > 0 else "-") + "xyz"[k]
+
+
+def _last_joint_axis(chain) -> str:
+    """The mount frame's principal axis along the last movable joint's axis, pointing away from the arm."""
     placements, M = [], np.eye(4)
     for joint in chain:  # the zero configuration: every motion is the identity
         M = M @ joint.origin
@@ -144,7 +197,7 @@ def starter_setup(robot: Robot, mount: str, options: StarterOptions = StarterOpt
         InputError: ``mount`` is unknown or not on a chain with a movable joint.
     """
     detected = options.axis is None
-    axis = approach_axis(robot, mount) if detected else options.axis
+    axis, how = detect_axis(robot, mount) if detected else (options.axis, "given with --axis")
     module = ModuleSpec(frame=None, mount=mount, lasers=("l1", "l2", "l3"),
                         xyz=options.offset * np.array(AXES[axis]), rpy=np.array(_MODULE_RPY[axis]),
                         laser_rpy=np.array(LASER_RPY))
@@ -156,7 +209,7 @@ def starter_setup(robot: Robot, mount: str, options: StarterOptions = StarterOpt
     q = rng.uniform(ranges[:, 0], ranges[:, 1], (options.samples, len(ranges)))
     p_root, z_root = workspace.beams(q)  # the provisional screen frame is the root frame
     screen = _fit_screen(p_root, z_root, options)
-    text = _toml(robot, module, axis, detected, screen, options)
+    text = _toml(robot, module, axis, how, screen, options)
     setup = parse_setup_text(text, path)
     rig = build_rig(robot, setup)
     q_check = rng.uniform(ranges[:, 0], ranges[:, 1], (options.samples, len(ranges)))
@@ -166,7 +219,7 @@ def starter_setup(robot: Robot, mount: str, options: StarterOptions = StarterOpt
         np.all(-p[..., 0] / np.where(z[..., 0] == 0, 1e-12, z[..., 0]) > 0, axis=1)
     coverage = float(measurable.sum() / max(facing.sum(), 1))
     return StarterSetup(text=text, setup=setup, rig=rig, axis=axis, axis_detected=detected,
-                        measurable_fraction=float(measurable.mean()), coverage=coverage)
+                        measurable_fraction=float(measurable.mean()), coverage=coverage, axis_how=how)
 
 
 def _fit_screen(p: np.ndarray, z: np.ndarray, options: StarterOptions) -> ScreenSpec:
@@ -213,10 +266,9 @@ def _line(key: str, value: str, comment: str) -> str:
     return f"{f'{key} = {value}':<45} # {comment}"
 
 
-def _toml(robot: Robot, module: ModuleSpec, axis: str, detected: bool, screen: ScreenSpec,
+def _toml(robot: Robot, module: ModuleSpec, axis: str, how: str, screen: ScreenSpec,
           options: StarterOptions) -> str:
     """The commented setup TOML (every key is documented in docs/setup.md)."""
-    how = "detected from the last joint's axis" if detected else "given with --axis"
     lasers = ",\n             ".join(_floats(r) for r in module.laser_rpy)
     lines = [
         f"# Starter setup written by `calib init` for {robot.path.name if robot.path else robot.name}.",
@@ -243,4 +295,4 @@ def _toml(robot: Robot, module: ModuleSpec, axis: str, detected: bool, screen: S
     return "\n".join(lines) + "\n"
 
 
-__all__ = ["AXES", "StarterOptions", "StarterSetup", "approach_axis", "starter_setup"]
+__all__ = ["AXES", "StarterOptions", "StarterSetup", "approach_axis", "detect_axis", "starter_setup"]
