@@ -295,13 +295,31 @@ def _check_joints(q: np.ndarray, lines: np.ndarray, rig: Rig, path: Path | None)
                                    hint="Convert the joint columns to radians (multiply by π/180)."
                                    + (" A continuous joint turned more than once: wrap the value into [-π, π]."
                                       if rig.joints[c].continuous else ""))
-    bad = np.argwhere((q < lo) | (q > hi))
+    tolerance = rig.setup.measurement.limit_tolerance
+    bad = np.argwhere((q < lo - tolerance) | (q > hi + tolerance))
     if bad.size:
         r, c = bad[0]
         j = rig.joints[c]
         raise MeasurementFileError(f"joint value {q[r, c]:g} is outside the limits [{j.lower:g}, {j.upper:g}] of "
-                                   f"joint '{j.name}'.{_unit_guess(q, c, rig)}", path=path, line=int(lines[r]),
+                                   f"joint '{j.name}' by more than measurement.limit_tolerance = {tolerance:g}."
+                                   f"{_unit_guess(q, c, rig)}", path=path, line=int(lines[r]),
                                    column=j.name, hint="Check the column order and units, or the URDF limits.")
+    _warn_past_limits(q, lo, hi, rig, path, tolerance)
+
+
+def _warn_past_limits(q: np.ndarray, lo: np.ndarray, hi: np.ndarray, rig: Rig, path: Path | None,
+                      tolerance: float) -> None:
+    """One warning for the joint values past their limits but within the tolerance (kept as recorded)."""
+    beyond = np.maximum(lo - q, q - hi) + 1e-9  # (n, n_joints) > 0 past a limit (lo, hi have 1e-9 of slack)
+    past = beyond > 1e-9
+    beyond = np.where(past, beyond, 0.0)
+    if not past.any():
+        return
+    worst = [f"{rig.joint_names[c]} by {beyond[:, c].max() * 1e3:.3g} "
+             f"{'mrad' if rig.joints[c].type == 'revolute' else 'mm'}" for c in np.flatnonzero(past.any(axis=0))]
+    log.warning("%s: %d joint value%s past the URDF limits, within measurement.limit_tolerance = %g, kept as "
+                "recorded (at most: %s).", path if path is not None else "measurements", int(past.sum()),
+                "s" if past.sum() > 1 else "", tolerance, ", ".join(worst))
 
 
 def _unit_guess(q: np.ndarray, c: int, rig: Rig) -> str:

@@ -26,6 +26,8 @@ PRESETS = ("auto", "paper", "full", "custom")
 ERROR_MODELS = ("euler", "local")
 KINDS = ("spots", "sockets", "points", "poses", "plane")
 """Measurement kinds the ``[measurement]`` table can name (``calib.measurements.kinds`` implements them)."""
+DEFAULT_LIMIT_TOLERANCE = 0.001
+"""Joint values read from a file may exceed their URDF limits by this much: 1 mm (prismatic), 1 mrad (revolute)."""
 _CHAIN_END = {"sockets": "point_link", "plane": "point_link", "points": "markers", "poses": "tool_link"}
 """The ``[measurement]`` key that names the link at the end of the chain, per kind other than spots."""
 
@@ -79,11 +81,14 @@ class MeasurementSpec:
         link: The URDF link the measured point, marker or tool is fixed to
             (None for spots, whose chain ends at the laser module).
         options: The table's other keys, as parsed from TOML.
+        limit_tolerance: Joint values this far beyond their URDF limits are accepted, with one warning
+            ([m] for prismatic joints, [rad] for revolute ones; ``limit_tolerance`` in the table).
     """
 
     kind: str = "spots"
     link: str | None = None
     options: dict = field(default_factory=dict)
+    limit_tolerance: float = DEFAULT_LIMIT_TOLERANCE
 
     @property
     def link_key(self) -> str:
@@ -269,13 +274,14 @@ def _measurement(table: dict, path: Path | None) -> MeasurementSpec:
     if kind not in KINDS:
         raise SetupError(f"'measurement.kind' must be one of {', '.join(KINDS)}, not {kind!r}.{suggest(str(kind), KINDS)}",
                          path=path, key="measurement.kind")
-    options = {k: v for k, v in table.items() if k != "kind"}
+    tolerance = _limit_tolerance(table, path)
+    options = {k: v for k, v in table.items() if k not in ("kind", "limit_tolerance")}
     if kind == "spots":
         if options:
             name = next(iter(options))
             raise SetupError(f"unknown key 'measurement.{name}': the spots kind takes its options from [module] and "
                              "[screen].", path=path, key=f"measurement.{name}")
-        return MeasurementSpec()
+        return MeasurementSpec(limit_tolerance=tolerance)
     key = _CHAIN_END[kind]
     value = options.get(key)
     if key == "markers":
@@ -292,7 +298,16 @@ def _measurement(table: dict, path: Path | None) -> MeasurementSpec:
             raise SetupError(f"'measurement.{key}' is missing or not a link name; kind = \"{kind}\" needs it.",
                              path=path, key=f"measurement.{key}")
         link = value
-    return MeasurementSpec(kind=kind, link=link, options=options)
+    return MeasurementSpec(kind=kind, link=link, options=options, limit_tolerance=tolerance)
+
+
+def _limit_tolerance(table: dict, path: Path | None) -> float:
+    """``measurement.limit_tolerance`` [m or rad]: how far past its URDF limits a recorded joint value may be."""
+    value = table.get("limit_tolerance", DEFAULT_LIMIT_TOLERANCE)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (0 <= value <= 0.1):
+        raise SetupError(f"'measurement.limit_tolerance' must be a number between 0 and 0.1 (metres for prismatic, "
+                         f"radians for revolute joints), not {value!r}.", path=path, key="measurement.limit_tolerance")
+    return float(value)
 
 
 def _module(r: _Reader) -> ModuleSpec:
