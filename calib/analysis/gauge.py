@@ -66,12 +66,14 @@ def gauge_origins(rig: Rig) -> tuple[int, ...]:
     """Indices of the origins a rigid motion of the base reproduces, for a kind whose ``GAUGE`` is ``"base"``.
 
     Every origin up to and including the first movable joint's: nothing before that
-    joint's motion moves, so all of it is one rigid transform of the base.
+    joint's motion moves, so all of it is one rigid transform of the base. A first joint
+    crossed child to parent (a chain from ``[chain] base``) moves before its origin, so its
+    origin is not part of the gauge.
     """
     if getattr(kind_of(rig), "GAUGE", None) != "base":
         return ()
     first = next(i for i, o in enumerate(rig.origins) if o.motion != "fixed")
-    return tuple(range(first + 1))
+    return tuple(range(first + (0 if rig.origins[first].reversed else 1)))
 
 
 def gauge_names(rig: Rig) -> tuple[str, ...]:

@@ -21,6 +21,8 @@ def init(
                                                             "current folder."),
     standoff: float = typer.Option(0.25, "--standoff", min=0.01, help="Screen distance beyond the sampled "
                                                                        "workspace [m]."),
+    base: Optional[str] = typer.Option(None, "--base", help="Link the chain starts from ([chain] base). Default: "
+                                                            "the URDF root."),
     seed: int = SEED_OPT,
     force: bool = FORCE_OPT,
 ) -> None:
@@ -32,7 +34,7 @@ def init(
     from calib.model.urdf import load_robot
 
     out = Path(f"{urdf.stem}.toml") if out is None else out
-    options = StarterOptions(axis=axis, standoff=standoff, seed=seed)
+    options = StarterOptions(axis=axis, standoff=standoff, seed=seed, base=base)
     check_writable(out, force=force, inputs=[urdf])
     robot = load_robot(urdf)
     starter = starter_setup(robot, mount, options, path=out)

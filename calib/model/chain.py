@@ -52,6 +52,8 @@ class Origin:
         axis: (3,) unit motion axis in the joint frame.
         placement: (4, 4) the nominal origin as given (exact for the
             ``"local"`` error model); None = rebuilt from ``nominal``.
+        reversed: The chain crosses the joint child to parent: it contributes ``(origin · motion(q))⁻¹``,
+            with its errors still on its URDF origin.
     """
 
     joint: str
@@ -59,6 +61,7 @@ class Origin:
     motion: str
     axis: np.ndarray
     placement: np.ndarray | None = None
+    reversed: bool = False
 
     @property
     def matrix(self) -> np.ndarray:
@@ -85,15 +88,41 @@ def _factors(origin: Origin, offset: np.ndarray, error_model: str) -> list[tuple
     ]
 
 
-def _motion_joint(origin: Origin):
-    key = tuple(np.round(origin.axis, 12))
+def _motion_joint(origin: Origin, axis: np.ndarray):
+    key = tuple(np.round(axis, 12))
     if origin.motion == "revolute":
         if key in _AXES:
             return getattr(pin, f"JointModelR{_AXES[key]}")()
-        return pin.JointModelRevoluteUnaligned(*origin.axis)
+        return pin.JointModelRevoluteUnaligned(*axis)
     if key in _AXES:
         return getattr(pin, f"JointModelP{_AXES[key]}")()
-    return pin.JointModelPrismaticUnaligned(*origin.axis)
+    return pin.JointModelPrismaticUnaligned(*axis)
+
+
+def _virtual_joint(kind: str, sign: float):
+    """The 1-DOF joint of an error ``kind``; ``sign = -1`` moves by ``-dk`` (an origin crossed child to parent)."""
+    if sign > 0:
+        return _VIRTUAL[kind]()
+    axis = -np.eye(3)[_KIND_AXIS[kind]]
+    if kind in ("x", "y", "z"):
+        return pin.JointModelPrismaticUnaligned(*axis)
+    return pin.JointModelRevoluteUnaligned(*axis)
+
+
+def _steps(origin: Origin, offset: np.ndarray, error_model: str) -> list[tuple[str | None, np.ndarray]]:
+    """The origin as a sequence of ``(kind, placement)``: the placement, then the virtual joint of ``kind``.
+
+    Forward, the factors of :func:`_factors`, each followed by its error's joint. Crossed child to parent,
+    ``(F1 V1 ... F6 V6)⁻¹ = V6⁻¹ F6⁻¹ ... V1⁻¹ F1⁻¹``: each error's (negated) joint first, then the
+    inverse factor (``kind`` None: no joint after it).
+    """
+    factors = _factors(origin, offset, error_model)
+    if not origin.reversed:
+        return factors
+    steps: list[tuple[str | None, np.ndarray]] = []
+    for kind, factor in reversed(factors):
+        steps += [(kind, np.eye(4)), (None, np.linalg.inv(factor))]
+    return steps
 
 
 class KinematicModel:
@@ -134,20 +163,30 @@ class KinematicModel:
         virtual_revolute = np.zeros(len(parameters), dtype=bool)
         actuated_axis, actuated_revolute = [], []
         for o_idx, origin in enumerate(origins):
-            for kind, factor in _factors(origin, offsets[o_idx], parameters.error_model):
-                pending = pending @ factor
-                if (o_idx, kind) in selected:
-                    parent = model.addJoint(parent, _VIRTUAL[kind](), pin.SE3(pending), f"d:{origin.joint}.{kind}")
-                    i = selected[(o_idx, kind)]
-                    virtual_joint[i] = parent
-                    virtual_axis[i, _KIND_AXIS[kind]] = 1.0
-                    virtual_revolute[i] = kind in ("alpha", "beta", "theta")
-                    pending = np.eye(4)
-            if origin.motion != "fixed":
-                parent = model.addJoint(parent, _motion_joint(origin), pin.SE3(pending), origin.joint)
+            sign = -1.0 if origin.reversed else 1.0
+            axis = sign * np.asarray(origin.axis, dtype=float) / max(np.linalg.norm(origin.axis), 1e-300)
+            if origin.reversed and origin.motion != "fixed":  # (N · X(q))⁻¹ = X(-q) · N⁻¹: the motion comes first
+                parent = model.addJoint(parent, _motion_joint(origin, axis), pin.SE3(pending), origin.joint)
                 actuated.append(origin.joint)
                 actuated_joint.append(parent)
-                actuated_axis.append(np.asarray(origin.axis, dtype=float) / np.linalg.norm(origin.axis))
+                actuated_axis.append(axis)
+                actuated_revolute.append(origin.motion == "revolute")
+                pending = np.eye(4)
+            for kind, factor in _steps(origin, offsets[o_idx], parameters.error_model):
+                pending = pending @ factor
+                if (o_idx, kind) in selected:
+                    parent = model.addJoint(parent, _virtual_joint(kind, sign), pin.SE3(pending),
+                                            f"d:{origin.joint}.{kind}")
+                    i = selected[(o_idx, kind)]
+                    virtual_joint[i] = parent
+                    virtual_axis[i, _KIND_AXIS[kind]] = sign
+                    virtual_revolute[i] = kind in ("alpha", "beta", "theta")
+                    pending = np.eye(4)
+            if origin.motion != "fixed" and not origin.reversed:
+                parent = model.addJoint(parent, _motion_joint(origin, axis), pin.SE3(pending), origin.joint)
+                actuated.append(origin.joint)
+                actuated_joint.append(parent)
+                actuated_axis.append(axis)
                 actuated_revolute.append(origin.motion == "revolute")
                 pending = np.eye(4)
         self.tool_names = tuple(name for name, _ in tools)
@@ -456,11 +495,12 @@ def skew(p: np.ndarray) -> np.ndarray:
     return S
 
 
-def origin_of(joint_name: str, origin_M: np.ndarray, motion: str, axis: np.ndarray) -> Origin:
-    """An :class:`Origin` from a joint's (4, 4) origin, decomposed in the paper's convention."""
+def origin_of(joint_name: str, origin_M: np.ndarray, motion: str, axis: np.ndarray, reversed: bool = False) -> Origin:
+    """An :class:`Origin` from a joint's (4, 4) origin, decomposed in the paper's convention; ``reversed``: the
+    chain crosses the joint child to parent."""
     origin_M = np.array(origin_M, dtype=float)
     return Origin(joint=joint_name, nominal=origin_parameters(origin_M), motion=motion,
-                  axis=np.asarray(axis, dtype=float), placement=origin_M)
+                  axis=np.asarray(axis, dtype=float), placement=origin_M, reversed=reversed)
 
 
 def actual_placement(origin: Origin, offset: np.ndarray, error_model: str) -> np.ndarray:

@@ -76,6 +76,11 @@ class Rig:
         return np.eye(4) if self.screen is None else inverse(self.screen.root_M_screen)
 
     @property
+    def base(self) -> str:
+        """The link the chain starts from (``[chain] base``, default the URDF root): the frame of every result."""
+        return base_link(self.robot, self.setup)
+
+    @property
     def kind(self) -> str:
         """The measurement kind of the setup (``"spots"``, ``"sockets"``, ...)."""
         return self.setup.measurement.kind
@@ -282,24 +287,27 @@ def build_rig(robot: Robot, setup: Setup, *, check_reach: bool = True) -> Rig:
     if setup.measurement.kind != "spots":
         return _build_tool_rig(robot, setup)
     spec = setup.module
+    base = setup.chain.base
     if spec.frame is not None:
-        chain = robot.chain(spec.frame, key="module.frame", setup_path=setup.path)
-        if not chain or chain[-1].type != "fixed":
+        path = robot.path_between(base, spec.frame, key="module.frame", setup_path=setup.path)
+        chain = tuple(j for j, _ in path)
+        if not chain or chain[-1].type != "fixed" or path[-1][1]:
             raise SetupError(f"'module.frame' = '{spec.frame}' must be a link whose parent joint is fixed (the laser "
                              "module's own joint).", path=setup.path, key="module.frame")
         module_link = chain[-1].child
         lasers = tuple((name, _fixed_below(robot, module_link, name, setup)) for name in spec.lasers)
         module_origin = chain[-1].origin
         module_joint = chain[-1].name
-        arm = chain[:-1]
+        arm, path = chain[:-1], path[:-1]
     else:
-        arm = robot.chain(spec.mount, key="module.mount", setup_path=setup.path)
+        path = robot.path_between(base, spec.mount, key="module.mount", setup_path=setup.path)
+        arm = tuple(j for j, _ in path)
         module_origin = xyz_rpy_matrix(spec.xyz, spec.rpy)
         module_joint = MODULE_JOINT
         lasers = tuple((name, _rotation(rpy)) for name, rpy in zip(spec.lasers, spec.laser_rpy))
         chain = arm
     check_chain(arm, robot)
-    origins = tuple(origin_of(j.name, j.origin, j.type, j.axis) for j in arm)
+    origins = tuple(origin_of(j.name, j.origin, j.type, j.axis, reversed=up) for j, up in path)
     origins += (origin_of(module_joint, module_origin, "fixed", np.zeros(3)),)
     joints = tuple(j for j in arm if j.movable)
     if not joints:
@@ -316,6 +324,11 @@ def build_rig(robot: Robot, setup: Setup, *, check_reach: bool = True) -> Rig:
     if check_reach:
         check_reachable(rig)
     return rig
+
+
+def base_link(robot: Robot, setup: Setup) -> str:
+    """The link the chain starts from: ``[chain] base``, or the URDF root."""
+    return setup.chain.base if setup.chain.base is not None else robot.root
 
 
 def _check_ranges(setup: Setup, joints: tuple[Joint, ...]) -> None:
@@ -340,14 +353,16 @@ def _build_tool_rig(robot: Robot, setup: Setup) -> Rig:
     appended. The one tool frame is the link frame itself.
     """
     spec = setup.measurement
-    chain = robot.chain(spec.link, key=spec.link_key, setup_path=setup.path)
+    path = robot.path_between(setup.chain.base, spec.link, key=spec.link_key, setup_path=setup.path)
+    chain = tuple(j for j, _ in path)
     check_chain(chain, robot)
-    origins = tuple(origin_of(j.name, j.origin, j.type, j.axis) for j in chain)
-    if not chain or chain[-1].type != "fixed":
+    origins = tuple(origin_of(j.name, j.origin, j.type, j.axis, reversed=up) for j, up in path)
+    if not path or path[-1][0].type != "fixed" or path[-1][1]:
         origins += (origin_of(TOOL_JOINT, np.eye(4), "fixed", np.zeros(3)),)
     joints = tuple(j for j in chain if j.movable)
     if not joints:
-        raise UrdfError(f"no revolute or prismatic joint between the root and '{spec.link}'.", path=robot.path)
+        raise UrdfError(f"no revolute or prismatic joint between '{base_link(robot, setup)}' and '{spec.link}'.",
+                        path=robot.path)
     _check_ranges(setup, joints)
     labels = _labels(origins, joints)
     preset = default_preset(robot, setup)

@@ -97,6 +97,20 @@ class MeasurementSpec:
 
 
 @dataclass(frozen=True)
+class ChainSpec:
+    """The ``[chain]`` table: where the calibrated chain starts and which way gravity pulls there.
+
+    Attributes:
+        base: The link the chain starts from (its frame is the frame of every result), or None for the URDF
+            root. Joints between it and the measured link that lie towards the root are crossed child to parent.
+        gravity: (3,) gravity in the base frame [m/s²], for joint elasticity.
+    """
+
+    base: str | None = None
+    gravity: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, -9.81]))
+
+
+@dataclass(frozen=True)
 class PriorSpec:
     """Gaussian prior on the errors (MAP estimation).
 
@@ -131,6 +145,7 @@ class Setup:
         noise: The measurement noise of the camera, per spot coordinate.
         prior: The prior used when estimation asks for one.
         measurement: The kind of measurement and its options.
+        chain: The chain's base link and the gravity there.
     """
 
     path: Path | None
@@ -144,6 +159,7 @@ class Setup:
     noise: NoiseModel = field(default_factory=lambda: NoiseModel("uniform", 0.002))
     prior: PriorSpec = field(default_factory=PriorSpec)
     measurement: MeasurementSpec = field(default_factory=MeasurementSpec)
+    chain: ChainSpec = field(default_factory=ChainSpec)
     camera: "CameraSpec | None" = None
     markers: "MarkerSpec | None" = None
 
@@ -201,7 +217,7 @@ class _Reader:
         return value
 
 
-_SECTIONS = ("description", "measurement", "module", "screen", "parameters", "sampling", "noise", "prior",
+_SECTIONS = ("description", "measurement", "chain", "module", "screen", "parameters", "sampling", "noise", "prior",
              "camera")
 
 
@@ -258,6 +274,8 @@ def parse_setup(data: dict, path: Path | None = None) -> Setup:
         parameters = _parameters(_Reader(top.get("parameters", top.table_of), "parameters", path,
                                          ("preset", "estimate", "error_model")))
         kwargs.update({key: value for key, value in parameters.items() if value is not None})  # None: the default
+    if "chain" in data:
+        kwargs["chain"] = _chain(_Reader(top.get("chain", top.table_of), "chain", path, ("base", "gravity")))
     if "sampling" in data:
         kwargs.update(_sampling(_Reader(top.get("sampling", top.table_of), "sampling", path, ("ranges", "min_limit_margin"))))
     if "noise" in data:
@@ -370,6 +388,14 @@ def _parameters(r: _Reader) -> dict:
         r.fail("error_model", f"'parameters.error_model' must be euler or local, not '{error_model}'."
                f"{suggest(error_model, ERROR_MODELS)}")
     return {"preset": preset, "estimate": estimate, "error_model": error_model}
+
+
+def _chain(r: _Reader) -> ChainSpec:
+    gravity = r.get("gravity", r.vector(3), np.array([0.0, 0.0, -9.81]))
+    if not 1.0 < np.linalg.norm(gravity) < 30.0:
+        r.fail("gravity", f"'chain.gravity' = {gravity.tolist()} has a norm of {np.linalg.norm(gravity):g}: give "
+               "the acceleration of gravity in the base frame [m/s²], e.g. [0, 0, -9.81].")
+    return ChainSpec(base=r.get("base", r.string, None), gravity=gravity)
 
 
 def _sampling(r: _Reader) -> dict:

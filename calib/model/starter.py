@@ -34,7 +34,7 @@ import numpy as np
 
 from calib.errors import InputError
 from calib.model.rig import Rig, build_rig
-from calib.model.setup_file import ModuleSpec, Setup, ScreenSpec, parse_setup_text
+from calib.model.setup_file import ChainSpec, ModuleSpec, Setup, ScreenSpec, parse_setup_text
 from calib.model.transforms import matrix_rpy
 from calib.model.urdf import Robot
 
@@ -60,6 +60,7 @@ class StarterOptions:
         max_size: Largest side of the measurable area [m].
         samples: Uniform pose draws of the workspace.
         seed: Seed of those draws.
+        base: The link the chain starts from (``[chain] base``); None = the URDF root.
     """
 
     axis: str | None = None
@@ -69,6 +70,7 @@ class StarterOptions:
     max_size: float = 4.0
     samples: int = 2000
     seed: int = 0
+    base: str | None = None
 
     def __post_init__(self) -> None:
         if self.axis is not None and self.axis not in AXES:
@@ -148,7 +150,7 @@ def starter_setup(robot: Robot, mount: str, options: StarterOptions = StarterOpt
     module = ModuleSpec(frame=None, mount=mount, lasers=("l1", "l2", "l3"),
                         xyz=options.offset * np.array(AXES[axis]), rpy=np.array(_MODULE_RPY[axis]),
                         laser_rpy=np.array(LASER_RPY))
-    provisional = Setup(path=path, module=module, preset="auto",
+    provisional = Setup(path=path, module=module, preset="auto", chain=ChainSpec(base=options.base),
                         screen=ScreenSpec(np.zeros(3), np.zeros(3), np.zeros(2), np.ones(2), options.max_incidence_deg))
     workspace = build_rig(robot, provisional, check_reach=False)
     rng = np.random.default_rng(options.seed)
@@ -229,7 +231,7 @@ def _toml(robot: Robot, module: ModuleSpec, axis: str, detected: bool, screen: S
         _line("rpy", _floats(module.rpy), f"[rad] turns the module's z axis onto {axis}"),
         _line("lasers", '["l1", "l2", "l3"]', "the beams are the z axes of their frames"),
         f"laser_rpy = [{lasers}]   # [rad] rot(x, -30 deg), rot(y, -30 deg), rot(x, +30 deg)", "", "[screen]",
-        _line("xyz", _floats(screen.xyz, 4), f"[m] in the URDF root frame, {options.standoff:g} m beyond the workspace"),
+        _line("xyz", _floats(screen.xyz, 4), f"[m] in the {'URDF root' if options.base is None else options.base} frame, {options.standoff:g} m beyond the workspace"),
         _line("rpy", _floats(screen.rpy), "[rad] the screen is the plane x = 0; x points back at the robot"),
         _line("center", _floats(screen.center, 4), "[m] (y, z) centre of the area the camera sees"),
         _line("size", _floats(screen.size, 4), "[m] width (y) and height (z) of that area"),
@@ -240,6 +242,8 @@ def _toml(robot: Robot, module: ModuleSpec, axis: str, detected: bool, screen: S
         _line("model", '"uniform"', "camera noise per spot coordinate, as in the paper"),
         _line("half_width", "0.002", "[m]"),
     ]
+    if options.base is not None:
+        lines += ["", "[chain]", _line("base", f'"{options.base}"', "the chain starts here; every frame is this link's")]
     return "\n".join(lines) + "\n"
 
 

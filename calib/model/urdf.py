@@ -126,6 +126,27 @@ class Robot:
             link = joint.parent
         return tuple(reversed(chain))
 
+    def path_between(self, base: str | None, link: str, *, key: str | None = None, base_key: str = "chain.base",
+             setup_path: Path | None = None) -> tuple[tuple[Joint, bool], ...]:
+        """The joints from ``base`` to ``link``, each with True where the path crosses it child to parent.
+
+        The path climbs from ``base`` to the last link it shares with the root's path to ``link`` (crossing
+        those joints child to parent), then descends to ``link``. ``base`` None is the URDF root (no joint is
+        crossed backwards, the same joints as :meth:`chain`).
+
+        Raises:
+            FrameNotFound: ``base`` or ``link`` is neither a link nor a joint.
+            UrdfError: no path joins them (a forest), or a joint on it is of an unsupported kind.
+        """
+        down = self.chain(link, key=key, setup_path=setup_path)
+        if base is None or base == self.root:
+            return tuple((j, False) for j in down)
+        up = self.chain(base, key=base_key, setup_path=setup_path)
+        shared = 0
+        while shared < min(len(up), len(down)) and up[shared] is down[shared]:
+            shared += 1
+        return tuple((j, True) for j in reversed(up[shared:])) + tuple((j, False) for j in down[shared:])
+
 
 def load_robot(path: str | Path) -> Robot:
     """Read a URDF file.

@@ -95,6 +95,8 @@ class RobotView:
         self.visual_data = pin.GeometryData(self.visual_model)
         self.screen_M_root = scene_M_root(rig)
         self._columns = [self._column(name, rig.robot.path) for name in rig.joint_names]
+        # a chain from another link than the root ([chain] base): every pose is drawn in that link's frame
+        self._base = self.model.getFrameId(rig.base) if rig.base != rig.robot.root else None
         self._viz = None
 
     def _column(self, name: str, path: Path) -> tuple[int, int]:
@@ -125,7 +127,7 @@ class RobotView:
         vis[ROBOT].set_transform(self.screen_M_root)
 
     def placements(self, q: np.ndarray) -> dict[str, np.ndarray]:
-        """``{node path: (n, 4, 4)}`` placements of every visual in the robot's root frame, per pose.
+        """``{node path: (n, 4, 4)}`` placements of every visual in the chain's base frame, per pose.
 
         Call :meth:`load` first: the node paths are the ones Pinocchio's visualizer chose.
         """
@@ -137,8 +139,10 @@ class RobotView:
         for i, qi in enumerate(q):
             pin.forwardKinematics(self.model, self.data, self.configuration(qi))
             pin.updateGeometryPlacements(self.model, self.data, self.visual_model, self.visual_data)
+            base_M_root = (np.eye(4) if self._base is None else
+                           pin.updateFramePlacement(self.model, self.data, self._base).inverse().homogeneous)
             for g_id, g in enumerate(self.visual_model.geometryObjects):
-                T = self.visual_data.oMg[g_id].homogeneous.copy()
+                T = base_M_root @ self.visual_data.oMg[g_id].homogeneous
                 T[:3, :3] = T[:3, :3] * np.asarray(g.meshScale)  # as Pinocchio's MeshcatVisualizer does
                 out[self._viz.getViewerNodeName(g, pin.GeometryType.VISUAL)][i] = T
         return out

@@ -33,6 +33,7 @@ class KindGeometry:
         root_M_base: poses: (4, 4) the measuring frame in the root frame.
         link_M_tool: poses: (4, 4) the measured frame in the tool link.
         planes: plane: ``{label: ((3,) unit normal, d [m])}``, the plane ``n · p = d``.
+        frame: The link everything is expressed in: the chain's base (``[chain] base``, default the URDF root).
     """
 
     kind: str
@@ -42,6 +43,7 @@ class KindGeometry:
     root_M_base: np.ndarray | None = None
     link_M_tool: np.ndarray | None = None
     planes: dict[str, tuple[np.ndarray, float]] = field(default_factory=dict)
+    frame: str = "URDF root"
 
     def updated(self, other: "KindGeometry") -> "KindGeometry":
         """This geometry with every entry ``other`` holds taken from ``other`` (its sockets and planes added)."""
@@ -53,7 +55,7 @@ class KindGeometry:
 
     def as_dict(self) -> dict:
         """The JSON document of ``results.json``'s ``geometry`` (lists, SI units); only the kind's entries."""
-        doc: dict = {"kind": self.kind, "frame": "URDF root", "units": "m"}
+        doc: dict = {"kind": self.kind, "frame": self.frame, "units": "m"}
         if self.centres:
             doc["socket_centres"] = {}
             for (place, sock), c in self.centres.items():
@@ -82,7 +84,8 @@ class KindGeometry:
         frames = {name: _matrix(doc[name]) if name in doc else None
                   for name in ("root_M_tracker", "root_M_base", "link_M_tool")}
         planes = {k: (_vector(v["normal"], 3), float(v["d"])) for k, v in doc.get("planes", {}).items()}
-        return cls(str(doc["kind"]), centres, offsets, planes=planes, **frames)
+        return cls(str(doc["kind"]), centres, offsets, planes=planes, frame=str(doc.get("frame", "URDF root")),
+                   **frames)
 
 
 def _either(a, b):
@@ -119,7 +122,10 @@ def geometry(observation, nu: np.ndarray) -> KindGeometry:
     Raises:
         TypeError: an observation of laser spots (no nuisance parameters) or of an unknown kind.
     """
-    nu = np.asarray(nu, dtype=float)
+    return replace(_geometry(observation, np.asarray(nu, dtype=float)), frame=observation.rig.base)
+
+
+def _geometry(observation, nu: np.ndarray) -> KindGeometry:
     if isinstance(observation, sockets.SocketObservation):
         c = nu.reshape(-1, 3)
         return KindGeometry("sockets", centres={g: c[i].copy() for i, g in enumerate(observation.groups)})
