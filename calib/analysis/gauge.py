@@ -23,13 +23,16 @@ So the selection here is explicit:
    base parameters of what remains are chosen by
    :func:`calib.analysis.base_parameters.base_columns` (rule ``"ordered"``,
    flange-type fixed origins demoted);
-3. the estimation adds the setup's weak Gaussian prior on ``dk`` (10 mm,
-   1 deg by default), which bounds any direction that is left nearly flat.
+3. the estimation adds the setup's weak Gaussian prior on the physical errors (10 mm, 1 deg by default),
+   which bounds any direction that is left nearly flat. On a base set it is that prior's marginal
+   (:func:`base_prior`): each dropped parameter is, to first order, a combination of the base ones
+   (``combination``), so a base parameter stands for ``b + K r`` and its prior is ``Σ_b + K Σ_r Kᵀ``. A
+   base set and every candidate then give the same estimate of each identifiable combination.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg
@@ -37,6 +40,7 @@ import scipy.linalg
 from calib.analysis.base_parameters import NullDirection, base_columns, intermediate_fixed_origins, null_directions
 from calib.estimators.problem import Problem
 from calib.measurements.kinds import kind_of
+from calib.model.prior import Prior
 from calib.model.rig import Rig
 
 
@@ -52,6 +56,10 @@ class GaugeSelection:
         rank: Rank of the robot columns once the nuisance columns are projected out.
         total_rank: Rank of the whole Jacobian (robot and nuisance columns, gauge included).
         null: The directions among the non-gauge parameters that the base set drops.
+        total_rank: Rank of the whole Jacobian.
+        dependent: Names of the non-gauge candidates the base set drops.
+        combination: (base, dependent) ``K`` [m/m, m/rad, ...]: to first order the data see the base
+            parameters as ``b + K r`` of the physical errors ``b`` (base) and ``r`` (dependent).
     """
 
     rig: Rig
@@ -60,6 +68,8 @@ class GaugeSelection:
     rank: int
     null: tuple[NullDirection, ...]
     total_rank: int = 0
+    dependent: tuple[str, ...] = ()
+    combination: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
 
 
 def gauge_origins(rig: Rig) -> tuple[int, ...]:
@@ -109,7 +119,31 @@ def select_base(rig: Rig, data, *, length_scale: float = 0.010, angle_scale: flo
     cols = base_columns(A_free, rank, "ordered", free.parameters, intermediate_fixed_origins(free))
     null = null_directions(A_free, cols, free_names)
     base = free.with_parameters(free.parameter_set("custom", tuple(free_names[i] for i in cols)))
-    return GaugeSelection(base, gauge, ratios, rank, null, int(np.sum(s_all > rtol * s_max)))
+    rest = [i for i in range(len(free_names)) if i not in set(cols)]
+    scale = free.parameters.scale(length_scale, angle_scale)
+    K = np.zeros((len(cols), len(rest)))
+    if cols and rest:
+        K_unit = np.linalg.lstsq(A_free[:, list(cols)], A_free[:, rest], rcond=None)[0]
+        K = scale[list(cols), None] * K_unit / scale[None, rest]
+    return GaugeSelection(base, gauge, ratios, rank, null, int(np.sum(s_all > rtol * s_max)),
+                          tuple(free_names[i] for i in rest), K)
+
+
+def base_prior(selection: GaugeSelection) -> Prior:
+    """The setup's prior on the physical errors, as the prior of the base set (its marginal).
+
+    A base parameter stands for ``b + K r`` (``selection.combination``), so with independent physical priors
+    ``Σ_b`` and ``Σ_r`` its prior covariance is ``Σ_b + K Σ_r Kᵀ``: correlated, never a per-parameter
+    10 mm / 1 deg on a combination that may be much larger. Without dependent parameters it is the physical
+    prior itself.
+    """
+    base = selection.rig
+    prior = Prior.from_spec(base)
+    if not selection.dependent:
+        return prior
+    rest = Prior.from_spec(base.with_parameters(base.parameter_set("custom", selection.dependent)))
+    K = selection.combination
+    return Prior.from_covariance(np.diag(prior.sigma**2) + (K * rest.sigma**2) @ K.T)
 
 
 def _projected_robot_block(A: np.ndarray, p: int) -> tuple[np.ndarray, np.ndarray]:

@@ -64,7 +64,8 @@ def simulate(
 STUDY_FLAGS = {"trials": "--trials", "jobs": "--jobs", "poses": "--poses", "errors": "--errors", "noise": "--noise"}
 """Flags of the simulated study only."""
 MEASUREMENT_FLAGS = {"method": "--method", "test_fraction": "--test-fraction", "loss": "--loss", "prior": "--prior",
-                     "noise_sigma": "--noise-sigma", "reject": "--reject", "outlier_sigmas": "--outlier-sigmas"}
+                     "noise_sigma": "--noise-sigma", "reject": "--reject", "outlier_sigmas": "--outlier-sigmas",
+                     "fixed_sigma": "--fixed-sigma"}
 """Flags of the calibration from --measurements only."""
 SPOTS_CALIBRATION_FLAGS = {"method": "--method", "test_fraction": "--test-fraction", "prior": "--prior",
                            "reject": "--reject"}
@@ -99,6 +100,9 @@ def run(
     noise_sigma: Optional[float] = typer.Option(None, "--noise-sigma", help="With --measurements: camera noise per "
                                                                            "coordinate [m]. Default: estimated from "
                                                                            "the residuals."),
+    fixed_sigma: bool = typer.Option(False, "--fixed-sigma", help="With --measurements of sockets, points, poses or "
+                                                                  "plane: keep the setup's measurement.sigma instead "
+                                                                  "of estimating σ from the residuals."),
     reject: bool = typer.Option(False, "--reject", help="With --measurements: iterative outlier rejection: drop "
                                                         "poses with a spot beyond --outlier-sigmas, refit, until "
                                                         "stable."),
@@ -149,7 +153,10 @@ def run(
             raise InputError(f"measurement.kind = \"{rig.kind}\" needs --measurements FILE.csv.", key="--measurements")
         refuse(ctx, SPOTS_CALIBRATION_FLAGS, f"to measurement.kind = \"{rig.kind}\" (its run estimates with the "
                                             "damped least squares and a held-out --test file)")
-        job = _kind_job(measurements, test, loss, noise_sigma, outlier_sigmas)
+        job = _kind_job(measurements, test, loss, noise_sigma, outlier_sigmas, fixed_sigma)
+    elif fixed_sigma:
+        raise InputError("--fixed-sigma goes with the measurement kinds that have a setup sigma; for laser spots "
+                         "give the camera noise with --noise-sigma.", key="--fixed-sigma")
     elif test is not None:
         raise InputError("--test goes with the measurement kinds that have nuisance parameters; for laser spots "
                          "use --test-fraction.", key="--test")
@@ -192,14 +199,14 @@ def _calibration_job(measurements, seed, method, test_fraction, loss, prior, noi
     return job
 
 
-def _kind_job(measurements, test, loss, noise_sigma, outlier_sigmas):
+def _kind_job(measurements, test, loss, noise_sigma, outlier_sigmas, fixed_sigma=False):
     """Calibrate a measurement kind with nuisance parameters (sockets, points, poses, plane) once the rig is loaded."""
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     from calib.measurements.kinds import read_data
     from calib.report.outputs import kind_outputs
     from calib.runs.kinds import KindRunOptions, calibrate_kind
 
-    options = KindRunOptions(loss=loss, sigma=noise_sigma, outlier_threshold=outlier_sigmas)
+    options = KindRunOptions(loss=loss, sigma=noise_sigma, outlier_threshold=outlier_sigmas, fixed_sigma=fixed_sigma)
 
     def job(rig, selection):
         data = read_data(measurements, rig)

@@ -84,7 +84,8 @@ def levenberg_marquardt(problem: Problem, options: LMOptions = LMOptions(), *, s
                   max_nfev=options.max_nfev)
     m = problem.n_data + (problem.n_robot if problem.prior is not None else 0)
     if robust or m < p:
-        kwargs.update(method="trf", loss=options.loss, f_scale=f_scale)
+        loss = options.loss if problem.prior is None else _data_rows_only(options.loss, problem.n_data)
+        kwargs.update(method="trf", loss=loss, f_scale=f_scale)
     else:
         kwargs.update(method="lm")
     with np.errstate(all="ignore"):
@@ -98,10 +99,43 @@ def levenberg_marquardt(problem: Problem, options: LMOptions = LMOptions(), *, s
     extra = {"nfev": int(sol.nfev), "njev": int(sol.njev or 0), "scipy_status": int(sol.status), "loss": options.loss,
              "f_scale": float(f_scale)}
     if robust:
-        extra["weights"] = problem.data_residual(_robust_weights(sol.fun, options.loss, f_scale))
+        extra["weights"] = problem.data_residual(_robust_weights(sol.fun[: problem.n_data], options.loss, f_scale))
     return R.finish(problem, "lm", dk, sigma=sigma, iterations=int(sol.njev or sol.nfev),
                     wall_time=time.perf_counter() - start, converged=converged, stop_reason=reason,
                     message=str(sol.message), cost_history=costs, best_is_last=finite, extra=extra)
+
+
+def _data_rows_only(loss: str, n_data: int):
+    """scipy's ``loss`` as a callable that applies it to the first ``n_data`` rows and leaves the prior's alone.
+
+    ``z`` (m,) is ``(f / f_scale)²``; the result (3, m) holds ``rho(z)``, ``rho'(z)`` and ``rho''(z)``, the
+    formulas of scipy's own ``huber``, ``soft_l1`` and ``cauchy``, and ``z, 1, 0`` (least squares) on the rows
+    after ``n_data``: the prior is a Gaussian term, not a measurement that can be an outlier.
+    """
+
+    def rho(z: np.ndarray) -> np.ndarray:
+        out = np.empty((3, len(z)))
+        out[0], out[1], out[2] = z, 1.0, 0.0
+        d = z[:n_data]
+        if loss == "huber":
+            small = d <= 1
+            root = np.sqrt(np.maximum(d, 1e-300))
+            out[0, :n_data] = np.where(small, d, 2 * root - 1)
+            out[1, :n_data] = np.where(small, 1.0, 1.0 / root)
+            out[2, :n_data] = np.where(small, 0.0, -0.5 / (root * np.maximum(d, 1e-300)))
+        elif loss == "soft_l1":
+            t = 1 + d
+            out[0, :n_data] = 2 * (np.sqrt(t) - 1)
+            out[1, :n_data] = t**-0.5
+            out[2, :n_data] = -0.5 * t**-1.5
+        elif loss == "cauchy":
+            t = 1 + d
+            out[0, :n_data] = np.log1p(d)
+            out[1, :n_data] = 1 / t
+            out[2, :n_data] = -1 / t**2
+        return out
+
+    return rho
 
 
 def _robust_weights(f: np.ndarray, loss: str, f_scale: float) -> np.ndarray:

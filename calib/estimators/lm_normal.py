@@ -15,11 +15,17 @@ Damping follows Nielsen's rule: a step is accepted when the cost decreases;
 then ``μ ← μ · max(1/3, 1 - (2ρ - 1)³)`` with ``ρ`` the actual over the
 predicted decrease, else ``μ ← μ ν`` and ``ν ← 2ν``. It stops when the relative
 cost decrease, the scaled step or the gradient falls below its tolerance.
+
+With ``noise`` (a rule from the data rows' cost to σ), the noise σ that weighs the prior against the data
+is re-estimated after every accepted step, and the prior's block of ``AᵀA`` reweighed (the data's block does
+not depend on σ): one run reaches the fixed point of "fit, then σ from the residuals", in about as many
+iterations as one fit with σ known. It stops only once σ has settled (changed by less than 1 %).
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -52,8 +58,15 @@ class NormalLMOptions:
     max_iterations: int = 200
 
 
+SIGMA_RTOL = 0.01
+"""With ``noise``: σ has settled when it changes by less than this fraction."""
+NEAR = 1e-3
+"""With ``noise``: σ is re-estimated once an accepted step lowers the cost by less than this fraction (near a
+minimum: the residuals are then those of a fit, not of the start)."""
+
+
 def normal_lm(problem: Problem, options: NormalLMOptions = NormalLMOptions(), *, sigma: float | None = None,
-              x0: np.ndarray | None = None) -> R.CalibrationResult:
+              x0: np.ndarray | None = None, noise: Callable[[float], float] | None = None) -> R.CalibrationResult:
     """Estimate ``[dk; nuisance]`` by damped least squares on the normal equations (linear loss).
 
     Args:
@@ -61,11 +74,26 @@ def normal_lm(problem: Problem, options: NormalLMOptions = NormalLMOptions(), *,
         options: Scaling, tolerances, damping.
         sigma: Known noise standard deviation [m]; None = estimated from the residuals.
         x0: Starting point (p + k,); default the nominal robot and the kind's initial nuisance values.
+        noise: With a prior: σ [m] from the data rows' cost ``Σ e²`` [m²], re-estimated at each accepted step
+            (the result's ``sigma`` is then the last one, and ``extra["sigma_updates"]`` counts the changes).
     """
     start = time.perf_counter()
     scale = problem.scale(options.length_scale, options.angle_scale)
     x = problem.x0 if x0 is None else np.array(x0, dtype=float)
-    cost, H, g = problem.normal_equations(x, scale)
+    p = problem.n_robot
+    adaptive = noise is not None and problem.prior is not None
+
+    def equations(x: np.ndarray, problem: Problem) -> tuple[float, float, np.ndarray, np.ndarray]:
+        if not adaptive:
+            return (float("nan"), *problem.normal_equations(x, scale))
+        cost_d, H, g = problem.data_normal_equations(x, scale)
+        cost_p, H_p, g_p = problem.prior_normal_equations(x[:p], scale[:p])
+        H[:p, :p] += H_p
+        g[:p] += g_p
+        return cost_d, cost_d + cost_p, H, g
+
+    data_cost, cost, H, g = equations(x, problem)
+    updates, settled = 0, not adaptive
     costs, mu, nu, iterations = [cost], None, 2.0, 1
     reason, message = R.MAX_ITERATIONS, f"no convergence in {options.max_iterations} evaluations."
     while iterations < options.max_iterations:
@@ -80,23 +108,39 @@ def normal_lm(problem: Problem, options: NormalLMOptions = NormalLMOptions(), *,
             mu, nu = mu * nu, 2 * nu
             continue
         x_new = x + scale * step
-        cost_new, H_new, g_new = problem.normal_equations(x_new, scale)
+        data_new, cost_new, H_new, g_new = equations(x_new, problem)
         iterations += 1
         predicted = float(step @ (mu * step + g))
         rho = (cost - cost_new) / predicted if predicted > 0 else -1.0
         if np.isfinite(cost_new) and rho > 0:
             small_step = np.linalg.norm(step) <= options.xtol * (options.xtol + np.linalg.norm(x / scale))
             small_gain = cost - cost_new <= options.ftol * cost
-            x, H, g, cost = x_new, H_new, g_new, cost_new
+            cost_before = cost
+            x, H, g, cost, data_cost = x_new, H_new, g_new, cost_new, data_new
             costs.append(cost)
             mu *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
             nu = 2.0
+            if adaptive and (cost_before - cost_new <= NEAR * cost_before or small_step):
+                new = noise(data_cost)
+                settled = abs(new - problem.sigma) <= SIGMA_RTOL * problem.sigma
+                if not settled:  # reweigh the prior's block at the new σ; the data's block is unchanged
+                    old_p = problem.prior_normal_equations(x[:p], scale[:p])
+                    problem, updates = problem.with_sigma(new), updates + 1
+                    new_p = problem.prior_normal_equations(x[:p], scale[:p])
+                    H[:p, :p] += new_p[1] - old_p[1]
+                    g[:p] += new_p[2] - old_p[2]
+                    cost += new_p[0] - old_p[0]
+                    continue
             if small_gain or small_step:
                 reason = R.SOLVER
                 message = "the cost stopped decreasing (ftol)." if small_gain else "the step is below xtol."
                 break
         else:
             mu, nu = mu * nu, 2 * nu
+    extra = {"solver": "normal-equations LM"}
+    if adaptive:
+        sigma = problem.sigma
+        extra["sigma_updates"] = updates
     return R.finish(problem, "lm", x, sigma=sigma, iterations=iterations, wall_time=time.perf_counter() - start,
                     converged=reason == R.SOLVER, stop_reason=reason, message=message, cost_history=costs,
-                    extra={"solver": "normal-equations LM"})
+                    extra=extra)

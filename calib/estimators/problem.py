@@ -18,21 +18,24 @@ class Problem:
     kind's nuisance parameters (k,; none for laser spots). ``e = measured -
     predicted(x)`` and ``J = d predicted / d x``, so that a Gauss-Newton step
     solves ``J · step = e`` (eq. 14). With a prior, ``p`` rows
-    ``sigma_noise · (mean - dk) / sigma_prior`` are appended (on ``dk`` only),
-    which makes least squares the MAP estimate.
+    ``sigma_noise · R (mean - dk)`` are appended (on ``dk`` only; ``R = diag(1 / sigma_prior)`` for a prior
+    on the physical errors, the root of the marginal information on a base set), which makes least
+    squares the MAP estimate.
 
     Args:
         rig: The rig.
         data: The calibration poses and their measurements (a data set of the rig's kind).
         prior: Optional prior on ``dk``.
         sigma: Noise standard deviation per coordinate [m]; needed with a prior.
+        observation: ``observe(rig, data)`` when already built (it keeps its kinematics cache).
     """
 
-    def __init__(self, rig: Rig, data, prior: Prior | None = None, sigma: float | None = None) -> None:
+    def __init__(self, rig: Rig, data, prior: Prior | None = None, sigma: float | None = None,
+                 observation=None) -> None:
         if prior is not None and not (sigma and sigma > 0):
             raise ValueError("a prior needs the noise standard deviation sigma > 0 to weigh it against the data")
         self.rig, self.data, self.prior, self.sigma = rig, data, prior, sigma
-        self.observation = observe(rig, data)
+        self.observation = observe(rig, data) if observation is None else observation
         self.n_data = self.observation.n_data
         self._cache: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
@@ -92,7 +95,7 @@ class Problem:
         if self.prior is not None:
             e = self._with_prior(e, dk)
             rows = np.zeros((self.n_robot, J.shape[1]))
-            rows[:, : self.n_robot] = np.diag(self.sigma / self.prior.sigma)
+            rows[:, : self.n_robot] = self._prior_weight()
             J = np.vstack([J, rows])
         self._cache = (np.array(x, dtype=float), e, J)
         return e, J
@@ -101,39 +104,72 @@ class Problem:
         """The cost ``e·e``, ``H = AᵀA`` and ``g = Aᵀe`` of the column-scaled ``A = J · diag(scale)`` at ``x``.
 
         From the observation's own ``normal_equations`` when it has one (without building ``J``), else from
-        :meth:`evaluate`; the prior's rows are added as the diagonal they are.
+        its ``evaluate``; the prior's rows (:meth:`prior_normal_equations`) are added as the block they are.
 
         Args:
             x: (p + k,) the unknowns.
             scale: (p + k,) the column scale [m, rad].
         """
+        cost, H, g = self.data_normal_equations(x, scale)
+        if self.prior is not None:
+            cost_p, H_p, g_p = self.prior_normal_equations(self.split(x)[0], scale[: self.n_robot])
+            H[: self.n_robot, : self.n_robot] += H_p
+            g[: self.n_robot] += g_p
+            cost += cost_p
+        return cost, H, g
+
+    def data_normal_equations(self, x: np.ndarray, scale: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        """:meth:`normal_equations` of the measurement rows alone (no prior)."""
+        dk, nu = self.split(x)
         if not hasattr(self.observation, "normal_equations"):
-            e, J = self.evaluate(x)
+            e, J = self.observation.evaluate(dk, nu)
             A = J * scale
             return float(e @ e), A.T @ A, A.T @ e
-        dk, nu = self.split(x)
         e, H, g = self.observation.normal_equations(dk, nu)
-        cost = float(e @ e)
-        if self.prior is not None:
-            w = self.sigma / self.prior.sigma
-            r = w * (self.prior.mean - dk)
-            H[np.diag_indices(self.n_robot)] += w**2
-            g[: self.n_robot] += w * r
-            cost += float(r @ r)
-        return cost, H * np.outer(scale, scale), g * scale
+        return float(e @ e), H * np.outer(scale, scale), g * scale
+
+    def prior_normal_equations(self, dk: np.ndarray, scale: np.ndarray, sigma: float | None = None
+                               ) -> tuple[float, np.ndarray, np.ndarray]:
+        """Cost, ``H`` (p, p) and ``g`` (p,) of the prior's rows, column-scaled by ``scale`` (p,).
+
+        Args:
+            dk: (p,) the robot errors [m, rad].
+            scale: (p,) the column scale of ``dk`` [m, rad].
+            sigma: The noise σ that weighs the prior [m]; None = the problem's.
+        """
+        W = self._prior_weight() if sigma is None else self._prior_weight() * (sigma / self.sigma)
+        r = W @ (self.prior.mean - dk) if sigma is not None else self._prior_rows(dk)
+        return float(r @ r), (W.T @ W) * np.outer(scale, scale), (W.T @ r) * scale
+
+    def with_sigma(self, sigma: float) -> "Problem":
+        """The same problem (the same observation and its caches), the prior weighed with ``sigma`` [m]."""
+        return Problem(self.rig, self.data, self.prior, sigma, observation=self.observation)
 
     def _with_prior(self, e: np.ndarray, dk: np.ndarray) -> np.ndarray:
         if self.prior is None:
             return e
-        return np.concatenate([e, self.sigma * (self.prior.mean - dk) / self.prior.sigma])
+        return np.concatenate([e, self._prior_rows(dk)])
+
+    def _prior_weight(self) -> np.ndarray:
+        """(p, p) ``sigma · R``: the prior's rows per unit of ``mean - dk``."""
+        if self.prior.root is None:
+            return np.diag(self.sigma / self.prior.sigma)
+        return self.sigma * self.prior.root
+
+    def _prior_rows(self, dk: np.ndarray) -> np.ndarray:
+        """(p,) the prior's residual rows ``sigma · R (mean - dk)``."""
+        if self.prior.root is None:
+            return self.sigma * (self.prior.mean - dk) / self.prior.sigma
+        return self.sigma * self.prior.root @ (self.prior.mean - dk)
 
     def data_residual(self, e: np.ndarray) -> np.ndarray:
         """The measurement part of a stacked residual, in the kind's shape ((n, L, 2) for spots)."""
         return self.observation.data_residual(e[: self.n_data])
 
     def prior_information(self) -> np.ndarray:
-        """(p + k, p + k) prior information in units of the noise: ``diag(sigma² / sigma_prior²)`` on ``dk``, or zeros."""
+        """(p + k, p + k) prior information in units of the noise: ``sigma² Rᵀ R`` on ``dk``, or zeros."""
         info = np.zeros((self.n_parameters, self.n_parameters))
         if self.prior is not None:
-            info[: self.n_robot, : self.n_robot] = np.diag((self.sigma / self.prior.sigma) ** 2)
+            W = self._prior_weight()
+            info[: self.n_robot, : self.n_robot] = W.T @ W
         return info

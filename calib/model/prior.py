@@ -17,15 +17,39 @@ from calib.model.setup_file import PriorSpec
 
 @dataclass(frozen=True)
 class Prior:
-    """Independent Gaussian prior on each error parameter.
+    """Gaussian prior on the estimated parameters, ``dk ~ N(mean, (rootᵀ root)⁻¹)``.
+
+    On the physical errors it is independent per parameter (``root = diag(1 / sigma)``). On a base set it is
+    the marginal of that physical prior (:func:`calib.analysis.gauge.base_prior`): a base parameter is a
+    combination of physical errors, so its prior is correlated and ``root`` is a full matrix.
 
     Attributes:
         mean: (p,) prior mean [m, rad] (usually 0: the nominal robot).
-        sigma: (p,) prior standard deviation [m, rad].
+        sigma: (p,) prior standard deviation of each parameter [m, rad] (the marginal one when ``root`` is full).
+        root: (p, p) square root of the prior information [1/m, 1/rad], or None for ``diag(1 / sigma)``.
     """
 
     mean: np.ndarray
     sigma: np.ndarray
+    root: np.ndarray | None = None
+
+    @property
+    def root_matrix(self) -> np.ndarray:
+        """(p, p) ``R`` with ``Rᵀ R`` the prior information: the prior's residual rows are ``R (mean - dk)``."""
+        return np.diag(1.0 / self.sigma) if self.root is None else self.root
+
+    @property
+    def information(self) -> np.ndarray:
+        """(p, p) the prior information ``Rᵀ R`` [1/m², 1/rad², ...]."""
+        R = self.root_matrix
+        return R.T @ R
+
+    @classmethod
+    def from_covariance(cls, covariance: np.ndarray) -> "Prior":
+        """A zero-mean prior of covariance ``covariance`` (p, p), positive definite [m², rad², m·rad]."""
+        C = np.asarray(covariance, dtype=float)
+        L = np.linalg.cholesky(C)  # C = L Lᵀ, so C⁻¹ = L⁻ᵀ L⁻¹ and the root is L⁻¹
+        return cls(np.zeros(len(C)), np.sqrt(np.diag(C)), np.linalg.inv(L))
 
     @classmethod
     def from_spec(cls, rig: Rig, spec: PriorSpec | None = None) -> "Prior":

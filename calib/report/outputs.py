@@ -246,11 +246,24 @@ def kind_outputs(run: KindRun) -> RunOutput:
              f"{'converged' if result.converged else 'did NOT converge'}; {result.message}",
              f"Gauge fixed at nominal: {', '.join(gauge) or 'none'}; {len(base.parameters)} base "
              f"parameters estimated with {len(result.nuisance)} nuisance parameters (docs/real-data.md).",
+             _sigma_line(run),
              f"`scene.html` shows the calibration poses in 3-D (meshcat, no server needed) with the calibrated "
              f"kinematics and the estimated {rig.kind} geometry (docs/visualization.md)."]
     files["report.md"] = _report(f"calib run — {rig.robot.name} ({rig.kind})", intro, tables, ())
     files["results.json"] = dumps(results)
     return RunOutput(run, tables, kind_tables.terminal_tables(run), results, _checked(rig, files, study=False))
+
+
+def _sigma_line(run) -> str:
+    """One sentence: the σ the kinds' run used, and how it was obtained."""
+    est = run.calibration.sigma_estimate
+    how = {"estimated": "estimated from the training residuals, iterated with the fit",
+           "floor": "the estimate's floor, 1e-3 of the setup's: the data are fitted exactly",
+           "setup": "the setup's, kept fixed", "given": "given, kept fixed"}
+    text = how.get(est.source, est.source) if est is not None else "the setup's"
+    setup = f"; the setup's {est.setup * 1e3:.4g} mm" if est is not None and est.source != "setup" else ""
+    return (f"σ = {run.calibration.sigma * 1e3:.4g} mm per coordinate ({text}{setup}): it weighs the prior on the "
+            "physical errors against the data and scales the uncertainties.")
 
 
 # ------------------------------------------------------------------ writing

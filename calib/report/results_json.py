@@ -178,7 +178,8 @@ def kind_results(run: KindRun) -> dict:
         "test_measurements": str(test.source) if test is not None and test.source else None,
         "method": r.method, "loss": o.loss, "prior": o.use_prior,
         "converged": r.converged, "stop_reason": r.stop_reason, "message": r.message,
-        "wall_time_s": r.wall_time, "sigma_m": cal.sigma,
+        "wall_time_s": r.wall_time, "sigma_m": cal.sigma, "sigma": sigma_entry(run),
+        "prior_on": _prior_on(run),
         "units": {"distances": "mm", "parameters": "m, rad", "nuisance": "m, rad"},
         "gauge": {"fixed_at_nominal": list(cal.selection.gauge),
                   "sigma_over_sigma_max": cal.selection.gauge_sigma_ratio,
@@ -193,6 +194,28 @@ def kind_results(run: KindRun) -> dict:
         "nuisance": nuisance_entries(run),
         "geometry": run.geometry.as_dict(),
     })
+
+
+def sigma_entry(run: KindRun) -> dict | None:
+    """How the run's σ was obtained (:class:`~calib.runs.kinds.SigmaEstimate`), with the rule in words."""
+    est = run.calibration.sigma_estimate
+    if est is None:
+        return None
+    rule = {"estimated": "estimated from the training residuals (sqrt(sum e^2 / dof), linear loss; "
+                         "1.4826 median |e|, robust loss), iterated with the fit",
+            "floor": "the estimate fell to its floor (1e-3 of the setup's sigma): the data are fitted exactly",
+            "setup": "the setup's measurement.sigma, kept fixed", "given": "given as an option, kept fixed"}
+    return {"value_m": est.value, "source": est.source, "setup_m": est.setup, "iterations": est.iterations,
+            "dof": est.dof, "rule": rule.get(est.source, est.source)}
+
+
+def _prior_on(run: KindRun) -> str | None:
+    """What the prior is on, in words (None without a prior)."""
+    if not run.options.use_prior:
+        return None
+    if run.calibration.selection.dependent and run.base is run.calibration.selection.rig:
+        return "the physical errors (setup [prior]); on the base set as its marginal, correlated"
+    return "the physical errors (setup [prior]), independent per parameter"
 
 
 def selection_entry(rig: Rig, selection: BaseSelection | None) -> dict:

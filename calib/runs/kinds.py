@@ -5,7 +5,9 @@
 
 1. :func:`fit`: fix the gauge, keep a base set of the setup's selection
    (:mod:`calib.analysis.gauge`), and estimate it jointly with the kind's
-   nuisance parameters by damped least squares with the setup's weak prior;
+   nuisance parameters by damped least squares with the setup's weak prior on the physical errors
+   (its marginal on a base set, :func:`calib.analysis.gauge.base_prior`), σ estimated from the
+   residuals (:func:`estimate_sigma`);
 2. :func:`pose_outliers`: the outlying poses of the calibration data;
 3. :func:`placement_figures` (sockets) or :func:`held_out_residuals` (the others):
    figures on the calibration data and, for held-out data (``--test``), with the
@@ -18,14 +20,15 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from calib.analysis.gauge import GaugeSelection, select_base, without_gauge
+from calib.analysis.gauge import GaugeSelection, base_prior, select_base, without_gauge
 from calib.analysis.outliers import MAD_TO_SIGMA, THRESHOLD
-from calib.estimators import CalibrationResult, LMOptions, Prior, calibrate
-from calib.estimators.lm_normal import normal_lm
+from calib.estimators import CalibrationResult, LMOptions, Prior
+from calib.estimators.lm import levenberg_marquardt
+from calib.estimators.lm_normal import NormalLMOptions, normal_lm
 from calib.estimators.problem import Problem
 from calib.measurements.kinds import kind_of, sockets
 from calib.measurements.kinds.geometry import KindGeometry, geometry
@@ -39,9 +42,11 @@ class KindRunOptions:
 
     Attributes:
         loss: ``linear``, ``huber``, ``soft_l1`` or ``cauchy``.
-        use_prior: Add the setup's weak Gaussian prior on the robot errors (default on: it bounds the gauge's
-            near-null directions).
-        sigma: Noise per coordinate [m]; None = the setup's ``measurement.sigma``.
+        use_prior: Add the setup's weak Gaussian prior on the physical robot errors (default on: it bounds the
+            gauge's near-null directions).
+        sigma: Noise per coordinate [m], kept fixed; None = the setup's ``measurement.sigma`` as the start of
+            :func:`estimate_sigma` (or kept fixed with ``fixed_sigma``).
+        fixed_sigma: Keep the setup's σ instead of estimating it from the residuals.
         outlier_threshold: Poses whose residual distance exceeds this many σ are listed.
         selection: ``"base"`` (the gauge fixed and a base set of the rest, :mod:`calib.analysis.gauge`) or
             ``"all"`` (the gauge fixed, every other candidate estimated: the damped solver handles the
@@ -52,12 +57,48 @@ class KindRunOptions:
     loss: str = "linear"
     use_prior: bool = True
     sigma: float | None = None
+    fixed_sigma: bool = False
     outlier_threshold: float = THRESHOLD
     selection: str | None = None
 
     def __post_init__(self) -> None:
         if self.selection not in (None, "base", "all"):
             raise ValueError(f"selection must be 'base' or 'all', not {self.selection!r}")
+        if self.sigma is not None and not self.sigma > 0:
+            raise ValueError(f"sigma must be a positive number of metres, not {self.sigma!r}")
+
+
+SIGMA_FLOOR = 1e-3
+"""The estimated σ is at least this fraction of the setup's σ (noise-free data: the prior then weighs
+(1e-3)² = 1e-6 of its weight at the setup's σ, and pulls nothing measurable)."""
+SIGMA_RTOL = 0.01
+"""σ is re-estimated until it changes by less than this fraction (:data:`calib.estimators.lm_normal.SIGMA_RTOL`
+within the linear loss's one run)."""
+SIGMA_ITERATIONS = 8
+"""At most this many fits."""
+WARM_START = NormalLMOptions(tau=1e-12)
+"""The damping of the fits after the first (σ re-estimated: the previous estimate is near the minimum)."""
+
+
+@dataclass(frozen=True)
+class SigmaEstimate:
+    """The σ a calibration used, and how it was obtained.
+
+    Attributes:
+        value: σ per residual coordinate [m]: weighs the prior against the data, and scales the covariance.
+        source: ``"estimated"`` (from the residuals), ``"floor"`` (the estimate fell to ``SIGMA_FLOOR`` of the
+            setup's σ: the data are fitted to the noise floor), ``"setup"`` (the setup's, kept fixed),
+            ``"given"`` (an explicit option) or ``"setup (no degrees of freedom)"``.
+        setup: The setup's σ, the instrument's noise and the start of the iteration [m].
+        iterations: Values of σ used: fits made (a robust loss), or σ updates within the one fit plus one.
+        dof: Degrees of freedom of the residuals: data rows minus the rank of ``[dk; nuisance]``.
+    """
+
+    value: float
+    source: str
+    setup: float
+    iterations: int
+    dof: int
 
 
 @dataclass(frozen=True)
@@ -69,12 +110,14 @@ class KindCalibration:
         result: The estimator's result (``result.dk`` on ``rig.parameters``).
         sigma: Noise per coordinate used for the prior and the covariance [m].
         rig: The rig whose selection was estimated (``result.dk``'s layout).
+        sigma_estimate: How ``sigma`` was obtained.
     """
 
     selection: GaugeSelection
     result: CalibrationResult
     sigma: float
     rig: Rig
+    sigma_estimate: SigmaEstimate | None = None
 
     @property
     def converged(self) -> bool:
@@ -209,20 +252,88 @@ class KindRun:
 def fit(rig: Rig, data, options: KindRunOptions = KindRunOptions()) -> KindCalibration:
     """Fix the gauge, choose the base set, and estimate it with the nuisance parameters.
 
+    The prior is the setup's on the physical errors: on every non-gauge candidate (``selection = "all"``)
+    or its marginal on the base set (:func:`calib.analysis.gauge.base_prior`). σ is estimated from the
+    residuals (:func:`estimate_sigma`) unless an option fixes it.
+
     The linear loss uses Levenberg-Marquardt on the normal equations (:mod:`calib.estimators.lm_normal`,
     the same minimum as scipy's MINPACK LM in a fraction of the time on these tall problems); a robust
-    loss uses scipy's ``trf`` through :func:`calib.estimators.calibrate`.
+    loss uses scipy's ``trf`` (:func:`calib.estimators.lm.levenberg_marquardt`), the prior's rows
+    kept out of the loss.
     """
     selection = select_base(rig, data)
     rule = options.selection or kind_of(rig).DEFAULT_SELECTION
     base = selection.rig if rule == "base" else without_gauge(rig)
-    sigma = options.sigma if options.sigma is not None else Problem(base, data).observation.sigma
-    prior = Prior.from_spec(base) if options.use_prior else None
-    if options.loss == "linear":
-        result = normal_lm(Problem(base, data, prior=prior, sigma=sigma), sigma=sigma)
-    else:
-        result = calibrate(base, data, "lm", sigma=sigma, prior=prior, options=LMOptions(loss=options.loss))
-    return KindCalibration(selection, result, sigma, base)
+    prior = None
+    if options.use_prior:
+        prior = base_prior(selection) if rule == "base" else Prior.from_spec(base)
+    observation = Problem(base, data).observation
+    setup_sigma = observation.sigma
+    dof = observation.n_data - selection.rank - len(observation.nuisance)
+    if options.sigma is not None or options.fixed_sigma or dof <= 0:
+        sigma = options.sigma if options.sigma is not None else setup_sigma
+        source = "given" if options.sigma is not None else ("setup" if options.fixed_sigma
+                                                            else "setup (no degrees of freedom)")
+        result = _solve(base, data, observation, prior, sigma, options.loss)
+        estimate = SigmaEstimate(float(sigma), source, float(setup_sigma), 1, int(dof))
+        return KindCalibration(selection, result, float(sigma), base, estimate)
+    floor = SIGMA_FLOOR * setup_sigma
+    if options.loss == "linear":  # σ re-estimated within one run (lm_normal's ``noise``)
+        problem = Problem(base, data, prior=prior, sigma=setup_sigma if prior is not None else None,
+                          observation=observation)
+        result = normal_lm(problem, sigma=None if prior is None else setup_sigma,
+                           noise=lambda cost: max(floor, float(np.sqrt(cost / dof))))
+        value, source = estimate_sigma(result, dof, options.loss, setup_sigma)
+        if prior is None:  # σ weighed nothing: the estimate scales the covariance
+            result = _rescaled(result, value)
+        fits = 1 + int(result.extra.get("sigma_updates", 0))
+        estimate = SigmaEstimate(float(result.sigma), source, float(setup_sigma), fits, int(dof))
+        return KindCalibration(selection, result, float(result.sigma), base, estimate)
+    sigma, x, fits = float(setup_sigma), None, 0
+    while True:  # a robust loss: fit, then σ from the residuals (robustly), until σ settles
+        result = _solve(base, data, observation, prior, sigma, options.loss, x)
+        fits += 1
+        new, source = estimate_sigma(result, dof, options.loss, setup_sigma)
+        if prior is None:
+            sigma, result = new, _rescaled(result, new)
+            break
+        if abs(new - sigma) <= SIGMA_RTOL * sigma or fits >= SIGMA_ITERATIONS:
+            break
+        sigma, x = new, result.estimate
+    estimate = SigmaEstimate(float(sigma), source, float(setup_sigma), fits, int(dof))
+    return KindCalibration(selection, result, float(sigma), base, estimate)
+
+
+def estimate_sigma(result: CalibrationResult, dof: int, loss: str, setup_sigma: float) -> tuple[float, str]:
+    """σ per residual coordinate from a fit's data residuals, and ``"estimated"`` or ``"floor"``.
+
+    Linear loss: ``sqrt(Σ e² / dof)``; a robust loss: ``1.4826 · median |e|`` (outliers do not inflate it).
+    The estimate is at least :data:`SIGMA_FLOOR` times the setup's σ.
+
+    Args:
+        result: The fit.
+        dof: Degrees of freedom: data rows minus the rank of ``[dk; nuisance]``.
+        loss: The fit's loss.
+        setup_sigma: The setup's σ [m].
+    """
+    e = np.asarray(result.residuals, dtype=float).ravel()
+    value = float(np.sqrt(np.sum(e**2) / dof)) if loss == "linear" else float(MAD_TO_SIGMA * np.median(np.abs(e)))
+    floor = SIGMA_FLOOR * setup_sigma
+    return (value, "estimated") if value > floor else (floor, "floor")
+
+
+def _solve(rig: Rig, data, observation, prior: Prior | None, sigma: float, loss: str,
+           x0: np.ndarray | None = None) -> CalibrationResult:
+    problem = Problem(rig, data, prior=prior, sigma=sigma if prior is not None else None, observation=observation)
+    if loss == "linear":  # a warm start (σ re-estimated) is near the minimum: start almost undamped
+        return normal_lm(problem, NormalLMOptions() if x0 is None else WARM_START, sigma=sigma, x0=x0)
+    return levenberg_marquardt(problem, LMOptions(loss=loss), sigma=sigma, dk0=x0)
+
+
+def _rescaled(result: CalibrationResult, sigma: float) -> CalibrationResult:
+    """The result with its covariance for ``sigma`` instead of its own σ."""
+    factor = (sigma / result.sigma) ** 2 if result.sigma > 0 else 1.0
+    return replace(result, covariance=result.covariance * factor, sigma=float(sigma), sigma_estimated=True)
 
 
 def pose_outliers(result: CalibrationResult, data, threshold: float = THRESHOLD) -> PoseOutliers:
@@ -272,5 +383,5 @@ def calibrate_kind(rig: Rig, data, options: KindRunOptions = KindRunOptions(), t
                    geometry(observation, result.nuisance_estimate), tuple(links))
 
 
-__all__ = ["KindRunOptions", "KindCalibration", "KindRun", "PoseOutlier", "PoseOutliers", "PlacementRow",
+__all__ = ["SigmaEstimate", "estimate_sigma", "SIGMA_FLOOR", "KindRunOptions", "KindCalibration", "KindRun", "PoseOutlier", "PoseOutliers", "PlacementRow",
            "HeldOutResiduals", "fit", "pose_outliers", "placement_figures", "held_out_residuals", "calibrate_kind"]
