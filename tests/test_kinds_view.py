@@ -242,17 +242,13 @@ def test_sockets_page_renders_in_headless_chromium(mukca, tmp_path):
     """The standalone page of a held-out placement, opened from disk in Chromium, shows both socket colours;
     hiding one socket's node removes its colour (the pixels are its points and centre)."""
     import io
-    import os
 
     from PIL import Image
 
     from browser import Browser, find_chromium
     from calib.viz.kind_marks import PAIRED
 
-    if find_chromium() is None:
-        if os.environ.get("CALIB_SKIP_BROWSER") == "1":
-            pytest.skip("CALIB_SKIP_BROWSER=1 and no chromium: the viewer is not rendered")
-        pytest.fail("no chromium: install the Debian package 'chromium', or set CALIB_SKIP_BROWSER=1")
+    assert find_chromium() is not None  # conftest.py skips (or, with CALIB_REQUIRE_BROWSER=1, fails) without it
     rig, _, held = mukca
     page = tmp_path / "sockets.html"
     page.write_text(viz.scene_html(build_kind_scene(rig, held)))

@@ -298,11 +298,9 @@ def test_cli_show_with_results_and_calibrated_urdf(mybot, dataset, tmp_path):
 
 # ---------------------------------------------------------------- browser
 def _chromium() -> str:
+    """The Chromium executable (the autouse fixture in conftest.py has skipped or failed the test without one)."""
     exe = find_chromium()
-    if exe is None:
-        if os.environ.get("CALIB_SKIP_BROWSER") == "1":
-            pytest.skip("CALIB_SKIP_BROWSER=1 and no chromium: the viewer is not rendered")
-        pytest.fail("no chromium: install the Debian package 'chromium' (.ci/run does), or set CALIB_SKIP_BROWSER=1")
+    assert exe is not None
     return exe
 
 
