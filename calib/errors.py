@@ -7,6 +7,7 @@ caused it, so that callers can react programmatically.
 
 from __future__ import annotations
 
+import shlex
 from difflib import get_close_matches
 from pathlib import Path
 from typing import Iterable, Sequence
@@ -84,20 +85,38 @@ class MeasurementFileError(InputError):
 
 
 class FrameNotFound(InputError):
-    """A frame (URDF link or joint) named in the setup does not exist.
+    """A frame (URDF link or joint) named in the setup or on the command line does not exist.
+
+    The message suggests at most :data:`SHOWN_FRAMES` of the closest links
+    (joints only when the URDF has no close link) and says how to list them all.
 
     Attributes:
         name: The name that was asked for.
         frames: The frames that do exist.
+        links: The links among them (None: every frame is a candidate).
+        urdf: The URDF file, for the command that lists its links.
     """
 
-    def __init__(self, name: str, frames: Sequence[str], **kwargs) -> None:
+    def __init__(self, name: str, frames: Sequence[str], links: Sequence[str] | None = None, *,
+                 urdf: str | Path | None = None, **kwargs) -> None:
         self.name = name
         self.frames = tuple(frames)
-        close = get_close_matches(name, self.frames, n=1)
-        hint = f"Did you mean '{close[0]}'? " if close else ""
-        hint += f"Frames that exist: {', '.join(self.frames)}."
-        super().__init__(f"no frame named '{name}' in the URDF.", hint=hint, **kwargs)
+        self.links = tuple(links) if links is not None else None
+        candidates = self.links if self.links is not None else self.frames
+        near = closest(name, candidates, n=SHOWN_FRAMES, cutoff=0.4)
+        hint = f"Did you mean '{near[0]}'? " if near else ""
+        if len(near) > 1:
+            hint += f"Close {'links' if self.links is not None else 'frames'}: {', '.join(near)}. "
+        if len(self.frames) <= SHOWN_FRAMES:
+            hint += f"Frames that exist: {', '.join(self.frames)}."
+        else:
+            hint += (f"The URDF has {len(candidates)} {'links' if self.links is not None else 'frames'}; list them "
+                     f"with: grep -o '<link name=\"[^\"]*\"' {shlex.quote(str(urdf or 'FILE.urdf'))}")
+        super().__init__(f"no frame named '{name}' in the URDF.", hint=hint.strip(), **kwargs)
+
+
+SHOWN_FRAMES = 5
+"""Closest frames an unknown frame's message suggests."""
 
 
 class NotMeasurable(CalibError):
@@ -137,7 +156,24 @@ class IdentifiabilityError(InputError):
         super().__init__(message, **kw)
 
 
+def closest(name: str, known: Iterable[str], n: int = 1, cutoff: float = 0.6) -> list[str]:
+    """The (at most ``n``) names of ``known`` closest to ``name``, best first.
+
+    A name equal to ``name`` but for letter case comes first (``m1_X`` is
+    ``m1_x``, not ``m1_z``); the rest are ranked by :func:`difflib.get_close_matches`
+    on lower-cased names, ties in the order of ``known``, those scoring below ``cutoff`` left out.
+    """
+    known = list(dict.fromkeys(known))
+    lower: dict[str, list[str]] = {}
+    for k in known:
+        lower.setdefault(k.lower(), []).append(k)
+    out = list(lower.get(name.lower(), []))
+    for match in get_close_matches(name.lower(), list(lower), n=n + len(out), cutoff=cutoff):
+        out += [k for k in lower[match] if k not in out]
+    return out[:n]
+
+
 def suggest(name: str, known: Iterable[str]) -> str:
     """A ' Did you mean X?' suffix for an unknown ``name``, or an empty string."""
-    close = get_close_matches(name, list(known), n=1)
+    close = closest(name, known)
     return f" Did you mean '{close[0]}'?" if close else ""

@@ -208,7 +208,7 @@ CASES = [
     Case("URDF", "a frame named in the setup does not exist", rig_files(
         setup=setup_edit('frame = "laser_module"', 'frame = "laser_modul"')), "rig", FrameNotFound, SETUP,
          key="module.frame", contains=("no frame named 'laser_modul'", "Did you mean 'laser_module'?",
-                                       "Frames that exist: screen, link1")),
+                                       "links; list them with: grep -o '<link name=")),
     Case("URDF", "a laser named in the setup does not exist", rig_files(
         setup=setup_edit('lasers = ["l1", "l2", "l3"]', 'lasers = ["l1", "l2", "laser3"]')), "rig", FrameNotFound,
          SETUP, key="module.lasers", contains=("no frame named 'laser3'",)),

@@ -186,3 +186,35 @@ def test_analyze_refuses_a_seed_it_would_ignore(small_csv):
     r = invoke("analyze", "--measurements", small_csv, "--seed", 3)
     assert r.exit_code == 2 and "--seed" in r.output, r.output
     assert invoke("analyze", "--measurements", small_csv).exit_code == 0
+
+
+@pytest.fixture(scope="module")
+def kinova_auto(tmp_path_factory):
+    """A `calib init` setup (preset auto) for example-robot-data's Kinova, and its URDF."""
+    folder = tmp_path_factory.mktemp("kinova")
+    urdf = example_robot_data_dir() / "kinova_description/robots/kinova.urdf"
+    r = invoke("init", "--urdf", urdf, "--mount", "j2s6s200_end_effector", "--out", folder / "kinova.toml")
+    assert r.exit_code == 0, r.output
+    return urdf, folder
+
+
+def test_dropped_parameters_count_and_first_five(kinova_auto):
+    """simulate, analyze and run print the count and the first 5 dropped parameters; --verbose and report.md list
+    every one."""
+    import re
+
+    urdf, folder = kinova_auto
+    rig = ["--urdf", urdf, "--setup", folder / "kinova.toml"]
+    listed = lambda out: re.findall(r"^  (\S+): (?:moves the spots|the measurements)", out, flags=re.M)  # noqa: E731
+    sim = invoke("simulate", *rig, "--poses", "30", "--out", folder / "k.csv")
+    assert sim.exit_code == 0, sim.output
+    n = int(re.search(r"dropped (\d+):", sim.output).group(1))
+    assert n > 5 and len(listed(sim.output)) == 5 and f"and {n - 5} more (--verbose lists them all)" in sim.output
+    analyze = invoke("analyze", *rig, "--poses", "40")
+    assert analyze.exit_code == 0 and len(listed(analyze.output)) == 5, analyze.output
+    verbose = invoke("analyze", *rig, "--poses", "40", "--verbose")
+    assert len(listed(verbose.output)) == n and "more (--verbose" not in verbose.output
+    run = invoke("run", *rig, "--measurements", folder / "k.csv", "--out", folder / "out")
+    assert run.exit_code == 0 and listed(run.output) == listed(verbose.output)[:5], run.output
+    report = (folder / "out" / "report.md").read_text()
+    assert all(f"| {name} |" in report for name in listed(verbose.output))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import pytest
 from typer.testing import CliRunner
 
@@ -36,3 +38,32 @@ def test_unknown_placement_exits_2_and_writes_nothing(tmp_path, flag):
     result = CliRunner().invoke(app, ["import", "mukca", str(FOLDER), "--out", str(out), flag, "nowhere"])
     assert result.exit_code == 2 and "'nowhere'" in result.output and "backcenter" in result.output
     assert not out.exists()
+
+
+def test_one_placement_is_singular(tmp_path):
+    """Importing one placement says "1 placement", not "1 placements"."""
+    result = CliRunner().invoke(app, ["import", "mukca", str(FOLDER), "--out", str(tmp_path / "one.csv"),
+                                      "--placements", "backleft"])
+    assert result.exit_code == 0 and "1 placement: backleft" in result.output, result.output
+
+
+@pytest.mark.parametrize("shipped", [True, False])
+def test_missing_meshes_warn_once_and_never_for_the_shipped_robot(tmp_path, shipped):
+    """`calib run` on MUKCa's Panda (its meshes are not shipped) warns about them once when the URDF is a user's
+    copy (load and 3-D scene included), and not at all for the robot calib ships."""
+    import shutil
+
+    folder = mukca_panda_dir()
+    if not shipped:
+        folder = tmp_path / "copy"
+        shutil.copytree(mukca_panda_dir(), folder, ignore=shutil.ignore_patterns("panda_3"))
+    runner = CliRunner()
+    data = tmp_path / "two.csv"
+    assert runner.invoke(app, ["import", "mukca", str(FOLDER), "--out", str(data),
+                               "--placements", "backleft,frontright"]).exit_code == 0
+    result = runner.invoke(app, ["run", "--urdf", str(folder / "mukca_panda.urdf"), "--setup",
+                                 str(folder / "mukca_panda.toml"), "--measurements", str(data),
+                                 "--out", str(tmp_path / "out")])
+    assert result.exit_code == 0, result.output
+    warnings = re.findall(r"mesh files? not found|without its meshes", " ".join(result.output.split()))
+    assert len(warnings) == (0 if shipped else 1), result.output

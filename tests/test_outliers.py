@@ -104,3 +104,17 @@ def test_outliers_in_checks_its_arguments(mybot, contaminated):
         outliers_in(np.zeros((3, 3, 2)), data)
     with pytest.raises(ValueError, match="threshold"):
         outliers_in(np.zeros(data.spots.shape), data, threshold=0.0)
+
+
+def test_one_sigma_with_outliers(mybot, contaminated):
+    """With 5 % moved spots, a calibration run's single σ (report, threshold, covariance) stays near the true noise,
+    where the fit's plain RMS is inflated several times; its standard deviations scale with it."""
+    from calib.runs.calibration import CalibrationOptions, calibrate_measurements
+
+    _, data, moved = contaminated
+    run = calibrate_measurements(mybot, data, CalibrationOptions(loss="huber", test_fraction=0))
+    plain = calibrate(mybot, data, options=LMOptions(loss="huber"))
+    assert plain.sigma > 3 * mybot.setup.noise.sigma
+    assert run.result.sigma == run.outliers.sigma == pytest.approx(mybot.setup.noise.sigma, rel=0.15)
+    assert run.result.std == pytest.approx(plain.std * run.result.sigma / plain.sigma, rel=1e-9)
+    assert len(run.outliers) == len(moved)

@@ -132,3 +132,12 @@ def test_bad_points_setup(tmp_path):
     with pytest.raises(InputError) as err:
         points.options(load_rig(example_robot_data_dir() / "ur_description/urdf/ur10_robot.urdf", path))
     assert err.value.key == "measurement.offsets.m2"
+
+
+def test_column_in_the_wrong_case_suggests_itself(tmp_path, rig):
+    """A header column 'm1_X' is answered "Did you mean 'm1_x'?" (the same name in another case), not 'm1_z'."""
+    path = tmp_path / "p.csv"
+    path.write_text(",".join([*rig.joint_names, "m1_X", "m1_y", "m1_z"]) + "\n" + ",".join(["0"] * 9) + "\n")
+    with pytest.raises(MeasurementFileError) as err:
+        read_data(path, rig)
+    assert "unknown column 'm1_X'. Did you mean 'm1_x'?" in str(err.value)

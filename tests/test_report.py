@@ -222,3 +222,15 @@ def test_plot_title_writes_noise_with_unit(mybot, monkeypatch):
     monkeypatch.setattr(outputs.plots, "accuracy_png", lambda *a: titles.append(a[-1]) or b"")
     study_outputs(paper_study(mybot, StudyOptions(seed=1, n_poses=15, cases=(10,))))
     assert titles and "noise uniform ±2 mm" in titles[0], titles
+
+
+def test_one_sigma_in_the_report(panda_calibration_output):
+    """Every "σ = … mm" of report.md is one figure, the run's noise σ; for uniform ±2 mm noise it is within 10 % of
+    the true 2/√3 mm (the MAD alone says 1.43 mm), and the report says how it is estimated."""
+    report = panda_calibration_output.files["report.md"]
+    figures = set(re.findall(r"σ = ([\d.]+) mm", report))
+    run = panda_calibration_output.run
+    assert figures == {f"{run.result.sigma * 1e3:.3f}"}, figures
+    assert run.outliers.sigma == run.result.sigma
+    assert run.result.sigma == pytest.approx(0.002 / np.sqrt(3), rel=0.1)
+    assert "RMS of the residual coordinates of the spots within 3.5 σ" in report

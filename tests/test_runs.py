@@ -119,3 +119,19 @@ def test_calibration_options_are_checked_when_built(kwargs, key):
     with pytest.raises(InputError) as err:
         CalibrationOptions(**kwargs)
     assert err.value.key == key
+
+
+def test_first_timed_fit_is_warm():
+    """Table III's times exclude first-call set-up: in a fresh process the LM fit of 10 poses (the first one timed)
+    takes less than three times the LM fit of 30 poses (without a warm-up it took about 20 times as long)."""
+    import json
+    import subprocess
+    import sys
+
+    code = ("import json; from calib.model.bundled import mybot_urdf; from calib.model.rig import load_rig; "
+            "from calib.study.trials import StudyOptions, run_trial; "
+            "t = run_trial(load_rig(mybot_urdf()), 0, StudyOptions(n_poses=30, cases=(10, 30))); "
+            "print(json.dumps([c.noise_free['lm'].time_s for c in t.figures.cases]))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
+    t10, t30 = json.loads(out.stdout.splitlines()[-1])
+    assert t10 < 3 * t30, (t10, t30)

@@ -12,6 +12,7 @@ import pytest
 from typer.testing import CliRunner
 
 from calib.cli import app
+from calib.errors import FrameNotFound
 from calib.measurements.dataset import parse_measurements
 from calib.measurements.simulation import sample_poses
 from calib.model.bundled import example_robot_data_dir
@@ -157,3 +158,24 @@ def test_meshes_resolve_against_example_robot_data(tmp_path, caplog):
         robot = load_robot(tmp_path / "broken.urdf")
     lines = [r.getMessage() for r in caplog.records]
     assert len(lines) == 1 and "no_such_mesh.dae" in lines[0] and "\n" not in lines[0]
+
+
+def test_wrong_mount_suggests_five_links(tmp_path):
+    """A misspelt --mount on TIAGo (78 links, 70 joints) suggests at most 5 links, the right one first, no joint,
+    and says how to list every link; the command it gives lists them."""
+    import re
+    import subprocess
+
+    urdf = example_robot_data_dir() / "tiago_description/robots/tiago.urdf"
+    r = CliRunner().invoke(app, ["init", "--urdf", str(urdf), "--mount", "Arm_7_lnk", "--out", str(tmp_path / "t.toml")])
+    assert r.exit_code == 2 and not (tmp_path / "t.toml").exists()
+    text = " ".join(r.output.split())
+    assert "Did you mean 'arm_7_link'?" in text, text
+    close = re.search(r"Close links: (.*?)\. ", text).group(1).split(", ")
+    assert 1 <= len(close) <= 5 and close[0] == "arm_7_link" and not any(n.endswith("_joint") for n in close)
+    with pytest.raises(FrameNotFound) as e:
+        starter_setup(load_robot(urdf), "Arm_7_lnk", StarterOptions())
+    command = re.search(r"list them with: (grep .*)$", e.value.format()).group(1)
+    listed = subprocess.run(command, shell=True, capture_output=True, text=True).stdout.splitlines()
+    assert len(listed) == len(load_robot(urdf).links) == int(re.search(r"has (\d+) links", text).group(1))
+    assert len(r.output) < 600

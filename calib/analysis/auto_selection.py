@@ -69,13 +69,17 @@ class BaseSelection:
     method: str
     rule: str
 
-    def lines(self) -> list[str]:
-        """What the CLI prints: the count, then one line per dropped parameter."""
+    def lines(self, limit: int | None = None) -> list[str]:
+        """What the CLI prints: the count, then one line per dropped parameter (the first ``limit``; None: all)."""
         head = (f"preset auto: {len(self.base)} of {self.n_full} parameters ({self.rig.parameters.error_model} "
                 f"error model), base set on {self.n_pool} measurable poses ({self.method} rule); dropped "
                 f"{len(self.dropped)}:")
-        return [head] + [f"  {name}: moves the spots like {' and '.join(like)}" if like else
-                         f"  {name}: the measurements do not see it" for name, like in self.dropped]
+        shown = self.dropped if limit is None else self.dropped[:limit]
+        lines = [head] + [f"  {name}: moves the spots like {' and '.join(like)}" if like else
+                          f"  {name}: the measurements do not see it" for name, like in shown]
+        if len(shown) < len(self.dropped):
+            lines.append(f"  ... and {len(self.dropped) - len(shown)} more (--verbose lists them all)")
+        return lines
 
     def as_dict(self) -> dict:
         """JSON-ready: ``results.json``'s ``parameter_selection``."""

@@ -5,9 +5,9 @@ exceeds ``threshold`` times the noise standard deviation per coordinate
 ``sigma``. The default threshold, :data:`THRESHOLD` = 3.5, gives Gaussian noise
 the false-alarm rate of the familiar one-dimensional 3σ rule: the distance of a
 2-D Gaussian residual exceeds ``t σ`` with probability ``exp(-t² / 2)``, 0.22 %
-for 3.5 (1.1 % for 3). When ``sigma`` is not given it is estimated robustly from
-the residuals themselves (:func:`robust_sigma`), so that the outliers do not
-inflate it.
+for 3.5 (1.1 % for 3). When ``sigma`` is not given it is estimated from the
+residuals of the spots within the threshold (:func:`inlier_sigma`, started from
+the MAD of :func:`robust_sigma`), so that the outliers do not inflate it.
 
 Outliers are meaningful after a robust fit (``LMOptions(loss="huber")``, or
 ``soft_l1`` / ``cauchy``): a least-squares fit spreads a large error over many
@@ -117,15 +117,53 @@ def robust_sigma(residuals: np.ndarray) -> float:
     return float(MAD_TO_SIGMA * np.median(e)) if e.size else 0.0
 
 
+def inlier_sigma(residuals: np.ndarray, n_parameters: int = 0, threshold: float = THRESHOLD,
+                 max_rounds: int = 20) -> float:
+    """Noise standard deviation per coordinate from the residuals of the spots within ``threshold · sigma``.
+
+    Starts from :func:`robust_sigma`, then takes the root mean square of the
+    coordinates of the spots within ``threshold · sigma``, with ``n_parameters``
+    degrees of freedom taken off, and repeats until those spots stop changing.
+    Without outliers it is the fit's own estimate ``sqrt(||e||² / (m - p))``
+    (:attr:`calib.estimators.CalibrationResult.sigma`), for any noise
+    distribution (the MAD alone overestimates uniform noise by 28 %); outliers do
+    not inflate it.
+
+    Args:
+        residuals: (n, L, 2) measured minus predicted spots [m].
+        n_parameters: Estimated parameters p (degrees of freedom of the fit).
+        threshold: In units of ``sigma``.
+        max_rounds: Most re-estimations.
+
+    Returns:
+        sigma [m]; 0.0 for an empty or exactly fitted set.
+    """
+    e = np.asarray(residuals, dtype=float)
+    distance = np.linalg.norm(e, axis=-1).ravel()
+    squares = np.sum(e**2, axis=-1).ravel()
+    s, inside = robust_sigma(e), None
+    for _ in range(max_rounds):
+        now = distance <= threshold * s
+        if inside is not None and np.array_equal(now, inside):
+            break
+        inside = now
+        dof = e.shape[-1] * np.count_nonzero(inside) - n_parameters if e.ndim else 0
+        if dof <= 0:
+            return s
+        s = float(np.sqrt(np.sum(squares[inside]) / dof))
+    return s
+
+
 def outliers_in(residuals: np.ndarray, data: MeasurementSet, *, sigma: float | None = None,
-                threshold: float = THRESHOLD) -> OutlierReport:
+                threshold: float = THRESHOLD, n_parameters: int = 0) -> OutlierReport:
     """The spots of ``data`` whose residual distance exceeds ``threshold · sigma``.
 
     Args:
         residuals: (n, L, 2) measured minus predicted spots of ``data`` [m].
         data: The poses the residuals belong to (for file lines and beam names).
-        sigma: Noise standard deviation per coordinate [m]; None = :func:`robust_sigma`.
+        sigma: Noise standard deviation per coordinate [m]; None = :func:`inlier_sigma`.
         threshold: In units of ``sigma``.
+        n_parameters: Parameters the fit estimated, for :func:`inlier_sigma`'s degrees of freedom.
     """
     residuals = np.asarray(residuals, dtype=float)
     if residuals.shape != data.spots.shape:
@@ -133,7 +171,7 @@ def outliers_in(residuals: np.ndarray, data: MeasurementSet, *, sigma: float | N
     if not threshold > 0:
         raise ValueError(f"threshold must be positive, not {threshold}")
     estimated = sigma is None
-    s = robust_sigma(residuals) if estimated else float(sigma)
+    s = inlier_sigma(residuals, n_parameters, threshold) if estimated else float(sigma)
     distance = np.linalg.norm(residuals, axis=-1)
     scale = s if s > 0 else np.finfo(float).tiny
     bad = np.argwhere(distance > threshold * scale)
@@ -154,11 +192,12 @@ def find_outliers(result: CalibrationResult, data: MeasurementSet, *, sigma: flo
         result: A calibration of ``data`` (best a robust one).
         data: The measurement set given to :func:`calib.estimators.calibrate`.
         sigma: Noise standard deviation per coordinate [m]; None = estimated
-            robustly from ``result.residuals`` (not ``result.sigma``, which
-            the outliers inflate).
+            from ``result.residuals`` of the spots within the threshold
+            (:func:`inlier_sigma`; ``result.sigma`` when there is no outlier,
+            which would inflate ``result.sigma``).
         threshold: In units of ``sigma``.
     """
-    return outliers_in(result.residuals, data, sigma=sigma, threshold=threshold)
+    return outliers_in(result.residuals, data, sigma=sigma, threshold=threshold, n_parameters=len(result.estimate))
 
 
 @dataclass(frozen=True)

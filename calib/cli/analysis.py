@@ -8,7 +8,7 @@ from typing import Optional
 import typer
 
 from calib.cli.common import (FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, console, err_console, guarded,
-                              print_selection, refuse, resolve_rig_paths, spots_only)
+                              print_selection, VERBOSE_OPT, refuse, resolve_rig_paths, spots_only)
 from calib.errors import InputError
 
 def _poses_for_analysis(rig, measurements: Optional[Path], poses: Optional[int], seed: int):
@@ -42,6 +42,7 @@ def analyze(
     base_setup: Optional[Path] = typer.Option(None, "--base-setup", help="Write a copy of the setup that estimates "
                                                                          "the base parameter set."),
     json_out: Optional[Path] = typer.Option(None, "--json", help="Write the report as JSON."),
+    verbose: bool = VERBOSE_OPT,
     force: bool = FORCE_OPT,
 ) -> None:
     """Identifiability: rank, singular values, observability indices, null space, correlations, base parameters."""
@@ -65,7 +66,7 @@ def analyze(
         if out is not None:
             check_writable(out, force=force, inputs=inputs)
     rig, selection = load_calibration_rig(urdf, setup)
-    print_selection(selection)
+    print_selection(selection, verbose)
     spots_only(rig, "analyze")
     if full:
         rig = rig.with_parameters(rig.parameter_set("full"))  # the generic model, gimbal-free (local)

@@ -144,7 +144,15 @@ def spots_only(rig, command: str) -> None:
                          hint="Calibrate it with `calib run --measurements FILE.csv` (docs/real-data.md).")
 
 
-def print_selection(selection) -> None:
-    """What ``preset = "auto"`` chose, one line per dropped parameter; nothing for other presets (None)."""
+DROPPED_SHOWN = 5
+"""Dropped parameters the commands list without ``--verbose``."""
+VERBOSE_OPT = typer.Option(False, "--verbose", help="List every parameter preset auto leaves out (default: the "
+                                                    "count and the first 5).")
+
+
+def print_selection(selection, verbose: bool = False) -> None:
+    """What ``preset = "auto"`` chose: the count and the first :data:`DROPPED_SHOWN` dropped parameters (every one
+    when ``verbose``); nothing for other presets (None)."""
     if selection is not None:
-        console.print("\n".join(selection.lines()), markup=False, highlight=False, soft_wrap=True)
+        lines = selection.lines(None if verbose else DROPPED_SHOWN)
+        console.print("\n".join(lines), markup=False, highlight=False, soft_wrap=True)

@@ -52,7 +52,8 @@ def mukca(
     comments = (f"imported by calib from MUKCa folder {folder}: {len(data)} poses, placements "
                 f"{', '.join(data.placements)}", "joint values [rad]; placement and socket are labels")
     atomic_write(out, data.to_csv(comments), force=force, inputs=[folder])
-    console.print(f"wrote {out} ({len(data)} poses, {len(data.placements)} placements: {', '.join(data.placements)})")
+    n = len(data.placements)
+    console.print(f"wrote {out} ({len(data)} poses, {n} placement{'s' * (n != 1)}: {', '.join(data.placements)})")
 
 
 def _labels(text: str | None) -> tuple[str, ...]:

@@ -8,7 +8,7 @@ from typing import Optional
 import typer
 
 from calib.cli.common import (FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, console, err_console, guarded,
-                              print_selection, progress, refuse, resolve_rig_paths, spots_only)
+                              print_selection, VERBOSE_OPT, progress, refuse, resolve_rig_paths, spots_only)
 from calib.cli.images import IMAGES_RUN_OPT, IMAGES_SIM_OPT, RENDER_OPT, extract_images, image_renderer  # images
 from calib.errors import InputError
 
@@ -27,6 +27,7 @@ def simulate(
     out: Path = typer.Option(..., "--out", help="Measurement CSV to write; the truth goes to <out stem>.truth.json."),
     images: Optional[Path] = IMAGES_SIM_OPT,  # images: rendered camera views (calib.cli.images)
     render: str = RENDER_OPT,  # images
+    verbose: bool = VERBOSE_OPT,
     force: bool = FORCE_OPT,
 ) -> None:
     """Write a simulated measurement file and the JSON of its true errors (and, with --images, the camera's images)."""
@@ -51,7 +52,7 @@ def simulate(
     check_writable(out, force=force, inputs=inputs)
     check_writable(truth, force=force, inputs=inputs)
     rig, selection = load_calibration_rig(urdf, setup)
-    print_selection(selection)
+    print_selection(selection, verbose)
     spots_only(rig, "simulate")
     renderer = image_renderer(rig, images, render, seed, force)  # images: checked before any work
     sim = run_simulation(rig, poses, np.random.default_rng(seed), errors=errors, noise=noise_model)  # None: setup's
@@ -116,6 +117,7 @@ def run(
     test: Optional[Path] = typer.Option(None, "--test", help="Held-out measurement file of the same kind (sockets: "
                                                              "other placements), evaluated with the calibrated "
                                                              "kinematics fixed."),
+    verbose: bool = VERBOSE_OPT,
     force: bool = FORCE_OPT,
 ) -> None:
     """Run the paper's simulated study (default), or calibrate from a measurement file.
@@ -140,7 +142,7 @@ def run(
     urdf, setup = resolve_rig_paths(urdf, setup)
     inputs = [urdf, setup, measurements, test, default_setup_path(urdf)]
     rig, selection = load_calibration_rig(urdf, setup)
-    print_selection(selection)
+    print_selection(selection, verbose)
     if rig.kind != "spots":
         if images is not None:
             raise InputError(f"--images gives laser spots; this setup's measurement.kind is \"{rig.kind}\".",

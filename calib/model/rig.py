@@ -359,7 +359,7 @@ def _build_tool_rig(robot: Robot, setup: Setup) -> Rig:
 def _fixed_below(robot: Robot, module_link: str, name: str, setup: Setup) -> np.ndarray:
     """module_M_laser for a laser link that hangs below the module through fixed joints."""
     if name not in robot.links:
-        raise FrameNotFound(name, robot.links, path=setup.path, key="module.lasers")
+        raise FrameNotFound(name, robot.links, robot.links, urdf=robot.path, path=setup.path, key="module.lasers")
     chain = robot.chain(name)
     links = [j.parent for j in chain]
     if module_link not in links:

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from calib.errors import FrameNotFound, UrdfError, suggest
+from calib.model.bundled import robots_dir
 from calib.model.transforms import xyz_rpy_matrix
 from calib.model.urdf_checks import check_structure, missing_meshes, parse_xml
 
@@ -109,7 +110,7 @@ class Robot:
         if link in self.joints and link not in self.links:
             link = self.joints[link].child
         if link not in self.links:
-            raise FrameNotFound(link, self.frames, path=setup_path, key=key)
+            raise FrameNotFound(link, self.frames, self.links, urdf=self.path, path=setup_path, key=key)
         by_child = {j.child: j for j in self.joints.values()}
         chain: list[Joint] = []
         target = link
@@ -151,10 +152,19 @@ def load_robot(path: str | Path) -> Robot:
     if missing:
         shown = ", ".join(f"'{name}' (line {line})" for name, line in missing[:3])
         more = f" and {len(missing) - 3} more" if len(missing) > 3 else ""
-        log.warning("%s: %d mesh file%s not found: %s%s. The robot is loaded without them; the calibration "
-                    "does not use meshes, but a 3-D view will miss those visuals.", path, len(missing),
-                    "s" if len(missing) > 1 else "", shown, more)
+        log.log(logging.INFO if is_shipped(path) else logging.WARNING,
+                "%s: %d mesh file%s not found: %s%s. The robot is loaded without them; the calibration "
+                "does not use meshes, but a 3-D view will miss those visuals.", path, len(missing),
+                "s" if len(missing) > 1 else "", shown, more)
     return replace(robot, missing_meshes=tuple(name for name, _ in missing))
+
+
+def is_shipped(path: str | Path | None) -> bool:
+    """True for a URDF of calib's own ``robots/`` folder, whose README says which meshes are not shipped: a
+    missing mesh there is no news to the user (logged at INFO, not as a warning)."""
+    if path is None:
+        return False
+    return robots_dir().resolve() in Path(path).resolve().parents
 
 
 def _named(root, path: Path):

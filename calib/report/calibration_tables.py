@@ -51,7 +51,7 @@ def outlier_table(report: OutlierReport, rejected_lines: tuple[int, ...], limit:
     """The largest outlying spots of the calibration set, and the rejected poses."""
     rows = tuple((str(o.line or o.pose), o.beam, f"{o.distance_mm:.2f}", f"{o.sigmas:.1f}")
                  for o in report.outliers[:limit])
-    sigma = f"σ = {report.sigma * 1e3:.3f} mm, {'estimated' if report.sigma_estimated else 'given'}"
+    sigma = f"σ = {report.sigma * 1e3:.3f} mm, {'estimated from the residuals' if report.sigma_estimated else 'given'}"
     if rows:
         note = (f"{len(report)} of {report.n_spots} spots lie beyond {report.threshold:g} σ ({sigma})"
                 + (f"; showing the {limit} largest" if len(report) > limit else "") + ".")

@@ -210,11 +210,13 @@ def calibration_outputs(run: CalibrationRun) -> RunOutput:
         **_calibrated_files(rig, result.estimate, urdf_text),
         "scene.html": _scene(rig, data, result.estimate, urdf_text),
     }
-    sigma_how = "estimated from the residuals" if result.sigma_estimated else "given"
+    sigma_how = (f"estimated: the RMS of the residual coordinates of the spots within {run.outliers.threshold:g} σ, "
+                 "less the degrees of freedom of the fit" if result.sigma_estimated else "given")
     intro = [f"Calibration of `{rig.robot.name}` from `{data.source}` with `{result.method}` "
              f"(loss `{o.loss}`, prior {'on' if o.use_prior else 'off'}): {status}; {result.message}",
              f"{len(run.kept)} calibration poses, {len(run.split.testing)} held-out poses (seed {o.seed}). Noise σ = "
-             f"{result.sigma * 1e3:.3f} mm per coordinate ({sigma_how}).",
+             f"{result.sigma * 1e3:.3f} mm per coordinate ({sigma_how}); it sets the outlier threshold, the standard "
+             "deviations and the predictions.",
              "Distances are against the measured spots, so even a perfect model shows the camera noise "
              f"(about {1.2533 * result.sigma * 1e3:.2f} mm for Gaussian noise of that σ).",
              f"`scene.html` shows the rig in 3-D (meshcat, no server needed) for the first {SCENE_POSES} poses."]

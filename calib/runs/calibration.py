@@ -5,12 +5,14 @@
 1. :func:`split_poses`: a seeded split into calibration and held-out testing poses;
 2. :func:`check_data`: can the calibration poses determine the parameters;
 3. :func:`estimate`: the estimator, with optional iterative outlier rejection;
-4. :func:`find_outliers` (:mod:`calib.analysis.outliers`): the outlying spots left;
+4. :func:`find_outliers` (:mod:`calib.analysis.outliers`): the outlying spots left, and the one noise σ
+   of the run (:func:`with_sigma`);
 5. :func:`set_figures`: distances before and after, and the predicted accuracy, on each set.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from dataclasses import dataclass
 
@@ -206,6 +208,15 @@ def estimate(rig: Rig, data: MeasurementSet, options: CalibrationOptions,
     return rejection.result, data.subset(rejection.kept), tuple(data.lines[rejection.rejected].tolist())
 
 
+def with_sigma(result: CalibrationResult, sigma: float) -> CalibrationResult:
+    """``result`` with its estimated noise σ replaced by ``sigma`` [m] (the outliers' estimate, which they do not
+    inflate) and its covariance scaled to it; a given σ is kept. One σ serves the report, the outlier threshold,
+    the standard deviations and the predictions."""
+    if not result.sigma_estimated or not result.sigma > 0 or sigma == result.sigma:
+        return result
+    return dataclasses.replace(result, sigma=float(sigma), covariance=result.covariance * (sigma / result.sigma) ** 2)
+
+
 def set_figures(rig: Rig, data: MeasurementSet, result: CalibrationResult) -> SetFigures:
     """Distances before and after calibration on ``data``, and what the covariance predicts there."""
     before = distance_stats(rig.spots(data.q, check=False), data.spots, rig.laser_names)
@@ -230,7 +241,8 @@ def calibrate_measurements(rig: Rig, data: MeasurementSet, options: CalibrationO
     prior = Prior.from_spec(rig) if options.use_prior else None
     rank = check_data(rig, cal, prior, options.sigma)
     result, kept, rejected = estimate(rig, cal, options, prior)
-    outliers = find_outliers(result, kept, threshold=options.outlier_threshold)
+    outliers = find_outliers(result, kept, sigma=options.sigma, threshold=options.outlier_threshold)
+    result = with_sigma(result, outliers.sigma)
     testing = set_figures(rig, test, result) if len(test) else None  # --test-fraction 0: no held-out set
     return CalibrationRun(rig, data, options, split, rank, result, kept, rejected, outliers,
                           set_figures(rig, kept, result), testing, selection)

@@ -17,6 +17,7 @@ repeats trials over seeds (optionally in parallel processes);
 
 from __future__ import annotations
 
+import dataclasses
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Callable
@@ -25,7 +26,7 @@ import numpy as np
 
 from calib.threads import single_thread
 from calib.analysis.accuracy import distance_stats, predicted_mean
-from calib.estimators import CalibrationResult, EKFOptions, calibrate
+from calib.estimators import CalibrationResult, EKFOptions, GaussNewtonOptions, LMOptions, calibrate
 from calib.measurements.dataset import MeasurementSet
 from calib.model.noise import NoiseModel
 from calib.study.figures import (BeamStats, NoiseFreeFit, NoisyFit, SetDistances, SetMeans, StudyCase,
@@ -105,6 +106,7 @@ def _run_trial(rig: Rig, seed: int, options: StudyOptions, progress: Callable[[i
     clean = MeasurementSet(rig.joint_names, rig.laser_names, q, true_spots)
     sigma = noise.sigma if noise.sigma > 0 else None
     cases, last = [], None
+    _warm_up(rig, clean.subset(np.arange(min(options.cases))), options)
     for n in options.cases:
         before = _distances(rig, rig.spots(q, check=False), true_spots, n)
         noise_free = _noise_free_fits(rig, clean.subset(np.arange(n)), dk_true, options)
@@ -119,6 +121,19 @@ def _run_trial(rig: Rig, seed: int, options: StudyOptions, progress: Callable[[i
 def _distances(rig: Rig, spots: np.ndarray, true_spots: np.ndarray, n: int) -> SetDistances:
     """Distances to the true spots on the first ``n`` poses (calibration) and the rest (testing)."""
     return SetDistances(_stats_mm(rig, spots[:n], true_spots[:n]), _stats_mm(rig, spots[n:], true_spots[n:]))
+
+
+def _warm_up(rig: Rig, clean: MeasurementSet, options: StudyOptions) -> None:
+    """Run every estimator once, for two iterations, before any is timed.
+
+    The first call of an estimator in a process pays for lazy imports and first-use
+    set-up (about 0.15 s for ``lm``, whose scipy solver loads then); Table III's times
+    are of the estimation alone.
+    """
+    capped = {"lse": GaussNewtonOptions(max_iterations=2), "lm": LMOptions(max_nfev=2),
+              "ekf": dataclasses.replace(options.ekf, max_iterations=2)}
+    for method in METHODS_NOISE_FREE:
+        calibrate(rig, clean, method, options=capped[method])
 
 
 def _noise_free_fits(rig: Rig, clean: MeasurementSet, dk_true: np.ndarray,

@@ -20,6 +20,7 @@ from lxml import etree
 
 from calib.errors import UrdfError
 from calib.model.bundled import example_robot_data_dir
+from calib.model.urdf import is_shipped
 from calib.model.transforms import inverse
 from calib.viz.scene import Prediction
 
@@ -87,9 +88,11 @@ class RobotView:
             self.visual_model = pin.buildGeomFromUrdfString(self.model, text, pin.GeometryType.VISUAL,
                                                             package_dirs=dirs)
         except (RuntimeError, ValueError, OSError) as e:
-            log.warning("%s: the robot is drawn without its meshes, which Pinocchio cannot load (%s). Mesh URIs "
-                        "(package:// or relative) are looked up in the folders above the URDF and in "
-                        "example-robot-data.", rig.robot.path, str(e).strip().splitlines()[0])
+            # missing mesh files were reported once, when the URDF was loaded (calib.model.urdf.load_robot)
+            known = bool(rig.robot.missing_meshes) or is_shipped(rig.robot.path)
+            log.log(logging.DEBUG if known else logging.WARNING, "%s: the robot is drawn without its meshes, which "
+                    "Pinocchio cannot load (%s). Mesh URIs (package:// or relative) are looked up in the folders "
+                    "above the URDF and in example-robot-data.", rig.robot.path, str(e).strip().splitlines()[0])
             self.visual_model = pin.buildGeomFromUrdfString(self.model, without_meshes(text), pin.GeometryType.VISUAL)
         self.data = self.model.createData()
         self.visual_data = pin.GeometryData(self.visual_model)
