@@ -26,6 +26,8 @@ PRESETS = ("auto", "paper", "full", "custom")
 ERROR_MODELS = ("euler", "local")
 KINDS = ("spots", "sockets", "points", "poses", "plane")
 """Measurement kinds the ``[measurement]`` table can name (``calib.measurements.kinds`` implements them)."""
+DEFAULT_LIMIT_TOLERANCE = 0.001
+"""Joint values read from a file may exceed their URDF limits by this much: 1 mm (prismatic), 1 mrad (revolute)."""
 _CHAIN_END = {"sockets": "point_link", "plane": "point_link", "points": "markers", "poses": "tool_link"}
 """The ``[measurement]`` key that names the link at the end of the chain, per kind other than spots."""
 
@@ -79,16 +81,33 @@ class MeasurementSpec:
         link: The URDF link the measured point, marker or tool is fixed to
             (None for spots, whose chain ends at the laser module).
         options: The table's other keys, as parsed from TOML.
+        limit_tolerance: Joint values this far beyond their URDF limits are accepted, with one warning
+            ([m] for prismatic joints, [rad] for revolute ones; ``limit_tolerance`` in the table).
     """
 
     kind: str = "spots"
     link: str | None = None
     options: dict = field(default_factory=dict)
+    limit_tolerance: float = DEFAULT_LIMIT_TOLERANCE
 
     @property
     def link_key(self) -> str:
         """The dotted setup key that names :attr:`link`."""
         return f"measurement.{_CHAIN_END.get(self.kind, 'kind')}"
+
+
+@dataclass(frozen=True)
+class ChainSpec:
+    """The ``[chain]`` table: where the calibrated chain starts and which way gravity pulls there.
+
+    Attributes:
+        base: The link the chain starts from (its frame is the frame of every result), or None for the URDF
+            root. Joints between it and the measured link that lie towards the root are crossed child to parent.
+        gravity: (3,) gravity in the base frame [m/s²], for joint elasticity.
+    """
+
+    base: str | None = None
+    gravity: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, -9.81]))
 
 
 @dataclass(frozen=True)
@@ -126,6 +145,7 @@ class Setup:
         noise: The measurement noise of the camera, per spot coordinate.
         prior: The prior used when estimation asks for one.
         measurement: The kind of measurement and its options.
+        chain: The chain's base link and the gravity there.
     """
 
     path: Path | None
@@ -139,6 +159,7 @@ class Setup:
     noise: NoiseModel = field(default_factory=lambda: NoiseModel("uniform", 0.002))
     prior: PriorSpec = field(default_factory=PriorSpec)
     measurement: MeasurementSpec = field(default_factory=MeasurementSpec)
+    chain: ChainSpec = field(default_factory=ChainSpec)
     camera: "CameraSpec | None" = None
     markers: "MarkerSpec | None" = None
 
@@ -196,7 +217,7 @@ class _Reader:
         return value
 
 
-_SECTIONS = ("description", "measurement", "module", "screen", "parameters", "sampling", "noise", "prior",
+_SECTIONS = ("description", "measurement", "chain", "module", "screen", "parameters", "sampling", "noise", "prior",
              "camera")
 
 
@@ -253,6 +274,8 @@ def parse_setup(data: dict, path: Path | None = None) -> Setup:
         parameters = _parameters(_Reader(top.get("parameters", top.table_of), "parameters", path,
                                          ("preset", "estimate", "error_model")))
         kwargs.update({key: value for key, value in parameters.items() if value is not None})  # None: the default
+    if "chain" in data:
+        kwargs["chain"] = _chain(_Reader(top.get("chain", top.table_of), "chain", path, ("base", "gravity")))
     if "sampling" in data:
         kwargs.update(_sampling(_Reader(top.get("sampling", top.table_of), "sampling", path, ("ranges", "min_limit_margin"))))
     if "noise" in data:
@@ -269,13 +292,14 @@ def _measurement(table: dict, path: Path | None) -> MeasurementSpec:
     if kind not in KINDS:
         raise SetupError(f"'measurement.kind' must be one of {', '.join(KINDS)}, not {kind!r}.{suggest(str(kind), KINDS)}",
                          path=path, key="measurement.kind")
-    options = {k: v for k, v in table.items() if k != "kind"}
+    tolerance = _limit_tolerance(table, path)
+    options = {k: v for k, v in table.items() if k not in ("kind", "limit_tolerance")}
     if kind == "spots":
         if options:
             name = next(iter(options))
             raise SetupError(f"unknown key 'measurement.{name}': the spots kind takes its options from [module] and "
                              "[screen].", path=path, key=f"measurement.{name}")
-        return MeasurementSpec()
+        return MeasurementSpec(limit_tolerance=tolerance)
     key = _CHAIN_END[kind]
     value = options.get(key)
     if key == "markers":
@@ -292,7 +316,16 @@ def _measurement(table: dict, path: Path | None) -> MeasurementSpec:
             raise SetupError(f"'measurement.{key}' is missing or not a link name; kind = \"{kind}\" needs it.",
                              path=path, key=f"measurement.{key}")
         link = value
-    return MeasurementSpec(kind=kind, link=link, options=options)
+    return MeasurementSpec(kind=kind, link=link, options=options, limit_tolerance=tolerance)
+
+
+def _limit_tolerance(table: dict, path: Path | None) -> float:
+    """``measurement.limit_tolerance`` [m or rad]: how far past its URDF limits a recorded joint value may be."""
+    value = table.get("limit_tolerance", DEFAULT_LIMIT_TOLERANCE)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (0 <= value <= 0.1):
+        raise SetupError(f"'measurement.limit_tolerance' must be a number between 0 and 0.1 (metres for prismatic, "
+                         f"radians for revolute joints), not {value!r}.", path=path, key="measurement.limit_tolerance")
+    return float(value)
 
 
 def _module(r: _Reader) -> ModuleSpec:
@@ -355,6 +388,14 @@ def _parameters(r: _Reader) -> dict:
         r.fail("error_model", f"'parameters.error_model' must be euler or local, not '{error_model}'."
                f"{suggest(error_model, ERROR_MODELS)}")
     return {"preset": preset, "estimate": estimate, "error_model": error_model}
+
+
+def _chain(r: _Reader) -> ChainSpec:
+    gravity = r.get("gravity", r.vector(3), np.array([0.0, 0.0, -9.81]))
+    if not 1.0 < np.linalg.norm(gravity) < 30.0:
+        r.fail("gravity", f"'chain.gravity' = {gravity.tolist()} has a norm of {np.linalg.norm(gravity):g}: give "
+               "the acceleration of gravity in the base frame [m/s²], e.g. [0, 0, -9.81].")
+    return ChainSpec(base=r.get("base", r.string, None), gravity=gravity)
 
 
 def _sampling(r: _Reader) -> dict:
