@@ -12,6 +12,13 @@ changes both the renderer and the camera model given to the pipeline, as a calib
 ``--chessboard`` renders 15 views of a 9 x 6 board (30 mm squares) with the setup's camera, at full size and at
 640 x 480 (the test's size), runs the ``calib camera`` fit and prints its errors against the renderer's model.
 
+``--room`` renders the rig as a photo holds it (12 MP, JPEG 95): a grey board (albedo 0.7) that ends on a wall
+darker (0.3) or lighter (0.95) than it, a bright lamp on the wall, vignetting, the arm and the laser module in front
+of the screen; one image per pose with the three spots, and one per laser; and red spots on the grey board in colour
+images (found in the red channel). It reports the acceptance of the images whose three spots lie on the board at
+least 2 cm from the edge of the ``[screen]`` area, 5 cm from any marker and 2 cm from the arm in the image, the
+reasons of every rejection, the labels, the errors against the renderer's truth and the time per image.
+
 ``--end-to-end`` runs the commands: ``calib simulate --images`` (with the setup's measurement noise), then
 ``calib run --images`` and ``calib run --measurements`` on the simulated CSV, and compares their held-out errors
 (against the measured spots, as report.md shows them, and against the true spots from the truth file).
@@ -88,6 +95,103 @@ def run_setting(rig, setting: dict, n: int, seed: int, keep_image: bool = False)
            "mm_per_px": float(np.linalg.norm(pose.position - [0, *rig.setup.camera.look_at[1:]])
                               / camera.matrix[0, 0] * 1e3)}
     return out, example
+
+
+ROOM = dict(white=0.7, board=(-1.85, -1.7, 2.45, 1.3), lamp=(2.2, 1.37, 0.04), vignetting=0.3, arm=0.25,
+            jpeg_quality=95)
+ROOM_SCENES = [("wall darker than the board", {"wall": 0.3}, False),
+               ("wall lighter than the board", {"wall": 0.95}, False),
+               ("one image per laser, dark wall", {"wall": 0.3}, True),
+               ("red spots, colour JPEG, dark wall", {"wall": 0.3, "spot_bgr": (0.05, 0.1, 1.0)}, False)]
+
+
+def room(rig, n: int, seed: int, per_laser_n: int) -> list[dict]:
+    """Every room scene: acceptance on the eligible images, reasons, labels, errors, time."""
+    import cv2
+
+    from calib.images.extract import ExtractionOptions
+    from calib.images.render import arm_mask
+    from calib.images.search import ScreenArea, marker_distance
+
+    camera, layout, pose = setup_camera(rig, for_rendering=True)
+    area = ScreenArea.from_center(rig.setup.screen.center, rig.setup.screen.size)
+    rows = []
+    for title, extra, per_laser in ROOM_SCENES:
+        options = RenderOptions(**{**ROOM, **extra})
+        t = time.perf_counter()
+        scene = screen_scene(camera, pose, layout, options)
+        scene_s = time.perf_counter() - t
+        spec = rig.setup.spots
+        eo = ExtractionOptions.from_spec(spec, channel="red" if options.spot_bgr else spec.channel)
+        m = per_laser_n if per_laser else n
+        sim = simulate(rig, m, np.random.default_rng(seed), errors="paper", noise=NoiseModel("none"))
+        origins, beams = rig.beams(sim.measurements.q, sim.dk_true)
+        predicted = rig.spots(sim.measurements.q)
+        rng = np.random.default_rng(seed + 1)
+        mm_px = float(np.linalg.norm(pose.position - [0, *rig.setup.camera.look_at[1:]]) / camera.matrix[0, 0])
+        out = {"scene": title, "poses": m, "per_laser": per_laser, "eligible": 0, "eligible_accepted": 0,
+               "accepted": 0, "wrong_labels": 0, "rejected": {}, "eligible_rejected": {}, "errors_mm": [],
+               "all_accepted_errors_mm": [], "times_s": [], "scene_s": scene_s}
+        for i in range(m):
+            truth = sim.true_spots[i]
+            hidden = arm_mask(scene, origins[i, 0])
+            clear = cv2.distanceTransform((~hidden).astype(np.uint8), cv2.DIST_L2, 5)
+            px = camera.project(pose.to_camera(np.column_stack([np.zeros(len(truth)), truth])))
+            inside = np.all((px >= 0) & (px < camera.size), axis=1)
+            arm_m = [clear[int(p[1]), int(p[0])] * mm_px if ok else 0.0 for p, ok in zip(px, inside)]
+            eligible = bool(area.inside_distance(truth).min() >= 0.02 and marker_distance(layout, truth).min() >= 0.05
+                            and min(arm_m) >= 0.02)
+            groups = [[j] for j in range(rig.n_lasers)] if per_laser else [list(range(rig.n_lasers))]
+            found, ok, reasons = [], True, []
+            for beams_in in groups:
+                image = render_spots(scene, truth[beams_in], beams[i, beams_in], rng, module_screen=origins[i, 0])
+                data = encode(image, options.jpeg_quality)
+                image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+                t = time.perf_counter()
+                r = extract_image(image, camera, layout, len(beams_in), predicted[i, beams_in], eo, area=area)
+                out["times_s"].append(time.perf_counter() - t)
+                ok &= r.accepted
+                reasons += list(r.reasons)
+                if r.accepted:
+                    found.append(r.spots_screen)
+            out["eligible"] += eligible
+            if not ok:
+                for code in set(reasons):
+                    out["rejected"][code] = out["rejected"].get(code, 0) + 1
+                    if eligible:
+                        out["eligible_rejected"][code] = out["eligible_rejected"].get(code, 0) + 1
+                continue
+            spots = np.concatenate(found)
+            out["accepted"] += 1
+            out["eligible_accepted"] += eligible
+            nearest = np.argmin(np.linalg.norm(spots[:, None] - truth[None], axis=-1), axis=1)
+            out["wrong_labels"] += int(np.any(nearest != np.arange(rig.n_lasers)))
+            e = (np.linalg.norm(spots - truth, axis=1) * 1e3).tolist()
+            out["all_accepted_errors_mm"] += e
+            if eligible:
+                out["errors_mm"] += e
+        e, a = np.array(out["errors_mm"]), np.array(out["all_accepted_errors_mm"])
+        out.update({"rms_mm": float(np.sqrt(np.mean(e**2))) if len(e) else None,
+                    "max_mm": float(e.max()) if len(e) else None,
+                    "max_any_accepted_mm": float(a.max()) if len(a) else None,
+                    "median_extract_s": float(np.median(out["times_s"])), "max_extract_s": float(max(out["times_s"]))})
+        print(room_table([out]).splitlines()[-1], flush=True)
+        rows.append(out)
+    return rows
+
+
+def room_table(rows: list[dict]) -> str:
+    lines = ["| Scene | Poses | Eligible | Accepted (eligible) | Accepted (all) | Rejected, by reason | Wrong labels | "
+             "RMS [mm] | Max [mm] | Max, any accepted [mm] | Median / max time [s] |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        rej = ", ".join(f"{k}: {v}" for k, v in sorted(r["rejected"].items())) or "none"
+        f = (lambda v: "—" if v is None else f"{v:.3f}")
+        lines.append(f"| {r['scene']} | {r['poses']} | {r['eligible']} | {r['eligible_accepted']} "
+                     f"({100 * r['eligible_accepted'] / max(r['eligible'], 1):.0f} %) | {r['accepted']} | {rej} | "
+                     f"{r['wrong_labels']} | {f(r['rms_mm'])} | {f(r['max_mm'])} | {f(r['max_any_accepted_mm'])} | "
+                     f"{r['median_extract_s']:.3f} / {r['max_extract_s']:.3f} |")
+    return "\n".join(lines)
 
 
 def table(rows: list[dict]) -> str:
@@ -267,6 +371,8 @@ def main() -> None:
     ap.add_argument("--figures", type=Path, help="write camera_detections.png and corner_convention.png here")
     ap.add_argument("--end-to-end", action="store_true")
     ap.add_argument("--chessboard", action="store_true")
+    ap.add_argument("--room", action="store_true", help="the rig in a room: board edge, wall, arm, lamp, light")
+    ap.add_argument("--per-laser-poses", type=int, default=15)
     ap.add_argument("--work", type=Path, default=Path("camera_e2e"))
     args = ap.parse_args()
     import cv2
@@ -274,6 +380,11 @@ def main() -> None:
     cv2.setNumThreads(1)
     if args.chessboard:
         out = chessboard(15, args.seed)
+    elif args.room:
+        rows = room(load_rig(mybot_urdf()), args.poses, args.seed, args.per_laser_poses)
+        print(room_table(rows))
+        out = {"rows": [{k: v for k, v in r.items() if k not in ("errors_mm", "all_accepted_errors_mm", "times_s")}
+                        for r in rows]}
     elif args.end_to_end:
         out = end_to_end(args.poses, args.work, args.seed)
         print(json.dumps(out, indent=1))

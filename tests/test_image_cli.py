@@ -39,19 +39,32 @@ def sim_dir(tmp_path_factory):
 
 
 def test_run_images_within_1_1_of_the_true_spots_plus_noise(sim_dir):
-    """simulate --images -> run --images: the held-out error is within 1.1x of run --measurements on the
-    simulated CSV (the true spots plus the same noise), for every beam; report.md lists the images."""
+    """simulate --images -> run --images: the images accepted are exactly those whose spots all lie at least
+    edge_margin_mm inside the screen area, and the held-out error is within 1.1x of run --measurements on the
+    simulated CSV of the same poses (the true spots plus the same noise), for every beam; report.md lists the
+    images."""
+    setup = small_rig().setup
+    low = setup.screen.center - setup.screen.size / 2
+    spots = read_measurements(sim_dir / "data.csv", small_rig()).spots
+    inside = np.minimum(spots - low, low + setup.screen.size - spots).min(axis=(1, 2))
+    keep = inside >= setup.spots.edge_margin_mm * 1e-3
+    assert 70 <= keep.sum() < 80  # the seed puts some spots near the edge
+    lines = (sim_dir / "data.csv").read_text().splitlines()
+    header = [l for l in lines if l.startswith("#")] + [lines[2]]
+    rows = [l for l in lines[3:] if l and not l.startswith("#")]
+    (sim_dir / "kept.csv").write_text("\n".join(header + [r for r, k in zip(rows, keep) if k]) + "\n")
     a = invoke("run", "--setup", SMALL_SETUP, "--images", sim_dir / "img", "--out", sim_dir / "with_images")
-    b = invoke("run", "--setup", SMALL_SETUP, "--measurements", sim_dir / "data.csv", "--out", sim_dir / "with_csv")
+    b = invoke("run", "--setup", SMALL_SETUP, "--measurements", sim_dir / "kept.csv", "--out", sim_dir / "with_csv")
     assert a.exit_code == 0 and b.exit_code == 0, a.output + b.output
     img = json.loads((sim_dir / "with_images" / "results.json").read_text())["sets"]["testing"]
     csv = json.loads((sim_dir / "with_csv" / "results.json").read_text())["sets"]["testing"]
-    assert img["poses"] == csv["poses"] == 16
+    assert img["poses"] == csv["poses"] == round(0.2 * keep.sum())
     for laser in ("l1", "l2", "l3"):
         assert img["after"][laser]["mean"] <= 1.1 * csv["after"][laser]["mean"], laser
     report = (sim_dir / "with_images" / "report.md").read_text()
-    assert "### Images" in report and "80 of 80 poses accepted" in report
-    assert (sim_dir / "with_images" / "spots_report.csv").read_text().count("accepted") == 80
+    assert "### Images" in report and f"{keep.sum()} of 80 poses accepted" in report
+    table = (sim_dir / "with_images" / "spots_report.csv").read_text()
+    assert table.count(",accepted,") == keep.sum() and table.count(",rejected,edge,") == 80 - keep.sum()
 
 
 def test_spots_writes_a_measurement_file_the_reader_takes(sim_dir, tmp_path):

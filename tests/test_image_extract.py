@@ -17,8 +17,9 @@ from tests.image_helpers import beams, small_rig, small_scene
 SPOTS = np.array([[-0.5, 0.6], [0.2, -0.8], [1.1, 0.1]])
 
 
-def run(image, predicted=SPOTS, n_beams=3, options=ExtractionOptions()):
+def run(image, predicted=SPOTS, n_beams=3, options=None):
     scene = small_scene()
+    options = ExtractionOptions.from_spec(small_rig().setup.spots) if options is None else options
     return extract_image(image, scene.camera, scene.layout, n_beams, predicted, options)
 
 
@@ -117,7 +118,7 @@ def test_ambiguous_labels():
 def test_every_reason_has_a_test():
     """The reasons tested above are all the reasons the pipeline has."""
     assert set(REASONS) == {"markers", "homography", "missing", "saturated", "elongated", "border", "extra",
-                            "ambiguous"}
+                            "ambiguous", "edge", "marker", "background"}
 
 
 def test_whole_pattern_survives_a_large_common_shift():

@@ -83,20 +83,33 @@ def image_renderer(rig, folder: Optional[Path], render: str, seed: int, force: b
     return render
 
 
-def extract_images(rig, folder: Path, jobs: int = 1):
-    """The folder's spots (:class:`calib.images.folder.FolderResult`), with a progress bar."""
+def extract_images(rig, folder: Path, jobs: int = 1, report: Path | None = None):
+    """The folder's spots (:class:`calib.images.folder.FolderResult`), with a progress bar.
+
+    The per-image report is written to ``report`` (default ``<folder>/spots_report.csv``) before anything else
+    happens, so it is there even when no image is accepted.
+    """
+    from calib.files import atomic_write
+    from calib.images.extract import ExtractionOptions
     from calib.images.folder import extract_folder
     from calib.images.poses import read_pose_images
+    from calib.images.search import ScreenArea
     from calib.images.simulation import setup_camera
 
     camera, layout, _ = setup_camera(rig)
     poses = read_pose_images(folder, rig.joint_names, rig.laser_names)
     predicted = rig.spots(poses.q, check=False)
+    screen = rig.setup.screen
+    area = ScreenArea.from_center(screen.center, screen.size) if screen is not None else None
+    options = ExtractionOptions.from_spec(rig.setup.spots)
     with progress("extracting spots", len(poses)) as advance:
-        result = extract_folder(poses, camera, layout, predicted, jobs=jobs, progress=advance)
+        result = extract_folder(poses, camera, layout, predicted, options, jobs=jobs, progress=advance, area=area)
+    report = folder / "spots_report.csv" if report is None else report
+    report.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write(report, result.report_csv(), force=True)  # the caller checked the path (check_writable)
     console.print(result.summary())
     if not result.accepted.any():
-        raise InputError("no image was accepted; see the reasons in the report.", path=poses.path)
+        raise InputError(f"no image was accepted; see the reasons in the report {report}.", path=poses.path)
     return result
 
 
@@ -122,10 +135,10 @@ def spots(
     check_writable(out, force=force, inputs=inputs)
     check_writable(report, force=force, inputs=inputs)
     rig = load_rig(urdf, setup)
-    result = extract_images(rig, images, jobs)
+    result = extract_images(rig, images, jobs, report)
     atomic_write_all({out: result.measurements_csv((f"spots extracted by calib spots from {images}",
-                                                    "joint values [rad or m]; spots (y, z) [m] in the screen frame")),
-                      report: result.report_csv()}, force=force, inputs=inputs)
+                                                    "joint values [rad or m]; spots (y, z) [m] in the screen frame"))},
+                     force=force, inputs=inputs)
     console.print(f"wrote {out} ({int(result.accepted.sum())} poses) and {report}")
 
 

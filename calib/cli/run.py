@@ -133,7 +133,7 @@ def run(
         study_flags = {k: v for k, v in STUDY_FLAGS.items() if images is None or k != "jobs"}  # images: --jobs reads
         refuse(ctx, study_flags, "to a calibration from --measurements or --images (they set up the simulated study)")
         job = _calibration_job(measurements, seed, method, test_fraction, loss, prior, noise_sigma, reject,
-                               outlier_sigmas, images, jobs)
+                               outlier_sigmas, images, jobs, out)
     else:
         refuse(ctx, {**MEASUREMENT_FLAGS, "test": "--test"}, "to the simulated study (they need --measurements)")
         job = _study_job(seed, trials, jobs, poses, errors, noise)
@@ -168,7 +168,7 @@ def run(
 
 
 def _calibration_job(measurements, seed, method, test_fraction, loss, prior, noise_sigma, reject, outlier_sigmas,
-                     images=None, jobs=1):
+                     images=None, jobs=1, out=None):
     """Check the options now (the library does), calibrate once the rig is loaded."""
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     from calib.measurements.dataset import read_measurements
@@ -183,7 +183,8 @@ def _calibration_job(measurements, seed, method, test_fraction, loss, prior, noi
         raise InputError(e.message, key=OPTION_FLAGS.get(e.key, e.key), hint=e.hint) from None
 
     def job(rig, selection):
-        extraction = extract_images(rig, images, jobs) if images is not None else None  # images
+        extraction = None if images is None else extract_images(  # images: the report is written first, in --out
+            rig, images, jobs, report=None if out is None else out / "spots_report.csv")
         data = read_measurements(measurements, rig) if extraction is None else extraction.measurements()
         with progress("calibrating", None):
             output = calibration_outputs(calibrate_measurements(rig, data, options, selection))

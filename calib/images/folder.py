@@ -18,9 +18,10 @@ from typing import Callable
 import numpy as np
 
 from calib.images.camera import CameraModel
-from calib.images.extract import REASONS, ExtractionOptions, ImageResult, extract_image, read_gray
+from calib.images.extract import REASONS, ExtractionOptions, ImageResult, extract_image, read_image
 from calib.images.markers import MarkerLayout
 from calib.images.poses import PoseImages
+from calib.images.search import ScreenArea
 from calib.measurements.dataset import MeasurementSet
 
 
@@ -87,15 +88,25 @@ class FolderResult:
         return "\n".join(out) + "\n"
 
     def report_csv(self) -> str:
-        """One row per image: status, reasons and the checks' figures."""
+        """One row per image: status, reasons, the homography's residual and the spots in px and mm.
+
+        Comment lines at the top count the images per reason, one line each.
+        """
         out = io.StringIO()
+        counts = self.reason_counts()
+        n_images = sum(len(r.images) for r in self.results)
+        out.write(f"# {self.summary()}\n# {n_images} images\n")
+        for code, n in counts.items():
+            if n:
+                out.write(f"# {code}: {n} images: {REASONS[code]}\n")
         w = csv.writer(out, lineterminator="\n")
         w.writerow(["image", "poses_line", "status", "reasons", "markers", "homography_rms_px", "homography_max_px",
-                    "blobs", "label_residual_mm", "label_second_mm"])
+                    "blobs", "dropped", "spots_px", "spots_mm", "label_residual_mm", "label_second_mm"])
         for r in self.results:
             for i in r.images:
                 w.writerow([i.image, r.line, "accepted" if i.accepted else "rejected", ";".join(i.reasons),
                             i.n_markers, _fmt(i.homography_rms_px), _fmt(i.homography_max_px), len(i.blobs),
+                            i.dropped, _points(i.spots_px, 1.0, 2), _points(i.spots_screen, 1e3, 3),
                             _fmt(i.label_residual_m * 1e3), _fmt(i.label_second_m * 1e3)])
         return out.getvalue()
 
@@ -110,6 +121,11 @@ def _fmt(value: float) -> str:
     return "" if not np.isfinite(value) else f"{value:.4f}"
 
 
+def _points(points: np.ndarray, scale: float, digits: int) -> str:
+    """``"a b; c d"``: (k, 2) points times ``scale``."""
+    return "; ".join(f"{a * scale:.{digits}f} {b * scale:.{digits}f}" for a, b in np.asarray(points).reshape(-1, 2))
+
+
 @dataclass(frozen=True)
 class _Task:
     folder: Path
@@ -120,16 +136,17 @@ class _Task:
     camera: CameraModel
     layout: MarkerLayout
     options: ExtractionOptions
+    area: ScreenArea | None
 
 
 def _extract_pose(task: _Task) -> PoseResult:
     per_laser = task.per_laser or len(task.predicted) == 1
     results = []
     for name in task.names:
-        gray = read_gray(task.folder / name, task.camera)
+        image = read_image(task.folder / name, task.camera)
         n_beams = 1 if per_laser else len(task.predicted)
-        results.append(extract_image(gray, task.camera, task.layout, n_beams, None if per_laser else task.predicted,
-                                     task.options, name))
+        results.append(extract_image(image, task.camera, task.layout, n_beams, None if per_laser else task.predicted,
+                                     task.options, name, task.area))
     spots = None
     if all(r.accepted for r in results):
         spots = np.concatenate([r.spots_screen for r in results]) if per_laser else results[0].spots_screen
@@ -144,7 +161,7 @@ def _single_core() -> None:
 
 def extract_folder(poses: PoseImages, camera: CameraModel, layout: MarkerLayout, predicted: np.ndarray,
                    options: ExtractionOptions = ExtractionOptions(), jobs: int = 1,
-                   progress: Callable[[int], None] | None = None) -> FolderResult:
+                   progress: Callable[[int], None] | None = None, area: ScreenArea | None = None) -> FolderResult:
     """Extract the spots of every pose of an image folder.
 
     Args:
@@ -155,11 +172,12 @@ def extract_folder(poses: PoseImages, camera: CameraModel, layout: MarkerLayout,
         options: Thresholds.
         jobs: Worker processes (1: in this process).
         progress: Called with 1 after each pose.
+        area: The screen area the spots are searched in (None: the whole image).
 
     Raises:
         ImageFileError: an image is missing, unreadable or not the camera's size.
     """
-    tasks = [_Task(poses.folder, names, int(line), np.asarray(p), poses.per_laser, camera, layout, options)
+    tasks = [_Task(poses.folder, names, int(line), np.asarray(p), poses.per_laser, camera, layout, options, area)
              for names, line, p in zip(poses.images, poses.lines, predicted)]
     results = []
     if jobs <= 1:

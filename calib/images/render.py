@@ -16,7 +16,16 @@ thus gives an elongated, dimmer spot whose centroid is still the axis' hit
 point. ``sigma_b`` is set so that a beam at normal incidence looks
 ``spot_sigma_px`` wide in the image.
 
-Not modelled: occlusion (by the robot), defocus, the sensor's colour mosaic.
+The room around the screen: a finite board (``board``) on a wall of another
+albedo, a bright disc off the board (``lamp``: a window, a lamp), light that
+falls off towards the image corners (``vignetting``) on top of the left-right
+gradient, the arm and the laser module in front of the screen (``arm``: thick
+segments from a base to the module and a disc at the module, projected through
+the camera and drawn over the screen and its spots, so they hide markers and
+sometimes a spot), and colour images (``spot_bgr``: a neutral grey scene with
+coloured spots, e.g. red).
+
+Not modelled: defocus, the sensor's colour mosaic, shadows, the arm's shading.
 """
 
 from __future__ import annotations
@@ -112,6 +121,16 @@ class RenderOptions:
         noise: Standard deviation of the Gaussian sensor noise [full scale], before 8-bit quantisation.
         jpeg_quality: JPEG quality 1-100, or None for PNG.
         supersample: Points per side on pixels crossed by a texture edge.
+        board: (y_min, z_min, y_max, z_max) of the board on the screen plane [m], or None for a board without end.
+        wall: Albedo of the wall around the board.
+        lamp: (y, z, radius) [m] of a bright disc on the screen plane (off the board), or None.
+        lamp_albedo: Its albedo (above 1/ambient it saturates).
+        vignetting: Relative fall-off of the light at the image corners (quadratic in the distance to the centre).
+        arm: Albedo of the arm and the laser module, or None for no arm.
+        arm_base: (3,) where the arm's drawn base is, screen frame [m].
+        arm_radius: Radius of the arm's segments [m]; the module is a disc 1.5 times as large.
+        spot_bgr: Colour of the spots (blue, green, red weights of ``spot_peak``) for a colour image, or None
+            for a grey image.
     """
 
     spot_sigma_px: float = 4.0
@@ -123,6 +142,15 @@ class RenderOptions:
     noise: float = 2.0 / 255.0
     jpeg_quality: int | None = None
     supersample: int = 8
+    board: tuple[float, float, float, float] | None = None
+    wall: float = 0.3
+    lamp: tuple[float, float, float] | None = None
+    lamp_albedo: float = 2.0
+    vignetting: float = 0.0
+    arm: float | None = None
+    arm_base: tuple[float, float, float] = (-1.3, 0.1, -1.9)
+    arm_radius: float = 0.06
+    spot_bgr: tuple[float, float, float] | None = None
 
 
 def pixel_grid(camera: CameraModel) -> np.ndarray:
@@ -183,10 +211,33 @@ def marker_albedo(layout: MarkerLayout, white: float, black: float) -> Callable[
     return albedo
 
 
+def room_albedo(layout: MarkerLayout, options: RenderOptions) -> Callable[[np.ndarray], np.ndarray]:
+    """Texture of the screen plane: the markers' board, ended by ``options.board`` on the wall, and the lamp."""
+    screen = marker_albedo(layout, options.white, options.black)
+
+    def albedo(yz: np.ndarray) -> np.ndarray:
+        out = screen(yz)
+        with np.errstate(invalid="ignore"):
+            if options.board is not None:
+                y0, z0, y1, z1 = options.board
+                out[~((yz[:, 0] >= y0) & (yz[:, 0] < y1) & (yz[:, 1] >= z0) & (yz[:, 1] < z1))] = options.wall
+            if options.lamp is not None:
+                y, z, r = options.lamp
+                out[(yz[:, 0] - y) ** 2 + (yz[:, 1] - z) ** 2 < r * r] = options.lamp_albedo
+        return out
+
+    return albedo
+
+
 def illumination(camera: CameraModel, options: RenderOptions) -> np.ndarray:
-    """(1, W) ambient illumination across the image: a linear gradient along u."""
+    """(H, W) or (1, W) ambient illumination: a linear gradient along u, times the vignetting."""
     u = np.arange(camera.width) / max(camera.width - 1, 1) - 0.5
-    return (options.ambient * (1.0 + options.gradient * u))[None, :].astype(np.float32)
+    light = (options.ambient * (1.0 + options.gradient * u))[None, :].astype(np.float32)
+    if not options.vignetting:
+        return light
+    v = np.arange(camera.height) / max(camera.height - 1, 1) - 0.5
+    r2 = (u[None, :] ** 2 + v[:, None] ** 2) / 0.5
+    return (light * (1.0 - options.vignetting * r2)).astype(np.float32)
 
 
 @dataclass(frozen=True)
@@ -214,14 +265,14 @@ def screen_scene(camera: CameraModel, pose: CameraPose, layout: MarkerLayout,
                  options: RenderOptions = RenderOptions()) -> ScreenScene:
     """Map every pixel to the screen and render the screen with its markers (a few seconds at 12 MP)."""
     xy = camera.normalized(pixel_grid(camera))
-    albedo, yz = plane_albedo(camera, xy, screen_plane(pose), marker_albedo(layout, options.white, options.black),
-                              options.supersample)
+    albedo, yz = plane_albedo(camera, xy, screen_plane(pose), room_albedo(layout, options), options.supersample)
     return ScreenScene(camera, pose, layout, options, yz, albedo * illumination(camera, options))
 
 
 def render_spots(scene: ScreenScene, spots_screen: np.ndarray, beams_screen: np.ndarray,
-                 rng: np.random.Generator, options: RenderOptions | None = None) -> np.ndarray:
-    """One 8-bit grey image of the screen with laser spots.
+                 rng: np.random.Generator, options: RenderOptions | None = None,
+                 module_screen: np.ndarray | None = None) -> np.ndarray:
+    """One 8-bit image of the screen with laser spots (and, with ``options.arm``, the arm in front).
 
     Args:
         scene: The static screen (:func:`screen_scene`).
@@ -229,17 +280,58 @@ def render_spots(scene: ScreenScene, spots_screen: np.ndarray, beams_screen: np.
         beams_screen: (n, 3) unit beam directions in the screen frame.
         rng: Draws the sensor noise.
         options: Spot and noise settings; default: the scene's.
+        module_screen: (3,) the laser module's position in the screen frame [m], where the arm is drawn
+            (needed with ``options.arm``).
 
     Returns:
-        (H, W) uint8 image.
+        (H, W) uint8 image, or (H, W, 3) BGR with ``options.spot_bgr``.
     """
     options = scene.options if options is None else options
-    image = scene.background.copy()
     f = float(np.sqrt(scene.camera.matrix[0, 0] * scene.camera.matrix[1, 1]))
+    spots = np.zeros(scene.background.shape, np.float32)
     for yz, beam in zip(np.asarray(spots_screen, float), np.asarray(beams_screen, float)):
-        _add_spot(image, scene, yz, beam / np.linalg.norm(beam), f, options)
+        _add_spot(spots, scene, yz, beam / np.linalg.norm(beam), f, options)
+    if options.spot_bgr is None:
+        image = scene.background + spots
+    else:
+        image = scene.background[..., None] + spots[..., None] * np.asarray(options.spot_bgr, np.float32)
+    if options.arm is not None and module_screen is not None:
+        hidden = arm_mask(scene, np.asarray(module_screen, float), options)
+        light = np.broadcast_to(illumination(scene.camera, scene.options), hidden.shape)[hidden] * options.arm
+        image[hidden] = light if image.ndim == 2 else light[:, None]
     image += rng.normal(0.0, options.noise, image.shape).astype(np.float32)
     return np.clip(np.rint(image * 255.0), 0, 255).astype(np.uint8)
+
+
+def arm_mask(scene: ScreenScene, module_screen: np.ndarray, options: RenderOptions | None = None) -> np.ndarray:
+    """(H, W) bool, True where the arm or the laser module hides the screen.
+
+    The arm is two segments of radius ``arm_radius``, from ``arm_base`` to an elbow (halfway, 0.3 m up) and on
+    to the module, and the module a disc of 1.5 times that radius; each is projected through the camera with
+    its width at its own depth.
+    """
+    import cv2  # heavy optional dependency
+
+    options = scene.options if options is None else options
+    base = np.asarray(options.arm_base, float)
+    elbow = (base + module_screen) / 2 + [0.0, 0.0, 0.3]
+    mask = np.zeros(scene.background.shape[:2], np.uint8)
+    f = float(np.sqrt(scene.camera.matrix[0, 0] * scene.camera.matrix[1, 1]))
+    points = np.linspace(0, 1, 12)[:, None]
+    for a, b in ((base, elbow), (elbow, module_screen)):
+        path = scene.pose.to_camera(a + points * (b - a))
+        px = scene.camera.project(path[path[:, 2] > 0.05])
+        depth = path[path[:, 2] > 0.05, 2]
+        for k in range(len(px) - 1):
+            width = max(int(round(2 * options.arm_radius * f / depth[k])), 1)
+            cv2.line(mask, tuple(int(v) for v in np.round(px[k])), tuple(int(v) for v in np.round(px[k + 1])), 1,
+                     width)
+    module = scene.pose.to_camera(module_screen)
+    if module[2] > 0.05:
+        centre = scene.camera.project(module[None])[0]
+        cv2.circle(mask, tuple(int(v) for v in np.round(centre)),
+                   max(int(round(1.5 * options.arm_radius * f / module[2])), 1), 1, -1)
+    return mask.astype(bool)
 
 
 def _add_spot(image: np.ndarray, scene: ScreenScene, yz: np.ndarray, beam: np.ndarray, f: float,

@@ -1,16 +1,25 @@
 """Laser spots in an image: bright blobs above the local background, refined to sub-pixel.
 
-Candidates are the connected regions (``cv2.connectedComponentsWithStats``)
-where a shrunk copy of the image exceeds the local mean of the pixels off the
-markers (``cv2.blur`` over a box four times the largest spot radius) by half
-``min_contrast`` (shrinking dims a small spot); a candidate is kept when its
-peak (3 x 3 mean) on the full image exceeds the local background by
-``min_contrast``, and when it is not a piece of a brighter spot already found. Each candidate is then refined on the
-full-resolution image: a plane fitted to the window's border is the local
-background, and the centroid of the intensity above it (minus three times the
-border's noise, which keeps the weights symmetric about the spot) is the spot
-(``cv2.moments``). The second moments give the spot's elongation; the window
-is re-centred twice.
+Candidates. The image is blurred 3 x 3 and max-pooled over the blocks of the
+shrunk image (``cv2.dilate``), so a small spot keeps its peak wherever it falls
+relative to the block grid (a block mean would dilute a σ = 1.5 px spot to a
+fifth of its peak). A candidate is a connected region of the search mask where
+that peak exceeds the local background by half ``min_contrast``. The
+background is the morphological opening of the pooled peaks by a square four
+times the largest spot radius: it removes anything smaller (the spots) and
+keeps the level of every larger region, so neither the board beside the dark
+arm, a marker or a darker wall (a lowered mean would lift it) nor the blocks
+astride such an edge (whose peak is the board's) pass for a spot. Only the search mask is looked at: the screen area
+mapped into the image, off the markers (:mod:`calib.images.search`).
+
+Refinement, on the full-resolution image, in a ``(2 half + 1)`` square window:
+a plane fitted to the window's 2-pixel border is the local background, and the
+centroid of the intensity above it (minus three times the border's noise,
+which keeps the weights symmetric about the spot) is the spot
+(``cv2.moments``); re-centred twice. The second moments give the elongation.
+The border's RMS residual about the plane (:attr:`Blob.background_rms`) says
+whether that background model holds: an edge, a marker or the arm in the
+window leave a step the plane cannot follow.
 """
 
 from __future__ import annotations
@@ -18,8 +27,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-from calib.images.homography import shrink, shrink_factor
 
 
 @dataclass(frozen=True)
@@ -29,9 +36,11 @@ class Blob:
     Attributes:
         centre_px: (2,) intensity-weighted centroid (u, v) in the observed image [px].
         elongation: Ratio of the long to the short axis (sqrt of the second moments' eigenvalues).
-        contrast: Peak above the local background [full scale].
+        contrast: Peak (3 x 3 mean) above the local background [full scale].
         saturated_pixels: Pixels of the blob at or above the saturation level.
         on_border: The blob's window is cut by the image border.
+        background_rms: RMS residual of the window's border about the fitted plane [grey levels].
+        noise: Robust noise of the window's border, from differences of neighbouring pixels [grey levels].
     """
 
     centre_px: np.ndarray
@@ -39,50 +48,79 @@ class Blob:
     contrast: float
     saturated_pixels: int
     on_border: bool
+    background_rms: float = 0.0
+    noise: float = 0.0
+
+    def flat(self, tolerance: float) -> bool:
+        """True when the border's residual is within ``tolerance`` times its noise (plus 1 grey level and 2 %
+        of the spot's peak, what quantisation and the spot's own tail leave)."""
+        return self.background_rms <= tolerance * self.noise + 1.0 + 0.02 * self.contrast * 255.0
 
 
-def find_blobs(gray: np.ndarray, exclude_small: np.ndarray | None = None, *, min_contrast: float = 0.1,
-               max_spot_px: float = 25.0, saturation: int = 250, long_side: int = 1024,
-               min_area: int = 2, small: np.ndarray | None = None) -> list[Blob]:
-    """Bright blobs in a grey image.
+@dataclass(frozen=True)
+class Candidate:
+    """A connected region of the candidate mask.
+
+    Attributes:
+        centre_px: (2,) its centroid in the full image [px].
+        box_px: (4, 2) corners of its bounding box in the full image [px].
+    """
+
+    centre_px: np.ndarray
+    box_px: np.ndarray
+
+
+def local_peaks(gray: np.ndarray, factor: int, roi: tuple[int, int, int, int]) -> np.ndarray:
+    """Max of the 3 x 3-blurred image over each ``factor x factor`` block of ``roi``.
 
     Args:
         gray: (H, W) uint8 image.
-        exclude_small: Boolean mask of the shrunk image, True where blobs are ignored (the markers), or None.
-        min_contrast: Smallest peak above the local background [full scale].
-        max_spot_px: Largest spot radius expected [px]; the background filter is larger.
-        saturation: Grey level counted as saturated.
-        long_side: Candidates are found on the image shrunk to about this long side [px].
-        min_area: Smallest candidate, in pixels of the shrunk image.
-        small: The image already shrunk by :func:`~calib.images.homography.shrink_factor`, if at hand.
+        factor: Block side [px].
+        roi: (x, y, w, h) in blocks (pixels of the shrunk image).
 
     Returns:
-        Blobs, brightest first.
+        (h, w) uint8.
     """
     import cv2  # heavy optional dependency
 
-    factor = shrink_factor(gray.shape, long_side)
-    small = shrink(gray, factor) if small is None else small
-    k = 2 * int(np.ceil(2 * max_spot_px / factor)) + 1  # the box is large beside a spot: a spot barely lifts it
-    valid = np.ones(small.shape, np.float32) if exclude_small is None else (~exclude_small).astype(np.float32)
-    with np.errstate(invalid="ignore", divide="ignore"):  # the mean of the valid pixels only: markers do not darken it
-        background = cv2.blur(small.astype(np.float32) * valid, (k, k)) / cv2.blur(valid, (k, k))
-    mask = (small - np.nan_to_num(background, nan=255.0) > 0.5 * min_contrast * 255) & (valid > 0)
+    x, y, w, h = roi
+    crop = gray[y * factor:(y + h) * factor, x * factor:(x + w) * factor]
+    if factor == 1:
+        return cv2.blur(crop, (3, 3))
+    pooled = cv2.dilate(cv2.blur(crop, (3, 3)), np.ones((factor, factor), np.uint8), anchor=(0, 0))
+    return np.ascontiguousarray(pooled[::factor, ::factor][:h, :w])
+
+
+def find_candidates(gray: np.ndarray, factor: int, search: np.ndarray, *,
+                    min_contrast: float, spot_radius_px: float) -> list[Candidate]:
+    """Connected regions of ``search`` that are brighter than their surroundings.
+
+    Args:
+        gray: (H, W) uint8 image.
+        factor: The shrink factor.
+        search: Bool mask of ``small``'s shape, True where spots are looked for.
+        min_contrast: Smallest spot peak above the background [full scale].
+        spot_radius_px: Largest spot radius expected [px]; the background box is four times larger.
+    """
+    import cv2  # heavy optional dependency
+
+    if not search.any():
+        return []
+    x, y, w, h = cv2.boundingRect(search.astype(np.uint8))
+    h = min(h, gray.shape[0] // factor - y)
+    w = min(w, gray.shape[1] // factor - x)
+    peaks = local_peaks(gray, factor, (x, y, w, h))
+    k = 2 * int(np.ceil(2 * spot_radius_px / factor)) + 1
+    background = cv2.morphologyEx(peaks, cv2.MORPH_OPEN, np.ones((k, k), np.uint8))
+    peaks = peaks.astype(np.int16)
+    mask = (peaks - background > 0.5 * min_contrast * 255) & search[y:y + h, x:x + w]
     n, _, stats, centroids = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
-    blobs = []
+    out = []
     for i in range(1, n):
-        if stats[i, cv2.CC_STAT_AREA] < min_area:
-            continue
-        guess = centroids[i] * factor + (factor - 1) / 2
-        half = int(max(stats[i, cv2.CC_STAT_WIDTH], stats[i, cv2.CC_STAT_HEIGHT]) * factor + 4)
-        blob = refine(gray, guess, half, saturation)
-        if blob is not None and blob.contrast >= min_contrast:
-            blobs.append((blob, half))
-    kept: list[Blob] = []
-    for blob, half in sorted(blobs, key=lambda b: -b[0].contrast):  # pieces of one spot refine to one centre
-        if all(np.linalg.norm(blob.centre_px - k.centre_px) > half / 2 for k in kept):
-            kept.append(blob)
-    return kept
+        c0, r0, cw, ch = (int(v) for v in stats[i, :4])
+        corners = np.array([[c0, r0], [c0 + cw, r0], [c0 + cw, r0 + ch], [c0, r0 + ch]], float) + [x, y]
+        out.append(Candidate((centroids[i] + [x, y]) * factor + (factor - 1) / 2, corners * factor - 0.5))
+    return out
 
 
 def refine(gray: np.ndarray, guess_px: np.ndarray, half: int, saturation: int = 250,
@@ -100,7 +138,7 @@ def refine(gray: np.ndarray, guess_px: np.ndarray, half: int, saturation: int = 
         window = gray[r0:r1, c0:c1].astype(np.float32)
         if min(window.shape) < 5:
             return None
-        resid, noise = _above_background(window)
+        resid, noise, rms = _above_background(window)
         weights = np.maximum(resid - max(3.0 * noise, 1.0), 0.0).astype(np.float32)
         m = cv2.moments(weights)
         if m["m00"] <= 0:
@@ -110,19 +148,29 @@ def refine(gray: np.ndarray, guess_px: np.ndarray, half: int, saturation: int = 
         low, high = np.linalg.eigvalsh(cov)
         peak = float(cv2.blur(resid, (3, 3)).max())  # a 3 x 3 mean: a noise pixel does not pass for a spot
         blob = Blob(centre, float(np.sqrt(max(high, 0.0) / max(low, 1e-12))), peak / 255.0,
-                    int(np.count_nonzero((window >= saturation) & (weights > 0))), on_border)
+                    int(np.count_nonzero((window >= saturation) & (weights > 0))), on_border, rms, noise)
     return blob
 
 
-def _above_background(window: np.ndarray) -> tuple[np.ndarray, float]:
-    """The window minus a plane fitted to its 2-pixel border, and the border's robust noise σ [grey levels]."""
-    rows, cols = np.indices(window.shape)
-    ring = np.zeros(window.shape, bool)
+def _ring(shape: tuple[int, int]) -> np.ndarray:
+    ring = np.zeros(shape, bool)
     ring[:2], ring[-2:], ring[:, :2], ring[:, -2:] = True, True, True, True
+    return ring
+
+
+def _above_background(window: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """The window minus a plane fitted to its 2-pixel border; the border's noise σ and RMS residual [grey levels].
+
+    The noise comes from the differences between the border's two rows (columns), robustly (MAD): a step
+    across the border changes few of them, so it shows in the RMS residual and not in the noise.
+    """
+    rows, cols = np.indices(window.shape)
+    ring = _ring(window.shape)
     a = np.stack([np.ones(ring.sum()), cols[ring], rows[ring]], axis=1)
     coef, *_ = np.linalg.lstsq(a, window[ring], rcond=None)
     plane = coef[0] + coef[1] * cols + coef[2] * rows
     resid = window - plane
-    ring_resid = resid[ring]
-    noise = 1.4826 * float(np.median(np.abs(ring_resid - np.median(ring_resid))))
-    return resid, noise
+    pairs = np.concatenate([window[0] - window[1], window[-1] - window[-2], window[:, 0] - window[:, 1],
+                            window[:, -1] - window[:, -2]])
+    noise = 1.4826 * float(np.median(np.abs(pairs - np.median(pairs)))) / np.sqrt(2.0)
+    return resid, noise, float(np.sqrt(np.mean(resid[ring] ** 2)))

@@ -141,6 +141,7 @@ class Setup:
     measurement: MeasurementSpec = field(default_factory=MeasurementSpec)
     camera: "CameraSpec | None" = None
     markers: "MarkerSpec | None" = None
+    spots: "SpotsSpec" = field(default_factory=lambda: SpotsSpec())
 
 
 # --------------------------------------------------------------------- checks
@@ -197,7 +198,7 @@ class _Reader:
 
 
 _SECTIONS = ("description", "measurement", "module", "screen", "parameters", "sampling", "noise", "prior",
-             "camera")
+             "camera", "spots")
 
 
 def load_setup(path: str | Path) -> Setup:
@@ -261,6 +262,8 @@ def parse_setup(data: dict, path: Path | None = None) -> Setup:
         kwargs["prior"] = _prior(_Reader(top.get("prior", top.table_of), "prior", path,
                                          ("length_sigma", "angle_sigma_deg", "sigma")))
     kwargs.update(_camera_and_markers(top, data, path))  # [camera] and [screen.markers]: the images' keys
+    if "spots" in data:  # [spots]: how the images' spots are found
+        kwargs["spots"] = _spots(_Reader(top.get("spots", top.table_of), "spots", path, _SPOTS_KEYS))
     return Setup(path=path, module=module, screen=screen, **kwargs)
 
 
@@ -542,3 +545,50 @@ def _markers(r: _Reader) -> MarkerSpec:
         r.fail("facing", f"'screen.markers.facing' must be \"+x\" or \"-x\", not '{facing}'.")
     return MarkerSpec(dictionary=r.get("dictionary", r.string), size=size, ids=tuple(ids), centers=centers,
                       facing=facing)
+
+
+# --------------------------------------------------------------------- [spots]
+@dataclass(frozen=True)
+class SpotsSpec:
+    """How laser spots are found in the images, ``[spots]`` (see ``docs/camera.md``).
+
+    Attributes:
+        min_contrast: Smallest spot peak above the local background [fraction of full scale].
+        spot_size_mm: Largest expected spot diameter on the screen (4 σ of the beam) [mm]; a bright region
+            more than three times as wide is not a spot.
+        window_mm: Half-width of the sub-pixel refinement window on the screen [mm].
+        edge_margin_mm: Spots closer than this to the edge of the ``[screen]`` area are rejected [mm].
+        marker_margin_mm: Spots closer than this to a marker's outer square are rejected [mm].
+        channel: Colour channel the spots are found in: ``"gray"``, ``"red"``, ``"green"`` or ``"blue"``.
+    """
+
+    min_contrast: float = 0.1
+    spot_size_mm: float = 20.0
+    window_mm: float = 15.0
+    edge_margin_mm: float = 15.0
+    marker_margin_mm: float = 20.0
+    channel: str = "gray"
+
+
+_SPOTS_KEYS = ("min_contrast", "spot_size_mm", "window_mm", "edge_margin_mm", "marker_margin_mm", "channel")
+SPOT_CHANNELS = ("gray", "red", "green", "blue")
+
+
+def _spots(r: _Reader) -> SpotsSpec:
+    d = SpotsSpec()
+    values = {name: r.get(name, r.number, getattr(d, name)) for name in _SPOTS_KEYS if name != "channel"}
+    if not 0 < values["min_contrast"] < 1:
+        r.fail("min_contrast", f"'spots.min_contrast' must be between 0 and 1 (of full scale), not "
+               f"{values['min_contrast']}.")
+    for name in ("spot_size_mm", "window_mm"):
+        if not values[name] > 0:
+            r.fail(name, f"'spots.{name}' must be positive [mm], not {values[name]}.")
+    for name in ("edge_margin_mm", "marker_margin_mm"):
+        if values[name] < values["window_mm"]:
+            r.fail(name, f"'spots.{name}' ({values[name]} mm) must be at least 'spots.window_mm' "
+                   f"({values['window_mm']} mm): a closer spot's window would hold the edge or the marker.")
+    channel = r.get("channel", r.string, d.channel)
+    if channel not in SPOT_CHANNELS:
+        r.fail("channel", f"'spots.channel' must be one of {', '.join(SPOT_CHANNELS)}, not '{channel}'."
+               f"{suggest(channel, SPOT_CHANNELS)}")
+    return SpotsSpec(channel=channel, **values)

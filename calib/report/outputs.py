@@ -76,7 +76,7 @@ def output_names(rig: Rig, study: bool, images: bool = False) -> tuple[str, ...]
 
 
 def with_image_report(output: RunOutput, extraction) -> RunOutput:
-    """``output`` with the images' report in report.md, the extracted spots and the per-image report.
+    """``output`` with the images' report in report.md and the extracted spots (``spots.csv``).
 
     Args:
         extraction: The :class:`calib.images.folder.FolderResult` the calibration's spots came from.
@@ -91,7 +91,8 @@ def with_image_report(output: RunOutput, extraction) -> RunOutput:
     files = dict(output.files)
     files["report.md"] = files["report.md"] + "\n".join(section)
     files["spots.csv"] = extraction.measurements_csv(("spots extracted by calib run --images",))
-    files["spots_report.csv"] = extraction.report_csv()
+    # spots_report.csv (IMAGE_OUTPUTS) is not among the files: `calib run --images` writes it as soon as the images
+    # are read, before the calibration, so that it is there whatever happens after
     return dataclasses.replace(output, files=files)
 
 
