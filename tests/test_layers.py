@@ -18,6 +18,7 @@ LAYERS = {
     "calib.errors": 0, "calib.files": 0, "calib.threads": 0,
     "calib.model": 1,
     "calib.measurements": 2,
+    "calib.measurements.rosbag": 2,  # ROS bags in: reads bags (rosbags), writes any kind's measurement file
     "calib.images": 2,
     "calib.estimators": 3,
     "calib.analysis": 4,

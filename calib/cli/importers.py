@@ -7,7 +7,7 @@ from typing import Optional
 
 import typer
 
-from calib.cli.common import FORCE_OPT, app, console, guarded
+from calib.cli.common import FORCE_OPT, SETUP_OPT, URDF_OPT, app, console, guarded, resolve_rig_paths
 
 import_app = typer.Typer(help="Convert another tool's data into a calib measurement file.", no_args_is_help=True)
 app.add_typer(import_app, name="import")
@@ -58,3 +58,136 @@ def mukca(
 def _labels(text: str | None) -> tuple[str, ...]:
     """The comma-separated labels of an option, stripped; () for None."""
     return () if text is None else tuple(t.strip() for t in text.split(",") if t.strip())
+
+
+@import_app.command("rosbag")
+@guarded
+def rosbag(
+    bag: Path = typer.Argument(..., help="ROS 2 bag folder (sqlite3 or mcap) or ROS 1 .bag file."),
+    joints: str = typer.Option(..., "--joints", help="The sensor_msgs/JointState topic, e.g. /joint_states."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Measurement CSV to write, of the setup's kind."),
+    points: list[str] = typer.Option([], "--points", help="TOPIC:MARKER (PointStamped, PoseStamped, "
+                                     "TransformStamped) or /tf:CHILD_FRAME:MARKER; repeat per marker."),
+    poses: Optional[str] = typer.Option(None, "--poses", help="TOPIC (PoseStamped, TransformStamped) or "
+                                        "/tf:CHILD_FRAME: the measured frame's pose (kind poses)."),
+    labels: list[str] = typer.Option([], "--labels", help="TOPIC:COLUMN: a std_msgs/String topic as a label column "
+                                     "(socket, placement, plane); each posture takes the last label before it."),
+    images: Optional[str] = typer.Option(None, "--images", help="A sensor_msgs/Image or CompressedImage topic: "
+                                         "one image per posture."),
+    images_out: Optional[Path] = typer.Option(None, "--images-out", help="Folder to create for the images and "
+                                              "their poses.csv (for `calib spots`)."),
+    urdf: Optional[Path] = URDF_OPT,
+    setup: Optional[Path] = SETUP_OPT,
+    still_speed: float = typer.Option(0.005, "--still-speed", help="Largest speed of a still sample: joint rates "
+                                      "and rotations [rad/s], positions [m/s]."),
+    still_time: float = typer.Option(1.0, "--still-time", help="Shortest posture kept, after trimming [s]."),
+    trim: float = typer.Option(0.25, "--trim", help="Cut from each end of a still window [s]."),
+    still_window: float = typer.Option(0.2, "--still-window", help="Span of the difference that measures "
+                                       "the speed [s]."),
+    still_image: float = typer.Option(0.05, "--still-image", help="Image still threshold: largest change of a "
+                                      "64-px-wide grey thumbnail cell [1/s, grey fraction]."),
+    clock_offset: Optional[float] = typer.Option(None, "--clock-offset", help="Known offset of the measuring "
+                                                 "streams' clock minus the joints' [s]; default: estimated."),
+    stamps: str = typer.Option("header", "--stamps", help="header: the messages' header.stamp (each device's "
+                               "clock); bag: the bag's receive times."),
+    report: Optional[Path] = typer.Option(None, "--report", help="Write the full report (one line per posture)."),
+    force: bool = FORCE_OPT,
+) -> None:
+    """Find the static postures of a ROS bag and write them as a measurement file of the setup's kind.
+
+    The setup (--urdf/--setup) names the chain's joints and the kind, whose reader checks the rows
+    before anything is written. Still windows are found in each stream on its own; the clock offset
+    of each measuring stream is estimated from their pattern and printed; one row per posture (the
+    means; spreads in the report and in a comment above each row). See docs/measurements.md.
+    """
+    from calib.errors import InputError
+    from calib.files import atomic_write_all, check_writable
+    from calib.measurements.rosbag import ImportSpec, StillOptions, import_bag
+    from calib.measurements.rosbag.report import report_text, summary_lines
+    from calib.model.rig import load_rig
+
+    if out is None and images is None:
+        raise InputError("give --out FILE (or --images TOPIC with --images-out DIR).", key="--out")
+    if (images is None) != (images_out is None):
+        raise InputError("--images and --images-out go together.", key="--images-out" if images else "--images")
+    if stamps not in ("header", "bag"):
+        raise InputError(f"--stamps is 'header' or 'bag', not '{stamps}'.", key="--stamps")
+    outputs = [p for p in (out, report) if p is not None]
+    for path in outputs:
+        check_writable(path, force=force, inputs=[bag])
+    if images_out is not None and images_out.exists():
+        raise InputError("the images folder exists.", path=images_out, key="--images-out",
+                         hint="Give a new folder; it is created with the images and poses.csv.")
+    spec = ImportSpec(joints, tuple(_point_spec(p) for p in points), _pose_spec(poses),
+                      tuple(_label_spec(x) for x in labels), images, StillOptions(still_speed, still_time, trim,
+                                                                                  still_window),
+                      still_image, clock_offset, stamps)
+    rig = load_rig(*resolve_rig_paths(urdf, setup))
+    result = import_bag(bag, rig, spec)
+    console.print("\n".join(summary_lines(result)), markup=False, highlight=False, soft_wrap=True)
+    files = {}
+    if out is not None and result.csv is not None:
+        files[out] = result.csv
+    if report is not None:
+        files[report] = report_text(result)
+    if images_out is not None:
+        _write_folder(images_out, result.images, result.poses_csv)
+    try:
+        atomic_write_all(files, force=force, inputs=[bag])
+    except BaseException:
+        if images_out is not None:  # all outputs or none
+            import shutil
+
+            shutil.rmtree(images_out, ignore_errors=True)
+        raise
+    for path in files:
+        console.print(f"wrote {path}")
+    if images_out is not None:
+        console.print(f"wrote {images_out}/ ({len(result.images)} images and poses.csv)")
+
+
+def _write_folder(folder: Path, images: dict[str, bytes], poses_csv: str) -> None:
+    """Create ``folder`` with the images and ``poses.csv``, or nothing (a temporary folder renamed in place)."""
+    import os
+    import shutil
+    import tempfile
+
+    from calib.files import OutputError
+
+    if not folder.parent.is_dir():
+        raise OutputError("the folder that should hold the images folder does not exist.", path=folder.parent)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
+    try:
+        for name, data in images.items():
+            (tmp / name).write_bytes(data)
+        (tmp / "poses.csv").write_text(poses_csv, encoding="utf-8")
+        os.rename(tmp, folder)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def _split(text: str, key: str, parts: tuple[int, ...], form: str) -> list[str]:
+    cells = text.split(":")
+    if len(cells) not in parts or not all(c.strip() for c in cells):
+        from calib.errors import InputError
+
+        raise InputError(f"'{text}' is not {form}.", key=key)
+    return [c.strip() for c in cells]
+
+
+def _point_spec(text: str) -> tuple[str, str | None, str]:
+    cells = _split(text, "--points", (2, 3), "TOPIC:MARKER or TOPIC:CHILD_FRAME:MARKER")
+    return (cells[0], None, cells[1]) if len(cells) == 2 else (cells[0], cells[1], cells[2])
+
+
+def _pose_spec(text: str | None) -> tuple[str, str | None] | None:
+    if text is None:
+        return None
+    cells = _split(text, "--poses", (1, 2), "TOPIC or TOPIC:CHILD_FRAME")
+    return (cells[0], cells[1] if len(cells) == 2 else None)
+
+
+def _label_spec(text: str) -> tuple[str, str]:
+    cells = _split(text, "--labels", (2,), "TOPIC:COLUMN")
+    return cells[0], cells[1]
