@@ -35,7 +35,15 @@ the machine's load falls on the calibration and its floor alike.
   from disk, markers, homography, spots, labels) on one core, against ``imread_blur_ms``: a plain
   ``cv2.imread`` + ``cv2.GaussianBlur`` (sigma 2 px) of the same file (``imread_ms``: the read alone).
 
-``--only startup``, ``--only mukca`` or ``--only images`` runs that section alone.
+* ``rosbag_import_<storage>_ms``: ``calib import rosbag``'s work (``import_bag``: read, decode, still windows,
+  clock offset, postures, the checked points file) on a 10-minute ROS 2 bag (121 postures, 2 s moves and 3 s
+  holds; ``/joint_states`` at 100 Hz, a ``PointStamped`` marker at 120 Hz: 132,000 messages), sqlite3 and mcap;
+  against ``rosbag_read_<storage>_ms``, rosbags reading every message without decoding it (the floor), and
+  ``rosbag_deserialize_<storage>_ms``, rosbags reading and deserializing every message (what a plain script
+  costs); timed in turn, ``min(--repeats, 5)`` rounds; ``rosbag_import_<storage>_cpu_ms`` is the import's
+  process CPU time (median), which the machine's load does not inflate.
+
+``--only startup``, ``--only mukca``, ``--only images`` or ``--only rosbag`` runs that section alone.
 """
 
 from __future__ import annotations
@@ -217,14 +225,75 @@ def image_bench(repeats: int) -> dict:
     return out
 
 
+def rosbag_bench(repeats: int) -> dict:
+    """A 10-minute bag through `import_bag`, against rosbags' bare read and read + deserialize, sqlite3 and mcap."""
+    import tempfile
+
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    from calib.measurements.rosbag import ImportSpec, import_bag
+    from calib.measurements.rosbag.simulate import BagScenario, tool_measure, write_bag
+    from calib.model.bundled import example_robot_data_dir, robots_dir
+
+    rig = load_rig(example_robot_data_dir() / "ur_description/urdf/ur10_robot.urdf",
+                   robots_dir() / "ur10_points" / "ur10_points.toml")
+    rng = np.random.default_rng(0)
+    lo, hi = rig.sampling_ranges.T
+    q = rng.uniform(lo, hi, (121, len(lo)))
+    measure = tool_measure(rig, np.zeros(len(rig.parameters)), np.eye(4), np.eye(4))
+    spec = ImportSpec("/joint_states", points=(("/tracker/point", None, "m1"),))
+    typestore = get_typestore(Stores.ROS2_HUMBLE)
+
+    def read(path: Path, deserialize: bool):
+        def run():
+            with AnyReader([path], default_typestore=typestore) as reader:
+                for connection, _, raw in reader.messages():
+                    if deserialize:
+                        reader.deserialize(raw, connection.msgtype)
+        return run
+
+    out: dict = {}
+    rounds = min(repeats, 5)
+    with tempfile.TemporaryDirectory() as tmp:
+        for storage in ("sqlite3", "mcap"):
+            path = Path(tmp) / storage
+            write_bag(path, rig.joint_names, q, measure, BagScenario(storage=storage), np.random.default_rng(1))
+            result = import_bag(path, rig, spec)
+            out[f"rosbag_postures_{storage}"] = len(result.pairing.postures)
+            out[f"rosbag_messages_{storage}"] = sum(len(s.t) for s in result.streams)
+            out[f"rosbag_duration_{storage}_s"] = float(result.streams[0].t[-1] - result.streams[0].t[0])
+            cpu = []
+
+            def timed_import():
+                c = time.process_time()
+                import_bag(path, rig, spec)
+                cpu.append((time.process_time() - c) * 1e3)
+
+            ms = interleaved_medians_ms({"import": timed_import, "read": read(path, False),
+                                         "deserialize": read(path, True)}, rounds)
+            out.update({f"rosbag_{k}_{storage}_ms": v for k, v in ms.items()})
+            out[f"rosbag_import_{storage}_cpu_ms"] = statistics.median(cpu[1:])
+            out[f"rosbag_import_over_read_{storage}"] = ms["import"] / ms["read"]
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--json", type=Path, help="write the figures here")
     ap.add_argument("--repeats", type=int, default=21)
     ap.add_argument("--quick", action="store_true", help="fewer repeats for the slow solvers")
     ap.add_argument("--startup-runs", type=int, default=5)
-    ap.add_argument("--only", choices=("startup", "mukca", "images"), help="run one section alone")
+    ap.add_argument("--only", choices=("startup", "mukca", "images", "rosbag"), help="run one section alone")
     args = ap.parse_args()
+    if args.only == "rosbag":
+        with single_thread():
+            out = rosbag_bench(args.repeats)
+        for key, value in out.items():
+            print(f"{key:34s} {value:12.4g}")
+        if args.json:
+            args.json.write_text(json.dumps(out, indent=1) + "\n")
+        return
     if args.only == "images":
         with single_thread():
             out = image_bench(args.repeats)
@@ -288,6 +357,7 @@ def main() -> None:
         except ImportError:
             pass
         out.update(image_bench(args.repeats))
+        out.update(rosbag_bench(args.repeats))
 
     print(f"{'figure':34s} {'value':>12s}")
     for key, value in out.items():

@@ -287,3 +287,62 @@ def test_empty_and_corrupted_bags_exit_2(tmp_path, rig):
 
     result = _points_cli(tmp_path / "nothing", tmp_path / "m.csv", "--points", "/tracker/point:m1")
     assert result.exit_code == 2 and "no such bag" in result.output
+
+
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
+def test_fast_cdr_path_equals_rosbags(tmp_path, storage, monkeypatch):
+    """The batch CDR decoder gives bit for bit what rosbags' deserializer gives: JointState messages from two
+    publishers (the arm in any order, the gripper alone), PointStamped with two frame names, PoseStamped and
+    TransformStamped."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    from calib.measurements.rosbag import bag as bag_module
+    from calib.measurements.rosbag.bag import Request, read_streams
+
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    T = ts.types
+    rng = np.random.default_rng(0)
+    chain = ("a", "b", "c")
+
+    def header(k, frame):
+        return T["std_msgs/msg/Header"](T["builtin_interfaces/msg/Time"](1000 + k // 10, (k % 10) * 10 ** 8 + 7), frame)
+
+    path = tmp_path / "bag"
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3) as w:
+        cons = {t: w.add_connection(t, m, typestore=ts) for t, m in (
+            ("/joint_states", "sensor_msgs/msg/JointState"), ("/p", "geometry_msgs/msg/PointStamped"),
+            ("/pose", "geometry_msgs/msg/PoseStamped"), ("/tf1", "geometry_msgs/msg/TransformStamped"))}
+        for k in range(200):
+            stamp = 10 ** 9 * 1000 + k * 10 ** 8
+            names = ["c", "a", "b"] if k % 3 else ["gripper"]
+            js = T["sensor_msgs/msg/JointState"](header(k, ""), names, rng.normal(size=len(names)),
+                                                 rng.normal(size=len(names)) if k % 2 else np.zeros(0), np.zeros(0))
+            p = T["geometry_msgs/msg/Point"](*rng.normal(size=3))
+            o = T["geometry_msgs/msg/Quaternion"](*rng.normal(size=4))
+            msgs = {"/joint_states": js,
+                    "/p": T["geometry_msgs/msg/PointStamped"](header(k, "tracker" if k % 5 else "tr"), p),
+                    "/pose": T["geometry_msgs/msg/PoseStamped"](header(k, "w"), T["geometry_msgs/msg/Pose"](p, o)),
+                    "/tf1": T["geometry_msgs/msg/TransformStamped"](header(k, "w"), "m1", T["geometry_msgs/msg/Transform"](
+                        T["geometry_msgs/msg/Vector3"](1.0, 2.0, float(k)), o))}
+            for topic, msg in msgs.items():
+                w.write(cons[topic], stamp + k, ts.serialize_cdr(msg, cons[topic].msgtype))
+    requests = (Request("/joint_states", "joints"), Request("/p", "points"), Request("/pose", "poses"),
+                Request("/tf1", "points"), Request("/tf1", "poses"))
+    decoded, real = [], bag_module.cdr.decode
+
+    def spy(msgtype, raws):
+        out = real(msgtype, raws)
+        decoded.append(int(out[0].sum()))
+        return out
+
+    monkeypatch.setattr(bag_module.cdr, "decode", spy)
+    fast = read_streams(path, requests, chain)
+    assert sum(decoded) == 800  # every message of the four topics took the fast path
+    monkeypatch.setattr(bag_module.cdr, "DECODED", ())
+    slow = read_streams(path, requests, chain)
+    for a, b in zip(fast, slow):
+        for field in ("t", "received", "values", "index"):
+            assert np.array_equal(getattr(a, field), getattr(b, field)), (a.request, field)
+        assert a.frame == b.frame and a.skipped == b.skipped
+    assert len(fast[0].t) == 133 and fast[0].skipped == {"without every joint of the chain": 67}

@@ -19,6 +19,7 @@ from typing import Callable
 import numpy as np
 
 from calib.errors import InputError
+from calib.measurements.rosbag import cdr
 from calib.measurements.rosbag.images import ImageMessageError
 
 JOINT_TYPES = ("sensor_msgs/msg/JointState",)
@@ -131,6 +132,7 @@ class _Collector:
         self.texts: list[str] = []
         self.index: list[int] = []
         self.extra: list = []
+        self.chunks: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
         self.frame = ""
         self.skipped: dict[str, int] = {}
         self.count = 0
@@ -139,13 +141,28 @@ class _Collector:
 
     def add(self, msg, received_ns: int) -> None:
         number, self.count = self.count, self.count + 1
-        role = self.request.role
         if self.msgtype == TF_TYPE:
             for tf in msg.transforms:
                 if tf.child_frame_id.lstrip("/") == self.request.child.lstrip("/"):
                     self._keep(tf, received_ns, number)
             return
         self._keep(msg, received_ns, number)
+
+    def add_batch(self, lay, stamp_ns: np.ndarray, received_ns: np.ndarray, numbers: np.ndarray,
+                  rows: np.ndarray) -> None:
+        """Messages of one layout decoded from their bytes (:mod:`.cdr`): ``numbers`` (m, k) in field order."""
+        role = self.request.role
+        if role == "joints":
+            columns = self._joint_columns(lay.names)
+            if columns is None:
+                self.skipped["without every joint of the chain"] = self.skipped.get("without every joint of the "
+                                                                                    "chain", 0) + len(rows)
+                return
+            numbers = numbers[:, columns]
+        else:
+            numbers = numbers[:, :3] if role == "points" else numbers
+        self.frame = self.frame or lay.frame
+        self.chunks.append((stamp_ns if self.stamps == "header" else received_ns, received_ns, numbers, rows))
 
     def _keep(self, msg, received_ns: int, number: int) -> None:
         role = self.request.role
@@ -185,15 +202,16 @@ class _Collector:
         return self._columns[names]
 
     def stream(self, origin_ns: int) -> Stream:
-        t = (np.array(self.t, dtype=np.int64) - origin_ns) * 1e-9
-        received = (np.array(self.received, dtype=np.int64) - origin_ns) * 1e-9
-        order = np.argsort(t, kind="stable")
         width = {"joints": len(self.joint_names), "points": 3, "poses": 7}.get(self.request.role, 0)
-        values = np.array(self.values, dtype=float).reshape(-1, width)[order] if width else np.zeros((len(t), 0))
+        t = np.concatenate([np.array(self.t, dtype=np.int64)] + [c[0] for c in self.chunks])
+        received = np.concatenate([np.array(self.received, dtype=np.int64)] + [c[1] for c in self.chunks])
+        values = np.vstack([np.array(self.values, dtype=float).reshape(-1, width)] + [c[2] for c in self.chunks])
+        index = np.concatenate([np.array(self.index, dtype=int)] + [c[3] for c in self.chunks])
+        order = np.argsort(t, kind="stable")
         extra = np.array(self.extra)[order] if self.extra else None
-        return Stream(self.request, self.msgtype, t[order], received[order], values,
-                      tuple(self.texts[i] for i in order) if self.texts else (),
-                      np.array(self.index, dtype=int)[order], self.frame, dict(self.skipped), extra)
+        return Stream(self.request, self.msgtype, (t[order] - origin_ns) * 1e-9, (received[order] - origin_ns) * 1e-9,
+                      values[order], tuple(self.texts[i] for i in order) if self.texts else (), index[order],
+                      self.frame, dict(self.skipped), extra)
 
 
 def read_streams(path: str | Path, requests: tuple[Request, ...], joint_names: tuple[str, ...],
@@ -225,12 +243,19 @@ def read_streams(path: str | Path, requests: tuple[Request, ...], joint_names: t
     try:
         collectors = _collectors(reader, path, requests, joint_names, stamps, thumbnail)
         origin = reader.start_time
+        fast = {c.topic for c in reader.connections if c.topic in collectors and reader.is2 and
+                getattr(c.ext, "serialization_format", "cdr") == "cdr" and c.msgtype in cdr.DECODED}
+        batches: dict[str, tuple[list[bytes], list[int]]] = {t: ([], []) for t in fast}
         messages = reader.messages(connections=[c for c in reader.connections if c.topic in collectors])
         while True:
             topic = None
             try:
                 connection, received_ns, raw = next(messages)
                 topic = connection.topic
+                if topic in fast:  # decoded in one batch below
+                    batches[topic][0].append(bytes(raw))
+                    batches[topic][1].append(received_ns)
+                    continue
                 msg = reader.deserialize(raw, connection.msgtype)
             except StopIteration:
                 break
@@ -241,12 +266,36 @@ def read_streams(path: str | Path, requests: tuple[Request, ...], joint_names: t
                     collector.add(msg, received_ns)
                 except ImageMessageError as e:
                     raise BagError(f"message {collector.count - 1}: {e}.", path=path, topic=topic) from None
+        for topic, (raws, received) in batches.items():
+            _add_batch(reader, path, topic, raws, np.array(received, dtype=np.int64), collectors[topic])
     finally:
         reader.close()
     streams = tuple(c.stream(origin) for cs in collectors.values() for c in cs)
     for stream, collector in zip(streams, [c for cs in collectors.values() for c in cs]):
         _check_stream(stream, collector, path, joint_names)
     return streams
+
+
+def _add_batch(reader, path: Path, topic: str, raws: list[bytes], received: np.ndarray,
+               collectors: list["_Collector"]) -> None:
+    """Decode one topic's messages with :mod:`.cdr` where they fit a known layout, with rosbags elsewhere."""
+    msgtype = collectors[0].msgtype
+    ok, stamp_ns, layouts, group = cdr.decode(msgtype, raws)
+    for gid, lay in layouts.items():
+        rows = np.flatnonzero(group == gid)
+        numbers = cdr.values(raws, rows, lay)
+        for collector in collectors:
+            collector.add_batch(lay, stamp_ns[rows], received[rows], numbers, rows)
+    for i in np.flatnonzero(~ok):
+        try:
+            msg = reader.deserialize(raws[i], msgtype)
+        except Exception as e:  # as in read_streams
+            raise _damaged(e, path, topic) from e
+        for collector in collectors:
+            collector.count = int(i)
+            collector.add(msg, int(received[i]))
+    for collector in collectors:
+        collector.count = len(raws)
 
 
 def _damaged(e: Exception, path: Path, topic: str | None) -> BagError:
