@@ -38,7 +38,7 @@ def _postures(rig, n: int, seed: int = 0) -> np.ndarray:
 def _bag(tmp_path, rig, q, name="bag", seed=1, **scenario):
     """Write a bag of postures ``q`` seen by the tracker; return its path and the noise-free poses at ``q``."""
     measure = tool_measure(rig, np.zeros(len(rig.parameters)), TRACKER, MARKER)
-    path = tmp_path / name
+    path = tmp_path / (f"{name}.bag" if scenario.get("storage") == "ros1" else name)  # ROS 1: one .bag file
     write_bag(path, rig.joint_names, q, measure, BagScenario(**{**SMALL, **scenario}), np.random.default_rng(seed))
     return path, measure(q)
 
@@ -102,6 +102,17 @@ def test_round_trip_points(tmp_path, rig, storage, message):
     assert np.linalg.norm(got.points[:, 0] - truth[:, :3], axis=1).max() < 1e-4
     (offset,) = result.pairing.offsets.values()
     assert abs(offset.seconds - 0.7) < 0.01 and not offset.given
+
+
+@pytest.mark.parametrize("message", ["point", "transform"])
+def test_round_trip_ros1_bag(tmp_path, rig, message):
+    """A ROS 1 .bag file (rosbags' rosbag1 writer, ROS 1 serialization: the batch decoder stands aside) gives the
+    same postures."""
+    q = _postures(rig, 6, seed=8)
+    path, truth = _bag(tmp_path, rig, q, storage="ros1", message=message)
+    got = read_data_text(tmp_path, rig, import_bag(path, rig, _spec(message)).csv)
+    assert len(got) == 6 and np.abs(got.q - q).max() < 1e-4
+    assert np.linalg.norm(got.points[:, 0] - truth[:, :3], axis=1).max() < 1e-4
 
 
 def read_data_text(tmp_path, rig, text):

@@ -205,7 +205,8 @@ class _Collector:
         width = {"joints": len(self.joint_names), "points": 3, "poses": 7}.get(self.request.role, 0)
         t = np.concatenate([np.array(self.t, dtype=np.int64)] + [c[0] for c in self.chunks])
         received = np.concatenate([np.array(self.received, dtype=np.int64)] + [c[1] for c in self.chunks])
-        values = np.vstack([np.array(self.values, dtype=float).reshape(-1, width)] + [c[2] for c in self.chunks])
+        values = (np.vstack([np.array(self.values, dtype=float).reshape(len(self.values), width)]
+                            + [c[2] for c in self.chunks]) if width else np.zeros((len(t), 0)))
         index = np.concatenate([np.array(self.index, dtype=int)] + [c[3] for c in self.chunks])
         order = np.argsort(t, kind="stable")
         extra = np.array(self.extra)[order] if self.extra else None

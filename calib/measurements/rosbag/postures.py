@@ -159,9 +159,7 @@ def pair(joints: Stream, measured: tuple[Stream, ...], options: StillOptions, of
                 break
         if reason is None and span.duration < options.time:
             reason = f"too short once paired ({span.duration:.2f} s in every stream)"
-        posture = None if reason else _posture(span, joints, measured, clock, labels, images)
-        if posture is None and reason is None:
-            reason = f"no label yet on {', '.join(s.request.name for s in labels)}"
+        posture, reason = (None, reason) if reason else _posture(span, joints, measured, clock, labels, images)
         if reason:
             dropped.append(Dropped(joints.request.name, w, reason))
         else:
@@ -191,8 +189,8 @@ def _overlap(span: Window, stream: Stream, found: StillWindows, offset: float, u
 
 
 def _posture(span: Window, joints: Stream, measured: tuple[Stream, ...], clock: dict[str, ClockOffset],
-             labels: tuple[Stream, ...], images: Stream | None) -> Posture | None:
-    """The posture over ``span`` (joints' clock), or None when a label stream has no label before it."""
+             labels: tuple[Stream, ...], images: Stream | None) -> tuple[Posture | None, str | None]:
+    """The posture over ``span`` (joints' clock), or None and the reason (no label yet, no image inside)."""
     inside = (joints.t >= span.start) & (joints.t <= span.end)
     q = joints.values[inside]
     values, spreads, samples = {}, {}, {joints.request.name: int(q.shape[0])}
@@ -213,12 +211,14 @@ def _posture(span: Window, joints: Stream, measured: tuple[Stream, ...], clock: 
     for s in labels:
         before = np.flatnonzero(s.received <= middle_received)
         if not before.size:
-            return None
+            return None, f"no label yet on {s.request.name}"
         texts[s.request.name] = s.texts[before[-1]]
     image = None
     if images is not None:
         shift = clock[images.request.name].seconds
         inside_images = np.flatnonzero((images.t >= span.start + shift) & (images.t <= span.end + shift))
+        if not inside_images.size:
+            return None, f"no image of {images.request.name} inside"
         nearest = inside_images[np.argmin(np.abs(images.t[inside_images] - span.middle - shift))]
         image, samples[images.request.name] = int(images.index[nearest]), int(len(inside_images))
-    return Posture(span, q.mean(axis=0), q.std(axis=0), values, spreads, samples, texts, image)
+    return Posture(span, q.mean(axis=0), q.std(axis=0), values, spreads, samples, texts, image), None

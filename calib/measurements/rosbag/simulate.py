@@ -33,7 +33,7 @@ class BagScenario:
         clock_offset: The device's clock minus the robot's [s].
         latency: Receive time minus true time [s].
         message: ``"point"``, ``"pose"``, ``"transform"`` or ``"tf"``: the measuring topic's message type.
-        storage: ``"sqlite3"`` or ``"mcap"``.
+        storage: ``"sqlite3"`` or ``"mcap"`` (a ROS 2 bag folder), or ``"ros1"`` (a ROS 1 ``.bag`` file).
         extra_joints: Joints outside the chain that the JointState messages also carry (before the chain's).
         reverse_joints: Publish the joints in reverse order (they are matched by name).
         image_rate: Rate of a camera topic ``/camera/image_raw`` [Hz], 0 for none.
@@ -106,10 +106,13 @@ def write_bag(path: str | Path, joint_names: tuple[str, ...], q_postures: np.nda
         labels: Topic -> one ``std_msgs/String`` label per posture, published during the move into it.
         image: ``q (n_joints,) -> (h, w) uint8`` the camera's view, for ``scenario.image_rate > 0``.
     """
-    from rosbags.rosbag2 import StoragePlugin, Writer  # loaded only to write bags
+    from rosbags.rosbag1 import Writer as Writer1  # loaded only to write bags
+    from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
 
-    ts = get_typestore(Stores.ROS2_HUMBLE)
+    ros1 = scenario.storage == "ros1"
+    ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+    serialize = ts.serialize_ros1 if ros1 else ts.serialize_cdr
     sc = scenario
     holds = sc.hold_durations(len(q_postures))
     spans = hold_spans(holds, sc.move)
@@ -137,11 +140,12 @@ def write_bag(path: str | Path, joint_names: tuple[str, ...], q_postures: np.nda
 
     def header(t: float, frame: str):
         ns = EPOCH_NS + int(round(t * 1e9))
-        return Header(Time(ns // 1_000_000_000, ns % 1_000_000_000), frame)
+        stamp = Time(ns // 1_000_000_000, ns % 1_000_000_000)
+        return Header(0, stamp, frame) if ros1 else Header(stamp, frame)
 
     topic, msgtype = TOPICS[sc.message]
     plugin = StoragePlugin.MCAP if sc.storage == "mcap" else StoragePlugin.SQLITE3
-    with Writer(Path(path), version=9, storage_plugin=plugin) as w:
+    with (Writer1(Path(path)) if ros1 else Writer(Path(path), version=9, storage_plugin=plugin)) as w:
         c_joints = w.add_connection("/joint_states", "sensor_msgs/msg/JointState", typestore=ts)
         c_marker = w.add_connection(topic, msgtype, typestore=ts)
         c_labels = {topic: w.add_connection(topic, "std_msgs/msg/String", typestore=ts) for topic in labels}
@@ -152,18 +156,18 @@ def write_bag(path: str | Path, joint_names: tuple[str, ...], q_postures: np.nda
             received = EPOCH_NS + int(round((t + sc.latency) * 1e9))
             if which == 0:
                 msg = T["sensor_msgs/msg/JointState"](header(t, ""), names, np.r_[extra, q[i, order]], empty, empty)
-                w.write(c_joints, received, ts.serialize_cdr(msg, "sensor_msgs/msg/JointState"))
+                w.write(c_joints, received, serialize(msg, "sensor_msgs/msg/JointState"))
             elif which == 1:
                 msg = _measured(T, header(t + sc.clock_offset, "tracker"), sc.message, poses[i])
-                w.write(c_marker, received, ts.serialize_cdr(msg, msgtype))
+                w.write(c_marker, received, serialize(msg, msgtype))
             elif which == 2:
                 msg = T["std_msgs/msg/String"](labels[i[0]][i[1]])
-                w.write(c_labels[i[0]], received, ts.serialize_cdr(msg, "std_msgs/msg/String"))
+                w.write(c_labels[i[0]], received, serialize(msg, "std_msgs/msg/String"))
             else:
                 pixels = image(q_images[i])
                 msg = T["sensor_msgs/msg/Image"](header(t, "camera"), pixels.shape[0], pixels.shape[1], "mono8", 0,
                                                  pixels.shape[1], pixels.ravel())
-                w.write(c_image, received, ts.serialize_cdr(msg, "sensor_msgs/msg/Image"))
+                w.write(c_image, received, serialize(msg, "sensor_msgs/msg/Image"))
 
 
 def _measured(T, header, message: str, pose: np.ndarray):
