@@ -79,3 +79,26 @@ def test_show_results_prints_the_runs_accuracy(ur10_run):
         text = invoke(*common, *extra, "--html", ur10_run / "shown.html").output
         lines.append(next(line for line in text.splitlines() if line.startswith("calibrated model: RMS")))
     assert lines[0].split(";")[0] == lines[1].split(";")[0]
+
+
+def test_the_scene_file_is_small(ur10_run):
+    """scene.html of the UR10 run is at most 5 MB: each mesh once, gzipped (every mesh as text made it 13 MB)."""
+    assert (ur10_run / "out" / "scene.html").stat().st_size <= 5e6
+
+
+@pytest.mark.browser
+def test_the_scene_draws_the_robot_in_chromium(ur10_run):
+    """The page, opened from disk in headless Chromium, inflates its meshes and draws the UR10's seven links."""
+    import os
+
+    from browser import Browser, find_chromium
+
+    if find_chromium() is None:
+        if os.environ.get("CALIB_SKIP_BROWSER") == "1":
+            pytest.skip("CALIB_SKIP_BROWSER=1 and no chromium: the viewer is not rendered")
+        pytest.fail("no chromium: install the Debian package 'chromium', or set CALIB_SKIP_BROWSER=1")
+    robot_meshes = ("(() => { let n = 0; viewer.scene_tree.find(['meshcat', 'robot']).object.traverse(o => { "
+                    "if (o.isMesh && o.geometry.attributes.position.count > 0) n++; }); return n; })()")
+    with Browser(900, 600) as browser:
+        browser.open((ur10_run / "out" / "scene.html").as_uri())
+        assert browser.wait_for(f"typeof viewer !== 'undefined' && {robot_meshes} >= 7", timeout=120)

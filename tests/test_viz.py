@@ -22,15 +22,17 @@ from typer.testing import CliRunner
 from calib.viz import show as viz
 from calib.cli import app
 from calib.cli.show import _simulated as simulated  # what `calib show` draws without --measurements
-from calib.model.bundled import example_robot_data_dir
+from calib.model.bundled import example_robot_data_dir, mybot_urdf
 from calib.errors import InputError
 from calib.files import OutputExists
 from calib.model.rig import load_rig
 from calib.measurements.simulation import simulate, write_simulation
 from calib.model.transforms import inverse
+from calib.model.urdf import load_robot
 from calib.model.urdf_writer import calibrated_urdf, write_calibrated_urdf
 from calib.viz.draw import decompose, segments
 from calib.viz.results import results_calibration
+from calib.viz.robot import drawn_links
 from calib.viz.scene import Palette, SceneOptions, auto_error_scale, build_scene, rgb
 
 from browser import Browser, find_chromium, group_alive
@@ -460,3 +462,64 @@ def test_copied_urdf_finds_example_robot_data_meshes_and_missing_meshes_only_dro
         recorder = viz.record(build_scene(rig, simulated(rig, 2, 1), simulated_seed=1))
     assert any("drawn without its meshes" in r.getMessage() for r in caplog.records)
     assert any(m["path"] == "/meshcat/robot" for m in _messages(recorder, "set_transform"))
+
+
+# ---------------------------------------------------------------- a small scene file
+def test_static_html_embeds_each_large_value_once():
+    """Two commands carrying the same mesh file put it in the page once (gzipped); cutting the commands around it
+    and putting them back together gives the recorded bytes exactly."""
+    import base64
+    import gzip
+
+    from calib.viz.server import static_html
+
+    mesh = bytes(range(256)) * 64  # 16 kB
+    messages = [(kind, path, umsgpack.packb({"type": kind, "path": path, "object": {"geometries": [{"data": data}]}}))
+                for kind, path, data in (("set_object", "/a", mesh), ("set_object", "/b", mesh),
+                                         ("set_object", "/c", "text " * 1000), ("set_transform", "/a", b"x"))]
+    page = static_html(messages)
+    blobs = re.search(r"var calibBlobs = \[(.*?)\];", page, re.S).group(1)
+    blobs = [gzip.decompress(base64.b64decode(b)) for b in re.findall(r'"([^"]+)"', blobs)]
+    assert sorted(blobs, key=len) == [("text " * 1000).encode(), mesh]
+    calls = re.findall(r"calibCommand\((.*?)\);\n", page)
+    assert len(calls) == 4
+    for (_, _, data), call in zip(messages, calls):
+        parts = [blobs[int(p)] if p.isdigit() else base64.b64decode(p.strip('"')) for p in call.split(", ")]
+        assert b"".join(parts) == data
+
+
+BAXTER = example_robot_data_dir() / "baxter_description/urdf/baxter.urdf"
+
+
+def test_drawn_links_are_the_chain_its_tool_and_its_base():
+    """Baxter's right arm: the scene draws that arm, its gripper and the base it stands on (pedestal, torso), not
+    the left arm or the head; Kinova's fingers, which hang from the last link beside the mount, move with it."""
+    robot = load_robot(BAXTER)
+    links = drawn_links(robot, robot.chain("right_hand_link"))
+    assert {"base", "torso", "pedestal", "right_upper_shoulder", "right_hand_link", "right_gripper_base_link",
+            "r_gripper_l_finger_tip"} <= links
+    assert not links & {"left_upper_shoulder", "left_hand_link", "left_gripper_base_link", "head", "screen"}
+    kinova = load_robot(example_robot_data_dir() / "kinova_description/robots/kinova.urdf")
+    assert drawn_links(kinova, kinova.chain("j2s6s200_end_effector")) == set(kinova.links)
+    mybot = load_robot(mybot_urdf())
+    module = next(j.parent for j in mybot.joints.values() if j.child == "l1")
+    assert drawn_links(mybot, mybot.chain(module)) == set(mybot.links)  # an arm alone is drawn whole
+
+
+def test_baxter_scene_is_small_and_all_links_draws_the_rest(tmp_path):
+    """Baxter's standalone scene is at most 10 MB by default; --all-links adds the other arm and the head (more
+    robot visuals) and stays small too, since the left arm's meshes are the right arm's."""
+    setup = tmp_path / "baxter.toml"
+    runner = CliRunner()
+    assert runner.invoke(app, ["init", "--urdf", str(BAXTER), "--mount", "right_hand_link", "--out",
+                               str(setup)]).exit_code == 0
+    sizes, visuals = {}, {}
+    for name, extra in (("default", []), ("all", ["--all-links"])):
+        page = tmp_path / f"{name}.html"
+        result = runner.invoke(app, ["show", "--urdf", str(BAXTER), "--setup", str(setup), "--poses", "2",
+                                     "--html", str(page), *extra])
+        assert result.exit_code == 0, result.output
+        text = page.read_text()
+        sizes[name], visuals[name] = len(text.encode()), text.count("calibCommand(")
+    assert sizes["default"] <= 10e6 and sizes["all"] <= 10e6
+    assert visuals["all"] > visuals["default"] + 20

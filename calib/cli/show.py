@@ -30,6 +30,8 @@ def show(
     html: Optional[Path] = typer.Option(None, "--html", help="Write the scene as a standalone HTML file (no server "
                                         "needed) and exit; add --serve to also serve it live."),
     serve: bool = typer.Option(False, "--serve", help="With --html: also start the live viewer."),
+    all_links: bool = typer.Option(False, "--all-links", help="Draw every link of the URDF. Default: the links "
+                                   "that move with the calibrated chain and the base they stand on."),
     duration: Optional[float] = typer.Option(None, "--duration", min=0.0, help="Serve for this many seconds, then "
                                              "exit. Default: until Ctrl-C."),
     force: bool = FORCE_OPT,
@@ -57,10 +59,10 @@ def show(
     inputs = [p for p in (urdf, setup, measurements, results, calibrated_urdf) if p is not None]
     if html is not None:
         check_writable(html, force=force, inputs=inputs)
-    options = viz.SceneOptions(error_scale=error_scale)
+    options = viz.SceneOptions(error_scale=error_scale, all_links=all_links)
     rig, _ = load_calibration_rig(urdf, setup)  # preset auto: the base set, as calib run estimated it
     if rig.kind != "spots":
-        scene = _kind_scene(rig, measurements, results, calibrated_urdf, setup, error_scale)
+        scene = _kind_scene(rig, measurements, results, calibrated_urdf, setup, options)
     else:
         scene = _spots_scene(rig, measurements, results, calibrated_urdf, setup, options, poses, seed)
     for line in (viz.summary(scene) if isinstance(scene, viz.Scene) else kind_summary(scene)):
@@ -98,7 +100,7 @@ def _spots_scene(rig, measurements, results, calibrated_urdf, setup, options, po
                            simulated_seed=None if measurements is not None else seed)
 
 
-def _kind_scene(rig, measurements, results, calibrated_urdf, setup, error_scale):
+def _kind_scene(rig, measurements, results, calibrated_urdf, setup, options):
     """The scene of a kind with nuisance parameters (docs/visualization.md): it needs a measurement file."""
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     from calib.measurements.kinds import read_data
@@ -109,7 +111,7 @@ def _kind_scene(rig, measurements, results, calibrated_urdf, setup, error_scale)
     if measurements is None:
         raise InputError(f"measurement.kind = \"{rig.kind}\": `calib show` draws a measurement file of that kind, "
                          "it does not simulate one.", key="--measurements", hint="Pass --measurements FILE.csv.")
-    options = KindSceneOptions(error_scale=error_scale)
+    options = KindSceneOptions(error_scale=options.error_scale, all_links=options.all_links)
     data = read_data(measurements, rig)
     cal_rig, dk, calibrated = viz.load_calibration(rig, results=results, calibrated_urdf=calibrated_urdf, setup=setup)
     geometry = results_geometry(results) if results is not None else None

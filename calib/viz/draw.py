@@ -42,7 +42,7 @@ def draw(vis: meshcat.Visualizer, scene: Scene) -> dict[str, np.ndarray]:
         ``{node path: (n, 4, 4) placement per pose}`` of every moving node.
     """
     pal = scene.options.palette
-    robot = RobotView(scene.display, search=(scene.nominal.rig.robot.path,))
+    robot = RobotView(scene.display, search=(scene.nominal.rig.robot.path,), all_links=scene.options.all_links)
     robot.load(vis)
     _draw_screen(vis, scene, pal)
     tracks = robot.placements(scene.q)

@@ -27,7 +27,7 @@ def draw_kind(vis: meshcat.Visualizer, scene: KindScene) -> dict[str, np.ndarray
     Returns:
         ``{node path: (n, 4, 4) placement per pose}`` of every moving node.
     """
-    robot = RobotView(scene.display, search=(scene.nominal_rig.robot.path,))
+    robot = RobotView(scene.display, search=(scene.nominal_rig.robot.path,), all_links=scene.options.all_links)
     robot.load(vis)
     tracks = robot.placements(scene.q)
     screen_M_root = root_placement(scene)

@@ -27,6 +27,8 @@ class KindSceneOptions:
             that keeps the longest within ``error_length``.
         error_length: Longest error line with the automatic scale.
         palette: The colours of the spots scene (measured, nominal, calibrated, error, background).
+        all_links: Draw every link of the URDF; by default only those that move with the calibrated
+            chain and the base they stand on (:func:`calib.viz.robot.drawn_links`).
     """
 
     point_radius: float = 0.0008
@@ -36,6 +38,7 @@ class KindSceneOptions:
     error_scale: float | None = None
     error_length: float = 0.03
     palette: Palette = field(default_factory=Palette)
+    all_links: bool = False
 
     def __post_init__(self) -> None:
         if self.error_scale is not None and not (np.isfinite(self.error_scale) and self.error_scale > 0):

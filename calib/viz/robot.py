@@ -4,7 +4,10 @@ the screen frame by ``screen_M_root = inverse(root_M_screen)`` (at the origin
 for the measurement kinds without a screen).
 
 Joint values map to the URDF model's joints by name; joints off the chain
-(e.g. Panda's fingers) stay at Pinocchio's neutral configuration.
+(e.g. Panda's fingers) stay at Pinocchio's neutral configuration. By default
+only the links that move with the chain and the base they stand on are drawn
+(:func:`drawn_links`): a dual-arm robot's other arm and head would only make
+the scene file larger.
 """
 
 from __future__ import annotations
@@ -63,6 +66,37 @@ def without_meshes(urdf_text: str) -> str:
     return etree.tostring(root, encoding="unicode")
 
 
+def drawn_links(robot, chain) -> set[str]:
+    """The links drawn by default: those that move with the chain, and the base they stand on.
+
+    That is every link below the chain's first movable joint (the arm, and all it
+    carries: a tool, a gripper's fingers, a laser module), and the links before
+    that joint with everything fixed to them (a pedestal, a torso), but nothing
+    that another movable joint of the base carries (another arm, a head).
+
+    Args:
+        robot: The :class:`~calib.model.urdf.Robot`.
+        chain: Its joints from the root to the chain's last link, root first.
+    """
+    children: dict[str, list] = {}
+    for joint in robot.joints.values():
+        children.setdefault(joint.parent, []).append(joint)
+
+    def below(link: str, fixed_only: bool) -> set[str]:
+        out, stack = {link}, [link]
+        while stack:
+            for joint in children.get(stack.pop(), ()):
+                if not fixed_only or joint.type == "fixed":
+                    out.add(joint.child)
+                    stack.append(joint.child)
+        return out
+
+    first = next((i for i, j in enumerate(chain) if j.movable), len(chain))
+    base = {robot.root} | {j.child for j in chain[:first]}
+    links = set().union(*(below(link, fixed_only=True) for link in base))
+    return links | (below(chain[first].child, fixed_only=False) if first < len(chain) else set())
+
+
 class RobotView:
     """The robot's visual geometry, from its URDF through Pinocchio.
 
@@ -71,12 +105,13 @@ class RobotView:
             calibrated URDF text.
         search: More URDFs whose folders (and the folders above) hold meshes,
             e.g. the nominal URDF when a calibrated copy was written elsewhere.
+        all_links: Draw every link, not only :func:`drawn_links`.
 
     Raises:
         UrdfError: Pinocchio cannot load the URDF's visual geometry.
     """
 
-    def __init__(self, prediction: Prediction, search: tuple[Path, ...] = ()) -> None:
+    def __init__(self, prediction: Prediction, search: tuple[Path, ...] = (), all_links: bool = False) -> None:
         rig = prediction.rig
         text = prediction.urdf_text()
         dirs = package_dirs(rig.robot.path, *search)
@@ -94,6 +129,8 @@ class RobotView:
                     "Pinocchio cannot load (%s). Mesh URIs (package:// or relative) are looked up in the folders "
                     "above the URDF and in example-robot-data.", rig.robot.path, str(e).strip().splitlines()[0])
             self.visual_model = pin.buildGeomFromUrdfString(self.model, without_meshes(text), pin.GeometryType.VISUAL)
+        if not all_links:
+            self._keep(drawn_links(rig.robot, rig.chain))
         self.data = self.model.createData()
         self.visual_data = pin.GeometryData(self.visual_model)
         self.screen_M_root = scene_M_root(rig)
@@ -101,6 +138,13 @@ class RobotView:
         # a chain from another link than the root ([chain] base): every pose is drawn in that link's frame
         self._base = self.model.getFrameId(rig.base) if rig.base != rig.robot.root else None
         self._viz = None
+
+    def _keep(self, links: set[str]) -> None:
+        """Remove the visuals of every link not in ``links`` (a visual's parent frame is its link's frame)."""
+        names = [str(g.name) for g in self.visual_model.geometryObjects  # copied first: removing moves the rest
+                 if self.model.frames[g.parentFrame].name not in links]
+        for name in names:
+            self.visual_model.removeGeometryObject(name)
 
     def _column(self, name: str, path: Path) -> tuple[int, int]:
         jid = self.model.getJointId(name)

@@ -73,6 +73,8 @@ class SceneOptions:
         error_width: Radius of an error line, as a fraction of the screen's larger side [-].
         legend: Draw the legend (colours and error scale) beside the screen.
         palette: The colours.
+        all_links: Draw every link of the URDF; by default only those that move with the calibrated
+            chain and the base they stand on (:func:`calib.viz.robot.drawn_links`).
     """
 
     error_scale: float | None = None
@@ -81,6 +83,7 @@ class SceneOptions:
     error_width: float = 0.0012
     legend: bool = True
     palette: Palette = field(default_factory=Palette)
+    all_links: bool = False
 
     def __post_init__(self) -> None:
         if self.error_scale is not None and not (np.isfinite(self.error_scale) and self.error_scale > 0):

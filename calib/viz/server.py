@@ -2,9 +2,9 @@
 meshcat-server subprocess for the live view.
 
 The scene is drawn once into a :class:`SceneRecorder`. Its messages are then
-written into a standalone HTML page (:func:`static_html`, meshcat's static
-export format: the viewer's JavaScript inlined, followed by the scene's
-commands) or replayed to a :class:`MeshcatServer`.
+written into a standalone HTML page (:func:`static_html`: the viewer's
+JavaScript inlined, each distinct mesh file once, gzip-compressed, then the
+scene's commands) or replayed to a :class:`MeshcatServer`.
 """
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ from __future__ import annotations
 import atexit
 import base64
 import ctypes
+import gzip
 import html
 import logging
 import queue
@@ -67,13 +68,32 @@ _PAGE = """<!DOCTYPE html>
 {viewer_js}
 </script>
 <script>
-var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
-function calibCommand(b64) {{
+// Each distinct mesh file once, gzip-compressed and base64-encoded; a command names it by its index.
+var calibBlobs = [{blobs}];
+var calibQueue = [];
+function calibCommand() {{ calibQueue.push(Array.prototype.slice.call(arguments)); }}
+function calibBytes(b64) {{
     var s = atob(b64), bytes = new Uint8Array(s.length);
     for (var i = 0; i < s.length; i++) bytes[i] = s.charCodeAt(i);
-    viewer.handle_command_bytearray(bytes);
+    return bytes;
+}}
+async function calibGunzip(b64) {{
+    var stream = new Blob([calibBytes(b64)]).stream().pipeThrough(new DecompressionStream("gzip"));
+    return new Uint8Array(await new Response(stream).arrayBuffer());
+}}
+async function calibRun() {{
+    var blobs = await Promise.all(calibBlobs.map(calibGunzip));
+    var v = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
+    for (var parts of calibQueue) {{  // base64 pieces of one msgpack command, and indices of blobs between them
+        var chunks = parts.map(function (p) {{ return typeof p === "number" ? blobs[p] : calibBytes(p); }});
+        var bytes = new Uint8Array(chunks.reduce(function (n, c) {{ return n + c.length; }}, 0)), at = 0;
+        for (var c of chunks) {{ bytes.set(c, at); at += c.length; }}
+        v.handle_command_bytearray(bytes);
+    }}
+    window.viewer = v;  // defined once every command is applied
 }}
 {commands}
+calibRun();
 </script>
 </body>
 </html>
@@ -87,13 +107,71 @@ def viewer_js() -> str:
     return (Path(meshcat.__file__).parent / "viewer" / "dist" / "main.min.js").read_text(encoding="utf-8")
 
 
+BLOB_MIN_BYTES = 4096
+"""A value of a ``set_object`` command at least this long (a mesh file, a vertex buffer) is stored once, gzipped."""
+
+
 def static_html(messages: list[Message], title: str = "calib") -> str:
     """A page that shows the recorded scene with no server: everything is inlined.
 
-    The commands are applied synchronously, in the order they were recorded.
+    Every large value of the commands (a mesh file's contents) is written once,
+    however many visuals use it, gzip-compressed; the page inflates them
+    (``DecompressionStream``), then applies the commands in the order they
+    were recorded, and only then defines ``viewer``.
     """
-    commands = "\n".join(f'calibCommand("{base64.b64encode(data).decode("ascii")}");' for _, _, data in messages)
-    return _PAGE.format(title=html.escape(title), viewer_js=viewer_js(), commands=commands)
+    blobs: dict[bytes, int] = {}
+    calls = []
+    for kind, _, data in messages:
+        args = []
+        for piece in _pieces(data, _large_values(_unpacked(data)) if kind == "set_object" else []):
+            if isinstance(piece, bytes):
+                args.append(f'"{base64.b64encode(piece).decode("ascii")}"')
+            else:
+                args.append(str(blobs.setdefault(piece.value, len(blobs))))
+        calls.append(f"calibCommand({', '.join(args)});")
+    packed = ",\n".join(f'"{base64.b64encode(gzip.compress(b, 9, mtime=0)).decode("ascii")}"' for b in blobs)
+    return _PAGE.format(title=html.escape(title), viewer_js=viewer_js(), blobs=packed, commands="\n".join(calls))
+
+
+def _unpacked(data: bytes):
+    """A command decoded (strings that are not UTF-8, such as a binary mesh sent as a string, kept as bytes)."""
+    return umsgpack.unpackb(data, allow_invalid_utf8=True)
+
+
+class _Blob:
+    """A large value found in a command's bytes."""
+
+    def __init__(self, value: bytes) -> None:
+        self.value = value
+
+
+def _large_values(obj) -> list[bytes]:
+    """The encoded bytes of every value of at least :data:`BLOB_MIN_BYTES` in a decoded command."""
+    if isinstance(obj, (bytes, bytearray)):
+        return [bytes(obj)] if len(obj) >= BLOB_MIN_BYTES else []
+    if isinstance(obj, str):
+        raw = obj.encode("utf-8")
+        return [raw] if len(raw) >= BLOB_MIN_BYTES else []
+    if isinstance(obj, umsgpack.Ext):
+        return [obj.data] if len(obj.data) >= BLOB_MIN_BYTES else []
+    if isinstance(obj, dict):
+        return [v for item in obj.values() for v in _large_values(item)]
+    if isinstance(obj, (list, tuple)):
+        return [v for item in obj for v in _large_values(item)]
+    return []
+
+
+def _pieces(data: bytes, values: list[bytes]) -> list[bytes | _Blob]:
+    """``data`` cut around each of ``values`` (msgpack writes a value's bytes verbatim after its header)."""
+    found = sorted((data.find(v), v) for v in set(values))
+    out, at = [], 0
+    for start, value in found:
+        if start < at:  # not found (-1), or inside a value already cut out
+            continue
+        out += [data[at:start], _Blob(value)]
+        at = start + len(value)
+    out.append(data[at:])
+    return [p for p in out if not isinstance(p, bytes) or p]
 
 
 # ---------------------------------------------------------------- live server
