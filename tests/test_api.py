@@ -19,9 +19,19 @@ INIT = Path(calib.__file__)
 
 
 def test_every_exported_name_resolves():
-    """Each name of __all__ loads, and the analysis, pose-selection and run entry points are among them."""
+    """Each name of __all__ loads as the very object of the module it is documented in (a function or class of
+    that name, or a constant), and the analysis, pose-selection and run entry points are among them."""
+    import importlib
+
+    from calib import _EXPORTS
+
     for name in calib.__all__:
-        assert getattr(calib, name) is not None, name
+        value = getattr(calib, name)
+        assert value is getattr(importlib.import_module(_EXPORTS[name]), name), name
+        if callable(value) and hasattr(value, "__qualname__"):
+            assert value.__qualname__ == name, (name, value.__qualname__)
+        else:
+            assert isinstance(value, (tuple, str, frozenset, dict)), (name, type(value))
     for name in ("analyze", "select_poses", "check_identifiable", "StudyRun", "CalibrationRun", "paper_study",
                  "calibrate_measurements"):
         assert name in calib.__all__

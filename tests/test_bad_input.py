@@ -353,14 +353,15 @@ def test_bad_input_is_named(case: Case, tmp_path: Path):
     assert "\n" not in message.strip()
 
 
-def test_every_issue_case_is_covered():
-    """The table holds a case for each bad input the issue lists."""
-    whats = " | ".join(c.what for c in CASES)
-    for needle in ("malformed XML", "no path from the root", "frame named in the setup", "mimic", "unknown key",
-                   "wrong type", "laser rotations", "no beam", "empty file", "header but no poses", "truncated",
-                   "duplicate header", "missing column", "unknown column", "NaN", "inf", "text in a number",
-                   "outside its limits", "degrees", "millimetres", "duplicate row", "fewer poses", "rank-deficient"):
-        assert needle in whats, needle
+@pytest.mark.parametrize("load", ["rig", "measurements"])
+def test_the_unmodified_inputs_load(load: str, tmp_path: Path):
+    """The files the URDF, setup and measurement cases start from (MyBot's URDF and setup, eight measured poses)
+    load through the same loaders without error: each case's error comes from its one change."""
+    rig_files()(tmp_path)
+    csv_file(lambda: "\n".join(csv_lines()) + "\n")(tmp_path)
+    run(Case("control", "unmodified", lambda root: None, load, InputError, CSV), tmp_path)
+    if load == "measurements":
+        assert len(read_measurements(tmp_path / CSV, mybot_rig())) == 8
 
 
 def test_missing_mesh_warns_and_loads(tmp_path: Path, caplog):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -65,7 +66,9 @@ def test_simulate_then_calibrate(tmp_path, robot):
     measured = read_measurements(data, rig)
     test = np.isin(measured.lines, results["split"]["testing_lines"])
     assert test.sum() == 30
-    d = np.linalg.norm(rig.spots(measured.q[test]) - measured.spots[test], axis=-1)
+    # the distances from the calibrated URDF's own nominal model (not the run's perturbed one), pose by pose
+    d = np.array([[math.hypot(*(spot - predicted)) for spot, predicted in zip(measured.spots[i], rig.spots(q[None])[0])]
+                  for i, q in zip(np.flatnonzero(test), measured.q[test])])
     # Gaussian noise of sigma 0.5 mm: E||n|| = 0.63 mm; the model error adds a little on top
     assert d.mean() < 0.0005 * 1.6
     after = results["sets"]["testing"]["after"]

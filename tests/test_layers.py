@@ -15,7 +15,7 @@ import pytest
 PACKAGE = Path(__file__).resolve().parent.parent / "calib"
 
 LAYERS = {
-    "calib.errors": 0, "calib.files": 0, "calib.threads": 0,
+    "calib.errors": 0, "calib.files": 0, "calib.threads": 0, "calib.workers": 0,
     "calib.model": 1,
     "calib.measurements": 2,
     "calib.images": 2,

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
 
-from calib.analysis.accuracy import distance_stats
 from calib.errors import InputError
 from calib.measurements.simulation import simulate
 from calib.model.noise import NoiseModel
@@ -91,16 +91,28 @@ def test_calibration_run_steps_and_figures(calibration, mybot):
     run = calibration
     assert run.converged and run.identifiability.identifiable and run.rejected_lines == ()
     assert run.calibration.poses == 45 and run.testing.poses == 15 and len(run.kept) == 45
-    test = run.data.subset(run.split.testing)
-    after = distance_stats(mybot.spots(test.q, run.result.estimate, check=False), test.spots, mybot.laser_names)
-    np.testing.assert_allclose(run.testing.after.mean, after.mean, rtol=1e-12)
+    doc = calibration_results(run)
+    # recomputed apart from the run's code path (one pose at a time, each distance a hypot of the (y, z)
+    # differences): a wrong set, estimate, beam order or statistic would show
+    held = run.split.testing.tolist()
+    assert len(held) == 15 and not set(held) & set(run.split.calibration.tolist())
+    after, before = np.zeros((len(held), 3)), np.zeros((len(held), 3))
+    for row, i in enumerate(held):
+        predicted = mybot.spots(run.data.q[i:i + 1], run.result.estimate, check=False)[0]
+        nominal = mybot.spots(run.data.q[i:i + 1], check=False)[0]
+        for beam in range(3):
+            measured = run.data.spots[i, beam]
+            after[row, beam] = math.hypot(*(measured - predicted[beam]))
+            before[row, beam] = math.hypot(*(measured - nominal[beam]))
+    np.testing.assert_allclose(run.testing.after.mean, after.mean(axis=0), rtol=1e-12)
+    np.testing.assert_allclose(run.testing.after.max, after.max(axis=0), rtol=1e-12)
+    np.testing.assert_allclose(run.testing.before.mean, before.mean(axis=0), rtol=1e-12)
     assert np.all(run.testing.after.mean < run.testing.before.mean / 10)
     # the prediction with noise is what the held-out distances should show (Gaussian 0.5 mm: about 0.63 mm);
     # over 15 poses x 3 beams the sample mean has a relative spread of about 6 %
     ratio = run.testing.after.mean.mean() / run.testing.predicted_measured_distance.mean()
     assert abs(ratio - 1) < 0.2, ratio
-    doc = calibration_results(run)
-    assert doc["sets"]["testing"]["after"]["l2"]["mean"] == pytest.approx(after.mean[1] * 1e3, rel=1e-12)
+    assert doc["sets"]["testing"]["after"]["l2"]["mean"] == pytest.approx(after[:, 1].mean() * 1e3, rel=1e-12)
     assert doc["split"]["testing_lines"] == run.data.lines[run.split.testing].tolist()
     assert {"method", "converged", "stop_reason", "sets", "outliers", "parameters", "split"} <= set(doc)
 

@@ -9,9 +9,7 @@ from __future__ import annotations
 
 import csv
 import io
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Callable
 
@@ -22,6 +20,7 @@ from calib.images.extract import REASONS, ExtractionOptions, ImageResult, extrac
 from calib.images.markers import MarkerLayout
 from calib.images.poses import PoseImages
 from calib.measurements.dataset import MeasurementSet
+from calib.workers import map_in_processes
 
 
 @dataclass(frozen=True)
@@ -170,9 +169,6 @@ def extract_folder(poses: PoseImages, camera: CameraModel, layout: MarkerLayout,
             if progress:
                 progress(1)
     else:
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"), initializer=_single_core) as ex:
-            for r in ex.map(_extract_pose, tasks):
-                results.append(r)
-                if progress:
-                    progress(1)
+        results = map_in_processes(_extract_pose, tasks, jobs, start="spawn", initializer=_single_core,
+                                   on_result=lambda _: progress(1) if progress else None)
     return FolderResult(poses, tuple(results))

@@ -17,13 +17,13 @@ repeats trials over seeds (optionally in parallel processes);
 
 from __future__ import annotations
 
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
 
 from calib.threads import single_thread
+from calib.workers import map_in_processes
 from calib.analysis.accuracy import distance_stats, predicted_mean
 from calib.estimators import CalibrationResult, EKFOptions, calibrate
 from calib.measurements.dataset import MeasurementSet
@@ -153,7 +153,9 @@ def _mm(rig: Rig, values: np.ndarray) -> dict[str, float]:
     return {l: float(v * 1e3) for l, v in zip(rig.laser_names, values)}
 
 
-def _trial_in_process(urdf: str, setup: str | None, seed: int, options: StudyOptions) -> Trial:
+def _trial_in_process(task: tuple[str, str | None, int, StudyOptions]) -> Trial:
+    """One trial in a worker process: (URDF path, setup path, seed, options)."""
+    urdf, setup, seed, options = task
     return run_trial(load_rig(urdf, setup), seed, options)
 
 
@@ -166,10 +168,5 @@ def run_study(rig: Rig, options: StudyOptions = StudyOptions(),
         return [run_trial(rig, s, options, progress) for s in seeds]
     urdf = str(rig.robot.path)
     setup = str(rig.setup.path) if rig.setup.path else None
-    with ProcessPoolExecutor(max_workers=options.jobs) as pool:
-        futures = [pool.submit(_trial_in_process, urdf, setup, s, options) for s in seeds]
-        out = []
-        for f in futures:
-            out.append(f.result())
-            progress(len(options.cases))
-        return out
+    return map_in_processes(_trial_in_process, [(urdf, setup, s, options) for s in seeds], options.jobs,
+                            on_result=lambda _: progress(len(options.cases)))
