@@ -357,3 +357,45 @@ def test_fast_cdr_path_equals_rosbags(tmp_path, storage, monkeypatch):
             assert np.array_equal(getattr(a, field), getattr(b, field)), (a.request, field)
         assert a.frame == b.frame and a.skipped == b.skipped
     assert len(fast[0].t) == 133 and fast[0].skipped == {"without every joint of the chain": 67}
+
+
+def test_two_markers_from_tf_child_frames(tmp_path, rig):
+    """Two --points on /tf, one per child frame, fill a two-marker setup's columns, each from its own transforms."""
+    setup = tmp_path / "two.toml"
+    setup.write_text(POINTS_SETUP.read_text().replace('markers = { m1 = "tool0" }', 'markers = { m1 = "tool0", m2 = "tool0" }'))
+    two = load_rig(UR10, setup)
+    q = _postures(two, 5, seed=9)
+    path, truth = _bag(tmp_path, two, q, message="tf")
+    spec = ImportSpec("/joint_states", points=(("/tf", TF_CHILD, "m1"), ("/tf", "other_marker", "m2")))
+    result = import_bag(path, two, spec)
+    got = read_data_text(tmp_path, two, result.csv)
+    assert got.points.shape == (5, 2, 3)
+    for k in range(2):  # the simulator's other_marker carries the same transform as marker_1
+        assert np.linalg.norm(got.points[:, k] - truth[:, :3], axis=1).max() < 1e-4
+    assert set(result.pairing.offsets) == {f"/tf:{TF_CHILD}", "/tf:other_marker"}
+
+
+def test_image_messages_raw_and_compressed():
+    """A CompressedImage is written as the bytes it holds; an rgb8 Image is written as PNG with its colours in
+    OpenCV's BGR order; both give the same thumbnail as the mono8 image of the same grey scene."""
+    import cv2
+    from rosbags.typesys import Stores, get_typestore
+
+    from calib.measurements.rosbag.images import image_file, pixels, thumbnail
+
+    T = get_typestore(Stores.ROS2_HUMBLE).types
+    header = T["std_msgs/msg/Header"](T["builtin_interfaces/msg/Time"](0, 0), "camera")
+    grey = np.random.default_rng(0).integers(0, 255, (30, 40), dtype=np.uint8)
+    mono = T["sensor_msgs/msg/Image"](header, 30, 40, "mono8", 0, 40, grey.ravel())
+    rgb = T["sensor_msgs/msg/Image"](header, 30, 40, "rgb8", 0, 120, np.repeat(grey[..., None], 3, axis=2).ravel())
+    png = cv2.imencode(".png", grey)[1].tobytes()
+    compressed = T["sensor_msgs/msg/CompressedImage"](header, "png", np.frombuffer(png, dtype=np.uint8))
+    assert image_file(compressed) == (".png", png)
+    colour = np.zeros((2, 2, 3), dtype=np.uint8)
+    colour[..., 0] = 200  # red in rgb8
+    red = T["sensor_msgs/msg/Image"](header, 2, 2, "rgb8", 0, 6, colour.ravel())
+    assert pixels(red)[0, 0].tolist() == [0, 0, 200]
+    ext, data = image_file(mono)
+    assert ext == ".png" and np.array_equal(cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED), grey)
+    assert np.allclose(thumbnail(mono), thumbnail(rgb), atol=2 / 255) and np.allclose(thumbnail(mono),
+                                                                                        thumbnail(compressed))
