@@ -399,3 +399,17 @@ def test_image_messages_raw_and_compressed():
     assert ext == ".png" and np.array_equal(cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED), grey)
     assert np.allclose(thumbnail(mono), thumbnail(rgb), atol=2 / 255) and np.allclose(thumbnail(mono),
                                                                                         thumbnail(compressed))
+
+
+def test_cli_defaults_are_the_library_defaults():
+    """The command's threshold defaults are those of StillOptions and ImportSpec (written twice so that
+    `calib --help` loads no numpy)."""
+    import inspect
+
+    from calib.cli.importers import rosbag
+
+    params = inspect.signature(rosbag).parameters
+    d, spec = StillOptions(), ImportSpec("/j")
+    pairs = {"still_speed": d.speed, "still_time": d.time, "trim": d.trim, "still_window": d.window,
+             "still_image": spec.image_speed, "stamps": spec.stamps}
+    assert {k: params[k].default.default for k in pairs} == pairs
