@@ -413,3 +413,13 @@ def test_cli_defaults_are_the_library_defaults():
     pairs = {"still_speed": d.speed, "still_time": d.time, "trim": d.trim, "still_window": d.window,
              "still_image": spec.image_speed, "stamps": spec.stamps}
     assert {k: params[k].default.default for k in pairs} == pairs
+
+
+def test_a_wrong_given_offset_pairs_nothing(tmp_path, rig):
+    """--clock-offset 2.0 on a bag whose clocks differ by 0.7 s: the windows no longer overlap long enough, so
+    no posture is paired (exit 2, the reasons named, no file), rather than a posture paired with a move."""
+    path, _ = _bag(tmp_path, rig, _postures(rig, 4))
+    out = tmp_path / "m.csv"
+    result = _points_cli(path, out, "--points", "/tracker/point:m1", "--clock-offset", "2.0")
+    assert result.exit_code == 2 and "no static posture found" in result.output
+    assert "too short once paired" in result.output and not out.exists()

@@ -114,8 +114,8 @@ def import_bag(path: str | Path, rig: Rig, spec: ImportSpec) -> BagImport:
         raise _offset_error(e, path, joints.request.name) from None
     if not pairing.postures:
         raise BagError(f"no static posture found: {_why_none(pairing)}", path=path, topic=spec.joints,
-                       hint="Check --still-speed and --still-time against the report of `--report` "
-                            "(the robot must hold each posture at least --still-time after trimming).")
+                       hint="The robot must hold each posture at least --still-time after trimming, every "
+                            "measuring stream too; check --still-speed, --still-time and --clock-offset.")
     csv = _measurement_csv(path, rig, spec, pairing) if (spec.points or spec.poses or spec.labels) else None
     files, poses_csv = _image_files(path, rig, spec, pairing) if images is not None else ({}, None)
     return BagImport(path, pairing, streams, csv, files, poses_csv)
