@@ -8,7 +8,7 @@ from typing import Optional
 import typer
 
 from calib.cli.common import (FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, console, err_console, guarded,
-                              print_selection, progress, refuse, resolve_rig_paths, spots_only)
+                              given, print_selection, progress, refuse, resolve_rig_paths, spots_only)
 from calib.cli.images import IMAGES_RUN_OPT, IMAGES_SIM_OPT, RENDER_OPT, extract_images, image_renderer  # images
 from calib.errors import InputError
 
@@ -67,8 +67,7 @@ MEASUREMENT_FLAGS = {"method": "--method", "test_fraction": "--test-fraction", "
                      "noise_sigma": "--noise-sigma", "reject": "--reject", "outlier_sigmas": "--outlier-sigmas",
                      "fixed_sigma": "--fixed-sigma"}
 """Flags of the calibration from --measurements only."""
-SPOTS_CALIBRATION_FLAGS = {"method": "--method", "test_fraction": "--test-fraction", "prior": "--prior",
-                           "reject": "--reject"}
+SPOTS_CALIBRATION_FLAGS = {"prior": "--prior", "reject": "--reject"}
 """Flags of the laser-spot calibration that the other measurement kinds do not take."""
 OPTION_FLAGS = {"method": "--method", "loss": "--loss", "use_prior": "--prior", "sigma": "--noise-sigma",
                 "test_fraction": "--test-fraction"}
@@ -151,9 +150,12 @@ def run(
                              key="--images")
         if measurements is None:
             raise InputError(f"measurement.kind = \"{rig.kind}\" needs --measurements FILE.csv.", key="--measurements")
-        refuse(ctx, SPOTS_CALIBRATION_FLAGS, f"to measurement.kind = \"{rig.kind}\" (its run estimates with the "
-                                            "damped least squares and a held-out --test file)")
-        job = _kind_job(measurements, test, loss, noise_sigma, outlier_sigmas, fixed_sigma)
+        refuse(ctx, SPOTS_CALIBRATION_FLAGS, f"to measurement.kind = \"{rig.kind}\" (its run always adds the "
+                                            "setup's prior on the physical errors)")
+        if test is not None and given(ctx, "test_fraction"):
+            raise InputError("give --test FILE or --test-fraction, not both.", key="--test-fraction")
+        fraction = test_fraction if given(ctx, "test_fraction") else 0.0
+        job = _kind_job(measurements, test, loss, noise_sigma, outlier_sigmas, fixed_sigma, method, fraction, seed)
     elif fixed_sigma:
         raise InputError("--fixed-sigma goes with the measurement kinds that have a setup sigma; for laser spots "
                          "give the camera noise with --noise-sigma.", key="--fixed-sigma")
@@ -199,18 +201,28 @@ def _calibration_job(measurements, seed, method, test_fraction, loss, prior, noi
     return job
 
 
-def _kind_job(measurements, test, loss, noise_sigma, outlier_sigmas, fixed_sigma=False):
+def _kind_job(measurements, test, loss, noise_sigma, outlier_sigmas, fixed_sigma=False, method="lm",
+              test_fraction=0.0, seed=0):
     """Calibrate a measurement kind with nuisance parameters (sockets, points, poses, plane) once the rig is loaded."""
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
-    from calib.measurements.kinds import read_data
+    import numpy as np
+
+    from calib.measurements.kinds import held_out_indices, read_data
     from calib.report.outputs import kind_outputs
     from calib.runs.kinds import KindRunOptions, calibrate_kind
 
-    options = KindRunOptions(loss=loss, sigma=noise_sigma, outlier_threshold=outlier_sigmas, fixed_sigma=fixed_sigma)
+    options = KindRunOptions(loss=loss, sigma=noise_sigma, outlier_threshold=outlier_sigmas, fixed_sigma=fixed_sigma,
+                             method=method)
 
     def job(rig, selection):
         data = read_data(measurements, rig)
         held_out = read_data(test, rig) if test is not None else None
+        if test_fraction > 0:  # seeded; sockets hold out whole placements
+            test_rows = held_out_indices(rig, data, test_fraction, seed)
+            if len(test_rows) == 0:
+                raise InputError(f"--test-fraction {test_fraction} holds out no pose of {len(data)}.",
+                                 key="--test-fraction")
+            data, held_out = data.subset(np.setdiff1d(np.arange(len(data)), test_rows)), data.subset(test_rows)
         with progress("calibrating", None):
             return kind_outputs(calibrate_kind(rig, data, options, held_out))
 

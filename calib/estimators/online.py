@@ -150,3 +150,95 @@ def online_ekf(rig: Rig, data: MeasurementSet, *, prior: Prior | None = None, si
                              "P": f.P})
     # the filter's own covariance is the right one here: it includes the prior
     return dataclasses.replace(result, covariance=f.P)
+
+
+def online_ekf_rows(problem: Problem, prior: Prior | None, sigma: float, options: OnlineOptions = OnlineOptions(),
+                    nuisance_sigma: tuple[float, float] = (10.0, 1.0), passes: int = 1, tol: float = 1e-12
+                    ) -> R.CalibrationResult:
+    """The online EKF over ``x = [dk; nuisance]`` of any measurement kind, one pose's rows at a time.
+
+    The state starts at ``problem.x0`` with covariance ``P0``: the prior's on ``dk`` (its full covariance, so a
+    base set's correlated prior too; 10 mm / 1 deg without one) and ``nuisance_sigma²`` on the nuisance
+    parameters. Each pose's rows (those of ``problem.data_residual``, in pose order) are one iterated update
+    with ``R = sigma² I``; the rows that belong to no single pose (a sockets placement's distances) are one
+    last update. The problem's own prior rows are not used: ``P0`` carries the prior.
+
+    With ``passes > 1``, once every pose is in, every row is relinearised at the last estimate and the
+    linearised problem is solved again from ``P0``: what a Kalman pass over the same rows gives, computed in
+    information form (``(JᵀJ / σ² + P0⁻¹) δ = Jᵀe / σ² + P0⁻¹ (x0 - x)``, without the pass's rounding). A pass is
+    one Gauss-Newton step of the MAP problem, halved while it raises the MAP cost; the passes stop when the
+    estimate moves by less than ``tol`` (relative). One pass is the online estimate; the later ones relinearise the early poses, whose first
+    linearisation was far from the final estimate.
+
+    Each update evaluates the whole observation and uses its pose's rows: O(n²) kinematics for n poses, for
+    correctness on every kind rather than speed.
+
+    Args:
+        problem: Residuals and Jacobian of any kind (its prior, if any, is ignored: pass it as ``prior``).
+        prior: Prior on ``dk``; None = the setup's on the physical errors.
+        sigma: Noise per residual coordinate [m].
+        options: Relinearisations per update (process noise and thresholds are not used here).
+        nuisance_sigma: Initial standard deviation of the nuisance lengths [m] and angles [rad].
+    """
+    start = time.perf_counter()
+    p, k = problem.n_robot, len(problem.nuisance)
+    prior = Prior.from_spec(problem.rig) if prior is None else prior
+    P = np.zeros((p + k, p + k))
+    P[:p, :p] = np.linalg.inv(prior.information)
+    P[p:, p:] = np.diag(problem.nuisance.scale(*nuisance_sigma) ** 2)
+    x = problem.x0.copy()
+    x[:p] = prior.mean
+    obs = problem.observation
+    n = len(problem.data)
+    per_pose = obs.data_residual(np.zeros(obs.n_data)).size // n
+    groups = [np.arange(i * per_pose, (i + 1) * per_pose) for i in range(n)]
+    if obs.n_data > n * per_pose:
+        groups.append(np.arange(n * per_pose, obs.n_data))
+    history, P0, start_x = [], P.copy(), x.copy()
+    for rows in groups:
+        x_prior = x.copy()
+        for _ in range(max(1, options.iterations_per_pose)):
+            e, J = obs.evaluate(x[:p], x[p:])
+            e, J = e[rows], J[rows]
+            # iterated EKF: e = measured - predicted at x; the innovation about x_prior adds J (x - x_prior)
+            y = e + J @ (x - x_prior)
+            S = J @ P @ J.T + sigma**2 * np.eye(len(rows))
+            K = scipy.linalg.solve(S, J @ P, assume_a="pos").T
+            x = x_prior + K @ y
+        I_KJ = np.eye(p + k) - K @ J
+        P = I_KJ @ P @ I_KJ.T + sigma**2 * K @ K.T  # Joseph form
+        history.append(x.copy())
+    done = 1
+    info0 = np.linalg.inv(P0)
+
+    def map_cost(x: np.ndarray, e: np.ndarray) -> float:
+        d = x - start_x
+        return float(e @ e) / sigma**2 + float(d @ info0 @ d)
+
+    e_all, J_all = obs.evaluate(x[:p], x[p:])
+    while done < passes:  # relinearise every row at the last estimate: the linearised problem, solved at once
+        x_bar, cost = x, map_cost(x, e_all)
+        A = J_all.T @ J_all / sigma**2 + info0
+        factor = scipy.linalg.cho_factor(A)
+        step = scipy.linalg.cho_solve(factor, J_all.T @ e_all / sigma**2 + info0 @ (start_x - x_bar))
+        for _ in range(30):  # halve a step that raises the MAP cost (a nonlinear valley)
+            x = x_bar + step
+            e_new, J_new = obs.evaluate(x[:p], x[p:])
+            if map_cost(x, e_new) <= cost:
+                break
+            step = step / 2
+        else:
+            x, e_new, J_new = x_bar, e_all, J_all
+        e_all, J_all = e_new, J_new
+        P = scipy.linalg.cho_solve(factor, np.eye(p + k))
+        done += 1
+        history.append(x.copy())
+        if np.linalg.norm(x - x_bar) <= tol * np.linalg.norm(x):
+            break
+    plain = Problem(problem.rig, problem.data, observation=obs)
+    message = "all poses used" + (f", {done} passes" if done > 1 else "")
+    result = R.finish(plain, "online-ekf", x, sigma=sigma, iterations=done * len(groups),
+                      wall_time=time.perf_counter() - start, converged=True, stop_reason=R.TOLERANCE,
+                      message=message, cost_history=[float(np.sum(plain.residual(x) ** 2))],
+                      extra={"history": np.array(history), "poses_used": n, "passes": done, "P": P})
+    return dataclasses.replace(result, covariance=P)

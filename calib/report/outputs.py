@@ -17,6 +17,7 @@ from typing import Iterable
 
 import numpy as np
 
+from calib.estimators import METHOD_NAMES
 from calib.files import atomic_write_all, check_writable
 from calib.measurements.dataset import MeasurementSet
 from calib.images.extract import REASONS
@@ -242,7 +243,7 @@ def kind_outputs(run: KindRun) -> RunOutput:
                                      "scene.html": scene_html(scene)}
     gauge = run.calibration.selection.gauge
     intro = [f"Calibration of `{rig.robot.name}` from `{data.source}` ({rig.kind}, {len(data)} poses) with "
-             f"damped least squares, loss `{o.loss}`, prior {'on' if o.use_prior else 'off'}: "
+             f"{METHOD_NAMES[o.method]}, loss `{o.loss}`, prior {'on' if o.use_prior else 'off'}: "
              f"{'converged' if result.converged else 'did NOT converge'}; {result.message}",
              f"Gauge fixed at nominal: {', '.join(gauge) or 'none'}; {len(base.parameters)} base "
              f"parameters estimated with {len(result.nuisance)} nuisance parameters (docs/real-data.md).",

@@ -26,8 +26,12 @@ import numpy as np
 
 from calib.analysis.gauge import GaugeSelection, base_prior, select_base, without_gauge
 from calib.analysis.outliers import MAD_TO_SIGMA, THRESHOLD
-from calib.estimators import CalibrationResult, LMOptions, Prior
+from calib.errors import InputError
+from calib.estimators import CalibrationResult, EKFOptions, GaussNewtonOptions, LMOptions, Prior, check_method
+from calib.estimators.ekf import ekf
 from calib.estimators.lm import levenberg_marquardt
+from calib.estimators.lse import gauss_newton
+from calib.estimators.online import online_ekf_rows
 from calib.estimators.lm_normal import NormalLMOptions, normal_lm
 from calib.estimators.problem import Problem
 from calib.measurements.kinds import kind_of, sockets
@@ -47,6 +51,12 @@ class KindRunOptions:
         sigma: Noise per coordinate [m], kept fixed; None = the setup's ``measurement.sigma`` as the start of
             :func:`estimate_sigma` (or kept fixed with ``fixed_sigma``).
         fixed_sigma: Keep the setup's σ instead of estimating it from the residuals.
+        method: ``lm`` (damped least squares), ``lse`` (Gauss-Newton), ``ekf`` (the paper's batch-iterated EKF)
+            or ``online-ekf`` (one pose at a time), all over ``[dk; nuisance]`` with the gauge fixed; the first
+            three reach the same MAP estimate (prior rows included), the online EKF approaches it in one pass
+            and weighs every pose with the setup's σ (it cannot see the residuals of poses to come).
+        online_passes: With ``online-ekf``: passes over the poses, each later one relinearised at the last
+            estimate (:func:`calib.estimators.online.online_ekf_rows`); 1 = the online estimate.
         outlier_threshold: Poses whose residual distance exceeds this many σ are listed.
         selection: ``"base"`` (the gauge fixed and a base set of the rest, :mod:`calib.analysis.gauge`) or
             ``"all"`` (the gauge fixed, every other candidate estimated: the damped solver handles the
@@ -58,6 +68,8 @@ class KindRunOptions:
     use_prior: bool = True
     sigma: float | None = None
     fixed_sigma: bool = False
+    method: str = "lm"
+    online_passes: int = 1
     outlier_threshold: float = THRESHOLD
     selection: str | None = None
 
@@ -66,6 +78,10 @@ class KindRunOptions:
             raise ValueError(f"selection must be 'base' or 'all', not {self.selection!r}")
         if self.sigma is not None and not self.sigma > 0:
             raise ValueError(f"sigma must be a positive number of metres, not {self.sigma!r}")
+        check_method(self.method)
+        if self.loss != "linear" and self.method != "lm":
+            raise InputError(f"loss {self.loss!r} goes with method 'lm', not {self.method!r}.", key="loss",
+                             hint="Use --method lm with a robust loss, or --loss linear.")
 
 
 SIGMA_FLOOR = 1e-3
@@ -76,6 +92,12 @@ SIGMA_RTOL = 0.01
 within the linear loss's one run)."""
 SIGMA_ITERATIONS = 8
 """At most this many fits."""
+GAUSS_NEWTON = GaussNewtonOptions(tol=1e-13, cost_tol=1e-15, max_iterations=200)
+"""Gauss-Newton's stopping rule here: the step below 1e-13 (m, rad), or the cost settled to 1e-15."""
+EKF = EKFOptions(tol=1e-13, cost_tol=1e-15, max_iterations=2000)
+"""The batch EKF here: ``R = σ² I`` (set per fit: the rows are in metres of noise σ), the paper's ``P0 = Q =
+1e-4 I`` (1 cm, 0.57 deg: the prior's scale), so that a step is about Gauss-Newton's where the data decide and
+half of it where only the prior does; the fixed point, the MAP estimate, does not depend on them."""
 WARM_START = NormalLMOptions(tau=1e-12)
 """The damping of the fits after the first (σ re-estimated: the previous estimate is near the minimum)."""
 
@@ -270,15 +292,16 @@ def fit(rig: Rig, data, options: KindRunOptions = KindRunOptions()) -> KindCalib
     observation = Problem(base, data).observation
     setup_sigma = observation.sigma
     dof = observation.n_data - selection.rank - len(observation.nuisance)
-    if options.sigma is not None or options.fixed_sigma or dof <= 0:
+    online = options.method == "online-ekf"
+    if options.sigma is not None or options.fixed_sigma or dof <= 0 or online:
         sigma = options.sigma if options.sigma is not None else setup_sigma
-        source = "given" if options.sigma is not None else ("setup" if options.fixed_sigma
+        source = "given" if options.sigma is not None else ("setup" if options.fixed_sigma or online
                                                             else "setup (no degrees of freedom)")
-        result = _solve(base, data, observation, prior, sigma, options.loss)
+        result = _solve(base, data, observation, prior, sigma, options)
         estimate = SigmaEstimate(float(sigma), source, float(setup_sigma), 1, int(dof))
         return KindCalibration(selection, result, float(sigma), base, estimate)
     floor = SIGMA_FLOOR * setup_sigma
-    if options.loss == "linear":  # σ re-estimated within one run (lm_normal's ``noise``)
+    if options.loss == "linear" and options.method == "lm":  # σ re-estimated within one run (lm_normal's ``noise``)
         problem = Problem(base, data, prior=prior, sigma=setup_sigma if prior is not None else None,
                           observation=observation)
         result = normal_lm(problem, sigma=None if prior is None else setup_sigma,
@@ -290,8 +313,8 @@ def fit(rig: Rig, data, options: KindRunOptions = KindRunOptions()) -> KindCalib
         estimate = SigmaEstimate(float(result.sigma), source, float(setup_sigma), fits, int(dof))
         return KindCalibration(selection, result, float(result.sigma), base, estimate)
     sigma, x, fits = float(setup_sigma), None, 0
-    while True:  # a robust loss: fit, then σ from the residuals (robustly), until σ settles
-        result = _solve(base, data, observation, prior, sigma, options.loss, x)
+    while True:  # fit, then σ from the residuals (robustly for a robust loss), until σ settles
+        result = _solve(base, data, observation, prior, sigma, options, x)
         fits += 1
         new, source = estimate_sigma(result, dof, options.loss, setup_sigma)
         if prior is None:
@@ -322,12 +345,20 @@ def estimate_sigma(result: CalibrationResult, dof: int, loss: str, setup_sigma: 
     return (value, "estimated") if value > floor else (floor, "floor")
 
 
-def _solve(rig: Rig, data, observation, prior: Prior | None, sigma: float, loss: str,
+def _solve(rig: Rig, data, observation, prior: Prior | None, sigma: float, options: KindRunOptions,
            x0: np.ndarray | None = None) -> CalibrationResult:
+    """One fit by ``options.method`` with σ fixed at ``sigma`` (the prior's rows in the problem)."""
     problem = Problem(rig, data, prior=prior, sigma=sigma if prior is not None else None, observation=observation)
-    if loss == "linear":  # a warm start (σ re-estimated) is near the minimum: start almost undamped
+    if options.method == "online-ekf":
+        return online_ekf_rows(problem, prior if prior is not None else Prior.from_spec(rig), sigma,
+                               passes=options.online_passes)
+    if options.method == "lse":
+        return gauss_newton(problem, GAUSS_NEWTON, sigma=sigma, dk0=x0)
+    if options.method == "ekf":
+        return ekf(problem, replace(EKF, r=sigma**2), sigma=sigma, dk0=x0)
+    if options.loss == "linear":  # a warm start (σ re-estimated) is near the minimum: start almost undamped
         return normal_lm(problem, NormalLMOptions() if x0 is None else WARM_START, sigma=sigma, x0=x0)
-    return levenberg_marquardt(problem, LMOptions(loss=loss), sigma=sigma, dk0=x0)
+    return levenberg_marquardt(problem, LMOptions(loss=options.loss), sigma=sigma, dk0=x0)
 
 
 def _rescaled(result: CalibrationResult, sigma: float) -> CalibrationResult:

@@ -6,7 +6,9 @@ Each kind is one module with the same small interface:
 * ``DATA``: its data-set class (``q`` (n, n_joints), ``source``, ``lines``, ``subset``);
 * ``read(path, rig)``: its file reader, raising errors that name file, line and column;
 * ``observe(rig, data)``: an :class:`~calib.measurements.kinds.base.Observation`,
-  the residual and analytic Jacobian over ``[dk; nuisance]``.
+  the residual and analytic Jacobian over ``[dk; nuisance]``;
+* optionally ``held_out_indices(data, fraction, rng)``: which poses ``--test-fraction`` holds out (default:
+  poses at random; sockets: whole placements).
 
 Adding a kind is one module here and one line in :data:`KINDS`.
 """
@@ -15,6 +17,8 @@ from __future__ import annotations
 
 from pathlib import Path
 from types import ModuleType
+
+import numpy as np
 
 from calib.measurements.kinds import plane, points, poses, sockets, spots
 from calib.measurements.kinds.base import Nuisance, Observation
@@ -34,6 +38,17 @@ def read_data(path: str | Path, rig: Rig):
     return kind_of(rig).read(path, rig)
 
 
+def held_out_indices(rig: Rig, data, fraction: float, seed: int) -> np.ndarray:
+    """Sorted pose indices to hold out for testing, seeded: the kind's own rule (``held_out_indices`` of its
+    module: sockets hold out whole placements), else about ``fraction`` of the poses at random."""
+    rng = np.random.default_rng(seed)
+    rule = getattr(kind_of(rig), "held_out_indices", None)
+    if rule is not None:
+        return rule(data, fraction, rng)
+    n = len(data)
+    return np.sort(rng.permutation(n)[: int(round(fraction * n))])
+
+
 def observe(rig: Rig, data) -> Observation:
     """The observation model of ``data`` (a data set of any kind) on ``rig``."""
     for module in KINDS.values():
@@ -42,4 +57,4 @@ def observe(rig: Rig, data) -> Observation:
     raise TypeError(f"no measurement kind reads {type(data).__name__}")
 
 
-__all__ = ["KINDS", "Nuisance", "Observation", "kind_of", "observe", "read_data"]
+__all__ = ["KINDS", "Nuisance", "Observation", "held_out_indices", "kind_of", "observe", "read_data"]

@@ -304,6 +304,18 @@ class SocketObservation:
         return gauss_newton_nuisance(self, dk, start) if self.pairs else start
 
 
+def held_out_indices(data: SocketSet, fraction: float, rng: np.random.Generator) -> np.ndarray:
+    """Sorted pose indices of whole placements, about ``fraction`` of the placements (at least one, not all).
+
+    A held-out placement's socket centres are re-estimated with the calibrated kinematics fixed, so its poses
+    must not be split between calibration and testing.
+    """
+    labels = list(data.placements)
+    n = min(max(1, int(round(fraction * len(labels)))), len(labels) - 1) if fraction > 0 else 0
+    chosen = [labels[i] for i in rng.permutation(len(labels))[:n]]
+    return np.flatnonzero(np.isin(data.placement, chosen))
+
+
 def observe(rig: Rig, data: SocketSet) -> SocketObservation:
     return SocketObservation(rig, data)
 
