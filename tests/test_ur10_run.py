@@ -89,14 +89,9 @@ def test_the_scene_file_is_small(ur10_run):
 @pytest.mark.browser
 def test_the_scene_draws_the_robot_in_chromium(ur10_run):
     """The page, opened from disk in headless Chromium, inflates its meshes and draws the UR10's seven links."""
-    import os
-
     from browser import Browser, find_chromium
 
-    if find_chromium() is None:
-        if os.environ.get("CALIB_SKIP_BROWSER") == "1":
-            pytest.skip("CALIB_SKIP_BROWSER=1 and no chromium: the viewer is not rendered")
-        pytest.fail("no chromium: install the Debian package 'chromium', or set CALIB_SKIP_BROWSER=1")
+    assert find_chromium() is not None  # conftest.py skips (or, with CALIB_REQUIRE_BROWSER=1, fails) without it
     robot_meshes = ("(() => { let n = 0; viewer.scene_tree.find(['meshcat', 'robot']).object.traverse(o => { "
                     "if (o.isMesh && o.geometry.attributes.position.count > 0) n++; }); return n; })()")
     with Browser(900, 600) as browser:
