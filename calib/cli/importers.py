@@ -58,3 +58,37 @@ def mukca(
 def _labels(text: str | None) -> tuple[str, ...]:
     """The comma-separated labels of an option, stripped; () for None."""
     return () if text is None else tuple(t.strip() for t in text.split(",") if t.strip())
+
+
+@import_app.command("figaroh")
+@guarded
+def figaroh(
+    file: Path = typer.Argument(..., help="FIGAROH CSV: a mocap-point file (x1,y1,z1,... then the joints) or a "
+                                          "table-contact file (5 leading fields, then the joints)."),
+    out: Path = typer.Option(..., "--out", help="calib measurement CSV to write (points or flush layout)."),
+    urdf: Optional[Path] = typer.Option(None, "--urdf", help="The robot's URDF: its joint names pick the joint "
+                                                             "columns. Default: the columns named *_joint."),
+    markers: Optional[str] = typer.Option(None, "--markers", help="Mocap: comma-separated names of the first "
+                                                                  "markers, in file order; the others are left "
+                                                                  "out. Default: all, m1, m2, ..."),
+    force: bool = FORCE_OPT,
+) -> None:
+    """Convert a FIGAROH calibration file (thanhndv212/figaroh-examples) and print a starter setup."""
+    # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
+    from calib.files import atomic_write
+    from calib.measurements.figaroh import read_figaroh, starter_setup
+    from calib.model.urdf import load_robot
+
+    joints = frozenset(load_robot(urdf).joints) if urdf is not None else None
+    table = read_figaroh(file, joints, _labels(markers) or None)
+    what = (f"markers {', '.join(table.markers)}" if table.layout == "points"
+            else f"planes {', '.join(dict.fromkeys(table.plane.tolist()))}")
+    comments = (f"imported by calib from FIGAROH file {file.name}: {len(table.q)} poses, {what}",
+                "joint values [rad or m]" + ("; marker positions [m] in the tracker frame" if table.layout == "points"
+                                             else "; plane is a label"))
+    atomic_write(out, table.to_csv(comments), force=force, inputs=[file])
+    skipped = f"; columns left out: {', '.join(table.skipped)}" if table.skipped else ""
+    console.print(f"wrote {out} ({table.layout} layout: {len(table.q)} poses, {len(table.joint_names)} joints, "
+                  f"{what}{skipped})", markup=False, highlight=False, soft_wrap=True)
+    console.print(f"starter setup (kind = \"{table.layout}\"; fill in the links):\n\n{starter_setup(table)}",
+                  markup=False, highlight=False, soft_wrap=True)

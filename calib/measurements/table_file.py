@@ -3,7 +3,8 @@
 One row per pose: one column per actuated joint (named as in the URDF) [rad or
 m], then the kind's own columns, numeric (metres, unit quaternions) or labels
 (a socket, a placement, a plane). ``#`` starts a comment line; blank lines are
-skipped. Columns may come in any order. Every problem raises a
+skipped. Columns may come in any order; a column named after a URDF joint off the
+chain (a gripper, the other arm) is read past and ignored. Every problem raises a
 :class:`~calib.errors.MeasurementFileError` naming the file, line and column.
 """
 
@@ -66,7 +67,8 @@ def parse_table(text: str, rig: Rig, numeric: tuple[str, ...], labels: tuple[str
         raise MeasurementFileError("the file is empty: no header and no poses.", path=path, hint=must)
     header_line, header = rows[0]
     names = [h.strip() for h in header]
-    _check_header(names, expected, header_line, path, must)
+    ignored = frozenset(rig.robot.joints) - set(rig.joint_names)  # joints off the chain (a gripper, the other arm)
+    _check_header(names, expected, header_line, path, must, ignored)
     if len(rows) == 1:
         raise MeasurementFileError("the file has a header but no poses.", path=path, line=header_line,
                                    hint="Add one line per pose.")
@@ -95,7 +97,8 @@ def parse_table(text: str, rig: Rig, numeric: tuple[str, ...], labels: tuple[str
     return Table(q, numbers[:, nj:], {k: v.astype(str) for k, v in label_values.items()}, lines, path)
 
 
-def _check_header(names: list[str], expected: tuple[str, ...], line: int, path: Path | None, must: str) -> None:
+def _check_header(names: list[str], expected: tuple[str, ...], line: int, path: Path | None, must: str,
+                  ignored: frozenset[str] = frozenset()) -> None:
     if all(_is_number(name) for name in names if name):
         raise MeasurementFileError("the first line holds numbers, not column names: the header line is missing.",
                                    path=path, line=line, hint=f"Add it above the first pose. {must}")
@@ -108,7 +111,7 @@ def _check_header(names: list[str], expected: tuple[str, ...], line: int, path: 
             raise MeasurementFileError(f"column '{name}' appears twice in the header.", path=path, line=line,
                                        column=col, hint=must)
         seen.add(name)
-        if name not in expected:
+        if name not in expected and name not in ignored:
             raise MeasurementFileError(f"unknown column '{name}'.{suggest(name, expected)}", path=path, line=line,
                                        column=col, hint=must)
     missing = [name for name in expected if name not in seen]

@@ -24,11 +24,12 @@ from calib.model.noise import NoiseModel
 
 PRESETS = ("auto", "paper", "full", "custom")
 ERROR_MODELS = ("euler", "local")
-KINDS = ("spots", "sockets", "points", "poses", "plane")
+KINDS = ("spots", "sockets", "points", "poses", "plane", "flush")
 """Measurement kinds the ``[measurement]`` table can name (``calib.measurements.kinds`` implements them)."""
 DEFAULT_LIMIT_TOLERANCE = 0.001
 """Joint values read from a file may exceed their URDF limits by this much: 1 mm (prismatic), 1 mrad (revolute)."""
-_CHAIN_END = {"sockets": "point_link", "plane": "point_link", "points": "markers", "poses": "tool_link"}
+_CHAIN_END = {"sockets": "point_link", "plane": "point_link", "points": "markers", "poses": "tool_link",
+              "flush": "contact_link"}
 """The ``[measurement]`` key that names the link at the end of the chain, per kind other than spots."""
 
 

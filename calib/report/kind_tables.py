@@ -37,6 +37,37 @@ def residual_table(figures: HeldOutResiduals) -> Table:
                  note="Every estimate of the calibration is kept fixed, the nuisance parameters included.")
 
 
+def figure_table(run: KindRun, terminal: bool = False) -> Table:
+    """Registration-only and calibrated figures of each set, as the kind states them (``terminal``: short)."""
+    names = list(dict.fromkeys(k for row in run.figures for k, v in row.figures.items()
+                               if isinstance(v, (int, float)) and not isinstance(v, bool)))
+    short = {"registration only": "reg. only", "calibrated": "cal.", "calibration": "cal."} if terminal else {}
+    cells = tuple((short.get(row.set, row.set).replace("testing: ", "test: "), short.get(row.model, row.model),
+                   str(row.poses), *(_figure(row.figures.get(name)) for name in names)) for row in run.figures)
+    note = ("Registration only: the nominal robot, the kind's nuisance (tracker, planes, centres) fitted to the set. "
+            "Held out, the calibrated rows keep every estimate fixed; a re-registered row refits the nuisance on "
+            "the held-out set (optimistic).")
+    if terminal:
+        note = "reg. only: nominal robot, nuisance fitted to the set; cal.: calibrated (report.md says more)."
+    header = tuple(_header(name).replace(" RMS", " rms") if terminal else _header(name)
+                   for name in names)
+    return Table("Figures", ("Set", "Model", "Poses", *header), cells, note=note)
+
+
+def _figure(value) -> str:
+    if value is None:
+        return ""
+    return f"{value:.4g}" if isinstance(value, float) else str(value)
+
+
+def _header(name: str) -> str:
+    """``height_rms_mm`` -> ``height RMS [mm]``."""
+    for suffix, unit in (("_mm", "mm"), ("_deg", "deg")):
+        if name.endswith(suffix):
+            return f"{name[: -len(suffix)].replace('_rms', ' RMS').replace('_max', ' max').replace('_', ' ')} [{unit}]"
+    return name.replace("_", " ")
+
+
 def outlier_table(outliers: PoseOutliers, limit: int = 20) -> Table:
     """The largest outlying poses of the calibration data."""
     rows = tuple((str(o.line), f"{1e3 * o.residual:.3f}", f"{o.sigmas:.1f}") for o in outliers.poses[:limit])
@@ -52,6 +83,8 @@ def report_tables(run: KindRun, terminal: bool = False) -> tuple[Table, ...]:
     for name, figures in run.sets.items():
         tables.append(residual_table(figures) if isinstance(figures, HeldOutResiduals)
                       else placement_table(f"{name.capitalize()} placements", figures, terminal))
+    if run.figures:
+        tables.insert(0, figure_table(run, terminal))
     return (*tables, outlier_table(run.outliers))
 
 

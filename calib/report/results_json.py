@@ -185,6 +185,7 @@ def kind_results(run: KindRun) -> dict:
                   "rank_without_gauge": cal.selection.rank, "rank_total": cal.selection.total_rank,
                   "dropped": [d.describe() for d in cal.selection.null]},
         "sets": {name: _kind_set_json(f) for name, f in run.sets.items()},
+        "figures": [{"set": f.set, "model": f.model, "poses": f.poses, **f.figures} for f in run.figures],
         "outliers": {"threshold_sigmas": outliers.threshold, "sigma_m": outliers.sigma,
                      "poses": [{"pose": p.pose, "line": p.line, "residual_mm": round(1e3 * p.residual, 3),
                                 "sigmas": round(p.sigmas, 2)} for p in outliers.poses]},

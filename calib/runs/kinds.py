@@ -151,6 +151,62 @@ class HeldOutResiduals:
     max: float
 
 
+@dataclass(frozen=True)
+class FigureRow:
+    """One row of the figures a user compares first: a set of poses under one model.
+
+    Attributes:
+        set: ``"calibration"``, or ``"testing"`` and the kind's held-out score (``"testing: transfer"``).
+        model: ``"registration only"`` (the nominal robot, the nuisance fitted to the set) or ``"calibrated"``.
+        poses: Number of poses.
+        figures: ``{name with its unit: value}``, as the kind states them (``rms_mm``, ``height_rms_mm``, ...).
+    """
+
+    set: str
+    model: str
+    poses: int
+    figures: dict[str, float]
+
+
+def set_figures(observation, dk: np.ndarray, nu: np.ndarray) -> dict[str, float]:
+    """The kind's own figures (``observation.figures``), else the RMS and largest per-pose residual length [mm]."""
+    if hasattr(observation, "figures"):
+        doc = dict(observation.figures(dk, nu).as_dict())
+        doc.pop("poses", None)
+        return doc
+    e, _ = observation.evaluate(dk, nu)
+    distance = np.linalg.norm(np.asarray(observation.data_residual(e)).reshape(len(observation.data), -1), axis=1)
+    return {"rms_mm": 1e3 * float(np.sqrt(np.mean(distance**2))), "max_mm": 1e3 * float(distance.max())}
+
+
+def figure_rows(rig: Rig, data, result: CalibrationResult, test=None) -> tuple[FigureRow, ...]:
+    """Registration-only and calibrated figures of the calibration data and, with ``test``, of held-out data.
+
+    Registration only is the nominal robot with the kind's nuisance fitted to the set (FIGAROH's first row).
+    Held out, the calibrated row keeps every estimate (the kind's ``held_out_scores`` when it has its own).
+    """
+    zero = np.zeros(len(rig.parameters))
+    observation = Problem(rig, data).observation
+    rows = [FigureRow("calibration", "registration only", len(data),
+                      set_figures(observation, zero, observation.fit_nuisance(zero))),
+            FigureRow("calibration", "calibrated", len(data),
+                      set_figures(observation, result.dk, result.nuisance_estimate))]
+    if test is None:
+        return tuple(rows)
+    own = Problem(rig, test).observation
+    rows.append(FigureRow("testing", "registration only", len(test), set_figures(own, zero, own.fit_nuisance(zero))))
+    if hasattr(observation, "held_out_scores"):
+        for name, doc in observation.held_out_scores(test, result.dk, result.nuisance_estimate).items():
+            doc = dict(doc)
+            poses = int(doc.pop("poses", len(test)))
+            rows.append(FigureRow(f"testing: {name}", "calibrated", poses, doc))
+    elif rig.kind != sockets.NAME:
+        held = observation.held_out(test)
+        rows.append(FigureRow("testing", "calibrated", len(test),
+                              set_figures(held, result.dk, result.nuisance_estimate)))
+    return tuple(rows)
+
+
 SetFigures = tuple[PlacementRow, ...] | HeldOutResiduals
 """Figures of one set: per placement (sockets), or held-out residuals (the other kinds)."""
 
@@ -171,6 +227,7 @@ class KindRun:
         geometry: The estimated frames and points of the nuisance parameters.
         fixed_links: ``(name, parent link, (4, 4) placement)`` of each estimated frame the calibrated URDF
             gets as a fixed link (markers, the tracked frame, the touching point).
+        figures: Registration-only and calibrated figures of each set (:func:`figure_rows`).
     """
 
     rig: Rig
@@ -183,6 +240,7 @@ class KindRun:
     testing: SetFigures | None
     geometry: KindGeometry
     fixed_links: tuple[tuple[str, str, np.ndarray], ...]
+    figures: tuple[FigureRow, ...] = ()
 
     @property
     def result(self) -> CalibrationResult:
@@ -269,8 +327,9 @@ def calibrate_kind(rig: Rig, data, options: KindRunOptions = KindRunOptions(), t
     observation = Problem(base, data).observation
     links = observation.fixed_links(result.nuisance_estimate) if hasattr(observation, "fixed_links") else []
     return KindRun(rig, data, test, options, cal, outliers, figures, testing,
-                   geometry(observation, result.nuisance_estimate), tuple(links))
+                   geometry(observation, result.nuisance_estimate), tuple(links),
+                   figure_rows(base, data, result, test))
 
 
 __all__ = ["KindRunOptions", "KindCalibration", "KindRun", "PoseOutlier", "PoseOutliers", "PlacementRow",
-           "HeldOutResiduals", "fit", "pose_outliers", "placement_figures", "held_out_residuals", "calibrate_kind"]
+           "HeldOutResiduals", "FigureRow", "figure_rows", "set_figures", "fit", "pose_outliers", "placement_figures", "held_out_residuals", "calibrate_kind"]

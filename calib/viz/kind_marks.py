@@ -6,14 +6,15 @@
   pose, against the predicted ones, with magnified error lines;
 * poses: the measured and predicted tool frames of the current pose as triads, and
   the origins of every pose with magnified error lines;
-* plane: the touch points of every pose, coloured by plane, and a patch of each plane.
+* plane: the touch points of every pose, coloured by plane, and a patch of each plane;
+* flush: the contact frame of every pose as a triad, its origin coloured by plane, and a patch of each plane.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from calib.measurements.kinds import plane, points, poses, sockets
+from calib.measurements.kinds import flush, plane, points, poses, sockets
 from calib.measurements.kinds.geometry import KindGeometry
 from calib.viz.marks import KindModel, KindSceneOptions, Lines, Mark, Marker, Patch, Spheres, Triads
 from calib.viz.scene import auto_error_scale
@@ -29,7 +30,7 @@ def kind_marks(model: KindModel, data, geo: KindGeometry,
                options: KindSceneOptions) -> tuple[tuple[Mark, ...], float, float]:
     """The marks of ``data`` for the model and geometry, the RMS residual [m] and the error scale."""
     builders = {sockets.NAME: _socket_marks, points.NAME: _point_marks, poses.NAME: _pose_marks,
-                plane.NAME: _plane_marks}
+                plane.NAME: _plane_marks, flush.NAME: _flush_marks}
     return builders[model.rig.kind](model, data, geo, options)
 
 
@@ -116,6 +117,24 @@ def _plane_marks(model, data, geo, options):
         marks.append(plane_patch(f"plane/{_label(label)}/patch", p[at], normal, d, color))
     marks.append(Marker("plane/current", p, 1.6 * options.point_radius, options.palette.error))
     return tuple(marks), float(np.sqrt(np.mean(distances**2))), 1.0
+
+
+def _flush_marks(model, data, geo, options):
+    obs = flush.FlushObservation(model.rig, data)
+    oMl = model.rig.model.tool_placements(data.q, model.dk)[:, 0]
+    frames = oMl @ geo.link_M_tool  # (n, 4, 4) the contact frames in the base frame
+    p = frames[:, :3, 3]
+    marks: list[Mark] = [Triads(f"flush/{model.name}", frames, options.frame_length, options.line_width, AXES)]
+    heights = np.empty(len(p))
+    for k, label in enumerate(obs.labels):
+        color = PAIRED[(2 * k + 1) % len(PAIRED)]
+        at = data.plane == label
+        normal, d = geo.planes[label]
+        heights[at] = p[at] @ normal - d
+        marks.append(Spheres(f"flush/{_label(label)}/contacts", p[at], options.point_radius, color))
+        marks.append(plane_patch(f"flush/{_label(label)}/patch", p[at], normal, d, color))
+    marks.append(Marker("flush/current", p, 1.6 * options.point_radius, options.palette.error))
+    return tuple(marks), float(np.sqrt(np.mean(heights**2))), 1.0
 
 
 def plane_patch(path: str, pts: np.ndarray, normal: np.ndarray, d: float, color: int, margin: float = 0.2) -> Patch:

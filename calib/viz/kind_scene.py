@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from calib.errors import InputError
-from calib.measurements.kinds import observe, plane, points, poses, sockets
+from calib.measurements.kinds import flush, observe, plane, points, poses, sockets
 from calib.measurements.kinds.geometry import KindGeometry, geometry
 from calib.model.rig import Rig
 from calib.viz.kind_marks import kind_marks
@@ -122,7 +122,8 @@ def summary(scene: KindScene) -> list[str]:
     """What the scene shows, as lines for a terminal."""
     what = {sockets.NAME: "RMS distance of the FK points to their socket centre",
             points.NAME: "RMS marker position error", poses.NAME: "RMS tool-frame position error",
-            plane.NAME: "RMS distance of the touch points to their plane"}[scene.kind]
+            plane.NAME: "RMS distance of the touch points to their plane",
+            flush.NAME: "RMS height of the contact frames above their plane"}[scene.kind]
     lines = [f"{scene.nominal_rig.robot.name}: {scene.n_poses} poses of {scene.source} ({scene.kind})",
              f"{scene.model.name} model: {what} {1e3 * scene.rms:.3f} mm"]
     if scene.kind in (points.NAME, poses.NAME):
@@ -134,7 +135,9 @@ def summary(scene: KindScene) -> list[str]:
                             f"#{getattr(pal, scene.model.name):06x}, error lines #{pal.error:06x}",
                poses.NAME: f"measured triads x/y/z #ff0000/#00a000/#0000ff, {scene.model.name} triads "
                            f"#{getattr(pal, scene.model.name):06x}, error lines #{pal.error:06x}",
-               plane.NAME: f"touch points and plane patches by plane; current pose #{pal.error:06x}"}[scene.kind]
+               plane.NAME: f"touch points and plane patches by plane; current pose #{pal.error:06x}",
+               flush.NAME: f"contact frames x/y/z #ff0000/#00a000/#0000ff, their origins and plane patches by "
+                           f"plane; current pose #{pal.error:06x}"}[scene.kind]
     lines.append("colours: " + colours)
     return lines
 

@@ -16,11 +16,11 @@ from __future__ import annotations
 from pathlib import Path
 from types import ModuleType
 
-from calib.measurements.kinds import plane, points, poses, sockets, spots
+from calib.measurements.kinds import flush, plane, points, poses, sockets, spots
 from calib.measurements.kinds.base import Nuisance, Observation
 from calib.model.rig import Rig
 
-KINDS: dict[str, ModuleType] = {m.NAME: m for m in (spots, sockets, points, poses, plane)}
+KINDS: dict[str, ModuleType] = {m.NAME: m for m in (spots, sockets, points, poses, plane, flush)}
 """Kind name -> module."""
 
 

@@ -8,7 +8,8 @@ stand for, which ``results.json`` holds (key ``geometry``) and the viewer draws.
 * sockets: each socket centre ``{placement: {socket: (3,)}}`` [m];
 * points: ``root_M_tracker`` (4, 4) and each marker's offset in its link [m];
 * poses: ``root_M_base`` and ``link_M_tool`` (4, 4);
-* plane: the touching point's offset in its link and each plane ``n · p = d`` (unit normal, d [m]).
+* plane: the touching point's offset in its link and each plane ``n · p = d`` (unit normal, d [m]);
+* flush: the contact frame in its link (``link_M_tool``) and each plane ``n · p = d``.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from calib.measurements.kinds import plane, points, poses, sockets
+from calib.measurements.kinds import flush, plane, points, poses, sockets
 from calib.measurements.kinds.base import small_rotation
 
 
@@ -140,6 +141,11 @@ def _geometry(observation, nu: np.ndarray) -> KindGeometry:
         normals = observation.normals(nu)[0]
         return KindGeometry("plane", offsets={"point": nu[:3].copy()},
                             planes={label: (normals[k], float(nu[5 + 3 * k])) for k, label in
+                                    enumerate(observation.labels)})
+    if isinstance(observation, flush.FlushObservation):
+        normals = observation.normals(nu)[0]
+        return KindGeometry("flush", link_M_tool=flush.link_M_contact(observation.options.offset, nu[:2]),
+                            planes={label: (normals[k], float(nu[4 + 3 * k])) for k, label in
                                     enumerate(observation.labels)})
     raise TypeError(f"{type(observation).__name__} has no nuisance geometry")
 

@@ -158,6 +158,29 @@ def rigid_fit(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return R, cb - R @ ca
 
 
+@dataclass(frozen=True)
+class MarkerFigures:
+    """The 3-D errors of a set of poses, per marker: what a single-marker figure (FIGAROH's) compares with.
+
+    Attributes:
+        poses: Number of poses.
+        markers: Marker names.
+        distances: (n, n_markers) 3-D error of each marker [m].
+    """
+
+    poses: int
+    markers: tuple[str, ...]
+    distances: np.ndarray
+
+    def as_dict(self) -> dict:
+        """RMS and largest 3-D error of all markers [mm], and each marker's RMS when there are several."""
+        d = np.asarray(self.distances, dtype=float)
+        doc = {"rms_mm": 1e3 * float(np.sqrt(np.mean(d**2))), "max_mm": 1e3 * float(d.max())}
+        if len(self.markers) > 1:
+            doc.update({f"{m}_rms_mm": 1e3 * float(np.sqrt(np.mean(d[:, k] ** 2))) for k, m in enumerate(self.markers)})
+        return doc
+
+
 class PointObservation:
     """Measured marker positions, mapped to the root frame, against their forward kinematics.
 
@@ -222,6 +245,11 @@ class PointObservation:
         """(n, n_markers, 3) the marker positions the model predicts in the tracker frame [m]."""
         M = self.root_M_tracker(nu)
         return (self.marker_points(dk, nu[6:].reshape(self.n_markers, 3)) - M[:3, 3]) @ M[:3, :3]
+
+    def figures(self, dk: np.ndarray, nu: np.ndarray) -> "MarkerFigures":
+        """The RMS 3-D error of each marker and of all together at ``(dk, nu)``."""
+        r = self.data_residual(self.evaluate(dk, nu)[0])
+        return MarkerFigures(len(self.data), self.data.markers, np.linalg.norm(r, axis=-1))
 
     def data_residual(self, e: np.ndarray) -> np.ndarray:
         """(n, n_markers, 3) tracker-mapped measurement minus forward kinematics [m]."""
