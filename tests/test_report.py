@@ -130,7 +130,7 @@ def test_kind_terminal_tables_fit_100_columns():
         logging.disable(logging.NOTSET)
     wide = Console(width=1000, file=open("/dev/null", "w"))
     terminal = kind_tables.terminal_tables(run)
-    assert len(terminal) == 3
+    assert len(terminal) == 4  # figures, calibration and testing placements, outliers
     for table in terminal:
         assert wide.measure(table.rich()).maximum <= TERMINAL_WIDTH, table.title
     assert max(wide.measure(t.rich()).maximum for t in kind_tables.report_tables(run)) > TERMINAL_WIDTH
