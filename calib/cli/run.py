@@ -8,7 +8,7 @@ from typing import Optional
 import typer
 
 from calib.cli.common import (FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, console, err_console, guarded,
-                              print_selection, progress, refuse, resolve_rig_paths, spots_only)
+                              print_selection, VERBOSE_OPT, progress, refuse, resolve_rig_paths, spots_only)
 from calib.cli.images import IMAGES_RUN_OPT, IMAGES_SIM_OPT, RENDER_OPT, extract_images, image_renderer  # images
 from calib.errors import InputError
 
@@ -27,6 +27,7 @@ def simulate(
     out: Path = typer.Option(..., "--out", help="Measurement CSV to write; the truth goes to <out stem>.truth.json."),
     images: Optional[Path] = IMAGES_SIM_OPT,  # images: rendered camera views (calib.cli.images)
     render: str = RENDER_OPT,  # images
+    verbose: bool = VERBOSE_OPT,
     force: bool = FORCE_OPT,
 ) -> None:
     """Write a simulated measurement file and the JSON of its true errors (and, with --images, the camera's images)."""
@@ -51,7 +52,7 @@ def simulate(
     check_writable(out, force=force, inputs=inputs)
     check_writable(truth, force=force, inputs=inputs)
     rig, selection = load_calibration_rig(urdf, setup)
-    print_selection(selection)
+    print_selection(selection, verbose)
     spots_only(rig, "simulate")
     renderer = image_renderer(rig, images, render, seed, force)  # images: checked before any work
     sim = run_simulation(rig, poses, np.random.default_rng(seed), errors=errors, noise=noise_model)  # None: setup's
@@ -64,7 +65,8 @@ def simulate(
 STUDY_FLAGS = {"trials": "--trials", "jobs": "--jobs", "poses": "--poses", "errors": "--errors", "noise": "--noise"}
 """Flags of the simulated study only."""
 MEASUREMENT_FLAGS = {"method": "--method", "test_fraction": "--test-fraction", "loss": "--loss", "prior": "--prior",
-                     "noise_sigma": "--noise-sigma", "reject": "--reject", "outlier_sigmas": "--outlier-sigmas"}
+                     "noise_sigma": "--noise-sigma", "reject": "--reject", "outlier_sigmas": "--outlier-sigmas",
+                     "fixed_sigma": "--fixed-sigma"}
 """Flags of the calibration from --measurements only."""
 SPOTS_CALIBRATION_FLAGS = {"method": "--method", "test_fraction": "--test-fraction", "prior": "--prior",
                            "reject": "--reject"}
@@ -99,6 +101,9 @@ def run(
     noise_sigma: Optional[float] = typer.Option(None, "--noise-sigma", help="With --measurements: camera noise per "
                                                                            "coordinate [m]. Default: estimated from "
                                                                            "the residuals."),
+    fixed_sigma: bool = typer.Option(False, "--fixed-sigma", help="With --measurements of sockets, points, poses or "
+                                                                  "plane: keep the setup's measurement.sigma instead "
+                                                                  "of estimating σ from the residuals."),
     reject: bool = typer.Option(False, "--reject", help="With --measurements: iterative outlier rejection: drop "
                                                         "poses with a spot beyond --outlier-sigmas, refit, until "
                                                         "stable."),
@@ -116,6 +121,7 @@ def run(
     test: Optional[Path] = typer.Option(None, "--test", help="Held-out measurement file of the same kind (sockets: "
                                                              "other placements), evaluated with the calibrated "
                                                              "kinematics fixed."),
+    verbose: bool = VERBOSE_OPT,
     force: bool = FORCE_OPT,
 ) -> None:
     """Run the paper's simulated study (default), or calibrate from a measurement file.
@@ -133,14 +139,14 @@ def run(
         study_flags = {k: v for k, v in STUDY_FLAGS.items() if images is None or k != "jobs"}  # images: --jobs reads
         refuse(ctx, study_flags, "to a calibration from --measurements or --images (they set up the simulated study)")
         job = _calibration_job(measurements, seed, method, test_fraction, loss, prior, noise_sigma, reject,
-                               outlier_sigmas, images, jobs)
+                               outlier_sigmas, images, jobs, out)
     else:
         refuse(ctx, {**MEASUREMENT_FLAGS, "test": "--test"}, "to the simulated study (they need --measurements)")
         job = _study_job(seed, trials, jobs, poses, errors, noise)
     urdf, setup = resolve_rig_paths(urdf, setup)
     inputs = [urdf, setup, measurements, test, default_setup_path(urdf)]
     rig, selection = load_calibration_rig(urdf, setup)
-    print_selection(selection)
+    print_selection(selection, verbose)
     if rig.kind != "spots":
         if images is not None:
             raise InputError(f"--images gives laser spots; this setup's measurement.kind is \"{rig.kind}\".",
@@ -149,7 +155,10 @@ def run(
             raise InputError(f"measurement.kind = \"{rig.kind}\" needs --measurements FILE.csv.", key="--measurements")
         refuse(ctx, SPOTS_CALIBRATION_FLAGS, f"to measurement.kind = \"{rig.kind}\" (its run estimates with the "
                                             "damped least squares and a held-out --test file)")
-        job = _kind_job(measurements, test, loss, noise_sigma, outlier_sigmas)
+        job = _kind_job(measurements, test, loss, noise_sigma, outlier_sigmas, fixed_sigma)
+    elif fixed_sigma:
+        raise InputError("--fixed-sigma goes with the measurement kinds that have a setup sigma; for laser spots "
+                         "give the camera noise with --noise-sigma.", key="--fixed-sigma")
     elif test is not None:
         raise InputError("--test goes with the measurement kinds that have nuisance parameters; for laser spots "
                          "use --test-fraction.", key="--test")
@@ -168,7 +177,7 @@ def run(
 
 
 def _calibration_job(measurements, seed, method, test_fraction, loss, prior, noise_sigma, reject, outlier_sigmas,
-                     images=None, jobs=1):
+                     images=None, jobs=1, out=None):
     """Check the options now (the library does), calibrate once the rig is loaded."""
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     from calib.measurements.dataset import read_measurements
@@ -183,7 +192,8 @@ def _calibration_job(measurements, seed, method, test_fraction, loss, prior, noi
         raise InputError(e.message, key=OPTION_FLAGS.get(e.key, e.key), hint=e.hint) from None
 
     def job(rig, selection):
-        extraction = extract_images(rig, images, jobs) if images is not None else None  # images
+        extraction = None if images is None else extract_images(  # images: the report is written first, in --out
+            rig, images, jobs, report=None if out is None else out / "spots_report.csv")
         data = read_measurements(measurements, rig) if extraction is None else extraction.measurements()
         with progress("calibrating", None):
             output = calibration_outputs(calibrate_measurements(rig, data, options, selection))
@@ -192,14 +202,14 @@ def _calibration_job(measurements, seed, method, test_fraction, loss, prior, noi
     return job
 
 
-def _kind_job(measurements, test, loss, noise_sigma, outlier_sigmas):
+def _kind_job(measurements, test, loss, noise_sigma, outlier_sigmas, fixed_sigma=False):
     """Calibrate a measurement kind with nuisance parameters (sockets, points, poses, plane) once the rig is loaded."""
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     from calib.measurements.kinds import read_data
     from calib.report.outputs import kind_outputs
     from calib.runs.kinds import KindRunOptions, calibrate_kind
 
-    options = KindRunOptions(loss=loss, sigma=noise_sigma, outlier_threshold=outlier_sigmas)
+    options = KindRunOptions(loss=loss, sigma=noise_sigma, outlier_threshold=outlier_sigmas, fixed_sigma=fixed_sigma)
 
     def job(rig, selection):
         data = read_data(measurements, rig)

@@ -76,7 +76,7 @@ def output_names(rig: Rig, study: bool, images: bool = False) -> tuple[str, ...]
 
 
 def with_image_report(output: RunOutput, extraction) -> RunOutput:
-    """``output`` with the images' report in report.md, the extracted spots and the per-image report.
+    """``output`` with the images' report in report.md and the extracted spots (``spots.csv``).
 
     Args:
         extraction: The :class:`calib.images.folder.FolderResult` the calibration's spots came from.
@@ -91,7 +91,8 @@ def with_image_report(output: RunOutput, extraction) -> RunOutput:
     files = dict(output.files)
     files["report.md"] = files["report.md"] + "\n".join(section)
     files["spots.csv"] = extraction.measurements_csv(("spots extracted by calib run --images",))
-    files["spots_report.csv"] = extraction.report_csv()
+    # spots_report.csv (IMAGE_OUTPUTS) is not among the files: `calib run --images` writes it as soon as the images
+    # are read, before the calibration, so that it is there whatever happens after
     return dataclasses.replace(output, files=files)
 
 
@@ -210,11 +211,13 @@ def calibration_outputs(run: CalibrationRun) -> RunOutput:
         **_calibrated_files(rig, result.estimate, urdf_text),
         "scene.html": _scene(rig, data, result.estimate, urdf_text),
     }
-    sigma_how = "estimated from the residuals" if result.sigma_estimated else "given"
+    sigma_how = (f"estimated: the RMS of the residual coordinates of the spots within {run.outliers.threshold:g} σ, "
+                 "less the degrees of freedom of the fit" if result.sigma_estimated else "given")
     intro = [f"Calibration of `{rig.robot.name}` from `{data.source}` with `{result.method}` "
              f"(loss `{o.loss}`, prior {'on' if o.use_prior else 'off'}): {status}; {result.message}",
              f"{len(run.kept)} calibration poses, {len(run.split.testing)} held-out poses (seed {o.seed}). Noise σ = "
-             f"{result.sigma * 1e3:.3f} mm per coordinate ({sigma_how}).",
+             f"{result.sigma * 1e3:.3f} mm per coordinate ({sigma_how}); it sets the outlier threshold, the standard "
+             "deviations and the predictions.",
              "Distances are against the measured spots, so even a perfect model shows the camera noise "
              f"(about {1.2533 * result.sigma * 1e3:.2f} mm for Gaussian noise of that σ).",
              f"`scene.html` shows the rig in 3-D (meshcat, no server needed) for the first {SCENE_POSES} poses."]
@@ -246,11 +249,24 @@ def kind_outputs(run: KindRun) -> RunOutput:
              f"{'converged' if result.converged else 'did NOT converge'}; {result.message}",
              f"Gauge fixed at nominal: {', '.join(gauge) or 'none'}; {len(base.parameters)} base "
              f"parameters estimated with {len(result.nuisance)} nuisance parameters (docs/real-data.md).",
+             _sigma_line(run),
              f"`scene.html` shows the calibration poses in 3-D (meshcat, no server needed) with the calibrated "
              f"kinematics and the estimated {rig.kind} geometry (docs/visualization.md)."]
     files["report.md"] = _report(f"calib run — {rig.robot.name} ({rig.kind})", intro, tables, ())
     files["results.json"] = dumps(results)
     return RunOutput(run, tables, kind_tables.terminal_tables(run), results, _checked(rig, files, study=False))
+
+
+def _sigma_line(run) -> str:
+    """One sentence: the σ the kinds' run used, and how it was obtained."""
+    est = run.calibration.sigma_estimate
+    how = {"estimated": "estimated from the training residuals, iterated with the fit",
+           "floor": "the estimate's floor, 1e-3 of the setup's: the data are fitted exactly",
+           "setup": "the setup's, kept fixed", "given": "given, kept fixed"}
+    text = how.get(est.source, est.source) if est is not None else "the setup's"
+    setup = f"; the setup's {est.setup * 1e3:.4g} mm" if est is not None and est.source != "setup" else ""
+    return (f"σ = {run.calibration.sigma * 1e3:.4g} mm per coordinate ({text}{setup}): it weighs the prior on the "
+            "physical errors against the data and scales the uncertainties.")
 
 
 # ------------------------------------------------------------------ writing
