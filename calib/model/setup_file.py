@@ -147,6 +147,8 @@ class Setup:
         prior: The prior used when estimation asks for one.
         measurement: The kind of measurement and its options.
         chain: The chain's base link and the gravity there.
+        elasticity: Joints given a compliance (``[parameters] elasticity``): each deflects by its compliance
+            times its gravity torque, estimated beside the errors.
     """
 
     path: Path | None
@@ -161,6 +163,7 @@ class Setup:
     prior: PriorSpec = field(default_factory=PriorSpec)
     measurement: MeasurementSpec = field(default_factory=MeasurementSpec)
     chain: ChainSpec = field(default_factory=ChainSpec)
+    elasticity: tuple[str, ...] = ()
     camera: "CameraSpec | None" = None
     markers: "MarkerSpec | None" = None
     spots: "SpotsSpec" = field(default_factory=lambda: SpotsSpec())
@@ -274,7 +277,7 @@ def parse_setup(data: dict, path: Path | None = None) -> Setup:
         kwargs["preset"], kwargs["error_model"] = "full", "euler"
     if "parameters" in data:
         parameters = _parameters(_Reader(top.get("parameters", top.table_of), "parameters", path,
-                                         ("preset", "estimate", "error_model")))
+                                         ("preset", "estimate", "error_model", "elasticity")))
         kwargs.update({key: value for key, value in parameters.items() if value is not None})  # None: the default
     if "chain" in data:
         kwargs["chain"] = _chain(_Reader(top.get("chain", top.table_of), "chain", path, ("base", "gravity")))
@@ -391,7 +394,8 @@ def _parameters(r: _Reader) -> dict:
     if error_model is not None and error_model not in ERROR_MODELS:
         r.fail("error_model", f"'parameters.error_model' must be euler or local, not '{error_model}'."
                f"{suggest(error_model, ERROR_MODELS)}")
-    return {"preset": preset, "estimate": estimate, "error_model": error_model}
+    return {"preset": preset, "estimate": estimate, "error_model": error_model,
+            "elasticity": r.get("elasticity", r.strings, None)}
 
 
 def _chain(r: _Reader) -> ChainSpec:

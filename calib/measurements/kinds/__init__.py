@@ -18,6 +18,7 @@ from types import ModuleType
 
 from calib.measurements.kinds import flush, plane, points, poses, sockets, spots
 from calib.measurements.kinds.base import Nuisance, Observation
+from calib.measurements.kinds.elastic import with_elasticity
 from calib.model.rig import Rig
 
 KINDS: dict[str, ModuleType] = {m.NAME: m for m in (spots, sockets, points, poses, plane, flush)}
@@ -35,10 +36,11 @@ def read_data(path: str | Path, rig: Rig):
 
 
 def observe(rig: Rig, data) -> Observation:
-    """The observation model of ``data`` (a data set of any kind) on ``rig``."""
+    """The observation model of ``data`` (a data set of any kind) on ``rig``, with the setup's joint
+    compliances when it lists some (:mod:`calib.measurements.kinds.elastic`)."""
     for module in KINDS.values():
         if isinstance(data, module.DATA):
-            return module.observe(rig, data)
+            return with_elasticity(module.observe(rig, data))
     raise TypeError(f"no measurement kind reads {type(data).__name__}")
 
 

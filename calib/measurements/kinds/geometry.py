@@ -123,7 +123,10 @@ def geometry(observation, nu: np.ndarray) -> KindGeometry:
     Raises:
         TypeError: an observation of laser spots (no nuisance parameters) or of an unknown kind.
     """
-    return replace(_geometry(observation, np.asarray(nu, dtype=float)), frame=observation.rig.base)
+    nu = np.asarray(nu, dtype=float)
+    if hasattr(observation, "inner"):  # joint compliances after the kind's own nuisance (kinds/elastic.py)
+        observation, nu = observation.inner, nu[: observation.n_inner]
+    return replace(_geometry(observation, nu), frame=observation.rig.base)
 
 
 def _geometry(observation, nu: np.ndarray) -> KindGeometry:
