@@ -15,6 +15,8 @@ from __future__ import annotations
 import argparse
 import logging
 import math
+import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -113,17 +115,23 @@ def talos(folds: int) -> list[tuple[str, float, float, float | None]]:
     return rows
 
 
-def time_run(urdf: Path, setup: Path, measurements: Path, repeats: int = 3) -> float:
-    """Median wall time [s] of a whole `calib run` process, outputs included."""
-    times = []
+def time_run(urdf: Path, setup: Path, measurements: Path, repeats: int = 3) -> tuple[float, float]:
+    """Median wall time and median CPU time (user + system) [s] of a whole `calib run` process, outputs included.
+
+    On a shared machine the wall time includes the waits for a core; the CPU time does not.
+    """
+    walls, cpus = [], []
     with tempfile.TemporaryDirectory() as out:
         for _ in range(repeats):
+            before = resource.getrusage(resource.RUSAGE_CHILDREN)
             start = time.perf_counter()
             subprocess.run([sys.executable, "-m", "calib", "run", "--urdf", str(urdf), "--setup", str(setup),
                             "--measurements", str(measurements), "--out", out, "--force"], check=True,
                            capture_output=True)
-            times.append(time.perf_counter() - start)
-    return statistics.median(times)
+            walls.append(time.perf_counter() - start)
+            after = resource.getrusage(resource.RUSAGE_CHILDREN)
+            cpus.append(after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime)
+    return statistics.median(walls), statistics.median(cpus)
 
 
 def print_rows(title: str, unit: str, rows) -> None:
@@ -139,20 +147,32 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--folds", type=int, default=5, help="cross-validation folds (default 5)")
     parser.add_argument("--no-timing", action="store_true", help="skip the timing of the two calib run processes")
+    parser.add_argument("--timing-only", action="store_true", help="only time the two calib run processes")
     args = parser.parse_args()
     logging.disable(logging.WARNING)  # the URDFs' meshes are not shipped
+    if not args.timing_only:
+        tables(args.folds)
+    if not args.no_timing:
+        timing()
+
+
+def tables(folds: int) -> None:
+    args = argparse.Namespace(folds=folds)
     print_rows(f"TIAGo, marker BL, 37 postures ({args.folds}-fold cross-validation, seed 0)", "RMS [mm]",
                tiago(args.folds))
     print_rows(f"TALOS left chain, gripper flush on the table, 21 postures ({args.folds}-fold cross-validation, "
                "seed 0)", "height RMS [mm]", talos(args.folds))
-    if args.no_timing:
-        return
+
+
+def timing() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         left = Path(tmp) / "left.csv"
         left.write_text(read_figaroh(TALOS / "left_train.csv").to_csv())
         t_tiago = time_run(TIAGO / "tiago_48_schunk.urdf", TIAGO / "tiago.toml", TIAGO / "tiago_train_bl.csv")
         t_talos = time_run(TALOS / "talos_full_v2.urdf", TALOS / "talos_left.toml", left)
-    print(f"\nwhole `calib run` processes, median of 3: TIAGo {t_tiago:.2f} s, TALOS {t_talos:.2f} s")
+    print(f"\nwhole `calib run` processes, median of 3 (wall / CPU user+system), load average "
+          f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores: TIAGo {t_tiago[0]:.2f} s / {t_tiago[1]:.2f} s, "
+          f"TALOS {t_talos[0]:.2f} s / {t_talos[1]:.2f} s")
 
 
 if __name__ == "__main__":
