@@ -18,7 +18,9 @@ Medians over repeats, in milliseconds:
   (medians of ``--startup-runs`` runs each, and the median of the per-pair ratios).
 
 * ``mukca_5_placements_ms``: calibration of MUKCa's real Panda sockets data on five placements
-  (321 poses, 26 base parameters + 30 socket coordinates, the setup's prior), as ``calib run`` does it:
+  (321 poses, 26 base parameters + 30 socket coordinates, the physical prior's marginal, σ estimated from
+  the residuals), as ``calib run`` does it, against ``mukca_5_placements_fixed_sigma_ms`` (the same with
+  ``--fixed-sigma``: one fit at the setup's σ, the cost of the run before σ was estimated), in the same run:
   ``mukca_select_ms`` (gauge and base set) plus ``mukca_estimate_ms`` (normal-equations LM);
   ``mukca_minpack_ms`` is scipy's MINPACK LM on the same problem, for comparison; with
   ``mukca_floor_ms``, one bare ``pin.computeJointJacobians`` pass over the same poses on the same
@@ -147,20 +149,19 @@ def mukca(repeats: int) -> dict:
     """Calibration on five of MUKCa's six placements, and its same-run floor."""
     import logging
 
-    from calib.analysis.gauge import select_base
-    from calib.estimators import Prior
+    from calib.analysis.gauge import base_prior, select_base
     from calib.estimators.lm_normal import normal_lm
     from calib.measurements.mukca import read_mukca
     from calib.model.bundled import mukca_panda_dir
-    from calib.runs.kinds import fit
+    from calib.runs.kinds import KindRunOptions, fit
 
     logging.disable(logging.WARNING)  # the shipped URDF references meshes that are not shipped
     folder = mukca_panda_dir()
     rig = load_rig(folder / "mukca_panda.urdf", folder / "mukca_panda.toml")
     data = read_mukca(folder / "panda_3")
     train = data.of_placements(data.placements[1:])
-    base = select_base(rig, train).rig
-    prior = Prior.from_spec(base)
+    selection = select_base(rig, train)
+    base, prior = selection.rig, base_prior(selection)
     result = normal_lm(Problem(base, train, prior=prior, sigma=2e-4), sigma=2e-4)
     model, pdata = base.model.model, base.model.data
     Q = base.model.configurations(train.q, result.dk)
@@ -177,6 +178,7 @@ def mukca(repeats: int) -> dict:
     observation = Problem(base, train).observation
     out = interleaved_medians_ms({
         "mukca_5_placements_ms": lambda: fit(rig, train),
+        "mukca_5_placements_fixed_sigma_ms": lambda: fit(rig, train, KindRunOptions(fixed_sigma=True)),
         "mukca_select_ms": lambda: select_base(rig, train),
         "mukca_estimate_ms": lambda: normal_lm(Problem(base, train, prior=prior, sigma=2e-4), sigma=2e-4),
         "mukca_minpack_ms": lambda: calibrate(base, train, "lm", sigma=2e-4, prior=prior),
