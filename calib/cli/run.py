@@ -161,9 +161,11 @@ def run(
     elif fixed_sigma:
         raise InputError("--fixed-sigma goes with the measurement kinds that have a setup sigma; for laser spots "
                          "give the camera noise with --noise-sigma.", key="--fixed-sigma")
-    elif test is not None:
-        raise InputError("--test goes with the measurement kinds that have nuisance parameters; for laser spots "
-                         "use --test-fraction.", key="--test")
+    elif test is not None:  # laser spots: a held-out file instead of a held-out fraction
+        if given(ctx, "test_fraction"):
+            raise InputError("give --test FILE or --test-fraction, not both.", key="--test-fraction")
+        job = _calibration_job(measurements, seed, method, 0.0, loss, prior, noise_sigma, reject, outlier_sigmas,
+                               images, jobs, out, test=test)
     names = output_names(rig, study=measurements is None and images is None, images=images is not None)
     check_outputs(out, names, force=force, inputs=inputs)
     output = job(rig, selection)
@@ -179,7 +181,7 @@ def run(
 
 
 def _calibration_job(measurements, seed, method, test_fraction, loss, prior, noise_sigma, reject, outlier_sigmas,
-                     images=None, jobs=1, out=None):
+                     images=None, jobs=1, out=None, test=None):
     """Check the options now (the library does), calibrate once the rig is loaded."""
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     from calib.measurements.dataset import read_measurements
@@ -197,8 +199,9 @@ def _calibration_job(measurements, seed, method, test_fraction, loss, prior, noi
         extraction = None if images is None else extract_images(  # images: the report is written first, in --out
             rig, images, jobs, report=None if out is None else out / "spots_report.csv")
         data = read_measurements(measurements, rig) if extraction is None else extraction.measurements()
+        held_out = read_measurements(test, rig) if test is not None else None
         with progress("calibrating", None):
-            output = calibration_outputs(calibrate_measurements(rig, data, options, selection))
+            output = calibration_outputs(calibrate_measurements(rig, data, options, selection, held_out))
         return output if extraction is None else with_image_report(output, extraction)  # images: report.md, spots
 
     return job

@@ -216,7 +216,7 @@ def calibration_outputs(run: CalibrationRun) -> RunOutput:
                  "less the degrees of freedom of the fit" if result.sigma_estimated else "given")
     intro = [f"Calibration of `{rig.robot.name}` from `{data.source}` with `{result.method}` "
              f"(loss `{o.loss}`, prior {'on' if o.use_prior else 'off'}): {status}; {result.message}",
-             f"{len(run.kept)} calibration poses, {len(run.split.testing)} held-out poses (seed {o.seed}). Noise σ = "
+             f"{len(run.kept)} calibration poses, {run.testing.poses if run.testing else 0} held-out poses ({_held_out_source(run)}). Noise σ = "
              f"{result.sigma * 1e3:.3f} mm per coordinate ({sigma_how}); it sets the outlier threshold, the standard "
              "deviations and the predictions.",
              "Distances are against the measured spots, so even a perfect model shows the camera noise "
@@ -256,6 +256,13 @@ def kind_outputs(run: KindRun) -> RunOutput:
     files["report.md"] = _report(f"calib run — {rig.robot.name} ({rig.kind})", intro, tables, ())
     files["results.json"] = dumps(results)
     return RunOutput(run, tables, kind_tables.terminal_tables(run), results, _checked(rig, files, study=False))
+
+
+def _held_out_source(run) -> str:
+    """Where the held-out poses of a spots run come from, in a few words."""
+    if run.test is not None:
+        return f"from `{run.test.source}`" if run.test.source else "given"
+    return f"seed {run.options.seed}"
 
 
 def _sigma_line(run) -> str:

@@ -138,6 +138,7 @@ class CalibrationRun:
         calibration: Figures on the kept calibration poses.
         testing: Figures on the held-out poses; None when none is held out.
         selection: What ``preset = "auto"`` chose (:mod:`calib.analysis.auto_selection`); None for other presets.
+        test: The held-out file's poses (``--test FILE``), or None when the held-out poses come from ``split``.
     """
 
     rig: Rig
@@ -152,6 +153,7 @@ class CalibrationRun:
     calibration: SetFigures
     testing: SetFigures | None
     selection: BaseSelection | None = None
+    test: MeasurementSet | None = None
 
     @property
     def converged(self) -> bool:
@@ -227,17 +229,24 @@ def set_figures(rig: Rig, data: MeasurementSet, result: CalibrationResult) -> Se
 
 
 def calibrate_measurements(rig: Rig, data: MeasurementSet, options: CalibrationOptions = CalibrationOptions(),
-                           selection: BaseSelection | None = None) -> CalibrationRun:
+                           selection: BaseSelection | None = None, test: MeasurementSet | None = None
+                           ) -> CalibrationRun:
     """Calibrate from measured spots, hold out a test set, and measure before, after and the prediction.
 
-    ``selection``: what ``preset = "auto"`` chose for ``rig``, carried to the outputs.
+    ``selection``: what ``preset = "auto"`` chose for ``rig``, carried to the outputs. ``test``: held-out poses
+    from another file; every pose of ``data`` then calibrates (``options.test_fraction`` must be 0).
 
     Raises:
         IdentifiabilityError: the calibration poses cannot determine the parameters (without a prior).
         InputError: the options do not fit the data.
     """
+    if test is not None and options.test_fraction > 0:
+        raise InputError("give a held-out file or a test fraction, not both.", key="test_fraction",
+                         hint="Pass test_fraction=0 with a test set (CLI: --test FILE without --test-fraction).")
+    given_test = test
     split = split_poses(len(data), options.test_fraction, options.seed)
-    cal, test = data.subset(split.calibration), data.subset(split.testing)
+    cal = data.subset(split.calibration)
+    test = data.subset(split.testing) if given_test is None else given_test
     prior = Prior.from_spec(rig) if options.use_prior else None
     rank = check_data(rig, cal, prior, options.sigma)
     result, kept, rejected = estimate(rig, cal, options, prior)
@@ -245,4 +254,4 @@ def calibrate_measurements(rig: Rig, data: MeasurementSet, options: CalibrationO
     result = with_sigma(result, outliers.sigma)
     testing = set_figures(rig, test, result) if len(test) else None  # --test-fraction 0: no held-out set
     return CalibrationRun(rig, data, options, split, rank, result, kept, rejected, outliers,
-                          set_figures(rig, kept, result), testing, selection)
+                          set_figures(rig, kept, result), testing, selection, given_test)

@@ -1,0 +1,37 @@
+"""Laser spots with a held-out file: `calib run --measurements A --test B` calibrates on every pose of A and
+reports B's figures; --test with --test-fraction is refused."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+from typer.testing import CliRunner
+
+from calib.cli import app
+from calib.measurements.dataset import read_measurements
+from calib.model.rig import load_rig
+from calib.model.bundled import mybot_urdf
+from calib.runs.calibration import CalibrationOptions, calibrate_measurements
+
+
+def test_spots_held_out_file(tmp_path):
+    runner = CliRunner()
+    train, test = tmp_path / "train.csv", tmp_path / "test.csv"
+    for path, poses, seed in ((train, 40, 1), (test, 20, 2)):
+        r = runner.invoke(app, ["simulate", "--poses", str(poses), "--seed", str(seed), "--out", str(path)])
+        assert r.exit_code == 0, r.output
+    r = runner.invoke(app, ["run", "--measurements", str(train), "--test", str(test), "--out", str(tmp_path / "o")])
+    assert r.exit_code == 0, r.output
+    d = json.loads((tmp_path / "o" / "results.json").read_text())
+    assert d["split"]["test_measurements"] == str(test) and d["split"]["testing_lines"] == []
+    assert len(d["split"]["calibration_lines"]) == 40 and d["sets"]["testing"]["poses"] == 20
+    rig = load_rig(mybot_urdf())
+    run = calibrate_measurements(rig, read_measurements(train, rig), CalibrationOptions(test_fraction=0.0),
+                                 test=read_measurements(test, rig))
+    held = read_measurements(test, rig)
+    after = np.linalg.norm(rig.spots(held.q, run.result.estimate, check=False) - held.spots, axis=-1)
+    assert run.testing.poses == 20 and np.allclose(run.testing.after.mean, after.mean(axis=0), rtol=1e-12)
+    r = runner.invoke(app, ["run", "--measurements", str(train), "--test", str(test), "--test-fraction", "0.2",
+                            "--out", str(tmp_path / "x")])
+    assert r.exit_code == 2 and "not both" in r.output
