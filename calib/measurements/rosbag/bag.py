@@ -155,8 +155,7 @@ class _Collector:
         if role == "joints":
             columns = self._joint_columns(lay.names)
             if columns is None:
-                self.skipped["without every joint of the chain"] = self.skipped.get("without every joint of the "
-                                                                                    "chain", 0) + len(rows)
+                self._skip("without every joint of the chain", len(rows))
                 return
             numbers = numbers[:, columns]
         else:
@@ -169,13 +168,11 @@ class _Collector:
         if role == "joints":
             columns = self._joint_columns(tuple(msg.name))
             if columns is None:
-                self.skipped["without every joint of the chain"] = self.skipped.get("without every joint of the "
-                                                                                    "chain", 0) + 1
+                self._skip("without every joint of the chain")
                 return
             position = np.asarray(msg.position, dtype=float)
             if len(position) != len(msg.name):
-                self.skipped["with fewer positions than names"] = self.skipped.get("with fewer positions than "
-                                                                                   "names", 0) + 1
+                self._skip("with fewer positions than names")
                 return
             self.values.append(position[columns])
         elif role == "points":
@@ -192,6 +189,9 @@ class _Collector:
         self.t.append(_stamp_ns(msg) if has_header and self.stamps == "header" else received_ns)
         self.received.append(received_ns)
         self.index.append(number)
+
+    def _skip(self, why: str, n: int = 1) -> None:
+        self.skipped[why] = self.skipped.get(why, 0) + n
 
     def _joint_columns(self, names: tuple[str, ...]) -> np.ndarray | None:
         if names not in self._columns:
