@@ -248,25 +248,21 @@ def read_streams(path: str | Path, requests: tuple[Request, ...], joint_names: t
                 getattr(c.ext, "serialization_format", "cdr") == "cdr" and c.msgtype in cdr.DECODED}
         batches: dict[str, tuple[list[bytes], list[int]]] = {t: ([], []) for t in fast}
         messages = reader.messages(connections=[c for c in reader.connections if c.topic in collectors])
-        while True:
-            topic = None
-            try:
-                connection, received_ns, raw = next(messages)
+        topic = None  # the topic of the message in hand, for the message of a failure
+        try:
+            for connection, received_ns, raw in messages:
                 topic = connection.topic
-                if topic in fast:  # decoded in one batch below
-                    batches[topic][0].append(bytes(raw))
-                    batches[topic][1].append(received_ns)
-                    continue
-                msg = reader.deserialize(raw, connection.msgtype)
-            except StopIteration:
-                break
-            except Exception as e:  # as above: a damaged file or message
-                raise _damaged(e, path, topic or ", ".join(collectors)) from e
-            for collector in collectors[topic]:
-                try:
-                    collector.add(msg, received_ns)
-                except ImageMessageError as e:
-                    raise BagError(f"message {collector.count - 1}: {e}.", path=path, topic=topic) from None
+                batch = batches.get(topic)
+                if batch is not None:  # decoded in one batch below
+                    batch[0].append(raw)
+                    batch[1].append(received_ns)
+                else:
+                    _add(reader.deserialize(raw, connection.msgtype), received_ns, collectors[topic], path)
+                topic = None
+        except BagError:
+            raise
+        except Exception as e:  # as above: a damaged file or message
+            raise _damaged(e, path, topic or ", ".join(collectors)) from e
         for topic, (raws, received) in batches.items():
             _add_batch(reader, path, topic, raws, np.array(received, dtype=np.int64), collectors[topic])
     finally:
@@ -275,6 +271,15 @@ def read_streams(path: str | Path, requests: tuple[Request, ...], joint_names: t
     for stream, collector in zip(streams, [c for cs in collectors.values() for c in cs]):
         _check_stream(stream, collector, path, joint_names)
     return streams
+
+
+def _add(msg, received_ns: int, collectors: list["_Collector"], path: Path) -> None:
+    """One deserialized message to every collector of its topic."""
+    for collector in collectors:
+        try:
+            collector.add(msg, received_ns)
+        except ImageMessageError as e:
+            raise BagError(f"message {collector.count - 1}: {e}.", path=path, topic=collector.request.topic) from None
 
 
 def _add_batch(reader, path: Path, topic: str, raws: list[bytes], received: np.ndarray,

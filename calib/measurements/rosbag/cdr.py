@@ -136,7 +136,7 @@ def decode(msgtype: str, raws: list[bytes]) -> tuple[np.ndarray, np.ndarray, dic
     lengths = np.fromiter((len(r) for r in raws), dtype=np.int64, count=n)
     for length in np.unique(lengths):
         idx = np.flatnonzero(lengths == length)
-        first = raws[idx[0]]
+        first = bytes(raws[idx[0]])
         lay = layout(msgtype, first)
         if lay is None:
             continue
