@@ -50,11 +50,45 @@ def check_writable(path: str | Path, *, force: bool = False, inputs: Iterable[st
     if path.exists() and not force:
         raise OutputExists("the output file exists.", path=path, hint="Pass --force to overwrite it.")
     parent = path.parent
+    if parent.exists() and not parent.is_dir():
+        raise OutputError("is a file, not a folder: the output cannot be written under it.", path=parent)
     if not parent.is_dir():
         raise OutputError("the output folder does not exist.", path=parent, hint="Create it first.")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise OutputError("the output folder is not writable.", path=parent)
+    _probe(parent, path)
     return path
+
+
+def check_output_folder(folder: str | Path) -> Path:
+    """Check, before any work is done, that ``folder`` is a folder that exists or can be created, and is writable.
+
+    Nothing is created: the deepest folder that exists is probed with a temporary file.
+
+    Raises:
+        OutputError: naming the path that is a file, or the folder that cannot be created or written.
+    """
+    folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise OutputError("is a file, not a folder: give a folder for the outputs.", path=folder)
+    existing = folder
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise OutputError(f"the output folder {folder} cannot be created: this path is a file.", path=existing)
+    _probe(existing, folder)
+    return folder
+
+
+def _probe(folder: Path, target: Path) -> None:
+    """Create and remove a temporary file in ``folder``, or raise OutputError naming ``target`` and the reason."""
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".calib-probe.", dir=folder)
+    except OSError as e:
+        raise OutputError(f"cannot be written: creating a file in {folder} fails ({e.strerror or e}).",
+                          path=target) from None
+    os.close(fd)
+    os.unlink(tmp)
 
 
 def atomic_write(path: str | Path, data: str | bytes, *, force: bool = False,
@@ -198,10 +232,14 @@ def read_input(path: Path, error: type[InputError], what: str, hint: str | None 
 
 
 def decode_text(raw: bytes, path: Path, error: type[InputError], what: str, hint: str | None = None) -> str:
-    """UTF-8 text (a BOM is dropped), or ``error`` naming the line of the first bad byte."""
+    """UTF-8 text (a BOM is dropped), or ``error`` naming the line of the first bad byte (not UTF-8, or NUL)."""
     try:
-        return raw.decode("utf-8-sig")
+        text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as e:
         raise error(f"the {what} is not UTF-8 text.", path=path, line=raw[: e.start].count(b"\n") + 1,
                     hint=hint) from e
+    if "\0" in text:
+        raise error(f"the {what} holds binary data (a NUL byte), not text.", path=path,
+                    line=raw[: raw.index(b"\0")].count(b"\n") + 1, hint=hint)
+    return text
 

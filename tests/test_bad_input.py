@@ -19,7 +19,8 @@ import numpy as np
 import pytest
 
 from calib.analysis.identifiability import check_identifiable
-from calib.model.bundled import mybot_urdf
+from calib.images.poses import read_pose_images
+from calib.model.bundled import example_robot_data_dir, mybot_urdf, robots_dir
 from calib.errors import (FrameNotFound, IdentifiabilityError, InputError, MeasurementFileError, SetupError,
                           UrdfError)
 from calib.measurements.dataset import MeasurementSet, read_measurements
@@ -81,13 +82,16 @@ class Case:
         write: Writes the files into a folder; returns the line the error must
             name, or None.
         load: ``rig`` (load_rig of robot.urdf + robot.toml), ``measurements``
-            (read_measurements of poses.csv for MyBot) or ``data`` (read
-            poses.csv, then check_identifiable).
+            (read_measurements of poses.csv for MyBot), ``data`` (read
+            poses.csv, then check_identifiable), ``images`` (read_pose_images
+            of img/poses.csv for MyBot) or ``cli`` (the command ``argv``, with
+            ``{root}`` the folder and ``{robots}`` the shipped robots).
         error: The exception class expected.
         file: The file the message must name.
         key: The setup key the message must name, if any.
         column: The column the error must carry, if any.
         contains: Phrases the message must contain.
+        argv: The command line of a ``cli`` case.
     """
 
     section: str
@@ -99,6 +103,7 @@ class Case:
     key: str | None = None
     column: int | str | None = None
     contains: tuple[str, ...] = ()
+    argv: tuple[str, ...] = ()
 
     @property
     def id(self) -> str:
@@ -111,9 +116,24 @@ def run(case: Case, root: Path) -> None:
         load_rig(root / URDF, root / SETUP)
     elif case.load == "measurements":
         read_measurements(root / CSV, mybot_rig())
+    elif case.load == "images":
+        read_pose_images(root / "img", mybot_rig().joint_names, mybot_rig().laser_names)
+    elif case.load == "cli":
+        from typer.testing import CliRunner
+
+        from calib.cli import app
+
+        result = CliRunner().invoke(app, ["--debug", *cli_args(case, root)])
+        if result.exception is not None and not isinstance(result.exception, SystemExit):
+            raise result.exception
     else:
         rig = load_rig(root / URDF, root / SETUP) if (root / URDF).exists() else mybot_rig()
         check_identifiable(rig, read_measurements(root / CSV, rig))
+
+
+def cli_args(case: Case, root: Path) -> list[str]:
+    """The command line of a ``cli`` case in the folder ``root``."""
+    return [a.format(root=root, robots=robots_dir(), erd=example_robot_data_dir()) for a in case.argv]
 
 
 # ------------------------------------------------------------------ writers
@@ -188,6 +208,149 @@ def _same_poses() -> str:
     q = np.tile(good_poses().q[0], (12, 1))
     q[:, 0] += np.linspace(-0.05, 0.05, 12)  # only j1 moves
     return with_q(q, mybot_rig().spots(q))
+
+
+MUKCA = "mukca"
+"""The MUKCa copy a case writes: two placements (p1, p2) of the shipped Panda data, 12 poses per hole file."""
+PANDA_URDF = "{robots}/mukca_panda/mukca_panda.urdf"
+UR10_URDF = "{erd}/ur_description/urdf/ur10_robot.urdf"
+TEST_DATA = Path(__file__).resolve().parent / "data"
+SOCKETS_RUN = ("run", "--urdf", PANDA_URDF, "--setup", "{root}/sockets.toml", "--measurements", "{root}/sockets.csv",
+               "--out", "{root}/out")
+
+
+def _hole_lines(placement: str = "backleft", hole: int = 0) -> list[str]:
+    return (robots_dir() / "mukca_panda" / "panda_3" / placement / f"hole_{hole}.csv").read_text().splitlines()[:12]
+
+
+def mukca_folder(change: Callable[[Path], None] | None = None, line: int | None = None):
+    """A writer of a two-placement MUKCa folder, then ``change(folder)``; the error line is ``line``."""
+    def write(root: Path) -> int | None:
+        for placement in ("p1", "p2"):
+            (root / MUKCA / placement).mkdir(parents=True)
+            for hole in (0, 1):
+                (root / MUKCA / placement / f"hole_{hole}.csv").write_text("\n".join(_hole_lines("backleft", hole)) + "\n")
+        if change is not None:
+            change(root / MUKCA)
+        return line
+    return write
+
+
+def _bytes_in_line(raw: bytes, line: int = 3):
+    """A change that puts ``raw`` at the start of line ``line`` of p2/hole_1.csv."""
+    def change(folder: Path) -> None:
+        path = folder / "p2" / "hole_1.csv"
+        lines = path.read_bytes().split(b"\n")
+        lines[line - 1] = raw + lines[line - 1]
+        path.write_bytes(b"\n".join(lines))
+    return change
+
+
+@lru_cache(maxsize=None)
+def sockets_csv() -> str:
+    from calib.measurements.mukca import read_mukca
+
+    return read_mukca(robots_dir() / "mukca_panda" / "panda_3").of_placements(["backleft", "frontright"]).to_csv()
+
+
+def sockets_files(old: str, new: str):
+    """A writer of sockets.csv (two MUKCa placements) and sockets.toml (the shipped setup with ``old`` -> ``new``)."""
+    def write(root: Path) -> None:
+        text = (robots_dir() / "mukca_panda" / "mukca_panda.toml").read_text()
+        assert old in text, old
+        (root / "sockets.toml").write_text(text.replace(old, new))
+        (root / "sockets.csv").write_text(sockets_csv())
+    return write
+
+
+@lru_cache(maxsize=None)
+def ur10_rig(setup: str):
+    path = robots_dir() / "ur10_points" / "ur10_points.toml" if setup == "ur10_points" else TEST_DATA / f"{setup}.toml"
+    return load_rig(example_robot_data_dir() / "ur_description/urdf/ur10_robot.urdf", path)
+
+
+def _ur10_q(n: int, seed: int) -> np.ndarray:
+    lo, hi = ur10_rig("ur10_poses").sampling_ranges.T
+    return np.random.default_rng(seed).uniform(lo, hi, (n, len(lo)))
+
+
+def points_in_mm(root: Path) -> None:
+    """A UR10 tracker file (60 poses, one marker) with every marker column in millimetres."""
+    from calib.measurements.kinds import points
+    from calib.model.transforms import xyz_rpy_matrix
+
+    rig = ur10_rig("ur10_points")
+    data = points.simulate(rig, _ur10_q(60, 3), np.zeros(len(rig.parameters)),
+                           xyz_rpy_matrix([2.0, 0.5, -0.3], [0.3, -0.2, 2.0]), np.array([[0.03, -0.02, 0.08]]),
+                           np.random.default_rng(3))
+    (root / "points.csv").write_text(points.PointSet(data.joint_names, data.markers, data.q, 1000 * data.points).to_csv())
+
+
+def poses_in_mm(root: Path) -> None:
+    """A UR10 rigid-body file (40 poses) with the positions in millimetres."""
+    from calib.measurements.kinds import poses
+    from calib.model.transforms import xyz_rpy_matrix
+
+    rig = ur10_rig("ur10_poses")
+    data = poses.simulate(rig, _ur10_q(40, 4), np.zeros(len(rig.parameters)),
+                          xyz_rpy_matrix([1.5, -0.4, 0.2], [0.1, 0.5, -1.0]),
+                          xyz_rpy_matrix([0.01, 0.02, 0.05], [0.3, -0.1, 0.7]), np.random.default_rng(4))
+    mm = data.poses.copy()
+    mm[:, :3, 3] *= 1000
+    (root / "poses_mm.csv").write_text(poses.PoseSet(data.joint_names, data.q, mm).to_csv())
+
+
+def plane_unseen_label(root: Path) -> int:
+    """plane.csv on the table and the wall (60 poses) and held_out.csv: 4 poses on a 'ceiling'; returns its line."""
+    from calib.measurements.kinds import plane
+
+    rig = ur10_rig("ur10_plane")
+    planes = {"table": (np.array([0.0, 0.0, 1.0]), 0.1), "wall": (np.array([1.0, 0.0, 0.0]), 0.6)}
+    labels = np.array(["table", "wall"])[np.arange(80) % 2]
+    data = plane.simulate(rig, _ur10_q(80, 5), np.zeros(len(rig.parameters)), np.array([0.0, 0.0, 0.1]), planes,
+                          labels, np.random.default_rng(5))
+    (root / "plane.csv").write_text(data.to_csv())
+    held = data.subset(np.arange(4))
+    (root / "held_out.csv").write_text(plane.PlaneSet(held.joint_names, held.q, np.array(["ceiling"] * 4)).to_csv())
+    return 2  # the first row, after the header
+
+
+def image_folder(rows: Callable[[list[str]], list[str]], line: int | None):
+    """A writer of img/ (three image files, any bytes: only their names are read) and img/poses.csv whose data
+    rows are ``rows(three good rows)``; the error line is ``line``."""
+    def write(root: Path) -> int:
+        (root / "img").mkdir()
+        q = good_poses().q
+        good = []
+        for i in range(3):
+            (root / "img" / f"{i:04d}.png").write_bytes(b"not read")
+            good.append(",".join([f"{i:04d}.png", *(repr(float(v)) for v in q[i])]))
+        (root / "img" / "poses.csv").write_text("\n".join(["image," + ",".join(mybot_rig().joint_names),
+                                                            *rows(good)]) + "\n")
+        return line
+    return write
+
+
+def _other_joints(row: str) -> str:
+    cells = row.split(",")
+    cells[1] = repr(float(cells[1]) + 0.1)
+    return ",".join(cells)
+
+
+def a_file(name: str, folder: str | None = None):
+    """A writer of one file ``name`` (under ``folder``) in the folder."""
+    def write(root: Path) -> None:
+        where = root / folder if folder else root
+        where.mkdir(parents=True, exist_ok=True)
+        (where / name).write_text("a file the user keeps\n")
+    return write
+
+
+def _mybot_pair(root: Path) -> None:
+    u, setup = mybot_text()
+    (root / URDF).write_text(u)
+    (root / SETUP).write_text(setup)
+
 
 
 CASES = [
@@ -329,6 +492,69 @@ CASES = [
         rig_files(setup=setup_edit('preset = "paper"', 'preset = "full"'))(root),
         csv_file(lambda: "\n".join(csv_lines()))(root)) and None, "data", IdentifiabilityError, CSV,
          contains=("cannot determine 14 of the 48", ": moves the spots like", "More poses will not help")),
+    # ---------------------------------------------------------------- import (calib import mukca)
+    Case("import", "--out names an input hole file (even with --force)", mukca_folder(), "cli", InputError,
+         "hole_0.csv", contains=("refusing to overwrite an input file",),
+         argv=("import", "mukca", "{root}/mukca", "--out", "{root}/mukca/p1/hole_0.csv", "--force")),
+    Case("import", "a hole file that is not UTF-8", mukca_folder(_bytes_in_line(b"\xff\xfe"), line=3), "cli",
+         MeasurementFileError, "hole_1.csv", contains=("not UTF-8",),
+         argv=("import", "mukca", "{root}/mukca", "--out", "{root}/s.csv")),
+    Case("import", "a hole file holding binary bytes (NUL)", mukca_folder(_bytes_in_line(b"\x00\x01"), line=3), "cli",
+         MeasurementFileError, "hole_1.csv", contains=("binary data",),
+         argv=("import", "mukca", "{root}/mukca", "--out", "{root}/s.csv")),
+    Case("import", "a placement folder without hole_1.csv", mukca_folder(lambda f: (f / "p2" / "hole_1.csv").unlink()),
+         "cli", MeasurementFileError, "p2", contains=("placement 'p2' has hole_0.csv but no hole_1.csv",),
+         argv=("import", "mukca", "{root}/mukca", "--out", "{root}/s.csv")),
+    # ---------------------------------------------------------------- setup of the other kinds
+    Case("setup", "sockets: distances is a number, not a list", sockets_files(
+        'distances = [["0", "1", 0.050]]', "distances = 0.05"), "cli", SetupError, "sockets.toml",
+         key="measurement.distances", contains=("must be a list",),
+         argv=SOCKETS_RUN),
+    Case("setup", "sockets: a distance to a socket that no pose is in", sockets_files(
+        'distances = [["0", "1", 0.050]]', 'distances = [["0", "2", 0.05]]'), "cli", SetupError, "sockets.toml",
+         key="measurement.distances", contains=("names socket '2'", "The data's sockets: 0, 1"), argv=SOCKETS_RUN),
+    Case("setup", "sockets: a distance in millimetres", sockets_files(
+        'distances = [["0", "1", 0.050]]', 'distances = [["0", "1", 50]]'), "cli", SetupError, "sockets.toml",
+         key="measurement.distances", contains=("looks like millimetres",), argv=SOCKETS_RUN),
+    # ---------------------------------------------------------------- files of the other kinds
+    Case("measurements", "points: marker positions in millimetres", points_in_mm, "cli", MeasurementFileError,
+         "points.csv", column="m1_x", contains=("look like millimetres",),
+         argv=("run", "--urdf", UR10_URDF, "--setup", "{robots}/ur10_points/ur10_points.toml", "--measurements",
+               "{root}/points.csv", "--out", "{root}/out")),
+    Case("measurements", "poses: positions in millimetres", poses_in_mm, "cli", MeasurementFileError, "poses_mm.csv",
+         column="x", contains=("look like millimetres",),
+         argv=("run", "--urdf", UR10_URDF, "--setup", str(TEST_DATA / "ur10_poses.toml"), "--measurements",
+               "{root}/poses_mm.csv", "--out", "{root}/out")),
+    Case("measurements", "plane: a --test plane that the calibration file does not have (checked before the fit)",
+         plane_unseen_label, "cli", MeasurementFileError, "held_out.csv", column="plane",
+         contains=("plane 'ceiling' is not a plane of the calibration file (its planes: table, wall)",),
+         argv=("run", "--urdf", UR10_URDF, "--setup", str(TEST_DATA / "ur10_plane.toml"), "--measurements",
+               "{root}/plane.csv", "--test", "{root}/held_out.csv", "--out", "{root}/out")),
+    # ---------------------------------------------------------------- images (poses.csv of calib spots)
+    Case("images", "two rows name the same image with different joints",
+         image_folder(lambda good: [*good, _other_joints(good[1])], line=5), "images", InputError, "poses.csv",
+         column="image", contains=("image '0001.png' is also named on line 3, with other joint values",)),
+    Case("images", "a repeated row", image_folder(lambda good: [*good, good[0]], line=5), "images", InputError,
+         "poses.csv", contains=("the row repeats line 2",)),
+    # ---------------------------------------------------------------- outputs
+    Case("outputs", "--out under a file (a_file.txt/sub)", a_file("a_file.txt"), "cli", InputError, "a_file.txt",
+         contains=("cannot be created: this path is a file",), argv=("run", "--out", "{root}/a_file.txt/sub")),
+    Case("outputs", "--out is an existing file", a_file("a_file.txt"), "cli", InputError, "a_file.txt",
+         contains=("is a file, not a folder",), argv=("run", "--out", "{root}/a_file.txt")),
+    Case("outputs", "--out in a folder where nothing can be created (/proc)", lambda root: None, "cli", InputError,
+         "calib-out", contains=("cannot be written: creating a file in /proc fails",),
+         argv=("run", "--out", "/proc/calib-out")),
+    Case("outputs", "simulate --out names the setup beside the URDF (even with --force)", _mybot_pair, "cli",
+         InputError, SETUP, contains=("refusing to overwrite an input file",),
+         argv=("simulate", "--urdf", "{root}/" + URDF, "--out", "{root}/" + SETUP, "--force")),
+    Case("outputs", "spots --out names the image folder's poses.csv (even with --force)",
+         image_folder(lambda good: good, line=None), "cli", InputError, "poses.csv",
+         contains=("refusing to overwrite an input file",),
+         argv=("spots", "--images", "{root}/img", "--out", "{root}/img/poses.csv", "--force")),
+    Case("outputs", "camera --out names one of its images (even with --force)", a_file("b.png", "boards"), "cli",
+         InputError, "b.png", contains=("refusing to overwrite an input file",),
+         argv=("camera", "--images", "{root}/boards", "--board", "9x6", "--square", "0.03", "--out",
+               "{root}/boards/b.png", "--force")),
 ]
 
 
@@ -453,3 +679,31 @@ def test_cli_run_measurements_exit_code_2(case: Case, tmp_path: Path):
     for phrase in case.contains:
         assert phrase in " ".join(result.output.split()), phrase
     assert not out.exists()
+
+
+COMMAND_CASES = [c for c in CASES if c.load in ("cli", "images")]
+
+
+def _snapshot(root: Path) -> dict[str, bytes]:
+    """Every file under ``root``: relative path -> bytes."""
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+@pytest.mark.parametrize("case", COMMAND_CASES, ids=[c.id for c in COMMAND_CASES])
+def test_command_cases_exit_2_and_leave_the_folder_as_it_was(case: Case, tmp_path: Path):
+    """Each command-line case (images: through `calib spots`) exits 2 with one message naming the file, no
+    traceback, and leaves every file as it was: no input overwritten, no output, no temporary file."""
+    from typer.testing import CliRunner
+
+    from calib.cli import app
+
+    case.write(tmp_path)
+    before = _snapshot(tmp_path)
+    argv = cli_args(case, tmp_path) if case.load == "cli" else [
+        "spots", "--setup", str(TEST_DATA / "camera_small.toml"), "--images", str(tmp_path / "img"), "--out",
+        str(tmp_path / "s.csv")]
+    result = CliRunner().invoke(app, argv)
+    assert result.exit_code == 2, result.output
+    assert "error: " in result.output and "Traceback" not in result.output, result.output
+    assert case.file in result.output.replace("\n", "")  # rich wraps long paths
+    assert _snapshot(tmp_path) == before

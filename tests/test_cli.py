@@ -221,3 +221,13 @@ def test_dropped_parameters_count_and_first_five(kinova_auto):
     assert run.exit_code == 0 and listed(run.output) == listed(verbose.output)[:5], run.output
     report = (folder / "out" / "report.md").read_text()
     assert all(f"| {name} |" in report for name in listed(verbose.output))
+
+
+def test_run_with_the_fewest_poses_writes_every_output(tmp_path):
+    """`calib run --poses 10` (the option's minimum: every pose calibrates, none is left for testing) writes every
+    output, its accuracy plot included."""
+    out = tmp_path / "results"
+    r = invoke("run", "--poses", 10, "--out", out)
+    assert r.exit_code == 0, r.output
+    assert (out / "accuracy.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert {"report.md", "results.json", "parameters.png"} <= {p.name for p in out.iterdir()}

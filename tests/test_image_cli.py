@@ -260,3 +260,32 @@ def test_bad_image_options_exit_2(tmp_path, args, expect):
     r = invoke(*args, "--setup", SMALL_SETUP, "--images", tmp_path / "img", *out)
     assert r.exit_code == 2 and expect in r.output, r.output
     assert not any(tmp_path.iterdir())
+
+
+def _blank_folder(sim_dir, dst, n=3):
+    """A copy of n poses whose images are all grey (no marker, no spot: every image is rejected)."""
+    import cv2
+
+    folder = copy_folder(sim_dir / "img", dst, n)
+    for image in folder.glob("*.png"):
+        gray = cv2.imread(str(image), cv2.IMREAD_GRAYSCALE)
+        cv2.imwrite(str(image), np.full_like(gray, 128))
+    return folder
+
+
+def test_every_image_rejected_writes_the_report_first(sim_dir, tmp_path):
+    """When no image is accepted, `calib spots` and `calib run --images` exit 2 naming the per-image report, and
+    that report is written (every image with its reason); no measurement file, no calibration output."""
+    folder = _blank_folder(sim_dir, tmp_path / "img")
+    r = invoke("spots", "--setup", SMALL_SETUP, "--images", folder, "--out", tmp_path / "s.csv", "--report",
+               tmp_path / "why.csv")
+    assert r.exit_code == 2, r.output
+    assert f"see the reasons in the report {tmp_path / 'why.csv'}" in r.output.replace("\n", "")
+    assert not (tmp_path / "s.csv").exists()
+    rows = [l for l in (tmp_path / "why.csv").read_text().splitlines() if l.startswith("000")]
+    assert len(rows) == 3 and not any("accepted" in l for l in rows), rows
+    out = tmp_path / "run_out"
+    r = invoke("run", "--setup", SMALL_SETUP, "--images", folder, "--out", out)
+    assert r.exit_code == 2, r.output
+    assert sorted(p.name for p in out.iterdir()) == ["spots_report.csv"]
+    assert (out / "spots_report.csv").read_text() == (tmp_path / "why.csv").read_text()

@@ -67,3 +67,17 @@ def test_missing_meshes_warn_once_and_never_for_the_shipped_robot(tmp_path, ship
     assert result.exit_code == 0, result.output
     warnings = re.findall(r"mesh files? not found|without its meshes", " ".join(result.output.split()))
     assert len(warnings) == (0 if shipped else 1), result.output
+
+
+def test_a_bom_is_dropped_like_every_other_reader(tmp_path):
+    """A hole file saved with a UTF-8 BOM imports exactly as without it."""
+    import shutil
+
+    src = mukca_panda_dir() / "panda_3"
+    copy = tmp_path / "data"
+    for placement in ("backleft", "frontright"):
+        shutil.copytree(src / placement, copy / placement)
+    hole = copy / "backleft" / "hole_0.csv"
+    hole.write_bytes(b"\xef\xbb\xbf" + hole.read_bytes())
+    with_bom, plain = read_mukca(copy), read_mukca(src).of_placements(["backleft", "frontright"])
+    assert len(with_bom) == len(plain) and (with_bom.q == plain.q).all()

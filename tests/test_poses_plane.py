@@ -202,3 +202,27 @@ def test_unknown_link_exits_2(tmp_path):
     result = CliRunner().invoke(app, ["run", "--urdf", str(UR10), "--setup", str(path), "--measurements",
                                       str(path), "--out", str(tmp_path / "out")])
     assert result.exit_code == 2 and "measurement.point_link" in result.output.replace("\n", "")
+
+
+def test_unseen_test_plane_is_refused_before_the_fit(tmp_path, plane_case, monkeypatch):
+    """A --test file on a plane the calibration file lacks exits 2 naming its line, and no fit is started."""
+    import calib.runs.kinds
+
+    rig, _, data = plane_case
+    train, test = tmp_path / "train.csv", tmp_path / "test.csv"
+    train.write_text(data.subset(np.arange(60)).to_csv())
+    part = data.subset(np.arange(60, 66))
+    labels = np.array(["ceiling"] * len(part))
+    test.write_text(plane.PlaneSet(part.joint_names, part.q, labels).to_csv())
+
+    def no_fit(*args, **kwargs):
+        raise AssertionError("the fit started")
+
+    monkeypatch.setattr(calib.runs.kinds, "fit", no_fit)
+    out = tmp_path / "out"
+    result = CliRunner().invoke(app, ["run", "--urdf", str(UR10), "--setup", str(DATA / "ur10_plane.toml"),
+                                      "--measurements", str(train), "--test", str(test), "--out", str(out)])
+    assert result.exit_code == 2, result.output
+    text = result.output.replace("\n", "")
+    assert f"{test}:2" in text and "plane 'ceiling' is not a plane of the calibration file" in text
+    assert not out.exists()

@@ -23,6 +23,8 @@ RENDER_OPT = typer.Option("", "--render", help="With --images: comma-separated K
                                                "scale), jpeg_quality (none = PNG), ambient (0.6), gradient (0.2), "
                                                "per_laser (0/1: one image per laser).")
 JOBS_OPT = typer.Option(1, "--jobs", min=1, help="Worker processes for the images.")
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
+"""The image files the image commands read."""
 """Files `calib run --images` adds to its output folder."""
 
 
@@ -113,6 +115,13 @@ def extract_images(rig, folder: Path, jobs: int = 1, report: Path | None = None)
     return result
 
 
+def image_inputs(folder: Path) -> list[Path]:
+    """The files an image folder gives: its poses.csv and its images (never overwritten)."""
+    if not Path(folder).is_dir():
+        return []
+    return [folder / "poses.csv", *(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)]
+
+
 @app.command()
 @guarded
 def spots(
@@ -127,11 +136,11 @@ def spots(
 ) -> None:
     """Turn images of the screen into the measurement CSV, with a per-image report."""
     from calib.files import atomic_write_all, check_writable
-    from calib.model.rig import load_rig
+    from calib.model.rig import default_setup_path, load_rig
 
     urdf, setup = resolve_rig_paths(urdf, setup)
     report = images / "spots_report.csv" if report is None else report
-    inputs = [urdf, setup, images / "poses.csv"]
+    inputs = [urdf, setup if setup is not None else default_setup_path(urdf), *image_inputs(images)]
     check_writable(out, force=force, inputs=inputs)
     check_writable(report, force=force, inputs=inputs)
     rig = load_rig(urdf, setup)
@@ -164,8 +173,8 @@ def camera(
         raise InputError("--square must be a positive side length [m].", key="--square")
     if not images.is_dir():
         raise InputError("the image folder does not exist.", path=images, key="--images")
-    check_writable(out, force=force)
-    files = sorted(p for p in images.iterdir() if p.suffix.lower() in (".png", ".jpg", ".jpeg"))
+    files = sorted(p for p in images.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+    check_writable(out, force=force, inputs=files)
     if not files:
         raise InputError("the folder holds no PNG or JPEG image.", path=images, key="--images")
     spec = Board(cols, rows, square)
@@ -178,5 +187,5 @@ def camera(
     console.print(f"overall RMS {result.rms_px:.3f} px from {len(result.per_view_rms_px)} views; fx {k[0, 0]:.2f}, "
                   f"fy {k[1, 1]:.2f}, cx {k[0, 2]:.2f}, cy {k[1, 2]:.2f} px; distortion "
                   f"{', '.join(f'{v:.5f}' for v in result.camera.distortion)}")
-    atomic_write(out, result.to_toml(spec), force=force)
+    atomic_write(out, result.to_toml(spec), force=force, inputs=files)
     console.print(f"wrote {out}")

@@ -34,9 +34,11 @@ def mukca(
     """
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     from calib.errors import InputError
-    from calib.files import atomic_write
-    from calib.measurements.mukca import read_mukca
+    from calib.files import atomic_write, check_writable
+    from calib.measurements.mukca import mukca_files, read_mukca
 
+    inputs = [path for holes in mukca_files(folder).values() for path in holes.values()]
+    check_writable(out, force=force, inputs=inputs)
     data = read_mukca(folder, _labels(joints))
     for key, labels in (("--placements", _labels(placements)), ("--exclude", _labels(exclude))):
         unknown = [label for label in labels if label not in data.placements]
@@ -51,7 +53,7 @@ def mukca(
         raise InputError("no pose is left after --placements and --exclude.", key="--exclude")
     comments = (f"imported by calib from MUKCa folder {folder}: {len(data)} poses, placements "
                 f"{', '.join(data.placements)}", "joint values [rad]; placement and socket are labels")
-    atomic_write(out, data.to_csv(comments), force=force, inputs=[folder])
+    atomic_write(out, data.to_csv(comments), force=force, inputs=inputs)
     n = len(data.placements)
     console.print(f"wrote {out} ({len(data)} poses, {n} placement{'s' * (n != 1)}: {', '.join(data.placements)})")
 

@@ -9,7 +9,8 @@ import typer
 
 from calib.cli.common import (FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, console, err_console, guarded,
                               print_selection, VERBOSE_OPT, progress, refuse, resolve_rig_paths, spots_only)
-from calib.cli.images import IMAGES_RUN_OPT, IMAGES_SIM_OPT, RENDER_OPT, extract_images, image_renderer  # images
+from calib.cli.images import (IMAGES_RUN_OPT, IMAGES_SIM_OPT, RENDER_OPT, extract_images,  # images
+                               image_inputs, image_renderer)
 from calib.errors import InputError
 
 
@@ -47,8 +48,9 @@ def simulate(
     urdf, setup = resolve_rig_paths(urdf, setup)
     truth = out.with_suffix(".truth.json")
     from calib.files import check_writable
+    from calib.model.rig import default_setup_path
 
-    inputs = [urdf, setup]
+    inputs = [urdf, setup if setup is not None else default_setup_path(urdf)]
     check_writable(out, force=force, inputs=inputs)
     check_writable(truth, force=force, inputs=inputs)
     rig, selection = load_calibration_rig(urdf, setup)
@@ -144,7 +146,8 @@ def run(
         refuse(ctx, {**MEASUREMENT_FLAGS, "test": "--test"}, "to the simulated study (they need --measurements)")
         job = _study_job(seed, trials, jobs, poses, errors, noise)
     urdf, setup = resolve_rig_paths(urdf, setup)
-    inputs = [urdf, setup, measurements, test, default_setup_path(urdf)]
+    inputs = [urdf, setup, measurements, test, default_setup_path(urdf),
+              *(image_inputs(images) if images is not None else ())]
     rig, selection = load_calibration_rig(urdf, setup)
     print_selection(selection, verbose)
     if rig.kind != "spots":

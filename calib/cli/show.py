@@ -54,7 +54,8 @@ def show(
     elif not serve:
         refuse(ctx, {"duration": "--duration"}, "to --html alone (add --serve to serve for that long)")
     urdf, setup = resolve_rig_paths(urdf, setup)
-    inputs = [p for p in (urdf, setup, measurements, results, calibrated_urdf) if p is not None]
+    inputs = [p for p in (urdf, setup, measurements, results, calibrated_urdf, urdf.with_suffix(".toml"))
+              if p is not None]  # the last: the setup beside the URDF, read when --setup is not given
     if html is not None:
         check_writable(html, force=force, inputs=inputs)
     options = viz.SceneOptions(error_scale=error_scale)

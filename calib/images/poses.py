@@ -62,8 +62,9 @@ def read_pose_images(folder: str | Path, joint_names: tuple[str, ...], laser_nam
 
     Raises:
         ImageFileError: naming the file, line and column: no folder or no
-            ``poses.csv``, a missing or unknown column, a non-numeric value, or
-            an image that is not in the folder.
+            ``poses.csv``, a missing or unknown column, a non-numeric value,
+            an image that is not in the folder, a repeated row, or an image
+            that two rows name (with other joint values).
     """
     folder = Path(folder)
     if not folder.is_dir():
@@ -90,6 +91,7 @@ def read_pose_images(folder: str | Path, joint_names: tuple[str, ...], laser_nam
             raise ImageFileError(f"column '{name}' is missing.", path=path, line=header_line, column=name)
     col = {name: header.index(name) for name in header}
     q, images, lines = [], [], []
+    seen: dict[str, int] = {}  # image name -> index of the first row that names it
     for line, row in rows[1:]:
         if len(row) != len(header):
             raise ImageFileError(f"the row has {len(row)} cells, the header {len(header)}.", path=path, line=line)
@@ -98,12 +100,32 @@ def read_pose_images(folder: str | Path, joint_names: tuple[str, ...], laser_nam
             if not (folder / name).is_file():
                 raise ImageFileError(f"image '{name}' is not in {folder}.", path=path, line=line, column=c)
         q.append([_number(row[col[j]], path, line, j) for j in joint_names])
+        _check_repeat(names, image_cols, q, images, lines, seen, path, line)
+        for name in names:
+            seen.setdefault(name, len(images))
         images.append(names)
         lines.append(line)
     if not q:
         raise ImageFileError("the poses file lists no images.", path=path)
     return PoseImages(folder, tuple(joint_names), tuple(laser_names), np.array(q), tuple(images), per_laser,
                       np.array(lines))
+
+
+def _check_repeat(names: tuple[str, ...], columns: list[str], q: list, images: list, lines: list,
+                  seen: dict[str, int], path: Path, line: int) -> None:
+    """Refuse a row that repeats an earlier one, or names an image an earlier row (or this one) names."""
+    for c, name in zip(columns, names):
+        if names.count(name) > 1:
+            raise ImageFileError(f"image '{name}' is named twice in the row.", path=path, line=line, column=c,
+                                 hint="Each beam has its own image.")
+        if name in seen:
+            first = seen[name]
+            if images[first] == names and q[first] == q[-1]:
+                raise ImageFileError(f"the row repeats line {lines[first]}.", path=path, line=line,
+                                     hint="Delete the repeated row: a pose counts once.")
+            raise ImageFileError(f"image '{name}' is also named on line {lines[first]}, with other "
+                                 f"{'joint values' if images[first] == names else 'images'}.", path=path, line=line,
+                                 column=c, hint="One image shows one pose: fix the joint values or the image name.")
 
 
 def _number(cell: str, path: Path, line: int, column: str) -> float:

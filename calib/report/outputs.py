@@ -17,7 +17,7 @@ from typing import Iterable
 
 import numpy as np
 
-from calib.files import atomic_write_all, check_writable
+from calib.files import atomic_write_all, check_output_folder, check_writable
 from calib.measurements.dataset import MeasurementSet
 from calib.images.extract import REASONS
 from calib.model.rig import Rig, module_is_in_setup
@@ -271,8 +271,9 @@ def _sigma_line(run) -> str:
 
 # ------------------------------------------------------------------ writing
 def check_outputs(out_dir: Path, names: Iterable[str], *, force: bool, inputs: Iterable[Path]) -> None:
-    """Fail before any work when an output would overwrite an input, or an existing file without ``force``."""
-    out_dir = Path(out_dir)
+    """Fail before any work when the folder cannot be created or written, or an output would overwrite an input,
+    or an existing file without ``force``."""
+    out_dir = check_output_folder(out_dir)
     inputs = [p for p in inputs if p is not None]
     for name in names:
         path = out_dir / name

@@ -46,6 +46,15 @@ def accuracy_png(figures: StudyFigures, lasers: Sequence[str], paper: bool, titl
     cases = [c for c in figures.cases if not c.noisy["lm"].after.testing[lasers[0]].empty]
     x = [c.n_calibration for c in cases]
     plt, (fig, axes) = _figure(1, len(lasers), figsize=(4.2 * len(lasers), 3.8), sharey=True, squeeze=False)
+    if not cases:  # every pose calibrates (e.g. --poses 10): there is no testing set to draw
+        for ax, laser in zip(axes[0], lasers):
+            ax.set_title(f"beam {laser}")
+            ax.text(0.5, 0.5, "no testing poses:\nevery pose is used\nfor calibration", ha="center", va="center",
+                    transform=ax.transAxes)
+            ax.set_xticks([])
+            ax.set_yticks([])
+        fig.suptitle(title)
+        return _png(plt, fig)
     for ax, laser in zip(axes[0], lasers):
         for key, style, size in (("lm", "o-", 10), ("ekf", "s--", 5)):
             m, s = zip(*[_mean_std(c.noisy[key].after.testing[laser].mean) for c in cases])

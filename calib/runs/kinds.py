@@ -30,7 +30,7 @@ from calib.estimators import CalibrationResult, LMOptions, Prior
 from calib.estimators.lm import levenberg_marquardt
 from calib.estimators.lm_normal import NormalLMOptions, normal_lm
 from calib.estimators.problem import Problem
-from calib.measurements.kinds import kind_of, sockets
+from calib.measurements.kinds import check_held_out, kind_of, sockets
 from calib.measurements.kinds.geometry import KindGeometry, geometry
 from calib.model.rig import Rig
 from calib.threads import single_threaded
@@ -367,7 +367,13 @@ def held_out_residuals(rig: Rig, train, test, result: CalibrationResult) -> Held
 
 
 def calibrate_kind(rig: Rig, data, options: KindRunOptions = KindRunOptions(), test=None) -> KindRun:
-    """Calibrate from a data set of a kind with nuisance parameters; evaluate on ``test`` when given."""
+    """Calibrate from a data set of a kind with nuisance parameters; evaluate on ``test`` when given.
+
+    Raises:
+        MeasurementFileError: ``test`` cannot be evaluated with this calibration (checked before the fit).
+    """
+    if test is not None:
+        check_held_out(rig, data, test)
     cal = fit(rig, data, options)
     base, result = cal.rig, cal.result
     outliers = pose_outliers(result, data, options.outlier_threshold)

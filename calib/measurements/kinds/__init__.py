@@ -6,7 +6,9 @@ Each kind is one module with the same small interface:
 * ``DATA``: its data-set class (``q`` (n, n_joints), ``source``, ``lines``, ``subset``);
 * ``read(path, rig)``: its file reader, raising errors that name file, line and column;
 * ``observe(rig, data)``: an :class:`~calib.measurements.kinds.base.Observation`,
-  the residual and analytic Jacobian over ``[dk; nuisance]``.
+  the residual and analytic Jacobian over ``[dk; nuisance]``;
+* optionally ``check_held_out(data, test)``: refuse a held-out set that the calibration of
+  ``data`` cannot evaluate, before any fit.
 
 Adding a kind is one module here and one line in :data:`KINDS`.
 """
@@ -34,6 +36,13 @@ def read_data(path: str | Path, rig: Rig):
     return kind_of(rig).read(path, rig)
 
 
+def check_held_out(rig: Rig, data, test) -> None:
+    """Refuse, before the fit, a held-out set that a calibration from ``data`` could not evaluate."""
+    check = getattr(kind_of(rig), "check_held_out", None)
+    if check is not None:
+        check(data, test)
+
+
 def observe(rig: Rig, data) -> Observation:
     """The observation model of ``data`` (a data set of any kind) on ``rig``."""
     for module in KINDS.values():
@@ -42,4 +51,4 @@ def observe(rig: Rig, data) -> Observation:
     raise TypeError(f"no measurement kind reads {type(data).__name__}")
 
 
-__all__ = ["KINDS", "Nuisance", "Observation", "kind_of", "observe", "read_data"]
+__all__ = ["KINDS", "Nuisance", "Observation", "check_held_out", "kind_of", "observe", "read_data"]

@@ -30,6 +30,7 @@ from calib.measurements.records import PoseRecords
 from calib.errors import MeasurementFileError, SetupError
 from calib.measurements.kinds.base import Nuisance, gauss_newton_nuisance
 from calib.measurements.table_file import read_table, table_csv
+from calib.measurements.units import check_setup_lengths
 from calib.model.chain import point_velocities
 from calib.model.rig import Rig
 
@@ -64,6 +65,7 @@ def options(rig: Rig) -> PlaneOptions:
                                                                    not isinstance(v, bool) for v in offset)):
         raise SetupError(f"'measurement.offset' must be [x, y, z] in metres, not {offset!r}.", path=path,
                          key="measurement.offset")
+    check_setup_lengths(offset, path, "measurement.offset")
     sigma = table.get("sigma", 0.0001)
     if isinstance(sigma, bool) or not isinstance(sigma, (int, float)) or not (0 < sigma < 0.1) or not math.isfinite(sigma):
         raise SetupError(f"'measurement.sigma' must be a positive number of metres below 0.1, not {sigma!r}.",
@@ -121,6 +123,23 @@ def read(path: str | Path, rig: Rig) -> PlaneSet:
             raise MeasurementFileError(f"plane '{label}' has {len(rows)} pose(s); at least {MIN_POSES} are needed.",
                                        path=data.source, line=int(data.lines[rows[0]]), column="plane")
     return data
+
+
+def check_held_out(train: PlaneSet, test: PlaneSet) -> None:
+    """Refuse held-out poses on a plane that the calibration does not estimate (checked before the fit).
+
+    Raises:
+        MeasurementFileError: naming the held-out file, the first line on an unseen plane, and the known planes.
+    """
+    unseen = [label for label in test.planes if label not in train.planes]
+    if unseen:
+        row = int(np.flatnonzero(test.plane == unseen[0])[0])
+        raise MeasurementFileError(f"plane '{unseen[0]}' is not a plane of the calibration file (its planes: "
+                                   f"{', '.join(train.planes)}): a held-out pose must touch a plane the calibration "
+                                   "estimates.", path=test.source,
+                                   line=int(test.lines[row]) if test.lines is not None else None, column="plane",
+                                   hint="Hold out poses on the calibration's planes, or move this plane's poses into "
+                                        "the calibration file.")
 
 
 def _basis(n0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -36,6 +36,7 @@ from calib.measurements.records import PoseRecords
 from calib.errors import SetupError
 from calib.measurements.kinds.base import Nuisance, gauss_newton_nuisance
 from calib.measurements.table_file import read_table, table_csv
+from calib.measurements.units import check_positions, check_setup_lengths
 from calib.model.chain import point_velocities
 from calib.model.rig import Rig
 from calib.model.transforms import rot
@@ -89,6 +90,7 @@ def options(rig: Rig) -> PointOptions:
         if not (isinstance(value, list) and len(value) == 3 and all(isinstance(v, (int, float)) and
                                                                      not isinstance(v, bool) for v in value)):
             raise SetupError(f"'{key}' must be [x, y, z] in metres, not {value!r}.", path=path, key=key)
+        check_setup_lengths(value, path, key)
         offsets[markers.index(name)] = value
     sigma = table.get("sigma", DEFAULT_SIGMA)
     if isinstance(sigma, bool) or not isinstance(sigma, (int, float)) or not (0 < sigma < 0.1) or not math.isfinite(sigma):
@@ -133,11 +135,19 @@ def columns(markers: tuple[str, ...]) -> tuple[str, ...]:
 
 
 def read(path: str | Path, rig: Rig) -> PointSet:
-    """Read a points file for ``rig`` (see :func:`calib.measurements.table_file.read_table` for the errors)."""
-    markers = options(rig).markers
-    table = read_table(path, rig, columns(markers))
-    return PointSet(rig.joint_names, markers, table.q, table.values.reshape(len(table.q), len(markers), 3),
+    """Read a points file for ``rig``.
+
+    Raises:
+        MeasurementFileError: see :func:`calib.measurements.table_file.read_table`; also positions that look like
+            millimetres (:func:`calib.measurements.units.check_positions`).
+    """
+    opts = options(rig)
+    table = read_table(path, rig, columns(opts.markers))
+    data = PointSet(rig.joint_names, opts.markers, table.q, table.values.reshape(len(table.q), len(opts.markers), 3),
                     table.path, table.lines)
+    nominal = PointObservation.nominal_points(rig, data.q, opts.offsets)
+    check_positions(data.points, nominal, table.path, int(table.lines[0]), columns(opts.markers)[0])
+    return data
 
 
 def _drot(axis: str, angle: float) -> np.ndarray:
@@ -194,6 +204,12 @@ class PointObservation:
     def marker_points(self, dk: np.ndarray, offsets: np.ndarray) -> np.ndarray:
         """(n, n_markers, 3) marker positions in the root frame [m]."""
         oMl = self.rig.model.tool_placements(self.data.q, dk)[:, 0]
+        return np.einsum("nij,kj->nki", oMl[:, :3, :3], np.asarray(offsets, dtype=float)) + oMl[:, None, :3, 3]
+
+    @staticmethod
+    def nominal_points(rig: Rig, q: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+        """(n, n_markers, 3) the nominal robot's marker positions in the root frame [m] at joint values q (n, nq)."""
+        oMl = rig.model.tool_placements(q, np.zeros(len(rig.parameters)))[:, 0]
         return np.einsum("nij,kj->nki", oMl[:, :3, :3], np.asarray(offsets, dtype=float)) + oMl[:, None, :3, 3]
 
     def evaluate(self, dk: np.ndarray, nu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -36,6 +36,7 @@ from calib.errors import MeasurementFileError, SetupError
 from calib.measurements.kinds.base import Nuisance, gauss_newton_nuisance, small_rotation, vee
 from calib.measurements.kinds.points import rigid_fit
 from calib.measurements.table_file import read_table, table_csv
+from calib.measurements.units import check_positions
 from calib.model.chain import point_velocities
 from calib.model.rig import Rig
 
@@ -119,7 +120,8 @@ def read(path: str | Path, rig: Rig) -> PoseSet:
 
     Raises:
         MeasurementFileError: see :func:`calib.measurements.table_file.read_table`; also a quaternion whose
-            norm is not 1 within :data:`UNIT_TOLERANCE` (naming its line).
+            norm is not 1 within :data:`UNIT_TOLERANCE` (naming its line), and positions that look like
+            millimetres (:func:`calib.measurements.units.check_positions`).
     """
     options(rig)
     table = read_table(path, rig, COLUMNS)
@@ -131,6 +133,8 @@ def read(path: str | Path, rig: Rig) -> PoseSet:
         raise MeasurementFileError(f"the quaternion (qx, qy, qz, qw) has norm {norms[i]:.6g}, not 1.", path=table.path,
                                    line=int(table.lines[i]), column="qw",
                                    hint="Write unit quaternions in the order qx, qy, qz, qw.")
+    nominal = rig.model.tool_placements(table.q, np.zeros(len(rig.parameters)))[:, 0, :3, 3]
+    check_positions(xyz[:, None], nominal[:, None], table.path, int(table.lines[0]), "x")
     poses = np.tile(np.eye(4), (len(xyz), 1, 1))
     for i, (p, qv) in enumerate(zip(xyz, quat)):
         poses[i, :3, :3] = pin.Quaternion(np.array(qv) / np.linalg.norm(qv)).toRotationMatrix()

@@ -43,6 +43,7 @@ from calib.measurements.records import PoseRecords
 from calib.errors import MeasurementFileError, SetupError
 from calib.measurements.kinds.base import Nuisance, gauss_newton_nuisance
 from calib.measurements.table_file import read_table, table_csv
+from calib.measurements.units import check_setup_lengths
 from calib.model.rig import Rig
 
 NAME = "sockets"
@@ -80,13 +81,19 @@ def options(rig: Rig) -> SocketOptions:
             raise SetupError(f"unknown key 'measurement.{key}' for kind = \"sockets\".", path=path,
                              key=f"measurement.{key}", hint=f"Known keys: kind, {', '.join(_KEYS)}.")
     pairs = []
-    for i, entry in enumerate(table.get("distances", [])):
+    given = table.get("distances", [])
+    if not isinstance(given, list):
+        raise SetupError(f"'measurement.distances' must be a list of [\"socket_a\", \"socket_b\", distance_m], not "
+                         f"{given!r}.", path=path, key="measurement.distances",
+                         hint='For example distances = [["0", "1", 0.05]].')
+    for i, entry in enumerate(given):
         ok = (isinstance(entry, list) and len(entry) == 3 and all(isinstance(v, str) for v in entry[:2])
               and isinstance(entry[2], (int, float)) and not isinstance(entry[2], bool) and entry[2] > 0)
         if not ok or entry[0] == entry[1]:
             raise SetupError(f"'measurement.distances[{i}]' must be [\"socket_a\", \"socket_b\", distance_m] with two "
                              f"different socket labels and a positive distance, not {entry!r}.", path=path,
                              key="measurement.distances")
+        check_setup_lengths([entry[2]], path, "measurement.distances")
         pairs.append((entry[0], entry[1], float(entry[2])))
     sigma = table.get("sigma", DEFAULT_SIGMA)
     if isinstance(sigma, bool) or not isinstance(sigma, (int, float)) or not (0 < sigma < 0.1) or not math.isfinite(sigma):
@@ -149,7 +156,8 @@ def read(path: str | Path, rig: Rig) -> SocketSet:
 
 
 def check(data: SocketSet, rig: Rig) -> None:
-    """Refuse a socket with one pose, and a placement with one socket when distances are given."""
+    """Refuse a socket with one pose, a placement with one socket when distances are given, and a distance
+    between sockets that the data does not hold."""
     opts = options(rig)
     for placement in data.placements:
         here = data.placement == placement
@@ -166,6 +174,14 @@ def check(data: SocketSet, rig: Rig) -> None:
                                        "setup's distances need both sockets of a pair.", path=data.source,
                                        line=int(data.lines[row]), column="placement",
                                        hint="Record poses in the other socket too, or drop the placement.")
+    known = set(data.socket.tolist())
+    for i, (a, b, _) in enumerate(opts.distances):
+        unknown = [label for label in (a, b) if label not in known]
+        if unknown:
+            raise SetupError(f"'measurement.distances[{i}]' names socket '{unknown[0]}', which no pose of "
+                             f"{data.source or 'the data'} is in: the scale constraint would be lost.",
+                             path=rig.setup.path, key="measurement.distances",
+                             hint=f"The data's sockets: {', '.join(sorted(known))}.")
 
 
 class SocketObservation:
