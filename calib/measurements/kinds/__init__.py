@@ -7,6 +7,8 @@ Each kind is one module with the same small interface:
 * ``read(path, rig)``: its file reader, raising errors that name file, line and column;
 * ``observe(rig, data)``: an :class:`~calib.measurements.kinds.base.Observation`,
   the residual and analytic Jacobian over ``[dk; nuisance]``;
+* optionally ``check_held_out(data, test)``: refuse a held-out set that the calibration of
+  ``data`` cannot evaluate, before any fit.
 * optionally ``held_out_indices(data, fraction, rng)``: which poses ``--test-fraction`` holds out (default:
   poses at random; sockets: whole placements).
 
@@ -39,6 +41,13 @@ def read_data(path: str | Path, rig: Rig):
     return kind_of(rig).read(path, rig)
 
 
+def check_held_out(rig: Rig, data, test) -> None:
+    """Refuse, before the fit, a held-out set that a calibration from ``data`` could not evaluate."""
+    check = getattr(kind_of(rig), "check_held_out", None)
+    if check is not None:
+        check(data, test)
+
+
 def held_out_indices(rig: Rig, data, fraction: float, seed: int) -> np.ndarray:
     """Sorted pose indices to hold out for testing, seeded: the kind's own rule (``held_out_indices`` of its
     module: sockets hold out whole placements), else about ``fraction`` of the poses at random."""
@@ -59,4 +68,5 @@ def observe(rig: Rig, data) -> Observation:
     raise TypeError(f"no measurement kind reads {type(data).__name__}")
 
 
-__all__ = ["KINDS", "Nuisance", "Observation", "held_out_indices", "kind_of", "observe", "read_data"]
+__all__ = ["KINDS", "Nuisance", "Observation", "check_held_out", "held_out_indices", "kind_of", "observe",
+           "read_data"]
