@@ -118,3 +118,22 @@ def test_cli_method_and_test_fraction_on_sockets(tmp_path):
     r = runner.invoke(app, ["run", *rig_args, "--measurements", str(csv), "--test", str(csv), "--test-fraction", "0.2",
                             "--out", str(tmp_path / "x")])
     assert r.exit_code == 2 and "not both" in r.output
+
+
+def test_baseline_is_the_nominal_robot_with_its_nuisance_fitted(point_data):
+    """results.json's baseline: the nominal robot, the tracker pose and marker offset fitted (their gradient
+    vanishes there), far above the calibrated fit on noise-free data; the held-out baseline likewise."""
+    from calib.estimators.problem import Problem
+    from calib.runs.kinds import calibrate_kind
+
+    rig, data = point_data
+    train, test = data.subset(np.arange(45)), data.subset(np.arange(45, 60))
+    run = calibrate_kind(rig, train, KindRunOptions(), test)
+    b = run.baseline
+    assert b.calibrated_training < 1e-8 < 1e-4 < b.nominal_training and b.nominal_testing > 1e-4
+    observation = Problem(run.base, train).observation
+    zero = np.zeros(len(run.base.parameters))
+    nu = observation.fit_nuisance(zero)
+    e, J = observation.evaluate(zero, nu)
+    assert np.abs(J[:, len(zero):].T @ e).max() < 1e-9 * np.abs(J[:, len(zero):]).sum()
+    assert b.nominal_training == pytest.approx(np.sqrt(np.sum(e**2) / len(train)), rel=1e-12)

@@ -188,6 +188,12 @@ def kind_results(run: KindRun) -> dict:
                   "rank_without_gauge": cal.selection.rank, "rank_total": cal.selection.total_rank,
                   "dropped": [d.describe() for d in cal.selection.null]},
         "sets": {name: _kind_set_json(f) for name, f in run.sets.items()},
+        "baseline": None if run.baseline is None else {
+            "about": "per-pose residual length RMS [mm]; nominal = the nominal robot with its nuisance fitted",
+            "nominal_training_rms_mm": 1e3 * run.baseline.nominal_training,
+            "calibrated_training_rms_mm": 1e3 * run.baseline.calibrated_training,
+            "nominal_testing_rms_mm": None if run.baseline.nominal_testing is None
+            else 1e3 * run.baseline.nominal_testing},
         "outliers": {"threshold_sigmas": outliers.threshold, "sigma_m": outliers.sigma,
                      "poses": [{"pose": p.pose, "line": p.line, "residual_mm": round(1e3 * p.residual, 3),
                                 "sigmas": round(p.sigmas, 2)} for p in outliers.poses]},

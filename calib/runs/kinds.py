@@ -216,6 +216,42 @@ class HeldOutResiduals:
     max: float
 
 
+@dataclass(frozen=True)
+class Baseline:
+    """The nominal robot with its nuisance fitted, against the calibration: what a user compares first.
+
+    Residual lengths per pose (3 coordinates for sockets and points, 6 for poses, 1 for plane), RMS [m].
+
+    Attributes:
+        nominal_training: The nominal robot (``dk = 0``), the nuisance fitted to the calibration data.
+        calibrated_training: The calibrated robot and nuisance, the same data.
+        nominal_testing: The nominal robot on the held-out data with the nominal fit's nuisance (None without
+            held-out data, and for sockets, whose per-placement rows give the nominal figures).
+    """
+
+    nominal_training: float
+    calibrated_training: float
+    nominal_testing: float | None = None
+
+
+def baseline(rig: Rig, data, result: CalibrationResult, test=None) -> Baseline:
+    """:class:`Baseline` of a calibration ``result`` of ``data`` on ``rig`` (its estimated selection)."""
+    observation = Problem(rig, data).observation
+    zero = np.zeros(len(rig.parameters))
+    nu = observation.fit_nuisance(zero)
+
+    def rms(obs, dk, nu, n) -> float:
+        r = np.asarray(obs.data_residual(obs.evaluate(dk, nu)[0])).reshape(n, -1)
+        return float(np.sqrt(np.mean(np.sum(r**2, axis=1))))
+
+    testing = None
+    if test is not None:
+        held = observation.held_out(test)
+        testing = rms(held, zero, nu, len(test))
+    return Baseline(rms(observation, zero, nu, len(data)),
+                    rms(observation, result.dk, result.nuisance_estimate, len(data)), testing)
+
+
 SetFigures = tuple[PlacementRow, ...] | HeldOutResiduals
 """Figures of one set: per placement (sockets), or held-out residuals (the other kinds)."""
 
@@ -236,6 +272,7 @@ class KindRun:
         geometry: The estimated frames and points of the nuisance parameters.
         fixed_links: ``(name, parent link, (4, 4) placement)`` of each estimated frame the calibrated URDF
             gets as a fixed link (markers, the tracked frame, the touching point).
+        baseline: The nominal robot with its nuisance fitted, against the calibration.
     """
 
     rig: Rig
@@ -248,6 +285,7 @@ class KindRun:
     testing: SetFigures | None
     geometry: KindGeometry
     fixed_links: tuple[tuple[str, str, np.ndarray], ...]
+    baseline: Baseline | None = None
 
     @property
     def result(self) -> CalibrationResult:
@@ -410,9 +448,10 @@ def calibrate_kind(rig: Rig, data, options: KindRunOptions = KindRunOptions(), t
                                                                                                    result)
     observation = Problem(base, data).observation
     links = observation.fixed_links(result.nuisance_estimate) if hasattr(observation, "fixed_links") else []
+    reference = baseline(base, data, result, None if is_sockets else test)
     return KindRun(rig, data, test, options, cal, outliers, figures, testing,
-                   geometry(observation, result.nuisance_estimate), tuple(links))
+                   geometry(observation, result.nuisance_estimate), tuple(links), reference)
 
 
 __all__ = ["SigmaEstimate", "estimate_sigma", "SIGMA_FLOOR", "KindRunOptions", "KindCalibration", "KindRun", "PoseOutlier", "PoseOutliers", "PlacementRow",
-           "HeldOutResiduals", "fit", "pose_outliers", "placement_figures", "held_out_residuals", "calibrate_kind"]
+           "HeldOutResiduals", "Baseline", "baseline", "fit", "pose_outliers", "placement_figures", "held_out_residuals", "calibrate_kind"]
