@@ -147,3 +147,38 @@ def test_first_timed_fit_is_warm():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
     t10, t30 = json.loads(out.stdout.splitlines()[-1])
     assert t10 < 3 * t30, (t10, t30)
+
+
+def test_custom_selection_the_data_cannot_determine_is_refused(tmp_path):
+    """points (TIAGo, FIGAROH's marker BL): arm_7_joint.theta is the marker offset's rotation, refused by name
+    (exit 2 from the CLI); a local-model selection keeps its error model through the gauge's removal."""
+    import logging
+    from pathlib import Path
+
+    from typer.testing import CliRunner
+
+    from calib.analysis.gauge import without_gauge
+    from calib.cli import app
+    from calib.errors import IdentifiabilityError
+    from calib.measurements.kinds import read_data
+    from calib.model.rig import load_rig
+    from calib.model.setup_file import parse_setup_text
+    from calib.runs.kinds import fit
+
+    logging.getLogger("calib").setLevel(logging.ERROR)  # the URDF's meshes are not shipped
+    folder = Path(__file__).parent / "data" / "figaroh_tiago"
+    text = (folder / "tiago.toml").read_text() + ('\n[parameters]\npreset = "custom"\nerror_model = "local"\n'
+                                                  'estimate = ["arm_2_joint.beta", "arm_7_joint.theta"]\n')
+    rig = load_rig(folder / "tiago_48_schunk.urdf", parse_setup_text(text, folder / "tiago.toml"))
+    data = read_data(folder / "tiago_train_bl.csv", rig)
+    with pytest.raises(IdentifiabilityError) as info:
+        fit(rig, data)
+    assert info.value.unidentifiable == ("arm_7_joint.theta",) and info.value.key == "parameters.estimate"
+    assert without_gauge(rig).parameters.error_model == "local"
+    setup = tmp_path / "tiago.toml"
+    setup.write_text(text)
+    result = CliRunner().invoke(app, ["run", "--urdf", str(folder / "tiago_48_schunk.urdf"), "--setup", str(setup),
+                                      "--measurements", str(folder / "tiago_train_bl.csv"), "--out",
+                                      str(tmp_path / "out")])
+    assert result.exit_code == 2 and "arm_7_joint.theta" in result.output
+    assert not (tmp_path / "out" / "results.json").exists()

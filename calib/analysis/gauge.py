@@ -113,14 +113,16 @@ def select_base(rig: Rig, data, *, length_scale: float = 0.010, angle_scale: flo
     where = {name: i for i, name in enumerate(names)}
     ratios = {name: float(np.linalg.norm(R22[:, where[name]]) / s_max) for name in gauge}
     keep = [i for i, name in enumerate(names) if name not in set(gauge)]
-    free = rig.with_parameters(rig.parameter_set("custom", tuple(names[i] for i in keep)))
+    free = rig.with_parameters(rig.parameter_set("custom", tuple(names[i] for i in keep),
+                                                 error_model=rig.parameters.error_model))
     free_names = free.parameters.names
     A_free = R22[:, keep]
     s = np.linalg.svd(A_free, compute_uv=False)
     rank = int(np.sum(s > rtol * s_max))
     cols = base_columns(A_free, rank, "ordered", free.parameters, intermediate_fixed_origins(free))
     null = null_directions(A_free, cols, free_names)
-    base = free.with_parameters(free.parameter_set("custom", tuple(free_names[i] for i in cols)))
+    base = free.with_parameters(free.parameter_set("custom", tuple(free_names[i] for i in cols),
+                                                   error_model=rig.parameters.error_model))
     rest = [i for i in range(len(free_names)) if i not in set(cols)]
     scale = free.parameters.scale(length_scale, angle_scale)
     K = np.zeros((len(cols), len(rest)))
@@ -174,4 +176,5 @@ def _projected_robot_block(A: np.ndarray, p: int) -> tuple[np.ndarray, np.ndarra
 def without_gauge(rig: Rig) -> Rig:
     """The rig with every selected parameter but the gauge's (for estimation over a redundant set)."""
     gauge = set(gauge_names(rig))
-    return rig.with_parameters(rig.parameter_set("custom", tuple(n for n in rig.parameters.names if n not in gauge)))
+    return rig.with_parameters(rig.parameter_set("custom", tuple(n for n in rig.parameters.names if n not in gauge),
+                                                 error_model=rig.parameters.error_model))

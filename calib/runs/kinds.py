@@ -26,7 +26,7 @@ import numpy as np
 
 from calib.analysis.gauge import GaugeSelection, base_prior, select_base, without_gauge
 from calib.analysis.outliers import MAD_TO_SIGMA, THRESHOLD
-from calib.errors import InputError
+from calib.errors import IdentifiabilityError, InputError
 from calib.estimators import CalibrationResult, EKFOptions, GaussNewtonOptions, LMOptions, Prior, check_method
 from calib.estimators.ekf import ekf
 from calib.estimators.lm import levenberg_marquardt
@@ -328,6 +328,25 @@ class KindRun:
         return {name: f for name, f in named if f is not None}
 
 
+def refuse_undetermined(rig: Rig, selection: GaugeSelection) -> None:
+    """Raise :class:`IdentifiabilityError` when a custom selection holds directions the data cannot determine.
+
+    A direction is undetermined once the kind's nuisance is fitted (``selection.null``): for a marker of
+    unknown offset, the last joint's rotation about its own axis; for a flush contact, a rotation the contact
+    tilts reproduce.
+    """
+    if not selection.null:
+        return
+    shown = "; ".join(d.describe() for d in selection.null[:6])
+    more = f"; and {len(selection.null) - 6} more" if len(selection.null) > 6 else ""
+    raise IdentifiabilityError(
+        f"the data cannot determine {len(selection.null)} of the {len(rig.parameters)} selected parameters once the "
+        f"{rig.kind} kind's own unknowns are fitted: {shown}{more}.", unidentifiable=tuple(d.names[0] for d in selection.null), path=rig.setup.path,
+        key="parameters.estimate",
+        hint='Remove them from parameters.estimate, or use preset = "full" (every candidate, the prior bounding the '
+             "redundant directions).")
+
+
 @single_threaded
 def fit(rig: Rig, data, options: KindRunOptions = KindRunOptions()) -> KindCalibration:
     """Fix the gauge, choose the base set, and estimate it with the nuisance parameters.
@@ -342,6 +361,8 @@ def fit(rig: Rig, data, options: KindRunOptions = KindRunOptions()) -> KindCalib
     kept out of the loss.
     """
     selection = select_base(rig, data)
+    if rig.preset == "custom":
+        refuse_undetermined(rig, selection)
     rule = options.selection or kind_of(rig).DEFAULT_SELECTION
     base = selection.rig if rule == "base" else without_gauge(rig)
     prior = None
