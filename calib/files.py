@@ -47,6 +47,9 @@ def check_writable(path: str | Path, *, force: bool = False, inputs: Iterable[st
                              hint="Choose another output path; inputs are never overwritten, even with --force.")
     if path.is_dir():
         raise OutputError("the output path is a folder.", path=path, hint="Give a file name.")
+    if path.exists() and not path.is_file():
+        raise OutputError("is not a regular file (a device, pipe or socket): outputs are written through a "
+                          "rename, which would replace it.", path=path, hint="Give the path of a regular file.")
     if path.exists() and not force:
         raise OutputExists("the output file exists.", path=path, hint="Pass --force to overwrite it.")
     parent = path.parent

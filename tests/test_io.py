@@ -194,3 +194,13 @@ def test_cli_ctrl_c_writes_nothing(robot_copy, tmp_path, monkeypatch):
     out = tmp_path / "data.csv"
     result = simulate("--urdf", str(robot_copy), "--out", str(out))
     assert result.exit_code == 130 and not out.exists() and debris(tmp_path) == []
+
+
+def test_a_device_or_pipe_is_never_replaced_even_with_force(tmp_path):
+    """A FIFO (like /dev/null, not a regular file) at the output path is refused, even with force, and stays a FIFO."""
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    with pytest.raises(OutputError, match="not a regular file"):
+        atomic_write(fifo, "data", force=True)
+    assert fifo.is_fifo()
+    assert sorted(tmp_path.iterdir()) == [fifo]
