@@ -178,3 +178,111 @@ def without_gauge(rig: Rig) -> Rig:
     gauge = set(gauge_names(rig))
     return rig.with_parameters(rig.parameter_set("custom", tuple(n for n in rig.parameters.names if n not in gauge),
                                                  error_model=rig.parameters.error_model))
+
+
+UNSEEN_MULTIPLE = 3.0
+"""A direction is unseen when its predicted RMS point error exceeds this many prior length scales (30 mm by
+default). Measured: the Z1 on one table, 60 touches at 0.1 mm, gives 76 mm (refused); the UR10 on three tilted
+planes, 300 touches, gives 12 mm at most (accepted)."""
+
+
+@dataclass(frozen=True)
+class UnseenDirection:
+    """A direction of the selected errors that the data cannot see but that moves the calibrated tool point.
+
+    Attributes:
+        terms: ``(name, coefficient)`` of the largest members (unit vector in scaled units, 10 mm / 1 deg).
+        rank: ``reference_rank`` minus the directions the data leave to the prior.
+        reference_rank: Rank of the same for the tool point's 3-D position at the same poses (a rigid base
+            and the point's offset projected out): what a tracker of that point would determine.
+        std: Predicted RMS error of the point along this direction, per pose, at the kind's σ [m].
+    """
+
+    terms: tuple[tuple[str, float], ...]
+    rank: int
+    reference_rank: int
+    std: float = 0.0
+
+    def describe(self) -> str:
+        """For instance ``0.45 link02.x + 0.44 link03.x - 0.30 link04.z`` (scaled units)."""
+        return " ".join(f"{'+' if c >= 0 and i else ('-' if c < 0 else '')}{' ' if i else ''}{abs(c):.2f} {n}"
+                        for i, (n, c) in enumerate(self.terms))
+
+
+def unseen_directions(rig: Rig, data, *, length_scale: float = 0.010, angle_scale: float = float(np.deg2rad(1.0)),
+                      rtol: float = 1e-8, max_terms: int = 4) -> tuple[UnseenDirection, ...]:
+    """The directions of the non-gauge selection that the data cannot see but the tool point's position can.
+
+    The rank rule of the kinds with nuisance parameters. The data's robot columns, gauge dropped and nuisance
+    projected out (as in :func:`select_base`), have a null space. Part of it only re-parameterises the robot
+    (a joint offset traded for the next one's), which no measurement sees and the calibrated URDF does not feel.
+    The rest moves the measured point (``observation.reference_offset`` in the measured link, its origin when the
+    kind has none) as a tracker of a marker there would see it, a rigid base and the marker's offset projected
+    out. Writing ``C`` for the data's response to a unit motion of that point (over every pose), a direction
+    whose predicted RMS point error per pose, ``σ / (c sqrt(n))``, exceeds :data:`UNSEEN_MULTIPLE` times the prior's
+    length scale while ``c`` is not zero is seen so weakly that the noise moves the fit along it, up to the prior's bound: the calibrated URDF
+    is then wrong away from the data however well it fits them (a plane set's overall scale, when every plane's
+    distance is estimated). A direction the data do not see at all (``c`` zero to rounding: a horizontal plane and
+    a horizontal translation) gets no gradient: the prior holds it at nominal, so it is not returned.
+
+    Args:
+        rig: The rig; its selection is the candidate set.
+        data: The calibration data (any kind with a measured link).
+        length_scale: One scaled unit of a length [m].
+        angle_scale: One scaled unit of an angle [rad].
+        rtol: Singular values below ``rtol · σ_max`` count as zero (for both Jacobians), and so do those whose
+            direction's predicted std at the kind's σ exceeds ``STD_MULTIPLE`` prior scales (the rank rule of
+            :mod:`calib.analysis.identifiability`).
+        max_terms: Members named per direction.
+
+    Returns:
+        One :class:`UnseenDirection` per such direction (none when the data see everything the point does).
+    """
+    from calib.analysis.identifiability import SIGMA_FLOOR, STD_MULTIPLE, rank_threshold
+    from calib.model.chain import point_velocities
+
+    gauge = set(gauge_names(rig))
+    names = rig.parameters.names
+    keep = [i for i, name in enumerate(names) if name not in gauge]
+    if not keep:
+        return ()
+    problem = Problem(rig, data)
+    _, J = problem.evaluate(problem.x0)
+    p = problem.n_robot
+    R22, s_all = _projected_robot_block(J * problem.scale(length_scale, angle_scale), p)
+    A = R22[:, keep]
+    offset = np.asarray(getattr(problem.observation, "reference_offset", np.zeros(3)), dtype=float)
+    oMl, J_joint = rig.model.tool_placements_and_joint_jacobian(data.q, np.zeros(p))
+    oMl = oMl[:, 0]
+    pts = oMl[:, :3, :3] @ offset + oMl[:, :3, 3]
+    J_point = point_velocities(pts[:, None], J_joint)[:, 0]  # (n, 3, p)
+    rigid = np.zeros((len(pts), 3, 9))  # a rigid base, and the point's offset in its link (both unknown)
+    rigid[:, :, :3] = np.eye(3)
+    rigid[:, 0, 4], rigid[:, 0, 5] = pts[:, 2], -pts[:, 1]  # d(w x p)/dw = -[p]x
+    rigid[:, 1, 3], rigid[:, 1, 5] = -pts[:, 2], pts[:, 0]
+    rigid[:, 2, 3], rigid[:, 2, 4] = pts[:, 1], -pts[:, 0]
+    rigid[:, :, 6:] = oMl[:, :3, :3]
+    scale = rig.parameters.scale(length_scale, angle_scale)
+    A_ref_full = np.hstack([(J_point * scale).reshape(-1, p), rigid.reshape(-1, 9) * length_scale])
+    R_ref, s_ref_all = _projected_robot_block(A_ref_full, p)
+    B = R_ref[:, keep]
+    sigma = max(float(problem.observation.sigma), SIGMA_FLOOR)
+    threshold_ref = rank_threshold(s_ref_all, sigma, STD_MULTIPLE, rtol)
+    _, sb, Vbt = np.linalg.svd(B, full_matrices=False)
+    reference_rank = int(np.sum(sb > threshold_ref))
+    # z: a unit motion of the point (over every pose); C z: the data's response [m of residual per m of motion]
+    C = A @ (Vbt[:reference_rank].T / sb[:reference_rank])
+    _, c, Zt = np.linalg.svd(C, full_matrices=False)
+    std = sigma / np.maximum(c, 1e-300) / np.sqrt(len(data.q))  # predicted RMS point error per pose [m]
+    # exactly unseen (c ~ 0): no data gradient moves it, the prior holds it at nominal; weakly seen: noise moves it
+    weak = np.flatnonzero((std > UNSEEN_MULTIPLE * length_scale) & (c > 1e-8 * max(float(c[0]), 1e-300)))
+    out = []
+    free_names = tuple(names[i] for i in keep)
+    for k in weak:
+        v = Vbt[:reference_rank].T @ (Zt[k] / sb[:reference_rank])
+        v = v / np.linalg.norm(v)
+        v = v * np.sign(v[np.argmax(np.abs(v))])
+        order = [i for i in np.argsort(-np.abs(v), kind="stable") if abs(v[i]) >= 0.1 * np.max(np.abs(v))]
+        out.append(UnseenDirection(tuple((free_names[i], float(v[i])) for i in order[:max_terms]),
+                                   reference_rank - len(weak), reference_rank, float(std[k])))
+    return tuple(out)

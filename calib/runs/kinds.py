@@ -24,7 +24,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from calib.analysis.gauge import GaugeSelection, base_prior, select_base, without_gauge
+from calib.analysis.gauge import GaugeSelection, base_prior, select_base, unseen_directions, without_gauge
 from calib.analysis.outliers import MAD_TO_SIGMA, THRESHOLD
 from calib.errors import IdentifiabilityError, InputError
 from calib.estimators import CalibrationResult, EKFOptions, GaussNewtonOptions, LMOptions, Prior, check_method
@@ -347,6 +347,27 @@ def refuse_undetermined(rig: Rig, selection: GaugeSelection) -> None:
              "redundant directions).")
 
 
+def refuse_unseen(rig: Rig, data) -> None:
+    """Raise :class:`IdentifiabilityError` when the data leave a direction that moves the tool point to the prior.
+
+    The rank rule of :func:`calib.analysis.gauge.unseen_directions`, before any fit: the error names each such
+    direction by its largest members and the fixes.
+    """
+    unseen = unseen_directions(rig, data)
+    if not unseen:
+        return
+    first = unseen[0]
+    shown = "; ".join(f"{d.describe()} (predicted {1e3 * d.std:.0f} mm)" for d in unseen[:4])
+    raise IdentifiabilityError(
+        f"the data cannot see {len(unseen)} direction{'s' if len(unseen) > 1 else ''} of the {len(rig.parameters)} "
+        f"selected parameters that move{'s' if len(unseen) == 1 else ''} the tool point (rank {first.rank} where a "
+        f"tracker of the point on the same poses gives {first.reference_rank}; scaled units 10 mm, 1 deg): {shown}. "
+        "The fit would converge and the calibrated URDF be wrong away from the data.",
+        unidentifiable=tuple(d.terms[0][0] for d in unseen), path=rig.setup.path, key="measurement",
+        hint="Add measurements that see it (for planes: a second plane at another height or tilt, or a second kind "
+             "of measurement), or estimate a smaller selection (parameters.estimate without these parameters).")
+
+
 @single_threaded
 def fit(rig: Rig, data, options: KindRunOptions = KindRunOptions()) -> KindCalibration:
     """Fix the gauge, choose the base set, and estimate it with the nuisance parameters.
@@ -363,6 +384,7 @@ def fit(rig: Rig, data, options: KindRunOptions = KindRunOptions()) -> KindCalib
     selection = select_base(rig, data)
     if rig.preset == "custom":
         refuse_undetermined(rig, selection)
+    refuse_unseen(rig, data)
     rule = options.selection or kind_of(rig).DEFAULT_SELECTION
     base = selection.rig if rule == "base" else without_gauge(rig)
     prior = None

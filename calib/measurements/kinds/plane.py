@@ -156,6 +156,8 @@ class PlaneObservation:
         self.rig, self.data = rig, data
         self.options = options(rig)
         self.sigma = self.options.sigma
+        self.reference_offset = self.options.offset
+        """(3,) the nominal point in its link [m]: where :func:`calib.analysis.gauge.unseen_directions` looks."""
         self.n_data = len(data)
         labels = data.planes if like is None else like.labels
         unknown = sorted(set(data.plane.tolist()) - set(labels))
