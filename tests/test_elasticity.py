@@ -100,6 +100,13 @@ def test_round_trip_recovers_compliances():
     assert run.result.nuisance.names[-3:] == tuple(f"elasticity.{j}" for j in ELASTIC)
     assert np.all(np.abs(estimate / truth - 1) < 0.05), estimate
     assert run.result.nuisance.units[-1] == "rad/Nm"
+    from calib.report.kind_tables import report_tables
+
+    table = next(t for t in report_tables(run) if t.title == "Joint compliances")
+    assert [row[0] for row in table.rows] == list(ELASTIC)
+    plain = calibrate_kind(_tiago(), data, KindRunOptions(use_prior=False))
+    registration = [r.figures for r in (run.figures[0], plain.figures[0])]  # no compliance in the baseline
+    assert run.figures[0].model == "registration only" and registration[0] == registration[1]
 
 
 def test_compliance_jacobian_matches_finite_differences():

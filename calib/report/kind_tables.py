@@ -68,6 +68,20 @@ def _header(name: str) -> str:
     return name.replace("_", " ")
 
 
+def compliance_table(run: KindRun) -> Table | None:
+    """The estimated joint compliances (``[parameters] elasticity``), or None without them."""
+    r = run.result
+    span = r.nuisance.groups.get("elasticity")
+    if span is None:
+        return None
+    p = len(r.parameters)
+    rows = tuple((name.removeprefix("elasticity."), unit, f"{value:.4g}", f"{std:.2g}")
+                 for name, unit, value, std in zip(r.nuisance.names[span[0]:span[1]], r.nuisance.units[span[0]:span[1]],
+                                                   r.nuisance_estimate[span[0]:span[1]], r.std[p + span[0]: p + span[1]]))
+    return Table("Joint compliances", ("Joint", "Unit", "Compliance", "Std"), rows,
+                 note="Each joint deflects by its compliance times its gravity torque; not written into the URDF.")
+
+
 def outlier_table(outliers: PoseOutliers, limit: int = 20) -> Table:
     """The largest outlying poses of the calibration data."""
     rows = tuple((str(o.line), f"{1e3 * o.residual:.3f}", f"{o.sigmas:.1f}") for o in outliers.poses[:limit])
@@ -85,6 +99,9 @@ def report_tables(run: KindRun, terminal: bool = False) -> tuple[Table, ...]:
                       else placement_table(f"{name.capitalize()} placements", figures, terminal))
     if run.figures:
         tables.insert(0, figure_table(run, terminal))
+    compliances = compliance_table(run)
+    if compliances is not None:
+        tables.append(compliances)
     return (*tables, outlier_table(run.outliers))
 
 

@@ -252,13 +252,15 @@ def figure_rows(rig: Rig, data, result: CalibrationResult, test=None) -> tuple[F
     """
     zero = np.zeros(len(rig.parameters))
     observation = Problem(rig, data).observation
+    plain = getattr(observation, "inner", observation)  # registration only: no joint compliances either
     rows = [FigureRow("calibration", "registration only", len(data),
-                      set_figures(observation, zero, observation.fit_nuisance(zero))),
+                      set_figures(plain, zero, plain.fit_nuisance(zero))),
             FigureRow("calibration", "calibrated", len(data),
                       set_figures(observation, result.dk, result.nuisance_estimate))]
     if test is None:
         return tuple(rows)
     own = Problem(rig, test).observation
+    own = getattr(own, "inner", own)
     rows.append(FigureRow("testing", "registration only", len(test), set_figures(own, zero, own.fit_nuisance(zero))))
     if hasattr(observation, "held_out_scores"):
         for name, doc in observation.held_out_scores(test, result.dk, result.nuisance_estimate).items():
