@@ -457,8 +457,9 @@ def test_copied_urdf_finds_example_robot_data_meshes_and_missing_meshes_only_dro
     text = source.read_text()
     first = text.index('filename="', text.index("<visual>")) + len('filename="')
     broken.write_text(text[:first] + "package://nowhere/" + text[first:])
-    rig = load_rig(broken, PANDA_SETUP)
     with caplog.at_level("WARNING", logger="calib"):
+        rig = load_rig(broken, PANDA_SETUP)
         recorder = viz.record(build_scene(rig, simulated(rig, 2, 1), simulated_seed=1))
-    assert any("drawn without its meshes" in r.getMessage() for r in caplog.records)
+    warned = [r.getMessage() for r in caplog.records if "mesh" in r.getMessage()]
+    assert len(warned) == 1 and "package://nowhere/" in warned[0], warned  # at load; the scene does not repeat it
     assert any(m["path"] == "/meshcat/robot" for m in _messages(recorder, "set_transform"))
