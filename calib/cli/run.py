@@ -65,7 +65,8 @@ def simulate(
 STUDY_FLAGS = {"trials": "--trials", "jobs": "--jobs", "poses": "--poses", "errors": "--errors", "noise": "--noise"}
 """Flags of the simulated study only."""
 MEASUREMENT_FLAGS = {"method": "--method", "test_fraction": "--test-fraction", "loss": "--loss", "prior": "--prior",
-                     "noise_sigma": "--noise-sigma", "reject": "--reject", "outlier_sigmas": "--outlier-sigmas"}
+                     "noise_sigma": "--noise-sigma", "reject": "--reject", "outlier_sigmas": "--outlier-sigmas",
+                     "fixed_sigma": "--fixed-sigma"}
 """Flags of the calibration from --measurements only."""
 SPOTS_CALIBRATION_FLAGS = {"method": "--method", "test_fraction": "--test-fraction", "prior": "--prior",
                            "reject": "--reject"}
@@ -100,6 +101,9 @@ def run(
     noise_sigma: Optional[float] = typer.Option(None, "--noise-sigma", help="With --measurements: camera noise per "
                                                                            "coordinate [m]. Default: estimated from "
                                                                            "the residuals."),
+    fixed_sigma: bool = typer.Option(False, "--fixed-sigma", help="With --measurements of sockets, points, poses or "
+                                                                  "plane: keep the setup's measurement.sigma instead "
+                                                                  "of estimating σ from the residuals."),
     reject: bool = typer.Option(False, "--reject", help="With --measurements: iterative outlier rejection: drop "
                                                         "poses with a spot beyond --outlier-sigmas, refit, until "
                                                         "stable."),
@@ -135,7 +139,7 @@ def run(
         study_flags = {k: v for k, v in STUDY_FLAGS.items() if images is None or k != "jobs"}  # images: --jobs reads
         refuse(ctx, study_flags, "to a calibration from --measurements or --images (they set up the simulated study)")
         job = _calibration_job(measurements, seed, method, test_fraction, loss, prior, noise_sigma, reject,
-                               outlier_sigmas, images, jobs)
+                               outlier_sigmas, images, jobs, out)
     else:
         refuse(ctx, {**MEASUREMENT_FLAGS, "test": "--test"}, "to the simulated study (they need --measurements)")
         job = _study_job(seed, trials, jobs, poses, errors, noise)
@@ -151,7 +155,10 @@ def run(
             raise InputError(f"measurement.kind = \"{rig.kind}\" needs --measurements FILE.csv.", key="--measurements")
         refuse(ctx, SPOTS_CALIBRATION_FLAGS, f"to measurement.kind = \"{rig.kind}\" (its run estimates with the "
                                             "damped least squares and a held-out --test file)")
-        job = _kind_job(measurements, test, loss, noise_sigma, outlier_sigmas)
+        job = _kind_job(measurements, test, loss, noise_sigma, outlier_sigmas, fixed_sigma)
+    elif fixed_sigma:
+        raise InputError("--fixed-sigma goes with the measurement kinds that have a setup sigma; for laser spots "
+                         "give the camera noise with --noise-sigma.", key="--fixed-sigma")
     elif test is not None:
         raise InputError("--test goes with the measurement kinds that have nuisance parameters; for laser spots "
                          "use --test-fraction.", key="--test")
@@ -170,7 +177,7 @@ def run(
 
 
 def _calibration_job(measurements, seed, method, test_fraction, loss, prior, noise_sigma, reject, outlier_sigmas,
-                     images=None, jobs=1):
+                     images=None, jobs=1, out=None):
     """Check the options now (the library does), calibrate once the rig is loaded."""
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     from calib.measurements.dataset import read_measurements
@@ -185,7 +192,8 @@ def _calibration_job(measurements, seed, method, test_fraction, loss, prior, noi
         raise InputError(e.message, key=OPTION_FLAGS.get(e.key, e.key), hint=e.hint) from None
 
     def job(rig, selection):
-        extraction = extract_images(rig, images, jobs) if images is not None else None  # images
+        extraction = None if images is None else extract_images(  # images: the report is written first, in --out
+            rig, images, jobs, report=None if out is None else out / "spots_report.csv")
         data = read_measurements(measurements, rig) if extraction is None else extraction.measurements()
         with progress("calibrating", None):
             output = calibration_outputs(calibrate_measurements(rig, data, options, selection))
@@ -194,14 +202,14 @@ def _calibration_job(measurements, seed, method, test_fraction, loss, prior, noi
     return job
 
 
-def _kind_job(measurements, test, loss, noise_sigma, outlier_sigmas):
+def _kind_job(measurements, test, loss, noise_sigma, outlier_sigmas, fixed_sigma=False):
     """Calibrate a measurement kind with nuisance parameters (sockets, points, poses, plane) once the rig is loaded."""
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     from calib.measurements.kinds import read_data
     from calib.report.outputs import kind_outputs
     from calib.runs.kinds import KindRunOptions, calibrate_kind
 
-    options = KindRunOptions(loss=loss, sigma=noise_sigma, outlier_threshold=outlier_sigmas)
+    options = KindRunOptions(loss=loss, sigma=noise_sigma, outlier_threshold=outlier_sigmas, fixed_sigma=fixed_sigma)
 
     def job(rig, selection):
         data = read_data(measurements, rig)
