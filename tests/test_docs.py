@@ -6,7 +6,6 @@ import doctest
 import re
 from pathlib import Path
 
-import pytest
 
 DOCS = Path(__file__).resolve().parent.parent / "docs"
 
@@ -17,56 +16,69 @@ def test_api_page_doctest():
     assert tried > 5 and failures == 0
 
 
-@pytest.mark.parametrize("page", ["model.md", "estimators.md", "measurements.md", "real-data.md"])
-def test_python_blocks_run(page, tmp_path, monkeypatch):
-    """Every ```python block of the page runs without error."""
-    monkeypatch.chdir(tmp_path)
-    blocks = re.findall(r"```python\n(.*?)```", (DOCS / page).read_text(), flags=re.S)
-    assert blocks, page
-    for code in blocks:
-        exec(compile(code, f"{page}", "exec"), {})
+def test_setup_page_starts_with_calib_init():
+    """docs/setup.md opens with calib init, and its first bash block is init, simulate, run (the block itself runs
+    in tests/test_doc_blocks.py)."""
+    text = (DOCS / "setup.md").read_text()
+    first = re.search(r"^## (.*)$", text, flags=re.M).group(1)
+    assert "calib init" in first
+    block = re.findall(r"```bash\n(.*?)```", text, flags=re.S)[0]
+    commands = [line for line in block.splitlines() if line.startswith("calib ")]
+    assert [c.split()[1] for c in commands] == ["init", "simulate", "run"]
 
 
-def test_identifiability_page_runs(tmp_path, monkeypatch):
-    """docs/identifiability.md's analysis and pose-selection blocks run in sequence (one namespace)."""
-    monkeypatch.chdir(tmp_path)
-    blocks = re.findall(r"```python\n(.*?)```", (DOCS / "identifiability.md").read_text(), flags=re.S)
-    namespace: dict = {}
-    for code in blocks[:2]:
-        exec(compile(code, "identifiability.md", "exec"), namespace)
-    assert (tmp_path / "base.toml").exists() and (tmp_path / "poses.csv").exists()
-
-
-def test_setup_page_starts_with_calib_init(tmp_path, monkeypatch):
-    """docs/setup.md opens with calib init; its first bash block (init, simulate, run) runs and exits 0."""
-    import shlex
-
+def test_setup_page_states_the_panda_condition_number(tmp_path, monkeypatch):
+    """The Panda's condition number in docs/setup.md is what `calib analyze` prints for the page's 100 poses."""
     from typer.testing import CliRunner
 
     from calib.cli import app
     from calib.model.bundled import example_robot_data_dir
 
     monkeypatch.chdir(tmp_path)
-    text = (DOCS / "setup.md").read_text()
-    first = re.search(r"^## (.*)$", text, flags=re.M).group(1)
-    assert "calib init" in first
-    block = re.findall(r"```bash\n(.*?)```", text, flags=re.S)[0]
-    env = {"KINOVA": str(example_robot_data_dir() / "kinova_description/robots/kinova.urdf")}
-    commands = [line for line in block.splitlines() if line.startswith("calib ")]
-    assert [c.split()[1] for c in commands] == ["init", "simulate", "run"]
-    for line in commands:
-        args = [env.get(a.strip('"$'), a) if a.startswith('"$') else a for a in shlex.split(line, posix=False)]
-        result = CliRunner().invoke(app, [a.strip('"') for a in args[1:]])
-        assert result.exit_code == 0, (line, result.output)
-    assert (tmp_path / "kinova_results" / "kinova_calibrated.urdf").exists()
+    rig = ["--urdf", str(example_robot_data_dir() / "panda_description/urdf/panda.urdf"),
+           "--setup", str(DOCS.parent / "robots/panda/panda.toml")]
+    assert CliRunner().invoke(app, ["simulate", *rig, "--poses", "100", "--out", "panda.csv"]).exit_code == 0
+    out = CliRunner().invoke(app, ["analyze", *rig, "--measurements", "panda.csv"]).output
+    printed = re.search(r"condition number ([\d.]+)", out).group(1)
+    stated = re.findall(r"condition number ([\d.]+)", " ".join((DOCS / "setup.md").read_text().split()))
+    assert stated == [printed], (stated, printed)
 
 
-def test_visualization_kinds_example_runs(tmp_path, monkeypatch):
-    """docs/visualization.md's Python example for the measurement kinds runs and writes its page (the page's
-    other example starts a live server, tested in tests/test_viz.py)."""
-    monkeypatch.chdir(tmp_path)
-    blocks = [b for b in re.findall(r"```python\n(.*?)```", (DOCS / "visualization.md").read_text(), flags=re.S)
-              if "build_kind_scene" in b]
-    assert len(blocks) == 1
-    exec(compile(blocks[0], "visualization.md", "exec"), {})
-    assert (tmp_path / "sockets.html").stat().st_size > 100_000
+def test_robustness_table_is_what_the_script_prints():
+    """docs/robustness.md's table of bad inputs is exactly what scripts/bad_input_table.py prints now (its one
+    source); regenerate it with `PYTHONPATH=. python scripts/bad_input_table.py --write`."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("bad_input_table", DOCS.parent / "scripts" / "bad_input_table.py")
+    bad_input_table = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bad_input_table)
+    page = bad_input_table.page_table((DOCS / "robustness.md").read_text(encoding="utf-8"))
+    assert page == bad_input_table.table(), "run: PYTHONPATH=. python scripts/bad_input_table.py --write"
+
+
+def test_one_rank_rule_in_the_docs():
+    """The pages that state the rank rule state the code's one rule (10 prior scales), and none states another
+    (a rank tolerance on unit-norm columns)."""
+    from calib.analysis.identifiability import STD_MULTIPLE
+
+    rule = f"exceeds {STD_MULTIPLE:g} prior scales"
+    for page in ("identifiability.md", "robustness.md"):
+        assert rule in " ".join((DOCS / page).read_text().split()), page
+        text = " ".join((DOCS / page).read_text().split())
+        assert "rank tolerance" not in text and "unit-norm columns" not in text, page
+
+
+def test_every_kind_setup_key_is_documented():
+    """docs/real-data.md's table of setup keys lists every [measurement] key each kind reads (its _KEYS), with a
+    default, and the page states the direction of the tracker, base-side and tool-side transforms."""
+    from calib.measurements.kinds import plane, points, poses, sockets
+
+    text = (DOCS / "real-data.md").read_text()
+    rows = re.findall(r"^\| `(\w+)` \| `(\w+)` \| [^|]+ \| ([^|]+) \|", text, flags=re.M)
+    table = {(kind, key): default.strip() for kind, key, default in rows}
+    for module in (sockets, points, poses, plane):
+        for key in module._KEYS:
+            assert table.get((module.NAME, key)), (module.NAME, key)
+    for direction in ("root_M_tracker", "root_M_base", "link_M_tool"):
+        assert direction in text
+    assert "only up to that rigid motion" in " ".join(text.split())

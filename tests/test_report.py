@@ -234,3 +234,20 @@ def test_one_sigma_in_the_report(panda_calibration_output):
     assert run.outliers.sigma == run.result.sigma
     assert run.result.sigma == pytest.approx(0.002 / np.sqrt(3), rel=0.1)
     assert "RMS of the residual coordinates of the spots within 3.5 σ" in report
+
+
+def test_one_sigma_in_a_kind_report():
+    """A sockets run's report.md (MUKCa, two placements) states one σ: the outlier threshold uses the run's σ."""
+    from calib.measurements.mukca import read_mukca
+    from calib.model.bundled import mukca_panda_dir
+    from calib.model.rig import load_rig
+    from calib.report.outputs import kind_outputs
+    from calib.runs.kinds import calibrate_kind
+
+    folder = mukca_panda_dir()
+    rig = load_rig(folder / "mukca_panda.urdf", folder / "mukca_panda.toml")
+    data = read_mukca(folder / "panda_3")
+    output = kind_outputs(calibrate_kind(rig, data.of_placements(data.placements[1:3])))
+    figures = set(re.findall(r"σ = ([\d.]+) mm", output.files["report.md"]))
+    assert figures == {f"{output.run.calibration.sigma * 1e3:.4g}"}, figures
+    assert output.run.outliers.sigma == output.run.calibration.sigma

@@ -40,7 +40,7 @@ def residual_table(figures: HeldOutResiduals) -> Table:
 def outlier_table(outliers: PoseOutliers, limit: int = 20) -> Table:
     """The largest outlying poses of the calibration data."""
     rows = tuple((str(o.line), f"{1e3 * o.residual:.3f}", f"{o.sigmas:.1f}") for o in outliers.poses[:limit])
-    sigma = f"σ = {outliers.sigma * 1e3:.3f} mm, robust estimate: 1.4826 · median |residual|"
+    sigma = f"σ = {outliers.sigma * 1e3:.4g} mm, the run's σ"
     note = (f"{len(outliers)} of {outliers.n_poses} poses beyond {outliers.threshold:g} σ ({sigma})." if rows else
             f"No outliers beyond {outliers.threshold:g} σ among the {outliers.n_poses} poses ({sigma}).")
     return Table("Outlying poses", ("Line", "Residual [mm]", "Residual [σ]"), rows, note=note)

@@ -148,7 +148,7 @@ class PoseOutliers:
 
     Attributes:
         threshold: The threshold [σ].
-        sigma: The robust σ, ``1.4826 · median(|e|)`` over every data coordinate [m].
+        sigma: The run's σ per coordinate (:attr:`KindCalibration.sigma`) [m].
         n_poses: Number of poses examined.
         poses: The poses beyond ``threshold · sigma``.
     """
@@ -336,13 +336,16 @@ def _rescaled(result: CalibrationResult, sigma: float) -> CalibrationResult:
     return replace(result, covariance=result.covariance * factor, sigma=float(sigma), sigma_estimated=True)
 
 
-def pose_outliers(result: CalibrationResult, data, threshold: float = THRESHOLD) -> PoseOutliers:
-    """Poses whose residual length exceeds ``threshold`` robust σ, largest first.
+def pose_outliers(result: CalibrationResult, data, threshold: float = THRESHOLD,
+                  sigma: float | None = None) -> PoseOutliers:
+    """Poses whose residual length exceeds ``threshold`` σ, largest first.
 
-    σ is ``1.4826 · median(|e|)`` over every data coordinate (insensitive to the outliers themselves).
+    Args:
+        sigma: Noise per coordinate [m]: the run's one σ (:func:`calibrate_kind` passes it, so that the report
+            states one σ); None = ``1.4826 · median(|e|)`` over every data coordinate.
     """
     r = np.asarray(result.residuals, dtype=float).reshape(len(data), -1)
-    sigma = float(MAD_TO_SIGMA * np.median(np.abs(r)))
+    sigma = float(MAD_TO_SIGMA * np.median(np.abs(r))) if sigma is None else float(sigma)
     distance = np.linalg.norm(r, axis=1)
     bad = np.flatnonzero(distance > threshold * max(sigma, np.finfo(float).tiny))
     rows = sorted((PoseOutlier(int(i), int(data.lines[i]), float(distance[i]), float(distance[i] / sigma))
@@ -370,7 +373,7 @@ def calibrate_kind(rig: Rig, data, options: KindRunOptions = KindRunOptions(), t
     """Calibrate from a data set of a kind with nuisance parameters; evaluate on ``test`` when given."""
     cal = fit(rig, data, options)
     base, result = cal.rig, cal.result
-    outliers = pose_outliers(result, data, options.outlier_threshold)
+    outliers = pose_outliers(result, data, options.outlier_threshold, sigma=cal.sigma)
     is_sockets = rig.kind == sockets.NAME
     figures = placement_figures(base, data, result.dk) if is_sockets else None
     testing = None
