@@ -26,7 +26,7 @@ import numpy as np
 
 from calib.analysis.gauge import GaugeSelection, base_prior, select_base, without_gauge
 from calib.analysis.outliers import MAD_TO_SIGMA, THRESHOLD
-from calib.errors import InputError
+from calib.errors import IdentifiabilityError, InputError
 from calib.estimators import CalibrationResult, EKFOptions, GaussNewtonOptions, LMOptions, Prior, check_method
 from calib.estimators.ekf import ekf
 from calib.estimators.lm import levenberg_marquardt
@@ -34,7 +34,7 @@ from calib.estimators.lse import gauss_newton
 from calib.estimators.online import online_ekf_rows
 from calib.estimators.lm_normal import NormalLMOptions, normal_lm
 from calib.estimators.problem import Problem
-from calib.measurements.kinds import kind_of, sockets
+from calib.measurements.kinds import check_held_out, kind_of, sockets
 from calib.measurements.kinds.geometry import KindGeometry, geometry
 from calib.model.rig import Rig
 from calib.threads import single_threaded
@@ -216,6 +216,62 @@ class HeldOutResiduals:
     max: float
 
 
+@dataclass(frozen=True)
+class FigureRow:
+    """One row of the figures a user compares first: a set of poses under one model.
+
+    Attributes:
+        set: ``"calibration"``, or ``"testing"`` and the kind's held-out score (``"testing: transfer"``).
+        model: ``"registration only"`` (the nominal robot, the nuisance fitted to the set) or ``"calibrated"``.
+        poses: Number of poses.
+        figures: ``{name with its unit: value}``, as the kind states them (``rms_mm``, ``height_rms_mm``, ...).
+    """
+
+    set: str
+    model: str
+    poses: int
+    figures: dict[str, float]
+
+
+def set_figures(observation, dk: np.ndarray, nu: np.ndarray) -> dict[str, float]:
+    """The kind's own figures (``observation.figures``), else the RMS and largest per-pose residual length [mm]."""
+    if hasattr(observation, "figures"):
+        doc = dict(observation.figures(dk, nu).as_dict())
+        doc.pop("poses", None)
+        return doc
+    e, _ = observation.evaluate(dk, nu)
+    distance = np.linalg.norm(np.asarray(observation.data_residual(e)).reshape(len(observation.data), -1), axis=1)
+    return {"rms_mm": 1e3 * float(np.sqrt(np.mean(distance**2))), "max_mm": 1e3 * float(distance.max())}
+
+
+def figure_rows(rig: Rig, data, result: CalibrationResult, test=None) -> tuple[FigureRow, ...]:
+    """Registration-only and calibrated figures of the calibration data and, with ``test``, of held-out data.
+
+    Registration only is the nominal robot with the kind's nuisance fitted to the set (FIGAROH's first row).
+    Held out, the calibrated row keeps every estimate (the kind's ``held_out_scores`` when it has its own).
+    """
+    zero = np.zeros(len(rig.parameters))
+    observation = Problem(rig, data).observation
+    rows = [FigureRow("calibration", "registration only", len(data),
+                      set_figures(observation, zero, observation.fit_nuisance(zero))),
+            FigureRow("calibration", "calibrated", len(data),
+                      set_figures(observation, result.dk, result.nuisance_estimate))]
+    if test is None:
+        return tuple(rows)
+    own = Problem(rig, test).observation
+    rows.append(FigureRow("testing", "registration only", len(test), set_figures(own, zero, own.fit_nuisance(zero))))
+    if hasattr(observation, "held_out_scores"):
+        for name, doc in observation.held_out_scores(test, result.dk, result.nuisance_estimate).items():
+            doc = dict(doc)
+            poses = int(doc.pop("poses", len(test)))
+            rows.append(FigureRow(f"testing: {name}", "calibrated", poses, doc))
+    elif rig.kind != sockets.NAME:
+        held = observation.held_out(test)
+        rows.append(FigureRow("testing", "calibrated", len(test),
+                              set_figures(held, result.dk, result.nuisance_estimate)))
+    return tuple(rows)
+
+
 SetFigures = tuple[PlacementRow, ...] | HeldOutResiduals
 """Figures of one set: per placement (sockets), or held-out residuals (the other kinds)."""
 
@@ -236,6 +292,7 @@ class KindRun:
         geometry: The estimated frames and points of the nuisance parameters.
         fixed_links: ``(name, parent link, (4, 4) placement)`` of each estimated frame the calibrated URDF
             gets as a fixed link (markers, the tracked frame, the touching point).
+        figures: Registration-only and calibrated figures of each set (:func:`figure_rows`).
     """
 
     rig: Rig
@@ -248,6 +305,7 @@ class KindRun:
     testing: SetFigures | None
     geometry: KindGeometry
     fixed_links: tuple[tuple[str, str, np.ndarray], ...]
+    figures: tuple[FigureRow, ...] = ()
 
     @property
     def result(self) -> CalibrationResult:
@@ -270,6 +328,25 @@ class KindRun:
         return {name: f for name, f in named if f is not None}
 
 
+def refuse_undetermined(rig: Rig, selection: GaugeSelection) -> None:
+    """Raise :class:`IdentifiabilityError` when a custom selection holds directions the data cannot determine.
+
+    A direction is undetermined once the kind's nuisance is fitted (``selection.null``): for a marker of
+    unknown offset, the last joint's rotation about its own axis; for a flush contact, a rotation the contact
+    tilts reproduce.
+    """
+    if not selection.null:
+        return
+    shown = "; ".join(d.describe() for d in selection.null[:6])
+    more = f"; and {len(selection.null) - 6} more" if len(selection.null) > 6 else ""
+    raise IdentifiabilityError(
+        f"the data cannot determine {len(selection.null)} of the {len(rig.parameters)} selected parameters once the "
+        f"{rig.kind} kind's own unknowns are fitted: {shown}{more}.", unidentifiable=tuple(d.names[0] for d in selection.null), path=rig.setup.path,
+        key="parameters.estimate",
+        hint='Remove them from parameters.estimate, or use preset = "full" (every candidate, the prior bounding the '
+             "redundant directions).")
+
+
 @single_threaded
 def fit(rig: Rig, data, options: KindRunOptions = KindRunOptions()) -> KindCalibration:
     """Fix the gauge, choose the base set, and estimate it with the nuisance parameters.
@@ -284,6 +361,8 @@ def fit(rig: Rig, data, options: KindRunOptions = KindRunOptions()) -> KindCalib
     kept out of the loss.
     """
     selection = select_base(rig, data)
+    if rig.preset == "custom":
+        refuse_undetermined(rig, selection)
     rule = options.selection or kind_of(rig).DEFAULT_SELECTION
     base = selection.rig if rule == "base" else without_gauge(rig)
     prior = None
@@ -401,7 +480,13 @@ def held_out_residuals(rig: Rig, train, test, result: CalibrationResult) -> Held
 
 
 def calibrate_kind(rig: Rig, data, options: KindRunOptions = KindRunOptions(), test=None) -> KindRun:
-    """Calibrate from a data set of a kind with nuisance parameters; evaluate on ``test`` when given."""
+    """Calibrate from a data set of a kind with nuisance parameters; evaluate on ``test`` when given.
+
+    Raises:
+        MeasurementFileError: ``test`` cannot be evaluated with this calibration (checked before the fit).
+    """
+    if test is not None:
+        check_held_out(rig, data, test)
     cal = fit(rig, data, options)
     base, result = cal.rig, cal.result
     outliers = pose_outliers(result, data, options.outlier_threshold, sigma=cal.sigma)
@@ -414,8 +499,10 @@ def calibrate_kind(rig: Rig, data, options: KindRunOptions = KindRunOptions(), t
     observation = Problem(base, data).observation
     links = observation.fixed_links(result.nuisance_estimate) if hasattr(observation, "fixed_links") else []
     return KindRun(rig, data, test, options, cal, outliers, figures, testing,
-                   geometry(observation, result.nuisance_estimate), tuple(links))
+                   geometry(observation, result.nuisance_estimate), tuple(links),
+                   figure_rows(base, data, result, test))
 
 
-__all__ = ["SigmaEstimate", "estimate_sigma", "SIGMA_FLOOR", "KindRunOptions", "KindCalibration", "KindRun", "PoseOutlier", "PoseOutliers", "PlacementRow",
-           "HeldOutResiduals", "fit", "pose_outliers", "placement_figures", "held_out_residuals", "calibrate_kind"]
+__all__ = ["SigmaEstimate", "estimate_sigma", "SIGMA_FLOOR", "KindRunOptions", "KindCalibration", "KindRun",
+           "PoseOutlier", "PoseOutliers", "PlacementRow", "HeldOutResiduals", "FigureRow", "figure_rows", "set_figures",
+           "fit", "pose_outliers", "placement_figures", "held_out_residuals", "calibrate_kind"]

@@ -7,6 +7,8 @@ Each kind is one module with the same small interface:
 * ``read(path, rig)``: its file reader, raising errors that name file, line and column;
 * ``observe(rig, data)``: an :class:`~calib.measurements.kinds.base.Observation`,
   the residual and analytic Jacobian over ``[dk; nuisance]``;
+* optionally ``check_held_out(data, test)``: refuse a held-out set that the calibration of
+  ``data`` cannot evaluate, before any fit.
 * optionally ``held_out_indices(data, fraction, rng)``: which poses ``--test-fraction`` holds out (default:
   poses at random; sockets: whole placements).
 
@@ -20,11 +22,12 @@ from types import ModuleType
 
 import numpy as np
 
-from calib.measurements.kinds import plane, points, poses, sockets, spots
+from calib.measurements.kinds import flush, plane, points, poses, sockets, spots
 from calib.measurements.kinds.base import Nuisance, Observation
+from calib.measurements.kinds.elastic import with_elasticity
 from calib.model.rig import Rig
 
-KINDS: dict[str, ModuleType] = {m.NAME: m for m in (spots, sockets, points, poses, plane)}
+KINDS: dict[str, ModuleType] = {m.NAME: m for m in (spots, sockets, points, poses, plane, flush)}
 """Kind name -> module."""
 
 
@@ -36,6 +39,13 @@ def kind_of(rig: Rig) -> ModuleType:
 def read_data(path: str | Path, rig: Rig):
     """Read a measurement file of the rig's kind."""
     return kind_of(rig).read(path, rig)
+
+
+def check_held_out(rig: Rig, data, test) -> None:
+    """Refuse, before the fit, a held-out set that a calibration from ``data`` could not evaluate."""
+    check = getattr(kind_of(rig), "check_held_out", None)
+    if check is not None:
+        check(data, test)
 
 
 def held_out_indices(rig: Rig, data, fraction: float, seed: int) -> np.ndarray:
@@ -50,11 +60,13 @@ def held_out_indices(rig: Rig, data, fraction: float, seed: int) -> np.ndarray:
 
 
 def observe(rig: Rig, data) -> Observation:
-    """The observation model of ``data`` (a data set of any kind) on ``rig``."""
+    """The observation model of ``data`` (a data set of any kind) on ``rig``, with the setup's joint
+    compliances when it lists some (:mod:`calib.measurements.kinds.elastic`)."""
     for module in KINDS.values():
         if isinstance(data, module.DATA):
-            return module.observe(rig, data)
+            return with_elasticity(module.observe(rig, data))
     raise TypeError(f"no measurement kind reads {type(data).__name__}")
 
 
-__all__ = ["KINDS", "Nuisance", "Observation", "held_out_indices", "kind_of", "observe", "read_data"]
+__all__ = ["KINDS", "Nuisance", "Observation", "check_held_out", "held_out_indices", "kind_of", "observe",
+           "read_data"]
