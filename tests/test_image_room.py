@@ -43,18 +43,20 @@ def test_without_the_area_a_light_on_the_wall_is_an_extra_blob():
     assert run(image).accepted
 
 
-def test_small_dim_spot_found_wherever_it_falls_on_the_block_grid():
+@pytest.mark.parametrize("factor", [4, 5])
+def test_small_dim_spot_found_wherever_it_falls_on_the_block_grid(factor):
     """A spot of σ 1.5 px and contrast just above min_contrast, swept over a 6 x 6 grid of sub-pixel offsets
-    across one 4 x 4 shrink block: found and accepted every time, within 1 mm (0.35 px)."""
-    options = ExtractionOptions(long_side=300)  # 1200 px wide: shrunk 4 x
+    across one shrink block (4 x 4: the 2 x 2-mean path; 5 x 5: the 3 x 3-blur path): found and accepted every
+    time, within 1 mm (0.35 px)."""
+    options = ExtractionOptions(long_side=1200 // factor)  # 1200 px wide: shrunk factor x
     h = foreign_homography()
     base = np.array([0.2, 0.1])
-    for du in np.linspace(0, 4, 6, endpoint=False):
-        for dv in np.linspace(0, 4, 6, endpoint=False):
+    for du in np.linspace(0, factor, 6, endpoint=False):
+        for dv in np.linspace(0, factor, 6, endpoint=False):
             p = h @ [*base, 1.0]
             target = np.linalg.solve(h, [p[0] / p[2] + du, p[1] / p[2] + dv, 1.0])
             spot = target[:2] / target[2]
-            r = run(foreign_image(spot[None], sigma_px=1.5, contrast=0.105 * 1.0 / 0.7 * 0.7, seed=int(10 * du + dv),
+            r = run(foreign_image(spot[None], sigma_px=1.5, contrast=0.105, seed=int(10 * du + dv),
                                   jpeg=None, noise=1.0), 1, options=options)
             assert r.accepted, (du, dv, r.reasons)
             assert np.linalg.norm(r.spots_screen[0] - spot) < 1e-3

@@ -191,7 +191,8 @@ def extract_image(image: np.ndarray, camera: CameraModel, layout: MarkerLayout, 
     empty = np.zeros((0, 2))
     gray = to_gray(image)
     factor = shrink_factor(gray.shape, options.long_side)
-    small = shrink(gray, factor)
+    half = shrink(gray, 2) if factor % 2 == 0 else None  # OpenCV halves an image several times faster
+    small = shrink(gray, factor) if half is None else shrink(half, factor // 2)
     detection = detect_markers(gray, layout, options.long_side, small)
     if len(detection) < options.min_markers:
         return ImageResult(name, ("markers",), empty, empty, len(detection))
@@ -202,7 +203,9 @@ def extract_image(image: np.ndarray, camera: CameraModel, layout: MarkerLayout, 
     if hom.max_px > options.max_homography_px:
         return ImageResult(name, ("homography",), empty, empty, **fit)
     plane = spot_channel(image, gray, options.channel)
-    found, dropped, crowded = _spots(plane, small.shape, factor, hom, camera, layout, area, options)
+    if half is not None and plane is not gray:
+        half = shrink(plane, 2)
+    found, dropped, crowded = _spots(plane, half, small.shape, factor, hom, camera, layout, area, options)
     found_px = np.array([b.centre_px for b in found]).reshape(-1, 2)
     found_screen = hom.to_screen(camera.undistort(found_px)) if len(found) else empty
     edge = area.inside_distance(found_screen) if area is not None else np.full(len(found), np.inf)
@@ -235,7 +238,7 @@ def extract_image(image: np.ndarray, camera: CameraModel, layout: MarkerLayout, 
                        blobs=tuple(blobs[i] for i in order), **fit)
 
 
-def _spots(plane: np.ndarray, small_shape: tuple[int, int], factor: int, hom: ScreenHomography, camera: CameraModel,
+def _spots(plane: np.ndarray, half: np.ndarray | None, small_shape: tuple[int, int], factor: int, hom: ScreenHomography, camera: CameraModel,
            layout: MarkerLayout, area: ScreenArea | None, options: ExtractionOptions) -> tuple[list[Blob], int, bool]:
     """The refined blobs of the search area, brightest first; the regions dropped for their size; whether
     there were more candidates than ``options.max_candidates`` (none is then refined)."""
@@ -243,7 +246,7 @@ def _spots(plane: np.ndarray, small_shape: tuple[int, int], factor: int, hom: Sc
     centre_px = np.array([[camera.width / 2, camera.height / 2]])
     spot_px = options.spot_size_mm * 1e-3 / 2 / metres_per_px(hom, camera, centre_px)[0]
     candidates = find_candidates(plane, factor, search, min_contrast=options.min_contrast,
-                                 spot_radius_px=spot_px)
+                                 spot_radius_px=spot_px, half=half)
     if not candidates:
         return [], 0, False
     boxes = hom.to_screen(camera.undistort(np.concatenate([c.box_px for c in candidates]))).reshape(-1, 4, 2)

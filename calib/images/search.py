@@ -89,16 +89,18 @@ def search_mask(shape: tuple[int, int], factor: int, homography: ScreenHomograph
     px = None if area is None else _to_small(area.outline(), homography, camera, factor)
     if px is None:
         mask[:] = 1
+        mask[:2], mask[-2:], mask[:, :2], mask[:, -2:] = 0, 0, 0, 0
     else:
-        cv2.fillPoly(mask, [np.round(px).astype(np.int32)], 1)
-    mask = cv2.erode(mask, np.ones((5, 5), np.uint8), borderValue=0)
-    markers = np.zeros(shape, np.uint8)
+        outline = [np.round(px).astype(np.int32)]
+        cv2.fillPoly(mask, outline, 1)
+        cv2.polylines(mask, outline, True, 0, thickness=5)  # two pixels inside the edge
     for quad in layout.corners():
         q = _to_small(_outline(quad, 8), homography, camera, factor)
         if q is not None:
-            cv2.fillPoly(markers, [np.round(q).astype(np.int32)], 1)
-    markers = cv2.dilate(markers, np.ones((5, 5), np.uint8))
-    return (mask > 0) & (markers == 0)
+            outline = [np.round(q).astype(np.int32)]
+            cv2.fillPoly(mask, outline, 0)
+            cv2.polylines(mask, outline, True, 0, thickness=5)  # and two around the marker
+    return mask > 0
 
 
 def metres_per_px(homography: ScreenHomography, camera: CameraModel, points_px: np.ndarray) -> np.ndarray:

@@ -1,7 +1,8 @@
 """Laser spots in an image: bright blobs above the local background, refined to sub-pixel.
 
-Candidates. The image is blurred 3 x 3 and max-pooled over the blocks of the
-shrunk image (``cv2.dilate``), so a small spot keeps its peak wherever it falls
+Candidates. The image averaged over 2 x 2 blocks (or, for an odd shrink
+factor, blurred 3 x 3) is max-pooled over the blocks of the shrunk image
+(``cv2.dilate``), so a small spot keeps its peak wherever it falls
 relative to the block grid (a block mean would dilute a σ = 1.5 px spot to a
 fifth of its peak). A candidate is a connected region of the search mask where
 that peak exceeds the local background by half ``min_contrast``. The
@@ -70,13 +71,19 @@ class Candidate:
     box_px: np.ndarray
 
 
-def local_peaks(gray: np.ndarray, factor: int, roi: tuple[int, int, int, int]) -> np.ndarray:
-    """Max of the 3 x 3-blurred image over each ``factor x factor`` block of ``roi``.
+def local_peaks(gray: np.ndarray, factor: int, roi: tuple[int, int, int, int], half: np.ndarray | None = None
+                ) -> np.ndarray:
+    """The brightest small neighbourhood of each ``factor x factor`` block of ``roi``.
+
+    With an even ``factor`` and ``half`` (the image averaged over 2 x 2 blocks), the max of ``half`` over each
+    block (a 2 x 2 mean keeps at least 0.8 of a σ = 1.5 px spot's peak); otherwise the max of the 3 x 3-blurred
+    image (at least 0.69).
 
     Args:
         gray: (H, W) uint8 image.
         factor: Block side [px].
         roi: (x, y, w, h) in blocks (pixels of the shrunk image).
+        half: ``gray`` averaged over 2 x 2 blocks, or None.
 
     Returns:
         (h, w) uint8.
@@ -84,15 +91,20 @@ def local_peaks(gray: np.ndarray, factor: int, roi: tuple[int, int, int, int]) -
     import cv2  # heavy optional dependency
 
     x, y, w, h = roi
-    crop = gray[y * factor:(y + h) * factor, x * factor:(x + w) * factor]
-    if factor == 1:
-        return cv2.blur(crop, (3, 3))
-    pooled = cv2.dilate(cv2.blur(crop, (3, 3)), np.ones((factor, factor), np.uint8), anchor=(0, 0))
-    return np.ascontiguousarray(pooled[::factor, ::factor][:h, :w])
+    if half is not None and factor % 2 == 0:
+        source, step = half, factor // 2
+        crop = source[y * step:(y + h) * step, x * step:(x + w) * step]
+    else:
+        step = factor
+        crop = cv2.blur(gray[y * step:(y + h) * step, x * step:(x + w) * step], (3, 3))
+    if step == 1:
+        return np.ascontiguousarray(crop)
+    pooled = cv2.dilate(crop, np.ones((step, step), np.uint8), anchor=(0, 0))
+    return np.ascontiguousarray(pooled[::step, ::step][:h, :w])
 
 
-def find_candidates(gray: np.ndarray, factor: int, search: np.ndarray, *,
-                    min_contrast: float, spot_radius_px: float) -> list[Candidate]:
+def find_candidates(gray: np.ndarray, factor: int, search: np.ndarray, *, min_contrast: float,
+                    spot_radius_px: float, half: np.ndarray | None = None) -> list[Candidate]:
     """Connected regions of ``search`` that are brighter than their surroundings.
 
     Args:
@@ -101,6 +113,7 @@ def find_candidates(gray: np.ndarray, factor: int, search: np.ndarray, *,
         search: Bool mask of ``small``'s shape, True where spots are looked for.
         min_contrast: Smallest spot peak above the background [full scale].
         spot_radius_px: Largest spot radius expected [px]; the background box is four times larger.
+        half: ``gray`` averaged over 2 x 2 blocks, if at hand (:func:`local_peaks`).
     """
     import cv2  # heavy optional dependency
 
@@ -109,12 +122,13 @@ def find_candidates(gray: np.ndarray, factor: int, search: np.ndarray, *,
     x, y, w, h = cv2.boundingRect(search.astype(np.uint8))
     h = min(h, gray.shape[0] // factor - y)
     w = min(w, gray.shape[1] // factor - x)
-    peaks = local_peaks(gray, factor, (x, y, w, h))
+    peaks = local_peaks(gray, factor, (x, y, w, h), half)
     k = 2 * int(np.ceil(2 * spot_radius_px / factor)) + 1
     background = cv2.morphologyEx(peaks, cv2.MORPH_OPEN, np.ones((k, k), np.uint8))
     peaks = peaks.astype(np.int16)
     mask = (peaks - background > 0.5 * min_contrast * 255) & search[y:y + h, x:x + w]
-    n, _, stats, centroids = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    n, _, stats, centroids = cv2.connectedComponentsWithStatsWithAlgorithm(mask.astype(np.uint8), 8, cv2.CV_32S,
+                                                                          cv2.CCL_GRANA)
     out = []
     for i in range(1, n):
         c0, r0, cw, ch = (int(v) for v in stats[i, :4])
