@@ -33,7 +33,10 @@ the machine's load falls on the calibration and its floor alike.
 
 * ``spots_image_ms``: ``calib spots`` on one 12-megapixel image (4096 x 3000 JPEG 95 of MyBot's screen, read
   from disk, markers, homography, spots, labels) on one core, against ``imread_blur_ms``: a plain
-  ``cv2.imread`` + ``cv2.GaussianBlur`` (sigma 2 px) of the same file (``imread_ms``: the read alone).
+  ``cv2.imread`` + ``cv2.GaussianBlur`` (sigma 2 px) of the same file (``imread_ms``: the read alone);
+  ``room_image_ms``: the same on an image of the rig in a room (scripts/camera_study.py --room: the board's edges
+  and the wall, a lamp, vignetting, the arm in view) searched in the ``[screen]`` area, and
+  ``room_extract_ms`` its extraction alone (decoded image in, labels out), against ``room_imread_blur_ms``.
 
 ``--only startup``, ``--only mukca`` or ``--only images`` runs that section alone.
 """
@@ -214,6 +217,45 @@ def image_bench(repeats: int) -> dict:
     out["spots_image_accepted"] = float(result.accepted)
     out["spots_image_max_error_mm"] = float(np.abs(result.spots_screen - sim.measurements.spots[0]).max() * 1e3)
     out["spots_image_over_imread_blur"] = out["spots_image_ms"] / out["imread_blur_ms"]
+    out.update(room_image_bench(rig, sim, beams, predicted, repeats))
+    return out
+
+
+def room_image_bench(rig, sim, beams, predicted, repeats: int) -> dict:
+    """One 12-MP image of the rig in a room (board edges, wall, lamp, arm): read + extract, and extract alone."""
+    import importlib.util
+    import tempfile
+
+    import cv2
+
+    from calib.images.extract import ExtractionOptions, extract_image, read_image
+    from calib.images.render import RenderOptions, encode, render_spots, screen_scene
+    from calib.images.search import ScreenArea
+    from calib.images.simulation import setup_camera
+
+    spec = importlib.util.spec_from_file_location("camera_study", Path(__file__).parent / "camera_study.py")
+    study = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(study)
+    camera, layout, pose = setup_camera(rig, for_rendering=True)
+    scene = screen_scene(camera, pose, layout, RenderOptions(**{**study.ROOM, "wall": 0.3}))
+    origins, _ = rig.beams(sim.measurements.q, sim.dk_true)
+    area = ScreenArea.from_center(rig.setup.screen.center, rig.setup.screen.size)
+    options = ExtractionOptions.from_spec(rig.setup.spots)
+    image = render_spots(scene, sim.measurements.spots[0], beams[0], np.random.default_rng(1),
+                         module_screen=origins[0, 0])
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "room.jpg"
+        path.write_bytes(encode(image, 95))
+        decoded = read_image(path, camera)
+        result = extract_image(decoded, camera, layout, 3, predicted, options, area=area)
+        out = {"room_image_ms": median_ms(lambda: extract_image(read_image(path, camera), camera, layout, 3,
+                                                                predicted, options, area=area), repeats),
+               "room_extract_ms": median_ms(lambda: extract_image(decoded, camera, layout, 3, predicted, options,
+                                                                  area=area), repeats),
+               "room_imread_blur_ms": median_ms(lambda: cv2.GaussianBlur(cv2.imread(str(path), cv2.IMREAD_GRAYSCALE),
+                                                                         (0, 0), 2.0), repeats)}
+    out["room_image_accepted"] = float(result.accepted)
+    out["room_extract_over_imread_blur"] = out["room_extract_ms"] / out["room_imread_blur_ms"]
     return out
 
 

@@ -260,3 +260,22 @@ def test_bad_image_options_exit_2(tmp_path, args, expect):
     r = invoke(*args, "--setup", SMALL_SETUP, "--images", tmp_path / "img", *out)
     assert r.exit_code == 2 and expect in r.output, r.output
     assert not any(tmp_path.iterdir())
+
+
+def test_report_written_when_no_image_is_accepted(sim_dir, tmp_path):
+    """A [spots] contrast no spot reaches: calib spots exits 2 without the measurement file, and the report is
+    there, every image rejected as missing, with one summary line per reason and the homography's residual."""
+    setup = tmp_path / "setup.toml"
+    text = SMALL_SETUP.read_text()
+    setup.write_text(text.replace("[spots]\n", "[spots]\nmin_contrast = 0.9\n"))
+    out, report = tmp_path / "spots.csv", tmp_path / "report.csv"
+    r = invoke("spots", "--setup", setup, "--images", sim_dir / "img", "--out", out, "--report", report)
+    assert r.exit_code == 2 and "no image was accepted" in r.output
+    assert not out.exists()
+    lines = report.read_text().splitlines()
+    assert "# missing: 80 images: a spot is missing" in lines
+    rows = [l for l in lines if not l.startswith("#")][1:]
+    assert len(rows) == 80 and all(",rejected,missing," in row for row in rows)
+    header = lines[[i for i, l in enumerate(lines) if not l.startswith("#")][0]].split(",")
+    rms = [float(row.split(",")[header.index("homography_rms_px")]) for row in rows]
+    assert max(rms) < 1.0
