@@ -291,19 +291,41 @@ def convention_figure(path: Path) -> None:
     plt.close(fig)
 
 
-def end_to_end(poses: int, work: Path, seed: int) -> dict:
-    """simulate --images, run --images, run --measurements at full size; the held-out errors."""
+ROOM_RENDER = "white=0.7,wall=0.3,board=-1.85:-1.7:2.45:1.3,lamp=2.2:1.37:0.04,vignetting=0.3,arm=0.25"
+"""``--render`` text of the dark-wall room scene (ROOM), for ``--end-to-end --room``."""
+
+
+def end_to_end(poses: int, work: Path, seed: int, room: bool = False) -> dict:
+    """simulate --images, run --images, run --measurements at full size; the held-out errors.
+
+    With ``room``, the images show the room (board edges, wall, lamp, vignetting, arm) and ``run --measurements``
+    reads the simulated CSV of the poses ``run --images`` accepted, so that both calibrate on the same poses.
+    """
     work.mkdir(parents=True, exist_ok=True)
     calib = [sys.executable, "-m", "calib"]
     t = time.perf_counter()
     subprocess.run([*calib, "simulate", "--poses", str(poses), "--seed", str(seed), "--out", str(work / "data.csv"),
-                    "--images", str(work / "img"), "--render", "jpeg_quality=95", "--force"], check=True)
+                    "--images", str(work / "img"), "--render", "jpeg_quality=95" + ("," + ROOM_RENDER if room else ""),
+                    "--force"], check=True)
     render_s = time.perf_counter() - t
     t = time.perf_counter()
     subprocess.run([*calib, "run", "--images", str(work / "img"), "--out", str(work / "with_images"), "--force"],
                    check=True, stdout=subprocess.DEVNULL)
     images_s = time.perf_counter() - t
-    subprocess.run([*calib, "run", "--measurements", str(work / "data.csv"), "--out", str(work / "with_csv"),
+    csv = work / "data.csv"
+    if room:  # the same poses as run --images: the rows of the accepted images
+        report = (work / "with_images" / "spots_report.csv").read_text().splitlines()
+        ok = {int(r.split(",")[1]) for r in report if ",accepted," in r}
+        lines = csv.read_text().splitlines()
+        head = [l for l in lines if l.startswith("#")] + [lines[2]]
+        rows = [l for l in lines[3:] if l and not l.startswith("#")]
+        from calib.images.poses import read_pose_images
+
+        pose_lines = list(read_pose_images(work / "img", load_rig(mybot_urdf()).joint_names,
+                                           load_rig(mybot_urdf()).laser_names).lines)
+        csv = work / "data_accepted.csv"
+        csv.write_text("\n".join(head + [r for r, line in zip(rows, pose_lines) if line in ok]) + "\n")
+    subprocess.run([*calib, "run", "--measurements", str(csv), "--out", str(work / "with_csv"),
                     "--force"], check=True, stdout=subprocess.DEVNULL)
     rig = load_rig(mybot_urdf())
     truth = json.loads((work / "data.truth.json").read_text())
@@ -314,7 +336,7 @@ def end_to_end(poses: int, work: Path, seed: int) -> dict:
         estimate = np.array([p["estimate"] for p in res["parameters"]])
         from calib.measurements.dataset import read_measurements
 
-        data = read_measurements(work / "data.csv", rig)
+        data = read_measurements(csv, rig)
         test = np.array(res["split"]["testing_lines"])
         if name == "with_images":  # lines are poses.csv lines: map them to the CSV's poses by joint values
             from calib.images.poses import read_pose_images
@@ -380,13 +402,13 @@ def main() -> None:
     cv2.setNumThreads(1)
     if args.chessboard:
         out = chessboard(15, args.seed)
-    elif args.room:
+    elif args.room and not args.end_to_end:
         rows = room(load_rig(mybot_urdf()), args.poses, args.seed, args.per_laser_poses)
         print(room_table(rows))
         out = {"rows": [{k: v for k, v in r.items() if k not in ("errors_mm", "all_accepted_errors_mm", "times_s")}
                         for r in rows]}
     elif args.end_to_end:
-        out = end_to_end(args.poses, args.work, args.seed)
+        out = end_to_end(args.poses, args.work, args.seed, args.room)
         print(json.dumps(out, indent=1))
     else:
         rig = load_rig(mybot_urdf())

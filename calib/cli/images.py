@@ -21,7 +21,9 @@ IMAGES_SIM_OPT = typer.Option(None, "--images", help="Also render what the setup
 RENDER_OPT = typer.Option("", "--render", help="With --images: comma-separated KEY=VALUE render settings: "
                                                "spot_sigma_px (4), spot_peak (0.4), noise (2/255 = 0.00784, full "
                                                "scale), jpeg_quality (none = PNG), ambient (0.6), gradient (0.2), "
-                                               "per_laser (0/1: one image per laser).")
+                                               "per_laser (0/1: one image per laser); the room: "
+                                               "board (y0:z0:y1:z1 [m]), wall (0.3), lamp (y:z:radius [m]), "
+                                               "vignetting (0), arm (albedo, none), spot_bgr (b:g:r, colour).")
 JOBS_OPT = typer.Option(1, "--jobs", min=1, help="Worker processes for the images.")
 """Files `calib run --images` adds to its output folder."""
 
@@ -42,10 +44,17 @@ def _options_from(text: str):
             raise InputError(f"unknown render setting '{item}'.", key="--render",
                              hint=f"Known: {', '.join([*fields, 'per_laser'])}, as KEY=VALUE.")
         try:
-            if key == "jpeg_quality":
-                values[key] = None if value.strip() == "none" else int(value)
+            if value.strip() == "none" and "None" in str(fields[key]):
+                values[key] = None
+            elif key == "jpeg_quality":
+                values[key] = int(value)
             elif key == "supersample":
                 values[key] = int(value)
+            elif "tuple" in str(fields[key]):  # y0:z0:y1:z1 and the like
+                values[key] = tuple(float(v) for v in value.split(":"))
+                n = len(getattr(RenderOptions(), key) or ()) or {"board": 4, "lamp": 3, "spot_bgr": 3}[key]
+                if len(values[key]) != n:
+                    raise InputError(f"render setting '{key}' takes {n} numbers separated by ':'.", key="--render")
             else:
                 values[key] = float(value)
         except ValueError:

@@ -64,15 +64,15 @@ def render_simulation(rig: Rig, sim: Simulation, rng: np.random.Generator, optio
     camera, layout, pose = setup_camera(rig, for_rendering=True)
     scene = screen_scene(camera, pose, layout, options)
     data = sim.measurements
-    _, beams = rig.beams(data.q, sim.dk_true)
+    origins, beams = rig.beams(data.q, sim.dk_true)
     ext = "png" if options.jpeg_quality is None else "jpg"
     names = []
     for i in range(len(data)):
         groups = [(f"{i:04d}_{l}.{ext}", [j]) for j, l in enumerate(data.laser_names)] if per_laser else \
             [(f"{i:04d}.{ext}", list(range(len(data.laser_names))))]
         for name, beams_in in groups:
-            yield name, encode(render_spots(scene, data.spots[i, beams_in], beams[i, beams_in], rng),
-                               options.jpeg_quality)
+            yield name, encode(render_spots(scene, data.spots[i, beams_in], beams[i, beams_in], rng,
+                                            module_screen=origins[i, 0]), options.jpeg_quality)
         names.append(tuple(n for n, _ in groups))
         if progress:
             progress(1)
