@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
 
-from calib.analysis.accuracy import distance_stats
 from calib.errors import InputError
 from calib.measurements.simulation import simulate
 from calib.model.noise import NoiseModel
@@ -91,16 +91,28 @@ def test_calibration_run_steps_and_figures(calibration, mybot):
     run = calibration
     assert run.converged and run.identifiability.identifiable and run.rejected_lines == ()
     assert run.calibration.poses == 45 and run.testing.poses == 15 and len(run.kept) == 45
-    test = run.data.subset(run.split.testing)
-    after = distance_stats(mybot.spots(test.q, run.result.estimate, check=False), test.spots, mybot.laser_names)
-    np.testing.assert_allclose(run.testing.after.mean, after.mean, rtol=1e-12)
+    doc = calibration_results(run)
+    # recomputed apart from the run's code path (one pose at a time, each distance a hypot of the (y, z)
+    # differences): a wrong set, estimate, beam order or statistic would show
+    held = run.split.testing.tolist()
+    assert len(held) == 15 and not set(held) & set(run.split.calibration.tolist())
+    after, before = np.zeros((len(held), 3)), np.zeros((len(held), 3))
+    for row, i in enumerate(held):
+        predicted = mybot.spots(run.data.q[i:i + 1], run.result.estimate, check=False)[0]
+        nominal = mybot.spots(run.data.q[i:i + 1], check=False)[0]
+        for beam in range(3):
+            measured = run.data.spots[i, beam]
+            after[row, beam] = math.hypot(*(measured - predicted[beam]))
+            before[row, beam] = math.hypot(*(measured - nominal[beam]))
+    np.testing.assert_allclose(run.testing.after.mean, after.mean(axis=0), rtol=1e-12)
+    np.testing.assert_allclose(run.testing.after.max, after.max(axis=0), rtol=1e-12)
+    np.testing.assert_allclose(run.testing.before.mean, before.mean(axis=0), rtol=1e-12)
     assert np.all(run.testing.after.mean < run.testing.before.mean / 10)
     # the prediction with noise is what the held-out distances should show (Gaussian 0.5 mm: about 0.63 mm);
     # over 15 poses x 3 beams the sample mean has a relative spread of about 6 %
     ratio = run.testing.after.mean.mean() / run.testing.predicted_measured_distance.mean()
     assert abs(ratio - 1) < 0.2, ratio
-    doc = calibration_results(run)
-    assert doc["sets"]["testing"]["after"]["l2"]["mean"] == pytest.approx(after.mean[1] * 1e3, rel=1e-12)
+    assert doc["sets"]["testing"]["after"]["l2"]["mean"] == pytest.approx(after[:, 1].mean() * 1e3, rel=1e-12)
     assert doc["split"]["testing_lines"] == run.data.lines[run.split.testing].tolist()
     assert {"method", "converged", "stop_reason", "sets", "outliers", "parameters", "split"} <= set(doc)
 
@@ -119,3 +131,19 @@ def test_calibration_options_are_checked_when_built(kwargs, key):
     with pytest.raises(InputError) as err:
         CalibrationOptions(**kwargs)
     assert err.value.key == key
+
+
+def test_first_timed_fit_is_warm():
+    """Table III's times exclude first-call set-up: in a fresh process the LM fit of 10 poses (the first one timed)
+    takes less than three times the LM fit of 30 poses (without a warm-up it took about 20 times as long)."""
+    import json
+    import subprocess
+    import sys
+
+    code = ("import json; from calib.model.bundled import mybot_urdf; from calib.model.rig import load_rig; "
+            "from calib.study.trials import StudyOptions, run_trial; "
+            "t = run_trial(load_rig(mybot_urdf()), 0, StudyOptions(n_poses=30, cases=(10, 30))); "
+            "print(json.dumps([c.noise_free['lm'].time_s for c in t.figures.cases]))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
+    t10, t30 = json.loads(out.stdout.splitlines()[-1])
+    assert t10 < 3 * t30, (t10, t30)

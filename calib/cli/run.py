@@ -8,7 +8,7 @@ from typing import Optional
 import typer
 
 from calib.cli.common import (FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, console, err_console, guarded,
-                              print_selection, progress, refuse, resolve_rig_paths, spots_only)
+                              given, print_selection, VERBOSE_OPT, progress, refuse, resolve_rig_paths, spots_only)
 from calib.cli.images import IMAGES_RUN_OPT, IMAGES_SIM_OPT, RENDER_OPT, extract_images, image_renderer  # images
 from calib.errors import InputError
 
@@ -27,6 +27,7 @@ def simulate(
     out: Path = typer.Option(..., "--out", help="Measurement CSV to write; the truth goes to <out stem>.truth.json."),
     images: Optional[Path] = IMAGES_SIM_OPT,  # images: rendered camera views (calib.cli.images)
     render: str = RENDER_OPT,  # images
+    verbose: bool = VERBOSE_OPT,
     force: bool = FORCE_OPT,
 ) -> None:
     """Write a simulated measurement file and the JSON of its true errors (and, with --images, the camera's images)."""
@@ -51,7 +52,7 @@ def simulate(
     check_writable(out, force=force, inputs=inputs)
     check_writable(truth, force=force, inputs=inputs)
     rig, selection = load_calibration_rig(urdf, setup)
-    print_selection(selection)
+    print_selection(selection, verbose)
     spots_only(rig, "simulate")
     renderer = image_renderer(rig, images, render, seed, force)  # images: checked before any work
     sim = run_simulation(rig, poses, np.random.default_rng(seed), errors=errors, noise=noise_model)  # None: setup's
@@ -67,8 +68,7 @@ MEASUREMENT_FLAGS = {"method": "--method", "test_fraction": "--test-fraction", "
                      "noise_sigma": "--noise-sigma", "reject": "--reject", "outlier_sigmas": "--outlier-sigmas",
                      "fixed_sigma": "--fixed-sigma"}
 """Flags of the calibration from --measurements only."""
-SPOTS_CALIBRATION_FLAGS = {"method": "--method", "test_fraction": "--test-fraction", "prior": "--prior",
-                           "reject": "--reject"}
+SPOTS_CALIBRATION_FLAGS = {"prior": "--prior", "reject": "--reject"}
 """Flags of the laser-spot calibration that the other measurement kinds do not take."""
 OPTION_FLAGS = {"method": "--method", "loss": "--loss", "use_prior": "--prior", "sigma": "--noise-sigma",
                 "test_fraction": "--test-fraction"}
@@ -120,6 +120,7 @@ def run(
     test: Optional[Path] = typer.Option(None, "--test", help="Held-out measurement file of the same kind (sockets: "
                                                              "other placements), evaluated with the calibrated "
                                                              "kinematics fixed."),
+    verbose: bool = VERBOSE_OPT,
     force: bool = FORCE_OPT,
 ) -> None:
     """Run the paper's simulated study (default), or calibrate from a measurement file.
@@ -144,16 +145,19 @@ def run(
     urdf, setup = resolve_rig_paths(urdf, setup)
     inputs = [urdf, setup, measurements, test, default_setup_path(urdf)]
     rig, selection = load_calibration_rig(urdf, setup)
-    print_selection(selection)
+    print_selection(selection, verbose)
     if rig.kind != "spots":
         if images is not None:
             raise InputError(f"--images gives laser spots; this setup's measurement.kind is \"{rig.kind}\".",
                              key="--images")
         if measurements is None:
             raise InputError(f"measurement.kind = \"{rig.kind}\" needs --measurements FILE.csv.", key="--measurements")
-        refuse(ctx, SPOTS_CALIBRATION_FLAGS, f"to measurement.kind = \"{rig.kind}\" (its run estimates with the "
-                                            "damped least squares and a held-out --test file)")
-        job = _kind_job(measurements, test, loss, noise_sigma, outlier_sigmas, fixed_sigma)
+        refuse(ctx, SPOTS_CALIBRATION_FLAGS, f"to measurement.kind = \"{rig.kind}\" (its run always adds the "
+                                            "setup's prior on the physical errors)")
+        if test is not None and given(ctx, "test_fraction"):
+            raise InputError("give --test FILE or --test-fraction, not both.", key="--test-fraction")
+        fraction = test_fraction if given(ctx, "test_fraction") else 0.0
+        job = _kind_job(measurements, test, loss, noise_sigma, outlier_sigmas, fixed_sigma, method, fraction, seed)
     elif fixed_sigma:
         raise InputError("--fixed-sigma goes with the measurement kinds that have a setup sigma; for laser spots "
                          "give the camera noise with --noise-sigma.", key="--fixed-sigma")
@@ -200,18 +204,28 @@ def _calibration_job(measurements, seed, method, test_fraction, loss, prior, noi
     return job
 
 
-def _kind_job(measurements, test, loss, noise_sigma, outlier_sigmas, fixed_sigma=False):
+def _kind_job(measurements, test, loss, noise_sigma, outlier_sigmas, fixed_sigma=False, method="lm",
+              test_fraction=0.0, seed=0):
     """Calibrate a measurement kind with nuisance parameters (sockets, points, poses, plane) once the rig is loaded."""
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
-    from calib.measurements.kinds import read_data
+    import numpy as np
+
+    from calib.measurements.kinds import held_out_indices, read_data
     from calib.report.outputs import kind_outputs
     from calib.runs.kinds import KindRunOptions, calibrate_kind
 
-    options = KindRunOptions(loss=loss, sigma=noise_sigma, outlier_threshold=outlier_sigmas, fixed_sigma=fixed_sigma)
+    options = KindRunOptions(loss=loss, sigma=noise_sigma, outlier_threshold=outlier_sigmas, fixed_sigma=fixed_sigma,
+                             method=method)
 
     def job(rig, selection):
         data = read_data(measurements, rig)
         held_out = read_data(test, rig) if test is not None else None
+        if test_fraction > 0:  # seeded; sockets hold out whole placements
+            test_rows = held_out_indices(rig, data, test_fraction, seed)
+            if len(test_rows) == 0:
+                raise InputError(f"--test-fraction {test_fraction} holds out no pose of {len(data)}.",
+                                 key="--test-fraction")
+            data, held_out = data.subset(np.setdiff1d(np.arange(len(data)), test_rows)), data.subset(test_rows)
         with progress("calibrating", None):
             return kind_outputs(calibrate_kind(rig, data, options, held_out))
 

@@ -17,6 +17,7 @@ from typing import Iterable
 
 import numpy as np
 
+from calib.estimators import METHOD_NAMES
 from calib.files import atomic_write_all, check_writable
 from calib.measurements.dataset import MeasurementSet
 from calib.images.extract import REASONS
@@ -211,11 +212,13 @@ def calibration_outputs(run: CalibrationRun) -> RunOutput:
         **_calibrated_files(rig, result.estimate, urdf_text),
         "scene.html": _scene(rig, data, result.estimate, urdf_text),
     }
-    sigma_how = "estimated from the residuals" if result.sigma_estimated else "given"
+    sigma_how = (f"estimated: the RMS of the residual coordinates of the spots within {run.outliers.threshold:g} σ, "
+                 "less the degrees of freedom of the fit" if result.sigma_estimated else "given")
     intro = [f"Calibration of `{rig.robot.name}` from `{data.source}` with `{result.method}` "
              f"(loss `{o.loss}`, prior {'on' if o.use_prior else 'off'}): {status}; {result.message}",
              f"{len(run.kept)} calibration poses, {len(run.split.testing)} held-out poses (seed {o.seed}). Noise σ = "
-             f"{result.sigma * 1e3:.3f} mm per coordinate ({sigma_how}).",
+             f"{result.sigma * 1e3:.3f} mm per coordinate ({sigma_how}); it sets the outlier threshold, the standard "
+             "deviations and the predictions.",
              "Distances are against the measured spots, so even a perfect model shows the camera noise "
              f"(about {1.2533 * result.sigma * 1e3:.2f} mm for Gaussian noise of that σ).",
              f"`scene.html` shows the rig in 3-D (meshcat, no server needed) for the first {SCENE_POSES} poses."]
@@ -243,7 +246,7 @@ def kind_outputs(run: KindRun) -> RunOutput:
                                      "scene.html": scene_html(scene)}
     gauge = run.calibration.selection.gauge
     intro = [f"Calibration of `{rig.robot.name}` from `{data.source}` ({rig.kind}, {len(data)} poses) with "
-             f"damped least squares, loss `{o.loss}`, prior {'on' if o.use_prior else 'off'}: "
+             f"{METHOD_NAMES[o.method]}, loss `{o.loss}`, prior {'on' if o.use_prior else 'off'}: "
              f"{'converged' if result.converged else 'did NOT converge'}; {result.message}",
              f"Gauge fixed at nominal: {', '.join(gauge) or 'none'}; {len(base.parameters)} base "
              f"parameters estimated with {len(result.nuisance)} nuisance parameters (docs/real-data.md).",

@@ -17,15 +17,16 @@ repeats trials over seeds (optionally in parallel processes);
 
 from __future__ import annotations
 
-from concurrent.futures import ProcessPoolExecutor
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
 
 from calib.threads import single_thread
+from calib.workers import map_in_processes
 from calib.analysis.accuracy import distance_stats, predicted_mean
-from calib.estimators import CalibrationResult, EKFOptions, calibrate
+from calib.estimators import CalibrationResult, EKFOptions, GaussNewtonOptions, LMOptions, calibrate
 from calib.measurements.dataset import MeasurementSet
 from calib.model.noise import NoiseModel
 from calib.study.figures import (BeamStats, NoiseFreeFit, NoisyFit, SetDistances, SetMeans, StudyCase,
@@ -105,6 +106,7 @@ def _run_trial(rig: Rig, seed: int, options: StudyOptions, progress: Callable[[i
     clean = MeasurementSet(rig.joint_names, rig.laser_names, q, true_spots)
     sigma = noise.sigma if noise.sigma > 0 else None
     cases, last = [], None
+    _warm_up(rig, clean.subset(np.arange(min(options.cases))), options)
     for n in options.cases:
         before = _distances(rig, rig.spots(q, check=False), true_spots, n)
         noise_free = _noise_free_fits(rig, clean.subset(np.arange(n)), dk_true, options)
@@ -119,6 +121,19 @@ def _run_trial(rig: Rig, seed: int, options: StudyOptions, progress: Callable[[i
 def _distances(rig: Rig, spots: np.ndarray, true_spots: np.ndarray, n: int) -> SetDistances:
     """Distances to the true spots on the first ``n`` poses (calibration) and the rest (testing)."""
     return SetDistances(_stats_mm(rig, spots[:n], true_spots[:n]), _stats_mm(rig, spots[n:], true_spots[n:]))
+
+
+def _warm_up(rig: Rig, clean: MeasurementSet, options: StudyOptions) -> None:
+    """Run every estimator once, for two iterations, before any is timed.
+
+    The first call of an estimator in a process pays for lazy imports and first-use
+    set-up (about 0.15 s for ``lm``, whose scipy solver loads then); Table III's times
+    are of the estimation alone.
+    """
+    capped = {"lse": GaussNewtonOptions(max_iterations=2), "lm": LMOptions(max_nfev=2),
+              "ekf": dataclasses.replace(options.ekf, max_iterations=2)}
+    for method in METHODS_NOISE_FREE:
+        calibrate(rig, clean, method, options=capped[method])
 
 
 def _noise_free_fits(rig: Rig, clean: MeasurementSet, dk_true: np.ndarray,
@@ -153,7 +168,9 @@ def _mm(rig: Rig, values: np.ndarray) -> dict[str, float]:
     return {l: float(v * 1e3) for l, v in zip(rig.laser_names, values)}
 
 
-def _trial_in_process(urdf: str, setup: str | None, seed: int, options: StudyOptions) -> Trial:
+def _trial_in_process(task: tuple[str, str | None, int, StudyOptions]) -> Trial:
+    """One trial in a worker process: (URDF path, setup path, seed, options)."""
+    urdf, setup, seed, options = task
     return run_trial(load_rig(urdf, setup), seed, options)
 
 
@@ -166,10 +183,5 @@ def run_study(rig: Rig, options: StudyOptions = StudyOptions(),
         return [run_trial(rig, s, options, progress) for s in seeds]
     urdf = str(rig.robot.path)
     setup = str(rig.setup.path) if rig.setup.path else None
-    with ProcessPoolExecutor(max_workers=options.jobs) as pool:
-        futures = [pool.submit(_trial_in_process, urdf, setup, s, options) for s in seeds]
-        out = []
-        for f in futures:
-            out.append(f.result())
-            progress(len(options.cases))
-        return out
+    return map_in_processes(_trial_in_process, [(urdf, setup, s, options) for s in seeds], options.jobs,
+                            on_result=lambda _: progress(len(options.cases)))
