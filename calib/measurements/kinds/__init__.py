@@ -20,11 +20,12 @@ from types import ModuleType
 
 import numpy as np
 
-from calib.measurements.kinds import plane, points, poses, sockets, spots
+from calib.measurements.kinds import flush, plane, points, poses, sockets, spots
 from calib.measurements.kinds.base import Nuisance, Observation
+from calib.measurements.kinds.elastic import with_elasticity
 from calib.model.rig import Rig
 
-KINDS: dict[str, ModuleType] = {m.NAME: m for m in (spots, sockets, points, poses, plane)}
+KINDS: dict[str, ModuleType] = {m.NAME: m for m in (spots, sockets, points, poses, plane, flush)}
 """Kind name -> module."""
 
 
@@ -50,10 +51,11 @@ def held_out_indices(rig: Rig, data, fraction: float, seed: int) -> np.ndarray:
 
 
 def observe(rig: Rig, data) -> Observation:
-    """The observation model of ``data`` (a data set of any kind) on ``rig``."""
+    """The observation model of ``data`` (a data set of any kind) on ``rig``, with the setup's joint
+    compliances when it lists some (:mod:`calib.measurements.kinds.elastic`)."""
     for module in KINDS.values():
         if isinstance(data, module.DATA):
-            return module.observe(rig, data)
+            return with_elasticity(module.observe(rig, data))
     raise TypeError(f"no measurement kind reads {type(data).__name__}")
 
 
