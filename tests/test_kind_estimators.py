@@ -118,3 +118,4 @@ def test_cli_method_and_test_fraction_on_sockets(tmp_path):
     r = runner.invoke(app, ["run", *rig_args, "--measurements", str(csv), "--test", str(csv), "--test-fraction", "0.2",
                             "--out", str(tmp_path / "x")])
     assert r.exit_code == 2 and "not both" in r.output
+

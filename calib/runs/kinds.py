@@ -26,7 +26,7 @@ import numpy as np
 
 from calib.analysis.gauge import GaugeSelection, base_prior, select_base, without_gauge
 from calib.analysis.outliers import MAD_TO_SIGMA, THRESHOLD
-from calib.errors import InputError
+from calib.errors import IdentifiabilityError, InputError
 from calib.estimators import CalibrationResult, EKFOptions, GaussNewtonOptions, LMOptions, Prior, check_method
 from calib.estimators.ekf import ekf
 from calib.estimators.lm import levenberg_marquardt
@@ -34,7 +34,7 @@ from calib.estimators.lse import gauss_newton
 from calib.estimators.online import online_ekf_rows
 from calib.estimators.lm_normal import NormalLMOptions, normal_lm
 from calib.estimators.problem import Problem
-from calib.measurements.kinds import kind_of, sockets
+from calib.measurements.kinds import check_held_out, kind_of, sockets
 from calib.measurements.kinds.geometry import KindGeometry, geometry
 from calib.model.rig import Rig
 from calib.threads import single_threaded
@@ -328,6 +328,25 @@ class KindRun:
         return {name: f for name, f in named if f is not None}
 
 
+def refuse_undetermined(rig: Rig, selection: GaugeSelection) -> None:
+    """Raise :class:`IdentifiabilityError` when a custom selection holds directions the data cannot determine.
+
+    A direction is undetermined once the kind's nuisance is fitted (``selection.null``): for a marker of
+    unknown offset, the last joint's rotation about its own axis; for a flush contact, a rotation the contact
+    tilts reproduce.
+    """
+    if not selection.null:
+        return
+    shown = "; ".join(d.describe() for d in selection.null[:6])
+    more = f"; and {len(selection.null) - 6} more" if len(selection.null) > 6 else ""
+    raise IdentifiabilityError(
+        f"the data cannot determine {len(selection.null)} of the {len(rig.parameters)} selected parameters once the "
+        f"{rig.kind} kind's own unknowns are fitted: {shown}{more}.", unidentifiable=tuple(d.names[0] for d in selection.null), path=rig.setup.path,
+        key="parameters.estimate",
+        hint='Remove them from parameters.estimate, or use preset = "full" (every candidate, the prior bounding the '
+             "redundant directions).")
+
+
 @single_threaded
 def fit(rig: Rig, data, options: KindRunOptions = KindRunOptions()) -> KindCalibration:
     """Fix the gauge, choose the base set, and estimate it with the nuisance parameters.
@@ -342,6 +361,8 @@ def fit(rig: Rig, data, options: KindRunOptions = KindRunOptions()) -> KindCalib
     kept out of the loss.
     """
     selection = select_base(rig, data)
+    if rig.preset == "custom":
+        refuse_undetermined(rig, selection)
     rule = options.selection or kind_of(rig).DEFAULT_SELECTION
     base = selection.rig if rule == "base" else without_gauge(rig)
     prior = None
@@ -456,7 +477,13 @@ def held_out_residuals(rig: Rig, train, test, result: CalibrationResult) -> Held
 
 
 def calibrate_kind(rig: Rig, data, options: KindRunOptions = KindRunOptions(), test=None) -> KindRun:
-    """Calibrate from a data set of a kind with nuisance parameters; evaluate on ``test`` when given."""
+    """Calibrate from a data set of a kind with nuisance parameters; evaluate on ``test`` when given.
+
+    Raises:
+        MeasurementFileError: ``test`` cannot be evaluated with this calibration (checked before the fit).
+    """
+    if test is not None:
+        check_held_out(rig, data, test)
     cal = fit(rig, data, options)
     base, result = cal.rig, cal.result
     outliers = pose_outliers(result, data, options.outlier_threshold)
