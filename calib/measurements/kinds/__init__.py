@@ -63,7 +63,7 @@ def observe(rig: Rig, data) -> Observation:
     """The observation model of ``data`` (a data set of any kind) on ``rig``, with the setup's joint
     compliances when it lists some (:mod:`calib.measurements.kinds.elastic`)."""
     for module in KINDS.values():
-        if isinstance(data, module.DATA):
+        if type(data) is module.DATA:  # exact: a kind's data class may extend another kind's (flush's plane poses)
             return with_elasticity(module.observe(rig, data))
     raise TypeError(f"no measurement kind reads {type(data).__name__}")
 

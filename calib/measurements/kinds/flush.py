@@ -32,10 +32,9 @@ from pathlib import Path
 
 import numpy as np
 
-from calib.errors import MeasurementFileError, SetupError
+from calib.errors import SetupError
 from calib.measurements.kinds.base import Nuisance, gauss_newton_nuisance
-from calib.measurements.records import PoseRecords
-from calib.measurements.table_file import read_table, table_csv
+from calib.measurements.kinds.plane import PlaneSet, plane_basis, read_plane_poses
 from calib.model.chain import point_velocities, skew
 from calib.model.rig import Rig
 from calib.model.transforms import rot
@@ -45,8 +44,6 @@ GAUGE = "base"
 """The planes absorb the base motions a flush contact cannot see (:func:`calib.analysis.gauge.gauge_names`)."""
 DEFAULT_SELECTION = "all"
 _KEYS = ("contact_link", "offset", "sigma", "sigma_angle")
-MIN_POSES = 4
-"""Fewer poses on one plane than this cannot tell its tilt from the robot's errors."""
 CONTACT_FRAME = "flush_contact"
 """Name of the fixed link the calibrated URDF gets for the contact frame."""
 
@@ -99,32 +96,9 @@ def options(rig: Rig) -> FlushOptions:
 
 
 @dataclass(frozen=True)
-class FlushSet(PoseRecords):
-    """Joint values of poses with the tool's face flush on a plane.
-
-    Attributes:
-        joint_names: Column names of ``q``.
-        q: (n, n_joints) joint values [rad or m].
-        plane: (n,) plane label of each pose.
-        source: The file, if any.
-        lines: (n,) line of each pose in ``source`` (0 when not from a file).
-    """
-
-    joint_names: tuple[str, ...]
-    q: np.ndarray
-    plane: np.ndarray
-    source: Path | None = None
-    lines: np.ndarray | None = None
-
-    PER_POSE = ("q", "plane", "lines")
-
-    @property
-    def planes(self) -> tuple[str, ...]:
-        """Plane labels in order of first appearance."""
-        return tuple(dict.fromkeys(self.plane.tolist()))
-
-    def to_csv(self, comments: tuple[str, ...] = ()) -> str:
-        return table_csv(self.joint_names, self.q, {}, {"plane": self.plane}, comments)
+class FlushSet(PlaneSet):
+    """Joint values of poses with the tool's face flush on a plane: the fields, labels and CSV of
+    :class:`calib.measurements.kinds.plane.PlaneSet`."""
 
 
 DATA = FlushSet
@@ -134,25 +108,10 @@ def read(path: str | Path, rig: Rig) -> FlushSet:
     """Read a flush file for ``rig``.
 
     Raises:
-        MeasurementFileError: see :func:`calib.measurements.table_file.read_table`; also a plane with fewer
-            than :data:`MIN_POSES` poses (naming its first line).
+        MeasurementFileError: see :func:`calib.measurements.kinds.plane.read_plane_poses`.
     """
     options(rig)
-    table = read_table(path, rig, (), ("plane",))
-    data = FlushSet(rig.joint_names, table.q, table.labels["plane"], table.path, table.lines)
-    for label in data.planes:
-        rows = np.flatnonzero(data.plane == label)
-        if len(rows) < MIN_POSES:
-            raise MeasurementFileError(f"plane '{label}' has {len(rows)} pose(s); at least {MIN_POSES} are needed.",
-                                       path=data.source, line=int(data.lines[rows[0]]), column="plane")
-    return data
-
-
-def _basis(n0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    helper = np.eye(3)[np.argmin(np.abs(n0))]
-    u = np.cross(n0, helper)
-    u /= np.linalg.norm(u)
-    return u, np.cross(n0, u)
+    return read_plane_poses(path, rig, FlushSet)
 
 
 def _drot(axis: str, angle: float) -> np.ndarray:
@@ -225,7 +184,7 @@ class FlushObservation:
                 at = self.index == k
                 n0 = R[at][:, :, 2].mean(axis=0)
                 n0 /= np.linalg.norm(n0)
-                self.frames.append((n0, *_basis(n0)))
+                self.frames.append((n0, *plane_basis(n0)))
                 initial.append([0.0, 0.0, float(np.mean(p[at] @ n0))])
         for k, label in enumerate(labels):
             groups[f"plane.{label}"] = (2 + 3 * k, 5 + 3 * k)

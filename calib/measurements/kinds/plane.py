@@ -111,12 +111,21 @@ def read(path: str | Path, rig: Rig) -> PlaneSet:
     """Read a plane file for ``rig``.
 
     Raises:
+        MeasurementFileError: see :func:`read_plane_poses`.
+    """
+    options(rig)
+    return read_plane_poses(path, rig, PlaneSet)
+
+
+def read_plane_poses(path: str | Path, rig: Rig, cls: type[PlaneSet]) -> PlaneSet:
+    """Read a file of joint values and plane labels as ``cls`` (a :class:`PlaneSet` or a kind's subclass of it).
+
+    Raises:
         MeasurementFileError: see :func:`calib.measurements.table_file.read_table`; also a plane with fewer
             than :data:`MIN_POSES` poses (naming its first line).
     """
-    options(rig)
     table = read_table(path, rig, (), ("plane",))
-    data = PlaneSet(rig.joint_names, table.q, table.labels["plane"], table.path, table.lines)
+    data = cls(rig.joint_names, table.q, table.labels["plane"], table.path, table.lines)
     for label in data.planes:
         rows = np.flatnonzero(data.plane == label)
         if len(rows) < MIN_POSES:
@@ -142,7 +151,8 @@ def check_held_out(train: PlaneSet, test: PlaneSet) -> None:
                                         "the calibration file.")
 
 
-def _basis(n0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def plane_basis(n0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors (3,) that complete the unit normal ``n0`` (3,) to an orthonormal basis."""
     helper = np.eye(3)[np.argmin(np.abs(n0))]
     u = np.cross(n0, helper)
     u /= np.linalg.norm(u)
@@ -175,7 +185,7 @@ class PlaneObservation:
                 pts = p[self.index == k]
                 centre = pts.mean(axis=0)
                 n0 = np.linalg.svd(pts - centre)[2][-1]
-                self.frames.append((n0, *_basis(n0)))
+                self.frames.append((n0, *plane_basis(n0)))
                 initial.append([0.0, 0.0, float(n0 @ centre)])
             groups[f"plane.{label}"] = (3 + 3 * k, 6 + 3 * k)
             names += [f"plane.{label}.{c}" for c in ("a", "b", "d")]
