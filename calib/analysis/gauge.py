@@ -40,6 +40,7 @@ import scipy.linalg
 from calib.analysis.base_parameters import NullDirection, base_columns, intermediate_fixed_origins, null_directions
 from calib.estimators.problem import Problem
 from calib.measurements.kinds import kind_of
+from calib.measurements.kinds.base import reference_offset
 from calib.model.prior import Prior
 from calib.model.rig import Rig
 
@@ -251,7 +252,7 @@ def unseen_directions(rig: Rig, data, *, length_scale: float = 0.010, angle_scal
     p = problem.n_robot
     R22, s_all = _projected_robot_block(J * problem.scale(length_scale, angle_scale), p)
     A = R22[:, keep]
-    offset = np.asarray(getattr(problem.observation, "reference_offset", np.zeros(3)), dtype=float)
+    offset = reference_offset(problem.observation)
     oMl, J_joint = rig.model.tool_placements_and_joint_jacobian(data.q, np.zeros(p))
     oMl = oMl[:, 0]
     pts = oMl[:, :3, :3] @ offset + oMl[:, :3, 3]

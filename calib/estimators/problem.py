@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from calib.measurements.kinds import observe
+from calib.measurements.kinds.base import residual_of, scaled_normal_equations
 from calib.model.rig import Rig
 from calib.model.prior import Prior  # noqa: F401  (the estimators' prior; defined with the model)
 
@@ -80,11 +81,7 @@ class Problem:
     def residual(self, x: np.ndarray) -> np.ndarray:
         """(m,) ``e`` at ``x``; m = the data rows, plus p with a prior."""
         dk, nu = self.split(x)
-        if hasattr(self.observation, "residual"):
-            e = self.observation.residual(dk, nu)
-        else:
-            e = self.evaluate(x)[0][: self.n_data]
-        return self._with_prior(e, dk)
+        return self._with_prior(residual_of(self.observation, dk, nu, lambda: self.evaluate(x)[0]), dk)
 
     def evaluate(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``e`` (m,) and ``J`` (m, p + k) at ``x``, cached for the last ``x``."""
@@ -121,12 +118,7 @@ class Problem:
     def data_normal_equations(self, x: np.ndarray, scale: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
         """:meth:`normal_equations` of the measurement rows alone (no prior)."""
         dk, nu = self.split(x)
-        if not hasattr(self.observation, "normal_equations"):
-            e, J = self.observation.evaluate(dk, nu)
-            A = J * scale
-            return float(e @ e), A.T @ A, A.T @ e
-        e, H, g = self.observation.normal_equations(dk, nu)
-        return float(e @ e), H * np.outer(scale, scale), g * scale
+        return scaled_normal_equations(self.observation, dk, nu, scale)
 
     def prior_normal_equations(self, dk: np.ndarray, scale: np.ndarray, sigma: float | None = None
                                ) -> tuple[float, np.ndarray, np.ndarray]:

@@ -75,6 +75,35 @@ class Observation(Protocol):
     # ``J`` (:meth:`calib.estimators.problem.Problem.normal_equations` uses it when present).
 
 
+def residual_of(observation: Observation, dk: np.ndarray, nu: np.ndarray, evaluated=None) -> np.ndarray:
+    """(n_data,) ``e`` at ``(dk, nu)``: the observation's own ``residual`` when it has one (no Jacobian), else the
+    rows of its ``evaluate`` (or of ``evaluated()``, a caller's cached evaluation at the same point)."""
+    residual = getattr(observation, "residual", None)
+    if residual is not None:
+        return residual(dk, nu)
+    e = evaluated() if evaluated is not None else observation.evaluate(dk, nu)[0]
+    return e[: observation.n_data]
+
+
+def scaled_normal_equations(observation: Observation, dk: np.ndarray, nu: np.ndarray,
+                            scale: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """The cost ``e·e``, ``H = AᵀA`` and ``g = Aᵀe`` of ``A = J · diag(scale)`` (p + k,) at ``(dk, nu)``: from the
+    observation's own ``normal_equations`` when it has one (without building ``J``), else from ``evaluate``."""
+    own = getattr(observation, "normal_equations", None)
+    if own is None:
+        e, J = observation.evaluate(dk, nu)
+        A = J * scale
+        return float(e @ e), A.T @ A, A.T @ e
+    e, H, g = own(dk, nu)
+    return float(e @ e), H * np.outer(scale, scale), g * scale
+
+
+def reference_offset(observation: Observation) -> np.ndarray:
+    """(3,) the measured point in the measured link [m]: the observation's ``reference_offset`` (a plane's
+    touch point), else the link's origin."""
+    return np.asarray(getattr(observation, "reference_offset", np.zeros(3)), dtype=float)
+
+
 def gauss_newton_nuisance(observation: Observation, dk: np.ndarray, nu0: np.ndarray, iterations: int = 20,
                           tol: float = 1e-13) -> np.ndarray:
     """Least-squares ``nu`` for fixed ``dk``, by Gauss-Newton on the nuisance columns alone.
