@@ -162,16 +162,21 @@ class KinematicModel:
         virtual_axis = np.zeros((len(parameters), 3))
         virtual_revolute = np.zeros(len(parameters), dtype=bool)
         actuated_axis, actuated_revolute = [], []
+
+        def add_actuated(parent: int, origin: Origin, axis: np.ndarray, pending: np.ndarray) -> int:
+            """Add ``origin``'s motion after the placement ``pending``; return its Pinocchio joint index."""
+            joint = model.addJoint(parent, _motion_joint(origin, axis), pin.SE3(pending), origin.joint)
+            actuated.append(origin.joint)
+            actuated_joint.append(joint)
+            actuated_axis.append(axis)
+            actuated_revolute.append(origin.motion == "revolute")
+            return joint
+
         for o_idx, origin in enumerate(origins):
             sign = -1.0 if origin.reversed else 1.0
             axis = sign * np.asarray(origin.axis, dtype=float) / max(np.linalg.norm(origin.axis), 1e-300)
             if origin.reversed and origin.motion != "fixed":  # (N · X(q))⁻¹ = X(-q) · N⁻¹: the motion comes first
-                parent = model.addJoint(parent, _motion_joint(origin, axis), pin.SE3(pending), origin.joint)
-                actuated.append(origin.joint)
-                actuated_joint.append(parent)
-                actuated_axis.append(axis)
-                actuated_revolute.append(origin.motion == "revolute")
-                pending = np.eye(4)
+                parent, pending = add_actuated(parent, origin, axis, pending), np.eye(4)
             for kind, factor in _steps(origin, offsets[o_idx], parameters.error_model):
                 pending = pending @ factor
                 if (o_idx, kind) in selected:
@@ -183,12 +188,7 @@ class KinematicModel:
                     virtual_revolute[i] = kind in ("alpha", "beta", "theta")
                     pending = np.eye(4)
             if origin.motion != "fixed" and not origin.reversed:
-                parent = model.addJoint(parent, _motion_joint(origin, axis), pin.SE3(pending), origin.joint)
-                actuated.append(origin.joint)
-                actuated_joint.append(parent)
-                actuated_axis.append(axis)
-                actuated_revolute.append(origin.motion == "revolute")
-                pending = np.eye(4)
+                parent, pending = add_actuated(parent, origin, axis, pending), np.eye(4)
         self.tool_names = tuple(name for name, _ in tools)
         self.frame_ids = tuple(
             model.addFrame(pin.Frame(name, parent, pin.SE3(pending @ M), pin.FrameType.OP_FRAME)) for name, M in tools)
