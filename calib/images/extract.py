@@ -78,12 +78,13 @@ class ExtractionOptions:
     min_markers: int = 3
     max_homography_px: float = 1.0
     ransac_px: float = 3.0
-    min_contrast: float = 0.1
-    spot_size_mm: float = 20.0
-    window_mm: float = 15.0
-    edge_margin_mm: float = 15.0
-    marker_margin_mm: float = 20.0
-    channel: str = "gray"
+    # the setup's [spots] keys: their defaults are SpotsSpec's (one source for both)
+    min_contrast: float = SpotsSpec.min_contrast
+    spot_size_mm: float = SpotsSpec.spot_size_mm
+    window_mm: float = SpotsSpec.window_mm
+    edge_margin_mm: float = SpotsSpec.edge_margin_mm
+    marker_margin_mm: float = SpotsSpec.marker_margin_mm
+    channel: str = SpotsSpec.channel
     flat_tolerance: float = 3.0
     max_elongation: float = 2.5
     saturation: int = 250
