@@ -23,8 +23,8 @@ from calib.model.urdf_writer import calibrated_urdf
 from calib.report.outputs import kind_outputs, output_names, write_outputs
 from calib.runs.kinds import calibrate_kind
 from calib.viz import show as viz
-from calib.viz.kind_scene import build_kind_scene
 from calib.viz.results import results_calibration, results_geometry
+from calib.viz.scene import build_scene
 
 FOLDER = mukca_panda_dir()
 UR10 = example_robot_data_dir() / "ur_description/urdf/ur10_robot.urdf"
@@ -58,7 +58,7 @@ def test_sockets_scene_draws_fk_points_and_centres(mukca):
     """Nominal scene of a sockets file: one sphere per pose at the ball's FK position, one centre per socket and
     placement where the fit puts it, coloured by placement and socket; the current-pose marker moves."""
     rig, train, _ = mukca
-    scene = build_kind_scene(rig, train)
+    scene = build_scene(rig, train)
     recorder = viz.record(scene)
     placed, objects = _transforms(recorder), _objects(recorder)
     fk = sockets.SocketObservation(rig, train).points(np.zeros(len(rig.parameters)))
@@ -106,7 +106,7 @@ def test_sockets_scene_from_results(mukca, tmp_path):
     for key, centre in run.geometry.centres.items():
         np.testing.assert_allclose(geo.centres[key], centre, atol=1e-15)
     both = train.subset(np.arange(len(train)))
-    scene = build_kind_scene(cal_rig, both, dk, calibrated_urdf=calibrated_urdf(cal_rig, dk), geometry_given=geo)
+    scene = build_scene(cal_rig, both, dk, calibrated_urdf=calibrated_urdf(cal_rig, dk), geometry_given=geo)
     placed = _transforms(viz.record(scene))
     assert scene.model.name == "calibrated"
     np.testing.assert_allclose(placed["/meshcat/calib/sockets/backleft/1/centre/0"][:3, 3],
@@ -114,7 +114,7 @@ def test_sockets_scene_from_results(mukca, tmp_path):
     fk = sockets.SocketObservation(run.base, train).points(run.result.dk)
     first = np.flatnonzero((train.placement == "frontright") & (train.socket == "0"))[0]
     np.testing.assert_allclose(placed["/meshcat/calib/sockets/frontright/0/points/0"][:3, 3], fk[first], atol=1e-12)
-    out = build_kind_scene(cal_rig, held, dk, calibrated_urdf=calibrated_urdf(cal_rig, dk), geometry_given=geo)
+    out = build_scene(cal_rig, held, dk, calibrated_urdf=calibrated_urdf(cal_rig, dk), geometry_given=geo)
     assert ("backcenter", "0") not in geo.centres and ("backcenter", "0") in out.geometry.centres
     figures = sockets.evaluate_placements(run.base, held, run.result.dk)[0]
     assert abs(out.rms - figures.consistency_rms) < 0.1 * figures.consistency_rms < 0.05e-3  # distances imposed
@@ -135,7 +135,7 @@ def test_points_scene_with_the_true_calibration(ur10_points):
     ones to the noise (0.1 mm), each with its error line from prediction towards measurement."""
     rig, dk, data = ur10_points
     truth = KindGeometry("points", offsets={"m1": OFFSET[0]}, root_M_tracker=TRACKER)
-    scene = build_kind_scene(rig, data, dk, calibrated_urdf=calibrated_urdf(rig, dk), geometry_given=truth)
+    scene = build_scene(rig, data, dk, calibrated_urdf=calibrated_urdf(rig, dk), geometry_given=truth)
     placed = _transforms(viz.record(scene))
     measured = data.points[:, 0] @ TRACKER[:3, :3].T + TRACKER[:3, 3]
     oMl = rig.model.tool_placements(data.q, dk)[:, 0]
@@ -154,7 +154,7 @@ def test_points_scene_with_the_true_calibration(ur10_points):
 def test_points_scene_nominal_fits_the_tracker(ur10_points):
     """Without results: the nominal kinematics, the tracker pose fitted to them; the errors are the robot's (cm)."""
     rig, _, data = ur10_points
-    scene = build_kind_scene(rig, data)
+    scene = build_scene(rig, data)
     placed = _transforms(viz.record(scene))
     obs = points.PointObservation(rig, data)
     M = obs.root_M_tracker(obs.fit_nuisance(np.zeros(len(rig.parameters))))
@@ -174,7 +174,7 @@ def test_poses_and_plane_scenes():
     q = rng.uniform(lo, hi, (6, len(lo)))
     base, tool = xyz_rpy_matrix([1.5, -0.4, 0.2], [0.1, 0.5, -1.0]), xyz_rpy_matrix([0.01, 0.02, 0.05], [0.3, 0, 0])
     data = poses.simulate(rig, q, np.zeros(len(rig.parameters)), base, tool, rng)
-    scene = build_kind_scene(rig, data)
+    scene = build_scene(rig, data)
     recorder = viz.record(scene)
     (anim,) = [umsgpack.unpackb(d) for k, _, d in recorder.messages if k == "set_animation"]
     clips = {a["path"]: a["clip"] for a in anim["animations"]}
@@ -196,7 +196,7 @@ def test_poses_and_plane_scenes():
     gap = [planes[l][0] @ (M[:3, :3] @ offset + M[:3, 3]) - planes[l][1] for l, M in zip(data.plane, oMl)]
     data = data.subset(np.flatnonzero(np.abs(gap) < 1e-12)[:60])  # the poses whose one-joint search touched
     assert all(np.sum(data.plane == label) >= 5 for label in planes)
-    scene = build_kind_scene(rig, data, dk, calibrated_urdf=calibrated_urdf(rig, dk))
+    scene = build_scene(rig, data, dk, calibrated_urdf=calibrated_urdf(rig, dk))
     placed = _transforms(viz.record(scene))
     for label, (normal, d) in planes.items():
         patch = placed[f"/meshcat/calib/plane/{label}/patch"]
@@ -216,7 +216,7 @@ def test_geometry_round_trips_through_json(mukca):
         KindGeometry.from_dict({"kind": "points", "root_M_tracker": [[1, 0], [0, 1]]})
     rig, train, _ = mukca
     with pytest.raises(InputError, match="kind 'points'"):
-        build_kind_scene(rig, train, geometry_given=g)
+        build_scene(rig, train, geometry_given=g)
 
 
 def test_show_html_on_a_sockets_setup(tmp_path):
@@ -246,12 +246,12 @@ def test_sockets_page_renders_in_headless_chromium(mukca, tmp_path):
     from PIL import Image
 
     from browser import Browser, find_chromium
-    from calib.viz.kind_marks import PAIRED
+    from calib.measurements.kinds.marks import PAIRED
 
     assert find_chromium() is not None  # conftest.py skips (or, with CALIB_REQUIRE_BROWSER=1, fails) without it
     rig, _, held = mukca
     page = tmp_path / "sockets.html"
-    page.write_text(viz.scene_html(build_kind_scene(rig, held)))
+    page.write_text(viz.scene_html(build_scene(rig, held)))
 
     def count(png: bytes, color: int) -> int:
         pixels = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)

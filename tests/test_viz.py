@@ -35,6 +35,11 @@ from calib.viz.results import results_calibration
 from calib.viz.robot import drawn_links
 from calib.viz.scene import Palette, SceneOptions, auto_error_scale, build_scene, rgb
 
+
+def spots(scene):
+    """The arrays behind a spots scene: measured spots, each model's beams and spots."""
+    return scene.view.details
+
 from browser import Browser, find_chromium, group_alive
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -107,23 +112,26 @@ def test_scene_predicts_the_rigs_spots_and_beams(mybot, dataset, scene):
     """Nominal and calibrated spots are rig.spots without and with dk; each beam ends on its spot, on the screen."""
     sim = dataset[0]
     q = sim.measurements.q
-    np.testing.assert_allclose(scene.nominal.spots, mybot.spots(q), atol=1e-12)
-    np.testing.assert_allclose(scene.calibrated.spots, mybot.spots(q, sim.dk_true), atol=1e-12)
+    d = spots(scene)
+    np.testing.assert_allclose(d.nominal.spots, mybot.spots(q), atol=1e-12)
+    np.testing.assert_allclose(d.calibrated.spots, mybot.spots(q, sim.dk_true), atol=1e-12)
     p, z = mybot.beams(q, sim.dk_true)
-    np.testing.assert_allclose(scene.display.sources, p, atol=1e-12)
-    ends = scene.display.beam_ends
+    np.testing.assert_allclose(d.display.sources, p, atol=1e-12)
+    ends = d.display.beam_ends
     assert np.all(ends[..., 0] == 0.0)
     along = np.einsum("nli,nli->nl", ends - p, z)
     np.testing.assert_allclose(ends, p + along[..., None] * z, atol=1e-9)  # on the beam line
     assert np.all(along > 0)
-    assert scene.display is scene.calibrated
+    assert scene.display is scene.calibrated and d.display is d.calibrated
+    np.testing.assert_allclose(scene.mark("spots/calibrated/l2").points[:, 1:], d.calibrated.spots[:, 1], atol=0)
 
 
 def test_calibration_with_true_errors_leaves_only_the_camera_noise(scene):
     """With the true errors the calibrated RMS error is the noise's (uniform 2 mm: about 1.6 mm); nominal is cm."""
-    assert scene.rms_error(scene.nominal) > 0.02
-    assert 0.8e-3 < scene.rms_error(scene.calibrated) < 2.5e-3
-    assert scene.error_scales["calibrated"] > scene.error_scales["nominal"]
+    assert scene.view.rms["nominal"] > 0.02
+    assert 0.8e-3 < scene.view.rms["calibrated"] < 2.5e-3
+    assert scene.view.rms["calibrated"] == spots(scene).rms_error(spots(scene).calibrated)
+    assert scene.view.error_scales["calibrated"] > scene.view.error_scales["nominal"]
 
 
 def test_without_measurements_the_scene_is_simulated_with_paper_errors_and_seeded(mybot):
@@ -134,9 +142,9 @@ def test_without_measurements_the_scene_is_simulated_with_paper_errors_and_seede
     c = build_scene(mybot, simulated(mybot, 5, 8), simulated_seed=8)
     assert a.simulated and a.n_poses == 5 and a.calibrated is None and a.seed == 7
     assert "seed 7" in viz.summary(a)[0] and "paper's errors" in viz.summary(a)[0]
-    np.testing.assert_array_equal(a.measured, b.measured)
-    assert not np.allclose(a.measured, c.measured)
-    assert a.rms_error(a.nominal) > 0.02  # > 2 cm: the paper's errors, not just noise
+    np.testing.assert_array_equal(spots(a).measured, spots(b).measured)
+    assert not np.allclose(spots(a).measured, spots(c).measured)
+    assert a.view.rms["nominal"] > 0.02  # > 2 cm: the paper's errors, not just noise
 
 
 def test_the_viewer_neither_simulates_nor_writes_urdfs(mybot, dataset):
@@ -195,10 +203,11 @@ def test_animation_has_one_discrete_key_per_pose_for_every_moving_node(scene):
         assert [k["time"] for k in tracks[".position"]["keys"]] == list(range(n))
         assert tracks[".position"]["interpolation"] == 2300  # THREE.InterpolateDiscrete
     beam = {t["name"]: t for t in clips["/meshcat/calib/beams/l2"]["tracks"]}
-    mid = (scene.display.sources[:, 1] + scene.display.beam_ends[:, 1]) / 2
+    mid = (spots(scene).display.sources[:, 1] + spots(scene).display.beam_ends[:, 1]) / 2
     np.testing.assert_allclose([k["value"] for k in beam[".position"]["keys"]], mid, atol=1e-12)
     tip = {t["name"]: t for t in clips["/meshcat/calib/errors/nominal/l1"]["tracks"]}
-    length = np.linalg.norm(scene.errors(scene.nominal)[:, 0], axis=1) * scene.error_scales["nominal"]
+    d = spots(scene)
+    length = np.linalg.norm(d.errors(d.nominal)[:, 0], axis=1) * scene.view.error_scales["nominal"]
     np.testing.assert_allclose([k["value"][1] for k in tip[".scale"]["keys"]], length, rtol=1e-9)
 
 
@@ -208,14 +217,14 @@ def test_robot_visuals_follow_the_rigs_kinematics(mybot, scene):
     tracks = {t["name"]: t for t in clips["/meshcat/robot/visuals/laser_module_0"]["tracks"]}
     module = np.array([k["value"] for k in tracks[".position"]["keys"]])
     nominal = build_scene(mybot, scene_measurements(scene))  # the drawn robot is the display model: calibrated
-    assert not np.allclose(module, nominal.display.sources[:, 0], atol=1e-3)
-    np.testing.assert_allclose(module, scene.display.sources[:, 0], atol=1e-9)
+    assert not np.allclose(module, spots(nominal).display.sources[:, 0], atol=1e-3)
+    np.testing.assert_allclose(module, spots(scene).display.sources[:, 0], atol=1e-9)
 
 
 def scene_measurements(scene):
     from calib.measurements.dataset import MeasurementSet
 
-    return MeasurementSet(scene.joint_names, scene.laser_names, scene.q, scene.measured)
+    return MeasurementSet(scene.nominal.rig.joint_names, spots(scene).laser_names, scene.q, spots(scene).measured)
 
 
 def test_panda_is_placed_by_the_screen_placement(tmp_path):
@@ -227,7 +236,7 @@ def test_panda_is_placed_by_the_screen_placement(tmp_path):
     recorder = viz.record(scene)
     placed = {m["path"]: np.array(m["matrix"]).reshape(4, 4).T for m in _messages(recorder, "set_transform")}
     np.testing.assert_allclose(placed["/meshcat/robot"], inverse(rig.screen.root_M_screen), atol=1e-12)
-    np.testing.assert_allclose(scene.display.modules[:, :3, 3], scene.display.sources[:, 0], atol=1e-12)
+    np.testing.assert_allclose(spots(scene).display.modules[:, :3, 3], spots(scene).display.sources[:, 0], atol=1e-12)
     meshes = [m for m in _messages(recorder, "set_object") if m["path"].startswith("/meshcat/robot/visuals/")]
     assert len(meshes) >= 10  # link0..link7, hand, fingers: the DAE meshes were found through package://
     cal = write_calibrated_urdf(tmp_path / "panda_calibrated.urdf", rig, rig.parameters.paper_errors())
@@ -366,8 +375,8 @@ def test_static_html_renders_in_headless_chromium(mybot, scene, tmp_path):
         browser.evaluate(f"viewer.animator.seek({k})")
         position = browser.evaluate("viewer.scene_tree.find(['meshcat', 'calib', 'beams', 'l3']).object.position"
                                     ".toArray()")
-        np.testing.assert_allclose(position, (scene.display.sources[k, 2] + scene.display.beam_ends[k, 2]) / 2,
-                                   atol=1e-6)
+        shown = spots(scene).display
+        np.testing.assert_allclose(position, (shown.sources[k, 2] + shown.beam_ends[k, 2]) / 2, atol=1e-6)
         _hide(browser, "meshcat", "calib", "beams")
         _hide(browser, "meshcat", "calib", "screen")
         pixels = np.asarray(Image.open(io.BytesIO(browser.screenshot())).convert("RGB"))

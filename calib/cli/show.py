@@ -8,8 +8,7 @@ from typing import Optional
 import typer
 
 from calib.cli.common import (FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, console, guarded, refuse,
-                              resolve_rig_paths)
-from calib.errors import InputError
+                              resolve_rig_paths, spots_only)
 
 @app.command()
 @guarded
@@ -36,7 +35,7 @@ def show(
                                              "exit. Default: until Ctrl-C."),
     force: bool = FORCE_OPT,
 ) -> None:
-    """Show the arm, the screen and the beams in a browser (meshcat on 127.0.0.1), or write them as HTML.
+    """Show the arm and its measurements (any kind) in a browser (meshcat on 127.0.0.1), or write them as HTML.
 
     Nothing opens a browser: open the printed URL. The poses are a meshcat
     animation: Open Controls > Animations > time, in seconds = pose index.
@@ -45,7 +44,6 @@ def show(
     import signal
 
     from calib.viz import show as viz
-    from calib.viz.kind_scene import summary as kind_summary
     from calib.files import atomic_write, check_writable
     from calib.analysis.auto_selection import load_calibration_rig
 
@@ -62,11 +60,8 @@ def show(
         check_writable(html, force=force, inputs=inputs)
     options = viz.SceneOptions(error_scale=error_scale, all_links=all_links)
     rig, _ = load_calibration_rig(urdf, setup)  # preset auto: the base set, as calib run estimated it
-    if rig.kind != "spots":
-        scene = _kind_scene(rig, measurements, results, calibrated_urdf, setup, options)
-    else:
-        scene = _spots_scene(rig, measurements, results, calibrated_urdf, setup, options, poses, seed)
-    for line in (viz.summary(scene) if isinstance(scene, viz.Scene) else kind_summary(scene)):
+    scene = _scene(rig, measurements, results, calibrated_urdf, setup, options, poses, seed)
+    for line in viz.summary(scene):
         _say(line)
     if html is not None:
         atomic_write(html, viz.scene_html(scene), force=force, inputs=inputs)
@@ -88,37 +83,22 @@ def show(
         signal.signal(signal.SIGTERM, previous)
 
 
-def _spots_scene(rig, measurements, results, calibrated_urdf, setup, options, poses, seed):
-    """The laser-spot scene: the file's spots, or simulated ones, with the calibration if given."""
-    # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
-    from calib.measurements.dataset import read_measurements
-    from calib.viz import show as viz
-
-    data = read_measurements(measurements, rig) if measurements is not None else _simulated(rig, poses, seed)
-    cal_rig, dk, calibrated = viz.load_calibration(rig, results=results, calibrated_urdf=calibrated_urdf, setup=setup)
-    urdf_text = _calibrated_urdf(cal_rig, dk) if dk is not None else None
-    return viz.build_scene(cal_rig, data, dk, calibrated=calibrated, calibrated_urdf=urdf_text, options=options,
-                           simulated_seed=None if measurements is not None else seed)
-
-
-def _kind_scene(rig, measurements, results, calibrated_urdf, setup, options):
-    """The scene of a kind with nuisance parameters (docs/visualization.md): it needs a measurement file."""
+def _scene(rig, measurements, results, calibrated_urdf, setup, options, poses, seed):
+    """The scene of the measurement file (any kind), or of simulated spots, with the calibration if given."""
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     from calib.measurements.kinds import read_data
     from calib.viz import show as viz
-    from calib.viz.kind_scene import KindSceneOptions, build_kind_scene
-    from calib.viz.results import results_geometry
 
     if measurements is None:
-        raise InputError(f"measurement.kind = \"{rig.kind}\": `calib show` draws a measurement file of that kind, "
-                         "it does not simulate one.", key="--measurements", hint="Pass --measurements FILE.csv.")
-    options = KindSceneOptions(error_scale=options.error_scale, all_links=options.all_links)
-    data = read_data(measurements, rig)
+        spots_only(rig, "show", what="`calib show` without --measurements (simulated poses)",
+                   hint="Pass --measurements FILE.csv: `calib show` draws a measurement file of any kind.")
+    data = read_data(measurements, rig) if measurements is not None else _simulated(rig, poses, seed)
     cal_rig, dk, calibrated = viz.load_calibration(rig, results=results, calibrated_urdf=calibrated_urdf, setup=setup)
-    geometry = results_geometry(results) if results is not None else None
+    geometry = viz.results_geometry(results) if results is not None else None
     urdf_text = _calibrated_urdf(cal_rig, dk) if dk is not None else None
-    return build_kind_scene(cal_rig, data, dk, calibrated=calibrated, calibrated_urdf=urdf_text,
-                            geometry_given=geometry, options=options)
+    return viz.build_scene(cal_rig, data, dk, calibrated=calibrated, calibrated_urdf=urdf_text,
+                           geometry_given=geometry, options=options,
+                           simulated_seed=None if measurements is not None else seed)
 
 
 def _simulated(rig, poses: int, seed: int):

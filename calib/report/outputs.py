@@ -29,7 +29,6 @@ from calib.report.tables import Table, markdown_row
 from calib.runs.calibration import CalibrationRun
 from calib.runs.kinds import KindRun
 from calib.runs.study import StudyRun
-from calib.viz.kind_scene import build_kind_scene
 from calib.viz.scene import build_scene
 from calib.viz.show import scene_html
 
@@ -233,7 +232,7 @@ def kind_outputs(run: KindRun) -> RunOutput:
     """The report, JSON, scene and calibrated URDF of a kind with nuisance parameters (sockets, points, poses,
     plane).
 
-    The scene shows every calibration pose (:mod:`calib.viz.kind_scene`).
+    The scene shows every calibration pose (:mod:`calib.viz.scene`).
     The calibrated URDF writes every estimated origin in place and adds each
     estimated frame (markers, the tracked frame, the touching point) as a fixed link.
     """
@@ -241,7 +240,7 @@ def kind_outputs(run: KindRun) -> RunOutput:
     tables = kind_tables.report_tables(run)
     results = kind_results(run)
     urdf_text = calibrated_urdf(base, result.dk)
-    scene = build_kind_scene(base, data, result.dk, calibrated_urdf=urdf_text, geometry_given=run.geometry)
+    scene = build_scene(base, data, result.dk, calibrated_urdf=urdf_text, geometry_given=run.geometry)
     files: dict[str, str | bytes] = {urdf_name(rig): with_fixed_links(urdf_text, list(run.fixed_links)),
                                      "scene.html": scene_html(scene)}
     gauge = run.calibration.selection.gauge

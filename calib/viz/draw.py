@@ -1,15 +1,13 @@
-"""Meshcat drawing of a :class:`~calib.viz.scene.Scene`.
+"""Meshcat drawing of a :class:`~calib.viz.scene.Scene`, for every measurement kind.
 
-The robot comes from its URDF's visual geometry through Pinocchio's
-``MeshcatVisualizer``; the screen, beams, spots, error lines and legend are
-unlit meshcat objects under ``/meshcat/calib``. Every moving node gets one
-key frame per pose in a meshcat animation with discrete steps, one pose per
-second: the animation time [s] is the pose index.
+The robot comes from its URDF's visual geometry through Pinocchio's ``MeshcatVisualizer``; each mark of the
+kind's view (:mod:`calib.measurements.kinds.marks`) becomes unlit meshcat objects under ``/meshcat/calib``.
+Every moving node gets one key frame per pose in a meshcat animation with discrete steps, one pose per second:
+the animation time [s] is the pose index.
 
-Everything is placed in the screen frame {0}: the robot's URDF root by
-``screen_M_root = inverse(root_M_screen)``. The node ``/meshcat`` holding it
-all is shifted so that the camera's orbit centre (meshcat's world origin) is
-the middle of the scene.
+Everything is placed in the view's scene frame (the screen frame {0} for laser spots, the robot's root for the
+other kinds): the robot's URDF root by the view's ``scene_M_root``. The node ``/meshcat`` holding it all is
+shifted so that the camera's orbit centre (meshcat's world origin) is the middle of the scene.
 """
 
 from __future__ import annotations
@@ -19,10 +17,11 @@ import meshcat.geometry as mg
 import numpy as np
 import pinocchio as pin
 
-from calib.model.transforms import inverse
-from calib.viz.legend import LEGEND_ASPECT, legend_png
+from calib.measurements.kinds.marks import (Box, Legend, Lines, Mark, Marker, Outline, Patch, Rings, Segments,
+                                            Spheres, Triads, rgb)
+from calib.viz.legend import legend_png
 from calib.viz.robot import RobotView
-from calib.viz.scene import Palette, Scene, rgb
+from calib.viz.scene import Scene
 
 ROOT = "calib"
 FPS = 1
@@ -41,21 +40,24 @@ def draw(vis: meshcat.Visualizer, scene: Scene) -> dict[str, np.ndarray]:
     Returns:
         ``{node path: (n, 4, 4) placement per pose}`` of every moving node.
     """
-    pal = scene.options.palette
-    robot = RobotView(scene.display, search=(scene.nominal.rig.robot.path,), all_links=scene.options.all_links)
+    robot = RobotView(scene.display, search=(scene.nominal_rig.robot.path,), all_links=scene.options.all_links,
+                      scene_M_root=scene.view.scene_M_root)
     robot.load(vis)
-    _draw_screen(vis, scene, pal)
     tracks = robot.placements(scene.q)
-    for path, geometry, material, placements in calib_nodes(scene):
-        vis[path].set_object(geometry, material)
-        tracks[path] = placements
-    if scene.options.legend:
-        _draw_legend(vis, scene)
+    for path, geometry, material, placements in mark_nodes(scene.marks):
+        if material is None:
+            vis[path].set_object(geometry)
+        else:
+            vis[path].set_object(geometry, material)
+        if len(placements) == 1:
+            vis[path].set_transform(placements[0])
+        else:
+            tracks[path] = placements
     for path, placements in tracks.items():
         vis[path].set_transform(placements[0])
     if scene.n_poses > 1:
         vis.window.send(PoseAnimation({vis[p].path.lower(): T for p, T in tracks.items()}))
-    _set_view(vis, scene)
+    set_view(vis, scene.options.palette.background, *camera(scene))
     return tracks
 
 
@@ -89,61 +91,53 @@ class _Ring(mg.Geometry):
                 "thetaSegments": 40, "phiSegments": 1}
 
 
-def _node(name: str) -> str:
-    return name.replace("/", "_")
+Node = tuple[str, mg.Geometry | mg.Object, mg.Material | None, np.ndarray]
+"""A calib object: its path under ``/meshcat``, geometry (or a whole object, with no material), material and
+(1 or n, 4, 4) placements: one is static, n move with the poses."""
 
 
-Node = tuple[str, mg.Geometry, mg.Material, np.ndarray]
-"""A calib object: its path under ``/meshcat``, geometry, material and (n, 4, 4) placement per pose."""
-
-
-def calib_nodes(scene: Scene) -> list[Node]:
-    """The beams, spots, error lines and (when the setup places it) the laser module."""
-    nodes = _beam_nodes(scene) + _spot_nodes(scene) + _error_nodes(scene)
-    modules = scene.display.modules
-    if modules is not None:
-        box = mg.Box([0.06, 0.06, 0.03])
-        nodes.append((f"{ROOT}/module", box, mg.MeshPhongMaterial(color=scene.options.palette.module), modules))
+def mark_nodes(marks: tuple[Mark, ...]) -> list[Node]:
+    """Every mark as meshcat nodes, in the scene frame."""
+    nodes: list[Node] = []
+    for mark in marks:
+        nodes += _nodes(mark, f"{ROOT}/{mark.path}")
     return nodes
 
 
-def _beam_nodes(scene: Scene) -> list[Node]:
-    """One cylinder per laser, from the display model's laser origin to its spot."""
-    shown, cylinder = scene.display, mg.Cylinder(1.0, scene.size(scene.options.beam_width))
-    return [(f"{ROOT}/beams/{_node(laser)}", cylinder, basic(scene.options.palette.beam),
-             segments(shown.sources[:, l], shown.beam_ends[:, l])) for l, laser in enumerate(scene.laser_names)]
-
-
-def _spot_nodes(scene: Scene) -> list[Node]:
-    """Measured spots as rings in the screen plane, predictions as smaller balls: a ball in its ring is a hit."""
-    pal, radius = scene.options.palette, scene.size(scene.options.spot_size)
-    ring, ball = _Ring(0.6 * radius, radius), mg.Sphere(0.45 * radius)
-    nodes = []
-    for l, laser in enumerate(scene.laser_names):
-        T = translations(_on_screen(scene.measured[:, l]))
-        T[:, :3, :3] = _screen_rotation()
-        nodes.append((f"{ROOT}/spots/measured/{_node(laser)}", ring, basic(pal.measured, side=_DOUBLE), T))
-    for p in scene.predictions:
-        nodes += [(f"{ROOT}/spots/{p.name}/{_node(laser)}", ball, basic(getattr(pal, p.name)),
-                   translations(_on_screen(p.spots[:, l]))) for l, laser in enumerate(scene.laser_names)]
-    return nodes
-
-
-def _error_nodes(scene: Scene) -> list[Node]:
-    """From each predicted spot towards its measured one, ``error_scales[model]`` times the error."""
-    cylinder = mg.Cylinder(1.0, scene.size(scene.options.error_width))
-    nodes = []
-    for p in scene.predictions:
-        tips = p.spots + scene.error_scales[p.name] * scene.errors(p)
-        nodes += [(f"{ROOT}/errors/{p.name}/{_node(laser)}", cylinder, basic(scene.options.palette.error),
-                   segments(_on_screen(p.spots[:, l]), _on_screen(tips[:, l])))
-                  for l, laser in enumerate(scene.laser_names)]
-    return nodes
-
-
-def _on_screen(yz: np.ndarray) -> np.ndarray:
-    """(..., 3) points (0, y, z) from (..., 2) spots [m]."""
-    return np.concatenate([np.zeros(yz.shape[:-1] + (1,)), yz], axis=-1)
+def _nodes(mark: Mark, path: str) -> list[Node]:
+    if isinstance(mark, Spheres):
+        ball = mg.Sphere(mark.radius)
+        material = basic(mark.color, transparent=mark.opacity < 1, opacity=mark.opacity)
+        T = translations(mark.points)
+        return [(f"{path}/{i}", ball, material, T[i:i + 1]) for i in range(len(T))]
+    if isinstance(mark, Lines):
+        cylinder, T = mg.Cylinder(1.0, mark.width), segments(mark.a, mark.b)
+        return [(f"{path}/{i}", cylinder, basic(mark.color), T[i:i + 1]) for i in range(len(T))]
+    if isinstance(mark, Patch):
+        material = basic(mark.color, side=_DOUBLE, transparent=True, opacity=mark.opacity, depthWrite=False)
+        return [(path, PlaneGeometry(mark.width, mark.height), material, mark.placement[None])]
+    if isinstance(mark, Outline):
+        loop = mg.LineLoop(mg.PointsGeometry(np.asarray(mark.points, dtype=np.float32).T),
+                           mg.LineBasicMaterial(color=mark.color))
+        return [(path, loop, None, np.eye(4)[None])]
+    if isinstance(mark, Marker):
+        return [(path, mg.Sphere(mark.radius), basic(mark.color), translations(mark.points))]
+    if isinstance(mark, Segments):
+        return [(path, mg.Cylinder(1.0, mark.width), basic(mark.color), segments(mark.a, mark.b))]
+    if isinstance(mark, Rings):
+        return [(path, _Ring(mark.inner, mark.outer), basic(mark.color, side=_DOUBLE), mark.placements)]
+    if isinstance(mark, Triads):
+        cylinder, origin = mg.Cylinder(1.0, mark.width), mark.placements[:, :3, 3]
+        return [(f"{path}/{name}", cylinder, basic(mark.colors[axis]),
+                 segments(origin, origin + mark.length * mark.placements[:, :3, axis]))
+                for axis, name in enumerate("xyz")]
+    if isinstance(mark, Box):
+        return [(path, mg.Box(list(mark.size)), mg.MeshPhongMaterial(color=mark.color), mark.placements)]
+    if isinstance(mark, Legend):
+        texture = mg.ImageTexture(mg.PngImage(legend_png(mark)))
+        material = mg.MeshBasicMaterial(color=0xFFFFFF, map=texture, side=_FRONT)
+        return [(path, PlaneGeometry(mark.width, mark.height), material, mark.placement[None])]
+    raise TypeError(f"no drawing for a {type(mark).__name__}")
 
 
 def translations(points: np.ndarray) -> np.ndarray:
@@ -176,76 +170,18 @@ def segments(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return T
 
 
-def _screen_rotation() -> np.ndarray:
-    """(3, 3) rotation taking a flat three.js geometry (xy plane, normal z) into the screen (y, z, normal x)."""
-    return np.column_stack([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
-
-
-def _draw_screen(vis: meshcat.Visualizer, scene: Scene, pal: Palette) -> None:
-    """The measurable area: a translucent rectangle in the plane x = 0, with its outline."""
-    (y0, y1), (z0, z1) = scene.screen.bounds
-    T = np.eye(4)
-    T[:3, :3] = _screen_rotation()
-    T[:3, 3] = [0.0, (y0 + y1) / 2, (z0 + z1) / 2]
-    material = basic(pal.screen, side=_DOUBLE, transparent=True, opacity=pal.screen_opacity, depthWrite=False)
-    vis[f"{ROOT}/screen"].set_object(PlaneGeometry(y1 - y0, z1 - z0), material)
-    vis[f"{ROOT}/screen"].set_transform(T)
-    corners = np.array([[0, y0, z0], [0, y1, z0], [0, y1, z1], [0, y0, z1]], dtype=np.float32).T
-    vis[f"{ROOT}/screen_outline"].set_object(mg.LineLoop(mg.PointsGeometry(corners),
-                                                         mg.LineBasicMaterial(color=pal.border)))
-
-
-# ---------------------------------------------------------------- legend and camera
-def front_side(scene: Scene) -> float:
-    """+1 or -1: the side of the screen (sign of x) the lasers shine from."""
-    return -1.0 if np.mean(scene.display.sources[..., 0]) < 0 else 1.0
-
-
-def _legend_placement(scene: Scene, width: float, height: float) -> np.ndarray:
-    """screen_M_legend: above the screen, centred, in its plane, facing the lasers' side."""
-    s = front_side(scene)
-    (y0, y1), (z0, z1) = scene.screen.bounds
-    T = np.eye(4)
-    T[:3, :3] = np.column_stack([[0, s, 0], [0, 0, 1], [s, 0, 0]])  # text right, up, normal to the viewer
-    T[:3, 3] = [0.0, (y0 + y1) / 2, z1 + 0.03 * (z1 - z0) + height / 2]
-    return T
-
-
-def _legend_size(scene: Scene) -> tuple[float, float]:
-    height = 0.38 * float(np.ptp(scene.screen.bounds[1]))
-    return height * LEGEND_ASPECT, height
-
-
-def _draw_legend(vis: meshcat.Visualizer, scene: Scene) -> None:
-    width, height = _legend_size(scene)
-    texture = mg.ImageTexture(mg.PngImage(legend_png(scene)))
-    material = mg.MeshBasicMaterial(color=0xFFFFFF, map=texture, side=_FRONT)
-    vis[f"{ROOT}/legend"].set_object(PlaneGeometry(width, height), material)
-    vis[f"{ROOT}/legend"].set_transform(_legend_placement(scene, width, height))
-
-
-def scene_points(scene: Scene) -> np.ndarray:
-    """(m, 3) points the camera must see: screen corners, legend, laser sources, robot base [m]."""
-    (y0, y1), (z0, z1) = scene.screen.bounds
-    points = [np.array([[0, y, z] for y in (y0, y1) for z in (z0, z1)], dtype=float)]
-    if scene.options.legend:
-        width, height = _legend_size(scene)
-        T = _legend_placement(scene, width, height)
-        points.append((T[:3, :3] @ np.array([[sx * width / 2, sz * height / 2, 0] for sx in (-1, 1)
-                                             for sz in (-1, 1)]).T).T + T[:3, 3])
-    points.append(scene.display.sources.reshape(-1, 3))
-    points.append(inverse(scene.display.rig.screen.root_M_screen)[None, :3, 3])
-    return np.concatenate(points)
-
-
+# ---------------------------------------------------------------- camera
 def camera(scene: Scene, fov_deg: float = 75.0, aspect: float = 4 / 3,
            fill: float = 0.9) -> tuple[np.ndarray, np.ndarray]:
-    """Target and eye [m], screen frame: from the lasers' side, to one side and above.
-
-    The view direction is fixed; :func:`fit_camera` centres :func:`scene_points`.
-    """
-    s = front_side(scene)
-    return fit_camera(scene_points(scene), np.array([s * 1.2, -s * 1.0, 0.7]), fov_deg, aspect, fill)
+    """Target and eye [m], scene frame: the view's framing (:class:`~calib.measurements.kinds.marks.Camera`),
+    at least its ``min_distance`` away."""
+    c = scene.view.camera
+    target, eye = fit_camera(c.points, c.back, fov_deg, aspect, fill, start=c.start)
+    back = eye - target
+    distance = float(np.linalg.norm(back))
+    if distance < c.min_distance:
+        eye = target + back * (c.min_distance / max(distance, 1e-9))
+    return target, eye
 
 
 def fit_camera(pts: np.ndarray, back: np.ndarray, fov_deg: float = 75.0, aspect: float = 4 / 3,
@@ -274,15 +210,6 @@ def fit_camera(pts: np.ndarray, back: np.ndarray, fov_deg: float = 75.0, aspect:
         target = target + distance * (center[0] * tans[0] * right + center[1] * tans[1] * up)
         distance *= max(float(np.max((hi - lo) / 2)) / fill, 0.05)
     return target, target + distance * back
-
-
-def _set_view(vis: meshcat.Visualizer, scene: Scene) -> None:
-    """Flat background, no grid or axes (meshcat's floor is not the room's), the camera on the scene.
-
-    Meshcat's camera always orbits the world origin, so ``/meshcat`` is shifted
-    to put the camera target there: the scene's centre is the orbit centre.
-    """
-    set_view(vis, scene.options.palette.background, *camera(scene))
 
 
 def set_view(vis: meshcat.Visualizer, background_color: int, target: np.ndarray, eye: np.ndarray) -> None:
@@ -343,5 +270,5 @@ def _track(name: str, kind: str, values: np.ndarray) -> dict:
     return {"name": name, "type": kind, "keys": keys, "interpolation": _DISCRETE}
 
 
-__all__ = ["draw", "calib_nodes", "segments", "translations", "camera", "fit_camera", "set_view", "basic",
+__all__ = ["draw", "mark_nodes", "segments", "translations", "camera", "fit_camera", "set_view", "basic",
            "PlaneGeometry", "PoseAnimation", "decompose", "Node", "ROOT"]

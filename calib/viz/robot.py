@@ -1,7 +1,7 @@
 """The robot in the viewer: its URDF's visual geometry, loaded and drawn by
 Pinocchio (``buildGeomFromUrdfString`` and ``MeshcatVisualizer``), placed in
-the screen frame by ``screen_M_root = inverse(root_M_screen)`` (at the origin
-for the measurement kinds without a screen).
+the view's scene frame by its ``scene_M_root`` (the screen frame for laser spots,
+the root itself for the kinds without a screen).
 
 Joint values map to the URDF model's joints by name; joints off the chain
 (e.g. Panda's fingers) stay at Pinocchio's neutral configuration. By default
@@ -24,19 +24,12 @@ from lxml import etree
 from calib.errors import UrdfError
 from calib.model.bundled import example_robot_data_dir
 from calib.model.urdf import is_shipped
-from calib.model.transforms import inverse
-from calib.viz.scene import Prediction
+from calib.measurements.kinds.marks import Model
 
 log = logging.getLogger(__name__)
 
 ROBOT = "robot"
 """The robot's node under ``/meshcat``."""
-
-
-def scene_M_root(rig) -> np.ndarray:
-    """(4, 4) the robot's root frame in the scene: ``inverse(root_M_screen)`` with a screen, else the identity
-    (the measurement kinds without a screen are drawn in the root frame)."""
-    return inverse(rig.screen.root_M_screen) if rig.screen is not None else np.eye(4)
 
 
 def package_dirs(*urdfs: Path) -> list[str]:
@@ -106,12 +99,14 @@ class RobotView:
         search: More URDFs whose folders (and the folders above) hold meshes,
             e.g. the nominal URDF when a calibrated copy was written elsewhere.
         all_links: Draw every link, not only :func:`drawn_links`.
+        scene_M_root: (4, 4) where the robot's root frame sits in the scene (the view's); None = the identity.
 
     Raises:
         UrdfError: Pinocchio cannot load the URDF's visual geometry.
     """
 
-    def __init__(self, prediction: Prediction, search: tuple[Path, ...] = (), all_links: bool = False) -> None:
+    def __init__(self, prediction: Model, search: tuple[Path, ...] = (), all_links: bool = False,
+                 scene_M_root: np.ndarray | None = None) -> None:
         rig = prediction.rig
         text = prediction.urdf_text()
         dirs = package_dirs(rig.robot.path, *search)
@@ -133,7 +128,7 @@ class RobotView:
             self._keep(drawn_links(rig.robot, rig.chain))
         self.data = self.model.createData()
         self.visual_data = pin.GeometryData(self.visual_model)
-        self.screen_M_root = scene_M_root(rig)
+        self.scene_M_root = np.eye(4) if scene_M_root is None else np.asarray(scene_M_root, dtype=float)
         self._columns = [self._column(name, rig.robot.path) for name in rig.joint_names]
         # a chain from another link than the root ([chain] base): every pose is drawn in that link's frame
         self._base = self.model.getFrameId(rig.base) if rig.base != rig.robot.root else None
@@ -171,7 +166,7 @@ class RobotView:
             self._viz.loadViewerModel(rootNodeName=ROBOT)
         for w in caught:
             log.warning("robot visual skipped: %s", w.message)
-        vis[ROBOT].set_transform(self.screen_M_root)
+        vis[ROBOT].set_transform(self.scene_M_root)
 
     def placements(self, q: np.ndarray) -> dict[str, np.ndarray]:
         """``{node path: (n, 4, 4)}`` placements of every visual in the chain's base frame, per pose.

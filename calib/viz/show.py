@@ -1,4 +1,5 @@
-"""See the rig: the arm, the screen, the beams and the spots, in a browser.
+"""See the rig and its measurements (of any kind: the arm, the screen, the beams and the spots; socket
+points and centres; tracker points; frames; planes), in a browser.
 
 :func:`show` starts a meshcat server on 127.0.0.1 and returns a
 :class:`Viewer` with the page's URL; :func:`write_html` writes the same scene
@@ -36,63 +37,39 @@ import meshcat
 import numpy as np
 
 from calib.files import atomic_write, check_writable
-from calib.measurements.dataset import MeasurementSet
 from calib.model.rig import Rig
 from calib.viz.draw import draw
-from calib.viz.kind_draw import draw_kind
-from calib.viz.kind_scene import KindScene
-from calib.viz.results import load_calibration, results_calibration
+from calib.viz.results import load_calibration, results_calibration, results_geometry
 from calib.viz.scene import Palette, Scene, SceneOptions, build_scene
 from calib.viz.server import MeshcatServer, SceneRecorder, ViewerError, static_html
 
 log = logging.getLogger(__name__)
 
 
-def record(scene: Scene | KindScene) -> SceneRecorder:
-    """Draw the scene (of laser spots, or of another kind) into a recording of meshcat commands."""
+def record(scene: Scene) -> SceneRecorder:
+    """Draw the scene into a recording of meshcat commands."""
     recorder = SceneRecorder()
-    (draw_kind if isinstance(scene, KindScene) else draw)(meshcat.Visualizer(window=recorder), scene)
+    draw(meshcat.Visualizer(window=recorder), scene)
     return recorder
 
 
-def title(scene: Scene | KindScene) -> str:
-    """A one-line caption: robot, poses, where they come from."""
-    if isinstance(scene, KindScene):
-        return (f"calib: {scene.nominal_rig.robot.name}, {scene.n_poses} poses of {Path(scene.source).name} "
-                f"({scene.kind}, {scene.model.name})")
+def title(scene: Scene) -> str:
+    """A one-line caption: robot, poses, where they come from, kind and drawn model."""
     source = "simulated poses" if scene.simulated else f"poses of {Path(scene.source).name}"
-    what = f"{scene.n_poses} {source}"
-    cal = ", calibrated" if scene.calibrated is not None else ""
-    return f"calib: {scene.display.rig.robot.name}, {what}{cal}"
+    return f"calib: {scene.display.rig.robot.name}, {scene.n_poses} {source} ({scene.kind}, {scene.display.name})"
 
 
 def summary(scene: Scene) -> list[str]:
-    """What the scene shows, as lines for a terminal: data, errors, scale and colours."""
-    pal = scene.options.palette
-    if scene.simulated:
-        noise = scene.nominal.rig.setup.noise.label()
-        data = (f"{scene.n_poses} simulated poses (no measurement file): seed {scene.seed}, the paper's "
-                f"errors (10 mm / 1 deg on every parameter), camera noise {noise}")
-    else:
-        data = f"{scene.n_poses} poses of {scene.source}"
-    lines = [f"{scene.nominal.rig.robot.name}: {data}"]
-    for p in scene.predictions:
-        s = scene.error_scales[p.name]
-        lines.append(f"{p.name} model: RMS spot error {1e3 * scene.rms_error(p):.2f} mm; its error lines are drawn "
-                     f"{s:g} times the error (1 mm = {s:g} mm)")
-    colours = [("screen", pal.screen), ("beams", pal.beam), ("measured", pal.measured), ("nominal", pal.nominal)]
-    colours += [("calibrated", pal.calibrated)] if scene.calibrated is not None else []
-    colours += [("error lines", pal.error)]
-    lines.append("colours: " + ", ".join(f"{name} #{c:06x}" for name, c in colours))
-    return lines
+    """What the scene shows, as lines for a terminal: data, errors, scale and colours (the kind's words)."""
+    return list(scene.view.summary)
 
 
-def scene_html(scene: Scene | KindScene) -> str:
+def scene_html(scene: Scene) -> str:
     """The scene as a standalone HTML page (meshcat's viewer and the scene inlined)."""
     return static_html(record(scene).messages, title(scene))
 
 
-def write_html(rig: Rig, path: str | Path, *, measurements: MeasurementSet, dk: np.ndarray | None = None,
+def write_html(rig: Rig, path: str | Path, *, measurements, dk: np.ndarray | None = None,
                calibrated: Rig | None = None, calibrated_urdf: str | None = None,
                options: SceneOptions | None = None, force: bool = False, inputs: Iterable[str | Path] = ()) -> Path:
     """Write the scene as a standalone HTML file that opens in any browser with no server.
@@ -100,7 +77,7 @@ def write_html(rig: Rig, path: str | Path, *, measurements: MeasurementSet, dk: 
     Args:
         rig: The nominal rig.
         path: The ``.html`` file to write (atomically).
-        measurements: The poses and measured (or simulated) spots.
+        measurements: The poses and their measurements (a data set of any kind).
         dk: (p,) calibrated errors in ``rig.parameters`` order [m, rad], if known.
         calibrated: A rig of the calibrated robot, instead of ``dk``.
         calibrated_urdf: With ``dk``: the calibrated URDF text (:func:`calib.model.urdf_writer.calibrated_urdf`).
@@ -174,7 +151,7 @@ class Viewer:
         return f"<calib.viz.Viewer {self.url} ({'running' if self.running else 'closed'})>"
 
 
-def show(rig: Rig, measurements: MeasurementSet, dk: np.ndarray | None = None, *, calibrated: Rig | None = None,
+def show(rig: Rig, measurements, dk: np.ndarray | None = None, *, calibrated: Rig | None = None,
          calibrated_urdf: str | None = None, options: SceneOptions | None = None, timeout: float = 30.0) -> Viewer:
     """Start a meshcat server on 127.0.0.1 and show the scene in it.
 
@@ -195,7 +172,7 @@ def show(rig: Rig, measurements: MeasurementSet, dk: np.ndarray | None = None, *
     return show_scene(scene, timeout=timeout)
 
 
-def show_scene(scene: Scene | KindScene, *, timeout: float = 30.0) -> Viewer:
+def show_scene(scene: Scene, *, timeout: float = 30.0) -> Viewer:
     """Like :func:`show`, for a scene already built by :func:`~calib.viz.scene.build_scene`."""
     recorder = record(scene)
     server = MeshcatServer(timeout=timeout)
@@ -208,4 +185,5 @@ def show_scene(scene: Scene | KindScene, *, timeout: float = 30.0) -> Viewer:
 
 
 __all__ = ["show", "show_scene", "write_html", "scene_html", "record", "title", "summary", "Viewer", "Scene",
-           "SceneOptions", "Palette", "build_scene", "results_calibration", "load_calibration", "ViewerError"]
+           "SceneOptions", "Palette", "build_scene", "results_calibration", "results_geometry", "load_calibration",
+           "ViewerError"]

@@ -11,6 +11,9 @@ Each kind is one module with the same small interface:
   ``data`` cannot evaluate, before any fit.
 * optionally ``held_out_indices(data, fraction, rng)``: which poses ``--test-fraction`` holds out (default:
   poses at random; sockets: whole placements).
+* ``view(models, data, options, fitted, simulated_seed)``: what the 3-D view draws of ``data``
+  (:class:`~calib.measurements.kinds.marks.View`: marks as plain data, the terminal summary, the framing);
+  ``fitted()`` gives the drawn model's nuisance geometry (:func:`view` below).
 
 Adding a kind is one module here and one line in :data:`KINDS`.
 """
@@ -22,9 +25,12 @@ from types import ModuleType
 
 import numpy as np
 
+from calib.errors import InputError
 from calib.measurements.kinds import flush, plane, points, poses, sockets, spots
 from calib.measurements.kinds.base import Nuisance, Observation
 from calib.measurements.kinds.elastic import with_elasticity
+from calib.measurements.kinds.geometry import KindGeometry, geometry
+from calib.measurements.kinds.marks import Model, SceneOptions, View
 from calib.model.rig import Rig
 
 KINDS: dict[str, ModuleType] = {m.NAME: m for m in (spots, sockets, points, poses, plane, flush)}
@@ -59,14 +65,47 @@ def held_out_indices(rig: Rig, data, fraction: float, seed: int) -> np.ndarray:
     return np.sort(rng.permutation(n)[: int(round(fraction * n))])
 
 
-def observe(rig: Rig, data) -> Observation:
-    """The observation model of ``data`` (a data set of any kind) on ``rig``, with the setup's joint
-    compliances when it lists some (:mod:`calib.measurements.kinds.elastic`)."""
+def module_of(data) -> ModuleType:
+    """The kind module whose data-set class ``data`` is."""
     for module in KINDS.values():
         if type(data) is module.DATA:  # exact: a kind's data class may extend another kind's (flush's plane poses)
-            return with_elasticity(module.observe(rig, data))
+            return module
     raise TypeError(f"no measurement kind reads {type(data).__name__}")
 
 
-__all__ = ["KINDS", "Nuisance", "Observation", "check_held_out", "held_out_indices", "kind_of", "observe",
-           "read_data"]
+def observe(rig: Rig, data) -> Observation:
+    """The observation model of ``data`` (a data set of any kind) on ``rig``, with the setup's joint
+    compliances when it lists some (:mod:`calib.measurements.kinds.elastic`)."""
+    return with_elasticity(module_of(data).observe(rig, data))
+
+
+def view(models: tuple[Model, ...], data, options: SceneOptions | None = None, given: KindGeometry | None = None,
+         simulated_seed: int | None = None) -> View:
+    """What the 3-D view draws of ``data`` (a data set of any kind): the kind's marks, summary and framing.
+
+    Args:
+        models: The nominal model, then the calibrated one when known; the last is the one drawn.
+        data: The data set.
+        options: Sizes, colours, error scale.
+        given: Estimated nuisance geometry (``results.json``'s ``geometry``); what it lacks is fitted to ``data``
+            with the drawn model's kinematics fixed, as ``calib run --test`` re-fits held-out socket centres.
+        simulated_seed: The seed when ``data`` were simulated, for the captions.
+
+    Raises:
+        InputError: ``given`` is of another kind than ``data``, or ``data`` does not belong to a model's rig.
+    """
+    module, display = module_of(data), models[-1]
+    if given is not None and given.kind != module.NAME:
+        raise InputError(f"the results are of kind '{given.kind}', the measurements of kind '{module.NAME}'.",
+                         key="geometry")
+
+    def fitted() -> KindGeometry:
+        observation = observe(display.rig, data)
+        fit = geometry(observation, observation.fit_nuisance(display.dk))
+        return fit if given is None else fit.updated(given)
+
+    return module.view(models, data, options or SceneOptions(), fitted, simulated_seed)
+
+
+__all__ = ["KINDS", "Nuisance", "Observation", "check_held_out", "held_out_indices", "kind_of", "module_of",
+           "observe", "read_data", "view"]

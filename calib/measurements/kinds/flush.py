@@ -38,6 +38,8 @@ from calib.measurements.kinds.plane import PlaneSet, plane_basis, read_plane_pos
 from calib.model.chain import point_velocities, skew
 from calib.model.rig import Rig
 from calib.model.transforms import rot
+from calib.measurements.kinds.marks import (AXES, PAIRED, Marker, Model, SceneOptions, Spheres, Triads, View,
+                                            node_label, plane_patch, root_view)
 
 NAME = "flush"
 GAUGE = "base"
@@ -328,6 +330,38 @@ def link_M_contact(offset: np.ndarray, tilts: np.ndarray) -> np.ndarray:
 
 def observe(rig: Rig, data: FlushSet) -> FlushObservation:
     return FlushObservation(rig, data)
+
+
+
+def view(models: tuple[Model, ...], data: FlushSet, options: SceneOptions, fitted, simulated_seed=None) -> View:
+    """The contact frame of every pose as a triad, its origin coloured by plane, and a patch of each plane.
+
+    Args:
+        models: The models; the last is drawn.
+        data: The flush data set.
+        options: Sizes and colours.
+        fitted: ``fitted()`` is the drawn model's contact frame and planes.
+        simulated_seed: Unused.
+    """
+    model, geo = models[-1], fitted()
+    obs = FlushObservation(model.rig, data)
+    oMl = model.rig.model.tool_placements(data.q, model.dk)[:, 0]
+    frames = oMl @ geo.link_M_tool  # (n, 4, 4) the contact frames in the base frame
+    p = frames[:, :3, 3]
+    marks = [Triads(f"flush/{model.name}", frames, options.frame_length, options.line_width, AXES)]
+    heights = np.empty(len(p))
+    for k, label in enumerate(obs.labels):
+        color = PAIRED[(2 * k + 1) % len(PAIRED)]
+        at = data.plane == label
+        normal, d = geo.planes[label]
+        heights[at] = p[at] @ normal - d
+        marks.append(Spheres(f"flush/{node_label(label)}/contacts", p[at], options.point_radius, color))
+        marks.append(plane_patch(f"flush/{node_label(label)}/patch", p[at], normal, d, color))
+    marks.append(Marker("flush/current", p, 1.6 * options.point_radius, options.palette.error))
+    return root_view(NAME, models, data, marks, float(np.sqrt(np.mean(heights**2))), geo,
+                     "RMS height of the contact frames above their plane",
+                     "contact frames x/y/z #ff0000/#00a000/#0000ff, their origins and plane patches by plane; "
+                     f"current pose #{options.palette.error:06x}")
 
 
 def simulate(rig: Rig, q: np.ndarray, dk: np.ndarray, tilts: np.ndarray, planes: dict[str, tuple[np.ndarray, float]],

@@ -33,6 +33,8 @@ from calib.measurements.table_file import read_table, table_csv
 from calib.measurements.units import check_setup_lengths
 from calib.model.chain import point_velocities
 from calib.model.rig import Rig
+from calib.measurements.kinds.marks import (PAIRED, Marker, Model, SceneOptions, Spheres, View, node_label,
+                                            plane_patch, root_view)
 
 NAME = "plane"
 GAUGE = "base"
@@ -260,6 +262,34 @@ def fixed_links(rig: Rig, nu: np.ndarray) -> list[tuple[str, str, np.ndarray]]:
 
 def observe(rig: Rig, data: PlaneSet) -> PlaneObservation:
     return PlaneObservation(rig, data)
+
+
+
+def view(models: tuple[Model, ...], data: PlaneSet, options: SceneOptions, fitted, simulated_seed=None) -> View:
+    """The touch points of every pose, coloured by plane, and a patch of each plane; the current pose's point
+    moves.
+
+    Args:
+        models: The models; the last is drawn.
+        data: The plane data set.
+        options: Sizes and colours.
+        fitted: ``fitted()`` is the drawn model's touch offset and planes.
+        simulated_seed: Unused.
+    """
+    model, geo = models[-1], fitted()
+    p = PlaneObservation(model.rig, data).points(model.dk, geo.offsets["point"])
+    marks, distances = [], np.empty(len(p))
+    for k, label in enumerate(data.planes):
+        color = PAIRED[(2 * k + 1) % len(PAIRED)]
+        at = data.plane == label
+        normal, d = geo.planes[label]
+        distances[at] = d - p[at] @ normal
+        marks.append(Spheres(f"plane/{node_label(label)}/points", p[at], options.point_radius, color))
+        marks.append(plane_patch(f"plane/{node_label(label)}/patch", p[at], normal, d, color))
+    marks.append(Marker("plane/current", p, 1.6 * options.point_radius, options.palette.error))
+    return root_view(NAME, models, data, marks, float(np.sqrt(np.mean(distances**2))), geo,
+                     "RMS distance of the touch points to their plane",
+                     f"touch points and plane patches by plane; current pose #{options.palette.error:06x}")
 
 
 def simulate(rig: Rig, q: np.ndarray, dk: np.ndarray, offset: np.ndarray, planes: dict[str, tuple[np.ndarray, float]],

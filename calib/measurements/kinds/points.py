@@ -40,6 +40,8 @@ from calib.measurements.units import check_positions, check_setup_lengths
 from calib.model.chain import point_velocities
 from calib.model.rig import Rig
 from calib.model.transforms import rot
+from calib.measurements.kinds.marks import (Lines, Model, SceneOptions, Spheres, View, node_label,
+                                            point_error_scale, rms_3d, root_view)
 
 NAME = "points"
 GAUGE = "base"
@@ -296,6 +298,39 @@ def fixed_links(rig: Rig, nu: np.ndarray) -> list[tuple[str, str, np.ndarray]]:
 
 def observe(rig: Rig, data: PointSet) -> PointObservation:
     return PointObservation(rig, data)
+
+
+
+def view(models: tuple[Model, ...], data: PointSet, options: SceneOptions, fitted, simulated_seed=None) -> View:
+    """The measured marker positions, mapped into the root frame by the tracker pose, against the drawn model's
+    predicted ones, with magnified error lines.
+
+    Args:
+        models: The models; the last is drawn.
+        data: The points data set.
+        options: Sizes, colours and error scale.
+        fitted: ``fitted()`` is the drawn model's tracker pose and marker offsets.
+        simulated_seed: Unused.
+    """
+    model, geo = models[-1], fitted()
+    obs = PointObservation(model.rig, data)
+    offsets = np.array([geo.offsets[m] for m in data.markers])
+    predicted = obs.marker_points(model.dk, offsets)  # (n, K, 3)
+    M = geo.root_M_tracker
+    measured = data.points @ M[:3, :3].T + M[:3, 3]
+    scale = point_error_scale(measured - predicted, options)
+    pal, marks = options.palette, []
+    for k, marker in enumerate(data.markers):
+        m = node_label(marker)
+        marks.append(Spheres(f"points/measured/{m}", measured[:, k], options.point_radius, pal.measured))
+        marks.append(Spheres(f"points/{model.name}/{m}", predicted[:, k], 0.7 * options.point_radius,
+                             getattr(pal, model.name)))
+        tips = predicted[:, k] + scale * (measured[:, k] - predicted[:, k])
+        marks.append(Lines(f"points/errors/{m}", predicted[:, k], tips, options.line_width, pal.error))
+    colours = (f"measured #{pal.measured:06x}, {model.name} #{getattr(pal, model.name):06x}, error lines "
+               f"#{pal.error:06x}")
+    return root_view(NAME, models, data, marks, rms_3d(measured - predicted), geo, "RMS marker position error",
+                     colours, scale)
 
 
 def simulate(rig: Rig, q: np.ndarray, dk: np.ndarray, root_M_tracker: np.ndarray, offsets: np.ndarray,

@@ -39,6 +39,8 @@ from calib.measurements.table_file import read_table, table_csv
 from calib.measurements.units import check_positions
 from calib.model.chain import point_velocities
 from calib.model.rig import Rig
+from calib.measurements.kinds.marks import (AXES, Lines, Model, SceneOptions, Spheres, Triads, View,
+                                            point_error_scale, rms_3d, root_view)
 
 NAME = "poses"
 GAUGE = "base"
@@ -228,6 +230,36 @@ def fixed_links(rig: Rig, nu: np.ndarray, references: tuple[np.ndarray, np.ndarr
 
 def observe(rig: Rig, data: PoseSet) -> PoseObservation:
     return PoseObservation(rig, data)
+
+
+
+def view(models: tuple[Model, ...], data: PoseSet, options: SceneOptions, fitted, simulated_seed=None) -> View:
+    """The measured and predicted tool frames of the current pose as triads, and the origins of every pose with
+    magnified error lines.
+
+    Args:
+        models: The models; the last is drawn.
+        data: The poses data set.
+        options: Sizes, colours and error scale.
+        fitted: ``fitted()`` is the drawn model's measuring-frame and tool placements.
+        simulated_seed: Unused.
+    """
+    model, geo = models[-1], fitted()
+    oMl = model.rig.model.tool_placements(data.q, model.dk)[:, 0]
+    predicted = oMl @ geo.link_M_tool
+    measured = geo.root_M_base @ data.poses
+    a, b = predicted[:, :3, 3], measured[:, :3, 3]
+    scale = point_error_scale(b - a, options)
+    pal, color = options.palette, getattr(options.palette, model.name)
+    marks = [Triads("poses/measured", measured, options.frame_length, options.line_width, AXES),
+             Triads(f"poses/{model.name}", predicted, 0.8 * options.frame_length, 1.5 * options.line_width,
+                    (color,) * 3),
+             Spheres("poses/origins/measured", b, options.point_radius, pal.measured),
+             Spheres(f"poses/origins/{model.name}", a, 0.7 * options.point_radius, color),
+             Lines("poses/errors", a, a + scale * (b - a), options.line_width, pal.error)]
+    colours = (f"measured triads x/y/z #ff0000/#00a000/#0000ff, {model.name} triads #{color:06x}, error lines "
+               f"#{pal.error:06x}")
+    return root_view(NAME, models, data, marks, rms_3d(b - a), geo, "RMS tool-frame position error", colours, scale)
 
 
 def simulate(rig: Rig, q: np.ndarray, dk: np.ndarray, root_M_base: np.ndarray, link_M_tool: np.ndarray,

@@ -45,6 +45,7 @@ from calib.measurements.kinds.base import Nuisance, gauss_newton_nuisance
 from calib.measurements.table_file import read_table, table_csv
 from calib.measurements.units import check_setup_lengths
 from calib.model.rig import Rig
+from calib.measurements.kinds.marks import PAIRED, Marker, Model, SceneOptions, Spheres, View, node_label, root_view
 
 NAME = "sockets"
 GAUGE = "base"
@@ -334,6 +335,40 @@ def held_out_indices(data: SocketSet, fraction: float, rng: np.random.Generator)
 
 def observe(rig: Rig, data: SocketSet) -> SocketObservation:
     return SocketObservation(rig, data)
+
+
+
+def view(models: tuple[Model, ...], data: SocketSet, options: SceneOptions, fitted, simulated_seed=None) -> View:
+    """The forward-kinematics ``point_link`` position of every pose, coloured by placement and socket, and the
+    socket centres (larger, translucent, same colour), root frame; the current pose's point moves.
+
+    Args:
+        models: The models; the last is drawn.
+        data: The sockets data set.
+        options: Sizes and colours.
+        fitted: ``fitted()`` is the drawn model's socket centres (the results' where they hold them, else fitted).
+        simulated_seed: Unused.
+    """
+    model, geo = models[-1], fitted()
+    obs = SocketObservation(model.rig, data)
+    p = obs.points(model.dk)
+    marks, errors, places = [], [], data.placements
+    for g, (place, sock) in enumerate(obs.groups):
+        pair = places.index(place) % 6
+        socks = list(dict.fromkeys(data.socket[data.placement == place].tolist()))
+        color = PAIRED[2 * pair + socks.index(sock) % 2]
+        at = obs.group == g
+        centre = geo.centres[(place, sock)]
+        errors.append(p[at] - centre)
+        path = f"sockets/{node_label(place)}/{node_label(sock)}"
+        marks.append(Spheres(f"{path}/points", p[at], options.point_radius, color))
+        marks.append(Spheres(f"{path}/centre", centre[None], options.centre_radius, color, opacity=0.4))
+    marks.append(Marker("sockets/current", p, 1.6 * options.point_radius, options.palette.error))
+    errors = np.concatenate(errors)
+    rms = float(np.sqrt(np.mean(np.sum(errors**2, axis=-1))))
+    return root_view(NAME, models, data, marks, rms, geo, "RMS distance of the FK points to their socket centre",
+                     "FK points and socket centres by placement and socket (ColorBrewer Paired); current pose "
+                     f"#{options.palette.error:06x}")
 
 
 @dataclass(frozen=True)
