@@ -40,6 +40,7 @@ import scipy.linalg
 from calib.analysis.base_parameters import NullDirection, base_columns, intermediate_fixed_origins, null_directions
 from calib.estimators.problem import Problem
 from calib.measurements.kinds import kind_of
+from calib.measurements.stack import RigStack
 from calib.model.prior import Prior
 from calib.model.rig import Rig
 
@@ -87,7 +88,14 @@ def gauge_origins(rig: Rig) -> tuple[int, ...]:
 
 
 def gauge_names(rig: Rig) -> tuple[str, ...]:
-    """The selected parameters on the kind's gauge origins (none for laser spots)."""
+    """The selected parameters on the kind's gauge origins (none for laser spots).
+
+    For several measurement sets (a :class:`~calib.measurements.stack.RigStack`), a parameter is gauge only when
+    every set's nuisance absorbs it: one set that sees the base (laser spots on a known screen) fixes it for all.
+    """
+    if isinstance(rig, RigStack):
+        common = set.intersection(*(set(gauge_names(r)) for r in rig.rigs.values()))
+        return tuple(n for n in rig.parameters.names if n in common)
     origins = set(gauge_origins(rig))
     return tuple(p.name for p in rig.parameters if p.origin in origins)
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 import re
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable
 
@@ -90,11 +90,18 @@ class MeasurementSpec:
     link: str | None = None
     options: dict = field(default_factory=dict)
     limit_tolerance: float = DEFAULT_LIMIT_TOLERANCE
+    name: str = ""
+    table: str = "measurement"
+
+    @property
+    def set_name(self) -> str:
+        """The set's name: ``NAME`` of ``[measurement.NAME]``, or the kind's name for a single ``[measurement]``."""
+        return self.name or self.kind
 
     @property
     def link_key(self) -> str:
         """The dotted setup key that names :attr:`link`."""
-        return f"measurement.{_CHAIN_END.get(self.kind, 'kind')}"
+        return f"{self.table}.{_CHAIN_END.get(self.kind, 'kind')}"
 
 
 @dataclass(frozen=True)
@@ -145,7 +152,10 @@ class Setup:
         min_limit_margin: Sampled poses keep this distance from the ranges' ends [rad or m].
         noise: The measurement noise of the camera, per spot coordinate.
         prior: The prior used when estimation asks for one.
-        measurement: The kind of measurement and its options.
+        measurement: The kind of measurement and its options (with several sets: the first set's; code that
+            handles several sets reads :attr:`sets`).
+        sets: ``{set name: MeasurementSpec}`` in file order: one entry per ``[measurement.NAME]`` table, or one
+            entry named after the kind for a single ``[measurement]`` (:func:`measurement_sets`).
         chain: The chain's base link and the gravity there.
         elasticity: Joints given a compliance (``[parameters] elasticity``): each deflects by its compliance
             times its gravity torque, estimated beside the errors.
@@ -167,6 +177,27 @@ class Setup:
     camera: "CameraSpec | None" = None
     markers: "MarkerSpec | None" = None
     spots: "SpotsSpec" = field(default_factory=lambda: SpotsSpec())
+    sets: dict[str, MeasurementSpec] = field(default_factory=dict)
+
+    @property
+    def set_names(self) -> tuple[str, ...]:
+        """The measurement sets' names, in file order (one name for a single ``[measurement]``)."""
+        return tuple(self.sets) if self.sets else (self.measurement.set_name,)
+
+    def for_set(self, name: str) -> "Setup":
+        """The setup of one measurement set: its ``measurement``, and the module and screen when it is spots.
+
+        Every other table (chain, parameters, sampling, prior, ...) is shared: one robot, one selection preset.
+
+        Raises:
+            KeyError: ``name`` is not a set of this setup.
+        """
+        spec = self.sets[name] if self.sets else self.measurement
+        if spec.set_name != name:
+            raise KeyError(name)
+        spots = spec.kind == "spots"
+        return replace(self, measurement=spec, sets={name: spec}, module=self.module if spots else None,
+                       screen=self.screen if spots else None)
 
 
 # --------------------------------------------------------------------- checks
@@ -254,14 +285,19 @@ def parse_setup(data: dict, path: Path | None = None) -> Setup:
     """Check a setup already parsed from TOML (see :func:`load_setup`)."""
     top = _Reader(data, "", path, _SECTIONS)
     top.get("description", top.string)
-    measurement = _measurement(top.get("measurement", top.table_of, {}), path)
-    kwargs: dict[str, Any] = {"measurement": measurement}
+    sets = measurement_sets(top.get("measurement", top.table_of, {}), path)
+    measurement = next(iter(sets.values()))
+    kinds = {spec.kind for spec in sets.values()}
+    kwargs: dict[str, Any] = {"measurement": measurement, "sets": sets}
     module = screen = None
-    if measurement.kind == "spots":
+    if "spots" in kinds:
+        needs = next(spec.table for spec in sets.values() if spec.kind == "spots")
         if "module" not in data:
-            top.fail("module", "the setup has no [module] section.", hint="Name the laser frames, see docs/setup.md.")
+            top.fail("module", f"the setup has no [module] section ([{needs}] is laser spots).",
+                     hint="Name the laser frames, see docs/setup.md.")
         if "screen" not in data:
-            top.fail("screen", "the setup has no [screen] section.", hint="Place the screen, see docs/setup.md.")
+            top.fail("screen", f"the setup has no [screen] section ([{needs}] is laser spots).",
+                     hint="Place the screen, see docs/setup.md.")
         module = _module(_Reader(top.get("module", top.table_of), "module", path,
                                  ("frame", "lasers", "mount", "xyz", "rpy", "laser_rpy")))
         screen = _screen(_Reader(top.get("screen", top.table_of), "screen", path,
@@ -270,15 +306,19 @@ def parse_setup(data: dict, path: Path | None = None) -> Setup:
         for section in ("module", "screen"):
             if section in data:
                 top.fail(section, f"[{section}] only goes with the laser-spot measurement; this setup's "
-                         f"measurement.kind is '{measurement.kind}'.")
-    if measurement.kind != "spots":
+                         f"{'sets are' if len(sets) > 1 else 'measurement.kind is'} "
+                         f"{', '.join(repr(k) for k in sorted(kinds))}.")
+    if kinds != {"spots"}:
         # the laser-module rule of "paper" means nothing here: all candidates, of which the run keeps a
-        # gauge-free base set; the kinds' figures (docs/real-data.md) are measured in the Euler model
+        # gauge-free base set; the kinds' figures (docs/real-data.md) are measured in the Euler model.
+        # Several sets share one selection: a spots set beside another kind takes the same default.
         kwargs["preset"], kwargs["error_model"] = "full", "euler"
     if "parameters" in data:
         parameters = _parameters(_Reader(top.get("parameters", top.table_of), "parameters", path,
                                          ("preset", "estimate", "error_model", "elasticity")))
         kwargs.update({key: value for key, value in parameters.items() if value is not None})  # None: the default
+        if len(sets) > 1:
+            _check_several_sets(top, parameters)
     if "chain" in data:
         kwargs["chain"] = _chain(_Reader(top.get("chain", top.table_of), "chain", path, ("base", "gravity")))
     if "sampling" in data:
@@ -294,44 +334,89 @@ def parse_setup(data: dict, path: Path | None = None) -> Setup:
     return Setup(path=path, module=module, screen=screen, **kwargs)
 
 
-def _measurement(table: dict, path: Path | None) -> MeasurementSpec:
+SET_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_-]*\Z")
+"""A measurement set's name: it names files (``data.NAME.csv``) and CLI arguments (``--measurements NAME=FILE``)."""
+RESERVED_SET_NAMES = ("truth",)
+"""Names a set may not take: ``calib simulate`` writes ``data.truth.json`` and ``data.truth.urdf``."""
+
+
+def measurement_sets(table: dict, path: Path | None = None) -> dict[str, MeasurementSpec]:
+    """The measurement sets of a ``[measurement]`` table, by name, in file order.
+
+    A table whose values are all tables and that has no ``kind`` of its own holds named sets,
+    ``[measurement.NAME]``, each with its own ``kind`` and keys. Any other table is one set, named after
+    its kind (``"spots"`` for an empty table).
+
+    Raises:
+        SetupError: a set name that cannot name a file, a reserved name, a set without ``kind``, or
+            ``[measurement]`` keys mixed with ``[measurement.NAME]`` tables; the key is named.
+    """
+    named = {k: v for k, v in table.items() if isinstance(v, dict) and "kind" in v}
+    if "kind" in table or not table or not all(isinstance(v, dict) for v in table.values()):
+        if named and len(named) < len(table):
+            name = next(iter(named))
+            raise SetupError(f"[measurement.{name}] is a named measurement set, but [measurement] also has keys of "
+                             f"its own ({', '.join(k for k in table if k not in named)}).", path=path,
+                             key=f"measurement.{name}",
+                             hint="Give either one [measurement] table, or only [measurement.NAME] tables, each with "
+                                  "its kind and keys.")
+        spec = _measurement(table, path)
+        return {spec.set_name: spec}
+    sets = {}
+    for name, sub in table.items():
+        key = f"measurement.{name}"
+        if not SET_NAME.match(name) or name in RESERVED_SET_NAMES:
+            why = "is reserved" if name in RESERVED_SET_NAMES else "must start with a letter and hold only letters, digits, _ and -"
+            raise SetupError(f"measurement set name '{name}' {why} (it names the set's file, data.NAME.csv).",
+                             path=path, key=key, hint="Rename the table, e.g. [measurement.tracker].")
+        if "kind" not in sub:
+            raise SetupError(f"'{key}.kind' is missing: each [measurement.NAME] set names its kind "
+                             f"({', '.join(KINDS)}).", path=path, key=f"{key}.kind",
+                             hint="For a single measurement, put its keys in [measurement] with its kind.")
+        sets[name] = _measurement(sub, path, name)
+    return sets
+
+
+def _measurement(table: dict, path: Path | None, name: str = "") -> MeasurementSpec:
+    prefix = f"measurement.{name}" if name else "measurement"
     kind = table.get("kind", "spots")
     if kind not in KINDS:
-        raise SetupError(f"'measurement.kind' must be one of {', '.join(KINDS)}, not {kind!r}.{suggest(str(kind), KINDS)}",
-                         path=path, key="measurement.kind")
-    tolerance = _limit_tolerance(table, path)
+        raise SetupError(f"'{prefix}.kind' must be one of {', '.join(KINDS)}, not {kind!r}.{suggest(str(kind), KINDS)}",
+                         path=path, key=f"{prefix}.kind")
+    tolerance = _limit_tolerance(table, path, prefix)
     options = {k: v for k, v in table.items() if k not in ("kind", "limit_tolerance")}
     if kind == "spots":
         if options:
-            name = next(iter(options))
-            raise SetupError(f"unknown key 'measurement.{name}': the spots kind takes its options from [module] and "
-                             "[screen].", path=path, key=f"measurement.{name}")
-        return MeasurementSpec(limit_tolerance=tolerance)
+            extra = next(iter(options))
+            raise SetupError(f"unknown key '{prefix}.{extra}': the spots kind takes its options from [module] and "
+                             "[screen].", path=path, key=f"{prefix}.{extra}")
+        return MeasurementSpec(limit_tolerance=tolerance, name=name, table=prefix)
     key = _CHAIN_END[kind]
     value = options.get(key)
     if key == "markers":
         if not isinstance(value, dict) or not value or not all(isinstance(v, str) and v for v in value.values()):
-            raise SetupError("'measurement.markers' must be a table of marker name = link name, e.g. "
-                             "markers = { m1 = \"tool0\" }.", path=path, key="measurement.markers")
+            raise SetupError(f"'{prefix}.markers' must be a table of marker name = link name, e.g. "
+                             "markers = { m1 = \"tool0\" }.", path=path, key=f"{prefix}.markers")
         links = sorted(set(value.values()))
         if len(links) > 1:
-            raise SetupError(f"'measurement.markers' fixes markers to several links ({', '.join(links)}); all markers "
-                             "must be fixed to one link.", path=path, key="measurement.markers")
+            raise SetupError(f"'{prefix}.markers' fixes markers to several links ({', '.join(links)}); all markers "
+                             "must be fixed to one link.", path=path, key=f"{prefix}.markers")
         link = links[0]
     else:
         if not isinstance(value, str) or not value:
-            raise SetupError(f"'measurement.{key}' is missing or not a link name; kind = \"{kind}\" needs it.",
-                             path=path, key=f"measurement.{key}")
+            raise SetupError(f"'{prefix}.{key}' is missing or not a link name; kind = \"{kind}\" needs it.",
+                             path=path, key=f"{prefix}.{key}")
         link = value
-    return MeasurementSpec(kind=kind, link=link, options=options, limit_tolerance=tolerance)
+    return MeasurementSpec(kind=kind, link=link, options=options, limit_tolerance=tolerance, name=name,
+                           table=prefix)
 
 
-def _limit_tolerance(table: dict, path: Path | None) -> float:
+def _limit_tolerance(table: dict, path: Path | None, prefix: str = "measurement") -> float:
     """``measurement.limit_tolerance`` [m or rad]: how far past its URDF limits a recorded joint value may be."""
     value = table.get("limit_tolerance", DEFAULT_LIMIT_TOLERANCE)
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not (0 <= value <= 0.1):
-        raise SetupError(f"'measurement.limit_tolerance' must be a number between 0 and 0.1 (metres for prismatic, "
-                         f"radians for revolute joints), not {value!r}.", path=path, key="measurement.limit_tolerance")
+        raise SetupError(f"'{prefix}.limit_tolerance' must be a number between 0 and 0.1 (metres for prismatic, "
+                         f"radians for revolute joints), not {value!r}.", path=path, key=f"{prefix}.limit_tolerance")
     return float(value)
 
 
@@ -396,6 +481,17 @@ def _parameters(r: _Reader) -> dict:
                f"{suggest(error_model, ERROR_MODELS)}")
     return {"preset": preset, "estimate": estimate, "error_model": error_model,
             "elasticity": r.get("elasticity", r.strings, None)}
+
+
+def _check_several_sets(top: _Reader, parameters: dict) -> None:
+    """Refuse the ``[parameters]`` that one selection over several measurement sets cannot honour."""
+    if parameters["preset"] == "auto":
+        top.fail("parameters", 'preset = "auto" chooses a selection for one measurement set; with several sets use '
+                 'preset = "full" (the run keeps a base set of the stacked data) or "custom".',
+                 hint="Each set's data are stacked into one fit (docs/fusion.md).")
+    if parameters["elasticity"]:
+        top.fail("parameters", "'parameters.elasticity' is not supported with several measurement sets.",
+                 hint="Calibrate the compliances from one set, or drop the key.")
 
 
 def _chain(r: _Reader) -> ChainSpec:

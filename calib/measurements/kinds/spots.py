@@ -17,6 +17,10 @@ from calib.model.rig import Rig
 
 NAME = "spots"
 DATA = MeasurementSet
+DEFAULT_SELECTION = "base"
+"""The screen is known, so nothing is a gauge: a base set of the selection (the paper's 34 parameters are one)."""
+DEFAULT_SIGMA = 0.002 / np.sqrt(3.0)
+"""σ per spot coordinate [m] when the setup's ``[noise]`` is ``none``: the paper's camera (uniform ±2 mm)."""
 
 
 class SpotsObservation:
@@ -26,6 +30,8 @@ class SpotsObservation:
         self.rig, self.data = rig, data
         self.nuisance = Nuisance()
         self.n_data = data.spots.size
+        noise = rig.setup.noise.sigma
+        self.sigma = noise if noise > 0 else DEFAULT_SIGMA  # [m] the camera's, per spot coordinate
 
     def residual(self, dk: np.ndarray, nu: np.ndarray) -> np.ndarray:
         """(n_data,) ``e`` alone (one forward kinematics per pose, no Jacobian)."""

@@ -1,0 +1,263 @@
+"""Several measurement sets in one calibration: one rig per set, one vector of robot errors.
+
+A setup may name several measurement sets (``[measurement.NAME]``, :func:`calib.model.setup_file.measurement_sets`),
+each of its own kind. Each set gets its own :class:`~calib.model.rig.Rig` (the same robot and selection preset,
+its chain ending at its own link), so two sets may select different parameters: a set whose chain ends at
+another link has another last origin. The calibration estimates ONE vector ``dk`` over the union of the
+sets' parameter names (:class:`RigStack`); each set's nuisance parameters stay its own, named ``<set>.<name>``.
+
+:class:`StackedObservation` satisfies the :class:`~calib.measurements.kinds.base.Observation` protocol over
+``x = [dk; nu_1; nu_2; ...]``: each set's residual and Jacobian columns are scattered into it by name, and
+each block is whitened by its set's σ, so that the stacked rows are in units of their noise (σ = 1). The
+estimators, the gauge (:mod:`calib.analysis.gauge`) and :class:`~calib.estimators.problem.Problem` see one
+observation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from calib.errors import SetupError
+from calib.measurements.kinds.base import Nuisance
+from calib.model.chain import Origin
+from calib.model.parameters import ParameterSet, from_names
+from calib.model.rig import Rig, build_rig
+from calib.model.setup_file import Setup
+from calib.model.urdf import Robot
+
+
+@dataclass(frozen=True, eq=False)
+class RigStack:
+    """The rigs of several measurement sets and the union of their selected errors.
+
+    It stands where one :class:`~calib.model.rig.Rig` stands for :class:`~calib.estimators.problem.Problem`,
+    :class:`~calib.model.prior.Prior` and :func:`calib.analysis.gauge.select_base`: ``parameters`` is the
+    layout of ``dk``, ``with_parameters`` selects in every set at once.
+
+    Attributes:
+        setup: The whole setup (every set).
+        rigs: ``{set name: Rig}`` in the setup's order, each with the part of ``parameters`` on its chain.
+        parameters: The union of the sets' selections: the layout of ``dk``. Origins are numbered over
+            :attr:`origins`.
+        origins: The union of the sets' origins, in order of first appearance (root first).
+        preset: The setup's preset after defaults (the same for every set).
+    """
+
+    setup: Setup
+    rigs: dict[str, Rig]
+    parameters: ParameterSet
+    origins: tuple[Origin, ...]
+    preset: str
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The set names, in the setup's order."""
+        return tuple(self.rigs)
+
+    @property
+    def kinds(self) -> dict[str, str]:
+        """``{set name: kind}``."""
+        return {name: rig.kind for name, rig in self.rigs.items()}
+
+    @property
+    def robot(self) -> Robot:
+        return next(iter(self.rigs.values())).robot
+
+    @cached_property
+    def _labels(self) -> tuple[str, ...]:
+        labels = {}
+        for rig in self.rigs.values():
+            for origin, label in zip(rig.origins, rig._labels):
+                labels.setdefault(origin.joint, label)
+        return tuple(labels[o.joint] for o in self.origins)
+
+    def columns(self, name: str) -> np.ndarray:
+        """(p_set,) the index in ``dk`` of each selected parameter of set ``name``, in the set rig's order."""
+        return np.array([self.parameters.index(n) for n in self.rigs[name].parameters.names], dtype=int)
+
+    def split(self, dk: np.ndarray) -> dict[str, np.ndarray]:
+        """``{set name: its rig's dk}`` of a union ``dk`` (p,)."""
+        dk = np.asarray(dk, dtype=float)
+        return {name: dk[self.columns(name)] for name in self.rigs}
+
+    def parameter_set(self, preset: str, names: tuple[str, ...] = (), error_model: str | None = None
+                      ) -> ParameterSet:
+        """A selection over the union: ``"custom"`` with ``names`` (any order), else the union of every set's
+        ``preset`` selection, in the order of :attr:`origins`."""
+        model = error_model or self.parameters.error_model
+        if preset != "custom":
+            wanted = set()
+            for rig in self.rigs.values():
+                wanted |= set(rig.parameter_set(preset, error_model=model).names)
+            names = tuple(n for n in _union_order(self.origins) if n in wanted)
+        return from_names(names, [o.joint for o in self.origins], self._labels, model)
+
+    def with_parameters(self, parameters: ParameterSet) -> "RigStack":
+        """The stack with another union selection; each set's rig keeps the names on its chain."""
+        rigs = {}
+        for name, rig in self.rigs.items():
+            own = set(rig.parameter_set("full").names)
+            chosen = tuple(n for n in parameters.names if n in own)
+            rigs[name] = rig.with_parameters(rig.parameter_set("custom", chosen, error_model=parameters.error_model))
+        return RigStack(self.setup, rigs, parameters, self.origins, self.preset)
+
+    def observe(self, data: "SetsData", sigmas: dict[str, float] | None = None) -> "StackedObservation":
+        """The stacked observation of ``data`` (one data set per set)."""
+        return StackedObservation(self, data, sigmas)
+
+
+def _union_order(origins: tuple[Origin, ...]) -> tuple[str, ...]:
+    from calib.model.transforms import ORIGIN_KINDS
+
+    return tuple(f"{o.joint}.{k}" for o in origins for k in ORIGIN_KINDS)
+
+
+def build_stack(robot: Robot, setup: Setup) -> RigStack:
+    """One rig per measurement set of ``setup`` (:func:`calib.model.rig.build_rig`), and the union of their
+    selections.
+
+    Raises:
+        SetupError: two sets' chains hold origins of the same name that are not the same origin (an
+            appended ``tool`` origin after different joints), or the sets' error models differ.
+        InputError: (a subclass) from :func:`~calib.model.rig.build_rig` for any set.
+    """
+    rigs = {name: build_rig(robot, setup.for_set(name)) for name in setup.set_names}
+    origins: dict[str, tuple[Origin, str | None]] = {}
+    for name, rig in rigs.items():
+        before = None
+        for origin in rig.origins:
+            seen = origins.setdefault(origin.joint, (origin, before))
+            if seen[1] != before or not np.allclose(seen[0].nominal, origin.nominal):
+                raise SetupError(f"the chain of set '{name}' has an origin '{origin.joint}' that is not the other "
+                                 "sets' origin of that name.", path=setup.path, key=rig.setup.measurement.link_key,
+                                 hint="Fix each set's measured link to a link whose own joint is fixed, or to the "
+                                      "same link as the other sets.")
+            before = origin.joint
+    models = {rig.parameters.error_model for rig in rigs.values()}
+    if len(models) > 1:
+        raise SetupError(f"the measurement sets select parameters in different error models ({', '.join(models)}).",
+                         path=setup.path, key="parameters.error_model", hint="Give parameters.error_model.")
+    union = tuple(o for o, _ in origins.values())
+    selected = set().union(*(rig.parameters.names for rig in rigs.values()))
+    first = next(iter(rigs.values()))
+    stack = RigStack(setup, rigs, ParameterSet((), len(union), models.pop()), union, first.preset)
+    names = tuple(n for n in _union_order(union) if n in selected)
+    return RigStack(setup, rigs, stack.parameter_set("custom", names), union, first.preset)
+
+
+@dataclass(frozen=True)
+class SetsData:
+    """One data set per measurement set.
+
+    Attributes:
+        sets: ``{set name: data set of that set's kind}``, in the setup's order.
+    """
+
+    sets: dict[str, object]
+
+    def __len__(self) -> int:
+        """Poses over every set."""
+        return sum(len(data) for data in self.sets.values())
+
+
+class StackedObservation:
+    """The observations of several sets as one, over ``x = [dk; nu_1; nu_2; ...]``.
+
+    Rows are each set's residual rows in the setup's order, divided by that set's σ (whitened: each row's
+    noise is 1); the robot columns of each set are scattered into ``dk`` by name, its nuisance columns are
+    its own block. ``sigma`` is therefore 1.
+
+    Args:
+        stack: The rigs and the union selection.
+        data: One data set per set.
+        sigmas: ``{set name: σ per residual coordinate}`` [m] weighing each block; None = each set's setup σ.
+        observations: The sets' observations when already built (they keep their caches).
+    """
+
+    sigma = 1.0
+
+    def __init__(self, stack: RigStack, data: SetsData, sigmas: dict[str, float] | None = None,
+                 observations: dict | None = None) -> None:
+        from calib.measurements.kinds import observe  # the kinds' registry imports this module
+
+        if tuple(data.sets) != stack.names:
+            raise ValueError(f"data sets {tuple(data.sets)} do not match the setup's sets {stack.names}")
+        self.rig, self.data = stack, data
+        self.observations = observations or {name: observe(rig, data.sets[name]) for name, rig in stack.rigs.items()}
+        self.sigmas = {name: float(o.sigma) for name, o in self.observations.items()} if sigmas is None else \
+            {name: float(sigmas[name]) for name in stack.names}
+        self.columns = {name: stack.columns(name) for name in stack.names}
+        rows, slices, names, units, initial, groups = 0, {}, [], [], [], {}
+        self.rows: dict[str, slice] = {}
+        for name, o in self.observations.items():
+            self.rows[name] = slice(rows, rows + o.n_data)
+            rows += o.n_data
+            k0 = len(names)
+            slices[name] = slice(k0, k0 + len(o.nuisance))
+            names += [f"{name}.{n}" for n in o.nuisance.names]
+            units += list(o.nuisance.units)
+            initial.append(np.asarray(o.nuisance.initial, dtype=float))
+            groups.update({f"{name}.{g}": (k0 + a, k0 + b) for g, (a, b) in o.nuisance.groups.items()})
+        self.nuisance_slices = slices
+        self.nuisance = Nuisance(tuple(names), tuple(units), np.concatenate(initial) if initial else np.zeros(0),
+                                 groups)
+        self.n_data = rows
+
+    def with_sigmas(self, sigmas: dict[str, float]) -> "StackedObservation":
+        """The same observation (the sets' observations and caches) weighed with other σ [m]."""
+        return StackedObservation(self.rig, self.data, sigmas, self.observations)
+
+    def split(self, dk: np.ndarray, nu: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """``{set name: (its dk, its nu)}`` of the stacked unknowns."""
+        dk, nu = np.asarray(dk, dtype=float), np.asarray(nu, dtype=float)
+        return {name: (dk[self.columns[name]], nu[self.nuisance_slices[name]]) for name in self.rig.names}
+
+    def evaluate(self, dk: np.ndarray, nu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Whitened ``e`` (n_data,) and ``J`` (n_data, p + k) at ``(dk, nu)``."""
+        p = len(dk)
+        e = np.zeros(self.n_data)
+        J = np.zeros((self.n_data, p + len(self.nuisance)))
+        for name, (dk_s, nu_s) in self.split(dk, nu).items():
+            e_s, J_s = self.observations[name].evaluate(dk_s, nu_s)
+            w, rows, cols = 1.0 / self.sigmas[name], self.rows[name], self.columns[name]
+            e[rows] = w * e_s[: rows.stop - rows.start]
+            J[rows, cols] = w * J_s[: rows.stop - rows.start, : len(cols)]
+            J[rows, p + self.nuisance_slices[name].start: p + self.nuisance_slices[name].stop] = \
+                w * J_s[: rows.stop - rows.start, len(cols):]
+        return e, J
+
+    def set_residuals(self, dk: np.ndarray, nu: np.ndarray) -> dict[str, np.ndarray]:
+        """``{set name: its residual rows}`` in metres (not whitened) at ``(dk, nu)``."""
+        out = {}
+        for name, (dk_s, nu_s) in self.split(dk, nu).items():
+            o = self.observations[name]
+            out[name] = o.residual(dk_s, nu_s) if hasattr(o, "residual") else o.evaluate(dk_s, nu_s)[0][: o.n_data]
+        return out
+
+    def residual(self, dk: np.ndarray, nu: np.ndarray) -> np.ndarray:
+        """(n_data,) whitened ``e`` alone."""
+        parts = self.set_residuals(dk, nu)
+        return np.concatenate([parts[name] / self.sigmas[name] for name in self.rig.names])
+
+    def data_residual(self, e: np.ndarray) -> np.ndarray:
+        """(n_data,) the whitened measurement rows (:meth:`set_residuals` gives each set's in its units)."""
+        return np.asarray(e[: self.n_data])
+
+    def fit_nuisance(self, dk: np.ndarray) -> np.ndarray:
+        """(k,) each set's nuisance fitted to its data for fixed robot errors ``dk`` (the sets' nuisance are
+        independent)."""
+        dk = np.asarray(dk, dtype=float)
+        parts = [np.asarray(self.observations[name].fit_nuisance(dk[self.columns[name]]), dtype=float)
+                 for name in self.rig.names]
+        return np.concatenate(parts) if parts else np.zeros(0)
+
+
+def stacked(stack: RigStack, data: SetsData) -> StackedObservation:
+    """:meth:`RigStack.observe` (the registry's :func:`calib.measurements.kinds.observe` calls it)."""
+    return stack.observe(data)
+
+
+__all__ = ["RigStack", "SetsData", "StackedObservation", "build_stack", "stacked"]
