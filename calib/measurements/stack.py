@@ -21,7 +21,7 @@ from functools import cached_property
 import numpy as np
 
 from calib.errors import SetupError
-from calib.measurements.kinds.base import Nuisance
+from calib.measurements.kinds.base import Nuisance, residual_of
 from calib.model.chain import Origin
 from calib.model.parameters import ParameterSet, from_names
 from calib.model.rig import Rig, build_rig
@@ -233,8 +233,7 @@ class StackedObservation:
         """``{set name: its residual rows}`` in metres (not whitened) at ``(dk, nu)``."""
         out = {}
         for name, (dk_s, nu_s) in self.split(dk, nu).items():
-            o = self.observations[name]
-            out[name] = o.residual(dk_s, nu_s) if hasattr(o, "residual") else o.evaluate(dk_s, nu_s)[0][: o.n_data]
+            out[name] = residual_of(self.observations[name], dk_s, nu_s)
         return out
 
     def residual(self, dk: np.ndarray, nu: np.ndarray) -> np.ndarray:
