@@ -44,7 +44,7 @@ REMAINING: dict[str, int] = {
     "calib/cli/run.py": 1,  # spots-only flags of `calib run` (onerun)
     "calib/cli/show.py": 1,  # the spots scene or the kinds' scene (oneview: one scene builder)
     "calib/model/rig.py": 1,  # the laser module is built for spots setups only (oneview: the instrument)
-    "calib/model/setup_file.py": 4,  # each kind's setup keys (sets)
+    "calib/model/setup_file.py": 1,  # the link key each kind names (sets)
     "calib/report/outputs.py": 1,  # the spots outputs or the kinds' outputs (onerun)
     "calib/runs/kinds.py": 6,  # optional observation methods, sockets' placements (onerun)
     "calib/viz/kind_marks.py": 1,  # the marks of each kind (oneview: one scene builder)

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from calib.measurements.kinds import observe
+from calib.measurements.stack import observe  # one set's kind, or several sets stacked
 from calib.measurements.kinds.base import residual_of, scaled_normal_equations
 from calib.model.rig import Rig
 from calib.model.prior import Prior  # noqa: F401  (the estimators' prior; defined with the model)

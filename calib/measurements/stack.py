@@ -21,6 +21,7 @@ from functools import cached_property
 import numpy as np
 
 from calib.errors import SetupError
+from calib.measurements.kinds import observe as observe_kind
 from calib.measurements.kinds.base import Nuisance, residual_of
 from calib.model.chain import Origin
 from calib.model.parameters import ParameterSet, from_names
@@ -181,12 +182,10 @@ class StackedObservation:
 
     def __init__(self, stack: RigStack, data: SetsData, sigmas: dict[str, float] | None = None,
                  observations: dict | None = None) -> None:
-        from calib.measurements.kinds import observe  # the kinds' registry imports this module
-
         if tuple(data.sets) != stack.names:
             raise ValueError(f"data sets {tuple(data.sets)} do not match the setup's sets {stack.names}")
         self.rig, self.data = stack, data
-        self.observations = observations or {name: observe(rig, data.sets[name]) for name, rig in stack.rigs.items()}
+        self.observations = observations or {name: observe_kind(rig, data.sets[name]) for name, rig in stack.rigs.items()}
         self.sigmas = {name: float(o.sigma) for name, o in self.observations.items()} if sigmas is None else \
             {name: float(sigmas[name]) for name in stack.names}
         self.columns = {name: stack.columns(name) for name in stack.names}
@@ -254,9 +253,12 @@ class StackedObservation:
         return np.concatenate(parts) if parts else np.zeros(0)
 
 
-def stacked(stack: RigStack, data: SetsData) -> StackedObservation:
-    """:meth:`RigStack.observe` (the registry's :func:`calib.measurements.kinds.observe` calls it)."""
-    return stack.observe(data)
+def observe(rig, data):
+    """The observation of ``data`` on ``rig``: stacked for several sets (:class:`SetsData` on a
+    :class:`RigStack`), else the kind's (:func:`calib.measurements.kinds.observe`)."""
+    if isinstance(data, SetsData):
+        return rig.observe(data)
+    return observe_kind(rig, data)
 
 
-__all__ = ["RigStack", "SetsData", "StackedObservation", "build_stack", "stacked"]
+__all__ = ["RigStack", "SetsData", "StackedObservation", "build_stack", "observe"]

@@ -99,6 +99,12 @@ class MeasurementSpec:
         return self.name or self.kind
 
     @property
+    def instrument(self) -> tuple[str, ...]:
+        """The setup tables that describe the set's instrument: ``("module", "screen")`` for a kind whose chain
+        ends at the laser module (spots), none for a kind that names its measured link."""
+        return () if self.kind in _CHAIN_END else ("module", "screen")
+
+    @property
     def link_key(self) -> str:
         """The dotted setup key that names :attr:`link`."""
         return f"{self.table}.{_CHAIN_END.get(self.kind, 'kind')}"
@@ -195,9 +201,9 @@ class Setup:
         spec = self.sets[name] if self.sets else self.measurement
         if spec.set_name != name:
             raise KeyError(name)
-        spots = spec.kind == "spots"
-        return replace(self, measurement=spec, sets={name: spec}, module=self.module if spots else None,
-                       screen=self.screen if spots else None)
+        own = spec.instrument
+        return replace(self, measurement=spec, sets={name: spec}, module=self.module if "module" in own else None,
+                       screen=self.screen if "screen" in own else None)
 
 
 # --------------------------------------------------------------------- checks
@@ -290,13 +296,14 @@ def parse_setup(data: dict, path: Path | None = None) -> Setup:
     kinds = {spec.kind for spec in sets.values()}
     kwargs: dict[str, Any] = {"measurement": measurement, "sets": sets}
     module = screen = None
-    if "spots" in kinds:
-        needs = next(spec.table for spec in sets.values() if spec.kind == "spots")
+    if any(spec.instrument for spec in sets.values()):
+        needs = next(spec.table for spec in sets.values() if spec.instrument)
+        why = f" ([{needs}] is laser spots)" if len(sets) > 1 else ""
         if "module" not in data:
-            top.fail("module", f"the setup has no [module] section ([{needs}] is laser spots).",
+            top.fail("module", f"the setup has no [module] section{why}.",
                      hint="Name the laser frames, see docs/setup.md.")
         if "screen" not in data:
-            top.fail("screen", f"the setup has no [screen] section ([{needs}] is laser spots).",
+            top.fail("screen", f"the setup has no [screen] section{why}.",
                      hint="Place the screen, see docs/setup.md.")
         module = _module(_Reader(top.get("module", top.table_of), "module", path,
                                  ("frame", "lasers", "mount", "xyz", "rpy", "laser_rpy")))
@@ -308,7 +315,7 @@ def parse_setup(data: dict, path: Path | None = None) -> Setup:
                 top.fail(section, f"[{section}] only goes with the laser-spot measurement; this setup's "
                          f"{'sets are' if len(sets) > 1 else 'measurement.kind is'} "
                          f"{', '.join(repr(k) for k in sorted(kinds))}.")
-    if kinds != {"spots"}:
+    if not all(spec.instrument for spec in sets.values()):
         # the laser-module rule of "paper" means nothing here: all candidates, of which the run keeps a
         # gauge-free base set; the kinds' figures (docs/real-data.md) are measured in the Euler model.
         # Several sets share one selection: a spots set beside another kind takes the same default.
@@ -385,7 +392,7 @@ def _measurement(table: dict, path: Path | None, name: str = "") -> MeasurementS
                          path=path, key=f"{prefix}.kind")
     tolerance = _limit_tolerance(table, path, prefix)
     options = {k: v for k, v in table.items() if k not in ("kind", "limit_tolerance")}
-    if kind == "spots":
+    if kind not in _CHAIN_END:  # spots: the laser module and the screen are the instrument
         if options:
             extra = next(iter(options))
             raise SetupError(f"unknown key '{prefix}.{extra}': the spots kind takes its options from [module] and "

@@ -61,13 +61,7 @@ def held_out_indices(rig: Rig, data, fraction: float, seed: int) -> np.ndarray:
 
 def observe(rig: Rig, data) -> Observation:
     """The observation model of ``data`` (a data set of any kind) on ``rig``, with the setup's joint
-    compliances when it lists some (:mod:`calib.measurements.kinds.elastic`). Several sets
-    (:class:`~calib.measurements.stack.SetsData` on a :class:`~calib.measurements.stack.RigStack`) give their
-    stacked observation."""
-    from calib.measurements.stack import SetsData  # it builds on this registry
-
-    if isinstance(data, SetsData):
-        return rig.observe(data)
+    compliances when it lists some (:mod:`calib.measurements.kinds.elastic`)."""
     for module in KINDS.values():
         if type(data) is module.DATA:  # exact: a kind's data class may extend another kind's (flush's plane poses)
             return with_elasticity(module.observe(rig, data))
