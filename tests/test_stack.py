@@ -44,9 +44,11 @@ TRACKER[:3, 3] = [0.5, -0.3, 0.2]
 OFFSET = np.array([[0.002, -0.001, 0.052]])
 
 
-def two_set_data(stack, n: int, rng: np.random.Generator, spot_sigma: float = 0.0, point_sigma: float = 0.0):
-    """True errors (random, within 10 mm / 1 deg) and a spots set and a points set on other poses."""
-    dk = rng.uniform(-1, 1, len(stack.parameters)) * stack.parameters.scale(0.010, np.deg2rad(1.0))
+def two_set_data(stack, n: int, rng: np.random.Generator, spot_sigma: float = 0.0, point_sigma: float = 0.0,
+                 dk: np.ndarray | None = None):
+    """True errors (``dk``, or random within 10 mm / 1 deg) and a spots set and a points set on other poses."""
+    if dk is None:
+        dk = rng.uniform(-1, 1, len(stack.parameters)) * stack.parameters.scale(0.010, np.deg2rad(1.0))
     split = stack.split(dk)
     noise = NoiseModel("gauss", spot_sigma) if spot_sigma else NoiseModel("none")
     spots = simulate(stack.rigs["laser"], n, rng, errors=split["laser"], noise=noise).measurements

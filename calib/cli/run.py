@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
+from typing import List, Optional
 
 import typer
 
@@ -83,9 +83,10 @@ def run(
     ctx: typer.Context,
     urdf: Optional[Path] = URDF_OPT,
     setup: Optional[Path] = SETUP_OPT,
-    measurements: Optional[Path] = typer.Option(
-        None, "--measurements", help="Measurement CSV of a real robot (docs/measurements.md). Without it, run the "
-                                     "paper's simulated study."),
+    measurements: Optional[List[str]] = typer.Option(
+        None, "--measurements", help="Measurement CSV of a real robot (docs/measurements.md); with several "
+                                     "measurement sets, NAME=FILE once per set (docs/fusion.md). Without it, run "
+                                     "the paper's simulated study."),
     out: Path = typer.Option(Path("results"), "--out", help="Output folder (created if missing)."),
     images: Optional[Path] = IMAGES_RUN_OPT,  # images: spots from camera images (calib.cli.images)
     seed: int = SEED_OPT,
@@ -119,9 +120,10 @@ def run(
     noise: Optional[str] = typer.Option(None, "--noise", help="Study: camera noise 0, uniform:HALF_WIDTH_M or "
                                                               "gauss:SIGMA_M [m]. Default: the setup's (paper: "
                                                               "uniform:0.002)."),
-    test: Optional[Path] = typer.Option(None, "--test", help="Held-out measurement file of the same kind (sockets: "
-                                                             "other placements), evaluated with the calibrated "
-                                                             "kinematics fixed."),
+    test: Optional[List[str]] = typer.Option(None, "--test", help="Held-out measurement file of the same kind "
+                                                                   "(sockets: other placements), evaluated with the "
+                                                                   "calibrated kinematics fixed; with several sets, "
+                                                                   "NAME=FILE per set."),
     verbose: bool = VERBOSE_OPT,
     force: bool = FORCE_OPT,
 ) -> None:
@@ -133,7 +135,15 @@ def run(
     from calib.analysis.auto_selection import load_calibration_rig
     from calib.model.rig import default_setup_path
     from calib.report.outputs import check_outputs, output_names, write_outputs
+    from calib.cli.sets import run_sets, set_files, setup_set_names
 
+    urdf, setup = resolve_rig_paths(urdf, setup)
+    names = setup_set_names(urdf, setup)
+    if len(names) > 1:  # several measurement sets: one calibration from all (calib.cli.sets)
+        return run_sets(ctx, urdf, setup, names, measurements, test, out, method=method, loss=loss,
+                        fixed_sigma=fixed_sigma, outlier_sigmas=outlier_sigmas, force=force, study_flags=STUDY_FLAGS)
+    measurements = set_files(measurements, names, "--measurements", required=False).get(names[0])
+    test = set_files(test, names, "--test", required=False).get(names[0])
     if measurements is not None and images is not None:  # images
         raise InputError("give --measurements or --images, not both.", key="--images")
     if measurements is not None or images is not None:

@@ -180,6 +180,11 @@ class SetsRun:
     figures: dict[str, tuple[FigureRow, ...]]
 
     @property
+    def rig(self) -> RigStack:
+        """The nominal rigs (what :class:`calib.report.outputs.RunOutput` reads as the run's rig)."""
+        return self.stack
+
+    @property
     def result(self) -> CalibrationResult:
         return self.calibration.result
 

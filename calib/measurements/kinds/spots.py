@@ -48,6 +48,10 @@ class SpotsObservation:
     def fit_nuisance(self, dk: np.ndarray) -> np.ndarray:
         return np.zeros(0)
 
+    def held_out(self, data: MeasurementSet) -> "SpotsObservation":
+        """The observation of held-out spots (no nuisance: the calibrated kinematics alone predict them)."""
+        return SpotsObservation(self.rig, data)
+
 
 def observe(rig: Rig, data: MeasurementSet) -> SpotsObservation:
     return SpotsObservation(rig, data)

@@ -1,0 +1,150 @@
+"""Several measurement sets on the command line: ``--measurements NAME=FILE`` and ``--test NAME=FILE``, once per
+set, and the calibration of ``calib run`` from them (docs/fusion.md).
+
+With one set, a bare ``--measurements FILE`` names its file (``NAME=FILE`` with the set's name works too).
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Optional
+
+from calib.errors import InputError, suggest
+
+SET_ARGUMENT = re.compile(r"([A-Za-z][A-Za-z0-9_-]*)=(.+)\Z")
+"""``NAME=FILE``: a set name (:data:`calib.model.setup_file.SET_NAME`), ``=``, a file."""
+
+
+def setup_set_names(urdf: Path, setup: Optional[Path]) -> tuple[str, ...]:
+    """The measurement sets' names of the setup (the file beside the URDF when ``setup`` is None)."""
+    from calib.model.rig import default_setup_path
+    from calib.model.setup_file import load_setup
+
+    return load_setup(setup if setup is not None else default_setup_path(urdf)).set_names
+
+
+def set_files(values: list[str] | None, names: tuple[str, ...], flag: str, *, required: bool) -> dict[str, Path]:
+    """``{set name: file}`` from the values of ``flag`` given once per set.
+
+    Args:
+        values: The flag's values, as typed.
+        names: The setup's set names.
+        flag: ``"--measurements"`` or ``"--test"``, for messages.
+        required: Every set needs a file.
+
+    Raises:
+        InputError: naming ``flag``: a value without ``NAME=`` when there are several sets, an unknown name, a set
+            given twice, a set without a file (``required``), or two files for the only set.
+    """
+    values = list(values or [])
+    if len(names) == 1:
+        return _one_set(values, names[0], flag)
+    out: dict[str, Path] = {}
+    for value in values:
+        match = SET_ARGUMENT.match(value)
+        if match is None:
+            raise InputError(f"{flag} {value}: this setup has {len(names)} measurement sets ({', '.join(names)}); "
+                             f"give {flag} NAME=FILE once per set.", key=flag)
+        name, file = match.groups()
+        if name not in names:
+            raise InputError(f"{flag} {value}: '{name}' is not a measurement set of this setup.{suggest(name, names)}",
+                             key=flag, hint=f"The setup's sets: {', '.join(names)}.")
+        if name in out:
+            raise InputError(f"{flag} gives set '{name}' twice.", key=flag)
+        out[name] = Path(file)
+    missing = [n for n in names if n not in out]
+    if required and missing:
+        raise InputError(f"{flag} gives no file for the set{'s' if len(missing) > 1 else ''} "
+                         f"{', '.join(missing)}.", key=flag, hint=f"Give {flag} NAME=FILE once per set: "
+                                                                  f"{' '.join(f'{flag} {n}=FILE' for n in names)}.")
+    return out
+
+
+def _one_set(values: list[str], name: str, flag: str) -> dict[str, Path]:
+    if len(values) > 1:
+        raise InputError(f"{flag} is given {len(values)} times; this setup has one measurement set ('{name}').",
+                         key=flag, hint=f"Give {flag} FILE once.")
+    if not values:
+        return {}
+    value = values[0]
+    match = SET_ARGUMENT.match(value)
+    if match is not None and match.group(1) == name:
+        return {name: Path(match.group(2))}
+    if match is not None and not Path(value).exists():
+        raise InputError(f"{flag} {value}: '{match.group(1)}' is not a measurement set of this setup, and there is "
+                         f"no file '{value}'.", key=flag, hint=f"Its one set is '{name}': give {flag} FILE.")
+    return {name: Path(value)}
+
+
+SETS_REFUSED = {"images": "--images", "test_fraction": "--test-fraction", "noise_sigma": "--noise-sigma",
+                "prior": "--prior", "reject": "--reject"}
+"""Flags of `calib run` that a calibration from several sets does not take."""
+
+
+def sets_job(measurements: dict[str, Path], test: dict[str, Path], *, method: str, loss: str, fixed_sigma: bool,
+             outlier_sigmas: float):
+    """Check the options now, calibrate once the setup's rigs are built: ``job(stack) -> RunOutput``."""
+    from calib.runs.kinds import KindRunOptions
+
+    try:
+        options = KindRunOptions(loss=loss, method=method, fixed_sigma=fixed_sigma, outlier_threshold=outlier_sigmas)
+    except ValueError as e:
+        raise InputError(f"{e}.", key="--method") from None
+    except InputError as e:
+        raise InputError(e.message, key={"loss": "--loss"}.get(e.key, e.key), hint=e.hint) from None
+
+    def job(stack):
+        from calib.cli.common import progress
+        from calib.measurements.kinds import read_data
+        from calib.measurements.stack import SetsData
+        from calib.report.sets_report import sets_outputs
+        from calib.runs.sets import calibrate_sets
+
+        data = SetsData({name: read_data(measurements[name], rig) for name, rig in stack.rigs.items()})
+        held = {name: read_data(path, stack.rigs[name]) for name, path in test.items()}
+        with progress("calibrating", None):
+            return sets_outputs(calibrate_sets(stack, data, options, held))
+
+    return job
+
+
+__all__ = ["SET_ARGUMENT", "SETS_REFUSED", "set_files", "sets_job", "setup_set_names"]
+
+
+def run_sets(ctx, urdf: Path, setup: Optional[Path], names: tuple[str, ...], measurements: list[str] | None,
+             test: list[str] | None, out: Path, *, method: str, loss: str, fixed_sigma: bool, outlier_sigmas: float,
+             force: bool, study_flags: dict[str, str]) -> None:
+    """`calib run` for a setup of several measurement sets: one calibration from every set's file."""
+    import typer
+
+    from calib.cli.common import console, err_console, refuse
+    from calib.measurements.stack import build_stack
+    from calib.model.rig import default_setup_path
+    from calib.model.setup_file import load_setup
+    from calib.model.urdf import load_robot
+    from calib.report.outputs import check_outputs, write_outputs
+    from calib.report.sets_report import sets_output_names
+
+    refuse(ctx, {**study_flags, **SETS_REFUSED}, f"to a calibration from several measurement sets "
+                                                 f"({', '.join(names)})")
+    if not measurements:
+        raise InputError(f"this setup has {len(names)} measurement sets ({', '.join(names)}): calibrate with "
+                         "--measurements NAME=FILE once per set.", key="--measurements",
+                         hint=" ".join(f"--measurements {n}=FILE" for n in names))
+    files = set_files(measurements, names, "--measurements", required=True)
+    held = set_files(test, names, "--test", required=False)
+    job = sets_job(files, held, method=method, loss=loss, fixed_sigma=fixed_sigma, outlier_sigmas=outlier_sigmas)
+    setup_path = setup if setup is not None else default_setup_path(urdf)
+    stack = build_stack(load_robot(urdf), load_setup(setup_path))
+    inputs = [urdf, setup_path, *files.values(), *held.values()]
+    check_outputs(out, sets_output_names(stack), force=force, inputs=inputs)
+    output = job(stack)
+    for table in output.terminal:
+        console.print(table.rich())
+    written = write_outputs(output, out, force=force, inputs=inputs)
+    console.print(f"wrote {len(written)} files to {out}/: {', '.join(p.name for p in written)}; full tables in "
+                  f"{out}/report.md")
+    if not output.converged:
+        err_console.print(f"calibration did not converge: {output.message}", markup=False)
+        raise typer.Exit(1)

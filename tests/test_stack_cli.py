@@ -1,0 +1,85 @@
+"""`calib run` with several measurement sets: NAME=FILE per set, figures per set, bad flags exit 2."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from calib.cli import app
+from calib.measurements.dataset import write_measurements
+from calib.measurements.stack import build_stack
+from calib.model.bundled import mybot_urdf
+from calib.model.setup_file import parse_setup_text
+from calib.model.urdf import load_robot
+from test_stack import TWO_SETS, two_set_data
+
+
+def invoke(*args):
+    return CliRunner().invoke(app, [str(a) for a in args])
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    """A two-set setup and its train and test files (one truth, 1 mm spots and 0.05 mm tracker noise)."""
+    root = tmp_path_factory.mktemp("sets")
+    stack = build_stack(load_robot(mybot_urdf()), parse_setup_text(TWO_SETS))
+    dk = None
+    for tag, n, seed in (("train", 20, 1), ("test", 8, 2)):
+        dk, data = two_set_data(stack, n, np.random.default_rng(seed), 0.001, 0.00005, dk=dk)
+        write_measurements(root / f"laser_{tag}.csv", data.sets["laser"])
+        (root / f"tracker_{tag}.csv").write_text(data.sets["tracker"].to_csv())
+    (root / "fused.toml").write_text(TWO_SETS)
+    return root
+
+
+def test_run_two_sets_writes_figures_per_set(files, tmp_path):
+    """NAME=FILE per set (and per held-out set): results.json gives each set's kind, σ and figures."""
+    out = tmp_path / "out"
+    r = invoke("run", "--setup", files / "fused.toml", "--measurements", f"laser={files / 'laser_train.csv'}",
+               "--measurements", f"tracker={files / 'tracker_train.csv'}", "--test", f"laser={files / 'laser_test.csv'}",
+               "--out", out)
+    assert r.exit_code == 0, r.output
+    doc = json.loads((out / "results.json").read_text())
+    assert doc["sets"]["laser"]["kind"] == "spots" and doc["sets"]["tracker"]["kind"] == "points"
+    assert doc["sets"]["laser"]["sigma"]["source"] == "estimated"
+    assert doc["sets"]["tracker"]["sigma"]["value_m"] == pytest.approx(5e-5, rel=0.3)
+    rows = {(f["set"], f["model"]): f["rms_mm"] for f in doc["sets"]["laser"]["figures"]}
+    assert rows[("testing", "calibrated")] < 0.1 * rows[("testing", "registration only")]
+    assert ("testing", "calibrated") not in {(f["set"], f["model"]) for f in doc["sets"]["tracker"]["figures"]}
+    assert "Figures of set tracker (points)" in (out / "report.md").read_text()
+    assert (out / "mybot_calibrated.urdf").read_text() != mybot_urdf().read_text()
+
+
+@pytest.mark.parametrize("args, words", [
+    (("--measurements", "laser=L"), "no file for the set tracker"),
+    (("--measurements", "laser=L", "--measurements", "tracker=T", "--measurements", "laser=L"), "twice"),
+    (("--measurements", "L", "--measurements", "tracker=T"), "NAME=FILE once per set"),
+    (("--measurements", "lazer=L", "--measurements", "tracker=T"), "'lazer' is not a measurement set"),
+    (("--measurements", "laser=L", "--measurements", "tracker=T", "--test", "other=T"), "'other' is not"),
+    (("--measurements", "laser=L", "--measurements", "tracker=T", "--test-fraction", "0.2"), "--test-fraction"),
+    (("--measurements", "laser=L", "--measurements", "tracker=T", "--trials", "3"), "--trials"),
+    ((), "--measurements NAME=FILE once per set"),
+])
+def test_bad_set_flags_exit_2_naming_the_flag(files, tmp_path, args, words):
+    """A set without its file, a set twice, a bare FILE, an unknown name, a flag that does not apply: exit 2."""
+    args = [a.replace("=L", f"={files / 'laser_train.csv'}").replace("=T", f"={files / 'tracker_train.csv'}")
+            for a in args]
+    r = invoke("run", "--setup", files / "fused.toml", *args, "--out", tmp_path / "out")
+    assert r.exit_code == 2, r.output
+    assert words in " ".join(r.output.split()) and not (tmp_path / "out").exists()
+
+
+def test_one_set_takes_a_bare_file_or_its_name(files, tmp_path):
+    """With one set, --measurements FILE and --measurements NAME=FILE (NAME the kind) both work; another name does
+    not."""
+    setup = tmp_path / "one.toml"
+    setup.write_text(TWO_SETS.split("[measurement.laser]")[0])
+    for value in (files / "laser_train.csv", f"spots={files / 'laser_train.csv'}"):
+        r = invoke("run", "--setup", setup, "--measurements", value, "--out", tmp_path / "out", "--force")
+        assert r.exit_code == 0, r.output
+    r = invoke("run", "--setup", setup, "--measurements", f"laser={files / 'laser_train.csv'}", "--out",
+               tmp_path / "bad")
+    assert r.exit_code == 2 and "not a measurement set" in " ".join(r.output.split())
