@@ -8,7 +8,7 @@ from typing import Optional
 import typer
 
 from calib.cli.common import (FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, console, err_console, guarded,
-                              given, print_selection, VERBOSE_OPT, progress, refuse, resolve_rig_paths, spots_only)
+                              given, print_selection, VERBOSE_OPT, progress, refuse, resolve_rig_paths)
 from calib.cli.images import (IMAGES_RUN_OPT, IMAGES_SIM_OPT, RENDER_OPT, extract_images,  # images
                                image_inputs, image_renderer)
 from calib.errors import InputError
@@ -19,25 +19,33 @@ from calib.errors import InputError
 def simulate(
     urdf: Optional[Path] = URDF_OPT,
     setup: Optional[Path] = SETUP_OPT,
-    poses: int = typer.Option(150, "--poses", min=1, help="Number of measurable poses."),
+    poses: int = typer.Option(150, "--poses", min=1, help="Number of poses valid for the setup's measurement kind."),
     seed: int = SEED_OPT,
     errors: str = typer.Option("paper", "--errors", help="True errors: none, paper (10 mm / 1 deg on every "
                                                           "parameter) or random (uniform within 10 mm / 1 deg)."),
-    noise: Optional[str] = typer.Option(None, "--noise", help="Camera noise per coordinate: 0, uniform:HALF_WIDTH_M "
-                                                              "or gauss:SIGMA_M [m]. Default: the setup's [noise]."),
-    out: Path = typer.Option(..., "--out", help="Measurement CSV to write; the truth goes to <out stem>.truth.json."),
+    noise: Optional[str] = typer.Option(None, "--noise", help="0 for noise-free data; for laser spots also "
+                                                              "uniform:HALF_WIDTH_M or gauss:SIGMA_M [m]. Default: "
+                                                              "the setup's ([noise], or measurement.sigma)."),
+    out: Path = typer.Option(..., "--out", help="Measurement CSV to write; the truth goes to <out stem>.truth.json "
+                                                "and the true robot to <out stem>.truth.urdf."),
     images: Optional[Path] = IMAGES_SIM_OPT,  # images: rendered camera views (calib.cli.images)
     render: str = RENDER_OPT,  # images
     verbose: bool = VERBOSE_OPT,
     force: bool = FORCE_OPT,
 ) -> None:
-    """Write a simulated measurement file and the JSON of its true errors (and, with --images, the camera's images)."""
+    """Write a simulated measurement file of the setup's kind, the JSON of its truth (robot errors and the
+    instrument's nuisance) and the true robot's URDF (and, with --images, the camera's images)."""
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
+    import dataclasses
+
     import numpy as np
 
     from calib.analysis.auto_selection import load_calibration_rig
+    from calib.files import check_writable
+    from calib.measurements.kinds import kind_of
+    from calib.measurements.simulation import ERROR_CHOICES, simulate_kind, write_kind_simulation
     from calib.model.noise import parse_noise
-    from calib.measurements.simulation import ERROR_CHOICES, simulate as run_simulation, write_simulation
+    from calib.model.rig import default_setup_path
 
     if errors not in ERROR_CHOICES:
         raise InputError(f"--errors must be one of {', '.join(ERROR_CHOICES)}, not '{errors}'.", key="--errors")
@@ -46,20 +54,27 @@ def simulate(
     except ValueError as e:
         raise InputError(f"{e}.", key="--noise") from None
     urdf, setup = resolve_rig_paths(urdf, setup)
-    truth = out.with_suffix(".truth.json")
-    from calib.files import check_writable
-    from calib.model.rig import default_setup_path
-
+    truth, truth_urdf = out.with_suffix(".truth.json"), out.with_suffix(".truth.urdf")
     inputs = [urdf, setup if setup is not None else default_setup_path(urdf)]
-    check_writable(out, force=force, inputs=inputs)
-    check_writable(truth, force=force, inputs=inputs)
+    for path in (out, truth, truth_urdf):
+        check_writable(path, force=force, inputs=inputs)
     rig, selection = load_calibration_rig(urdf, setup)
     print_selection(selection, verbose)
-    spots_only(rig, "simulate")
+    with_noise = noise_model is None or noise_model.kind != "none"
+    if noise_model is not None and with_noise:
+        if not getattr(kind_of(rig), "NOISE_MODEL", False):
+            raise InputError(f"--noise {noise} sets a camera noise model; measurement.kind = \"{rig.kind}\" adds "
+                             "measurement.sigma (give --noise 0 for noise-free data).", key="--noise")
+        rig = dataclasses.replace(rig, setup=dataclasses.replace(rig.setup, noise=noise_model))
+    if images is not None and rig.screen is None:  # images
+        raise InputError(f"--images renders a camera's view of the screen; measurement.kind = \"{rig.kind}\" has "
+                         "no screen.", key="--images")
     renderer = image_renderer(rig, images, render, seed, force)  # images: checked before any work
-    sim = run_simulation(rig, poses, np.random.default_rng(seed), errors=errors, noise=noise_model)  # None: setup's
-    write_simulation(rig, sim, out, truth, force=force, inputs=inputs, seed=seed, errors=errors)
-    console.print(f"wrote {out} ({poses} poses, noise {sim.noise.label()}) and {truth}")
+    sim = simulate_kind(rig, poses, np.random.default_rng(seed), errors=errors, noise=with_noise)
+    write_kind_simulation(rig, sim, out, truth, truth_urdf, force=force, inputs=inputs, seed=seed, errors=errors)
+    console.print(f"wrote {out} ({len(sim.data)} poses, measurement kind {rig.kind}, noise "
+                  f"{sim.nuisance.get('noise', 'none')}), {truth} and {truth_urdf}", markup=False, highlight=False,
+                  soft_wrap=True)
     if renderer is not None:  # images
         renderer(sim)
 

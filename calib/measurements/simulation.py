@@ -147,3 +147,76 @@ def write_simulation(rig: Rig, sim: Simulation, csv_path: str | Path, truth_path
                 f"{sim.noise.describe()}", "joint values [rad or m]; spots (y, z) [m] in the screen frame"]
     write_measurements(csv_path, sim.measurements, comments=comments, force=force, inputs=inputs)
     atomic_write(truth_path, truth_json(rig, sim, **info), force=force, inputs=inputs)
+
+
+@dataclass(frozen=True)
+class KindSimulation:
+    """A simulated data set of the rig's measurement kind, with its ground truth.
+
+    Attributes:
+        data: The data set of the kind (:data:`calib.measurements.kinds.KINDS`).
+        dk_true: (p,) the actual robot's errors [m, rad].
+        nuisance: The kind's truth besides the robot (a tracker's pose, socket centres, planes), JSON-able, and
+            ``noise``: what was added, in the CLI's spelling.
+    """
+
+    data: object
+    dk_true: np.ndarray
+    nuisance: dict
+
+    @property
+    def measurements(self):
+        """The data set (the name :func:`calib.images.simulation.render_simulation` reads)."""
+        return self.data
+
+
+def simulate_kind(rig: Rig, n_poses: int, rng: np.random.Generator, *, errors: str | np.ndarray = "paper",
+                  noise: bool = True, q: np.ndarray | None = None) -> KindSimulation:
+    """Simulate a data set of the rig's kind: errors, then poses valid for the kind (its ``sample_poses``, for the
+    actual robot), then the kind's ``simulate_set`` (noise from the setup when ``noise``).
+
+    For laser spots the draws are those of :func:`simulate` (same seed, same file).
+
+    Args:
+        rig: The rig.
+        n_poses: Number of poses (ignored when ``q`` is given).
+        rng: The only source of randomness: errors, poses, then noise.
+        errors: See :func:`make_errors`.
+        noise: Add the setup's noise (``[noise]`` for laser spots, ``measurement.sigma`` for the others).
+        q: (n, n_joints) poses to use instead of sampling.
+    """
+    from calib.measurements.kinds import kind_of
+
+    kind = kind_of(rig)
+    dk_true = make_errors(rig, errors, rng)
+    if q is None:
+        q = kind.sample_poses(rig, n_poses, rng, dk_true)
+    data, nuisance = kind.simulate_set(rig, q, dk_true, rng, noise)
+    return KindSimulation(data, dk_true, nuisance)
+
+
+def kind_truth_json(rig: Rig, sim: KindSimulation, **info) -> str:
+    """The truth as JSON: the robot's errors (one entry per parameter, SI units) and the kind's nuisance truth."""
+    entries = [{"name": p.name, "symbol": p.symbol, "unit": p.unit, "true": float(v),
+                **({"paper_index": p.paper_index} if p.paper_index else {})}
+               for p, v in zip(rig.parameters, sim.dk_true)]
+    nuisance = {k: v for k, v in sim.nuisance.items() if k != "noise"}
+    doc = {"robot": rig.robot.name, "kind": rig.kind, "frame": rig.base, "n_poses": len(sim.data),
+           "noise": sim.nuisance.get("noise", "none"), **info, "parameters": entries, "nuisance": nuisance}
+    return json.dumps(doc, indent=2) + "\n"
+
+
+def write_kind_simulation(rig: Rig, sim: KindSimulation, csv_path: str | Path, truth_path: str | Path,
+                          urdf_path: str | Path, *, force: bool = False, inputs: Iterable[str | Path] = (),
+                          **info) -> None:
+    """Write the measurement file, the truth JSON and the true robot's URDF (the rig's URDF with the true errors
+    applied, :func:`calib.model.urdf_writer.calibrated_urdf`), each atomically."""
+    from calib.model.urdf_writer import calibrated_urdf
+
+    comments = (f"simulated by calib: robot {rig.robot.name}, measurement kind {rig.kind}, {len(sim.data)} poses, "
+                f"noise {sim.nuisance.get('noise', 'none')}", f"truth in {Path(truth_path).name} and "
+                f"{Path(urdf_path).name}")
+    atomic_write(csv_path, sim.data.to_csv(comments), force=force, inputs=inputs)
+    atomic_write(truth_path, kind_truth_json(rig, sim, truth_urdf=Path(urdf_path).name, **info), force=force,
+                 inputs=inputs)
+    atomic_write(urdf_path, calibrated_urdf(rig, sim.dk_true), force=force, inputs=inputs)

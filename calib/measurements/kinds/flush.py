@@ -11,6 +11,7 @@ Setup::
     offset = [0.0, 0.0, -0.12]                # [m] the contact frame's origin in that link (fixed)
     sigma = 0.001                             # [m] of height (optional)
     sigma_angle = 0.001                       # [rad] of roll and pitch (optional)
+    planes = { table = { normal = [0.0, 0.0, 1.0], d = 0.72 } }  # simulation only (default: three planes)
 
 The contact frame is ``C = contact_link · Trans(offset) · Rx(cx) · Ry(cy)``: its z axis is the face's
 normal. The two tilts ``contact.cx, contact.cy`` [rad] are nuisance; the offset is fixed, because its
@@ -33,7 +34,9 @@ from pathlib import Path
 import numpy as np
 
 from calib.errors import SetupError
+from calib.measurements.kinds import ik
 from calib.measurements.kinds.base import Nuisance, gauss_newton_nuisance
+from calib.measurements.kinds.instrument import planes as setup_or_default_planes
 from calib.measurements.kinds.plane import PlaneSet, plane_basis, read_plane_poses
 from calib.model.chain import point_velocities, skew
 from calib.model.rig import Rig
@@ -43,7 +46,7 @@ NAME = "flush"
 GAUGE = "base"
 """The planes absorb the base motions a flush contact cannot see (:func:`calib.analysis.gauge.gauge_names`)."""
 DEFAULT_SELECTION = "all"
-_KEYS = ("contact_link", "offset", "sigma", "sigma_angle")
+_KEYS = ("contact_link", "offset", "sigma", "sigma_angle", "planes")
 CONTACT_FRAME = "flush_contact"
 """Name of the fixed link the calibrated URDF gets for the contact frame."""
 
@@ -405,3 +408,79 @@ def flush_poses(rig: Rig, q: np.ndarray, dk: np.ndarray, tilts: np.ndarray,
         q[:, cols] -= np.atleast_2d(step)
     ok = np.all(np.abs(gap(q)) < 1e-12, axis=1) & np.all((q >= rig.lower - 1e-9) & (q <= rig.upper + 1e-9), axis=1)
     return FlushSet(rig.joint_names, q[ok], np.asarray(labels).astype(str)[ok])
+
+
+def _contact_gap(rig: Rig, dk: np.ndarray, offset: np.ndarray, normals: np.ndarray, d: np.ndarray,
+                 targets: np.ndarray):
+    """The residual of :mod:`calib.measurements.kinds.ik` (4 rows, untilted contact frame): the height minus its
+    target, and ``R_Cᵀ n`` minus the unit vector of the target roll and pitch; ``targets`` (n, 3) [m, rad]."""
+    h, roll, pitch = targets.T
+    m = np.column_stack([-np.sin(pitch), np.cos(pitch) * np.sin(roll), np.cos(pitch) * np.cos(roll)])
+
+    def gap(q: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        oMl = rig.model.tool_placements(q, dk)[:, 0]
+        p = oMl[:, :3, :3] @ offset + oMl[:, :3, 3]
+        n = normals[rows]
+        height = np.einsum("ni,ni->n", n, p) - d[rows] - h[rows]
+        return np.column_stack([height, np.einsum("nji,nj->ni", oMl[:, :3, :3], n) - m[rows]])
+    return gap
+
+
+def _planes(rig: Rig) -> tuple[list[str], np.ndarray, np.ndarray]:
+    planes = setup_or_default_planes(rig, options(rig).offset)
+    labels = list(planes)
+    return labels, np.array([planes[k][0] for k in labels]), np.array([planes[k][1] for k in labels])
+
+
+def sample_poses(rig: Rig, n: int, rng: np.random.Generator, dk: np.ndarray | None = None) -> np.ndarray:
+    """(n, n_joints) poses with the contact frame (of the actual robot ``dk``, else the nominal one; no tilt)
+    flush on the setup's ``planes`` (default :func:`calib.measurements.kinds.instrument.default_planes`): on the
+    plane, its z axis along the normal; round robin, by inverse kinematics from random starts.
+
+    Raises:
+        SetupError: fewer than :data:`calib.measurements.kinds.plane.MIN_POSES` poses per plane, or a plane out
+            of reach.
+    """
+    from calib.measurements.kinds.plane import MIN_POSES
+
+    labels, normals, d = _planes(rig)
+    if n < MIN_POSES * len(labels):
+        raise SetupError(f"{n} poses give a plane fewer than {MIN_POSES}: the {len(labels)} planes need at least "
+                         f"{MIN_POSES * len(labels)}.", path=rig.setup.path, key="measurement.planes")
+    dk = np.zeros(len(rig.parameters)) if dk is None else np.asarray(dk, dtype=float)
+    offset = options(rig).offset
+
+    def residual_of(k: int):
+        gap = _contact_gap(rig, dk, offset, normals[[k]], d[[k]], np.zeros((1, 3)))
+        return lambda q, rows: gap(q, np.zeros(len(q), dtype=int))
+
+    q, _ = ik.reach_targets(rig, residual_of, len(labels), n, rng, lambda k: f"plane '{labels[k]}' (flush)",
+                            "measurement.planes")
+    return q
+
+
+def simulate_set(rig: Rig, q: np.ndarray, dk: np.ndarray, rng: np.random.Generator, noise: bool = True
+                 ) -> tuple[FlushSet, dict]:
+    """Each pose on its nearest plane (the actual robot's contact frame, tilts zero), moved off flush by
+    ``N(0, sigma)`` of height and ``N(0, sigma_angle)`` of roll and pitch when ``noise``.
+
+    Returns:
+        The set, and its truth: ``tilts`` [rad] (zero), ``planes`` {label: {"normal": [..], "d": ..}} in the
+        chain's base frame, ``noise``.
+    """
+    opts = options(rig)
+    labels, normals, d = _planes(rig)
+    oMl = rig.model.tool_placements(q, dk)[:, 0]
+    p = oMl[:, :3, :3] @ opts.offset + oMl[:, :3, 3]
+    nearest = np.argmin(np.abs(p @ normals.T - d) + np.linalg.norm(oMl[:, None, :3, 2] - normals[None], axis=2),
+                        axis=1)
+    q = np.array(q, dtype=float)
+    if noise:
+        targets = np.column_stack([rng.normal(0, opts.sigma, len(q)), rng.normal(0, opts.sigma_angle, (len(q), 2))])
+        q = ik.resolve(rig, _contact_gap(rig, dk, opts.offset, normals[nearest], d[nearest], targets), q,
+                       "the noisy flush poses", "measurement.sigma")
+    data = FlushSet(rig.joint_names, q, np.array(labels)[nearest])
+    truth = {"tilts": [0.0, 0.0], "planes": {k: {"normal": n.tolist(), "d": float(v)} for k, n, v in
+                                              zip(labels, normals, d)},
+             "noise": f"gauss:{opts.sigma:g}, angle gauss:{opts.sigma_angle:g}" if noise else "none"}
+    return data, truth

@@ -10,6 +10,7 @@ Setup::
     point_link = "tool0"          # the link the touching point is fixed to
     offset = [0.0, 0.0, 0.1]      # [m] nominal point in that link (optional; estimated)
     sigma = 0.0001                # [m] along the normal (optional)
+    planes = { table = { normal = [0.0, 0.0, 1.0], d = 0.03 } }  # simulation only (default: three planes)
 
 Unknowns besides ``dk``: the point's offset in its link (``point.x, y, z`` [m]) and 3 per plane: the
 unit normal ``n = normalise(n0 + a u + b v)`` about a reference ``n0`` (a fit to the nominal points; ``u, v``
@@ -28,7 +29,9 @@ import numpy as np
 
 from calib.measurements.records import PoseRecords
 from calib.errors import MeasurementFileError, SetupError
+from calib.measurements.kinds import ik
 from calib.measurements.kinds.base import Nuisance, gauss_newton_nuisance
+from calib.measurements.kinds.instrument import planes as setup_or_default_planes
 from calib.measurements.table_file import read_table, table_csv
 from calib.measurements.units import check_setup_lengths
 from calib.model.chain import point_velocities
@@ -38,7 +41,7 @@ NAME = "plane"
 GAUGE = "base"
 """The planes absorb a rigid motion of the base (:func:`calib.analysis.gauge.gauge_names`)."""
 DEFAULT_SELECTION = "all"
-_KEYS = ("point_link", "offset", "sigma")
+_KEYS = ("point_link", "offset", "sigma", "planes")
 
 
 @dataclass(frozen=True)
@@ -302,3 +305,66 @@ def simulate(rig: Rig, q: np.ndarray, dk: np.ndarray, offset: np.ndarray, planes
         q[:, joint] = (q[:, joint] + np.pi) % (2 * np.pi) - np.pi  # the same pose, within one turn
     touching = np.abs(gap(q)) < 1e-12
     return PlaneSet(rig.joint_names, q[touching], np.asarray(labels).astype(str)[touching])
+
+
+def _heights(rig: Rig, dk: np.ndarray, offset: np.ndarray, normals: np.ndarray, d: np.ndarray):
+    """The residual of :mod:`calib.measurements.kinds.ik`: ``n · p - d`` (one row) of each row's plane."""
+    def gap(q: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        oMl = rig.model.tool_placements(q, dk)[:, 0]
+        p = oMl[:, :3, :3] @ offset + oMl[:, :3, 3]
+        return (np.einsum("ni,ni->n", normals[rows], p) - d[rows])[:, None]
+    return gap
+
+
+def sample_poses(rig: Rig, n: int, rng: np.random.Generator, dk: np.ndarray | None = None) -> np.ndarray:
+    """(n, n_joints) poses with the point (of the actual robot ``dk``, else the nominal one) on the setup's
+    ``planes`` (default :func:`calib.measurements.kinds.instrument.default_planes`), round robin, by inverse
+    kinematics from random starts.
+
+    Raises:
+        SetupError: fewer than :data:`MIN_POSES` poses per plane, or a plane out of reach.
+    """
+    offset = options(rig).offset
+    planes = setup_or_default_planes(rig, offset)
+    if n < MIN_POSES * len(planes):
+        raise SetupError(f"{n} poses give a plane fewer than {MIN_POSES}: the {len(planes)} planes need at least "
+                         f"{MIN_POSES * len(planes)}.", path=rig.setup.path, key="measurement.planes")
+    dk = np.zeros(len(rig.parameters)) if dk is None else np.asarray(dk, dtype=float)
+    labels = list(planes)
+    normals = np.array([planes[k][0] for k in labels])
+    d = np.array([planes[k][1] for k in labels])
+
+    def residual_of(k: int):
+        return lambda q, rows: _heights(rig, dk, offset, normals[[k]], d[[k]])(q, np.zeros(len(q), dtype=int))
+
+    q, _ = ik.reach_targets(rig, residual_of, len(labels), n, rng, lambda k: f"plane '{labels[k]}'",
+                            "measurement.planes")
+    return q
+
+
+def simulate_set(rig: Rig, q: np.ndarray, dk: np.ndarray, rng: np.random.Generator, noise: bool = True
+                 ) -> tuple[PlaneSet, dict]:
+    """Each pose on its nearest plane (the actual robot's point at the setup's ``offset``), moved ``N(0, sigma)``
+    off it along the normal when ``noise``.
+
+    Returns:
+        The set, and its truth: ``offset`` [m], ``planes`` {label: {"normal": [..], "d": ..}} in the chain's base
+        frame, ``noise``.
+    """
+    opts = options(rig)
+    planes = setup_or_default_planes(rig, opts.offset)
+    labels = list(planes)
+    normals = np.array([planes[k][0] for k in labels])
+    d = np.array([planes[k][1] for k in labels])
+    oMl = rig.model.tool_placements(q, dk)[:, 0]
+    p = oMl[:, :3, :3] @ opts.offset + oMl[:, :3, 3]
+    nearest = np.argmin(np.abs(p @ normals.T - d), axis=1)
+    q = np.array(q, dtype=float)
+    if noise:
+        target = d[nearest] + rng.normal(0, opts.sigma, len(q))
+        q = ik.resolve(rig, _heights(rig, dk, opts.offset, normals[nearest], target), q, "the noisy plane poses",
+                       "measurement.sigma")
+    data = PlaneSet(rig.joint_names, q, np.array(labels)[nearest])
+    truth = {"offset": opts.offset.tolist(), "planes": {k: {"normal": n.tolist(), "d": v} for k, (n, v) in planes.items()},
+             "noise": f"gauss:{opts.sigma:g}" if noise else "none"}
+    return data, truth

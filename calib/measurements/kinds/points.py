@@ -10,6 +10,7 @@ Setup::
     markers = { m1 = "tool0" }          # marker name -> the link it is fixed to (one link for all)
     offsets = { m1 = [0.0, 0.0, 0.1] }  # [m] nominal offsets in that link (optional, default 0)
     sigma = 0.0001                      # [m] per coordinate (optional)
+    tracker = { xyz = [2.0, 0.0, 0.5], rpy = [0.0, 0.0, 3.141593] }  # simulation only: root_M_tracker
 
 Unknowns besides ``dk``: the tracker frame's pose in the robot's root frame (6:
 ``tracker.x, y, z`` [m], ``tracker.alpha, beta, theta`` [rad]) and each marker's
@@ -35,6 +36,7 @@ import numpy as np
 from calib.measurements.records import PoseRecords
 from calib.errors import SetupError
 from calib.measurements.kinds.base import Nuisance, gauss_newton_nuisance
+from calib.measurements.kinds.instrument import placement
 from calib.measurements.table_file import read_table, table_csv
 from calib.measurements.units import check_positions, check_setup_lengths
 from calib.model.chain import point_velocities
@@ -47,7 +49,7 @@ GAUGE = "base"
 DEFAULT_SELECTION = "all"
 """Every non-gauge candidate: exact where a base set is only first-order exact (docs/real-data.md)."""
 DEFAULT_SIGMA = 0.0001
-_KEYS = ("markers", "offsets", "sigma")
+_KEYS = ("markers", "offsets", "sigma", "tracker")
 _AXES = "xyz"
 
 
@@ -317,3 +319,29 @@ def simulate(rig: Rig, q: np.ndarray, dk: np.ndarray, root_M_tracker: np.ndarray
     tracker_M_root = np.linalg.inv(root_M_tracker)
     m = p @ tracker_M_root[:3, :3].T + tracker_M_root[:3, 3]
     return PointSet(rig.joint_names, markers, np.asarray(q, dtype=float), m + rng.normal(0, sigma, m.shape) if sigma else m)
+
+
+DEFAULT_TRACKER = np.array([[-1.0, 0.0, 0.0, 2.0], [0.0, -1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.5], [0.0, 0.0, 0.0, 1.0]])
+"""The simulated tracker without ``measurement.tracker``: 2 m along the base's x, 0.5 m up, facing it (yaw pi)."""
+
+
+def sample_poses(rig: Rig, n: int, rng: np.random.Generator, dk: np.ndarray | None = None) -> np.ndarray:
+    """(n, n_joints) poses uniform in the sampling ranges (the tracker's line of sight is not modelled)."""
+    lo, hi = rig.sampling_ranges.T
+    return rng.uniform(lo, hi, (n, len(lo)))
+
+
+def simulate_set(rig: Rig, q: np.ndarray, dk: np.ndarray, rng: np.random.Generator, noise: bool = True
+                 ) -> tuple[PointSet, dict]:
+    """The actual robot's markers seen by the tracker ``measurement.tracker`` (default :data:`DEFAULT_TRACKER`) at
+    the setup's offsets, with the setup's ``sigma`` per coordinate when ``noise``.
+
+    Returns:
+        The set, and its truth: ``root_M_tracker`` (4, 4), ``offsets`` {marker: [x, y, z]} [m], ``noise``.
+    """
+    opts = options(rig)
+    M = placement(rig, "tracker", DEFAULT_TRACKER)
+    data = simulate(rig, q, dk, M, opts.offsets, rng, opts.sigma if noise else 0.0)
+    truth = {"root_M_tracker": M.tolist(), "offsets": {m: o.tolist() for m, o in zip(opts.markers, opts.offsets)},
+             "noise": f"gauss:{opts.sigma:g}" if noise else "none"}
+    return data, truth

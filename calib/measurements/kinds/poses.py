@@ -11,6 +11,8 @@ Setup::
     tool_link = "tool0"          # the link the measured frame is fixed to
     sigma = 0.0001               # [m] per position coordinate (optional)
     sigma_angle = 0.0005         # [rad] per rotation coordinate (optional)
+    tracker = { xyz = [2.0, 0.0, 0.5], rpy = [0.0, 0.0, 3.141593] }  # simulation only: root_M_base
+    tool = { xyz = [0.0, 0.0, 0.0], rpy = [0.0, 0.0, 0.0] }          # simulation only: link_M_tool
 
 Unknowns besides ``dk``: the base-side transform, the measuring frame in the root frame
 (``base.x, y, z, alpha, beta, theta``), and the tool-side transform, the measured frame in
@@ -34,6 +36,7 @@ import pinocchio as pin
 from calib.measurements.records import PoseRecords
 from calib.errors import MeasurementFileError, SetupError
 from calib.measurements.kinds.base import Nuisance, gauss_newton_nuisance, small_rotation, vee
+from calib.measurements.kinds.instrument import placement
 from calib.measurements.kinds.points import rigid_fit
 from calib.measurements.table_file import read_table, table_csv
 from calib.measurements.units import check_positions
@@ -47,7 +50,7 @@ DEFAULT_SELECTION = "all"
 COLUMNS = ("x", "y", "z", "qx", "qy", "qz", "qw")
 UNIT_TOLERANCE = 1e-3
 """A quaternion whose norm differs from 1 by more than this is refused."""
-_KEYS = ("tool_link", "sigma", "sigma_angle")
+_KEYS = ("tool_link", "sigma", "sigma_angle", "tracker", "tool")
 _NAMES = ("x", "y", "z", "alpha", "beta", "theta")
 
 
@@ -251,3 +254,28 @@ def simulate(rig: Rig, q: np.ndarray, dk: np.ndarray, root_M_base: np.ndarray, l
             M[:3, 3] += rng.normal(0, sigma, 3)
             M[:3, :3] = M[:3, :3] @ pin.exp3(rng.normal(0, sigma_angle, 3))
     return PoseSet(rig.joint_names, np.asarray(q, dtype=float), poses)
+
+
+def sample_poses(rig: Rig, n: int, rng: np.random.Generator, dk: np.ndarray | None = None) -> np.ndarray:
+    """(n, n_joints) poses uniform in the sampling ranges (the tracker's line of sight is not modelled)."""
+    lo, hi = rig.sampling_ranges.T
+    return rng.uniform(lo, hi, (n, len(lo)))
+
+
+def simulate_set(rig: Rig, q: np.ndarray, dk: np.ndarray, rng: np.random.Generator, noise: bool = True
+                 ) -> tuple[PoseSet, dict]:
+    """The actual robot's tool frame ``measurement.tool`` (default: ``tool_link`` itself) seen from the measuring
+    frame ``measurement.tracker`` (default :data:`calib.measurements.kinds.points.DEFAULT_TRACKER`), with the
+    setup's ``sigma`` and ``sigma_angle`` when ``noise``.
+
+    Returns:
+        The set, and its truth: ``root_M_base`` and ``link_M_tool`` (4, 4), ``noise``.
+    """
+    from calib.measurements.kinds.points import DEFAULT_TRACKER
+
+    opts = options(rig)
+    base, tool = placement(rig, "tracker", DEFAULT_TRACKER), placement(rig, "tool", np.eye(4))
+    data = simulate(rig, q, dk, base, tool, rng, opts.sigma if noise else 0.0, opts.sigma_angle if noise else 0.0)
+    truth = {"root_M_base": base.tolist(), "link_M_tool": tool.tolist(),
+             "noise": f"gauss:{opts.sigma:g}, angle gauss:{opts.sigma_angle:g}" if noise else "none"}
+    return data, truth

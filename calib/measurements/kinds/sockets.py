@@ -16,6 +16,7 @@ Setup::
     point_link = "ball_link"            # its origin sits in the sockets
     distances = [["0", "1", 0.050]]     # socket pairs of one placement [m]
     sigma = 0.0002                      # [m] per coordinate (optional)
+    sockets = { p1 = { "0" = [0.5, 0.0, 0.3], "1" = [0.5, 0.05, 0.3] } }  # simulation only: planned centres [m]
 
 Unknowns: the robot errors ``dk`` and, per socket and placement, its centre
 ``c`` (3 nuisance coordinates, in the URDF root frame [m]).
@@ -41,7 +42,9 @@ import numpy as np
 
 from calib.measurements.records import PoseRecords
 from calib.errors import MeasurementFileError, SetupError
+from calib.measurements.kinds import ik
 from calib.measurements.kinds.base import Nuisance, gauss_newton_nuisance
+from calib.measurements.kinds.instrument import default_sockets, setup_sockets
 from calib.measurements.table_file import read_table, table_csv
 from calib.measurements.units import check_setup_lengths
 from calib.model.rig import Rig
@@ -53,7 +56,7 @@ movable joint's are the gauge (:func:`calib.analysis.gauge.gauge_names`)."""
 DEFAULT_SELECTION = "base"
 """The gauge fixed and a base set of the rest (the MUKCa figures of docs/real-data.md)."""
 DEFAULT_SIGMA = 0.0002
-_KEYS = ("point_link", "distances", "sigma")
+_KEYS = ("point_link", "distances", "sigma", "sockets")
 
 
 @dataclass(frozen=True)
@@ -445,3 +448,77 @@ def _reach(rig: Rig, dk: np.ndarray, q: np.ndarray, target: np.ndarray, cols: li
             return None
         q[cols] -= np.linalg.solve(J, gap)
     return None
+
+
+def planned_sockets(rig: Rig) -> dict[tuple[str, str], np.ndarray]:
+    """``{(placement, socket): centre (3,) [m]}``: ``measurement.sockets``, else
+    :func:`calib.measurements.kinds.instrument.default_sockets` for the setup's first distance pair."""
+    given = setup_sockets(rig)
+    if given is not None:
+        return given
+    distances = options(rig).distances
+    return default_sockets(rig, distances[0] if distances else None)
+
+
+def _ball_gap(rig: Rig, dk: np.ndarray, targets: np.ndarray):
+    """The residual of :mod:`calib.measurements.kinds.ik`: ball minus ``targets`` (n, 3) (rows of the batch)."""
+    def gap(q: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        return rig.model.tool_placements(q, dk)[:, 0, :3, 3] - targets[rows]
+    return gap
+
+
+def sample_poses(rig: Rig, n: int, rng: np.random.Generator, dk: np.ndarray | None = None) -> np.ndarray:
+    """(n, n_joints) poses with the ball (of the actual robot ``dk``, else the nominal one) in the planned sockets,
+    round robin over them, by inverse kinematics from random starts (spread orientations).
+
+    Raises:
+        SetupError: fewer than two poses per socket, or a socket out of reach.
+    """
+    planned = planned_sockets(rig)
+    if n < 2 * len(planned):
+        raise SetupError(f"{n} poses give a socket fewer than two poses: the {len(planned)} planned sockets need at "
+                         f"least {2 * len(planned)}.", path=rig.setup.path, key="measurement.sockets")
+    dk = np.zeros(len(rig.parameters)) if dk is None else np.asarray(dk, dtype=float)
+    keys, centres = list(planned), np.array(list(planned.values()))
+    placements = rig.actual_placements(dk)
+    span = np.ptp(rig.sampling_ranges, axis=1)
+    reach = float(np.linalg.norm(placements[:, :3, 3], axis=1).sum()) + float(sum(
+        w for o, w in zip((o for o in rig.origins if o.motion != "fixed"), span) if o.motion == "prismatic"))
+    for k, c in enumerate(centres):
+        if np.linalg.norm(c - placements[0, :3, 3]) > reach:
+            raise SetupError(f"socket '{keys[k][1]}' of placement '{keys[k][0]}' at {c.tolist()} m is out of reach: "
+                             f"farther from the base than the arm's {reach:.3f} m of links.", path=rig.setup.path,
+                             key="measurement.sockets", hint="Move it within the arm's reach.")
+
+    def residual_of(k: int):
+        return lambda q, rows: rig.model.tool_placements(q, dk)[:, 0, :3, 3] - centres[k]
+
+    q, _ = ik.reach_targets(rig, residual_of, len(keys), n, rng,
+                            lambda k: f"socket '{keys[k][1]}' of placement '{keys[k][0]}' at {centres[k].tolist()} m",
+                            "measurement.sockets")
+    return q
+
+
+def simulate_set(rig: Rig, q: np.ndarray, dk: np.ndarray, rng: np.random.Generator, noise: bool = True
+                 ) -> tuple[SocketSet, dict]:
+    """Each pose in its nearest planned socket (the actual robot's ball), moved to the centre plus the setup's
+    ``sigma`` per coordinate (the hand placement) when ``noise``.
+
+    Returns:
+        The set, and its truth: ``socket_centres`` {"placement.socket": [x, y, z]} [m] in the chain's base
+        frame, ``noise``.
+    """
+    planned = planned_sockets(rig)
+    keys, centres = list(planned), np.array(list(planned.values()))
+    ball = rig.model.tool_placements(q, dk)[:, 0, :3, 3]
+    nearest = np.argmin(np.linalg.norm(ball[:, None] - centres[None], axis=2), axis=1)
+    q = np.array(q, dtype=float)
+    if noise:
+        targets = centres[nearest] + rng.normal(0, options(rig).sigma, (len(q), 3))
+        q = ik.resolve(rig, _ball_gap(rig, dk, targets), q, "the noisy socket poses", "measurement.sigma")
+    data = SocketSet(rig.joint_names, q, np.array([keys[k][0] for k in nearest]),
+                     np.array([keys[k][1] for k in nearest]))
+    check(data, rig)
+    truth = {"socket_centres": {f"{p}.{s}": c.tolist() for (p, s), c in planned.items()},
+             "noise": f"gauss:{options(rig).sigma:g}" if noise else "none"}
+    return data, truth

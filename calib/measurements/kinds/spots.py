@@ -17,6 +17,8 @@ from calib.model.rig import Rig
 
 NAME = "spots"
 DATA = MeasurementSet
+NOISE_MODEL = True
+"""The kind's noise is the setup's ``[noise]`` model (``calib simulate --noise``), not a ``measurement.sigma``."""
 
 
 class SpotsObservation:
@@ -49,3 +51,26 @@ def observe(rig: Rig, data: MeasurementSet) -> SpotsObservation:
 
 def read(path: str | Path, rig: Rig) -> MeasurementSet:
     return read_measurements(path, rig)
+
+
+def sample_poses(rig: Rig, n: int, rng: np.random.Generator, dk: np.ndarray | None = None) -> np.ndarray:
+    """(n, n_joints) poses whose every beam is measurable, for the nominal robot and the actual one (``dk``)
+    (:func:`calib.measurements.simulation.sample_poses`)."""
+    from calib.measurements.simulation import sample_poses as measurable_poses
+
+    return measurable_poses(rig, n, rng, dk_true=dk)
+
+
+def simulate_set(rig: Rig, q: np.ndarray, dk: np.ndarray, rng: np.random.Generator, noise: bool = True
+                 ) -> tuple[MeasurementSet, dict]:
+    """The actual robot's spots at ``q`` (n, n_joints), plus the setup's ``[noise]`` when ``noise``.
+
+    Returns:
+        The set, and its truth: no nuisance, only ``noise`` (the CLI spelling of what was added).
+    """
+    spots = rig.spots(q, dk)
+    if noise:
+        spots = spots + rig.setup.noise.sample(rng, spots.shape)
+    data = MeasurementSet(rig.joint_names, rig.laser_names, np.asarray(q, dtype=float), spots)
+    return data, {"noise": rig.setup.noise.describe() if noise else "none"}
+
