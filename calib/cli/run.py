@@ -43,7 +43,8 @@ def simulate(
     from calib.analysis.auto_selection import load_calibration_rig
     from calib.files import check_writable
     from calib.measurements.kinds import kind_of
-    from calib.measurements.simulation import ERROR_CHOICES, simulate_kind, write_kind_simulation
+    from calib.measurements.kind_simulation import simulate_kind, write_kind_simulation
+    from calib.measurements.simulation import ERROR_CHOICES
     from calib.model.noise import parse_noise
     from calib.model.rig import default_setup_path
 

@@ -13,6 +13,7 @@ import numpy as np
 
 from calib.measurements.dataset import MeasurementSet, read_measurements
 from calib.measurements.kinds.base import Nuisance
+from calib.measurements.simulation import sample_poses as measurable_poses
 from calib.model.rig import Rig
 
 NAME = "spots"
@@ -56,8 +57,6 @@ def read(path: str | Path, rig: Rig) -> MeasurementSet:
 def sample_poses(rig: Rig, n: int, rng: np.random.Generator, dk: np.ndarray | None = None) -> np.ndarray:
     """(n, n_joints) poses whose every beam is measurable, for the nominal robot and the actual one (``dk``)
     (:func:`calib.measurements.simulation.sample_poses`)."""
-    from calib.measurements.simulation import sample_poses as measurable_poses
-
     return measurable_poses(rig, n, rng, dk_true=dk)
 
 
