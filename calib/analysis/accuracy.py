@@ -14,7 +14,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.special
 
 from calib.model.rig import Rig
 
@@ -60,6 +59,8 @@ def distance_stats(spots_a: np.ndarray, spots_b: np.ndarray, lasers: tuple[str, 
 
 def expected_norm(S: np.ndarray) -> np.ndarray:
     """E||x|| for x ~ N(0, S), S (..., 2, 2) [m²] -> (...) [m]."""
+    import scipy.special  # here, not at the top: 0.1 s of import that a run of another kind skips
+
     lam = np.linalg.eigvalsh(S)
     lam = np.clip(lam, 0.0, None)
     a2, b2 = lam[..., 1], lam[..., 0]

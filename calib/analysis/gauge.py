@@ -35,7 +35,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg
 
 from calib.analysis.base_parameters import NullDirection, base_columns, intermediate_fixed_origins, null_directions
 from calib.estimators.problem import Problem
@@ -167,8 +166,7 @@ def _projected_robot_block(A: np.ndarray, p: int) -> tuple[np.ndarray, np.ndarra
         s_all: (min(m, p + k),) singular values of ``A``, largest first.
     """
     k = A.shape[1] - p
-    R = scipy.linalg.qr(np.hstack([A[:, p:], A[:, :p]]), mode="r", check_finite=False)[0]
-    R = R[: min(A.shape)]
+    R = np.linalg.qr(np.hstack([A[:, p:], A[:, :p]]), mode="r")  # (min(m, p + k), p + k)
     s_all = np.linalg.svd(R, compute_uv=False)
     return R[min(k, len(R)):, k:], s_all
 

@@ -24,7 +24,6 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 from calib.errors import InputError
 from . import result as R
@@ -69,6 +68,7 @@ class EKFOptions:
 
 def information_step(P: np.ndarray, J: np.ndarray, e: np.ndarray, r: float, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """One iteration of (16)-(17) in information form: (step (p,), next P (p, p))."""
+    import scipy.linalg  # here, not at the top: a run that never calls it skips 0.2 s of import
     p = P.shape[0]
     P_inv = scipy.linalg.cho_solve(scipy.linalg.cho_factor(P), np.eye(p))
     A = P_inv + (J.T @ J) / r
@@ -80,6 +80,7 @@ def information_step(P: np.ndarray, J: np.ndarray, e: np.ndarray, r: float, Q: n
 
 def literal_step(P: np.ndarray, J: np.ndarray, e: np.ndarray, r: float, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """One iteration of (16)-(17) exactly as written: (step (p,), next P (p, p))."""
+    import scipy.linalg  # here, not at the top: a run that never calls it skips 0.2 s of import
     S = J @ P @ J.T + r * np.eye(J.shape[0])
     K = scipy.linalg.solve(S, J @ P, assume_a="pos").T  # P Jᵀ S⁻¹, S symmetric
     step = K @ e

@@ -14,7 +14,9 @@ selection is redundant.
 Damping follows Nielsen's rule: a step is accepted when the cost decreases;
 then ``μ ← μ · max(1/3, 1 - (2ρ - 1)³)`` with ``ρ`` the actual over the
 predicted decrease, else ``μ ← μ ν`` and ``ν ← 2ν``. It stops when the relative
-cost decrease, the scaled step or the gradient falls below its tolerance.
+cost decrease, the scaled step or the gradient falls below its tolerance, for a rejected step as for an
+accepted one (as MINPACK does): at a minimum reached to rounding, every step is rejected, and without that
+test ``μ`` would double until it overflowed (``inf · 0`` in ``μ I``: a RuntimeWarning, then NaN steps).
 
 With ``noise`` (a rule from the data rows' cost to σ), the noise σ that weighs the prior against the data
 is re-estimated after every accepted step, and the prior's block of ``AᵀA`` reweighed (the data's block does
@@ -29,7 +31,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 from . import result as R
 from .problem import Problem
@@ -58,6 +59,9 @@ class NormalLMOptions:
     max_iterations: int = 200
 
 
+MAX_DAMPING = 1e20
+"""The damping ``μ`` stops the run above this multiple of ``AᵀA``'s largest diagonal entry (at least 1): every
+step is then rounding noise. Without a bound, ``μ`` doubles on each rejected step until it overflows."""
 SIGMA_RTOL = 0.01
 """With ``noise``: σ has settled when it changes by less than this fraction."""
 NEAR = 1e-3
@@ -101,9 +105,12 @@ def normal_lm(problem: Problem, options: NormalLMOptions = NormalLMOptions(), *,
             reason, message = R.SOLVER, "the gradient is below gtol."
             break
         mu = options.tau * float(np.max(np.diag(H))) if mu is None else mu
+        if not mu < MAX_DAMPING * max(1.0, float(np.max(np.diag(H)))):  # no step of any length lowers the cost
+            reason, message = R.NO_PROGRESS, "no step lowers the cost (the damping reached its bound)."
+            break
         try:
-            factor = scipy.linalg.cho_factor(H + mu * np.eye(len(g)), check_finite=False)
-            step = scipy.linalg.cho_solve(factor, g, check_finite=False)
+            lower = np.linalg.cholesky(H + mu * np.eye(len(g)))  # numpy's: scipy.linalg is 0.2 s to import
+            step = np.linalg.solve(lower.T, np.linalg.solve(lower, g))
         except np.linalg.LinAlgError:
             mu, nu = mu * nu, 2 * nu
             continue
@@ -112,30 +119,36 @@ def normal_lm(problem: Problem, options: NormalLMOptions = NormalLMOptions(), *,
         iterations += 1
         predicted = float(step @ (mu * step + g))
         rho = (cost - cost_new) / predicted if predicted > 0 else -1.0
-        if np.isfinite(cost_new) and rho > 0:
-            small_step = np.linalg.norm(step) <= options.xtol * (options.xtol + np.linalg.norm(x / scale))
+        small_step = np.linalg.norm(step) <= options.xtol * (options.xtol + np.linalg.norm(x / scale))
+        accepted = bool(np.isfinite(cost_new) and rho > 0)
+        if accepted:
             small_gain = cost - cost_new <= options.ftol * cost
             cost_before = cost
             x, H, g, cost, data_cost = x_new, H_new, g_new, cost_new, data_new
             costs.append(cost)
             mu *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
             nu = 2.0
-            if adaptive and (cost_before - cost_new <= NEAR * cost_before or small_step):
-                new = noise(data_cost)
-                settled = abs(new - problem.sigma) <= SIGMA_RTOL * problem.sigma
-                if not settled:  # reweigh the prior's block at the new σ; the data's block is unchanged
-                    old_p = problem.prior_normal_equations(x[:p], scale[:p])
-                    problem, updates = problem.with_sigma(new), updates + 1
-                    new_p = problem.prior_normal_equations(x[:p], scale[:p])
-                    H[:p, :p] += new_p[1] - old_p[1]
-                    g[:p] += new_p[2] - old_p[2]
-                    cost += new_p[0] - old_p[0]
-                    continue
-            if small_gain or small_step:
-                reason = R.SOLVER
-                message = "the cost stopped decreasing (ftol)." if small_gain else "the step is below xtol."
-                break
-        else:
+        else:  # at the minimum to rounding, the steps are rejected: a tiny one, or one whose gains are tiny, ends it
+            small_gain = bool(np.isfinite(cost_new)) and predicted <= options.ftol * cost and \
+                abs(cost - cost_new) <= options.ftol * cost
+            cost_before = cost
+        if adaptive and (small_step or (accepted and cost_before - cost_new <= NEAR * cost_before)
+                         or (not accepted and small_gain)):
+            new = noise(data_cost)
+            settled = abs(new - problem.sigma) <= SIGMA_RTOL * problem.sigma
+            if not settled:  # reweigh the prior's block at the new σ; the data's block is unchanged
+                old_p = problem.prior_normal_equations(x[:p], scale[:p])
+                problem, updates = problem.with_sigma(new), updates + 1
+                new_p = problem.prior_normal_equations(x[:p], scale[:p])
+                H[:p, :p] += new_p[1] - old_p[1]
+                g[:p] += new_p[2] - old_p[2]
+                cost += new_p[0] - old_p[0]
+                continue
+        if small_gain or small_step:
+            reason = R.SOLVER
+            message = "the cost stopped decreasing (ftol)." if small_gain else "the step is below xtol."
+            break
+        if not accepted:
             mu, nu = mu * nu, 2 * nu
     extra = {"solver": "normal-equations LM"}
     if adaptive:

@@ -13,8 +13,6 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
-from scipy.linalg import lapack
 
 from . import result as R
 from .iterate import iterate, stop_message
@@ -46,6 +44,9 @@ def solve_step(J: np.ndarray, e: np.ndarray) -> np.ndarray:
     singular (a rank-deficient selection) it falls back to the rank-revealing
     ``gelsy`` (QR with column pivoting), which returns the minimum-norm step.
     """
+    import scipy.linalg  # here, not at the top: a run that never calls it skips 0.2 s of import
+    from scipy.linalg import lapack
+
     scale = np.linalg.norm(J, axis=0)
     scale[scale == 0] = 1.0
     A = np.asfortranarray(J / scale)

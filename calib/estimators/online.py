@@ -19,7 +19,6 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 from calib.errors import InputError
 from calib.measurements.dataset import MeasurementSet
@@ -76,6 +75,7 @@ class OnlineEKF:
 
     def update(self, q: np.ndarray, spots: np.ndarray) -> None:
         """Fold in one pose: joint values (n_joints,) and measured spots (L, 2) [m]."""
+        import scipy.linalg  # here, not at the top: a run that never calls it skips 0.2 s of import
         self.x_prior, P = self.x.copy(), self.P + self.Q
         self.P_prior = P
         z = np.asarray(spots, dtype=float).ravel()
@@ -180,6 +180,8 @@ def online_ekf_rows(problem: Problem, prior: Prior | None, sigma: float, options
         options: Relinearisations per update (process noise and thresholds are not used here).
         nuisance_sigma: Initial standard deviation of the nuisance lengths [m] and angles [rad].
     """
+    import scipy.linalg  # here, not at the top: a run that never calls it skips 0.2 s of import
+
     start = time.perf_counter()
     p, k = problem.n_robot, len(problem.nuisance)
     prior = Prior.from_spec(problem.rig) if prior is None else prior

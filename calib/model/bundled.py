@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from importlib import metadata, resources
 from pathlib import Path
 
@@ -22,8 +23,12 @@ def mybot_urdf() -> Path:
     return robots_dir() / "mybot" / "mybot.urdf"
 
 
+@functools.cache
 def example_robot_data_dir() -> Path:
-    """The ``robots/`` folder of the example-robot-data package (panda_description, ur_description, ...)."""
+    """The ``robots/`` folder of the example-robot-data package (panda_description, ur_description, ...).
+
+    Looked up once per process (a metadata scan of about 1 ms, asked once per mesh of a URDF).
+    """
     dist = metadata.distribution("example-robot-data")
     path = Path(str(dist.locate_file("cmeel.prefix/share/example-robot-data/robots")))
     if not path.is_dir():

@@ -26,6 +26,7 @@ The model never changes after construction; its ``pin.Data`` is scratch space.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -195,14 +196,23 @@ class KinematicModel:
         self._parent = parent
         self._jMf = np.array([model.frames[f].placement.homogeneous for f in self.frame_ids]).reshape(-1, 4, 4)
         self.model = model
-        self.data = model.createData()
         self.actuated = tuple(actuated)
         self._dk_cols = np.array([model.joints[int(j)].idx_v for j in virtual_joint], dtype=int)
         self._dk_q = np.array([model.joints[int(j)].idx_q for j in virtual_joint], dtype=int)
         self._q_cols = np.array([model.joints[j].idx_q for j in actuated_joint], dtype=int)
         self._batch = _BatchChain(tuple(actuated_joint), np.array(actuated_axis).reshape(-1, 3),
                                   np.array(actuated_revolute, dtype=bool), virtual_joint, virtual_axis,
-                                  virtual_revolute, parent)
+                                  virtual_revolute, parent,
+                                  np.array([model.jointPlacements[j].homogeneous for j in range(parent + 1)]))
+
+    @functools.cached_property
+    def data(self) -> pin.Data:
+        """Pinocchio's data of :attr:`model`, made on first use (only the reference methods and tests use it).
+
+        ``createData`` allocates second-order tensors of ``nv³`` entries: 0.1 s and 100 MB for the 130 joints
+        of a humanoid's full error model, which the batch evaluation does not need.
+        """
+        return self.model.createData()
 
     @property
     def n_tools(self) -> int:
@@ -335,7 +345,7 @@ class _BatchChain:
 
     def __init__(self, actuated_joint: tuple[int, ...], actuated_axis: np.ndarray, actuated_revolute: np.ndarray,
                  virtual_joint: np.ndarray, virtual_axis: np.ndarray, virtual_revolute: np.ndarray,
-                 parent: int) -> None:
+                 parent: int, joint_placements: np.ndarray) -> None:
         self.actuated_joint, self.actuated_axis = actuated_joint, actuated_axis
         self.actuated_revolute = actuated_revolute
         K = skew(actuated_axis)  # (K, 3, 3)
@@ -356,20 +366,22 @@ class _BatchChain:
         self.starts = tuple(starts.tolist())
         self.virtual_joint, self.virtual_axis = virtual_joint.astype(int), virtual_axis
         self.revolute_ordered = virtual_revolute[self.order]
+        self.virtual_revolute = np.asarray(virtual_revolute, dtype=bool)
         self.parent = parent
         self.parent_is_actuated = parent in actuated_joint
         self._last_q: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self.joint_placements = joint_placements  # (parent + 1, 4, 4) each joint in its parent's frame, at rest
+        self.virtual_of = np.full(parent + 1, -1, dtype=int)  # each joint's parameter index, -1 for an actuated one
+        self.virtual_of[self.virtual_joint] = np.arange(len(self.virtual_joint))
         # each joint's segment start: the last actuated joint before it (an actuated joint ends the segment before it)
         self.start_of = starts[np.searchsorted(ids, np.arange(parent + 1), side="left")]
 
     def evaluate(self, chain: "KinematicModel", q: np.ndarray, dk: np.ndarray, jacobian: bool
                  ) -> tuple[np.ndarray, np.ndarray | None]:
         """``(n, 4, 4)`` placements of the last joint and, with ``jacobian``, the ``(n, 6, p)`` joint Jacobian."""
-        model, data = chain.model, chain.data
         q = np.atleast_2d(np.asarray(q, dtype=float))
         n = q.shape[0]
-        pin.forwardKinematics(model, data, chain.configurations(np.zeros(q.shape[1]), dk)[0])
-        M0 = np.array([data.oMi[j].homogeneous for j in range(self.parent + 1)])  # (joints, 4, 4) at q = 0
+        M0 = self.rest_placements(dk)
         Rs, ts = M0[self.start_of, :3, :3], M0[self.start_of, :3, 3]
         R_rel = np.einsum("jki,jkl->jil", Rs, M0[:, :3, :3])  # D_j: the joint in its segment's start frame
         t_rel = np.einsum("jki,jk->ji", Rs, M0[:, :3, 3] - ts)
@@ -406,6 +418,32 @@ class _BatchChain:
         if not jacobian:
             return last, None
         return last, (J if self.in_order else J[:, :, self.inverse_order])
+
+    def rest_placements(self, dk: np.ndarray) -> np.ndarray:
+        """(parent + 1, 4, 4) every joint's world placement with the actuated joints at 0 and the errors at ``dk``.
+
+        What ``pin.forwardKinematics`` gives in ``data.oMi`` on the chain (each joint's parent is the one before),
+        without a ``pin.Data``: an actuated joint at 0 does not move, a virtual one moves by its ``dk`` along or
+        about its signed axis. The running product of the joints' local placements is a prefix product, taken in
+        ``log2(joints)`` batched products (Hillis-Steele) rather than one Python step per joint.
+        """
+        dk = np.asarray(dk, dtype=float)
+        M = self.joint_placements.copy()
+        moving = self.virtual_joint[dk != 0.0]
+        if len(moving):
+            i = self.virtual_of[moving]
+            a, v = self.virtual_axis[i], dk[i]
+            rev = self.virtual_revolute[i]
+            K = skew(a[rev])
+            X = np.broadcast_to(np.eye(4), (len(i), 4, 4)).copy()
+            X[rev, :3, :3] += np.sin(v[rev])[:, None, None] * K + (1.0 - np.cos(v[rev]))[:, None, None] * (K @ K)
+            X[~rev, :3, 3] = v[~rev, None] * a[~rev]
+            M[moving] = M[moving] @ X
+        step = 1
+        while step < len(M):
+            M[step:] = M[:-step] @ M[step:]
+            step *= 2
+        return M
 
     def _trig(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``cos(q), sin(q)``, kept for the last ``q`` (an estimator evaluates the same poses again and again)."""

@@ -7,8 +7,6 @@ import io
 from pathlib import Path
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 
 from calib.viz.scene import Scene
 
@@ -39,6 +37,9 @@ def legend_rows(scene: Scene) -> list[tuple[str, int, str]]:
 
 def legend_png(scene: Scene) -> bytes:
     """The legend as PNG bytes, with an opaque white background."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg  # 0.3-0.5 s: only when a legend is drawn
+    from matplotlib.figure import Figure
+
     rows = legend_rows(scene)
     fig = Figure(figsize=(WIDTH_IN, WIDTH_IN / LEGEND_ASPECT), dpi=DPI, facecolor="white")
     FigureCanvasAgg(fig)

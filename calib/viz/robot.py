@@ -13,6 +13,7 @@ the scene file larger.
 from __future__ import annotations
 
 import logging
+import sys
 import warnings
 from pathlib import Path
 
@@ -31,6 +32,24 @@ log = logging.getLogger(__name__)
 
 ROBOT = "robot"
 """The robot's node under ``/meshcat``."""
+
+
+def meshcat_visualizer() -> type:
+    """Pinocchio's ``MeshcatVisualizer`` class, imported without its optional Viser viewer.
+
+    ``pinocchio.visualize`` imports every viewer it knows; its Viser one imports trimesh when trimesh happens to be
+    installed (0.7-0.9 s of a 3 s ``calib run``), though calib never uses it. Shadowing trimesh during that import
+    makes Pinocchio skip the Viser viewer, as it does on a machine without trimesh; trimesh stays importable after.
+    """
+    if "pinocchio.visualize" not in sys.modules and "trimesh" not in sys.modules:
+        sys.modules["trimesh"] = None  # an ImportError for `import trimesh` (Python's documented way)
+        try:
+            import pinocchio.visualize  # noqa: F401
+        finally:
+            del sys.modules["trimesh"]
+    from pinocchio.visualize import MeshcatVisualizer
+
+    return MeshcatVisualizer
 
 
 def scene_M_root(rig) -> np.ndarray:
@@ -162,8 +181,7 @@ class RobotView:
 
     def load(self, vis: meshcat.Visualizer) -> None:
         """Send the visual geometry to the viewer, under ``/meshcat/robot``."""
-        from pinocchio.visualize import MeshcatVisualizer  # loads meshcat: only when the robot is drawn
-
+        MeshcatVisualizer = meshcat_visualizer()
         self._viz = MeshcatVisualizer(self.model, None, self.visual_model)
         with warnings.catch_warnings(record=True) as caught:  # unsupported geometry is skipped, not fatal
             warnings.simplefilter("always", UserWarning)
