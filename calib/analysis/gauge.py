@@ -39,6 +39,8 @@ import numpy as np
 from calib.analysis.base_parameters import NullDirection, base_columns, intermediate_fixed_origins, null_directions
 from calib.estimators.problem import Problem
 from calib.measurements.kinds import kind_of
+from calib.measurements.kinds.base import reference_offset
+from calib.measurements.stack import RigStack
 from calib.model.prior import Prior
 from calib.model.rig import Rig
 
@@ -86,7 +88,14 @@ def gauge_origins(rig: Rig) -> tuple[int, ...]:
 
 
 def gauge_names(rig: Rig) -> tuple[str, ...]:
-    """The selected parameters on the kind's gauge origins (none for laser spots)."""
+    """The selected parameters on the kind's gauge origins (none for laser spots).
+
+    For several measurement sets (a :class:`~calib.measurements.stack.RigStack`), a parameter is gauge only when
+    every set's nuisance absorbs it: one set that sees the base (laser spots on a known screen) fixes it for all.
+    """
+    if isinstance(rig, RigStack):
+        common = set.intersection(*(set(gauge_names(r)) for r in rig.rigs.values()))
+        return tuple(n for n in rig.parameters.names if n in common)
     origins = set(gauge_origins(rig))
     return tuple(p.name for p in rig.parameters if p.origin in origins)
 
@@ -249,7 +258,7 @@ def unseen_directions(rig: Rig, data, *, length_scale: float = 0.010, angle_scal
     p = problem.n_robot
     R22, s_all = _projected_robot_block(J * problem.scale(length_scale, angle_scale), p)
     A = R22[:, keep]
-    offset = np.asarray(getattr(problem.observation, "reference_offset", np.zeros(3)), dtype=float)
+    offset = reference_offset(problem.observation)
     oMl, J_joint = rig.model.tool_placements_and_joint_jacobian(data.q, np.zeros(p))
     oMl = oMl[:, 0]
     pts = oMl[:, :3, :3] @ offset + oMl[:, :3, 3]
