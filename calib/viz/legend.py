@@ -6,8 +6,6 @@ from __future__ import annotations
 import io
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 
 from calib.measurements.kinds.marks import Legend
 
@@ -21,6 +19,9 @@ def _hex(color: int) -> str:
 
 def legend_png(legend: Legend) -> bytes:
     """The legend as PNG bytes, with an opaque white background, of the legend rectangle's aspect ratio."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg  # 0.3-0.5 s: only when a legend is drawn
+    from matplotlib.figure import Figure
+
     rows = legend.rows
     fig = Figure(figsize=(WIDTH_IN, WIDTH_IN * legend.height / legend.width), dpi=DPI, facecolor="white")
     FigureCanvasAgg(fig)
