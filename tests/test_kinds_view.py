@@ -221,7 +221,8 @@ def test_geometry_round_trips_through_json(mukca):
 
 def test_show_html_on_a_sockets_setup(tmp_path):
     """`calib import mukca` then `calib show --measurements --html` exits 0 and writes the page; without
-    --measurements it exits 2 (nothing to simulate)."""
+    --measurements it simulates poses valid for sockets (12 for the 6 planned sockets), and 8 of them, too few
+    for two poses per socket, exit 2 naming the key and write nothing."""
     runner = CliRunner()
     csv = tmp_path / "mukca.csv"
     assert runner.invoke(app, ["import", "mukca", str(FOLDER / "panda_3"), "--out", str(csv)]).exit_code == 0
@@ -232,8 +233,12 @@ def test_show_html_on_a_sockets_setup(tmp_path):
     assert "RMS distance of the FK points to their socket centre" in result.output
     text = out.read_text()
     assert text.startswith("<!DOCTYPE html>") and text.count("calibCommand(") > 400
-    missing = runner.invoke(app, ["show", *setup, "--html", str(tmp_path / "none.html")])
-    assert missing.exit_code == 2 and "--measurements" in missing.output
+    simulated = runner.invoke(app, ["show", *setup, "--poses", "12", "--html", str(tmp_path / "sim.html")])
+    assert simulated.exit_code == 0, simulated.output
+    assert "12 simulated poses" in simulated.output and "seed 0" in simulated.output
+    assert (tmp_path / "sim.html").read_text().count("calibCommand(") > 12 + 6  # a node per pose and centre
+    few = runner.invoke(app, ["show", *setup, "--html", str(tmp_path / "none.html")])
+    assert few.exit_code == 2 and "measurement.sockets" in few.output
     assert not (tmp_path / "none.html").exists()
 
 

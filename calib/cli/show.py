@@ -8,7 +8,7 @@ from typing import Optional
 import typer
 
 from calib.cli.common import (FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, console, guarded, refuse,
-                              resolve_rig_paths, spots_only)
+                              resolve_rig_paths)
 
 @app.command()
 @guarded
@@ -84,14 +84,12 @@ def show(
 
 
 def _scene(rig, measurements, results, calibrated_urdf, setup, options, poses, seed):
-    """The scene of the measurement file (any kind), or of simulated spots, with the calibration if given."""
+    """The scene of the measurement file, or of simulated data, of the setup's kind, with the calibration if
+    given."""
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     from calib.measurements.kinds import read_data
     from calib.viz import show as viz
 
-    if measurements is None:
-        spots_only(rig, "show", what="`calib show` without --measurements (simulated poses)",
-                   hint="Pass --measurements FILE.csv: `calib show` draws a measurement file of any kind.")
     data = read_data(measurements, rig) if measurements is not None else _simulated(rig, poses, seed)
     cal_rig, dk, calibrated = viz.load_calibration(rig, results=results, calibrated_urdf=calibrated_urdf, setup=setup)
     geometry = viz.results_geometry(results) if results is not None else None
@@ -102,13 +100,13 @@ def _scene(rig, measurements, results, calibrated_urdf, setup, options, poses, s
 
 
 def _simulated(rig, poses: int, seed: int):
-    """``poses`` simulated measurements: the paper's errors and the setup's noise, seeded."""
+    """``poses`` simulated poses valid for the setup's kind, with the paper's errors and the setup's noise, seeded."""
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     import numpy as np
 
-    from calib.measurements.simulation import simulate
+    from calib.measurements.kind_simulation import simulate_kind
 
-    return simulate(rig, poses, np.random.default_rng(seed), errors="paper").measurements
+    return simulate_kind(rig, poses, np.random.default_rng(seed), errors="paper").data
 
 
 def _calibrated_urdf(rig, dk) -> str:

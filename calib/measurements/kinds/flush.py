@@ -344,7 +344,7 @@ def view(models: tuple[Model, ...], data: FlushSet, options: SceneOptions, fitte
         data: The flush data set.
         options: Sizes and colours.
         fitted: ``fitted()`` is the drawn model's contact frame and planes.
-        simulated_seed: Unused.
+        simulated_seed: The seed when ``data`` were simulated, for the summary.
     """
     model, geo = models[-1], fitted()
     obs = FlushObservation(model.rig, data)
@@ -364,7 +364,7 @@ def view(models: tuple[Model, ...], data: FlushSet, options: SceneOptions, fitte
     return root_view(NAME, models, data, marks, float(np.sqrt(np.mean(heights**2))), geo,
                      "RMS height of the contact frames above their plane",
                      "contact frames x/y/z #ff0000/#00a000/#0000ff, their origins and plane patches by plane; "
-                     f"current pose #{options.palette.error:06x}")
+                     f"current pose #{options.palette.error:06x}", simulated_seed=simulated_seed)
 
 
 def simulate(rig: Rig, q: np.ndarray, dk: np.ndarray, tilts: np.ndarray, planes: dict[str, tuple[np.ndarray, float]],

@@ -374,7 +374,7 @@ MIN_DISTANCE = 0.15
 
 
 def root_view(kind: str, models: tuple[Model, ...], data, marks: list[Mark], rms: float, geometry, what: str,
-              colours: str, scale: float | None = None) -> View:
+              colours: str, scale: float | None = None, simulated_seed: int | None = None) -> View:
     """The :class:`View` of a kind drawn in the robot's root frame (no screen), framed on its marks: socket clouds
     are millimetres across, so the camera frames the measurements, not the whole arm.
 
@@ -388,10 +388,15 @@ def root_view(kind: str, models: tuple[Model, ...], data, marks: list[Mark], rms
         what: What ``rms`` measures, for the summary ("RMS marker position error").
         colours: The colours, for the summary.
         scale: The error lines' scale, when the kind draws error lines.
+        simulated_seed: The seed when ``data`` were simulated.
     """
     display = models[-1]
-    source = str(data.source or "measurements")
-    summary = [f"{models[0].rig.robot.name}: {len(data.q)} poses of {source} ({kind})",
+    if simulated_seed is not None:
+        shown = (f"{len(data.q)} simulated poses (no measurement file): seed {simulated_seed}, the paper's errors "
+                 "(10 mm / 1 deg on every parameter)")
+    else:
+        shown = f"{len(data.q)} poses of {data.source or 'measurements'}"
+    summary = [f"{models[0].rig.robot.name}: {shown} ({kind})",
                f"{display.name} model: {what} {1e3 * rms:.3f} mm"]
     if scale is not None:
         summary.append(f"error lines are drawn {scale:g} times the error")

@@ -277,7 +277,7 @@ def view(models: tuple[Model, ...], data: PlaneSet, options: SceneOptions, fitte
         data: The plane data set.
         options: Sizes and colours.
         fitted: ``fitted()`` is the drawn model's touch offset and planes.
-        simulated_seed: Unused.
+        simulated_seed: The seed when ``data`` were simulated, for the summary.
     """
     model, geo = models[-1], fitted()
     p = PlaneObservation(model.rig, data).points(model.dk, geo.offsets["point"])
@@ -292,7 +292,8 @@ def view(models: tuple[Model, ...], data: PlaneSet, options: SceneOptions, fitte
     marks.append(Marker("plane/current", p, 1.6 * options.point_radius, options.palette.error))
     return root_view(NAME, models, data, marks, float(np.sqrt(np.mean(distances**2))), geo,
                      "RMS distance of the touch points to their plane",
-                     f"touch points and plane patches by plane; current pose #{options.palette.error:06x}")
+                     f"touch points and plane patches by plane; current pose #{options.palette.error:06x}",
+                     simulated_seed=simulated_seed)
 
 
 def simulate(rig: Rig, q: np.ndarray, dk: np.ndarray, offset: np.ndarray, planes: dict[str, tuple[np.ndarray, float]],

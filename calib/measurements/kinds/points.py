@@ -312,7 +312,7 @@ def view(models: tuple[Model, ...], data: PointSet, options: SceneOptions, fitte
         data: The points data set.
         options: Sizes, colours and error scale.
         fitted: ``fitted()`` is the drawn model's tracker pose and marker offsets.
-        simulated_seed: Unused.
+        simulated_seed: The seed when ``data`` were simulated, for the summary.
     """
     model, geo = models[-1], fitted()
     obs = PointObservation(model.rig, data)
@@ -332,7 +332,7 @@ def view(models: tuple[Model, ...], data: PointSet, options: SceneOptions, fitte
     colours = (f"measured #{pal.measured:06x}, {model.name} #{getattr(pal, model.name):06x}, error lines "
                f"#{pal.error:06x}")
     return root_view(NAME, models, data, marks, rms_3d(measured - predicted), geo, "RMS marker position error",
-                     colours, scale)
+                     colours, scale, simulated_seed=simulated_seed)
 
 
 def simulate(rig: Rig, q: np.ndarray, dk: np.ndarray, root_M_tracker: np.ndarray, offsets: np.ndarray,

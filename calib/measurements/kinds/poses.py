@@ -245,7 +245,7 @@ def view(models: tuple[Model, ...], data: PoseSet, options: SceneOptions, fitted
         data: The poses data set.
         options: Sizes, colours and error scale.
         fitted: ``fitted()`` is the drawn model's measuring-frame and tool placements.
-        simulated_seed: Unused.
+        simulated_seed: The seed when ``data`` were simulated, for the summary.
     """
     model, geo = models[-1], fitted()
     oMl = model.rig.model.tool_placements(data.q, model.dk)[:, 0]
@@ -262,7 +262,8 @@ def view(models: tuple[Model, ...], data: PoseSet, options: SceneOptions, fitted
              Lines("poses/errors", a, a + scale * (b - a), options.line_width, pal.error)]
     colours = (f"measured triads x/y/z #ff0000/#00a000/#0000ff, {model.name} triads #{color:06x}, error lines "
                f"#{pal.error:06x}")
-    return root_view(NAME, models, data, marks, rms_3d(b - a), geo, "RMS tool-frame position error", colours, scale)
+    return root_view(NAME, models, data, marks, rms_3d(b - a), geo, "RMS tool-frame position error", colours, scale,
+                     simulated_seed=simulated_seed)
 
 
 def simulate(rig: Rig, q: np.ndarray, dk: np.ndarray, root_M_base: np.ndarray, link_M_tool: np.ndarray,

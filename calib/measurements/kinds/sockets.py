@@ -350,7 +350,7 @@ def view(models: tuple[Model, ...], data: SocketSet, options: SceneOptions, fitt
         data: The sockets data set.
         options: Sizes and colours.
         fitted: ``fitted()`` is the drawn model's socket centres (the results' where they hold them, else fitted).
-        simulated_seed: Unused.
+        simulated_seed: The seed when ``data`` were simulated, for the summary.
     """
     model, geo = models[-1], fitted()
     obs = SocketObservation(model.rig, data)
@@ -371,7 +371,7 @@ def view(models: tuple[Model, ...], data: SocketSet, options: SceneOptions, fitt
     rms = float(np.sqrt(np.mean(np.sum(errors**2, axis=-1))))
     return root_view(NAME, models, data, marks, rms, geo, "RMS distance of the FK points to their socket centre",
                      "FK points and socket centres by placement and socket (ColorBrewer Paired); current pose "
-                     f"#{options.palette.error:06x}")
+                     f"#{options.palette.error:06x}", simulated_seed=simulated_seed)
 
 
 @dataclass(frozen=True)
