@@ -136,6 +136,11 @@ def normal_lm(problem: Problem, options: NormalLMOptions = NormalLMOptions(), *,
                 message = "the cost stopped decreasing (ftol)." if small_gain else "the step is below xtol."
                 break
         else:
+            if np.linalg.norm(step) <= options.xtol * (options.xtol + np.linalg.norm(x / scale)):
+                # no step reduces the cost, and the damping has shrunk the step below xtol: x is the minimum
+                # (a warm start at it, or noise-free data at rounding); more damping would only overflow
+                reason, message = R.SOLVER, "the step is below xtol."
+                break
             mu, nu = mu * nu, 2 * nu
     extra = {"solver": "normal-equations LM"}
     if adaptive:
