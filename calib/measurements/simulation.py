@@ -147,3 +147,4 @@ def write_simulation(rig: Rig, sim: Simulation, csv_path: str | Path, truth_path
                 f"{sim.noise.describe()}", "joint values [rad or m]; spots (y, z) [m] in the screen frame"]
     write_measurements(csv_path, sim.measurements, comments=comments, force=force, inputs=inputs)
     atomic_write(truth_path, truth_json(rig, sim, **info), force=force, inputs=inputs)
+
