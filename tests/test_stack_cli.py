@@ -83,3 +83,40 @@ def test_one_set_takes_a_bare_file_or_its_name(files, tmp_path):
     r = invoke("run", "--setup", setup, "--measurements", f"laser={files / 'laser_train.csv'}", "--out",
                tmp_path / "bad")
     assert r.exit_code == 2 and "not a measurement set" in " ".join(r.output.split())
+
+
+def test_simulate_two_sets_then_run_reproduces_the_true_urdf(tmp_path):
+    """`calib simulate` writes data.NAME.csv per set and one truth; `calib run` on noise-free sets gives a URDF
+    whose laser frames match the true URDF's by plain FK at fresh poses to ~1e-9 m (measured: 1.2e-9 at most)."""
+    from calib.analysis.frame_error import frame_positions
+    from calib.measurements.simulation import sample_poses
+    from calib.model.rig import load_rig
+
+    setup = tmp_path / "fused.toml"
+    setup.write_text(TWO_SETS)
+    r = invoke("simulate", "--setup", setup, "--poses", 20, "--errors", "random", "--noise", 0, "--seed", 3,
+               "--out", tmp_path / "data.csv")
+    assert r.exit_code == 0, r.output
+    truth = json.loads((tmp_path / "data.truth.json").read_text())
+    assert truth["sets"]["tracker"]["file"] == "data.tracker.csv" and truth["sets"]["laser"]["kind"] == "spots"
+    r = invoke("run", "--setup", setup, "--measurements", f"laser={tmp_path / 'data.laser.csv'}", "--measurements",
+               f"tracker={tmp_path / 'data.tracker.csv'}", "--out", tmp_path / "out")
+    assert r.exit_code == 0, r.output
+    one = tmp_path / "one.toml"
+    one.write_text(TWO_SETS.split("[measurement.laser]")[0])
+    calibrated, true = (load_rig(path, one) for path in (tmp_path / "out" / "mybot_calibrated.urdf",
+                                                         tmp_path / "data.truth.urdf"))
+    q = sample_poses(true, 30, np.random.default_rng(7))
+    zero = np.zeros(len(true.parameters))
+    assert np.abs(frame_positions(calibrated, q, zero) - frame_positions(true, q, zero)).max() < 5e-9
+    assert np.abs(frame_positions(true, q, zero) - frame_positions(load_rig(mybot_urdf(), one), q, zero)).max() > 1e-3
+
+
+def test_simulate_refuses_a_noise_model_no_set_takes(tmp_path):
+    """--noise gauss:... with sets that all add their measurement.sigma: exit 2 naming --noise, nothing written."""
+    setup = tmp_path / "trackers.toml"
+    setup.write_text('[measurement.a]\nkind = "points"\nmarkers = { m1 = "laser_module" }\n'
+                     '[measurement.b]\nkind = "points"\nmarkers = { m2 = "link5" }\n')
+    r = invoke("simulate", "--urdf", mybot_urdf(), "--setup", setup, "--noise", "gauss:0.001", "--out",
+               tmp_path / "data.csv")
+    assert r.exit_code == 2 and "--noise" in r.output and not list(tmp_path.glob("data*"))

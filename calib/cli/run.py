@@ -26,7 +26,8 @@ def simulate(
     noise: Optional[str] = typer.Option(None, "--noise", help="0 for noise-free data; for laser spots also "
                                                               "uniform:HALF_WIDTH_M or gauss:SIGMA_M [m]. Default: "
                                                               "the setup's ([noise], or measurement.sigma)."),
-    out: Path = typer.Option(..., "--out", help="Measurement CSV to write; the truth goes to <out stem>.truth.json "
+    out: Path = typer.Option(..., "--out", help="Measurement CSV to write (with several measurement sets, "
+                                                "<out stem>.NAME.csv per set); the truth goes to <out stem>.truth.json "
                                                 "and the true robot to <out stem>.truth.urdf."),
     images: Optional[Path] = IMAGES_SIM_OPT,  # images: rendered camera views (calib.cli.images)
     render: str = RENDER_OPT,  # images
@@ -55,6 +56,12 @@ def simulate(
     except ValueError as e:
         raise InputError(f"{e}.", key="--noise") from None
     urdf, setup = resolve_rig_paths(urdf, setup)
+    from calib.cli.sets import setup_set_names, simulate_sets_command
+
+    names = setup_set_names(urdf, setup)
+    if len(names) > 1:  # several measurement sets: data.NAME.csv per set, one truth (calib.cli.sets)
+        return simulate_sets_command(urdf, setup, names, poses=poses, seed=seed, errors=errors, noise=noise_model,
+                                     out=out, images=images, force=force)
     truth, truth_urdf = out.with_suffix(".truth.json"), out.with_suffix(".truth.urdf")
     inputs = [urdf, setup if setup is not None else default_setup_path(urdf)]
     for path in (out, truth, truth_urdf):

@@ -148,3 +148,49 @@ def run_sets(ctx, urdf: Path, setup: Optional[Path], names: tuple[str, ...], mea
     if not output.converged:
         err_console.print(f"calibration did not converge: {output.message}", markup=False)
         raise typer.Exit(1)
+
+
+def simulate_sets_command(urdf: Path, setup: Optional[Path], names: tuple[str, ...], *, poses: int, seed: int,
+                          errors: str, noise, out: Path, images: Optional[Path], force: bool) -> None:
+    """`calib simulate` for a setup of several measurement sets: ``data.NAME.csv`` per set, one truth.
+
+    Args:
+        noise: The parsed ``--noise`` (a :class:`~calib.model.noise.NoiseModel`) or None for the setup's; a model
+            other than ``none`` applies to the sets whose kind takes a noise model (laser spots).
+    """
+    import dataclasses
+
+    import numpy as np
+
+    from calib.cli.common import console
+    from calib.files import check_writable
+    from calib.measurements.kinds import kind_of
+    from calib.measurements.sets_simulation import set_file, simulate_sets, truth_files, write_sets_simulation
+    from calib.measurements.stack import build_stack
+    from calib.model.rig import default_setup_path
+    from calib.model.setup_file import load_setup
+    from calib.model.urdf import load_robot
+
+    if images is not None:
+        raise InputError(f"--images renders one camera's view; this setup has {len(names)} measurement sets.",
+                         key="--images", hint="Simulate the spots set from a setup of that set alone.")
+    setup_path = setup if setup is not None else default_setup_path(urdf)
+    inputs = [urdf, setup_path]
+    outputs = [set_file(out, name) for name in names] + list(truth_files(out))
+    for path in outputs:
+        check_writable(path, force=force, inputs=inputs)
+    stack = build_stack(load_robot(urdf), load_setup(setup_path))
+    with_noise = noise is None or noise.kind != "none"
+    if noise is not None and with_noise:
+        takes = [n for n, rig in stack.rigs.items() if getattr(kind_of(rig), "NOISE_MODEL", False)]
+        if not takes:
+            raise InputError(f"--noise sets a camera noise model; none of the sets ({', '.join(names)}) takes one "
+                             "(they add their measurement.sigma).", key="--noise",
+                             hint="Give --noise 0 for noise-free data.")
+        rigs = {n: dataclasses.replace(rig, setup=dataclasses.replace(rig.setup, noise=noise)) if n in takes else rig
+                for n, rig in stack.rigs.items()}
+        stack = dataclasses.replace(stack, rigs=rigs)
+    sim = simulate_sets(stack, poses, np.random.default_rng(seed), errors=errors, noise=with_noise)
+    written = write_sets_simulation(stack, sim, out, force=force, inputs=inputs, seed=seed, errors=errors)
+    console.print(f"wrote {', '.join(str(p) for p in written)} ({poses} poses per set)", markup=False,
+                  highlight=False, soft_wrap=True)

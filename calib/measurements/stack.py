@@ -253,6 +253,19 @@ class StackedObservation:
         return np.concatenate(parts) if parts else np.zeros(0)
 
 
+def stacked_urdf(stack: RigStack, dk: np.ndarray) -> str:
+    """The URDF text with the errors ``dk`` (the union, p,) [m, rad] of every set's chain written in place (an
+    origin shared by several sets once), the rest of the file as read (:mod:`calib.model.urdf_writer`)."""
+    from calib.model.urdf_text import edit_urdf
+    from calib.model.urdf_writer import _source, origin_edits
+
+    edits = {}
+    for name, rig in stack.rigs.items():
+        for edit in origin_edits(rig, stack.split(dk)[name]):
+            edits.setdefault(edit.joint, edit)
+    return edit_urdf(_source(next(iter(stack.rigs.values()))), list(edits.values()))
+
+
 def observe(rig, data):
     """The observation of ``data`` on ``rig``: stacked for several sets (:class:`SetsData` on a
     :class:`RigStack`), else the kind's (:func:`calib.measurements.kinds.observe`)."""
@@ -261,4 +274,4 @@ def observe(rig, data):
     return observe_kind(rig, data)
 
 
-__all__ = ["RigStack", "SetsData", "StackedObservation", "build_stack", "observe"]
+__all__ = ["RigStack", "SetsData", "StackedObservation", "build_stack", "observe", "stacked_urdf"]

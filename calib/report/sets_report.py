@@ -9,8 +9,7 @@ estimated origin of every set's chain.
 from __future__ import annotations
 
 from calib.estimators import METHOD_NAMES
-from calib.model.urdf_text import edit_urdf
-from calib.model.urdf_writer import _source, origin_edits
+from calib.measurements.stack import stacked_urdf
 from calib.report.kind_tables import figure_table
 from calib.report.outputs import RunOutput, _report, urdf_name
 from calib.report.results_json import dumps, plain
@@ -33,11 +32,7 @@ def sets_output_names(stack) -> tuple[str, ...]:
 def calibrated_urdf_of_sets(run: SetsRun) -> str:
     """The URDF text with the estimated errors of every set's chain written in place (shared origins once)."""
     cal = run.calibration
-    edits = {}
-    for name, rig in cal.rig.rigs.items():
-        for edit in origin_edits(rig, cal.rig.split(cal.result.dk)[name]):
-            edits.setdefault(edit.joint, edit)
-    return edit_urdf(_source(next(iter(cal.rig.rigs.values()))), list(edits.values()))
+    return stacked_urdf(cal.rig, cal.result.dk)
 
 
 def sigma_json(est: SigmaEstimate) -> dict:
