@@ -48,7 +48,13 @@ the machine's load falls on the calibration and its floor alike.
   costs); timed in turn, ``min(--repeats, 5)`` rounds; ``rosbag_import_<storage>_cpu_ms`` is the import's
   process CPU time (median), which the machine's load does not inflate.
 
-``--only startup``, ``--only mukca``, ``--only images`` or ``--only rosbag`` runs that section alone.
+* ``figaroh``: whole ``calib run`` processes (outputs included) on FIGAROH's TIAGo points and TALOS flush
+  recordings (``tests/data/figaroh_*``), wall and CPU (user + system) medians, interleaved run by run with
+  ``python -c "import pinocchio"``.
+
+``--only startup``, ``--only mukca``, ``--only images``, ``--only rosbag`` or ``--only figaroh`` runs that section
+alone; ``--only targets`` runs what the speed targets need (startup, figaroh, the MUKCa calibration and the spots
+LSE on 150 poses) and prints each figure beside its target. Every full run ends with that list too.
 """
 
 from __future__ import annotations
@@ -59,6 +65,7 @@ import json
 import statistics
 import subprocess
 import sys
+import resource
 import time
 from pathlib import Path
 
@@ -66,7 +73,8 @@ import numpy as np
 import pinocchio as pin
 import scipy.optimize
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
 
 from calib.threads import single_thread  # noqa: E402
 from calib.model.bundled import mybot_urdf  # noqa: E402
@@ -124,9 +132,77 @@ def scipy_fd(problem: Problem):
 
 def wall_s(cmd: list[str]) -> float:
     """Wall time of one whole process [s], its output discarded."""
+    return wall_cpu_s(cmd)[0]
+
+
+def wall_cpu_s(cmd: list[str]) -> tuple[float, float]:
+    """Wall time and CPU time (user + system) of one whole process [s], its output discarded.
+
+    On a shared machine the wall time includes the waits for a core; the CPU time does not.
+    """
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
     subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True)
-    return time.perf_counter() - t
+    wall = time.perf_counter() - t
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
+
+
+def figaroh_runs(runs: int) -> dict:
+    """Whole ``calib run`` processes on FIGAROH's TIAGo (points) and TALOS (flush) recordings, outputs included
+    (calibrated URDF, scene.html, report.md, results.json), run in turn with ``import pinocchio``, after one
+    warm-up each: medians of the wall and CPU times [s] and of the per-pair wall ratios."""
+    import tempfile
+
+    from calib.measurements.figaroh import read_figaroh
+
+    data = ROOT / "tests" / "data"
+    py = sys.executable
+    with tempfile.TemporaryDirectory() as tmp:
+        left = Path(tmp) / "talos_left.csv"
+        left.write_text(read_figaroh(data / "figaroh_talos" / "left_train.csv").to_csv())
+        run = [py, "-m", "calib", "run", "--force"]
+        commands = {
+            "import_pinocchio": [py, "-c", "import pinocchio"],
+            "figaroh_tiago_run": [*run, "--urdf", str(data / "figaroh_tiago" / "tiago_48_schunk.urdf"),
+                                  "--setup", str(data / "figaroh_tiago" / "tiago.toml"),
+                                  "--measurements", str(data / "figaroh_tiago" / "tiago_train_bl.csv"),
+                                  "--out", str(Path(tmp) / "tiago")],
+            "figaroh_talos_run": [*run, "--urdf", str(data / "figaroh_talos" / "talos_full_v2.urdf"),
+                                  "--setup", str(data / "figaroh_talos" / "talos_left.toml"),
+                                  "--measurements", str(left), "--out", str(Path(tmp) / "talos")]}
+        times: dict[str, list[tuple[float, float]]] = {name: [] for name in commands}
+        for cmd in commands.values():
+            wall_cpu_s(cmd)
+        for _ in range(runs):
+            for name, cmd in commands.items():
+                times[name].append(wall_cpu_s(cmd))
+    out = {}
+    for name, t in times.items():
+        out[f"{name}_s"] = statistics.median(w for w, _ in t)
+        out[f"{name}_cpu_s"] = statistics.median(c for _, c in t)
+    base = [w for w, _ in times["import_pinocchio"]]
+    for name in ("figaroh_tiago_run", "figaroh_talos_run"):
+        out[f"{name}_over_import_pinocchio"] = statistics.median(w / b for (w, _), b in zip(times[name], base))
+    return out
+
+
+TARGETS = (("mukca_5_placements_ms", 30.0, "MUKCa five placements [ms]"),
+           ("lse_case6_ms", 8.0, "spots LSE on 150 poses [ms]"),
+           ("calib_analyze_150_s", 0.5, "`calib analyze --poses 150`, whole process [s]"),
+           ("figaroh_tiago_run_s", 1.5, "`calib run` TIAGo points, whole process, outputs included [s]"),
+           ("figaroh_talos_run_s", 1.5, "`calib run` TALOS flush, whole process, outputs included [s]"))
+"""The speed targets: (figure, bound, what)."""
+
+
+def print_targets(out: dict) -> None:
+    """Each measured figure beside its target (same-run medians)."""
+    flat = {**out, **out.get("startup", {}), **out.get("figaroh", {})}
+    print("\ntargets (same-run medians)")
+    for key, bound, what in TARGETS:
+        if key in flat:
+            verdict = "met" if flat[key] <= bound else "NOT met"
+            print(f"  {what:64s} {flat[key]:9.3f}  target <= {bound:g}: {verdict}")
 
 
 def startup(runs: int) -> dict:
@@ -328,7 +404,9 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=21)
     ap.add_argument("--quick", action="store_true", help="fewer repeats for the slow solvers")
     ap.add_argument("--startup-runs", type=int, default=5)
-    ap.add_argument("--only", choices=("startup", "mukca", "images", "rosbag"), help="run one section alone")
+    ap.add_argument("--only", choices=("startup", "mukca", "images", "rosbag", "figaroh", "targets"),
+                    help="run one section alone (targets: the sections with a speed target: startup, figaroh, "
+                         "mukca, spots LSE)")
     args = ap.parse_args()
     if args.only == "rosbag":
         with single_thread():
@@ -348,6 +426,27 @@ def main() -> None:
         return
     slow = 3 if args.quick else 7
     out: dict = {}
+    if args.only == "targets":
+        out["startup"] = startup(args.startup_runs)
+        out["figaroh"] = figaroh_runs(args.startup_runs)
+        with single_thread():
+            out.update(mukca(args.repeats))
+            rig = load_rig(mybot_urdf())
+            sim = simulate(rig, 150, np.random.default_rng(0), errors="paper", noise=NoiseModel("none"))
+            out["lse_case6_ms"] = median_ms(lambda: calibrate(rig, sim.measurements, "lse"), args.repeats)
+        print_targets(out)
+        if args.json:
+            args.json.write_text(json.dumps(out, indent=1) + "\n")
+        return
+    if args.only in (None, "figaroh"):
+        out["figaroh"] = figaroh_runs(args.startup_runs)
+        print("whole `calib run` processes on FIGAROH's data [s], median of runs interleaved with the baseline")
+        for key, value in out["figaroh"].items():
+            print(f"  {key:40s} {value:10.3f}")
+    if args.only == "figaroh":
+        if args.json:
+            args.json.write_text(json.dumps(out, indent=1) + "\n")
+        return
     if args.only in (None, "startup"):
         out["startup"] = startup(args.startup_runs)
         print("whole-process wall time [s], median of runs interleaved with the baseline")
@@ -405,13 +504,14 @@ def main() -> None:
 
     print(f"{'figure':34s} {'value':>12s}")
     for key, value in out.items():
-        if key not in ("cases", "startup"):
+        if key not in ("cases", "startup", "figaroh"):
             print(f"{key:34s} {value:12.4g}")
     print("\ntime to convergence [ms] (iterations, max |dk error|), paper errors, no noise")
     print(f"{'poses':>6s} " + " ".join(f"{m:>28s}" for m in ("lse", "lm", "ekf")))
     for n, row in out["cases"].items():
         print(f"{n:6d} " + " ".join(f"{row[m]['ms']:10.2f} ({row[m]['iterations']:5d}, {row[m]['max_abs_error']:7.1e})"
                                     for m in ("lse", "lm", "ekf")))
+    print_targets(out)
     if args.json:
         args.json.write_text(json.dumps(out, indent=1) + "\n")
 
