@@ -199,6 +199,8 @@ class IdentifiabilityReport:
     min_poses: int | None
     options: AnalysisOptions = field(default_factory=AnalysisOptions)
     structural: bool | None = None
+    measured: str = "the spots"
+    """What the data measure, for the messages (a kind's word: ``the spots``, ``the sockets``, ...)."""
 
     @property
     def n_parameters(self) -> int:
@@ -223,7 +225,7 @@ class IdentifiabilityReport:
 
     def dropped_lines(self) -> list[str]:
         """``"j2.z: moves the spots like j1.z"`` for every redundant parameter."""
-        return [f"{name}: moves the spots like {' and '.join(like)}" if like else
+        return [f"{name}: moves {self.measured} like {' and '.join(like)}" if like else
                 f"{name}: the data do not see it" for name, like in self.partners.items()]
 
     @property
@@ -362,11 +364,33 @@ def analyze(rig: Rig, q: np.ndarray, dk: np.ndarray | None = None,
     q = np.atleast_2d(np.asarray(q, dtype=float))
     if q.shape[0] == 0:
         raise InputError("no poses to analyse.", hint="Give at least one pose.")
-    names = rig.parameters.names
     A = scaled_jacobian(rig, q, dk, options)
+    n_rows = A.shape[0]
+    return analyze_matrix(A, rig, q.shape[0], n_rows, options.sigma(rig), options,
+                          min_poses(rig) if n_rows < len(rig.parameters) else None)
+
+
+def analyze_matrix(A: np.ndarray, rig: Rig, n_poses: int, n_rows: int, sigma: float,
+                   options: AnalysisOptions = AnalysisOptions(), fewest_poses: int | None = None,
+                   measured: str = "the spots") -> IdentifiabilityReport:
+    """The report of a prior-scaled Jacobian ``A`` (r, p) of the rig's selection: the rank rule, base set, null
+    directions, correlations and indices of :func:`analyze`, for any measurement kind.
+
+    Args:
+        A: (r, p) [m per scaled unit]; its rows may be compressed (``Qᵀ A`` with ``Q`` orthonormal: the rows of a
+            kind's Jacobian with its nuisance projected out), which changes none of the figures.
+        rig: The rig whose selection names the columns.
+        n_poses: Number of poses.
+        n_rows: Measurement rows behind ``A``.
+        sigma: The noise of the rule [m] (raised to :data:`SIGMA_FLOOR`).
+        options: Tolerances and the base-set method.
+        fewest_poses: The fewest poses that could give full rank, when ``n_rows`` is below ``p``.
+        measured: What the data measure, for the messages.
+    """
+    names = rig.parameters.names
+    sigma = max(float(sigma), SIGMA_FLOOR)
     _, s, Vt = np.linalg.svd(A, full_matrices=False)
     s = np.concatenate([s, np.zeros(len(names) - s.size)])  # fewer rows than parameters
-    sigma = options.sigma(rig)
     threshold = rank_threshold(s, sigma, options.std_multiple, options.rtol)
     rank = numerical_rank(s, threshold)
     base = identifiable_base(A, rank, threshold, options.base_method, rig)
@@ -374,16 +398,15 @@ def analyze(rig: Rig, q: np.ndarray, dk: np.ndarray | None = None,
     in_null = np.sum(V_null**2, axis=1) > options.null_tol
     directions = null_directions(A, base, names, options.term_threshold, options.max_terms)
     base_names = tuple(names[i] for i in base)
-    n_rows = A.shape[0]
     return IdentifiabilityReport(
-        parameters=names, n_poses=q.shape[0], n_rows=n_rows, rank=rank, singular_values=s, threshold=threshold,
+        parameters=names, n_poses=n_poses, n_rows=n_rows, rank=rank, singular_values=s, threshold=threshold,
         noise_sigma=sigma, condition_number=float(s[0] / s[-1]) if rank == len(names) else float("inf"),
-        indices=observability_indices(s, q.shape[0], rank),
+        indices=observability_indices(s, n_poses, rank),
         unidentifiable=tuple(n for n, bad in zip(names, in_null) if bad), null_space=directions,
         correlated=correlated_pairs(A[:, base], base_names, options.correlation_threshold) if base else (),
         base=base_names, redundant=tuple(n for n in names if n not in set(base_names)),
-        min_poses=min_poses(rig) if rank < len(names) and n_rows < len(names) else None,
-        options=options)
+        min_poses=fewest_poses if rank < len(names) and n_rows < len(names) else None,
+        options=options, measured=measured)
 
 
 def identifiable_base(A: np.ndarray, rank: int, threshold: float, method: str, rig: Rig) -> tuple[int, ...]:

@@ -11,17 +11,18 @@ from calib.cli.common import (FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, con
                               print_selection, VERBOSE_OPT, refuse, resolve_rig_paths, spots_only)
 from calib.errors import InputError
 
-def _poses_for_analysis(rig, measurements: Optional[Path], poses: Optional[int], seed: int):
-    """The poses to analyse: a measurement file's, or N random measurable ones (default 150)."""
+def _design_data(rig, measurements: Optional[Path], poses: Optional[int], seed: int):
+    """The design to analyse: a measurement file's (its poses and labels), or N random poses valid for the kind
+    (default 150) with their noise-free nominal data."""
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     import numpy as np
 
-    from calib.measurements.dataset import read_measurements
-    from calib.measurements.simulation import sample_poses
+    from calib.analysis.kind_analysis import sample_design_data
+    from calib.measurements.kinds import read_data
 
     if measurements is not None:
-        return read_measurements(measurements, rig).q
-    return sample_poses(rig, 150 if poses is None else poses, np.random.default_rng(seed))
+        return read_data(measurements, rig)
+    return sample_design_data(rig, 150 if poses is None else poses, np.random.default_rng(seed))
 
 
 @app.command()
@@ -30,10 +31,12 @@ def analyze(
     ctx: typer.Context,
     urdf: Optional[Path] = URDF_OPT,
     setup: Optional[Path] = SETUP_OPT,
-    measurements: Optional[Path] = typer.Option(None, "--measurements", help="Analyse the poses of this measurement "
-                                                                              "file (its spots are not used)."),
-    poses: Optional[int] = typer.Option(None, "--poses", min=1, help="Analyse N random measurable poses drawn with "
-                                                                     "--seed (default 150)."),
+    measurements: Optional[Path] = typer.Option(None, "--measurements", help="Analyse the poses (and labels) of this "
+                                                                              "measurement file (its measured values "
+                                                                              "are not used)."),
+    poses: Optional[int] = typer.Option(None, "--poses", min=1, help="Analyse N random poses valid for the setup's "
+                                                                     "measurement kind, drawn with --seed (default "
+                                                                     "150)."),
     seed: int = SEED_OPT,
     full: bool = typer.Option(False, "--full", help="Analyse the generic model (all six parameters on every joint "
                                                     "origin) instead of the setup's selection."),
@@ -45,11 +48,15 @@ def analyze(
     verbose: bool = VERBOSE_OPT,
     force: bool = FORCE_OPT,
 ) -> None:
-    """Identifiability: rank, singular values, observability indices, null space, correlations, base parameters."""
+    """Identifiability for any measurement kind: rank after the gauge and the nuisance, singular values,
+    observability indices, null space, correlations, base parameters, and the predicted held-out accuracy."""
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     import json
 
-    from calib.analysis.identifiability import AnalysisOptions, analyze as run_analysis
+    import numpy as np
+
+    from calib.analysis.identifiability import AnalysisOptions
+    from calib.analysis.kind_analysis import analyze_kind, sample_design_data
     from calib.analysis.base_parameters import write_base_setup
     from calib.files import atomic_write, check_writable
     from calib.analysis.auto_selection import load_calibration_rig
@@ -67,17 +74,19 @@ def analyze(
             check_writable(out, force=force, inputs=inputs)
     rig, selection = load_calibration_rig(urdf, setup)
     print_selection(selection, verbose)
-    spots_only(rig, "analyze")
     if full:
         rig = rig.with_parameters(rig.parameter_set("full"))  # the generic model, gimbal-free (local)
-    q = _poses_for_analysis(rig, measurements, poses, seed)
-    report = run_analysis(rig, q, options=options)
-    console.print(report.to_text(), markup=False, highlight=False, soft_wrap=True)
+    data = _design_data(rig, measurements, poses, seed)
+    reference = sample_design_data(rig, len(data), np.random.default_rng([seed, 1]))  # held-out poses, seeded
+    analysis = analyze_kind(rig, data, options, reference)
+    report = analysis.report
+    console.print(analysis.to_text(), markup=False, highlight=False, soft_wrap=True)
     if json_out is not None:
-        atomic_write(json_out, json.dumps(report.as_dict(), indent=2) + "\n", force=force, inputs=inputs)
+        atomic_write(json_out, json.dumps(analysis.as_dict(), indent=2) + "\n", force=force, inputs=inputs)
         console.print(f"wrote {json_out}", markup=False, highlight=False, soft_wrap=True)
     if base_setup is not None:
-        source = f"measurements {measurements}" if measurements is not None else f"{len(q)} random poses, seed {seed}"
+        source = (f"measurements {measurements}" if measurements is not None else
+                  f"{len(data)} random poses, seed {seed}")
         write_base_setup(rig, report.base, base_setup, force=force,
                          comments=[f"base parameter set ({len(report.base)} of {report.n_parameters}, rule "
                                    f"'{base_method}') from calib analyze on {source}",

@@ -43,6 +43,8 @@ from calib.model.rig import Rig
 from calib.model.transforms import rot
 
 NAME = "flush"
+MEASURED = "the contacts"
+"""What the kind measures, in messages (``calib analyze``: "moves the contacts like ...")."""
 GAUGE = "base"
 """The planes absorb the base motions a flush contact cannot see (:func:`calib.analysis.gauge.gauge_names`)."""
 DEFAULT_SELECTION = "all"
@@ -450,11 +452,9 @@ def sample_poses(rig: Rig, n: int, rng: np.random.Generator, dk: np.ndarray | No
     dk = np.zeros(len(rig.parameters)) if dk is None else np.asarray(dk, dtype=float)
     offset = options(rig).offset
 
-    def residual_of(k: int):
-        gap = _contact_gap(rig, dk, offset, normals[[k]], d[[k]], np.zeros((1, 3)))
-        return lambda q, rows: gap(q, np.zeros(len(q), dtype=int))
+    gap = _contact_gap(rig, dk, offset, normals, d, np.zeros((len(labels), 3)))
 
-    q, _ = ik.reach_targets(rig, residual_of, len(labels), n, rng, lambda k: f"plane '{labels[k]}' (flush)",
+    q, _ = ik.reach_targets(rig, gap, len(labels), n, rng, lambda k: f"plane '{labels[k]}' (flush)",
                             "measurement.planes")
     return q
 

@@ -38,6 +38,8 @@ from calib.model.chain import point_velocities
 from calib.model.rig import Rig
 
 NAME = "plane"
+MEASURED = "the touches"
+"""What the kind measures, in messages (``calib analyze``: "moves the touches like ...")."""
 GAUGE = "base"
 """The planes absorb a rigid motion of the base (:func:`calib.analysis.gauge.gauge_names`)."""
 DEFAULT_SELECTION = "all"
@@ -334,10 +336,10 @@ def sample_poses(rig: Rig, n: int, rng: np.random.Generator, dk: np.ndarray | No
     normals = np.array([planes[k][0] for k in labels])
     d = np.array([planes[k][1] for k in labels])
 
-    def residual_of(k: int):
-        return lambda q, rows: _heights(rig, dk, offset, normals[[k]], d[[k]])(q, np.zeros(len(q), dtype=int))
+    def residual(q: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        return _heights(rig, dk, offset, normals, d)(q, targets)
 
-    q, _ = ik.reach_targets(rig, residual_of, len(labels), n, rng, lambda k: f"plane '{labels[k]}'",
+    q, _ = ik.reach_targets(rig, residual, len(labels), n, rng, lambda k: f"plane '{labels[k]}'",
                             "measurement.planes")
     return q
 

@@ -44,6 +44,8 @@ from calib.model.rig import Rig
 from calib.model.transforms import rot
 
 NAME = "points"
+MEASURED = "the marker positions"
+"""What the kind measures, in messages (``calib analyze``: "moves the marker positions like ...")."""
 GAUGE = "base"
 """The tracker pose absorbs a rigid motion of the base (:func:`calib.analysis.gauge.gauge_names`)."""
 DEFAULT_SELECTION = "all"

@@ -44,6 +44,8 @@ from calib.model.chain import point_velocities
 from calib.model.rig import Rig
 
 NAME = "poses"
+MEASURED = "the tool poses"
+"""What the kind measures, in messages (``calib analyze``: "moves the tool poses like ...")."""
 GAUGE = "base"
 """The base-side transform absorbs a rigid motion of the base (:func:`calib.analysis.gauge.gauge_names`)."""
 DEFAULT_SELECTION = "all"

@@ -50,6 +50,8 @@ from calib.measurements.units import check_setup_lengths
 from calib.model.rig import Rig
 
 NAME = "sockets"
+MEASURED = "the ball positions"
+"""What the kind measures, in messages (``calib analyze``: "moves the ball positions like ...")."""
 GAUGE = "base"
 """The nuisance parameters absorb a rigid motion of the base: the errors of every origin up to the first
 movable joint's are the gauge (:func:`calib.analysis.gauge.gauge_names`)."""
@@ -490,10 +492,10 @@ def sample_poses(rig: Rig, n: int, rng: np.random.Generator, dk: np.ndarray | No
                              f"farther from the base than the arm's {reach:.3f} m of links.", path=rig.setup.path,
                              key="measurement.sockets", hint="Move it within the arm's reach.")
 
-    def residual_of(k: int):
-        return lambda q, rows: rig.model.tool_placements(q, dk)[:, 0, :3, 3] - centres[k]
+    def residual(q: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        return rig.model.tool_placements(q, dk)[:, 0, :3, 3] - centres[targets]
 
-    q, _ = ik.reach_targets(rig, residual_of, len(keys), n, rng,
+    q, _ = ik.reach_targets(rig, residual, len(keys), n, rng,
                             lambda k: f"socket '{keys[k][1]}' of placement '{keys[k][0]}' at {centres[k].tolist()} m",
                             "measurement.sockets")
     return q

@@ -17,6 +17,8 @@ from calib.measurements.simulation import sample_poses as measurable_poses
 from calib.model.rig import Rig
 
 NAME = "spots"
+MEASURED = "the spots"
+"""What the kind measures, in messages (``calib analyze``: "moves the spots like ...")."""
 DATA = MeasurementSet
 NOISE_MODEL = True
 """The kind's noise is the setup's ``[noise]`` model (``calib simulate --noise``), not a ``measurement.sigma``."""
