@@ -46,6 +46,8 @@ from calib.measurements.kinds.marks import (Lines, Model, SceneOptions, Spheres,
                                             point_error_scale, rms_3d, root_view)
 
 NAME = "points"
+MEASURED = "the marker positions"
+"""What the kind measures, in messages (``calib analyze``: "moves the marker positions like ...")."""
 GAUGE = "base"
 """The tracker pose absorbs a rigid motion of the base (:func:`calib.analysis.gauge.gauge_names`)."""
 DEFAULT_SELECTION = "all"
