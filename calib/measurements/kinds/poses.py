@@ -46,6 +46,8 @@ from calib.measurements.kinds.marks import (AXES, Lines, Model, SceneOptions, Sp
                                             point_error_scale, rms_3d, root_view)
 
 NAME = "poses"
+MEASURED = "the tool poses"
+"""What the kind measures, in messages (``calib analyze``: "moves the tool poses like ...")."""
 GAUGE = "base"
 """The base-side transform absorbs a rigid motion of the base (:func:`calib.analysis.gauge.gauge_names`)."""
 DEFAULT_SELECTION = "all"

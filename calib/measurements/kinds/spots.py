@@ -24,6 +24,8 @@ from calib.model.screen import intersect
 from calib.model.transforms import inverse
 
 NAME = "spots"
+MEASURED = "the spots"
+"""What the kind measures, in messages (``calib analyze``: "moves the spots like ...")."""
 DATA = MeasurementSet
 NOISE_MODEL = True
 """The kind's noise is the setup's ``[noise]`` model (``calib simulate --noise``), not a ``measurement.sigma``."""
