@@ -42,7 +42,6 @@ REMAINING: dict[str, int] = {
     # branches at all, or when a listed file branches less than listed (lower its count then).
     "calib/cli/common.py": 1,  # spots_only: goes when every command takes every kind (kindsim)
     "calib/cli/run.py": 1,  # spots-only flags of `calib run` (onerun)
-    "calib/model/rig.py": 1,  # the laser module is built for spots setups only (oneview: the instrument)
     "calib/model/setup_file.py": 1,  # the link key each kind names (sets)
     "calib/report/outputs.py": 1,  # the spots outputs or the kinds' outputs (onerun)
     "calib/runs/kinds.py": 6,  # optional observation methods, sockets' placements (onerun)

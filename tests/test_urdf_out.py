@@ -136,7 +136,7 @@ def test_calibrated_urdf_is_the_users_file_with_new_origins(urdf, mount, error_m
         assert text.count(tag) == source.count(tag)
     model = pin.buildModelFromXML(text)
     q = sample_poses(rig, 5, rng, dk_true=dk)
-    mount_M_laser = rig.actual_placements(dk)[-1] @ rig.lasers[0][1]  # the module, placed by the setup
+    mount_M_laser = rig.actual_placements(dk)[-1] @ rig.tool_frames[0][1]  # the module, placed by the setup
     for qi in q:
         root_M_laser = np.linalg.inv(rig.world_M_root) @ rig.model.tool_placements(qi[None], dk)[0, 0]
         np.testing.assert_allclose(_pin_root_M(model, mount, rig, qi), root_M_laser @ np.linalg.inv(mount_M_laser),

@@ -1,5 +1,9 @@
-"""The calibration rig: a URDF chain, its laser module, the screen and the
-selected error parameters, ready to compute spots and the Jacobian of eq. (13).
+"""The calibration rig: a URDF chain, its tool frames and the selected error parameters (the robot and its
+errors), plus, for laser spots, the screen (the spots kind's instrument), ready to compute frame placements,
+spots and the Jacobian of eq. (13).
+
+The other kinds' instruments (a tracker's pose, the sockets, the planes) are not on the rig: they are the nuisance
+parameters of the kind's observation (:mod:`calib.measurements.kinds`).
 
 :func:`load_rig` is the one entry point from files. A :class:`Rig` never
 changes; :meth:`Rig.with_parameters` returns a new one with another selection.
@@ -32,18 +36,19 @@ TOOL_JOINT = "tool"
 
 @dataclass(frozen=True, eq=False)
 class Rig:
-    """Everything needed to predict the spots of a pose.
+    """The robot, its chain and its errors: everything needed to place the tool frames of a pose.
 
     Attributes:
         robot: The parsed URDF.
         setup: The parsed setup.
-        chain: URDF joints from the root to the module (the module's own fixed
-            joint last, when the module is in the URDF).
-        origins: The parameterised joint origins, root first; the last is the
-            module's (spots) or the measured link's fixed joint (other kinds).
-        lasers: ``(name, module_M_laser)`` per tool frame, (4, 4) each: the
-            lasers for spots, the measured link (identity) for other kinds.
-        screen: The screen and its measurable area (None unless the kind is spots).
+        chain: URDF joints from the chain's base to its last link (the laser module's own fixed joint last when
+            the module is in the URDF; the measured link's otherwise).
+        origins: The parameterised joint origins, root first; the last is the fixed joint the tool frames hang
+            from (the laser module's, or the measured link's).
+        tool_frames: ``(name, last_M_frame)`` per tool frame, (4, 4) each, in the frame of the last origin: the
+            lasers of a laser module, or the measured link itself (one identity frame) for the other kinds.
+        screen: The screen and its measurable area, the laser spots' instrument (None for a kind whose instrument
+            is its observation's nuisance parameters).
         parameters: The selected error parameters: the layout of ``dk``.
             For ``preset = "auto"`` this is the full six-per-origin model
             until :func:`calib.analysis.auto_selection.resolve_parameters`
@@ -57,7 +62,7 @@ class Rig:
     setup: Setup
     chain: tuple[Joint, ...]
     origins: tuple[Origin, ...]
-    lasers: tuple[tuple[str, np.ndarray], ...]
+    tool_frames: tuple[tuple[str, np.ndarray], ...]
     screen: Screen | None
     parameters: ParameterSet
     joints: tuple[Joint, ...]
@@ -68,7 +73,7 @@ class Rig:
     @cached_property
     def model(self) -> KinematicModel:
         """The error-augmented model of the selected parameters (nominal placements)."""
-        return KinematicModel(self.origins, self.lasers, self.world_M_root, self.parameters)
+        return KinematicModel(self.origins, self.tool_frames, self.world_M_root, self.parameters)
 
     @property
     def world_M_root(self) -> np.ndarray:
@@ -90,12 +95,24 @@ class Rig:
         return tuple(j.name for j in self.joints)
 
     @property
+    def lasers(self) -> tuple[tuple[str, np.ndarray], ...]:
+        """The tool frames under the laser spots' name (``(name, module_M_laser)`` per laser)."""
+        return self.tool_frames
+
+    @property
+    def frame_names(self) -> tuple[str, ...]:
+        """The tool frames' names: the lasers, or the measured link."""
+        return tuple(name for name, _ in self.tool_frames)
+
+    @property
     def laser_names(self) -> tuple[str, ...]:
-        return tuple(name for name, _ in self.lasers)
+        """:attr:`frame_names` under the laser spots' name (the columns of a spots file)."""
+        return self.frame_names
 
     @property
     def n_lasers(self) -> int:
-        return len(self.lasers)
+        """Number of tool frames (the lasers of a laser module)."""
+        return len(self.tool_frames)
 
     @property
     def lower(self) -> np.ndarray:
@@ -143,7 +160,7 @@ class Rig:
 
     def with_parameters(self, parameters: ParameterSet) -> "Rig":
         """The same rig with another parameter selection."""
-        return Rig(self.robot, self.setup, self.chain, self.origins, self.lasers, self.screen, parameters,
+        return Rig(self.robot, self.setup, self.chain, self.origins, self.tool_frames, self.screen, parameters,
                    self.joints, self._labels, self.preset)
 
     def parameter_set(self, preset: str, names: tuple[str, ...] = (), error_model: str | None = None) -> ParameterSet:
@@ -240,7 +257,7 @@ class Rig:
         virtual joints, whose configuration is the joint values alone.
         """
         empty = ParameterSet((), len(self.origins), self.parameters.error_model)
-        return KinematicModel(self.origins, self.lasers, self.world_M_root, empty,
+        return KinematicModel(self.origins, self.tool_frames, self.world_M_root, empty,
                               offsets=self.parameters.offsets(self._dk(dk)))
 
     def pinocchio_model(self, dk: np.ndarray | None = None) -> pin.Model:
@@ -284,7 +301,7 @@ def build_rig(robot: Robot, setup: Setup, *, check_reach: bool = True) -> Rig:
             path from the root, a joint on the chain is refused, or no beam of
             the nominal robot reaches the screen (:func:`calib.model.reach.check_reachable`).
     """
-    if setup.measurement.kind != "spots":
+    if not setup.measurement.instrument:  # the set names its measured link: no module, no screen
         return _build_tool_rig(robot, setup)
     spec = setup.module
     base = setup.chain.base

@@ -148,7 +148,7 @@ def _module_poses(rig: Rig, q: np.ndarray, dk: np.ndarray) -> np.ndarray | None:
         return None
     model = rig.pinocchio_model(dk)
     data = model.createData()
-    name, module_M_laser = rig.lasers[0]
+    name, module_M_laser = rig.tool_frames[0]
     frame = model.getFrameId(name)
     laser_M_module = inverse(module_M_laser)
     out = np.empty((len(q), 4, 4))
