@@ -155,3 +155,47 @@ def test_figures_units():
     figures = flush.FlushFigures.of(np.array([[0.001, math.radians(1.0), 0.0], [-0.001, -math.radians(1.0), 0.0]]))
     doc = figures.as_dict()
     assert abs(doc["height_rms_mm"] - 1.0) < 1e-12 and abs(doc["roll_rms_deg"] - 1.0) < 1e-12
+
+
+def _known_rig(rig, tmp_path, planes: str):
+    """The TALOS rig whose setup adds ``[measurement] planes = {...}`` (known planes)."""
+    text = SETUP.read_text().replace("[measurement]\n", f"[measurement]\nplanes = {planes}\n", 1)
+    setup = tmp_path / "talos_known.toml"
+    setup.write_text(text)
+    return load_rig(URDF, setup)
+
+
+def test_known_planes_jacobian_matches_finite_differences(rig, tmp_path):
+    """Plane t fixed (no unknowns), plane u estimated with a prior on d and on its normal (3 rows)."""
+    known = _known_rig(rig, tmp_path, "{ t = { normal = [0, 0, 1], d = 0.9 }, u = { normal = [0, 0.1, 1], d = 1.0, "
+                                      "sigma_d = 0.002, sigma_normal = 0.01 } }")
+    rng = np.random.default_rng(0)
+    q = rng.uniform(-0.4, 0.4, (10, len(known.joints)))
+    data = flush.FlushSet(known.joint_names, q, np.array(["t"] * 6 + ["u"] * 4))
+    obs = flush.observe(known, data)
+    assert obs.nuisance.names == ("contact.cx", "contact.cy", "plane.u.a", "plane.u.b", "plane.u.d")
+    assert obs.n_data == 30 + 3 and obs.data_residual(np.zeros(obs.n_data)).shape == (10, 3)
+    x = np.concatenate([rng.normal(0, 3e-3, len(known.parameters)), obs.nuisance.initial +
+                        rng.normal(0, 2e-2, len(obs.nuisance))])
+    assert_jacobian_matches_fd(obs, x, len(known.parameters))
+    e = obs.evaluate(x[:len(known.parameters)], x[len(known.parameters):])[0]
+    nu = x[len(known.parameters):]
+    assert np.isclose(e[30], 1e-3 / 0.002 * (1.0 - nu[4]))  # the prior row of d, weighed sigma / sigma_d
+
+
+def test_round_trip_with_the_table_known(rig, real, tmp_path):
+    """The table given at its true place (fixed): offsets and tilts recovered as with the table estimated."""
+    offsets, dk, tilts, table = _truth(rig)
+    n, d = table["table"]
+    values = ", ".join(repr(float(v)) for v in n)
+    known = _known_rig(rig, tmp_path, f"{{ table = {{ normal = [{values}], d = {float(d)!r} }} }}")
+    known = known.with_parameters(known.parameter_set("custom", offsets.parameters.names, error_model="local"))
+    train = _flush_poses(rig, real, 2, 40)
+    run = calibrate_kind(known, flush.FlushSet(known.joint_names, train.q, train.plane), KindRunOptions(use_prior=False))
+    assert run.converged and len(run.result.nuisance_estimate) == 2  # the tilts only
+    estimate = dict(zip(run.base.parameters.names, run.result.dk))
+    truth = dict(zip(offsets.parameters.names, dk))
+    assert max(abs(estimate[name] - truth[name]) for name in estimate) < 1e-7
+    assert np.abs(run.result.nuisance_estimate - tilts).max() < 1e-7
+    normal, d_fit = run.geometry.planes["table"]
+    assert np.allclose(normal, n, atol=1e-15) and d_fit == d

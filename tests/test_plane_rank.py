@@ -82,3 +82,89 @@ def test_three_tilted_planes_see_every_direction():
     data = plane.simulate(rig, rng.uniform(lo, hi, (300, len(lo))), dk, np.array([0.01, -0.02, 0.11]), planes,
                           np.array(list(planes))[np.arange(300) % 3], rng, 1e-4)
     assert unseen_directions(rig, data) == ()
+
+
+KNOWN_TABLE = 'planes = { table = { normal = [0, 0, 1], d = 0.030 } }\n'
+LENGTHS = ('[parameters]\npreset = "custom"\nestimate = ["joint2.z", "joint3.x", "joint4.x", "joint4.z", "joint5.x", '
+           '"joint2.beta", "joint3.beta"]\n')
+
+
+def _z1_rig(tmp_path, extra: str, name: str = "z1_known.toml"):
+    setup = tmp_path / name
+    setup.write_text(SETUP + extra)
+    return load_rig(Z1, setup), setup
+
+
+def test_a_known_table_makes_the_scale_seen(tmp_path):
+    """The same 60 touches: with the table's distance given (fixed, or with a σ) nothing is refused any more."""
+    _, _, _, data = _z1_table(tmp_path)
+    fixed, _ = _z1_rig(tmp_path, KNOWN_TABLE)
+    assert unseen_directions(fixed, data) == ()
+    with_sigma, _ = _z1_rig(tmp_path, KNOWN_TABLE.replace("d = 0.030", "d = 0.030, sigma_d = 0.0005"), "z1_s.toml")
+    assert unseen_directions(with_sigma, data) == ()
+    obs = plane.PlaneObservation(fixed, data)
+    assert not any(n.startswith("plane.") for n in obs.nuisance.names)  # fixed: no plane unknowns
+    assert obs.distances(obs.nuisance.initial)[0] == 0.030
+    obs_s = plane.PlaneObservation(with_sigma, data)
+    assert obs_s.nuisance.names[-3:] == ("plane.table.a", "plane.table.b", "plane.table.d")
+    assert obs_s.n_data == len(data) + 1  # one prior row for d
+
+
+def test_the_refusal_names_a_known_plane(tmp_path):
+    _, setup, csv, _ = _z1_table(tmp_path)
+    result = CliRunner().invoke(app, ["run", "--urdf", str(Z1), "--setup", str(setup), "--measurements", str(csv),
+                                      "--out", str(tmp_path / "out")])
+    text = " ".join(result.output.split())
+    assert result.exit_code == 2 and "measurement.planes = { table = { normal = [0, 0, 1], d = 0.030 } }" in text
+    assert "sigma_d" in text
+
+
+def _lengths_case(tmp_path, extra: str, noise: float):
+    """Link lengths and joint offsets of the Z1 (errors 2 mm / 0.2 deg), 60 touches of the table z = 30 mm."""
+    rig, _ = _z1_rig(tmp_path, extra + LENGTHS, "z1_lengths.toml")
+    rng = np.random.default_rng(0)
+    dk = rng.uniform(-1, 1, len(rig.parameters)) * rig.parameters.scale(0.002, np.deg2rad(0.2))
+    lo, hi = rig.sampling_ranges.T
+    data = plane.simulate(rig, rng.uniform(lo, hi, (300, len(lo))), dk, np.array([0.05, 0.0, 0.0]),
+                          {"table": (np.array([0.0, 0.0, 1.0]), 0.030)}, np.array(["table"] * 300), rng, noise)
+    inside = np.flatnonzero(np.all((data.q >= lo) & (data.q <= hi), axis=1))
+    return rig, dk, data.subset(inside[:60])
+
+
+def test_a_known_table_recovers_the_link_lengths(tmp_path):
+    """Without the table's distance the selection is refused (the scale, and the height of joint 2, are not
+    seen); with it, noise-free touches give the tool point within 0.2 mm of the truth over the workspace, where
+    the nominal robot is 2.8 mm off, and the table stays where the setup says."""
+    from calib.errors import IdentifiabilityError
+    from calib.measurements.kinds.geometry import geometry
+    from calib.runs.kinds import fit
+
+    rig, dk, data = _lengths_case(tmp_path, "", 0.0)
+    try:
+        fit(rig, data)
+        raise AssertionError("the selection without a known table was accepted")
+    except IdentifiabilityError as error:
+        assert "joint2.z" in str(error)
+    rig, dk, data = _lengths_case(tmp_path, KNOWN_TABLE, 0.0)
+    cal = fit(rig, data)
+    assert cal.result.converged
+    lo, hi = rig.sampling_ranges.T
+    q = np.random.default_rng(5).uniform(lo, hi, (184, len(lo)))
+
+    def points(d, offset):
+        M = rig.model.tool_placements(q, d)[:, 0]
+        return M[:, :3, :3] @ offset + M[:, :3, 3]
+
+    true = points(dk, np.array([0.05, 0.0, 0.0]))
+    rms = lambda p: float(np.sqrt(np.mean(np.sum((p - true) ** 2, axis=1))))  # noqa: E731
+    nominal = rms(points(np.zeros_like(dk), np.array([0.05, 0.0, 0.0])))
+    calibrated = rms(points(cal.result.dk, cal.result.nuisance_estimate[:3]))
+    assert nominal > 2.5e-3 and calibrated < 0.2e-3, (nominal, calibrated)
+    normal, d = geometry(Problem_observation(cal, data), cal.result.nuisance_estimate).planes["table"]
+    assert d == 0.030 and np.allclose(normal, [0.0, 0.0, 1.0])
+
+
+def Problem_observation(cal, data):
+    from calib.estimators.problem import Problem
+
+    return Problem(cal.rig, data).observation

@@ -366,8 +366,10 @@ def refuse_unseen(rig: Rig, data) -> None:
         f"tracker of the point on the same poses gives {first.reference_rank}; scaled units 10 mm, 1 deg): {shown}. "
         "The fit would converge and the calibrated URDF be wrong away from the data.",
         unidentifiable=tuple(d.terms[0][0] for d in unseen), path=rig.setup.path, key="measurement",
-        hint="Add measurements that see it (for planes: a second plane at another height or tilt, or a second kind "
-             "of measurement), or estimate a smaller selection (parameters.estimate without these parameters).")
+        hint="Add measurements that see it (for planes: a second plane at another height or tilt, a known plane "
+             "in the setup, measurement.planes = { table = { normal = [0, 0, 1], d = 0.030 } } (fixed, or with "
+             "sigma_d [m] / sigma_normal [rad] as a prior), or a second kind of measurement), or estimate a smaller "
+             "selection (parameters.estimate without these parameters).")
 
 
 @single_threaded

@@ -11,7 +11,7 @@ Setup::
     offset = [0.0, 0.0, -0.12]                # [m] the contact frame's origin in that link (fixed)
     sigma = 0.001                             # [m] of height (optional)
     sigma_angle = 0.001                       # [rad] of roll and pitch (optional)
-    planes = { table = { normal = [0.0, 0.0, 1.0], d = 0.72 } }  # simulation only (default: three planes)
+    planes = { table = { normal = [0.0, 0.0, 1.0], d = 0.72 } }  # known planes (optional)
 
 The contact frame is ``C = contact_link · Trans(offset) · Rx(cx) · Ry(cy)``: its z axis is the face's
 normal. The two tilts ``contact.cx, contact.cy`` [rad] are nuisance; the offset is fixed, because its
@@ -23,6 +23,9 @@ frames' mean z axis) and a distance ``d`` [m], in the chain's base frame (``n ·
 Residuals per pose, with ``n_C = R_Cᵀ n``: the height ``n · p_C - d`` [m], the roll
 ``atan2(n_C,y, n_C,z)`` and the pitch ``-asin(n_C,x)`` [rad], each 0 when flush. The angles are
 weighed by ``w = sigma / sigma_angle`` [m/rad], so that every row is in metres of equal noise.
+
+A plane named in ``planes`` is known, as for the ``plane`` kind (:func:`calib.measurements.kinds.plane.known_planes`):
+fixed, or estimated with a prior (``sigma_d`` [m], ``sigma_normal`` [rad]) whose rows follow the poses' rows.
 """
 
 from __future__ import annotations
@@ -37,7 +40,7 @@ from calib.errors import SetupError
 from calib.measurements.kinds import ik
 from calib.measurements.kinds.base import Nuisance, gauss_newton_nuisance
 from calib.measurements.kinds.instrument import planes as setup_or_default_planes
-from calib.measurements.kinds.plane import PlaneSet, plane_basis, read_plane_poses
+from calib.measurements.kinds.plane import KnownPlane, Planes, PlaneSet, known_planes, plane_basis, read_plane_poses
 from calib.model.chain import point_velocities, skew
 from calib.model.rig import Rig
 from calib.model.transforms import rot
@@ -167,35 +170,48 @@ class FlushObservation:
             ``data``'s labels must be among its planes.
     """
 
-    def __init__(self, rig: Rig, data: FlushSet, like: "FlushObservation | None" = None) -> None:
+    def __init__(self, rig: Rig, data: FlushSet, like: "FlushObservation | None" = None,
+                 known: dict[str, KnownPlane] | None = None) -> None:
         self.rig, self.data = rig, data
         self.options = options(rig)
         self.sigma = self.options.sigma
-        self.n_data = 3 * len(data)
+        known = known_planes(rig) if known is None else known
         labels = data.planes if like is None else like.labels
         unknown = sorted(set(data.plane.tolist()) - set(labels))
         if unknown:
             raise ValueError(f"planes {unknown} are not among the calibration's {list(labels)}")
         self.labels = labels
         self.index = np.array([labels.index(label) for label in data.plane], dtype=int)
-        names, initial, groups = ["contact.cx", "contact.cy"], [np.zeros(2)], {"contact": (0, 2)}
         if like is not None:
-            self.frames = like.frames
-            initial = [like.nuisance.initial]
+            self.planes, self.nuisance = like.planes, like.nuisance
         else:
             R, p = self._contact(np.zeros(len(rig.parameters)), np.zeros(2))
-            self.frames = []
-            for k in range(len(labels)):
+            frames, fitted = [], []
+            for k, label in enumerate(labels):
                 at = self.index == k
                 n0 = R[at][:, :, 2].mean(axis=0)
-                n0 /= np.linalg.norm(n0)
-                self.frames.append((n0, *plane_basis(n0)))
-                initial.append([0.0, 0.0, float(np.mean(p[at] @ n0))])
-        for k, label in enumerate(labels):
-            groups[f"plane.{label}"] = (2 + 3 * k, 5 + 3 * k)
-            names += [f"plane.{label}.{c}" for c in ("a", "b", "d")]
-        units = ("rad", "rad") + tuple(u for _ in labels for u in ("rad", "rad", "m"))
-        self.nuisance = Nuisance(tuple(names), units, np.concatenate(initial), groups)
+                n0 = known[label].normal if label in known else n0 / np.linalg.norm(n0)
+                frames.append((n0, *plane_basis(n0)))
+                fitted.append(float(np.mean(p[at] @ n0)))
+            self.planes = Planes(labels, frames, known, 2)
+            names, initial, groups = ["contact.cx", "contact.cy"], [np.zeros(2)], {"contact": (0, 2)}
+            units = ["rad", "rad"]
+            for k, label in enumerate(labels):
+                col = self.planes.cols[k]
+                if col < 0:
+                    continue
+                initial.append(self.planes.initial(k, fitted[k]))
+                groups[f"plane.{label}"] = (col, col + 3)
+                names += [f"plane.{label}.{c}" for c in ("a", "b", "d")]
+                units += ["rad", "rad", "m"]
+            self.nuisance = Nuisance(tuple(names), tuple(units), np.concatenate(initial), groups)
+        self.n_data = 3 * len(data) + self.planes.n_prior
+        """Rows of :meth:`evaluate`: three per pose, then the known planes' prior rows."""
+
+    @property
+    def frames(self) -> list:
+        """``(n0, u, v)`` of each plane (:class:`calib.measurements.kinds.plane.Planes`)."""
+        return self.planes.frames
 
     def _contact(self, dk: np.ndarray, tilts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(n, 3, 3) ``R_C`` and (n, 3) ``p_C`` of the contact frames in the base frame."""
@@ -212,23 +228,18 @@ class FlushObservation:
 
     def normals(self, nu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(planes, 3) unit normals and (planes, 3, 2) their derivatives with respect to ``a, b``."""
-        out, d_out = [], []
-        for k, (n0, u, v) in enumerate(self.frames):
-            a, b = nu[2 + 3 * k: 4 + 3 * k]
-            m = n0 + a * u + b * v
-            norm = np.linalg.norm(m)
-            n = m / norm
-            P = (np.eye(3) - np.outer(n, n)) / norm
-            out.append(n)
-            d_out.append(np.stack([P @ u, P @ v], axis=1))
-        return np.array(out), np.array(d_out)
+        return self.planes.normals(nu)
+
+    def distances(self, nu: np.ndarray) -> np.ndarray:
+        """(planes,) the planes' distances ``d`` [m]."""
+        return self.planes.distances(nu)
 
     def predicted(self, dk: np.ndarray, nu: np.ndarray) -> np.ndarray:
         """(n, 3) height [m], roll and pitch [rad] of each pose's contact frame against its plane."""
         R, p = self._contact(dk, nu[:2])
         n = self.normals(nu)[0][self.index]
         n_C = np.einsum("nji,nj->ni", R, n)
-        height = np.einsum("ni,ni->n", n, p) - nu[4::3][self.index]
+        height = np.einsum("ni,ni->n", n, p) - self.distances(nu)[self.index]
         return np.column_stack([height, np.arctan2(n_C[:, 1], n_C[:, 2]),
                                 -np.arcsin(np.clip(n_C[:, 0], -1.0, 1.0))])
 
@@ -243,7 +254,7 @@ class FlushObservation:
         normals, d_normals = self.normals(nu)
         n, dn = normals[self.index], d_normals[self.index]  # (N, 3), (N, 3, 2)
         n_C = np.einsum("nji,nj->ni", R, n)
-        height = np.einsum("ni,ni->n", n, p) - nu[4::3][self.index]
+        height = np.einsum("ni,ni->n", n, p) - self.distances(nu)[self.index]
         roll = np.arctan2(n_C[:, 1], n_C[:, 2])
         pitch = -np.arcsin(np.clip(n_C[:, 0], -1.0, 1.0))
         # d(roll, pitch) / d n_C: (N, 2, 3)
@@ -260,19 +271,23 @@ class FlushObservation:
         for c, dR in enumerate((R_l @ _drot("x", nu[0]) @ Ry, R_l @ Rx @ _drot("y", nu[1]))):
             J[:, 1:, n_dk + c] = np.einsum("nai,nji,nj->na", D, dR, n)
         # planes: dh = dn · p - dd, d n_C = R_Cᵀ dn
-        rows = np.arange(N)
-        cols = n_dk + 2 + 3 * self.index
+        rows = np.flatnonzero(self.planes.cols[self.index] >= 0)
+        cols = n_dk + self.planes.cols[self.index[rows]]
         for c in range(2):
-            J[rows, 0, cols + c] = np.einsum("ni,ni->n", dn[:, :, c], p)
-            J[rows, 1:, cols + c] = np.einsum("nai,nji,nj->na", D, R, dn[:, :, c])
+            J[rows, 0, cols + c] = np.einsum("ni,ni->n", dn[rows, :, c], p[rows])
+            J[rows, 1:, cols + c] = np.einsum("nai,nji,nj->na", D[rows], R[rows], dn[rows, :, c])
         J[rows, 0, cols + 2] = -1.0
         J[:, 1:] *= w
         predicted = np.column_stack([height, w * roll, w * pitch])
-        return -predicted.ravel(), J.reshape(3 * N, -1)
+        e, J = -predicted.ravel(), J.reshape(3 * N, -1)
+        if self.planes.n_prior:
+            e_p, J_p = self.planes.prior_rows(nu, self.sigma, J.shape[1], n_dk)
+            e, J = np.concatenate([e, e_p]), np.vstack([J, J_p])
+        return e, J
 
     def data_residual(self, e: np.ndarray) -> np.ndarray:
         """(n, 3) height [m], roll and pitch [rad] of each pose, signs flipped (``0 - predicted``)."""
-        r = np.array(e[: self.n_data], dtype=float).reshape(len(self.data), 3)
+        r = np.array(e[: 3 * len(self.data)], dtype=float).reshape(len(self.data), 3)
         r[:, 1:] /= self.options.weight
         return r
 
@@ -315,9 +330,9 @@ def _refit_planes(observation: FlushObservation, dk: np.ndarray, tilts: np.ndarr
     nu = np.array(observation.nuisance.initial, dtype=float)
     nu[:2] = tilts
     p = len(dk)
-    for _ in range(30):
+    for _ in range(30):  # a known plane with a σ keeps its prior rows; a fixed one has no columns
         e, J = observation.evaluate(dk, nu)
-        step = np.linalg.lstsq(J[:, p + 2:], e, rcond=None)[0]
+        step = np.linalg.lstsq(J[:, p + 2:], e, rcond=None)[0] if J.shape[1] > p + 2 else np.zeros(0)
         nu[2:] += step
         if np.linalg.norm(step) < 1e-13:
             break
@@ -387,7 +402,7 @@ def simulate(rig: Rig, q: np.ndarray, dk: np.ndarray, tilts: np.ndarray, planes:
         The set, and (n, 3) its heights [m], rolls and pitches [rad] on the actual robot.
     """
     data = FlushSet(rig.joint_names, np.asarray(q, dtype=float), np.asarray(labels).astype(str))
-    observation = FlushObservation(rig, data)
+    observation = FlushObservation(rig, data, known={})  # every plane a nuisance, set to the given one below
     nu = np.array(observation.nuisance.initial, dtype=float)
     nu[:2] = tilts
     normals = np.array([planes[label][0] for label in observation.labels], dtype=float)

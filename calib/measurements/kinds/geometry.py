@@ -143,13 +143,13 @@ def _geometry(observation, nu: np.ndarray) -> KindGeometry:
     if isinstance(observation, plane.PlaneObservation):
         normals = observation.normals(nu)[0]
         return KindGeometry("plane", offsets={"point": nu[:3].copy()},
-                            planes={label: (normals[k], float(nu[5 + 3 * k])) for k, label in
-                                    enumerate(observation.labels)})
+                            planes={label: (normals[k], float(d)) for k, (label, d) in
+                                    enumerate(zip(observation.labels, observation.distances(nu)))})
     if isinstance(observation, flush.FlushObservation):
         normals = observation.normals(nu)[0]
         return KindGeometry("flush", link_M_tool=flush.link_M_contact(observation.options.offset, nu[:2]),
-                            planes={label: (normals[k], float(nu[4 + 3 * k])) for k, label in
-                                    enumerate(observation.labels)})
+                            planes={label: (normals[k], float(d)) for k, (label, d) in
+                                    enumerate(zip(observation.labels, observation.distances(nu)))})
     raise TypeError(f"{type(observation).__name__} has no nuisance geometry")
 
 

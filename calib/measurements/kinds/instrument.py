@@ -1,8 +1,9 @@
 """The instrument a simulation places: setup keys for a tracker's pose, planned sockets and planes, and their
 documented defaults.
 
-The keys sit in ``[measurement]`` beside the kind's own (docs/measurements.md); a calibration does not use
-them (it estimates these as nuisance), ``calib simulate``, ``calib analyze`` and ``calib poses`` do. The
+The keys sit in ``[measurement]`` beside the kind's own (docs/measurements.md); ``calib simulate``, ``calib analyze``
+and ``calib poses`` use them, and a calibration estimates these as nuisance, except ``planes``: a plane and flush
+calibration takes the planes it names as known (:func:`calib.measurements.kinds.plane.known_planes`). The
 defaults depend only on the robot (fixed-seed draws of its nominal reach), so that sampled poses and the
 simulated data agree on them.
 """
@@ -74,11 +75,12 @@ def setup_planes(rig: Rig) -> dict[str, tuple[np.ndarray, float]] | None:
     out = {}
     for label, plane in table.items():
         key = f"measurement.planes.{label}"
-        ok = (isinstance(plane, dict) and set(plane) <= {"normal", "d"} and _numbers(plane.get("normal"), 3)
+        ok = (isinstance(plane, dict) and set(plane) <= {"normal", "d", "sigma_d", "sigma_normal"}
+              and _numbers(plane.get("normal"), 3)
               and _numbers([plane.get("d")], 1))
         if not ok or np.linalg.norm(plane["normal"]) == 0:
-            raise SetupError(f"'{key}' must be {{ normal = [x, y, z], d = metres }} with a nonzero normal, not "
-                             f"{plane!r}.", path=rig.setup.path, key=key)
+            raise SetupError(f"'{key}' must be {{ normal = [x, y, z], d = metres }} with a nonzero normal (and "
+                             f"optionally sigma_d [m], sigma_normal [rad]), not {plane!r}.", path=rig.setup.path, key=key)
         n = np.array(plane["normal"], dtype=float)
         out[str(label)] = (n / np.linalg.norm(n), float(plane["d"]))
     return out

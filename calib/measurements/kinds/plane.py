@@ -10,11 +10,18 @@ Setup::
     point_link = "tool0"          # the link the touching point is fixed to
     offset = [0.0, 0.0, 0.1]      # [m] nominal point in that link (optional; estimated)
     sigma = 0.0001                # [m] along the normal (optional)
-    planes = { table = { normal = [0.0, 0.0, 1.0], d = 0.03 } }  # simulation only (default: three planes)
+    planes = { table = { normal = [0.0, 0.0, 1.0], d = 0.03 } }  # known planes (optional; see below)
 
 Unknowns besides ``dk``: the point's offset in its link (``point.x, y, z`` [m]) and 3 per plane: the
 unit normal ``n = normalise(n0 + a u + b v)`` about a reference ``n0`` (a fit to the nominal points; ``u, v``
 span the plane) and the distance ``d`` [m] of the plane from the root origin (``plane.<label>.a, b, d``).
+
+A plane named in ``planes`` is known (:func:`known_planes`): fixed at the given normal and ``d`` (no nuisance),
+or, with ``sigma_d`` [m] and/or ``sigma_normal`` [rad], estimated about them with a Gaussian prior: one row
+``(sigma / sigma_d) (d_given - d)`` and two rows ``(sigma / sigma_normal) (0 - a)``, ``(0 - b)`` (``n0`` is then
+the given normal), after the measurement rows, weighed with the setup's ``sigma``. A known distance makes the
+overall scale of the arm visible, which one table with its distance estimated leaves to the noise
+(:func:`calib.analysis.gauge.unseen_directions`). Simulation places the same planes.
 
 Residual per pose: ``d - n · p_i``, the signed distance of the plane from the point.
 """
@@ -156,6 +163,122 @@ def check_held_out(train: PlaneSet, test: PlaneSet) -> None:
                                         "the calibration file.")
 
 
+@dataclass(frozen=True)
+class KnownPlane:
+    """A plane of the setup's ``planes`` key, ``n · p = d`` in the chain's base frame.
+
+    Attributes:
+        normal: (3,) unit normal.
+        d: Distance from the base frame's origin [m].
+        sigma_d: Prior σ of ``d`` [m]; None with ``sigma_normal`` None: the plane is fixed.
+        sigma_normal: Prior σ of the normal's tilt [rad], per axis.
+    """
+
+    normal: np.ndarray
+    d: float
+    sigma_d: float | None = None
+    sigma_normal: float | None = None
+
+    @property
+    def fixed(self) -> bool:
+        return self.sigma_d is None and self.sigma_normal is None
+
+
+def known_planes(rig: Rig) -> dict[str, KnownPlane]:
+    """The setup's ``[measurement] planes = { <label> = { normal = [..], d = .., sigma_d = .., sigma_normal = .. } }``
+    (``{}`` without the key).
+
+    Raises:
+        SetupError: a malformed plane (:func:`calib.measurements.kinds.instrument.setup_planes`) or a ``sigma_d`` /
+            ``sigma_normal`` that is not a positive number.
+    """
+    from calib.measurements.kinds.instrument import setup_planes
+
+    given = setup_planes(rig)
+    if not given:
+        return {}
+    table, out = rig.setup.measurement.options["planes"], {}
+    for label, (normal, d) in given.items():
+        sigmas = {}
+        for key in ("sigma_d", "sigma_normal"):
+            value = table[label].get(key)
+            if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float)) or
+                                      not (0 < value < math.inf)):
+                raise SetupError(f"'measurement.planes.{label}.{key}' must be a positive number "
+                                 f"({'metres' if key == 'sigma_d' else 'radians'}), not {value!r}.",
+                                 path=rig.setup.path, key=f"measurement.planes.{label}.{key}")
+            sigmas[key] = None if value is None else float(value)
+        out[label] = KnownPlane(normal, d, **sigmas)
+    return out
+
+
+class Planes:
+    """The planes of an observation and where their unknowns sit in the nuisance vector.
+
+    An estimated plane has 3 nuisance parameters ``a, b, d`` from ``start`` on (in label order); a fixed known
+    plane has none; a known plane with a σ is estimated, with prior rows (:meth:`prior_rows`).
+
+    Args:
+        labels: The planes, in order.
+        frames: ``(n0, u, v)`` per plane: the reference normal and two unit vectors spanning the plane.
+        known: The setup's known planes (:func:`known_planes`), by label.
+        start: Index of the first plane parameter in the nuisance vector.
+    """
+
+    def __init__(self, labels: tuple[str, ...], frames: list, known: dict[str, KnownPlane], start: int) -> None:
+        self.labels, self.frames = labels, frames
+        self.known = tuple(known.get(label) for label in labels)
+        cols, at = [], start
+        for plane in self.known:
+            cols.append(-1 if plane is not None and plane.fixed else at)
+            at += 0 if plane is not None and plane.fixed else 3
+        self.cols = np.array(cols, dtype=int)
+        self.size = at - start
+        self.n_prior = sum((k.sigma_d is not None) + 2 * (k.sigma_normal is not None)
+                           for k in self.known if k is not None)
+
+    def normals(self, nu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(planes, 3) unit normals and (planes, 3, 2) their derivatives with respect to ``a, b`` (0 if fixed)."""
+        out, d_out = [], []
+        for (n0, u, v), col in zip(self.frames, self.cols):
+            a, b = nu[col: col + 2] if col >= 0 else (0.0, 0.0)
+            m = n0 + a * u + b * v
+            norm = np.linalg.norm(m)
+            n = m / norm
+            P = (np.eye(3) - np.outer(n, n)) / norm
+            out.append(n)
+            d_out.append(np.stack([P @ u, P @ v], axis=1) if col >= 0 else np.zeros((3, 2)))
+        return np.array(out), np.array(d_out)
+
+    def distances(self, nu: np.ndarray) -> np.ndarray:
+        """(planes,) the distances ``d`` [m]."""
+        return np.array([nu[col + 2] if col >= 0 else known.d for col, known in zip(self.cols, self.known)])
+
+    def initial(self, k: int, d: float) -> list[float]:
+        """The starting ``a, b, d`` of plane ``k`` (``d`` fitted to the nominal data, or the known one)."""
+        known = self.known[k]
+        return [0.0, 0.0, d if known is None else known.d]
+
+    def prior_rows(self, nu: np.ndarray, sigma: float, n_columns: int, offset: int) -> tuple[np.ndarray, np.ndarray]:
+        """``e`` (r,) and ``J`` (r, n_columns) of the known planes' prior rows, weighed ``sigma / sigma_d`` and
+        ``sigma / sigma_normal``; ``offset`` is the column of ``nu[0]`` in ``J`` (after the robot's)."""
+        e, J = np.zeros(self.n_prior), np.zeros((self.n_prior, n_columns))
+        row = 0
+        for col, known in zip(self.cols, self.known):
+            if known is None or known.fixed:
+                continue
+            if known.sigma_d is not None:
+                w = sigma / known.sigma_d
+                e[row], J[row, offset + col + 2] = w * (known.d - nu[col + 2]), w
+                row += 1
+            if known.sigma_normal is not None:
+                w = sigma / known.sigma_normal
+                for c in range(2):
+                    e[row], J[row, offset + col + c] = -w * nu[col + c], w
+                    row += 1
+        return e, J
+
+
 def plane_basis(n0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Two unit vectors (3,) that complete the unit normal ``n0`` (3,) to an orthonormal basis."""
     helper = np.eye(3)[np.argmin(np.abs(n0))]
@@ -167,9 +290,11 @@ def plane_basis(n0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 class PlaneObservation:
     """Signed distances of the touching point to its plane."""
 
-    def __init__(self, rig: Rig, data: PlaneSet, like: "PlaneObservation | None" = None) -> None:
+    def __init__(self, rig: Rig, data: PlaneSet, like: "PlaneObservation | None" = None,
+                 known: dict[str, KnownPlane] | None = None) -> None:
         self.rig, self.data = rig, data
         self.options = options(rig)
+        known = known_planes(rig) if known is None else known
         self.sigma = self.options.sigma
         self.reference_offset = self.options.offset
         """(3,) the nominal point in its link [m]: where :func:`calib.analysis.gauge.unseen_directions` looks."""
@@ -180,22 +305,37 @@ class PlaneObservation:
             raise ValueError(f"planes {unknown} are not among the calibration's {list(labels)}")
         self.labels = labels
         self.index = np.array([labels.index(label) for label in data.plane], dtype=int)
+        if like is not None:
+            self.planes = like.planes
+            self.nuisance = like.nuisance
+            self.n_data = len(data) + self.planes.n_prior
+            return
         p = self.points(np.zeros(len(rig.parameters)), self.options.offset)
-        self.frames, initial, names, groups = [], [self.options.offset], ["point.x", "point.y", "point.z"], {}
+        frames, fitted = [], []
         for k, label in enumerate(labels):
-            if like is not None:
-                self.frames.append(like.frames[k])
-                initial.append(like.nuisance.initial[3 + 3 * k: 6 + 3 * k])
-            else:
-                pts = p[self.index == k]
-                centre = pts.mean(axis=0)
-                n0 = np.linalg.svd(pts - centre)[2][-1]
-                self.frames.append((n0, *plane_basis(n0)))
-                initial.append([0.0, 0.0, float(n0 @ centre)])
-            groups[f"plane.{label}"] = (3 + 3 * k, 6 + 3 * k)
+            pts = p[self.index == k]
+            centre = pts.mean(axis=0)
+            n0 = known[label].normal if label in known else np.linalg.svd(pts - centre)[2][-1]
+            frames.append((n0, *plane_basis(n0)))
+            fitted.append(float(n0 @ centre))
+        self.planes = Planes(labels, frames, known, 3)
+        initial, names, groups, units = [self.options.offset], ["point.x", "point.y", "point.z"], {}, ["m"] * 3
+        for k, label in enumerate(labels):
+            col = self.planes.cols[k]
+            if col < 0:
+                continue
+            initial.append(self.planes.initial(k, fitted[k]))
+            groups[f"plane.{label}"] = (col, col + 3)
             names += [f"plane.{label}.{c}" for c in ("a", "b", "d")]
-        units = ("m",) * 3 + tuple(u for _ in labels for u in ("rad", "rad", "m"))
-        self.nuisance = Nuisance(tuple(names), units, np.concatenate(initial), groups)
+            units += ["rad", "rad", "m"]
+        self.nuisance = Nuisance(tuple(names), tuple(units), np.concatenate(initial), groups)
+        self.n_data = len(data) + self.planes.n_prior
+        """Rows of :meth:`evaluate`: one per pose, then the known planes' prior rows."""
+
+    @property
+    def frames(self) -> list:
+        """``(n0, u, v)`` of each plane (:class:`Planes`)."""
+        return self.planes.frames
 
     def points(self, dk: np.ndarray, offset: np.ndarray) -> np.ndarray:
         """(n, 3) touching-point positions in the root frame [m]."""
@@ -204,40 +344,38 @@ class PlaneObservation:
 
     def normals(self, nu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(planes, 3) unit normals and (planes, 3, 2) their derivatives with respect to ``a, b``."""
-        out, d_out = [], []
-        for k, (n0, u, v) in enumerate(self.frames):
-            a, b = nu[3 + 3 * k: 5 + 3 * k]
-            m = n0 + a * u + b * v
-            norm = np.linalg.norm(m)
-            n = m / norm
-            P = (np.eye(3) - np.outer(n, n)) / norm
-            out.append(n)
-            d_out.append(np.stack([P @ u, P @ v], axis=1))
-        return np.array(out), np.array(d_out)
+        return self.planes.normals(nu)
+
+    def distances(self, nu: np.ndarray) -> np.ndarray:
+        """(planes,) the planes' distances ``d`` [m]."""
+        return self.planes.distances(nu)
 
     def evaluate(self, dk: np.ndarray, nu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``e`` (n,) and ``J`` (n, p + 3 + 3 planes)."""
+        """``e`` (n + prior rows,) and ``J`` (n + prior rows, p + 3 + 3 estimated planes)."""
         n_dk = len(dk)
         oMl, J_joint = self.rig.model.tool_placements_and_joint_jacobian(self.data.q, dk)
         oMl = oMl[:, 0]
         p = oMl[:, :3, :3] @ nu[:3] + oMl[:, :3, 3]
         normals, d_normals = self.normals(nu)
         n_i = normals[self.index]
-        d = nu[5::3][self.index]
+        d = self.distances(nu)[self.index]
         e = d - np.einsum("ni,ni->n", n_i, p)
         J = np.zeros((len(p), n_dk + len(nu)))
         J[:, :n_dk] = np.einsum("ni,nip->np", n_i, point_velocities(p[:, None], J_joint)[:, 0])
         J[:, n_dk: n_dk + 3] = np.einsum("ni,nij->nj", n_i, oMl[:, :3, :3])
-        rows = np.arange(len(p))
-        cols = n_dk + 3 + 3 * self.index
-        J[rows, cols] = np.einsum("ni,nij->nj", p, d_normals[self.index])[:, 0]
-        J[rows, cols + 1] = np.einsum("ni,nij->nj", p, d_normals[self.index])[:, 1]
+        rows = np.flatnonzero(self.planes.cols[self.index] >= 0)
+        cols = n_dk + self.planes.cols[self.index[rows]]
+        J[rows, cols] = np.einsum("ni,nij->nj", p[rows], d_normals[self.index[rows]])[:, 0]
+        J[rows, cols + 1] = np.einsum("ni,nij->nj", p[rows], d_normals[self.index[rows]])[:, 1]
         J[rows, cols + 2] = -1.0
+        if self.planes.n_prior:
+            e_p, J_p = self.planes.prior_rows(nu, self.sigma, J.shape[1], n_dk)
+            e, J = np.concatenate([e, e_p]), np.vstack([J, J_p])
         return e, J
 
     def data_residual(self, e: np.ndarray) -> np.ndarray:
-        """(n,) plane minus point distance along the normal [m]."""
-        return e[: self.n_data]
+        """(n,) plane minus point distance along the normal [m] (the poses' rows, not the prior rows)."""
+        return e[: len(self.data)]
 
     def held_out(self, data: PlaneSet) -> "PlaneObservation":
         """The observation of held-out ``data`` on this one's planes, whose nuisance values mean what these do."""

@@ -1,0 +1,86 @@
+"""A Z1 (example-robot-data) touching one table at z = 30 mm: what a known table distance buys.
+
+60 simulated touches, errors 2 mm / 0.2 deg, the tool point 5 cm along the gripper. For each selection (the
+default every-candidate one, and link lengths with joint offsets) and each table (distance estimated, or known:
+``[measurement] planes = { table = { normal = [0, 0, 1], d = 0.030 } }``), at 0 and 0.1 mm noise: whether the run
+is refused, and the tool point's RMS error against the true robot over 184 random poses of the workspace, after a
+rigid fit (the calibrated and the nominal robot), in mm.
+
+Usage: python scripts/z1_table_study.py
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from calib.analysis.gauge import gauge_names
+from calib.errors import IdentifiabilityError
+from calib.measurements.kinds import plane
+from calib.model.bundled import example_robot_data_dir
+from calib.model.rig import load_rig
+from calib.runs.kinds import fit
+
+Z1 = example_robot_data_dir() / "z1_description/urdf/z1.urdf"
+SETUP = '[measurement]\nkind = "plane"\npoint_link = "gripperStator"\noffset = [0.05, 0.0, 0.0]\nsigma = 0.0001\n'
+KNOWN = 'planes = { table = { normal = [0, 0, 1], d = 0.030 } }\n'
+LENGTHS = ('[parameters]\npreset = "custom"\nestimate = ["joint2.z", "joint3.x", "joint4.x", "joint4.z", "joint5.x", '
+           '"joint2.beta", "joint3.beta"]\n')
+
+
+def rigid_rms(a: np.ndarray, b: np.ndarray) -> float:
+    """RMS distance [m] between point sets (n, 3) after the rigid motion that best maps ``a`` on ``b``."""
+    ca, cb = a.mean(axis=0), b.mean(axis=0)
+    U, _, Vt = np.linalg.svd((a - ca).T @ (b - cb))
+    R = (U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt).T
+    return float(np.sqrt(np.mean(np.sum(((a - ca) @ R.T + cb - b) ** 2, axis=1))))
+
+
+def case(folder: Path, text: str, noise: float) -> str:
+    setup = folder / "z1.toml"
+    setup.write_text(text)
+    rig = load_rig(Z1, setup)
+    rng = np.random.default_rng(0)
+    dk = rng.uniform(-1, 1, len(rig.parameters)) * rig.parameters.scale(0.002, np.deg2rad(0.2))
+    gauge = set(gauge_names(rig))
+    dk[[i for i, name in enumerate(rig.parameters.names) if name in gauge]] = 0.0  # the base where the URDF says
+    lo, hi = rig.sampling_ranges.T
+    data = plane.simulate(rig, rng.uniform(lo, hi, (300, len(lo))), dk, np.array([0.05, 0.0, 0.0]),
+                          {"table": (np.array([0.0, 0.0, 1.0]), 0.030)}, np.array(["table"] * 300), rng, noise)
+    inside = np.flatnonzero(np.all((data.q >= lo) & (data.q <= hi), axis=1))
+    data = data.subset(inside[:60])
+    try:
+        cal = fit(rig, data)
+    except IdentifiabilityError as error:
+        return f"refused ({str(error).split(': ', 1)[1][:60]}...)"
+    estimate = dict(zip(cal.rig.parameters.names, cal.result.dk))
+    dk_hat = np.array([estimate.get(name, 0.0) for name in rig.parameters.names])
+    q = np.random.default_rng(5).uniform(lo, hi, (184, len(lo)))
+
+    def points(d, offset):
+        M = rig.model.tool_placements(q, d)[:, 0]
+        return M[:, :3, :3] @ offset + M[:, :3, 3]
+
+    true = points(dk, np.array([0.05, 0.0, 0.0]))
+    nominal = rigid_rms(points(np.zeros_like(dk), np.array([0.05, 0.0, 0.0])), true)
+    calibrated = rigid_rms(points(dk_hat, cal.result.nuisance_estimate[:3]), true)
+    return f"calibrated {1e3 * calibrated:.3f} mm (nominal {1e3 * nominal:.3f} mm)"
+
+
+def main() -> None:
+    logging.disable(logging.WARNING)
+    print("| selection | table | noise | result |\n|---|---|---|---|")
+    with tempfile.TemporaryDirectory() as tmp:
+        for selection, extra in (("every candidate (default)", ""), ("link lengths and joint offsets", LENGTHS)):
+            for table, known in (("distance estimated", ""), ("known (fixed)", KNOWN)):
+                for noise in (0.0, 1e-4):
+                    print(f"| {selection} | {table} | {1e3 * noise:g} mm | {case(Path(tmp), SETUP + known + extra, noise)} |")
+                    sys.stdout.flush()
+
+
+if __name__ == "__main__":
+    main()
