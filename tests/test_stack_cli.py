@@ -120,3 +120,21 @@ def test_simulate_refuses_a_noise_model_no_set_takes(tmp_path):
     r = invoke("simulate", "--urdf", mybot_urdf(), "--setup", setup, "--noise", "gauss:0.001", "--out",
                tmp_path / "data.csv")
     assert r.exit_code == 2 and "--noise" in r.output and not list(tmp_path.glob("data*"))
+
+
+def test_analyze_shows_each_set_alone_and_all_together(files, tmp_path):
+    """`calib analyze` on two sets: the rank and the predicted frame errors of each set alone and of both; the
+    tracker alone leaves the base to its gauge, both together see all 34 errors and predict smaller laser-frame
+    errors than the spots alone."""
+    out = tmp_path / "analysis.json"
+    r = invoke("analyze", "--setup", files / "fused.toml", "--measurements", f"laser={files / 'laser_train.csv'}",
+               "--measurements", f"tracker={files / 'tracker_train.csv'}", "--json", out)
+    assert r.exit_code == 0, r.output
+    cases = {c["case"]: c for c in json.loads(out.read_text())["cases"]}
+    assert set(cases) == {"laser", "tracker", "all"}
+    assert cases["all"]["rank"] == cases["laser"]["rank"] == 34 and cases["tracker"]["rank"] < 34
+    assert cases["tracker"]["gauge"] and not cases["all"]["gauge"]
+    laser = {name: c["predicted_frame_error_mm"]["laser"] for name, c in cases.items()}
+    assert laser["all"] < 0.9 * laser["laser"] < laser["tracker"]
+    r = invoke("analyze", "--setup", files / "fused.toml", "--full")
+    assert r.exit_code == 2 and "--full" in r.output

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
+from typing import List, Optional
 
 import typer
 
@@ -31,9 +31,10 @@ def analyze(
     ctx: typer.Context,
     urdf: Optional[Path] = URDF_OPT,
     setup: Optional[Path] = SETUP_OPT,
-    measurements: Optional[Path] = typer.Option(None, "--measurements", help="Analyse the poses (and labels) of this "
-                                                                              "measurement file (its measured values "
-                                                                              "are not used)."),
+    measurements: Optional[List[str]] = typer.Option(None, "--measurements", help="Analyse the poses (and labels) "
+                                                                                   "of this measurement file (its "
+                                                                                   "measured values are not used); "
+                                                                                   "several sets: NAME=FILE per set."),
     poses: Optional[int] = typer.Option(None, "--poses", min=1, help="Analyse N random poses valid for the setup's "
                                                                      "measurement kind, drawn with --seed (default "
                                                                      "150)."),
@@ -62,6 +63,16 @@ def analyze(
     from calib.analysis.auto_selection import load_calibration_rig
     from calib.model.rig import default_setup_path
 
+    from calib.cli.common import given
+    from calib.cli.sets import analyze_sets_command, set_files, setup_set_names
+
+    urdf, setup = resolve_rig_paths(urdf, setup)
+    names = setup_set_names(urdf, setup)
+    if len(names) > 1:  # several measurement sets: each alone and all together (calib.cli.sets)
+        return analyze_sets_command(urdf, setup, names, measurements, poses=poses, seed=seed, json_out=json_out,
+                                    force=force, refused={"--full": full, "--base-setup": base_setup is not None,
+                                                          "--base-method": given(ctx, "base_method")})
+    measurements = set_files(measurements, names, "--measurements", required=False).get(names[0])
     if measurements is not None and poses is not None:
         raise InputError("give either --measurements FILE or --poses N, not both.", key="--poses")
     if measurements is not None:

@@ -194,3 +194,48 @@ def simulate_sets_command(urdf: Path, setup: Optional[Path], names: tuple[str, .
     written = write_sets_simulation(stack, sim, out, force=force, inputs=inputs, seed=seed, errors=errors)
     console.print(f"wrote {', '.join(str(p) for p in written)} ({poses} poses per set)", markup=False,
                   highlight=False, soft_wrap=True)
+
+
+def analyze_sets_command(urdf: Path, setup: Optional[Path], names: tuple[str, ...], measurements: list[str] | None,
+                         *, poses: Optional[int], seed: int, json_out: Optional[Path], force: bool,
+                         refused: dict[str, bool]) -> None:
+    """`calib analyze` for a setup of several measurement sets: each set alone and all together
+    (:func:`calib.analysis.sets_analysis.analyze_sets`), on each set's file (``NAME=FILE``) or on ``poses``
+    random poses per set valid for its kind (default 150)."""
+    import json
+
+    import numpy as np
+
+    from calib.analysis.kind_analysis import sample_design_data
+    from calib.analysis.sets_analysis import analyze_sets, sets_text
+    from calib.cli.common import console
+    from calib.files import atomic_write, check_writable
+    from calib.measurements.kinds import read_data
+    from calib.measurements.stack import SetsData, build_stack
+    from calib.model.rig import default_setup_path
+    from calib.model.setup_file import load_setup
+    from calib.model.urdf import load_robot
+
+    bad = [flag for flag, given_ in refused.items() if given_]
+    if bad:
+        raise InputError(f"{', '.join(bad)} {'does' if len(bad) == 1 else 'do'} not apply to a setup of several "
+                         f"measurement sets ({', '.join(names)}).", key=bad[0])
+    files = set_files(measurements, names, "--measurements", required=False)
+    if files and poses is not None:
+        raise InputError("give either --measurements NAME=FILE or --poses N, not both.", key="--poses")
+    setup_path = setup if setup is not None else default_setup_path(urdf)
+    inputs = [urdf, setup_path, *files.values()]
+    if json_out is not None:
+        check_writable(json_out, force=force, inputs=inputs)
+    stack = build_stack(load_robot(urdf), load_setup(setup_path))
+    rng = np.random.default_rng(seed)
+    data = SetsData({name: read_data(files[name], rig) if name in files else
+                     sample_design_data(rig, 150 if poses is None else poses, rng) for name, rig in stack.rigs.items()})
+    cases = analyze_sets(stack, data)
+    console.print(sets_text(cases, {n: len(d) for n, d in data.sets.items()}), markup=False, highlight=False,
+                  soft_wrap=True)
+    if json_out is not None:
+        doc = {"sets": {n: {"kind": stack.rigs[n].kind, "poses": len(d), "file": str(files[n]) if n in files else None}
+                        for n, d in data.sets.items()}, "seed": seed, "cases": [c.as_dict() for c in cases]}
+        atomic_write(json_out, json.dumps(doc, indent=2) + "\n", force=force, inputs=inputs)
+        console.print(f"wrote {json_out}", markup=False, highlight=False, soft_wrap=True)

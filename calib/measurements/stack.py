@@ -105,6 +105,13 @@ class RigStack:
             rigs[name] = rig.with_parameters(rig.parameter_set("custom", chosen, error_model=parameters.error_model))
         return RigStack(self.setup, rigs, parameters, self.origins, self.preset)
 
+    def subset(self, names: tuple[str, ...]) -> "RigStack":
+        """The stack of the sets ``names`` alone, with the part of :attr:`parameters` on their chains."""
+        rigs = {name: self.rigs[name] for name in names}
+        own = set().union(*(rig.parameters.names for rig in rigs.values()))
+        chosen = tuple(n for n in self.parameters.names if n in own)
+        return RigStack(self.setup, rigs, self.parameter_set("custom", chosen), self.origins, self.preset)
+
     def observe(self, data: "SetsData", sigmas: dict[str, float] | None = None) -> "StackedObservation":
         """The stacked observation of ``data`` (one data set per set)."""
         return StackedObservation(self, data, sigmas)
