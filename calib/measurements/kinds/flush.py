@@ -48,6 +48,8 @@ from calib.measurements.kinds.marks import (AXES, PAIRED, Marker, Model, SceneOp
                                             node_label, plane_patch, root_view)
 
 NAME = "flush"
+MEASURED = "the contacts"
+"""What the kind measures, in messages (``calib analyze``: "moves the contacts like ...")."""
 GAUGE = "base"
 """The planes absorb the base motions a flush contact cannot see (:func:`calib.analysis.gauge.gauge_names`)."""
 DEFAULT_SELECTION = "all"
@@ -359,7 +361,7 @@ def view(models: tuple[Model, ...], data: FlushSet, options: SceneOptions, fitte
         data: The flush data set.
         options: Sizes and colours.
         fitted: ``fitted()`` is the drawn model's contact frame and planes.
-        simulated_seed: Unused.
+        simulated_seed: The seed when ``data`` were simulated, for the summary.
     """
     model, geo = models[-1], fitted()
     obs = FlushObservation(model.rig, data)
@@ -379,7 +381,7 @@ def view(models: tuple[Model, ...], data: FlushSet, options: SceneOptions, fitte
     return root_view(NAME, models, data, marks, float(np.sqrt(np.mean(heights**2))), geo,
                      "RMS height of the contact frames above their plane",
                      "contact frames x/y/z #ff0000/#00a000/#0000ff, their origins and plane patches by plane; "
-                     f"current pose #{options.palette.error:06x}")
+                     f"current pose #{options.palette.error:06x}", simulated_seed=simulated_seed)
 
 
 def simulate(rig: Rig, q: np.ndarray, dk: np.ndarray, tilts: np.ndarray, planes: dict[str, tuple[np.ndarray, float]],
@@ -499,11 +501,9 @@ def sample_poses(rig: Rig, n: int, rng: np.random.Generator, dk: np.ndarray | No
     dk = np.zeros(len(rig.parameters)) if dk is None else np.asarray(dk, dtype=float)
     offset = options(rig).offset
 
-    def residual_of(k: int):
-        gap = _contact_gap(rig, dk, offset, normals[[k]], d[[k]], np.zeros((1, 3)))
-        return lambda q, rows: gap(q, np.zeros(len(q), dtype=int))
+    gap = _contact_gap(rig, dk, offset, normals, d, np.zeros((len(labels), 3)))
 
-    q, _ = ik.reach_targets(rig, residual_of, len(labels), n, rng, lambda k: f"plane '{labels[k]}' (flush)",
+    q, _ = ik.reach_targets(rig, gap, len(labels), n, rng, lambda k: f"plane '{labels[k]}' (flush)",
                             "measurement.planes")
     return q
 

@@ -47,6 +47,8 @@ from calib.measurements.kinds.marks import (PAIRED, Marker, Model, SceneOptions,
                                             plane_patch, root_view)
 
 NAME = "plane"
+MEASURED = "the touches"
+"""What the kind measures, in messages (``calib analyze``: "moves the touches like ...")."""
 GAUGE = "base"
 """The planes absorb a rigid motion of the base (:func:`calib.analysis.gauge.gauge_names`)."""
 DEFAULT_SELECTION = "all"
@@ -415,7 +417,7 @@ def view(models: tuple[Model, ...], data: PlaneSet, options: SceneOptions, fitte
         data: The plane data set.
         options: Sizes and colours.
         fitted: ``fitted()`` is the drawn model's touch offset and planes.
-        simulated_seed: Unused.
+        simulated_seed: The seed when ``data`` were simulated, for the summary.
     """
     model, geo = models[-1], fitted()
     p = PlaneObservation(model.rig, data).points(model.dk, geo.offsets["point"])
@@ -430,7 +432,8 @@ def view(models: tuple[Model, ...], data: PlaneSet, options: SceneOptions, fitte
     marks.append(Marker("plane/current", p, 1.6 * options.point_radius, options.palette.error))
     return root_view(NAME, models, data, marks, float(np.sqrt(np.mean(distances**2))), geo,
                      "RMS distance of the touch points to their plane",
-                     f"touch points and plane patches by plane; current pose #{options.palette.error:06x}")
+                     f"touch points and plane patches by plane; current pose #{options.palette.error:06x}",
+                     simulated_seed=simulated_seed)
 
 
 def simulate(rig: Rig, q: np.ndarray, dk: np.ndarray, offset: np.ndarray, planes: dict[str, tuple[np.ndarray, float]],
@@ -502,10 +505,10 @@ def sample_poses(rig: Rig, n: int, rng: np.random.Generator, dk: np.ndarray | No
     normals = np.array([planes[k][0] for k in labels])
     d = np.array([planes[k][1] for k in labels])
 
-    def residual_of(k: int):
-        return lambda q, rows: _heights(rig, dk, offset, normals[[k]], d[[k]])(q, np.zeros(len(q), dtype=int))
+    def residual(q: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        return _heights(rig, dk, offset, normals, d)(q, targets)
 
-    q, _ = ik.reach_targets(rig, residual_of, len(labels), n, rng, lambda k: f"plane '{labels[k]}'",
+    q, _ = ik.reach_targets(rig, residual, len(labels), n, rng, lambda k: f"plane '{labels[k]}'",
                             "measurement.planes")
     return q
 

@@ -51,6 +51,8 @@ from calib.model.rig import Rig
 from calib.measurements.kinds.marks import PAIRED, Marker, Model, SceneOptions, Spheres, View, node_label, root_view
 
 NAME = "sockets"
+MEASURED = "the ball positions"
+"""What the kind measures, in messages (``calib analyze``: "moves the ball positions like ...")."""
 GAUGE = "base"
 """The nuisance parameters absorb a rigid motion of the base: the errors of every origin up to the first
 movable joint's are the gauge (:func:`calib.analysis.gauge.gauge_names`)."""
@@ -350,7 +352,7 @@ def view(models: tuple[Model, ...], data: SocketSet, options: SceneOptions, fitt
         data: The sockets data set.
         options: Sizes and colours.
         fitted: ``fitted()`` is the drawn model's socket centres (the results' where they hold them, else fitted).
-        simulated_seed: Unused.
+        simulated_seed: The seed when ``data`` were simulated, for the summary.
     """
     model, geo = models[-1], fitted()
     obs = SocketObservation(model.rig, data)
@@ -371,7 +373,7 @@ def view(models: tuple[Model, ...], data: SocketSet, options: SceneOptions, fitt
     rms = float(np.sqrt(np.mean(np.sum(errors**2, axis=-1))))
     return root_view(NAME, models, data, marks, rms, geo, "RMS distance of the FK points to their socket centre",
                      "FK points and socket centres by placement and socket (ColorBrewer Paired); current pose "
-                     f"#{options.palette.error:06x}")
+                     f"#{options.palette.error:06x}", simulated_seed=simulated_seed)
 
 
 @dataclass(frozen=True)
@@ -525,10 +527,10 @@ def sample_poses(rig: Rig, n: int, rng: np.random.Generator, dk: np.ndarray | No
                              f"farther from the base than the arm's {reach:.3f} m of links.", path=rig.setup.path,
                              key="measurement.sockets", hint="Move it within the arm's reach.")
 
-    def residual_of(k: int):
-        return lambda q, rows: rig.model.tool_placements(q, dk)[:, 0, :3, 3] - centres[k]
+    def residual(q: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        return rig.model.tool_placements(q, dk)[:, 0, :3, 3] - centres[targets]
 
-    q, _ = ik.reach_targets(rig, residual_of, len(keys), n, rng,
+    q, _ = ik.reach_targets(rig, residual, len(keys), n, rng,
                             lambda k: f"socket '{keys[k][1]}' of placement '{keys[k][0]}' at {centres[k].tolist()} m",
                             "measurement.sockets")
     return q
