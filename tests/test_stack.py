@@ -190,3 +190,11 @@ def test_each_set_gets_its_own_sigma(stack):
 
 def data_rows(data: SetsData) -> int:
     return sum(d.q.shape[0] * (6 if hasattr(d, "spots") else 3) for d in data.sets.values())
+
+
+def test_a_sets_kind_keys_are_checked_with_its_table_named():
+    """A bad key of a named set's kind is refused when the rigs are built, the key named in the set's table."""
+    bad = TWO_SETS.replace("sigma = 0.0001", "sigma = -1.0")
+    with pytest.raises(SetupError) as e:
+        build_stack(load_robot(mybot_urdf()), parse_setup_text(bad))
+    assert e.value.key == "measurement.tracker.sigma" and "'measurement.tracker.sigma'" in str(e.value)

@@ -123,6 +123,32 @@ def _union_order(origins: tuple[Origin, ...]) -> tuple[str, ...]:
     return tuple(f"{o.joint}.{k}" for o in origins for k in ORIGIN_KINDS)
 
 
+def check_set_options(rig: Rig) -> None:
+    """Check a named set's kind keys now (the kind's ``options``), its errors naming the set's own table.
+
+    A kind names its keys ``measurement.KEY``; in a ``[measurement.NAME]`` table they are
+    ``measurement.NAME.KEY``, and the error says so.
+
+    Raises:
+        SetupError: the kind refuses one of the set's keys.
+    """
+    from calib.measurements.kinds import kind_of
+
+    check = getattr(kind_of(rig), "options", None)
+    if check is None:
+        return
+    table = rig.setup.measurement.table
+    try:
+        check(rig)
+    except SetupError as e:
+        if table == "measurement" or e.key is None or not e.key.startswith("measurement."):
+            raise
+        own = table + "."
+        raise SetupError(e.message.replace("'measurement.", f"'{own}"), path=e.path, line=e.line, column=e.column,
+                         key=own + e.key[len("measurement."):],
+                         hint=e.hint.replace("'measurement.", f"'{own}") if e.hint else None) from e
+
+
 def build_stack(robot: Robot, setup: Setup) -> RigStack:
     """One rig per measurement set of ``setup`` (:func:`calib.model.rig.build_rig`), and the union of their
     selections.
@@ -133,6 +159,8 @@ def build_stack(robot: Robot, setup: Setup) -> RigStack:
         InputError: (a subclass) from :func:`~calib.model.rig.build_rig` for any set.
     """
     rigs = {name: build_rig(robot, setup.for_set(name)) for name in setup.set_names}
+    for rig in rigs.values():
+        check_set_options(rig)
     origins: dict[str, tuple[Origin, str | None]] = {}
     for name, rig in rigs.items():
         before = None

@@ -9,7 +9,9 @@ estimated origin of every set's chain.
 from __future__ import annotations
 
 from calib.estimators import METHOD_NAMES
+from calib.measurements.kinds.base import fixed_links_of
 from calib.measurements.stack import stacked_urdf
+from calib.model.urdf_writer import with_fixed_links
 from calib.report.kind_tables import figure_table
 from calib.report.outputs import RunOutput, _report, urdf_name
 from calib.report.results_json import dumps, plain
@@ -30,9 +32,19 @@ def sets_output_names(stack) -> tuple[str, ...]:
 
 
 def calibrated_urdf_of_sets(run: SetsRun) -> str:
-    """The URDF text with the estimated errors of every set's chain written in place (shared origins once)."""
+    """The URDF text with the estimated errors of every set's chain written in place (shared origins once), and
+    each set's estimated frames (markers, a tracked frame, a touching point) as fixed links; a name two sets
+    share gets its set's name in front (``tracker_m1``)."""
     cal = run.calibration
-    return stacked_urdf(cal.rig, cal.result.dk)
+    obs = cal.observation
+    per_set = {name: fixed_links_of(obs.observations[name], obs.split(cal.result.dk, cal.result.nuisance_estimate)[name][1])
+               for name in cal.rig.names}
+    counts: dict[str, int] = {}
+    for links in per_set.values():
+        for link in links:
+            counts[link[0]] = counts.get(link[0], 0) + 1
+    links = [(f"{name}_{n}" if counts[n] > 1 else n, parent, M) for name, ls in per_set.items() for n, parent, M in ls]
+    return with_fixed_links(stacked_urdf(cal.rig, cal.result.dk), links)
 
 
 def sigma_json(est: SigmaEstimate) -> dict:

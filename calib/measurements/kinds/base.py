@@ -98,6 +98,13 @@ def scaled_normal_equations(observation: Observation, dk: np.ndarray, nu: np.nda
     return float(e @ e), H * np.outer(scale, scale), g * scale
 
 
+def fixed_links_of(observation: Observation, nu: np.ndarray) -> list[tuple[str, str, np.ndarray]]:
+    """``(name, parent link, (4, 4) placement)`` of each frame the observation's nuisance ``nu`` places on the robot
+    (markers, a tracked tool frame, a touching point): its ``fixed_links``, or none."""
+    own = getattr(observation, "fixed_links", None)
+    return list(own(nu)) if own is not None else []
+
+
 def reference_offset(observation: Observation) -> np.ndarray:
     """(3,) the measured point in the measured link [m]: the observation's ``reference_offset`` (a plane's
     touch point), else the link's origin."""
