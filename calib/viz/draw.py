@@ -49,6 +49,8 @@ def draw(vis: meshcat.Visualizer, scene: Scene) -> dict[str, np.ndarray]:
             vis[path].set_object(geometry)
         else:
             vis[path].set_object(geometry, material)
+        if placements is None:
+            continue  # drawn where its points are: no transform
         if len(placements) == 1:
             vis[path].set_transform(placements[0])
         else:
@@ -91,9 +93,9 @@ class _Ring(mg.Geometry):
                 "thetaSegments": 40, "phiSegments": 1}
 
 
-Node = tuple[str, mg.Geometry | mg.Object, mg.Material | None, np.ndarray]
+Node = tuple[str, mg.Geometry | mg.Object, mg.Material | None, np.ndarray | None]
 """A calib object: its path under ``/meshcat``, geometry (or a whole object, with no material), material and
-(1 or n, 4, 4) placements: one is static, n move with the poses."""
+(1 or n, 4, 4) placements: one is static, n move with the poses, None leaves it where its points are."""
 
 
 def mark_nodes(marks: tuple[Mark, ...]) -> list[Node]:
@@ -119,7 +121,7 @@ def _nodes(mark: Mark, path: str) -> list[Node]:
     if isinstance(mark, Outline):
         loop = mg.LineLoop(mg.PointsGeometry(np.asarray(mark.points, dtype=np.float32).T),
                            mg.LineBasicMaterial(color=mark.color))
-        return [(path, loop, None, np.eye(4)[None])]
+        return [(path, loop, None, None)]
     if isinstance(mark, Marker):
         return [(path, mg.Sphere(mark.radius), basic(mark.color), translations(mark.points))]
     if isinstance(mark, Segments):
