@@ -278,3 +278,55 @@ def test_sockets_page_renders_in_headless_chromium(mukca, tmp_path):
     light, dark = PAIRED[0], PAIRED[1]  # first placement: its socket 0, its socket 1
     assert count(before, light) > 50 and count(before, dark) > 50, (count(before, light), count(before, dark))
     assert count(after, light) < 0.1 * count(before, light) and count(after, dark) > 0.5 * count(before, dark)
+
+
+FLUSH_SETUP = """[measurement]
+kind = "flush"
+contact_link = "tool0"
+offset = [0.0, 0.0, 0.05]
+sigma = 0.0001
+sigma_angle = 0.0005
+
+[parameters]
+preset = "full"
+"""
+EVERY_KIND = {  # kind: (URDF, setup, poses): a few poses valid for the kind
+    "spots": (None, None, 4),
+    "sockets": (FOLDER / "mukca_panda.urdf", FOLDER / "mukca_panda.toml", 12),
+    "points": (UR10, robots_dir() / "ur10_points" / "ur10_points.toml", 6),
+    "poses": (UR10, __import__("pathlib").Path(__file__).parent / "data" / "ur10_poses.toml", 6),
+    "plane": (UR10, __import__("pathlib").Path(__file__).parent / "data" / "ur10_plane.toml", 12),
+    "flush": (UR10, FLUSH_SETUP, 12),
+}
+
+
+@pytest.mark.parametrize("kind", sorted(EVERY_KIND))
+def test_one_builder_draws_every_kind(kind, tmp_path):
+    """For every registered kind, simulated noise-free data with the paper's errors: the one scene builder draws
+    each of the kind's marks (a recorded node per mark), the robot, and with the true errors as the calibration
+    the kind's residual vanishes (< 1 µm) where the nominal one is millimetres."""
+    from calib.measurements.kind_simulation import simulate_kind
+    from calib.measurements.kinds import KINDS
+    from calib.model.bundled import mybot_urdf
+    from calib.viz.draw import mark_nodes
+
+    assert set(EVERY_KIND) == set(KINDS)  # a new kind is added here too
+    urdf, setup, n = EVERY_KIND[kind]
+    if isinstance(setup, str):
+        (tmp_path / "flush.toml").write_text(setup)
+        setup = tmp_path / "flush.toml"
+    logging.disable(logging.WARNING)
+    try:
+        rig = load_rig(mybot_urdf()) if urdf is None else load_rig(urdf, setup)
+        sim = simulate_kind(rig, n, np.random.default_rng(5), errors="paper", noise=False)
+        nominal = build_scene(rig, sim.data, simulated_seed=5)
+        true = build_scene(rig, sim.data, sim.dk_true, calibrated_urdf=calibrated_urdf(rig, sim.dk_true))
+        recorded = _objects(viz.record(true))
+    finally:
+        logging.disable(logging.NOTSET)
+    assert nominal.kind == true.kind == kind and true.display.name == "calibrated"
+    drawn = {path for path, *_ in mark_nodes(true.marks)}
+    assert drawn and {f"/meshcat/{p}" for p in drawn} <= recorded
+    assert any(p.startswith("/meshcat/robot/") for p in recorded)
+    assert true.rms < 1e-6 < 1e-3 < nominal.rms, (true.rms, nominal.rms)
+    assert "simulated poses" in viz.summary(nominal)[0] and "seed 5" in viz.summary(nominal)[0]
