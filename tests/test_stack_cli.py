@@ -138,3 +138,9 @@ def test_analyze_shows_each_set_alone_and_all_together(files, tmp_path):
     assert laser["all"] < 0.9 * laser["laser"] < laser["tracker"]
     r = invoke("analyze", "--setup", files / "fused.toml", "--full")
     assert r.exit_code == 2 and "--full" in r.output
+
+
+def test_a_one_set_command_refuses_several_sets(files):
+    """`calib show` (one set's scene) on a setup of two sets: exit 2 naming the sets, not the first set silently."""
+    r = invoke("show", "--setup", files / "fused.toml", "--html", files / "scene.html")
+    assert r.exit_code == 2 and "laser, tracker" in " ".join(r.output.split()) and not (files / "scene.html").exists()

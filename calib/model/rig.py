@@ -280,10 +280,18 @@ def build_rig(robot: Robot, setup: Setup, *, check_reach: bool = True) -> Rig:
     the screen itself, such as :mod:`calib.model.starter`).
 
     Raises:
+        SetupError: the setup names several measurement sets (build one rig per set with
+            :meth:`~calib.model.setup_file.Setup.for_set`, or :func:`calib.measurements.stack.build_stack`).
         InputError: (a subclass) a frame the setup names is missing or not on a
             path from the root, a joint on the chain is refused, or no beam of
             the nominal robot reaches the screen (:func:`calib.model.reach.check_reachable`).
     """
+    if len(setup.set_names) > 1:
+        raise SetupError(f"this needs one measurement set; the setup names {len(setup.set_names)} "
+                         f"({', '.join(setup.set_names)}).", path=setup.path, key="measurement",
+                         hint="calib run, simulate and analyze take them all (--measurements NAME=FILE per set, "
+                              "docs/fusion.md); in Python, build_rig(robot, setup.for_set(NAME)) or "
+                              "calib.measurements.stack.build_stack(robot, setup).")
     if setup.measurement.kind != "spots":
         return _build_tool_rig(robot, setup)
     spec = setup.module
