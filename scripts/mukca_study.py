@@ -140,10 +140,19 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", type=Path, default=None, help="Write every figure to this JSON file.")
     parser.add_argument("--plot", type=Path, default=None, help="Write the before/after figure (PNG).")
+    parser.add_argument("--distance-sigma", type=float, default=None,
+                        help="measurement.distance_sigma [m] for the run (default: the setup's, i.e. sigma)")
     args = parser.parse_args()
     logging.disable(logging.WARNING)  # the shipped URDF references meshes that are not shipped
     folder = mukca_panda_dir()
-    rig = load_rig(folder / "mukca_panda.urdf", folder / "mukca_panda.toml")
+    setup = folder / "mukca_panda.toml"
+    if args.distance_sigma is not None:
+        import tempfile
+
+        text = setup.read_text().replace("[measurement]\n", f"[measurement]\ndistance_sigma = {args.distance_sigma!r}\n", 1)
+        setup = Path(tempfile.mkdtemp()) / "mukca_panda.toml"
+        setup.write_text(text)
+    rig = load_rig(folder / "mukca_panda.urdf", setup)
     data = read_mukca(folder / "panda_3")
     places = list(data.placements)
     loo = [r for test in places for r in split_rows(rig, data, [p for p in places if p != test], [test], True)]

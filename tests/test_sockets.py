@@ -212,6 +212,8 @@ def test_bad_sockets_files(tmp_path, rig, rows, header, line, column):
     (('distances = [["0", "1", 0.050]]', 'distances = [["0", "0", 0.050]]'), "measurement.distances"),
     (("sigma = 0.0002", "sigma = -1"), "measurement.sigma"),
     (("sigma = 0.0002", "sigma = 0.0002\nsgima = 1"), "measurement.sgima"),
+    (("sigma = 0.0002", "sigma = 0.0002\ndistance_sigma = 0"), "measurement.distance_sigma"),
+    (("sigma = 0.0002", 'sigma = 0.0002\ndistance_sigma = "1"'), "measurement.distance_sigma"),
     (('kind = "sockets"', 'kind = "socket"'), "measurement.kind"),
 ])
 def test_bad_sockets_setups(tmp_path, replace, key):
@@ -279,3 +281,32 @@ def test_simulated_round_trip(rig):
     cal = fit(rig, train, KindRunOptions(use_prior=False))
     after = sockets.evaluate_placements(cal.rig, test, cal.result.dk)[0]
     assert nominal.consistency_rms > 1e-4 and after.consistency_rms < 1e-9 and after.distance_error < 1e-9
+
+
+def test_distance_rows_get_their_own_sigma(rig, data, tmp_path):
+    """distance_sigma = sigma / 4 weighs each distance row 4 times (residual and Jacobian), the point rows as they
+    were; the Jacobian still matches finite differences, and the default is sigma (weight 1)."""
+    path = tmp_path / "distance_sigma.toml"
+    path.write_text(SETUP.replace("sigma = 0.0002", "sigma = 0.0002\ndistance_sigma = 0.00005", 1))
+    logging.disable(logging.WARNING)
+    try:
+        tight = load_rig(FOLDER / "mukca_panda.urdf", path)
+    finally:
+        logging.disable(logging.NOTSET)
+    assert sockets.options(rig).distance_weight == 1.0 and sockets.options(tight).distance_weight == 4.0
+    part = data.of_placements(data.placements[:2])
+    plain, weighed = sockets.SocketObservation(rig, part), sockets.SocketObservation(tight, part)
+    rng = np.random.default_rng(4)
+    x = np.concatenate([rng.normal(0, 1e-3, len(rig.parameters)), plain.nuisance.initial +
+                        rng.normal(0, 1e-3, len(plain.nuisance))])
+    p, n = len(rig.parameters), 3 * len(part)
+    (e0, J0), (e1, J1) = plain.evaluate(x[:p], x[p:]), weighed.evaluate(x[:p], x[p:])
+    np.testing.assert_array_equal(e1[:n], e0[:n])
+    np.testing.assert_allclose(e1[n:], 4.0 * e0[n:], rtol=1e-12)
+    np.testing.assert_allclose(J1[n:], 4.0 * J0[n:], rtol=1e-12)
+    assert_jacobian_matches_fd(weighed, x, p)
+    problem = Problem(tight, part)
+    scale = problem.scale(0.010, np.deg2rad(1.0))
+    e, J = problem.evaluate(x)
+    cost, H, g = problem.normal_equations(x, scale)
+    np.testing.assert_allclose(H, (J * scale).T @ (J * scale), rtol=0, atol=1e-12 * np.abs(H).max())

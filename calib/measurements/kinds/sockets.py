@@ -16,6 +16,7 @@ Setup::
     point_link = "ball_link"            # its origin sits in the sockets
     distances = [["0", "1", 0.050]]     # socket pairs of one placement [m]
     sigma = 0.0002                      # [m] per coordinate (optional)
+    distance_sigma = 0.0002             # [m] of a known distance (optional; default: sigma)
     sockets = { p1 = { "0" = [0.5, 0.0, 0.3], "1" = [0.5, 0.05, 0.3] } }  # simulation only: planned centres [m]
 
 Unknowns: the robot errors ``dk`` and, per socket and placement, its centre
@@ -24,7 +25,8 @@ Unknowns: the robot errors ``dk`` and, per socket and placement, its centre
 Residuals, ``e = measured - predicted``:
 
 * per pose, ``c_s - p_i(dk)`` (3,): the socket centre minus the ball;
-* per placement and pair, ``d - ||c_a - c_b||``.
+* per placement and pair, ``(sigma / distance_sigma) (d - ||c_a - c_b||)``: weighed so that a distance known to
+  ``distance_sigma`` [m] counts as a coordinate measured to ``sigma``.
 
 Gauge: the centres absorb any rigid motion of the robot's base, so the six
 errors of the origins up to the first movable joint are not identifiable; :data:`GAUGE`
@@ -59,7 +61,7 @@ movable joint's are the gauge (:func:`calib.analysis.gauge.gauge_names`)."""
 DEFAULT_SELECTION = "base"
 """The gauge fixed and a base set of the rest (the MUKCa figures of docs/real-data.md)."""
 DEFAULT_SIGMA = 0.0002
-_KEYS = ("point_link", "distances", "sigma", "sockets")
+_KEYS = ("point_link", "distances", "sigma", "distance_sigma", "sockets")
 
 
 @dataclass(frozen=True)
@@ -69,10 +71,17 @@ class SocketOptions:
     Attributes:
         distances: ``(socket_a, socket_b, distance [m])`` per known pair.
         sigma: Noise standard deviation per coordinate [m].
+        distance_sigma: Standard deviation of a known distance [m] (the fixture's tolerance); None = ``sigma``.
     """
 
     distances: tuple[tuple[str, str, float], ...] = ()
     sigma: float = DEFAULT_SIGMA
+    distance_sigma: float | None = None
+
+    @property
+    def distance_weight(self) -> float:
+        """``sigma / distance_sigma``: the distance rows' weight relative to the coordinates'."""
+        return 1.0 if self.distance_sigma is None else self.sigma / self.distance_sigma
 
 
 def options(rig: Rig) -> SocketOptions:
@@ -105,7 +114,12 @@ def options(rig: Rig) -> SocketOptions:
     if isinstance(sigma, bool) or not isinstance(sigma, (int, float)) or not (0 < sigma < 0.1) or not math.isfinite(sigma):
         raise SetupError(f"'measurement.sigma' must be a positive number of metres below 0.1, not {sigma!r}.",
                          path=path, key="measurement.sigma")
-    return SocketOptions(tuple(pairs), float(sigma))
+    distance_sigma = table.get("distance_sigma")
+    if distance_sigma is not None and (isinstance(distance_sigma, bool) or not isinstance(distance_sigma, (int, float))
+                                       or not (0 < distance_sigma < 0.1) or not math.isfinite(distance_sigma)):
+        raise SetupError(f"'measurement.distance_sigma' must be a positive number of metres below 0.1, not "
+                         f"{distance_sigma!r}.", path=path, key="measurement.distance_sigma")
+    return SocketOptions(tuple(pairs), float(sigma), None if distance_sigma is None else float(distance_sigma))
 
 
 @dataclass(frozen=True)
@@ -255,11 +269,13 @@ class SocketObservation:
             out[:, i] -= w[:, k] * p[:, j, None]
 
     def _pair_rows(self, c: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Per pair: its residual ``d - ||c_a - c_b||``, the unit ``u`` (pairs, 3), and the groups ``a``, ``b``."""
+        """Per pair: its residual ``w (d - ||c_a - c_b||)``, ``w u`` (pairs, 3) with ``u`` the unit vector from
+        ``c_b`` to ``c_a``, and the groups ``a``, ``b``; ``w = sigma / distance_sigma``."""
         a, b = self._pair_index.T
         delta = c[a] - c[b]
         norm = np.linalg.norm(delta, axis=1)
-        return self._pair_distance - norm, delta / norm[:, None], a, b
+        w = self.options.distance_weight
+        return w * (self._pair_distance - norm), w * delta / norm[:, None], a, b
 
     def evaluate(self, dk: np.ndarray, nu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``e`` (3n + pairs,) and ``J`` (3n + pairs, p + 3 groups) at ``(dk, nu)``."""
