@@ -116,8 +116,11 @@ def greedy(G: np.ndarray, count: int, Lam: np.ndarray, criterion: Criterion) -> 
 
 
 def exchange(G: np.ndarray, design: list[int], Lam: np.ndarray, criterion: Criterion, max_passes: int,
-             tol: float) -> tuple[list[int], list[float], int, str]:
+             tol: float, valid=None, tries: int = 8) -> tuple[list[int], list[float], int, str]:
     """Swap each design point for the best outside candidate while that improves the score.
+
+    With ``valid`` (design -> bool), a swap is only made when the new design stays valid: the ``tries`` best
+    improving candidates are tried in turn.
 
     Returns:
         design, score after each pass (the first entry: before any), number
@@ -134,11 +137,35 @@ def exchange(G: np.ndarray, design: list[int], Lam: np.ndarray, criterion: Crite
             allowed = np.ones(len(G), dtype=bool)
             allowed[others] = False
             scores = criterion.scores(M0, G, allowed)
-            best = int(np.argmax(scores))
-            if best != design[pos] and scores[best] > current + tol * max(1.0, abs(current)):
-                design[pos], current, improved = best, float(scores[best]), True
-                swaps += 1
+            bar = current + tol * max(1.0, abs(current))
+            for best in np.argsort(-scores, kind="stable")[: 1 if valid is None else tries]:  # [0] is argmax
+                best = int(best)
+                if best == design[pos] or not scores[best] > bar:
+                    break
+                if valid is None or valid(design[:pos] + [best] + design[pos + 1:]):
+                    design[pos], current, improved = best, float(scores[best]), True
+                    swaps += 1
+                    break
         history.append(current)
         if not improved:
             return design, history, swaps, "no_improvement"
     return design, history, swaps, "max_passes"
+
+
+class DsOptimal(Criterion):
+    """``log det M - log det M_nn``: D-optimality of the first ``p`` parameters with the rest (nuisance) estimated
+    beside them (Ds-optimality; ``log det`` of the Schur complement), from two determinant lemmas."""
+
+    def __init__(self, p: int) -> None:
+        self.p = p
+
+    def scores(self, M0, G, allowed):
+        full = DOptimal().scores(M0, G, allowed)
+        if M0.shape[0] == self.p:
+            return full
+        out = np.full(len(G), -np.inf)
+        out[allowed] = full[allowed] - DOptimal().scores(M0[self.p:, self.p:], G[:, :, self.p:], allowed)[allowed]
+        return out
+
+    def score(self, M):
+        return DOptimal().score(M) - (DOptimal().score(M[self.p:, self.p:]) if M.shape[0] > self.p else 0.0)

@@ -8,7 +8,7 @@ from typing import Optional
 import typer
 
 from calib.cli.common import (FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, console, err_console, guarded,
-                              print_selection, VERBOSE_OPT, refuse, resolve_rig_paths, spots_only)
+                              print_selection, VERBOSE_OPT, refuse, resolve_rig_paths)
 from calib.errors import InputError
 
 def _design_data(rig, measurements: Optional[Path], poses: Optional[int], seed: int):
@@ -98,12 +98,15 @@ def analyze(
 @app.command("poses")
 @guarded
 def poses_command(
+    ctx: typer.Context,
     urdf: Optional[Path] = URDF_OPT,
     setup: Optional[Path] = SETUP_OPT,
     count: int = typer.Option(..., "--count", min=1, help="Number of poses to choose."),
     criterion: str = typer.Option("d", "--criterion", help="d (log det), o1, o3 (smallest singular value) or i "
                                                            "(mean predicted spot variance over reference poses)."),
-    pool: int = typer.Option(2000, "--pool", min=1, help="Candidate poses drawn with --seed."),
+    pool: Optional[int] = typer.Option(None, "--pool", min=1, help="Candidate poses drawn with --seed (default 2000 "
+                                                                   "with a screen, 300 for the kinds whose poses "
+                                                                   "come from inverse kinematics)."),
     reference: int = typer.Option(500, "--reference", min=1, help="Reference poses for -c i and for the report."),
     seed: int = SEED_OPT,
     limit_margin: float = typer.Option(0.0, "--limit-margin", min=0.0, help="Extra joint-limit margin [rad or m]."),
@@ -118,7 +121,8 @@ def poses_command(
     out: Optional[Path] = typer.Option(None, "--out", help="Write the poses as a CSV of joint values [rad]."),
     force: bool = FORCE_OPT,
 ) -> None:
-    """Choose poses to measure: greedy + exchange on an observability criterion, from a measurable pool."""
+    """Choose poses to measure: greedy + exchange on an observability criterion, from a pool of poses valid for the
+    setup's measurement kind (spots on the screen, a ball in a socket, a point on a plane, ...)."""
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     import numpy as np
 
@@ -132,15 +136,21 @@ def poses_command(
     from calib.measurements.dataset import read_poses, write_poses
     from calib.model.rig import default_setup_path
 
-    if count > pool:
-        raise InputError(f"--count {count} is larger than the pool of {pool} candidates.", key="--count")
     options = SelectionOptions(criterion=criterion)
     urdf, setup = resolve_rig_paths(urdf, setup)
     inputs = [urdf, setup if setup is not None else default_setup_path(urdf), given, exclude]
     if out is not None:
         check_writable(out, force=force, inputs=inputs)
     rig, _ = load_calibration_rig(urdf, setup)
-    spots_only(rig, "poses")
+    if rig.screen is None:  # no screen: the kind's own valid poses and its nuisance (calib.analysis.kind_pose_selection)
+        refuse(ctx, {"screen_margin": "--screen-margin", "robust_sigmas": "--robust-sigmas",
+                     "limit_margin": "--limit-margin", "reference": "--reference", "given": "--given"},
+               f"to measurement.kind = \"{rig.kind}\" (they shape a pool of spots on a screen)")
+        _kind_poses(rig, count, options, 300 if pool is None else pool, seed, prior, exclude, out, force, inputs)
+        return
+    pool = 2000 if pool is None else pool
+    if count > pool:
+        raise InputError(f"--count {count} is larger than the pool of {pool} candidates.", key="--count")
     given_q = read_poses(given, rig) if given is not None else np.zeros((0, len(rig.joints)))
     rng = np.random.default_rng(seed)
     pool_q = candidate_pool(rig, rng, PoolOptions(size=pool, limit_margin=limit_margin, screen_margin=screen_margin,
@@ -173,4 +183,58 @@ def poses_command(
                               f" --robust-sigmas {robust_sigmas:g}" + (" --prior" if prior else ""),
                               "joint values [rad or m], in the measurement file's joint columns", *lines])
         console.print(f"wrote {out}", markup=False, highlight=False, soft_wrap=True)
+
+
+def _kind_poses(rig, count: int, options, pool: int, seed: int, prior: bool, exclude: Optional[Path],
+                out: Optional[Path], force: bool, inputs: list) -> None:
+    """`calib poses` for a kind without a screen: a pool of its valid poses, Ds-optimal choice, the kind's file."""
+    # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
+    import numpy as np
+
+    from calib.analysis.kind_analysis import analyze_kind, sample_design_data
+    from calib.analysis.kind_pose_selection import select_kind_poses
+    from calib.estimators import Prior
+    from calib.files import atomic_write
+    from calib.measurements.kinds import read_data
+
+    if count > pool:
+        raise InputError(f"--count {count} is larger than the pool of {pool} candidates.", key="--count")
+    candidates = sample_design_data(rig, pool, np.random.default_rng(seed))
+    if exclude is not None:
+        gone = read_data(exclude, rig).q
+        far = np.array([not np.any(np.all(np.abs(gone - q) <= 1e-9, axis=1)) for q in candidates.q], dtype=bool)
+        candidates = candidates.subset(np.flatnonzero(far))
+        if count > len(candidates):
+            raise InputError(f"--count {count} is larger than the {len(candidates)} candidates left after "
+                             f"--exclude {exclude}.", key="--count")
+    the_prior = Prior.from_spec(rig) if prior else None
+    sel = select_kind_poses(rig, candidates, count, options, prior=the_prior)
+    chosen = candidates.subset(sel.index)
+    figures = {name: analyze_kind(rig, data, reference=candidates)
+               for name, data in (("selected", chosen), ("random", candidates.subset(np.arange(count))))}
+    lines = [f"chose {count} of {len(candidates)} candidate poses valid for measurement kind {rig.kind} by Ds-optimality "
+             f"(seed {seed}): log det {sel.log_det:.2f} after greedy {sel.greedy_log_det:.2f}, {sel.exchanges} "
+             f"exchanges ({sel.stop_reason}), {sel.wall_time:.2f} s",
+             f"predicted held-out RMS model error over the {len(candidates)} candidates (Cramér-Rao, nuisance "
+             f"re-fitted): {1e3 * figures['selected'].predicted_rms:.4g} mm (the first {count} candidates, a random "
+             f"design: {1e3 * figures['random'].predicted_rms:.4g} mm)"]
+    console.print("\n".join(lines), markup=False, highlight=False, soft_wrap=True)
+    report = figures["selected"].report
+    if not report.identifiable and the_prior is None:
+        err_console.print(f"warning: these poses cannot determine every parameter (rank {report.rank} of "
+                          f"{report.n_parameters} once the gauge and the nuisance are set aside); not identifiable: "
+                          + "; ".join(d.describe() for d in report.null_space[:8])
+                          + ". See `calib analyze`, or use --prior.", markup=False, highlight=False, soft_wrap=True)
+    if out is not None:
+        comments = (f"{count} poses chosen by calib poses --seed {seed} --pool {pool}" + (" --prior" if prior else ""),
+                    "planned poses: joint values [rad or m] of the nominal robot; any measured columns hold the "
+                    "nominal robot's predictions, to be replaced by measurements", *lines)
+        atomic_write(out, chosen.to_csv(comments), force=force, inputs=inputs)
+        console.print(f"wrote {out}", markup=False, highlight=False, soft_wrap=True)
+        try:  # the kind's reader: a socket with one pose, a plane with too few touches, ...
+            read_data(out, rig)
+        except InputError as e:
+            err_console.print(f"warning: the chosen poses do not make a complete file of measurement kind {rig.kind}: "
+                              f"{e.format()} Choose more poses (--count).", markup=False, highlight=False,
+                              soft_wrap=True)
 # --- end analyze/poses ---

@@ -1,0 +1,107 @@
+"""`calib poses` for the measurement kinds without a screen: Ds-optimal choice from the kind's own valid poses."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from calib.analysis.kind_analysis import analyze_kind, sample_design_data
+from calib.analysis.kind_pose_selection import information_blocks, select_kind_poses
+from calib.cli import app
+from calib.measurements.kinds import read_data
+from calib.model.bundled import example_robot_data_dir, mukca_panda_dir
+from calib.model.rig import load_rig
+
+ROOT = Path(__file__).parent
+UR10 = example_robot_data_dir() / "ur_description/urdf/ur10_robot.urdf"
+PANDA = mukca_panda_dir() / "mukca_panda.urdf"
+FLUSH = """[measurement]
+kind = "flush"
+contact_link = "tool0"
+offset = [0.0, 0.0, 0.05]
+
+[parameters]
+preset = "full"
+
+[sampling]
+ranges = { shoulder_pan_joint = [-3.1, 3.1], shoulder_lift_joint = [-3.1, 3.1], wrist_1_joint = [-3.1, 3.1], wrist_2_joint = [-3.1, 3.1], wrist_3_joint = [-3.1, 3.1] }
+"""
+CASES = {
+    "sockets": (PANDA, PANDA.with_suffix(".toml"), 24),
+    "points": (UR10, ROOT.parent / "robots/ur10_points/ur10_points.toml", 20),
+    "plane": (UR10, ROOT / "data/ur10_plane.toml", 30),
+    "flush": (UR10, FLUSH, 20),
+}
+
+
+def _setup(kind: str, folder: Path) -> Path:
+    given = CASES[kind][1]
+    if isinstance(given, Path):
+        return given
+    path = folder / f"{kind}.toml"
+    path.write_text(given)
+    return path
+
+
+@pytest.mark.parametrize("kind", list(CASES))
+def test_poses_writes_a_file_of_the_kind(kind, tmp_path):
+    """`calib poses --count N --pool 80 --out FILE`: exit 0, the file reads back as the kind's data (labels
+    included), every pose from the pool, and its predicted held-out error is printed beside a random design's."""
+    logging.getLogger("calib").setLevel(logging.ERROR)
+    urdf, _, count = CASES[kind]
+    setup = _setup(kind, tmp_path)
+    out = tmp_path / "chosen.csv"
+    result = CliRunner().invoke(app, ["poses", "--urdf", str(urdf), "--setup", str(setup), "--count", str(count),
+                                      "--pool", "80", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert f"valid for measurement kind {kind}" in result.output and "a random design" in result.output
+    rig = load_rig(urdf, setup)
+    data = read_data(out, rig)
+    assert len(data) == count
+    pool = sample_design_data(rig, 80, np.random.default_rng(0))
+    assert all(np.any(np.all(np.abs(pool.q - q) < 1e-12, axis=1)) for q in data.q)
+
+
+def test_chosen_poses_beat_random_ones():
+    """Sockets on the Panda: the Ds-optimal 24 of 150 candidates have a larger Ds value and a smaller predicted
+    held-out error than each of five random 24-pose designs of the same pool."""
+    rig = load_rig(PANDA)
+    pool = sample_design_data(rig, 150, np.random.default_rng(3))
+    sel = select_kind_poses(rig, pool, 24)
+    chosen = analyze_kind(rig, pool.subset(sel.index), reference=pool).predicted_rms
+    rng = np.random.default_rng(4)
+    for _ in range(5):
+        pick = np.sort(rng.permutation(len(pool))[:24])
+        assert chosen < analyze_kind(rig, pool.subset(pick), reference=pool).predicted_rms
+
+
+def test_information_blocks_add_up_to_the_design():
+    """Σ G_iᵀ G_i plus the pose-free rows (sockets' distances) is JᵀJ of the whole set (scaled, gauge dropped)."""
+    from calib.analysis.gauge import gauge_names
+    from calib.estimators.problem import Problem
+    rig = load_rig(PANDA)
+    data = sample_design_data(rig, 12, np.random.default_rng(0))
+    G, fixed, p = information_blocks(rig, data)
+    problem = Problem(rig, data)
+    _, J = problem.evaluate(problem.x0)
+    keep = [i for i, n in enumerate(rig.parameters.names) if n not in set(gauge_names(rig))]
+    scale = np.concatenate([rig.parameters.scale(0.010, np.deg2rad(1.0))[keep], problem.nuisance.scale(0.010,
+                                                                                                       np.deg2rad(1.0))])
+    A = np.hstack([J[:, keep], J[:, len(rig.parameters):]]) * scale / problem.observation.sigma
+    M = np.einsum("nap,naq->pq", G, G) + fixed
+    assert p == len(keep) and np.allclose(M, A.T @ A, rtol=1e-12, atol=1e-9)
+
+
+@pytest.mark.parametrize("flag", [["--screen-margin", "0.01"], ["--criterion", "i"], ["--count", "500"]])
+def test_bad_poses_input_exits_2(flag, tmp_path):
+    """A screen-only flag, a criterion the kinds do not take, a count beyond the pool: exit 2, nothing written."""
+    out = tmp_path / "p.csv"
+    args = ["poses", "--urdf", str(UR10), "--setup", str(CASES["points"][1]), "--count", "5", "--pool", "40",
+            "--out", str(out), *flag]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 2, result.output
+    assert flag[0] in result.output and "Traceback" not in result.output and not out.exists()
