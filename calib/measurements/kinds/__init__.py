@@ -11,6 +11,14 @@ Each kind is one module with the same small interface:
   ``data`` cannot evaluate, before any fit.
 * optionally ``held_out_indices(data, fraction, rng)``: which poses ``--test-fraction`` holds out (default:
   poses at random; sockets: whole placements).
+* ``MEASURED``: what the kind measures, for messages (``"the ball positions"``);
+* ``sample_poses(rig, n, rng, dk=None)``: (n, n_joints) poses valid for the kind on the actual robot ``dk`` (the
+  nominal one when None): measurable spots, a ball in a planned socket, a point on a plane (inverse kinematics,
+  :mod:`calib.measurements.kinds.ik`), ...;
+* ``simulate_set(rig, q, dk, rng, noise=True)``: ``(data, truth)``, the kind's data at ``q`` and its instrument's
+  truth as JSON-able values (setup keys and defaults: :mod:`calib.measurements.kinds.instrument`), used by
+  ``calib simulate``, ``calib analyze`` and ``calib poses`` (:mod:`calib.measurements.kind_simulation`);
+* optionally ``NOISE_MODEL = True``: the kind's noise is the setup's ``[noise]`` (``calib simulate --noise``).
 * ``view(models, data, options, fitted, simulated_seed)``: what the 3-D view draws of ``data``
   (:class:`~calib.measurements.kinds.marks.View`: marks as plain data, the terminal summary, the framing);
   ``fitted()`` gives the drawn model's nuisance geometry (:func:`view` below).
