@@ -198,3 +198,22 @@ def test_a_sets_kind_keys_are_checked_with_its_table_named():
     with pytest.raises(SetupError) as e:
         build_stack(load_robot(mybot_urdf()), parse_setup_text(bad))
     assert e.value.key == "measurement.tracker.sigma" and "'measurement.tracker.sigma'" in str(e.value)
+
+
+def test_a_custom_selection_the_sets_cannot_determine_is_refused_before_the_fit():
+    """Two tracker sets and a custom selection with the last joint's rotation (a marker's offset repeats it):
+    refused with the parameter named, before any fit."""
+    from calib.errors import IdentifiabilityError
+    from calib.runs.sets import fit_sets
+
+    text = ('[parameters]\npreset = "custom"\nestimate = ["j2.x", "j3.x", "j7.theta", "lm.x"]\n'
+            '[measurement.a]\nkind = "points"\nmarkers = { m1 = "laser_module" }\n'
+            '[measurement.b]\nkind = "points"\nmarkers = { m2 = "laser_module" }\n')
+    stack = build_stack(load_robot(mybot_urdf()), parse_setup_text(text))
+    rng = np.random.default_rng(2)
+    q = [points.sample_poses(stack.rigs["a"], 12, rng) for _ in range(2)]
+    data = SetsData({name: points.simulate(rig, qi, np.zeros(len(rig.parameters)), TRACKER, OFFSET, rng)
+                     for (name, rig), qi in zip(stack.rigs.items(), q)})
+    with pytest.raises(IdentifiabilityError) as e:
+        fit_sets(stack, data)
+    assert e.value.key == "parameters.estimate" and ("lm.x" in str(e.value) or "j7.theta" in str(e.value))

@@ -23,6 +23,7 @@ import numpy as np
 
 from calib.analysis.gauge import GaugeSelection, base_prior, select_base, without_gauge
 from calib.analysis.outliers import MAD_TO_SIGMA
+from calib.errors import IdentifiabilityError
 from calib.estimators import CalibrationResult, Prior
 from calib.estimators.problem import Problem
 from calib.measurements.kinds import KINDS
@@ -66,6 +67,21 @@ class SetsCalibration:
                        covariance=self.result.covariance[np.ix_(cols, cols)], sigma=self.sigmas[name].value,
                        residuals=np.asarray(obs.set_residuals(self.result.dk, self.result.nuisance_estimate)[name]),
                        nuisance=inner.nuisance)
+
+
+def refuse_undetermined(stack: RigStack, selection: GaugeSelection) -> None:
+    """Raise :class:`IdentifiabilityError` when a custom selection holds directions that the stacked sets cannot
+    determine once every set's nuisance is fitted (``selection.null``), naming them and the fix."""
+    if not selection.null:
+        return
+    shown = "; ".join(d.describe() for d in selection.null[:6])
+    more = f"; and {len(selection.null) - 6} more" if len(selection.null) > 6 else ""
+    raise IdentifiabilityError(
+        f"the measurement sets ({', '.join(stack.names)}) together cannot determine {len(selection.null)} of the "
+        f"{len(stack.parameters)} selected parameters once each set's own unknowns are fitted: {shown}{more}.",
+        unidentifiable=tuple(d.names[0] for d in selection.null), path=stack.setup.path, key="parameters.estimate",
+        hint='Remove them from parameters.estimate, add a set that sees them, or use preset = "full" (every '
+             "candidate, the prior bounding the redundant directions).")
 
 
 def default_selection(stack: RigStack) -> str:
@@ -128,6 +144,8 @@ def fit_sets(stack: RigStack, data: SetsData, options: KindRunOptions = KindRunO
     if options.sigma is not None:
         raise ValueError("several measurement sets take each set's own sigma from the setup, not one sigma")
     selection = select_base(stack, data)
+    if stack.preset == "custom":
+        refuse_undetermined(stack, selection)
     rule = options.selection or default_selection(stack)
     base = selection.rig if rule == "base" else without_gauge(stack)
     prior = None
