@@ -40,9 +40,8 @@ _MODULES = {
     "calib.runs.study": ("paper_study", "StudyRun"),
     "calib.study.trials": ("StudyOptions",),
     "calib.study.figures": ("StudyFigures",),
-    "calib.runs.calibration": ("calibrate_measurements", "CalibrationRun", "CalibrationOptions"),
     "calib.runs.kinds": ("calibrate_kind", "KindRun", "KindRunOptions"),
-    "calib.report.outputs": ("study_outputs", "calibration_outputs", "kind_outputs", "write_outputs", "output_names"),
+    "calib.report.outputs": ("study_outputs", "calibration_outputs", "write_outputs", "output_names"),
     "calib.viz.show": ("show", "write_html"),
     "calib.errors": ("CalibError", "InputError", "NotMeasurable", "IdentifiabilityError"),
 }
@@ -71,8 +70,7 @@ if TYPE_CHECKING:  # the same names, for IDEs and type checkers; at run time the
     from calib.model.starter import StarterOptions, StarterSetup, starter_setup
     from calib.model.urdf import load_robot
     from calib.model.urdf_writer import calibrated_urdf, write_calibrated_urdf
-    from calib.report.outputs import calibration_outputs, kind_outputs, output_names, study_outputs, write_outputs
-    from calib.runs.calibration import CalibrationOptions, CalibrationRun, calibrate_measurements
+    from calib.report.outputs import calibration_outputs, output_names, study_outputs, write_outputs
     from calib.runs.kinds import KindRun, KindRunOptions, calibrate_kind
     from calib.runs.study import StudyRun, paper_study
     from calib.study.figures import StudyFigures

@@ -71,8 +71,8 @@ def test_simulate_then_calibrate(tmp_path, robot):
                   for i, q in zip(np.flatnonzero(test), measured.q[test])])
     # Gaussian noise of sigma 0.5 mm: E||n|| = 0.63 mm; the model error adds a little on top
     assert d.mean() < 0.0005 * 1.6
-    after = results["sets"]["testing"]["after"]
-    assert all(abs(after[l]["mean"] - d[:, i].mean() * 1e3) < 1e-9 for i, l in enumerate(rig.laser_names))
+    after = next(f for f in results["sets"][0]["figures"] if f["set"] == "testing" and f["model"] == "calibrated")
+    assert all(abs(after[f"{l}_mean_mm"] - d[:, i].mean() * 1e3) < 1e-9 for i, l in enumerate(rig.laser_names))
 
 
 def test_default_run_reproduces_study(tmp_path):
@@ -112,7 +112,7 @@ def test_trials_in_parallel(tmp_path):
 
 
 def test_bad_options_exit_2(tmp_path):
-    """Unknown method, loss without lm, and --prior without a noise level are refused with exit code 2."""
+    """Without --measurements, calibration flags (an unknown method, a loss, --prior) are refused with exit code 2."""
     for args in (["--method", "magic"], ["--method", "ekf", "--loss", "huber"], ["--prior"]):
         r = invoke("run", "--out", tmp_path / "x", *args)
         assert r.exit_code == 2 and "error:" in r.output and "Traceback" not in r.output
@@ -120,13 +120,13 @@ def test_bad_options_exit_2(tmp_path):
 
 
 def test_divergence_exit_1_keeps_last_good_estimate(tmp_path):
-    """Plain Gauss-Newton diverges on 6 noisy poses: exit 1, the reason, outputs labelled as the last good estimate;
+    """Plain Gauss-Newton (no prior) diverges on 6 noisy poses: exit 1, the reason, outputs labelled as the last good estimate;
     the damped default converges on the same file. (A claimed noise of 10 um lets the rank rule accept 6 poses.)"""
     data = tmp_path / "six.csv"
     assert invoke("simulate", "--poses", 6, "--seed", 0, "--out", data).exit_code == 0
     out = tmp_path / "gn"
-    r = invoke("run", "--measurements", data, "--method", "lse", "--test-fraction", 0, "--out", out, "--noise-sigma",
-               "1e-5")
+    r = invoke("run", "--measurements", data, "--method", "lse", "--no-prior", "--test-fraction", 0, "--out", out,
+               "--noise-sigma", "1e-5")
     assert r.exit_code == 1, r.output
     assert "did not converge" in r.output and "diverged" in r.output
     results = json.loads((out / "results.json").read_text())
@@ -162,12 +162,11 @@ def small_csv(tmp_path_factory):
     (["--trials", "2"], "--trials"), (["--jobs", "2"], "--jobs"), (["--poses", "40"], "--poses"),
     (["--errors", "random"], "--errors"), (["--noise", "0"], "--noise"),
     (["--method", "ekf", "--loss", "huber"], "key '--loss'"),
-    (["--method", "ekf", "--prior", "--noise-sigma", "0.001"], "P0"),
-    (["--method", "magic"], "key '--method'"), (["--prior"], "--noise-sigma"),
+    (["--method", "magic"], "key '--method'"), (["--noise-sigma", "-1"], "--noise-sigma"),
 ])
 def test_flags_that_do_not_apply_to_a_calibration_are_refused(tmp_path, small_csv, args, flag):
-    """With --measurements, study flags, a loss without lm, a prior with the EKF or without a noise level, and an
-    unknown method exit 2 with a message, before any output."""
+    """With --measurements, study flags, a loss without lm, a negative noise level and an unknown method exit 2
+    with a message, before any output."""
     r = invoke("run", "--measurements", small_csv, "--out", tmp_path / "x", *args)
     assert r.exit_code == 2 and "error:" in r.output and flag in r.output, r.output
     assert "Traceback" not in r.output and not (tmp_path / "x").exists()

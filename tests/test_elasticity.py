@@ -100,7 +100,7 @@ def test_round_trip_recovers_compliances():
     assert run.result.nuisance.names[-3:] == tuple(f"elasticity.{j}" for j in ELASTIC)
     assert np.all(np.abs(estimate / truth - 1) < 0.05), estimate
     assert run.result.nuisance.units[-1] == "rad/Nm"
-    from calib.report.kind_tables import report_tables
+    from calib.report.run_tables import report_tables
 
     table = next(t for t in report_tables(run) if t.title == "Joint compliances")
     assert [row[0] for row in table.rows] == list(ELASTIC)

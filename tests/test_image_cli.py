@@ -53,14 +53,19 @@ def test_run_images_within_1_1_of_the_true_spots_plus_noise(sim_dir):
     header = [l for l in lines if l.startswith("#")] + [lines[2]]
     rows = [l for l in lines[3:] if l and not l.startswith("#")]
     (sim_dir / "kept.csv").write_text("\n".join(header + [r for r, k in zip(rows, keep) if k]) + "\n")
-    a = invoke("run", "--setup", SMALL_SETUP, "--images", sim_dir / "img", "--out", sim_dir / "with_images")
-    b = invoke("run", "--setup", SMALL_SETUP, "--measurements", sim_dir / "kept.csv", "--out", sim_dir / "with_csv")
+    a = invoke("run", "--setup", SMALL_SETUP, "--images", sim_dir / "img", "--test-fraction", 0.2, "--out",
+               sim_dir / "with_images")
+    b = invoke("run", "--setup", SMALL_SETUP, "--measurements", sim_dir / "kept.csv", "--test-fraction", 0.2, "--out",
+               sim_dir / "with_csv")
     assert a.exit_code == 0 and b.exit_code == 0, a.output + b.output
-    img = json.loads((sim_dir / "with_images" / "results.json").read_text())["sets"]["testing"]
-    csv = json.loads((sim_dir / "with_csv" / "results.json").read_text())["sets"]["testing"]
+    def held_out(name: str) -> dict:
+        doc = json.loads((sim_dir / name / "results.json").read_text())["sets"][0]["figures"]
+        return next(f for f in doc if f["set"] == "testing" and f["model"] == "calibrated")
+
+    img, csv = held_out("with_images"), held_out("with_csv")
     assert img["poses"] == csv["poses"] == round(0.2 * keep.sum())
     for laser in ("l1", "l2", "l3"):
-        assert img["after"][laser]["mean"] <= 1.1 * csv["after"][laser]["mean"], laser
+        assert img[f"{laser}_mean_mm"] <= 1.1 * csv[f"{laser}_mean_mm"], laser
     report = (sim_dir / "with_images" / "report.md").read_text()
     assert "### Images" in report and f"{keep.sum()} of 80 poses accepted" in report
     table = (sim_dir / "with_images" / "spots_report.csv").read_text()

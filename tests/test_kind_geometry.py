@@ -13,7 +13,7 @@ from calib.measurements.mukca import read_mukca
 from calib.model.bundled import example_robot_data_dir, mukca_panda_dir, robots_dir
 from calib.model.rig import load_rig
 from calib.model.transforms import xyz_rpy_matrix
-from calib.report.outputs import kind_outputs
+from calib.report.outputs import calibration_outputs
 from calib.runs.kinds import HeldOutResiduals, PlacementRow, calibrate_kind
 
 UR10 = example_robot_data_dir() / "ur_description/urdf/ur10_robot.urdf"
@@ -90,8 +90,8 @@ def test_kind_run_is_typed_and_its_json_holds_the_geometry():
     run = calibrate_kind(rig, data.subset(np.arange(100)), test=data.subset(np.arange(100, 120)))
     assert isinstance(run.testing, HeldOutResiduals) and run.calibration_figures is None
     assert run.testing.poses == 20 and run.testing.max < 5e-6  # noise-free: the weak prior's pull
-    doc = kind_outputs(run).results
-    assert doc["sets"]["testing"]["max_mm"] == pytest.approx(1e3 * run.testing.max)
+    doc = calibration_outputs(run).results
+    assert next(f for f in doc["sets"][0]["figures"] if f["set"] == "testing" and f["model"] == "calibrated")["max_mm"] == pytest.approx(1e3 * run.testing.max)
     np.testing.assert_allclose(doc["geometry"]["root_M_tracker"], run.geometry.root_M_tracker)
     with pytest.raises(AttributeError):
         run.testing.max = 0.0  # frozen

@@ -20,7 +20,7 @@ from calib.model.bundled import example_robot_data_dir, mukca_panda_dir, robots_
 from calib.model.rig import load_rig
 from calib.model.transforms import xyz_rpy_matrix
 from calib.model.urdf_writer import calibrated_urdf
-from calib.report.outputs import kind_outputs, output_names, write_outputs
+from calib.report.outputs import calibration_outputs, output_names, write_outputs
 from calib.runs.kinds import calibrate_kind
 from calib.viz import show as viz
 from calib.viz.kind_scene import build_kind_scene
@@ -97,7 +97,7 @@ def test_sockets_scene_from_results(mukca, tmp_path):
     re-fitted centres for a held-out one; the held-out RMS is the run's figure."""
     rig, train, held = mukca
     run = calibrate_kind(rig, train)
-    written = write_outputs(kind_outputs(run), tmp_path)
+    written = write_outputs(calibration_outputs(run), tmp_path)
     assert sorted(p.name for p in written) == sorted(output_names(rig, study=False))
     assert (tmp_path / "scene.html").stat().st_size > 100_000
     results = tmp_path / "results.json"

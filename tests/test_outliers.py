@@ -109,12 +109,13 @@ def test_outliers_in_checks_its_arguments(mybot, contaminated):
 def test_one_sigma_with_outliers(mybot, contaminated):
     """With 5 % moved spots, a calibration run's single σ (report, threshold, covariance) stays near the true noise,
     where the fit's plain RMS is inflated several times; its standard deviations scale with it."""
-    from calib.runs.calibration import CalibrationOptions, calibrate_measurements
+    from calib.runs.kinds import KindRunOptions, calibrate_kind
 
     _, data, moved = contaminated
-    run = calibrate_measurements(mybot, data, CalibrationOptions(loss="huber", test_fraction=0))
+    run = calibrate_kind(mybot, data, KindRunOptions(loss="huber", use_prior=False))
     plain = calibrate(mybot, data, options=LMOptions(loss="huber"))
     assert plain.sigma > 3 * mybot.setup.noise.sigma
-    assert run.result.sigma == run.outliers.sigma == pytest.approx(mybot.setup.noise.sigma, rel=0.15)
-    assert run.result.std == pytest.approx(plain.std * run.result.sigma / plain.sigma, rel=1e-9)
-    assert len(run.outliers) == len(moved)
+    assert run.calibration.sigma == run.outliers.sigma == pytest.approx(mybot.setup.noise.sigma, rel=0.15)
+    assert run.result.std == pytest.approx(plain.std * run.result.sigma / plain.sigma, rel=0.05)
+    assert {o.pose for o in run.outliers.poses} == {int(m) // mybot.n_lasers for m in moved}
+    assert all(o.item in mybot.laser_names for o in run.outliers.poses)

@@ -16,7 +16,7 @@ from calib.report import outputs
 from calib.report.outputs import calibration_outputs, output_names, study_outputs
 from calib.report.study_tables import METHOD_LABELS
 from calib.report.tables import TERMINAL_WIDTH, Table
-from calib.runs.calibration import CalibrationOptions, calibrate_measurements
+from calib.runs.kinds import KindRunOptions, calibrate_kind
 from calib.runs.study import paper_study
 from calib.study.trials import StudyOptions
 
@@ -34,7 +34,7 @@ def study_output(mybot):
 def calibration_output(mybot):
     """A calibration from simulated measurements through the report layer."""
     sim = simulate(mybot, 40, np.random.default_rng(5), errors="paper", noise=NoiseModel("gauss", 0.0005))
-    return calibration_outputs(calibrate_measurements(mybot, sim.measurements, CalibrationOptions(seed=2)))
+    return calibration_outputs(calibrate_kind(mybot, sim.measurements, KindRunOptions(test_fraction=0.2, seed=2)))
 
 
 def test_files_are_the_output_names(study_output, calibration_output, mybot):
@@ -55,7 +55,7 @@ def test_calibrated_urdf_is_built_once(mybot, monkeypatch):
 
     monkeypatch.setattr(outputs, "calibrated_urdf", counting)
     sim = simulate(mybot, 30, np.random.default_rng(6), errors="paper", noise=NoiseModel("gauss", 0.0005))
-    out = calibration_outputs(calibrate_measurements(mybot, sim.measurements, CalibrationOptions(test_fraction=0)))
+    out = calibration_outputs(calibrate_kind(mybot, sim.measurements))
     assert len(calls) == 1
     assert out.files["mybot_calibrated.urdf"].startswith("<?xml") and len(out.files["scene.html"]) > 100_000
 
@@ -117,7 +117,7 @@ def test_kind_terminal_tables_fit_100_columns():
     from calib.measurements.mukca import read_mukca
     from calib.model.bundled import mukca_panda_dir
     from calib.model.rig import load_rig
-    from calib.report import kind_tables
+    from calib.report import run_tables
     from calib.runs.kinds import calibrate_kind
 
     logging.disable(logging.WARNING)  # the shipped URDF names meshes that are not shipped
@@ -129,11 +129,11 @@ def test_kind_terminal_tables_fit_100_columns():
     finally:
         logging.disable(logging.NOTSET)
     wide = Console(width=1000, file=open("/dev/null", "w"))
-    terminal = kind_tables.terminal_tables(run)
-    assert len(terminal) == 4  # figures, calibration and testing placements, outliers
+    terminal = run_tables.terminal_tables(run)
+    assert len(terminal) == 5  # figures, calibration and testing placements, outliers, estimated errors
     for table in terminal:
         assert wide.measure(table.rich()).maximum <= TERMINAL_WIDTH, table.title
-    assert max(wide.measure(t.rich()).maximum for t in kind_tables.report_tables(run)) > TERMINAL_WIDTH
+    assert max(wide.measure(t.rich()).maximum for t in run_tables.report_tables(run)) > TERMINAL_WIDTH
 
 
 # ------------------------------------------------------------------ report.md renders, says each thing once
@@ -146,7 +146,7 @@ def panda_calibration_output():
     root = Path(__file__).resolve().parent.parent
     rig = load_rig(example_robot_data_dir() / "panda_description/urdf/panda.urdf", root / "robots/panda/panda.toml")
     sim = simulate(rig, 40, np.random.default_rng(3), errors="paper", noise=NoiseModel("uniform", 0.002))
-    return calibration_outputs(calibrate_measurements(rig, sim.measurements, CalibrationOptions(seed=1)))
+    return calibration_outputs(calibrate_kind(rig, sim.measurements, KindRunOptions(test_fraction=0.2, seed=1)))
 
 
 def _markdown_tables(text: str) -> list[tuple[int, list[int]]]:
@@ -191,9 +191,9 @@ def test_report_tables_render(study_output, calibration_output, panda_calibratio
 def test_empty_outlier_table_says_so(panda_calibration_output):
     """Uniform noise has no outliers: the report and the terminal say "No outliers beyond 3.5 σ", no empty table."""
     report = panda_calibration_output.files["report.md"]
-    section = report.split("### Outliers in the calibration set", 1)[1].split("###", 1)[0]
+    section = report.split("### Outlying poses", 1)[1].split("###", 1)[0]
     assert "No outliers beyond 3.5 σ" in section and "|" not in section
-    table = next(t for t in panda_calibration_output.terminal if t.title.startswith("Outliers"))
+    table = next(t for t in panda_calibration_output.terminal if t.title.startswith("Outlying"))
     console = Console(width=TERMINAL_WIDTH, record=True, file=open("/dev/null", "w"), color_system=None)
     console.print(table.rich())
     assert "No outliers beyond 3.5 σ" in console.export_text() and "Residual" not in console.export_text()
@@ -230,10 +230,10 @@ def test_one_sigma_in_the_report(panda_calibration_output):
     report = panda_calibration_output.files["report.md"]
     figures = set(re.findall(r"σ = ([\d.]+) mm", report))
     run = panda_calibration_output.run
-    assert figures == {f"{run.result.sigma * 1e3:.3f}"}, figures
-    assert run.outliers.sigma == run.result.sigma
+    assert figures == {f"{run.calibration.sigma * 1e3:.4g}"}, figures
+    assert run.outliers.sigma == run.calibration.sigma == run.result.sigma
     assert run.result.sigma == pytest.approx(0.002 / np.sqrt(3), rel=0.1)
-    assert "RMS of the residual coordinates of the spots within 3.5 σ" in report
+    assert "estimated from the training residuals" in report
 
 
 def test_one_sigma_in_a_kind_report():
@@ -241,13 +241,13 @@ def test_one_sigma_in_a_kind_report():
     from calib.measurements.mukca import read_mukca
     from calib.model.bundled import mukca_panda_dir
     from calib.model.rig import load_rig
-    from calib.report.outputs import kind_outputs
+    from calib.report.outputs import calibration_outputs
     from calib.runs.kinds import calibrate_kind
 
     folder = mukca_panda_dir()
     rig = load_rig(folder / "mukca_panda.urdf", folder / "mukca_panda.toml")
     data = read_mukca(folder / "panda_3")
-    output = kind_outputs(calibrate_kind(rig, data.of_placements(data.placements[1:3])))
+    output = calibration_outputs(calibrate_kind(rig, data.of_placements(data.placements[1:3])))
     figures = set(re.findall(r"σ = ([\d.]+) mm", output.files["report.md"]))
     assert figures == {f"{output.run.calibration.sigma * 1e3:.4g}"}, figures
     assert output.run.outliers.sigma == output.run.calibration.sigma

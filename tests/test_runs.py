@@ -11,8 +11,8 @@ import pytest
 from calib.errors import InputError
 from calib.measurements.simulation import simulate
 from calib.model.noise import NoiseModel
-from calib.report.results_json import calibration_results, study_results
-from calib.runs.calibration import CalibrationOptions, CalibrationRun, calibrate_measurements, split_poses
+from calib.report.results_json import SCHEMA, calibration_results, study_results
+from calib.runs.kinds import KindRun, KindRunOptions, calibrate_kind, split_data
 from calib.runs.study import StudyRun, paper_study
 from calib.study.figures import BeamStats, Share, Spread, StudyFigures, aggregate
 from calib.study.trials import StudyOptions
@@ -27,10 +27,10 @@ def study(mybot) -> StudyRun:
 
 
 @pytest.fixture(scope="module")
-def calibration(mybot) -> CalibrationRun:
-    """A calibration from 60 simulated poses (Gaussian noise 0.5 mm), a quarter held out."""
+def calibration(mybot) -> KindRun:
+    """A calibration of laser spots from 60 simulated poses (Gaussian noise 0.5 mm), a quarter held out."""
     sim = simulate(mybot, 60, np.random.default_rng(8), errors="paper", noise=NoiseModel("gauss", 0.0005))
-    return calibrate_measurements(mybot, sim.measurements, CalibrationOptions(test_fraction=0.25, seed=3))
+    return calibrate_kind(mybot, sim.measurements, KindRunOptions(test_fraction=0.25, seed=3))
 
 
 def test_study_run_holds_typed_figures(study, mybot):
@@ -78,58 +78,67 @@ def test_study_json_is_written_from_the_run(study):
     assert doc["aggregate"]["table3"]["10"]["lm"]["converged"] == {"fraction_true": 1.0}
 
 
-def test_split_is_seeded_disjoint_and_complete():
+def test_split_is_seeded_disjoint_and_complete(mybot):
     """The split covers every pose once, holds out round(fraction * n), and depends only on the seed."""
-    a, b = split_poses(50, 0.2, 7), split_poses(50, 0.2, 7)
-    np.testing.assert_array_equal(a.calibration, b.calibration)
-    assert len(a.testing) == 10 and np.array_equal(np.sort(np.r_[a.calibration, a.testing]), np.arange(50))
-    assert not np.array_equal(split_poses(50, 0.2, 8).testing, a.testing)
+    data = simulate(mybot, 50, np.random.default_rng(1), errors="paper").measurements
+    _, _, a = split_data(mybot, data, KindRunOptions(test_fraction=0.2, seed=7))
+    _, _, b = split_data(mybot, data, KindRunOptions(test_fraction=0.2, seed=7))
+    assert a == b and len(a.testing) == 10 and len(a.calibration_lines) == 40 and a.testing == tuple(sorted(a.testing))
+    assert set(a.testing) <= set(range(50))
+    assert split_data(mybot, data, KindRunOptions(test_fraction=0.2, seed=8))[2].testing != a.testing
+
+
+def _row(run: KindRun, set_: str, model: str) -> dict:
+    return next(f.figures for f in run.figures if f.set == set_ and f.model == model)
 
 
 def test_calibration_run_steps_and_figures(calibration, mybot):
-    """The run's figures are the distances on each set, recomputed here from its estimate; the JSON matches them."""
+    """Laser spots run the common pipeline: the figures of each set are the spot distances per beam, recomputed
+    here from the estimate one pose at a time; the JSON carries them per set, with σ and the split."""
     run = calibration
-    assert run.converged and run.identifiability.identifiable and run.rejected_lines == ()
-    assert run.calibration.poses == 45 and run.testing.poses == 15 and len(run.kept) == 45
+    assert run.converged and run.rejected_lines == () and run.kind == "spots"
+    assert len(run.data) == 45 and len(run.test) == 15 and run.calibration.selection.gauge == ()
     doc = calibration_results(run)
-    # recomputed apart from the run's code path (one pose at a time, each distance a hypot of the (y, z)
-    # differences): a wrong set, estimate, beam order or statistic would show
-    held = run.split.testing.tolist()
-    assert len(held) == 15 and not set(held) & set(run.split.calibration.tolist())
-    after, before = np.zeros((len(held), 3)), np.zeros((len(held), 3))
-    for row, i in enumerate(held):
-        predicted = mybot.spots(run.data.q[i:i + 1], run.result.estimate, check=False)[0]
-        nominal = mybot.spots(run.data.q[i:i + 1], check=False)[0]
+    lines = run.split.testing_lines
+    assert len(lines) == 15 and len(run.split.calibration_lines) == 45
+    after, before = np.zeros((15, 3)), np.zeros((15, 3))
+    for row, i in enumerate(range(len(run.test))):
+        q = run.test.q[i:i + 1]
+        predicted = run.base.spots(q, run.result.dk, check=False)[0]
+        nominal = mybot.spots(q, check=False)[0]
         for beam in range(3):
-            measured = run.data.spots[i, beam]
+            measured = run.test.spots[i, beam]
             after[row, beam] = math.hypot(*(measured - predicted[beam]))
             before[row, beam] = math.hypot(*(measured - nominal[beam]))
-    np.testing.assert_allclose(run.testing.after.mean, after.mean(axis=0), rtol=1e-12)
-    np.testing.assert_allclose(run.testing.after.max, after.max(axis=0), rtol=1e-12)
-    np.testing.assert_allclose(run.testing.before.mean, before.mean(axis=0), rtol=1e-12)
-    assert np.all(run.testing.after.mean < run.testing.before.mean / 10)
-    # the prediction with noise is what the held-out distances should show (Gaussian 0.5 mm: about 0.63 mm);
-    # over 15 poses x 3 beams the sample mean has a relative spread of about 6 %
-    ratio = run.testing.after.mean.mean() / run.testing.predicted_measured_distance.mean()
-    assert abs(ratio - 1) < 0.2, ratio
-    assert doc["sets"]["testing"]["after"]["l2"]["mean"] == pytest.approx(after[:, 1].mean() * 1e3, rel=1e-12)
-    assert doc["split"]["testing_lines"] == run.data.lines[run.split.testing].tolist()
-    assert {"method", "converged", "stop_reason", "sets", "outliers", "parameters", "split"} <= set(doc)
+    cal, nominal = _row(run, "testing", "calibrated"), _row(run, "testing", "registration only")
+    for beam, name in enumerate(mybot.laser_names):
+        assert cal[f"{name}_mean_mm"] == pytest.approx(1e3 * after[:, beam].mean(), rel=1e-12)
+        assert nominal[f"{name}_mean_mm"] == pytest.approx(1e3 * before[:, beam].mean(), rel=1e-12)
+    assert cal["rms_mm"] == pytest.approx(1e3 * np.sqrt(np.mean(after**2)), rel=1e-12)
+    assert cal["rms_mm"] < nominal["rms_mm"] / 10
+    # σ from the residuals: Gaussian 0.5 mm; the held-out RMS against its Cramér–Rao prediction (45 spots: the
+    # sample RMS has a relative spread of about 10 %)
+    assert run.calibration.sigma_estimate.source == "estimated" and abs(run.calibration.sigma / 5e-4 - 1) < 0.15
+    assert abs(cal["rms_mm"] / cal["predicted_rms_mm"] - 1) < 0.3, cal
+    entry = doc["sets"][0]
+    assert doc["schema"] == SCHEMA and entry["kind"] == "spots" and entry["sigma"]["source"] == "estimated"
+    json_cal = next(f for f in entry["figures"] if f["set"] == "testing" and f["model"] == "calibrated")
+    assert json_cal["l2_mean_mm"] == pytest.approx(1e3 * after[:, 1].mean(), rel=1e-12)
+    assert doc["split"]["testing_lines"] == list(lines)
+    assert {"method", "converged", "stop_reason", "sets", "outliers", "parameters", "split", "geometry"} <= set(doc)
 
 
 @pytest.mark.parametrize("kwargs, key", [
     (dict(method="magic"), "method"),
     (dict(method="ekf", loss="huber"), "loss"),
     (dict(loss="tukey"), "loss"),
-    (dict(use_prior=True), "use_prior"),
-    (dict(use_prior=True, sigma=0.001, method="ekf"), "use_prior"),
     (dict(sigma=-1.0), "sigma"),
     (dict(test_fraction=1.0), "test_fraction"),
 ])
 def test_calibration_options_are_checked_when_built(kwargs, key):
     """Options that cannot run are refused at once, naming the option."""
     with pytest.raises(InputError) as err:
-        CalibrationOptions(**kwargs)
+        KindRunOptions(**kwargs)
     assert err.value.key == key
 
 

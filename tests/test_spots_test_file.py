@@ -12,7 +12,7 @@ from calib.cli import app
 from calib.measurements.dataset import read_measurements
 from calib.model.rig import load_rig
 from calib.model.bundled import mybot_urdf
-from calib.runs.calibration import CalibrationOptions, calibrate_measurements
+from calib.runs.kinds import calibrate_kind
 
 
 def test_spots_held_out_file(tmp_path):
@@ -24,14 +24,17 @@ def test_spots_held_out_file(tmp_path):
     r = runner.invoke(app, ["run", "--measurements", str(train), "--test", str(test), "--out", str(tmp_path / "o")])
     assert r.exit_code == 0, r.output
     d = json.loads((tmp_path / "o" / "results.json").read_text())
-    assert d["split"]["test_measurements"] == str(test) and d["split"]["testing_lines"] == []
-    assert len(d["split"]["calibration_lines"]) == 40 and d["sets"]["testing"]["poses"] == 20
+    assert d["split"]["test_measurements"] == str(test) and len(d["split"]["testing_lines"]) == 20
+    assert len(d["split"]["calibration_lines"]) == 40 and d["sets"][0]["poses"]["testing"] == 20
     rig = load_rig(mybot_urdf())
-    run = calibrate_measurements(rig, read_measurements(train, rig), CalibrationOptions(test_fraction=0.0),
-                                 test=read_measurements(test, rig))
+    run = calibrate_kind(rig, read_measurements(train, rig), test=read_measurements(test, rig))
     held = read_measurements(test, rig)
-    after = np.linalg.norm(rig.spots(held.q, run.result.estimate, check=False) - held.spots, axis=-1)
-    assert run.testing.poses == 20 and np.allclose(run.testing.after.mean, after.mean(axis=0), rtol=1e-12)
+    after = np.linalg.norm(run.base.spots(held.q, run.result.dk, check=False) - held.spots, axis=-1)
+    row = next(f.figures for f in run.figures if f.set == "testing" and f.model == "calibrated")
+    assert run.testing.poses == 20
+    assert np.allclose([row[f"{l}_mean_mm"] for l in rig.laser_names], 1e3 * after.mean(axis=0), rtol=1e-12)
+    json_row = next(f for f in d["sets"][0]["figures"] if f["set"] == "testing" and f["model"] == "calibrated")
+    assert json_row["l1_mean_mm"] == row["l1_mean_mm"] and json_row["predicted_rms_mm"] > 0
     r = runner.invoke(app, ["run", "--measurements", str(train), "--test", str(test), "--test-fraction", "0.2",
                             "--out", str(tmp_path / "x")])
     assert r.exit_code == 2 and "not both" in r.output

@@ -68,13 +68,14 @@ STUDY_FLAGS = {"trials": "--trials", "jobs": "--jobs", "poses": "--poses", "erro
 """Flags of the simulated study only."""
 MEASUREMENT_FLAGS = {"method": "--method", "test_fraction": "--test-fraction", "loss": "--loss", "prior": "--prior",
                      "noise_sigma": "--noise-sigma", "reject": "--reject", "outlier_sigmas": "--outlier-sigmas",
-                     "fixed_sigma": "--fixed-sigma"}
+                     "fixed_sigma": "--fixed-sigma", "test": "--test"}
 """Flags of the calibration from --measurements only."""
-SPOTS_CALIBRATION_FLAGS = {"prior": "--prior", "reject": "--reject"}
-"""Flags of the laser-spot calibration that the other measurement kinds do not take."""
 OPTION_FLAGS = {"method": "--method", "loss": "--loss", "use_prior": "--prior", "sigma": "--noise-sigma",
-                "test_fraction": "--test-fraction"}
-"""The flag of each CalibrationOptions field, for messages."""
+                "test_fraction": "--test-fraction", "fixed_sigma": "--fixed-sigma"}
+"""The flag of each KindRunOptions field, for messages."""
+TEST_FRACTION = 0.0
+"""Default held-out fraction of a calibration without --test FILE: none, for every kind (a small real set needs
+every pose; the report then says how to get a held-out figure)."""
 
 
 @app.command()
@@ -84,33 +85,35 @@ def run(
     urdf: Optional[Path] = URDF_OPT,
     setup: Optional[Path] = SETUP_OPT,
     measurements: Optional[Path] = typer.Option(
-        None, "--measurements", help="Measurement CSV of a real robot (docs/measurements.md). Without it, run the "
-                                     "paper's simulated study."),
+        None, "--measurements", help="Measurement CSV of the setup's kind (docs/measurements.md). Without it, run "
+                                     "the paper's simulated study."),
     out: Path = typer.Option(Path("results"), "--out", help="Output folder (created if missing)."),
     images: Optional[Path] = IMAGES_RUN_OPT,  # images: spots from camera images (calib.cli.images)
     seed: int = SEED_OPT,
     method: str = typer.Option("lm", "--method", help="With --measurements: lm (damped least squares, default), "
                                                       "lse (Gauss-Newton, the paper's LSE), ekf (the paper's EKF) "
-                                                      "or online-ekf."),
-    test_fraction: float = typer.Option(0.2, "--test-fraction", min=0.0, max=0.9,
+                                                      "or online-ekf, for every kind."),
+    test_fraction: float = typer.Option(TEST_FRACTION, "--test-fraction", min=0.0, max=0.9,
                                         help="With --measurements: fraction of the poses held out for testing "
-                                             "(seeded)."),
+                                             "(seeded; sockets hold out whole placements; default 0: none)."),
     loss: str = typer.Option("linear", "--loss", help="With --measurements and --method lm: linear, huber, soft_l1 "
                                                       "or cauchy (robust to outliers)."),
-    prior: bool = typer.Option(False, "--prior", help="With --measurements: add the setup's Gaussian prior on the "
-                                                      "errors (MAP; default 10 mm, 1 deg). Needs --noise-sigma."),
-    noise_sigma: Optional[float] = typer.Option(None, "--noise-sigma", help="With --measurements: camera noise per "
-                                                                           "coordinate [m]. Default: estimated from "
-                                                                           "the residuals."),
-    fixed_sigma: bool = typer.Option(False, "--fixed-sigma", help="With --measurements of sockets, points, poses or "
-                                                                  "plane: keep the setup's measurement.sigma instead "
-                                                                  "of estimating σ from the residuals."),
+    prior: bool = typer.Option(True, "--prior/--no-prior", help="With --measurements: the setup's Gaussian prior "
+                                                                "on the physical errors ([prior], default 10 mm, 1 "
+                                                                "deg); --no-prior drops it."),
+    noise_sigma: Optional[float] = typer.Option(None, "--noise-sigma", help="With --measurements: noise per "
+                                                                           "coordinate [m], kept fixed. Default: "
+                                                                           "estimated from the residuals."),
+    fixed_sigma: bool = typer.Option(False, "--fixed-sigma", help="With --measurements: keep the setup's σ (the "
+                                                                  "instrument's noise: [noise] for laser spots, "
+                                                                  "measurement.sigma for the others) instead of "
+                                                                  "estimating σ from the residuals."),
     reject: bool = typer.Option(False, "--reject", help="With --measurements: iterative outlier rejection: drop "
-                                                        "poses with a spot beyond --outlier-sigmas, refit, until "
-                                                        "stable."),
+                                                        "poses with an item (a spot, a marker, a pose) beyond "
+                                                        "--outlier-sigmas, refit, until stable."),
     outlier_sigmas: float = typer.Option(3.5, "--outlier-sigmas", min=1.0, help="With --measurements: outlier "
-                                                                                 "threshold [σ of the noise] for the "
-                                                                                 "reported outlier list."),
+                                                                                 "threshold [σ of the noise] for "
+                                                                                 "the outlier list and --reject."),
     trials: int = typer.Option(1, "--trials", min=1, help="Study: repeat over this many seeds (seed, seed+1, ...)."),
     jobs: int = typer.Option(1, "--jobs", min=1, help="Study: trials run in this many parallel processes; "
                                                       "--images: images read by this many processes."),
@@ -121,11 +124,11 @@ def run(
                                                               "uniform:0.002)."),
     test: Optional[Path] = typer.Option(None, "--test", help="Held-out measurement file of the same kind (sockets: "
                                                              "other placements), evaluated with the calibrated "
-                                                             "kinematics fixed."),
+                                                             "kinematics fixed; instead of --test-fraction."),
     verbose: bool = VERBOSE_OPT,
     force: bool = FORCE_OPT,
 ) -> None:
-    """Run the paper's simulated study (default), or calibrate from a measurement file.
+    """Run the paper's simulated study (default), or calibrate from a measurement file of any kind.
 
     A flag of the other job is refused (exit 2), never ignored.
     """
@@ -139,36 +142,27 @@ def run(
     if measurements is not None or images is not None:
         study_flags = {k: v for k, v in STUDY_FLAGS.items() if images is None or k != "jobs"}  # images: --jobs reads
         refuse(ctx, study_flags, "to a calibration from --measurements or --images (they set up the simulated study)")
-        job = _calibration_job(measurements, seed, method, test_fraction, loss, prior, noise_sigma, reject,
-                               outlier_sigmas, images, jobs, out)
+        if test is not None and given(ctx, "test_fraction"):
+            raise InputError("give --test FILE or --test-fraction, not both.", key="--test-fraction")
+        fraction = 0.0 if test is not None else test_fraction
+        job = _calibration_job(measurements, test, seed, method, fraction, loss, prior, noise_sigma, fixed_sigma,
+                               reject, outlier_sigmas, images, jobs, out)
     else:
-        refuse(ctx, {**MEASUREMENT_FLAGS, "test": "--test"}, "to the simulated study (they need --measurements)")
+        refuse(ctx, MEASUREMENT_FLAGS, "to the simulated study (they need --measurements)")
         job = _study_job(seed, trials, jobs, poses, errors, noise)
     urdf, setup = resolve_rig_paths(urdf, setup)
     inputs = [urdf, setup, measurements, test, default_setup_path(urdf),
               *(image_inputs(images) if images is not None else ())]
     rig, selection = load_calibration_rig(urdf, setup)
     print_selection(selection, verbose)
-    if rig.kind != "spots":
-        if images is not None:
-            raise InputError(f"--images gives laser spots; this setup's measurement.kind is \"{rig.kind}\".",
-                             key="--images")
-        if measurements is None:
-            raise InputError(f"measurement.kind = \"{rig.kind}\" needs --measurements FILE.csv.", key="--measurements")
-        refuse(ctx, SPOTS_CALIBRATION_FLAGS, f"to measurement.kind = \"{rig.kind}\" (its run always adds the "
-                                            "setup's prior on the physical errors)")
-        if test is not None and given(ctx, "test_fraction"):
-            raise InputError("give --test FILE or --test-fraction, not both.", key="--test-fraction")
-        fraction = test_fraction if given(ctx, "test_fraction") else 0.0
-        job = _kind_job(measurements, test, loss, noise_sigma, outlier_sigmas, fixed_sigma, method, fraction, seed)
-    elif fixed_sigma:
-        raise InputError("--fixed-sigma goes with the measurement kinds that have a setup sigma; for laser spots "
-                         "give the camera noise with --noise-sigma.", key="--fixed-sigma")
-    elif test is not None:  # laser spots: a held-out file instead of a held-out fraction
-        if given(ctx, "test_fraction"):
-            raise InputError("give --test FILE or --test-fraction, not both.", key="--test-fraction")
-        job = _calibration_job(measurements, seed, method, 0.0, loss, prior, noise_sigma, reject, outlier_sigmas,
-                               images, jobs, out, test=test)
+    from calib.measurements.kinds import require, spots
+
+    if images is not None:  # images give laser spots
+        require(rig, spots, "--images (camera images of laser spots)", "--images",
+                "Give the measurements of this setup's kind with --measurements FILE.csv.")
+    elif measurements is None:
+        require(rig, spots, "the paper's simulated study (`calib run` without --measurements)", "--measurements",
+                "Give --measurements FILE.csv of this setup's kind.")
     names = output_names(rig, study=measurements is None and images is None, images=images is not None)
     check_outputs(out, names, force=force, inputs=inputs)
     output = job(rig, selection)
@@ -183,57 +177,37 @@ def run(
         raise typer.Exit(1)
 
 
-def _calibration_job(measurements, seed, method, test_fraction, loss, prior, noise_sigma, reject, outlier_sigmas,
-                     images=None, jobs=1, out=None, test=None):
-    """Check the options now (the library does), calibrate once the rig is loaded."""
+def _calibration_job(measurements, test, seed, method, test_fraction, loss, prior, noise_sigma, fixed_sigma, reject,
+                     outlier_sigmas, images=None, jobs=1, out=None):
+    """Check the options now (the library does), calibrate once the rig is loaded: one job for every kind."""
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
-    from calib.measurements.dataset import read_measurements
+    from calib.measurements.kinds import read_data
     from calib.report.outputs import calibration_outputs, with_image_report
-    from calib.runs.calibration import CalibrationOptions, calibrate_measurements
+    from calib.runs.kinds import KindRunOptions, calibrate_kind
 
     try:
-        options = CalibrationOptions(method=method, test_fraction=test_fraction, seed=seed, loss=loss,
-                                     use_prior=prior, sigma=noise_sigma, reject=reject,
-                                     outlier_threshold=outlier_sigmas)
+        options = KindRunOptions(loss=loss, use_prior=prior, sigma=noise_sigma, fixed_sigma=fixed_sigma, method=method,
+                                 outlier_threshold=outlier_sigmas, test_fraction=test_fraction, seed=seed,
+                                 reject=reject)
     except InputError as e:  # the library checked it: name the flag instead of the option
         raise InputError(e.message, key=OPTION_FLAGS.get(e.key, e.key), hint=e.hint) from None
+    except ValueError as e:
+        raise InputError(f"{e}.", key="--noise-sigma") from None
 
     def job(rig, selection):
         extraction = None if images is None else extract_images(  # images: the report is written first, in --out
             rig, images, jobs, report=None if out is None else out / "spots_report.csv")
-        data = read_measurements(measurements, rig) if extraction is None else extraction.measurements()
-        held_out = read_measurements(test, rig) if test is not None else None
-        with progress("calibrating", None):
-            output = calibration_outputs(calibrate_measurements(rig, data, options, selection, held_out))
-        return output if extraction is None else with_image_report(output, extraction)  # images: report.md, spots
-
-    return job
-
-
-def _kind_job(measurements, test, loss, noise_sigma, outlier_sigmas, fixed_sigma=False, method="lm",
-              test_fraction=0.0, seed=0):
-    """Calibrate a measurement kind with nuisance parameters (sockets, points, poses, plane) once the rig is loaded."""
-    # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
-    import numpy as np
-
-    from calib.measurements.kinds import held_out_indices, read_data
-    from calib.report.outputs import kind_outputs
-    from calib.runs.kinds import KindRunOptions, calibrate_kind
-
-    options = KindRunOptions(loss=loss, sigma=noise_sigma, outlier_threshold=outlier_sigmas, fixed_sigma=fixed_sigma,
-                             method=method)
-
-    def job(rig, selection):
-        data = read_data(measurements, rig)
+        data = read_data(measurements, rig) if extraction is None else extraction.measurements()
         held_out = read_data(test, rig) if test is not None else None
-        if test_fraction > 0:  # seeded; sockets hold out whole placements
-            test_rows = held_out_indices(rig, data, test_fraction, seed)
-            if len(test_rows) == 0:
-                raise InputError(f"--test-fraction {test_fraction} holds out no pose of {len(data)}.",
-                                 key="--test-fraction")
-            data, held_out = data.subset(np.setdiff1d(np.arange(len(data)), test_rows)), data.subset(test_rows)
         with progress("calibrating", None):
-            return kind_outputs(calibrate_kind(rig, data, options, held_out))
+            try:
+                run = calibrate_kind(rig, data, options, held_out, auto_selection=selection)
+            except InputError as e:
+                if e.key not in OPTION_FLAGS:
+                    raise
+                raise InputError(e.message, key=OPTION_FLAGS[e.key], hint=e.hint) from None
+        output = calibration_outputs(run)
+        return output if extraction is None else with_image_report(output, extraction)  # images: report.md, spots
 
     return job
 

@@ -135,7 +135,10 @@ def normal_lm(problem: Problem, options: NormalLMOptions = NormalLMOptions(), *,
                 reason = R.SOLVER
                 message = "the cost stopped decreasing (ftol)." if small_gain else "the step is below xtol."
                 break
-        else:
+        else:  # rejected: at the minimum a step within rounding of zero cannot lower the cost, so it stops there
+            if np.linalg.norm(step) <= options.xtol * (options.xtol + np.linalg.norm(x / scale)):
+                reason, message = R.SOLVER, "the step is below xtol."
+                break
             mu, nu = mu * nu, 2 * nu
     extra = {"solver": "normal-equations LM"}
     if adaptive:

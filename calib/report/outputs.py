@@ -1,8 +1,8 @@
-"""The files of ``calib run``, written from a :class:`~calib.runs.study.StudyRun`,
-a :class:`~calib.runs.calibration.CalibrationRun` or a :class:`~calib.runs.kinds.KindRun`.
+"""The files of ``calib run``, written from a :class:`~calib.runs.study.StudyRun` or a calibration run of any
+measurement kind, :class:`~calib.runs.kinds.KindRun`.
 
 :func:`output_names` is the one list of the files a run writes;
-:func:`study_outputs`, :func:`calibration_outputs` and :func:`kind_outputs` build their contents
+:func:`study_outputs` and :func:`calibration_outputs` build their contents
 (the calibrated URDF once, shared by the file and the 3-D scene);
 :func:`write_outputs` writes them all or none, after checking that none would
 overwrite an input or (without ``force``) an existing file.
@@ -23,10 +23,9 @@ from calib.measurements.dataset import MeasurementSet
 from calib.images.extract import REASONS
 from calib.model.rig import Rig, module_is_in_setup
 from calib.model.urdf_writer import calibrated_setup, calibrated_urdf, with_fixed_links
-from calib.report import calibration_tables, kind_tables, plots, study_tables
-from calib.report.results_json import calibration_results, dumps, kind_results, study_results
+from calib.report import plots, run_tables, study_tables
+from calib.report.results_json import calibration_results, dumps, parameter_count, study_results
 from calib.report.tables import Table, markdown_row
-from calib.runs.calibration import CalibrationRun
 from calib.runs.kinds import KindRun
 from calib.runs.study import StudyRun
 from calib.viz.kind_scene import build_kind_scene
@@ -59,13 +58,9 @@ IMAGE_OUTPUTS = ("spots.csv", "spots_report.csv")
 def output_names(rig: Rig, study: bool, images: bool = False) -> tuple[str, ...]:
     """Every file a run writes: the study's (``study=True``) or a calibration's (``images``: from camera images).
 
-    A calibration of laser spots also writes the parameter plot, the scene and, when
-    the rig's setup comes from a file, the calibrated setup; a calibration of a kind
-    with nuisance parameters (``rig.kind != "spots"``) writes the report, the JSON, the
-    scene and the calibrated URDF.
+    Both write the report, the JSON, the parameter plot, the scene, the calibrated URDF and, when the rig's setup
+    comes from a file, the calibrated setup beside it; the study also writes its accuracy plot.
     """
-    if rig.kind != "spots" and not study:
-        return ("report.md", "results.json", "scene.html", urdf_name(rig))
     names = ["report.md", "results.json", "parameters.png", "scene.html", urdf_name(rig)]
     if rig.setup.path is not None:
         names.append(setup_name(rig))
@@ -110,7 +105,7 @@ class RunOutput:
             its names are :func:`output_names`.
     """
 
-    run: StudyRun | CalibrationRun | KindRun
+    run: StudyRun | KindRun
     tables: tuple[Table, ...]
     terminal: tuple[Table, ...]
     results: dict
@@ -143,7 +138,7 @@ def _calibrated_files(rig: Rig, dk: np.ndarray, urdf_text: str) -> dict[str, str
     return files
 
 
-def _scene(rig: Rig, data: MeasurementSet, dk: np.ndarray, urdf_text: str) -> str:
+def _scene(rig: Rig, data: MeasurementSet, dk: np.ndarray, urdf_text: str) -> str:  # the study's
     """The meshcat scene of the first poses as a standalone HTML page (docs/visualization.md)."""
     shown = data.subset(np.arange(min(SCENE_POSES, len(data))))
     return scene_html(build_scene(rig, shown, dk, calibrated_urdf=urdf_text))
@@ -199,74 +194,66 @@ def study_outputs(run: StudyRun) -> RunOutput:
 
 
 # ------------------------------------------------------------------ calibration
-def calibration_outputs(run: CalibrationRun) -> RunOutput:
-    """The calibration's tables, JSON, parameter plot, calibrated URDF, scene and report."""
-    rig, data, o, result = run.rig, run.data, run.options, run.result
-    status = "converged" if result.converged else "did NOT converge — the file holds the last good estimate"
-    tables = calibration_tables.report_tables(run)
-    results = calibration_results(run)
-    urdf_text = calibrated_urdf(rig, result.estimate)
-    files: dict[str, str | bytes] = {
-        "parameters.png": plots.parameters_png(rig.parameters.names, rig.parameters.is_length, result.estimate,
-                                               result.std, None, f"{rig.robot.name}: estimated errors ({status})"),
-        **_calibrated_files(rig, result.estimate, urdf_text),
-        "scene.html": _scene(rig, data, result.estimate, urdf_text),
-    }
-    sigma_how = (f"estimated: the RMS of the residual coordinates of the spots within {run.outliers.threshold:g} σ, "
-                 "less the degrees of freedom of the fit" if result.sigma_estimated else "given")
-    intro = [f"Calibration of `{rig.robot.name}` from `{data.source}` with `{result.method}` "
-             f"(loss `{o.loss}`, prior {'on' if o.use_prior else 'off'}): {status}; {result.message}",
-             f"{len(run.kept)} calibration poses, {run.testing.poses if run.testing else 0} held-out poses ({_held_out_source(run)}). Noise σ = "
-             f"{result.sigma * 1e3:.3f} mm per coordinate ({sigma_how}); it sets the outlier threshold, the standard "
-             "deviations and the predictions.",
-             "Distances are against the measured spots, so even a perfect model shows the camera noise "
-             f"(about {1.2533 * result.sigma * 1e3:.2f} mm for Gaussian noise of that σ).",
-             f"`scene.html` shows the rig in 3-D (meshcat, no server needed) for the first {SCENE_POSES} poses."]
-    files["report.md"] = _report(f"calib run — {rig.robot.name} from measurements", intro, tables,
-                                 [("parameters.png", "estimated errors ± 2σ")])
-    files["results.json"] = dumps(results)
-    return RunOutput(run, tables, calibration_tables.terminal_tables(run), results, _checked(rig, files, study=False))
+def calibration_outputs(run: KindRun) -> RunOutput:
+    """The report, JSON, parameter plot, scene, calibrated URDF (and setup) of a calibration of any kind.
 
-
-# ------------------------------------------------------------------ kinds with nuisance parameters
-def kind_outputs(run: KindRun) -> RunOutput:
-    """The report, JSON, scene and calibrated URDF of a kind with nuisance parameters (sockets, points, poses,
-    plane).
-
-    The scene shows every calibration pose (:mod:`calib.viz.kind_scene`).
-    The calibrated URDF writes every estimated origin in place and adds each
-    estimated frame (markers, the tracked frame, the touching point) as a fixed link.
+    The calibrated URDF writes every estimated origin in place and adds each estimated frame (markers, the
+    tracked frame, the touching point) as a fixed link; beside it goes the setup (with the laser module's
+    estimated placement when the setup places the module).
     """
     rig, data, o, result, base = run.rig, run.data, run.options, run.result, run.base
-    tables = kind_tables.report_tables(run)
-    results = kind_results(run)
+    status = "converged" if result.converged else "did NOT converge — the file holds the last good estimate"
+    tables = run_tables.report_tables(run)
+    results = calibration_results(run)
     urdf_text = calibrated_urdf(base, result.dk)
-    scene = build_kind_scene(base, data, result.dk, calibrated_urdf=urdf_text, geometry_given=run.geometry)
-    files: dict[str, str | bytes] = {urdf_name(rig): with_fixed_links(urdf_text, list(run.fixed_links)),
-                                     "scene.html": scene_html(scene)}
-    gauge = run.calibration.selection.gauge
-    intro = [f"Calibration of `{rig.robot.name}` from `{data.source}` ({rig.kind}, {len(data)} poses) with "
-             f"{METHOD_NAMES[o.method]}, loss `{o.loss}`, prior {'on' if o.use_prior else 'off'}: "
-             f"{'converged' if result.converged else 'did NOT converge'}; {result.message}",
-             f"Gauge fixed at nominal: {', '.join(gauge) or 'none'}; {len(base.parameters)} base "
-             f"parameters estimated with {len(result.nuisance)} nuisance parameters (docs/real-data.md).",
+    files: dict[str, str | bytes] = {
+        "parameters.png": plots.parameters_png(base.parameters.names, base.parameters.is_length, result.dk,
+                                               result.std[: len(base.parameters)], None,
+                                               f"{rig.robot.name}: estimated errors ({status})"),
+        **_calibrated_files(base, result.dk, with_fixed_links(urdf_text, list(run.fixed_links))),
+        "scene.html": _run_scene(run, urdf_text),
+    }
+    count = parameter_count(run)
+    gauge = ", ".join(count["gauge"]) or "none (the instrument is known)"
+    held = run.testing is not None or any(f.set.startswith("testing") for f in run.figures)
+    intro = [f"Calibration of `{rig.robot.name}` from `{data.source}` ({rig.kind}, {len(data)} calibration poses, "
+             f"{len(run.test) if run.test is not None else 0} held-out poses, {_held_out_source(run)}) with "
+             f"{METHOD_NAMES[o.method]}, loss `{o.loss}`, prior {'on' if o.use_prior else 'off'}: {status}; "
+             f"{result.message}",
+             f"Gauge fixed at nominal: {gauge}. {count['estimated']} parameters estimated "
+             f"({count['selection']} selection of {count['candidates']} candidates), {count['rank']} of them "
+             f"determined by the data (rank once the nuisance is fitted), with {count['nuisance']} nuisance "
+             "parameters (docs/running.md).",
              _sigma_line(run),
              f"`scene.html` shows the calibration poses in 3-D (meshcat, no server needed) with the calibrated "
-             f"kinematics and the estimated {rig.kind} geometry (docs/visualization.md)."]
-    files["report.md"] = _report(f"calib run — {rig.robot.name} ({rig.kind})", intro, tables, ())
+             "kinematics (docs/visualization.md)."]
+    if not held:
+        intro.append("No pose is held out: give --test FILE or --test-fraction for a held-out figure.")
+    files["report.md"] = _report(f"calib run — {rig.robot.name} ({rig.kind})", intro, tables,
+                                 [("parameters.png", "estimated errors ± 2σ")])
     files["results.json"] = dumps(results)
-    return RunOutput(run, tables, kind_tables.terminal_tables(run), results, _checked(rig, files, study=False))
+    return RunOutput(run, tables, run_tables.terminal_tables(run), results, _checked(rig, files, study=False))
 
 
-def _held_out_source(run) -> str:
-    """Where the held-out poses of a spots run come from, in a few words."""
+def _run_scene(run: KindRun, urdf_text: str) -> str:
+    """The scene of the calibration poses (the first :data:`SCENE_POSES` of laser spots)."""
+    if len(run.result.nuisance) == 0 and isinstance(run.data, MeasurementSet):  # until one scene builder serves all
+        return _scene(run.base, run.data, run.result.dk, urdf_text)
+    return scene_html(build_kind_scene(run.base, run.data, run.result.dk, calibrated_urdf=urdf_text,
+                                       geometry_given=run.geometry))
+
+
+def _held_out_source(run: KindRun) -> str:
+    """Where the held-out poses come from, in a few words."""
+    if run.split is not None and run.split.test_source:
+        return f"from `{run.split.test_source}`"
     if run.test is not None:
-        return f"from `{run.test.source}`" if run.test.source else "given"
-    return f"seed {run.options.seed}"
+        return f"test fraction {run.options.test_fraction:g}, seed {run.options.seed}"
+    return "none held out"
 
 
 def _sigma_line(run) -> str:
-    """One sentence: the σ the kinds' run used, and how it was obtained."""
+    """One sentence: the σ the run used, and how it was obtained."""
     est = run.calibration.sigma_estimate
     how = {"estimated": "estimated from the training residuals, iterated with the fit",
            "floor": "the estimate's floor, 1e-3 of the setup's: the data are fitted exactly",
@@ -274,7 +261,8 @@ def _sigma_line(run) -> str:
     text = how.get(est.source, est.source) if est is not None else "the setup's"
     setup = f"; the setup's {est.setup * 1e3:.4g} mm" if est is not None and est.source != "setup" else ""
     return (f"σ = {run.calibration.sigma * 1e3:.4g} mm per coordinate ({text}{setup}): it weighs the prior on the "
-            "physical errors against the data and scales the uncertainties.")
+            "physical errors against the data, sets the outlier threshold and scales the uncertainties and the "
+            "predictions.")
 
 
 # ------------------------------------------------------------------ writing

@@ -1,6 +1,6 @@
 """``results.json`` of ``calib run``, written from the typed run objects.
 
-The keys are documented in docs/running.md. Distances are in mm, times in s,
+The keys are documented in docs/running.md; :data:`SCHEMA` is the version of a calibration's document. Distances are in mm, times in s,
 parameters in m and rad; a number that is not finite (an empty testing set)
 is ``null``. Figures aggregated over trials are ``{"mean", "std", "n"}``,
 yes/no figures ``{"fraction_true"}``, stop reasons the list of distinct reasons.
@@ -16,11 +16,15 @@ from typing import Mapping
 import numpy as np
 
 from calib.analysis.auto_selection import BaseSelection
+from calib.measurements.kinds import kind_of
 from calib.model.rig import Rig
-from calib.runs.calibration import CalibrationRun, SetFigures
 from calib.runs.kinds import HeldOutResiduals, KindRun, PlacementRow
 from calib.runs.study import StudyRun
 from calib.study.figures import StudyCase, StudyFigures
+
+
+SCHEMA = 1
+"""Version of the calibration's ``results.json`` (key ``schema``): one document for every measurement kind."""
 
 
 def plain(obj):
@@ -86,7 +90,7 @@ def study_results(run: StudyRun) -> dict:
     """The study's ``results.json`` document."""
     o, rig, first = run.options, run.rig, run.first
     return plain({
-        "kind": "simulated study",
+        "schema": SCHEMA, "job": "simulated study", "kind": "simulated study",
         "robot": rig.robot.name, "urdf": str(rig.robot.path), "setup": str(rig.setup.path),
         "options": {"seed": o.seed, "trials": o.trials, "n_poses": o.n_poses, "cases": list(o.cases),
                     "errors": o.errors, "noise": run.noise.describe(),
@@ -103,56 +107,12 @@ def study_results(run: StudyRun) -> dict:
 
 
 # ------------------------------------------------------------------ calibration
-def _set_json(rig: Rig, f: SetFigures) -> dict:
-    mm = {l: float(v * 1e3) for l, v in zip(rig.laser_names, f.predicted_model_error)}
-    measured = {l: float(v * 1e3) for l, v in zip(rig.laser_names, f.predicted_measured_distance)}
-    return {"poses": f.poses, "before": f.before.as_dict(), "after": f.after.as_dict(),
-            "predicted_model_error": mm, "predicted_measured_distance": measured}
-
-
-def calibration_results(run: CalibrationRun) -> dict:
-    """The calibration's ``results.json`` document."""
-    rig, data, o, r = run.rig, run.data, run.options, run.result
-    return plain({
-        "kind": "calibration from measurements",
-        "robot": rig.robot.name, "urdf": str(rig.robot.path), "setup": str(rig.setup.path),
-        "measurements": str(data.source) if data.source else None,
-        "method": r.method, "loss": o.loss, "prior": o.use_prior,
-        "converged": r.converged, "stop_reason": r.stop_reason, "message": r.message,
-        "estimate_is_last_good": not r.converged or not r.best_estimate_is_last,
-        "iterations": r.iterations, "wall_time_s": r.wall_time,
-        "sigma_m": r.sigma, "sigma_estimated": r.sigma_estimated,
-        "split": {"seed": run.split.seed, "test_fraction": run.split.test_fraction,
-                  "calibration_lines": data.lines[run.split.calibration].tolist(),
-                  "testing_lines": data.lines[run.split.testing].tolist(),
-                  "test_measurements": str(run.test.source) if run.test is not None and run.test.source else None},
-        "identifiability": {"rank": run.identifiability.rank, "n_parameters": run.identifiability.n_parameters,
-                            "condition": run.identifiability.condition_number,
-                            "unidentifiable": list(run.identifiability.redundant),
-                            "rule": run.identifiability.rule_text()},
-        "units": {"distances": "mm", "parameters": "m, rad"},
-        "sets": {"calibration": _set_json(rig, run.calibration),
-                 **({"testing": _set_json(rig, run.testing)} if run.testing is not None else {})},
-        "outliers": {"threshold_sigmas": run.outliers.threshold, "sigma_m": run.outliers.sigma,
-                     "spots": run.outliers.rows(), "rejected_lines": list(run.rejected_lines)},
-        "parameters": parameter_entries(rig, r.estimate, r.std),
-        **selection_entry(rig, run.selection),
-    })
-
-
-# ------------------------------------------------------------------ kinds with nuisance parameters
 def _placement_json(row: PlacementRow) -> dict:
     def figures(f) -> dict:
         return {"consistency_rms_mm": 1e3 * f.consistency_rms, "distance_error_mm": 1e3 * f.distance_error}
 
     return {"placement": row.placement, "poses": row.poses, "nominal": figures(row.nominal),
             "calibrated": figures(row.calibrated)}
-
-
-def _kind_set_json(figures) -> dict | list:
-    if isinstance(figures, HeldOutResiduals):
-        return {"poses": figures.poses, "rms_mm": 1e3 * figures.rms, "max_mm": 1e3 * figures.max}
-    return [_placement_json(row) for row in figures]
 
 
 def nuisance_entries(run: KindRun) -> list[dict]:
@@ -163,36 +123,81 @@ def nuisance_entries(run: KindRun) -> list[dict]:
             for n, u, v, s in zip(r.nuisance.names, r.nuisance.units, r.nuisance_estimate, std)]
 
 
-def kind_results(run: KindRun) -> dict:
-    """The ``results.json`` document of a kind with nuisance parameters (sockets, points, poses, plane).
+def parameter_count(run: KindRun) -> dict:
+    """How many parameters the run estimated, in the words and numbers the report and ``results.json`` share.
 
-    ``parameters`` are the estimated base set; ``nuisance`` the nuisance values about their references;
-    ``geometry`` the frames and points they place, in the URDF root frame
-    (:class:`~calib.measurements.kinds.geometry.KindGeometry`).
+    ``candidates``: the setup's selection; ``gauge``: fixed at nominal; ``estimated``: the columns of the fit
+    (``selection`` ``"base"``: a base set; ``"all"``: every candidate but the gauge); ``rank``: the directions
+    the data determine once the nuisance is fitted (the rest the prior holds); ``nuisance``: the kind's own
+    unknowns.
     """
-    rig, data, test, o, r, cal = run.rig, run.data, run.test, run.options, run.result, run.calibration
-    outliers = run.outliers
+    sel, o = run.calibration.selection, run.options
+    rule = o.selection or kind_of(run.rig).DEFAULT_SELECTION
+    return {"candidates": len(run.rig.parameters), "gauge": list(sel.gauge), "selection": rule,
+            "estimated": len(run.base.parameters), "rank": int(sel.rank), "nuisance": len(run.result.nuisance)}
+
+
+def _split_json(run: KindRun) -> dict | None:
+    split = run.split
+    if split is None:
+        return None
+    return {"seed": split.seed, "test_fraction": split.test_fraction,
+            "calibration_lines": list(split.calibration_lines), "testing_lines": list(split.testing_lines),
+            "test_measurements": split.test_source, "rejected_lines": list(run.rejected_lines)}
+
+
+def set_entry(run: KindRun, name: str = "measurement") -> dict:
+    """One measurement set of the run: its kind, files, σ (value and source), figures and placements.
+
+    ``figures`` rows are the training and held-out figures of each model, the "registration only" baseline
+    (the nominal robot, the nuisance fitted) first; a calibrated held-out row has ``predicted_rms_mm``.
+    """
+    data, test = run.data, run.test
+    return {"name": name, "kind": run.rig.kind,
+            "measurements": str(data.source) if data.source else None,
+            "test_measurements": str(test.source) if test is not None and test.source else None,
+            "poses": {"calibration": len(data), "testing": len(test) if test is not None else 0},
+            "sigma": sigma_entry(run),
+            "figures": [{"set": f.set, "model": f.model, "poses": f.poses, **f.figures} for f in run.figures],
+            "placements": {k: [_placement_json(row) for row in f] for k, f in run.sets.items()
+                           if not isinstance(f, HeldOutResiduals)}}
+
+
+def calibration_results(run: KindRun) -> dict:
+    """The ``results.json`` document of a calibration of any measurement kind (schema :data:`SCHEMA`).
+
+    ``sets`` lists the measurement sets (kind, σ, figures); ``parameters`` are the estimated robot errors
+    (``parameter_count`` says how many and what the data determine); ``nuisance`` the nuisance values about
+    their references; ``geometry`` the frames and points they place, in the chain base's frame (``frame``,
+    :class:`~calib.measurements.kinds.geometry.KindGeometry`).
+    """
+    rig, o, r, cal, outliers = run.rig, run.options, run.result, run.calibration, run.outliers
+    count = parameter_count(run)
+    index = {p.name: p.paper_index for p in rig.parameters}
     return plain({
-        "kind": f"calibration from {rig.kind}",
+        "schema": SCHEMA, "job": "calibration", "kind": rig.kind,
         "robot": rig.robot.name, "urdf": str(rig.robot.path), "setup": str(rig.setup.path),
-        "measurements": str(data.source) if data.source else None,
-        "test_measurements": str(test.source) if test is not None and test.source else None,
-        "method": r.method, "loss": o.loss, "prior": o.use_prior,
+        "measurements": str(run.data.source) if run.data.source else None,
+        "method": r.method, "loss": o.loss, "prior": o.use_prior, "prior_on": _prior_on(run),
         "converged": r.converged, "stop_reason": r.stop_reason, "message": r.message,
-        "wall_time_s": r.wall_time, "sigma_m": cal.sigma, "sigma": sigma_entry(run),
-        "prior_on": _prior_on(run),
-        **selection_entry(run.base, None),
+        "estimate_is_last_good": not r.converged or not r.best_estimate_is_last,
+        "iterations": r.iterations, "wall_time_s": r.wall_time,
+        "sigma_m": cal.sigma, "split": _split_json(run),
+        **selection_entry(run.base, run.auto_selection),
         "units": {"distances": "mm", "parameters": "m, rad", "nuisance": "m, rad"},
+        "parameter_count": count,
         "gauge": {"fixed_at_nominal": list(cal.selection.gauge),
                   "sigma_over_sigma_max": cal.selection.gauge_sigma_ratio,
                   "rank_without_gauge": cal.selection.rank, "rank_total": cal.selection.total_rank,
                   "dropped": [d.describe() for d in cal.selection.null]},
-        "sets": {name: _kind_set_json(f) for name, f in run.sets.items()},
-        "figures": [{"set": f.set, "model": f.model, "poses": f.poses, **f.figures} for f in run.figures],
+        "sets": [set_entry(run)],
         "outliers": {"threshold_sigmas": outliers.threshold, "sigma_m": outliers.sigma,
-                     "poses": [{"pose": p.pose, "line": p.line, "residual_mm": round(1e3 * p.residual, 3),
-                                "sigmas": round(p.sigmas, 2)} for p in outliers.poses]},
-        "parameters": [{"name": p.name, "unit": p.unit, "estimate": float(v), "std": plain(float(s))}
+                     "poses": [{"pose": p.pose, "line": p.line, "item": p.item,
+                                "residual_mm": round(1e3 * p.residual, 3), "sigmas": round(p.sigmas, 2)}
+                               for p in outliers.poses],
+                     "rejected_lines": list(run.rejected_lines)},
+        "parameters": [{"name": p.name, "symbol": p.symbol, "unit": p.unit, "estimate": float(v),
+                        "std": plain(float(s)), **({"paper_index": index[p.name]} if index.get(p.name) else {})}
                        for p, v, s in zip(run.base.parameters, r.dk, r.std)],
         "nuisance": nuisance_entries(run),
         "geometry": run.geometry.as_dict(),

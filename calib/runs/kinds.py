@@ -25,7 +25,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from calib.analysis.gauge import GaugeSelection, base_prior, select_base, unseen_directions, without_gauge
-from calib.analysis.outliers import MAD_TO_SIGMA, THRESHOLD
+from calib.analysis.outliers import MAD_TO_SIGMA, THRESHOLD, inlier_sigma
 from calib.errors import IdentifiabilityError, InputError
 from calib.estimators import CalibrationResult, EKFOptions, GaussNewtonOptions, LMOptions, Prior, check_method
 from calib.estimators.ekf import ekf
@@ -34,7 +34,9 @@ from calib.estimators.lse import gauss_newton
 from calib.estimators.online import online_ekf_rows
 from calib.estimators.lm_normal import NormalLMOptions, normal_lm
 from calib.estimators.problem import Problem
-from calib.measurements.kinds import check_held_out, kind_of, sockets
+from calib.analysis.held_out_accuracy import predicted_rms
+from calib.analysis.identifiability import AnalysisOptions, check_identifiable
+from calib.measurements.kinds import check_held_out, held_out_indices, kind_of, observe, sockets
 from calib.measurements.kinds.geometry import KindGeometry, geometry
 from calib.model.rig import Rig
 from calib.threads import single_threaded
@@ -62,6 +64,12 @@ class KindRunOptions:
             ``"all"`` (the gauge fixed, every other candidate estimated: the damped solver handles the
             redundant directions, and the fit is exact where a base set of the Rx·Ry·Rz convention is only
             first-order exact, see docs/real-data.md). None: the kind's ``DEFAULT_SELECTION``.
+        test_fraction: Without a held-out set, hold out about this fraction of the poses (seeded; the kind's
+            rule, :func:`calib.measurements.kinds.held_out_indices`: sockets hold out whole placements), in [0, 1).
+        seed: Seed of that split.
+        reject: Iterative outlier rejection (:func:`fit_rejecting`): fit, drop the poses with an item (a spot, a
+            marker, a pose) beyond ``outlier_threshold`` σ, refit, until the kept poses stop changing.
+        rejection_rounds: At most this many fits with ``reject``.
     """
 
     loss: str = "linear"
@@ -72,12 +80,19 @@ class KindRunOptions:
     online_passes: int = 1
     outlier_threshold: float = THRESHOLD
     selection: str | None = None
+    test_fraction: float = 0.0
+    seed: int = 0
+    reject: bool = False
+    rejection_rounds: int = 10
 
     def __post_init__(self) -> None:
+        LMOptions(loss=self.loss)  # raises on an unknown loss
+        if not 0.0 <= self.test_fraction < 1.0:
+            raise InputError(f"test_fraction must be in [0, 1), not {self.test_fraction}.", key="test_fraction")
         if self.selection not in (None, "base", "all"):
             raise ValueError(f"selection must be 'base' or 'all', not {self.selection!r}")
         if self.sigma is not None and not self.sigma > 0:
-            raise ValueError(f"sigma must be a positive number of metres, not {self.sigma!r}")
+            raise InputError(f"sigma must be a positive number of metres, not {self.sigma!r}.", key="sigma")
         check_method(self.method)
         if self.loss != "linear" and self.method != "lm":
             raise InputError(f"loss {self.loss!r} goes with method 'lm', not {self.method!r}.", key="loss",
@@ -154,14 +169,17 @@ class PoseOutlier:
     Attributes:
         pose: Index of the pose in the calibration data.
         line: Its line in the measurement file (0 when not from a file).
-        residual: Length of its residual [m] (its data rows: 3 for sockets and points, 6 for poses, 1 for plane).
-        sigmas: The same in robust σ [-].
+        residual: Length of its largest item's residual [m] (:func:`item_distances`: a spot's 2 coordinates, a
+            marker's 3; a whole pose for the kinds without items: 3 for sockets, 6 for poses, 1 for plane).
+        sigmas: The same in σ [-].
+        item: The item's name (a beam, a marker), or empty when the pose is one item.
     """
 
     pose: int
     line: int
     residual: float
     sigmas: float
+    item: str = ""
 
 
 @dataclass(frozen=True)
@@ -221,10 +239,13 @@ class FigureRow:
     """One row of the figures a user compares first: a set of poses under one model.
 
     Attributes:
-        set: ``"calibration"``, or ``"testing"`` and the kind's held-out score (``"testing: transfer"``).
+        set: ``"calibration"``, ``"testing"``, or ``"testing: "`` and the kind's own held-out score
+            (``"testing: transfer"``).
         model: ``"registration only"`` (the nominal robot, the nuisance fitted to the set) or ``"calibrated"``.
         poses: Number of poses.
-        figures: ``{name with its unit: value}``, as the kind states them (``rms_mm``, ``height_rms_mm``, ...).
+        figures: ``{name with its unit: value}``, as the kind states them (``rms_mm``, ``height_rms_mm``, ...); a
+            calibrated held-out row also has ``predicted_rms_mm``, the Cramér–Rao prediction of its ``rms_mm``
+            (:mod:`calib.analysis.held_out_accuracy`).
     """
 
     set: str
@@ -244,11 +265,25 @@ def set_figures(observation, dk: np.ndarray, nu: np.ndarray) -> dict[str, float]
     return {"rms_mm": 1e3 * float(np.sqrt(np.mean(distance**2))), "max_mm": 1e3 * float(distance.max())}
 
 
-def figure_rows(rig: Rig, data, result: CalibrationResult, test=None) -> tuple[FigureRow, ...]:
+def held_out_observation(observation, test):
+    """The observation of held-out ``test`` and whether its nuisance is its own (refitted with the robot fixed).
+
+    The kind's ``held_out`` keeps the training nuisance's meaning (a tracker, planes: every estimate fixed);
+    without it, or when the held-out set has other nuisance parameters (other socket placements), the held-out
+    nuisance is refitted.
+    """
+    held = observation.held_out(test) if hasattr(observation, "held_out") else observe(observation.rig, test)
+    return held, held.nuisance.names != observation.nuisance.names
+
+
+def figure_rows(rig: Rig, data, result: CalibrationResult, test=None, sigma: float | None = None
+                ) -> tuple[FigureRow, ...]:
     """Registration-only and calibrated figures of the calibration data and, with ``test``, of held-out data.
 
     Registration only is the nominal robot with the kind's nuisance fitted to the set (FIGAROH's first row).
-    Held out, the calibrated row keeps every estimate (the kind's ``held_out_scores`` when it has its own).
+    Held out, the calibrated row keeps every estimate (or refits the held-out set's own nuisance, see
+    :func:`held_out_observation`), with the Cramér–Rao prediction of its RMS at ``sigma`` (the run's σ); a kind
+    with ``held_out_scores`` gives its own rows instead.
     """
     zero = np.zeros(len(rig.parameters))
     observation = Problem(rig, data).observation
@@ -267,10 +302,15 @@ def figure_rows(rig: Rig, data, result: CalibrationResult, test=None) -> tuple[F
             doc = dict(doc)
             poses = int(doc.pop("poses", len(test)))
             rows.append(FigureRow(f"testing: {name}", "calibrated", poses, doc))
-    elif rig.kind != sockets.NAME:
-        held = observation.held_out(test)
-        rows.append(FigureRow("testing", "calibrated", len(test),
-                              set_figures(held, result.dk, result.nuisance_estimate)))
+        return tuple(rows)
+    held, refit = held_out_observation(observation, test)
+    nu = held.fit_nuisance(result.dk) if refit else result.nuisance_estimate
+    doc = set_figures(held, result.dk, nu)
+    e, _ = held.evaluate(result.dk, nu)
+    items = item_distances(held.data_residual(e), len(test)).size
+    run_sigma = result.sigma if sigma is None else sigma
+    doc["predicted_rms_mm"] = 1e3 * predicted_rms(held, result.dk, nu, result.covariance, run_sigma, items, refit)
+    rows.append(FigureRow("testing", "calibrated", len(test), doc))
     return tuple(rows)
 
 
@@ -278,23 +318,47 @@ SetFigures = tuple[PlacementRow, ...] | HeldOutResiduals
 """Figures of one set: per placement (sockets), or held-out residuals (the other kinds)."""
 
 
+@dataclass(frozen=True)
+class Split:
+    """Which poses of the input calibrated and which were held out.
+
+    Attributes:
+        calibration_lines: File lines (or pose indices) of the calibration poses, rejected ones included.
+        testing_lines: File lines of the held-out poses (of the input file; of ``--test`` FILE when given).
+        test_fraction: The fraction asked for (0 with a held-out file).
+        seed: Seed of the split.
+        test_source: The held-out file, or None.
+        testing: Indices of the held-out poses in the input data (empty with a held-out file).
+    """
+
+    calibration_lines: tuple[int, ...]
+    testing_lines: tuple[int, ...]
+    test_fraction: float
+    seed: int
+    test_source: str | None = None
+    testing: tuple[int, ...] = ()
+
+
 @dataclass(frozen=True, eq=False)
 class KindRun:
-    """The outcome of :func:`calibrate_kind`.
+    """The outcome of :func:`calibrate_kind`: one calibration run, for any measurement kind.
 
     Attributes:
         rig: The nominal rig of the setup (the candidates).
-        data: The calibration data.
+        data: The calibration data the estimate used (rejected poses left out).
         test: The held-out data, or None.
         options: The options.
         calibration: The fit: gauge, base set, result, σ.
         outliers: Outlying poses of the calibration data.
-        calibration_figures: Per-placement figures on the calibration data (sockets), else None.
-        testing: Figures on ``test`` (sockets: per placement; others: :class:`HeldOutResiduals`), or None.
-        geometry: The estimated frames and points of the nuisance parameters.
+        calibration_figures: Per-placement figures on the calibration data (a kind with placements), else None.
+        testing: Figures on ``test`` (per placement, or :class:`HeldOutResiduals`), or None.
+        geometry: The estimated frames and points of the nuisance parameters (empty for laser spots).
         fixed_links: ``(name, parent link, (4, 4) placement)`` of each estimated frame the calibrated URDF
             gets as a fixed link (markers, the tracked frame, the touching point).
         figures: Registration-only and calibrated figures of each set (:func:`figure_rows`).
+        split: Which input poses calibrated and which were held out.
+        rejection: What outlier rejection dropped (``options.reject``), or None.
+        auto_selection: What ``preset = "auto"`` chose (:mod:`calib.analysis.auto_selection`), or None.
     """
 
     rig: Rig
@@ -308,6 +372,9 @@ class KindRun:
     geometry: KindGeometry
     fixed_links: tuple[tuple[str, str, np.ndarray], ...]
     figures: tuple[FigureRow, ...] = ()
+    split: Split | None = None
+    rejection: Rejection | None = None
+    auto_selection: object | None = None
 
     @property
     def result(self) -> CalibrationResult:
@@ -322,6 +389,16 @@ class KindRun:
     def converged(self) -> bool:
         """The estimator's stopping rule was met."""
         return self.calibration.converged
+
+    @property
+    def kind(self) -> str:
+        """The measurement kind."""
+        return self.rig.kind
+
+    @property
+    def rejected_lines(self) -> tuple[int, ...]:
+        """File lines of the poses outlier rejection dropped."""
+        return () if self.rejection is None else self.rejection.lines
 
     @property
     def sets(self) -> dict[str, SetFigures]:
@@ -383,6 +460,8 @@ def fit(rig: Rig, data, options: KindRunOptions = KindRunOptions()) -> KindCalib
     loss uses scipy's ``trf`` (:func:`calib.estimators.lm.levenberg_marquardt`), the prior's rows
     kept out of the loss.
     """
+    if getattr(kind_of(rig), "FULL_RANK", False):  # the kind's selection must be seen whole (laser spots)
+        check_identifiable(rig, data, AnalysisOptions(noise_sigma=options.sigma))
     selection = select_base(rig, data)
     if rig.preset == "custom":
         refuse_undetermined(rig, selection)
@@ -433,7 +512,10 @@ def fit(rig: Rig, data, options: KindRunOptions = KindRunOptions()) -> KindCalib
 def estimate_sigma(result: CalibrationResult, dof: int, loss: str, setup_sigma: float) -> tuple[float, str]:
     """σ per residual coordinate from a fit's data residuals, and ``"estimated"`` or ``"floor"``.
 
-    Linear loss: ``sqrt(Σ e² / dof)``; a robust loss: ``1.4826 · median |e|`` (outliers do not inflate it).
+    Linear loss: ``sqrt(Σ e² / dof)``; a robust loss: the same over the items (:func:`item_distances`: a spot, a
+    marker, a pose) within :data:`~calib.analysis.outliers.THRESHOLD` σ, started from ``1.4826 · median |e|``
+    (:func:`calib.analysis.outliers.inlier_sigma`: outliers do not inflate it, and without outliers it is the
+    linear estimate for any noise, where the MAD alone overestimates uniform noise by 28 %).
     The estimate is at least :data:`SIGMA_FLOOR` times the setup's σ.
 
     Args:
@@ -442,8 +524,12 @@ def estimate_sigma(result: CalibrationResult, dof: int, loss: str, setup_sigma: 
         loss: The fit's loss.
         setup_sigma: The setup's σ [m].
     """
-    e = np.asarray(result.residuals, dtype=float).ravel()
-    value = float(np.sqrt(np.sum(e**2) / dof)) if loss == "linear" else float(MAD_TO_SIGMA * np.median(np.abs(e)))
+    e = np.asarray(result.residuals, dtype=float)
+    if loss == "linear":
+        value = float(np.sqrt(np.sum(e**2) / dof))
+    else:
+        items = e if e.ndim == 3 else e.reshape(len(e), 1, -1)
+        value = inlier_sigma(items, n_parameters=e.size - dof)
     floor = SIGMA_FLOOR * setup_sigma
     return (value, "estimated") if value > floor else (floor, "floor")
 
@@ -470,63 +556,189 @@ def _rescaled(result: CalibrationResult, sigma: float) -> CalibrationResult:
     return replace(result, covariance=result.covariance * factor, sigma=float(sigma), sigma_estimated=True)
 
 
+def item_distances(residuals: np.ndarray, n_poses: int) -> np.ndarray:
+    """(n, items) residual length of each item of each pose [m].
+
+    A kind whose natural residual shape (``observation.data_residual``) has three axes ``(n, items, coords)``
+    has several items per pose (spots: the beams; points: the markers); any other shape is one item per pose.
+    """
+    r = np.asarray(residuals, dtype=float)
+    if r.ndim == 3:
+        return np.linalg.norm(r, axis=-1)
+    return np.linalg.norm(r.reshape(n_poses, -1), axis=1)[:, None]
+
+
 def pose_outliers(result: CalibrationResult, data, threshold: float = THRESHOLD,
-                  sigma: float | None = None) -> PoseOutliers:
-    """Poses whose residual length exceeds ``threshold`` σ, largest first.
+                  sigma: float | None = None, items: tuple[str, ...] = ()) -> PoseOutliers:
+    """Poses with an item (:func:`item_distances`) whose residual length exceeds ``threshold`` σ, largest first.
 
     Args:
         sigma: Noise per coordinate [m]: the run's one σ (:func:`calibrate_kind` passes it, so that the report
             states one σ); None = ``1.4826 · median(|e|)`` over every data coordinate.
+        items: Names of the items of a pose (the observation's ``item_names``), for the report.
     """
-    r = np.asarray(result.residuals, dtype=float).reshape(len(data), -1)
-    sigma = float(MAD_TO_SIGMA * np.median(np.abs(r))) if sigma is None else float(sigma)
-    distance = np.linalg.norm(r, axis=1)
-    bad = np.flatnonzero(distance > threshold * max(sigma, np.finfo(float).tiny))
-    rows = sorted((PoseOutlier(int(i), int(data.lines[i]), float(distance[i]), float(distance[i] / sigma))
-                   for i in bad), key=lambda o: -o.residual)
+    distance = item_distances(result.residuals, len(data))
+    sigma = float(MAD_TO_SIGMA * np.median(np.abs(result.residuals))) if sigma is None else float(sigma)
+    worst = distance.max(axis=1)
+    which = distance.argmax(axis=1)
+    bad = np.flatnonzero(worst > threshold * max(sigma, np.finfo(float).tiny))
+    names = tuple(items) if len(items) == distance.shape[1] else ("",) * distance.shape[1]
+    rows = sorted((PoseOutlier(int(i), int(data.lines[i]), float(worst[i]), float(worst[i] / sigma),
+                               names[which[i]]) for i in bad), key=lambda o: -o.residual)
     return PoseOutliers(threshold, sigma, len(data), tuple(rows))
 
 
-def placement_figures(rig: Rig, data, dk: np.ndarray) -> tuple[PlacementRow, ...]:
-    """Per-placement figures of sockets data, nominal and with ``dk`` (the centres re-estimated, dk fixed)."""
-    nominal = sockets.evaluate_placements(rig, data, np.zeros(len(rig.parameters)))
-    calibrated = sockets.evaluate_placements(rig, data, dk)
+@dataclass(frozen=True)
+class Rejection:
+    """What iterative outlier rejection (:func:`fit_rejecting`) did.
+
+    Attributes:
+        kept: Indices of the poses the final fit used, ascending.
+        rejected: Indices of the dropped poses, ascending.
+        rounds: Fits made.
+        stable: True when the kept poses stopped changing (False: a cycle, or out of rounds).
+        lines: File lines of the rejected poses.
+    """
+
+    kept: np.ndarray
+    rejected: np.ndarray
+    rounds: int
+    stable: bool
+    lines: tuple[int, ...] = ()
+
+
+def fit_rejecting(rig: Rig, data, options: KindRunOptions = KindRunOptions()) -> tuple[KindCalibration, Rejection]:
+    """:func:`fit`, then drop the poses with an outlying item and refit, until the kept poses stop changing.
+
+    Each round tests every pose, those dropped earlier included, against the latest estimate (their nuisance
+    the estimate's, or refitted with the robot fixed when the kept poses have other nuisance parameters, such
+    as a placement all of whose poses were dropped), so that a pose dropped while outliers still pulled the fit
+    comes back. The threshold is ``options.outlier_threshold`` times the given σ, or the robust
+    ``1.4826 · median |e|`` of the kept poses (outliers do not inflate it).
+
+    Raises:
+        IdentifiabilityError: too few poses would remain to determine the estimate.
+    """
+    n = len(data)
+    kept, history, stable, rounds = np.arange(n), [], False, 0
+    while True:
+        rounds += 1
+        cal = fit(rig, data.subset(kept), options)
+        distance = _all_item_distances(cal, data)
+        given = options.sigma is not None or options.fixed_sigma
+        scale = cal.sigma if given else float(MAD_TO_SIGMA * np.median(np.abs(cal.result.residuals)))
+        new = np.flatnonzero(distance.max(axis=1) <= options.outlier_threshold * max(scale, np.finfo(float).tiny))
+        if np.array_equal(new, kept):
+            stable = True
+            break
+        if tuple(new) in history or rounds >= options.rejection_rounds:
+            break
+        rows = cal.result.residuals.size / max(len(kept), 1)
+        if len(new) * rows <= cal.selection.rank + len(cal.result.nuisance):
+            raise IdentifiabilityError(
+                f"outlier rejection would keep only {len(new)} of {n} poses, too few to determine the "
+                f"{cal.selection.rank} seen directions of the robot errors.", path=getattr(data, "source", None),
+                hint="Most poses disagree with the model: check the setup and the measurement file, or use a robust "
+                     "loss (--loss huber) without --reject.")
+        history.append(tuple(kept))
+        kept = new
+    rejected = np.setdiff1d(np.arange(n), kept)
+    return cal, Rejection(kept, rejected, rounds, stable, tuple(int(v) for v in np.asarray(data.lines)[rejected]))
+
+
+def _all_item_distances(cal: KindCalibration, data) -> np.ndarray:
+    """(n, items) item residual lengths of every pose of ``data`` at the calibration's estimate [m]."""
+    observation = Problem(cal.rig, data).observation
+    dk, nu = cal.result.dk, cal.result.nuisance_estimate
+    if observation.nuisance.names != cal.result.nuisance.names:
+        nu = observation.fit_nuisance(dk)
+    e, _ = observation.evaluate(dk, nu)
+    return item_distances(observation.data_residual(e), len(data))
+
+
+def placement_figures(rig: Rig, data, dk: np.ndarray) -> tuple[PlacementRow, ...] | None:
+    """Per-placement figures, nominal and with ``dk``, of a kind with placements (its ``evaluate_placements``:
+    sockets re-estimate the centres with ``dk`` fixed); None for the other kinds."""
+    evaluate = getattr(kind_of(rig), "evaluate_placements", None)
+    if evaluate is None:
+        return None
+    nominal = evaluate(rig, data, np.zeros(len(rig.parameters)))
+    calibrated = evaluate(rig, data, dk)
     return tuple(PlacementRow(a.placement, a.poses, a, b) for a, b in zip(nominal, calibrated))
 
 
 def held_out_residuals(rig: Rig, train, test, result: CalibrationResult) -> HeldOutResiduals:
-    """Residuals of held-out data with every estimate of the calibration fixed (nuisance included)."""
-    observation = Problem(rig, train).observation.held_out(test)
-    e, _ = observation.evaluate(result.dk, result.nuisance_estimate)
-    r = np.asarray(observation.data_residual(e)).reshape(len(test), -1)
-    distance = np.linalg.norm(r, axis=1)
+    """Residuals of held-out data with every estimate of the calibration fixed (nuisance included; refitted with
+    the robot fixed when the held-out set has nuisance parameters of its own, :func:`held_out_observation`)."""
+    held, refit = held_out_observation(Problem(rig, train).observation, test)
+    nu = held.fit_nuisance(result.dk) if refit else result.nuisance_estimate
+    e, _ = held.evaluate(result.dk, nu)
+    distance = item_distances(held.data_residual(e), len(test))
     return HeldOutResiduals(len(test), float(np.sqrt(np.mean(distance**2))), float(distance.max()))
 
 
-def calibrate_kind(rig: Rig, data, options: KindRunOptions = KindRunOptions(), test=None) -> KindRun:
-    """Calibrate from a data set of a kind with nuisance parameters; evaluate on ``test`` when given.
+def split_data(rig: Rig, data, options: KindRunOptions, test=None):
+    """``(calibration, test, split)``: ``test`` when given, else ``options.test_fraction`` of ``data`` held out
+    by the kind's rule (seeded), else no held-out set.
+
+    Raises:
+        InputError: both a held-out set and a fraction; a fraction that holds out no pose.
+    """
+    if test is not None and options.test_fraction > 0:
+        raise InputError("give a held-out set or a test fraction, not both.", key="test_fraction",
+                         hint="Pass test_fraction=0 with a held-out set (CLI: --test FILE without --test-fraction).")
+    lines = np.asarray(data.lines)
+    if test is None and options.test_fraction > 0:
+        rows = held_out_indices(rig, data, options.test_fraction, options.seed)
+        if len(rows) == 0:
+            raise InputError(f"test fraction {options.test_fraction} holds out no pose of {len(data)}.",
+                             key="test_fraction", hint="Hold out more (or 0 for none), or give a held-out file.")
+        keep = np.setdiff1d(np.arange(len(data)), rows)
+        split = Split(tuple(lines[keep].tolist()), tuple(lines[rows].tolist()), options.test_fraction, options.seed,
+                      testing=tuple(int(i) for i in rows))
+        return data.subset(keep), data.subset(rows), split
+    source = str(test.source) if test is not None and getattr(test, "source", None) else None
+    held = tuple(np.asarray(test.lines).tolist()) if test is not None else ()
+    return data, test, Split(tuple(lines.tolist()), held, 0.0, options.seed, source)
+
+
+def calibrate_kind(rig: Rig, data, options: KindRunOptions = KindRunOptions(), test=None,
+                   auto_selection=None) -> KindRun:
+    """Calibrate from a data set of any kind; evaluate on ``test``, or on the poses ``options.test_fraction``
+    holds out.
+
+    Args:
+        auto_selection: What ``preset = "auto"`` chose for ``rig``, carried to the outputs.
 
     Raises:
         MeasurementFileError: ``test`` cannot be evaluated with this calibration (checked before the fit).
+        InputError: a held-out set and a test fraction both, or a fraction that holds out nothing.
+        IdentifiabilityError: the data cannot determine the selection (before the fit).
     """
+    data, test, split = split_data(rig, data, options, test)
     if test is not None:
         check_held_out(rig, data, test)
-    cal = fit(rig, data, options)
+    rejection = None
+    if options.reject:
+        cal, rejection = fit_rejecting(rig, data, options)
+        data = data.subset(rejection.kept)
+    else:
+        cal = fit(rig, data, options)
     base, result = cal.rig, cal.result
-    outliers = pose_outliers(result, data, options.outlier_threshold, sigma=cal.sigma)
-    is_sockets = rig.kind == sockets.NAME
-    figures = placement_figures(base, data, result.dk) if is_sockets else None
+    observation = Problem(base, data).observation
+    outliers = pose_outliers(result, data, options.outlier_threshold, sigma=cal.sigma,
+                             items=getattr(observation, "item_names", ()))
+    figures = placement_figures(base, data, result.dk)
     testing = None
     if test is not None:
-        testing = placement_figures(base, test, result.dk) if is_sockets else held_out_residuals(base, data, test,
-                                                                                                   result)
-    observation = Problem(base, data).observation
+        testing = placement_figures(base, test, result.dk) or held_out_residuals(base, data, test, result)
     links = observation.fixed_links(result.nuisance_estimate) if hasattr(observation, "fixed_links") else []
     return KindRun(rig, data, test, options, cal, outliers, figures, testing,
                    geometry(observation, result.nuisance_estimate), tuple(links),
-                   figure_rows(base, data, result, test))
+                   figure_rows(base, data, result, test, cal.sigma), split, rejection, auto_selection)
 
 
 __all__ = ["SigmaEstimate", "estimate_sigma", "SIGMA_FLOOR", "KindRunOptions", "KindCalibration", "KindRun",
            "PoseOutlier", "PoseOutliers", "PlacementRow", "HeldOutResiduals", "FigureRow", "figure_rows", "set_figures",
-           "fit", "pose_outliers", "placement_figures", "held_out_residuals", "calibrate_kind"]
+           "fit", "pose_outliers", "placement_figures", "held_out_residuals", "calibrate_kind", "Split", "Rejection",
+           "fit_rejecting", "item_distances", "split_data", "held_out_observation"]

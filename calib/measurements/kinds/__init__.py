@@ -36,6 +36,21 @@ def kind_of(rig: Rig) -> ModuleType:
     return KINDS[rig.kind]
 
 
+def require(rig: Rig, module: ModuleType, what: str, key: str, hint: str) -> None:
+    """Refuse (:class:`~calib.errors.InputError` naming ``key``) a job that only ``module``'s kind can do.
+
+    Args:
+        what: The job, for the message (``"the paper's study"``).
+        key: The option or setup key to name.
+        hint: How to fix it.
+    """
+    from calib.errors import InputError
+
+    if kind_of(rig) is not module:
+        raise InputError(f"{what} works with measurement.kind = \"{module.NAME}\"; this setup's is "
+                         f"\"{rig.kind}\".", key=key, hint=hint)
+
+
 def read_data(path: str | Path, rig: Rig):
     """Read a measurement file of the rig's kind."""
     return kind_of(rig).read(path, rig)
@@ -69,4 +84,4 @@ def observe(rig: Rig, data) -> Observation:
 
 
 __all__ = ["KINDS", "Nuisance", "Observation", "check_held_out", "held_out_indices", "kind_of", "observe",
-           "read_data"]
+           "read_data", "require"]

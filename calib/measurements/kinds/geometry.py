@@ -120,12 +120,18 @@ def geometry(observation, nu: np.ndarray) -> KindGeometry:
         observation: An observation of a kind with nuisance parameters (sockets, points, poses, plane).
         nu: (k,) its nuisance values [m, rad].
 
+    Returns:
+        The geometry; empty (its ``frame`` alone) for a kind without nuisance parameters (laser spots: the screen
+        is known).
+
     Raises:
-        TypeError: an observation of laser spots (no nuisance parameters) or of an unknown kind.
+        TypeError: an observation of an unknown kind with nuisance parameters.
     """
     nu = np.asarray(nu, dtype=float)
     if hasattr(observation, "inner"):  # joint compliances after the kind's own nuisance (kinds/elastic.py)
         observation, nu = observation.inner, nu[: observation.n_inner]
+    if len(getattr(observation, "nuisance", (0,))) == 0:
+        return KindGeometry(observation.rig.kind, frame=observation.rig.base)
     return replace(_geometry(observation, nu), frame=observation.rig.base)
 
 

@@ -1,12 +1,16 @@
-"""Tables of a calibration from a kind with nuisance parameters, from a :class:`~calib.runs.kinds.KindRun`.
+"""The tables of a calibration run of any measurement kind, from a :class:`~calib.runs.kinds.KindRun`.
 
-``report.md`` gets the tables with full headers; the terminal gets the same figures under short
-headers, so that each fits 100 columns.
+The columns come from the kind: its figures (``observation.figures``: per beam for laser spots, per marker for
+a tracker, heights and tilts for flush contacts), its placements when it has some, its items in the outlier
+table. ``report.md`` gets the tables with full headers; the terminal gets the same figures under short headers,
+so that each fits 100 columns.
 """
 
 from __future__ import annotations
 
-from calib.report.tables import Table
+import numpy as np
+
+from calib.report.tables import Table, selection_table
 from calib.runs.kinds import HeldOutResiduals, KindRun, PlacementRow, PoseOutliers
 
 PLACEMENT_NOTE = ("RMS: distance of the ball positions to their socket centre (the centres re-estimated with the "
@@ -30,13 +34,6 @@ def placement_table(title: str, rows: tuple[PlacementRow, ...], terminal: bool =
     return Table(title, PLACEMENT_HEADER, cells, note=PLACEMENT_NOTE)
 
 
-def residual_table(figures: HeldOutResiduals) -> Table:
-    """Held-out residuals with every estimate fixed [mm]."""
-    return Table("Held-out poses", ("Poses", "RMS residual [mm]", "Max residual [mm]"),
-                 ((str(figures.poses), f"{1e3 * figures.rms:.4f}", f"{1e3 * figures.max:.4f}"),),
-                 note="Every estimate of the calibration is kept fixed, the nuisance parameters included.")
-
-
 def figure_table(run: KindRun, terminal: bool = False) -> Table:
     """Registration-only and calibrated figures of each set, as the kind states them (``terminal``: short)."""
     names = list(dict.fromkeys(k for row in run.figures for k, v in row.figures.items()
@@ -45,13 +42,20 @@ def figure_table(run: KindRun, terminal: bool = False) -> Table:
     cells = tuple((short.get(row.set, row.set).replace("testing: ", "test: "), short.get(row.model, row.model),
                    str(row.poses), *(_figure(row.figures.get(name)) for name in names)) for row in run.figures)
     note = ("Registration only: the nominal robot, the kind's nuisance (tracker, planes, centres) fitted to the set. "
-            "Held out, the calibrated rows keep every estimate fixed; a re-registered row refits the nuisance on "
-            "the held-out set (optimistic).")
+            "Held out, the calibrated rows keep every estimate fixed (a held-out set with nuisance of its own, "
+            "such as other socket placements, refits it with the robot fixed); a re-registered row refits the "
+            "nuisance on the held-out set (optimistic). Predicted RMS: the Cramér–Rao prediction of the held-out "
+            "RMS from the estimate's covariance and the run's σ.")
     if terminal:
-        note = "reg. only: nominal robot, nuisance fitted to the set; cal.: calibrated (report.md says more)."
-    header = tuple(_header(name).replace(" RMS", " rms") if terminal else _header(name)
-                   for name in names)
+        note = ("reg. only: nominal robot, nuisance fitted to the set; cal.: calibrated; predicted: Cramér–Rao "
+                "(report.md says more).")
+    header = tuple(_short(_header(name)) if terminal else _header(name) for name in names)
     return Table("Figures", ("Set", "Model", "Poses", *header), cells, note=note)
+
+
+def _short(header: str) -> str:
+    """A terminal header: ``l1 mean [mm]`` -> ``l1 [mm]``, ``predicted RMS [mm]`` -> ``pred. rms [mm]``."""
+    return header.replace(" RMS", " rms").replace(" mean", "").replace("predicted", "pred.")
 
 
 def _figure(value) -> str:
@@ -82,27 +86,49 @@ def compliance_table(run: KindRun) -> Table | None:
                  note="Each joint deflects by its compliance times its gravity torque; not written into the URDF.")
 
 
-def outlier_table(outliers: PoseOutliers, limit: int = 20) -> Table:
-    """The largest outlying poses of the calibration data."""
-    rows = tuple((str(o.line), f"{1e3 * o.residual:.3f}", f"{o.sigmas:.1f}") for o in outliers.poses[:limit])
+def outlier_table(outliers: PoseOutliers, rejected_lines: tuple[int, ...] = (), limit: int = 20) -> Table:
+    """The largest outlying poses of the calibration data (by their largest item: a beam, a marker), and the
+    poses outlier rejection dropped."""
+    items = any(o.item for o in outliers.poses)
+    rows = tuple((str(o.line), *((o.item,) if items else ()), f"{1e3 * o.residual:.3f}", f"{o.sigmas:.1f}")
+                 for o in outliers.poses[:limit])
     sigma = f"σ = {outliers.sigma * 1e3:.4g} mm, the run's σ"
-    note = (f"{len(outliers)} of {outliers.n_poses} poses beyond {outliers.threshold:g} σ ({sigma})." if rows else
+    note = (f"{len(outliers)} of {outliers.n_poses} poses beyond {outliers.threshold:g} σ ({sigma})" +
+            (f"; showing the {limit} largest." if len(outliers) > limit else ".") if rows else
             f"No outliers beyond {outliers.threshold:g} σ among the {outliers.n_poses} poses ({sigma}).")
-    return Table("Outlying poses", ("Line", "Residual [mm]", "Residual [σ]"), rows, note=note)
+    if rejected_lines:
+        note += f" Rejected poses (file lines): {', '.join(map(str, rejected_lines))}."
+    return Table("Outlying poses", ("Line", *(("Item",) if items else ()), "Residual [mm]", "Residual [σ]"), rows,
+                 note=note)
+
+
+def parameter_table(run: KindRun) -> Table:
+    """Every estimated error with its standard deviation, lengths in mm and angles in degrees."""
+    params, r = run.base.parameters, run.result
+    index = {p.name: p.paper_index for p in run.rig.parameters}  # the paper's index k: MyBot's parameters only
+    paper = any(index.get(p.name) for p in params)
+    rows = []
+    for p, v, s in zip(params, r.dk, r.std):
+        f, unit = (1e3, "mm") if p.unit == "m" else (180 / np.pi, "deg")
+        k = (str(index.get(p.name) or ""),) if paper else ()
+        rows.append((*k, p.name, p.symbol, f"{v * f:+.4f} {unit}", f"{s * f:.4f} {unit}"))
+    header = ("k",) * paper + ("Parameter", "Symbol", "Estimate", "σ")
+    return Table("Estimated errors", header, tuple(rows))
 
 
 def report_tables(run: KindRun, terminal: bool = False) -> tuple[Table, ...]:
     """Every table of the run's ``report.md`` (``terminal``: with the terminal's short headers)."""
     tables = []
-    for name, figures in run.sets.items():
-        tables.append(residual_table(figures) if isinstance(figures, HeldOutResiduals)
-                      else placement_table(f"{name.capitalize()} placements", figures, terminal))
+    for name, figures in run.sets.items():  # held-out residuals are the figure table's testing rows
+        if not isinstance(figures, HeldOutResiduals):
+            tables.append(placement_table(f"{name.capitalize()} placements", figures, terminal))
     if run.figures:
         tables.insert(0, figure_table(run, terminal))
     compliances = compliance_table(run)
     if compliances is not None:
         tables.append(compliances)
-    return (*tables, outlier_table(run.outliers))
+    return (*tables, outlier_table(run.outliers, run.rejected_lines), parameter_table(run),
+            *selection_table(run.auto_selection))
 
 
 def terminal_tables(run: KindRun) -> tuple[Table, ...]:
