@@ -251,3 +251,33 @@ def test_one_sigma_in_a_kind_report():
     figures = set(re.findall(r"σ = ([\d.]+) mm", output.files["report.md"]))
     assert figures == {f"{output.run.calibration.sigma * 1e3:.4g}"}, figures
     assert output.run.outliers.sigma == output.run.calibration.sigma
+
+
+def test_report_and_json_count_the_same_parameters(tmp_path):
+    """A points run (UR10, every candidate but the gauge estimated): the report's "N parameters estimated" is the
+    number of results.json's parameters and parameter_count.estimated, its "determine R independent combinations"
+    is parameter_count.rank and gauge.rank_without_gauge; R < N here (the prior holds the rest)."""
+    from calib.measurements.kinds import points
+    from calib.model.bundled import example_robot_data_dir, robots_dir
+    from calib.model.rig import load_rig
+    from calib.model.transforms import xyz_rpy_matrix
+    from calib.runs.kinds import calibrate_kind
+
+    rig = load_rig(example_robot_data_dir() / "ur_description/urdf/ur10_robot.urdf",
+                   robots_dir() / "ur10_points" / "ur10_points.toml")
+    rng = np.random.default_rng(2)
+    lo, hi = rig.sampling_ranges.T
+    dk = rng.uniform(-1, 1, len(rig.parameters)) * rig.parameters.scale(0.005, np.deg2rad(0.5))
+    data = points.simulate(rig, rng.uniform(lo, hi, (40, len(lo))), dk, xyz_rpy_matrix([2.0, 0.5, -0.3], [0.3, 0, 1]),
+                           np.array([[0.03, -0.02, 0.08]]), rng, sigma=1e-4)
+    from calib.report.results_json import calibration_results
+
+    run = calibrate_kind(rig, data)
+    report, doc = "\n".join(outputs.report_intro(run)), calibration_results(run)  # report.md's opening
+    estimated = int(re.search(r"(\d+) parameters estimated", report).group(1))
+    rank = int(re.search(r"the data determine (\d+) independent combinations", report).group(1))
+    count = doc["parameter_count"]
+    assert estimated == len(doc["parameters"]) == count["estimated"]
+    assert rank == count["rank"] == doc["gauge"]["rank_without_gauge"] < estimated
+    assert count["candidates"] == len(rig.parameters) == estimated + len(count["gauge"])
+    assert "the prior holds the rest" in report

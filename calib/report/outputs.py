@@ -201,7 +201,7 @@ def calibration_outputs(run: KindRun) -> RunOutput:
     tracked frame, the touching point) as a fixed link; beside it goes the setup (with the laser module's
     estimated placement when the setup places the module).
     """
-    rig, data, o, result, base = run.rig, run.data, run.options, run.result, run.base
+    rig, result, base = run.rig, run.result, run.base
     status = "converged" if result.converged else "did NOT converge — the file holds the last good estimate"
     tables = run_tables.report_tables(run)
     results = calibration_results(run)
@@ -213,6 +213,18 @@ def calibration_outputs(run: KindRun) -> RunOutput:
         **_calibrated_files(base, result.dk, with_fixed_links(urdf_text, list(run.fixed_links))),
         "scene.html": _run_scene(run, urdf_text),
     }
+    intro = report_intro(run)
+    files["report.md"] = _report(f"calib run — {rig.robot.name} ({rig.kind})", intro, tables,
+                                 [("parameters.png", "estimated errors ± 2σ")])
+    files["results.json"] = dumps(results)
+    return RunOutput(run, tables, run_tables.terminal_tables(run), results, _checked(rig, files, study=False))
+
+
+def report_intro(run: KindRun) -> list[str]:
+    """The opening paragraphs of a calibration's ``report.md``: data, method, status, what was estimated (the
+    numbers of ``results.json``'s ``parameter_count``), σ and the scene."""
+    rig, data, o, result = run.rig, run.data, run.options, run.result
+    status = "converged" if result.converged else "did NOT converge — the file holds the last good estimate"
     count = parameter_count(run)
     gauge = ", ".join(count["gauge"]) or "none (the instrument is known)"
     held = run.testing is not None or any(f.set.startswith("testing") for f in run.figures)
@@ -221,18 +233,16 @@ def calibration_outputs(run: KindRun) -> RunOutput:
              f"{METHOD_NAMES[o.method]}, loss `{o.loss}`, prior {'on' if o.use_prior else 'off'}: {status}; "
              f"{result.message}",
              f"Gauge fixed at nominal: {gauge}. {count['estimated']} parameters estimated "
-             f"({count['selection']} selection of {count['candidates']} candidates), {count['rank']} of them "
-             f"determined by the data (rank once the nuisance is fitted), with {count['nuisance']} nuisance "
-             "parameters (docs/running.md).",
+             f"({count['selection']} selection of {count['candidates']} candidates) with {count['nuisance']} "
+             f"nuisance parameters; the data determine {count['rank']} independent combinations of them (the rank "
+             "once the nuisance is fitted)"
+             + (", the prior holds the rest" if count["rank"] < count["estimated"] else "") + " (docs/running.md).",
              _sigma_line(run),
              f"`scene.html` shows the calibration poses in 3-D (meshcat, no server needed) with the calibrated "
              "kinematics (docs/visualization.md)."]
     if not held:
         intro.append("No pose is held out: give --test FILE or --test-fraction for a held-out figure.")
-    files["report.md"] = _report(f"calib run — {rig.robot.name} ({rig.kind})", intro, tables,
-                                 [("parameters.png", "estimated errors ± 2σ")])
-    files["results.json"] = dumps(results)
-    return RunOutput(run, tables, run_tables.terminal_tables(run), results, _checked(rig, files, study=False))
+    return intro
 
 
 def _run_scene(run: KindRun, urdf_text: str) -> str:
