@@ -28,7 +28,6 @@ from calib.report.results_json import calibration_results, dumps, parameter_coun
 from calib.report.tables import Table, markdown_row
 from calib.runs.kinds import KindRun
 from calib.runs.study import StudyRun
-from calib.viz.kind_scene import build_kind_scene
 from calib.viz.scene import build_scene
 from calib.viz.show import scene_html
 
@@ -238,19 +237,18 @@ def report_intro(run: KindRun) -> list[str]:
              "once the nuisance is fitted)"
              + (", the prior holds the rest" if count["rank"] < count["estimated"] else "") + " (docs/running.md).",
              _sigma_line(run),
-             f"`scene.html` shows the calibration poses in 3-D (meshcat, no server needed) with the calibrated "
-             "kinematics (docs/visualization.md)."]
+             f"`scene.html` shows the first {SCENE_POSES} calibration poses in 3-D (meshcat, no server needed) with "
+             "the calibrated kinematics (docs/visualization.md)."]
     if not held:
         intro.append("No pose is held out: give --test FILE or --test-fraction for a held-out figure.")
     return intro
 
 
 def _run_scene(run: KindRun, urdf_text: str) -> str:
-    """The scene of the calibration poses (the first :data:`SCENE_POSES` of laser spots)."""
-    if len(run.result.nuisance) == 0 and isinstance(run.data, MeasurementSet):  # until one scene builder serves all
-        return _scene(run.base, run.data, run.result.dk, urdf_text)
-    return scene_html(build_kind_scene(run.base, run.data, run.result.dk, calibrated_urdf=urdf_text,
-                                       geometry_given=run.geometry))
+    """The scene of the first :data:`SCENE_POSES` calibration poses, with the estimated geometry."""
+    shown = run.data.subset(np.arange(min(SCENE_POSES, len(run.data))))
+    return scene_html(build_scene(run.base, shown, run.result.dk, calibrated_urdf=urdf_text,
+                                  geometry_given=run.geometry))
 
 
 def _held_out_source(run: KindRun) -> str:

@@ -37,6 +37,8 @@ from calib.estimators.problem import Problem
 from calib.analysis.held_out_accuracy import predicted_rms
 from calib.analysis.identifiability import AnalysisOptions, check_identifiable
 from calib.measurements.kinds import check_held_out, held_out_indices, kind_of, observe, sockets
+from calib.measurements.kinds.base import (figures_of, fixed_links_of, held_out_of, held_out_scores_of,
+                                           item_names_of, plain_of)
 from calib.measurements.kinds.geometry import KindGeometry, geometry
 from calib.model.rig import Rig
 from calib.threads import single_threaded
@@ -256,13 +258,7 @@ class FigureRow:
 
 def set_figures(observation, dk: np.ndarray, nu: np.ndarray) -> dict[str, float]:
     """The kind's own figures (``observation.figures``), else the RMS and largest per-pose residual length [mm]."""
-    if hasattr(observation, "figures"):
-        doc = dict(observation.figures(dk, nu).as_dict())
-        doc.pop("poses", None)
-        return doc
-    e, _ = observation.evaluate(dk, nu)
-    distance = np.linalg.norm(np.asarray(observation.data_residual(e)).reshape(len(observation.data), -1), axis=1)
-    return {"rms_mm": 1e3 * float(np.sqrt(np.mean(distance**2))), "max_mm": 1e3 * float(distance.max())}
+    return figures_of(observation, dk, nu)
 
 
 def held_out_observation(observation, test):
@@ -272,7 +268,7 @@ def held_out_observation(observation, test):
     without it, or when the held-out set has other nuisance parameters (other socket placements), the held-out
     nuisance is refitted.
     """
-    held = observation.held_out(test) if hasattr(observation, "held_out") else observe(observation.rig, test)
+    held = held_out_of(observation, test, observe)
     return held, held.nuisance.names != observation.nuisance.names
 
 
@@ -287,7 +283,7 @@ def figure_rows(rig: Rig, data, result: CalibrationResult, test=None, sigma: flo
     """
     zero = np.zeros(len(rig.parameters))
     observation = Problem(rig, data).observation
-    plain = getattr(observation, "inner", observation)  # registration only: no joint compliances either
+    plain = plain_of(observation)  # registration only: no joint compliances either
     rows = [FigureRow("calibration", "registration only", len(data),
                       set_figures(plain, zero, plain.fit_nuisance(zero))),
             FigureRow("calibration", "calibrated", len(data),
@@ -295,10 +291,11 @@ def figure_rows(rig: Rig, data, result: CalibrationResult, test=None, sigma: flo
     if test is None:
         return tuple(rows)
     own = Problem(rig, test).observation
-    own = getattr(own, "inner", own)
+    own = plain_of(own)
     rows.append(FigureRow("testing", "registration only", len(test), set_figures(own, zero, own.fit_nuisance(zero))))
-    if hasattr(observation, "held_out_scores"):
-        for name, doc in observation.held_out_scores(test, result.dk, result.nuisance_estimate).items():
+    scores = held_out_scores_of(observation)
+    if scores is not None:
+        for name, doc in scores(test, result.dk, result.nuisance_estimate).items():
             doc = dict(doc)
             poses = int(doc.pop("poses", len(test)))
             rows.append(FigureRow(f"testing: {name}", "calibrated", poses, doc))
@@ -637,7 +634,7 @@ def fit_rejecting(rig: Rig, data, options: KindRunOptions = KindRunOptions()) ->
         if len(new) * rows <= cal.selection.rank + len(cal.result.nuisance):
             raise IdentifiabilityError(
                 f"outlier rejection would keep only {len(new)} of {n} poses, too few to determine the "
-                f"{cal.selection.rank} seen directions of the robot errors.", path=getattr(data, "source", None),
+                f"{cal.selection.rank} seen directions of the robot errors.", path=data.source,
                 hint="Most poses disagree with the model: check the setup and the measurement file, or use a robust "
                      "loss (--loss huber) without --reject.")
         history.append(tuple(kept))
@@ -697,7 +694,7 @@ def split_data(rig: Rig, data, options: KindRunOptions, test=None):
         split = Split(tuple(lines[keep].tolist()), tuple(lines[rows].tolist()), options.test_fraction, options.seed,
                       testing=tuple(int(i) for i in rows))
         return data.subset(keep), data.subset(rows), split
-    source = str(test.source) if test is not None and getattr(test, "source", None) else None
+    source = str(test.source) if test is not None and test.source else None
     held = tuple(np.asarray(test.lines).tolist()) if test is not None else ()
     return data, test, Split(tuple(lines.tolist()), held, 0.0, options.seed, source)
 
@@ -727,12 +724,12 @@ def calibrate_kind(rig: Rig, data, options: KindRunOptions = KindRunOptions(), t
     base, result = cal.rig, cal.result
     observation = Problem(base, data).observation
     outliers = pose_outliers(result, data, options.outlier_threshold, sigma=cal.sigma,
-                             items=getattr(observation, "item_names", ()))
+                             items=item_names_of(observation))
     figures = placement_figures(base, data, result.dk)
     testing = None
     if test is not None:
         testing = placement_figures(base, test, result.dk) or held_out_residuals(base, data, test, result)
-    links = observation.fixed_links(result.nuisance_estimate) if hasattr(observation, "fixed_links") else []
+    links = fixed_links_of(observation, result.nuisance_estimate)
     return KindRun(rig, data, test, options, cal, outliers, figures, testing,
                    geometry(observation, result.nuisance_estimate), tuple(links),
                    figure_rows(base, data, result, test, cal.sigma), split, rejection, auto_selection)

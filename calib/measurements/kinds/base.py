@@ -75,6 +75,76 @@ class Observation(Protocol):
     # ``J`` (:meth:`calib.estimators.problem.Problem.normal_equations` uses it when present).
 
 
+def residual_of(observation: Observation, dk: np.ndarray, nu: np.ndarray, evaluated=None) -> np.ndarray:
+    """(n_data,) ``e`` at ``(dk, nu)``: the observation's own ``residual`` when it has one (no Jacobian), else the
+    rows of its ``evaluate`` (or of ``evaluated()``, a caller's cached evaluation at the same point)."""
+    residual = getattr(observation, "residual", None)
+    if residual is not None:
+        return residual(dk, nu)
+    e = evaluated() if evaluated is not None else observation.evaluate(dk, nu)[0]
+    return e[: observation.n_data]
+
+
+def scaled_normal_equations(observation: Observation, dk: np.ndarray, nu: np.ndarray,
+                            scale: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """The cost ``e·e``, ``H = AᵀA`` and ``g = Aᵀe`` of ``A = J · diag(scale)`` (p + k,) at ``(dk, nu)``: from the
+    observation's own ``normal_equations`` when it has one (without building ``J``), else from ``evaluate``."""
+    own = getattr(observation, "normal_equations", None)
+    if own is None:
+        e, J = observation.evaluate(dk, nu)
+        A = J * scale
+        return float(e @ e), A.T @ A, A.T @ e
+    e, H, g = own(dk, nu)
+    return float(e @ e), H * np.outer(scale, scale), g * scale
+
+
+def reference_offset(observation: Observation) -> np.ndarray:
+    """(3,) the measured point in the measured link [m]: the observation's ``reference_offset`` (a plane's
+    touch point), else the link's origin."""
+    return np.asarray(getattr(observation, "reference_offset", np.zeros(3)), dtype=float)
+
+
+def figures_of(observation: Observation, dk: np.ndarray, nu: np.ndarray) -> dict[str, float]:
+    """The kind's own figures at ``(dk, nu)`` (``observation.figures(dk, nu).as_dict()``, its ``poses`` left out),
+    else the RMS and largest per-pose residual length [mm]."""
+    own = getattr(observation, "figures", None)
+    if own is not None:
+        doc = dict(own(dk, nu).as_dict())
+        doc.pop("poses", None)
+        return doc
+    e, _ = observation.evaluate(dk, nu)
+    distance = np.linalg.norm(np.asarray(observation.data_residual(e)).reshape(len(observation.data), -1), axis=1)
+    return {"rms_mm": 1e3 * float(np.sqrt(np.mean(distance**2))), "max_mm": 1e3 * float(distance.max())}
+
+
+def held_out_of(observation: Observation, test, observe) -> Observation:
+    """The observation of held-out ``test``: the kind's ``held_out`` (its nuisance meaning the training's, e.g. a
+    tracker's pose about the same reference), else ``observe(rig, test)`` (its own nuisance)."""
+    own = getattr(observation, "held_out", None)
+    return own(test) if own is not None else observe(observation.rig, test)
+
+
+def held_out_scores_of(observation: Observation):
+    """The kind's own held-out scores ``(test, dk, nu) -> {name: figures}`` (flush: transfer), or None."""
+    return getattr(observation, "held_out_scores", None)
+
+
+def plain_of(observation: Observation) -> Observation:
+    """The kind's own observation under an added model (joint compliances, kinds/elastic.py), else itself."""
+    return getattr(observation, "inner", observation)
+
+
+def item_names_of(observation: Observation) -> tuple[str, ...]:
+    """Names of the items of a pose (the beams of laser spots, the markers of a tracker), or ()."""
+    return tuple(getattr(observation, "item_names", ()))
+
+
+def fixed_links_of(observation: Observation, nu: np.ndarray) -> list[tuple[str, str, np.ndarray]]:
+    """``(name, parent link, (4, 4))`` of each estimated frame the calibrated URDF gets as a fixed link, or []."""
+    own = getattr(observation, "fixed_links", None)
+    return list(own(nu)) if own is not None else []
+
+
 def gauss_newton_nuisance(observation: Observation, dk: np.ndarray, nu0: np.ndarray, iterations: int = 20,
                           tol: float = 1e-13) -> np.ndarray:
     """Least-squares ``nu`` for fixed ``dk``, by Gauss-Newton on the nuisance columns alone.

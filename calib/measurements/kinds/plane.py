@@ -10,6 +10,7 @@ Setup::
     point_link = "tool0"          # the link the touching point is fixed to
     offset = [0.0, 0.0, 0.1]      # [m] nominal point in that link (optional; estimated)
     sigma = 0.0001                # [m] along the normal (optional)
+    planes = { table = { normal = [0.0, 0.0, 1.0], d = 0.03 } }  # simulation only (default: three planes)
 
 Unknowns besides ``dk``: the point's offset in its link (``point.x, y, z`` [m]) and 3 per plane: the
 unit normal ``n = normalise(n0 + a u + b v)`` about a reference ``n0`` (a fit to the nominal points; ``u, v``
@@ -28,17 +29,23 @@ import numpy as np
 
 from calib.measurements.records import PoseRecords
 from calib.errors import MeasurementFileError, SetupError
+from calib.measurements.kinds import ik
 from calib.measurements.kinds.base import Nuisance, gauss_newton_nuisance
+from calib.measurements.kinds.instrument import planes as setup_or_default_planes
 from calib.measurements.table_file import read_table, table_csv
 from calib.measurements.units import check_setup_lengths
 from calib.model.chain import point_velocities
 from calib.model.rig import Rig
+from calib.measurements.kinds.marks import (PAIRED, Marker, Model, SceneOptions, Spheres, View, node_label,
+                                            plane_patch, root_view)
 
 NAME = "plane"
+MEASURED = "the touches"
+"""What the kind measures, in messages (``calib analyze``: "moves the touches like ...")."""
 GAUGE = "base"
 """The planes absorb a rigid motion of the base (:func:`calib.analysis.gauge.gauge_names`)."""
 DEFAULT_SELECTION = "all"
-_KEYS = ("point_link", "offset", "sigma")
+_KEYS = ("point_link", "offset", "sigma", "planes")
 
 
 @dataclass(frozen=True)
@@ -262,6 +269,35 @@ def observe(rig: Rig, data: PlaneSet) -> PlaneObservation:
     return PlaneObservation(rig, data)
 
 
+
+def view(models: tuple[Model, ...], data: PlaneSet, options: SceneOptions, fitted, simulated_seed=None) -> View:
+    """The touch points of every pose, coloured by plane, and a patch of each plane; the current pose's point
+    moves.
+
+    Args:
+        models: The models; the last is drawn.
+        data: The plane data set.
+        options: Sizes and colours.
+        fitted: ``fitted()`` is the drawn model's touch offset and planes.
+        simulated_seed: The seed when ``data`` were simulated, for the summary.
+    """
+    model, geo = models[-1], fitted()
+    p = PlaneObservation(model.rig, data).points(model.dk, geo.offsets["point"])
+    marks, distances = [], np.empty(len(p))
+    for k, label in enumerate(data.planes):
+        color = PAIRED[(2 * k + 1) % len(PAIRED)]
+        at = data.plane == label
+        normal, d = geo.planes[label]
+        distances[at] = d - p[at] @ normal
+        marks.append(Spheres(f"plane/{node_label(label)}/points", p[at], options.point_radius, color))
+        marks.append(plane_patch(f"plane/{node_label(label)}/patch", p[at], normal, d, color))
+    marks.append(Marker("plane/current", p, 1.6 * options.point_radius, options.palette.error))
+    return root_view(NAME, models, data, marks, float(np.sqrt(np.mean(distances**2))), geo,
+                     "RMS distance of the touch points to their plane",
+                     f"touch points and plane patches by plane; current pose #{options.palette.error:06x}",
+                     simulated_seed=simulated_seed)
+
+
 def simulate(rig: Rig, q: np.ndarray, dk: np.ndarray, offset: np.ndarray, planes: dict[str, tuple[np.ndarray, float]],
              labels: np.ndarray, rng: np.random.Generator, sigma: float = 0.0, joint: int = 1) -> PlaneSet:
     """Poses of the actual robot with its point on the given planes, by moving one joint of each pose.
@@ -302,3 +338,66 @@ def simulate(rig: Rig, q: np.ndarray, dk: np.ndarray, offset: np.ndarray, planes
         q[:, joint] = (q[:, joint] + np.pi) % (2 * np.pi) - np.pi  # the same pose, within one turn
     touching = np.abs(gap(q)) < 1e-12
     return PlaneSet(rig.joint_names, q[touching], np.asarray(labels).astype(str)[touching])
+
+
+def _heights(rig: Rig, dk: np.ndarray, offset: np.ndarray, normals: np.ndarray, d: np.ndarray):
+    """The residual of :mod:`calib.measurements.kinds.ik`: ``n · p - d`` (one row) of each row's plane."""
+    def gap(q: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        oMl = rig.model.tool_placements(q, dk)[:, 0]
+        p = oMl[:, :3, :3] @ offset + oMl[:, :3, 3]
+        return (np.einsum("ni,ni->n", normals[rows], p) - d[rows])[:, None]
+    return gap
+
+
+def sample_poses(rig: Rig, n: int, rng: np.random.Generator, dk: np.ndarray | None = None) -> np.ndarray:
+    """(n, n_joints) poses with the point (of the actual robot ``dk``, else the nominal one) on the setup's
+    ``planes`` (default :func:`calib.measurements.kinds.instrument.default_planes`), round robin, by inverse
+    kinematics from random starts.
+
+    Raises:
+        SetupError: fewer than :data:`MIN_POSES` poses per plane, or a plane out of reach.
+    """
+    offset = options(rig).offset
+    planes = setup_or_default_planes(rig, offset)
+    if n < MIN_POSES * len(planes):
+        raise SetupError(f"{n} poses give a plane fewer than {MIN_POSES}: the {len(planes)} planes need at least "
+                         f"{MIN_POSES * len(planes)}.", path=rig.setup.path, key="measurement.planes")
+    dk = np.zeros(len(rig.parameters)) if dk is None else np.asarray(dk, dtype=float)
+    labels = list(planes)
+    normals = np.array([planes[k][0] for k in labels])
+    d = np.array([planes[k][1] for k in labels])
+
+    def residual(q: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        return _heights(rig, dk, offset, normals, d)(q, targets)
+
+    q, _ = ik.reach_targets(rig, residual, len(labels), n, rng, lambda k: f"plane '{labels[k]}'",
+                            "measurement.planes")
+    return q
+
+
+def simulate_set(rig: Rig, q: np.ndarray, dk: np.ndarray, rng: np.random.Generator, noise: bool = True
+                 ) -> tuple[PlaneSet, dict]:
+    """Each pose on its nearest plane (the actual robot's point at the setup's ``offset``), moved ``N(0, sigma)``
+    off it along the normal when ``noise``.
+
+    Returns:
+        The set, and its truth: ``offset`` [m], ``planes`` {label: {"normal": [..], "d": ..}} in the chain's base
+        frame, ``noise``.
+    """
+    opts = options(rig)
+    planes = setup_or_default_planes(rig, opts.offset)
+    labels = list(planes)
+    normals = np.array([planes[k][0] for k in labels])
+    d = np.array([planes[k][1] for k in labels])
+    oMl = rig.model.tool_placements(q, dk)[:, 0]
+    p = oMl[:, :3, :3] @ opts.offset + oMl[:, :3, 3]
+    nearest = np.argmin(np.abs(p @ normals.T - d), axis=1)
+    q = np.array(q, dtype=float)
+    if noise:
+        target = d[nearest] + rng.normal(0, opts.sigma, len(q))
+        q = ik.resolve(rig, _heights(rig, dk, opts.offset, normals[nearest], target), q, "the noisy plane poses",
+                       "measurement.sigma")
+    data = PlaneSet(rig.joint_names, q, np.array(labels)[nearest])
+    truth = {"offset": opts.offset.tolist(), "planes": {k: {"normal": n.tolist(), "d": v} for k, (n, v) in planes.items()},
+             "noise": f"gauss:{opts.sigma:g}" if noise else "none"}
+    return data, truth

@@ -10,6 +10,7 @@ Setup::
     markers = { m1 = "tool0" }          # marker name -> the link it is fixed to (one link for all)
     offsets = { m1 = [0.0, 0.0, 0.1] }  # [m] nominal offsets in that link (optional, default 0)
     sigma = 0.0001                      # [m] per coordinate (optional)
+    tracker = { xyz = [2.0, 0.0, 0.5], rpy = [0.0, 0.0, 3.141593] }  # simulation only: root_M_tracker
 
 Unknowns besides ``dk``: the tracker frame's pose in the robot's root frame (6:
 ``tracker.x, y, z`` [m], ``tracker.alpha, beta, theta`` [rad]) and each marker's
@@ -35,19 +36,24 @@ import numpy as np
 from calib.measurements.records import PoseRecords
 from calib.errors import SetupError
 from calib.measurements.kinds.base import Nuisance, gauss_newton_nuisance
+from calib.measurements.kinds.instrument import placement
 from calib.measurements.table_file import read_table, table_csv
 from calib.measurements.units import check_positions, check_setup_lengths
 from calib.model.chain import point_velocities
 from calib.model.rig import Rig
 from calib.model.transforms import rot
+from calib.measurements.kinds.marks import (Lines, Model, SceneOptions, Spheres, View, node_label,
+                                            point_error_scale, rms_3d, root_view)
 
 NAME = "points"
+MEASURED = "the marker positions"
+"""What the kind measures, in messages (``calib analyze``: "moves the marker positions like ...")."""
 GAUGE = "base"
 """The tracker pose absorbs a rigid motion of the base (:func:`calib.analysis.gauge.gauge_names`)."""
 DEFAULT_SELECTION = "all"
 """Every non-gauge candidate: exact where a base set is only first-order exact (docs/real-data.md)."""
 DEFAULT_SIGMA = 0.0001
-_KEYS = ("markers", "offsets", "sigma")
+_KEYS = ("markers", "offsets", "sigma", "tracker")
 _AXES = "xyz"
 
 
@@ -298,6 +304,39 @@ def observe(rig: Rig, data: PointSet) -> PointObservation:
     return PointObservation(rig, data)
 
 
+
+def view(models: tuple[Model, ...], data: PointSet, options: SceneOptions, fitted, simulated_seed=None) -> View:
+    """The measured marker positions, mapped into the root frame by the tracker pose, against the drawn model's
+    predicted ones, with magnified error lines.
+
+    Args:
+        models: The models; the last is drawn.
+        data: The points data set.
+        options: Sizes, colours and error scale.
+        fitted: ``fitted()`` is the drawn model's tracker pose and marker offsets.
+        simulated_seed: The seed when ``data`` were simulated, for the summary.
+    """
+    model, geo = models[-1], fitted()
+    obs = PointObservation(model.rig, data)
+    offsets = np.array([geo.offsets[m] for m in data.markers])
+    predicted = obs.marker_points(model.dk, offsets)  # (n, K, 3)
+    M = geo.root_M_tracker
+    measured = data.points @ M[:3, :3].T + M[:3, 3]
+    scale = point_error_scale(measured - predicted, options)
+    pal, marks = options.palette, []
+    for k, marker in enumerate(data.markers):
+        m = node_label(marker)
+        marks.append(Spheres(f"points/measured/{m}", measured[:, k], options.point_radius, pal.measured))
+        marks.append(Spheres(f"points/{model.name}/{m}", predicted[:, k], 0.7 * options.point_radius,
+                             getattr(pal, model.name)))
+        tips = predicted[:, k] + scale * (measured[:, k] - predicted[:, k])
+        marks.append(Lines(f"points/errors/{m}", predicted[:, k], tips, options.line_width, pal.error))
+    colours = (f"measured #{pal.measured:06x}, {model.name} #{getattr(pal, model.name):06x}, error lines "
+               f"#{pal.error:06x}")
+    return root_view(NAME, models, data, marks, rms_3d(measured - predicted), geo, "RMS marker position error",
+                     colours, scale, simulated_seed=simulated_seed)
+
+
 def simulate(rig: Rig, q: np.ndarray, dk: np.ndarray, root_M_tracker: np.ndarray, offsets: np.ndarray,
              rng: np.random.Generator, sigma: float = 0.0) -> PointSet:
     """Measured positions of the actual robot's markers in the tracker frame, with Gaussian noise ``sigma`` [m].
@@ -317,3 +356,29 @@ def simulate(rig: Rig, q: np.ndarray, dk: np.ndarray, root_M_tracker: np.ndarray
     tracker_M_root = np.linalg.inv(root_M_tracker)
     m = p @ tracker_M_root[:3, :3].T + tracker_M_root[:3, 3]
     return PointSet(rig.joint_names, markers, np.asarray(q, dtype=float), m + rng.normal(0, sigma, m.shape) if sigma else m)
+
+
+DEFAULT_TRACKER = np.array([[-1.0, 0.0, 0.0, 2.0], [0.0, -1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.5], [0.0, 0.0, 0.0, 1.0]])
+"""The simulated tracker without ``measurement.tracker``: 2 m along the base's x, 0.5 m up, facing it (yaw pi)."""
+
+
+def sample_poses(rig: Rig, n: int, rng: np.random.Generator, dk: np.ndarray | None = None) -> np.ndarray:
+    """(n, n_joints) poses uniform in the sampling ranges (the tracker's line of sight is not modelled)."""
+    lo, hi = rig.sampling_ranges.T
+    return rng.uniform(lo, hi, (n, len(lo)))
+
+
+def simulate_set(rig: Rig, q: np.ndarray, dk: np.ndarray, rng: np.random.Generator, noise: bool = True
+                 ) -> tuple[PointSet, dict]:
+    """The actual robot's markers seen by the tracker ``measurement.tracker`` (default :data:`DEFAULT_TRACKER`) at
+    the setup's offsets, with the setup's ``sigma`` per coordinate when ``noise``.
+
+    Returns:
+        The set, and its truth: ``root_M_tracker`` (4, 4), ``offsets`` {marker: [x, y, z]} [m], ``noise``.
+    """
+    opts = options(rig)
+    M = placement(rig, "tracker", DEFAULT_TRACKER)
+    data = simulate(rig, q, dk, M, opts.offsets, rng, opts.sigma if noise else 0.0)
+    truth = {"root_M_tracker": M.tolist(), "offsets": {m: o.tolist() for m, o in zip(opts.markers, opts.offsets)},
+             "noise": f"gauss:{opts.sigma:g}" if noise else "none"}
+    return data, truth
