@@ -71,7 +71,7 @@ def test_simulate_then_calibrate(tmp_path, robot):
                   for i, q in zip(np.flatnonzero(test), measured.q[test])])
     # Gaussian noise of sigma 0.5 mm: E||n|| = 0.63 mm; the model error adds a little on top
     assert d.mean() < 0.0005 * 1.6
-    after = next(f for f in results["sets"][0]["figures"] if f["set"] == "testing" and f["model"] == "calibrated")
+    after = next(f for f in next(iter(results["sets"].values()))["figures"] if f["set"] == "testing" and f["model"] == "calibrated")
     assert all(abs(after[f"{l}_mean_mm"] - d[:, i].mean() * 1e3) < 1e-9 for i, l in enumerate(rig.laser_names))
 
 

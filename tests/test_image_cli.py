@@ -59,7 +59,7 @@ def test_run_images_within_1_1_of_the_true_spots_plus_noise(sim_dir):
                sim_dir / "with_csv")
     assert a.exit_code == 0 and b.exit_code == 0, a.output + b.output
     def held_out(name: str) -> dict:
-        doc = json.loads((sim_dir / name / "results.json").read_text())["sets"][0]["figures"]
+        doc = next(iter(json.loads((sim_dir / name / "results.json").read_text())["sets"].values()))["figures"]
         return next(f for f in doc if f["set"] == "testing" and f["model"] == "calibrated")
 
     img, csv = held_out("with_images"), held_out("with_csv")

@@ -107,14 +107,14 @@ def test_cli_method_and_test_fraction_on_sockets(tmp_path):
                             "--out", str(tmp_path / "out")])
     assert r.exit_code == 0, r.output
     d = json.loads((tmp_path / "out" / "results.json").read_text())
-    assert d["method"] == "lse" and d["sets"][0]["sigma"]["source"] == "estimated"
-    held = {row["placement"] for row in d["sets"][0]["placements"]["testing"]}
-    trained = {row["placement"] for row in d["sets"][0]["placements"]["calibration"]}
+    assert d["method"] == "lse" and next(iter(d["sets"].values()))["sigma"]["source"] == "estimated"
+    held = {row["placement"] for row in next(iter(d["sets"].values()))["placements"]["testing"]}
+    trained = {row["placement"] for row in next(iter(d["sets"].values()))["placements"]["calibration"]}
     assert len(held) == 1 and not held & trained and held | trained == set(read_mukca(folder / "panda_3").placements)
     r = runner.invoke(app, ["run", *rig_args, "--measurements", str(csv), "--fixed-sigma", "--out", str(tmp_path / "f")])
     assert r.exit_code == 0, r.output
     d = json.loads((tmp_path / "f" / "results.json").read_text())
-    assert d["sets"][0]["sigma"] == {**d["sets"][0]["sigma"], "value_m": 2e-4, "source": "setup"}
+    assert next(iter(d["sets"].values()))["sigma"] == {**next(iter(d["sets"].values()))["sigma"], "value_m": 2e-4, "source": "setup"}
     r = runner.invoke(app, ["run", *rig_args, "--measurements", str(csv), "--test", str(csv), "--test-fraction", "0.2",
                             "--out", str(tmp_path / "x")])
     assert r.exit_code == 2 and "not both" in r.output

@@ -91,7 +91,7 @@ def test_kind_run_is_typed_and_its_json_holds_the_geometry():
     assert isinstance(run.testing, HeldOutResiduals) and run.calibration_figures is None
     assert run.testing.poses == 20 and run.testing.max < 5e-6  # noise-free: the weak prior's pull
     doc = calibration_outputs(run).results
-    assert next(f for f in doc["sets"][0]["figures"] if f["set"] == "testing" and f["model"] == "calibrated")["max_mm"] == pytest.approx(1e3 * run.testing.max)
+    assert next(f for f in next(iter(doc["sets"].values()))["figures"] if f["set"] == "testing" and f["model"] == "calibrated")["max_mm"] == pytest.approx(1e3 * run.testing.max)
     np.testing.assert_allclose(doc["geometry"]["root_M_tracker"], run.geometry.root_M_tracker)
     with pytest.raises(AttributeError):
         run.testing.max = 0.0  # frozen

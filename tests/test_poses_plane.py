@@ -161,7 +161,7 @@ def test_points_run_writes_marker_link(tmp_path):
                                       "--out", str(out)])
     assert result.exit_code == 0, result.output
     doc = json.loads((out / "results.json").read_text())
-    assert next(f for f in doc["sets"][0]["figures"] if f["set"] == "testing" and f["model"] == "calibrated")["max_mm"] < 5e-3  # noise-free: what is left is the weak prior's pull (~1 µm)
+    assert next(f for f in next(iter(doc["sets"].values()))["figures"] if f["set"] == "testing" and f["model"] == "calibrated")["max_mm"] < 5e-3  # noise-free: what is left is the weak prior's pull (~1 µm)
     marker = {n["name"]: n for n in doc["nuisance"]}
     assert marker["marker.m1.z"]["unit"] == "m" and abs(marker["marker.m1.z"]["estimate"]) < 1.0
     model = pin.buildModelFromXML(next(out.glob("*_calibrated.urdf")).read_text())

@@ -120,7 +120,7 @@ def test_calibration_run_steps_and_figures(calibration, mybot):
     # sample RMS has a relative spread of about 10 %)
     assert run.calibration.sigma_estimate.source == "estimated" and abs(run.calibration.sigma / 5e-4 - 1) < 0.15
     assert abs(cal["rms_mm"] / cal["predicted_rms_mm"] - 1) < 0.3, cal
-    entry = doc["sets"][0]
+    entry = next(iter(doc["sets"].values()))
     assert doc["schema"] == SCHEMA and entry["kind"] == "spots" and entry["sigma"]["source"] == "estimated"
     json_cal = next(f for f in entry["figures"] if f["set"] == "testing" and f["model"] == "calibrated")
     assert json_cal["l2_mean_mm"] == pytest.approx(1e3 * after[:, 1].mean(), rel=1e-12)

@@ -177,7 +177,7 @@ def test_import_and_run_cli(tmp_path, data):
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
     doc = json.loads((tmp_path / "out" / "results.json").read_text())
-    held = doc["sets"][0]["placements"]["testing"][0]
+    held = next(iter(doc["sets"].values()))["placements"]["testing"][0]
     assert held["placement"] == "backcenter" and held["calibrated"]["consistency_rms_mm"] < 0.3
     centres = [n for n in doc["nuisance"] if n["name"].startswith("socket.frontcenter.0.")]
     assert len(centres) == 3 and all(n["unit"] == "m" and 0 < n["std"] < 2e-2 for n in centres)

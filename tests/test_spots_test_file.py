@@ -25,7 +25,7 @@ def test_spots_held_out_file(tmp_path):
     assert r.exit_code == 0, r.output
     d = json.loads((tmp_path / "o" / "results.json").read_text())
     assert d["split"]["test_measurements"] == str(test) and len(d["split"]["testing_lines"]) == 20
-    assert len(d["split"]["calibration_lines"]) == 40 and d["sets"][0]["poses"]["testing"] == 20
+    assert len(d["split"]["calibration_lines"]) == 40 and d["sets"]["spots"]["test_poses"] == 20
     rig = load_rig(mybot_urdf())
     run = calibrate_kind(rig, read_measurements(train, rig), test=read_measurements(test, rig))
     held = read_measurements(test, rig)
@@ -33,7 +33,7 @@ def test_spots_held_out_file(tmp_path):
     row = next(f.figures for f in run.figures if f.set == "testing" and f.model == "calibrated")
     assert run.testing.poses == 20
     assert np.allclose([row[f"{l}_mean_mm"] for l in rig.laser_names], 1e3 * after.mean(axis=0), rtol=1e-12)
-    json_row = next(f for f in d["sets"][0]["figures"] if f["set"] == "testing" and f["model"] == "calibrated")
+    json_row = next(f for f in next(iter(d["sets"].values()))["figures"] if f["set"] == "testing" and f["model"] == "calibrated")
     assert json_row["l1_mean_mm"] == row["l1_mean_mm"] and json_row["predicted_rms_mm"] > 0
     r = runner.invoke(app, ["run", "--measurements", str(train), "--test", str(test), "--test-fraction", "0.2",
                             "--out", str(tmp_path / "x")])

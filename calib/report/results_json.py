@@ -146,17 +146,16 @@ def _split_json(run: KindRun) -> dict | None:
             "test_measurements": split.test_source, "rejected_lines": list(run.rejected_lines)}
 
 
-def set_entry(run: KindRun, name: str = "measurement") -> dict:
-    """One measurement set of the run: its kind, files, σ (value and source), figures and placements.
+def set_entry(run: KindRun) -> dict:
+    """One measurement set of the run: its kind, files, poses, σ (value and source), figures and placements.
 
     ``figures`` rows are the training and held-out figures of each model, the "registration only" baseline
     (the nominal robot, the nuisance fitted) first; a calibrated held-out row has ``predicted_rms_mm``.
     """
     data, test = run.data, run.test
-    return {"name": name, "kind": run.rig.kind,
+    return {"kind": run.rig.kind, "poses": len(data), "test_poses": len(test) if test is not None else 0,
             "measurements": str(data.source) if data.source else None,
             "test_measurements": str(test.source) if test is not None and test.source else None,
-            "poses": {"calibration": len(data), "testing": len(test) if test is not None else 0},
             "sigma": sigma_entry(run),
             "figures": [{"set": f.set, "model": f.model, "poses": f.poses, **f.figures} for f in run.figures],
             "placements": {k: [_placement_json(row) for row in f] for k, f in run.sets.items()
@@ -166,7 +165,7 @@ def set_entry(run: KindRun, name: str = "measurement") -> dict:
 def calibration_results(run: KindRun) -> dict:
     """The ``results.json`` document of a calibration of any measurement kind (schema :data:`SCHEMA`).
 
-    ``sets`` lists the measurement sets (kind, σ, figures); ``parameters`` are the estimated robot errors
+    ``sets`` holds each measurement set by its name (kind, poses, σ, figures); ``parameters`` are the estimated robot errors
     (``parameter_count`` says how many and what the data determine); ``nuisance`` the nuisance values about
     their references; ``geometry`` the frames and points they place, in the chain base's frame (``frame``,
     :class:`~calib.measurements.kinds.geometry.KindGeometry`).
@@ -190,7 +189,7 @@ def calibration_results(run: KindRun) -> dict:
                   "sigma_over_sigma_max": cal.selection.gauge_sigma_ratio,
                   "rank_without_gauge": cal.selection.rank, "rank_total": cal.selection.total_rank,
                   "dropped": [d.describe() for d in cal.selection.null]},
-        "sets": [set_entry(run)],
+        "sets": {run.rig.setup.measurement.set_name: set_entry(run)},
         "outliers": {"threshold_sigmas": outliers.threshold, "sigma_m": outliers.sigma,
                      "poses": [{"pose": p.pose, "line": p.line, "item": p.item,
                                 "residual_mm": round(1e3 * p.residual, 3), "sigmas": round(p.sigmas, 2)}

@@ -12,7 +12,7 @@ from calib.estimators import METHOD_NAMES
 from calib.measurements.stack import stacked_urdf
 from calib.report.run_tables import figure_table
 from calib.report.outputs import RunOutput, _report, urdf_name
-from calib.report.results_json import dumps, plain
+from calib.report.results_json import SCHEMA, dumps, plain
 from calib.report.tables import Table
 from calib.runs.kinds import SigmaEstimate
 from calib.runs.sets import SetsRun
@@ -50,14 +50,14 @@ def sets_results(run: SetsRun) -> dict:
     sets = {}
     for name, data in run.data.sets.items():
         held = run.test.get(name)
-        sets[name] = {"kind": run.stack.rigs[name].kind, "poses": len(data),
+        sets[name] = {"kind": run.stack.rigs[name].kind, "poses": len(data), "test_poses": len(held) if held else 0,
                       "measurements": str(data.source) if data.source else None,
                       "test_measurements": str(held.source) if held is not None and held.source else None,
                       "sigma": sigma_json(cal.sigmas[name]),
                       "figures": [{"set": f.set, "model": f.model, "poses": f.poses, **f.figures}
                                   for f in run.figures[name]]}
     return plain({
-        "kind": "calibration from several measurement sets",
+        "schema": SCHEMA, "job": "calibration", "kind": "calibration from several measurement sets",
         "robot": rig.robot.name, "urdf": str(rig.robot.path), "setup": str(run.stack.setup.path),
         "method": r.method, "loss": o.loss, "prior": o.use_prior,
         "converged": r.converged, "stop_reason": r.stop_reason, "message": r.message, "wall_time_s": r.wall_time,
