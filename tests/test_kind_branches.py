@@ -41,7 +41,6 @@ REMAINING: dict[str, int] = {
     # The counts may only shrink: the test fails when a listed file branches more, when a file not listed
     # branches at all, or when a listed file branches less than listed (lower its count then).
     "calib/cli/common.py": 1,  # spots_only: goes when every command takes every kind (kindsim)
-    "calib/model/rig.py": 1,  # the laser module is built for spots setups only (oneview: the instrument)
     "calib/model/setup_file.py": 1,  # the link key each kind names (sets)
 }
 

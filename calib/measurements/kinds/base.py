@@ -98,6 +98,13 @@ def scaled_normal_equations(observation: Observation, dk: np.ndarray, nu: np.nda
     return float(e @ e), H * np.outer(scale, scale), g * scale
 
 
+def fixed_links_of(observation: Observation, nu: np.ndarray) -> list[tuple[str, str, np.ndarray]]:
+    """``(name, parent link, (4, 4) placement)`` of each frame the observation's nuisance ``nu`` places on the robot
+    (markers, a tracked tool frame, a touching point): its ``fixed_links``, or none."""
+    own = getattr(observation, "fixed_links", None)
+    return list(own(nu)) if own is not None else []
+
+
 def reference_offset(observation: Observation) -> np.ndarray:
     """(3,) the measured point in the measured link [m]: the observation's ``reference_offset`` (a plane's
     touch point), else the link's origin."""
@@ -137,12 +144,6 @@ def plain_of(observation: Observation) -> Observation:
 def item_names_of(observation: Observation) -> tuple[str, ...]:
     """Names of the items of a pose (the beams of laser spots, the markers of a tracker), or ()."""
     return tuple(getattr(observation, "item_names", ()))
-
-
-def fixed_links_of(observation: Observation, nu: np.ndarray) -> list[tuple[str, str, np.ndarray]]:
-    """``(name, parent link, (4, 4))`` of each estimated frame the calibrated URDF gets as a fixed link, or []."""
-    own = getattr(observation, "fixed_links", None)
-    return list(own(nu)) if own is not None else []
 
 
 def gauss_newton_nuisance(observation: Observation, dk: np.ndarray, nu0: np.ndarray, iterations: int = 20,
