@@ -93,7 +93,9 @@ def test_a_single_measurement_table_is_one_set_named_after_its_kind():
     (RIG + '[measurement.laser]\nkind = "spots"\n[measurement.tracker]\nkind = "points"\n',
      "measurement.tracker.markers", "must be a table"),
     ('[parameters]\npreset = "auto"\n[measurement.a]\nkind = "points"\nmarkers = { m = "l1" }\n'
-     '[measurement.b]\nkind = "points"\nmarkers = { m = "l2" }\n', "parameters", "auto"),
+     '[measurement.b]\nkind = "points"\nmarkers = { m = "l2" }\n', "parameters.preset", "auto"),
+    ('[parameters]\nelasticity = ["j2"]\n[measurement.a]\nkind = "points"\nmarkers = { m = "l1" }\n'
+     '[measurement.b]\nkind = "points"\nmarkers = { m = "l2" }\n', "parameters.elasticity", "not supported"),
 ])
 def test_bad_sets_name_the_key(text, key, words):
     """A bad set name, a reserved one, a set without kind, mixed forms, spots without [module]: the key is named."""

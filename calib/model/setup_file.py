@@ -493,11 +493,11 @@ def _parameters(r: _Reader) -> dict:
 def _check_several_sets(top: _Reader, parameters: dict) -> None:
     """Refuse the ``[parameters]`` that one selection over several measurement sets cannot honour."""
     if parameters["preset"] == "auto":
-        top.fail("parameters", 'preset = "auto" chooses a selection for one measurement set; with several sets use '
+        top.fail("parameters.preset", 'preset = "auto" chooses a selection for one measurement set; with several sets use '
                  'preset = "full" (the run keeps a base set of the stacked data) or "custom".',
                  hint="Each set's data are stacked into one fit (docs/fusion.md).")
     if parameters["elasticity"]:
-        top.fail("parameters", "'parameters.elasticity' is not supported with several measurement sets.",
+        top.fail("parameters.elasticity", "'parameters.elasticity' is not supported with several measurement sets.",
                  hint="Calibrate the compliances from one set, or drop the key.")
 
 
