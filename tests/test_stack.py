@@ -93,7 +93,9 @@ def test_a_single_measurement_table_is_one_set_named_after_its_kind():
     (RIG + '[measurement.laser]\nkind = "spots"\n[measurement.tracker]\nkind = "points"\n',
      "measurement.tracker.markers", "must be a table"),
     ('[parameters]\npreset = "auto"\n[measurement.a]\nkind = "points"\nmarkers = { m = "l1" }\n'
-     '[measurement.b]\nkind = "points"\nmarkers = { m = "l2" }\n', "parameters", "auto"),
+     '[measurement.b]\nkind = "points"\nmarkers = { m = "l2" }\n', "parameters.preset", "auto"),
+    ('[parameters]\nelasticity = ["j2"]\n[measurement.a]\nkind = "points"\nmarkers = { m = "l1" }\n'
+     '[measurement.b]\nkind = "points"\nmarkers = { m = "l2" }\n', "parameters.elasticity", "not supported"),
 ])
 def test_bad_sets_name_the_key(text, key, words):
     """A bad set name, a reserved one, a set without kind, mixed forms, spots without [module]: the key is named."""
@@ -198,3 +200,22 @@ def test_a_sets_kind_keys_are_checked_with_its_table_named():
     with pytest.raises(SetupError) as e:
         build_stack(load_robot(mybot_urdf()), parse_setup_text(bad))
     assert e.value.key == "measurement.tracker.sigma" and "'measurement.tracker.sigma'" in str(e.value)
+
+
+def test_a_custom_selection_the_sets_cannot_determine_is_refused_before_the_fit():
+    """Two tracker sets and a custom selection with the last joint's rotation (a marker's offset repeats it):
+    refused with the parameter named, before any fit."""
+    from calib.errors import IdentifiabilityError
+    from calib.runs.sets import fit_sets
+
+    text = ('[parameters]\npreset = "custom"\nestimate = ["j2.x", "j3.x", "j7.theta", "lm.x"]\n'
+            '[measurement.a]\nkind = "points"\nmarkers = { m1 = "laser_module" }\n'
+            '[measurement.b]\nkind = "points"\nmarkers = { m2 = "laser_module" }\n')
+    stack = build_stack(load_robot(mybot_urdf()), parse_setup_text(text))
+    rng = np.random.default_rng(2)
+    q = [points.sample_poses(stack.rigs["a"], 12, rng) for _ in range(2)]
+    data = SetsData({name: points.simulate(rig, qi, np.zeros(len(rig.parameters)), TRACKER, OFFSET, rng)
+                     for (name, rig), qi in zip(stack.rigs.items(), q)})
+    with pytest.raises(IdentifiabilityError) as e:
+        fit_sets(stack, data)
+    assert e.value.key == "parameters.estimate" and ("lm.x" in str(e.value) or "j7.theta" in str(e.value))
