@@ -230,3 +230,26 @@ def test_run_with_the_fewest_poses_writes_every_output(tmp_path):
     assert r.exit_code == 0, r.output
     assert (out / "accuracy.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert {"report.md", "results.json", "parameters.png"} <= {p.name for p in out.iterdir()}
+
+
+def test_spots_take_every_calibration_flag(tmp_path, small_csv):
+    """Laser spots run the one calibration: --fixed-sigma keeps the setup's camera σ, --no-prior drops the prior,
+    --reject and --method lse run, and `calib show --results` draws the results.json the run wrote."""
+    from calib.model.bundled import mybot_urdf
+
+    rig = load_rig(mybot_urdf())
+    r = invoke("run", "--measurements", small_csv, "--fixed-sigma", "--reject", "--out", tmp_path / "fixed")
+    assert r.exit_code == 0, r.output
+    doc = json.loads((tmp_path / "fixed" / "results.json").read_text())
+    sigma = doc["sets"]["spots"]["sigma"]
+    assert sigma["source"] == "setup" and sigma["value_m"] == pytest.approx(rig.setup.noise.sigma)
+    assert doc["prior"] is True and doc["split"]["rejected_lines"] == [] and doc["schema"] == 1
+    r = invoke("run", "--measurements", small_csv, "--no-prior", "--method", "lse", "--out", tmp_path / "free")
+    assert r.exit_code == 0, r.output
+    doc = json.loads((tmp_path / "free" / "results.json").read_text())
+    assert doc["prior"] is False and doc["prior_on"] is None and doc["method"] == "lse"
+    assert doc["sets"]["spots"]["sigma"]["source"] == "estimated"
+    html = tmp_path / "shown.html"
+    r = invoke("show", "--measurements", small_csv, "--results", tmp_path / "free" / "results.json", "--html", html)
+    assert r.exit_code == 0, r.output
+    assert html.stat().st_size > 100_000

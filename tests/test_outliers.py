@@ -119,3 +119,45 @@ def test_one_sigma_with_outliers(mybot, contaminated):
     assert run.result.std == pytest.approx(plain.std * run.result.sigma / plain.sigma, rel=0.05)
     assert {o.pose for o in run.outliers.poses} == {int(m) // mybot.n_lasers for m in moved}
     assert all(o.item in mybot.laser_names for o in run.outliers.poses)
+
+
+def test_the_run_rejects_the_moved_spots(mybot, contaminated):
+    """calib run's --reject on laser spots (calibrate_kind, reject=True): the rejected poses are exactly those with
+    a moved spot, the fit of the rest has σ near the true noise, and the report's lines name them."""
+    from calib.runs.kinds import KindRunOptions, calibrate_kind
+
+    _, data, moved = contaminated
+    run = calibrate_kind(mybot, data, KindRunOptions(reject=True))
+    bad = {int(m) // mybot.n_lasers for m in moved}
+    assert set(run.rejection.rejected.tolist()) == bad and run.rejection.stable
+    assert len(run.data) == len(data) - len(bad) and len(run.outliers) == 0
+    assert run.calibration.sigma == pytest.approx(mybot.setup.noise.sigma, rel=0.15)
+
+
+def test_the_run_rejects_outlying_marker_poses():
+    """The same rejection on a kind with nuisance parameters (a tracked marker on the UR10, tracker pose and offset
+    estimated): 4 of 60 poses moved by 20 mm are rejected, with at most one good pose (beyond 3.5 σ in 3-D: 0.7 %
+    of good poses); without --reject the fit is pulled (its σ several times the true 0.2 mm)."""
+    from calib.measurements.kinds import points
+    from calib.model.bundled import example_robot_data_dir, robots_dir
+    from calib.model.rig import load_rig
+    from calib.model.transforms import xyz_rpy_matrix
+    from calib.runs.kinds import KindRunOptions, calibrate_kind
+
+    rig = load_rig(example_robot_data_dir() / "ur_description/urdf/ur10_robot.urdf",
+                   robots_dir() / "ur10_points" / "ur10_points.toml")
+    rng = np.random.default_rng(4)
+    lo, hi = rig.sampling_ranges.T
+    dk = rng.uniform(-1, 1, len(rig.parameters)) * rig.parameters.scale(0.005, np.deg2rad(0.5))
+    data = points.simulate(rig, rng.uniform(lo, hi, (60, len(lo))), dk, xyz_rpy_matrix([2.0, 0.5, -0.3], [0.3, 0, 1]),
+                           np.array([[0.03, -0.02, 0.08]]), rng, sigma=2e-4)
+    bad = np.array([5, 17, 33, 48])
+    measured = data.points.copy()  # (n, markers, 3) in the tracker frame [m]
+    measured[bad] += 0.020 / np.sqrt(3)
+    data = replace(data, points=measured)
+    plain = calibrate_kind(rig, data)
+    assert plain.calibration.sigma > 3 * 2e-4
+    run = calibrate_kind(rig, data, KindRunOptions(reject=True))
+    rejected = set(run.rejection.rejected.tolist())
+    assert set(bad.tolist()) <= rejected and len(rejected) <= len(bad) + 1, rejected
+    assert run.calibration.sigma == pytest.approx(2e-4, rel=0.2)

@@ -613,7 +613,8 @@ def fit_rejecting(rig: Rig, data, options: KindRunOptions = KindRunOptions()) ->
     the estimate's, or refitted with the robot fixed when the kept poses have other nuisance parameters, such
     as a placement all of whose poses were dropped), so that a pose dropped while outliers still pulled the fit
     comes back. The threshold is ``options.outlier_threshold`` times the given σ, or the robust
-    ``1.4826 · median |e|`` of the kept poses (outliers do not inflate it).
+    ``1.4826 · median |e| · sqrt(m / dof)`` of the kept poses (outliers do not inflate it; the factor restores
+    what the fit absorbed).
 
     Raises:
         IdentifiabilityError: too few poses would remain to determine the estimate.
@@ -623,9 +624,9 @@ def fit_rejecting(rig: Rig, data, options: KindRunOptions = KindRunOptions()) ->
     while True:
         rounds += 1
         cal = fit(rig, data.subset(kept), options)
-        distance = _all_item_distances(cal, data)
+        distance = _all_item_distances(cal, data.subset(kept), data)
         given = options.sigma is not None or options.fixed_sigma
-        scale = cal.sigma if given else float(MAD_TO_SIGMA * np.median(np.abs(cal.result.residuals)))
+        scale = cal.sigma if given else _robust_sigma(cal)
         new = np.flatnonzero(distance.max(axis=1) <= options.outlier_threshold * max(scale, np.finfo(float).tiny))
         if np.array_equal(new, kept):
             stable = True
@@ -645,11 +646,20 @@ def fit_rejecting(rig: Rig, data, options: KindRunOptions = KindRunOptions()) ->
     return cal, Rejection(kept, rejected, rounds, stable, tuple(int(v) for v in np.asarray(data.lines)[rejected]))
 
 
-def _all_item_distances(cal: KindCalibration, data) -> np.ndarray:
-    """(n, items) item residual lengths of every pose of ``data`` at the calibration's estimate [m]."""
-    observation = Problem(cal.rig, data).observation
+def _robust_sigma(cal: KindCalibration) -> float:
+    """σ per coordinate from a fit's residuals, insensitive to outliers: ``1.4826 · median |e|``, scaled by
+    ``sqrt(m / dof)`` for what the fit absorbed (m residual coordinates, ``dof`` degrees of freedom)."""
+    e = np.abs(np.asarray(cal.result.residuals, dtype=float)).ravel()
+    dof = cal.sigma_estimate.dof if cal.sigma_estimate is not None else e.size
+    return float(MAD_TO_SIGMA * np.median(e)) * float(np.sqrt(e.size / max(dof, 1)))
+
+
+def _all_item_distances(cal: KindCalibration, kept, data) -> np.ndarray:
+    """(n, items) item residual lengths of every pose of ``data`` at the calibration of ``kept`` [m] (its nuisance
+    kept where it means the same, :func:`held_out_observation`, else refitted with the robot fixed)."""
+    observation, refit = held_out_observation(Problem(cal.rig, kept).observation, data)
     dk, nu = cal.result.dk, cal.result.nuisance_estimate
-    if observation.nuisance.names != cal.result.nuisance.names:
+    if refit:
         nu = observation.fit_nuisance(dk)
     e, _ = observation.evaluate(dk, nu)
     return item_distances(observation.data_residual(e), len(data))
