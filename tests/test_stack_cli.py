@@ -49,8 +49,15 @@ def test_run_two_sets_writes_figures_per_set(files, tmp_path):
     rows = {(f["set"], f["model"]): f["rms_mm"] for f in doc["sets"]["laser"]["figures"]}
     assert rows[("testing", "calibrated")] < 0.1 * rows[("testing", "registration only")]
     assert ("testing", "calibrated") not in {(f["set"], f["model"]) for f in doc["sets"]["tracker"]["figures"]}
-    assert "Figures of set tracker (points)" in (out / "report.md").read_text()
+    report = (out / "report.md").read_text()
+    assert "Figures of set tracker (points)" in report
     assert (out / "mybot_calibrated.urdf").read_text() != mybot_urdf().read_text()
+    # the schema's keys, and the report counts what results.json counts
+    count = doc["parameter_count"]
+    assert doc["schema"] == 1 and doc["sets"]["laser"]["test_poses"] > 0 == doc["sets"]["tracker"]["test_poses"]
+    assert f"One vector of {count['estimated']} robot errors" in report and count["estimated"] == len(doc["parameters"])
+    assert f"determine {count['rank']} independent combinations" in report
+    assert count["rank"] == doc["gauge"]["rank_without_gauge"]
 
 
 @pytest.mark.parametrize("args, words", [

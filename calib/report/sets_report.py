@@ -75,6 +75,8 @@ def sets_results(run: SetsRun) -> dict:
         "converged": r.converged, "stop_reason": r.stop_reason, "message": r.message, "wall_time_s": r.wall_time,
         "units": {"distances": "mm", "parameters": "m, rad", "nuisance": "m, rad", "sigma": "m"},
         "sets": sets,
+        "parameter_count": {"candidates": len(run.stack.parameters), "gauge": list(cal.selection.gauge),
+                            "estimated": p, "rank": int(cal.selection.rank), "nuisance": len(r.nuisance)},
         "gauge": {"fixed_at_nominal": list(cal.selection.gauge), "rank_without_gauge": cal.selection.rank,
                   "rank_total": cal.selection.total_rank},
         "parameter_selection": {"preset": cal.rig.preset, "error_model": cal.rig.parameters.error_model,
@@ -137,8 +139,9 @@ def sets_outputs(run: SetsRun) -> RunOutput:
              f"{METHOD_NAMES[o.method]}, loss `{o.loss}`, prior {'on' if o.use_prior else 'off'}: "
              f"{'converged' if r.converged else 'did NOT converge'}; {r.message}",
              f"One vector of {len(r.parameters)} robot errors over the union of the sets' parameters, with "
-             f"{len(r.nuisance)} nuisance parameters (each set's own); gauge fixed at nominal: "
-             f"{', '.join(cal.selection.gauge) or 'none'}."]
+             f"{len(r.nuisance)} nuisance parameters (each set's own); the data determine "
+             f"{cal.selection.rank} independent combinations of them (the rank once the nuisance is fitted); gauge "
+             f"fixed at nominal: {', '.join(cal.selection.gauge) or 'none'}."]
     tables = (sets_table(run), *set_figure_tables(run), parameter_table(run))
     results = sets_results(run)
     files = {"report.md": _report(f"calib run — {rig.robot.name} (several measurement sets)", intro, tables, ()),
