@@ -40,7 +40,6 @@ REMAINING: dict[str, int] = {
     # Files that still branch on a kind at this landing (issue 17), with who is moving the branch into the kind.
     # The counts may only shrink: the test fails when a listed file branches more, when a file not listed
     # branches at all, or when a listed file branches less than listed (lower its count then).
-    "calib/cli/common.py": 1,  # spots_only: goes when every command takes every kind (kindsim)
     "calib/cli/run.py": 1,  # spots-only flags of `calib run` (onerun)
     "calib/model/setup_file.py": 1,  # the link key each kind names (sets)
     "calib/report/outputs.py": 1,  # the spots outputs or the kinds' outputs (onerun)

@@ -37,7 +37,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from calib.analysis.base_parameters import NullDirection, base_columns, intermediate_fixed_origins, null_directions
-from calib.estimators.problem import Problem
 from calib.measurements.kinds import kind_of
 from calib.measurements.kinds.base import reference_offset
 from calib.measurements.stack import RigStack
@@ -111,6 +110,8 @@ def select_base(rig: Rig, data, *, length_scale: float = 0.010, angle_scale: flo
         angle_scale: One scaled unit of an angle [rad].
         rtol: Singular values below ``rtol · σ_max`` count as zero.
     """
+    from calib.estimators.problem import Problem  # the estimators' layer: only when a base set is chosen
+
     gauge = gauge_names(rig)
     problem = Problem(rig, data)
     _, J = problem.evaluate(problem.x0)
@@ -246,6 +247,7 @@ def unseen_directions(rig: Rig, data, *, length_scale: float = 0.010, angle_scal
         One :class:`UnseenDirection` per such direction (none when the data see everything the point does).
     """
     from calib.analysis.identifiability import SIGMA_FLOOR, STD_MULTIPLE, rank_threshold
+    from calib.estimators.problem import Problem
     from calib.model.chain import point_velocities
 
     gauge = set(gauge_names(rig))

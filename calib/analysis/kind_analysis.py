@@ -24,7 +24,7 @@ import numpy as np
 
 from calib.analysis.gauge import _projected_robot_block, gauge_names
 from calib.analysis.identifiability import AnalysisOptions, IdentifiabilityReport, analyze_matrix
-from calib.estimators.problem import Problem
+from calib.measurements.stack import observe
 from calib.measurements.kinds import kind_of
 from calib.model.rig import Rig
 from calib.threads import single_threaded
@@ -61,9 +61,9 @@ def design(rig: Rig, data, options: AnalysisOptions = AnalysisOptions()) -> Desi
         data: The poses and what the kind needs of them (labels; the measured values are not used).
         options: The scales (default: the setup's prior).
     """
-    problem = Problem(rig, data)
-    _, J = problem.evaluate(problem.x0)
-    p = problem.n_robot
+    observation = observe(rig, data)  # one set's kind, or several sets stacked
+    p = len(rig.parameters)
+    _, J = observation.evaluate(np.zeros(p), observation.nuisance.initial)
     J = np.array(J, dtype=float)
     J[:, :p] *= options.scales(rig)
     gauge = gauge_names(rig)
@@ -71,8 +71,8 @@ def design(rig: Rig, data, options: AnalysisOptions = AnalysisOptions()) -> Desi
     A = J[:, :p] if J.shape[1] == p else _projected_robot_block(J, p)[0]
     free = rig if len(keep) == p else rig.with_parameters(rig.parameter_set(
         "custom", tuple(rig.parameters.names[i] for i in keep), error_model=rig.parameters.error_model))
-    return Design(free, A[:, keep], gauge, len(data), problem.n_data, problem.n_parameters - p,
-                  float(problem.observation.sigma))
+    return Design(free, A[:, keep], gauge, len(data), observation.n_data, len(observation.nuisance),
+                  float(observation.sigma))
 
 
 @dataclass(frozen=True)

@@ -24,7 +24,7 @@ from calib.analysis import exchange as _design
 from calib.analysis.gauge import gauge_names
 from calib.analysis.pose_selection import SelectionOptions
 from calib.errors import InputError
-from calib.estimators.problem import Problem
+from calib.measurements.stack import observe
 from calib.model.prior import Prior
 from calib.model.rig import Rig
 from calib.threads import single_threaded
@@ -60,16 +60,16 @@ def information_blocks(rig: Rig, data, options: SelectionOptions = SelectionOpti
         fixed: (p_free + k, p_free + k) information of the rows that belong to no pose.
         p_free: Robot columns (the first of ``G``), gauge dropped.
     """
-    problem = Problem(rig, data)
-    _, J = problem.evaluate(problem.x0)
-    p = problem.n_robot
+    observation = observe(rig, data)  # one set's kind, or several sets stacked
+    p = len(rig.parameters)
+    _, J = observation.evaluate(np.zeros(p), observation.nuisance.initial)
     gauge = set(gauge_names(rig))
     keep = [i for i, name in enumerate(rig.parameters.names) if name not in gauge]
     scale = np.concatenate([rig.parameters.scale(options.length_scale, options.angle_scale)[keep],
-                            problem.nuisance.scale(options.length_scale, options.angle_scale)])
-    A = np.hstack([J[:, keep], J[:, p:]]) * scale / float(problem.observation.sigma)
+                            observation.nuisance.scale(options.length_scale, options.angle_scale)])
+    A = np.hstack([J[:, keep], J[:, p:]]) * scale / float(observation.sigma)
     n = len(data)
-    per_pose = problem.observation.data_residual(np.zeros(problem.n_data)).size // n
+    per_pose = observation.data_residual(np.zeros(observation.n_data)).size // n
     rest = A[n * per_pose:]
     return A[: n * per_pose].reshape(n, per_pose, -1), rest.T @ rest, len(keep)
 

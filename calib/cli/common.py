@@ -134,23 +134,6 @@ class progress:
         self.progress.stop()
 
 
-def spots_only(rig, command: str, *, what: str | None = None, hint: str | None = None) -> None:
-    """Refuse a command that only knows laser spots for a setup of another measurement kind (exit code 2).
-
-    Args:
-        rig: The rig.
-        command: The command's name.
-        what: What only works with laser spots, when not the whole command (default: `calib <command>`).
-        hint: How to fix it (default: calibrate with `calib run --measurements`).
-    """
-    from calib.errors import SetupError
-
-    if rig.kind != "spots":
-        raise SetupError(f"{what or f'`calib {command}`'} works with laser spots only; this setup's "
-                         f"measurement.kind is '{rig.kind}'.", path=rig.setup.path, key="measurement.kind",
-                         hint=hint or "Calibrate it with `calib run --measurements FILE.csv` (docs/real-data.md).")
-
-
 DROPPED_SHOWN = 5
 """Dropped parameters the commands list without ``--verbose``."""
 VERBOSE_OPT = typer.Option(False, "--verbose", help="List every parameter preset auto leaves out (default: the "
