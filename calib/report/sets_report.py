@@ -12,9 +12,9 @@ from calib.estimators import METHOD_NAMES
 from calib.measurements.kinds.base import fixed_links_of
 from calib.measurements.stack import stacked_urdf
 from calib.model.urdf_writer import with_fixed_links
-from calib.report.kind_tables import figure_table
+from calib.report.run_tables import figure_table
 from calib.report.outputs import RunOutput, _report, urdf_name
-from calib.report.results_json import dumps, plain
+from calib.report.results_json import SCHEMA, dumps, plain
 from calib.report.tables import Table
 from calib.runs.kinds import SigmaEstimate
 from calib.runs.sets import SetsRun
@@ -62,14 +62,14 @@ def sets_results(run: SetsRun) -> dict:
     sets = {}
     for name, data in run.data.sets.items():
         held = run.test.get(name)
-        sets[name] = {"kind": run.stack.rigs[name].kind, "poses": len(data),
+        sets[name] = {"kind": run.stack.rigs[name].kind, "poses": len(data), "test_poses": len(held) if held else 0,
                       "measurements": str(data.source) if data.source else None,
                       "test_measurements": str(held.source) if held is not None and held.source else None,
                       "sigma": sigma_json(cal.sigmas[name]),
                       "figures": [{"set": f.set, "model": f.model, "poses": f.poses, **f.figures}
                                   for f in run.figures[name]]}
     return plain({
-        "kind": "calibration from several measurement sets",
+        "schema": SCHEMA, "job": "calibration", "kind": "calibration from several measurement sets",
         "robot": rig.robot.name, "urdf": str(rig.robot.path), "setup": str(run.stack.setup.path),
         "method": r.method, "loss": o.loss, "prior": o.use_prior,
         "converged": r.converged, "stop_reason": r.stop_reason, "message": r.message, "wall_time_s": r.wall_time,
@@ -100,7 +100,7 @@ def sets_table(run: SetsRun, terminal: bool = False) -> Table:
 
 
 def set_figure_tables(run: SetsRun, terminal: bool = False) -> tuple[Table, ...]:
-    """Each set's registration-only and calibrated figures (:func:`calib.report.kind_tables.figure_table`)."""
+    """Each set's registration-only and calibrated figures (:func:`calib.report.run_tables.figure_table`)."""
     out = []
     for name, rows in run.figures.items():
         table = figure_table(_Rows(rows), terminal)
@@ -110,7 +110,7 @@ def set_figure_tables(run: SetsRun, terminal: bool = False) -> tuple[Table, ...]
 
 
 class _Rows:
-    """The figure rows of one set, as :func:`~calib.report.kind_tables.figure_table` reads a run's."""
+    """The figure rows of one set, as :func:`~calib.report.run_tables.figure_table` reads a run's."""
 
     def __init__(self, figures) -> None:
         self.figures = figures
