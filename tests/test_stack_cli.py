@@ -59,7 +59,9 @@ def test_run_two_sets_writes_figures_per_set(files, tmp_path):
     (("--measurements", "L", "--measurements", "tracker=T"), "NAME=FILE once per set"),
     (("--measurements", "lazer=L", "--measurements", "tracker=T"), "'lazer' is not a measurement set"),
     (("--measurements", "laser=L", "--measurements", "tracker=T", "--test", "other=T"), "'other' is not"),
-    (("--measurements", "laser=L", "--measurements", "tracker=T", "--test-fraction", "0.2"), "--test-fraction"),
+    (("--measurements", "laser=L", "--measurements", "tracker=T", "--test", "laser=L", "--test-fraction", "0.2"),
+     "not both"),
+    (("--measurements", "laser=L", "--measurements", "tracker=T", "--noise-sigma", "0.001"), "--noise-sigma"),
     (("--measurements", "laser=L", "--measurements", "tracker=T", "--trials", "3"), "--trials"),
     ((), "--measurements NAME=FILE once per set"),
 ])
@@ -144,3 +146,15 @@ def test_a_one_set_command_refuses_several_sets(files):
     """`calib show` (one set's scene) on a setup of two sets: exit 2 naming the sets, not the first set silently."""
     r = invoke("show", "--setup", files / "fused.toml", "--html", files / "scene.html")
     assert r.exit_code == 2 and "laser, tracker" in " ".join(r.output.split()) and not (files / "scene.html").exists()
+
+
+def test_test_fraction_holds_out_poses_of_every_set(files, tmp_path):
+    """--test-fraction 0.25 holds out a quarter of each set's poses (seeded): each set gets a held-out row."""
+    r = invoke("run", "--setup", files / "fused.toml", "--measurements", f"laser={files / 'laser_train.csv'}",
+               "--measurements", f"tracker={files / 'tracker_train.csv'}", "--test-fraction", 0.25,
+               "--out", tmp_path / "out")
+    assert r.exit_code == 0, r.output
+    doc = json.loads((tmp_path / "out" / "results.json").read_text())
+    for s in doc["sets"].values():
+        poses = {(f["set"], f["model"]): f["poses"] for f in s["figures"]}
+        assert poses[("calibration", "calibrated")] == 15 and poses[("testing", "calibrated")] == 5

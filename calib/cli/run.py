@@ -164,7 +164,8 @@ def run(
     names = setup_set_names(urdf, setup)
     if len(names) > 1:  # several measurement sets: one calibration from all (calib.cli.sets)
         return run_sets(ctx, urdf, setup, names, measurements, test, out, method=method, loss=loss,
-                        fixed_sigma=fixed_sigma, outlier_sigmas=outlier_sigmas, force=force, study_flags=STUDY_FLAGS)
+                        fixed_sigma=fixed_sigma, outlier_sigmas=outlier_sigmas, force=force, study_flags=STUDY_FLAGS,
+                        test_fraction=test_fraction if given(ctx, "test_fraction") else 0.0, seed=seed)
     measurements = set_files(measurements, names, "--measurements", required=False).get(names[0])
     test = set_files(test, names, "--test", required=False).get(names[0])
     if measurements is not None and images is not None:  # images

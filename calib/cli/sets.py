@@ -77,14 +77,17 @@ def _one_set(values: list[str], name: str, flag: str) -> dict[str, Path]:
     return {name: Path(value)}
 
 
-SETS_REFUSED = {"images": "--images", "test_fraction": "--test-fraction", "noise_sigma": "--noise-sigma",
+SETS_REFUSED = {"images": "--images", "noise_sigma": "--noise-sigma",
                 "prior": "--prior", "reject": "--reject"}
 """Flags of `calib run` that a calibration from several sets does not take."""
 
 
 def sets_job(measurements: dict[str, Path], test: dict[str, Path], *, method: str, loss: str, fixed_sigma: bool,
-             outlier_sigmas: float):
-    """Check the options now, calibrate once the setup's rigs are built: ``job(stack) -> RunOutput``."""
+             outlier_sigmas: float, test_fraction: float = 0.0, seed: int = 0):
+    """Check the options now, calibrate once the setup's rigs are built: ``job(stack) -> RunOutput``.
+
+    With ``test_fraction``, each set holds out that fraction of its poses (seeded; the kind's rule: sockets hold
+    out whole placements)."""
     from calib.runs.kinds import KindRunOptions
 
     try:
@@ -101,8 +104,21 @@ def sets_job(measurements: dict[str, Path], test: dict[str, Path], *, method: st
         from calib.report.sets_report import sets_outputs
         from calib.runs.sets import calibrate_sets
 
-        data = SetsData({name: read_data(measurements[name], rig) for name, rig in stack.rigs.items()})
+        import numpy as np
+
+        from calib.measurements.kinds import held_out_indices
+
+        sets = {name: read_data(measurements[name], rig) for name, rig in stack.rigs.items()}
         held = {name: read_data(path, stack.rigs[name]) for name, path in test.items()}
+        if test_fraction > 0:
+            for name, rig in stack.rigs.items():
+                rows = held_out_indices(rig, sets[name], test_fraction, seed)
+                if len(rows) == 0:
+                    raise InputError(f"--test-fraction {test_fraction} holds out no pose of set '{name}' "
+                                     f"({len(sets[name])} poses).", key="--test-fraction")
+                keep = np.setdiff1d(np.arange(len(sets[name])), rows)
+                sets[name], held[name] = sets[name].subset(keep), sets[name].subset(rows)
+        data = SetsData(sets)
         with progress("calibrating", None):
             return sets_outputs(calibrate_sets(stack, data, options, held))
 
@@ -114,7 +130,7 @@ __all__ = ["SET_ARGUMENT", "SETS_REFUSED", "set_files", "sets_job", "setup_set_n
 
 def run_sets(ctx, urdf: Path, setup: Optional[Path], names: tuple[str, ...], measurements: list[str] | None,
              test: list[str] | None, out: Path, *, method: str, loss: str, fixed_sigma: bool, outlier_sigmas: float,
-             force: bool, study_flags: dict[str, str]) -> None:
+             force: bool, study_flags: dict[str, str], test_fraction: float = 0.0, seed: int = 0) -> None:
     """`calib run` for a setup of several measurement sets: one calibration from every set's file."""
     import typer
 
@@ -134,7 +150,10 @@ def run_sets(ctx, urdf: Path, setup: Optional[Path], names: tuple[str, ...], mea
                          hint=" ".join(f"--measurements {n}=FILE" for n in names))
     files = set_files(measurements, names, "--measurements", required=True)
     held = set_files(test, names, "--test", required=False)
-    job = sets_job(files, held, method=method, loss=loss, fixed_sigma=fixed_sigma, outlier_sigmas=outlier_sigmas)
+    if held and test_fraction > 0:
+        raise InputError("give --test NAME=FILE or --test-fraction, not both.", key="--test-fraction")
+    job = sets_job(files, held, method=method, loss=loss, fixed_sigma=fixed_sigma, outlier_sigmas=outlier_sigmas,
+                   test_fraction=test_fraction, seed=seed)
     setup_path = setup if setup is not None else default_setup_path(urdf)
     stack = build_stack(load_robot(urdf), load_setup(setup_path))
     inputs = [urdf, setup_path, *files.values(), *held.values()]
