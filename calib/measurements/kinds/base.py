@@ -111,6 +111,41 @@ def reference_offset(observation: Observation) -> np.ndarray:
     return np.asarray(getattr(observation, "reference_offset", np.zeros(3)), dtype=float)
 
 
+def figures_of(observation: Observation, dk: np.ndarray, nu: np.ndarray) -> dict[str, float]:
+    """The kind's own figures at ``(dk, nu)`` (``observation.figures(dk, nu).as_dict()``, its ``poses`` left out),
+    else the RMS and largest per-pose residual length [mm]."""
+    own = getattr(observation, "figures", None)
+    if own is not None:
+        doc = dict(own(dk, nu).as_dict())
+        doc.pop("poses", None)
+        return doc
+    e, _ = observation.evaluate(dk, nu)
+    distance = np.linalg.norm(np.asarray(observation.data_residual(e)).reshape(len(observation.data), -1), axis=1)
+    return {"rms_mm": 1e3 * float(np.sqrt(np.mean(distance**2))), "max_mm": 1e3 * float(distance.max())}
+
+
+def held_out_of(observation: Observation, test, observe) -> Observation:
+    """The observation of held-out ``test``: the kind's ``held_out`` (its nuisance meaning the training's, e.g. a
+    tracker's pose about the same reference), else ``observe(rig, test)`` (its own nuisance)."""
+    own = getattr(observation, "held_out", None)
+    return own(test) if own is not None else observe(observation.rig, test)
+
+
+def held_out_scores_of(observation: Observation):
+    """The kind's own held-out scores ``(test, dk, nu) -> {name: figures}`` (flush: transfer), or None."""
+    return getattr(observation, "held_out_scores", None)
+
+
+def plain_of(observation: Observation) -> Observation:
+    """The kind's own observation under an added model (joint compliances, kinds/elastic.py), else itself."""
+    return getattr(observation, "inner", observation)
+
+
+def item_names_of(observation: Observation) -> tuple[str, ...]:
+    """Names of the items of a pose (the beams of laser spots, the markers of a tracker), or ()."""
+    return tuple(getattr(observation, "item_names", ()))
+
+
 def gauss_newton_nuisance(observation: Observation, dk: np.ndarray, nu0: np.ndarray, iterations: int = 20,
                           tol: float = 1e-13) -> np.ndarray:
     """Least-squares ``nu`` for fixed ``dk``, by Gauss-Newton on the nuisance columns alone.
