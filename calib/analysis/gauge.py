@@ -217,25 +217,32 @@ class UnseenDirection:
                         for i, (n, c) in enumerate(self.terms))
 
 
-def unseen_directions(rig: Rig, data, *, length_scale: float = 0.010, angle_scale: float = float(np.deg2rad(1.0)),
-                      rtol: float = 1e-8, max_terms: int = 4) -> tuple[UnseenDirection, ...]:
+def unseen_directions(rig: Rig | RigStack, data, *, length_scale: float = 0.010,
+                      angle_scale: float = float(np.deg2rad(1.0)), rtol: float = 1e-8,
+                      max_terms: int = 4) -> tuple[UnseenDirection, ...]:
     """The directions of the non-gauge selection that the data cannot see but the tool point's position can.
 
-    The rank rule of the kinds with nuisance parameters. The data's robot columns, gauge dropped and nuisance
-    projected out (as in :func:`select_base`), have a null space. Part of it only re-parameterises the robot
-    (a joint offset traded for the next one's), which no measurement sees and the calibrated URDF does not feel.
-    The rest moves the measured point (``observation.reference_offset`` in the measured link, its origin when the
-    kind has none) as a tracker of a marker there would see it, a rigid base and the marker's offset projected
-    out. Writing ``C`` for the data's response to a unit motion of that point (over every pose), a direction
-    whose predicted RMS point error per pose, ``σ / (c sqrt(n))``, exceeds :data:`UNSEEN_MULTIPLE` times the prior's
-    length scale while ``c`` is not zero is seen so weakly that the noise moves the fit along it, up to the prior's bound: the calibrated URDF
-    is then wrong away from the data however well it fits them (a plane set's overall scale, when every plane's
-    distance is estimated). A direction the data do not see at all (``c`` zero to rounding: a horizontal plane and
-    a horizontal translation) gets no gradient: the prior holds it at nominal, so it is not returned.
+    The rank rule of the kinds with nuisance parameters, for one measurement set or several (a
+    :class:`~calib.measurements.stack.RigStack` with :class:`~calib.measurements.stack.SetsData`: one set is a
+    stack of one). The data's robot columns, gauge dropped (for several sets, the parameters every set's nuisance
+    absorbs) and every set's nuisance projected out (as in :func:`select_base`), have a null space. Part of it
+    only re-parameterises the robot (a joint offset traded for the next one's), which no measurement sees and the
+    calibrated URDF does not feel. The rest moves a measured point: per set, ``observation.reference_offset`` in
+    that set's measured link (its origin when the kind has none), at that set's poses, as a tracker of a marker
+    there would see it, with a rigid base and the marker's offset of its own per set projected out. The
+    reference is the stack of those trackers: a direction is checked when some set's point moves along it.
+    Rows are in units of each set's σ (at least ``SIGMA_FLOOR``; a tracker as noisy as the set's instrument).
+    Writing ``C`` for the data's response to a unit motion of the points (over every pose of every set), a
+    direction whose predicted RMS point error per pose, ``1 / (c sqrt(n))``, exceeds :data:`UNSEEN_MULTIPLE`
+    times the prior's length scale while ``c`` is not zero is seen so weakly that the noise moves the fit along
+    it, up to the prior's bound: the calibrated URDF is then wrong away from the data however well it fits them
+    (a plane set's overall scale, when every plane's distance is estimated). A direction the data do not see at
+    all (``c`` zero to rounding: a horizontal plane and a horizontal translation) gets no gradient: the prior
+    holds it at nominal, so it is not returned.
 
     Args:
-        rig: The rig; its selection is the candidate set.
-        data: The calibration data (any kind with a measured link).
+        rig: The rig, or the stack of the sets' rigs; its selection is the candidate set.
+        data: The calibration data (any kind with a measured link), or one data set per set.
         length_scale: One scaled unit of a length [m].
         angle_scale: One scaled unit of an angle [rad].
         rtol: Singular values below ``rtol · σ_max`` count as zero (for both Jacobians), and so do those whose
@@ -244,11 +251,10 @@ def unseen_directions(rig: Rig, data, *, length_scale: float = 0.010, angle_scal
         max_terms: Members named per direction.
 
     Returns:
-        One :class:`UnseenDirection` per such direction (none when the data see everything the point does).
+        One :class:`UnseenDirection` per such direction (none when the data see everything the points do).
     """
     from calib.analysis.identifiability import SIGMA_FLOOR, STD_MULTIPLE, rank_threshold
     from calib.estimators.problem import Problem
-    from calib.model.chain import point_velocities
 
     gauge = set(gauge_names(rig))
     names = rig.parameters.names
@@ -258,40 +264,92 @@ def unseen_directions(rig: Rig, data, *, length_scale: float = 0.010, angle_scal
     problem = Problem(rig, data)
     _, J = problem.evaluate(problem.x0)
     p = problem.n_robot
-    R22, s_all = _projected_robot_block(J * problem.scale(length_scale, angle_scale), p)
-    A = R22[:, keep]
-    offset = reference_offset(problem.observation)
-    oMl, J_joint = rig.model.tool_placements_and_joint_jacobian(data.q, np.zeros(p))
-    oMl = oMl[:, 0]
-    pts = oMl[:, :3, :3] @ offset + oMl[:, :3, 3]
-    J_point = point_velocities(pts[:, None], J_joint)[:, 0]  # (n, 3, p)
-    rigid = np.zeros((len(pts), 3, 9))  # a rigid base, and the point's offset in its link (both unknown)
-    rigid[:, :, :3] = np.eye(3)
-    rigid[:, 0, 4], rigid[:, 0, 5] = pts[:, 2], -pts[:, 1]  # d(w x p)/dw = -[p]x
-    rigid[:, 1, 3], rigid[:, 1, 5] = -pts[:, 2], pts[:, 0]
-    rigid[:, 2, 3], rigid[:, 2, 4] = pts[:, 1], -pts[:, 0]
-    rigid[:, :, 6:] = oMl[:, :3, :3]
+    sets = _measured_sets(rig, data, problem.observation)
     scale = rig.parameters.scale(length_scale, angle_scale)
-    A_ref_full = np.hstack([(J_point * scale).reshape(-1, p), rigid.reshape(-1, 9) * length_scale])
-    R_ref, s_ref_all = _projected_robot_block(A_ref_full, p)
+    weight = np.zeros(len(J))  # the data's rows in units of each set's σ (at least SIGMA_FLOOR)
+    trackers, moved = [], []
+    for s in sets:
+        sigma = max(s.sigma, SIGMA_FLOOR)
+        weight[s.rows] = s.metres / sigma
+        robot, rigid = _point_tracker(s, p, scale, length_scale)
+        block = np.zeros((len(robot), p + 9 * len(sets)))
+        block[:, :p], block[:, p + 9 * len(trackers): p + 9 * (len(trackers) + 1)] = robot, rigid
+        trackers.append(block / sigma)
+        # the set's point motion per scaled unit [m], its own rigid base and offset projected out
+        Q = np.linalg.qr(rigid)[0]
+        moved.append((robot - Q @ (Q.T @ robot))[:, keep])
+    R22, _ = _projected_robot_block(weight[:, None] * J * problem.scale(length_scale, angle_scale), p)
+    A = R22[:, keep]
+    R_ref, s_ref_all = _projected_robot_block(np.vstack(trackers), p)
     B = R_ref[:, keep]
-    sigma = max(float(problem.observation.sigma), SIGMA_FLOOR)
-    threshold_ref = rank_threshold(s_ref_all, sigma, STD_MULTIPLE, rtol)
+    threshold_ref = rank_threshold(s_ref_all, 1.0, STD_MULTIPLE, rtol)
     _, sb, Vbt = np.linalg.svd(B, full_matrices=False)
     reference_rank = int(np.sum(sb > threshold_ref))
-    # z: a unit motion of the point (over every pose); C z: the data's response [m of residual per m of motion]
+    # z: a unit motion of the points (over every pose, in σ); C z: the data's response [σ of residual per σ of motion]
     C = A @ (Vbt[:reference_rank].T / sb[:reference_rank])
     _, c, Zt = np.linalg.svd(C, full_matrices=False)
-    std = sigma / np.maximum(c, 1e-300) / np.sqrt(len(data.q))  # predicted RMS point error per pose [m]
+    # each direction at its predicted std (1 / c in σ), as scaled errors; its RMS point motion per pose [m]
+    X = (Vbt[:reference_rank].T / sb[:reference_rank]) @ Zt.T / np.maximum(c, 1e-300)
+    n_poses = sum(len(s.data.q) for s in sets)
+    std = np.sqrt(sum(np.sum((m @ X) ** 2, axis=0) for m in moved) / n_poses)
     # exactly unseen (c ~ 0): no data gradient moves it, the prior holds it at nominal; weakly seen: noise moves it
     weak = np.flatnonzero((std > UNSEEN_MULTIPLE * length_scale) & (c > 1e-8 * max(float(c[0]), 1e-300)))
     out = []
     free_names = tuple(names[i] for i in keep)
     for k in weak:
-        v = Vbt[:reference_rank].T @ (Zt[k] / sb[:reference_rank])
-        v = v / np.linalg.norm(v)
+        v = X[:, k] / np.linalg.norm(X[:, k])
         v = v * np.sign(v[np.argmax(np.abs(v))])
         order = [i for i in np.argsort(-np.abs(v), kind="stable") if abs(v[i]) >= 0.1 * np.max(np.abs(v))]
         out.append(UnseenDirection(tuple((free_names[i], float(v[i])) for i in order[:max_terms]),
                                    reference_rank - len(weak), reference_rank, float(std[k])))
     return tuple(out)
+
+
+@dataclass(frozen=True)
+class _MeasuredSet:
+    """One measurement set as the rank rule sees it: its rig, data and observation, its rows of the data's
+    Jacobian, its parameters' columns in ``dk``, its σ [m] and the factor that turns its rows into metres."""
+
+    rig: Rig
+    data: object
+    observation: object
+    rows: slice
+    columns: np.ndarray
+    sigma: float
+    metres: float
+
+
+def _measured_sets(rig: Rig | RigStack, data, observation) -> tuple[_MeasuredSet, ...]:
+    """The sets of ``data``: the stack's (rows whitened by each σ) or the one set of a rig (rows in metres)."""
+    if isinstance(rig, RigStack):
+        return tuple(_MeasuredSet(rig.rigs[name], data.sets[name], observation.observations[name],
+                                  observation.rows[name], observation.columns[name], observation.sigmas[name],
+                                  observation.sigmas[name]) for name in rig.names)
+    return (_MeasuredSet(rig, data, observation, slice(0, observation.n_data), np.arange(len(rig.parameters)),
+                         float(observation.sigma), 1.0),)
+
+
+def _point_tracker(s: _MeasuredSet, p: int, scale: np.ndarray, length_scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """What a tracker of set ``s``'s measured point would see at its poses.
+
+    Returns:
+        robot: (3 n, p) the point's motion per scaled unit of each union parameter [m] (zero off the set's chain).
+        rigid: (3 n, 9) its motion per ``length_scale`` of a rigid base (translation, rotation) and of the
+            point's offset in its link (both unknown to the tracker) [m].
+    """
+    from calib.model.chain import point_velocities
+
+    offset = reference_offset(s.observation)
+    oMl, J_joint = s.rig.model.tool_placements_and_joint_jacobian(s.data.q, np.zeros(len(s.columns)))
+    oMl = oMl[:, 0]
+    pts = oMl[:, :3, :3] @ offset + oMl[:, :3, 3]
+    J_point = point_velocities(pts[:, None], J_joint)[:, 0]  # (n, 3, p_set)
+    robot = np.zeros((len(pts), 3, p))
+    robot[:, :, s.columns] = J_point * scale[s.columns]
+    rigid = np.zeros((len(pts), 3, 9))
+    rigid[:, :, :3] = np.eye(3)
+    rigid[:, 0, 4], rigid[:, 0, 5] = pts[:, 2], -pts[:, 1]  # d(w x p)/dw = -[p]x
+    rigid[:, 1, 3], rigid[:, 1, 5] = -pts[:, 2], pts[:, 0]
+    rigid[:, 2, 3], rigid[:, 2, 4] = pts[:, 1], -pts[:, 0]
+    rigid[:, :, 6:] = oMl[:, :3, :3]
+    return robot.reshape(-1, p), rigid.reshape(-1, 9) * length_scale

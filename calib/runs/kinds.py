@@ -40,6 +40,7 @@ from calib.measurements.kinds import check_held_out, held_out_indices, kind_of, 
 from calib.measurements.kinds.base import (figures_of, fixed_links_of, held_out_of, held_out_scores_of,
                                            item_names_of, plain_of)
 from calib.measurements.kinds.geometry import KindGeometry, geometry
+from calib.measurements.stack import RigStack
 from calib.model.rig import Rig
 from calib.threads import single_threaded
 
@@ -427,23 +428,30 @@ def refuse_unseen(rig: Rig, data) -> None:
     """Raise :class:`IdentifiabilityError` when the data leave a direction that moves the tool point to the prior.
 
     The rank rule of :func:`calib.analysis.gauge.unseen_directions`, before any fit: the error names each such
-    direction by its largest members and the fixes.
+    direction by its largest members and the fixes. ``rig`` and ``data`` may be several measurement sets
+    (a :class:`~calib.measurements.stack.RigStack` and its :class:`~calib.measurements.stack.SetsData`).
     """
     unseen = unseen_directions(rig, data)
     if not unseen:
         return
     first = unseen[0]
     shown = "; ".join(f"{d.describe()} (predicted {1e3 * d.std:.0f} mm)" for d in unseen[:4])
+    several = isinstance(rig, RigStack)
+    table = "measurement.NAME" if several else "measurement"
+    who = f"the measurement sets ({', '.join(rig.names)}) together" if several else "the data"
+    point = "the sets' tool points" if several else "the tool point"
+    tracker = "trackers of each set's point on its poses give" if several else \
+        "tracker of the point on the same poses gives"
     raise IdentifiabilityError(
-        f"the data cannot see {len(unseen)} direction{'s' if len(unseen) > 1 else ''} of the {len(rig.parameters)} "
-        f"selected parameters that move{'s' if len(unseen) == 1 else ''} the tool point (rank {first.rank} where a "
-        f"tracker of the point on the same poses gives {first.reference_rank}; scaled units 10 mm, 1 deg): {shown}. "
+        f"{who} cannot see {len(unseen)} direction{'s' if len(unseen) > 1 else ''} of the {len(rig.parameters)} "
+        f"selected parameters that move{'s' if len(unseen) == 1 else ''} {point} (rank {first.rank} where "
+        f"{'' if several else 'a '}{tracker} {first.reference_rank}; scaled units 10 mm, 1 deg): {shown}. "
         "The fit would converge and the calibrated URDF be wrong away from the data.",
         unidentifiable=tuple(d.terms[0][0] for d in unseen), path=rig.setup.path, key="measurement",
-        hint="Add measurements that see it (for planes: a second plane at another height or tilt, a known plane "
-             "in the setup, measurement.planes = { table = { normal = [0, 0, 1], d = 0.030 } } (fixed, or with "
-             "sigma_d [m] / sigma_normal [rad] as a prior), or a second kind of measurement), or estimate a smaller "
-             "selection (parameters.estimate without these parameters).")
+        hint="Add measurements that see it (for planes: a second plane at another tilt (another height alone "
+             f"does not see a scale), a known plane in the setup, {table}.planes = {{ table = {{ normal = [0, 0, 1], "
+             "d = 0.030 } } (fixed, or with sigma_d [m] / sigma_normal [rad] as a prior), or a second kind of "
+             "measurement), or estimate a smaller selection (parameters.estimate without these parameters).")
 
 
 @single_threaded

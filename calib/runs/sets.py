@@ -29,7 +29,7 @@ from calib.estimators.problem import Problem
 from calib.measurements.kinds import KINDS
 from calib.measurements.stack import RigStack, SetsData, StackedObservation
 from calib.runs.kinds import (SIGMA_FLOOR, SIGMA_ITERATIONS, SIGMA_RTOL, FigureRow, KindRunOptions, SigmaEstimate,
-                              _solve, figure_rows)
+                              _solve, figure_rows, refuse_unseen)
 from calib.threads import single_threaded
 
 
@@ -138,14 +138,19 @@ def fit_sets(stack: RigStack, data: SetsData, options: KindRunOptions = KindRunO
     See the module docstring for the per-set σ. ``options.sigma`` (one σ for every set) is refused: each set
     states its own in the setup; ``options.fixed_sigma`` keeps them.
 
+    The rank rule of one set runs on the stack before the fit (:func:`calib.runs.kinds.refuse_unseen`): a direction
+    that the stacked data cannot see but that moves some set's tool point is refused.
+
     Raises:
         ValueError: ``options.sigma`` is given.
+        IdentifiabilityError: a custom selection the stacked sets cannot determine, or a direction they cannot see.
     """
     if options.sigma is not None:
         raise ValueError("several measurement sets take each set's own sigma from the setup, not one sigma")
     selection = select_base(stack, data)
     if stack.preset == "custom":
         refuse_undetermined(stack, selection)
+    refuse_unseen(stack, data)
     rule = options.selection or default_selection(stack)
     base = selection.rig if rule == "base" else without_gauge(stack)
     prior = None
