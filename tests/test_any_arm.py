@@ -3,7 +3,8 @@
 Each arm: ``calib init`` writes a starter setup, ``calib simulate`` measures it,
 ``calib run`` calibrates it; every command exits 0, and the held-out mean
 distance between the calibrated URDF's spots and the true (noise-free) spots
-is within 1.3x of the Cramér-Rao prediction ``run`` reports.
+is within 1.3x of the Cramér-Rao prediction of it, from the prediction of the held-out RMS that ``run``
+reports (``predicted_rms_mm``: E|e|² per spot = 2 σ² of noise + the model error's mean square).
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ def invoke(*args) -> str:
 
 
 def held_out(urdf, setup, csv, out) -> tuple[float, float]:
-    """(measured, predicted) mean model error [mm] of the calibrated URDF on the held-out poses."""
+    """(measured, predicted) RMS model error [mm] of the calibrated URDF's spots on the held-out poses."""
     results = json.loads((out / "results.json").read_text())
     rig, _ = load_calibration_rig(urdf, setup)
     truth = json.loads(csv.with_suffix(".truth.json").read_text())
@@ -46,8 +47,11 @@ def held_out(urdf, setup, csv, out) -> tuple[float, float]:
     stem = urdf.stem
     calibrated = load_rig(out / f"{stem}_calibrated.urdf", out / f"{stem}_calibrated.toml")
     distance = np.linalg.norm(calibrated.spots(q, check=False) - rig.spots(q, dk_true, check=False), axis=-1)
-    predicted = np.mean(list(results["sets"]["testing"]["predicted_model_error"].values()))
-    return 1e3 * float(distance.mean()), float(predicted)
+    spots = results["sets"]["spots"]
+    row = next(r for r in spots["figures"] if r["set"] == "testing" and r["model"] == "calibrated")
+    sigma_mm = 1e3 * spots["sigma"]["value_m"]
+    predicted = np.sqrt(row["predicted_rms_mm"] ** 2 - 2 * sigma_mm**2)  # the noise's share taken out
+    return 1e3 * float(np.sqrt(np.mean(distance**2))), float(predicted)
 
 
 @pytest.mark.parametrize("arm", list(ARMS))
@@ -59,7 +63,8 @@ def test_init_simulate_run(arm, tmp_path):
     text = invoke("init", "--urdf", urdf, "--mount", mount, "--out", setup)
     assert "identifiable:" in text and "measurable:" in text
     invoke("simulate", "--urdf", urdf, "--setup", setup, "--poses", poses, "--out", csv)
-    printed = invoke("run", "--urdf", urdf, "--setup", setup, "--measurements", csv, "--out", out)
+    printed = invoke("run", "--urdf", urdf, "--setup", setup, "--measurements", csv, "--test-fraction", 0.2,
+                     "--out", out)
     assert "preset auto:" in printed and "Unable to resolve" not in printed
     results = json.loads((out / "results.json").read_text())
     assert results["converged"] and results["parameter_selection"]["dropped"]

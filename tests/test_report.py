@@ -281,3 +281,17 @@ def test_report_and_json_count_the_same_parameters(tmp_path):
     assert rank == count["rank"] == doc["gauge"]["rank_without_gauge"] < estimated
     assert count["candidates"] == len(rig.parameters) == estimated + len(count["gauge"])
     assert "the prior holds the rest" in report
+
+
+def test_parameter_chart_keeps_the_largest_errors_in_scaled_units():
+    """More than MAX_BARS parameters: the chart keeps the largest errors, 1 mm weighing as 1 deg, in file order."""
+    from calib.report.plots import MAX_BARS, largest
+
+    n = 3 * MAX_BARS
+    is_length = np.arange(n) % 2 == 0
+    estimate = np.where(is_length, 1e-4, np.deg2rad(0.1))  # 0.1 mm and 0.1 deg: equal in scaled units
+    big = np.arange(0, n, 3)[:MAX_BARS]  # lengths and angles alike
+    estimate[big] = np.where(is_length[big], 2e-3, np.deg2rad(2.0))
+    keep = largest(estimate, is_length)
+    assert keep.tolist() == sorted(big.tolist())
+    assert largest(estimate[:MAX_BARS], is_length[:MAX_BARS]).tolist() == list(range(MAX_BARS))

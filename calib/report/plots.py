@@ -78,16 +78,44 @@ def accuracy_png(figures: StudyFigures, lasers: Sequence[str], paper: bool, titl
     return _png(plt, fig)
 
 
+MAX_BARS = 40
+"""Most parameters :func:`parameters_png` draws: a larger estimate shows its largest errors (a chart of hundreds of
+bars is unreadable, and its tick labels cost seconds to draw)."""
+
+
+def largest(estimate: np.ndarray, is_length: np.ndarray, limit: int = MAX_BARS) -> np.ndarray:
+    """Sorted indices of the ``limit`` largest errors, in scaled units (1 mm, 1 deg), or every index.
+
+    Args:
+        estimate: (p,) errors [m, rad].
+        is_length: (p,) True for lengths.
+        limit: Most indices kept.
+    """
+    if len(estimate) <= limit:
+        return np.arange(len(estimate))
+    scaled = np.abs(estimate) / np.where(np.asarray(is_length, dtype=bool), 1e-3, np.pi / 180)
+    return np.sort(np.argsort(-scaled, kind="stable")[:limit])
+
+
 def parameters_png(names: Sequence[str], is_length: np.ndarray, estimate: np.ndarray, std: np.ndarray,
                    true: np.ndarray | None, title: str) -> bytes:
-    """Bar chart of estimated (± 2σ) against true errors; lengths in mm, angles in degrees."""
-    is_length = np.asarray(is_length, dtype=bool)
+    """Bar chart of estimated (± 2σ) against true errors; lengths in mm, angles in degrees.
+
+    With more than :data:`MAX_BARS` parameters it shows the largest estimates (:func:`largest`) and says so in
+    its title.
+    """
+    keep = largest(np.asarray(estimate, dtype=float), is_length)
+    if len(keep) < len(names):
+        title = f"{title}: the {len(keep)} largest of {len(names)}"
+    names, is_length = [names[i] for i in keep], np.asarray(is_length, dtype=bool)[keep]
+    estimate, std = np.asarray(estimate, dtype=float)[keep], np.asarray(std, dtype=float)[keep]
+    true = None if true is None else np.asarray(true, dtype=float)[keep]
     plt, (fig, axes) = _figure(2, 1, figsize=(max(8.0, 0.32 * len(names)), 6.5), squeeze=False)
     for ax, mask, unit, factor in ((axes[0][0], is_length, "mm", 1e3), (axes[1][0], ~is_length, "deg", 180 / np.pi)):
         idx = np.flatnonzero(mask)
         x = np.arange(len(idx))
         if true is not None:
-            ax.bar(x - 0.2, np.asarray(true)[idx] * factor, 0.4, label="true", color="0.7")
+            ax.bar(x - 0.2, true[idx] * factor, 0.4, label="true", color="0.7")
         ax.bar(x + 0.2, estimate[idx] * factor, 0.4, yerr=2 * std[idx] * factor, capsize=2, label="estimate ± 2σ",
                color="tab:blue")
         ax.set_xticks(x, [names[i] for i in idx], rotation=90, fontsize=7)
@@ -96,5 +124,5 @@ def parameters_png(names: Sequence[str], is_length: np.ndarray, estimate: np.nda
         ax.grid(True, axis="y", alpha=0.3)
     axes[0][0].legend(fontsize=8)
     axes[0][0].set_title(title)
-    fig.tight_layout()
+    fig.subplots_adjust(hspace=0.9)  # room for the rotated names; savefig's tight box trims the margins
     return _png(plt, fig)
