@@ -62,10 +62,11 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
+import os
+import resource
 import statistics
 import subprocess
 import sys
-import resource
 import time
 from pathlib import Path
 
@@ -138,11 +139,14 @@ def wall_s(cmd: list[str]) -> float:
 def wall_cpu_s(cmd: list[str]) -> tuple[float, float]:
     """Wall time and CPU time (user + system) of one whole process [s], its output discarded.
 
-    On a shared machine the wall time includes the waits for a core; the CPU time does not.
+    On a shared machine the wall time includes the waits for a core; the CPU time does not. The process runs with
+    Python's bytecode cache on, as on a user's machine (``PYTHONDONTWRITEBYTECODE`` dropped from its environment:
+    with it set, every run compiles calib's modules again, about 0.3 s); a warm-up run writes the cache.
     """
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
-    subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True)
+    subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True, env=env)
     wall = time.perf_counter() - t
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     return wall, after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime

@@ -172,6 +172,21 @@ def test_flags_that_do_not_apply_to_a_calibration_are_refused(tmp_path, small_cs
     assert "Traceback" not in r.output and not (tmp_path / "x").exists()
 
 
+def test_parameter_chart_only_with_plots(tmp_path, small_csv):
+    """A calibration writes parameters.png with --plots alone, and its report shows it then and says how to get it
+    otherwise; the study refuses --plots (it always draws its figures)."""
+    plain, charted = tmp_path / "plain", tmp_path / "charted"
+    assert invoke("run", "--measurements", small_csv, "--out", plain).exit_code == 0
+    assert not (plain / "parameters.png").exists()
+    assert "--plots" in (plain / "report.md").read_text() and "](parameters.png)" not in (plain / "report.md").read_text()
+    r = invoke("run", "--measurements", small_csv, "--plots", "--out", charted)
+    assert r.exit_code == 0, r.output
+    assert (charted / "parameters.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "](parameters.png)" in (charted / "report.md").read_text()
+    r = invoke("run", "--plots", "--out", tmp_path / "study")
+    assert r.exit_code == 2 and "--plots" in r.output and not (tmp_path / "study").exists(), r.output
+
+
 def test_show_refuses_flags_it_would_ignore(tmp_path, small_csv):
     """`calib show`: --poses or --seed with --measurements, --serve without --html, --duration with --html alone."""
     for args, flag in ((["--measurements", small_csv, "--poses", 3], "--poses"),

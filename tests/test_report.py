@@ -219,7 +219,7 @@ def test_noise_is_written_with_its_unit(study_output):
 def test_plot_title_writes_noise_with_unit(mybot, monkeypatch):
     """The accuracy plot's title says "noise uniform ±2 mm"."""
     titles = []
-    monkeypatch.setattr(outputs.plots, "accuracy_png", lambda *a: titles.append(a[-1]) or b"")
+    monkeypatch.setattr(outputs.charts, "accuracy_png", lambda *a: titles.append(a[-1]) or b"")
     study_outputs(paper_study(mybot, StudyOptions(seed=1, n_poses=15, cases=(10,))))
     assert titles and "noise uniform ±2 mm" in titles[0], titles
 

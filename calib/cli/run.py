@@ -91,7 +91,7 @@ STUDY_FLAGS = {"trials": "--trials", "jobs": "--jobs", "poses": "--poses", "erro
 """Flags of the simulated study only."""
 MEASUREMENT_FLAGS = {"method": "--method", "test_fraction": "--test-fraction", "loss": "--loss", "prior": "--prior",
                      "noise_sigma": "--noise-sigma", "reject": "--reject", "outlier_sigmas": "--outlier-sigmas",
-                     "fixed_sigma": "--fixed-sigma", "test": "--test"}
+                     "fixed_sigma": "--fixed-sigma", "test": "--test", "plots": "--plots"}
 """Flags of the calibration from --measurements only."""
 OPTION_FLAGS = {"method": "--method", "loss": "--loss", "use_prior": "--prior", "sigma": "--noise-sigma",
                 "test_fraction": "--test-fraction", "fixed_sigma": "--fixed-sigma"}
@@ -151,6 +151,9 @@ def run(
                                                                    "calibrated kinematics fixed, instead of "
                                                                    "--test-fraction; with several sets, NAME=FILE "
                                                                    "per set."),
+    plots: bool = typer.Option(False, "--plots", help="With --measurements or --images: also draw the estimated "
+                                                      "errors (± 2σ) in parameters.png (matplotlib: about 1 s). "
+                                                      "The study always draws its figures."),
     verbose: bool = VERBOSE_OPT,
     force: bool = FORCE_OPT,
 ) -> None:
@@ -181,7 +184,7 @@ def run(
             raise InputError("give --test FILE or --test-fraction, not both.", key="--test-fraction")
         fraction = 0.0 if test is not None else test_fraction
         job = _calibration_job(measurements, test, seed, method, fraction, loss, prior, noise_sigma, fixed_sigma,
-                               reject, outlier_sigmas, images, jobs, out)
+                               reject, outlier_sigmas, images, jobs, out, plots)
     else:
         refuse(ctx, MEASUREMENT_FLAGS, "to the simulated study (they need --measurements)")
         job = _study_job(seed, trials, jobs, poses, errors, noise)
@@ -198,7 +201,8 @@ def run(
     elif measurements is None:
         require(rig, spots, "the paper's simulated study (`calib run` without --measurements)", "--measurements",
                 "Give --measurements FILE.csv of this setup's kind.")
-    names = output_names(rig, study=measurements is None and images is None, images=images is not None)
+    study = measurements is None and images is None
+    names = output_names(rig, study=study, images=images is not None, plots=study or plots)
     check_outputs(out, names, force=force, inputs=inputs)
     output = job(rig, selection)
     for table in output.terminal:
@@ -213,7 +217,7 @@ def run(
 
 
 def _calibration_job(measurements, test, seed, method, test_fraction, loss, prior, noise_sigma, fixed_sigma, reject,
-                     outlier_sigmas, images=None, jobs=1, out=None):
+                     outlier_sigmas, images=None, jobs=1, out=None, plots=False):
     """Check the options now (the library does), calibrate once the rig is loaded: one job for every kind."""
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     from calib.measurements.kinds import read_data
@@ -241,7 +245,7 @@ def _calibration_job(measurements, test, seed, method, test_fraction, loss, prio
                 if e.key not in OPTION_FLAGS:
                     raise
                 raise InputError(e.message, key=OPTION_FLAGS[e.key], hint=e.hint) from None
-        output = calibration_outputs(run)
+        output = calibration_outputs(run, plots=plots)
         return output if extraction is None else with_image_report(output, extraction)  # images: report.md, spots
 
     return job

@@ -78,7 +78,7 @@ def _one_set(values: list[str], name: str, flag: str) -> dict[str, Path]:
 
 
 SETS_REFUSED = {"images": "--images", "noise_sigma": "--noise-sigma",
-                "prior": "--prior", "reject": "--reject"}
+                "prior": "--prior", "reject": "--reject", "plots": "--plots"}
 """Flags of `calib run` that a calibration from several sets does not take."""
 
 

@@ -23,7 +23,8 @@ from calib.measurements.dataset import MeasurementSet
 from calib.images.extract import REASONS
 from calib.model.rig import Rig, module_is_in_setup
 from calib.model.urdf_writer import calibrated_setup, calibrated_urdf, with_fixed_links
-from calib.report import plots, run_tables, study_tables
+from calib.report import plots as charts
+from calib.report import run_tables, study_tables
 from calib.report.results_json import calibration_results, dumps, parameter_count, study_results
 from calib.report.tables import Table, markdown_row
 from calib.runs.kinds import KindRun
@@ -54,13 +55,16 @@ IMAGE_OUTPUTS = ("spots.csv", "spots_report.csv")
 """What a calibration from camera images writes besides (:func:`with_image_report`)."""
 
 
-def output_names(rig: Rig, study: bool, images: bool = False) -> tuple[str, ...]:
+def output_names(rig: Rig, study: bool, images: bool = False, plots: bool | None = None) -> tuple[str, ...]:
     """Every file a run writes: the study's (``study=True``) or a calibration's (``images``: from camera images).
 
-    Both write the report, the JSON, the parameter plot, the scene, the calibrated URDF and, when the rig's setup
-    comes from a file, the calibrated setup beside it; the study also writes its accuracy plot.
+    Both write the report, the JSON, the scene, the calibrated URDF and, when the rig's setup comes from a file,
+    the calibrated setup beside it. The study also writes its accuracy plot and the parameter plot; a
+    calibration writes the parameter plot when ``plots`` (``calib run --plots``: matplotlib takes longer than
+    the rest of a run on a real robot's data).
     """
-    names = ["report.md", "results.json", "parameters.png", "scene.html", urdf_name(rig)]
+    plots = study if plots is None else plots
+    names = ["report.md", "results.json", *(["parameters.png"] if plots else []), "scene.html", urdf_name(rig)]
     if rig.setup.path is not None:
         names.append(setup_name(rig))
     if study:
@@ -151,8 +155,8 @@ def _report(title: str, intro: list[str], tables: Iterable[Table], images: Itera
     return "\n".join(parts)
 
 
-def _checked(rig: Rig, files: dict[str, str | bytes], study: bool) -> dict[str, str | bytes]:
-    expected = set(output_names(rig, study))
+def _checked(rig: Rig, files: dict[str, str | bytes], study: bool, plots: bool | None = None) -> dict[str, str | bytes]:
+    expected = set(output_names(rig, study, plots=plots))
     if set(files) != expected:  # a programming error, not bad input
         raise RuntimeError(f"outputs {sorted(files)} differ from output_names {sorted(expected)}")
     return files
@@ -168,9 +172,9 @@ def study_outputs(run: StudyRun) -> RunOutput:
     urdf_text = calibrated_urdf(rig, first.estimate)
     title = f"{rig.robot.name}: estimated against true errors, {run.largest_case} noisy poses (seed {first.seed})"
     files: dict[str, str | bytes] = {
-        "accuracy.png": plots.accuracy_png(run.figures, rig.laser_names, run.paper,
+        "accuracy.png": charts.accuracy_png(run.figures, rig.laser_names, run.paper,
                                            f"{rig.robot.name}: accuracy after calibration (noise {noise})"),
-        "parameters.png": plots.parameters_png(rig.parameters.names, rig.parameters.is_length, first.estimate,
+        "parameters.png": charts.parameters_png(rig.parameters.names, rig.parameters.is_length, first.estimate,
                                                first.std, first.dk_true, title),
         **_calibrated_files(rig, first.estimate, urdf_text),
         "scene.html": _scene(rig, first.measurements, first.estimate, urdf_text),
@@ -193,8 +197,9 @@ def study_outputs(run: StudyRun) -> RunOutput:
 
 
 # ------------------------------------------------------------------ calibration
-def calibration_outputs(run: KindRun) -> RunOutput:
-    """The report, JSON, parameter plot, scene, calibrated URDF (and setup) of a calibration of any kind.
+def calibration_outputs(run: KindRun, plots: bool = False) -> RunOutput:
+    """The report, JSON, scene, calibrated URDF (and setup) of a calibration of any kind, and with ``plots`` the
+    parameter plot.
 
     The calibrated URDF writes every estimated origin in place and adds each estimated frame (markers, the
     tracked frame, the touching point) as a fixed link; beside it goes the setup (with the laser module's
@@ -206,17 +211,21 @@ def calibration_outputs(run: KindRun) -> RunOutput:
     results = calibration_results(run)
     urdf_text = calibrated_urdf(base, result.dk)
     files: dict[str, str | bytes] = {
-        "parameters.png": plots.parameters_png(base.parameters.names, base.parameters.is_length, result.dk,
-                                               result.std[: len(base.parameters)], None,
-                                               f"{rig.robot.name}: estimated errors ({status})"),
         **_calibrated_files(base, result.dk, with_fixed_links(urdf_text, list(run.fixed_links))),
         "scene.html": _run_scene(run, urdf_text),
     }
+    if plots:
+        files["parameters.png"] = charts.parameters_png(base.parameters.names, base.parameters.is_length, result.dk,
+                                                        result.std[: len(base.parameters)], None,
+                                                        f"{rig.robot.name}: estimated errors ({status})")
     intro = report_intro(run)
+    if not plots:
+        intro.append("`calib run --plots` also draws the estimated errors (± 2σ) in `parameters.png`.")
     files["report.md"] = _report(f"calib run — {rig.robot.name} ({rig.kind})", intro, tables,
-                                 [("parameters.png", "estimated errors ± 2σ")])
+                                 [("parameters.png", "estimated errors ± 2σ")] if plots else [])
     files["results.json"] = dumps(results)
-    return RunOutput(run, tables, run_tables.terminal_tables(run), results, _checked(rig, files, study=False))
+    return RunOutput(run, tables, run_tables.terminal_tables(run), results,
+                     _checked(rig, files, study=False, plots=plots))
 
 
 def report_intro(run: KindRun) -> list[str]:
