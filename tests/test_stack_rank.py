@@ -121,3 +121,24 @@ def test_calib_run_refuses_the_fusion(tmp_path):
     assert result.exit_code == 2, result.output
     assert "Traceback" not in result.output and "together cannot see 1 direction" in text and "joint3.x" in text
     assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
+
+
+KNOWN_TABLE_AND_TRACKER = TABLE_AND_TRACKER.replace(
+    'sigma = 0.0001\n', 'sigma = 0.0001\nplanes = { table = { normal = [0.0, 0.0, 1.0], d = 0.030 } }\n', 1)
+
+
+def test_a_known_table_sees_the_base_and_ends_the_gauge(tmp_path):
+    """Unknown planes absorb a rigid motion of the base (the base's origins are the gauge); a known table sees its
+    height and tilt, so they are estimated: beside a tracker (which sees no base either), the fused fit explains the
+    table's touches to the noise although the true errors move the base (they did not while the base was gauge)."""
+    from calib.analysis.gauge import gauge_names
+
+    unknown, _, _ = _case(tmp_path, TABLE_AND_TRACKER)
+    assert gauge_names(unknown.rigs["table"]) and gauge_names(unknown) == gauge_names(unknown.rigs["table"])
+    stack, data, _ = _case(tmp_path, KNOWN_TABLE_AND_TRACKER)
+    assert gauge_names(stack.rigs["table"]) == () and gauge_names(stack) == ()
+    cal = sets.fit_sets(stack, data)
+    residuals = cal.observation.set_residuals(cal.result.dk, cal.result.nuisance_estimate)
+    assert cal.converged
+    assert np.sqrt(np.mean(residuals["table"] ** 2)) < 2.5e-4  # 0.1 mm noise; several mm with the base held fixed
+    assert np.sqrt(np.mean(residuals["tracker"] ** 2)) < 2.5e-4

@@ -73,14 +73,17 @@ class GaugeSelection:
 
 
 def gauge_origins(rig: Rig) -> tuple[int, ...]:
-    """Indices of the origins a rigid motion of the base reproduces, for a kind whose ``GAUGE`` is ``"base"``.
+    """Indices of the origins a rigid motion of the base reproduces, for a kind whose gauge is ``"base"`` (its
+    module's ``gauge(rig)``, or its ``GAUGE``).
 
     Every origin up to and including the first movable joint's: nothing before that
     joint's motion moves, so all of it is one rigid transform of the base. A first joint
     crossed child to parent (a chain from ``[chain] base``) moves before its origin, so its
     origin is not part of the gauge.
     """
-    if getattr(kind_of(rig), "GAUGE", None) != "base":
+    module = kind_of(rig)
+    rule = getattr(module, "gauge", None)  # the kind's own rule for this setup, else its constant
+    if (rule(rig) if rule is not None else getattr(module, "GAUGE", None)) != "base":
         return ()
     first = next(i for i, o in enumerate(rig.origins) if o.motion != "fixed")
     return tuple(range(first + (0 if rig.origins[first].reversed else 1)))

@@ -51,6 +51,14 @@ NAME = "flush"
 MEASURED = "the contacts"
 """What the kind measures, in messages (``calib analyze``: "moves the contacts like ...")."""
 GAUGE = "base"
+
+
+def gauge(rig: Rig) -> str | None:
+    """``"base"`` (unknown planes absorb a rigid motion of the base: their normals its tilt, their distances its
+    height), or None when the setup knows a plane: its given normal and distance see the base's height and tilt,
+    and what no plane sees (a slide along a plane, a turn about its normal) is left to the rank rule and the
+    prior."""
+    return None if known_planes(rig) else GAUGE
 """The planes absorb the base motions a flush contact cannot see (:func:`calib.analysis.gauge.gauge_names`)."""
 DEFAULT_SELECTION = "all"
 _KEYS = ("contact_link", "offset", "sigma", "sigma_angle", "planes")

@@ -50,6 +50,14 @@ NAME = "plane"
 MEASURED = "the touches"
 """What the kind measures, in messages (``calib analyze``: "moves the touches like ...")."""
 GAUGE = "base"
+
+
+def gauge(rig: Rig) -> str | None:
+    """``"base"`` (unknown planes absorb a rigid motion of the base: their normals its tilt, their distances its
+    height), or None when the setup knows a plane: its given normal and distance see the base's height and tilt,
+    and what no plane sees (a slide along a plane, a turn about its normal) is left to the rank rule and the
+    prior."""
+    return None if known_planes(rig) else GAUGE
 """The planes absorb a rigid motion of the base (:func:`calib.analysis.gauge.gauge_names`)."""
 DEFAULT_SELECTION = "all"
 _KEYS = ("point_link", "offset", "sigma", "planes")
