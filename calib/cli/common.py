@@ -146,3 +146,18 @@ def print_selection(selection, verbose: bool = False) -> None:
     if selection is not None:
         lines = selection.lines(None if verbose else DROPPED_SHOWN)
         console.print("\n".join(lines), markup=False, highlight=False, soft_wrap=True)
+
+
+def write_run(output, out: Path, *, force: bool, inputs, unconverged: str = "") -> None:
+    """Print a run's terminal tables, write its files (all or none) and say what was written; a calibration that
+    did not converge then exits 1, its message followed by ``unconverged``."""
+    from calib.report.outputs import write_outputs  # the report layer: only when a run has finished
+
+    for table in output.terminal:
+        console.print(table.rich())
+    written = write_outputs(output, out, force=force, inputs=inputs)
+    console.print(f"wrote {len(written)} files to {out}/: {', '.join(p.name for p in written)}; full tables in "
+                  f"{out}/report.md")
+    if not output.converged:
+        err_console.print(f"calibration did not converge: {output.message}{unconverged}", markup=False)
+        raise typer.Exit(1)

@@ -7,8 +7,8 @@ from typing import List, Optional
 
 import typer
 
-from calib.cli.common import (FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, console, err_console, guarded,
-                              given, print_selection, VERBOSE_OPT, progress, refuse, resolve_rig_paths)
+from calib.cli.common import (FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, console, guarded,
+                              given, print_selection, VERBOSE_OPT, progress, refuse, resolve_rig_paths, write_run)
 from calib.cli.images import (IMAGES_RUN_OPT, IMAGES_SIM_OPT, RENDER_OPT, extract_images,  # images
                                image_inputs, image_renderer)
 from calib.errors import InputError
@@ -164,7 +164,7 @@ def run(
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     from calib.analysis.auto_selection import load_calibration_rig
     from calib.model.rig import default_setup_path
-    from calib.report.outputs import check_outputs, output_names, write_outputs
+    from calib.report.outputs import check_outputs, output_names
     from calib.cli.sets import run_sets, set_files, setup_set_names
 
     urdf, setup = resolve_rig_paths(urdf, setup)
@@ -204,16 +204,8 @@ def run(
     study = measurements is None and images is None
     names = output_names(rig, study=study, images=images is not None, plots=study or plots)
     check_outputs(out, names, force=force, inputs=inputs)
-    output = job(rig, selection)
-    for table in output.terminal:
-        console.print(table.rich())
-    written = write_outputs(output, out, force=force, inputs=inputs)
-    console.print(f"wrote {len(written)} files to {out}/: {', '.join(p.name for p in written)}; full tables in "
-                  f"{out}/report.md")
-    if not output.converged:
-        err_console.print(f"calibration did not converge: {output.message} The outputs hold the last good estimate, "
-                          "labelled as such in results.json.", markup=False)
-        raise typer.Exit(1)
+    write_run(job(rig, selection), out, force=force, inputs=inputs,
+              unconverged=" The outputs hold the last good estimate, labelled as such in results.json.")
 
 
 def _calibration_job(measurements, test, seed, method, test_fraction, loss, prior, noise_sigma, fixed_sigma, reject,

@@ -132,14 +132,12 @@ def run_sets(ctx, urdf: Path, setup: Optional[Path], names: tuple[str, ...], mea
              test: list[str] | None, out: Path, *, method: str, loss: str, fixed_sigma: bool, outlier_sigmas: float,
              force: bool, study_flags: dict[str, str], test_fraction: float = 0.0, seed: int = 0) -> None:
     """`calib run` for a setup of several measurement sets: one calibration from every set's file."""
-    import typer
-
-    from calib.cli.common import console, err_console, refuse
+    from calib.cli.common import refuse, write_run
     from calib.measurements.stack import build_stack
     from calib.model.rig import default_setup_path
     from calib.model.setup_file import load_setup
     from calib.model.urdf import load_robot
-    from calib.report.outputs import check_outputs, write_outputs
+    from calib.report.outputs import check_outputs
     from calib.report.sets_report import sets_output_names
 
     refuse(ctx, {**study_flags, **SETS_REFUSED}, f"to a calibration from several measurement sets "
@@ -158,15 +156,7 @@ def run_sets(ctx, urdf: Path, setup: Optional[Path], names: tuple[str, ...], mea
     stack = build_stack(load_robot(urdf), load_setup(setup_path))
     inputs = [urdf, setup_path, *files.values(), *held.values()]
     check_outputs(out, sets_output_names(stack), force=force, inputs=inputs)
-    output = job(stack)
-    for table in output.terminal:
-        console.print(table.rich())
-    written = write_outputs(output, out, force=force, inputs=inputs)
-    console.print(f"wrote {len(written)} files to {out}/: {', '.join(p.name for p in written)}; full tables in "
-                  f"{out}/report.md")
-    if not output.converged:
-        err_console.print(f"calibration did not converge: {output.message}", markup=False)
-        raise typer.Exit(1)
+    write_run(job(stack), out, force=force, inputs=inputs)
 
 
 def simulate_sets_command(urdf: Path, setup: Optional[Path], names: tuple[str, ...], *, poses: int, seed: int,

@@ -38,7 +38,7 @@ import numpy as np
 
 from calib.errors import SetupError
 from calib.measurements.kinds import ik
-from calib.measurements.kinds.base import Nuisance, gauss_newton_nuisance
+from calib.measurements.kinds.base import gauss_newton_nuisance
 from calib.measurements.kinds.instrument import planes as setup_or_default_planes
 from calib.measurements.kinds.plane import KnownPlane, Planes, PlaneSet, known_planes, plane_basis, read_plane_poses
 from calib.model.chain import point_velocities, skew
@@ -204,17 +204,8 @@ class FlushObservation:
                 frames.append((n0, *plane_basis(n0)))
                 fitted.append(float(np.mean(p[at] @ n0)))
             self.planes = Planes(labels, frames, known, 2)
-            names, initial, groups = ["contact.cx", "contact.cy"], [np.zeros(2)], {"contact": (0, 2)}
-            units = ["rad", "rad"]
-            for k, label in enumerate(labels):
-                col = self.planes.cols[k]
-                if col < 0:
-                    continue
-                initial.append(self.planes.initial(k, fitted[k]))
-                groups[f"plane.{label}"] = (col, col + 3)
-                names += [f"plane.{label}.{c}" for c in ("a", "b", "d")]
-                units += ["rad", "rad", "m"]
-            self.nuisance = Nuisance(tuple(names), tuple(units), np.concatenate(initial), groups)
+            self.nuisance = self.planes.nuisance(["contact.cx", "contact.cy"], ["rad", "rad"], [np.zeros(2)],
+                                                 {"contact": (0, 2)}, fitted)
         self.n_data = 3 * len(data) + self.planes.n_prior
         """Rows of :meth:`evaluate`: three per pose, then the known planes' prior rows."""
 

@@ -269,6 +269,20 @@ class Planes:
         known = self.known[k]
         return [0.0, 0.0, d if known is None else known.d]
 
+    def nuisance(self, names: list[str], units: list[str], initial: list, groups: dict,
+                 fitted: list[float]) -> Nuisance:
+        """The observation's nuisance: its own leading ``names``, ``units``, ``initial`` values and ``groups``, then
+        ``plane.<label>.a, b, d`` of each estimated plane from ``fitted`` distances [m] (:meth:`initial`)."""
+        for k, label in enumerate(self.labels):
+            col = self.cols[k]
+            if col < 0:
+                continue
+            initial.append(self.initial(k, fitted[k]))
+            groups[f"plane.{label}"] = (col, col + 3)
+            names += [f"plane.{label}.{c}" for c in ("a", "b", "d")]
+            units += ["rad", "rad", "m"]
+        return Nuisance(tuple(names), tuple(units), np.concatenate(initial), groups)
+
     def prior_rows(self, nu: np.ndarray, sigma: float, n_columns: int, offset: int) -> tuple[np.ndarray, np.ndarray]:
         """``e`` (r,) and ``J`` (r, n_columns) of the known planes' prior rows, weighed ``sigma / sigma_d`` and
         ``sigma / sigma_normal``; ``offset`` is the column of ``nu[0]`` in ``J`` (after the robot's)."""
@@ -329,16 +343,8 @@ class PlaneObservation:
             frames.append((n0, *plane_basis(n0)))
             fitted.append(float(n0 @ centre))
         self.planes = Planes(labels, frames, known, 3)
-        initial, names, groups, units = [self.options.offset], ["point.x", "point.y", "point.z"], {}, ["m"] * 3
-        for k, label in enumerate(labels):
-            col = self.planes.cols[k]
-            if col < 0:
-                continue
-            initial.append(self.planes.initial(k, fitted[k]))
-            groups[f"plane.{label}"] = (col, col + 3)
-            names += [f"plane.{label}.{c}" for c in ("a", "b", "d")]
-            units += ["rad", "rad", "m"]
-        self.nuisance = Nuisance(tuple(names), tuple(units), np.concatenate(initial), groups)
+        self.nuisance = self.planes.nuisance(["point.x", "point.y", "point.z"], ["m"] * 3, [self.options.offset], {},
+                                             fitted)
         self.n_data = len(data) + self.planes.n_prior
         """Rows of :meth:`evaluate`: one per pose, then the known planes' prior rows."""
 
