@@ -8,9 +8,10 @@ import logging
 
 import numpy as np
 import pytest
+from socket_helpers import simulated_sockets
 
 from calib.errors import InputError
-from calib.measurements.kinds import points, sockets
+from calib.measurements.kinds import points
 from calib.model.bundled import example_robot_data_dir, mukca_panda_dir, robots_dir
 from calib.model.rig import load_rig
 from calib.model.transforms import xyz_rpy_matrix
@@ -24,13 +25,7 @@ def socket_data():
     logging.disable(logging.WARNING)  # the shipped URDF references meshes that are not shipped
     folder = mukca_panda_dir()
     rig = load_rig(folder / "mukca_panda.urdf", folder / "mukca_panda.toml")
-    rng = np.random.default_rng(0)
-    dk = rng.uniform(-1, 1, len(rig.parameters)) * rig.parameters.scale(0.002, np.deg2rad(0.2))
-    centres = {}
-    for k in range(3):
-        c = np.array([0.45, -0.25 + 0.25 * k, 0.05])
-        centres[(f"p{k}", "0")], centres[(f"p{k}", "1")] = c, c + np.array([0.05, 0.0, 0.0])
-    yield rig, sockets.simulate(rig, dk, centres, 12, rng)
+    yield rig, simulated_sockets(rig, np.random.default_rng(0))[2]
     logging.disable(logging.NOTSET)
 
 

@@ -9,6 +9,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 from fd import assert_jacobian_matches_fd
+from socket_helpers import simulated_sockets
 from typer.testing import CliRunner
 
 from calib.analysis.base_parameters import base_columns, null_directions
@@ -267,13 +268,7 @@ def test_simulated_round_trip(rig):
     """Simulated sockets, noise-free, random errors on every origin: a held-out placement is reproduced to 1e-9 m."""
     from calib.runs.kinds import KindRunOptions
 
-    rng = np.random.default_rng(0)
-    dk = rng.uniform(-1, 1, len(rig.parameters)) * rig.parameters.scale(0.002, np.deg2rad(0.2))
-    centres = {}
-    for k in range(3):
-        c = np.array([0.45, -0.25 + 0.25 * k, 0.05])
-        centres[(f"p{k}", "0")], centres[(f"p{k}", "1")] = c, c + np.array([0.05, 0.0, 0.0])
-    data = sockets.simulate(rig, dk, centres, 12, rng)
+    dk, centres, data = simulated_sockets(rig, np.random.default_rng(0))
     assert np.abs(sockets.SocketObservation(rig, data).evaluate(dk, np.concatenate(
         [centres[g] for g in sockets.SocketObservation(rig, data).groups]))[0]).max() < 1e-11
     train, test = data.of_placements(["p0", "p1"]), data.of_placements(["p2"])

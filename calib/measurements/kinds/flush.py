@@ -40,7 +40,8 @@ from calib.errors import SetupError
 from calib.measurements.kinds import ik
 from calib.measurements.kinds.base import gauss_newton_nuisance
 from calib.measurements.kinds.instrument import planes as setup_or_default_planes
-from calib.measurements.kinds.plane import KnownPlane, Planes, PlaneSet, known_planes, plane_basis, read_plane_poses
+from calib.measurements.kinds.plane import (KnownPlane, Planes, PlaneSet, gauge, known_planes, plane_basis,
+                                            read_plane_poses)
 from calib.model.chain import point_velocities, skew
 from calib.model.rig import Rig
 from calib.model.transforms import rot
@@ -51,15 +52,8 @@ NAME = "flush"
 MEASURED = "the contacts"
 """What the kind measures, in messages (``calib analyze``: "moves the contacts like ...")."""
 GAUGE = "base"
-
-
-def gauge(rig: Rig) -> str | None:
-    """``"base"`` (unknown planes absorb a rigid motion of the base: their normals its tilt, their distances its
-    height), or None when the setup knows a plane: its given normal and distance see the base's height and tilt,
-    and what no plane sees (a slide along a plane, a turn about its normal) is left to the rank rule and the
-    prior."""
-    return None if known_planes(rig) else GAUGE
-"""The planes absorb the base motions a flush contact cannot see (:func:`calib.analysis.gauge.gauge_names`)."""
+"""The planes absorb the base motions a flush contact cannot see (:func:`calib.analysis.gauge.gauge_names`),
+unless the setup knows one (:func:`gauge`, the plane kind's rule)."""
 DEFAULT_SELECTION = "all"
 _KEYS = ("contact_link", "offset", "sigma", "sigma_angle", "planes")
 CONTACT_FRAME = "flush_contact"

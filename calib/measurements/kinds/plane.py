@@ -50,6 +50,10 @@ NAME = "plane"
 MEASURED = "the touches"
 """What the kind measures, in messages (``calib analyze``: "moves the touches like ...")."""
 GAUGE = "base"
+"""The planes absorb a rigid motion of the base (:func:`calib.analysis.gauge.gauge_names`), unless the setup
+knows one (:func:`gauge`)."""
+DEFAULT_SELECTION = "all"
+_KEYS = ("point_link", "offset", "sigma", "planes")
 
 
 def gauge(rig: Rig) -> str | None:
@@ -58,9 +62,6 @@ def gauge(rig: Rig) -> str | None:
     and what no plane sees (a slide along a plane, a turn about its normal) is left to the rank rule and the
     prior."""
     return None if known_planes(rig) else GAUGE
-"""The planes absorb a rigid motion of the base (:func:`calib.analysis.gauge.gauge_names`)."""
-DEFAULT_SELECTION = "all"
-_KEYS = ("point_link", "offset", "sigma", "planes")
 
 
 @dataclass(frozen=True)
