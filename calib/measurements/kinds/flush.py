@@ -41,7 +41,7 @@ from calib.measurements.kinds import ik
 from calib.measurements.kinds.base import gauss_newton_nuisance
 from calib.measurements.kinds.instrument import planes as setup_or_default_planes
 from calib.measurements.kinds.plane import (KnownPlane, Planes, PlaneSet, gauge, known_planes, plane_basis,
-                                            read_plane_poses)
+                                            read_plane_poses, setup_offset)
 from calib.model.chain import point_velocities, skew
 from calib.model.rig import Rig
 from calib.model.transforms import rot
@@ -91,11 +91,7 @@ def options(rig: Rig) -> FlushOptions:
         if key not in _KEYS:
             raise SetupError(f"unknown key 'measurement.{key}' for kind = \"flush\".", path=path,
                              key=f"measurement.{key}", hint=f"Known keys: kind, limit_tolerance, {', '.join(_KEYS)}.")
-    offset = table.get("offset", [0.0, 0.0, 0.0])
-    if not (isinstance(offset, list) and len(offset) == 3 and all(isinstance(v, (int, float)) and
-                                                                   not isinstance(v, bool) for v in offset)):
-        raise SetupError(f"'measurement.offset' must be [x, y, z] in metres, not {offset!r}.", path=path,
-                         key="measurement.offset")
+    offset = setup_offset(table, path)
     values = {}
     for key, default, limit, unit in (("sigma", 0.001, 0.1, "metres"), ("sigma_angle", 0.001, 0.5, "radians")):
         value = table.get(key, default)

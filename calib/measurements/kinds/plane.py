@@ -83,17 +83,27 @@ def options(rig: Rig) -> PlaneOptions:
         if key not in _KEYS:
             raise SetupError(f"unknown key 'measurement.{key}' for kind = \"plane\".", path=path,
                              key=f"measurement.{key}", hint=f"Known keys: kind, {', '.join(_KEYS)}.")
-    offset = table.get("offset", [0.0, 0.0, 0.0])
-    if not (isinstance(offset, list) and len(offset) == 3 and all(isinstance(v, (int, float)) and
-                                                                   not isinstance(v, bool) for v in offset)):
-        raise SetupError(f"'measurement.offset' must be [x, y, z] in metres, not {offset!r}.", path=path,
-                         key="measurement.offset")
+    offset = setup_offset(table, path)
     check_setup_lengths(offset, path, "measurement.offset")
     sigma = table.get("sigma", 0.0001)
     if isinstance(sigma, bool) or not isinstance(sigma, (int, float)) or not (0 < sigma < 0.1) or not math.isfinite(sigma):
         raise SetupError(f"'measurement.sigma' must be a positive number of metres below 0.1, not {sigma!r}.",
                          path=path, key="measurement.sigma")
     return PlaneOptions(np.array(offset, dtype=float), float(sigma))
+
+
+def setup_offset(table: dict, path) -> list[float]:
+    """``measurement.offset``: the touching point (or contact frame) in its link, [x, y, z] [m] (default 0).
+
+    Raises:
+        SetupError: anything but three numbers.
+    """
+    offset = table.get("offset", [0.0, 0.0, 0.0])
+    if not (isinstance(offset, list) and len(offset) == 3 and all(isinstance(v, (int, float)) and
+                                                                   not isinstance(v, bool) for v in offset)):
+        raise SetupError(f"'measurement.offset' must be [x, y, z] in metres, not {offset!r}.", path=path,
+                         key="measurement.offset")
+    return offset
 
 
 @dataclass(frozen=True)
