@@ -44,6 +44,10 @@ class Prior:
         R = self.root_matrix
         return R.T @ R
 
+    def scaled(self, factor: float) -> "Prior":
+        """The same prior with every standard deviation ``factor`` times larger (``factor`` > 0)."""
+        return Prior(self.mean, self.sigma * factor, None if self.root is None else self.root / factor)
+
     @classmethod
     def from_covariance(cls, covariance: np.ndarray) -> "Prior":
         """A zero-mean prior of covariance ``covariance`` (p, p), positive definite [m², rad², m·rad]."""

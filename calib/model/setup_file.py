@@ -124,6 +124,10 @@ class ChainSpec:
     gravity: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, -9.81]))
 
 
+PRIOR_SCALES = ("evidence", "setup")
+"""Values of ``[prior] scale``."""
+
+
 @dataclass(frozen=True)
 class PriorSpec:
     """Gaussian prior on the errors (MAP estimation).
@@ -132,11 +136,14 @@ class PriorSpec:
         length_sigma: Prior standard deviation of length errors [m].
         angle_sigma: Prior standard deviation of angle errors [rad].
         overrides: ``{parameter name: sigma}`` in SI units.
+        scale: ``"evidence"``: the kinds' calibrations multiply every one of these scales by one factor chosen
+            from the data (:mod:`calib.estimators.evidence`); ``"setup"``: they use them as given.
     """
 
     length_sigma: float = 0.010
     angle_sigma: float = math.radians(1.0)
     overrides: dict[str, float] = field(default_factory=dict)
+    scale: str = "setup"
 
 
 @dataclass(frozen=True)
@@ -334,7 +341,7 @@ def parse_setup(data: dict, path: Path | None = None) -> Setup:
         kwargs["noise"] = _noise(_Reader(top.get("noise", top.table_of), "noise", path, ("model", "half_width", "sigma")))
     if "prior" in data:
         kwargs["prior"] = _prior(_Reader(top.get("prior", top.table_of), "prior", path,
-                                         ("length_sigma", "angle_sigma_deg", "sigma")))
+                                         ("length_sigma", "angle_sigma_deg", "sigma", "scale")))
     kwargs.update(_camera_and_markers(top, data, path))  # [camera] and [screen.markers]: the images' keys
     if "spots" in data:  # [spots]: how the images' spots are found
         kwargs["spots"] = _spots(_Reader(top.get("spots", top.table_of), "spots", path, _SPOTS_KEYS))
@@ -557,7 +564,11 @@ def _prior(r: _Reader) -> PriorSpec:
         if sigma <= 0:
             r.fail(f"sigma.{name}", f"'prior.sigma.{name}' must be positive (SI units: m or rad).")
         overrides[name] = sigma
-    return PriorSpec(length_sigma=length, angle_sigma=math.radians(angle_deg), overrides=overrides)
+    scale = r.get("scale", r.string, PriorSpec.scale)
+    if scale not in PRIOR_SCALES:
+        r.fail("scale", f"'prior.scale' must be one of {', '.join(repr(v) for v in PRIOR_SCALES)}, not {scale!r}.",
+               hint='"evidence": one multiplier of the prior\'s scales chosen from the data; "setup": as given.')
+    return PriorSpec(length_sigma=length, angle_sigma=math.radians(angle_deg), overrides=overrides, scale=scale)
 
 
 # ------------------------------------------------- [camera] and [screen.markers]

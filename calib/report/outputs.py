@@ -11,6 +11,7 @@ overwrite an input or (without ``force``) an existing file.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable
@@ -274,12 +275,24 @@ def _sigma_line(run) -> str:
     est = run.calibration.sigma_estimate
     how = {"estimated": "estimated from the training residuals, iterated with the fit",
            "floor": "the estimate's floor, 1e-3 of the setup's: the data are fitted exactly",
+           "evidence": "chosen with the prior's scale by the evidence",
            "setup": "the setup's, kept fixed", "given": "given, kept fixed"}
     text = how.get(est.source, est.source) if est is not None else "the setup's"
     setup = f"; the setup's {est.setup * 1e3:.4g} mm" if est is not None and est.source != "setup" else ""
     return (f"σ = {run.calibration.sigma * 1e3:.4g} mm per coordinate ({text}{setup}): it weighs the prior on the "
             "physical errors against the data, sets the outlier threshold and scales the uncertainties and the "
-            "predictions.")
+            "predictions." + _prior_scale_text(run))
+
+
+def _prior_scale_text(run) -> str:
+    """One sentence on a prior scale chosen from the data (empty for the setup's own)."""
+    scale = run.calibration.prior_scale
+    if not run.options.use_prior or scale.rule == "setup":
+        return ""
+    prior = run.rig.setup.prior
+    return (f" The prior's scale was chosen from the data (the evidence): {scale.value:.3g} times the setup's, "
+            f"{scale.value * prior.length_sigma * 1e3:.3g} mm and {math.degrees(scale.value * prior.angle_sigma):.3g} "
+            f"deg per physical error; the data determine {scale.effective_parameters:.1f} robot directions.")
 
 
 # ------------------------------------------------------------------ writing

@@ -178,6 +178,7 @@ def calibration_results(run: KindRun) -> dict:
         "robot": rig.robot.name, "urdf": str(rig.robot.path), "setup": str(rig.setup.path),
         "measurements": str(run.data.source) if run.data.source else None,
         "method": r.method, "loss": o.loss, "prior": o.use_prior, "prior_on": _prior_on(run),
+        "prior_scale": prior_scale_entry(run),
         "converged": r.converged, "stop_reason": r.stop_reason, "message": r.message,
         "estimate_is_last_good": not r.converged or not r.best_estimate_is_last,
         "iterations": r.iterations, "wall_time_s": r.wall_time,
@@ -211,9 +212,24 @@ def sigma_entry(run: KindRun) -> dict | None:
     rule = {"estimated": "estimated from the training residuals (sqrt(sum e^2 / dof), linear loss; "
                          "1.4826 median |e|, robust loss), iterated with the fit",
             "floor": "the estimate fell to its floor (1e-3 of the setup's sigma): the data are fitted exactly",
+            "evidence": "chosen with the prior's scale by the evidence: sqrt(sum e^2 / (rows - nuisance - gamma))",
             "setup": "the setup's measurement.sigma, kept fixed", "given": "given as an option, kept fixed"}
     return {"value_m": est.value, "source": est.source, "setup_m": est.setup, "iterations": est.iterations,
             "dof": est.dof, "rule": rule.get(est.source, est.source)}
+
+
+def prior_scale_entry(run: KindRun) -> dict | None:
+    """The multiplier of the setup's prior scales (:class:`~calib.estimators.evidence.PriorScale`), None without
+    a prior: ``value`` times ``[prior]`` (10 mm, 1 deg by default) per physical error."""
+    if not run.options.use_prior:
+        return None
+    scale, prior = run.calibration.prior_scale, run.rig.setup.prior
+    rules = {"setup": "the setup's [prior] as given",
+             "evidence": "chosen from the data: the fixed point of the evidence (lambda^2 = |u|^2 / gamma), "
+                         "u the estimate in the setup prior's units"}
+    return {"value": scale.value, "rule": scale.rule, "how": rules.get(scale.rule, scale.rule),
+            "length_sigma_m": scale.value * prior.length_sigma, "angle_sigma_rad": scale.value * prior.angle_sigma,
+            "effective_parameters": plain(scale.effective_parameters), "fits": scale.fits}
 
 
 def _prior_on(run: KindRun) -> str | None:

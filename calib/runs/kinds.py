@@ -29,6 +29,7 @@ from calib.analysis.outliers import MAD_TO_SIGMA, THRESHOLD, inlier_sigma
 from calib.errors import IdentifiabilityError, InputError
 from calib.estimators import CalibrationResult, EKFOptions, GaussNewtonOptions, LMOptions, Prior, check_method
 from calib.estimators.ekf import ekf
+from calib.estimators.evidence import PriorScale, evidence_refit
 from calib.estimators.lm import levenberg_marquardt
 from calib.estimators.lse import gauss_newton
 from calib.estimators.online import online_ekf_rows
@@ -42,6 +43,7 @@ from calib.measurements.kinds.base import (figures_of, fixed_links_of, held_out_
 from calib.measurements.kinds.geometry import KindGeometry, geometry
 from calib.measurements.stack import RigStack
 from calib.model.rig import Rig
+from calib.model.setup_file import PRIOR_SCALES
 from calib.threads import single_threaded
 
 
@@ -73,6 +75,9 @@ class KindRunOptions:
         reject: Iterative outlier rejection (:func:`fit_rejecting`): fit, drop the poses with an item (a spot, a
             marker, a pose) beyond ``outlier_threshold`` σ, refit, until the kept poses stop changing.
         rejection_rounds: At most this many fits with ``reject``.
+        prior_scale: ``"setup"`` (the setup's prior as it is) or ``"evidence"``: one multiplier of the setup's
+            physical prior scales chosen from the data (:mod:`calib.estimators.evidence`; not with the online
+            EKF, which cannot revisit the poses). None: the setup's ``[prior] scale``.
     """
 
     loss: str = "linear"
@@ -87,6 +92,7 @@ class KindRunOptions:
     seed: int = 0
     reject: bool = False
     rejection_rounds: int = 10
+    prior_scale: str | None = None
 
     def __post_init__(self) -> None:
         LMOptions(loss=self.loss)  # raises on an unknown loss
@@ -97,6 +103,9 @@ class KindRunOptions:
         if self.sigma is not None and not self.sigma > 0:
             raise InputError(f"sigma must be a positive number of metres, not {self.sigma!r}.", key="sigma")
         check_method(self.method)
+        if self.prior_scale not in (None, *PRIOR_SCALES):
+            raise InputError(f"prior_scale must be one of {', '.join(PRIOR_SCALES)}, not {self.prior_scale!r}.",
+                             key="prior_scale")
         if self.loss != "linear" and self.method != "lm":
             raise InputError(f"loss {self.loss!r} goes with method 'lm', not {self.method!r}.", key="loss",
                              hint="Use --method lm with a robust loss, or --loss linear.")
@@ -151,6 +160,7 @@ class KindCalibration:
         sigma: Noise per coordinate used for the prior and the covariance [m].
         rig: The rig whose selection was estimated (``result.dk``'s layout).
         sigma_estimate: How ``sigma`` was obtained.
+        prior_scale: The multiplier of the setup's prior scales used, and its rule.
     """
 
     selection: GaugeSelection
@@ -158,6 +168,7 @@ class KindCalibration:
     sigma: float
     rig: Rig
     sigma_estimate: SigmaEstimate | None = None
+    prior_scale: PriorScale = PriorScale()
 
     @property
     def converged(self) -> bool:
@@ -460,7 +471,8 @@ def fit(rig: Rig, data, options: KindRunOptions = KindRunOptions()) -> KindCalib
 
     The prior is the setup's on the physical errors: on every non-gauge candidate (``selection = "all"``)
     or its marginal on the base set (:func:`calib.analysis.gauge.base_prior`). σ is estimated from the
-    residuals (:func:`estimate_sigma`) unless an option fixes it.
+    residuals (:func:`estimate_sigma`) unless an option fixes it. With ``prior_scale = "evidence"`` the prior's
+    scale is then chosen from the data (:func:`scaled_by_evidence`).
 
     The linear loss uses Levenberg-Marquardt on the normal equations (:mod:`calib.estimators.lm_normal`,
     the same minimum as scipy's MINPACK LM in a fraction of the time on these tall problems); a robust
@@ -482,13 +494,19 @@ def fit(rig: Rig, data, options: KindRunOptions = KindRunOptions()) -> KindCalib
     setup_sigma = observation.sigma
     dof = observation.n_data - selection.rank - len(observation.nuisance)
     online = options.method == "online-ekf"
+
+    def finish(result: CalibrationResult, estimate: SigmaEstimate) -> KindCalibration:
+        cal = KindCalibration(selection, result, estimate.value, base, estimate)
+        if (options.prior_scale or rig.setup.prior.scale) == "setup" or prior is None or online:
+            return cal
+        return scaled_by_evidence(cal, data, observation, prior, options, dof)
+
     if options.sigma is not None or options.fixed_sigma or dof <= 0 or online:
         sigma = options.sigma if options.sigma is not None else setup_sigma
         source = "given" if options.sigma is not None else ("setup" if options.fixed_sigma or online
                                                             else "setup (no degrees of freedom)")
         result = _solve(base, data, observation, prior, sigma, options)
-        estimate = SigmaEstimate(float(sigma), source, float(setup_sigma), 1, int(dof))
-        return KindCalibration(selection, result, float(sigma), base, estimate)
+        return finish(result, SigmaEstimate(float(sigma), source, float(setup_sigma), 1, int(dof)))
     floor = SIGMA_FLOOR * setup_sigma
     if options.loss == "linear" and options.method == "lm":  # σ re-estimated within one run (lm_normal's ``noise``)
         problem = Problem(base, data, prior=prior, sigma=setup_sigma if prior is not None else None,
@@ -499,8 +517,7 @@ def fit(rig: Rig, data, options: KindRunOptions = KindRunOptions()) -> KindCalib
         if prior is None:  # σ weighed nothing: the estimate scales the covariance
             result = _rescaled(result, value)
         fits = 1 + int(result.extra.get("sigma_updates", 0))
-        estimate = SigmaEstimate(float(result.sigma), source, float(setup_sigma), fits, int(dof))
-        return KindCalibration(selection, result, float(result.sigma), base, estimate)
+        return finish(result, SigmaEstimate(float(result.sigma), source, float(setup_sigma), fits, int(dof)))
     sigma, x, fits = float(setup_sigma), None, 0
     while True:  # fit, then σ from the residuals (robustly for a robust loss), until σ settles
         result = _solve(base, data, observation, prior, sigma, options, x)
@@ -512,8 +529,41 @@ def fit(rig: Rig, data, options: KindRunOptions = KindRunOptions()) -> KindCalib
         if abs(new - sigma) <= SIGMA_RTOL * sigma or fits >= SIGMA_ITERATIONS:
             break
         sigma, x = new, result.estimate
-    estimate = SigmaEstimate(float(sigma), source, float(setup_sigma), fits, int(dof))
-    return KindCalibration(selection, result, float(sigma), base, estimate)
+    return finish(result, SigmaEstimate(float(sigma), source, float(setup_sigma), fits, int(dof)))
+
+
+EVIDENCE_SIGMA = True
+"""With ``prior_scale = "evidence"`` and σ estimated (linear loss): σ is chosen with λ by the evidence (its dof
+are the data rows less the nuisance and the γ directions the data determine), not by :func:`estimate_sigma`."""
+
+
+def scaled_by_evidence(cal: KindCalibration, data, observation, prior: Prior, options: KindRunOptions,
+                       dof: int) -> KindCalibration:
+    """``cal`` refitted with the setup's prior scaled by the λ of :func:`calib.estimators.evidence.evidence_refit`.
+
+    σ: kept where an option fixes it; else chosen with λ by the evidence (linear loss; also when the data rows do
+    not exceed the rank, since the evidence counts only the γ directions the data determine) or re-estimated by
+    :func:`estimate_sigma` after each refit (a robust loss).
+    """
+    setup_sigma = cal.sigma_estimate.setup
+    given = options.sigma is not None or options.fixed_sigma
+    joint = EVIDENCE_SIGMA and not given and options.loss == "linear"  # also without dof by the rank (γ < rank)
+    fixed = not joint and cal.sigma_estimate.source not in ("estimated", "floor")
+
+    def rule(result: CalibrationResult) -> float:
+        return cal.sigma if fixed else estimate_sigma(result, dof, options.loss, setup_sigma)[0]
+
+    def solve(scaled: Prior, sigma: float, x0: np.ndarray) -> CalibrationResult:
+        return _solve(cal.rig, data, observation, scaled, sigma, options, x0)
+
+    problem = Problem(cal.rig, data, observation=observation)
+    result, sigma, scale = evidence_refit(problem, prior, cal.result, solve, SIGMA_FLOOR * setup_sigma,
+                                          None if joint else rule)
+    source = cal.sigma_estimate.source if fixed else ("floor" if sigma <= SIGMA_FLOOR * setup_sigma * (1 + 1e-9)
+                                                      else ("evidence" if joint else "estimated"))
+    estimate = replace(cal.sigma_estimate, value=float(sigma), source=source,
+                       iterations=cal.sigma_estimate.iterations + scale.fits)
+    return replace(cal, result=result, sigma=float(sigma), sigma_estimate=estimate, prior_scale=scale)
 
 
 def estimate_sigma(result: CalibrationResult, dof: int, loss: str, setup_sigma: float) -> tuple[float, str]:
@@ -758,4 +808,4 @@ def calibrate_kind(rig: Rig, data, options: KindRunOptions = KindRunOptions(), t
 __all__ = ["SigmaEstimate", "estimate_sigma", "SIGMA_FLOOR", "KindRunOptions", "KindCalibration", "KindRun",
            "PoseOutlier", "PoseOutliers", "PlacementRow", "HeldOutResiduals", "FigureRow", "figure_rows", "set_figures",
            "fit", "pose_outliers", "placement_figures", "held_out_residuals", "calibrate_kind", "Split", "Rejection",
-           "fit_rejecting", "item_distances", "split_data", "held_out_observation"]
+           "fit_rejecting", "item_distances", "split_data", "held_out_observation", "scaled_by_evidence"]
