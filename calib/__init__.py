@@ -28,11 +28,12 @@ _MODULES = {
     "calib.model.urdf_writer": ("calibrated_urdf", "write_calibrated_urdf"),
     "calib.measurements.dataset": ("read_measurements", "write_measurements", "MeasurementSet"),
     "calib.measurements.simulation": ("simulate", "sample_poses"),
+    "calib.measurements.kinds.laser_screen": ("laser_screen", "LaserScreen"),
     "calib.estimators": ("calibrate", "METHODS", "CalibrationResult", "Prior", "LMOptions", "GaussNewtonOptions",
                          "EKFOptions", "OnlineOptions", "OnlineEKF"),
     "calib.analysis.identifiability": ("analyze", "AnalysisOptions", "IdentifiabilityReport", "check_identifiable"),
     "calib.analysis.auto_selection": ("select_base", "BaseSelection", "load_calibration_rig", "resolve_parameters"),
-    "calib.model.starter": ("starter_setup", "StarterOptions", "StarterSetup"),
+    "calib.measurements.starter": ("starter_setup", "StarterOptions", "StarterSetup"),
     "calib.analysis.pose_selection": ("select_poses", "SelectionOptions", "PoseSelection"),
     "calib.analysis.pose_pool": ("candidate_pool",),
     "calib.analysis.outliers": ("find_outliers", "reject_outliers"),
@@ -62,12 +63,13 @@ if TYPE_CHECKING:  # the same names, for IDEs and type checkers; at run time the
     from calib.estimators import (METHODS, CalibrationResult, EKFOptions, GaussNewtonOptions, LMOptions, OnlineEKF,
                                   OnlineOptions, Prior, calibrate)
     from calib.measurements.dataset import MeasurementSet, read_measurements, write_measurements
+    from calib.measurements.kinds.laser_screen import LaserScreen, laser_screen
     from calib.measurements.simulation import sample_poses, simulate
+    from calib.measurements.starter import StarterOptions, StarterSetup, starter_setup
     from calib.model.bundled import mybot_urdf
     from calib.model.noise import NoiseModel
     from calib.model.rig import Rig, load_rig
     from calib.model.setup_file import load_setup
-    from calib.model.starter import StarterOptions, StarterSetup, starter_setup
     from calib.model.urdf import load_robot
     from calib.model.urdf_writer import calibrated_urdf, write_calibrated_urdf
     from calib.report.outputs import calibration_outputs, output_names, study_outputs, write_outputs

@@ -25,6 +25,7 @@ from calib.cli import app
 from calib.measurements.dataset import read_measurements
 from calib.model.bundled import example_robot_data_dir
 from calib.model.rig import load_rig
+from calib.measurements.kinds.laser_screen import laser_screen
 
 ARMS = {
     "xarm7": ("xarm_description/urdf/xarm7.urdf", "link_eef"),
@@ -55,9 +56,9 @@ def one(arm: str, seed: int, poses: int, folder: Path) -> dict:
     data = read_measurements(csv, rig)
     q = data.q[np.isin(data.lines, results["split"]["testing_lines"])]
     calibrated = load_rig(out / f"{urdf.stem}_calibrated.urdf", out / f"{urdf.stem}_calibrated.toml")
-    true_spots = rig.spots(q, dk_true, check=False)
-    after = 1e3 * np.linalg.norm(calibrated.spots(q, check=False) - true_spots, axis=-1).mean()
-    nominal = 1e3 * np.linalg.norm(rig.spots(q, check=False) - true_spots, axis=-1).mean()
+    true_spots = laser_screen(rig).spots(q, dk_true, check=False)
+    after = 1e3 * np.linalg.norm(laser_screen(calibrated).spots(q, check=False) - true_spots, axis=-1).mean()
+    nominal = 1e3 * np.linalg.norm(laser_screen(rig).spots(q, check=False) - true_spots, axis=-1).mean()
     predicted = float(np.mean(list(results["sets"]["testing"]["predicted_model_error"].values())))
     fraction = float(re.search(r"measurable: ([0-9.]+)%", init).group(1))
     return {"arm": arm, "seed": seed, "measurable_pct": fraction, "parameters": len(rig.parameters),

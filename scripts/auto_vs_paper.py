@@ -21,6 +21,7 @@ from calib.measurements.simulation import sample_poses, simulate
 from calib.model.bundled import mybot_urdf
 from calib.model.rig import load_rig
 from calib.model.setup_file import parse_setup_text
+from calib.measurements.kinds.laser_screen import laser_screen
 
 
 def auto_rig(paper):
@@ -31,7 +32,7 @@ def auto_rig(paper):
 
 def held_out(rig, dk, truth, dk_true, q) -> float:
     """Mean model error [mm] at poses q."""
-    return 1e3 * float(np.linalg.norm(rig.spots(q, dk, check=False) - truth.spots(q, dk_true, check=False),
+    return 1e3 * float(np.linalg.norm(laser_screen(rig).spots(q, dk, check=False) - laser_screen(truth).spots(q, dk_true, check=False),
                                       axis=-1).mean())
 
 

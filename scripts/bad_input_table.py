@@ -48,7 +48,7 @@ def message(case) -> tuple[str, str]:
                 text, code = str(e), "1"
             else:  # pragma: no cover
                 text, code = "(no error)", "0"
-            if case.load == "rig":
+            if case.load in ("rig", "instrument"):
                 result = CliRunner().invoke(app, ["simulate", "--urdf", URDF, "--setup", SETUP, "--poses", "5",
                                                   "--out", "out.csv"])
                 cli = " ".join(result.output.split())

@@ -84,6 +84,7 @@ from calib.model.noise import NoiseModel  # noqa: E402
 from calib.study.paper_figures import CASES  # noqa: E402
 from calib.model.rig import load_rig  # noqa: E402
 from calib.measurements.simulation import simulate  # noqa: E402
+from calib.measurements.kinds.laser_screen import laser_screen
 
 
 def median_ms(fn, repeats: int) -> float:
@@ -292,9 +293,9 @@ def image_bench(repeats: int) -> dict:
     sim = simulate(rig, 1, np.random.default_rng(0), errors="paper")
     camera, layout, pose = setup_camera(rig, for_rendering=True)
     scene = screen_scene(camera, pose, layout, RenderOptions())
-    _, beams = rig.beams(sim.measurements.q, sim.dk_true)
+    _, beams = laser_screen(rig).beams(sim.measurements.q, sim.dk_true)
     image = render_spots(scene, sim.measurements.spots[0], beams[0], np.random.default_rng(1))
-    predicted = rig.spots(sim.measurements.q)[0]
+    predicted = laser_screen(rig).spots(sim.measurements.q)[0]
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "screen.jpg"
         path.write_bytes(encode(image, 95))
@@ -328,7 +329,7 @@ def room_image_bench(rig, sim, beams, predicted, repeats: int) -> dict:
     spec.loader.exec_module(study)
     camera, layout, pose = setup_camera(rig, for_rendering=True)
     scene = screen_scene(camera, pose, layout, RenderOptions(**{**study.ROOM, "wall": 0.3}))
-    origins, _ = rig.beams(sim.measurements.q, sim.dk_true)
+    origins, _ = laser_screen(rig).beams(sim.measurements.q, sim.dk_true)
     area = ScreenArea.from_center(rig.setup.screen.center, rig.setup.screen.size)
     options = ExtractionOptions.from_spec(rig.setup.spots)
     image = render_spots(scene, sim.measurements.spots[0], beams[0], np.random.default_rng(1),
@@ -470,9 +471,9 @@ def main() -> None:
         rig = load_rig(mybot_urdf())
         sim = simulate(rig, 150, np.random.default_rng(0), errors="paper", noise=NoiseModel("none"))
         q, dk = sim.measurements.q, sim.dk_true
-        out["jacobian_150_ms"] = median_ms(lambda: rig.spots_and_jacobian(q, dk), args.repeats)
+        out["jacobian_150_ms"] = median_ms(lambda: laser_screen(rig).spots_and_jacobian(q, dk), args.repeats)
         out["floor_150_ms"] = median_ms(floor(rig, q, dk), args.repeats)
-        out["spots_150_ms"] = median_ms(lambda: rig.spots(q, dk, check=False), args.repeats)
+        out["spots_150_ms"] = median_ms(lambda: laser_screen(rig).spots(q, dk, check=False), args.repeats)
         out["jacobian_over_floor"] = out["jacobian_150_ms"] / out["floor_150_ms"]
 
         per_case: dict = {}

@@ -45,6 +45,7 @@ from calib.measurements.simulation import simulate  # noqa: E402
 from calib.model.bundled import mybot_urdf  # noqa: E402
 from calib.model.noise import NoiseModel  # noqa: E402
 from calib.model.rig import load_rig  # noqa: E402
+from calib.measurements.kinds.laser_screen import laser_screen
 
 REFERENCE = {"spot_sigma_px": 4.0, "noise_255": 2.0, "k1": -0.1, "jpeg": 95}
 VARIANTS = [("spot_sigma_px", 2.0), ("spot_sigma_px", 8.0), ("noise_255", 1.0), ("noise_255", 4.0),
@@ -67,14 +68,14 @@ def run_setting(rig, setting: dict, n: int, seed: int, keep_image: bool = False)
     scene = screen_scene(camera, pose, layout, options)
     scene_s = time.perf_counter() - t
     sim = simulate(rig, n, np.random.default_rng(seed), errors="paper", noise=NoiseModel("none"))
-    _, beams = rig.beams(sim.measurements.q, sim.dk_true)
-    predicted = rig.spots(sim.measurements.q)
+    _, beams = laser_screen(rig).beams(sim.measurements.q, sim.dk_true)
+    predicted = laser_screen(rig).spots(sim.measurements.q)
     rng = np.random.default_rng(seed + 1)
     errors, rejected, wrong, times, example = [], {}, 0, [], None
     for i in range(n):
         gray = decode(encode(render_spots(scene, sim.true_spots[i], beams[i], rng), options.jpeg_quality))
         t = time.perf_counter()
-        r = extract_image(gray, camera, layout, rig.n_lasers, predicted[i])
+        r = extract_image(gray, camera, layout, len(rig.frame_names), predicted[i])
         times.append(time.perf_counter() - t)
         if not r.accepted:
             for code in r.reasons:
@@ -82,7 +83,7 @@ def run_setting(rig, setting: dict, n: int, seed: int, keep_image: bool = False)
             continue
         e = r.spots_screen - sim.true_spots[i]
         nearest = np.argmin(np.linalg.norm(r.spots_screen[:, None] - sim.true_spots[i][None], axis=-1), axis=1)
-        wrong += int(np.any(nearest != np.arange(rig.n_lasers)))
+        wrong += int(np.any(nearest != np.arange(len(rig.frame_names))))
         errors.append(e)
         if keep_image and example is None:
             example = (gray, r, sim.true_spots[i])
@@ -125,8 +126,8 @@ def room(rig, n: int, seed: int, per_laser_n: int) -> list[dict]:
         eo = ExtractionOptions.from_spec(spec, channel="red" if options.spot_bgr else spec.channel)
         m = per_laser_n if per_laser else n
         sim = simulate(rig, m, np.random.default_rng(seed), errors="paper", noise=NoiseModel("none"))
-        origins, beams = rig.beams(sim.measurements.q, sim.dk_true)
-        predicted = rig.spots(sim.measurements.q)
+        origins, beams = laser_screen(rig).beams(sim.measurements.q, sim.dk_true)
+        predicted = laser_screen(rig).spots(sim.measurements.q)
         rng = np.random.default_rng(seed + 1)
         mm_px = float(np.linalg.norm(pose.position - [0, *rig.setup.camera.look_at[1:]]) / camera.matrix[0, 0])
         out = {"scene": title, "poses": m, "per_laser": per_laser, "eligible": 0, "eligible_accepted": 0,
@@ -141,7 +142,7 @@ def room(rig, n: int, seed: int, per_laser_n: int) -> list[dict]:
             arm_m = [clear[int(p[1]), int(p[0])] * mm_px if ok else 0.0 for p, ok in zip(px, inside)]
             eligible = bool(area.inside_distance(truth).min() >= 0.02 and marker_distance(layout, truth).min() >= 0.05
                             and min(arm_m) >= 0.02)
-            groups = [[j] for j in range(rig.n_lasers)] if per_laser else [list(range(rig.n_lasers))]
+            groups = [[j] for j in range(len(rig.frame_names))] if per_laser else [list(range(len(rig.frame_names)))]
             found, ok, reasons = [], True, []
             for beams_in in groups:
                 image = render_spots(scene, truth[beams_in], beams[i, beams_in], rng, module_screen=origins[i, 0])
@@ -165,7 +166,7 @@ def room(rig, n: int, seed: int, per_laser_n: int) -> list[dict]:
             out["accepted"] += 1
             out["eligible_accepted"] += eligible
             nearest = np.argmin(np.linalg.norm(spots[:, None] - truth[None], axis=-1), axis=1)
-            out["wrong_labels"] += int(np.any(nearest != np.arange(rig.n_lasers)))
+            out["wrong_labels"] += int(np.any(nearest != np.arange(len(rig.frame_names))))
             e = (np.linalg.norm(spots - truth, axis=1) * 1e3).tolist()
             out["all_accepted_errors_mm"] += e
             if eligible:
@@ -229,12 +230,12 @@ def detections_figure(example, layout_path: Path, rig) -> None:
         ax.plot(*np.vstack([quad, quad[:1]]).T, color="lime", lw=1)
         ax.plot(*quad[0], "o", color="red", ms=3)
         ax.text(*quad.mean(axis=0), f"id {marker}", color="yellow", fontsize=8, ha="center", va="center")
-    for name, px in zip(rig.laser_names, result.spots_px):
+    for name, px in zip(rig.frame_names, result.spots_px):
         ax.plot(*px, "+", color="cyan", ms=14, mew=1.2)
         ax.text(px[0] + 60, px[1] - 60, name, color="cyan", fontsize=10)
     ax.set_axis_off()
     ax.set_title("rendered 4096x3000 JPEG-95 image; markers (red dot: corner 0) and labelled spots", fontsize=9)
-    for k, (name, px, yz, true) in enumerate(zip(rig.laser_names, result.spots_px, result.spots_screen, truth)):
+    for k, (name, px, yz, true) in enumerate(zip(rig.frame_names, result.spots_px, result.spots_screen, truth)):
         sub = fig.add_axes([0.68, 0.70 - 0.33 * k, 0.25, 0.24])
         c, r = int(px[0]), int(px[1])
         sub.imshow(gray[r - 20:r + 21, c - 20:c + 21], cmap="gray", extent=(c - 20.5, c + 20.5, r + 20.5, r - 20.5))
@@ -322,7 +323,7 @@ def end_to_end(poses: int, work: Path, seed: int, room: bool = False) -> dict:
         from calib.images.poses import read_pose_images
 
         pose_lines = list(read_pose_images(work / "img", load_rig(mybot_urdf()).joint_names,
-                                           load_rig(mybot_urdf()).laser_names).lines)
+                                           load_rig(mybot_urdf()).frame_names).lines)
         csv = work / "data_accepted.csv"
         csv.write_text("\n".join(head + [r for r, line in zip(rows, pose_lines) if line in ok]) + "\n")
     subprocess.run([*calib, "run", "--measurements", str(csv), "--out", str(work / "with_csv"),
@@ -341,17 +342,17 @@ def end_to_end(poses: int, work: Path, seed: int, room: bool = False) -> dict:
         if name == "with_images":  # lines are poses.csv lines: map them to the CSV's poses by joint values
             from calib.images.poses import read_pose_images
 
-            pi = read_pose_images(work / "img", rig.joint_names, rig.laser_names)
+            pi = read_pose_images(work / "img", rig.joint_names, rig.frame_names)
             qs = pi.q[np.isin(pi.lines, test)]
         else:
             qs = data.q[np.isin(data.lines, test)]
-        d = np.linalg.norm(rig.spots(qs, estimate, check=False) - rig.spots(qs, dk_true, check=False), axis=-1)
+        d = np.linalg.norm(laser_screen(rig).spots(qs, estimate, check=False) - laser_screen(rig).spots(qs, dk_true, check=False), axis=-1)
         out[name] = {"testing_after_vs_measured_mm": {l: res["sets"]["testing"]["after"][l]["mean"]
-                                                      for l in rig.laser_names},
+                                                      for l in rig.frame_names},
                      "testing_vs_true_mean_mm": float(d.mean() * 1e3), "accepted": res["sets"]["calibration"]["poses"]
                      + res["sets"]["testing"]["poses"]}
     out["ratio_vs_measured"] = {l: out["with_images"]["testing_after_vs_measured_mm"][l]
-                                / out["with_csv"]["testing_after_vs_measured_mm"][l] for l in rig.laser_names}
+                                / out["with_csv"]["testing_after_vs_measured_mm"][l] for l in rig.frame_names}
     out["ratio_vs_true"] = out["with_images"]["testing_vs_true_mean_mm"] / out["with_csv"]["testing_vs_true_mean_mm"]
     return out
 

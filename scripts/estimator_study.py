@@ -26,13 +26,14 @@ from calib.model.noise import NoiseModel  # noqa: E402
 from calib.study.paper_figures import CASES, TABLE_III, TABLE_IV  # noqa: E402
 from calib.model.rig import load_rig  # noqa: E402
 from calib.measurements.simulation import simulate  # noqa: E402
+from calib.measurements.kinds.laser_screen import laser_screen
 
 NOISE = NoiseModel("uniform", 0.002)
 
 
 def held_out(rig, sim, n, result):
     q = sim.measurements.q[n:]
-    return distance_stats(rig.spots(q, result.estimate, check=False), sim.true_spots[n:], rig.laser_names).mean * 1e3
+    return distance_stats(laser_screen(rig).spots(q, result.estimate, check=False), sim.true_spots[n:], rig.frame_names).mean * 1e3
 
 
 def noise_free(rig, seeds):

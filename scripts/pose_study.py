@@ -53,6 +53,7 @@ from calib.analysis.pose_selection import (PoolOptions, SelectionOptions, candid
                          without_poses)
 from calib.model.rig import load_rig  # noqa: E402
 from calib.measurements.simulation import sample_poses, simulate  # noqa: E402
+from calib.measurements.kinds.laser_screen import laser_screen
 
 ARMS = ("random", "random+MAP", "D", "D+MAP", "D-bayes+MAP", "I", "I+MAP", "I-bayes+MAP")
 """``X+MAP``: the poses of arm X, estimated with the prior; ``X-bayes+MAP``: poses chosen with the prior's
@@ -68,14 +69,14 @@ def measured_design(rig, pool, n, options, prior, reference, dk_true, replace: b
         The measurable poses (n of them unless the rounds run out) and the number of chosen poses lost.
     """
     chosen = select_poses(rig, pool, n, options, prior=prior, reference=reference).q
-    seen = rig.measurable(chosen, dk_true)
+    seen = laser_screen(rig).measurable(chosen, dk_true)
     kept, lost, tried = chosen[seen], int((~seen).sum()), chosen
     for _ in range(max_rounds if replace else 0):
         if len(kept) == n:
             break
         pool = without_poses(pool, tried)
         extra = select_poses(rig, pool, n - len(kept), options, prior=prior, reference=reference, given=kept).q
-        ok = rig.measurable(extra, dk_true)
+        ok = laser_screen(rig).measurable(extra, dk_true)
         kept, lost, tried = np.vstack([kept, extra[ok]]), lost + int((~ok).sum()), np.vstack([tried, extra])
     return kept, lost
 
@@ -89,7 +90,7 @@ def run_seed(seed: int, counts: tuple[int, ...], replace: bool = True, noise_dra
         streams = np.random.SeedSequence(seed).spawn(4)
         rng_pool, rng_ref, rng_test, rng_random = (np.random.default_rng(s) for s in streams)
         test = sample_poses(rig, N_TEST, rng_test, dk_true=dk_true)
-        true_test = rig.spots(test, dk_true)
+        true_test = laser_screen(rig).spots(test, dk_true)
         pool = candidate_pool(rig, rng_pool, PoolOptions(size=N_POOL))
         reference = candidate_pool(rig, rng_ref, PoolOptions(size=N_REFERENCE, robust_sigmas=0.0))
         random_q = sample_poses(rig, max(N_RANDOM, max(counts)), rng_random, dk_true=dk_true)
@@ -112,7 +113,7 @@ def run_seed(seed: int, counts: tuple[int, ...], replace: bool = True, noise_dra
                     for arm in arms:
                         res = calibrate(rig, sim.measurements, "lm", sigma=NOISE.sigma,
                                         prior=prior if arm.endswith("+MAP") else None)
-                        spots = rig.spots(test, res.estimate, check=False)
+                        spots = laser_screen(rig).spots(test, res.estimate, check=False)
                         errors[arm].append(np.linalg.norm(spots - true_test, axis=-1).mean())
                         converged[arm].append(res.converged)
                 for arm in arms:
@@ -207,7 +208,7 @@ def pool_losses(seed: int) -> tuple[float, float, int, int]:
         for k in (0.0, 2.0):
             pool = candidate_pool(rig, np.random.default_rng([seed, 99]), PoolOptions(size=N_POOL, robust_sigmas=k))
             design = select_poses(rig, pool, 30).q
-            out.append((float(np.mean(~rig.measurable(pool, dk_true))), int(np.sum(~rig.measurable(design, dk_true)))))
+            out.append((float(np.mean(~laser_screen(rig).measurable(pool, dk_true))), int(np.sum(~laser_screen(rig).measurable(design, dk_true)))))
         return out[0][0], out[1][0], out[0][1], out[1][1]
 
 

@@ -35,6 +35,7 @@ from calib.measurements.dataset import MeasurementSet  # noqa: E402
 from calib.analysis.outliers import find_outliers, reject_outliers  # noqa: E402
 from calib.model.rig import Rig, load_rig  # noqa: E402
 from calib.measurements.simulation import make_errors, sample_poses  # noqa: E402
+from calib.measurements.kinds.laser_screen import laser_screen
 
 
 @dataclass(frozen=True)
@@ -53,9 +54,9 @@ def make_trial(rig: Rig, seed: int, n_cal: int, n_test: int, fraction: float, lo
     rng = np.random.default_rng(seed)
     dk_true = make_errors(rig, "paper")
     q = sample_poses(rig, n_cal + n_test, rng, dk_true=dk_true)
-    true = rig.spots(q, dk_true)
+    true = laser_screen(rig).spots(q, dk_true)
     noisy = true[:n_cal] + rig.setup.noise.sample(rng, true[:n_cal].shape)
-    clean = MeasurementSet(rig.joint_names, rig.laser_names, q[:n_cal], noisy)
+    clean = MeasurementSet(rig.joint_names, rig.frame_names, q[:n_cal], noisy)
     flat = noisy.reshape(-1, 2).copy()
     k = int(round(fraction * len(flat)))
     moved = np.sort(rng.choice(len(flat), k, replace=False))
@@ -67,7 +68,7 @@ def make_trial(rig: Rig, seed: int, n_cal: int, n_test: int, fraction: float, lo
 
 def held_out_mm(rig: Rig, trial: Trial, dk: np.ndarray) -> float:
     """Mean distance between the model's spots and the true spots on the test poses [mm]."""
-    return 1e3 * float(np.linalg.norm(rig.spots(trial.q_test, dk, check=False) - trial.true_test, axis=-1).mean())
+    return 1e3 * float(np.linalg.norm(laser_screen(rig).spots(trial.q_test, dk, check=False) - trial.true_test, axis=-1).mean())
 
 
 def methods(rig: Rig) -> dict[str, Callable[[Trial], np.ndarray]]:
@@ -90,7 +91,7 @@ def methods(rig: Rig) -> dict[str, Callable[[Trial], np.ndarray]]:
 def detection(rig: Rig, trial: Trial) -> tuple[int, int, int]:
     """(true outliers found, false alarms, misses) of find_outliers after a Huber fit."""
     result = calibrate(rig, trial.dirty, options=LMOptions(loss="huber"), sigma=rig.setup.noise.sigma)
-    found = {o.pose * rig.n_lasers + rig.laser_names.index(o.beam) for o in find_outliers(result, trial.dirty).outliers}
+    found = {o.pose * len(rig.frame_names) + rig.frame_names.index(o.beam) for o in find_outliers(result, trial.dirty).outliers}
     truth = set(trial.moved.tolist())
     return len(found & truth), len(found - truth), len(truth - found)
 

@@ -19,6 +19,7 @@ from calib.model.noise import NoiseModel
 from calib.model.rig import load_rig
 from calib.model.setup_file import PriorSpec
 from calib.measurements.simulation import sample_poses, simulate
+from calib.measurements.kinds.laser_screen import laser_screen
 
 DEG = np.pi / 180
 
@@ -134,7 +135,7 @@ def test_base_setup_file_round_trip(mybot, full, q150, tmp_path):
     write_base_setup(full, names, out, comments=["test"])
     rig = load_rig(mybot_urdf(), out)
     assert rig.parameters.names == names and rig.setup.preset == "custom"
-    assert rig.screen.size.tolist() == mybot.screen.size.tolist()
+    assert laser_screen(rig).screen.size.tolist() == laser_screen(mybot).screen.size.tolist()
     with pytest.raises(OutputExists):
         write_base_setup(full, names, out)
     with pytest.raises(SetupError):
@@ -198,7 +199,7 @@ def test_map_estimate_is_stationary(mybot, few_pose_data, method):
     sim, noise = few_pose_data
     prior = Prior.from_spec(mybot)
     res = calibrate(mybot, sim.measurements, method, sigma=noise.sigma, prior=prior)
-    spots, J = mybot.spots_and_jacobian(sim.measurements.q, res.estimate)
+    spots, J = laser_screen(mybot).spots_and_jacobian(sim.measurements.q, res.estimate)
     r = (sim.measurements.spots - spots).ravel()
     data_grad = J.reshape(-1, 34).T @ r / noise.sigma**2
     grad = data_grad - (res.estimate - prior.mean) / prior.sigma**2

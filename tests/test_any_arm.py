@@ -20,6 +20,7 @@ from calib.cli import app
 from calib.measurements.dataset import read_measurements
 from calib.model.bundled import example_robot_data_dir
 from calib.model.rig import load_rig
+from calib.measurements.kinds.laser_screen import laser_screen
 
 ARMS = {  # name: (URDF under example-robot-data's robots/, mount link, poses)
     "xarm7": ("xarm_description/urdf/xarm7.urdf", "link_eef", 60),
@@ -46,7 +47,7 @@ def held_out(urdf, setup, csv, out) -> tuple[float, float]:
     q = data.q[test]
     stem = urdf.stem
     calibrated = load_rig(out / f"{stem}_calibrated.urdf", out / f"{stem}_calibrated.toml")
-    distance = np.linalg.norm(calibrated.spots(q, check=False) - rig.spots(q, dk_true, check=False), axis=-1)
+    distance = np.linalg.norm(laser_screen(calibrated).spots(q, check=False) - laser_screen(rig).spots(q, dk_true, check=False), axis=-1)
     spots = results["sets"]["spots"]
     row = next(r for r in spots["figures"] if r["set"] == "testing" and r["model"] == "calibrated")
     sigma_mm = 1e3 * spots["sigma"]["value_m"]

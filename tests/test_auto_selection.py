@@ -17,6 +17,7 @@ from calib.model.bundled import example_robot_data_dir, mybot_urdf
 from calib.model.noise import NoiseModel
 from calib.model.rig import load_rig
 from calib.model.setup_file import parse_setup_text
+from calib.measurements.kinds.laser_screen import laser_screen
 
 ROOT = Path(__file__).resolve().parent.parent
 DATA = Path(__file__).resolve().parent / "data"
@@ -32,7 +33,7 @@ def with_preset(path: Path, preset: str) -> str:
 
 def held_out_error(rig, dk, truth_rig, dk_true, q) -> float:
     """Mean distance [m] between the calibrated model's spots and the true spots at poses q."""
-    return float(np.mean(np.linalg.norm(rig.spots(q, dk, check=False) - truth_rig.spots(q, dk_true, check=False),
+    return float(np.mean(np.linalg.norm(laser_screen(rig).spots(q, dk, check=False) - laser_screen(truth_rig).spots(q, dk_true, check=False),
                                         axis=-1)))
 
 
@@ -59,7 +60,7 @@ def test_module_at_pitch_90_loses_nothing():
     q = sample_poses(rig, 40, np.random.default_rng(3))
     assert analyze(rig, q).rank == 22
     paper = rig.with_parameters(rig.parameter_set("paper"))
-    data = MeasurementSet(rig.joint_names, rig.laser_names, q, paper.spots(q, check=False))
+    data = MeasurementSet(rig.joint_names, rig.frame_names, q, laser_screen(paper).spots(q, check=False))
     with pytest.raises(IdentifiabilityError) as e:
         check_identifiable(paper, data)
     text = e.value.format()

@@ -26,6 +26,7 @@ from calib.errors import (FrameNotFound, IdentifiabilityError, InputError, Measu
 from calib.measurements.dataset import MeasurementSet, read_measurements
 from calib.model.rig import load_rig
 from calib.model.urdf import load_robot
+from calib.measurements.kinds.laser_screen import laser_screen
 
 URDF = "robot.urdf"
 SETUP = "robot.toml"
@@ -81,7 +82,8 @@ class Case:
         what: What is wrong, for people (the docs table).
         write: Writes the files into a folder; returns the line the error must
             name, or None.
-        load: ``rig`` (load_rig of robot.urdf + robot.toml), ``measurements``
+        load: ``rig`` (load_rig of robot.urdf + robot.toml), ``instrument`` (the laser module and screen of
+            that rig, :func:`~calib.measurements.kinds.laser_screen.laser_screen`), ``measurements``
             (read_measurements of poses.csv for MyBot), ``data`` (read
             poses.csv, then check_identifiable), ``images`` (read_pose_images
             of img/poses.csv for MyBot) or ``cli`` (the command ``argv``, with
@@ -114,10 +116,12 @@ def run(case: Case, root: Path) -> None:
     """Call the loader the case names on the files in ``root``."""
     if case.load == "rig":
         load_rig(root / URDF, root / SETUP)
+    elif case.load == "instrument":
+        laser_screen(load_rig(root / URDF, root / SETUP))
     elif case.load == "measurements":
         read_measurements(root / CSV, mybot_rig())
     elif case.load == "images":
-        read_pose_images(root / "img", mybot_rig().joint_names, mybot_rig().laser_names)
+        read_pose_images(root / "img", mybot_rig().joint_names, mybot_rig().frame_names)
     elif case.load == "cli":
         from typer.testing import CliRunner
 
@@ -207,7 +211,7 @@ def _unreachable_row() -> str:
 def _same_poses() -> str:
     q = np.tile(good_poses().q[0], (12, 1))
     q[:, 0] += np.linspace(-0.05, 0.05, 12)  # only j1 moves
-    return with_q(q, mybot_rig().spots(q))
+    return with_q(q, laser_screen(mybot_rig()).spots(q))
 
 
 MUKCA = "mukca"
@@ -406,10 +410,10 @@ CASES = [
     Case("setup", "a wrong number of laser rotations", rig_files(setup=MOUNT_SETUP), "rig", SetupError, SETUP,
          key="module.laser_rpy", contains=("must hold 3 rotations", "not 2")),
     Case("setup", "a screen that no beam of the nominal robot can reach (screen.xyz in mm)", rig_files(
-        setup=setup_edit("xyz = [0.0, 0.0, 0.0]", "xyz = [1000.0, 0.0, 0.0]")), "rig", SetupError, SETUP,
+        setup=setup_edit("xyz = [0.0, 0.0, 0.0]", "xyz = [1000.0, 0.0, 0.0]")), "instrument", SetupError, SETUP,
          key="screen", contains=("no beam of the nominal robot reaches the screen", "point away", "millimetres?")),
     Case("setup", "a screen that no beam can reach (beams land beside it)", rig_files(
-        setup=setup_edit("center = [0.3, -0.2]", "center = [20.0, -0.2]")), "rig", SetupError, SETUP, key="screen",
+        setup=setup_edit("center = [0.3, -0.2]", "center = [20.0, -0.2]")), "instrument", SetupError, SETUP, key="screen",
          contains=("land outside the screen area", "while the area is y in [18.5, 21.5] m")),
     Case("setup", "not valid TOML", rig_files(setup=setup_edit("[screen]", "[screen")), "rig", SetupError, SETUP,
          contains=("not valid TOML",)),

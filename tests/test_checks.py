@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 
 from calib.analysis.identifiability import analyze, check_identifiable, min_poses
-from calib.model.reach import check_reachable
+from calib.measurements.kinds.laser_screen import check_reachable, laser_screen
 from calib.errors import IdentifiabilityError
 from calib.measurements.dataset import MeasurementSet
 from calib.measurements.simulation import sample_poses
 
 
 def poses(rig, q: np.ndarray) -> MeasurementSet:
-    return MeasurementSet(rig.joint_names, rig.laser_names, q, rig.spots(q, check=False))
+    return MeasurementSet(rig.joint_names, rig.frame_names, q, laser_screen(rig).spots(q, check=False))
 
 
 def test_min_poses_is_p_over_2L(mybot):
@@ -23,8 +23,8 @@ def test_min_poses_is_p_over_2L(mybot):
 
 def test_reachable_fraction_is_repeatable(mybot):
     """MyBot's screen is reachable; the fraction of fully measurable poses is seeded."""
-    fraction = check_reachable(mybot)
-    assert 0.02 < fraction < 0.3 and check_reachable(mybot) == fraction
+    fraction = check_reachable(laser_screen(mybot))
+    assert 0.02 < fraction < 0.3 and check_reachable(laser_screen(mybot)) == fraction
 
 
 def test_twenty_varied_poses_identify_the_paper_model(mybot, rng):
@@ -60,7 +60,7 @@ def test_removing_the_named_parameters_restores_full_rank(mybot, rng):
 
 def test_no_poses(mybot):
     """An empty data set is refused with the minimum number of poses."""
-    empty = MeasurementSet(mybot.joint_names, mybot.laser_names, np.zeros((0, 7)), np.zeros((0, 3, 2)))
+    empty = MeasurementSet(mybot.joint_names, mybot.frame_names, np.zeros((0, 7)), np.zeros((0, 3, 2)))
     with pytest.raises(IdentifiabilityError) as e:
         check_identifiable(mybot, empty)
     assert e.value.min_poses == 6 and "0 poses give 0 equations" in e.value.format()
@@ -75,7 +75,7 @@ def test_panda_paper_preset_has_two_redundant_parameters(rng):
 
     setup = Path(__file__).resolve().parent.parent / "robots" / "panda" / "panda.toml"
     shipped = load_rig(example_robot_data_dir() / "panda_description/urdf/panda.urdf", setup)
-    assert check_reachable(shipped) > 0.01
+    assert check_reachable(laser_screen(shipped)) > 0.01
     panda = shipped.with_parameters(shipped.parameter_set("paper"))
     data = poses(panda, sample_poses(panda, 30, rng))
     report = analyze(panda, data.q)

@@ -13,6 +13,7 @@ from calib.cli import app
 from calib.model.bundled import example_robot_data_dir
 from calib.measurements.dataset import read_measurements
 from calib.model.rig import load_rig
+from calib.measurements.kinds.laser_screen import laser_screen
 
 runner = CliRunner()
 PANDA = (str(example_robot_data_dir() / "panda_description/urdf/panda.urdf"), "robots/panda/panda.toml")
@@ -67,12 +68,12 @@ def test_simulate_then_calibrate(tmp_path, robot):
     test = np.isin(measured.lines, results["split"]["testing_lines"])
     assert test.sum() == 30
     # the distances from the calibrated URDF's own nominal model (not the run's perturbed one), pose by pose
-    d = np.array([[math.hypot(*(spot - predicted)) for spot, predicted in zip(measured.spots[i], rig.spots(q[None])[0])]
+    d = np.array([[math.hypot(*(spot - predicted)) for spot, predicted in zip(measured.spots[i], laser_screen(rig).spots(q[None])[0])]
                   for i, q in zip(np.flatnonzero(test), measured.q[test])])
     # Gaussian noise of sigma 0.5 mm: E||n|| = 0.63 mm; the model error adds a little on top
     assert d.mean() < 0.0005 * 1.6
     after = next(f for f in next(iter(results["sets"].values()))["figures"] if f["set"] == "testing" and f["model"] == "calibrated")
-    assert all(abs(after[f"{l}_mean_mm"] - d[:, i].mean() * 1e3) < 1e-9 for i, l in enumerate(rig.laser_names))
+    assert all(abs(after[f"{l}_mean_mm"] - d[:, i].mean() * 1e3) < 1e-9 for i, l in enumerate(rig.frame_names))
 
 
 def test_default_run_reproduces_study(tmp_path):

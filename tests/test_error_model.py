@@ -15,6 +15,7 @@ from calib.model.setup_file import parse_setup_text
 from calib.model.transforms import homogeneous, matrix_rpy, origin_matrix, rot, rpy_matrix
 from calib.model.urdf import load_robot
 from calib.model.urdf_writer import calibrated_setup, calibrated_urdf
+from calib.measurements.kinds.laser_screen import laser_screen
 
 DATA = Path(__file__).resolve().parent / "data"
 
@@ -50,12 +51,12 @@ def test_jacobian_matches_finite_differences_at_singular_origins(gimbal, rng, er
     rig = gimbal.with_parameters(gimbal.parameter_set("full", error_model=error_model))
     q = sample_poses(rig, 3, rng)
     dk = rng.normal(0.0, 1e-3, len(rig.parameters))
-    _, J = rig.spots_and_jacobian(q, dk)
+    _, J = laser_screen(rig).spots_and_jacobian(q, dk)
     h = 1e-6
     for i in range(len(dk)):
         step = np.zeros_like(dk)
         step[i] = h
-        fd = (rig.spots(q, dk + step, check=False) - rig.spots(q, dk - step, check=False)) / (2 * h)
+        fd = (laser_screen(rig).spots(q, dk + step, check=False) - laser_screen(rig).spots(q, dk - step, check=False)) / (2 * h)
         np.testing.assert_allclose(J[:, :, i], fd.reshape(len(q), -1), atol=1e-6, rtol=1e-5)
 
 
@@ -85,7 +86,7 @@ def test_written_urdf_and_setup_reproduce_the_actual_origins(gimbal, tmp_path, r
     np.testing.assert_allclose(module_M, actual[-1], atol=1e-12)
     (tmp_path / "g.toml").write_text(calibrated_setup(rig, dk))
     q = sample_poses(rig, 5, rng, dk_true=dk)
-    np.testing.assert_allclose(load_rig(tmp_path / "g.urdf").spots(q), rig.spots(q, dk), atol=1e-12, rtol=0)
+    np.testing.assert_allclose(laser_screen(load_rig(tmp_path / "g.urdf")).spots(q), laser_screen(rig).spots(q, dk), atol=1e-12, rtol=0)
 
 
 @pytest.mark.parametrize("rpy", [(0.3, np.pi / 2, -0.2), (0.3, -np.pi / 2, -0.2), (0.0, np.pi, 0.0),

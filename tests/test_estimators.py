@@ -10,6 +10,7 @@ from calib.estimators import EKFOptions, OnlineOptions, Prior, Problem, calibrat
 from calib.estimators.ekf import information_step, literal_step
 from calib.model.noise import NoiseModel
 from calib.measurements.simulation import simulate
+from calib.measurements.kinds.laser_screen import laser_screen
 
 CLEAN = NoiseModel("none")
 PAPER_NOISE = NoiseModel("uniform", 0.002)
@@ -130,8 +131,8 @@ def test_accuracy_matches_cramer_rao(mybot):
             cal = sim.measurements.subset(np.arange(n))
             r = calibrate(mybot, cal, "lm", sigma=PAPER_NOISE.sigma)
             q_test = sim.measurements.q[n:]
-            actual = distance_stats(mybot.spots(q_test, r.estimate, check=False), sim.true_spots[n:],
-                                    mybot.laser_names).mean
+            actual = distance_stats(laser_screen(mybot).spots(q_test, r.estimate, check=False), sim.true_spots[n:],
+                                    mybot.frame_names).mean
             ratios[n].append((actual, predicted_mean(mybot, q_test, r.estimate, r.covariance)))
     for n, pairs in ratios.items():
         actual = np.mean([a for a, _ in pairs])
@@ -149,11 +150,11 @@ def test_robust_loss_resists_outliers(mybot):
     flat[bad] += rng.uniform(0.02, 0.05, (15, 1)) * rng.choice([-1, 1], (15, 2))
     from calib.estimators import LMOptions
     from calib.measurements.dataset import MeasurementSet
-    dirty = MeasurementSet(mybot.joint_names, mybot.laser_names, sim.measurements.q, spots)
+    dirty = MeasurementSet(mybot.joint_names, mybot.frame_names, sim.measurements.q, spots)
     ls = calibrate(mybot, dirty, "lm", sigma=PAPER_NOISE.sigma)
     hub = calibrate(mybot, dirty, "lm", sigma=PAPER_NOISE.sigma, options=LMOptions(loss="huber"))
     q = sim.measurements.q
-    err = lambda r: np.linalg.norm(mybot.spots(q, r.estimate, check=False) - sim.true_spots, axis=-1).mean()
+    err = lambda r: np.linalg.norm(laser_screen(mybot).spots(q, r.estimate, check=False) - sim.true_spots, axis=-1).mean()
     assert err(hub) < 0.5 * err(ls)
     assert hub.extra["weights"].shape == (100, 3, 2)
 

@@ -13,6 +13,7 @@ from calib.images.labels import assign
 from calib.images.render import render_spots, screen_scene
 from calib.measurements.simulation import simulate
 from tests.image_helpers import beams, small_rig, small_scene
+from calib.measurements.kinds.laser_screen import laser_screen
 
 SPOTS = np.array([[-0.5, 0.6], [0.2, -0.8], [1.1, 0.1]])
 
@@ -34,10 +35,10 @@ def draw(spots=SPOTS, directions=None, seed=0, **render):
 def mybot_images(n=20):
     rig = small_rig()
     sim = simulate(rig, n, np.random.default_rng(3), errors="paper", noise=None)
-    _, directions = rig.beams(sim.measurements.q, sim.dk_true)
+    _, directions = laser_screen(rig).beams(sim.measurements.q, sim.dk_true)
     rng = np.random.default_rng(4)
     images = [render_spots(small_scene(), sim.true_spots[i], directions[i], rng) for i in range(n)]
-    return sim, images, rig.spots(sim.measurements.q)
+    return sim, images, laser_screen(rig).spots(sim.measurements.q)
 
 
 def test_accurate_and_rightly_labelled_on_mybot():

@@ -10,6 +10,7 @@ import pytest
 from calib.images.render import look_at, render_spots
 from calib.images.spots import refine
 from tests.image_helpers import beams, small_rig, small_scene
+from calib.measurements.kinds.laser_screen import laser_screen
 
 
 def test_pixel_centres_project_back_onto_themselves():
@@ -140,8 +141,8 @@ def test_pipeline_on_our_room_scene_per_laser_and_combined():
     area = ScreenArea.from_center(rig.setup.screen.center, rig.setup.screen.size)
     options = ExtractionOptions.from_spec(rig.setup.spots)
     sim = simulate(rig, 8, np.random.default_rng(11), errors="paper", noise=None)
-    origins, directions = rig.beams(sim.measurements.q, sim.dk_true)
-    predicted = rig.spots(sim.measurements.q)
+    origins, directions = laser_screen(rig).beams(sim.measurements.q, sim.dk_true)
+    predicted = laser_screen(rig).spots(sim.measurements.q)
     rng = np.random.default_rng(12)
     accepted = {True: 0, False: 0}
     for i in range(8):

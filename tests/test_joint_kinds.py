@@ -14,6 +14,7 @@ from calib.estimators import calibrate
 from calib.model.noise import NoiseModel
 from calib.model.rig import load_rig
 from calib.measurements.simulation import sample_poses, simulate
+from calib.measurements.kinds.laser_screen import laser_screen
 
 DATA = Path(__file__).resolve().parent / "data"
 
@@ -37,7 +38,7 @@ def test_prismatic_moves_spots_along_its_axis(kinds):
     """Sliding the prismatic joint by s moves every laser origin by s along its axis."""
     q = np.zeros((2, 3))
     q[1, 1] = 0.1
-    p, _ = kinds.beams(q)
+    p, _ = laser_screen(kinds).beams(q)
     np.testing.assert_allclose(p[1] - p[0], np.tile([0.0, 0.06, 0.08], (3, 1)), atol=1e-12)
 
 
@@ -46,12 +47,12 @@ def test_jacobian_matches_finite_differences(kinds, rng):
     q = sample_poses(kinds, 4, rng)
     q[0, 2] = 2.5  # a continuous joint beyond any revolute range: still fine for the model
     dk = rng.normal(0.0, 1e-3, len(kinds.parameters))
-    _, J = kinds.spots_and_jacobian(q, dk)
+    _, J = laser_screen(kinds).spots_and_jacobian(q, dk)
     h = 1e-6
     for i in range(len(dk)):
         step = np.zeros_like(dk)
         step[i] = h
-        fd = (kinds.spots(q, dk + step, check=False) - kinds.spots(q, dk - step, check=False)) / (2 * h)
+        fd = (laser_screen(kinds).spots(q, dk + step, check=False) - laser_screen(kinds).spots(q, dk - step, check=False)) / (2 * h)
         np.testing.assert_allclose(J[:, :, i], fd.reshape(len(q), -1), atol=1e-6, rtol=1e-5)
 
 

@@ -62,7 +62,7 @@ def test_sockets_scene_draws_fk_points_and_centres(mukca):
     recorder = viz.record(scene)
     placed, objects = _transforms(recorder), _objects(recorder)
     fk = sockets.SocketObservation(rig, train).points(np.zeros(len(rig.parameters)))
-    assert rig.screen is None  # no screen: the scene frame is the URDF root frame
+    assert rig.setup.screen is None  # no screen: the scene frame is the URDF root frame
     colours = set()
     for place in ("backleft", "frontright"):
         for sock in ("0", "1"):

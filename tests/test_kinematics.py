@@ -11,15 +11,16 @@ from calib.model.bundled import example_robot_data_dir, mukca_panda_dir, mybot_u
 from calib.model.chain import cross, skew
 from calib.model.rig import load_rig
 from calib.model.urdf import load_robot
+from calib.measurements.kinds.laser_screen import laser_screen
 
 
 def fd_jacobian(rig, q, dk, h=1e-6):
     """Central differences of the spots with respect to dk: (n, 2L, p)."""
-    J = np.zeros((len(q), 2 * rig.n_lasers, len(dk)))
+    J = np.zeros((len(q), 2 * len(rig.frame_names), len(dk)))
     for k in range(len(dk)):
         e = np.zeros(len(dk))
         e[k] = h
-        J[:, :, k] = ((rig.spots(q, dk + e, check=False) - rig.spots(q, dk - e, check=False)) / (2 * h)).reshape(len(q), -1)
+        J[:, :, k] = ((laser_screen(rig).spots(q, dk + e, check=False) - laser_screen(rig).spots(q, dk - e, check=False)) / (2 * h)).reshape(len(q), -1)
     return J
 
 
@@ -28,10 +29,10 @@ def check_jacobian(rig, seed):
     lo, hi = rig.sampling_ranges.T
     for _ in range(3):
         q = rng.uniform(lo, hi, (4, len(lo)))
-        q = q[rig.measurable(q)][:2] if rig.measurable(q).any() else q[:2]
+        q = q[laser_screen(rig).measurable(q)][:2] if laser_screen(rig).measurable(q).any() else q[:2]
         dk = rng.normal(0, 1, len(rig.parameters)) * rig.parameters.scale(0.01, np.deg2rad(1))
-        spots, J = rig.spots_and_jacobian(q, dk)
-        np.testing.assert_allclose(spots, rig.spots(q, dk, check=False), atol=1e-15)
+        spots, J = laser_screen(rig).spots_and_jacobian(q, dk)
+        np.testing.assert_allclose(spots, laser_screen(rig).spots(q, dk, check=False), atol=1e-15)
         J_fd = fd_jacobian(rig, q, dk)
         rel = np.abs(J - J_fd).max() / np.abs(J_fd).max()
         assert rel < 1e-6, rel
@@ -133,7 +134,7 @@ def test_jac1_is_pinocchio_frame_jacobian(mybot, rng):
     """Jac1 equals pin.getFrameJacobian(LOCAL_WORLD_ALIGNED) of each laser frame, and Jac2·Jac1 is J."""
     import pinocchio as pin
 
-    from calib.model.screen import jac2
+    from calib.measurements.screen import jac2
 
     q = rng.uniform(-0.5, 0.5, (3, 7))
     dk = rng.normal(0, 0.01, 34)
@@ -145,7 +146,7 @@ def test_jac1_is_pinocchio_frame_jacobian(mybot, rng):
         for j, fid in enumerate(m.frame_ids):
             ref = pin.getFrameJacobian(m.model, m.data, fid, pin.LOCAL_WORLD_ALIGNED)[:, m._dk_cols]
             np.testing.assert_allclose(jac1[i, j], ref, atol=1e-14)
-    _, J = mybot.spots_and_jacobian(q, dk)
+    _, J = laser_screen(mybot).spots_and_jacobian(q, dk)
     np.testing.assert_allclose(J, (jac2(p, z) @ jac1).reshape(3, 6, 34), atol=1e-13)
 
 

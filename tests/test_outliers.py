@@ -49,7 +49,7 @@ def test_robust_fit_flags_exactly_the_moved_spots(mybot, contaminated):
     sim, data, moved = contaminated
     result = calibrate(mybot, data, options=LMOptions(loss="huber"), sigma=mybot.setup.noise.sigma)
     report = find_outliers(result, data)
-    found = {o.pose * mybot.n_lasers + mybot.laser_names.index(o.beam) for o in report.outliers}
+    found = {o.pose * len(mybot.frame_names) + mybot.frame_names.index(o.beam) for o in report.outliers}
     assert found == set(moved.tolist())
     for o in report.outliers:
         assert 15.0 < o.distance_mm < 55.0 and o.sigmas > THRESHOLD and o.line is None
@@ -70,7 +70,7 @@ def test_outliers_carry_file_lines(mybot, contaminated, tmp_path):
     back = read_measurements(path, mybot)
     result = calibrate(mybot, back, options=LMOptions(loss="cauchy"), sigma=mybot.setup.noise.sigma)
     report = find_outliers(result, back)
-    assert len(report) == np.count_nonzero(moved < 40 * mybot.n_lasers)
+    assert len(report) == np.count_nonzero(moved < 40 * len(mybot.frame_names))
     for o in report.outliers:
         assert o.line == o.pose + 4  # two comments and the header come first
         assert report.rows()[0].keys() == {"pose", "line", "beam", "residual_mm", "sigmas"}
@@ -81,7 +81,7 @@ def test_rejection_drops_the_bad_poses_and_recovers(mybot, contaminated):
     sim, data, moved = contaminated
     outcome = reject_outliers(mybot, data)
     assert outcome.stable and outcome.rounds >= 2
-    assert set(outcome.rejected.tolist()) == set((moved // mybot.n_lasers).tolist())
+    assert set(outcome.rejected.tolist()) == set((moved // len(mybot.frame_names)).tolist())
     assert len(outcome.kept) + len(outcome.rejected) == len(data)
     ls = calibrate(mybot, data)
     err = lambda dk: np.linalg.norm(dk - sim.dk_true)  # noqa: E731
@@ -117,8 +117,8 @@ def test_one_sigma_with_outliers(mybot, contaminated):
     assert plain.sigma > 3 * mybot.setup.noise.sigma
     assert run.calibration.sigma == run.outliers.sigma == pytest.approx(mybot.setup.noise.sigma, rel=0.15)
     assert run.result.std == pytest.approx(plain.std * run.result.sigma / plain.sigma, rel=0.05)
-    assert {o.pose for o in run.outliers.poses} == {int(m) // mybot.n_lasers for m in moved}
-    assert all(o.item in mybot.laser_names for o in run.outliers.poses)
+    assert {o.pose for o in run.outliers.poses} == {int(m) // len(mybot.frame_names) for m in moved}
+    assert all(o.item in mybot.frame_names for o in run.outliers.poses)
 
 
 def test_the_run_rejects_the_moved_spots(mybot, contaminated):
@@ -128,7 +128,7 @@ def test_the_run_rejects_the_moved_spots(mybot, contaminated):
 
     _, data, moved = contaminated
     run = calibrate_kind(mybot, data, KindRunOptions(reject=True))
-    bad = {int(m) // mybot.n_lasers for m in moved}
+    bad = {int(m) // len(mybot.frame_names) for m in moved}
     assert set(run.rejection.rejected.tolist()) == bad and run.rejection.stable
     assert len(run.data) == len(data) - len(bad) and len(run.outliers) == 0
     assert run.calibration.sigma == pytest.approx(mybot.setup.noise.sigma, rel=0.15)

@@ -14,6 +14,7 @@ from calib.files import OutputExists
 from calib.analysis.pose_selection import (PoolOptions, SelectionOptions, candidate_pool, design_value, information_blocks,
                          prior_information, reference_weight, select_poses)
 from calib.measurements.dataset import read_poses, write_poses
+from calib.measurements.kinds.laser_screen import laser_screen
 
 
 @pytest.fixture(scope="module")
@@ -35,9 +36,9 @@ def test_pool_is_measurable_with_margins(mybot):
     """Pool poses are measurable, keep the screen margin and the joint-limit margin."""
     opts = PoolOptions(size=200, screen_margin=0.2, limit_margin=0.05, robust_sigmas=0.0)
     q = candidate_pool(mybot, np.random.default_rng(0), opts)
-    assert q.shape == (200, 7) and np.all(mybot.measurable(q))
-    lo, hi = mybot.screen.bounds[:, 0] + 0.2, mybot.screen.bounds[:, 1] - 0.2
-    spots = mybot.spots(q)
+    assert q.shape == (200, 7) and np.all(laser_screen(mybot).measurable(q))
+    lo, hi = laser_screen(mybot).screen.bounds[:, 0] + 0.2, laser_screen(mybot).screen.bounds[:, 1] - 0.2
+    spots = laser_screen(mybot).spots(q)
     assert np.all((spots >= lo) & (spots <= hi))
     ranges = mybot.sampling_ranges
     assert np.all(q >= ranges[:, 0] + 0.05) and np.all(q <= ranges[:, 1] - 0.05)
@@ -48,7 +49,7 @@ def test_robust_pool_survives_the_actual_errors(mybot):
     dk = mybot.parameters.paper_errors()
     plain = candidate_pool(mybot, np.random.default_rng(1), PoolOptions(size=1000, robust_sigmas=0.0))
     robust = candidate_pool(mybot, np.random.default_rng(1), PoolOptions(size=1000))
-    lost_plain, lost_robust = np.mean(~mybot.measurable(plain, dk)), np.mean(~mybot.measurable(robust, dk))
+    lost_plain, lost_robust = np.mean(~laser_screen(mybot).measurable(plain, dk)), np.mean(~laser_screen(mybot).measurable(robust, dk))
     assert lost_robust < 0.3 * lost_plain and lost_robust < 0.02
 
 
@@ -156,7 +157,7 @@ def test_cli_poses_matches_api(mybot, tmp_path):
     pool = candidate_pool(mybot, rng, PoolOptions(size=300))
     expected = select_poses(mybot, pool, 8)
     np.testing.assert_array_equal(read_poses(out, mybot), expected.q)
-    assert np.all(mybot.measurable(read_poses(out, mybot)))
+    assert np.all(laser_screen(mybot).measurable(read_poses(out, mybot)))
     again = CliRunner().invoke(app, args, catch_exceptions=False)
     assert again.exit_code == 2  # refuses to overwrite without --force
     bad = CliRunner().invoke(app, ["poses", "--count", "3", "--criterion", "x"], catch_exceptions=False)

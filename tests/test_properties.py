@@ -24,7 +24,7 @@ from calib.errors import InputError, MeasurementFileError, SetupError, UrdfError
 from calib.measurements.dataset import MeasurementSet, columns_for, parse_measurements, read_measurements
 from calib.model.rig import build_rig, load_rig
 from calib.model.urdf import load_robot
-from calib.model.screen import BEHIND, OK, OUTSIDE, Screen, classify, intersect, jac2
+from calib.measurements.screen import BEHIND, OK, OUTSIDE, Screen, classify, intersect, jac2
 from calib.model.setup_file import load_setup, parse_setup_text
 
 settings.register_profile("calib-quick", max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -7,6 +7,7 @@ import pytest
 
 from calib.errors import NotMeasurable
 from calib.model.transforms import origin_matrix, rot
+from calib.measurements.kinds.laser_screen import laser_screen
 
 DEG = np.pi / 180
 
@@ -16,7 +17,7 @@ def test_reproduces_shared_vectors(mybot, paper_vectors):
     assert len(paper_vectors) >= 4
     for errors, q, expected in paper_vectors:
         dk = mybot.parameters.paper_errors() if errors == "paper" else None
-        spots = mybot.spots(q[None], dk, check=False)[0]
+        spots = laser_screen(mybot).spots(q[None], dk, check=False)[0]
         np.testing.assert_allclose(spots, expected, atol=1e-12, rtol=0)
 
 
@@ -24,11 +25,11 @@ def test_zero_pose_by_hand(mybot):
     """At q = 0 the arm hangs along -Z0 from its base at x = -1 and the beams fan out by tan(30 deg)."""
     # By hand: z1 = Rx(-90 deg) e_z = +Y0 carries d2 = 0.1; z3, z5 and x7 point along -Z0 and carry
     # d4 + d6 + a_LM = 0.45; the module's z axis is +X0, 1 m from the screen.
-    p, z = mybot.beams(np.zeros((1, 7)))
+    p, z = laser_screen(mybot).beams(np.zeros((1, 7)))
     np.testing.assert_allclose(p[0], [[-1.0, 0.1, -0.45]] * 3, atol=1e-12)
     t = np.tan(30 * DEG)
     expected = [[0.1 - t, -0.45], [0.1, -0.45 - t], [0.1 + t, -0.45]]
-    np.testing.assert_allclose(mybot.spots(np.zeros((1, 7)))[0], expected, atol=1e-12)
+    np.testing.assert_allclose(laser_screen(mybot).spots(np.zeros((1, 7)))[0], expected, atol=1e-12)
 
 
 def test_fk_matches_literal_product(mybot, rng):
@@ -48,7 +49,7 @@ def test_fk_matches_literal_product(mybot, rng):
     L = np.eye(4)
     L[:3, :3] = rot("x", -30 * DEG)
     T = T @ L
-    p, z = mybot.beams(q[None], dk)
+    p, z = laser_screen(mybot).beams(q[None], dk)
     np.testing.assert_allclose(p[0, 0], T[:3, 3], atol=1e-13)
     np.testing.assert_allclose(z[0, 0], T[:3, 2], atol=1e-13)
 
@@ -67,10 +68,10 @@ def test_paper_parameter_order(mybot):
 def test_nominal_model_not_mutated(mybot, rng):
     """Building perturbed models leaves the nominal spots unchanged."""
     q = rng.uniform(-0.3, 0.3, (4, 7))
-    before = mybot.spots(q, check=False)
+    before = laser_screen(mybot).spots(q, check=False)
     mybot.perturbed_model(mybot.parameters.paper_errors())
     mybot.pinocchio_model(rng.normal(0, 0.01, 34))
-    np.testing.assert_array_equal(mybot.spots(q, check=False), before)
+    np.testing.assert_array_equal(laser_screen(mybot).spots(q, check=False), before)
 
 
 def test_perturbed_model_matches_virtual_joints(mybot, rng):
@@ -79,7 +80,7 @@ def test_perturbed_model_matches_virtual_joints(mybot, rng):
     dk = rng.normal(0, 0.01, 34)
     model = mybot.perturbed_model(dk)
     p, z = model.beams(q, np.zeros(0))
-    p2, z2 = mybot.beams(q, dk)
+    p2, z2 = laser_screen(mybot).beams(q, dk)
     np.testing.assert_allclose(p, p2, atol=1e-14)
     np.testing.assert_allclose(z, z2, atol=1e-14)
 
@@ -88,15 +89,15 @@ def test_unmeasurable_pose_named(mybot):
     """A pose whose beams miss the screen raises NotMeasurable naming the pose and beam."""
     q = np.zeros((2, 7))
     q[1, 0] = -np.pi  # j1 turned half way: the module faces away from the screen
-    assert mybot.measurable(q).tolist() == [True, False]
+    assert laser_screen(mybot).measurable(q).tolist() == [True, False]
     with pytest.raises(NotMeasurable) as e:
-        mybot.spots(q)
-    assert e.value.pose == 1 and e.value.beam in mybot.laser_names
+        laser_screen(mybot).spots(q)
+    assert e.value.pose == 1 and e.value.beam in mybot.frame_names
 
 
 def test_shape_errors(mybot):
     """Wrong shapes of q and dk are refused with their expected shape."""
     with pytest.raises(ValueError, match=r"\(n, 7\)"):
-        mybot.spots(np.zeros((1, 6)))
+        laser_screen(mybot).spots(np.zeros((1, 6)))
     with pytest.raises(ValueError, match=r"\(34,\)"):
-        mybot.spots(np.zeros((1, 7)), np.zeros(33))
+        laser_screen(mybot).spots(np.zeros((1, 7)), np.zeros(33))

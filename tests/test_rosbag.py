@@ -212,7 +212,7 @@ def test_images_and_poses_csv_for_calib_spots(tmp_path, mybot):
                                       "--images", "/camera/image_raw", "--images-out", str(tmp_path / "img")])
     assert result.exit_code == 0, result.output
     import cv2
-    poses = read_pose_images(tmp_path / "img", mybot.joint_names, mybot.laser_names)
+    poses = read_pose_images(tmp_path / "img", mybot.joint_names, mybot.frame_names)
     assert len(poses) == 5 and np.abs(poses.q - q).max() < 1e-4
     for qi, (name,) in zip(q, poses.images):
         assert np.array_equal(cv2.imread(str(tmp_path / "img" / name), cv2.IMREAD_GRAYSCALE), view(qi))

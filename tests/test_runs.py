@@ -16,6 +16,7 @@ from calib.runs.kinds import KindRun, KindRunOptions, calibrate_kind, split_data
 from calib.runs.study import StudyRun, paper_study
 from calib.study.figures import BeamStats, Share, Spread, StudyFigures, aggregate
 from calib.study.trials import StudyOptions
+from calib.measurements.kinds.laser_screen import laser_screen
 
 SMALL = StudyOptions(seed=4, trials=2, n_poses=30, cases=(10, 30))
 
@@ -104,14 +105,14 @@ def test_calibration_run_steps_and_figures(calibration, mybot):
     after, before = np.zeros((15, 3)), np.zeros((15, 3))
     for row, i in enumerate(range(len(run.test))):
         q = run.test.q[i:i + 1]
-        predicted = run.base.spots(q, run.result.dk, check=False)[0]
-        nominal = mybot.spots(q, check=False)[0]
+        predicted = laser_screen(run.base).spots(q, run.result.dk, check=False)[0]
+        nominal = laser_screen(mybot).spots(q, check=False)[0]
         for beam in range(3):
             measured = run.test.spots[i, beam]
             after[row, beam] = math.hypot(*(measured - predicted[beam]))
             before[row, beam] = math.hypot(*(measured - nominal[beam]))
     cal, nominal = _row(run, "testing", "calibrated"), _row(run, "testing", "registration only")
-    for beam, name in enumerate(mybot.laser_names):
+    for beam, name in enumerate(mybot.frame_names):
         assert cal[f"{name}_mean_mm"] == pytest.approx(1e3 * after[:, beam].mean(), rel=1e-12)
         assert nominal[f"{name}_mean_mm"] == pytest.approx(1e3 * before[:, beam].mean(), rel=1e-12)
     assert cal["rms_mm"] == pytest.approx(1e3 * np.sqrt(np.mean(after**2)), rel=1e-12)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from calib.model.screen import BEHIND, GRAZING, OK, OUTSIDE, Screen, classify, intersect, jac2
+from calib.measurements.screen import BEHIND, GRAZING, OK, OUTSIDE, Screen, classify, intersect, jac2
 
 
 def _beam(rng):

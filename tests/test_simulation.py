@@ -6,6 +6,7 @@ import numpy as np
 
 from calib.model.noise import NoiseModel, parse_noise
 from calib.measurements.simulation import make_errors, sample_poses, simulate
+from calib.measurements.kinds.laser_screen import laser_screen
 
 
 def test_sampling_reproducible(mybot):
@@ -21,7 +22,7 @@ def test_sampled_poses_measurable_for_nominal_and_actual(mybot):
     """Every sampled pose is measurable for the nominal and for the actual robot, within the joint ranges."""
     dk = mybot.parameters.paper_errors()
     q = sample_poses(mybot, 100, np.random.default_rng(1), dk_true=dk)
-    assert mybot.measurable(q).all() and mybot.measurable(q, dk).all()
+    assert laser_screen(mybot).measurable(q).all() and laser_screen(mybot).measurable(q, dk).all()
     lo, hi = mybot.sampling_ranges.T
     assert np.all((q >= lo) & (q <= hi))
 
@@ -34,7 +35,7 @@ def test_paper_errors_and_noise(mybot):
     sim = simulate(mybot, 150, np.random.default_rng(2), errors="paper", noise=NoiseModel("uniform", 0.002))
     n = sim.measurements.spots - sim.true_spots
     assert np.abs(n).max() <= 0.002 and abs(n.std() - 0.002 / np.sqrt(3)) < 1e-4
-    np.testing.assert_allclose(sim.true_spots, mybot.spots(sim.measurements.q, dk), atol=0)
+    np.testing.assert_allclose(sim.true_spots, laser_screen(mybot).spots(sim.measurements.q, dk), atol=0)
 
 
 def test_random_errors_bounded(mybot):

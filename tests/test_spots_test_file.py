@@ -13,6 +13,7 @@ from calib.measurements.dataset import read_measurements
 from calib.model.rig import load_rig
 from calib.model.bundled import mybot_urdf
 from calib.runs.kinds import calibrate_kind
+from calib.measurements.kinds.laser_screen import laser_screen
 
 
 def test_spots_held_out_file(tmp_path):
@@ -29,10 +30,10 @@ def test_spots_held_out_file(tmp_path):
     rig = load_rig(mybot_urdf())
     run = calibrate_kind(rig, read_measurements(train, rig), test=read_measurements(test, rig))
     held = read_measurements(test, rig)
-    after = np.linalg.norm(run.base.spots(held.q, run.result.dk, check=False) - held.spots, axis=-1)
+    after = np.linalg.norm(laser_screen(run.base).spots(held.q, run.result.dk, check=False) - held.spots, axis=-1)
     row = next(f.figures for f in run.figures if f.set == "testing" and f.model == "calibrated")
     assert run.testing.poses == 20
-    assert np.allclose([row[f"{l}_mean_mm"] for l in rig.laser_names], 1e3 * after.mean(axis=0), rtol=1e-12)
+    assert np.allclose([row[f"{l}_mean_mm"] for l in rig.frame_names], 1e3 * after.mean(axis=0), rtol=1e-12)
     json_row = next(f for f in next(iter(d["sets"].values()))["figures"] if f["set"] == "testing" and f["model"] == "calibrated")
     assert json_row["l1_mean_mm"] == row["l1_mean_mm"] and json_row["predicted_rms_mm"] > 0
     r = runner.invoke(app, ["run", "--measurements", str(train), "--test", str(test), "--test-fraction", "0.2",

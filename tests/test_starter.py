@@ -1,4 +1,4 @@
-"""calib init (calib.model.starter) and the behaviours a new arm meets first: noise, meshes, columns, messages."""
+"""calib init (calib.measurements.starter) and the behaviours a new arm meets first: noise, meshes, columns, messages."""
 
 from __future__ import annotations
 
@@ -17,8 +17,9 @@ from calib.measurements.dataset import parse_measurements
 from calib.measurements.simulation import sample_poses
 from calib.model.bundled import example_robot_data_dir
 from calib.model.rig import load_rig
-from calib.model.starter import StarterOptions, approach_axis, detect_axis, starter_setup
+from calib.measurements.starter import StarterOptions, approach_axis, detect_axis, starter_setup
 from calib.model.urdf import load_robot
+from calib.measurements.kinds.laser_screen import laser_screen
 
 ERD = example_robot_data_dir()
 KINOVA = ERD / "kinova_description/robots/kinova.urdf"
@@ -122,7 +123,7 @@ def test_simulate_uses_the_setup_noise_and_the_flag_overrides(gimbal_files, tmp_
         assert truth["noise"] == expected
         data = parse_measurements(out.read_text(), rig)
         dk = rig.parameters.vector({p["name"]: p["true"] for p in truth["parameters"]})
-        residual = data.spots - rig.spots(data.q, dk)
+        residual = data.spots - laser_screen(rig).spots(data.q, dk)
         assert abs(residual.std() - sigma) < 0.2 * sigma + 1e-12, residual.std()
 
 
@@ -170,8 +171,8 @@ def test_off_chain_joint_columns_are_ignored_with_a_note(mybot, caplog, tmp_path
     starter = starter_setup(load_robot(urdf), "gripperStator", path=tmp_path / "z1.toml")
     rig = starter.rig
     q = sample_poses(rig, 2, np.random.default_rng(0))
-    spots = rig.spots(q)
-    header = ",".join(rig.joint_names) + ",jointGripper," + ",".join(f"{l}_{a}" for l in rig.laser_names for a in "yz")
+    spots = laser_screen(rig).spots(q)
+    header = ",".join(rig.joint_names) + ",jointGripper," + ",".join(f"{l}_{a}" for l in rig.frame_names for a in "yz")
     rows = [",".join(str(float(v)) for v in [*qi, -0.5, *si.ravel()]) for qi, si in zip(q, spots)]
     with caplog.at_level(logging.WARNING, logger="calib"):
         data = parse_measurements("\n".join([header, *rows]), rig)

@@ -16,6 +16,7 @@ from calib.measurements.dataset import read_measurements
 from calib.model.bundled import example_robot_data_dir
 from calib.model.rig import load_rig
 from calib.viz.results import load_calibration
+from calib.measurements.kinds.laser_screen import laser_screen
 
 UR10 = example_robot_data_dir() / "ur_description/urdf/ur10_robot.urdf"
 
@@ -65,8 +66,8 @@ def test_show_results_and_calibrated_urdf_give_one_model(ur10_run):
     from_results, dk, _ = load_calibration(rig, results=ur10_run / "out" / "results.json")
     _, _, from_urdf = load_calibration(rig, calibrated_urdf=ur10_run / "out" / "ur10_robot_calibrated.urdf")
     assert from_results.parameters.error_model == "local"
-    a = from_results.spots(data.q, dk, check=False)
-    b = from_urdf.spots(data.q, check=False)
+    a = laser_screen(from_results).spots(data.q, dk, check=False)
+    b = laser_screen(from_urdf).spots(data.q, check=False)
     assert np.abs(a - b).max() < 1e-9
 
 

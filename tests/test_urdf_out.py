@@ -17,10 +17,11 @@ from calib.model.bundled import example_robot_data_dir
 from calib.files import OutputExists
 from calib.model.rig import load_rig
 from calib.measurements.simulation import sample_poses
-from calib.model.starter import StarterOptions, starter_setup
+from calib.measurements.starter import StarterOptions, starter_setup
 from calib.model.urdf import load_robot
 from calib.model.urdf_writer import (calibrated_setup, calibrated_urdf, module_is_in_setup, with_fixed_links,
                                      write_calibrated_urdf)
+from calib.measurements.kinds.laser_screen import laser_screen
 
 
 def _pin_spots(urdf_path, q, lasers, screen_M_root=np.eye(4)):
@@ -43,9 +44,9 @@ def test_round_trip_mybot(mybot, tmp_path, rng):
     path = write_calibrated_urdf(tmp_path / "mybot.urdf", mybot, dk)
     shutil.copy(mybot.setup.path, tmp_path / "mybot.toml")
     q = sample_poses(mybot, 20, rng, dk_true=dk)
-    expected = mybot.spots(q, dk)
-    np.testing.assert_allclose(load_rig(path).spots(q), expected, atol=1e-12, rtol=0)
-    np.testing.assert_allclose(_pin_spots(path, q, mybot.laser_names), expected, atol=1e-12, rtol=0)
+    expected = laser_screen(mybot).spots(q, dk)
+    np.testing.assert_allclose(laser_screen(load_rig(path)).spots(q), expected, atol=1e-12, rtol=0)
+    np.testing.assert_allclose(_pin_spots(path, q, mybot.frame_names), expected, atol=1e-12, rtol=0)
 
 
 def test_round_trip_keeps_everything_else(mybot):
@@ -68,7 +69,7 @@ def test_round_trip_panda_module_in_setup(tmp_path, rng):
     (tmp_path / "panda.urdf").write_text(calibrated_urdf(rig, dk))
     (tmp_path / "panda.toml").write_text(calibrated_setup(rig, dk))
     q = sample_poses(rig, 10, rng, dk_true=dk)
-    np.testing.assert_allclose(load_rig(tmp_path / "panda.urdf").spots(q), rig.spots(q, dk), atol=1e-12, rtol=0)
+    np.testing.assert_allclose(laser_screen(load_rig(tmp_path / "panda.urdf")).spots(q), laser_screen(rig).spots(q, dk), atol=1e-12, rtol=0)
 
 
 def test_write_refuses_existing_and_inputs(mybot, tmp_path):
@@ -138,7 +139,7 @@ def test_calibrated_urdf_is_the_users_file_with_new_origins(urdf, mount, error_m
     q = sample_poses(rig, 5, rng, dk_true=dk)
     mount_M_laser = rig.actual_placements(dk)[-1] @ rig.tool_frames[0][1]  # the module, placed by the setup
     for qi in q:
-        root_M_laser = np.linalg.inv(rig.world_M_root) @ rig.model.tool_placements(qi[None], dk)[0, 0]
+        root_M_laser = rig.model.tool_placements(qi[None], dk)[0, 0]  # the rig's model is in the root frame
         np.testing.assert_allclose(_pin_root_M(model, mount, rig, qi), root_M_laser @ np.linalg.inv(mount_M_laser),
                                    atol=1e-12, rtol=0)
 

@@ -41,6 +41,7 @@ def spots(scene):
     return scene.view.details
 
 from browser import Browser, find_chromium, group_alive
+from calib.measurements.kinds.laser_screen import laser_screen
 
 ROOT = Path(__file__).resolve().parent.parent
 PANDA_SETUP = ROOT / "robots" / "panda" / "panda.toml"
@@ -113,9 +114,9 @@ def test_scene_predicts_the_rigs_spots_and_beams(mybot, dataset, scene):
     sim = dataset[0]
     q = sim.measurements.q
     d = spots(scene)
-    np.testing.assert_allclose(d.nominal.spots, mybot.spots(q), atol=1e-12)
-    np.testing.assert_allclose(d.calibrated.spots, mybot.spots(q, sim.dk_true), atol=1e-12)
-    p, z = mybot.beams(q, sim.dk_true)
+    np.testing.assert_allclose(d.nominal.spots, laser_screen(mybot).spots(q), atol=1e-12)
+    np.testing.assert_allclose(d.calibrated.spots, laser_screen(mybot).spots(q, sim.dk_true), atol=1e-12)
+    p, z = laser_screen(mybot).beams(q, sim.dk_true)
     np.testing.assert_allclose(d.display.sources, p, atol=1e-12)
     ends = d.display.beam_ends
     assert np.all(ends[..., 0] == 0.0)
@@ -167,7 +168,7 @@ def test_results_file_gives_the_calibrated_errors(mybot, dataset, tmp_path):
     """results.json round-trips to dk; a file without parameters, a missing file or an unknown name is an InputError."""
     sim, _, results = dataset
     rig, dk = results_calibration(results, mybot)
-    np.testing.assert_allclose(rig.spots(sim.measurements.q, dk), mybot.spots(sim.measurements.q, sim.dk_true),
+    np.testing.assert_allclose(laser_screen(rig).spots(sim.measurements.q, dk), laser_screen(mybot).spots(sim.measurements.q, sim.dk_true),
                                atol=1e-12)
     partial = tmp_path / "partial.json"
     partial.write_text(json.dumps({"parameters": [{"name": "j2.x", "estimate": 0.01}]}))
@@ -235,7 +236,7 @@ def test_panda_is_placed_by_the_screen_placement(tmp_path):
     scene = build_scene(rig, simulated(rig, 3, 1), simulated_seed=1)
     recorder = viz.record(scene)
     placed = {m["path"]: np.array(m["matrix"]).reshape(4, 4).T for m in _messages(recorder, "set_transform")}
-    np.testing.assert_allclose(placed["/meshcat/robot"], inverse(rig.screen.root_M_screen), atol=1e-12)
+    np.testing.assert_allclose(placed["/meshcat/robot"], inverse(laser_screen(rig).screen.root_M_screen), atol=1e-12)
     np.testing.assert_allclose(spots(scene).display.modules[:, :3, 3], spots(scene).display.sources[:, 0], atol=1e-12)
     meshes = [m for m in _messages(recorder, "set_object") if m["path"].startswith("/meshcat/robot/visuals/")]
     assert len(meshes) >= 10  # link0..link7, hand, fingers: the DAE meshes were found through package://

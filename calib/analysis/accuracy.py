@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from calib.model.rig import Rig
+from calib.measurements.kinds.laser_screen import laser_screen
 
 
 @dataclass(frozen=True)
@@ -82,9 +83,9 @@ def predicted_distances(rig: Rig, q: np.ndarray, dk: np.ndarray, covariance: np.
             coordinate [m]: the expected distance to *measured* (new, noisy) spots.
     """
     if not np.all(np.isfinite(covariance)):
-        return np.full((len(q), rig.n_lasers), np.inf)
-    _, J = rig.spots_and_jacobian(q, dk)
-    J = J.reshape(len(q), rig.n_lasers, 2, -1)
+        return np.full((len(q), len(rig.frame_names)), np.inf)
+    _, J = laser_screen(rig).spots_and_jacobian(q, dk)
+    J = J.reshape(len(q), len(rig.frame_names), 2, -1)
     S = J @ covariance @ np.swapaxes(J, -1, -2) + noise_sigma**2 * np.eye(2)
     return expected_norm(S)
 
@@ -93,5 +94,5 @@ def predicted_mean(rig: Rig, q: np.ndarray, dk: np.ndarray, covariance: np.ndarr
                    noise_sigma: float = 0.0) -> np.ndarray:
     """(L,) predicted mean distance error per beam over the poses q [m] (see :func:`predicted_distances`)."""
     if len(q) == 0:
-        return np.full(rig.n_lasers, np.nan)
+        return np.full(len(rig.frame_names), np.nan)
     return predicted_distances(rig, q, dk, covariance, noise_sigma).mean(axis=0)

@@ -61,6 +61,7 @@ from calib.model.prior import Prior
 from calib.measurements.dataset import MeasurementSet
 from calib.measurements.simulation import sample_poses
 from calib.model.rig import Rig
+from calib.measurements.kinds.laser_screen import laser_screen
 
 STD_MULTIPLE = 10.0
 """Default rank rule: a direction is unidentifiable when its predicted std exceeds this many prior scales."""
@@ -294,7 +295,7 @@ def scaled_jacobian(rig: Rig, q: np.ndarray, dk: np.ndarray | None = None,
     Returns:
         (2 L n, p) ``d spots / d (dk / scale)`` [m per scaled unit].
     """
-    _, J = rig.spots_and_jacobian(q, dk)
+    _, J = laser_screen(rig).spots_and_jacobian(q, dk)
     return J.reshape(-1, J.shape[-1]) * options.scales(rig)
 
 
@@ -438,7 +439,7 @@ def _null_basis(A: np.ndarray, Vt: np.ndarray, rank: int) -> np.ndarray:
 
 def min_poses(rig: Rig) -> int:
     """``ceil(p / (2 L))``: the fewest poses that give as many equations as parameters."""
-    return math.ceil(len(rig.parameters) / (2 * rig.n_lasers))
+    return math.ceil(len(rig.parameters) / (2 * len(rig.frame_names)))
 
 
 FIX = ('set preset = "auto" in the setup\'s parameters section (the toolkit then picks an identifiable base set), or write one with '

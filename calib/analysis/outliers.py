@@ -32,6 +32,7 @@ from calib.estimators import CalibrationResult, calibrate
 from calib.model.prior import Prior
 from calib.measurements.dataset import MeasurementSet
 from calib.model.rig import Rig
+from calib.measurements.kinds.laser_screen import laser_screen
 
 log = logging.getLogger(__name__)
 
@@ -250,7 +251,7 @@ def reject_outliers(rig: Rig, data: MeasurementSet, method: str = "lm", *, sigma
     stable = False
     for rounds in range(1, max_rounds + 1):
         result = calibrate(rig, data.subset(kept), method, sigma=sigma, prior=prior, options=options)
-        residuals = data.spots - rig.spots(data.q, result.estimate, check=False)
+        residuals = data.spots - laser_screen(rig).spots(data.q, result.estimate, check=False)
         s = sigma if sigma is not None else robust_sigma(residuals[kept])
         report = outliers_in(residuals, data, sigma=s, threshold=threshold)
         new = np.setdiff1d(np.arange(len(data)), report.poses)

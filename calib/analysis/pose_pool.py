@@ -18,7 +18,8 @@ import numpy as np
 from calib.errors import InputError, SetupError
 from calib.model.prior import Prior
 from calib.model.rig import Rig
-from calib.model.screen import OK, classify, intersect, jac2
+from calib.measurements.screen import OK, classify, intersect, jac2
+from calib.measurements.kinds.laser_screen import laser_screen
 
 
 @dataclass(frozen=True)
@@ -78,8 +79,9 @@ def candidate_pool(rig: Rig, rng: np.random.Generator, options: PoolOptions = Po
     if np.any(ranges[:, 0] >= ranges[:, 1]):
         raise InputError(f"limit_margin {options.limit_margin:g} leaves no room in some joint's range.",
                          key="limit_margin")
-    screen = dataclasses.replace(rig.screen, size=np.asarray(rig.screen.size) - 2 * options.screen_margin,
-                                 max_incidence=rig.screen.max_incidence - np.deg2rad(options.incidence_margin_deg))
+    screen = laser_screen(rig).screen
+    screen = dataclasses.replace(screen, size=np.asarray(screen.size) - 2 * options.screen_margin,
+                                 max_incidence=screen.max_incidence - np.deg2rad(options.incidence_margin_deg))
     if np.any(screen.size <= 0) or screen.max_incidence <= 0:
         raise InputError("the screen or incidence margin leaves no measurable area.", key="screen_margin")
     prior_sigma = (Prior.from_spec(rig) if prior is None else prior).sigma

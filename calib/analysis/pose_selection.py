@@ -50,6 +50,7 @@ from calib.model.prior import Prior
 from calib.analysis import exchange as _design
 from calib.analysis.pose_pool import PoolOptions, candidate_pool, without_poses
 from calib.model.rig import Rig
+from calib.measurements.kinds.laser_screen import laser_screen
 
 CRITERIA = ("d", "o1", "o3", "i")
 """Criterion names of :class:`SelectionOptions`."""
@@ -139,7 +140,7 @@ def _sigma(rig: Rig, options: SelectionOptions) -> float:
 
 def information_blocks(rig: Rig, q: np.ndarray, options: SelectionOptions = SelectionOptions()) -> np.ndarray:
     """(n, 2L, p) ``G_i = J_i diag(scale) / σ`` at the nominal robot [1/scaled unit]."""
-    _, J = rig.spots_and_jacobian(q)
+    _, J = laser_screen(rig).spots_and_jacobian(q)
     return J * rig.parameters.scale(options.length_scale, options.angle_scale) / _sigma(rig, options)
 
 

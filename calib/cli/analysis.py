@@ -153,7 +153,7 @@ def poses_command(
     if out is not None:
         check_writable(out, force=force, inputs=inputs)
     rig, _ = load_calibration_rig(urdf, setup)
-    if rig.screen is None:  # no screen: the kind's own valid poses and its nuisance (calib.analysis.kind_pose_selection)
+    if rig.setup.screen is None:  # no screen: the kind's own valid poses and its nuisance (calib.analysis.kind_pose_selection)
         refuse(ctx, {"screen_margin": "--screen-margin", "robust_sigmas": "--robust-sigmas",
                      "limit_margin": "--limit-margin", "reference": "--reference", "given": "--given"},
                f"to measurement.kind = \"{rig.kind}\" (they shape a pool of spots on a screen)")

@@ -13,6 +13,7 @@ import typer
 
 from calib.cli.common import FORCE_OPT, SETUP_OPT, URDF_OPT, app, console, guarded, progress, resolve_rig_paths
 from calib.errors import InputError
+from calib.measurements.kinds.laser_screen import laser_screen
 
 IMAGES_RUN_OPT = typer.Option(None, "--images", help="Folder of images with its poses.csv (docs/camera.md): "
                                                      "extract the spots, then calibrate.")
@@ -108,8 +109,8 @@ def extract_images(rig, folder: Path, jobs: int = 1, report: Path | None = None)
     from calib.images.simulation import setup_camera
 
     camera, layout, _ = setup_camera(rig)
-    poses = read_pose_images(folder, rig.joint_names, rig.laser_names)
-    predicted = rig.spots(poses.q, check=False)
+    poses = read_pose_images(folder, rig.joint_names, rig.frame_names)
+    predicted = laser_screen(rig).spots(poses.q, check=False)
     screen = rig.setup.screen
     area = ScreenArea.from_center(screen.center, screen.size) if screen is not None else None
     options = ExtractionOptions.from_spec(rig.setup.spots)

@@ -1,4 +1,4 @@
-"""The `calib init` command: a starter setup for any URDF (a thin layer over calib.model.starter)."""
+"""The `calib init` command: a starter setup for any URDF (a thin layer over calib.measurements.starter)."""
 
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ def init(
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     from calib.analysis.auto_selection import select_base
     from calib.files import atomic_write, check_writable
-    from calib.model.starter import StarterOptions, starter_setup
+    from calib.measurements.starter import StarterOptions, starter_setup
     from calib.model.urdf import load_robot
 
     out = Path(f"{urdf.stem}.toml") if out is None else out

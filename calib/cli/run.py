@@ -74,7 +74,7 @@ def simulate(
             raise InputError(f"--noise {noise} sets a camera noise model; measurement.kind = \"{rig.kind}\" adds "
                              "measurement.sigma (give --noise 0 for noise-free data).", key="--noise")
         rig = dataclasses.replace(rig, setup=dataclasses.replace(rig.setup, noise=noise_model))
-    if images is not None and rig.screen is None:  # images
+    if images is not None and rig.setup.screen is None:  # images
         raise InputError(f"--images renders a camera's view of the screen; measurement.kind = \"{rig.kind}\" has "
                          "no screen.", key="--images")
     renderer = image_renderer(rig, images, render, seed, force)  # images: checked before any work

@@ -23,6 +23,7 @@ import numpy as np
 from calib.errors import InputError
 from calib.measurements.dataset import MeasurementSet
 from calib.model.rig import Rig
+from calib.measurements.kinds.laser_screen import laser_screen
 from . import result as R
 from .problem import Prior, Problem
 
@@ -64,7 +65,7 @@ class OnlineEKF:
     """
 
     def __init__(self, rig: Rig, prior: Prior, sigma: float, options: OnlineOptions = OnlineOptions()) -> None:
-        p, m = len(rig.parameters), 2 * rig.n_lasers
+        p, m = len(rig.parameters), 2 * len(rig.frame_names)
         self.rig, self.options = rig, options
         self.x = np.array(prior.mean, dtype=float)
         self.P = np.diag(np.asarray(prior.sigma, dtype=float) ** 2)
@@ -81,7 +82,7 @@ class OnlineEKF:
         z = np.asarray(spots, dtype=float).ravel()
         x = self.x_prior
         for _ in range(max(1, self.options.iterations_per_pose)):
-            pred, J = self.rig.spots_and_jacobian(q[None], x)
+            pred, J = laser_screen(self.rig).spots_and_jacobian(q[None], x)
             J = J[0]
             # iterated EKF: linearise at x, correct the innovation for x != x_prior
             y = z - pred.ravel() - J @ (self.x_prior - x)

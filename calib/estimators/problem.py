@@ -74,10 +74,6 @@ class Problem:
         x = np.asarray(x, dtype=float)
         return x[: self.n_robot], x[self.n_robot:]
 
-    def spots(self, dk: np.ndarray) -> np.ndarray:
-        """(n, L, 2) predicted spots [m] (laser spots only)."""
-        return self.rig.spots(self.data.q, dk, check=False)
-
     def residual(self, x: np.ndarray) -> np.ndarray:
         """(m,) ``e`` at ``x``; m = the data rows, plus p with a prior."""
         dk, nu = self.split(x)

@@ -19,6 +19,7 @@ from calib.images.poses import poses_csv
 from calib.images.render import CameraPose, RenderOptions, encode, look_at, render_spots, screen_scene
 from calib.measurements.simulation import Simulation
 from calib.model.rig import Rig
+from calib.measurements.kinds.laser_screen import laser_screen
 
 
 def setup_camera(rig: Rig, *, for_rendering: bool = False) -> tuple[CameraModel, MarkerLayout, CameraPose | None]:
@@ -64,7 +65,7 @@ def render_simulation(rig: Rig, sim: Simulation, rng: np.random.Generator, optio
     camera, layout, pose = setup_camera(rig, for_rendering=True)
     scene = screen_scene(camera, pose, layout, options)
     data = sim.measurements
-    origins, beams = rig.beams(data.q, sim.dk_true)
+    origins, beams = laser_screen(rig).beams(data.q, sim.dk_true)
     ext = "png" if options.jpeg_quality is None else "jpg"
     names = []
     for i in range(len(data)):

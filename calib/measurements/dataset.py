@@ -29,7 +29,7 @@ from calib.measurements.records import PoseRecords
 from calib.errors import MeasurementFileError, suggest
 from calib.files import atomic_write, decode_text, read_input
 from calib.model.rig import Rig
-from calib.model.screen import OK, OUTSIDE, REASONS
+from calib.measurements.screen import OK, OUTSIDE, REASONS
 
 log = logging.getLogger(__name__)
 
@@ -81,7 +81,7 @@ def csv_text(columns: Iterable[str], values: np.ndarray, comments: Iterable[str]
 
 def columns_for(rig: Rig) -> tuple[str, ...]:
     """The header a measurement file of this rig must have."""
-    return rig.joint_names + tuple(f"{l}_{c}" for l in rig.laser_names for c in "yz")
+    return rig.joint_names + tuple(f"{l}_{c}" for l in rig.frame_names for c in "yz")
 
 
 def write_measurements(path: str | Path, data: MeasurementSet, *, comments: Iterable[str] = (), force: bool = False,
@@ -113,12 +113,12 @@ def parse_measurements(text: str, rig: Rig, path: Path | None = None) -> Measure
     values, lines = _table(text, columns_for(rig), (), off_chain_joints(rig), path,
                            "one line of joint values and spots per pose")
     nj = len(rig.joints)
-    q, spots = values[:, :nj], values[:, nj:].reshape(len(values), rig.n_lasers, 2)
+    q, spots = values[:, :nj], values[:, nj:].reshape(len(values), len(rig.frame_names), 2)
     _check_joints(q, lines, rig, path)
     _check_spots(spots, lines, rig, path)
     _check_duplicates(values, lines, path)
     _check_nominal(q, spots, lines, rig, path)
-    return MeasurementSet(rig.joint_names, rig.laser_names, q, spots, path, lines)
+    return MeasurementSet(rig.joint_names, rig.frame_names, q, spots, path, lines)
 
 
 def read_poses(path: str | Path, rig: Rig) -> np.ndarray:
@@ -340,16 +340,19 @@ def _unit_guess(q: np.ndarray, c: int, rig: Rig) -> str:
 
 
 def _check_spots(spots: np.ndarray, lines: np.ndarray, rig: Rig, path: Path | None) -> None:
-    bounds = rig.screen.bounds
-    tol = 0.05 * np.max(rig.screen.size)
+    from calib.measurements.kinds.laser_screen import laser_screen  # here: the kinds' package imports this module
+
+    screen = laser_screen(rig).screen
+    bounds = screen.bounds
+    tol = 0.05 * np.max(screen.size)
     lo, hi = bounds[:, 0] - tol, bounds[:, 1] + tol
     out = (spots < lo) | (spots > hi)  # (n, L, 2)
     if not np.any(out):
         return
     r, l, a = np.argwhere(out)[0]
-    where = dict(path=path, line=int(lines[r]), column=f"{rig.laser_names[l]}_{'yz'[a]}")
+    where = dict(path=path, line=int(lines[r]), column=f"{rig.frame_names[l]}_{'yz'[a]}")
     value = spots[r, l, a]
-    reach = np.max(np.abs(bounds)) + np.max(rig.screen.size)
+    reach = np.max(np.abs(bounds)) + np.max(screen.size)
     scaled_inside = np.all((spots / 1000 >= lo) & (spots / 1000 <= hi))
     if scaled_inside and np.mean(out) > 0.5:
         raise MeasurementFileError(f"spot {value:g} lies outside the screen, as do {np.mean(out):.0%} of the spot "
@@ -374,11 +377,13 @@ def _check_duplicates(values: np.ndarray, lines: np.ndarray, path: Path | None) 
 
 
 def _check_nominal(q: np.ndarray, spots: np.ndarray, lines: np.ndarray, rig: Rig, path: Path | None) -> None:
-    codes = rig.measurability(q)
+    from calib.measurements.kinds.laser_screen import laser_screen  # here: the kinds' package imports this module
+
+    codes = laser_screen(rig).measurability(q)
     impossible = (codes != OK) & (codes != OUTSIDE)  # behind or grazing: no spot at all
     if np.any(impossible):
         r, l = np.argwhere(impossible)[0]
-        raise MeasurementFileError(f"at these joint values the nominal beam '{rig.laser_names[l]}' cannot reach the "
+        raise MeasurementFileError(f"at these joint values the nominal beam '{rig.frame_names[l]}' cannot reach the "
                                    f"screen ({REASONS[int(codes[r, l])]}), yet the file gives it a spot.",
-                                   path=path, line=int(lines[r]), column=f"{rig.laser_names[l]}_y",
+                                   path=path, line=int(lines[r]), column=f"{rig.frame_names[l]}_y",
                                    hint="Check the joint columns (order, units) and the setup's [screen] section.")

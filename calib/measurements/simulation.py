@@ -41,7 +41,9 @@ def sample_poses(rig: Rig, n: int, rng: np.random.Generator, *, dk_true: np.ndar
         SetupError: too few candidates are measurable: the screen, its bounds or
             the joint ranges do not fit together.
     """
-    ranges = rig.sampling_ranges
+    from calib.measurements.kinds.laser_screen import laser_screen  # here: the kinds' package imports this module
+
+    instrument, ranges = laser_screen(rig), rig.sampling_ranges
     max_draws = max(20000, 2000 * n) if max_draws is None else max_draws
     kept: list[np.ndarray] = []
     count, drawn = 0, 0
@@ -49,9 +51,9 @@ def sample_poses(rig: Rig, n: int, rng: np.random.Generator, *, dk_true: np.ndar
     while count < n and drawn < max_draws:
         q = rng.uniform(ranges[:, 0], ranges[:, 1], size=(batch, len(ranges)))
         drawn += batch
-        ok = rig.measurable(q)
+        ok = instrument.measurable(q)
         if dk_true is not None and np.any(ok):
-            ok[ok] = rig.measurable(q[ok], dk_true)
+            ok[ok] = instrument.measurable(q[ok], dk_true)
         kept.append(q[ok])
         count += int(ok.sum())
         batch = min(4096, max(64, int(2 * (n - count) * drawn / max(count, 1))))
@@ -120,13 +122,15 @@ def simulate(rig: Rig, n_poses: int, rng: np.random.Generator, *, errors: str | 
         noise: Camera noise; default: the setup's.
         q: (n, n_joints) poses to use instead of sampling.
     """
+    from calib.measurements.kinds.laser_screen import laser_screen  # here: the kinds' package imports this module
+
     noise = rig.setup.noise if noise is None else noise
     dk_true = make_errors(rig, errors, rng)
     if q is None:
         q = sample_poses(rig, n_poses, rng, dk_true=dk_true)
-    true_spots = rig.spots(q, dk_true)
+    true_spots = laser_screen(rig).spots(q, dk_true)
     spots = true_spots + noise.sample(rng, true_spots.shape)
-    data = MeasurementSet(rig.joint_names, rig.laser_names, np.asarray(q, dtype=float), spots)
+    data = MeasurementSet(rig.joint_names, rig.frame_names, np.asarray(q, dtype=float), spots)
     return Simulation(data, dk_true, true_spots, noise)
 
 

@@ -1,9 +1,10 @@
 """The calibration rig: a URDF chain, its tool frames and the selected error parameters (the robot and its
-errors), plus, for laser spots, the screen (the spots kind's instrument), ready to compute frame placements,
-spots and the Jacobian of eq. (13).
+errors), ready to compute the tool frames' placements and their Jacobians.
 
-The other kinds' instruments (a tracker's pose, the sockets, the planes) are not on the rig: they are the nuisance
-parameters of the kind's observation (:mod:`calib.measurements.kinds`).
+The instruments are not on the rig: each belongs to its measurement kind (:mod:`calib.measurements.kinds`).
+The laser module and the screen of laser spots are :class:`calib.measurements.kinds.laser_screen.LaserScreen`
+(the lasers are the rig's tool frames); a tracker's pose, the sockets and the planes are the nuisance
+parameters of the kind's observation.
 
 :func:`load_rig` is the one entry point from files. A :class:`Rig` never
 changes; :meth:`Rig.with_parameters` returns a new one with another selection.
@@ -18,15 +19,13 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from calib.errors import FrameNotFound, NotMeasurable, SetupError, UrdfError, suggest
+from calib.errors import FrameNotFound, SetupError, UrdfError, suggest
 from calib.model.bundled import mybot_urdf
-from calib.model.chain import KinematicModel, Origin, actual_placement, origin_of, skew
-from calib.model.reach import check_reachable
+from calib.model.chain import KinematicModel, Origin, actual_placement, origin_of
 from calib.model.parameters import ParameterSet, from_names, select
 from calib.model.urdf import Joint, Robot, check_chain, load_robot
-from calib.model.screen import OK, REASONS, Screen, classify, intersect, jac2
 from calib.model.setup_file import Setup, load_setup
-from calib.model.transforms import ORIGIN_KINDS, inverse, rpy_matrix, xyz_rpy_matrix
+from calib.model.transforms import ORIGIN_KINDS, rpy_matrix, xyz_rpy_matrix
 
 MODULE_JOINT = "module"
 """Name of the laser module's joint when the setup attaches the module."""
@@ -47,8 +46,6 @@ class Rig:
             from (the laser module's, or the measured link's).
         tool_frames: ``(name, last_M_frame)`` per tool frame, (4, 4) each, in the frame of the last origin: the
             lasers of a laser module, or the measured link itself (one identity frame) for the other kinds.
-        screen: The screen and its measurable area, the laser spots' instrument (None for a kind whose instrument
-            is its observation's nuisance parameters).
         parameters: The selected error parameters: the layout of ``dk``.
             For ``preset = "auto"`` this is the full six-per-origin model
             until :func:`calib.analysis.auto_selection.resolve_parameters`
@@ -63,7 +60,6 @@ class Rig:
     chain: tuple[Joint, ...]
     origins: tuple[Origin, ...]
     tool_frames: tuple[tuple[str, np.ndarray], ...]
-    screen: Screen | None
     parameters: ParameterSet
     joints: tuple[Joint, ...]
     _labels: tuple[str, ...] = field(repr=False)
@@ -72,13 +68,16 @@ class Rig:
     # ------------------------------------------------------------ structure
     @cached_property
     def model(self) -> KinematicModel:
-        """The error-augmented model of the selected parameters (nominal placements)."""
-        return KinematicModel(self.origins, self.tool_frames, self.world_M_root, self.parameters)
+        """The error-augmented model of the selected parameters (nominal placements; universe = the root frame)."""
+        return self.model_in(np.eye(4))
 
-    @property
-    def world_M_root(self) -> np.ndarray:
-        """(4, 4) the URDF root in the measurement's world frame: the screen frame for spots, else the root itself."""
-        return np.eye(4) if self.screen is None else inverse(self.screen.root_M_screen)
+    def model_in(self, world_M_root: np.ndarray) -> KinematicModel:
+        """A new error-augmented model of the selected parameters whose universe is another frame.
+
+        Args:
+            world_M_root: (4, 4) the URDF root in that frame (an instrument's, such as the screen's).
+        """
+        return KinematicModel(self.origins, self.tool_frames, world_M_root, self.parameters)
 
     @property
     def base(self) -> str:
@@ -95,24 +94,9 @@ class Rig:
         return tuple(j.name for j in self.joints)
 
     @property
-    def lasers(self) -> tuple[tuple[str, np.ndarray], ...]:
-        """The tool frames under the laser spots' name (``(name, module_M_laser)`` per laser)."""
-        return self.tool_frames
-
-    @property
     def frame_names(self) -> tuple[str, ...]:
         """The tool frames' names: the lasers, or the measured link."""
         return tuple(name for name, _ in self.tool_frames)
-
-    @property
-    def laser_names(self) -> tuple[str, ...]:
-        """:attr:`frame_names` under the laser spots' name (the columns of a spots file)."""
-        return self.frame_names
-
-    @property
-    def n_lasers(self) -> int:
-        """Number of tool frames (the lasers of a laser module)."""
-        return len(self.tool_frames)
 
     @property
     def lower(self) -> np.ndarray:
@@ -151,7 +135,7 @@ class Rig:
 
         Only then are the paper's printed figures shown beside ours.
         """
-        return (self.robot.name == "mybot" and self.laser_names == ("l1", "l2", "l3") and self.preset == "paper"
+        return (self.robot.name == "mybot" and self.frame_names == ("l1", "l2", "l3") and self.preset == "paper"
                 and len(self.parameters) == 34 and all(p.paper_index is not None for p in self.parameters))
 
     @property
@@ -160,7 +144,7 @@ class Rig:
 
     def with_parameters(self, parameters: ParameterSet) -> "Rig":
         """The same rig with another parameter selection."""
-        return Rig(self.robot, self.setup, self.chain, self.origins, self.tool_frames, self.screen, parameters,
+        return Rig(self.robot, self.setup, self.chain, self.origins, self.tool_frames, parameters,
                    self.joints, self._labels, self.preset)
 
     def parameter_set(self, preset: str, names: tuple[str, ...] = (), error_model: str | None = None) -> ParameterSet:
@@ -170,7 +154,8 @@ class Rig:
                        error_model_of(preset, error_model, self.setup.path))
 
     # ------------------------------------------------------------ numerics
-    def _dk(self, dk: np.ndarray | None) -> np.ndarray:
+    def as_dk(self, dk: np.ndarray | None) -> np.ndarray:
+        """(p,) ``dk`` as floats, checked against the selection; None = zeros (the nominal robot)."""
         if dk is None:
             return np.zeros(len(self.parameters))
         dk = np.asarray(dk, dtype=float)
@@ -178,90 +163,42 @@ class Rig:
             raise ValueError(f"dk must have shape ({len(self.parameters)},), not {dk.shape}")
         return dk
 
-    def _q(self, q: np.ndarray) -> np.ndarray:
+    def as_q(self, q: np.ndarray) -> np.ndarray:
+        """(n, n_joints) joint values as floats, one pose promoted to one row; the shape checked."""
         q = np.atleast_2d(np.asarray(q, dtype=float))
         if q.ndim != 2 or q.shape[1] != len(self.joints):
             raise ValueError(f"q must have shape (n, {len(self.joints)}), not {np.shape(q)}")
         return q
 
-    def beams(self, q: np.ndarray, dk: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Laser origins (n, L, 3) [m] and beam directions (n, L, 3) in the screen frame."""
-        return self.model.beams(self._q(q), self._dk(dk))
-
-    def spots(self, q: np.ndarray, dk: np.ndarray | None = None, *, check: bool = True) -> np.ndarray:
-        """Spots of every beam (eqs. 5, 8-9).
-
-        Args:
-            q: (n, n_joints) joint values [rad or m].
-            dk: (p,) errors of the selected parameters [m, rad]; None = nominal.
-            check: Raise :class:`NotMeasurable` for a beam that is not measurable.
-
-        Returns:
-            (n, L, 2) spots (y, z) in the screen frame [m]; always finite.
-        """
-        p, z = self.beams(q, dk)
-        if check:
-            self._raise_unmeasurable(classify(p, z, self.screen))
-        return intersect(p, z)[1]
-
-    def measurability(self, q: np.ndarray, dk: np.ndarray | None = None) -> np.ndarray:
-        """(n, L) int8 codes of :mod:`calib.model.screen` (0 = measurable)."""
-        p, z = self.beams(q, dk)
-        return classify(p, z, self.screen)
-
-    def measurable(self, q: np.ndarray, dk: np.ndarray | None = None) -> np.ndarray:
-        """(n,) True where every beam of the pose is measurable."""
-        return np.all(self.measurability(q, dk) == OK, axis=1)
-
-    def spots_and_jacobian(self, q: np.ndarray, dk: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Spots and the per-pose Jacobian J of eq. (13), ``Jac2 · Jac1`` per laser.
-
-        Args:
-            q: (n, n_joints) joint values [rad or m].
-            dk: (p,) errors of the selected parameters [m, rad]; None = nominal.
-
-        Returns:
-            spots: (n, L, 2) [m].
-            J: (n, 2L, p) d(spots)/d(dk); rows ``l1_y, l1_z, l2_y, ...``.
-        """
-        p, z, J_joint = self.model.beams_and_joint_jacobian(self._q(q), self._dk(dk))
-        spots = intersect(p, z)[1]
-        # eq. (13), Jac2 · Jac1 with Jac1 = [v_O + w x p; w], reassociated so that Jac1 (n, L, 6, p) is
-        # never built: Jac2 · Jac1 = [A_v, A_w - A_v skew(p)] · [v_O; w], one (2L x 6)(6 x p) product per pose
-        A = jac2(p, z)  # (n, L, 2, 6) = [A_v, A_w]
-        A[..., 3:] -= A[..., :3] @ skew(p)
-        n, L = p.shape[:2]
-        return spots, A.reshape(n, 2 * L, 6) @ J_joint
-
-    def _raise_unmeasurable(self, codes: np.ndarray) -> None:
-        bad = np.argwhere(codes != OK)
-        if bad.size:
-            i, j = bad[0]
-            raise NotMeasurable(int(i), self.laser_names[j], REASONS[int(codes[i, j])])
-
     # ------------------------------------------------------------ perturbed robot
     def actual_origins(self, dk: np.ndarray | None = None) -> np.ndarray:
         """(n_origins, 6) nominal plus error of every origin parameter [m, rad] (the ``"euler"`` reading)."""
-        return np.array([o.nominal for o in self.origins]) + self.parameters.offsets(self._dk(dk))
+        return np.array([o.nominal for o in self.origins]) + self.parameters.offsets(self.as_dk(dk))
 
     def actual_placements(self, dk: np.ndarray | None = None) -> np.ndarray:
         """(n_origins, 4, 4) every origin of the actual robot, in the selection's error model."""
-        offsets = self.parameters.offsets(self._dk(dk))
+        offsets = self.parameters.offsets(self.as_dk(dk))
         return np.array([actual_placement(o, off, self.parameters.error_model)
                          for o, off in zip(self.origins, offsets)])
 
-    def perturbed_model(self, dk: np.ndarray | None = None) -> KinematicModel:
+    def perturbed_model(self, dk: np.ndarray | None = None, world_M_root: np.ndarray | None = None
+                        ) -> KinematicModel:
         """A model of the actual robot, with ``dk`` folded into its placements.
 
         The nominal model is not touched: this builds a new one, with no
         virtual joints, whose configuration is the joint values alone.
+
+        Args:
+            dk: (p,) errors of the selected parameters [m, rad]; None = nominal.
+            world_M_root: (4, 4) the URDF root in the model's universe; None = the root itself.
         """
         empty = ParameterSet((), len(self.origins), self.parameters.error_model)
-        return KinematicModel(self.origins, self.tool_frames, self.world_M_root, empty,
-                              offsets=self.parameters.offsets(self._dk(dk)))
+        world_M_root = np.eye(4) if world_M_root is None else world_M_root
+        return KinematicModel(self.origins, self.tool_frames, world_M_root, empty,
+                              offsets=self.parameters.offsets(self.as_dk(dk)))
 
     def pinocchio_model(self, dk: np.ndarray | None = None) -> pin.Model:
-        """The plain ``pin.Model`` of the actual robot (universe = screen frame)."""
+        """The plain ``pin.Model`` of the actual robot (universe = the URDF root frame)."""
         return self.perturbed_model(dk).model
 
 
@@ -290,18 +227,17 @@ def load_rig(urdf: str | Path, setup: str | Path | Setup | None = None) -> Rig:
     return build_rig(robot, setup)
 
 
-def build_rig(robot: Robot, setup: Setup, *, check_reach: bool = True) -> Rig:
+def build_rig(robot: Robot, setup: Setup) -> Rig:
     """Combine a parsed URDF and a parsed setup; check that they fit together.
 
-    ``check_reach=False`` skips the reachability check (for code that places
-    the screen itself, such as :mod:`calib.model.starter`).
+    Whether the laser spots' screen is reachable is the instrument's check
+    (:func:`calib.measurements.kinds.laser_screen.laser_screen`).
 
     Raises:
         SetupError: the setup names several measurement sets (build one rig per set with
             :meth:`~calib.model.setup_file.Setup.for_set`, or :func:`calib.measurements.stack.build_stack`).
         InputError: (a subclass) a frame the setup names is missing or not on a
-            path from the root, a joint on the chain is refused, or no beam of
-            the nominal robot reaches the screen (:func:`calib.model.reach.check_reachable`).
+            path from the root, or a joint on the chain is refused.
     """
     if len(setup.set_names) > 1:
         raise SetupError(f"this needs one measurement set; the setup names {len(setup.set_names)} "
@@ -339,15 +275,11 @@ def build_rig(robot: Robot, setup: Setup, *, check_reach: bool = True) -> Rig:
         raise UrdfError("no revolute or prismatic joint between the root and the laser module.", path=robot.path)
     _check_ranges(setup, joints)
     labels = _labels(origins, joints)
-    sc = setup.screen
-    screen = Screen(root_M_screen=xyz_rpy_matrix(sc.xyz, sc.rpy), center=sc.center, size=sc.size,
-                    max_incidence=np.deg2rad(sc.max_incidence_deg))
     preset = default_preset(robot, setup)
     parameters = _preset(preset if preset != "auto" else "full", setup.estimate, origins, labels, setup.path,
                          error_model_of(preset, setup.error_model, setup.path))
-    rig = Rig(robot, setup, chain, origins, lasers, screen, parameters, joints, labels, preset)
-    if check_reach:
-        check_reachable(rig)
+    rig = Rig(robot, setup, chain, origins, lasers, parameters, joints, labels, preset)
+    rig.sampling_ranges  # noqa: B018 - checked now: the laser spots sample poses to reach the screen
     return rig
 
 
@@ -393,7 +325,7 @@ def _build_tool_rig(robot: Robot, setup: Setup) -> Rig:
     preset = default_preset(robot, setup)
     parameters = _preset(preset if preset != "auto" else "full", setup.estimate, origins, labels, setup.path,
                          error_model_of(preset, setup.error_model, setup.path))
-    return Rig(robot, setup, chain, origins, ((spec.link, np.eye(4)),), None, parameters, joints, labels, preset)
+    return Rig(robot, setup, chain, origins, ((spec.link, np.eye(4)),), parameters, joints, labels, preset)
 
 
 def _fixed_below(robot: Robot, module_link: str, name: str, setup: Setup) -> np.ndarray:

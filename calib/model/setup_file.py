@@ -61,7 +61,7 @@ class ModuleSpec:
 
 @dataclass(frozen=True)
 class ScreenSpec:
-    """The screen as written in the setup (see :class:`calib.model.screen.Screen`)."""
+    """The screen as written in the setup (see :class:`calib.measurements.screen.Screen`)."""
 
     xyz: np.ndarray
     rpy: np.ndarray

@@ -172,7 +172,7 @@ def study_outputs(run: StudyRun) -> RunOutput:
     urdf_text = calibrated_urdf(rig, first.estimate)
     title = f"{rig.robot.name}: estimated against true errors, {run.largest_case} noisy poses (seed {first.seed})"
     files: dict[str, str | bytes] = {
-        "accuracy.png": charts.accuracy_png(run.figures, rig.laser_names, run.paper,
+        "accuracy.png": charts.accuracy_png(run.figures, rig.frame_names, run.paper,
                                            f"{rig.robot.name}: accuracy after calibration (noise {noise})"),
         "parameters.png": charts.parameters_png(rig.parameters.names, rig.parameters.is_length, first.estimate,
                                                first.std, first.dk_true, title),

@@ -90,7 +90,7 @@ def _table4_note(noise: str) -> str:
 # ------------------------------------------------------------------ report.md
 def table2(run: StudyRun) -> list[Table]:
     """Table II: distance errors before calibration, per set (mean / STD / max)."""
-    lasers, tables = run.rig.laser_names, []
+    lasers, tables = run.rig.frame_names, []
     for name in SETS:
         rows = []
         for k, case in enumerate(run.figures.cases, start=1):
@@ -128,7 +128,7 @@ def table3(run: StudyRun) -> Table:
 
 def table4(run: StudyRun) -> list[Table]:
     """Table IV: distance errors after calibration with noise, per set (mean / STD / max)."""
-    lasers, tables = run.rig.laser_names, []
+    lasers, tables = run.rig.frame_names, []
     for name in SETS:
         rows = []
         for k, case in enumerate(run.figures.cases, start=1):
@@ -158,7 +158,7 @@ def report_tables(run: StudyRun) -> tuple[Table, ...]:
 # ------------------------------------------------------------------ terminal
 def terminal_table2(run: StudyRun) -> Table:
     """Table II condensed: mean distance before calibration per beam, both sets in one table [mm]."""
-    lasers, rows = run.rig.laser_names, []
+    lasers, rows = run.rig.frame_names, []
     for case in run.figures.cases:
         for name in SETS:
             stats = case.before.of(name)
@@ -201,7 +201,7 @@ def _ms(value: Number) -> str:
 
 def terminal_table4(run: StudyRun) -> list[Table]:
     """Table IV condensed: mean distance after calibration per beam and estimator, per set [mm]."""
-    lasers, tables = run.rig.laser_names, []
+    lasers, tables = run.rig.frame_names, []
     for name in SETS:
         rows = []
         for case in run.figures.cases:

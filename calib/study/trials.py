@@ -34,6 +34,7 @@ from calib.study.figures import (BeamStats, NoiseFreeFit, NoisyFit, SetDistances
 from calib.study.paper_figures import CASES
 from calib.model.rig import Rig, load_rig
 from calib.measurements.simulation import make_errors, sample_poses
+from calib.measurements.kinds.laser_screen import laser_screen
 
 METHODS_NOISE_FREE = ("lse", "lm", "ekf")
 METHODS_NOISY = ("lm", "lse", "ekf")
@@ -101,14 +102,14 @@ def _run_trial(rig: Rig, seed: int, options: StudyOptions, progress: Callable[[i
     noise = rig.setup.noise if options.noise is None else options.noise
     dk_true = make_errors(rig, options.errors, rng)
     q = sample_poses(rig, options.n_poses, rng, dk_true=dk_true)
-    true_spots = rig.spots(q, dk_true)
-    noisy = MeasurementSet(rig.joint_names, rig.laser_names, q, true_spots + noise.sample(rng, true_spots.shape))
-    clean = MeasurementSet(rig.joint_names, rig.laser_names, q, true_spots)
+    true_spots = laser_screen(rig).spots(q, dk_true)
+    noisy = MeasurementSet(rig.joint_names, rig.frame_names, q, true_spots + noise.sample(rng, true_spots.shape))
+    clean = MeasurementSet(rig.joint_names, rig.frame_names, q, true_spots)
     sigma = noise.sigma if noise.sigma > 0 else None
     cases, last = [], None
     _warm_up(rig, clean.subset(np.arange(min(options.cases))), options)
     for n in options.cases:
-        before = _distances(rig, rig.spots(q, check=False), true_spots, n)
+        before = _distances(rig, laser_screen(rig).spots(q, check=False), true_spots, n)
         noise_free = _noise_free_fits(rig, clean.subset(np.arange(n)), dk_true, options)
         noisy_fits, last = _noisy_fits(rig, noisy, true_spots, n, sigma, options)
         predicted = SetMeans(_mm(rig, predicted_mean(rig, q[:n], last.estimate, last.covariance)),
@@ -154,18 +155,18 @@ def _noisy_fits(rig: Rig, noisy: MeasurementSet, true_spots: np.ndarray, n: int,
     fits, lm = {}, None
     for method in METHODS_NOISY:
         r = calibrate(rig, data, method, sigma=sigma, options=_estimator_options(method, options))
-        after = _distances(rig, rig.spots(noisy.q, r.estimate, check=False), true_spots, n)
+        after = _distances(rig, laser_screen(rig).spots(noisy.q, r.estimate, check=False), true_spots, n)
         fits[method] = NoisyFit(after, r.iterations, r.wall_time, r.converged, r.stop_reason)
         lm = r if method == "lm" else lm
     return fits, lm
 
 
 def _stats_mm(rig: Rig, a: np.ndarray, b: np.ndarray) -> dict[str, BeamStats]:
-    return beam_stats_mm(distance_stats(a, b, rig.laser_names))
+    return beam_stats_mm(distance_stats(a, b, rig.frame_names))
 
 
 def _mm(rig: Rig, values: np.ndarray) -> dict[str, float]:
-    return {l: float(v * 1e3) for l, v in zip(rig.laser_names, values)}
+    return {l: float(v * 1e3) for l, v in zip(rig.frame_names, values)}
 
 
 def _trial_in_process(task: tuple[str, str | None, int, StudyOptions]) -> Trial:

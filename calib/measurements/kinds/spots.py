@@ -1,8 +1,9 @@
 """Laser spots on a screen (the paper's measurement): no nuisance parameters and no gauge (the screen is known).
 
-The file format is :mod:`calib.measurements.dataset`; simulation is
-:mod:`calib.measurements.simulation`; the residual and Jacobian (eqs. 12-13)
-are :meth:`calib.model.rig.Rig.spots_and_jacobian`. The observation's σ is the setup's camera noise
+The instrument, the laser module and the screen, is :class:`~calib.measurements.kinds.laser_screen.LaserScreen`:
+the residual and Jacobian (eqs. 12-13) are its
+:meth:`~calib.measurements.kinds.laser_screen.LaserScreen.spots_and_jacobian`. The file format is
+:mod:`calib.measurements.dataset`; simulation is :mod:`calib.measurements.simulation`. The observation's σ is the setup's camera noise
 (``[noise]``, :data:`DEFAULT_SIGMA` for a noise-free setup): the start of the run's σ estimate.
 """
 
@@ -17,11 +18,12 @@ import pinocchio as pin
 from calib.errors import InputError
 from calib.measurements.dataset import MeasurementSet, read_measurements
 from calib.measurements.kinds.base import Nuisance
+from calib.measurements.kinds.laser_screen import LaserScreen, laser_screen
 from calib.measurements.kinds.marks import (Box, Camera, Legend, Marker, Model, Outline, Patch, Rings, SceneOptions,
                                             Segments, View, auto_error_scale, mark_points, node_label)
 from calib.measurements.simulation import sample_poses as measurable_poses
 from calib.model.rig import Rig, module_is_in_setup
-from calib.model.screen import intersect
+from calib.measurements.screen import intersect
 from calib.model.transforms import inverse
 
 NAME = "spots"
@@ -63,10 +65,11 @@ class BeamFigures:
 
 
 class SpotsObservation:
-    """Measured spots ``(n, L, 2)`` against the rig's predicted spots [m]."""
+    """Measured spots ``(n, L, 2)`` against the spots the rig's laser module and screen predict [m]."""
 
     def __init__(self, rig: Rig, data: MeasurementSet) -> None:
         self.rig, self.data = rig, data
+        self.instrument = laser_screen(rig)
         self.nuisance = Nuisance()
         self.n_data = data.spots.size
         noise = rig.setup.noise.sigma
@@ -75,10 +78,10 @@ class SpotsObservation:
 
     def residual(self, dk: np.ndarray, nu: np.ndarray) -> np.ndarray:
         """(n_data,) ``e`` alone (one forward kinematics per pose, no Jacobian)."""
-        return (self.data.spots - self.rig.spots(self.data.q, dk, check=False)).ravel()
+        return (self.data.spots - self.instrument.spots(self.data.q, dk, check=False)).ravel()
 
     def evaluate(self, dk: np.ndarray, nu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        spots, J = self.rig.spots_and_jacobian(self.data.q, dk)
+        spots, J = self.instrument.spots_and_jacobian(self.data.q, dk)
         return (self.data.spots - spots).ravel(), J.reshape(-1, J.shape[-1])
 
     def data_residual(self, e: np.ndarray) -> np.ndarray:
@@ -170,16 +173,18 @@ class SpotsDetails:
 def predict(model: Model, q: np.ndarray) -> Prediction:
     """Beams, spots and (when the setup attaches it) the module placement of a model at the poses ``q``."""
     rig, dk = model.rig, np.asarray(model.dk, dtype=float)
-    sources, directions = rig.beams(q, dk)
-    spots = intersect(sources, directions)[1]  # as rig.spots(check=False), without a second forward pass
-    return Prediction(model.name, rig, dk, sources, spots, _module_poses(rig, q, dk), model.urdf)
+    instrument = laser_screen(rig)
+    sources, directions = instrument.beams(q, dk)
+    spots = intersect(sources, directions)[1]  # as spots(check=False), without a second forward pass
+    return Prediction(model.name, rig, dk, sources, spots, _module_poses(instrument, q, dk), model.urdf)
 
 
-def _module_poses(rig: Rig, q: np.ndarray, dk: np.ndarray) -> np.ndarray | None:
+def _module_poses(instrument: LaserScreen, q: np.ndarray, dk: np.ndarray) -> np.ndarray | None:
     """(n, 4, 4) screen_M_module when the setup (not the URDF) places the module, else None."""
+    rig = instrument.rig
     if not module_is_in_setup(rig):
         return None
-    model = rig.pinocchio_model(dk)
+    model = instrument.pinocchio_model(dk)
     data = model.createData()
     name, module_M_laser = rig.tool_frames[0]
     frame = model.getFrameId(name)
@@ -192,10 +197,10 @@ def _module_poses(rig: Rig, q: np.ndarray, dk: np.ndarray) -> np.ndarray | None:
 
 
 def _check_measurements(data: MeasurementSet, rig: Rig) -> None:
-    if tuple(data.joint_names) != rig.joint_names or tuple(data.laser_names) != rig.laser_names:
+    if tuple(data.joint_names) != rig.joint_names or tuple(data.laser_names) != rig.frame_names:
         raise InputError("the measurements do not belong to this rig: joints "
                          f"{', '.join(data.joint_names)} and lasers {', '.join(data.laser_names)}, "
-                         f"where the rig has {', '.join(rig.joint_names)} and {', '.join(rig.laser_names)}.",
+                         f"where the rig has {', '.join(rig.joint_names)} and {', '.join(rig.frame_names)}.",
                          path=data.source)
 
 
@@ -217,8 +222,8 @@ def view(models: tuple[Model, ...], data: MeasurementSet, options: SceneOptions,
     for model in models:
         _check_measurements(data, model.rig)
     q, measured = np.asarray(data.q, dtype=float), np.asarray(data.spots, dtype=float)
-    screen = models[0].rig.screen
-    details = SpotsDetails(measured, tuple(predict(m, q) for m in models), models[0].rig.laser_names)
+    screen = laser_screen(models[0].rig).screen
+    details = SpotsDetails(measured, tuple(predict(m, q) for m in models), models[0].rig.frame_names)
     scales = {p.name: options.error_scale or auto_error_scale(measured - p.spots, screen.size)
               for p in details.predictions}
     size = options.spot_size * float(np.max(screen.size))
@@ -322,7 +327,7 @@ def _camera(details: SpotsDetails, screen, legend: Legend | None) -> Camera:
     pts = [np.array([[0, y, z] for y in (y0, y1) for z in (z0, z1)], dtype=float)]
     if legend is not None:
         pts.append(mark_points(legend))
-    pts += [details.display.sources.reshape(-1, 3), inverse(details.display.rig.screen.root_M_screen)[None, :3, 3]]
+    pts += [details.display.sources.reshape(-1, 3), inverse(screen.root_M_screen)[None, :3, 3]]
     s = -1.0 if np.mean(details.display.sources[..., 0]) < 0 else 1.0
     return Camera(np.concatenate(pts), np.array([s * 1.2, -s * 1.0, 0.7]))
 
@@ -365,9 +370,9 @@ def simulate_set(rig: Rig, q: np.ndarray, dk: np.ndarray, rng: np.random.Generat
     Returns:
         The set, and its truth: no nuisance, only ``noise`` (the CLI spelling of what was added).
     """
-    spots = rig.spots(q, dk)
+    spots = laser_screen(rig).spots(q, dk)
     if noise:
         spots = spots + rig.setup.noise.sample(rng, spots.shape)
-    data = MeasurementSet(rig.joint_names, rig.laser_names, np.asarray(q, dtype=float), spots)
+    data = MeasurementSet(rig.joint_names, rig.frame_names, np.asarray(q, dtype=float), spots)
     return data, {"noise": rig.setup.noise.describe() if noise else "none"}
 

@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from calib.errors import InputError
+from calib.measurements.kinds.laser_screen import LaserScreen, laser_screen, screen_of
 from calib.model.rig import Rig, build_rig
 from calib.model.setup_file import ChainSpec, ModuleSpec, Setup, ScreenSpec, parse_setup_text
 from calib.model.transforms import matrix_rpy
@@ -205,18 +206,19 @@ def starter_setup(robot: Robot, mount: str, options: StarterOptions = StarterOpt
                         laser_rpy=np.array(LASER_RPY))
     provisional = Setup(path=path, module=module, preset="auto", chain=ChainSpec(base=options.base),
                         screen=ScreenSpec(np.zeros(3), np.zeros(3), np.zeros(2), np.ones(2), options.max_incidence_deg))
-    workspace = build_rig(robot, provisional, check_reach=False)
+    workspace = build_rig(robot, provisional)
     rng = np.random.default_rng(options.seed)
     ranges = workspace.sampling_ranges
     q = rng.uniform(ranges[:, 0], ranges[:, 1], (options.samples, len(ranges)))
-    p_root, z_root = workspace.beams(q)  # the provisional screen frame is the root frame
+    p_root, z_root = LaserScreen(workspace, screen_of(workspace)).beams(q)  # the provisional screen: the root frame
     screen = _fit_screen(p_root, z_root, options)
     text = _toml(robot, module, axis, how, screen, options)
     setup = parse_setup_text(text, path)
     rig = build_rig(robot, setup)
+    instrument = laser_screen(rig)  # checks that the fitted screen is reachable
     q_check = rng.uniform(ranges[:, 0], ranges[:, 1], (options.samples, len(ranges)))
-    measurable = rig.measurable(q_check)
-    p, z = rig.beams(q_check)
+    measurable = instrument.measurable(q_check)
+    p, z = instrument.beams(q_check)
     facing = np.all(np.abs(z[..., 0]) >= math.cos(math.radians(options.max_incidence_deg)), axis=1) & \
         np.all(-p[..., 0] / np.where(z[..., 0] == 0, 1e-12, z[..., 0]) > 0, axis=1)
     coverage = float(measurable.sum() / max(facing.sum(), 1))
