@@ -96,12 +96,80 @@ def test_information_blocks_add_up_to_the_design():
     assert p == len(keep) and np.allclose(M, A.T @ A, rtol=1e-12, atol=1e-9)
 
 
-@pytest.mark.parametrize("flag", [["--screen-margin", "0.01"], ["--criterion", "i"], ["--count", "500"]])
+@pytest.mark.parametrize("flag", [["--screen-margin", "0.01"], ["--criterion", "x"], ["--count", "500"],
+                                  ["--given", "{missing}"]])
 def test_bad_poses_input_exits_2(flag, tmp_path):
-    """A screen-only flag, a criterion the kinds do not take, a count beyond the pool: exit 2, nothing written."""
+    """A screen-only flag, an unknown criterion, a count beyond the pool, a missing --given file: exit 2, nothing
+    written."""
+    flag = [f.replace("{missing}", str(tmp_path / "missing.csv")) for f in flag]
     out = tmp_path / "p.csv"
     args = ["poses", "--urdf", str(UR10), "--setup", str(CASES["points"][1]), "--count", "5", "--pool", "40",
             "--out", str(out), *flag]
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 2, result.output
-    assert flag[0] in result.output and "Traceback" not in result.output and not out.exists()
+    named = "missing.csv" if flag[0] == "--given" else flag[0]  # the flag, or the file it names
+    assert named in result.output.replace("\n", "") and "Traceback" not in result.output and not out.exists()
+
+
+def _ur10_points_pool(n: int = 120, seed: int = 5):
+    rig = load_rig(UR10, CASES["points"][1])
+    return rig, sample_design_data(rig, n, np.random.default_rng(seed))
+
+
+@pytest.mark.parametrize("criterion", ["o3", "i"])
+def test_o3_and_i_beat_ds_on_their_own_criterion(criterion):
+    """UR10 tracker, 12 of 120 candidates: the o3 (i) design has a larger smallest singular value (a smaller mean
+    predicted model error over the pool) than the Ds-optimal design, and i's value is the predicted held-out figure
+    that `calib analyze` gives for it (nuisance re-fitted)."""
+    from calib.analysis.pose_selection import SelectionOptions
+    rig, pool = _ur10_points_pool()
+    own = select_kind_poses(rig, pool, 12, SelectionOptions(criterion=criterion), reference=pool)
+    ds = select_kind_poses(rig, pool, 12, SelectionOptions(criterion=criterion, max_passes=0), reference=pool)
+    d_design = select_kind_poses(rig, pool, 12).index
+    against = select_kind_poses(rig, pool.subset(d_design), 12, SelectionOptions(criterion=criterion, max_passes=0),
+                                reference=pool)  # the Ds design scored by the criterion (every pose kept)
+    assert sorted(against.index) == list(range(12)) and ds.exchanges == 0
+    if criterion == "o3":
+        assert own.value > against.value > 0
+    else:
+        assert own.value < against.value
+        predicted = analyze_kind(rig, pool.subset(own.index), reference=pool).predicted_rms
+        assert own.value == pytest.approx(predicted, rel=1e-3)
+
+
+def test_given_poses_are_counted(tmp_path):
+    """`--given`: 10 poses chosen to complement 10 already measured make, with them, a better Ds design than the 10
+    chosen while ignoring them; the reported value is that union's; the CLI says how many it counted and writes only
+    new poses."""
+    rig, pool = _ur10_points_pool()
+    measured = pool.subset(np.arange(100, 110))
+    rest = pool.subset(np.arange(100))
+    alone = select_kind_poses(rig, rest, 10)
+    more = select_kind_poses(rig, rest, 10, given=measured)
+    from calib.analysis.pose_selection import SelectionOptions
+
+    def ds(data):  # Ds value of a whole data set
+        return select_kind_poses(rig, data, len(data), SelectionOptions(max_passes=0)).log_det
+
+    with_more = measured.appended(rest.subset(more.index))
+    assert more.log_det == pytest.approx(ds(with_more), rel=1e-5)  # (the tracker linearised at other poses)
+    assert ds(with_more) > ds(measured.appended(rest.subset(alone.index)))
+    given_file = tmp_path / "measured.csv"
+    given_file.write_text(measured.to_csv())
+    out = tmp_path / "more.csv"
+    result = CliRunner().invoke(app, ["poses", "--urdf", str(UR10), "--setup", str(CASES["points"][1]), "--count",
+                                      "10", "--pool", "60", "--given", str(given_file), "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert "given 10 measured poses" in result.output
+    chosen = read_data(out, rig)
+    assert len(chosen) == 10
+    assert not any(np.any(np.all(np.abs(measured.q - q) < 1e-12, axis=1)) for q in chosen.q)
+
+
+def test_appended_refuses_other_markers():
+    """Two sets of different markers cannot be counted as one."""
+    import dataclasses
+    _, pool = _ur10_points_pool(8)
+    other = dataclasses.replace(pool, markers=("m2",))
+    with pytest.raises(ValueError, match="markers"):
+        pool.appended(other)

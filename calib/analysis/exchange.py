@@ -137,7 +137,7 @@ def exchange(G: np.ndarray, design: list[int], Lam: np.ndarray, criterion: Crite
             allowed = np.ones(len(G), dtype=bool)
             allowed[others] = False
             scores = criterion.scores(M0, G, allowed)
-            bar = current + tol * max(1.0, abs(current))
+            bar = current + tol * abs(current)  # a fraction of the score, whatever its unit (m² for i)
             for best in np.argsort(-scores, kind="stable")[: 1 if valid is None else tries]:  # [0] is argmax
                 best = int(best)
                 if best == design[pos] or not scores[best] > bar:

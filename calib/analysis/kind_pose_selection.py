@@ -6,9 +6,21 @@ columns in the prior's scaled units, nuisance columns in the same length and ang
 kind's σ) are its information block ``G_i``; rows that belong to no pose (sockets' known distances) are counted in
 ``Λ`` with a ridge ``ε I``. The design must make a file the kind's reader accepts (a socket needs two poses, a
 plane four): the search starts from the greedy design when it does, else from the pool's first poses (round robin
-over the targets), and the exchange keeps it so. The criterion is Ds-optimality, ``log det M - log det M_nn``: the determinant of the
-robot block's information once the nuisance is estimated beside it (what :mod:`calib.analysis.kind_analysis`
-projects out), searched by the greedy + exchange of :mod:`calib.analysis.exchange`.
+over the targets), and the exchange keeps it so. Every criterion judges the robot block once the nuisance is
+estimated beside it (what :mod:`calib.analysis.kind_analysis` projects out), searched by the greedy + exchange of
+:mod:`calib.analysis.exchange`:
+
+* ``"d"`` / ``"o1"``: Ds-optimality, ``log det M - log det M_nn``, the determinant of the robot block's information
+  (its Schur complement ``S = M_rr - M_rn M_nn⁻¹ M_nr``);
+* ``"o3"``: the smallest eigenvalue of ``S`` (E-optimality), exact on a shortlist of candidates;
+* ``"i"``: I-optimality, ``-tr(W M⁻¹)`` with ``W`` (zero on the nuisance) the mean ``A_rᵀ A_r`` per row of
+  reference poses of the kind, their own nuisance projected out: the predicted variance of a held-out row with
+  its nuisance re-fitted, averaged over the reference [m²]; ``tr(W M⁻¹)`` reads the robot block of ``M⁻¹``, the
+  robot's covariance with the nuisance estimated.
+
+**Poses already measured** (``given``, a data set of the kind) count with their information: the pool and the given
+poses are observed together, so that a given socket, tracker or plane is the same nuisance as the pool's, and
+their blocks go into ``Λ``. The design must then make a complete file together with the given poses.
 """
 
 from __future__ import annotations
@@ -21,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from calib.analysis import exchange as _design
-from calib.analysis.gauge import gauge_names
+from calib.analysis.gauge import _projected_robot_block, gauge_names
 from calib.analysis.pose_selection import SelectionOptions
 from calib.errors import InputError
 from calib.measurements.stack import observe
@@ -36,11 +48,16 @@ class KindPoseSelection:
 
     Attributes:
         index: (N,) rows of the pool, in the order chosen.
-        log_det: Ds value ``log det M - log det M_nn`` of the design [log of 1/scaled unit²].
+        log_det: Ds value ``log det M - log det M_nn`` of the design (given poses included) [log of 1/scaled
+            unit²].
         greedy_log_det: The same of the greedy design (which may not make a complete file).
         exchanges: Accepted swaps.
         stop_reason: ``"no_improvement"``, ``"max_passes"`` or ``"greedy_only"``.
         wall_time: Seconds spent.
+        criterion: The criterion searched (``d``, ``o1``, ``o3`` or ``i``).
+        value: Its value for the design: ``log det`` for ``d`` / ``o1``; for ``o3`` the smallest singular value of
+            the robot block's information in units of σ [m per scaled unit]; for ``i`` the RMS predicted model
+            error of a reference row [m].
     """
 
     index: np.ndarray
@@ -49,6 +66,8 @@ class KindPoseSelection:
     exchanges: int
     stop_reason: str
     wall_time: float
+    criterion: str = "d"
+    value: float = float("nan")
 
 
 def information_blocks(rig: Rig, data, options: SelectionOptions = SelectionOptions()
@@ -88,40 +107,128 @@ def readable(rig: Rig, data) -> bool:
     return True
 
 
+class _SchurE(_design.Criterion):
+    """``λ_min`` of the Schur complement of the nuisance block (E-optimality of the robot with the nuisance estimated),
+    exact on a shortlist: the best candidates by Ds gain."""
+
+    def __init__(self, p: int, shortlist: int) -> None:
+        self.p, self.shortlist = p, shortlist
+
+    def scores(self, M0, G, allowed):
+        idx = np.flatnonzero(allowed)
+        gain = _design.DsOptimal(self.p).scores(M0, G, allowed)[idx]
+        short = idx[np.argsort(-gain, kind="stable")[: min(self.shortlist, len(idx))]]
+        out = np.full(len(G), -np.inf)
+        out[short] = [self.score(M0 + G[i].T @ G[i]) for i in short]
+        return out
+
+    def score(self, M):
+        p = self.p
+        S = M[:p, :p] if M.shape[0] == p else M[:p, :p] - M[:p, p:] @ np.linalg.solve(M[p:, p:], M[p:, :p])
+        return float(np.linalg.eigvalsh(S)[0])
+
+
+def reference_weight(rig: Rig, reference, options: SelectionOptions = SelectionOptions()) -> np.ndarray:
+    """(p_free, p_free) W of the I-criterion [m² per scaled unit²]: mean ``A_rᵀ A_r`` per residual row of
+    ``reference`` (a data set of the kind), robot columns scaled as :func:`information_blocks` scales them, the
+    reference's own nuisance projected out, gauge dropped."""
+    observation = observe(rig, reference)
+    p = len(rig.parameters)
+    _, J = observation.evaluate(np.zeros(p), observation.nuisance.initial)
+    gauge = set(gauge_names(rig))
+    keep = [i for i, name in enumerate(rig.parameters.names) if name not in gauge]
+    J = np.hstack([J[:, keep] * rig.parameters.scale(options.length_scale, options.angle_scale)[keep], J[:, p:]])
+    A = _projected_robot_block(J, len(keep))[0] if J.shape[1] > len(keep) else J
+    return A.T @ A / observation.n_data
+
+
+def _seen_basis(G: np.ndarray, p: int, rtol: float = 1e-8) -> np.ndarray:
+    """(p, r) orthonormal basis of the robot directions that the poses ``G`` (n, m, p + k) see, nuisance projected
+    out: the right singular vectors of the projected robot block above ``rtol`` of the largest."""
+    R22 = _projected_robot_block(G.reshape(-1, G.shape[-1]), p)[0]
+    _, s, Vt = np.linalg.svd(R22, full_matrices=False)
+    return Vt[: int(np.sum(s > rtol * s[0])) if len(s) and s[0] > 0 else 0].T
+
+
+def _reference(reference):
+    if reference is None or len(reference) == 0:
+        raise InputError("the I-criterion needs reference poses of the kind.", key="--reference")
+    return reference
+
+
+def _criterion(options: SelectionOptions, p: int, W: np.ndarray | None):
+    """The exchange criterion of ``options.criterion`` over ``p`` robot columns (then the nuisance's); ``W`` is the
+    I-criterion's weight over all of them (zero on the nuisance)."""
+    if options.criterion in ("d", "o1"):
+        return _design.DsOptimal(p)
+    if options.criterion == "o3":
+        return _SchurE(p, options.shortlist)
+    return _design.IOptimal(W)
+
+
+def _value(criterion: str, score: float, sigma: float) -> float:
+    """The reported value of a criterion from its internal score (see :class:`KindPoseSelection`)."""
+    if criterion == "o3":
+        return sigma * float(np.sqrt(max(score, 0.0)))
+    if criterion == "i":
+        return float(np.sqrt(max(-score, 0.0)))
+    return score
+
+
 @single_threaded
 def select_kind_poses(rig: Rig, pool, count: int, options: SelectionOptions = SelectionOptions(), *,
-                      prior: Prior | None = None) -> KindPoseSelection:
-    """Choose ``count`` poses of ``pool`` (a data set of the rig's kind) by Ds-optimality (module docstring).
+                      prior: Prior | None = None, given=None, reference=None) -> KindPoseSelection:
+    """Choose ``count`` poses of ``pool`` (a data set of the rig's kind) by ``options.criterion`` (module docstring).
 
     Args:
         rig: The rig; its selection (gauge dropped) is what the poses must determine.
         pool: The candidates, valid for the kind.
         count: Poses to choose, ``1..len(pool)``.
-        options: Scales, ridge and exchange passes (``criterion`` must be ``d`` or ``o1``).
+        options: Criterion, scales, ridge and exchange passes.
         prior: Add this prior's information on the robot errors (Bayesian design).
+        given: Poses already measured (a data set of the kind, same joints): their information counts, and the
+            design must make a complete file together with them.
+        reference: Reference poses of the kind (a data set), needed by ``"i"``.
 
     Raises:
-        InputError: ``count`` out of range, or a criterion other than ``d`` / ``o1``.
+        InputError: ``count`` out of range, ``"i"`` without reference poses, or no complete design.
     """
     start = time.perf_counter()
-    if options.criterion not in ("d", "o1"):
-        raise InputError(f"--criterion {options.criterion} is for laser spots; a measurement kind with nuisance "
-                         "parameters is designed by d (Ds-optimality: the robot's errors, the nuisance estimated "
-                         "beside them).", key="--criterion")
     if not 1 <= count <= len(pool):
         raise InputError(f"count must be between 1 and the pool size {len(pool)}, not {count}.", key="count")
-    G, fixed, p = information_blocks(rig, pool, options)
+    n_given = 0 if given is None else len(given)
+    both = pool if not n_given else given.appended(pool)
+    G_all, fixed, p = information_blocks(rig, both, options)
+    G = G_all[n_given:]
     Lam = fixed + options.regularization * np.eye(G.shape[-1])
+    if n_given:
+        flat = G_all[:n_given].reshape(-1, G.shape[-1])
+        Lam += flat.T @ flat
     if prior is not None:
         gauge = set(gauge_names(rig))
         keep = [i for i, name in enumerate(rig.parameters.names) if name not in gauge]
         scale = rig.parameters.scale(options.length_scale, options.angle_scale)[keep]
         Lam[:p, :p] += np.diag((scale / np.asarray(prior.sigma, dtype=float)[keep]) ** 2)
-    criterion = _design.DsOptimal(p)
+    W = None
+    if options.criterion in ("o3", "i"):  # on the directions the pool can see: a redundant selection's exact nulls
+        V = _seen_basis(G_all, p)         # would pin λ_min at the ridge and drown tr(W M⁻¹) in its rounding
+        T = np.zeros((G.shape[-1], len(V.T) + G.shape[-1] - p))
+        T[:p, :V.shape[1]], T[p:, V.shape[1]:] = V, np.eye(G.shape[-1] - p)
+        if options.criterion == "i":
+            W = T.T[:, :p] @ reference_weight(rig, _reference(reference), options) @ T[:p]
+        G, Lam, p = G @ T, T.T @ Lam @ T, V.shape[1]
+    criterion = _criterion(options, p, W)
+    ds = _design.DsOptimal(p)
     greedy = _design.greedy(G, count, Lam, criterion)
+    if options.criterion in ("o3", "i"):  # their greedy starts blind (pose_selection's reason): keep the better
+        d_greedy = _design.greedy(G, count, Lam, ds)
+        if criterion.score(_design.information(G, np.array(d_greedy), Lam)) > criterion.score(
+                _design.information(G, np.array(greedy), Lam)):
+            greedy = d_greedy
+    given_index = list(range(n_given))
 
     def valid(design: list[int]) -> bool:
-        return readable(rig, pool.subset(np.array(design)))
+        return readable(rig, both.subset(np.array(given_index + [n_given + i for i in design])))
 
     start_design = greedy if valid(greedy) else list(range(count))  # the pool's first poses: round robin, valid
     if not valid(start_design):
@@ -132,6 +239,8 @@ def select_kind_poses(rig: Rig, pool, count: int, options: SelectionOptions = Se
                                                       options.tol, valid)
     if options.max_passes == 0:
         reason = "greedy_only"
-    return KindPoseSelection(np.array(design, dtype=int), history[-1],
-                             criterion.score(_design.information(G, np.array(greedy), Lam)), swaps, reason,
-                             time.perf_counter() - start)
+    M = _design.information(G, np.array(design), Lam)
+    value = _value(options.criterion, criterion.score(M), float(observe(rig, pool).sigma))
+    return KindPoseSelection(np.array(design, dtype=int), ds.score(M),
+                             ds.score(_design.information(G, np.array(greedy), Lam)), swaps, reason,
+                             time.perf_counter() - start, options.criterion, value)

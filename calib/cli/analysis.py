@@ -147,6 +147,10 @@ def poses_command(
     from calib.measurements.dataset import read_poses, write_poses
     from calib.model.rig import default_setup_path
 
+    from calib.analysis.pose_selection import CRITERIA
+
+    if criterion not in CRITERIA:
+        raise InputError(f"--criterion must be one of {', '.join(CRITERIA)}, not '{criterion}'.", key="--criterion")
     options = SelectionOptions(criterion=criterion)
     urdf, setup = resolve_rig_paths(urdf, setup)
     inputs = [urdf, setup if setup is not None else default_setup_path(urdf), given, exclude]
@@ -154,10 +158,13 @@ def poses_command(
         check_writable(out, force=force, inputs=inputs)
     rig, _ = load_calibration_rig(urdf, setup)
     if rig.screen is None:  # no screen: the kind's own valid poses and its nuisance (calib.analysis.kind_pose_selection)
+        from calib.cli.common import given as was_given
+
         refuse(ctx, {"screen_margin": "--screen-margin", "robust_sigmas": "--robust-sigmas",
-                     "limit_margin": "--limit-margin", "reference": "--reference", "given": "--given"},
+                     "limit_margin": "--limit-margin"},
                f"to measurement.kind = \"{rig.kind}\" (they shape a pool of spots on a screen)")
-        _kind_poses(rig, count, options, 300 if pool is None else pool, seed, prior, exclude, out, force, inputs)
+        _kind_poses(rig, count, options, 300 if pool is None else pool, seed, prior, exclude, out, force, inputs,
+                    given=given, reference=reference if was_given(ctx, "reference") else None)
         return
     pool = 2000 if pool is None else pool
     if count > pool:
@@ -197,8 +204,11 @@ def poses_command(
 
 
 def _kind_poses(rig, count: int, options, pool: int, seed: int, prior: bool, exclude: Optional[Path],
-                out: Optional[Path], force: bool, inputs: list) -> None:
-    """`calib poses` for a kind without a screen: a pool of its valid poses, Ds-optimal choice, the kind's file."""
+                out: Optional[Path], force: bool, inputs: list, *, given: Optional[Path] = None,
+                reference: Optional[int] = None) -> None:
+    """`calib poses` for a kind without a screen: a pool of its valid poses, the criterion's choice (with the poses
+    of ``given`` counted), the kind's file. The I-criterion and the predicted figure use ``reference`` poses of the
+    kind drawn after the pool, or the pool itself."""
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     import numpy as np
 
@@ -210,7 +220,10 @@ def _kind_poses(rig, count: int, options, pool: int, seed: int, prior: bool, exc
 
     if count > pool:
         raise InputError(f"--count {count} is larger than the pool of {pool} candidates.", key="--count")
-    candidates = sample_design_data(rig, pool, np.random.default_rng(seed))
+    rng = np.random.default_rng(seed)
+    candidates = sample_design_data(rig, pool, rng)
+    measured = read_data(given, rig) if given is not None else None
+    ref = candidates if reference is None else sample_design_data(rig, reference, rng)
     if exclude is not None:
         gone = read_data(exclude, rig).q
         far = np.array([not np.any(np.all(np.abs(gone - q) <= 1e-9, axis=1)) for q in candidates.q], dtype=bool)
@@ -219,16 +232,29 @@ def _kind_poses(rig, count: int, options, pool: int, seed: int, prior: bool, exc
             raise InputError(f"--count {count} is larger than the {len(candidates)} candidates left after "
                              f"--exclude {exclude}.", key="--count")
     the_prior = Prior.from_spec(rig) if prior else None
-    sel = select_kind_poses(rig, candidates, count, options, prior=the_prior)
+    try:
+        sel = select_kind_poses(rig, candidates, count, options, prior=the_prior, given=measured, reference=ref)
+    except ValueError as e:  # a given file of other joints or markers than the pool's
+        raise InputError(f"{given}: its poses cannot be counted with the candidates ({e}).", key="--given") from None
     chosen = candidates.subset(sel.index)
-    figures = {name: analyze_kind(rig, data, reference=candidates)
+
+    def with_given(data):
+        return data if measured is None else measured.appended(data)
+
+    figures = {name: analyze_kind(rig, with_given(data), reference=ref)
                for name, data in (("selected", chosen), ("random", candidates.subset(np.arange(count))))}
-    lines = [f"chose {count} of {len(candidates)} candidate poses valid for measurement kind {rig.kind} by Ds-optimality "
-             f"(seed {seed}): log det {sel.log_det:.2f} after greedy {sel.greedy_log_det:.2f}, {sel.exchanges} "
+    named = {"d": "Ds-optimality", "o1": "Ds-optimality (o1)", "o3": "E-optimality of the robot block (o3)",
+             "i": "I-optimality (i)"}[options.criterion]
+    value = "" if options.criterion in ("d", "o1") else (
+        f"smallest singular value {1e3 * sel.value:.4g} mm per scaled unit, " if options.criterion == "o3" else
+        f"mean predicted model error {1e3 * sel.value:.4g} mm, ")
+    lines = [(f"given {len(measured)} measured poses, " if measured is not None else "") +
+             f"chose {count} of {len(candidates)} candidate poses valid for measurement kind {rig.kind} by {named} "
+             f"(seed {seed}): {value}log det {sel.log_det:.2f} after greedy {sel.greedy_log_det:.2f}, {sel.exchanges} "
              f"exchanges ({sel.stop_reason}), {sel.wall_time:.2f} s",
-             f"predicted held-out RMS model error over the {len(candidates)} candidates (Cramér-Rao, nuisance "
-             f"re-fitted): {1e3 * figures['selected'].predicted_rms:.4g} mm (the first {count} candidates, a random "
-             f"design: {1e3 * figures['random'].predicted_rms:.4g} mm)"]
+             f"predicted held-out RMS model error over {len(ref)} {'candidate' if reference is None else 'reference'}"
+             f" poses (Cramér-Rao, nuisance re-fitted): {1e3 * figures['selected'].predicted_rms:.4g} mm (the first "
+             f"{count} candidates, a random design: {1e3 * figures['random'].predicted_rms:.4g} mm)"]
     console.print("\n".join(lines), markup=False, highlight=False, soft_wrap=True)
     report = figures["selected"].report
     if not report.identifiable and the_prior is None:
@@ -237,13 +263,14 @@ def _kind_poses(rig, count: int, options, pool: int, seed: int, prior: bool, exc
                           + "; ".join(d.describe() for d in report.null_space[:8])
                           + ". See `calib analyze`, or use --prior.", markup=False, highlight=False, soft_wrap=True)
     if out is not None:
-        comments = (f"{count} poses chosen by calib poses --seed {seed} --pool {pool}" + (" --prior" if prior else ""),
+        comments = (f"{count} poses chosen by calib poses --criterion {options.criterion} --seed {seed} --pool {pool}"
+                    + (" --prior" if prior else "") + (f" --given {given}" if given is not None else ""),
                     "planned poses: joint values [rad or m] of the nominal robot; any measured columns hold the "
                     "nominal robot's predictions, to be replaced by measurements", *lines)
         atomic_write(out, chosen.to_csv(comments), force=force, inputs=inputs)
         console.print(f"wrote {out}", markup=False, highlight=False, soft_wrap=True)
-        try:  # the kind's reader: a socket with one pose, a plane with too few touches, ...
-            read_data(out, rig)
+        try:  # the kind's reader: a socket with one pose, a plane with too few touches, ... (with --given, the
+            read_data(out, rig) if measured is None else None  # selection made a complete file with its poses)
         except InputError as e:
             err_console.print(f"warning: the chosen poses do not make a complete file of measurement kind {rig.kind}: "
                               f"{e.format()} Choose more poses (--count).", markup=False, highlight=False,

@@ -2,7 +2,7 @@
 
 A set is a frozen dataclass with ``q`` (n, n_joints), the kind's own per-pose
 arrays, ``source`` and ``lines``. :class:`PoseRecords` gives it its length,
-default line numbers and :meth:`~PoseRecords.subset`; each set names its
+default line numbers, :meth:`~PoseRecords.subset` and :meth:`~PoseRecords.appended`; each set names its
 per-pose fields in ``PER_POSE``.
 """
 
@@ -36,3 +36,23 @@ class PoseRecords:
         """The poses at ``index`` (an integer array or a boolean mask), in that order."""
         index = np.asarray(index)
         return dataclasses.replace(self, **{name: getattr(self, name)[index] for name in self.PER_POSE})
+
+    def appended(self: T, other: T) -> T:
+        """This set's poses followed by ``other``'s (a set of the same kind, joints and columns).
+
+        The per-pose fields are concatenated; the others (joint and marker names, ...) must agree, except
+        ``source``, which stays this set's.
+
+        Raises:
+            ValueError: ``other`` is another kind of set, or its other fields differ.
+        """
+        if type(other) is not type(self):
+            raise ValueError(f"cannot append a {type(other).__name__} to a {type(self).__name__}")
+        for f in dataclasses.fields(self):
+            if f.name in self.PER_POSE or f.name == "source":
+                continue
+            a, b = getattr(self, f.name), getattr(other, f.name)
+            if not (np.array_equal(a, b) if isinstance(a, np.ndarray) else a == b):
+                raise ValueError(f"cannot append sets whose {f.name} differ")
+        return dataclasses.replace(self, **{name: np.concatenate([getattr(self, name), getattr(other, name)])
+                                            for name in self.PER_POSE})
