@@ -15,7 +15,8 @@ into the factors. The two error models (:mod:`calib.model.parameters`):
   exactly, with no singularity at any nominal orientation.
 
 Every pose is evaluated at once (:class:`_BatchChain`): the virtual joints have
-the same value in every pose, so one ``pin.forwardKinematics`` gives the
+the same value in every pose, so the joints' placements at rest (what one
+``pin.forwardKinematics`` gives, bit for bit: :mod:`calib.model.rest_placements`) give the
 placements between actuated joints and the rest is a few (3n x 6)(6 x 6)
 products per actuated joint. One ``pin.computeJointJacobians`` per pose
 (:meth:`KinematicModel.reference_placements_and_joint_jacobian`) is the reference
@@ -33,6 +34,7 @@ import numpy as np
 import pinocchio as pin
 
 from calib.model.parameters import ParameterSet
+from calib.model.rest_placements import RestPlacements
 from calib.model.transforms import ORIGIN_KINDS, homogeneous, origin_matrix, origin_parameters, rot
 
 _VIRTUAL = {
@@ -202,8 +204,7 @@ class KinematicModel:
         self._q_cols = np.array([model.joints[j].idx_q for j in actuated_joint], dtype=int)
         self._batch = _BatchChain(tuple(actuated_joint), np.array(actuated_axis).reshape(-1, 3),
                                   np.array(actuated_revolute, dtype=bool), virtual_joint, virtual_axis,
-                                  virtual_revolute, parent,
-                                  np.array([model.jointPlacements[j].homogeneous for j in range(parent + 1)]))
+                                  virtual_revolute, parent, RestPlacements(model, parent, virtual_joint))
 
     @functools.cached_property
     def data(self) -> pin.Data:
@@ -333,9 +334,10 @@ class _BatchChain:
 
     The virtual joints take the same values (``dk``) in every pose; only the
     actuated joints move. So the chain splits, at its actuated joints, into
-    segments whose inner placements are the same for every pose: one
-    ``pin.forwardKinematics`` at ``q = 0`` gives them (``D_j``, the placement of
-    joint ``j`` in the frame after the segment's actuated joint). Then, for
+    segments whose inner placements are the same for every pose: the placements
+    at ``q = 0`` give them (``D_j``, the placement of joint ``j`` in the frame after
+    the segment's actuated joint; :class:`~calib.model.rest_placements.RestPlacements`
+    computes them as ``pin.forwardKinematics`` does). Then, for
     all ``n`` poses at once, ``T_{k+1} = T_k · D_{a_k} · X_k(q_k)`` with ``X_k``
     the motion of actuated joint ``a_k``, and a virtual joint ``j`` of segment
     ``k`` sits at ``T_k · D_j``: its world column is ``(o x w, w)`` (revolute
@@ -345,7 +347,7 @@ class _BatchChain:
 
     def __init__(self, actuated_joint: tuple[int, ...], actuated_axis: np.ndarray, actuated_revolute: np.ndarray,
                  virtual_joint: np.ndarray, virtual_axis: np.ndarray, virtual_revolute: np.ndarray,
-                 parent: int, joint_placements: np.ndarray) -> None:
+                 parent: int, rest: RestPlacements) -> None:
         self.actuated_joint, self.actuated_axis = actuated_joint, actuated_axis
         self.actuated_revolute = actuated_revolute
         K = skew(actuated_axis)  # (K, 3, 3)
@@ -366,13 +368,10 @@ class _BatchChain:
         self.starts = tuple(starts.tolist())
         self.virtual_joint, self.virtual_axis = virtual_joint.astype(int), virtual_axis
         self.revolute_ordered = virtual_revolute[self.order]
-        self.virtual_revolute = np.asarray(virtual_revolute, dtype=bool)
         self.parent = parent
         self.parent_is_actuated = parent in actuated_joint
         self._last_q: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-        self.joint_placements = joint_placements  # (parent + 1, 4, 4) each joint in its parent's frame, at rest
-        self.virtual_of = np.full(parent + 1, -1, dtype=int)  # each joint's parameter index, -1 for an actuated one
-        self.virtual_of[self.virtual_joint] = np.arange(len(self.virtual_joint))
+        self.rest_placements = rest  # (parent + 1, 4, 4) every joint's placement at q = 0, from dk
         # each joint's segment start: the last actuated joint before it (an actuated joint ends the segment before it)
         self.start_of = starts[np.searchsorted(ids, np.arange(parent + 1), side="left")]
 
@@ -418,32 +417,6 @@ class _BatchChain:
         if not jacobian:
             return last, None
         return last, (J if self.in_order else J[:, :, self.inverse_order])
-
-    def rest_placements(self, dk: np.ndarray) -> np.ndarray:
-        """(parent + 1, 4, 4) every joint's world placement with the actuated joints at 0 and the errors at ``dk``.
-
-        What ``pin.forwardKinematics`` gives in ``data.oMi`` on the chain (each joint's parent is the one before),
-        without a ``pin.Data``: an actuated joint at 0 does not move, a virtual one moves by its ``dk`` along or
-        about its signed axis. The running product of the joints' local placements is a prefix product, taken in
-        ``log2(joints)`` batched products (Hillis-Steele) rather than one Python step per joint.
-        """
-        dk = np.asarray(dk, dtype=float)
-        M = self.joint_placements.copy()
-        moving = self.virtual_joint[dk != 0.0]
-        if len(moving):
-            i = self.virtual_of[moving]
-            a, v = self.virtual_axis[i], dk[i]
-            rev = self.virtual_revolute[i]
-            K = skew(a[rev])
-            X = np.broadcast_to(np.eye(4), (len(i), 4, 4)).copy()
-            X[rev, :3, :3] += np.sin(v[rev])[:, None, None] * K + (1.0 - np.cos(v[rev]))[:, None, None] * (K @ K)
-            X[~rev, :3, 3] = v[~rev, None] * a[~rev]
-            M[moving] = M[moving] @ X
-        step = 1
-        while step < len(M):
-            M[step:] = M[:-step] @ M[step:]
-            step *= 2
-        return M
 
     def _trig(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``cos(q), sin(q)``, kept for the last ``q`` (an estimator evaluates the same poses again and again)."""
