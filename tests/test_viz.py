@@ -110,7 +110,7 @@ def test_auto_error_scale_is_the_largest_1_2_5_step_that_fits():
 
 # ---------------------------------------------------------------- scene
 def test_scene_predicts_the_rigs_spots_and_beams(mybot, dataset, scene):
-    """Nominal and calibrated spots are rig.spots without and with dk; each beam ends on its spot, on the screen."""
+    """Nominal and calibrated spots are the laser screen's spots without and with dk; each beam ends on its spot, on the screen."""
     sim = dataset[0]
     q = sim.measurements.q
     d = spots(scene)
