@@ -49,7 +49,7 @@ def solve_step(J: np.ndarray, e: np.ndarray) -> np.ndarray:
 
     scale = np.linalg.norm(J, axis=0)
     scale[scale == 0] = 1.0
-    A = np.asfortranarray(J / scale)
+    A = np.divide(J, scale, out=np.empty(J.shape, order="F"))  # LAPACK's column order, in one pass
     m, p = A.shape
     if m >= p:
         qr, tau, _, info = lapack.dgeqrf(A, overwrite_a=True)

@@ -39,6 +39,7 @@ class Problem:
         self.observation = observe(rig, data) if observation is None else observation
         self.n_data = self.observation.n_data
         self._cache: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._residual_cache: tuple[np.ndarray, np.ndarray] | None = None
 
     @property
     def nuisance(self):
@@ -79,9 +80,13 @@ class Problem:
         return self.rig.spots(self.data.q, dk, check=False)
 
     def residual(self, x: np.ndarray) -> np.ndarray:
-        """(m,) ``e`` at ``x``; m = the data rows, plus p with a prior."""
-        dk, nu = self.split(x)
-        return self._with_prior(residual_of(self.observation, dk, nu, lambda: self.evaluate(x)[0]), dk)
+        """(m,) ``e`` at ``x``; m = the data rows, plus p with a prior. Kept for the last ``x`` (an estimator's
+        last residual is asked again for its result); the caller gets a copy."""
+        if self._residual_cache is None or not np.array_equal(self._residual_cache[0], x):
+            dk, nu = self.split(x)
+            e = self._with_prior(residual_of(self.observation, dk, nu, lambda: self.evaluate(x)[0]), dk)
+            self._residual_cache = (np.array(x, dtype=float), e)
+        return self._residual_cache[1].copy()
 
     def evaluate(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``e`` (m,) and ``J`` (m, p + k) at ``x``, cached for the last ``x``."""

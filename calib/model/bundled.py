@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import functools
-from importlib import metadata, resources
+from importlib import resources
 from pathlib import Path
 
 
@@ -29,6 +29,8 @@ def example_robot_data_dir() -> Path:
 
     Looked up once per process (a metadata scan of about 1 ms, asked once per mesh of a URDF).
     """
+    from importlib import metadata  # 25 ms of imports (email, zipfile): only when example-robot-data is asked for
+
     dist = metadata.distribution("example-robot-data")
     path = Path(str(dist.locate_file("cmeel.prefix/share/example-robot-data/robots")))
     if not path.is_dir():

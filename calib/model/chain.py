@@ -349,6 +349,7 @@ class _BatchChain:
                  virtual_joint: np.ndarray, virtual_axis: np.ndarray, virtual_revolute: np.ndarray,
                  parent: int, rest: RestPlacements) -> None:
         self.actuated_joint, self.actuated_axis = actuated_joint, actuated_axis
+        self.actuated_ids = np.array(actuated_joint, dtype=int)
         self.actuated_revolute = actuated_revolute
         K = skew(actuated_axis)  # (K, 3, 3)
         # G · actuated_K[k] is d(G · Ad(X_k)) / dq: diag(K, K) for a revolute joint, [[0, K], [0, 0]] for a prismatic one
@@ -370,7 +371,7 @@ class _BatchChain:
         self.revolute_ordered = virtual_revolute[self.order]
         self.parent = parent
         self.parent_is_actuated = parent in actuated_joint
-        self._last_q: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._last_q: tuple[np.ndarray, ...] | None = None
         self.rest_placements = rest  # (parent + 1, 4, 4) every joint's placement at q = 0, from dk
         # each joint's segment start: the last actuated joint before it (an actuated joint ends the segment before it)
         self.start_of = starts[np.searchsorted(ids, np.arange(parent + 1), side="left")]
@@ -387,7 +388,8 @@ class _BatchChain:
         if jacobian:
             local = self._local_columns(R_rel, t_rel)
             J = np.empty((n, 6, len(self.virtual_joint)))
-        cos, sin = self._trig(q)
+        cos, sin, versine = self._trig(q)
+        adjoints = _adjoints(R_rel[self.actuated_ids], t_rel[self.actuated_ids])  # (K, 6, 6) each D_a's
         # G = [R | [t]x R] (n, 3, 6): the top rows of the adjoint of each pose's segment frame (R, t)
         G, t = np.zeros((n, 3, 6)), np.zeros((n, 3))
         G[:, :, :3] = np.eye(3)
@@ -398,11 +400,14 @@ class _BatchChain:
                 break
             a = self.actuated_joint[k]
             t = (G[:, :, :3].reshape(-1, 3) @ t_rel[a]).reshape(n, 3) + t
-            G = (G.reshape(-1, 6) @ _adjoint(R_rel[a], t_rel[a])).reshape(n, 3, 6)  # at q = 0 its motion is I
+            G = (G.reshape(-1, 6) @ adjoints[k]).reshape(n, 3, 6)  # at q = 0 its motion is I
             if self.actuated_revolute[k]:  # G Ad(Rot(u, q)) = G + sin(q) G diag(K, K) + (1 - cos(q)) G diag(K, K)²
                 GK = (G.reshape(-1, 6) @ self.actuated_K[k]).reshape(n, 3, 6)
                 GKK = (GK.reshape(-1, 6) @ self.actuated_K[k]).reshape(n, 3, 6)
-                G = G + sin[:, k, None, None] * GK + (1.0 - cos[:, k, None, None]) * GKK
+                GK *= sin[:, k, None, None]  # in place, the same operations in the same order
+                GKK *= versine[:, k, None, None]
+                G += GK
+                G += GKK
             else:  # G Ad(Trans(q u)) = G + q G [[0, K], [0, 0]]
                 t = t + q[:, k, None] * (G[:, :, :3].reshape(-1, 3) @ self.actuated_axis[k]).reshape(n, 3)
                 G = G + q[:, k, None, None] * (G.reshape(-1, 6) @ self.actuated_K[k]).reshape(n, 3, 6)
@@ -418,11 +423,13 @@ class _BatchChain:
             return last, None
         return last, (J if self.in_order else J[:, :, self.inverse_order])
 
-    def _trig(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``cos(q), sin(q)``, kept for the last ``q`` (an estimator evaluates the same poses again and again)."""
+    def _trig(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``cos(q), sin(q), 1 - cos(q)``, kept for the last ``q`` (an estimator evaluates the same poses again and
+        again)."""
         if self._last_q is None or self._last_q[0].shape != q.shape or not np.array_equal(self._last_q[0], q):
-            self._last_q = (q.copy(), np.cos(q), np.sin(q))
-        return self._last_q[1], self._last_q[2]
+            cos = np.cos(q)
+            self._last_q = (q.copy(), cos, np.sin(q), 1.0 - cos)
+        return self._last_q[1], self._last_q[2], self._last_q[3]
 
     def _local_columns(self, R_rel: np.ndarray, t_rel: np.ndarray) -> np.ndarray:
         """(6, 2, p) each virtual joint's column in its segment's frame, in :attr:`order`.
@@ -451,11 +458,11 @@ class _BatchChain:
         J[:, 3:, lo:hi] = out[:, :, 1]
 
 
-def _adjoint(R: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """(6, 6) ``[[R, [t]x R], [0, R]]``: right-multiplying ``[R0 | [t0]x R0]`` composes the placements."""
-    A = np.zeros((6, 6))
-    A[:3, :3] = A[3:, 3:] = R
-    A[:3, 3:] = skew(t) @ R
+def _adjoints(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """(K, 6, 6) :func:`_adjoint` of each of ``K`` placements ``R`` (K, 3, 3), ``t`` (K, 3), in one batch."""
+    A = np.zeros((len(R), 6, 6))
+    A[:, :3, :3] = A[:, 3:, 3:] = R
+    A[:, :3, 3:] = skew(t) @ R
     return A
 
 
