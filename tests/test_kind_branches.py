@@ -36,13 +36,6 @@ DATA_LIKE = re.compile(r"^(data|dataset|data_set|measurements|observation|obs|tr
                        r"shown|sets?)$")
 """Names of a data set or an observation, for the ``hasattr`` rule (``msg`` of a ROS message is not one)."""
 
-REMAINING: dict[str, int] = {
-    # Files that still branch on a kind at this landing (issue 17), with who is moving the branch into the kind.
-    # The counts may only shrink: the test fails when a listed file branches more, when a file not listed
-    # branches at all, or when a listed file branches less than listed (lower its count then).
-    "calib/model/setup_file.py": 1,  # the link key each kind names (sets)
-}
-
 
 def _names_a_kind(node: ast.AST) -> bool:
     """A kind's name as a literal, or a tuple/list/set holding one."""
@@ -113,12 +106,10 @@ def outside_kinds() -> dict[str, list[tuple[int, str]]]:
 
 
 def test_no_module_outside_the_kinds_branches_on_a_kind():
-    """Every branch on a kind lives in calib/measurements/kinds/; the files still listed in REMAINING branch no
-    more than listed."""
+    """Every branch on a kind lives in calib/measurements/kinds/: no module outside it branches, not once."""
     found = outside_kinds()
-    extra = {path: hits for path, hits in found.items() if len(hits) > REMAINING.get(path, 0)}
-    assert not extra, "branches on a kind outside calib/measurements/kinds/ (ask the kind through the registry):\n" + \
-        "\n".join(f"{path}:{line}: {what}" for path, hits in extra.items() for line, what in hits)
+    assert not found, "branches on a kind outside calib/measurements/kinds/ (ask the kind through the registry):\n" + \
+        "\n".join(f"{path}:{line}: {what}" for path, hits in found.items() for line, what in hits)
 
 
 def test_the_rule_sees_each_form_of_branch():
@@ -146,10 +137,3 @@ if isinstance(setup, Setup): pass
 """
     assert len(branches(ast.parse(flagged))) == len(flagged.strip().splitlines())
     assert branches(ast.parse(clean)) == []
-
-
-def test_the_remaining_list_names_files_that_exist_and_still_branch():
-    """REMAINING holds only files that still branch (a file cleaned up leaves the list)."""
-    found = outside_kinds()
-    stale = {path: n for path, n in REMAINING.items() if len(found.get(path, ())) < n}
-    assert not stale, f"these files branch less than REMAINING says: lower or drop their counts: {stale}"

@@ -90,8 +90,10 @@ def test_a_single_measurement_table_is_one_set_named_after_its_kind():
      "module", "[measurement.laser] is laser spots"),
     ('[module]\nframe = "laser_module"\nlasers = ["l1"]\n[measurement.a]\nkind = "points"\nmarkers = { m = "l1" }\n',
      "module", "only goes with the laser-spot"),
-    (RIG + '[measurement.laser]\nkind = "spots"\n[measurement.tracker]\nkind = "points"\n',
+    (RIG + '[measurement.laser]\nkind = "spots"\n[measurement.tracker]\nkind = "points"\nmarkers = "l1"\n',
      "measurement.tracker.markers", "must be a table"),
+    (RIG + '[measurement.tracker]\nkind = "points"\nmarkers = { m = "l1" }\ntool_link = "l2"\n',
+     "measurement.tracker.tool_link", "names the measured link twice"),
     ('[parameters]\npreset = "auto"\n[measurement.a]\nkind = "points"\nmarkers = { m = "l1" }\n'
      '[measurement.b]\nkind = "points"\nmarkers = { m = "l2" }\n', "parameters.preset", "auto"),
     ('[parameters]\nelasticity = ["j2"]\n[measurement.a]\nkind = "points"\nmarkers = { m = "l1" }\n'
@@ -200,6 +202,23 @@ def test_a_sets_kind_keys_are_checked_with_its_table_named():
     with pytest.raises(SetupError) as e:
         build_stack(load_robot(mybot_urdf()), parse_setup_text(bad))
     assert e.value.key == "measurement.tracker.sigma" and "'measurement.tracker.sigma'" in str(e.value)
+
+
+@pytest.mark.parametrize("sets, key, words", [
+    ('[measurement.laser]\nkind = "spots"\n[measurement.tracker]\nkind = "points"\n', "measurement.tracker.markers",
+     "is missing or not a link name; kind = \"points\" needs it"),
+    ('[measurement.laser]\nkind = "spots"\n[measurement.tracker]\nkind = "sockets"\ntool_link = "l1"\n',
+     "measurement.tracker.point_link", "(not 'measurement.tracker.tool_link')"),
+    ('[measurement.laser]\nkind = "spots"\npoint_link = "l1"\n[measurement.tracker]\nkind = "points"\n'
+     'markers = { m = "l1" }\n', "measurement.laser.point_link", "measured with the laser module"),
+])
+def test_a_set_whose_chain_ends_elsewhere_than_its_kind_says_is_refused(sets, key, words):
+    """Each kind says which key names its measured link (its CHAIN_END): a set naming another, or none, is refused
+    when the rigs are built, the kind's key named."""
+    text = RIG + sets if "point_link" not in sets else sets
+    with pytest.raises(SetupError) as e:
+        build_stack(load_robot(mybot_urdf()), parse_setup_text(text))
+    assert e.value.key == key and words in str(e.value)
 
 
 def test_a_custom_selection_the_sets_cannot_determine_is_refused_before_the_fit():

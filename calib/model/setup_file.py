@@ -28,9 +28,12 @@ KINDS = ("spots", "sockets", "points", "poses", "plane", "flush")
 """Measurement kinds the ``[measurement]`` table can name (``calib.measurements.kinds`` implements them)."""
 DEFAULT_LIMIT_TOLERANCE = 0.001
 """Joint values read from a file may exceed their URDF limits by this much: 1 mm (prismatic), 1 mrad (revolute)."""
-_CHAIN_END = {"sockets": "point_link", "plane": "point_link", "points": "markers", "poses": "tool_link",
-              "flush": "contact_link"}
-"""The ``[measurement]`` key that names the link at the end of the chain, per kind other than spots."""
+LINK_SUFFIX = "_link"
+"""A ``[measurement]`` key ending so names the measured link, the URDF link at the end of the chain (a ball's, a
+tool's, a contact face's: ``point_link = "ball"``)."""
+FRAMES_KEY = "markers"
+"""The ``[measurement]`` key whose table fixes named frames to the measured link (``markers = { m1 = "tool0" }``,
+every frame on one link)."""
 
 
 @dataclass(frozen=True)
@@ -74,13 +77,16 @@ class ScreenSpec:
 class MeasurementSpec:
     """The ``[measurement]`` table: what kind of measurement the data are.
 
-    The kind's own keys are checked by the kind (``calib.measurements.kinds``);
-    here only the kind and the link that ends the chain are read.
+    The kind's own keys are checked by the kind (``calib.measurements.kinds``; each kind module's
+    ``CHAIN_END`` is the key it names its measured link with); here only the kind and the link that ends the
+    chain are read: the one key ending in :data:`LINK_SUFFIX`, or the links of :data:`FRAMES_KEY`. A table that
+    names no link is measured with the laser module: its chain ends at the module (``[module]``, ``[screen]``).
 
     Attributes:
         kind: One of :data:`KINDS`; ``"spots"`` (laser module and screen) by default.
         link: The URDF link the measured point, marker or tool is fixed to
-            (None for spots, whose chain ends at the laser module).
+            (None when the chain ends at the laser module).
+        chain_end: The table's key that names :attr:`link` (None with the laser module).
         options: The table's other keys, as parsed from TOML.
         limit_tolerance: Joint values this far beyond their URDF limits are accepted, with one warning
             ([m] for prismatic joints, [rad] for revolute ones; ``limit_tolerance`` in the table).
@@ -88,6 +94,7 @@ class MeasurementSpec:
 
     kind: str = "spots"
     link: str | None = None
+    chain_end: str | None = None
     options: dict = field(default_factory=dict)
     limit_tolerance: float = DEFAULT_LIMIT_TOLERANCE
     name: str = ""
@@ -100,14 +107,14 @@ class MeasurementSpec:
 
     @property
     def instrument(self) -> tuple[str, ...]:
-        """The setup tables that describe the set's instrument: ``("module", "screen")`` for a kind whose chain
-        ends at the laser module (spots), none for a kind that names its measured link."""
-        return () if self.kind in _CHAIN_END else ("module", "screen")
+        """The setup tables that describe the set's instrument: ``("module", "screen")`` when the chain ends at
+        the laser module (laser spots), none for a set that names its measured link."""
+        return () if self.link is not None else ("module", "screen")
 
     @property
     def link_key(self) -> str:
         """The dotted setup key that names :attr:`link`."""
-        return f"{self.table}.{_CHAIN_END.get(self.kind, 'kind')}"
+        return f"{self.table}.{self.chain_end or 'kind'}"
 
 
 @dataclass(frozen=True)
@@ -301,7 +308,9 @@ def parse_setup(data: dict, path: Path | None = None) -> Setup:
         why = f" ([{needs}] is laser spots)" if len(sets) > 1 else ""
         if "module" not in data:
             top.fail("module", f"the setup has no [module] section{why}.",
-                     hint="Name the laser frames, see docs/setup.md.")
+                     hint=f"Name the laser frames, see docs/setup.md; a kind measured at a link names that link in "
+                          f"[{needs}] instead (its key ending in '{LINK_SUFFIX}', or '{FRAMES_KEY}': "
+                          "docs/measurements.md).")
         if "screen" not in data:
             top.fail("screen", f"the setup has no [screen] section{why}.",
                      hint="Place the screen, see docs/setup.md.")
@@ -314,7 +323,8 @@ def parse_setup(data: dict, path: Path | None = None) -> Setup:
             if section in data:
                 top.fail(section, f"[{section}] only goes with the laser-spot measurement; this setup's "
                          f"{'sets are' if len(sets) > 1 else 'measurement.kind is'} "
-                         f"{', '.join(repr(k) for k in sorted(kinds))}.")
+                         f"{', '.join(repr(k) for k in sorted(kinds))}, measured at a link "
+                         f"({', '.join(repr(spec.link_key) for spec in sets.values())}).")
     if not all(spec.instrument for spec in sets.values()):
         # the laser-module rule of "paper" means nothing here: all candidates, of which the run keeps a
         # gauge-free base set; the kinds' figures (docs/real-data.md) are measured in the Euler model.
@@ -392,15 +402,23 @@ def _measurement(table: dict, path: Path | None, name: str = "") -> MeasurementS
                          path=path, key=f"{prefix}.kind")
     tolerance = _limit_tolerance(table, path, prefix)
     options = {k: v for k, v in table.items() if k not in ("kind", "limit_tolerance")}
-    if kind not in _CHAIN_END:  # spots: the laser module and the screen are the instrument
+    ends = [key for key in options if key.endswith(LINK_SUFFIX) or key == FRAMES_KEY]
+    if len(ends) > 1:
+        raise SetupError(f"'{prefix}' names the measured link twice ({', '.join(ends)}); the chain has one end.",
+                         path=path, key=f"{prefix}.{ends[1]}", hint="Keep the key your kind names in "
+                                                                    "docs/measurements.md.")
+    if not ends:  # the laser module and the screen are the instrument
         if options:
             extra = next(iter(options))
-            raise SetupError(f"unknown key '{prefix}.{extra}': the spots kind takes its options from [module] and "
-                             "[screen].", path=path, key=f"{prefix}.{extra}")
-        return MeasurementSpec(limit_tolerance=tolerance, name=name, table=prefix)
-    key = _CHAIN_END[kind]
-    value = options.get(key)
-    if key == "markers":
+            raise SetupError(f"unknown key '{prefix}.{extra}': the table names no measured link (a key ending in "
+                             f"'{LINK_SUFFIX}', or '{FRAMES_KEY}'), so the chain ends at the laser module, whose "
+                             "options are in [module] and [screen].", path=path, key=f"{prefix}.{extra}",
+                             hint=f"Name the link that kind = \"{kind}\" measures with its key "
+                                  "(docs/measurements.md), or drop the key.")
+        return MeasurementSpec(kind=kind, limit_tolerance=tolerance, name=name, table=prefix)
+    key = ends[0]
+    value = options[key]
+    if key == FRAMES_KEY:
         if not isinstance(value, dict) or not value or not all(isinstance(v, str) and v for v in value.values()):
             raise SetupError(f"'{prefix}.markers' must be a table of marker name = link name, e.g. "
                              "markers = { m1 = \"tool0\" }.", path=path, key=f"{prefix}.markers")
@@ -411,10 +429,10 @@ def _measurement(table: dict, path: Path | None, name: str = "") -> MeasurementS
         link = links[0]
     else:
         if not isinstance(value, str) or not value:
-            raise SetupError(f"'{prefix}.{key}' is missing or not a link name; kind = \"{kind}\" needs it.",
+            raise SetupError(f"'{prefix}.{key}' must name a link of the URDF, not {value!r}.",
                              path=path, key=f"{prefix}.{key}")
         link = value
-    return MeasurementSpec(kind=kind, link=link, options=options, limit_tolerance=tolerance, name=name,
+    return MeasurementSpec(kind=kind, link=link, chain_end=key, options=options, limit_tolerance=tolerance, name=name,
                            table=prefix)
 
 

@@ -12,6 +12,8 @@ Each kind is one module with the same small interface:
 * optionally ``held_out_indices(data, fraction, rng)``: which poses ``--test-fraction`` holds out (default:
   poses at random; sockets: whole placements).
 * ``MEASURED``: what the kind measures, for messages (``"the ball positions"``);
+* ``CHAIN_END``: the ``[measurement]`` key that names the link the chain ends at (``"point_link"``), or None
+  for a kind measured with the laser module (its chain ends at ``[module]``; :func:`kind_of` checks it);
 * ``sample_poses(rig, n, rng, dk=None)``: (n, n_joints) poses valid for the kind on the actual robot ``dk`` (the
   nominal one when None): measurable spots, a ball in a planned socket, a point on a plane (inverse kinematics,
   :mod:`calib.measurements.kinds.ik`), ...;
@@ -33,21 +35,49 @@ from types import ModuleType
 
 import numpy as np
 
-from calib.errors import InputError
+from calib.errors import InputError, SetupError
 from calib.measurements.kinds import flush, plane, points, poses, sockets, spots
 from calib.measurements.kinds.base import Nuisance, Observation
 from calib.measurements.kinds.elastic import with_elasticity
 from calib.measurements.kinds.geometry import KindGeometry, geometry
 from calib.measurements.kinds.marks import Model, SceneOptions, View
 from calib.model.rig import Rig
+from calib.model.setup_file import MeasurementSpec
 
 KINDS: dict[str, ModuleType] = {m.NAME: m for m in (spots, sockets, points, poses, plane, flush)}
 """Kind name -> module."""
 
 
 def kind_of(rig: Rig) -> ModuleType:
-    """The kind module that the rig's setup names."""
-    return KINDS[rig.kind]
+    """The kind module that the rig's setup names, its chain end checked (:func:`check_chain_end`).
+
+    Raises:
+        SetupError: the set does not name its measured link with the kind's key.
+    """
+    module = KINDS[rig.kind]
+    check_chain_end(module, rig.setup.measurement, rig.setup.path)
+    return module
+
+
+def check_chain_end(module: ModuleType, spec: MeasurementSpec, path: Path | None = None) -> None:
+    """Refuse a set whose chain does not end where its kind says (``CHAIN_END`` of the kind's module).
+
+    The setup names the measured link with a key ending in ``_link`` or with ``markers``
+    (:class:`~calib.model.setup_file.MeasurementSpec`), or names none (the laser module); the kind says which.
+
+    Raises:
+        SetupError: naming the kind's key (or the key it does not take).
+    """
+    end = module.CHAIN_END
+    if spec.chain_end == end:
+        return
+    if end is None:
+        raise SetupError(f"'{spec.link_key}': kind = \"{module.NAME}\" is measured with the laser module and the "
+                         "screen ([module], [screen]), not at a link.", path=path, key=spec.link_key,
+                         hint="Drop the key, or give the kind that measures that link (docs/measurements.md).")
+    other = f" (not '{spec.link_key}')" if spec.chain_end is not None else ""
+    raise SetupError(f"'{spec.table}.{end}' is missing or not a link name{other}; kind = \"{module.NAME}\" needs it.",
+                     path=path, key=f"{spec.table}.{end}", hint="See docs/measurements.md for the kind's keys.")
 
 
 def require(rig: Rig, module: ModuleType, what: str, key: str, hint: str) -> None:
@@ -128,5 +158,5 @@ def view(models: tuple[Model, ...], data, options: SceneOptions | None = None, g
     return module.view(models, data, options or SceneOptions(), fitted, simulated_seed)
 
 
-__all__ = ["KINDS", "Nuisance", "Observation", "check_held_out", "held_out_indices", "kind_of", "module_of",
+__all__ = ["KINDS", "Nuisance", "Observation", "check_chain_end", "check_held_out", "held_out_indices", "kind_of", "module_of",
            "observe", "read_data", "require", "view"]

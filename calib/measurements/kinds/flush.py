@@ -51,6 +51,8 @@ from calib.measurements.kinds.marks import (AXES, PAIRED, Marker, Model, SceneOp
 NAME = "flush"
 MEASURED = "the contacts"
 """What the kind measures, in messages (``calib analyze``: "moves the contacts like ...")."""
+CHAIN_END = "contact_link"
+"""The ``[measurement]`` key that names the link whose face lies flush: the end of the chain."""
 GAUGE = "base"
 """The planes absorb the base motions a flush contact cannot see (:func:`calib.analysis.gauge.gauge_names`),
 unless the setup knows one (:func:`gauge`, the plane kind's rule)."""

@@ -49,6 +49,8 @@ from calib.measurements.kinds.marks import (PAIRED, Marker, Model, SceneOptions,
 NAME = "plane"
 MEASURED = "the touches"
 """What the kind measures, in messages (``calib analyze``: "moves the touches like ...")."""
+CHAIN_END = "point_link"
+"""The ``[measurement]`` key that names the link the touching point is fixed to: the end of the chain."""
 GAUGE = "base"
 """The planes absorb a rigid motion of the base (:func:`calib.analysis.gauge.gauge_names`), unless the setup
 knows one (:func:`gauge`)."""

@@ -48,6 +48,8 @@ from calib.measurements.kinds.marks import (Lines, Model, SceneOptions, Spheres,
 NAME = "points"
 MEASURED = "the marker positions"
 """What the kind measures, in messages (``calib analyze``: "moves the marker positions like ...")."""
+CHAIN_END = "markers"
+"""The ``[measurement]`` key whose table fixes the markers to one link: the end of the chain."""
 GAUGE = "base"
 """The tracker pose absorbs a rigid motion of the base (:func:`calib.analysis.gauge.gauge_names`)."""
 DEFAULT_SELECTION = "all"

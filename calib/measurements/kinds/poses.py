@@ -48,6 +48,8 @@ from calib.measurements.kinds.marks import (AXES, Lines, Model, SceneOptions, Sp
 NAME = "poses"
 MEASURED = "the tool poses"
 """What the kind measures, in messages (``calib analyze``: "moves the tool poses like ...")."""
+CHAIN_END = "tool_link"
+"""The ``[measurement]`` key that names the link the tracked tool is fixed to: the end of the chain."""
 GAUGE = "base"
 """The base-side transform absorbs a rigid motion of the base (:func:`calib.analysis.gauge.gauge_names`)."""
 DEFAULT_SELECTION = "all"

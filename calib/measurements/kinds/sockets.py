@@ -55,6 +55,8 @@ from calib.measurements.kinds.marks import PAIRED, Marker, Model, SceneOptions, 
 NAME = "sockets"
 MEASURED = "the ball positions"
 """What the kind measures, in messages (``calib analyze``: "moves the ball positions like ...")."""
+CHAIN_END = "point_link"
+"""The ``[measurement]`` key that names the link the ball is fixed to: the end of the chain."""
 GAUGE = "base"
 """The nuisance parameters absorb a rigid motion of the base: the errors of every origin up to the first
 movable joint's are the gauge (:func:`calib.analysis.gauge.gauge_names`)."""

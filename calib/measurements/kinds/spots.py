@@ -29,6 +29,9 @@ from calib.model.transforms import inverse
 NAME = "spots"
 MEASURED = "the spots"
 """What the kind measures, in messages (``calib analyze``: "moves the spots like ...")."""
+CHAIN_END = None
+"""Measured with the laser module: the chain ends at the module (``[module]``), and ``[measurement]`` names
+no link."""
 DATA = MeasurementSet
 NOISE_MODEL = True
 """The kind's noise is the setup's ``[noise]`` model (``calib simulate --noise``), not a ``measurement.sigma``."""
