@@ -40,7 +40,8 @@ _MODULES = {
     "calib.runs.study": ("paper_study", "StudyRun"),
     "calib.study.trials": ("StudyOptions",),
     "calib.study.figures": ("StudyFigures",),
-    "calib.runs.kinds": ("calibrate_kind", "KindRun", "KindRunOptions"),
+    "calib.runs.kinds": ("KindRunOptions",),
+    "calib.runs.run": ("calibrate_kind", "Run", "SetRun"),
     "calib.report.outputs": ("study_outputs", "calibration_outputs", "write_outputs", "output_names"),
     "calib.viz.show": ("show", "write_html"),
     "calib.errors": ("CalibError", "InputError", "NotMeasurable", "IdentifiabilityError"),
@@ -71,7 +72,8 @@ if TYPE_CHECKING:  # the same names, for IDEs and type checkers; at run time the
     from calib.model.urdf import load_robot
     from calib.model.urdf_writer import calibrated_urdf, write_calibrated_urdf
     from calib.report.outputs import calibration_outputs, output_names, study_outputs, write_outputs
-    from calib.runs.kinds import KindRun, KindRunOptions, calibrate_kind
+    from calib.runs.kinds import KindRunOptions
+    from calib.runs.run import Run, SetRun, calibrate_kind
     from calib.runs.study import StudyRun, paper_study
     from calib.study.figures import StudyFigures
     from calib.study.trials import StudyOptions

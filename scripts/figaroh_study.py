@@ -37,7 +37,8 @@ from calib.measurements.figaroh import read_figaroh
 from calib.measurements.kinds import read_data
 from calib.model.rig import load_rig
 from calib.model.setup_file import load_setup
-from calib.runs.kinds import KindRunOptions, calibrate_kind
+from calib.runs.kinds import KindRunOptions
+from calib.runs.run import calibrate_kind
 
 ROOT = Path(__file__).resolve().parent.parent
 TIAGO = ROOT / "tests" / "data" / "figaroh_tiago"

@@ -32,7 +32,7 @@ def test_every_exported_name_resolves():
             assert value.__qualname__ == name, (name, value.__qualname__)
         else:
             assert isinstance(value, (tuple, str, frozenset, dict)), (name, type(value))
-    for name in ("analyze", "select_poses", "check_identifiable", "StudyRun", "KindRun", "paper_study",
+    for name in ("analyze", "select_poses", "check_identifiable", "StudyRun", "Run", "paper_study",
                  "calibrate_kind", "calibration_outputs"):
         assert name in calib.__all__
     assert "example_robot_data_dir" not in calib.__all__  # a test helper, not API

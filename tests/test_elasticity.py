@@ -18,7 +18,8 @@ from calib.model.gravity import GravityModel
 from calib.model.rig import load_rig
 from calib.model.setup_file import parse_setup_text
 from calib.model.transforms import xyz_rpy_matrix
-from calib.runs.kinds import KindRunOptions, calibrate_kind
+from calib.runs.kinds import KindRunOptions
+from calib.runs.run import calibrate_kind
 
 DATA = Path(__file__).parent / "data"
 TIAGO = DATA / "figaroh_tiago"

@@ -20,7 +20,8 @@ from calib.measurements.figaroh import read_figaroh
 from calib.measurements.kinds import flush, read_data
 from calib.model.rig import load_rig
 from calib.model.setup_file import parse_setup_text
-from calib.runs.kinds import KindRunOptions, calibrate_kind
+from calib.runs.kinds import KindRunOptions
+from calib.runs.run import calibrate_kind
 
 DATA = Path(__file__).parent / "data" / "figaroh_talos"
 URDF = DATA / "talos_full_v2.urdf"

@@ -10,7 +10,8 @@ from calib.measurements.kinds import observe, points
 from calib.model.bundled import example_robot_data_dir, robots_dir
 from calib.model.rig import load_rig
 from calib.model.transforms import xyz_rpy_matrix
-from calib.runs.kinds import KindRunOptions, calibrate_kind, item_distances
+from calib.runs.kinds import KindRunOptions, item_distances
+from calib.runs.run import calibrate_kind
 
 UR10 = example_robot_data_dir() / "ur_description/urdf/ur10_robot.urdf"
 

@@ -14,7 +14,8 @@ from calib.model.bundled import example_robot_data_dir, mukca_panda_dir, robots_
 from calib.model.rig import load_rig
 from calib.model.transforms import xyz_rpy_matrix
 from calib.report.outputs import calibration_outputs
-from calib.runs.kinds import HeldOutResiduals, PlacementRow, calibrate_kind
+from calib.runs.kinds import HeldOutResiduals, PlacementRow
+from calib.runs.run import calibrate_kind
 
 UR10 = example_robot_data_dir() / "ur_description/urdf/ur10_robot.urdf"
 DATA = Path(__file__).parent / "data"

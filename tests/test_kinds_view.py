@@ -21,7 +21,7 @@ from calib.model.rig import load_rig
 from calib.model.transforms import xyz_rpy_matrix
 from calib.model.urdf_writer import calibrated_urdf
 from calib.report.outputs import calibration_outputs, output_names, write_outputs
-from calib.runs.kinds import calibrate_kind
+from calib.runs.run import calibrate_kind
 from calib.viz import show as viz
 from calib.viz.results import results_calibration, results_geometry
 from calib.viz.scene import build_scene

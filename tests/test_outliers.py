@@ -109,7 +109,8 @@ def test_outliers_in_checks_its_arguments(mybot, contaminated):
 def test_one_sigma_with_outliers(mybot, contaminated):
     """With 5 % moved spots, a calibration run's single σ (report, threshold, covariance) stays near the true noise,
     where the fit's plain RMS is inflated several times; its standard deviations scale with it."""
-    from calib.runs.kinds import KindRunOptions, calibrate_kind
+    from calib.runs.kinds import KindRunOptions
+    from calib.runs.run import calibrate_kind
 
     _, data, moved = contaminated
     run = calibrate_kind(mybot, data, KindRunOptions(loss="huber", use_prior=False))
@@ -124,7 +125,8 @@ def test_one_sigma_with_outliers(mybot, contaminated):
 def test_the_run_rejects_the_moved_spots(mybot, contaminated):
     """calib run's --reject on laser spots (calibrate_kind, reject=True): the rejected poses are exactly those with
     a moved spot, the fit of the rest has σ near the true noise, and the report's lines name them."""
-    from calib.runs.kinds import KindRunOptions, calibrate_kind
+    from calib.runs.kinds import KindRunOptions
+    from calib.runs.run import calibrate_kind
 
     _, data, moved = contaminated
     run = calibrate_kind(mybot, data, KindRunOptions(reject=True))
@@ -142,7 +144,8 @@ def test_the_run_rejects_outlying_marker_poses():
     from calib.model.bundled import example_robot_data_dir, robots_dir
     from calib.model.rig import load_rig
     from calib.model.transforms import xyz_rpy_matrix
-    from calib.runs.kinds import KindRunOptions, calibrate_kind
+    from calib.runs.kinds import KindRunOptions
+    from calib.runs.run import calibrate_kind
 
     rig = load_rig(example_robot_data_dir() / "ur_description/urdf/ur10_robot.urdf",
                    robots_dir() / "ur10_points" / "ur10_points.toml")

@@ -16,7 +16,8 @@ from calib.report import outputs
 from calib.report.outputs import calibration_outputs, output_names, study_outputs
 from calib.report.study_tables import METHOD_LABELS
 from calib.report.tables import TERMINAL_WIDTH, Table
-from calib.runs.kinds import KindRunOptions, calibrate_kind
+from calib.runs.kinds import KindRunOptions
+from calib.runs.run import calibrate_kind
 from calib.runs.study import paper_study
 from calib.study.trials import StudyOptions
 
@@ -118,7 +119,7 @@ def test_kind_terminal_tables_fit_100_columns():
     from calib.model.bundled import mukca_panda_dir
     from calib.model.rig import load_rig
     from calib.report import run_tables
-    from calib.runs.kinds import calibrate_kind
+    from calib.runs.run import calibrate_kind
 
     logging.disable(logging.WARNING)  # the shipped URDF names meshes that are not shipped
     try:
@@ -242,7 +243,7 @@ def test_one_sigma_in_a_kind_report():
     from calib.model.bundled import mukca_panda_dir
     from calib.model.rig import load_rig
     from calib.report.outputs import calibration_outputs
-    from calib.runs.kinds import calibrate_kind
+    from calib.runs.run import calibrate_kind
 
     folder = mukca_panda_dir()
     rig = load_rig(folder / "mukca_panda.urdf", folder / "mukca_panda.toml")
@@ -261,7 +262,7 @@ def test_report_and_json_count_the_same_parameters(tmp_path):
     from calib.model.bundled import example_robot_data_dir, robots_dir
     from calib.model.rig import load_rig
     from calib.model.transforms import xyz_rpy_matrix
-    from calib.runs.kinds import calibrate_kind
+    from calib.runs.run import calibrate_kind
 
     rig = load_rig(example_robot_data_dir() / "ur_description/urdf/ur10_robot.urdf",
                    robots_dir() / "ur10_points" / "ur10_points.toml")

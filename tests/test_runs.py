@@ -12,7 +12,8 @@ from calib.errors import InputError
 from calib.measurements.simulation import simulate
 from calib.model.noise import NoiseModel
 from calib.report.results_json import SCHEMA, calibration_results, study_results
-from calib.runs.kinds import KindRun, KindRunOptions, calibrate_kind, split_data
+from calib.runs.kinds import KindRunOptions, split_data
+from calib.runs.run import Run, calibrate_kind
 from calib.runs.study import StudyRun, paper_study
 from calib.study.figures import BeamStats, Share, Spread, StudyFigures, aggregate
 from calib.study.trials import StudyOptions
@@ -27,7 +28,7 @@ def study(mybot) -> StudyRun:
 
 
 @pytest.fixture(scope="module")
-def calibration(mybot) -> KindRun:
+def calibration(mybot) -> Run:
     """A calibration of laser spots from 60 simulated poses (Gaussian noise 0.5 mm), a quarter held out."""
     sim = simulate(mybot, 60, np.random.default_rng(8), errors="paper", noise=NoiseModel("gauss", 0.0005))
     return calibrate_kind(mybot, sim.measurements, KindRunOptions(test_fraction=0.25, seed=3))
@@ -88,7 +89,7 @@ def test_split_is_seeded_disjoint_and_complete(mybot):
     assert split_data(mybot, data, KindRunOptions(test_fraction=0.2, seed=8))[2].testing != a.testing
 
 
-def _row(run: KindRun, set_: str, model: str) -> dict:
+def _row(run: Run, set_: str, model: str) -> dict:
     return next(f.figures for f in run.figures if f.set == set_ and f.model == model)
 
 

@@ -12,7 +12,7 @@ from calib.cli import app
 from calib.measurements.dataset import read_measurements
 from calib.model.rig import load_rig
 from calib.model.bundled import mybot_urdf
-from calib.runs.kinds import calibrate_kind
+from calib.runs.run import calibrate_kind
 
 
 def test_spots_held_out_file(tmp_path):

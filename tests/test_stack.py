@@ -153,11 +153,11 @@ def test_spots_and_tracker_share_no_gauge(stack):
 def test_noise_free_two_sets_fit_exactly(stack):
     """Noise-free spots and tracker data: the fused fit reproduces the true frames at fresh poses to 1e-9 m."""
     from calib.analysis.frame_error import frame_error
-    from calib.runs.sets import calibrate_sets
+    from calib.runs.run import calibrate
 
     rng = np.random.default_rng(1)
     dk, data = two_set_data(stack, 20, rng)
-    run = calibrate_sets(stack, data)
+    run = calibrate(stack, data)
     cal = run.calibration
     assert cal.converged and {s.source for s in cal.sigmas.values()} == {"floor"}
     fresh = sample_poses(stack.rigs["laser"], 30, np.random.default_rng(9))
@@ -167,7 +167,7 @@ def test_noise_free_two_sets_fit_exactly(stack):
     assert frame_error(rig, fresh, dk_est, stack.split(dk)["laser"]) < 1e-9
     nu = dict(zip(cal.observation.nuisance.names, cal.result.nuisance_estimate))
     np.testing.assert_allclose([nu[f"tracker.marker.m1.{a}"] for a in "xyz"], OFFSET[0], atol=1e-9)
-    rows = {(r.set, r.model): r.figures["rms_mm"] for r in run.figures["tracker"]}
+    rows = {(r.set, r.model): r.figures["rms_mm"] for r in run.sets["tracker"].figures}
     assert rows[("calibration", "calibrated")] < 1e-6 < rows[("calibration", "registration only")]
 
 

@@ -162,59 +162,91 @@ def run(
     A flag of the other job is refused (exit 2), never ignored.
     """
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
-    from calib.analysis.auto_selection import load_calibration_rig
     from calib.model.rig import default_setup_path
     from calib.report.outputs import check_outputs, output_names
-    from calib.cli.sets import run_sets, set_files, setup_set_names
+    from calib.cli.sets import set_files, setup_set_names
 
     urdf, setup = resolve_rig_paths(urdf, setup)
     names = setup_set_names(urdf, setup)
-    if len(names) > 1:  # several measurement sets: one calibration from all (calib.cli.sets)
-        return run_sets(ctx, urdf, setup, names, measurements, test, out, method=method, loss=loss,
-                        fixed_sigma=fixed_sigma, outlier_sigmas=outlier_sigmas, force=force, study_flags=STUDY_FLAGS,
-                        test_fraction=test_fraction if given(ctx, "test_fraction") else 0.0, seed=seed)
-    measurements = set_files(measurements, names, "--measurements", required=False).get(names[0])
-    test = set_files(test, names, "--test", required=False).get(names[0])
-    if measurements is not None and images is not None:  # images
+    several = len(names) > 1
+    files = set_files(measurements, names, "--measurements", required=several and bool(measurements))
+    held = set_files(test, names, "--test", required=False)
+    if files and images is not None:  # images
         raise InputError("give --measurements or --images, not both.", key="--images")
-    if measurements is not None or images is not None:
+    if files or images is not None:
         study_flags = {k: v for k, v in STUDY_FLAGS.items() if images is None or k != "jobs"}  # images: --jobs reads
         refuse(ctx, study_flags, "to a calibration from --measurements or --images (they set up the simulated study)")
-        if test is not None and given(ctx, "test_fraction"):
+        if held and given(ctx, "test_fraction"):
             raise InputError("give --test FILE or --test-fraction, not both.", key="--test-fraction")
-        fraction = 0.0 if test is not None else test_fraction
-        job = _calibration_job(measurements, test, seed, method, fraction, loss, prior, noise_sigma, fixed_sigma,
+        if several and images is not None:  # images
+            raise InputError(f"--images gives laser spots of one set; this setup has {len(names)} measurement sets "
+                             f"({', '.join(names)}).", key="--images",
+                             hint="Give --measurements NAME=FILE once per set.")
+        if several and noise_sigma is not None:
+            raise InputError(f"--noise-sigma gives one σ; each of the {len(names)} measurement sets "
+                             f"({', '.join(names)}) has its own, estimated from its residuals.", key="--noise-sigma",
+                             hint="Give each set's measurement.NAME.sigma in the setup, and --fixed-sigma to keep "
+                                  "them.")
+        fraction = 0.0 if held else test_fraction
+        job = _calibration_job(files, held, seed, method, fraction, loss, prior, noise_sigma, fixed_sigma,
                                reject, outlier_sigmas, images, jobs, out, plots)
     else:
+        if several:
+            raise InputError(f"this setup has {len(names)} measurement sets ({', '.join(names)}): calibrate with "
+                             "--measurements NAME=FILE once per set.", key="--measurements",
+                             hint=" ".join(f"--measurements {n}=FILE" for n in names))
         refuse(ctx, MEASUREMENT_FLAGS, "to the simulated study (they need --measurements)")
         job = _study_job(seed, trials, jobs, poses, errors, noise)
-    urdf, setup = resolve_rig_paths(urdf, setup)
-    inputs = [urdf, setup, measurements, test, default_setup_path(urdf),
+    inputs = [urdf, setup, *files.values(), *held.values(), default_setup_path(urdf),
               *(image_inputs(images) if images is not None else ())]
-    rig, selection = load_calibration_rig(urdf, setup)
-    print_selection(selection, verbose)
+    stack, selection = _load(urdf, setup, several, verbose)
+    rig = next(iter(stack.rigs.values()))
     from calib.measurements.kinds import require, spots
 
     if images is not None:  # images give laser spots
         require(rig, spots, "--images (camera images of laser spots)", "--images",
                 "Give the measurements of this setup's kind with --measurements FILE.csv.")
-    elif measurements is None:
+    elif not files:
         require(rig, spots, "the paper's simulated study (`calib run` without --measurements)", "--measurements",
                 "Give --measurements FILE.csv of this setup's kind.")
-    study = measurements is None and images is None
-    names = output_names(rig, study=study, images=images is not None, plots=study or plots)
+    study = not files and images is None
+    names = output_names(stack if several else rig, study=study, images=images is not None, plots=study or plots)
     check_outputs(out, names, force=force, inputs=inputs)
-    write_run(job(rig, selection), out, force=force, inputs=inputs,
+    write_run(job(stack, selection) if not study else job(rig, selection), out, force=force, inputs=inputs,
               unconverged=" The outputs hold the last good estimate, labelled as such in results.json.")
+
+
+def _load(urdf, setup, several: bool, verbose: bool):
+    """``(stack, auto selection)``: the setup's sets' rigs; one set's rig with ``preset = "auto"`` resolved
+    (:func:`calib.analysis.auto_selection.load_calibration_rig`, printed with ``verbose``)."""
+    from calib.measurements.stack import RigStack, build_stack
+    from calib.model.rig import default_setup_path
+    from calib.model.setup_file import load_setup
+    from calib.model.urdf import load_robot
+
+    if several:
+        return build_stack(load_robot(urdf), load_setup(setup if setup is not None else default_setup_path(urdf))), None
+    from calib.analysis.auto_selection import load_calibration_rig
+
+    rig, selection = load_calibration_rig(urdf, setup)
+    print_selection(selection, verbose)
+    return RigStack.of(rig), selection
 
 
 def _calibration_job(measurements, test, seed, method, test_fraction, loss, prior, noise_sigma, fixed_sigma, reject,
                      outlier_sigmas, images=None, jobs=1, out=None, plots=False):
-    """Check the options now (the library does), calibrate once the rig is loaded: one job for every kind."""
+    """Check the options now (the library does), calibrate once the setup's rigs are loaded: one job for one
+    measurement set or several, of any kind.
+
+    Args:
+        measurements: ``{set name: file}`` (empty with ``images``).
+        test: ``{set name: held-out file}`` of some of the sets.
+    """
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     from calib.measurements.kinds import read_data
     from calib.report.outputs import calibration_outputs, with_image_report
-    from calib.runs.kinds import KindRunOptions, calibrate_kind
+    from calib.runs.kinds import KindRunOptions
+    from calib.runs.run import calibrate
 
     try:
         options = KindRunOptions(loss=loss, use_prior=prior, sigma=noise_sigma, fixed_sigma=fixed_sigma, method=method,
@@ -225,14 +257,19 @@ def _calibration_job(measurements, test, seed, method, test_fraction, loss, prio
     except ValueError as e:
         raise InputError(f"{e}.", key="--noise-sigma") from None
 
-    def job(rig, selection):
+    def job(stack, selection):
+        from calib.measurements.stack import SetsData
+
         extraction = None if images is None else extract_images(  # images: the report is written first, in --out
-            rig, images, jobs, report=None if out is None else out / "spots_report.csv")
-        data = read_data(measurements, rig) if extraction is None else extraction.measurements()
-        held_out = read_data(test, rig) if test is not None else None
+            next(iter(stack.rigs.values())), images, jobs, report=None if out is None else out / "spots_report.csv")
+        if extraction is None:
+            data = {name: read_data(measurements[name], rig) for name, rig in stack.rigs.items()}
+        else:  # images: the one set's spots
+            data = {stack.names[0]: extraction.measurements()}
+        held_out = {name: read_data(path, stack.rigs[name]) for name, path in test.items()}
         with progress("calibrating", None):
             try:
-                run = calibrate_kind(rig, data, options, held_out, auto_selection=selection)
+                run = calibrate(stack, SetsData(data), options, held_out, auto_selection=selection)
             except InputError as e:
                 if e.key not in OPTION_FLAGS:
                     raise

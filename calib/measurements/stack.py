@@ -53,6 +53,12 @@ class RigStack:
     origins: tuple[Origin, ...]
     preset: str
 
+    @classmethod
+    def of(cls, rig: Rig) -> "RigStack":
+        """The stack of one rig: its one set, named after its measurement table (a single ``[measurement]``: its
+        kind), with the rig's own selection."""
+        return cls(rig.setup, {rig.setup.measurement.set_name: rig}, rig.parameters, tuple(rig.origins), rig.preset)
+
     @property
     def names(self) -> tuple[str, ...]:
         """The set names, in the setup's order."""

@@ -1,5 +1,5 @@
-"""The files of ``calib run``, written from a :class:`~calib.runs.study.StudyRun` or a calibration run of any
-measurement kind, :class:`~calib.runs.kinds.KindRun`.
+"""The files of ``calib run``, written from a :class:`~calib.runs.study.StudyRun` or a calibration run from one
+measurement set or several, of any kind, :class:`~calib.runs.run.Run`.
 
 :func:`output_names` is the one list of the files a run writes;
 :func:`study_outputs` and :func:`calibration_outputs` build their contents
@@ -21,13 +21,14 @@ from calib.estimators import METHOD_NAMES
 from calib.files import atomic_write_all, check_output_folder, check_writable
 from calib.measurements.dataset import MeasurementSet
 from calib.images.extract import REASONS
+from calib.measurements.stack import RigStack, SetsData, stacked_urdf
 from calib.model.rig import Rig, module_is_in_setup
 from calib.model.urdf_writer import calibrated_setup, calibrated_urdf, with_fixed_links
 from calib.report import plots as charts
 from calib.report import run_tables, study_tables
 from calib.report.results_json import calibration_results, dumps, parameter_count, study_results
 from calib.report.tables import Table, markdown_row
-from calib.runs.kinds import KindRun
+from calib.runs.run import Run
 from calib.runs.study import StudyRun
 from calib.viz.scene import build_scene
 from calib.viz.show import scene_html
@@ -36,17 +37,17 @@ SCENE_POSES = 30
 """Poses animated in ``scene.html`` (the file grows by about 13 kB a pose for MyBot)."""
 
 
-def output_stem(rig: Rig) -> str:
+def output_stem(rig: Rig | RigStack) -> str:
     """Stem of the calibrated files: the URDF file's stem (the ``<robot name>`` only for a URDF built in code)."""
     return Path(rig.robot.path).stem if rig.robot.path is not None else rig.robot.name
 
 
-def urdf_name(rig: Rig) -> str:
+def urdf_name(rig: Rig | RigStack) -> str:
     """File name of the calibrated URDF."""
     return f"{output_stem(rig)}_calibrated.urdf"
 
 
-def setup_name(rig: Rig) -> str:
+def setup_name(rig: Rig | RigStack) -> str:
     """File name of the calibrated URDF's setup, beside it with the same stem."""
     return f"{output_stem(rig)}_calibrated.toml"
 
@@ -55,7 +56,8 @@ IMAGE_OUTPUTS = ("spots.csv", "spots_report.csv")
 """What a calibration from camera images writes besides (:func:`with_image_report`)."""
 
 
-def output_names(rig: Rig, study: bool, images: bool = False, plots: bool | None = None) -> tuple[str, ...]:
+def output_names(rig: Rig | RigStack, study: bool, images: bool = False, plots: bool | None = None
+                 ) -> tuple[str, ...]:
     """Every file a run writes: the study's (``study=True``) or a calibration's (``images``: from camera images).
 
     Both write the report, the JSON, the scene, the calibrated URDF and, when the rig's setup comes from a file,
@@ -108,14 +110,14 @@ class RunOutput:
             its names are :func:`output_names`.
     """
 
-    run: StudyRun | KindRun
+    run: StudyRun | Run
     tables: tuple[Table, ...]
     terminal: tuple[Table, ...]
     results: dict
     files: dict[str, str | bytes] = field(repr=False)
 
     @property
-    def rig(self) -> Rig:
+    def rig(self) -> Rig | RigStack:
         return self.run.rig
 
     @property
@@ -130,15 +132,22 @@ class RunOutput:
         return result.message if result is not None else ""
 
 
-def _calibrated_files(rig: Rig, dk: np.ndarray, urdf_text: str) -> dict[str, str]:
+def _calibrated_files(rig: Rig | RigStack, urdf_text: str, setup_text: str | None) -> dict[str, str]:
     """The calibrated URDF and, beside it with the same stem, its setup (so that it loads as it is)."""
     files = {urdf_name(rig): urdf_text}
     if rig.setup.path is not None:
-        setup = calibrated_setup(rig, dk) if module_is_in_setup(rig) else (
+        files[setup_name(rig)] = setup_text if setup_text is not None else (
             "# Setup of the calibrated URDF beside it (copied unchanged: the URDF holds the calibrated module).\n"
             + Path(rig.setup.path).read_text(encoding="utf-8"))
-        files[setup_name(rig)] = setup
     return files
+
+
+def _module_setup(rigs: Iterable[tuple[Rig, np.ndarray]]) -> str | None:
+    """The calibrated setup of the first rig whose setup places the laser module (its ``dk``), else None."""
+    for rig, dk in rigs:
+        if rig.setup.path is not None and module_is_in_setup(rig):
+            return calibrated_setup(rig, dk)
+    return None
 
 
 def _scene(rig: Rig, data: MeasurementSet, dk: np.ndarray, urdf_text: str) -> str:  # the study's
@@ -176,7 +185,7 @@ def study_outputs(run: StudyRun) -> RunOutput:
                                            f"{rig.robot.name}: accuracy after calibration (noise {noise})"),
         "parameters.png": charts.parameters_png(rig.parameters.names, rig.parameters.is_length, first.estimate,
                                                first.std, first.dk_true, title),
-        **_calibrated_files(rig, first.estimate, urdf_text),
+        **_calibrated_files(rig, urdf_text, _module_setup([(rig, first.estimate)])),
         "scene.html": _scene(rig, first.measurements, first.estimate, urdf_text),
     }
     intro = [f"Simulated study of the paper's Section V on `{rig.robot.name}` ({len(rig.parameters)} parameters, "
@@ -197,21 +206,22 @@ def study_outputs(run: StudyRun) -> RunOutput:
 
 
 # ------------------------------------------------------------------ calibration
-def calibration_outputs(run: KindRun, plots: bool = False) -> RunOutput:
-    """The report, JSON, scene, calibrated URDF (and setup) of a calibration of any kind, and with ``plots`` the
-    parameter plot.
+def calibration_outputs(run: Run, plots: bool = False) -> RunOutput:
+    """The report, JSON, scene, calibrated URDF (and setup) of a calibration from one measurement set or several,
+    and with ``plots`` the parameter plot.
 
-    The calibrated URDF writes every estimated origin in place and adds each estimated frame (markers, the
-    tracked frame, the touching point) as a fixed link; beside it goes the setup (with the laser module's
-    estimated placement when the setup places the module).
+    The calibrated URDF writes every estimated origin of every set's chain in place (an origin two sets share
+    once) and adds each estimated frame (markers, the tracked frame, the touching point) as a fixed link; beside
+    it goes the setup (with the laser module's estimated placement when the setup places the module).
     """
     rig, result, base = run.rig, run.result, run.base
     status = "converged" if result.converged else "did NOT converge — the file holds the last good estimate"
     tables = run_tables.report_tables(run)
     results = calibration_results(run)
-    urdf_text = calibrated_urdf(base, result.dk)
+    urdf_text = calibrated_urdf(base, result.dk) if not run.several else stacked_urdf(base, result.dk)
+    setup_text = _module_setup((s.base, s.result.dk) for s in run.sets.values())
     files: dict[str, str | bytes] = {
-        **_calibrated_files(base, result.dk, with_fixed_links(urdf_text, list(run.fixed_links))),
+        **_calibrated_files(rig, with_fixed_links(urdf_text, run.all_fixed_links()), setup_text),
         "scene.html": _run_scene(run, urdf_text),
     }
     if plots:
@@ -221,63 +231,86 @@ def calibration_outputs(run: KindRun, plots: bool = False) -> RunOutput:
     intro = report_intro(run)
     if not plots:
         intro.append("`calib run --plots` also draws the estimated errors (± 2σ) in `parameters.png`.")
-    files["report.md"] = _report(f"calib run — {rig.robot.name} ({rig.kind})", intro, tables,
+    what = "several measurement sets" if run.several else run.kind
+    files["report.md"] = _report(f"calib run — {rig.robot.name} ({what})", intro, tables,
                                  [("parameters.png", "estimated errors ± 2σ")] if plots else [])
     files["results.json"] = dumps(results)
     return RunOutput(run, tables, run_tables.terminal_tables(run), results,
                      _checked(rig, files, study=False, plots=plots))
 
 
-def report_intro(run: KindRun) -> list[str]:
+def report_intro(run: Run) -> list[str]:
     """The opening paragraphs of a calibration's ``report.md``: data, method, status, what was estimated (the
     numbers of ``results.json``'s ``parameter_count``), σ and the scene."""
-    rig, data, o, result = run.rig, run.data, run.options, run.result
+    o, result = run.options, run.result
+    rig = next(iter(run.stack.rigs.values()))
     status = "converged" if result.converged else "did NOT converge — the file holds the last good estimate"
     count = parameter_count(run)
     gauge = ", ".join(count["gauge"]) or "none (the instrument is known)"
-    held = run.testing is not None or any(f.set.startswith("testing") for f in run.figures)
-    intro = [f"Calibration of `{rig.robot.name}` from `{data.source}` ({rig.kind}, {len(data)} calibration poses, "
-             f"{len(run.test) if run.test is not None else 0} held-out poses, {_held_out_source(run)}) with "
-             f"{METHOD_NAMES[o.method]}, loss `{o.loss}`, prior {'on' if o.use_prior else 'off'}: {status}; "
-             f"{result.message}",
-             f"Gauge fixed at nominal: {gauge}. {count['estimated']} parameters estimated "
-             f"({count['selection']} selection of {count['candidates']} candidates) with {count['nuisance']} "
-             f"nuisance parameters; the data determine {count['rank']} independent combinations of them (the rank "
-             "once the nuisance is fitted)"
+    how = (f"with {METHOD_NAMES[o.method]}, loss `{o.loss}`, prior {'on' if o.use_prior else 'off'}: {status}; "
+           f"{result.message}")
+    if run.several:
+        described = ", ".join(f"`{n}` ({s.kind}, {len(s.data)} calibration poses, "
+                              f"{len(s.test) if s.test is not None else 0} held-out poses, {_held_out_source(s, o)})"
+                              for n, s in run.sets.items())
+        first = f"Calibration of `{rig.robot.name}` from {len(run.sets)} measurement sets: {described}, {how}"
+        what = (f"One vector of {count['estimated']} robot errors over the union of the sets' parameters "
+                f"({count['selection']} selection of {count['candidates']} candidates), with {count['nuisance']} "
+                "nuisance parameters (each set's own)")
+    else:
+        s = run.only
+        first = (f"Calibration of `{rig.robot.name}` from `{s.data.source}` ({s.kind}, {len(s.data)} calibration "
+                 f"poses, {len(s.test) if s.test is not None else 0} held-out poses, {_held_out_source(s, o)}) {how}")
+        what = (f"{count['estimated']} parameters estimated ({count['selection']} selection of {count['candidates']} "
+                f"candidates) with {count['nuisance']} nuisance parameters")
+    intro = [first,
+             f"Gauge fixed at nominal: {gauge}. {what}; the data determine {count['rank']} independent combinations "
+             "of them (the rank once the nuisance is fitted)"
              + (", the prior holds the rest" if count["rank"] < count["estimated"] else "") + " (docs/running.md).",
-             _sigma_line(run),
-             f"`scene.html` shows the first {SCENE_POSES} calibration poses in 3-D (meshcat, no server needed) with "
-             "the calibrated kinematics (docs/visualization.md)."]
+             *(_sigma_line(s, run.several) for s in run.sets.values()),
+             f"`scene.html` shows the first {SCENE_POSES} calibration poses{' of each set' if run.several else ''} "
+             "in 3-D (meshcat, no server needed) with the calibrated kinematics (docs/visualization.md)."]
+    held = any(s.testing is not None or any(f.set.startswith("testing") for f in s.figures)
+               for s in run.sets.values())
     if not held:
         intro.append("No pose is held out: give --test FILE or --test-fraction for a held-out figure.")
     return intro
 
 
-def _run_scene(run: KindRun, urdf_text: str) -> str:
-    """The scene of the first :data:`SCENE_POSES` calibration poses, with the estimated geometry."""
-    shown = run.data.subset(np.arange(min(SCENE_POSES, len(run.data))))
-    return scene_html(build_scene(run.base, shown, run.result.dk, calibrated_urdf=urdf_text,
-                                  geometry_given=run.geometry))
+def _run_scene(run: Run, urdf_text: str) -> str:
+    """The scene of the first :data:`SCENE_POSES` calibration poses of each set, with the estimated geometry."""
+    shown = {name: s.data.subset(np.arange(min(SCENE_POSES, len(s.data)))) for name, s in run.sets.items()}
+    if not run.several:
+        s = run.only
+        return scene_html(build_scene(run.base, shown[s.name], run.result.dk, calibrated_urdf=urdf_text,
+                                      geometry_given=s.geometry))
+    return scene_html(build_scene(run.base, SetsData(shown), run.result.dk, calibrated_urdf=urdf_text,
+                                  geometry_given={name: s.geometry for name, s in run.sets.items()}))
 
 
-def _held_out_source(run: KindRun) -> str:
-    """Where the held-out poses come from, in a few words."""
-    if run.split is not None and run.split.test_source:
-        return f"from `{run.split.test_source}`"
-    if run.test is not None:
-        return f"test fraction {run.options.test_fraction:g}, seed {run.options.seed}"
+def _held_out_source(s, options) -> str:
+    """Where a set's held-out poses come from, in a few words."""
+    if s.split is not None and s.split.test_source:
+        return f"from `{s.split.test_source}`"
+    if s.test is not None:
+        return f"test fraction {options.test_fraction:g}, seed {options.seed}"
     return "none held out"
 
 
-def _sigma_line(run) -> str:
-    """One sentence: the σ the run used, and how it was obtained."""
-    est = run.calibration.sigma_estimate
-    how = {"estimated": "estimated from the training residuals, iterated with the fit",
+def _sigma_line(s, several: bool = False) -> str:
+    """One sentence: the σ a set used, and how it was obtained."""
+    est = s.calibration.sigma_estimate
+    own = "the set's own residuals over its redundancy" if several else "the training residuals"
+    how = {"estimated": f"estimated from {own}, iterated with the fit",
            "floor": "the estimate's floor, 1e-3 of the setup's: the data are fitted exactly",
            "setup": "the setup's, kept fixed", "given": "given, kept fixed"}
     text = how.get(est.source, est.source) if est is not None else "the setup's"
     setup = f"; the setup's {est.setup * 1e3:.4g} mm" if est is not None and est.source != "setup" else ""
-    return (f"σ = {run.calibration.sigma * 1e3:.4g} mm per coordinate ({text}{setup}): it weighs the prior on the "
+    if several:
+        return (f"Set `{s.name}`: σ = {s.calibration.sigma * 1e3:.4g} mm per coordinate ({text}{setup}): it weighs "
+                "the set's rows against the other sets' and the prior, sets its outlier threshold and scales its "
+                "predictions.")
+    return (f"σ = {s.calibration.sigma * 1e3:.4g} mm per coordinate ({text}{setup}): it weighs the prior on the "
             "physical errors against the data, sets the outlier threshold and scales the uncertainties and the "
             "predictions.")
 

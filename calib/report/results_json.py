@@ -16,9 +16,10 @@ from typing import Mapping
 import numpy as np
 
 from calib.analysis.auto_selection import BaseSelection
-from calib.measurements.kinds import kind_of
 from calib.model.rig import Rig
-from calib.runs.kinds import HeldOutResiduals, KindRun, PlacementRow
+from calib.runs.kinds import PlacementRow, SigmaEstimate
+from calib.runs.run import Run, SetRun
+from calib.runs.sets import default_selection
 from calib.runs.study import StudyRun
 from calib.study.figures import StudyCase, StudyFigures
 
@@ -115,108 +116,130 @@ def _placement_json(row: PlacementRow) -> dict:
             "calibrated": figures(row.calibrated)}
 
 
-def nuisance_entries(run: KindRun) -> list[dict]:
-    """``nuisance``: name, unit, estimate, std of each nuisance parameter (SI; std None when not finite)."""
+def nuisance_entries(run: Run) -> list[dict]:
+    """``nuisance``: name, unit, estimate, std of each nuisance parameter (SI; std None when not finite); with
+    several sets each name starts with its set's (``tracker.marker.m1.z``)."""
     r = run.result
     std = r.std[len(r.parameters):]
     return [{"name": n, "unit": u, "estimate": float(v), "std": plain(float(s))}
             for n, u, v, s in zip(r.nuisance.names, r.nuisance.units, r.nuisance_estimate, std)]
 
 
-def parameter_count(run: KindRun) -> dict:
+def parameter_count(run: Run) -> dict:
     """How many parameters the run estimated, in the words and numbers the report and ``results.json`` share.
 
-    ``candidates``: the setup's selection; ``gauge``: fixed at nominal; ``estimated``: the columns of the fit
-    (``selection`` ``"base"``: a base set; ``"all"``: every candidate but the gauge); ``rank``: the directions
-    the data determine once the nuisance is fitted (the rest the prior holds); ``nuisance``: the kind's own
-    unknowns.
+    ``candidates``: the setup's selection (several sets: the union of theirs); ``gauge``: fixed at nominal;
+    ``estimated``: the columns of the fit (``selection`` ``"base"``: a base set; ``"all"``: every candidate but
+    the gauge); ``rank``: the directions the data determine once the nuisance is fitted (the rest the prior
+    holds); ``nuisance``: the sets' own unknowns.
     """
     sel, o = run.calibration.selection, run.options
-    rule = o.selection or kind_of(run.rig).DEFAULT_SELECTION
-    return {"candidates": len(run.rig.parameters), "gauge": list(sel.gauge), "selection": rule,
+    rule = o.selection or default_selection(run.stack)
+    return {"candidates": len(run.stack.parameters), "gauge": list(sel.gauge), "selection": rule,
             "estimated": len(run.base.parameters), "rank": int(sel.rank), "nuisance": len(run.result.nuisance)}
 
 
-def _split_json(run: KindRun) -> dict | None:
-    split = run.split
+def _split_json(s: SetRun) -> dict | None:
+    split = s.split
     if split is None:
         return None
     return {"seed": split.seed, "test_fraction": split.test_fraction,
             "calibration_lines": list(split.calibration_lines), "testing_lines": list(split.testing_lines),
-            "test_measurements": split.test_source, "rejected_lines": list(run.rejected_lines)}
+            "test_measurements": split.test_source, "rejected_lines": list(s.rejected_lines)}
 
 
-def set_entry(run: KindRun) -> dict:
-    """One measurement set of the run: its kind, files, poses, σ (value and source), figures and placements.
+def _outliers_json(s: SetRun) -> dict:
+    outliers = s.outliers
+    return {"threshold_sigmas": outliers.threshold, "sigma_m": outliers.sigma,
+            "poses": [{"pose": p.pose, "line": p.line, "item": p.item,
+                       "residual_mm": round(1e3 * p.residual, 3), "sigmas": round(p.sigmas, 2)}
+                      for p in outliers.poses],
+            "rejected_lines": list(s.rejected_lines)}
+
+
+def set_entry(s: SetRun, several: bool = False) -> dict:
+    """One measurement set of the run: its kind, files, poses, σ (value and how obtained), figures, placements,
+    split, outliers and geometry.
 
     ``figures`` rows are the training and held-out figures of each model, the "registration only" baseline
     (the nominal robot, the nuisance fitted) first; a calibrated held-out row has ``predicted_rms_mm``.
     """
-    data, test = run.data, run.test
-    return {"kind": run.rig.kind, "poses": len(data), "test_poses": len(test) if test is not None else 0,
+    data, test = s.data, s.test
+    return {"kind": s.kind, "poses": len(data), "test_poses": len(test) if test is not None else 0,
             "measurements": str(data.source) if data.source else None,
             "test_measurements": str(test.source) if test is not None and test.source else None,
-            "sigma": sigma_entry(run),
-            "figures": [{"set": f.set, "model": f.model, "poses": f.poses, **f.figures} for f in run.figures],
-            "placements": {k: [_placement_json(row) for row in f] for k, f in run.sets.items()
-                           if not isinstance(f, HeldOutResiduals)}}
+            "sigma": sigma_entry(s.calibration.sigma_estimate, several),
+            "figures": [{"set": f.set, "model": f.model, "poses": f.poses, **f.figures} for f in s.figures],
+            "placements": {k: [_placement_json(row) for row in f] for k, f in s.placements.items()},
+            "split": _split_json(s), "outliers": _outliers_json(s), "geometry": s.geometry.as_dict()}
 
 
-def calibration_results(run: KindRun) -> dict:
-    """The ``results.json`` document of a calibration of any measurement kind (schema :data:`SCHEMA`).
+def calibration_results(run: Run) -> dict:
+    """The ``results.json`` document of a calibration from one measurement set or several (schema :data:`SCHEMA`).
 
-    ``sets`` holds each measurement set by its name (kind, poses, σ, figures); ``parameters`` are the estimated robot errors
-    (``parameter_count`` says how many and what the data determine); ``nuisance`` the nuisance values about
-    their references; ``geometry`` the frames and points they place, in the chain base's frame (``frame``,
-    :class:`~calib.measurements.kinds.geometry.KindGeometry`).
+    ``sets`` holds each measurement set by its name (kind, poses, σ, figures, placements, split, outliers,
+    geometry); ``parameters`` are the estimated robot errors, one vector over every set's chain
+    (``parameter_count`` says how many and what the data determine); ``nuisance`` every set's nuisance values
+    about their references. With one set, its ``measurements``, ``sigma_m``, ``split``, ``outliers`` and
+    ``geometry`` (the frames and points the nuisance places, in the chain base's ``frame``,
+    :class:`~calib.measurements.kinds.geometry.KindGeometry`) are also at the top.
     """
-    rig, o, r, cal, outliers = run.rig, run.options, run.result, run.calibration, run.outliers
+    o, r, cal = run.options, run.result, run.calibration
+    rig = next(iter(run.stack.rigs.values()))
     count = parameter_count(run)
-    index = {p.name: p.paper_index for p in rig.parameters}
-    return plain({
-        "schema": SCHEMA, "job": "calibration", "kind": rig.kind,
-        "robot": rig.robot.name, "urdf": str(rig.robot.path), "setup": str(rig.setup.path),
-        "measurements": str(run.data.source) if run.data.source else None,
+    index = {p.name: p.paper_index for p in run.stack.parameters}
+    one = None if run.several else run.only
+    doc = {
+        "schema": SCHEMA, "job": "calibration",
+        "kind": one.kind if one is not None else "calibration from several measurement sets",
+        "robot": rig.robot.name, "urdf": str(rig.robot.path), "setup": str(run.stack.setup.path),
+        **({"measurements": str(one.data.source) if one.data.source else None} if one is not None else {}),
         "method": r.method, "loss": o.loss, "prior": o.use_prior, "prior_on": _prior_on(run),
         "converged": r.converged, "stop_reason": r.stop_reason, "message": r.message,
         "estimate_is_last_good": not r.converged or not r.best_estimate_is_last,
         "iterations": r.iterations, "wall_time_s": r.wall_time,
-        "sigma_m": cal.sigma, "split": _split_json(run),
+        **({"sigma_m": cal.sigma, "split": _split_json(one)} if one is not None else {}),
         **selection_entry(run.base, run.auto_selection),
-        "units": {"distances": "mm", "parameters": "m, rad", "nuisance": "m, rad"},
+        "units": {"distances": "mm", "parameters": "m, rad", "nuisance": "m, rad", "sigma": "m"},
         "parameter_count": count,
         "gauge": {"fixed_at_nominal": list(cal.selection.gauge),
                   "sigma_over_sigma_max": cal.selection.gauge_sigma_ratio,
                   "rank_without_gauge": cal.selection.rank, "rank_total": cal.selection.total_rank,
                   "dropped": [d.describe() for d in cal.selection.null]},
-        "sets": {run.rig.setup.measurement.set_name: set_entry(run)},
-        "outliers": {"threshold_sigmas": outliers.threshold, "sigma_m": outliers.sigma,
-                     "poses": [{"pose": p.pose, "line": p.line, "item": p.item,
-                                "residual_mm": round(1e3 * p.residual, 3), "sigmas": round(p.sigmas, 2)}
-                               for p in outliers.poses],
-                     "rejected_lines": list(run.rejected_lines)},
+        "sets": {name: set_entry(s, run.several) for name, s in run.sets.items()},
+        **({"outliers": _outliers_json(one)} if one is not None else {}),
         "parameters": [{"name": p.name, "symbol": p.symbol, "unit": p.unit, "estimate": float(v),
                         "std": plain(float(s)), **({"paper_index": index[p.name]} if index.get(p.name) else {})}
                        for p, v, s in zip(run.base.parameters, r.dk, r.std)],
         "nuisance": nuisance_entries(run),
-        "geometry": run.geometry.as_dict(),
-    })
+        **({"geometry": one.geometry.as_dict()} if one is not None else {}),
+    }
+    return plain(doc)
 
 
-def sigma_entry(run: KindRun) -> dict | None:
-    """How the run's σ was obtained (:class:`~calib.runs.kinds.SigmaEstimate`), with the rule in words."""
-    est = run.calibration.sigma_estimate
+SIGMA_RULES = {"estimated": "estimated from the training residuals (sqrt(sum e^2 / dof), linear loss; "
+                            "1.4826 median |e|, robust loss), iterated with the fit",
+               "floor": "the estimate fell to its floor (1e-3 of the setup's sigma): the data are fitted exactly",
+               "setup": "the setup's measurement.sigma, kept fixed", "given": "given as an option, kept fixed"}
+"""How one set's σ was obtained, in words (:func:`calib.runs.kinds.fit`)."""
+SETS_SIGMA_RULES = {"estimated": "from the set's own residuals, sqrt(RSS / redundancy), iterated with the fit",
+                    "floor": "the estimate's floor, 1e-3 of the setup's: the set is fitted exactly",
+                    "setup": "the setup's, kept fixed (--fixed-sigma)",
+                    "setup (no degrees of freedom)": "the setup's: the set has no redundancy"}
+"""How each set's σ was obtained when there are several, in words (:func:`calib.runs.sets.fit_sets`)."""
+
+
+def sigma_entry(est: SigmaEstimate | None, several: bool = False) -> dict | None:
+    """How a set's σ was obtained (:class:`~calib.runs.kinds.SigmaEstimate`), with the rule in words (``dof``:
+    the degrees of freedom; with several sets, the set's redundancy)."""
     if est is None:
         return None
-    rule = {"estimated": "estimated from the training residuals (sqrt(sum e^2 / dof), linear loss; "
-                         "1.4826 median |e|, robust loss), iterated with the fit",
-            "floor": "the estimate fell to its floor (1e-3 of the setup's sigma): the data are fitted exactly",
-            "setup": "the setup's measurement.sigma, kept fixed", "given": "given as an option, kept fixed"}
+    rules = SETS_SIGMA_RULES if several else SIGMA_RULES
     return {"value_m": est.value, "source": est.source, "setup_m": est.setup, "iterations": est.iterations,
-            "dof": est.dof, "rule": rule.get(est.source, est.source)}
+            "dof": est.dof, "rule": rules.get(est.source, est.source)}
 
 
-def _prior_on(run: KindRun) -> str | None:
+def _prior_on(run: Run) -> str | None:
     """What the prior is on, in words (None without a prior)."""
     if not run.options.use_prior:
         return None

@@ -1,4 +1,5 @@
-"""The tables of a calibration run of any measurement kind, from a :class:`~calib.runs.kinds.KindRun`.
+"""The tables of a calibration run from one measurement set or several, of any kind, from a
+:class:`~calib.runs.run.Run`.
 
 The columns come from the kind: its figures (``observation.figures``: per beam for laser spots, per marker for
 a tracker, heights and tilts for flush contacts), its placements when it has some, its items in the outlier
@@ -11,7 +12,8 @@ from __future__ import annotations
 import numpy as np
 
 from calib.report.tables import Table, selection_table
-from calib.runs.kinds import HeldOutResiduals, KindRun, PlacementRow, PoseOutliers
+from calib.runs.kinds import PlacementRow, PoseOutliers
+from calib.runs.run import Run, SetRun
 
 PLACEMENT_NOTE = ("RMS: distance of the ball positions to their socket centre (the centres re-estimated with the "
                   "kinematics fixed); distance error: | ||c0 - c1|| - d |.")
@@ -34,8 +36,8 @@ def placement_table(title: str, rows: tuple[PlacementRow, ...], terminal: bool =
     return Table(title, PLACEMENT_HEADER, cells, note=PLACEMENT_NOTE)
 
 
-def figure_table(run: KindRun, terminal: bool = False) -> Table:
-    """Registration-only and calibrated figures of each set, as the kind states them (``terminal``: short)."""
+def figure_table(run: SetRun, terminal: bool = False, title: str = "Figures") -> Table:
+    """Registration-only and calibrated figures of a set's poses, as the kind states them (``terminal``: short)."""
     names = list(dict.fromkeys(k for row in run.figures for k, v in row.figures.items()
                                if isinstance(v, (int, float)) and not isinstance(v, bool)))
     short = {"registration only": "reg. only", "calibrated": "cal.", "calibration": "cal."} if terminal else {}
@@ -50,7 +52,7 @@ def figure_table(run: KindRun, terminal: bool = False) -> Table:
         note = ("reg. only: nominal robot, nuisance fitted to the set; cal.: calibrated; predicted: Cramér–Rao "
                 "(report.md says more).")
     header = tuple(_short(_header(name)) if terminal else _header(name) for name in names)
-    return Table("Figures", ("Set", "Model", "Poses", *header), cells, note=note)
+    return Table(title, ("Set", "Model", "Poses", *header), cells, note=note)
 
 
 def _short(header: str) -> str:
@@ -72,7 +74,7 @@ def _header(name: str) -> str:
     return name.replace("_", " ")
 
 
-def compliance_table(run: KindRun) -> Table | None:
+def compliance_table(run: SetRun, title: str = "Joint compliances") -> Table | None:
     """The estimated joint compliances (``[parameters] elasticity``), or None without them."""
     r = run.result
     span = r.nuisance.groups.get("elasticity")
@@ -82,11 +84,12 @@ def compliance_table(run: KindRun) -> Table | None:
     rows = tuple((name.removeprefix("elasticity."), unit, f"{value:.4g}", f"{std:.2g}")
                  for name, unit, value, std in zip(r.nuisance.names[span[0]:span[1]], r.nuisance.units[span[0]:span[1]],
                                                    r.nuisance_estimate[span[0]:span[1]], r.std[p + span[0]: p + span[1]]))
-    return Table("Joint compliances", ("Joint", "Unit", "Compliance", "Std"), rows,
+    return Table(title, ("Joint", "Unit", "Compliance", "Std"), rows,
                  note="Each joint deflects by its compliance times its gravity torque; not written into the URDF.")
 
 
-def outlier_table(outliers: PoseOutliers, rejected_lines: tuple[int, ...] = (), limit: int = 20) -> Table:
+def outlier_table(outliers: PoseOutliers, rejected_lines: tuple[int, ...] = (), limit: int = 20,
+                  title: str = "Outlying poses") -> Table:
     """The largest outlying poses of the calibration data (by their largest item: a beam, a marker), and the
     poses outlier rejection dropped."""
     items = any(o.item for o in outliers.poses)
@@ -98,11 +101,11 @@ def outlier_table(outliers: PoseOutliers, rejected_lines: tuple[int, ...] = (), 
             f"No outliers beyond {outliers.threshold:g} σ among the {outliers.n_poses} poses ({sigma}).")
     if rejected_lines:
         note += f" Rejected poses (file lines): {', '.join(map(str, rejected_lines))}."
-    return Table("Outlying poses", ("Line", *(("Item",) if items else ()), "Residual [mm]", "Residual [σ]"), rows,
+    return Table(title, ("Line", *(("Item",) if items else ()), "Residual [mm]", "Residual [σ]"), rows,
                  note=note)
 
 
-def parameter_table(run: KindRun) -> Table:
+def parameter_table(run: Run) -> Table:
     """Every estimated error with its standard deviation, lengths in mm and angles in degrees."""
     params, r = run.base.parameters, run.result
     index = {p.name: p.paper_index for p in run.rig.parameters}  # the paper's index k: MyBot's parameters only
@@ -116,21 +119,44 @@ def parameter_table(run: KindRun) -> Table:
     return Table("Estimated errors", header, tuple(rows))
 
 
-def report_tables(run: KindRun, terminal: bool = False) -> tuple[Table, ...]:
-    """Every table of the run's ``report.md`` (``terminal``: with the terminal's short headers)."""
-    tables = []
-    for name, figures in run.sets.items():  # held-out residuals are the figure table's testing rows
-        if not isinstance(figures, HeldOutResiduals):
-            tables.append(placement_table(f"{name.capitalize()} placements", figures, terminal))
-    if run.figures:
-        tables.insert(0, figure_table(run, terminal))
-    compliances = compliance_table(run)
+def sets_table(run: Run, terminal: bool = False) -> Table:
+    """Per set: kind, poses, the σ used [mm] and how it was obtained, the setup's σ [mm], its redundancy."""
+    rows = []
+    for name, s in run.sets.items():
+        est = s.calibration.sigma_estimate
+        rows.append((name, s.kind, str(len(s.data)), f"{1e3 * est.value:.4g}", est.source, f"{1e3 * est.setup:.4g}",
+                     str(est.dof)))
+    note = "" if terminal else ("Each set's rows are weighed by its own σ; σ is estimated from the set's residuals "
+                                "over its redundancy (its rows less its share of the unknowns), unless "
+                                "--fixed-sigma keeps the setup's (docs/fusion.md).")
+    return Table("Measurement sets", ("Set", "Kind", "Poses", "σ [mm]", "σ from", "Setup σ [mm]", "Redundancy"),
+                 tuple(rows), note=note)
+
+
+def set_tables(s: SetRun, terminal: bool = False, several: bool = False) -> list[Table]:
+    """One set's tables: its figures, its placements, its joint compliances and its outlying poses (titles with the
+    set's name when the run has ``several`` sets)."""
+    of = f" of set {s.name}" if several else ""
+    tables = [figure_table(s, terminal, f"Figures{of} ({s.kind})" if several else "Figures")] if s.figures else []
+    for name, figures in s.placements.items():
+        tables.append(placement_table(f"{s.name}: {name} placements" if several else f"{name.capitalize()} placements",
+                                      figures, terminal))
+    compliances = compliance_table(s, f"Joint compliances{of}")
     if compliances is not None:
         tables.append(compliances)
-    return (*tables, outlier_table(run.outliers, run.rejected_lines), parameter_table(run),
-            *selection_table(run.auto_selection))
+    tables.append(outlier_table(s.outliers, s.rejected_lines, title=f"Outlying poses{of}"))
+    return tables
 
 
-def terminal_tables(run: KindRun) -> tuple[Table, ...]:
+def report_tables(run: Run, terminal: bool = False) -> tuple[Table, ...]:
+    """Every table of the run's ``report.md`` (``terminal``: with the terminal's short headers): per set, then the
+    estimated errors (with several sets, first the sets' σ)."""
+    tables = [sets_table(run, terminal)] if run.several else []
+    for s in run.sets.values():
+        tables += set_tables(s, terminal, run.several)
+    return (*tables, parameter_table(run), *selection_table(run.auto_selection))
+
+
+def terminal_tables(run: Run) -> tuple[Table, ...]:
     """The run's tables for a 100-column terminal."""
     return report_tables(run, terminal=True)

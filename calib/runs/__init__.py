@@ -1,8 +1,9 @@
 """The two jobs of ``calib run`` as library functions returning typed run objects.
 
 * :mod:`calib.runs.study`: the paper's simulated study, :class:`~calib.runs.study.StudyRun`;
-* :mod:`calib.runs.kinds`: a calibration from measurements of any kind (laser spots, sockets, points, poses,
-  planes, flush contacts), :class:`~calib.runs.kinds.KindRun`.
+* :mod:`calib.runs.run`: a calibration from one measurement set or several, of any kind (laser spots, sockets,
+  points, poses, planes, flush contacts), :class:`~calib.runs.run.Run` (its steps for one set in
+  :mod:`calib.runs.kinds`, the joint fit of several in :mod:`calib.runs.sets`).
 
 They compute; :mod:`calib.report` writes the tables, plots, JSON and Markdown from their results.
 """

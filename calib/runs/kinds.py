@@ -1,21 +1,18 @@
-"""Calibration from a measurement kind with nuisance parameters (sockets, points, poses, plane), as one typed
-:class:`KindRun`.
+"""The steps of a calibration from one measurement set of any kind; :func:`calib.runs.run.calibrate` runs
+them for one set or several, as one :class:`~calib.runs.run.Run`.
 
-:func:`calibrate_kind` runs four small steps, each a public function:
-
-1. :func:`fit`: fix the gauge, keep a base set of the setup's selection
+1. :func:`split_data`: the held-out poses (a held-out set, or a fraction by the kind's rule);
+2. :func:`fit`: fix the gauge, keep a base set of the setup's selection
    (:mod:`calib.analysis.gauge`), and estimate it jointly with the kind's
    nuisance parameters by damped least squares with the setup's weak prior on the physical errors
    (its marginal on a base set, :func:`calib.analysis.gauge.base_prior`), σ estimated from the
    residuals (:func:`estimate_sigma`);
-2. :func:`pose_outliers`: the outlying poses of the calibration data;
-3. :func:`placement_figures` (sockets) or :func:`held_out_residuals` (the others):
+3. :func:`pose_outliers`: the outlying poses of the calibration data;
+4. :func:`figure_rows`, :func:`placement_figures` (sockets) and :func:`held_out_residuals`:
    figures on the calibration data and, for held-out data (``--test``), with the
    calibrated kinematics fixed: sockets re-estimate only the held-out socket
    centres, the other kinds keep every estimate fixed;
-4. :func:`calib.measurements.kinds.geometry.geometry`: the estimated frames and points.
-
-:mod:`calib.report.outputs` writes the run (``results.json``, ``report.md``, the calibrated URDF).
+5. :func:`calib.measurements.kinds.geometry.geometry`: the estimated frames and points.
 """
 
 from __future__ import annotations
@@ -36,10 +33,8 @@ from calib.estimators.lm_normal import NormalLMOptions, normal_lm
 from calib.estimators.problem import Problem
 from calib.analysis.held_out_accuracy import predicted_rms
 from calib.analysis.identifiability import AnalysisOptions, check_identifiable
-from calib.measurements.kinds import check_held_out, held_out_indices, kind_of, observe, sockets
-from calib.measurements.kinds.base import (figures_of, fixed_links_of, held_out_of, held_out_scores_of,
-                                           item_names_of, plain_of)
-from calib.measurements.kinds.geometry import KindGeometry, geometry
+from calib.measurements.kinds import held_out_indices, kind_of, observe, sockets
+from calib.measurements.kinds.base import figures_of, held_out_of, held_out_scores_of, plain_of
 from calib.measurements.stack import RigStack
 from calib.model.rig import Rig
 from calib.threads import single_threaded
@@ -47,7 +42,7 @@ from calib.threads import single_threaded
 
 @dataclass(frozen=True)
 class KindRunOptions:
-    """Options of :func:`calibrate_kind`.
+    """Options of :func:`calib.runs.run.calibrate`.
 
     Attributes:
         loss: ``linear``, ``huber``, ``soft_l1`` or ``cauchy``.
@@ -70,8 +65,8 @@ class KindRunOptions:
         test_fraction: Without a held-out set, hold out about this fraction of the poses (seeded; the kind's
             rule, :func:`calib.measurements.kinds.held_out_indices`: sockets hold out whole placements), in [0, 1).
         seed: Seed of that split.
-        reject: Iterative outlier rejection (:func:`fit_rejecting`): fit, drop the poses with an item (a spot, a
-            marker, a pose) beyond ``outlier_threshold`` σ, refit, until the kept poses stop changing.
+        reject: Iterative outlier rejection (:func:`calib.runs.run.fit_rejecting`): fit, drop the poses with an
+            item (a spot, a marker, a pose) beyond ``outlier_threshold`` σ, refit, until the kept poses stop changing.
         rejection_rounds: At most this many fits with ``reject``.
     """
 
@@ -337,74 +332,6 @@ class Split:
     testing: tuple[int, ...] = ()
 
 
-@dataclass(frozen=True, eq=False)
-class KindRun:
-    """The outcome of :func:`calibrate_kind`: one calibration run, for any measurement kind.
-
-    Attributes:
-        rig: The nominal rig of the setup (the candidates).
-        data: The calibration data the estimate used (rejected poses left out).
-        test: The held-out data, or None.
-        options: The options.
-        calibration: The fit: gauge, base set, result, σ.
-        outliers: Outlying poses of the calibration data.
-        calibration_figures: Per-placement figures on the calibration data (a kind with placements), else None.
-        testing: Figures on ``test`` (per placement, or :class:`HeldOutResiduals`), or None.
-        geometry: The estimated frames and points of the nuisance parameters (empty for laser spots).
-        fixed_links: ``(name, parent link, (4, 4) placement)`` of each estimated frame the calibrated URDF
-            gets as a fixed link (markers, the tracked frame, the touching point).
-        figures: Registration-only and calibrated figures of each set (:func:`figure_rows`).
-        split: Which input poses calibrated and which were held out.
-        rejection: What outlier rejection dropped (``options.reject``), or None.
-        auto_selection: What ``preset = "auto"`` chose (:mod:`calib.analysis.auto_selection`), or None.
-    """
-
-    rig: Rig
-    data: object
-    test: object | None
-    options: KindRunOptions
-    calibration: KindCalibration
-    outliers: PoseOutliers
-    calibration_figures: tuple[PlacementRow, ...] | None
-    testing: SetFigures | None
-    geometry: KindGeometry
-    fixed_links: tuple[tuple[str, str, np.ndarray], ...]
-    figures: tuple[FigureRow, ...] = ()
-    split: Split | None = None
-    rejection: Rejection | None = None
-    auto_selection: object | None = None
-
-    @property
-    def result(self) -> CalibrationResult:
-        return self.calibration.result
-
-    @property
-    def base(self) -> Rig:
-        """The rig whose parameters were estimated (``result.dk``'s layout)."""
-        return self.calibration.rig
-
-    @property
-    def converged(self) -> bool:
-        """The estimator's stopping rule was met."""
-        return self.calibration.converged
-
-    @property
-    def kind(self) -> str:
-        """The measurement kind."""
-        return self.rig.kind
-
-    @property
-    def rejected_lines(self) -> tuple[int, ...]:
-        """File lines of the poses outlier rejection dropped."""
-        return () if self.rejection is None else self.rejection.lines
-
-    @property
-    def sets(self) -> dict[str, SetFigures]:
-        """``{"calibration": ..., "testing": ...}``: the sets that have figures."""
-        named = (("calibration", self.calibration_figures), ("testing", self.testing))
-        return {name: f for name, f in named if f is not None}
-
-
 def refuse_undetermined(rig: Rig, selection: GaugeSelection) -> None:
     """Raise :class:`IdentifiabilityError` when a custom selection holds directions the data cannot determine.
 
@@ -580,8 +507,8 @@ def pose_outliers(result: CalibrationResult, data, threshold: float = THRESHOLD,
     """Poses with an item (:func:`item_distances`) whose residual length exceeds ``threshold`` σ, largest first.
 
     Args:
-        sigma: Noise per coordinate [m]: the run's one σ (:func:`calibrate_kind` passes it, so that the report
-            states one σ); None = ``1.4826 · median(|e|)`` over every data coordinate.
+        sigma: Noise per coordinate [m]: the run's one σ (:func:`calib.runs.run.calibrate` passes it, so that the
+            report states one σ); None = ``1.4826 · median(|e|)`` over every data coordinate.
         items: Names of the items of a pose (the observation's ``item_names``), for the report.
     """
     distance = item_distances(result.residuals, len(data))
@@ -597,7 +524,7 @@ def pose_outliers(result: CalibrationResult, data, threshold: float = THRESHOLD,
 
 @dataclass(frozen=True)
 class Rejection:
-    """What iterative outlier rejection (:func:`fit_rejecting`) did.
+    """What iterative outlier rejection (:func:`calib.runs.run.fit_rejecting`) did.
 
     Attributes:
         kept: Indices of the poses the final fit used, ascending.
@@ -612,46 +539,6 @@ class Rejection:
     rounds: int
     stable: bool
     lines: tuple[int, ...] = ()
-
-
-def fit_rejecting(rig: Rig, data, options: KindRunOptions = KindRunOptions()) -> tuple[KindCalibration, Rejection]:
-    """:func:`fit`, then drop the poses with an outlying item and refit, until the kept poses stop changing.
-
-    Each round tests every pose, those dropped earlier included, against the latest estimate (their nuisance
-    the estimate's, or refitted with the robot fixed when the kept poses have other nuisance parameters, such
-    as a placement all of whose poses were dropped), so that a pose dropped while outliers still pulled the fit
-    comes back. The threshold is ``options.outlier_threshold`` times the given σ, or the robust
-    ``1.4826 · median |e| · sqrt(m / dof)`` of the kept poses (outliers do not inflate it; the factor restores
-    what the fit absorbed).
-
-    Raises:
-        IdentifiabilityError: too few poses would remain to determine the estimate.
-    """
-    n = len(data)
-    kept, history, stable, rounds = np.arange(n), [], False, 0
-    while True:
-        rounds += 1
-        cal = fit(rig, data.subset(kept), options)
-        distance = _all_item_distances(cal, data.subset(kept), data)
-        given = options.sigma is not None or options.fixed_sigma
-        scale = cal.sigma if given else _robust_sigma(cal)
-        new = np.flatnonzero(distance.max(axis=1) <= options.outlier_threshold * max(scale, np.finfo(float).tiny))
-        if np.array_equal(new, kept):
-            stable = True
-            break
-        if tuple(new) in history or rounds >= options.rejection_rounds:
-            break
-        rows = cal.result.residuals.size / max(len(kept), 1)
-        if len(new) * rows <= cal.selection.rank + len(cal.result.nuisance):
-            raise IdentifiabilityError(
-                f"outlier rejection would keep only {len(new)} of {n} poses, too few to determine the "
-                f"{cal.selection.rank} seen directions of the robot errors.", path=data.source,
-                hint="Most poses disagree with the model: check the setup and the measurement file, or use a robust "
-                     "loss (--loss huber) without --reject.")
-        history.append(tuple(kept))
-        kept = new
-    rejected = np.setdiff1d(np.arange(n), kept)
-    return cal, Rejection(kept, rejected, rounds, stable, tuple(int(v) for v in np.asarray(data.lines)[rejected]))
 
 
 def _robust_sigma(cal: KindCalibration) -> float:
@@ -719,43 +606,7 @@ def split_data(rig: Rig, data, options: KindRunOptions, test=None):
     return data, test, Split(tuple(lines.tolist()), held, 0.0, options.seed, source)
 
 
-def calibrate_kind(rig: Rig, data, options: KindRunOptions = KindRunOptions(), test=None,
-                   auto_selection=None) -> KindRun:
-    """Calibrate from a data set of any kind; evaluate on ``test``, or on the poses ``options.test_fraction``
-    holds out.
-
-    Args:
-        auto_selection: What ``preset = "auto"`` chose for ``rig``, carried to the outputs.
-
-    Raises:
-        MeasurementFileError: ``test`` cannot be evaluated with this calibration (checked before the fit).
-        InputError: a held-out set and a test fraction both, or a fraction that holds out nothing.
-        IdentifiabilityError: the data cannot determine the selection (before the fit).
-    """
-    data, test, split = split_data(rig, data, options, test)
-    if test is not None:
-        check_held_out(rig, data, test)
-    rejection = None
-    if options.reject:
-        cal, rejection = fit_rejecting(rig, data, options)
-        data = data.subset(rejection.kept)
-    else:
-        cal = fit(rig, data, options)
-    base, result = cal.rig, cal.result
-    observation = Problem(base, data).observation
-    outliers = pose_outliers(result, data, options.outlier_threshold, sigma=cal.sigma,
-                             items=item_names_of(observation))
-    figures = placement_figures(base, data, result.dk)
-    testing = None
-    if test is not None:
-        testing = placement_figures(base, test, result.dk) or held_out_residuals(base, data, test, result)
-    links = fixed_links_of(observation, result.nuisance_estimate)
-    return KindRun(rig, data, test, options, cal, outliers, figures, testing,
-                   geometry(observation, result.nuisance_estimate), tuple(links),
-                   figure_rows(base, data, result, test, cal.sigma), split, rejection, auto_selection)
-
-
-__all__ = ["SigmaEstimate", "estimate_sigma", "SIGMA_FLOOR", "KindRunOptions", "KindCalibration", "KindRun",
+__all__ = ["SigmaEstimate", "estimate_sigma", "SIGMA_FLOOR", "KindRunOptions", "KindCalibration",
            "PoseOutlier", "PoseOutliers", "PlacementRow", "HeldOutResiduals", "FigureRow", "figure_rows", "set_figures",
-           "fit", "pose_outliers", "placement_figures", "held_out_residuals", "calibrate_kind", "Split", "Rejection",
-           "fit_rejecting", "item_distances", "split_data", "held_out_observation"]
+           "fit", "pose_outliers", "placement_figures", "held_out_residuals", "Split", "Rejection",
+           "item_distances", "split_data", "held_out_observation"]

@@ -28,8 +28,8 @@ from calib.estimators import CalibrationResult, Prior
 from calib.estimators.problem import Problem
 from calib.measurements.kinds import KINDS
 from calib.measurements.stack import RigStack, SetsData, StackedObservation
-from calib.runs.kinds import (SIGMA_FLOOR, SIGMA_ITERATIONS, SIGMA_RTOL, FigureRow, KindRunOptions, SigmaEstimate,
-                              _solve, figure_rows, refuse_unseen)
+from calib.runs.kinds import (SIGMA_FLOOR, SIGMA_ITERATIONS, SIGMA_RTOL, KindCalibration, KindRunOptions,
+                              SigmaEstimate, _solve, refuse_unseen)
 from calib.threads import single_threaded
 
 
@@ -67,6 +67,11 @@ class SetsCalibration:
                        covariance=self.result.covariance[np.ix_(cols, cols)], sigma=self.sigmas[name].value,
                        residuals=np.asarray(obs.set_residuals(self.result.dk, self.result.nuisance_estimate)[name]),
                        nuisance=inner.nuisance)
+
+    def set_calibration(self, name: str) -> KindCalibration:
+        """The fit seen from set ``name`` as one set's calibration: its estimated rig, :meth:`set_result`, its σ."""
+        return KindCalibration(self.selection, self.set_result(name), self.sigmas[name].value, self.rig.rigs[name],
+                               self.sigmas[name])
 
 
 def refuse_undetermined(stack: RigStack, selection: GaugeSelection) -> None:
@@ -181,57 +186,4 @@ def fit_sets(stack: RigStack, data: SetsData, options: KindRunOptions = KindRunO
     return SetsCalibration(selection, result, base, sigmas, observation)
 
 
-@dataclass(frozen=True, eq=False)
-class SetsRun:
-    """The outcome of :func:`calibrate_sets`.
-
-    Attributes:
-        stack: The nominal rigs of the setup (the candidates).
-        data: The calibration data, one set per measurement set.
-        test: Held-out data of some of the sets (``{set name: data}``), or empty.
-        options: The options.
-        calibration: The fit.
-        figures: ``{set name: its FigureRows}``: registration-only and calibrated figures of its calibration data
-            and, when held out, of its test data (:func:`calib.runs.kinds.figure_rows`).
-    """
-
-    stack: RigStack
-    data: SetsData
-    test: dict[str, object]
-    options: KindRunOptions
-    calibration: SetsCalibration
-    figures: dict[str, tuple[FigureRow, ...]]
-
-    @property
-    def rig(self) -> RigStack:
-        """The nominal rigs (what :class:`calib.report.outputs.RunOutput` reads as the run's rig)."""
-        return self.stack
-
-    @property
-    def result(self) -> CalibrationResult:
-        return self.calibration.result
-
-    @property
-    def converged(self) -> bool:
-        return self.calibration.converged
-
-
-def calibrate_sets(stack: RigStack, data: SetsData, options: KindRunOptions = KindRunOptions(),
-                   test: dict[str, object] | None = None) -> SetsRun:
-    """Calibrate from several measurement sets; figures per set, on held-out data of the sets in ``test``.
-
-    Raises:
-        MeasurementFileError: a held-out set that its calibration set cannot evaluate (checked before the fit).
-    """
-    from calib.measurements.kinds import check_held_out
-
-    test = dict(test or {})
-    for name, held in test.items():
-        check_held_out(stack.rigs[name], data.sets[name], held)
-    cal = fit_sets(stack, data, options)
-    figures = {name: figure_rows(cal.rig.rigs[name], data.sets[name], cal.set_result(name), test.get(name))
-               for name in stack.names}
-    return SetsRun(stack, data, test, options, cal, figures)
-
-
-__all__ = ["SetsCalibration", "SetsRun", "calibrate_sets", "default_selection", "fit_sets", "redundancy"]
+__all__ = ["SetsCalibration", "default_selection", "fit_sets", "redundancy"]

@@ -51,6 +51,7 @@ def draw(vis: meshcat.Visualizer, scene: Scene) -> dict[str, np.ndarray]:
             vis[path].set_object(geometry, material)
         if placements is None:
             continue  # drawn where its points are: no transform
+        placements = hidden_where_unknown(placements)
         if len(placements) == 1:
             vis[path].set_transform(placements[0])
         else:
@@ -142,6 +143,22 @@ def _nodes(mark: Mark, path: str) -> list[Node]:
     raise TypeError(f"no drawing for a {type(mark).__name__}")
 
 
+HIDDEN = np.diag([1e-9, 1e-9, 1e-9, 1.0])
+"""The placement of a node at a pose where its mark is not shown: shrunk to nothing at the origin."""
+
+
+def hidden_where_unknown(placements: np.ndarray) -> np.ndarray:
+    """(n, 4, 4) placements, those with a NaN (a mark not shown at that pose: another set's pose of a scene of
+    several measurement sets, :func:`calib.viz.scene.merged_scene`) replaced by :data:`HIDDEN`."""
+    T = np.asarray(placements, dtype=float)
+    bad = ~np.all(np.isfinite(T.reshape(len(T), -1)), axis=1)
+    if not bad.any():
+        return T
+    T = T.copy()
+    T[bad] = HIDDEN
+    return T
+
+
 def translations(points: np.ndarray) -> np.ndarray:
     """(n, 4, 4) pure translations to (n, 3) points."""
     T = np.tile(np.eye(4), (len(points), 1, 1))
@@ -158,6 +175,11 @@ def segments(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     Returns:
         Rotation taking y to ``b - a``, scaled by the length along y, at the midpoint.
     """
+    with np.errstate(invalid="ignore"):  # NaN ends (a mark hidden at that pose) give NaN placements
+        return _segments(np.asarray(a, dtype=float), np.asarray(b, dtype=float))
+
+
+def _segments(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     d = b - a
     length = np.maximum(np.linalg.norm(d, axis=-1), 1e-9)
     u = np.where(length[:, None] > 1e-9, d / length[:, None], [[0.0, 1.0, 0.0]])  # a zero-length segment: any axis
