@@ -202,7 +202,8 @@ TARGETS = (("mukca_5_placements_ms", 30.0, "MUKCa five placements [ms]"),
 def print_targets(out: dict) -> None:
     """Each measured figure beside its target (same-run medians)."""
     flat = {**out, **out.get("startup", {}), **out.get("figaroh", {})}
-    print("\ntargets (same-run medians)")
+    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+    print(f"\ntargets (same-run medians; load average now {load} on {os.cpu_count()} cores)")
     for key, bound, what in TARGETS:
         if key in flat:
             verdict = "met" if flat[key] <= bound else "NOT met"
@@ -210,18 +211,23 @@ def print_targets(out: dict) -> None:
 
 
 def startup(runs: int) -> dict:
-    """Whole-process wall times [s] of the CLI against ``import pinocchio``, run in turn, after one warm-up each."""
+    """Whole-process wall and CPU times [s] of the CLI against ``import pinocchio``, run in turn, after one warm-up
+    each (medians; the CPU time, user + system, does not count the waits for a core on a shared machine)."""
     py = sys.executable
     commands = {"import_pinocchio": [py, "-c", "import pinocchio"],
                 "calib_help": [py, "-m", "calib", "--help"],
                 "calib_analyze_150": [py, "-m", "calib", "analyze", "--poses", "150"]}
     times: dict[str, list[float]] = {name: [] for name in commands}
+    cpu: dict[str, list[float]] = {name: [] for name in commands}
     for cmd in commands.values():
         wall_s(cmd)
     for _ in range(runs):
         for name, cmd in commands.items():
-            times[name].append(wall_s(cmd))
+            wall, used = wall_cpu_s(cmd)
+            times[name].append(wall)
+            cpu[name].append(used)
     out = {f"{name}_s": statistics.median(t) for name, t in times.items()}
+    out.update({f"{name}_cpu_s": statistics.median(t) for name, t in cpu.items()})
     base = times["import_pinocchio"]
     out["help_over_import_pinocchio"] = statistics.median(h / b for h, b in zip(times["calib_help"], base))
     out["analyze_over_import_pinocchio"] = statistics.median(a / b for a, b in zip(times["calib_analyze_150"], base))

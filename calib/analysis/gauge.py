@@ -32,6 +32,7 @@ So the selection here is explicit:
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -103,7 +104,7 @@ def gauge_names(rig: Rig) -> tuple[str, ...]:
 
 
 def select_base(rig: Rig, data, *, length_scale: float = 0.010, angle_scale: float = float(np.deg2rad(1.0)),
-                rtol: float = 1e-8) -> GaugeSelection:
+                rtol: float = 1e-8, problem=None) -> GaugeSelection:
     """Fix the gauge and choose the base parameters of the rig's selection for ``data``.
 
     Args:
@@ -112,14 +113,13 @@ def select_base(rig: Rig, data, *, length_scale: float = 0.010, angle_scale: flo
         length_scale: One scaled unit of a length [m].
         angle_scale: One scaled unit of an angle [rad].
         rtol: Singular values below ``rtol · σ_max`` count as zero.
+        problem: ``Problem(rig, data)`` when the caller has one (:func:`unseen_directions` given the same one
+            reuses its Jacobian and its projection).
     """
-    from calib.estimators.problem import Problem  # the estimators' layer: only when a base set is chosen
-
     gauge = gauge_names(rig)
-    problem = Problem(rig, data)
-    _, J = problem.evaluate(problem.x0)
+    problem = _problem(rig, data, problem)
     p = problem.n_robot
-    R22, s_all = _projected_robot_block(J * problem.scale(length_scale, angle_scale), p)
+    R22, s_all = _design(problem, length_scale, angle_scale)
     s_max = float(s_all[0])
     names = rig.parameters.names
     where = {name: i for i, name in enumerate(names)}
@@ -160,6 +160,30 @@ def base_prior(selection: GaugeSelection) -> Prior:
     rest = Prior.from_spec(base.with_parameters(base.parameter_set("custom", selection.dependent)))
     K = selection.combination
     return Prior.from_covariance(np.diag(prior.sigma**2) + (K * rest.sigma**2) @ K.T)
+
+
+def _problem(rig, data, problem):
+    """``problem``, or ``Problem(rig, data)`` (the estimators' layer, imported when a base set is chosen)."""
+    if problem is not None:
+        return problem
+    from calib.estimators.problem import Problem
+
+    return Problem(rig, data)
+
+
+_DESIGNS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+"""Per problem (while it lives): ``{(length_scale, angle_scale): (R22, s_all)}`` of :func:`_design`."""
+
+
+def _design(problem, length_scale: float, angle_scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_projected_robot_block` of the unit-scaled Jacobian at the problem's start, computed once per problem
+    (the base selection and the rank rule of one fit both need it: one QR of the tall Jacobian, not two)."""
+    memo = _DESIGNS.setdefault(problem, {})
+    key = (float(length_scale), float(angle_scale))
+    if key not in memo:
+        _, J = problem.evaluate(problem.x0)
+        memo[key] = _projected_robot_block(J * problem.scale(length_scale, angle_scale), problem.n_robot)
+    return memo[key]
 
 
 def _projected_robot_block(A: np.ndarray, p: int) -> tuple[np.ndarray, np.ndarray]:
@@ -222,7 +246,7 @@ class UnseenDirection:
 
 def unseen_directions(rig: Rig | RigStack, data, *, length_scale: float = 0.010,
                       angle_scale: float = float(np.deg2rad(1.0)), rtol: float = 1e-8,
-                      max_terms: int = 4) -> tuple[UnseenDirection, ...]:
+                      max_terms: int = 4, problem=None) -> tuple[UnseenDirection, ...]:
     """The directions of the non-gauge selection that the data cannot see but the tool point's position can.
 
     The rank rule of the kinds with nuisance parameters, for one measurement set or several (a
@@ -252,24 +276,23 @@ def unseen_directions(rig: Rig | RigStack, data, *, length_scale: float = 0.010,
             direction's predicted std at the kind's σ exceeds ``STD_MULTIPLE`` prior scales (the rank rule of
             :mod:`calib.analysis.identifiability`).
         max_terms: Members named per direction.
+        problem: ``Problem(rig, data)`` when the caller has one (shared with :func:`select_base`).
 
     Returns:
         One :class:`UnseenDirection` per such direction (none when the data see everything the points do).
     """
     from calib.analysis.identifiability import SIGMA_FLOOR, STD_MULTIPLE, rank_threshold
-    from calib.estimators.problem import Problem
 
     gauge = set(gauge_names(rig))
     names = rig.parameters.names
     keep = [i for i, name in enumerate(names) if name not in gauge]
     if not keep:
         return ()
-    problem = Problem(rig, data)
-    _, J = problem.evaluate(problem.x0)
+    problem = _problem(rig, data, problem)
     p = problem.n_robot
     sets = _measured_sets(rig, data, problem.observation)
     scale = rig.parameters.scale(length_scale, angle_scale)
-    weight = np.zeros(len(J))  # the data's rows in units of each set's σ (at least SIGMA_FLOOR)
+    weight = np.zeros(problem.n_data)  # the data's rows in units of each set's σ (at least SIGMA_FLOOR)
     trackers, moved = [], []
     for s in sets:
         sigma = max(s.sigma, SIGMA_FLOOR)
@@ -281,7 +304,11 @@ def unseen_directions(rig: Rig | RigStack, data, *, length_scale: float = 0.010,
         # the set's point motion per scaled unit [m], its own rigid base and offset projected out
         Q = np.linalg.qr(rigid)[0]
         moved.append((robot - Q @ (Q.T @ robot))[:, keep])
-    R22, _ = _projected_robot_block(weight[:, None] * J * problem.scale(length_scale, angle_scale), p)
+    if np.all(weight == weight[0]):  # one σ for every row (one set): the same projection, scaled
+        R22 = weight[0] * _design(problem, length_scale, angle_scale)[0]
+    else:
+        _, J = problem.evaluate(problem.x0)
+        R22, _ = _projected_robot_block(weight[:, None] * J * problem.scale(length_scale, angle_scale), p)
     A = R22[:, keep]
     R_ref, s_ref_all = _projected_robot_block(np.vstack(trackers), p)
     B = R_ref[:, keep]

@@ -424,14 +424,15 @@ def refuse_undetermined(rig: Rig, selection: GaugeSelection) -> None:
              "redundant directions).")
 
 
-def refuse_unseen(rig: Rig, data) -> None:
+def refuse_unseen(rig: Rig, data, problem=None) -> None:
     """Raise :class:`IdentifiabilityError` when the data leave a direction that moves the tool point to the prior.
 
     The rank rule of :func:`calib.analysis.gauge.unseen_directions`, before any fit: the error names each such
     direction by its largest members and the fixes. ``rig`` and ``data`` may be several measurement sets
-    (a :class:`~calib.measurements.stack.RigStack` and its :class:`~calib.measurements.stack.SetsData`).
+    (a :class:`~calib.measurements.stack.RigStack` and its :class:`~calib.measurements.stack.SetsData`);
+    ``problem`` is their ``Problem`` when the caller has one (its Jacobian is reused).
     """
-    unseen = unseen_directions(rig, data)
+    unseen = unseen_directions(rig, data, problem=problem)
     if not unseen:
         return
     first = unseen[0]
@@ -469,10 +470,11 @@ def fit(rig: Rig, data, options: KindRunOptions = KindRunOptions()) -> KindCalib
     """
     if getattr(kind_of(rig), "FULL_RANK", False):  # the kind's selection must be seen whole (laser spots)
         check_identifiable(rig, data, AnalysisOptions(noise_sigma=options.sigma))
-    selection = select_base(rig, data)
+    candidates = Problem(rig, data)  # one Jacobian at the start for the base set and the rank rule
+    selection = select_base(rig, data, problem=candidates)
     if rig.preset == "custom":
         refuse_undetermined(rig, selection)
-    refuse_unseen(rig, data)
+    refuse_unseen(rig, data, candidates)
     rule = options.selection or kind_of(rig).DEFAULT_SELECTION
     base = selection.rig if rule == "base" else without_gauge(rig)
     prior = None
