@@ -19,7 +19,8 @@ from calib.model.rig import load_rig
 from calib.model.setup_file import load_setup
 from calib.model.transforms import xyz_rpy_matrix
 from calib.report.results_json import calibration_results
-from calib.runs.kinds import SIGMA_FLOOR, KindRunOptions, calibrate_kind, fit
+from calib.runs.kinds import SIGMA_FLOOR, KindRunOptions, fit
+from calib.runs.run import calibrate_kind
 
 TRACKER = xyz_rpy_matrix([2.0, 0.5, -0.3], [0.3, -0.2, 2.0])
 OFFSET = np.array([[0.03, -0.02, 0.08]])

@@ -90,8 +90,10 @@ def test_a_single_measurement_table_is_one_set_named_after_its_kind():
      "module", "[measurement.laser] is laser spots"),
     ('[module]\nframe = "laser_module"\nlasers = ["l1"]\n[measurement.a]\nkind = "points"\nmarkers = { m = "l1" }\n',
      "module", "only goes with the laser-spot"),
-    (RIG + '[measurement.laser]\nkind = "spots"\n[measurement.tracker]\nkind = "points"\n',
+    (RIG + '[measurement.laser]\nkind = "spots"\n[measurement.tracker]\nkind = "points"\nmarkers = "l1"\n',
      "measurement.tracker.markers", "must be a table"),
+    (RIG + '[measurement.tracker]\nkind = "points"\nmarkers = { m = "l1" }\ntool_link = "l2"\n',
+     "measurement.tracker.tool_link", "names the measured link twice"),
     ('[parameters]\npreset = "auto"\n[measurement.a]\nkind = "points"\nmarkers = { m = "l1" }\n'
      '[measurement.b]\nkind = "points"\nmarkers = { m = "l2" }\n', "parameters.preset", "auto"),
     ('[parameters]\nelasticity = ["j2"]\n[measurement.a]\nkind = "points"\nmarkers = { m = "l1" }\n'
@@ -153,11 +155,11 @@ def test_spots_and_tracker_share_no_gauge(stack):
 def test_noise_free_two_sets_fit_exactly(stack):
     """Noise-free spots and tracker data: the fused fit reproduces the true frames at fresh poses to 1e-9 m."""
     from calib.analysis.frame_error import frame_error
-    from calib.runs.sets import calibrate_sets
+    from calib.runs.run import calibrate
 
     rng = np.random.default_rng(1)
     dk, data = two_set_data(stack, 20, rng)
-    run = calibrate_sets(stack, data)
+    run = calibrate(stack, data)
     cal = run.calibration
     assert cal.converged and {s.source for s in cal.sigmas.values()} == {"floor"}
     fresh = sample_poses(stack.rigs["laser"], 30, np.random.default_rng(9))
@@ -167,7 +169,7 @@ def test_noise_free_two_sets_fit_exactly(stack):
     assert frame_error(rig, fresh, dk_est, stack.split(dk)["laser"]) < 1e-9
     nu = dict(zip(cal.observation.nuisance.names, cal.result.nuisance_estimate))
     np.testing.assert_allclose([nu[f"tracker.marker.m1.{a}"] for a in "xyz"], OFFSET[0], atol=1e-9)
-    rows = {(r.set, r.model): r.figures["rms_mm"] for r in run.figures["tracker"]}
+    rows = {(r.set, r.model): r.figures["rms_mm"] for r in run.sets["tracker"].figures}
     assert rows[("calibration", "calibrated")] < 1e-6 < rows[("calibration", "registration only")]
 
 
@@ -200,6 +202,23 @@ def test_a_sets_kind_keys_are_checked_with_its_table_named():
     with pytest.raises(SetupError) as e:
         build_stack(load_robot(mybot_urdf()), parse_setup_text(bad))
     assert e.value.key == "measurement.tracker.sigma" and "'measurement.tracker.sigma'" in str(e.value)
+
+
+@pytest.mark.parametrize("sets, key, words", [
+    ('[measurement.laser]\nkind = "spots"\n[measurement.tracker]\nkind = "points"\n', "measurement.tracker.markers",
+     "is missing or not a link name; kind = \"points\" needs it"),
+    ('[measurement.laser]\nkind = "spots"\n[measurement.tracker]\nkind = "sockets"\ntool_link = "l1"\n',
+     "measurement.tracker.point_link", "(not 'measurement.tracker.tool_link')"),
+    ('[measurement.laser]\nkind = "spots"\npoint_link = "l1"\n[measurement.tracker]\nkind = "points"\n'
+     'markers = { m = "l1" }\n', "measurement.laser.point_link", "measured with the laser module"),
+])
+def test_a_set_whose_chain_ends_elsewhere_than_its_kind_says_is_refused(sets, key, words):
+    """Each kind says which key names its measured link (its CHAIN_END): a set naming another, or none, is refused
+    when the rigs are built, the kind's key named."""
+    text = RIG + sets if "point_link" not in sets else sets
+    with pytest.raises(SetupError) as e:
+        build_stack(load_robot(mybot_urdf()), parse_setup_text(text))
+    assert e.value.key == key and words in str(e.value)
 
 
 def test_a_custom_selection_the_sets_cannot_determine_is_refused_before_the_fit():
