@@ -17,11 +17,11 @@ import numpy as np
 
 from calib.analysis.auto_selection import resolve_parameters
 from calib.estimators import calibrate
+from calib.measurements.kinds.laser_screen import laser_screen
 from calib.measurements.simulation import sample_poses, simulate
 from calib.model.bundled import mybot_urdf
 from calib.model.rig import load_rig
 from calib.model.setup_file import parse_setup_text
-from calib.measurements.kinds.laser_screen import laser_screen
 
 
 def auto_rig(paper):

@@ -77,6 +77,7 @@ import scipy.optimize
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from calib.measurements.kinds.laser_screen import laser_screen  # noqa: E402
 from calib.threads import single_thread  # noqa: E402
 from calib.model.bundled import mybot_urdf  # noqa: E402
 from calib.estimators import Problem, calibrate  # noqa: E402
@@ -84,7 +85,6 @@ from calib.model.noise import NoiseModel  # noqa: E402
 from calib.study.paper_figures import CASES  # noqa: E402
 from calib.model.rig import load_rig  # noqa: E402
 from calib.measurements.simulation import simulate  # noqa: E402
-from calib.measurements.kinds.laser_screen import laser_screen
 
 
 def median_ms(fn, repeats: int) -> float:
@@ -114,8 +114,9 @@ def interleaved_medians_ms(fns: dict, repeats: int) -> dict:
 
 def floor(rig, q, dk):
     """150 bare Pinocchio calls on the same augmented model."""
-    model, data = rig.model.model, rig.model.data
-    Q = rig.model.configurations(q, dk)
+    chain = laser_screen(rig).model  # the spots' chain, in the screen frame
+    model, data = chain.model, chain.data
+    Q = chain.configurations(q, dk)
 
     def run():
         for qa in Q:

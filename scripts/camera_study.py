@@ -41,11 +41,11 @@ from calib.images.camera import CameraModel  # noqa: E402
 from calib.images.extract import extract_image  # noqa: E402
 from calib.images.render import RenderOptions, encode, render_spots, screen_scene  # noqa: E402
 from calib.images.simulation import setup_camera  # noqa: E402
+from calib.measurements.kinds.laser_screen import laser_screen  # noqa: E402
 from calib.measurements.simulation import simulate  # noqa: E402
 from calib.model.bundled import mybot_urdf  # noqa: E402
 from calib.model.noise import NoiseModel  # noqa: E402
 from calib.model.rig import load_rig  # noqa: E402
-from calib.measurements.kinds.laser_screen import laser_screen
 
 REFERENCE = {"spot_sigma_px": 4.0, "noise_255": 2.0, "k1": -0.1, "jpeg": 95}
 VARIANTS = [("spot_sigma_px", 2.0), ("spot_sigma_px", 8.0), ("noise_255", 1.0), ("noise_255", 4.0),

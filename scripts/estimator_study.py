@@ -18,6 +18,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from calib.measurements.kinds.laser_screen import laser_screen  # noqa: E402
 from calib.threads import single_thread  # noqa: E402
 from calib.analysis.accuracy import distance_stats, predicted_mean  # noqa: E402
 from calib.model.bundled import mybot_urdf  # noqa: E402
@@ -26,7 +27,6 @@ from calib.model.noise import NoiseModel  # noqa: E402
 from calib.study.paper_figures import CASES, TABLE_III, TABLE_IV  # noqa: E402
 from calib.model.rig import load_rig  # noqa: E402
 from calib.measurements.simulation import simulate  # noqa: E402
-from calib.measurements.kinds.laser_screen import laser_screen
 
 NOISE = NoiseModel("uniform", 0.002)
 

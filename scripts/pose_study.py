@@ -51,9 +51,9 @@ from calib.estimators import Prior, calibrate  # noqa: E402
 from calib.model.noise import NoiseModel  # noqa: E402
 from calib.analysis.pose_selection import (PoolOptions, SelectionOptions, candidate_pool, design_covariance, select_poses,  # noqa: E402
                          without_poses)
+from calib.measurements.kinds.laser_screen import laser_screen  # noqa: E402
 from calib.model.rig import load_rig  # noqa: E402
 from calib.measurements.simulation import sample_poses, simulate  # noqa: E402
-from calib.measurements.kinds.laser_screen import laser_screen
 
 ARMS = ("random", "random+MAP", "D", "D+MAP", "D-bayes+MAP", "I", "I+MAP", "I-bayes+MAP")
 """``X+MAP``: the poses of arm X, estimated with the prior; ``X-bayes+MAP``: poses chosen with the prior's

@@ -28,6 +28,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from calib.measurements.kinds.laser_screen import laser_screen  # noqa: E402
 from calib.threads import single_thread  # noqa: E402
 from calib.model.bundled import mybot_urdf  # noqa: E402
 from calib.estimators import LMOptions, calibrate  # noqa: E402
@@ -35,7 +36,6 @@ from calib.measurements.dataset import MeasurementSet  # noqa: E402
 from calib.analysis.outliers import find_outliers, reject_outliers  # noqa: E402
 from calib.model.rig import Rig, load_rig  # noqa: E402
 from calib.measurements.simulation import make_errors, sample_poses  # noqa: E402
-from calib.measurements.kinds.laser_screen import laser_screen
 
 
 @dataclass(frozen=True)

@@ -11,6 +11,7 @@ from typer.testing import CliRunner
 from calib.analysis.identifiability import AnalysisOptions, analyze, observability_indices, require_identifiable, scaled_jacobian
 from calib.analysis.base_parameters import write_base_setup
 from calib.cli import app
+from calib.measurements.kinds.laser_screen import laser_screen
 from calib.model.bundled import mybot_urdf
 from calib.errors import IdentifiabilityError, SetupError
 from calib.files import OutputExists
@@ -19,7 +20,6 @@ from calib.model.noise import NoiseModel
 from calib.model.rig import load_rig
 from calib.model.setup_file import PriorSpec
 from calib.measurements.simulation import sample_poses, simulate
-from calib.measurements.kinds.laser_screen import laser_screen
 
 DEG = np.pi / 180
 

@@ -18,9 +18,9 @@ from typer.testing import CliRunner
 from calib.analysis.auto_selection import load_calibration_rig
 from calib.cli import app
 from calib.measurements.dataset import read_measurements
+from calib.measurements.kinds.laser_screen import laser_screen
 from calib.model.bundled import example_robot_data_dir
 from calib.model.rig import load_rig
-from calib.measurements.kinds.laser_screen import laser_screen
 
 ARMS = {  # name: (URDF under example-robot-data's robots/, mount link, poses)
     "xarm7": ("xarm_description/urdf/xarm7.urdf", "link_eef", 60),

@@ -12,12 +12,12 @@ from calib.analysis.identifiability import analyze, check_identifiable
 from calib.errors import IdentifiabilityError
 from calib.estimators import calibrate
 from calib.measurements.dataset import MeasurementSet
+from calib.measurements.kinds.laser_screen import laser_screen
 from calib.measurements.simulation import sample_poses, simulate
 from calib.model.bundled import example_robot_data_dir, mybot_urdf
 from calib.model.noise import NoiseModel
 from calib.model.rig import load_rig
 from calib.model.setup_file import parse_setup_text
-from calib.measurements.kinds.laser_screen import laser_screen
 
 ROOT = Path(__file__).resolve().parent.parent
 DATA = Path(__file__).resolve().parent / "data"

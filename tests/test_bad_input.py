@@ -24,9 +24,9 @@ from calib.model.bundled import example_robot_data_dir, mybot_urdf, robots_dir
 from calib.errors import (FrameNotFound, IdentifiabilityError, InputError, MeasurementFileError, SetupError,
                           UrdfError)
 from calib.measurements.dataset import MeasurementSet, read_measurements
+from calib.measurements.kinds.laser_screen import laser_screen
 from calib.model.rig import load_rig
 from calib.model.urdf import load_robot
-from calib.measurements.kinds.laser_screen import laser_screen
 
 URDF = "robot.urdf"
 SETUP = "robot.toml"

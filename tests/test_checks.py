@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from calib.analysis.identifiability import analyze, check_identifiable, min_poses
-from calib.measurements.kinds.laser_screen import check_reachable, laser_screen
 from calib.errors import IdentifiabilityError
 from calib.measurements.dataset import MeasurementSet
+from calib.measurements.kinds.laser_screen import check_reachable, laser_screen
 from calib.measurements.simulation import sample_poses
 
 

@@ -10,10 +10,10 @@ import pytest
 from typer.testing import CliRunner
 
 from calib.cli import app
+from calib.measurements.kinds.laser_screen import laser_screen
 from calib.model.bundled import example_robot_data_dir
 from calib.measurements.dataset import read_measurements
 from calib.model.rig import load_rig
-from calib.measurements.kinds.laser_screen import laser_screen
 
 runner = CliRunner()
 PANDA = (str(example_robot_data_dir() / "panda_description/urdf/panda.urdf"), "robots/panda/panda.toml")

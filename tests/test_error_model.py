@@ -9,13 +9,13 @@ import pytest
 
 from calib.analysis.identifiability import analyze
 from calib.errors import SetupError
+from calib.measurements.kinds.laser_screen import laser_screen
 from calib.measurements.simulation import sample_poses
 from calib.model.rig import load_rig
 from calib.model.setup_file import parse_setup_text
 from calib.model.transforms import homogeneous, matrix_rpy, origin_matrix, rot, rpy_matrix
 from calib.model.urdf import load_robot
 from calib.model.urdf_writer import calibrated_setup, calibrated_urdf
-from calib.measurements.kinds.laser_screen import laser_screen
 
 DATA = Path(__file__).resolve().parent / "data"
 

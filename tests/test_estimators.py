@@ -8,9 +8,9 @@ import pytest
 from calib.analysis.accuracy import distance_stats, predicted_mean
 from calib.estimators import EKFOptions, OnlineOptions, Prior, Problem, calibrate
 from calib.estimators.ekf import information_step, literal_step
+from calib.measurements.kinds.laser_screen import laser_screen
 from calib.model.noise import NoiseModel
 from calib.measurements.simulation import simulate
-from calib.measurements.kinds.laser_screen import laser_screen
 
 CLEAN = NoiseModel("none")
 PAPER_NOISE = NoiseModel("uniform", 0.002)

@@ -11,10 +11,10 @@ import pytest
 from calib.analysis.identifiability import analyze, check_identifiable
 from calib.errors import IdentifiabilityError, UrdfError
 from calib.estimators import calibrate
+from calib.measurements.kinds.laser_screen import laser_screen
 from calib.model.noise import NoiseModel
 from calib.model.rig import load_rig
 from calib.measurements.simulation import sample_poses, simulate
-from calib.measurements.kinds.laser_screen import laser_screen
 
 DATA = Path(__file__).resolve().parent / "data"
 

@@ -7,11 +7,11 @@ import logging
 import numpy as np
 import pytest
 
+from calib.measurements.kinds.laser_screen import laser_screen
 from calib.model.bundled import example_robot_data_dir, mukca_panda_dir, mybot_urdf
 from calib.model.chain import cross, skew
 from calib.model.rig import load_rig
 from calib.model.urdf import load_robot
-from calib.measurements.kinds.laser_screen import laser_screen
 
 
 def fd_jacobian(rig, q, dk, h=1e-6):
@@ -138,7 +138,7 @@ def test_jac1_is_pinocchio_frame_jacobian(mybot, rng):
 
     q = rng.uniform(-0.5, 0.5, (3, 7))
     dk = rng.normal(0, 0.01, 34)
-    m = mybot.model
+    m = laser_screen(mybot).model
     p, z, jac1 = m.beams_and_jac1(q, dk)
     for i, qa in enumerate(m.configurations(q, dk)):
         pin.computeJointJacobians(m.model, m.data, qa)

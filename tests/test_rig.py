@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from calib.errors import NotMeasurable
-from calib.model.transforms import origin_matrix, rot
 from calib.measurements.kinds.laser_screen import laser_screen
+from calib.model.transforms import origin_matrix, rot
 
 DEG = np.pi / 180
 
@@ -78,7 +78,7 @@ def test_perturbed_model_matches_virtual_joints(mybot, rng):
     """The folded perturbed model and the virtual-joint model give the same spots."""
     q = rng.uniform(-0.3, 0.3, (5, 7))
     dk = rng.normal(0, 0.01, 34)
-    model = mybot.perturbed_model(dk)
+    model = mybot.perturbed_model(dk, laser_screen(mybot).screen_M_root)
     p, z = model.beams(q, np.zeros(0))
     p2, z2 = laser_screen(mybot).beams(q, dk)
     np.testing.assert_allclose(p, p2, atol=1e-14)

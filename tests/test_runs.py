@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from calib.errors import InputError
+from calib.measurements.kinds.laser_screen import laser_screen
 from calib.measurements.simulation import simulate
 from calib.model.noise import NoiseModel
 from calib.report.results_json import SCHEMA, calibration_results, study_results
@@ -17,7 +18,6 @@ from calib.runs.run import Run, calibrate_kind
 from calib.runs.study import StudyRun, paper_study
 from calib.study.figures import BeamStats, Share, Spread, StudyFigures, aggregate
 from calib.study.trials import StudyOptions
-from calib.measurements.kinds.laser_screen import laser_screen
 
 SMALL = StudyOptions(seed=4, trials=2, n_poses=30, cases=(10, 30))
 

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from calib.measurements.kinds.laser_screen import laser_screen
 from calib.model.noise import NoiseModel, parse_noise
 from calib.measurements.simulation import make_errors, sample_poses, simulate
-from calib.measurements.kinds.laser_screen import laser_screen
 
 
 def test_sampling_reproducible(mybot):

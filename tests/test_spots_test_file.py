@@ -10,10 +10,10 @@ from typer.testing import CliRunner
 
 from calib.cli import app
 from calib.measurements.dataset import read_measurements
+from calib.measurements.kinds.laser_screen import laser_screen
 from calib.model.rig import load_rig
 from calib.model.bundled import mybot_urdf
 from calib.runs.run import calibrate_kind
-from calib.measurements.kinds.laser_screen import laser_screen
 
 
 def test_spots_held_out_file(tmp_path):

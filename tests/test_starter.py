@@ -14,12 +14,12 @@ from typer.testing import CliRunner
 from calib.cli import app
 from calib.errors import FrameNotFound
 from calib.measurements.dataset import parse_measurements
+from calib.measurements.kinds.laser_screen import laser_screen
 from calib.measurements.simulation import sample_poses
 from calib.model.bundled import example_robot_data_dir
 from calib.model.rig import load_rig
 from calib.measurements.starter import StarterOptions, approach_axis, detect_axis, starter_setup
 from calib.model.urdf import load_robot
-from calib.measurements.kinds.laser_screen import laser_screen
 
 ERD = example_robot_data_dir()
 KINOVA = ERD / "kinova_description/robots/kinova.urdf"

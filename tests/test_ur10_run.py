@@ -13,10 +13,10 @@ from typer.testing import CliRunner
 
 from calib.cli import app
 from calib.measurements.dataset import read_measurements
+from calib.measurements.kinds.laser_screen import laser_screen
 from calib.model.bundled import example_robot_data_dir
 from calib.model.rig import load_rig
 from calib.viz.results import load_calibration
-from calib.measurements.kinds.laser_screen import laser_screen
 
 UR10 = example_robot_data_dir() / "ur_description/urdf/ur10_robot.urdf"
 

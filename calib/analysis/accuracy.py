@@ -15,8 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calib.model.rig import Rig
 from calib.measurements.kinds.laser_screen import laser_screen
+from calib.model.rig import Rig
 
 
 @dataclass(frozen=True)

@@ -54,6 +54,7 @@ import numpy as np
 
 import math
 
+from calib.measurements.kinds.laser_screen import laser_screen
 from calib.threads import single_threaded
 from calib.analysis.base_parameters import BASE_METHODS, NullDirection, base_columns, intermediate_fixed_origins, null_directions
 from calib.errors import IdentifiabilityError, InputError, SetupError
@@ -61,7 +62,6 @@ from calib.model.prior import Prior
 from calib.measurements.dataset import MeasurementSet
 from calib.measurements.simulation import sample_poses
 from calib.model.rig import Rig
-from calib.measurements.kinds.laser_screen import laser_screen
 
 STD_MULTIPLE = 10.0
 """Default rank rule: a direction is unidentifiable when its predicted std exceeds this many prior scales."""

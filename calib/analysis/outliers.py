@@ -29,10 +29,10 @@ import numpy as np
 from calib.analysis.identifiability import min_poses
 from calib.errors import IdentifiabilityError
 from calib.estimators import CalibrationResult, calibrate
+from calib.measurements.kinds.laser_screen import laser_screen
 from calib.model.prior import Prior
 from calib.measurements.dataset import MeasurementSet
 from calib.model.rig import Rig
-from calib.measurements.kinds.laser_screen import laser_screen
 
 log = logging.getLogger(__name__)
 

@@ -16,10 +16,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from calib.errors import InputError, SetupError
+from calib.measurements.kinds.laser_screen import laser_screen
 from calib.model.prior import Prior
 from calib.model.rig import Rig
 from calib.measurements.screen import OK, classify, intersect, jac2
-from calib.measurements.kinds.laser_screen import laser_screen
 
 
 @dataclass(frozen=True)
@@ -102,12 +102,12 @@ def candidate_pool(rig: Rig, rng: np.random.Generator, options: PoolOptions = Po
 
 def _robustly_measurable(rig: Rig, q: np.ndarray, screen, prior_sigma: np.ndarray, k: float) -> np.ndarray:
     """(n,) every beam measurable on ``screen`` with a margin of ``k`` first-order prior standard deviations."""
-    p, z, jac1 = rig.model.beams_and_jac1(q, np.zeros(len(rig.parameters)))
+    p, z, jac1 = laser_screen(rig).model.beams_and_jac1(q, np.zeros(len(rig.parameters)))  # screen frame
     ok = np.all(classify(p, z, screen) == OK, axis=1)
     if k <= 0:
         return ok
     spots = intersect(p, z)[1]  # (n, L, 2)
-    J = np.einsum("nlij,nljk->nlik", jac2(p, z), jac1)  # (n, L, 2, p), as Rig.spots_and_jacobian
+    J = np.einsum("nlij,nljk->nlik", jac2(p, z), jac1)  # (n, L, 2, p), as LaserScreen.spots_and_jacobian
     sd_spot = np.sqrt(np.einsum("nlik,k->nli", J**2, prior_sigma**2))
     lo, hi = screen.bounds[:, 0], screen.bounds[:, 1]
     inside = np.all((spots - k * sd_spot >= lo) & (spots + k * sd_spot <= hi), axis=(1, 2))

@@ -44,13 +44,13 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
+from calib.measurements.kinds.laser_screen import laser_screen
 from calib.threads import single_threaded
 from calib.errors import InputError
 from calib.model.prior import Prior
 from calib.analysis import exchange as _design
 from calib.analysis.pose_pool import PoolOptions, candidate_pool, without_poses
 from calib.model.rig import Rig
-from calib.measurements.kinds.laser_screen import laser_screen
 
 CRITERIA = ("d", "o1", "o3", "i")
 """Criterion names of :class:`SelectionOptions`."""

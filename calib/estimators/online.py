@@ -22,8 +22,8 @@ import numpy as np
 
 from calib.errors import InputError
 from calib.measurements.dataset import MeasurementSet
-from calib.model.rig import Rig
 from calib.measurements.kinds.laser_screen import laser_screen
+from calib.model.rig import Rig
 from . import result as R
 from .problem import Prior, Problem
 

@@ -17,9 +17,9 @@ from calib.images.camera import CameraModel, camera_model
 from calib.images.markers import MarkerLayout, marker_layout
 from calib.images.poses import poses_csv
 from calib.images.render import CameraPose, RenderOptions, encode, look_at, render_spots, screen_scene
+from calib.measurements.kinds.laser_screen import laser_screen
 from calib.measurements.simulation import Simulation
 from calib.model.rig import Rig
-from calib.measurements.kinds.laser_screen import laser_screen
 
 
 def setup_camera(rig: Rig, *, for_rendering: bool = False) -> tuple[CameraModel, MarkerLayout, CameraPose | None]:

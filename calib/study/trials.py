@@ -31,10 +31,10 @@ from calib.measurements.dataset import MeasurementSet
 from calib.model.noise import NoiseModel
 from calib.study.figures import (BeamStats, NoiseFreeFit, NoisyFit, SetDistances, SetMeans, StudyCase,
                                  StudyFigures, beam_stats_mm)
+from calib.measurements.kinds.laser_screen import laser_screen
 from calib.study.paper_figures import CASES
 from calib.model.rig import Rig, load_rig
 from calib.measurements.simulation import make_errors, sample_poses
-from calib.measurements.kinds.laser_screen import laser_screen
 
 METHODS_NOISE_FREE = ("lse", "lm", "ekf")
 METHODS_NOISY = ("lm", "lse", "ekf")
