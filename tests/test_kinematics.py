@@ -139,7 +139,7 @@ def test_jac1_is_pinocchio_frame_jacobian(mybot, rng):
     q = rng.uniform(-0.5, 0.5, (3, 7))
     dk = rng.normal(0, 0.01, 34)
     m = laser_screen(mybot).model
-    p, z, jac1 = m.beams_and_jac1(q, dk)
+    p, z, jac1 = laser_screen(mybot).beams_and_jac1(q, dk)
     for i, qa in enumerate(m.configurations(q, dk)):
         pin.computeJointJacobians(m.model, m.data, qa)
         pin.updateFramePlacements(m.model, m.data)

@@ -78,8 +78,8 @@ def test_perturbed_model_matches_virtual_joints(mybot, rng):
     """The folded perturbed model and the virtual-joint model give the same spots."""
     q = rng.uniform(-0.3, 0.3, (5, 7))
     dk = rng.normal(0, 0.01, 34)
-    model = mybot.perturbed_model(dk, laser_screen(mybot).screen_M_root)
-    p, z = model.beams(q, np.zeros(0))
+    M = mybot.perturbed_model(dk, laser_screen(mybot).screen_M_root).tool_placements(q, np.zeros(0))
+    p, z = M[..., :3, 3], M[..., :3, 2]
     p2, z2 = laser_screen(mybot).beams(q, dk)
     np.testing.assert_allclose(p, p2, atol=1e-14)
     np.testing.assert_allclose(z, z2, atol=1e-14)

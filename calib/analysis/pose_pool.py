@@ -102,7 +102,7 @@ def candidate_pool(rig: Rig, rng: np.random.Generator, options: PoolOptions = Po
 
 def _robustly_measurable(rig: Rig, q: np.ndarray, screen, prior_sigma: np.ndarray, k: float) -> np.ndarray:
     """(n,) every beam measurable on ``screen`` with a margin of ``k`` first-order prior standard deviations."""
-    p, z, jac1 = laser_screen(rig).model.beams_and_jac1(q, np.zeros(len(rig.parameters)))  # screen frame
+    p, z, jac1 = laser_screen(rig).beams_and_jac1(q)  # screen frame, nominal robot
     ok = np.all(classify(p, z, screen) == OK, axis=1)
     if k <= 0:
         return ok

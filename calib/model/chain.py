@@ -219,15 +219,6 @@ class KinematicModel:
     def n_tools(self) -> int:
         return len(self.frame_ids)
 
-    @property
-    def laser_names(self) -> tuple[str, ...]:
-        """The tool names (the lasers, for a laser module)."""
-        return self.tool_names
-
-    @property
-    def n_lasers(self) -> int:
-        return self.n_tools
-
     def configurations(self, q: np.ndarray, dk: np.ndarray) -> np.ndarray:
         """(n, nq) augmented configurations from joint values (n, n_joints) and ``dk`` (p,)."""
         q = np.atleast_2d(np.asarray(q, dtype=float))
@@ -277,53 +268,6 @@ class KinematicModel:
         """(n, T, 4, 4) tool placements and the (n, 6, p) joint Jacobian of :meth:`last_placements_and_joint_jacobian`."""
         oMi, J = self.last_placements_and_joint_jacobian(q, dk)
         return oMi[:, None] @ self._jMf[None], J
-
-    def _laser_poses(self, oMi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Laser origins and directions (n, L, 3) from the (n, 4, 4) placements of their parent joint."""
-        oMf = oMi[:, None] @ self._jMf[None]  # (n, L, 4, 4)
-        return oMf[..., :3, 3], oMf[..., :3, 2]
-
-    def beams(self, q: np.ndarray, dk: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Laser origins and beam directions in the screen frame (eq. 5): the tools' origins and z axes.
-
-        Args:
-            q: (n, n_joints) joint values [rad or m].
-            dk: (p,) errors of the selected parameters [m, rad].
-
-        Returns:
-            p: (n, n_lasers, 3) laser origins [m].
-            z: (n, n_lasers, 3) unit beam directions.
-        """
-        return self._laser_poses(self.last_placements(q, dk))
-
-    def beams_and_joint_jacobian(self, q: np.ndarray, dk: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Like :meth:`beams`, plus the joint Jacobian of :meth:`last_placements_and_joint_jacobian`.
-
-        Returns:
-            p: (n, n_lasers, 3) laser origins [m].
-            z: (n, n_lasers, 3) unit beam directions.
-            J: (n, 6, p) rows ``v_O``, then ``w``, columns the selected parameters.
-        """
-        oMi, J = self.last_placements_and_joint_jacobian(q, dk)
-        p, z = self._laser_poses(oMi)
-        return p, z, J
-
-    def beams_and_jac1(self, q: np.ndarray, dk: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Like :meth:`beams`, plus Jac1 of eq. (7) for every laser.
-
-        The frame Jacobian of laser l in ``pin.LOCAL_WORLD_ALIGNED`` is
-        ``v_l = v_O + w x p_l`` from the joint Jacobian: exactly what
-        ``pin.getFrameJacobian`` computes (the tests check it), for all poses at once.
-
-        Returns:
-            p: (n, n_lasers, 3) laser origins [m].
-            z: (n, n_lasers, 3) unit beam directions.
-            jac1: (n, n_lasers, 6, p) d(v, w)/d(dk) of each laser frame, with
-                ``v`` the origin's velocity and ``w`` the angular velocity, both
-                in the screen frame.
-        """
-        p, z, J = self.beams_and_joint_jacobian(q, dk)
-        return p, z, frame_jacobians(p, J)
 
 
 _KIND_AXIS = {"x": 0, "y": 1, "z": 2, "alpha": 0, "beta": 1, "theta": 2}

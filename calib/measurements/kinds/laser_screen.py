@@ -19,7 +19,7 @@ import pinocchio as pin
 
 from calib.errors import NotMeasurable, SetupError
 from calib.measurements.screen import BEHIND, GRAZING, OK, OUTSIDE, REASONS, Screen, classify, intersect, jac2
-from calib.model.chain import KinematicModel, skew
+from calib.model.chain import KinematicModel, frame_jacobians, skew
 from calib.model.rig import Rig
 from calib.model.transforms import inverse, xyz_rpy_matrix
 
@@ -81,7 +81,8 @@ class LaserScreen:
             q: (n, n_joints) joint values [rad or m].
             dk: (p,) errors of the rig's selected parameters [m, rad]; None = nominal.
         """
-        return self.model.beams(self.rig.as_q(q), self.rig.as_dk(dk))
+        M = self.model.tool_placements(self.rig.as_q(q), self.rig.as_dk(dk))  # (n, L, 4, 4) screen_M_laser
+        return M[..., :3, 3], M[..., :3, 2]  # a beam is its laser's z axis
 
     def spots(self, q: np.ndarray, dk: np.ndarray | None = None, *, check: bool = True) -> np.ndarray:
         """Spots of every beam (eqs. 5, 8-9).
@@ -119,7 +120,7 @@ class LaserScreen:
             spots: (n, L, 2) [m].
             J: (n, 2L, p) d(spots)/d(dk); rows ``l1_y, l1_z, l2_y, ...``.
         """
-        p, z, J_joint = self.model.beams_and_joint_jacobian(self.rig.as_q(q), self.rig.as_dk(dk))
+        p, z, J_joint = self._beams_and_joint_jacobian(q, dk)
         spots = intersect(p, z)[1]
         # eq. (13), Jac2 · Jac1 with Jac1 = [v_O + w x p; w], reassociated so that Jac1 (n, L, 6, p) is
         # never built: Jac2 · Jac1 = [A_v, A_w - A_v skew(p)] · [v_O; w], one (2L x 6)(6 x p) product per pose
@@ -127,6 +128,30 @@ class LaserScreen:
         A[..., 3:] -= A[..., :3] @ skew(p)
         n, L = p.shape[:2]
         return spots, A.reshape(n, 2 * L, 6) @ J_joint
+
+    def beams_and_jac1(self, q: np.ndarray, dk: np.ndarray | None = None
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Like :meth:`beams`, plus Jac1 of eq. (7) for every laser.
+
+        The frame Jacobian of laser l in ``pin.LOCAL_WORLD_ALIGNED`` is ``v_l = v_O + w x p_l`` from the joint
+        Jacobian (:func:`calib.model.chain.frame_jacobians`): what ``pin.getFrameJacobian`` computes (the tests
+        check it), for all poses at once.
+
+        Returns:
+            p: (n, L, 3) laser origins [m].
+            z: (n, L, 3) unit beam directions.
+            jac1: (n, L, 6, p) d(v, w)/d(dk) of each laser frame, ``v`` the origin's velocity and ``w`` the
+                angular velocity, both in the screen frame.
+        """
+        p, z, J = self._beams_and_joint_jacobian(q, dk)
+        return p, z, frame_jacobians(p, J)
+
+    def _beams_and_joint_jacobian(self, q: np.ndarray, dk: np.ndarray | None
+                                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Laser origins and directions (n, L, 3), and the lasers' common (n, 6, p) joint Jacobian in the screen
+        frame (:meth:`calib.model.chain.KinematicModel.last_placements_and_joint_jacobian`)."""
+        M, J = self.model.tool_placements_and_joint_jacobian(self.rig.as_q(q), self.rig.as_dk(dk))
+        return M[..., :3, 3], M[..., :3, 2], J
 
     def pinocchio_model(self, dk: np.ndarray | None = None) -> pin.Model:
         """The plain ``pin.Model`` of the actual robot, universe = the screen frame {0}."""
