@@ -2,7 +2,10 @@
 
 For each robot, models of growing size are trained on the shipped recording and reported beside FIGAROH's
 published training figures: registration only (the nominal robot, the nuisance fitted), joint offsets, the
-default full model, and the full model with joint elasticity. The held-out recordings are withheld, so our own
+default full model (the prior's scale chosen from the data, :mod:`calib.estimators.evidence`), the full model with
+joint elasticity, the same with the setup's prior as given, and a FIGAROH-like comparator of the full level in the
+same folds (FIGAROH's own recipe: the base parameters of the regressor's QR, plain least squares, no prior).
+TALOS's folds also give the transfer roll and pitch. The held-out recordings are withheld, so our own
 held-out estimate is a cross-validation within the shipped one: K seeded folds, each calibrated on the others
 and scored on its poses with every estimate fixed (``transfer``), the figure being the RMS over all poses.
 Finally the two default runs are timed as whole ``calib run`` processes (median of 3).
@@ -27,7 +30,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -75,16 +78,42 @@ def registration_figure(run) -> dict:
 REFUSED: dict[str, int] = {}
 """Folds the rank rule refused, per model name (filled by :func:`cross_validate`)."""
 
+SETUP_PRIOR = KindRunOptions(prior_scale="setup")
+"""The setup's prior as given (10 mm / 1 deg), no scale from the data: the default before the evidence rule."""
+FIGAROH_LIKE = KindRunOptions(selection="base", use_prior=False, prior_scale="setup")
+"""FIGAROH's full level as FIGAROH computes it: the identifiable (base) parameters of the QR of the regressor
+(here the ordered QR of :mod:`calib.analysis.gauge`), plain least squares, no prior."""
 
-def cross_validate(rig, data, folds: int, seed: int, key: str, options: KindRunOptions = KindRunOptions(),
-                   name: str = "") -> float:
-    """RMS over every pose of its fold's transfer figure ``key`` (an RMS), each fold calibrated on the others.
+
+@dataclass(frozen=True)
+class Row:
+    """One model of a table: its training figures and its cross-validated ones (NaN: none, or every fold refused).
+
+    Attributes:
+        name: The model.
+        train: ``{figure: value}`` on the whole recording (empty when refused).
+        cv: ``{figure: RMS over every pose of its fold}``.
+        scale: The prior's scale λ of the training run (NaN without a prior).
+        theirs: FIGAROH's published training figure [mm], or None.
+    """
+
+    name: str
+    train: dict
+    cv: dict
+    scale: float
+    theirs: float | None = None
+
+
+def cross_validate(rig, data, folds: int, seed: int, keys: tuple[str, ...], options: KindRunOptions = KindRunOptions(),
+                   name: str = "") -> dict[str, float]:
+    """``{key: RMS over every pose of its fold's transfer figure key}`` (each an RMS), each fold calibrated on the
+    others.
 
     A fold whose calibration is refused (IdentifiabilityError) is counted in ``REFUSED[name]`` and left out; NaN
     when every fold is.
     """
     order = np.random.default_rng(seed).permutation(len(data))
-    total, count = 0.0, 0
+    total, count = dict.fromkeys(keys, 0.0), 0
     for k in range(folds):
         test_idx = np.sort(order[k::folds])
         train_idx = np.setdiff1d(np.arange(len(data)), test_idx)
@@ -94,45 +123,73 @@ def cross_validate(rig, data, folds: int, seed: int, key: str, options: KindRunO
             REFUSED[name] = REFUSED.get(name, 0) + 1
             continue
         row = next(r for r in run.figures if r.set in ("testing", "testing: transfer") and r.model == "calibrated")
-        total += row.poses * row.figures[key] ** 2
+        for key in keys:
+            total[key] += row.poses * row.figures[key] ** 2
         count += row.poses
-    return math.sqrt(total / count) if count else math.nan
+    return {key: math.sqrt(total[key] / count) if count else math.nan for key in keys}
 
 
-def tiago(folds: int) -> list[tuple[str, float, float, float | None]]:
+def model_row(name: str, rig, data, folds: int, keys: tuple[str, ...], options: KindRunOptions = KindRunOptions(),
+              theirs: float | None = None) -> Row:
+    """The training figures of ``rig`` on the whole recording and its cross-validated ones (seed 0)."""
+    try:
+        run = calibrate_kind(rig, data, options)
+        train, scale = main_figure(run, "calibration"), run.calibration.prior_scale.value
+    except IdentifiabilityError:
+        train, scale = {}, math.nan
+    return Row(name, train, cross_validate(rig, data, folds, 0, keys, options, name=name),
+               scale if options.use_prior else math.nan, theirs)
+
+
+def tiago(folds: int) -> list[Row]:
     rig = load_rig(TIAGO / "tiago_48_schunk.urdf", TIAGO / "tiago.toml")
     data = read_data(TIAGO / "tiago_train_bl.csv", rig)
     elastic = ("torso_lift_joint", "arm_2_joint", "arm_3_joint", "arm_4_joint")
-    models = {"joint offsets": joint_offsets(rig), "full": rig,
-              f"full + elasticity ({', '.join(elastic)})": with_elasticity(rig, elastic)}
-    rows = []
+    keys = ("rms_mm",)
     first = calibrate_kind(rig, data)
-    rows.append(("registration only", registration_figure(first)["rms_mm"], math.nan,
-                 FIGAROH_TIAGO["registration only"]))
-    for name, model in models.items():
-        run = calibrate_kind(model, data)
-        cv = cross_validate(model, data, folds, 0, "rms_mm", name=name)
-        rows.append((name, main_figure(run, "calibration")["rms_mm"], cv, FIGAROH_TIAGO.get(name)))
+    rows = [Row("registration only (tracker pose and marker offset fitted)", registration_figure(first), {},
+                math.nan, FIGAROH_TIAGO["registration only"]),
+            model_row("joint offsets", joint_offsets(rig), data, folds, keys, theirs=FIGAROH_TIAGO["joint offsets"]),
+            model_row("full (default: prior scale from the data)", rig, data, folds, keys, theirs=FIGAROH_TIAGO["full"]),
+            model_row("full + elasticity (torso lift, arm 2, 3, 4)", with_elasticity(rig, elastic), data, folds, keys),
+            model_row("full, the setup's prior as given (prior scale = \"setup\")", rig, data, folds, keys,
+                      SETUP_PRIOR),
+            model_row("full + elasticity, the setup's prior as given", with_elasticity(rig, elastic), data, folds,
+                      keys, SETUP_PRIOR),
+            model_row("FIGAROH-like full: base set, plain least squares, no prior", rig, data, folds, keys,
+                      FIGAROH_LIKE, theirs=FIGAROH_TIAGO["full"])]
     return rows
 
 
-def talos(folds: int) -> list[tuple[str, float, float, float | None]]:
-    rig = load_rig(TALOS / "talos_full_v2.urdf", TALOS / "talos_left.toml")
+def talos_data(rig):
+    """TALOS's shipped recording, imported from FIGAROH's layout."""
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "left.csv"
         path.write_text(read_figaroh(TALOS / "left_train.csv").to_csv())
-        data = read_data(path, rig)
+        return read_data(path, rig)
+
+
+def talos(folds: int) -> list[Row]:
+    rig = load_rig(TALOS / "talos_full_v2.urdf", TALOS / "talos_left.toml")
+    data = talos_data(rig)
     elastic = rig.joint_names
     offsets = joint_offsets(rig)
-    models = {"joint offsets": offsets, "joint offsets + elasticity (15 joints)": with_elasticity(offsets, elastic),
-              "full": rig, "full + elasticity (15 joints)": with_elasticity(rig, elastic)}
+    keys = ("height_rms_mm", "roll_rms_deg", "pitch_rms_deg")
     first = calibrate_kind(rig, data)
-    rows = [("registration only", registration_figure(first)["height_rms_mm"], math.nan, FIGAROH_TALOS)]
-    for name, model in models.items():
-        run = calibrate_kind(model, data)
-        cv = cross_validate(model, data, folds, 0, "height_rms_mm", name=name)
-        rows.append((name, main_figure(run, "calibration")["height_rms_mm"], cv, None))
-    return rows
+    return [Row("registration only (table and contact tilts fitted, nominal robot)", registration_figure(first), {},
+                math.nan, FIGAROH_TALOS),
+            model_row("joint offsets (15)", offsets, data, folds, keys),
+            model_row("joint offsets + elasticity (15 compliances)", with_elasticity(offsets, elastic), data, folds,
+                      keys),
+            model_row("full (default: prior scale from the data)", rig, data, folds, keys),
+            model_row("full + elasticity (15 compliances)", with_elasticity(rig, elastic), data, folds, keys),
+            model_row("full, the setup's prior as given", rig, data, folds, keys, SETUP_PRIOR),
+            model_row("full + elasticity, the setup's prior as given", with_elasticity(rig, elastic), data, folds,
+                      keys, SETUP_PRIOR),
+            model_row("FIGAROH-like full: base set, plain least squares, no prior", rig, data, folds, keys,
+                      FIGAROH_LIKE),
+            model_row("FIGAROH-like full + elasticity", with_elasticity(rig, elastic), data, folds, keys,
+                      FIGAROH_LIKE)]
 
 
 def with_prior(rig, length: float, angle_deg: float):
@@ -141,41 +198,34 @@ def with_prior(rig, length: float, angle_deg: float):
                                                                  angle_sigma=math.radians(angle_deg))))
 
 
-def variants(rig, data, folds: int, key: str, elastic: tuple[str, ...]) -> list[tuple[str, float, float, None]]:
-    """The full model's variants, each trained on the whole recording and cross-validated (see the module doc)."""
-    cases = [("full, defaults (prior 10 mm / 1 deg, σ estimated, every candidate)", rig, KindRunOptions())]
+def variants(rig, data, folds: int, keys: tuple[str, ...], elastic: tuple[str, ...]) -> list[Row]:
+    """The full model's variants, each trained on the whole recording and cross-validated (see the module doc).
+
+    The fixed priors are the setup's as given (``prior_scale = "setup"``): the scale the default chooses from
+    the data is the first row.
+    """
+    cases = [("full, default (prior scale from the data, σ with it, every candidate)", rig, KindRunOptions()),
+             ("full, prior 10 mm / 1 deg as given (σ estimated)", rig, SETUP_PRIOR)]
     for length, angle in ((0.020, 2.0), (0.005, 0.5), (0.002, 0.2), (0.001, 0.1), (0.0005, 0.05)):
-        cases.append((f"full, prior {1e3 * length:g} mm / {angle:g} deg", with_prior(rig, length, angle),
-                      KindRunOptions()))
-    cases.append(("full, σ fixed at the setup's (prior weighed with the instrument's noise)", rig,
-                  KindRunOptions(fixed_sigma=True)))
-    cases.append(("full, base set (selection = \"base\")", rig, KindRunOptions(selection="base")))
-    cases.append(("full + elasticity, prior 2 mm / 0.2 deg", with_elasticity(with_prior(rig, 0.002, 0.2), elastic),
-                  KindRunOptions()))
-    cases.append(("joint offsets (reference)", joint_offsets(rig), KindRunOptions()))
-    rows = []
-    for name, model, options in cases:
-        try:
-            train = main_figure(calibrate_kind(model, data, options), "calibration")[key]
-        except IdentifiabilityError:
-            train = math.nan
-        rows.append((name, train, cross_validate(model, data, folds, 0, key, options, name=name), None))
-    return rows
+        cases.append((f"full, prior {1e3 * length:g} mm / {angle:g} deg as given", with_prior(rig, length, angle),
+                      SETUP_PRIOR))
+    cases.append(("full, σ fixed at the setup's, prior as given", rig, replace(SETUP_PRIOR, fixed_sigma=True)))
+    cases.append(("full, base set (selection = \"base\"), default", rig, KindRunOptions(selection="base")))
+    cases.append(("full + elasticity, prior 2 mm / 0.2 deg as given",
+                  with_elasticity(with_prior(rig, 0.002, 0.2), elastic), SETUP_PRIOR))
+    cases.append(("joint offsets (reference), default", joint_offsets(rig), KindRunOptions()))
+    return [model_row(name, model, data, folds, keys, options) for name, model, options in cases]
 
 
 def tiago_variants(folds: int):
     rig = load_rig(TIAGO / "tiago_48_schunk.urdf", TIAGO / "tiago.toml")
     data = read_data(TIAGO / "tiago_train_bl.csv", rig)
-    return variants(rig, data, folds, "rms_mm", ("torso_lift_joint", "arm_2_joint", "arm_3_joint", "arm_4_joint"))
+    return variants(rig, data, folds, ("rms_mm",), ("torso_lift_joint", "arm_2_joint", "arm_3_joint", "arm_4_joint"))
 
 
 def talos_variants(folds: int):
     rig = load_rig(TALOS / "talos_full_v2.urdf", TALOS / "talos_left.toml")
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "left.csv"
-        path.write_text(read_figaroh(TALOS / "left_train.csv").to_csv())
-        data = read_data(path, rig)
-    return variants(rig, data, folds, "height_rms_mm", rig.joint_names)
+    return variants(rig, talos_data(rig), folds, ("height_rms_mm",), rig.joint_names)
 
 
 def time_run(urdf: Path, setup: Path, measurements: Path, repeats: int = 3) -> tuple[float, float]:
@@ -197,16 +247,23 @@ def time_run(urdf: Path, setup: Path, measurements: Path, repeats: int = 3) -> t
     return statistics.median(walls), statistics.median(cpus)
 
 
-def print_rows(title: str, unit: str, rows) -> None:
+def print_rows(title: str, rows: list[Row], keys: tuple[str, ...], names: tuple[str, ...]) -> None:
+    """A Markdown table: training and cross-validated figures ``keys`` (headed ``names``), λ, FIGAROH's figure."""
     print(f"\n{title}")
-    print(f"| model | training {unit} | cross-validated {unit} | FIGAROH training {unit} |")
-    print("|---|---|---|---|")
-    for name, train, cv, theirs in rows:
-        cv_text = "—" if math.isnan(cv) else f"{cv:.3f}"
-        if name in REFUSED:
-            cv_text += f" ({REFUSED[name]} of the folds refused by the rank rule)"
-        train_text = "refused" if math.isnan(train) else f"{train:.3f}"
-        print(f"| {name} | {train_text} | {cv_text} | {'—' if theirs is None else theirs} |")
+    print("| model | " + " | ".join(f"training {n}" for n in names[:1]) + " | "
+          + " | ".join(f"cross-validated {n}" for n in names) + " | prior scale λ (training) | FIGAROH training |")
+    print("|---|" + "---|" * (2 + len(names) + 1))
+    for row in rows:
+        cv = [f"{row.cv[k]:.3f}" if k in row.cv and not math.isnan(row.cv[k]) else "—" for k in keys]
+        if row.name in REFUSED:
+            cv[0] += f" ({REFUSED[row.name]} of {FOLDS} folds refused by the rank rule)"
+        train = f"{row.train[keys[0]]:.3f}" if row.train else "refused"
+        scale = "—" if math.isnan(row.scale) else f"{row.scale:.3g}"
+        print(f"| {row.name} | {train} | {' | '.join(cv)} | {scale} | {'—' if row.theirs is None else row.theirs} |")
+
+
+FOLDS = 5
+"""Cross-validation folds (``--folds``)."""
 
 
 def main() -> None:
@@ -216,12 +273,14 @@ def main() -> None:
     parser.add_argument("--timing-only", action="store_true", help="only time the two calib run processes")
     parser.add_argument("--variants", action="store_true", help="only the full model's variants, cross-validated")
     args = parser.parse_args()
+    global FOLDS
+    FOLDS = args.folds
     logging.disable(logging.WARNING)  # the URDFs' meshes are not shipped
     if args.variants:
-        print_rows(f"TIAGo full-model variants ({args.folds}-fold cross-validation, seed 0)", "RMS [mm]",
-                   tiago_variants(args.folds))
+        print_rows(f"TIAGo full-model variants ({args.folds}-fold cross-validation, seed 0)",
+                   tiago_variants(args.folds), ("rms_mm",), ("RMS [mm]",))
         print_rows(f"TALOS left chain full-model variants ({args.folds}-fold cross-validation, seed 0)",
-                   "height RMS [mm]", talos_variants(args.folds))
+                   talos_variants(args.folds), ("height_rms_mm",), ("height RMS [mm]",))
         return
     if not args.timing_only:
         tables(args.folds)
@@ -230,11 +289,11 @@ def main() -> None:
 
 
 def tables(folds: int) -> None:
-    args = argparse.Namespace(folds=folds)
-    print_rows(f"TIAGo, marker BL, 37 postures ({args.folds}-fold cross-validation, seed 0)", "RMS [mm]",
-               tiago(args.folds))
-    print_rows(f"TALOS left chain, gripper flush on the table, 21 postures ({args.folds}-fold cross-validation, "
-               "seed 0)", "height RMS [mm]", talos(args.folds))
+    print_rows(f"TIAGo, marker BL, 37 postures ({folds}-fold cross-validation, seed 0)", tiago(folds), ("rms_mm",),
+               ("RMS [mm]",))
+    print_rows(f"TALOS left chain, gripper flush on the table, 21 postures ({folds}-fold cross-validation, seed 0; "
+               "transfer: the training table kept)", talos(folds), ("height_rms_mm", "roll_rms_deg", "pitch_rms_deg"),
+               ("height RMS [mm]", "roll RMS [deg]", "pitch RMS [deg]"))
 
 
 def timing() -> None:

@@ -4,7 +4,8 @@
 default every-candidate one, and link lengths with joint offsets) and each table (distance estimated, or known:
 ``[measurement] planes = { table = { normal = [0, 0, 1], d = 0.030 } }``), at 0 and 0.1 mm noise: whether the run
 is refused, and the tool point's RMS error against the true robot over 184 random poses of the workspace, after a
-rigid fit (the calibrated and the nominal robot), in mm.
+rigid fit (the calibrated and the nominal robot), in mm; with the default prior (its scale chosen from the data,
+:mod:`calib.estimators.evidence`) and with the setup's 10 mm / 1 deg as given.
 
 Usage: python scripts/z1_table_study.py
 """
@@ -23,7 +24,7 @@ from calib.errors import IdentifiabilityError
 from calib.measurements.kinds import plane
 from calib.model.bundled import example_robot_data_dir
 from calib.model.rig import load_rig
-from calib.runs.kinds import fit
+from calib.runs.kinds import KindRunOptions, fit
 
 Z1 = example_robot_data_dir() / "z1_description/urdf/z1.urdf"
 SETUP = '[measurement]\nkind = "plane"\npoint_link = "gripperStator"\noffset = [0.05, 0.0, 0.0]\nsigma = 0.0001\n'
@@ -40,7 +41,7 @@ def rigid_rms(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum(((a - ca) @ R.T + cb - b) ** 2, axis=1))))
 
 
-def case(folder: Path, text: str, noise: float) -> str:
+def case(folder: Path, text: str, noise: float, options: KindRunOptions = KindRunOptions()) -> str:
     setup = folder / "z1.toml"
     setup.write_text(text)
     rig = load_rig(Z1, setup)
@@ -54,7 +55,7 @@ def case(folder: Path, text: str, noise: float) -> str:
     inside = np.flatnonzero(np.all((data.q >= lo) & (data.q <= hi), axis=1))
     data = data.subset(inside[:60])
     try:
-        cal = fit(rig, data)
+        cal = fit(rig, data, options)
     except IdentifiabilityError as error:
         return f"refused ({str(error).split(': ', 1)[1][:60]}...)"
     estimate = dict(zip(cal.rig.parameters.names, cal.result.dk))
@@ -73,12 +74,15 @@ def case(folder: Path, text: str, noise: float) -> str:
 
 def main() -> None:
     logging.disable(logging.WARNING)
-    print("| selection | table | noise | result |\n|---|---|---|---|")
+    print("| selection | table | noise | default (prior scale from the data) | the setup's prior as given |\n"
+          "|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         for selection, extra in (("every candidate (default)", ""), ("link lengths and joint offsets", LENGTHS)):
             for table, known in (("distance estimated", ""), ("known (fixed)", KNOWN)):
                 for noise in (0.0, 1e-4):
-                    print(f"| {selection} | {table} | {1e3 * noise:g} mm | {case(Path(tmp), SETUP + known + extra, noise)} |")
+                    text = SETUP + known + extra
+                    print(f"| {selection} | {table} | {1e3 * noise:g} mm | {case(Path(tmp), text, noise)} | "
+                          f"{case(Path(tmp), text, noise, KindRunOptions(prior_scale='setup'))} |")
                     sys.stdout.flush()
 
 

@@ -42,7 +42,8 @@ def point_data():
 
 
 def _relative_gaps(rig, data, selection: str, sigma: float) -> dict[str, float]:
-    options = dict(selection=selection, sigma=sigma, online_passes=50)
+    # the setup's prior as given: the online EKF cannot choose its scale from the data (it never revisits a pose)
+    options = dict(selection=selection, sigma=sigma, online_passes=50, prior_scale="setup")
     reference = fit(rig, data, KindRunOptions(**options))
     assert reference.converged
     x = reference.result.estimate
@@ -102,7 +103,7 @@ def test_cli_method_and_test_fraction_on_sockets(tmp_path):
                             "--out", str(tmp_path / "out")])
     assert r.exit_code == 0, r.output
     d = json.loads((tmp_path / "out" / "results.json").read_text())
-    assert d["method"] == "lse" and next(iter(d["sets"].values()))["sigma"]["source"] == "estimated"
+    assert d["method"] == "lse" and next(iter(d["sets"].values()))["sigma"]["source"] == "evidence"
     held = {row["placement"] for row in next(iter(d["sets"].values()))["placements"]["testing"]}
     trained = {row["placement"] for row in next(iter(d["sets"].values()))["placements"]["calibration"]}
     assert len(held) == 1 and not held & trained and held | trained == set(read_mukca(folder / "panda_3").placements)

@@ -60,11 +60,12 @@ def test_mukca_leave_one_out_with_defaults(mukca):
 
 
 def test_mukca_sigma_is_estimated_and_reported(mukca):
-    """σ comes from the residuals (the setup's 0.2 mm is the start): the training RMS per coordinate over the
-    degrees of freedom; ``fixed_sigma`` keeps the setup's."""
+    """σ comes from the residuals (the setup's 0.2 mm is the start): at the setup's prior, the training RMS per
+    coordinate over the degrees of freedom; with the prior's scale from the data (the default), over the rows less
+    the nuisance and the γ directions the data determine; ``fixed_sigma`` keeps the setup's."""
     rig, data = mukca
     train = data.of_placements(data.placements[1:])
-    cal = fit(rig, train)
+    cal = fit(rig, train, KindRunOptions(prior_scale="setup"))
     est = cal.sigma_estimate
     e = np.asarray(cal.result.residuals).ravel()
     rows = Problem(cal.rig, train).n_data
@@ -75,6 +76,11 @@ def test_mukca_sigma_is_estimated_and_reported(mukca):
     assert pair_rows == len(observation.pairs)
     assert cal.sigma == pytest.approx(np.sqrt(full @ full / est.dof), rel=0.02)
     assert 0.5e-4 < cal.sigma < 1.9e-4
+    chosen = fit(rig, train)
+    assert chosen.sigma_estimate.source == "evidence" and chosen.prior_scale.rule == "evidence"
+    full = observation.evaluate(chosen.result.dk, chosen.result.nuisance_estimate)[0]
+    gamma = chosen.prior_scale.effective_parameters
+    assert chosen.sigma == pytest.approx(np.sqrt(full @ full / (rows - 3 * 10 - gamma)), rel=0.02)
     fixed = fit(rig, train, KindRunOptions(fixed_sigma=True))
     assert fixed.sigma == 2e-4 and fixed.sigma_estimate.source == "setup"
 

@@ -227,14 +227,15 @@ def test_plot_title_writes_noise_with_unit(mybot, monkeypatch):
 
 def test_one_sigma_in_the_report(panda_calibration_output):
     """Every "σ = … mm" of report.md is one figure, the run's noise σ; for uniform ±2 mm noise it is within 10 % of
-    the true 2/√3 mm (the MAD alone says 1.43 mm), and the report says how it is estimated."""
+    the true 2/√3 mm (the MAD alone says 1.43 mm), and the report says how it is estimated (with the prior's scale,
+    by the evidence: the default)."""
     report = panda_calibration_output.files["report.md"]
     figures = set(re.findall(r"σ = ([\d.]+) mm", report))
     run = panda_calibration_output.run
     assert figures == {f"{run.calibration.sigma * 1e3:.4g}"}, figures
     assert run.outliers.sigma == run.calibration.sigma == run.result.sigma
     assert run.result.sigma == pytest.approx(0.002 / np.sqrt(3), rel=0.1)
-    assert "estimated from the training residuals" in report
+    assert "chosen with the prior's scale by the evidence" in report and "times the setup's" in report
 
 
 def test_one_sigma_in_a_kind_report():

@@ -120,10 +120,10 @@ def test_calibration_run_steps_and_figures(calibration, mybot):
     assert cal["rms_mm"] < nominal["rms_mm"] / 10
     # σ from the residuals: Gaussian 0.5 mm; the held-out RMS against its Cramér–Rao prediction (45 spots: the
     # sample RMS has a relative spread of about 10 %)
-    assert run.calibration.sigma_estimate.source == "estimated" and abs(run.calibration.sigma / 5e-4 - 1) < 0.15
+    assert run.calibration.sigma_estimate.source == "evidence" and abs(run.calibration.sigma / 5e-4 - 1) < 0.15
     assert abs(cal["rms_mm"] / cal["predicted_rms_mm"] - 1) < 0.3, cal
     entry = next(iter(doc["sets"].values()))
-    assert doc["schema"] == SCHEMA and entry["kind"] == "spots" and entry["sigma"]["source"] == "estimated"
+    assert doc["schema"] == SCHEMA and entry["kind"] == "spots" and entry["sigma"]["source"] == "evidence"
     json_cal = next(f for f in entry["figures"] if f["set"] == "testing" and f["model"] == "calibrated")
     assert json_cal["l2_mean_mm"] == pytest.approx(1e3 * after[:, 1].mean(), rel=1e-12)
     assert doc["split"]["testing_lines"] == list(lines)

@@ -249,12 +249,13 @@ def test_spots_setup_still_parses_without_measurement_table():
 
 def test_normal_lm_matches_minpack(split):
     """The normal-equations LM of the run reaches MINPACK's minimum: same cost (1e-9) and held-out RMS (1e-8 m),
-    with the run's prior (the physical prior's marginal on the base set) weighed by the run's σ."""
+    with the run's prior (the physical prior's marginal on the base set, at the scale the run chose) weighed by the
+    run's σ."""
     from calib.analysis.gauge import base_prior
     from calib.estimators import calibrate
 
     cal, held = split
-    prior = base_prior(cal.selection)
+    prior = base_prior(cal.selection).scaled(cal.prior_scale.value)
     train = read_mukca(FOLDER / "panda_3")
     train = train.of_placements([p for p in train.placements if p != "backcenter"])
     minpack = calibrate(cal.rig, train, "lm", sigma=cal.sigma, prior=prior)

@@ -150,7 +150,7 @@ class PriorSpec:
     length_sigma: float = 0.010
     angle_sigma: float = math.radians(1.0)
     overrides: dict[str, float] = field(default_factory=dict)
-    scale: str = "setup"
+    scale: str = "evidence"
 
 
 @dataclass(frozen=True)
