@@ -95,13 +95,22 @@ def _z1_rig(tmp_path, extra: str, name: str = "z1_known.toml"):
     return load_rig(Z1, setup), setup
 
 
+HORIZONTAL = {"joint2.x", "joint2.y", "joint3.y", "joint4.y", "joint5.y", "joint6.y"}
+"""The Z1's origin offsets that only move the point horizontally (joint 1 turns about z, joints 2-5 about y)."""
+
+
 def test_a_known_table_makes_the_scale_seen(tmp_path):
-    """The same 60 touches: with the table's distance given (fixed, or with a σ) nothing is refused any more."""
+    """The same 60 touches: with the table's distance given (fixed, or with a σ) the scale is seen; what is left
+    unseen is exactly what a horizontal table cannot see at all (std inf): horizontal offsets of the joints, which
+    the run refuses too (the calibrated URDF would keep their errors)."""
     _, _, _, data = _z1_table(tmp_path)
     fixed, _ = _z1_rig(tmp_path, KNOWN_TABLE)
-    assert unseen_directions(fixed, data) == ()
     with_sigma, _ = _z1_rig(tmp_path, KNOWN_TABLE.replace("d = 0.030", "d = 0.030, sigma_d = 0.0005"), "z1_s.toml")
-    assert unseen_directions(with_sigma, data) == ()
+    for rig in (fixed, with_sigma):
+        unseen = unseen_directions(rig, data)
+        assert len(unseen) == 2 and all(np.isinf(u.std) for u in unseen)
+        assert {name for u in unseen for name, _ in u.terms} <= HORIZONTAL
+        assert unseen[0].rank == unseen[0].reference_rank - 2
     obs = plane.PlaneObservation(fixed, data)
     assert not any(n.startswith("plane.") for n in obs.nuisance.names)  # fixed: no plane unknowns
     assert obs.distances(obs.nuisance.initial)[0] == 0.030
@@ -168,3 +177,17 @@ def Problem_observation(cal, data):
     from calib.estimators.problem import Problem
 
     return Problem(cal.rig, data).observation
+
+
+def test_a_known_table_refuses_what_it_cannot_see(tmp_path):
+    """`calib run` with the known table and every candidate: exit 2 naming the horizontal offsets as "not seen at
+    all", and a hint that fits the setup (a second plane at another tilt; not "a known plane": it is known)."""
+    _, _, csv, _ = _z1_table(tmp_path)
+    _, setup = _z1_rig(tmp_path, KNOWN_TABLE)
+    result = CliRunner().invoke(app, ["run", "--urdf", str(Z1), "--setup", str(setup), "--measurements", str(csv),
+                                      "--out", str(tmp_path / "out")])
+    text = " ".join(result.output.split())
+    assert result.exit_code == 2, result.output
+    assert "cannot see 2 directions" in text and "not seen at all" in text and "joint2.x" in text
+    assert "second plane at another tilt" in text and "the known plane is table" in text
+    assert "measurement.planes = {" not in text

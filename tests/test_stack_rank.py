@@ -84,7 +84,8 @@ def test_fit_sets_refuses_before_the_fit(tmp_path, monkeypatch):
         sets.fit_sets(stack, data)
     text = str(error.value) + " " + (error.value.hint or "")
     assert "sets (table, shelf) together cannot see 1 direction" in text and "joint3.x" in text
-    assert "measurement.NAME.planes" in text and "second kind" in text and "smaller selection" in text
+    assert "measurement.table.planes" in text and "measurement.shelf.planes" in text and "second kind" in text
+    assert "smaller selection" in text
     assert error.value.unidentifiable[0] == "joint3.x"
 
 

@@ -206,7 +206,8 @@ class UnseenDirection:
         rank: ``reference_rank`` minus the directions the data leave to the prior.
         reference_rank: Rank of the same for the tool point's 3-D position at the same poses (a rigid base
             and the point's offset projected out): what a tracker of that point would determine.
-        std: Predicted RMS error of the point along this direction, per pose, at the kind's σ [m].
+        std: Predicted RMS error of the point along this direction, per pose, at the kind's σ [m]; inf when the
+            data do not see it at all.
     """
 
     terms: tuple[tuple[str, float], ...]
@@ -237,11 +238,14 @@ def unseen_directions(rig: Rig | RigStack, data, *, length_scale: float = 0.010,
     Rows are in units of each set's σ (at least ``SIGMA_FLOOR``; a tracker as noisy as the set's instrument).
     Writing ``C`` for the data's response to a unit motion of the points (over every pose of every set), a
     direction whose predicted RMS point error per pose, ``1 / (c sqrt(n))``, exceeds :data:`UNSEEN_MULTIPLE`
-    times the prior's length scale while ``c`` is not zero is seen so weakly that the noise moves the fit along
-    it, up to the prior's bound: the calibrated URDF is then wrong away from the data however well it fits them
-    (a plane set's overall scale, when every plane's distance is estimated). A direction the data do not see at
-    all (``c`` zero to rounding: a horizontal plane and a horizontal translation) gets no gradient: the prior
-    holds it at nominal, so it is not returned.
+    times the prior's length scale is seen so weakly that the noise moves the fit along it, up to the prior's
+    bound: the calibrated URDF is then wrong away from the data however well it fits them (a plane set's overall
+    scale, when every plane's distance is estimated and the point has an offset). A direction that the tracker
+    sees and the data do not see at all (``c`` zero to rounding: the overall scale when the point is the link's
+    origin, or fewer data rows than the reference's directions once the nuisance is projected out) is returned too,
+    with an infinite std: the fit keeps its nominal value, so whatever error the robot has along it stays in the
+    calibrated URDF. A rigid motion of the base, the point's offset and the re-parameterisations (a joint offset
+    traded for the next one's) are no direction of the reference, so they are never returned.
 
     Args:
         rig: The rig, or the stack of the sets' rigs; its selection is the candidate set.
@@ -290,21 +294,28 @@ def unseen_directions(rig: Rig | RigStack, data, *, length_scale: float = 0.010,
     reference_rank = int(np.sum(sb > threshold_ref))
     # z: a unit motion of the points (over every pose, in σ); C z: the data's response [σ of residual per σ of motion]
     C = A @ (Vbt[:reference_rank].T / sb[:reference_rank])
-    _, c, Zt = np.linalg.svd(C, full_matrices=False)
-    # each direction at its predicted std (1 / c in σ), as scaled errors; its RMS point motion per pose [m]
-    X = (Vbt[:reference_rank].T / sb[:reference_rank]) @ Zt.T / np.maximum(c, 1e-300)
+    # every direction of the reference's range, the data's exact nulls included (C may have fewer rows than columns)
+    _, c_rows, Zt = np.linalg.svd(C, full_matrices=True)
+    c = np.zeros(reference_rank)
+    c[: len(c_rows)] = c_rows[:reference_rank]
+    exact = c <= 1e-8 * max(float(c[0]) if len(c) else 0.0, 1e-300)  # no data gradient at all along it
+    # each direction as scaled errors: at its predicted std (1 / c in σ) when seen, at unit motion when not
+    X = (Vbt[:reference_rank].T / sb[:reference_rank]) @ Zt.T / np.where(exact, 1.0, np.maximum(c, 1e-300))
     n_poses = sum(len(s.data.q) for s in sets)
-    std = np.sqrt(sum(np.sum((m @ X) ** 2, axis=0) for m in moved) / n_poses)
-    # exactly unseen (c ~ 0): no data gradient moves it, the prior holds it at nominal; weakly seen: noise moves it
-    weak = np.flatnonzero((std > UNSEEN_MULTIPLE * length_scale) & (c > 1e-8 * max(float(c[0]), 1e-300)))
+    motion = np.sqrt(sum(np.sum((m @ X) ** 2, axis=0) for m in moved) / n_poses)
+    std = np.where(exact, np.inf, motion)
+    # weakly seen: the noise moves it up to the prior's bound; exactly unseen: the data say nothing of it, and the
+    # calibrated URDF keeps whatever error the robot has there. Both are refused (the docstring's rule).
+    unseen = np.flatnonzero(std > UNSEEN_MULTIPLE * length_scale)
+    unseen = unseen[np.argsort(~exact[unseen], kind="stable")]  # the exact nulls first
     out = []
     free_names = tuple(names[i] for i in keep)
-    for k in weak:
+    for k in unseen:
         v = X[:, k] / np.linalg.norm(X[:, k])
         v = v * np.sign(v[np.argmax(np.abs(v))])
         order = [i for i in np.argsort(-np.abs(v), kind="stable") if abs(v[i]) >= 0.1 * np.max(np.abs(v))]
         out.append(UnseenDirection(tuple((free_names[i], float(v[i])) for i in order[:max_terms]),
-                                   reference_rank - len(weak), reference_rank, float(std[k])))
+                                   reference_rank - len(unseen), reference_rank, float(std[k])))
     return tuple(out)
 
 

@@ -20,6 +20,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -435,9 +436,9 @@ def refuse_unseen(rig: Rig, data) -> None:
     if not unseen:
         return
     first = unseen[0]
-    shown = "; ".join(f"{d.describe()} (predicted {1e3 * d.std:.0f} mm)" for d in unseen[:4])
+    shown = "; ".join(f"{d.describe()} ({'not seen at all' if math.isinf(d.std) else f'predicted {1e3 * d.std:.0f} mm'})"
+                      for d in unseen[:4]) + (f"; and {len(unseen) - 4} more" if len(unseen) > 4 else "")
     several = isinstance(rig, RigStack)
-    table = "measurement.NAME" if several else "measurement"
     who = f"the measurement sets ({', '.join(rig.names)}) together" if several else "the data"
     point = "the sets' tool points" if several else "the tool point"
     tracker = "trackers of each set's point on its poses give" if several else \
@@ -448,10 +449,20 @@ def refuse_unseen(rig: Rig, data) -> None:
         f"{'' if several else 'a '}{tracker} {first.reference_rank}; scaled units 10 mm, 1 deg): {shown}. "
         "The fit would converge and the calibrated URDF be wrong away from the data.",
         unidentifiable=tuple(d.terms[0][0] for d in unseen), path=rig.setup.path, key="measurement",
-        hint="Add measurements that see it (for planes: a second plane at another tilt (another height alone "
-             f"does not see a scale), a known plane in the setup, {table}.planes = {{ table = {{ normal = [0, 0, 1], "
-             "d = 0.030 } } (fixed, or with sigma_d [m] / sigma_normal [rad] as a prior), or a second kind of "
-             "measurement), or estimate a smaller selection (parameters.estimate without these parameters).")
+        hint=f"Add measurements that see it ({'; '.join(_unseen_fixes(rig))}), or estimate a smaller selection "
+             "(parameters.estimate without these parameters).")
+
+
+def _unseen_fixes(rig) -> list[str]:
+    """The sets' own ways to see more (a kind's ``unseen_fix(rig)``), then a second kind of measurement."""
+    rigs = rig.rigs if isinstance(rig, RigStack) else {None: rig}
+    fixes = []
+    for name, one in rigs.items():
+        fix = getattr(kind_of(one), "unseen_fix", None)
+        if fix is not None:
+            text = fix(one)
+            fixes.append(text if name is None else f"set {name}: {text}".replace("measurement.", f"measurement.{name}."))
+    return fixes + ["a second kind of measurement"]
 
 
 @single_threaded

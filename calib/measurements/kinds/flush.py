@@ -40,8 +40,9 @@ from calib.errors import SetupError
 from calib.measurements.kinds import ik
 from calib.measurements.kinds.base import gauss_newton_nuisance
 from calib.measurements.kinds.instrument import planes as setup_or_default_planes
+# the plane kind's gauge rule and rank-rule hint are the flush kind's too (module attributes: gauge, unseen_fix)
 from calib.measurements.kinds.plane import (KnownPlane, Planes, PlaneSet, gauge, known_planes, plane_basis,
-                                            read_plane_poses, setup_offset)
+                                            read_plane_poses, setup_offset, unseen_fix)
 from calib.model.chain import point_velocities, skew
 from calib.model.rig import Rig
 from calib.model.transforms import rot

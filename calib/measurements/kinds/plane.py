@@ -64,6 +64,18 @@ def gauge(rig: Rig) -> str | None:
     return None if known_planes(rig) else GAUGE
 
 
+def unseen_fix(rig: Rig) -> str:
+    """What a plane set can add to see a direction it does not (the rank rule's hint)."""
+    known = known_planes(rig)
+    if known:
+        return (f"touches on a second plane at another tilt ({'the known planes are ' if len(known) > 1 else 'the '}"
+                f"{'known plane is ' if len(known) == 1 else ''}{', '.join(known)}; a plane of another height alone "
+                "does not see a horizontal offset)")
+    return ("a second plane at another tilt (another height alone does not see a scale), or a known plane in the "
+            "setup, measurement.planes = { table = { normal = [0, 0, 1], d = 0.030 } } (fixed, or with sigma_d [m] / "
+            "sigma_normal [rad] as a prior)")
+
+
 @dataclass(frozen=True)
 class PlaneOptions:
     """The kind's setup keys: ``offset`` (3,) [m] and ``sigma`` [m]."""

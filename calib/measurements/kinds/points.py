@@ -211,6 +211,7 @@ class PointObservation:
         self.rig, self.data = rig, data
         self.options = options(rig)
         self.sigma = self.options.sigma
+        self.reference_offset = self.options.offsets[0]  # the rank rule's point: the first marker, where it is
         self.n_markers = len(data.markers)
         self.n_data = 3 * self.n_markers * len(data)
         nominal = self.marker_points(np.zeros(len(rig.parameters)), self.options.offsets)
