@@ -13,7 +13,6 @@ import typer
 
 from calib.cli.common import FORCE_OPT, SETUP_OPT, URDF_OPT, app, console, guarded, progress, resolve_rig_paths
 from calib.errors import InputError
-from calib.measurements.kinds.laser_screen import laser_screen
 
 IMAGES_RUN_OPT = typer.Option(None, "--images", help="Folder of images with its poses.csv (docs/camera.md): "
                                                      "extract the spots, then calibrate.")
@@ -107,6 +106,7 @@ def extract_images(rig, folder: Path, jobs: int = 1, report: Path | None = None)
     from calib.images.poses import read_pose_images
     from calib.images.search import ScreenArea
     from calib.images.simulation import setup_camera
+    from calib.measurements.kinds.laser_screen import laser_screen
 
     camera, layout, _ = setup_camera(rig)
     poses = read_pose_images(folder, rig.joint_names, rig.frame_names)

@@ -1,0 +1,24 @@
+"""`calib --help` imports neither numpy nor Pinocchio nor the measurement kinds: the command modules import what
+they need when their command runs (docs/performance.md, "Start-up": `calib --help` at 0.7x `import pinocchio`)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+PROGRAM = """
+import json, sys
+from typer.testing import CliRunner
+from calib.cli import app
+result = CliRunner().invoke(app, ["--help"])
+print(json.dumps({"exit_code": result.exit_code,
+                  "loaded": sorted(m for m in ("numpy", "pinocchio", "calib.measurements.kinds") if m in sys.modules)}))
+"""
+
+
+def test_help_imports_no_numpy_pinocchio_or_kinds():
+    proc = subprocess.run([sys.executable, "-c", PROGRAM], capture_output=True, text=True, timeout=120)
+    report = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert report["exit_code"] == 0
+    assert report["loaded"] == [], report["loaded"]
