@@ -196,6 +196,7 @@ class KinematicModel:
         self.frame_ids = tuple(
             model.addFrame(pin.Frame(name, parent, pin.SE3(pending @ M), pin.FrameType.OP_FRAME)) for name, M in tools)
         self._parent = parent
+        self._nominal: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # (q, oMi, J) at dk = 0
         self._jMf = np.array([model.frames[f].placement.homogeneous for f in self.frame_ids]).reshape(-1, 4, 4)
         self.model = model
         self.actuated = tuple(actuated)
@@ -249,11 +250,20 @@ class KinematicModel:
         Computed for all poses at once (:class:`_BatchChain`); equal to
         :meth:`reference_placements_and_joint_jacobian` to rounding.
 
+        The nominal robot's (``dk`` all zero) is kept for the last ``q``: the start of a fit is asked for again by the
+        base selection, the rank rule and the observations built on the same data (copies are returned).
+
         Returns:
             oMi: (n, 4, 4) placements.
             J: (n, 6, p) rows ``v_O``, then ``w``, columns the selected parameters.
         """
-        return self._batch.evaluate(self, q, dk, jacobian=True)
+        if np.any(dk):
+            return self._batch.evaluate(self, q, dk, jacobian=True)
+        kept = self._nominal
+        if kept is None or kept[0].shape != np.shape(q) or not np.array_equal(kept[0], q):
+            last, J = self._batch.evaluate(self, q, dk, jacobian=True)
+            kept = self._nominal = (np.array(q, dtype=float), last, J)
+        return kept[1].copy(), kept[2].copy()
 
     def reference_placements_and_joint_jacobian(self, q: np.ndarray, dk: np.ndarray
                                                 ) -> tuple[np.ndarray, np.ndarray]:
