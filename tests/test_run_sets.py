@@ -1,5 +1,6 @@
-"""One run for one set and for several: `calib run` on two sets with --reject, --prior, --plots and --method ekf
-writes every output and each set's block; the scene of several sets draws every set's marks."""
+"""One run for one set and for several: `calib run` on two sets with --reject, --prior, --plots and --method lse
+writes every output and each set's block; every method on two sets; the scene of several sets draws every set's
+marks."""
 
 from __future__ import annotations
 
@@ -33,7 +34,9 @@ def invoke(*args):
 @pytest.fixture(scope="module")
 def fused(tmp_path_factory):
     """One truth; 15 spots poses (0.5 mm) to calibrate and 6 to hold out, 15 tracker poses (0.05 mm) with two
-    outliers; `calib run` on both sets with --reject --prior --plots --method ekf."""
+    outliers; `calib run` on both sets with --reject --prior --plots --method lse (Gauss-Newton: the batch EKF
+    reaches the same estimate, test_every_method_reaches_lms_estimate_on_two_sets, in ~250 iterations a fit, 20 s
+    for the six fits of this run)."""
     root = tmp_path_factory.mktemp("fused")
     stack = build_stack(load_robot(mybot_urdf()), parse_setup_text(TWO_SETS))
     dk, train = two_set_data(stack, 15, np.random.default_rng(4), 0.0005, 0.00005)
@@ -49,7 +52,7 @@ def fused(tmp_path_factory):
     out = root / "out"
     r = invoke("run", "--setup", root / "fused.toml", "--measurements", f"laser={root / 'laser.csv'}",
                "--measurements", f"tracker={root / 'tracker.csv'}", "--test", f"laser={root / 'laser_test.csv'}",
-               "--reject", "--prior", "--plots", "--method", "ekf", "--out", out)
+               "--reject", "--prior", "--plots", "--method", "lse", "--out", out)
     assert r.exit_code == 0, r.output
     return stack, dk, tracker, out
 
@@ -59,7 +62,7 @@ def test_the_run_writes_every_output_of_a_one_set_run(fused):
     assert {p.name for p in out.iterdir()} == {"report.md", "results.json", "scene.html", "parameters.png",
                                                "mybot_calibrated.urdf", "mybot_calibrated.toml"}
     doc = json.loads((out / "results.json").read_text())
-    assert doc["method"] == "ekf" and doc["prior"] is True and doc["converged"] is True
+    assert doc["method"] == "lse" and doc["prior"] is True and doc["converged"] is True
     assert set(doc["sets"]) == {"laser", "tracker"}
     for s in doc["sets"].values():
         assert {"kind", "sigma", "figures", "split", "outliers", "geometry", "placements"} <= set(s)
@@ -155,3 +158,35 @@ def test_one_set_is_a_stack_of_one(fused):
     one = RigStack.of(rig)
     assert one.names == ("spots",) and one.parameters is rig.parameters and one.rigs["spots"] is rig
     assert len(SetsData({"spots": None}).sets) == 1
+
+
+@pytest.mark.parametrize("method", ["lse", "ekf"])
+def test_every_method_reaches_lms_estimate_on_two_sets(fused, method):
+    """Gauss-Newton and the batch EKF on the stacked sets reach LM's MAP estimate (prior included) and each
+    set's σ; the online EKF (one pass, setup σ) and a robust loss run to a converged estimate near it."""
+    from calib.runs.kinds import KindRunOptions
+    from calib.runs.run import calibrate
+
+    stack, dk, _, _ = fused
+    _, data = two_set_data(stack, 10, np.random.default_rng(11), 0.0005, 0.00005, dk=dk)
+    lm = calibrate(stack, data)
+    other = calibrate(stack, data, KindRunOptions(method=method))
+    assert lm.converged and other.converged
+    np.testing.assert_allclose(other.result.estimate, lm.result.estimate, rtol=0, atol=1e-6 * np.abs(lm.result.estimate).max())
+    for name in stack.names:
+        assert other.sets[name].calibration.sigma == pytest.approx(lm.sets[name].calibration.sigma, rel=1e-4)
+
+
+@pytest.mark.parametrize("options", [{"method": "online-ekf"}, {"loss": "huber"}])
+def test_online_ekf_and_a_robust_loss_run_on_two_sets(fused, options):
+    from calib.runs.kinds import KindRunOptions
+    from calib.runs.run import calibrate
+
+    stack, dk, _, _ = fused
+    _, data = two_set_data(stack, 10, np.random.default_rng(11), 0.0005, 0.00005, dk=dk)
+    lm = calibrate(stack, data)
+    run = calibrate(stack, data, KindRunOptions(**options))
+    assert run.converged and set(run.sets) == {"laser", "tracker"}
+    # within a few σ of LM's estimate on every robot error
+    gap = np.abs(run.result.dk - lm.result.dk) / lm.result.std[: len(lm.result.dk)]
+    assert gap.max() < 5, gap.max()
