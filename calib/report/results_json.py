@@ -16,6 +16,7 @@ from typing import Mapping
 import numpy as np
 
 from calib.analysis.auto_selection import BaseSelection
+from calib.estimators.evidence import PriorScale
 from calib.model.rig import Rig
 from calib.runs.kinds import PlacementRow, SigmaEstimate
 from calib.runs.run import Run, SetRun
@@ -195,6 +196,7 @@ def calibration_results(run: Run) -> dict:
         "robot": rig.robot.name, "urdf": str(rig.robot.path), "setup": str(run.stack.setup.path),
         **({"measurements": str(one.data.source) if one.data.source else None} if one is not None else {}),
         "method": r.method, "loss": o.loss, "prior": o.use_prior, "prior_on": _prior_on(run),
+        "prior_scale": prior_scale_entry(run),
         "converged": r.converged, "stop_reason": r.stop_reason, "message": r.message,
         "estimate_is_last_good": not r.converged or not r.best_estimate_is_last,
         "iterations": r.iterations, "wall_time_s": r.wall_time,
@@ -220,6 +222,7 @@ def calibration_results(run: Run) -> dict:
 SIGMA_RULES = {"estimated": "estimated from the training residuals (sqrt(sum e^2 / dof), linear loss; "
                             "1.4826 median |e|, robust loss), iterated with the fit",
                "floor": "the estimate fell to its floor (1e-3 of the setup's sigma): the data are fitted exactly",
+               "evidence": "chosen with the prior's scale by the evidence: sqrt(sum e^2 / (rows - nuisance - gamma))",
                "setup": "the setup's measurement.sigma, kept fixed", "given": "given as an option, kept fixed"}
 """How one set's σ was obtained, in words (:func:`calib.runs.kinds.fit`)."""
 SETS_SIGMA_RULES = {"estimated": "from the set's own residuals, sqrt(RSS / redundancy), iterated with the fit",
@@ -237,6 +240,21 @@ def sigma_entry(est: SigmaEstimate | None, several: bool = False) -> dict | None
     rules = SETS_SIGMA_RULES if several else SIGMA_RULES
     return {"value_m": est.value, "source": est.source, "setup_m": est.setup, "iterations": est.iterations,
             "dof": est.dof, "rule": rules.get(est.source, est.source)}
+
+
+def prior_scale_entry(run: Run) -> dict | None:
+    """The multiplier of the setup's prior scales (:class:`~calib.estimators.evidence.PriorScale`), None without
+    a prior: ``value`` times ``[prior]`` (10 mm, 1 deg by default) per physical error."""
+    if not run.options.use_prior:
+        return None
+    scale = getattr(run.calibration, "prior_scale", PriorScale())  # several sets: the setup's prior as given
+    prior = run.stack.setup.prior
+    rules = {"setup": "the setup's [prior] as given",
+             "evidence": "chosen from the data: the fixed point of the evidence (lambda^2 = |u|^2 / gamma), "
+                         "u the estimate in the setup prior's units"}
+    return {"value": scale.value, "rule": scale.rule, "how": rules.get(scale.rule, scale.rule),
+            "length_sigma_m": scale.value * prior.length_sigma, "angle_sigma_rad": scale.value * prior.angle_sigma,
+            "effective_parameters": plain(scale.effective_parameters), "fits": scale.fits}
 
 
 def _prior_on(run: Run) -> str | None:
