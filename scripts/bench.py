@@ -77,6 +77,7 @@ import scipy.optimize
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from calib.measurements.kinds.laser_screen import laser_screen  # noqa: E402
 from calib.threads import single_thread  # noqa: E402
 from calib.model.bundled import mybot_urdf  # noqa: E402
 from calib.estimators import Problem, calibrate  # noqa: E402
@@ -113,8 +114,9 @@ def interleaved_medians_ms(fns: dict, repeats: int) -> dict:
 
 def floor(rig, q, dk):
     """150 bare Pinocchio calls on the same augmented model."""
-    model, data = rig.model.model, rig.model.data
-    Q = rig.model.configurations(q, dk)
+    chain = laser_screen(rig).model  # the spots' chain, in the screen frame
+    model, data = chain.model, chain.data
+    Q = chain.configurations(q, dk)
 
     def run():
         for qa in Q:
@@ -202,7 +204,8 @@ TARGETS = (("mukca_5_placements_ms", 30.0, "MUKCa five placements [ms]"),
 def print_targets(out: dict) -> None:
     """Each measured figure beside its target (same-run medians)."""
     flat = {**out, **out.get("startup", {}), **out.get("figaroh", {})}
-    print("\ntargets (same-run medians)")
+    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+    print(f"\ntargets (same-run medians; load average now {load} on {os.cpu_count()} cores)")
     for key, bound, what in TARGETS:
         if key in flat:
             verdict = "met" if flat[key] <= bound else "NOT met"
@@ -210,18 +213,23 @@ def print_targets(out: dict) -> None:
 
 
 def startup(runs: int) -> dict:
-    """Whole-process wall times [s] of the CLI against ``import pinocchio``, run in turn, after one warm-up each."""
+    """Whole-process wall and CPU times [s] of the CLI against ``import pinocchio``, run in turn, after one warm-up
+    each (medians; the CPU time, user + system, does not count the waits for a core on a shared machine)."""
     py = sys.executable
     commands = {"import_pinocchio": [py, "-c", "import pinocchio"],
                 "calib_help": [py, "-m", "calib", "--help"],
                 "calib_analyze_150": [py, "-m", "calib", "analyze", "--poses", "150"]}
     times: dict[str, list[float]] = {name: [] for name in commands}
+    cpu: dict[str, list[float]] = {name: [] for name in commands}
     for cmd in commands.values():
         wall_s(cmd)
     for _ in range(runs):
         for name, cmd in commands.items():
-            times[name].append(wall_s(cmd))
+            wall, used = wall_cpu_s(cmd)
+            times[name].append(wall)
+            cpu[name].append(used)
     out = {f"{name}_s": statistics.median(t) for name, t in times.items()}
+    out.update({f"{name}_cpu_s": statistics.median(t) for name, t in cpu.items()})
     base = times["import_pinocchio"]
     out["help_over_import_pinocchio"] = statistics.median(h / b for h, b in zip(times["calib_help"], base))
     out["analyze_over_import_pinocchio"] = statistics.median(a / b for a, b in zip(times["calib_analyze_150"], base))
@@ -292,9 +300,9 @@ def image_bench(repeats: int) -> dict:
     sim = simulate(rig, 1, np.random.default_rng(0), errors="paper")
     camera, layout, pose = setup_camera(rig, for_rendering=True)
     scene = screen_scene(camera, pose, layout, RenderOptions())
-    _, beams = rig.beams(sim.measurements.q, sim.dk_true)
+    _, beams = laser_screen(rig).beams(sim.measurements.q, sim.dk_true)
     image = render_spots(scene, sim.measurements.spots[0], beams[0], np.random.default_rng(1))
-    predicted = rig.spots(sim.measurements.q)[0]
+    predicted = laser_screen(rig).spots(sim.measurements.q)[0]
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "screen.jpg"
         path.write_bytes(encode(image, 95))
@@ -328,7 +336,7 @@ def room_image_bench(rig, sim, beams, predicted, repeats: int) -> dict:
     spec.loader.exec_module(study)
     camera, layout, pose = setup_camera(rig, for_rendering=True)
     scene = screen_scene(camera, pose, layout, RenderOptions(**{**study.ROOM, "wall": 0.3}))
-    origins, _ = rig.beams(sim.measurements.q, sim.dk_true)
+    origins, _ = laser_screen(rig).beams(sim.measurements.q, sim.dk_true)
     area = ScreenArea.from_center(rig.setup.screen.center, rig.setup.screen.size)
     options = ExtractionOptions.from_spec(rig.setup.spots)
     image = render_spots(scene, sim.measurements.spots[0], beams[0], np.random.default_rng(1),
@@ -470,9 +478,9 @@ def main() -> None:
         rig = load_rig(mybot_urdf())
         sim = simulate(rig, 150, np.random.default_rng(0), errors="paper", noise=NoiseModel("none"))
         q, dk = sim.measurements.q, sim.dk_true
-        out["jacobian_150_ms"] = median_ms(lambda: rig.spots_and_jacobian(q, dk), args.repeats)
+        out["jacobian_150_ms"] = median_ms(lambda: laser_screen(rig).spots_and_jacobian(q, dk), args.repeats)
         out["floor_150_ms"] = median_ms(floor(rig, q, dk), args.repeats)
-        out["spots_150_ms"] = median_ms(lambda: rig.spots(q, dk, check=False), args.repeats)
+        out["spots_150_ms"] = median_ms(lambda: laser_screen(rig).spots(q, dk, check=False), args.repeats)
         out["jacobian_over_floor"] = out["jacobian_150_ms"] / out["floor_150_ms"]
 
         per_case: dict = {}

@@ -18,6 +18,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from calib.measurements.kinds.laser_screen import laser_screen  # noqa: E402
 from calib.threads import single_thread  # noqa: E402
 from calib.analysis.accuracy import distance_stats, predicted_mean  # noqa: E402
 from calib.model.bundled import mybot_urdf  # noqa: E402
@@ -32,7 +33,7 @@ NOISE = NoiseModel("uniform", 0.002)
 
 def held_out(rig, sim, n, result):
     q = sim.measurements.q[n:]
-    return distance_stats(rig.spots(q, result.estimate, check=False), sim.true_spots[n:], rig.laser_names).mean * 1e3
+    return distance_stats(laser_screen(rig).spots(q, result.estimate, check=False), sim.true_spots[n:], rig.frame_names).mean * 1e3
 
 
 def noise_free(rig, seeds):

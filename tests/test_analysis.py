@@ -11,6 +11,7 @@ from typer.testing import CliRunner
 from calib.analysis.identifiability import AnalysisOptions, analyze, observability_indices, require_identifiable, scaled_jacobian
 from calib.analysis.base_parameters import write_base_setup
 from calib.cli import app
+from calib.measurements.kinds.laser_screen import laser_screen
 from calib.model.bundled import mybot_urdf
 from calib.errors import IdentifiabilityError, SetupError
 from calib.files import OutputExists
@@ -134,7 +135,7 @@ def test_base_setup_file_round_trip(mybot, full, q150, tmp_path):
     write_base_setup(full, names, out, comments=["test"])
     rig = load_rig(mybot_urdf(), out)
     assert rig.parameters.names == names and rig.setup.preset == "custom"
-    assert rig.screen.size.tolist() == mybot.screen.size.tolist()
+    assert laser_screen(rig).screen.size.tolist() == laser_screen(mybot).screen.size.tolist()
     with pytest.raises(OutputExists):
         write_base_setup(full, names, out)
     with pytest.raises(SetupError):
@@ -198,7 +199,7 @@ def test_map_estimate_is_stationary(mybot, few_pose_data, method):
     sim, noise = few_pose_data
     prior = Prior.from_spec(mybot)
     res = calibrate(mybot, sim.measurements, method, sigma=noise.sigma, prior=prior)
-    spots, J = mybot.spots_and_jacobian(sim.measurements.q, res.estimate)
+    spots, J = laser_screen(mybot).spots_and_jacobian(sim.measurements.q, res.estimate)
     r = (sim.measurements.spots - spots).ravel()
     data_grad = J.reshape(-1, 34).T @ r / noise.sigma**2
     grad = data_grad - (res.estimate - prior.mean) / prior.sigma**2

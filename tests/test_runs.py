@@ -9,10 +9,12 @@ import numpy as np
 import pytest
 
 from calib.errors import InputError
+from calib.measurements.kinds.laser_screen import laser_screen
 from calib.measurements.simulation import simulate
 from calib.model.noise import NoiseModel
 from calib.report.results_json import SCHEMA, calibration_results, study_results
-from calib.runs.kinds import KindRun, KindRunOptions, calibrate_kind, split_data
+from calib.runs.kinds import KindRunOptions, split_data
+from calib.runs.run import Run, calibrate_kind
 from calib.runs.study import StudyRun, paper_study
 from calib.study.figures import BeamStats, Share, Spread, StudyFigures, aggregate
 from calib.study.trials import StudyOptions
@@ -27,7 +29,7 @@ def study(mybot) -> StudyRun:
 
 
 @pytest.fixture(scope="module")
-def calibration(mybot) -> KindRun:
+def calibration(mybot) -> Run:
     """A calibration of laser spots from 60 simulated poses (Gaussian noise 0.5 mm), a quarter held out."""
     sim = simulate(mybot, 60, np.random.default_rng(8), errors="paper", noise=NoiseModel("gauss", 0.0005))
     return calibrate_kind(mybot, sim.measurements, KindRunOptions(test_fraction=0.25, seed=3))
@@ -88,7 +90,7 @@ def test_split_is_seeded_disjoint_and_complete(mybot):
     assert split_data(mybot, data, KindRunOptions(test_fraction=0.2, seed=8))[2].testing != a.testing
 
 
-def _row(run: KindRun, set_: str, model: str) -> dict:
+def _row(run: Run, set_: str, model: str) -> dict:
     return next(f.figures for f in run.figures if f.set == set_ and f.model == model)
 
 
@@ -104,14 +106,14 @@ def test_calibration_run_steps_and_figures(calibration, mybot):
     after, before = np.zeros((15, 3)), np.zeros((15, 3))
     for row, i in enumerate(range(len(run.test))):
         q = run.test.q[i:i + 1]
-        predicted = run.base.spots(q, run.result.dk, check=False)[0]
-        nominal = mybot.spots(q, check=False)[0]
+        predicted = laser_screen(run.base).spots(q, run.result.dk, check=False)[0]
+        nominal = laser_screen(mybot).spots(q, check=False)[0]
         for beam in range(3):
             measured = run.test.spots[i, beam]
             after[row, beam] = math.hypot(*(measured - predicted[beam]))
             before[row, beam] = math.hypot(*(measured - nominal[beam]))
     cal, nominal = _row(run, "testing", "calibrated"), _row(run, "testing", "registration only")
-    for beam, name in enumerate(mybot.laser_names):
+    for beam, name in enumerate(mybot.frame_names):
         assert cal[f"{name}_mean_mm"] == pytest.approx(1e3 * after[:, beam].mean(), rel=1e-12)
         assert nominal[f"{name}_mean_mm"] == pytest.approx(1e3 * before[:, beam].mean(), rel=1e-12)
     assert cal["rms_mm"] == pytest.approx(1e3 * np.sqrt(np.mean(after**2)), rel=1e-12)

@@ -44,6 +44,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
+from calib.measurements.kinds.laser_screen import laser_screen
 from calib.threads import single_threaded
 from calib.errors import InputError
 from calib.model.prior import Prior
@@ -139,7 +140,7 @@ def _sigma(rig: Rig, options: SelectionOptions) -> float:
 
 def information_blocks(rig: Rig, q: np.ndarray, options: SelectionOptions = SelectionOptions()) -> np.ndarray:
     """(n, 2L, p) ``G_i = J_i diag(scale) / σ`` at the nominal robot [1/scaled unit]."""
-    _, J = rig.spots_and_jacobian(q)
+    _, J = laser_screen(rig).spots_and_jacobian(q)
     return J * rig.parameters.scale(options.length_scale, options.angle_scale) / _sigma(rig, options)
 
 

@@ -106,10 +106,11 @@ def extract_images(rig, folder: Path, jobs: int = 1, report: Path | None = None)
     from calib.images.poses import read_pose_images
     from calib.images.search import ScreenArea
     from calib.images.simulation import setup_camera
+    from calib.measurements.kinds.laser_screen import laser_screen
 
     camera, layout, _ = setup_camera(rig)
-    poses = read_pose_images(folder, rig.joint_names, rig.laser_names)
-    predicted = rig.spots(poses.q, check=False)
+    poses = read_pose_images(folder, rig.joint_names, rig.frame_names)
+    predicted = laser_screen(rig).spots(poses.q, check=False)
     screen = rig.setup.screen
     area = ScreenArea.from_center(screen.center, screen.size) if screen is not None else None
     options = ExtractionOptions.from_spec(rig.setup.spots)

@@ -196,6 +196,7 @@ class KinematicModel:
         self.frame_ids = tuple(
             model.addFrame(pin.Frame(name, parent, pin.SE3(pending @ M), pin.FrameType.OP_FRAME)) for name, M in tools)
         self._parent = parent
+        self._nominal: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # (q, oMi, J) at dk = 0
         self._jMf = np.array([model.frames[f].placement.homogeneous for f in self.frame_ids]).reshape(-1, 4, 4)
         self.model = model
         self.actuated = tuple(actuated)
@@ -219,15 +220,6 @@ class KinematicModel:
     def n_tools(self) -> int:
         return len(self.frame_ids)
 
-    @property
-    def laser_names(self) -> tuple[str, ...]:
-        """The tool names (the lasers, for a laser module)."""
-        return self.tool_names
-
-    @property
-    def n_lasers(self) -> int:
-        return self.n_tools
-
     def configurations(self, q: np.ndarray, dk: np.ndarray) -> np.ndarray:
         """(n, nq) augmented configurations from joint values (n, n_joints) and ``dk`` (p,)."""
         q = np.atleast_2d(np.asarray(q, dtype=float))
@@ -249,11 +241,20 @@ class KinematicModel:
         Computed for all poses at once (:class:`_BatchChain`); equal to
         :meth:`reference_placements_and_joint_jacobian` to rounding.
 
+        The nominal robot's (``dk`` all zero) is kept for the last ``q``: the start of a fit is asked for again by the
+        base selection, the rank rule and the observations built on the same data (copies are returned).
+
         Returns:
             oMi: (n, 4, 4) placements.
             J: (n, 6, p) rows ``v_O``, then ``w``, columns the selected parameters.
         """
-        return self._batch.evaluate(self, q, dk, jacobian=True)
+        if np.any(dk):
+            return self._batch.evaluate(self, q, dk, jacobian=True)
+        kept = self._nominal
+        if kept is None or kept[0].shape != np.shape(q) or not np.array_equal(kept[0], q):
+            last, J = self._batch.evaluate(self, q, dk, jacobian=True)
+            kept = self._nominal = (np.array(q, dtype=float), last, J)
+        return kept[1].copy(), kept[2].copy()
 
     def reference_placements_and_joint_jacobian(self, q: np.ndarray, dk: np.ndarray
                                                 ) -> tuple[np.ndarray, np.ndarray]:
@@ -277,53 +278,6 @@ class KinematicModel:
         """(n, T, 4, 4) tool placements and the (n, 6, p) joint Jacobian of :meth:`last_placements_and_joint_jacobian`."""
         oMi, J = self.last_placements_and_joint_jacobian(q, dk)
         return oMi[:, None] @ self._jMf[None], J
-
-    def _laser_poses(self, oMi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Laser origins and directions (n, L, 3) from the (n, 4, 4) placements of their parent joint."""
-        oMf = oMi[:, None] @ self._jMf[None]  # (n, L, 4, 4)
-        return oMf[..., :3, 3], oMf[..., :3, 2]
-
-    def beams(self, q: np.ndarray, dk: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Laser origins and beam directions in the screen frame (eq. 5): the tools' origins and z axes.
-
-        Args:
-            q: (n, n_joints) joint values [rad or m].
-            dk: (p,) errors of the selected parameters [m, rad].
-
-        Returns:
-            p: (n, n_lasers, 3) laser origins [m].
-            z: (n, n_lasers, 3) unit beam directions.
-        """
-        return self._laser_poses(self.last_placements(q, dk))
-
-    def beams_and_joint_jacobian(self, q: np.ndarray, dk: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Like :meth:`beams`, plus the joint Jacobian of :meth:`last_placements_and_joint_jacobian`.
-
-        Returns:
-            p: (n, n_lasers, 3) laser origins [m].
-            z: (n, n_lasers, 3) unit beam directions.
-            J: (n, 6, p) rows ``v_O``, then ``w``, columns the selected parameters.
-        """
-        oMi, J = self.last_placements_and_joint_jacobian(q, dk)
-        p, z = self._laser_poses(oMi)
-        return p, z, J
-
-    def beams_and_jac1(self, q: np.ndarray, dk: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Like :meth:`beams`, plus Jac1 of eq. (7) for every laser.
-
-        The frame Jacobian of laser l in ``pin.LOCAL_WORLD_ALIGNED`` is
-        ``v_l = v_O + w x p_l`` from the joint Jacobian: exactly what
-        ``pin.getFrameJacobian`` computes (the tests check it), for all poses at once.
-
-        Returns:
-            p: (n, n_lasers, 3) laser origins [m].
-            z: (n, n_lasers, 3) unit beam directions.
-            jac1: (n, n_lasers, 6, p) d(v, w)/d(dk) of each laser frame, with
-                ``v`` the origin's velocity and ``w`` the angular velocity, both
-                in the screen frame.
-        """
-        p, z, J = self.beams_and_joint_jacobian(q, dk)
-        return p, z, frame_jacobians(p, J)
 
 
 _KIND_AXIS = {"x": 0, "y": 1, "z": 2, "alpha": 0, "beta": 1, "theta": 2}
@@ -349,6 +303,7 @@ class _BatchChain:
                  virtual_joint: np.ndarray, virtual_axis: np.ndarray, virtual_revolute: np.ndarray,
                  parent: int, rest: RestPlacements) -> None:
         self.actuated_joint, self.actuated_axis = actuated_joint, actuated_axis
+        self.actuated_ids = np.array(actuated_joint, dtype=int)
         self.actuated_revolute = actuated_revolute
         K = skew(actuated_axis)  # (K, 3, 3)
         # G · actuated_K[k] is d(G · Ad(X_k)) / dq: diag(K, K) for a revolute joint, [[0, K], [0, 0]] for a prismatic one
@@ -370,7 +325,7 @@ class _BatchChain:
         self.revolute_ordered = virtual_revolute[self.order]
         self.parent = parent
         self.parent_is_actuated = parent in actuated_joint
-        self._last_q: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._last_q: tuple[np.ndarray, ...] | None = None
         self.rest_placements = rest  # (parent + 1, 4, 4) every joint's placement at q = 0, from dk
         # each joint's segment start: the last actuated joint before it (an actuated joint ends the segment before it)
         self.start_of = starts[np.searchsorted(ids, np.arange(parent + 1), side="left")]
@@ -387,7 +342,8 @@ class _BatchChain:
         if jacobian:
             local = self._local_columns(R_rel, t_rel)
             J = np.empty((n, 6, len(self.virtual_joint)))
-        cos, sin = self._trig(q)
+        cos, sin, versine = self._trig(q)
+        adjoints = _adjoints(R_rel[self.actuated_ids], t_rel[self.actuated_ids])  # (K, 6, 6) each D_a's
         # G = [R | [t]x R] (n, 3, 6): the top rows of the adjoint of each pose's segment frame (R, t)
         G, t = np.zeros((n, 3, 6)), np.zeros((n, 3))
         G[:, :, :3] = np.eye(3)
@@ -398,11 +354,14 @@ class _BatchChain:
                 break
             a = self.actuated_joint[k]
             t = (G[:, :, :3].reshape(-1, 3) @ t_rel[a]).reshape(n, 3) + t
-            G = (G.reshape(-1, 6) @ _adjoint(R_rel[a], t_rel[a])).reshape(n, 3, 6)  # at q = 0 its motion is I
+            G = (G.reshape(-1, 6) @ adjoints[k]).reshape(n, 3, 6)  # at q = 0 its motion is I
             if self.actuated_revolute[k]:  # G Ad(Rot(u, q)) = G + sin(q) G diag(K, K) + (1 - cos(q)) G diag(K, K)²
                 GK = (G.reshape(-1, 6) @ self.actuated_K[k]).reshape(n, 3, 6)
                 GKK = (GK.reshape(-1, 6) @ self.actuated_K[k]).reshape(n, 3, 6)
-                G = G + sin[:, k, None, None] * GK + (1.0 - cos[:, k, None, None]) * GKK
+                GK *= sin[:, k, None, None]  # in place, the same operations in the same order
+                GKK *= versine[:, k, None, None]
+                G += GK
+                G += GKK
             else:  # G Ad(Trans(q u)) = G + q G [[0, K], [0, 0]]
                 t = t + q[:, k, None] * (G[:, :, :3].reshape(-1, 3) @ self.actuated_axis[k]).reshape(n, 3)
                 G = G + q[:, k, None, None] * (G.reshape(-1, 6) @ self.actuated_K[k]).reshape(n, 3, 6)
@@ -418,11 +377,13 @@ class _BatchChain:
             return last, None
         return last, (J if self.in_order else J[:, :, self.inverse_order])
 
-    def _trig(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``cos(q), sin(q)``, kept for the last ``q`` (an estimator evaluates the same poses again and again)."""
+    def _trig(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``cos(q), sin(q), 1 - cos(q)``, kept for the last ``q`` (an estimator evaluates the same poses again and
+        again)."""
         if self._last_q is None or self._last_q[0].shape != q.shape or not np.array_equal(self._last_q[0], q):
-            self._last_q = (q.copy(), np.cos(q), np.sin(q))
-        return self._last_q[1], self._last_q[2]
+            cos = np.cos(q)
+            self._last_q = (q.copy(), cos, np.sin(q), 1.0 - cos)
+        return self._last_q[1], self._last_q[2], self._last_q[3]
 
     def _local_columns(self, R_rel: np.ndarray, t_rel: np.ndarray) -> np.ndarray:
         """(6, 2, p) each virtual joint's column in its segment's frame, in :attr:`order`.
@@ -451,11 +412,11 @@ class _BatchChain:
         J[:, 3:, lo:hi] = out[:, :, 1]
 
 
-def _adjoint(R: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """(6, 6) ``[[R, [t]x R], [0, R]]``: right-multiplying ``[R0 | [t0]x R0]`` composes the placements."""
-    A = np.zeros((6, 6))
-    A[:3, :3] = A[3:, 3:] = R
-    A[:3, 3:] = skew(t) @ R
+def _adjoints(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """(K, 6, 6) :func:`_adjoint` of each of ``K`` placements ``R`` (K, 3, 3), ``t`` (K, 3), in one batch."""
+    A = np.zeros((len(R), 6, 6))
+    A[:, :3, :3] = A[:, 3:, 3:] = R
+    A[:, :3, 3:] = skew(t) @ R
     return A
 
 

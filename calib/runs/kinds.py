@@ -1,21 +1,18 @@
-"""Calibration from a measurement kind with nuisance parameters (sockets, points, poses, plane), as one typed
-:class:`KindRun`.
+"""The steps of a calibration from one measurement set of any kind; :func:`calib.runs.run.calibrate` runs
+them for one set or several, as one :class:`~calib.runs.run.Run`.
 
-:func:`calibrate_kind` runs four small steps, each a public function:
-
-1. :func:`fit`: fix the gauge, keep a base set of the setup's selection
+1. :func:`split_data`: the held-out poses (a held-out set, or a fraction by the kind's rule);
+2. :func:`fit`: fix the gauge, keep a base set of the setup's selection
    (:mod:`calib.analysis.gauge`), and estimate it jointly with the kind's
    nuisance parameters by damped least squares with the setup's weak prior on the physical errors
    (its marginal on a base set, :func:`calib.analysis.gauge.base_prior`), σ estimated from the
    residuals (:func:`estimate_sigma`);
-2. :func:`pose_outliers`: the outlying poses of the calibration data;
-3. :func:`placement_figures` (sockets) or :func:`held_out_residuals` (the others):
+3. :func:`pose_outliers`: the outlying poses of the calibration data;
+4. :func:`figure_rows`, :func:`placement_figures` (sockets) and :func:`held_out_residuals`:
    figures on the calibration data and, for held-out data (``--test``), with the
    calibrated kinematics fixed: sockets re-estimate only the held-out socket
    centres, the other kinds keep every estimate fixed;
-4. :func:`calib.measurements.kinds.geometry.geometry`: the estimated frames and points.
-
-:mod:`calib.report.outputs` writes the run (``results.json``, ``report.md``, the calibrated URDF).
+5. :func:`calib.measurements.kinds.geometry.geometry`: the estimated frames and points.
 """
 
 from __future__ import annotations
@@ -30,6 +27,7 @@ from calib.analysis.outliers import MAD_TO_SIGMA, THRESHOLD, inlier_sigma
 from calib.errors import IdentifiabilityError, InputError
 from calib.estimators import CalibrationResult, EKFOptions, GaussNewtonOptions, LMOptions, Prior, check_method
 from calib.estimators.ekf import ekf
+from calib.estimators.evidence import PriorScale, evidence_refit
 from calib.estimators.lm import levenberg_marquardt
 from calib.estimators.lse import gauss_newton
 from calib.estimators.online import online_ekf_rows
@@ -37,18 +35,17 @@ from calib.estimators.lm_normal import NormalLMOptions, normal_lm
 from calib.estimators.problem import Problem
 from calib.analysis.held_out_accuracy import predicted_rms
 from calib.analysis.identifiability import AnalysisOptions, check_identifiable
-from calib.measurements.kinds import check_held_out, held_out_indices, kind_of, observe, sockets
-from calib.measurements.kinds.base import (figures_of, fixed_links_of, held_out_of, held_out_scores_of,
-                                           item_names_of, plain_of)
-from calib.measurements.kinds.geometry import KindGeometry, geometry
+from calib.measurements.kinds import held_out_indices, kind_of, observe, sockets
+from calib.measurements.kinds.base import figures_of, held_out_of, held_out_scores_of, plain_of
 from calib.measurements.stack import RigStack
 from calib.model.rig import Rig
+from calib.model.setup_file import PRIOR_SCALES
 from calib.threads import single_threaded
 
 
 @dataclass(frozen=True)
 class KindRunOptions:
-    """Options of :func:`calibrate_kind`.
+    """Options of :func:`calib.runs.run.calibrate`.
 
     Attributes:
         loss: ``linear``, ``huber``, ``soft_l1`` or ``cauchy``.
@@ -71,9 +68,12 @@ class KindRunOptions:
         test_fraction: Without a held-out set, hold out about this fraction of the poses (seeded; the kind's
             rule, :func:`calib.measurements.kinds.held_out_indices`: sockets hold out whole placements), in [0, 1).
         seed: Seed of that split.
-        reject: Iterative outlier rejection (:func:`fit_rejecting`): fit, drop the poses with an item (a spot, a
-            marker, a pose) beyond ``outlier_threshold`` σ, refit, until the kept poses stop changing.
+        reject: Iterative outlier rejection (:func:`calib.runs.run.fit_rejecting`): fit, drop the poses with an
+            item (a spot, a marker, a pose) beyond ``outlier_threshold`` σ, refit, until the kept poses stop changing.
         rejection_rounds: At most this many fits with ``reject``.
+        prior_scale: ``"setup"`` (the setup's prior as it is) or ``"evidence"``: one multiplier of the setup's
+            physical prior scales chosen from the data (:mod:`calib.estimators.evidence`; not with the online
+            EKF, which cannot revisit the poses). None: the setup's ``[prior] scale``.
     """
 
     loss: str = "linear"
@@ -88,6 +88,7 @@ class KindRunOptions:
     seed: int = 0
     reject: bool = False
     rejection_rounds: int = 10
+    prior_scale: str | None = None
 
     def __post_init__(self) -> None:
         LMOptions(loss=self.loss)  # raises on an unknown loss
@@ -98,6 +99,9 @@ class KindRunOptions:
         if self.sigma is not None and not self.sigma > 0:
             raise InputError(f"sigma must be a positive number of metres, not {self.sigma!r}.", key="sigma")
         check_method(self.method)
+        if self.prior_scale not in (None, *PRIOR_SCALES):
+            raise InputError(f"prior_scale must be one of {', '.join(PRIOR_SCALES)}, not {self.prior_scale!r}.",
+                             key="prior_scale")
         if self.loss != "linear" and self.method != "lm":
             raise InputError(f"loss {self.loss!r} goes with method 'lm', not {self.method!r}.", key="loss",
                              hint="Use --method lm with a robust loss, or --loss linear.")
@@ -152,6 +156,7 @@ class KindCalibration:
         sigma: Noise per coordinate used for the prior and the covariance [m].
         rig: The rig whose selection was estimated (``result.dk``'s layout).
         sigma_estimate: How ``sigma`` was obtained.
+        prior_scale: The multiplier of the setup's prior scales used, and its rule.
     """
 
     selection: GaugeSelection
@@ -159,6 +164,7 @@ class KindCalibration:
     sigma: float
     rig: Rig
     sigma_estimate: SigmaEstimate | None = None
+    prior_scale: PriorScale = PriorScale()
 
     @property
     def converged(self) -> bool:
@@ -338,74 +344,6 @@ class Split:
     testing: tuple[int, ...] = ()
 
 
-@dataclass(frozen=True, eq=False)
-class KindRun:
-    """The outcome of :func:`calibrate_kind`: one calibration run, for any measurement kind.
-
-    Attributes:
-        rig: The nominal rig of the setup (the candidates).
-        data: The calibration data the estimate used (rejected poses left out).
-        test: The held-out data, or None.
-        options: The options.
-        calibration: The fit: gauge, base set, result, σ.
-        outliers: Outlying poses of the calibration data.
-        calibration_figures: Per-placement figures on the calibration data (a kind with placements), else None.
-        testing: Figures on ``test`` (per placement, or :class:`HeldOutResiduals`), or None.
-        geometry: The estimated frames and points of the nuisance parameters (empty for laser spots).
-        fixed_links: ``(name, parent link, (4, 4) placement)`` of each estimated frame the calibrated URDF
-            gets as a fixed link (markers, the tracked frame, the touching point).
-        figures: Registration-only and calibrated figures of each set (:func:`figure_rows`).
-        split: Which input poses calibrated and which were held out.
-        rejection: What outlier rejection dropped (``options.reject``), or None.
-        auto_selection: What ``preset = "auto"`` chose (:mod:`calib.analysis.auto_selection`), or None.
-    """
-
-    rig: Rig
-    data: object
-    test: object | None
-    options: KindRunOptions
-    calibration: KindCalibration
-    outliers: PoseOutliers
-    calibration_figures: tuple[PlacementRow, ...] | None
-    testing: SetFigures | None
-    geometry: KindGeometry
-    fixed_links: tuple[tuple[str, str, np.ndarray], ...]
-    figures: tuple[FigureRow, ...] = ()
-    split: Split | None = None
-    rejection: Rejection | None = None
-    auto_selection: object | None = None
-
-    @property
-    def result(self) -> CalibrationResult:
-        return self.calibration.result
-
-    @property
-    def base(self) -> Rig:
-        """The rig whose parameters were estimated (``result.dk``'s layout)."""
-        return self.calibration.rig
-
-    @property
-    def converged(self) -> bool:
-        """The estimator's stopping rule was met."""
-        return self.calibration.converged
-
-    @property
-    def kind(self) -> str:
-        """The measurement kind."""
-        return self.rig.kind
-
-    @property
-    def rejected_lines(self) -> tuple[int, ...]:
-        """File lines of the poses outlier rejection dropped."""
-        return () if self.rejection is None else self.rejection.lines
-
-    @property
-    def sets(self) -> dict[str, SetFigures]:
-        """``{"calibration": ..., "testing": ...}``: the sets that have figures."""
-        named = (("calibration", self.calibration_figures), ("testing", self.testing))
-        return {name: f for name, f in named if f is not None}
-
-
 def refuse_undetermined(rig: Rig, selection: GaugeSelection) -> None:
     """Raise :class:`IdentifiabilityError` when a custom selection holds directions the data cannot determine.
 
@@ -425,14 +363,15 @@ def refuse_undetermined(rig: Rig, selection: GaugeSelection) -> None:
              "redundant directions).")
 
 
-def refuse_unseen(rig: Rig, data) -> None:
+def refuse_unseen(rig: Rig, data, problem=None) -> None:
     """Raise :class:`IdentifiabilityError` when the data leave a direction that moves the tool point to the prior.
 
     The rank rule of :func:`calib.analysis.gauge.unseen_directions`, before any fit: the error names each such
     direction by its largest members and the fixes. ``rig`` and ``data`` may be several measurement sets
-    (a :class:`~calib.measurements.stack.RigStack` and its :class:`~calib.measurements.stack.SetsData`).
+    (a :class:`~calib.measurements.stack.RigStack` and its :class:`~calib.measurements.stack.SetsData`);
+    ``problem`` is their ``Problem`` when the caller has one (its Jacobian is reused).
     """
-    unseen = unseen_directions(rig, data)
+    unseen = unseen_directions(rig, data, problem=problem)
     if not unseen:
         return
     first = unseen[0]
@@ -471,7 +410,8 @@ def fit(rig: Rig, data, options: KindRunOptions = KindRunOptions()) -> KindCalib
 
     The prior is the setup's on the physical errors: on every non-gauge candidate (``selection = "all"``)
     or its marginal on the base set (:func:`calib.analysis.gauge.base_prior`). σ is estimated from the
-    residuals (:func:`estimate_sigma`) unless an option fixes it.
+    residuals (:func:`estimate_sigma`) unless an option fixes it. With ``prior_scale = "evidence"`` the prior's
+    scale is then chosen from the data (:func:`scaled_by_evidence`).
 
     The linear loss uses Levenberg-Marquardt on the normal equations (:mod:`calib.estimators.lm_normal`,
     the same minimum as scipy's MINPACK LM in a fraction of the time on these tall problems); a robust
@@ -480,10 +420,11 @@ def fit(rig: Rig, data, options: KindRunOptions = KindRunOptions()) -> KindCalib
     """
     if getattr(kind_of(rig), "FULL_RANK", False):  # the kind's selection must be seen whole (laser spots)
         check_identifiable(rig, data, AnalysisOptions(noise_sigma=options.sigma))
-    selection = select_base(rig, data)
+    candidates = Problem(rig, data)  # one Jacobian at the start for the base set and the rank rule
+    selection = select_base(rig, data, problem=candidates)
     if rig.preset == "custom":
         refuse_undetermined(rig, selection)
-    refuse_unseen(rig, data)
+    refuse_unseen(rig, data, candidates)
     rule = options.selection or kind_of(rig).DEFAULT_SELECTION
     base = selection.rig if rule == "base" else without_gauge(rig)
     prior = None
@@ -493,13 +434,19 @@ def fit(rig: Rig, data, options: KindRunOptions = KindRunOptions()) -> KindCalib
     setup_sigma = observation.sigma
     dof = observation.n_data - selection.rank - len(observation.nuisance)
     online = options.method == "online-ekf"
+
+    def finish(result: CalibrationResult, estimate: SigmaEstimate) -> KindCalibration:
+        cal = KindCalibration(selection, result, estimate.value, base, estimate)
+        if (options.prior_scale or rig.setup.prior.scale) == "setup" or prior is None or online:
+            return cal
+        return scaled_by_evidence(cal, data, observation, prior, options, dof)
+
     if options.sigma is not None or options.fixed_sigma or dof <= 0 or online:
         sigma = options.sigma if options.sigma is not None else setup_sigma
         source = "given" if options.sigma is not None else ("setup" if options.fixed_sigma or online
                                                             else "setup (no degrees of freedom)")
         result = _solve(base, data, observation, prior, sigma, options)
-        estimate = SigmaEstimate(float(sigma), source, float(setup_sigma), 1, int(dof))
-        return KindCalibration(selection, result, float(sigma), base, estimate)
+        return finish(result, SigmaEstimate(float(sigma), source, float(setup_sigma), 1, int(dof)))
     floor = SIGMA_FLOOR * setup_sigma
     if options.loss == "linear" and options.method == "lm":  # σ re-estimated within one run (lm_normal's ``noise``)
         problem = Problem(base, data, prior=prior, sigma=setup_sigma if prior is not None else None,
@@ -510,8 +457,7 @@ def fit(rig: Rig, data, options: KindRunOptions = KindRunOptions()) -> KindCalib
         if prior is None:  # σ weighed nothing: the estimate scales the covariance
             result = _rescaled(result, value)
         fits = 1 + int(result.extra.get("sigma_updates", 0))
-        estimate = SigmaEstimate(float(result.sigma), source, float(setup_sigma), fits, int(dof))
-        return KindCalibration(selection, result, float(result.sigma), base, estimate)
+        return finish(result, SigmaEstimate(float(result.sigma), source, float(setup_sigma), fits, int(dof)))
     sigma, x, fits = float(setup_sigma), None, 0
     while True:  # fit, then σ from the residuals (robustly for a robust loss), until σ settles
         result = _solve(base, data, observation, prior, sigma, options, x)
@@ -523,8 +469,41 @@ def fit(rig: Rig, data, options: KindRunOptions = KindRunOptions()) -> KindCalib
         if abs(new - sigma) <= SIGMA_RTOL * sigma or fits >= SIGMA_ITERATIONS:
             break
         sigma, x = new, result.estimate
-    estimate = SigmaEstimate(float(sigma), source, float(setup_sigma), fits, int(dof))
-    return KindCalibration(selection, result, float(sigma), base, estimate)
+    return finish(result, SigmaEstimate(float(sigma), source, float(setup_sigma), fits, int(dof)))
+
+
+EVIDENCE_SIGMA = True
+"""With ``prior_scale = "evidence"`` and σ estimated (linear loss): σ is chosen with λ by the evidence (its dof
+are the data rows less the nuisance and the γ directions the data determine), not by :func:`estimate_sigma`."""
+
+
+def scaled_by_evidence(cal: KindCalibration, data, observation, prior: Prior, options: KindRunOptions,
+                       dof: int) -> KindCalibration:
+    """``cal`` refitted with the setup's prior scaled by the λ of :func:`calib.estimators.evidence.evidence_refit`.
+
+    σ: kept where an option fixes it; else chosen with λ by the evidence (linear loss; also when the data rows do
+    not exceed the rank, since the evidence counts only the γ directions the data determine) or re-estimated by
+    :func:`estimate_sigma` after each refit (a robust loss).
+    """
+    setup_sigma = cal.sigma_estimate.setup
+    given = options.sigma is not None or options.fixed_sigma
+    joint = EVIDENCE_SIGMA and not given and options.loss == "linear"  # also without dof by the rank (γ < rank)
+    fixed = not joint and cal.sigma_estimate.source not in ("estimated", "floor")
+
+    def rule(result: CalibrationResult) -> float:
+        return cal.sigma if fixed else estimate_sigma(result, dof, options.loss, setup_sigma)[0]
+
+    def solve(scaled: Prior, sigma: float, x0: np.ndarray) -> CalibrationResult:
+        return _solve(cal.rig, data, observation, scaled, sigma, options, x0)
+
+    problem = Problem(cal.rig, data, observation=observation)
+    result, sigma, scale = evidence_refit(problem, prior, cal.result, solve, SIGMA_FLOOR * setup_sigma,
+                                          None if joint else rule)
+    source = cal.sigma_estimate.source if fixed else ("floor" if sigma <= SIGMA_FLOOR * setup_sigma * (1 + 1e-9)
+                                                      else ("evidence" if joint else "estimated"))
+    estimate = replace(cal.sigma_estimate, value=float(sigma), source=source,
+                       iterations=cal.sigma_estimate.iterations + scale.fits)
+    return replace(cal, result=result, sigma=float(sigma), sigma_estimate=estimate, prior_scale=scale)
 
 
 def estimate_sigma(result: CalibrationResult, dof: int, loss: str, setup_sigma: float) -> tuple[float, str]:
@@ -591,8 +570,8 @@ def pose_outliers(result: CalibrationResult, data, threshold: float = THRESHOLD,
     """Poses with an item (:func:`item_distances`) whose residual length exceeds ``threshold`` σ, largest first.
 
     Args:
-        sigma: Noise per coordinate [m]: the run's one σ (:func:`calibrate_kind` passes it, so that the report
-            states one σ); None = ``1.4826 · median(|e|)`` over every data coordinate.
+        sigma: Noise per coordinate [m]: the run's one σ (:func:`calib.runs.run.calibrate` passes it, so that the
+            report states one σ); None = ``1.4826 · median(|e|)`` over every data coordinate.
         items: Names of the items of a pose (the observation's ``item_names``), for the report.
     """
     distance = item_distances(result.residuals, len(data))
@@ -608,7 +587,7 @@ def pose_outliers(result: CalibrationResult, data, threshold: float = THRESHOLD,
 
 @dataclass(frozen=True)
 class Rejection:
-    """What iterative outlier rejection (:func:`fit_rejecting`) did.
+    """What iterative outlier rejection (:func:`calib.runs.run.fit_rejecting`) did.
 
     Attributes:
         kept: Indices of the poses the final fit used, ascending.
@@ -623,46 +602,6 @@ class Rejection:
     rounds: int
     stable: bool
     lines: tuple[int, ...] = ()
-
-
-def fit_rejecting(rig: Rig, data, options: KindRunOptions = KindRunOptions()) -> tuple[KindCalibration, Rejection]:
-    """:func:`fit`, then drop the poses with an outlying item and refit, until the kept poses stop changing.
-
-    Each round tests every pose, those dropped earlier included, against the latest estimate (their nuisance
-    the estimate's, or refitted with the robot fixed when the kept poses have other nuisance parameters, such
-    as a placement all of whose poses were dropped), so that a pose dropped while outliers still pulled the fit
-    comes back. The threshold is ``options.outlier_threshold`` times the given σ, or the robust
-    ``1.4826 · median |e| · sqrt(m / dof)`` of the kept poses (outliers do not inflate it; the factor restores
-    what the fit absorbed).
-
-    Raises:
-        IdentifiabilityError: too few poses would remain to determine the estimate.
-    """
-    n = len(data)
-    kept, history, stable, rounds = np.arange(n), [], False, 0
-    while True:
-        rounds += 1
-        cal = fit(rig, data.subset(kept), options)
-        distance = _all_item_distances(cal, data.subset(kept), data)
-        given = options.sigma is not None or options.fixed_sigma
-        scale = cal.sigma if given else _robust_sigma(cal)
-        new = np.flatnonzero(distance.max(axis=1) <= options.outlier_threshold * max(scale, np.finfo(float).tiny))
-        if np.array_equal(new, kept):
-            stable = True
-            break
-        if tuple(new) in history or rounds >= options.rejection_rounds:
-            break
-        rows = cal.result.residuals.size / max(len(kept), 1)
-        if len(new) * rows <= cal.selection.rank + len(cal.result.nuisance):
-            raise IdentifiabilityError(
-                f"outlier rejection would keep only {len(new)} of {n} poses, too few to determine the "
-                f"{cal.selection.rank} seen directions of the robot errors.", path=data.source,
-                hint="Most poses disagree with the model: check the setup and the measurement file, or use a robust "
-                     "loss (--loss huber) without --reject.")
-        history.append(tuple(kept))
-        kept = new
-    rejected = np.setdiff1d(np.arange(n), kept)
-    return cal, Rejection(kept, rejected, rounds, stable, tuple(int(v) for v in np.asarray(data.lines)[rejected]))
 
 
 def _robust_sigma(cal: KindCalibration) -> float:
@@ -730,43 +669,7 @@ def split_data(rig: Rig, data, options: KindRunOptions, test=None):
     return data, test, Split(tuple(lines.tolist()), held, 0.0, options.seed, source)
 
 
-def calibrate_kind(rig: Rig, data, options: KindRunOptions = KindRunOptions(), test=None,
-                   auto_selection=None) -> KindRun:
-    """Calibrate from a data set of any kind; evaluate on ``test``, or on the poses ``options.test_fraction``
-    holds out.
-
-    Args:
-        auto_selection: What ``preset = "auto"`` chose for ``rig``, carried to the outputs.
-
-    Raises:
-        MeasurementFileError: ``test`` cannot be evaluated with this calibration (checked before the fit).
-        InputError: a held-out set and a test fraction both, or a fraction that holds out nothing.
-        IdentifiabilityError: the data cannot determine the selection (before the fit).
-    """
-    data, test, split = split_data(rig, data, options, test)
-    if test is not None:
-        check_held_out(rig, data, test)
-    rejection = None
-    if options.reject:
-        cal, rejection = fit_rejecting(rig, data, options)
-        data = data.subset(rejection.kept)
-    else:
-        cal = fit(rig, data, options)
-    base, result = cal.rig, cal.result
-    observation = Problem(base, data).observation
-    outliers = pose_outliers(result, data, options.outlier_threshold, sigma=cal.sigma,
-                             items=item_names_of(observation))
-    figures = placement_figures(base, data, result.dk)
-    testing = None
-    if test is not None:
-        testing = placement_figures(base, test, result.dk) or held_out_residuals(base, data, test, result)
-    links = fixed_links_of(observation, result.nuisance_estimate)
-    return KindRun(rig, data, test, options, cal, outliers, figures, testing,
-                   geometry(observation, result.nuisance_estimate), tuple(links),
-                   figure_rows(base, data, result, test, cal.sigma), split, rejection, auto_selection)
-
-
-__all__ = ["SigmaEstimate", "estimate_sigma", "SIGMA_FLOOR", "KindRunOptions", "KindCalibration", "KindRun",
+__all__ = ["SigmaEstimate", "estimate_sigma", "SIGMA_FLOOR", "KindRunOptions", "KindCalibration",
            "PoseOutlier", "PoseOutliers", "PlacementRow", "HeldOutResiduals", "FigureRow", "figure_rows", "set_figures",
-           "fit", "pose_outliers", "placement_figures", "held_out_residuals", "calibrate_kind", "Split", "Rejection",
-           "fit_rejecting", "item_distances", "split_data", "held_out_observation"]
+           "fit", "pose_outliers", "placement_figures", "held_out_residuals", "Split", "Rejection",
+           "item_distances", "split_data", "held_out_observation", "scaled_by_evidence"]
