@@ -102,7 +102,7 @@ HORIZONTAL = {"joint2.x", "joint2.y", "joint3.y", "joint4.y", "joint5.y", "joint
 def test_a_known_table_makes_the_scale_seen(tmp_path):
     """The same 60 touches: with the table's distance given (fixed, or with a σ) the scale is seen; what is left
     unseen is exactly what a horizontal table cannot see at all (std inf): horizontal offsets of the joints, which
-    the run refuses too (the calibrated URDF would keep their errors)."""
+    the run keeps at nominal and names."""
     _, _, _, data = _z1_table(tmp_path)
     fixed, _ = _z1_rig(tmp_path, KNOWN_TABLE)
     with_sigma, _ = _z1_rig(tmp_path, KNOWN_TABLE.replace("d = 0.030", "d = 0.030, sigma_d = 0.0005"), "z1_s.toml")
@@ -179,15 +179,37 @@ def Problem_observation(cal, data):
     return Problem(cal.rig, data).observation
 
 
-def test_a_known_table_refuses_what_it_cannot_see(tmp_path):
-    """`calib run` with the known table and every candidate: exit 2 naming the horizontal offsets as "not seen at
-    all", and a hint that fits the setup (a second plane at another tilt; not "a known plane": it is known)."""
+def test_a_known_table_names_what_it_cannot_see(tmp_path):
+    """`calib run` with the known table and every candidate: the two horizontal directions the table cannot see at
+    all are kept at nominal, not refused (no noise moves them): one warning line, the report and results.json's
+    ``not_seen`` name them; the scale is seen, so nothing is refused."""
+    import json
+    import logging
+
+    logging.getLogger("calib").setLevel(logging.WARNING)
     _, _, csv, _ = _z1_table(tmp_path)
     _, setup = _z1_rig(tmp_path, KNOWN_TABLE)
+    out = tmp_path / "out"
     result = CliRunner().invoke(app, ["run", "--urdf", str(Z1), "--setup", str(setup), "--measurements", str(csv),
-                                      "--out", str(tmp_path / "out")])
+                                      "--out", str(out)])
     text = " ".join(result.output.split())
-    assert result.exit_code == 2, result.output
-    assert "cannot see 2 directions" in text and "not seen at all" in text and "joint2.x" in text
-    assert "second plane at another tilt" in text and "the known plane is table" in text
-    assert "measurement.planes = {" not in text
+    assert result.exit_code == 0, result.output
+    assert "do not see 2 directions" in text and "joint2.x" in text
+    doc = json.loads((out / "results.json").read_text())
+    assert len(doc["not_seen"]) == 2
+    assert {n for d in doc["not_seen"] for n, _ in d["terms"]} <= HORIZONTAL
+    report = " ".join((out / "report.md").read_text().split())
+    assert "do not see 2 directions that move the tool point at all" in report and "joint2.x" in report
+
+
+def test_the_refusal_hint_fits_a_known_plane(tmp_path):
+    """A weakly seen direction with a known table: the hint asks for a second plane at another tilt, and does not
+    propose the known plane the setup already has."""
+    from calib.runs.kinds import _unseen_fixes
+
+    rig, _ = _z1_rig(tmp_path, KNOWN_TABLE)
+    hint = " ".join(_unseen_fixes(rig))
+    assert "second plane at another tilt" in hint and "the known plane is table" in hint
+    assert "measurement.planes = {" not in hint
+    unknown, _ = _z1_rig(tmp_path, "", "z1_unknown.toml")
+    assert "measurement.planes = { table = { normal = [0, 0, 1], d = 0.030 } }" in " ".join(_unseen_fixes(unknown))

@@ -240,6 +240,15 @@ def calibration_outputs(run: Run, plots: bool = False) -> RunOutput:
                      _checked(rig, files, study=False, plots=plots))
 
 
+def _not_seen(blind) -> str:
+    """The report's sentence on the directions that move the tool point and that the data do not see at all."""
+    if not blind:
+        return ""
+    return (f" The data do not see {len(blind)} direction{'s' if len(blind) > 1 else ''} that move the tool point at "
+            "all; the prior keeps them at nominal, so the calibrated URDF is no better there than the nominal one: "
+            + "; ".join(f"`{d.describe()}`" for d in blind) + " (results.json `not_seen`).")
+
+
 def report_intro(run: Run) -> list[str]:
     """The opening paragraphs of a calibration's ``report.md``: data, method, status, what was estimated (the
     numbers of ``results.json``'s ``parameter_count``), σ and the scene."""
@@ -267,7 +276,8 @@ def report_intro(run: Run) -> list[str]:
     intro = [first,
              f"Gauge fixed at nominal: {gauge}. {what}; the data determine {count['rank']} independent combinations "
              "of them (the rank once the nuisance is fitted)"
-             + (", the prior holds the rest" if count["rank"] < count["estimated"] else "") + " (docs/running.md).",
+             + (", the prior holds the rest" if count["rank"] < count["estimated"] else "") + " (docs/running.md)."
+             + _not_seen(run.calibration.blind),
              *(_sigma_line(s, run.several) for s in run.sets.values()),
              f"`scene.html` shows the first {SCENE_POSES} calibration poses{' of each set' if run.several else ''} "
              "in 3-D (meshcat, no server needed) with the calibrated kinematics (docs/visualization.md)."]

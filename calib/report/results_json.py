@@ -208,6 +208,7 @@ def calibration_results(run: Run) -> dict:
                   "sigma_over_sigma_max": cal.selection.gauge_sigma_ratio,
                   "rank_without_gauge": cal.selection.rank, "rank_total": cal.selection.total_rank,
                   "dropped": [d.describe() for d in cal.selection.null]},
+        "not_seen": [{"direction": d.describe(), "terms": [[n, c] for n, c in d.terms]} for d in cal.blind],
         "sets": {name: set_entry(s, run.several) for name, s in run.sets.items()},
         **({"outliers": _outliers_json(one)} if one is not None else {}),
         "parameters": [{"name": p.name, "symbol": p.symbol, "unit": p.unit, "estimate": float(v),

@@ -17,12 +17,14 @@ them for one set or several, as one :class:`~calib.runs.run.Run`.
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass, replace
 
 import numpy as np
 
-from calib.analysis.gauge import GaugeSelection, base_prior, select_base, unseen_directions, without_gauge
+from calib.analysis.gauge import (GaugeSelection, UnseenDirection, base_prior, select_base, unseen_directions,
+                                  without_gauge)
 from calib.analysis.outliers import MAD_TO_SIGMA, THRESHOLD, inlier_sigma
 from calib.errors import IdentifiabilityError, InputError
 from calib.estimators import CalibrationResult, EKFOptions, GaussNewtonOptions, LMOptions, Prior, check_method
@@ -41,6 +43,8 @@ from calib.measurements.stack import RigStack
 from calib.model.rig import Rig
 from calib.model.setup_file import PRIOR_SCALES
 from calib.threads import single_threaded
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -157,6 +161,8 @@ class KindCalibration:
         rig: The rig whose selection was estimated (``result.dk``'s layout).
         sigma_estimate: How ``sigma`` was obtained.
         prior_scale: The multiplier of the setup's prior scales used, and its rule.
+        blind: The directions that move the tool point and that the data do not see at all, kept at nominal by
+            the prior (:func:`refuse_unseen`).
     """
 
     selection: GaugeSelection
@@ -165,6 +171,7 @@ class KindCalibration:
     rig: Rig
     sigma_estimate: SigmaEstimate | None = None
     prior_scale: PriorScale = PriorScale()
+    blind: tuple[UnseenDirection, ...] = ()
 
     @property
     def converged(self) -> bool:
@@ -363,22 +370,34 @@ def refuse_undetermined(rig: Rig, selection: GaugeSelection) -> None:
              "redundant directions).")
 
 
-def refuse_unseen(rig: Rig, data, problem=None) -> None:
-    """Raise :class:`IdentifiabilityError` when the data leave a direction that moves the tool point to the prior.
+def refuse_unseen(rig: Rig, data, problem=None) -> tuple[UnseenDirection, ...]:
+    """Raise :class:`IdentifiabilityError` when the data see a direction that moves the tool point so weakly that
+    the noise moves the fit along it; return the directions they do not see at all.
 
-    The rank rule of :func:`calib.analysis.gauge.unseen_directions`, before any fit: the error names each such
-    direction by its largest members and the fixes. ``rig`` and ``data`` may be several measurement sets
-    (a :class:`~calib.measurements.stack.RigStack` and its :class:`~calib.measurements.stack.SetsData`);
-    ``problem`` is their ``Problem`` when the caller has one (its Jacobian is reused).
+    The rank rule of :func:`calib.analysis.gauge.unseen_directions`, before any fit: the error names each weakly
+    seen direction by its largest members and the fixes. A direction the data do not see at all (``std`` inf)
+    gets no gradient: the prior holds it at its nominal value, so the calibrated URDF is no worse there than the
+    nominal one, and no better. Those are returned (and logged as one warning line) for the report and
+    ``results.json`` to name; a custom selection that the data cannot determine is refused before this, by
+    :func:`refuse_undetermined`. ``rig`` and ``data`` may be several measurement sets (a
+    :class:`~calib.measurements.stack.RigStack` and its :class:`~calib.measurements.stack.SetsData`); ``problem``
+    is their ``Problem`` when the caller has one (its Jacobian is reused).
     """
-    unseen = unseen_directions(rig, data, problem=problem)
-    if not unseen:
-        return
-    first = unseen[0]
-    shown = "; ".join(f"{d.describe()} ({'not seen at all' if math.isinf(d.std) else f'predicted {1e3 * d.std:.0f} mm'})"
-                      for d in unseen[:4]) + (f"; and {len(unseen) - 4} more" if len(unseen) > 4 else "")
+    every = unseen_directions(rig, data, problem=problem)
+    unseen = tuple(d for d in every if not math.isinf(d.std))
+    blind = tuple(d for d in every if math.isinf(d.std))
     several = isinstance(rig, RigStack)
     who = f"the measurement sets ({', '.join(rig.names)}) together" if several else "the data"
+    if blind:
+        log.warning("%s do not see %d direction%s of the selected parameters at all (the prior keeps %s at nominal: "
+                    "the calibrated URDF is no better there than the nominal one): %s%s", who, len(blind),
+                    "s" if len(blind) > 1 else "", "them" if len(blind) > 1 else "it",
+                    "; ".join(d.describe() for d in blind[:4]), f"; and {len(blind) - 4} more" if len(blind) > 4 else "")
+    if not unseen:
+        return blind
+    first = unseen[0]
+    shown = "; ".join(f"{d.describe()} (predicted {1e3 * d.std:.0f} mm)" for d in unseen[:4]) + (
+        f"; and {len(unseen) - 4} more" if len(unseen) > 4 else "")
     point = "the sets' tool points" if several else "the tool point"
     tracker = "trackers of each set's point on its poses give" if several else \
         "tracker of the point on the same poses gives"
@@ -424,7 +443,7 @@ def fit(rig: Rig, data, options: KindRunOptions = KindRunOptions()) -> KindCalib
     selection = select_base(rig, data, problem=candidates)
     if rig.preset == "custom":
         refuse_undetermined(rig, selection)
-    refuse_unseen(rig, data, candidates)
+    blind = refuse_unseen(rig, data, candidates)
     rule = options.selection or kind_of(rig).DEFAULT_SELECTION
     base = selection.rig if rule == "base" else without_gauge(rig)
     prior = None
@@ -436,7 +455,7 @@ def fit(rig: Rig, data, options: KindRunOptions = KindRunOptions()) -> KindCalib
     online = options.method == "online-ekf"
 
     def finish(result: CalibrationResult, estimate: SigmaEstimate) -> KindCalibration:
-        cal = KindCalibration(selection, result, estimate.value, base, estimate)
+        cal = KindCalibration(selection, result, estimate.value, base, estimate, blind=blind)
         if (options.prior_scale or rig.setup.prior.scale) == "setup" or prior is None or online:
             return cal
         return scaled_by_evidence(cal, data, observation, prior, options, dof)

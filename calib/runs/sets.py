@@ -43,6 +43,8 @@ class SetsCalibration:
         rig: The RigStack whose selection was estimated (``result.dk``'s layout).
         sigmas: ``{set name: SigmaEstimate}``: the σ each set was weighed with, and how it was obtained.
         observation: The stacked observation at the final σ.
+        blind: The directions that move a set's tool point and that no set sees at all, kept at nominal by the
+            prior (:func:`calib.runs.kinds.refuse_unseen`).
     """
 
     selection: GaugeSelection
@@ -50,6 +52,7 @@ class SetsCalibration:
     rig: RigStack
     sigmas: dict[str, SigmaEstimate]
     observation: StackedObservation
+    blind: tuple = ()
 
     @property
     def converged(self) -> bool:
@@ -155,7 +158,7 @@ def fit_sets(stack: RigStack, data: SetsData, options: KindRunOptions = KindRunO
     selection = select_base(stack, data)
     if stack.preset == "custom":
         refuse_undetermined(stack, selection)
-    refuse_unseen(stack, data)
+    blind = refuse_unseen(stack, data)
     rule = options.selection or default_selection(stack)
     base = selection.rig if rule == "base" else without_gauge(stack)
     prior = None
@@ -183,7 +186,7 @@ def fit_sets(stack: RigStack, data: SetsData, options: KindRunOptions = KindRunO
         x = result.estimate
     sigmas = {name: SigmaEstimate(float(observation.sigmas[name]), source, float(setup[name]), fits,
                                   int(round(dof))) for name, (_, source, dof) in current.items()}
-    return SetsCalibration(selection, result, base, sigmas, observation)
+    return SetsCalibration(selection, result, base, sigmas, observation, blind)
 
 
 __all__ = ["SetsCalibration", "default_selection", "fit_sets", "redundancy"]
