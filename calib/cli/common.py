@@ -34,8 +34,9 @@ class _Commands(typer.core.TyperGroup):
 
 app = typer.Typer(cls=_Commands, add_completion=False, no_args_is_help=True, rich_markup_mode=None,
                   help="Kinematic calibration of robot arms with a laser module and a screen (Pinocchio + URDF).")
-console = Console(width=None if sys.stdout.isatty() else 160)
-err_console = Console(stderr=True)
+# emoji=False: calib prints no ":name:" emoji, and rich's emoji table (5-10 ms of import) stays unloaded
+console = Console(width=None if sys.stdout.isatty() else 160, emoji=False)
+err_console = Console(stderr=True, emoji=False)
 _state = {"debug": False}
 
 
