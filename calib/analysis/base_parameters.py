@@ -137,14 +137,17 @@ def null_directions(A: np.ndarray, base: tuple[int, ...], names: tuple[str, ...]
         return ()
     B = list(base)
     beta = np.linalg.lstsq(A[:, B], A[:, redundant], rcond=None)[0] if B else np.zeros((0, len(redundant)))
+    V = np.zeros((len(redundant), A.shape[1]))  # one direction per row: 1 on its column, -beta on the base ones
+    V[np.arange(len(redundant)), redundant] = 1.0
+    V[:, B] = -beta.T
+    size = np.abs(V)
+    order = np.argsort(-size, axis=1, kind="stable")
+    big = size >= term_threshold * size.max(axis=1, keepdims=True)
     out = []
     for k, d in enumerate(redundant):
-        v = np.zeros(A.shape[1])
-        v[d] = 1.0
-        v[B] = -beta[:, k]
-        big = np.abs(v) >= term_threshold * np.max(np.abs(v))
-        others = [i for i in np.argsort(-np.abs(v), kind="stable") if big[i] and i != d]
-        terms = [(names[i], float(v[i])) for i in [d, *others][:max_terms]]
+        row = order[k]
+        others = row[big[k, row] & (row != d)][: max_terms - 1].tolist()
+        terms = [(names[i], float(V[k, i])) for i in [d, *others]]
         out.append(NullDirection(dependent=names[d], terms=tuple(terms)))
     return tuple(out)
 
