@@ -11,6 +11,7 @@ overwrite an input or (without ``force``) an existing file.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable
@@ -303,6 +304,7 @@ def _sigma_line(s, several: bool = False) -> str:
     own = "the set's own residuals over its redundancy" if several else "the training residuals"
     how = {"estimated": f"estimated from {own}, iterated with the fit",
            "floor": "the estimate's floor, 1e-3 of the setup's: the data are fitted exactly",
+           "evidence": "chosen with the prior's scale by the evidence",
            "setup": "the setup's, kept fixed", "given": "given, kept fixed"}
     text = how.get(est.source, est.source) if est is not None else "the setup's"
     setup = f"; the setup's {est.setup * 1e3:.4g} mm" if est is not None and est.source != "setup" else ""
@@ -312,7 +314,18 @@ def _sigma_line(s, several: bool = False) -> str:
                 "predictions.")
     return (f"σ = {s.calibration.sigma * 1e3:.4g} mm per coordinate ({text}{setup}): it weighs the prior on the "
             "physical errors against the data, sets the outlier threshold and scales the uncertainties and the "
-            "predictions.")
+            "predictions." + _prior_scale_text(s))
+
+
+def _prior_scale_text(s) -> str:
+    """One sentence on a prior scale chosen from the data (empty for the setup's own, or without a prior)."""
+    scale = s.calibration.prior_scale
+    if scale.rule == "setup":
+        return ""
+    prior = s.rig.setup.prior
+    return (f" The prior's scale was chosen from the data (the evidence): {scale.value:.3g} times the setup's, "
+            f"{scale.value * prior.length_sigma * 1e3:.3g} mm and {math.degrees(scale.value * prior.angle_sigma):.3g} "
+            f"deg per physical error; the data determine {scale.effective_parameters:.1f} robot directions.")
 
 
 # ------------------------------------------------------------------ writing
