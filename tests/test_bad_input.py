@@ -517,6 +517,9 @@ CASES = [
     Case("setup", "sockets: a distance to a socket that no pose is in", sockets_files(
         'distances = [["0", "1", 0.050]]', 'distances = [["0", "2", 0.05]]'), "cli", SetupError, "sockets.toml",
          key="measurement.distances", contains=("names socket '2'", "The data's sockets: 0, 1"), argv=SOCKETS_RUN),
+    Case("setup", "a measurement kind that does not exist (one letter off)", sockets_files(
+        'kind = "sockets"', 'kind = "socket"'), "cli", SetupError, "sockets.toml",
+         key="measurement.kind", contains=("must be one of", "Did you mean 'sockets'"), argv=SOCKETS_RUN),
     Case("setup", "sockets: a distance in millimetres", sockets_files(
         'distances = [["0", "1", 0.050]]', 'distances = [["0", "1", 50]]'), "cli", SetupError, "sockets.toml",
          key="measurement.distances", contains=("looks like millimetres",), argv=SOCKETS_RUN),

@@ -126,5 +126,9 @@ def resolve_parameters(rig: Rig) -> tuple[Rig, BaseSelection | None]:
 
 
 def load_calibration_rig(urdf: str | Path, setup: str | Path | Setup | None = None) -> tuple[Rig, BaseSelection | None]:
-    """:func:`calib.model.rig.load_rig`, then :func:`resolve_parameters`."""
-    return resolve_parameters(load_rig(urdf, setup))
+    """:func:`calib.model.rig.load_rig`, its measurement kind checked, then :func:`resolve_parameters`."""
+    from calib.measurements.kinds import kind_of
+
+    rig = load_rig(urdf, setup)
+    kind_of(rig)  # an unknown kind, or a chain end that is not the kind's, is refused naming the key
+    return resolve_parameters(rig)

@@ -24,7 +24,6 @@ from calib.model.noise import NoiseModel
 
 PRESETS = ("auto", "paper", "full", "custom")
 ERROR_MODELS = ("euler", "local")
-KINDS = ("spots", "sockets", "points", "poses", "plane", "flush")
 """Measurement kinds the ``[measurement]`` table can name (``calib.measurements.kinds`` implements them)."""
 DEFAULT_LIMIT_TOLERANCE = 0.001
 """Joint values read from a file may exceed their URDF limits by this much: 1 mm (prismatic), 1 mrad (revolute)."""
@@ -83,7 +82,8 @@ class MeasurementSpec:
     names no link is measured with the laser module: its chain ends at the module (``[module]``, ``[screen]``).
 
     Attributes:
-        kind: One of :data:`KINDS`; ``"spots"`` (laser module and screen) by default.
+        kind: A measurement kind's name (:data:`calib.measurements.kinds.KINDS`, which checks it when the
+            set's kind is first asked); ``"spots"`` (laser module and screen) by default.
         link: The URDF link the measured point, marker or tool is fixed to
             (None when the chain ends at the laser module).
         chain_end: The table's key that names :attr:`link` (None with the laser module).
@@ -395,7 +395,7 @@ def measurement_sets(table: dict, path: Path | None = None) -> dict[str, Measure
                              path=path, key=key, hint="Rename the table, e.g. [measurement.tracker].")
         if "kind" not in sub:
             raise SetupError(f"'{key}.kind' is missing: each [measurement.NAME] set names its kind "
-                             f"({', '.join(KINDS)}).", path=path, key=f"{key}.kind",
+                             "(docs/measurements.md).", path=path, key=f"{key}.kind",
                              hint="For a single measurement, put its keys in [measurement] with its kind.")
         sets[name] = _measurement(sub, path, name)
     return sets
@@ -404,9 +404,9 @@ def measurement_sets(table: dict, path: Path | None = None) -> dict[str, Measure
 def _measurement(table: dict, path: Path | None, name: str = "") -> MeasurementSpec:
     prefix = f"measurement.{name}" if name else "measurement"
     kind = table.get("kind", "spots")
-    if kind not in KINDS:
-        raise SetupError(f"'{prefix}.kind' must be one of {', '.join(KINDS)}, not {kind!r}.{suggest(str(kind), KINDS)}",
-                         path=path, key=f"{prefix}.kind")
+    if not isinstance(kind, str) or not kind:  # which names exist is the kinds' registry's to say
+        raise SetupError(f"'{prefix}.kind' must name a measurement kind, not {kind!r}.", path=path,
+                         key=f"{prefix}.kind", hint="See docs/measurements.md for the kinds.")
     tolerance = _limit_tolerance(table, path, prefix)
     options = {k: v for k, v in table.items() if k not in ("kind", "limit_tolerance")}
     ends = [key for key in options if key.endswith(LINK_SUFFIX) or key == FRAMES_KEY]

@@ -35,7 +35,7 @@ from types import ModuleType
 
 import numpy as np
 
-from calib.errors import InputError, SetupError
+from calib.errors import InputError, SetupError, suggest
 from calib.measurements.kinds import flush, plane, points, poses, sockets, spots
 from calib.measurements.kinds.base import Nuisance, Observation
 from calib.measurements.kinds.elastic import with_elasticity
@@ -52,10 +52,23 @@ def kind_of(rig: Rig) -> ModuleType:
     """The kind module that the rig's setup names, its chain end checked (:func:`check_chain_end`).
 
     Raises:
-        SetupError: the set does not name its measured link with the kind's key.
+        SetupError: no kind has the set's name, or the set does not name its measured link with the kind's key.
     """
-    module = KINDS[rig.kind]
+    module = kind_named(rig.kind, rig.setup.measurement.table, rig.setup.path)
     check_chain_end(module, rig.setup.measurement, rig.setup.path)
+    return module
+
+
+def kind_named(name: str, table: str = "measurement", path: Path | None = None) -> ModuleType:
+    """The kind module called ``name`` (the setup's ``[measurement] kind``).
+
+    Raises:
+        SetupError: no kind has that name; the key ``TABLE.kind`` is named, with the known kinds.
+    """
+    module = KINDS.get(name)
+    if module is None:
+        raise SetupError(f"'{table}.kind' must be one of {', '.join(KINDS)}, not {name!r}.{suggest(str(name), KINDS)}",
+                         path=path, key=f"{table}.kind")
     return module
 
 
@@ -158,5 +171,5 @@ def view(models: tuple[Model, ...], data, options: SceneOptions | None = None, g
     return module.view(models, data, options or SceneOptions(), fitted, simulated_seed)
 
 
-__all__ = ["KINDS", "Nuisance", "Observation", "check_chain_end", "check_held_out", "held_out_indices", "kind_of", "module_of",
+__all__ = ["KINDS", "kind_named", "Nuisance", "Observation", "check_chain_end", "check_held_out", "held_out_indices", "kind_of", "module_of",
            "observe", "read_data", "require", "view"]
