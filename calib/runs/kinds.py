@@ -343,23 +343,27 @@ class Split:
     testing: tuple[int, ...] = ()
 
 
-def refuse_undetermined(rig: Rig, selection: GaugeSelection) -> None:
+def refuse_undetermined(rig: Rig | RigStack, selection: GaugeSelection) -> None:
     """Raise :class:`IdentifiabilityError` when a custom selection holds directions the data cannot determine.
 
-    A direction is undetermined once the kind's nuisance is fitted (``selection.null``): for a marker of
-    unknown offset, the last joint's rotation about its own axis; for a flush contact, a rotation the contact
-    tilts reproduce.
+    A direction is undetermined once the nuisance is fitted (``selection.null``): for a marker of unknown offset,
+    the last joint's rotation about its own axis; for a flush contact, a rotation the contact tilts reproduce.
+    ``rig`` may be several measurement sets (a :class:`~calib.measurements.stack.RigStack`), each set's nuisance
+    fitted.
     """
     if not selection.null:
         return
     shown = "; ".join(d.describe() for d in selection.null[:6])
     more = f"; and {len(selection.null) - 6} more" if len(selection.null) > 6 else ""
+    several = isinstance(rig, RigStack)
+    who = f"the measurement sets ({', '.join(rig.names)}) together" if several else "the data"
+    own = "each set's own unknowns are" if several else f"the {rig.kind} kind's own unknowns are"
     raise IdentifiabilityError(
-        f"the data cannot determine {len(selection.null)} of the {len(rig.parameters)} selected parameters once the "
-        f"{rig.kind} kind's own unknowns are fitted: {shown}{more}.", unidentifiable=tuple(d.names[0] for d in selection.null), path=rig.setup.path,
-        key="parameters.estimate",
-        hint='Remove them from parameters.estimate, or use preset = "full" (every candidate, the prior bounding the '
-             "redundant directions).")
+        f"{who} cannot determine {len(selection.null)} of the {len(rig.parameters)} selected parameters once "
+        f"{own} fitted: {shown}{more}.", unidentifiable=tuple(d.names[0] for d in selection.null),
+        path=rig.setup.path, key="parameters.estimate",
+        hint=f"Remove them from parameters.estimate, {'add a set that sees them, ' if several else ''}or use "
+             'preset = "full" (every candidate, the prior bounding the redundant directions).')
 
 
 def refuse_unseen(rig: Rig, data, problem=None) -> None:

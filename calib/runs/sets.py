@@ -23,13 +23,12 @@ import numpy as np
 
 from calib.analysis.gauge import GaugeSelection, base_prior, select_base, without_gauge
 from calib.analysis.outliers import MAD_TO_SIGMA
-from calib.errors import IdentifiabilityError
 from calib.estimators import CalibrationResult, Prior
 from calib.estimators.problem import Problem
 from calib.measurements.kinds import KINDS
 from calib.measurements.stack import RigStack, SetsData, StackedObservation
 from calib.runs.kinds import (SIGMA_FLOOR, SIGMA_ITERATIONS, SIGMA_RTOL, KindCalibration, KindRunOptions,
-                              SigmaEstimate, _solve, refuse_unseen)
+                              SigmaEstimate, _solve, refuse_undetermined, refuse_unseen)
 from calib.threads import single_threaded
 
 
@@ -72,21 +71,6 @@ class SetsCalibration:
         """The fit seen from set ``name`` as one set's calibration: its estimated rig, :meth:`set_result`, its σ."""
         return KindCalibration(self.selection, self.set_result(name), self.sigmas[name].value, self.rig.rigs[name],
                                self.sigmas[name])
-
-
-def refuse_undetermined(stack: RigStack, selection: GaugeSelection) -> None:
-    """Raise :class:`IdentifiabilityError` when a custom selection holds directions that the stacked sets cannot
-    determine once every set's nuisance is fitted (``selection.null``), naming them and the fix."""
-    if not selection.null:
-        return
-    shown = "; ".join(d.describe() for d in selection.null[:6])
-    more = f"; and {len(selection.null) - 6} more" if len(selection.null) > 6 else ""
-    raise IdentifiabilityError(
-        f"the measurement sets ({', '.join(stack.names)}) together cannot determine {len(selection.null)} of the "
-        f"{len(stack.parameters)} selected parameters once each set's own unknowns are fitted: {shown}{more}.",
-        unidentifiable=tuple(d.names[0] for d in selection.null), path=stack.setup.path, key="parameters.estimate",
-        hint='Remove them from parameters.estimate, add a set that sees them, or use preset = "full" (every '
-             "candidate, the prior bounding the redundant directions).")
 
 
 def default_selection(stack: RigStack) -> str:
