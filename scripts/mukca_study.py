@@ -11,7 +11,7 @@ the kinematics fixed. The calibrated URDF of every leave-one-out split is
 loaded in plain Pinocchio, and its ``ball_link`` positions are checked to give
 the same held-out figures.
 
-Usage: python scripts/mukca_study.py [--out docs] [--plot docs/img/mukca_sockets.png]
+Usage: python scripts/mukca_study.py [--plot docs/img/mukca_sockets.png] [--prior-scale setup] [--distance-sigma S]
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -140,9 +141,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", type=Path, default=None, help="Write every figure to this JSON file.")
     parser.add_argument("--plot", type=Path, default=None, help="Write the before/after figure (PNG).")
+    parser.add_argument("--prior-scale", choices=("evidence", "setup"), default=None,
+                        help="[prior] scale for the run (default: the setup's, i.e. evidence)")
     parser.add_argument("--distance-sigma", type=float, default=None,
                         help="measurement.distance_sigma [m] for the run (default: the setup's, i.e. sigma)")
     args = parser.parse_args()
+    if args.prior_scale is not None:
+        for name, options in MODELS.items():
+            MODELS[name] = replace(options, prior_scale=args.prior_scale)
     logging.disable(logging.WARNING)  # the shipped URDF references meshes that are not shipped
     folder = mukca_panda_dir()
     setup = folder / "mukca_panda.toml"

@@ -136,3 +136,34 @@ def test_unknown_elastic_joint_is_named():
     data = points.PointSet(rig.joint_names, ("bl",), np.zeros((1, len(rig.joints))), np.zeros((1, 1, 3)))
     with pytest.raises(SetupError, match="parameters.elasticity"):
         observe(rig, data)
+
+
+def test_rank_rule_sees_talos_directions_with_and_without_compliances():
+    """One cross-validation fold of TALOS's table contacts (16 postures, 48 rows): without elasticity two weakly
+    seen directions are refused; with 15 compliances the nuisance leaves the data a rank of 28 below the contact
+    tracker's 39, and the 11 directions not seen at all are returned (infinite std) instead of being dropped by a
+    reduced SVD, as they were when this fold passed the rule silently."""
+    import tempfile
+    from dataclasses import replace
+
+    from calib.analysis.gauge import unseen_directions
+    from calib.errors import IdentifiabilityError
+    from calib.measurements.figaroh import read_figaroh
+    from calib.measurements.kinds import read_data
+    from calib.runs.kinds import refuse_unseen
+
+    folder = Path(__file__).parent / "data" / "figaroh_talos"
+    rig = load_rig(folder / "talos_full_v2.urdf", folder / "talos_left.toml")
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "left.csv"
+        path.write_text(read_figaroh(folder / "left_train.csv").to_csv())
+        data = read_data(path, rig)
+    held = np.sort(np.random.default_rng(0).permutation(len(data))[0::5])
+    fold = data.subset(np.setdiff1d(np.arange(len(data)), held))
+    plain = unseen_directions(rig, fold)
+    assert len(plain) == 2 and all(np.isfinite(d.std) for d in plain) and plain[0].reference_rank == 39
+    with pytest.raises(IdentifiabilityError):
+        refuse_unseen(rig, fold)
+    elastic = replace(rig, setup=replace(rig.setup, elasticity=rig.joint_names))
+    blind = unseen_directions(elastic, fold)
+    assert len(blind) == 11 and all(np.isinf(d.std) for d in blind) and blind[0].rank == 28
