@@ -149,10 +149,27 @@ def test_analyze_shows_each_set_alone_and_all_together(files, tmp_path):
     assert r.exit_code == 2 and "--full" in r.output
 
 
-def test_a_one_set_command_refuses_several_sets(files):
-    """`calib show` (one set's scene) on a setup of two sets: exit 2 naming the sets, not the first set silently."""
-    r = invoke("show", "--setup", files / "fused.toml", "--html", files / "scene.html")
-    assert r.exit_code == 2 and "laser, tracker" in " ".join(r.output.split()) and not (files / "scene.html").exists()
+def test_show_draws_every_set(files, tmp_path):
+    """`calib show` on a setup of two sets: simulated poses of each, or their files with the results of a run of
+    both (each set's calibrated figure as the run's); --calibrated-urdf (one rig) exits 2 naming the sets."""
+    r = invoke("show", "--setup", files / "fused.toml", "--poses", 3, "--html", tmp_path / "sim.html")
+    assert r.exit_code == 0, r.output
+    lines = r.output.splitlines()
+    assert any(line.startswith("laser: ") for line in lines) and any(line.startswith("tracker: ") for line in lines)
+    assert (tmp_path / "sim.html").stat().st_size > 0
+    sets = ("--measurements", f"laser={files / 'laser_train.csv'}", "--measurements",
+            f"tracker={files / 'tracker_train.csv'}")
+    r = invoke("run", "--setup", files / "fused.toml", *sets, "--out", tmp_path / "out")
+    assert r.exit_code == 0, r.output
+    r = invoke("show", "--setup", files / "fused.toml", *sets, "--results", tmp_path / "out" / "results.json",
+               "--html", tmp_path / "fit.html")
+    assert r.exit_code == 0, r.output
+    doc = json.loads((tmp_path / "out" / "results.json").read_text())
+    rms = {(f["set"], f["model"]): f["rms_mm"] for f in doc["sets"]["tracker"]["figures"]}
+    assert f"tracker: calibrated model: RMS marker position error {rms[('calibration', 'calibrated')]:.3f} mm" in r.output
+    r = invoke("show", "--setup", files / "fused.toml", "--calibrated-urdf", tmp_path / "out" / "mybot_calibrated.urdf",
+               "--html", tmp_path / "urdf.html")
+    assert r.exit_code == 2 and "laser, tracker" in " ".join(r.output.split()) and not (tmp_path / "urdf.html").exists()
 
 
 def test_test_fraction_holds_out_poses_of_every_set(files, tmp_path):

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
+from typing import List, Optional
 
 import typer
 
@@ -16,8 +16,9 @@ def show(
     ctx: typer.Context,
     urdf: Optional[Path] = URDF_OPT,
     setup: Optional[Path] = SETUP_OPT,
-    measurements: Optional[Path] = typer.Option(None, "--measurements", help="Measurement CSV to show. Default: "
-                                                "simulate --poses poses with the paper's errors and noise."),
+    measurements: Optional[List[str]] = typer.Option(None, "--measurements", help="Measurement CSV to show (with "
+                                                     "several measurement sets, NAME=FILE once per set). Default: "
+                                                     "simulate --poses poses with the paper's errors and noise."),
     results: Optional[Path] = typer.Option(None, "--results", help="results.json of `calib run`: also show the "
                                            "calibrated model's spots (and draw the calibrated robot)."),
     calibrated_urdf: Optional[Path] = typer.Option(None, "--calibrated-urdf", help="A calibrated URDF, instead of "
@@ -54,13 +55,20 @@ def show(
     elif not serve:
         refuse(ctx, {"duration": "--duration"}, "to --html alone (add --serve to serve for that long)")
     urdf, setup = resolve_rig_paths(urdf, setup)
-    inputs = [p for p in (urdf, setup, measurements, results, calibrated_urdf, urdf.with_suffix(".toml"))
+    from calib.cli.sets import set_files, setup_set_names
+
+    names = setup_set_names(urdf, setup)
+    files = set_files(measurements, names, "--measurements", required=len(names) > 1 and bool(measurements))
+    inputs = [p for p in (urdf, setup, *files.values(), results, calibrated_urdf, urdf.with_suffix(".toml"))
               if p is not None]  # the last: the setup beside the URDF, read when --setup is not given
     if html is not None:
         check_writable(html, force=force, inputs=inputs)
     options = viz.SceneOptions(error_scale=error_scale, all_links=all_links)
-    rig, _ = load_calibration_rig(urdf, setup)  # preset auto: the base set, as calib run estimated it
-    scene = _scene(rig, measurements, results, calibrated_urdf, setup, options, poses, seed)
+    if len(names) > 1:  # several measurement sets: one scene of every set (calib.viz.scene.stack_scene)
+        scene = _sets_scene(urdf, setup, files, results, calibrated_urdf, options, poses, seed)
+    else:
+        rig, _ = load_calibration_rig(urdf, setup)  # preset auto: the base set, as calib run estimated it
+        scene = _scene(rig, files.get(names[0]), results, calibrated_urdf, setup, options, poses, seed)
     for line in viz.summary(scene):
         _say(line)
     if html is not None:
@@ -97,6 +105,39 @@ def _scene(rig, measurements, results, calibrated_urdf, setup, options, poses, s
     return viz.build_scene(cal_rig, data, dk, calibrated=calibrated, calibrated_urdf=urdf_text,
                            geometry_given=geometry, options=options,
                            simulated_seed=None if measurements is not None else seed)
+
+
+def _sets_scene(urdf, setup, files, results, calibrated_urdf, options, poses, seed):
+    """The scene of every measurement set of the setup: their files (``{set name: file}``) or simulated poses of
+    each, with the calibration of a ``results.json`` of several sets if given."""
+    # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
+    import numpy as np
+
+    from calib.errors import InputError
+    from calib.measurements.kinds import read_data
+    from calib.measurements.sets_simulation import simulate_sets
+    from calib.measurements.stack import SetsData, build_stack, stacked_urdf
+    from calib.model.rig import default_setup_path
+    from calib.model.setup_file import load_setup
+    from calib.model.urdf import load_robot
+    from calib.viz import show as viz
+
+    stack = build_stack(load_robot(urdf), load_setup(setup if setup is not None else default_setup_path(urdf)))
+    if calibrated_urdf is not None:
+        raise InputError(f"--calibrated-urdf gives one rig; this setup has {len(stack.names)} measurement sets "
+                         f"({', '.join(stack.names)}).", key="--calibrated-urdf",
+                         hint="Give --results results.json of `calib run` on these sets.")
+    if files:
+        data = SetsData({name: read_data(files[name], rig) for name, rig in stack.rigs.items()})
+    else:
+        data = simulate_sets(stack, poses, np.random.default_rng(seed), errors="paper").data
+    dk = urdf_text = geometry = None
+    if results is not None:
+        stack, dk = viz.results_calibration(results, stack)
+        geometry = viz.results_set_geometries(results, stack.names)
+        urdf_text = stacked_urdf(stack, dk)
+    return viz.build_scene(stack, data, dk, calibrated_urdf=urdf_text, geometry_given=geometry, options=options,
+                           simulated_seed=None if files else seed)
 
 
 def _simulated(rig, poses: int, seed: int):

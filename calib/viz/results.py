@@ -67,6 +67,28 @@ def _error_model(path: Path, rig: Rig) -> str:
     return model
 
 
+def results_set_geometries(path: str | Path, names: tuple[str, ...]) -> dict[str, KindGeometry]:
+    """``{set name: estimated geometry}`` of a ``results.json`` of several measurement sets (``sets.NAME.geometry``)
+    for the sets ``names`` that have one.
+
+    Raises:
+        InputError: the file cannot be read, or a set's ``geometry`` is malformed.
+    """
+    doc = _document(Path(path))
+    sets = doc.get("sets") if isinstance(doc, dict) else None
+    out = {}
+    for name in names:
+        entry = sets.get(name) if isinstance(sets, dict) else None
+        if not isinstance(entry, dict) or entry.get("geometry") is None:
+            continue
+        try:
+            out[name] = KindGeometry.from_dict(entry["geometry"])
+        except (KeyError, TypeError, ValueError, AttributeError) as e:
+            raise InputError(f"malformed 'sets.{name}.geometry': {e}.", path=path, key=f"sets.{name}.geometry",
+                             hint="Use the results.json that `calib run` wrote.") from None
+    return out
+
+
 def results_geometry(path: str | Path) -> KindGeometry | None:
     """The estimated nuisance geometry of a kind's ``results.json`` (key ``geometry``), or None without one.
 

@@ -130,7 +130,7 @@ def build_scene(rig: Rig | RigStack, measurements, dk: np.ndarray | None = None,
     options = options or SceneOptions()
     if isinstance(measurements, SetsData):
         return stack_scene(rig, measurements, dk, calibrated_urdf=calibrated_urdf, geometry_given=geometry_given,
-                           options=options)
+                           options=options, simulated_seed=simulated_seed)
     if dk is not None and calibrated is not None:
         raise InputError("give the calibration either as dk (results) or as a calibrated robot, not both.")
     if dk is not None and calibrated_urdf is None:
@@ -149,7 +149,8 @@ def build_scene(rig: Rig | RigStack, measurements, dk: np.ndarray | None = None,
 
 
 def stack_scene(stack: RigStack, data: SetsData, dk: np.ndarray | None = None, *, calibrated_urdf: str | None = None,
-                geometry_given: dict | None = None, options: SceneOptions | None = None) -> Scene:
+                geometry_given: dict | None = None, options: SceneOptions | None = None,
+                simulated_seed: int | None = None) -> Scene:
     """The scene of several measurement sets: each set's scene (:func:`build_scene` on its rig, its part of
     ``dk``), merged into the first set's scene frame.
 
@@ -164,12 +165,13 @@ def stack_scene(stack: RigStack, data: SetsData, dk: np.ndarray | None = None, *
         calibrated_urdf: With ``dk``: the calibrated URDF text of every set's chain.
         geometry_given: ``{set name: estimated geometry}``.
         options: Scene options.
+        simulated_seed: The seed, when ``data`` were simulated.
     """
     geometry_given = geometry_given or {}
     split = None if dk is None else stack.split(dk)
     scenes = {name: build_scene(stack.rigs[name], data.sets[name], None if split is None else split[name],
                                 calibrated_urdf=calibrated_urdf, geometry_given=geometry_given.get(name),
-                                options=options) for name in stack.names}
+                                options=options, simulated_seed=simulated_seed) for name in stack.names}
     return merged_scene(scenes)
 
 
@@ -201,7 +203,7 @@ def merged_scene(scenes: dict[str, Scene]) -> Scene:
                 {name: s.view.details for name, s in scenes.items()})
     kinds_ = " + ".join(dict.fromkeys(s.kind for s in scenes.values()))
     return Scene(kinds_, q, first.models, first.nominal_rig, view, ", ".join(s.source for s in scenes.values()),
-                 first.options, None)
+                 first.options, first.seed)
 
 
 ANIMATED = (Marker, Segments, Rings, Triads, Box)

@@ -39,7 +39,7 @@ import numpy as np
 from calib.files import atomic_write, check_writable
 from calib.model.rig import Rig
 from calib.viz.draw import draw
-from calib.viz.results import load_calibration, results_calibration, results_geometry
+from calib.viz.results import load_calibration, results_calibration, results_geometry, results_set_geometries
 from calib.viz.scene import Palette, Scene, SceneOptions, build_scene
 from calib.viz.server import MeshcatServer, SceneRecorder, ViewerError, static_html
 
@@ -185,5 +185,6 @@ def show_scene(scene: Scene, *, timeout: float = 30.0) -> Viewer:
 
 
 __all__ = ["show", "show_scene", "write_html", "scene_html", "record", "title", "summary", "Viewer", "Scene",
-           "SceneOptions", "Palette", "build_scene", "results_calibration", "results_geometry", "load_calibration",
+           "SceneOptions", "Palette", "build_scene", "results_calibration", "results_geometry",
+           "results_set_geometries", "load_calibration",
            "ViewerError"]
