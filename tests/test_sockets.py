@@ -18,7 +18,7 @@ from calib.cli import app
 from calib.errors import InputError, MeasurementFileError
 from calib.estimators import Prior
 from calib.estimators.problem import Problem
-from calib.measurements.kinds import read_data, sockets
+from calib.measurements.kinds import kind_of, read_data, sockets
 from calib.measurements.mukca import read_mukca
 from calib.model.bundled import mukca_panda_dir
 from calib.model.rig import load_rig
@@ -218,13 +218,15 @@ def test_bad_sockets_files(tmp_path, rig, rows, header, line, column):
     (('kind = "sockets"', 'kind = "socket"'), "measurement.kind"),
 ])
 def test_bad_sockets_setups(tmp_path, replace, key):
-    """An unknown point_link, a bad distance, sigma or key, an unknown kind: an InputError naming the key."""
+    """An unknown point_link, a bad distance, sigma or key, an unknown kind: an InputError naming the key (the
+    kind's name is the kinds' registry's to check, when the rig's kind is first asked)."""
     path = tmp_path / "bad.toml"
     path.write_text(SETUP.replace(*replace))
     with pytest.raises(InputError) as err:
         logging.disable(logging.WARNING)
         try:
             rig = load_rig(FOLDER / "mukca_panda.urdf", path)
+            kind_of(rig)  # what every command asks first: the kind's name and chain end
             sockets.options(rig)
         finally:
             logging.disable(logging.NOTSET)
