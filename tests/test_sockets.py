@@ -18,7 +18,7 @@ from calib.cli import app
 from calib.errors import InputError, MeasurementFileError
 from calib.estimators import Prior
 from calib.estimators.problem import Problem
-from calib.measurements.kinds import read_data, sockets
+from calib.measurements.kinds import kind_of, read_data, sockets
 from calib.measurements.mukca import read_mukca
 from calib.model.bundled import mukca_panda_dir
 from calib.model.rig import load_rig
@@ -218,13 +218,15 @@ def test_bad_sockets_files(tmp_path, rig, rows, header, line, column):
     (('kind = "sockets"', 'kind = "socket"'), "measurement.kind"),
 ])
 def test_bad_sockets_setups(tmp_path, replace, key):
-    """An unknown point_link, a bad distance, sigma or key, an unknown kind: an InputError naming the key."""
+    """An unknown point_link, a bad distance, sigma or key, an unknown kind: an InputError naming the key (the
+    kind's name is the kinds' registry's to check, when the rig's kind is first asked)."""
     path = tmp_path / "bad.toml"
     path.write_text(SETUP.replace(*replace))
     with pytest.raises(InputError) as err:
         logging.disable(logging.WARNING)
         try:
             rig = load_rig(FOLDER / "mukca_panda.urdf", path)
+            kind_of(rig)  # what every command asks first: the kind's name and chain end
             sockets.options(rig)
         finally:
             logging.disable(logging.NOTSET)
@@ -249,12 +251,13 @@ def test_spots_setup_still_parses_without_measurement_table():
 
 def test_normal_lm_matches_minpack(split):
     """The normal-equations LM of the run reaches MINPACK's minimum: same cost (1e-9) and held-out RMS (1e-8 m),
-    with the run's prior (the physical prior's marginal on the base set) weighed by the run's σ."""
+    with the run's prior (the physical prior's marginal on the base set, at the scale the run chose) weighed by the
+    run's σ."""
     from calib.analysis.gauge import base_prior
     from calib.estimators import calibrate
 
     cal, held = split
-    prior = base_prior(cal.selection)
+    prior = base_prior(cal.selection).scaled(cal.prior_scale.value)
     train = read_mukca(FOLDER / "panda_3")
     train = train.of_placements([p for p in train.placements if p != "backcenter"])
     minpack = calibrate(cal.rig, train, "lm", sigma=cal.sigma, prior=prior)
