@@ -81,6 +81,7 @@ def test_mukca_sigma_is_estimated_and_reported(mukca):
     full = observation.evaluate(chosen.result.dk, chosen.result.nuisance_estimate)[0]
     gamma = chosen.prior_scale.effective_parameters
     assert chosen.sigma == pytest.approx(np.sqrt(full @ full / (rows - 3 * 10 - gamma)), rel=0.02)
+    assert chosen.sigma_estimate.dof == round(rows - 3 * 10 - gamma)
     fixed = fit(rig, train, KindRunOptions(fixed_sigma=True))
     assert fixed.sigma == 2e-4 and fixed.sigma_estimate.source == "setup"
 

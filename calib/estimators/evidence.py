@@ -111,12 +111,14 @@ class PriorScale:
         rule: ``"setup"`` (``λ = 1``) or ``"evidence"`` (maximum of the marginal likelihood, this module).
         effective_parameters: γ, the robot directions the data determine at that prior (NaN for ``"setup"``).
         fits: Fits made to choose it (after the first, at ``λ = 1``).
+        dof: σ's degrees of freedom by the evidence: data rows less the nuisance's rank and γ (NaN for ``"setup"``).
     """
 
     value: float = 1.0
     rule: str = "setup"
     effective_parameters: float = math.nan
     fits: int = 0
+    dof: float = math.nan
 
 
 SCALE_RTOL = 0.01
@@ -168,7 +170,7 @@ def evidence_refit(problem: Problem, prior: Prior, result: CalibrationResult,
         fits += 1
         if sigma_rule is not None:
             sigma = max(sigma_rule(result), floor)
-    return result, sigma, PriorScale(scale, "evidence", gamma, fits)
+    return result, sigma, PriorScale(scale, "evidence", gamma, fits, terms.n - gamma)
 
 
 __all__ = ["EvidenceTerms", "evidence_terms", "SCALE_BOUNDS", "PriorScale", "evidence_refit"]

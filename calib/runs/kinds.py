@@ -140,7 +140,8 @@ class SigmaEstimate:
             ``"given"`` (an explicit option) or ``"setup (no degrees of freedom)"``.
         setup: The setup's σ, the instrument's noise and the start of the iteration [m].
         iterations: Values of σ used: fits made (a robust loss), or σ updates within the one fit plus one.
-        dof: Degrees of freedom of the residuals: data rows minus the rank of ``[dk; nuisance]``.
+        dof: Degrees of freedom of the residuals: data rows minus the rank of ``[dk; nuisance]`` (source
+            ``"evidence"``: data rows minus the nuisance's rank and γ, rounded).
     """
 
     value: float
@@ -524,8 +525,9 @@ def scaled_by_evidence(cal: KindCalibration, data, observation, prior: Prior, op
                                           None if joint else rule)
     source = cal.sigma_estimate.source if fixed else ("floor" if sigma <= SIGMA_FLOOR * setup_sigma * (1 + 1e-9)
                                                       else ("evidence" if joint else "estimated"))
+    dof = int(round(scale.dof)) if joint else cal.sigma_estimate.dof  # the evidence's: rows - nuisance - γ
     estimate = replace(cal.sigma_estimate, value=float(sigma), source=source,
-                       iterations=cal.sigma_estimate.iterations + scale.fits)
+                       iterations=cal.sigma_estimate.iterations + scale.fits, dof=dof)
     return replace(cal, result=result, sigma=float(sigma), sigma_estimate=estimate, prior_scale=scale)
 
 
