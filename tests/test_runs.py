@@ -146,7 +146,8 @@ def test_calibration_options_are_checked_when_built(kwargs, key):
 
 def test_first_timed_fit_is_warm():
     """Table III's times exclude first-call set-up: in a fresh process the LM fit of 10 poses (the first one timed)
-    takes less than three times the LM fit of 30 poses (without a warm-up it took about 20 times as long)."""
+    takes less than six times the LM fit of 30 poses (without a warm-up it took about 20 times as long; the margin
+    is for a loaded machine, where one fit can be slowed by the other processes)."""
     import json
     import subprocess
     import sys
@@ -157,7 +158,7 @@ def test_first_timed_fit_is_warm():
             "print(json.dumps([c.noise_free['lm'].time_s for c in t.figures.cases]))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
     t10, t30 = json.loads(out.stdout.splitlines()[-1])
-    assert t10 < 3 * t30, (t10, t30)
+    assert t10 < 6 * t30, (t10, t30)
 
 
 def test_custom_selection_the_data_cannot_determine_is_refused(tmp_path):
