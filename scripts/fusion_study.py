@@ -3,8 +3,8 @@
 Each trial draws one truth (every one of the paper's 34 errors uniform within 10 mm / 1 deg), 20 poses whose
 three beams hit the screen (spots with the paper's uniform ±2 mm noise) and 20 OTHER poses at which a tracker
 sees a marker on the laser module (0.1 mm Gaussian noise per coordinate; the tracker's pose and the marker's
-offset unknown). It calibrates the spots alone (:func:`calib.runs.kinds.fit`) and both sets together
-(:func:`calib.runs.sets.fit_sets`, each set's σ estimated from its residuals), and measures how far the
+offset unknown). It calibrates the spots alone (:func:`calib.runs.fit.fit`) and both sets together
+(:func:`calib.runs.fit.fit_stack`: the same fit, each set's σ and the prior's scale from the data), and measures how far the
 calibrated laser frames are from the true ones by plain forward kinematics at 40 fresh poses
 (:func:`calib.analysis.frame_error.frame_error`), beside the Cramér-Rao prediction of that error from the
 fit's covariance (:func:`calib.analysis.frame_error.predicted_frame_error`).
@@ -33,8 +33,7 @@ from calib.model.bundled import mybot_urdf  # noqa: E402
 from calib.model.setup_file import parse_setup_text  # noqa: E402
 from calib.model.transforms import xyz_rpy_matrix  # noqa: E402
 from calib.model.urdf import load_robot  # noqa: E402
-from calib.runs.kinds import fit  # noqa: E402
-from calib.runs.sets import fit_sets  # noqa: E402
+from calib.runs.fit import fit, fit_stack  # noqa: E402
 
 SETUP = """
 [module]
@@ -89,7 +88,7 @@ def trial(stack, fresh: np.ndarray, seed: int, n_poses: int = 20) -> Trial:
     spots = simulate(rig, n_poses, rng, errors=true["laser"]).measurements
     q = sample_poses(rig, n_poses, rng)  # other poses: the tracker sees the module wherever the arm is
     marker = points.simulate(tracker, q, true["tracker"], TRACKER, OFFSET, rng, sigma=TRACKER_SIGMA)
-    cal = fit_sets(stack, SetsData({"laser": spots, "tracker": marker}))
+    cal = fit_stack(stack, SetsData({"laser": spots, "tracker": marker}))
     laser = cal.set_result("laser")
     p = len(laser.parameters)
     one = fit(rig, spots)

@@ -153,13 +153,17 @@ def test_spots_and_tracker_share_no_gauge(stack):
 
 
 def test_noise_free_two_sets_fit_exactly(stack):
-    """Noise-free spots and tracker data: the fused fit reproduces the true frames at fresh poses to 1e-9 m."""
+    """Noise-free spots and tracker data: the fused fit reproduces the true frames at fresh poses to 1e-9 m at the
+    setup's prior (σ at its floor: the prior weighs 1e-6 of its weight), and to 1e-8 m with the prior's scale from
+    the data (the default: λ ≈ 0.6, a pull three times the setup prior's, 1.7e-9 m measured)."""
     from calib.analysis.frame_error import frame_error
+    from calib.runs.kinds import KindRunOptions
     from calib.runs.run import calibrate
 
     rng = np.random.default_rng(1)
     dk, data = two_set_data(stack, 20, rng)
-    run = calibrate(stack, data)
+    default = calibrate(stack, data).calibration
+    run = calibrate(stack, data, KindRunOptions(prior_scale="setup"))
     cal = run.calibration
     assert cal.converged and {s.source for s in cal.sigmas.values()} == {"floor"}
     fresh = sample_poses(stack.rigs["laser"], 30, np.random.default_rng(9))
@@ -167,6 +171,10 @@ def test_noise_free_two_sets_fit_exactly(stack):
     rig = stack.rigs["laser"]
     dk_est = np.array([estimate.get(n, 0.0) for n in rig.parameters.names])
     assert frame_error(rig, fresh, dk_est, stack.split(dk)["laser"]) < 1e-9
+    estimate = dict(zip(default.rig.parameters.names, default.result.dk))
+    assert default.prior_scale.rule == "evidence" and {s.source for s in default.sigmas.values()} == {"floor"}
+    assert frame_error(rig, fresh, np.array([estimate.get(n, 0.0) for n in rig.parameters.names]),
+                       stack.split(dk)["laser"]) < 1e-8
     nu = dict(zip(cal.observation.nuisance.names, cal.result.nuisance_estimate))
     np.testing.assert_allclose([nu[f"tracker.marker.m1.{a}"] for a in "xyz"], OFFSET[0], atol=1e-9)
     rows = {(r.set, r.model): r.figures["rms_mm"] for r in run.sets["tracker"].figures}
@@ -175,18 +183,17 @@ def test_noise_free_two_sets_fit_exactly(stack):
 
 def test_each_set_gets_its_own_sigma(stack):
     """Variance components: with 1 mm spots and 0.05 mm tracker noise, each set's σ comes from its own residuals."""
-    from calib.runs.kinds import KindRunOptions
-    from calib.runs.sets import fit_sets
+    from calib.runs.fit import KindRunOptions, fit_stack
 
     rng = np.random.default_rng(5)
     _, data = two_set_data(stack, 40, rng, 0.001, 0.00005)
-    cal = fit_sets(stack, data)
-    assert cal.sigmas["laser"].source == cal.sigmas["tracker"].source == "estimated"
+    cal = fit_stack(stack, data)
+    assert cal.sigmas["laser"].source == cal.sigmas["tracker"].source == "evidence"
     assert cal.sigmas["laser"].value == pytest.approx(0.001, rel=0.2)
     assert cal.sigmas["tracker"].value == pytest.approx(0.00005, rel=0.25)
     dof = sum(s.dof for s in cal.sigmas.values())
     assert data_rows(data) - len(cal.result.estimate) - 2 <= dof <= data_rows(data) - cal.selection.rank
-    fixed = fit_sets(stack, data, KindRunOptions(fixed_sigma=True))
+    fixed = fit_stack(stack, data, KindRunOptions(fixed_sigma=True))
     assert {n: s.value for n, s in fixed.sigmas.items()} == {"laser": pytest.approx(0.002 / np.sqrt(3)),
                                                              "tracker": 0.0001}
     assert {s.source for s in fixed.sigmas.values()} == {"setup"}
@@ -225,7 +232,7 @@ def test_a_custom_selection_the_sets_cannot_determine_is_refused_before_the_fit(
     """Two tracker sets and a custom selection with the last joint's rotation (a marker's offset repeats it):
     refused with the parameter named, before any fit."""
     from calib.errors import IdentifiabilityError
-    from calib.runs.sets import fit_sets
+    from calib.runs.fit import fit_stack
 
     text = ('[parameters]\npreset = "custom"\nestimate = ["j2.x", "j3.x", "j7.theta", "lm.x"]\n'
             '[measurement.a]\nkind = "points"\nmarkers = { m1 = "laser_module" }\n'
@@ -236,5 +243,5 @@ def test_a_custom_selection_the_sets_cannot_determine_is_refused_before_the_fit(
     data = SetsData({name: points.simulate(rig, qi, np.zeros(len(rig.parameters)), TRACKER, OFFSET, rng)
                      for (name, rig), qi in zip(stack.rigs.items(), q)})
     with pytest.raises(IdentifiabilityError) as e:
-        fit_sets(stack, data)
+        fit_stack(stack, data)
     assert e.value.key == "parameters.estimate" and ("lm.x" in str(e.value) or "j7.theta" in str(e.value))

@@ -20,7 +20,7 @@ from calib.measurements.stack import SetsData, build_stack
 from calib.model.bundled import example_robot_data_dir
 from calib.model.setup_file import load_setup
 from calib.model.urdf import load_robot
-from calib.runs import sets
+from calib.runs import fit as sets
 
 Z1 = example_robot_data_dir() / "z1_description/urdf/z1.urdf"
 TOUCH = """kind = "plane"
@@ -72,8 +72,8 @@ def test_two_horizontal_planes_leave_the_scale_unseen(tmp_path):
     assert unseen[0].std > 0.030 and unseen[0].rank == unseen[0].reference_rank - 1
 
 
-def test_fit_sets_refuses_before_the_fit(tmp_path, monkeypatch):
-    """fit_sets raises IdentifiabilityError naming the sets, the direction and the fixes; no estimator runs."""
+def test_fit_stack_refuses_before_the_fit(tmp_path, monkeypatch):
+    """fit_stack raises IdentifiabilityError naming the sets, the direction and the fixes; no estimator runs."""
     stack, data, _ = _case(tmp_path, TWO_PLANES)
 
     def no_fit(*args, **kwargs):
@@ -81,7 +81,7 @@ def test_fit_sets_refuses_before_the_fit(tmp_path, monkeypatch):
 
     monkeypatch.setattr(sets, "_solve", no_fit)
     with pytest.raises(IdentifiabilityError) as error:
-        sets.fit_sets(stack, data)
+        sets.fit_stack(stack, data)
     text = str(error.value) + " " + (error.value.hint or "")
     assert "sets (table, shelf) together cannot see 1 direction" in text and "joint3.x" in text
     assert "measurement.table.planes" in text and "measurement.shelf.planes" in text and "second kind" in text
@@ -95,7 +95,7 @@ def test_a_tracker_set_sees_the_scale(tmp_path):
     stack, data, _ = _case(tmp_path, TABLE_AND_TRACKER)
     assert len(unseen_directions(stack.rigs["table"], data.sets["table"])) == 1
     assert unseen_directions(stack, data) == ()
-    cal = sets.fit_sets(stack, data)
+    cal = sets.fit_stack(stack, data)
     assert cal.converged
 
 
@@ -138,7 +138,7 @@ def test_a_known_table_sees_the_base_and_ends_the_gauge(tmp_path):
     assert gauge_names(unknown.rigs["table"]) and gauge_names(unknown) == gauge_names(unknown.rigs["table"])
     stack, data, _ = _case(tmp_path, KNOWN_TABLE_AND_TRACKER)
     assert gauge_names(stack.rigs["table"]) == () and gauge_names(stack) == ()
-    cal = sets.fit_sets(stack, data)
+    cal = sets.fit_stack(stack, data)
     residuals = cal.observation.set_residuals(cal.result.dk, cal.result.nuisance_estimate)
     assert cal.converged
     assert np.sqrt(np.mean(residuals["table"] ** 2)) < 2.5e-4  # 0.1 mm noise; several mm with the base held fixed

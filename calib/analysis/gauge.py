@@ -361,11 +361,12 @@ class _MeasuredSet:
 
 
 def _measured_sets(rig: Rig | RigStack, data, observation) -> tuple[_MeasuredSet, ...]:
-    """The sets of ``data``: the stack's (rows whitened by each σ) or the one set of a rig (rows in metres)."""
+    """The sets of ``data``: the stack's (rows weighed by each set's ``weights``) or the one set of a rig (rows in
+    metres)."""
     if isinstance(rig, RigStack):
         return tuple(_MeasuredSet(rig.rigs[name], data.sets[name], observation.observations[name],
                                   observation.rows[name], observation.columns[name], observation.sigmas[name],
-                                  observation.sigmas[name]) for name in rig.names)
+                                  1.0 / observation.weights[name]) for name in rig.names)
     return (_MeasuredSet(rig, data, observation, slice(0, observation.n_data), np.arange(len(rig.parameters)),
                          float(observation.sigma), 1.0),)
 

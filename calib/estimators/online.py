@@ -193,10 +193,14 @@ def online_ekf_rows(problem: Problem, prior: Prior | None, sigma: float, options
     x[:p] = prior.mean
     obs = problem.observation
     n = len(problem.data)
-    per_pose = obs.data_residual(np.zeros(obs.n_data)).size // n
-    groups = [np.arange(i * per_pose, (i + 1) * per_pose) for i in range(n)]
-    if obs.n_data > n * per_pose:
-        groups.append(np.arange(n * per_pose, obs.n_data))
+    own = getattr(obs, "pose_groups", None)  # several sets: each set's poses in turn
+    if own is not None:
+        groups = own()
+    else:
+        per_pose = obs.data_residual(np.zeros(obs.n_data)).size // n
+        groups = [np.arange(i * per_pose, (i + 1) * per_pose) for i in range(n)]
+        if obs.n_data > n * per_pose:
+            groups.append(np.arange(n * per_pose, obs.n_data))
     history, P0, start_x = [], P.copy(), x.copy()
     for rows in groups:
         x_prior = x.copy()

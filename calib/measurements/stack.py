@@ -22,7 +22,7 @@ import numpy as np
 
 from calib.errors import SetupError
 from calib.measurements.kinds import observe as observe_kind
-from calib.measurements.kinds.base import Nuisance, residual_of
+from calib.measurements.kinds.base import Nuisance, residual_of, scaled_normal_equations
 from calib.model.chain import Origin
 from calib.model.parameters import ParameterSet, from_names
 from calib.model.rig import Rig, build_rig
@@ -118,9 +118,11 @@ class RigStack:
         chosen = tuple(n for n in self.parameters.names if n in own)
         return RigStack(self.setup, rigs, self.parameter_set("custom", chosen), self.origins, self.preset)
 
-    def observe(self, data: "SetsData", sigmas: dict[str, float] | None = None) -> "StackedObservation":
-        """The stacked observation of ``data`` (one data set per set)."""
-        return StackedObservation(self, data, sigmas)
+    def observe(self, data: "SetsData", sigmas: dict[str, float] | None = None,
+                reference: float | None = None) -> "StackedObservation":
+        """The stacked observation of ``data`` (one data set per set), its rows in units of ``reference`` [m]
+        (None: whitened)."""
+        return StackedObservation(self, data, sigmas, reference=reference)
 
 
 def _union_order(origins: tuple[Origin, ...]) -> tuple[str, ...]:
@@ -208,47 +210,54 @@ class SetsData:
 class StackedObservation:
     """The observations of several sets as one, over ``x = [dk; nu_1; nu_2; ...]``.
 
-    Rows are each set's residual rows in the setup's order, divided by that set's σ (whitened: each row's
-    noise is 1); the robot columns of each set are scattered into ``dk`` by name, its nuisance columns are
-    its own block. ``sigma`` is therefore 1.
+    Rows are each set's residual rows in the setup's order, multiplied by ``sigma / σ_s`` (``σ_s`` that set's σ):
+    each row's noise is then ``sigma``, the reference. The default reference is 1 (whitened rows); a fit takes its
+    first set's σ, so that a stack of one set has the set's own rows, in metres, bit for bit. The robot columns
+    of each set are scattered into ``dk`` by name, its nuisance columns are its own block (named ``<set>.<name>``
+    when there are several sets, the set's own names for one).
 
     Args:
         stack: The rigs and the union selection.
         data: One data set per set.
         sigmas: ``{set name: σ per residual coordinate}`` [m] weighing each block; None = each set's setup σ.
         observations: The sets' observations when already built (they keep their caches).
+        reference: The noise σ of the weighted rows [m]; None = 1 (whitened).
     """
 
-    sigma = 1.0
-
     def __init__(self, stack: RigStack, data: SetsData, sigmas: dict[str, float] | None = None,
-                 observations: dict | None = None) -> None:
+                 observations: dict | None = None, reference: float | None = None) -> None:
         if tuple(data.sets) != stack.names:
             raise ValueError(f"data sets {tuple(data.sets)} do not match the setup's sets {stack.names}")
         self.rig, self.data = stack, data
         self.observations = observations or {name: observe_kind(rig, data.sets[name]) for name, rig in stack.rigs.items()}
         self.sigmas = {name: float(o.sigma) for name, o in self.observations.items()} if sigmas is None else \
             {name: float(sigmas[name]) for name in stack.names}
+        self.sigma = 1.0 if reference is None else float(reference)
+        self.weights = {name: self.sigma / s for name, s in self.sigmas.items()}
+        """``{set name: sigma / σ_s}``: the factor of each set's rows (exactly 1 for a set whose σ is the reference)."""
         self.columns = {name: stack.columns(name) for name in stack.names}
         rows, slices, names, units, initial, groups = 0, {}, [], [], [], {}
         self.rows: dict[str, slice] = {}
         for name, o in self.observations.items():
+            prefix = f"{name}." if len(self.observations) > 1 else ""
             self.rows[name] = slice(rows, rows + o.n_data)
             rows += o.n_data
             k0 = len(names)
             slices[name] = slice(k0, k0 + len(o.nuisance))
-            names += [f"{name}.{n}" for n in o.nuisance.names]
+            names += [f"{prefix}{n}" for n in o.nuisance.names]
             units += list(o.nuisance.units)
             initial.append(np.asarray(o.nuisance.initial, dtype=float))
-            groups.update({f"{name}.{g}": (k0 + a, k0 + b) for g, (a, b) in o.nuisance.groups.items()})
+            groups.update({f"{prefix}{g}": (k0 + a, k0 + b) for g, (a, b) in o.nuisance.groups.items()})
         self.nuisance_slices = slices
         self.nuisance = Nuisance(tuple(names), tuple(units), np.concatenate(initial) if initial else np.zeros(0),
                                  groups)
         self.n_data = rows
 
-    def with_sigmas(self, sigmas: dict[str, float]) -> "StackedObservation":
-        """The same observation (the sets' observations and caches) weighed with other σ [m]."""
-        return StackedObservation(self.rig, self.data, sigmas, self.observations)
+    def with_sigmas(self, sigmas: dict[str, float], reference: float | None = None) -> "StackedObservation":
+        """The same observation (the sets' observations and caches) weighed with other σ [m], its rows in units of
+        ``reference`` [m] (None: the same reference as this one)."""
+        return StackedObservation(self.rig, self.data, sigmas, self.observations,
+                                  self.sigma if reference is None else reference)
 
     def split(self, dk: np.ndarray, nu: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         """``{set name: (its dk, its nu)}`` of the stacked unknowns."""
@@ -256,18 +265,58 @@ class StackedObservation:
         return {name: (dk[self.columns[name]], nu[self.nuisance_slices[name]]) for name in self.rig.names}
 
     def evaluate(self, dk: np.ndarray, nu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Whitened ``e`` (n_data,) and ``J`` (n_data, p + k) at ``(dk, nu)``."""
+        """Weighted ``e`` (n_data,) and ``J`` (n_data, p + k) at ``(dk, nu)``."""
         p = len(dk)
         e = np.zeros(self.n_data)
         J = np.zeros((self.n_data, p + len(self.nuisance)))
         for name, (dk_s, nu_s) in self.split(dk, nu).items():
             e_s, J_s = self.observations[name].evaluate(dk_s, nu_s)
-            w, rows, cols = 1.0 / self.sigmas[name], self.rows[name], self.columns[name]
+            w, rows, cols = self.weights[name], self.rows[name], self.columns[name]
             e[rows] = w * e_s[: rows.stop - rows.start]
             J[rows, cols] = w * J_s[: rows.stop - rows.start, : len(cols)]
             J[rows, p + self.nuisance_slices[name].start: p + self.nuisance_slices[name].stop] = \
                 w * J_s[: rows.stop - rows.start, len(cols):]
         return e, J
+
+    def set_normal_equations(self, dk: np.ndarray, nu: np.ndarray, scale: np.ndarray
+                             ) -> dict[str, tuple[float, np.ndarray, np.ndarray]]:
+        """``{set name: (cost, H, g)}``: each set's weighted rows' ``e·e``, ``AᵀA`` and ``Aᵀe`` of the column-scaled
+        ``A = J · diag(scale)`` (p + k,), in the stacked layout (zero off the set's columns), from the set's own
+        :func:`~calib.measurements.kinds.base.scaled_normal_equations` (its structure kept: sockets, ...)."""
+        p, size = len(dk), len(scale)
+        out = {}
+        for name, (dk_s, nu_s) in self.split(dk, nu).items():
+            k = self.nuisance_slices[name]
+            idx = np.concatenate([self.columns[name], p + np.arange(k.start, k.stop)])
+            cost, H_s, g_s = scaled_normal_equations(self.observations[name], dk_s, nu_s, scale[idx])
+            w2 = self.weights[name] ** 2
+            H, g = np.zeros((size, size)), np.zeros(size)
+            H[np.ix_(idx, idx)] = w2 * H_s
+            g[idx] = w2 * g_s
+            out[name] = (w2 * cost, H, g)
+        return out
+
+    def scaled_normal_equations(self, dk: np.ndarray, nu: np.ndarray, scale: np.ndarray
+                                ) -> tuple[float, np.ndarray, np.ndarray]:
+        """The cost, ``H`` and ``g`` of every set's weighted rows (:meth:`set_normal_equations`, summed)."""
+        blocks = list(self.set_normal_equations(dk, nu, scale).values())
+        cost, H, g = blocks[0]
+        for c, H_s, g_s in blocks[1:]:
+            cost, H, g = cost + c, H + H_s, g + g_s
+        return cost, H, g
+
+    def pose_groups(self) -> list[np.ndarray]:
+        """The stacked rows of each pose, set after set, then each set's rows that belong to no single pose (a
+        sockets placement's distances): the updates of a one-pass filter
+        (:func:`calib.estimators.online.online_ekf_rows`)."""
+        poses, rest = [], []
+        for name, o in self.observations.items():
+            start, n = self.rows[name].start, len(self.data.sets[name])
+            per_pose = o.data_residual(np.zeros(o.n_data)).size // n
+            poses += [start + np.arange(i * per_pose, (i + 1) * per_pose) for i in range(n)]
+            if o.n_data > n * per_pose:
+                rest.append(start + np.arange(n * per_pose, o.n_data))
+        return poses + rest
 
     def set_residuals(self, dk: np.ndarray, nu: np.ndarray) -> dict[str, np.ndarray]:
         """``{set name: its residual rows}`` in metres (not whitened) at ``(dk, nu)``."""
@@ -277,13 +326,19 @@ class StackedObservation:
         return out
 
     def residual(self, dk: np.ndarray, nu: np.ndarray) -> np.ndarray:
-        """(n_data,) whitened ``e`` alone."""
+        """(n_data,) weighted ``e`` alone."""
         parts = self.set_residuals(dk, nu)
-        return np.concatenate([parts[name] / self.sigmas[name] for name in self.rig.names])
+        return np.concatenate([self.weights[name] * parts[name] for name in self.rig.names])
 
     def data_residual(self, e: np.ndarray) -> np.ndarray:
-        """(n_data,) the whitened measurement rows (:meth:`set_residuals` gives each set's in its units)."""
+        """(n_data,) the weighted measurement rows (:meth:`set_data_residuals` gives each set's in its units)."""
         return np.asarray(e[: self.n_data])
+
+    def set_data_residuals(self, e: np.ndarray) -> dict[str, np.ndarray]:
+        """``{set name: its measurement residual in metres, in its kind's shape}`` of stacked weighted rows ``e``
+        (the set's ``data_residual``: (n, L, 2) for spots; a sockets set without its distance rows)."""
+        e = np.asarray(e, dtype=float)
+        return {name: o.data_residual(e[self.rows[name]] / self.weights[name]) for name, o in self.observations.items()}
 
     def fit_nuisance(self, dk: np.ndarray) -> np.ndarray:
         """(k,) each set's nuisance fitted to its data for fixed robot errors ``dk`` (the sets' nuisance are

@@ -279,6 +279,7 @@ def report_intro(run: Run) -> list[str]:
              + (", the prior holds the rest" if count["rank"] < count["estimated"] else "") + " (docs/running.md)."
              + _not_seen(run.calibration.blind),
              *(_sigma_line(s, run.several) for s in run.sets.values()),
+             *[t for t in (_prior_scale_text(run),) if t],
              f"`scene.html` shows the first {SCENE_POSES} calibration poses{' of each set' if run.several else ''} "
              "in 3-D (meshcat, no server needed) with the calibrated kinematics (docs/visualization.md)."]
     held = any(s.testing is not None or any(f.set.startswith("testing") for f in s.figures)
@@ -311,31 +312,30 @@ def _held_out_source(s, options) -> str:
 def _sigma_line(s, several: bool = False) -> str:
     """One sentence: the σ a set used, and how it was obtained."""
     est = s.calibration.sigma_estimate
-    own = "the set's own residuals over its redundancy" if several else "the training residuals"
-    how = {"estimated": f"estimated from {own}, iterated with the fit",
+    how = {"estimated": "estimated from the set's own residuals over its redundancy, iterated with the fit",
            "floor": "the estimate's floor, 1e-3 of the setup's: the data are fitted exactly",
-           "evidence": "chosen with the prior's scale by the evidence",
-           "setup": "the setup's, kept fixed", "given": "given, kept fixed"}
+           "evidence": "estimated from the set's own residuals over its redundancy, with the prior's scale",
+           "setup": "the setup's, kept fixed", "given": "given, kept fixed",
+           "setup (online EKF)": "the setup's, kept: the online EKF passes once over the poses"}
     text = how.get(est.source, est.source) if est is not None else "the setup's"
     setup = f"; the setup's {est.setup * 1e3:.4g} mm" if est is not None and est.source != "setup" else ""
-    if several:
-        return (f"Set `{s.name}`: σ = {s.calibration.sigma * 1e3:.4g} mm per coordinate ({text}{setup}): it weighs "
-                "the set's rows against the other sets' and the prior, sets its outlier threshold and scales its "
-                "predictions.")
-    return (f"σ = {s.calibration.sigma * 1e3:.4g} mm per coordinate ({text}{setup}): it weighs the prior on the "
-            "physical errors against the data, sets the outlier threshold and scales the uncertainties and the "
-            "predictions." + _prior_scale_text(s))
+    dof = f", redundancy {est.dof}" if est is not None else ""
+    who = f"Set `{s.name}`: σ" if several else "σ"
+    return (f"{who} = {s.calibration.sigma * 1e3:.4g} mm per coordinate ({text}{setup}{dof}): it weighs the set's "
+            "rows against the prior on the physical errors" + (" and the other sets'" if several else "")
+            + ", sets its outlier threshold and scales the uncertainties and the predictions.")
 
 
-def _prior_scale_text(s) -> str:
-    """One sentence on a prior scale chosen from the data (empty for the setup's own, or without a prior)."""
-    scale = s.calibration.prior_scale
-    if scale.rule == "setup":
+def _prior_scale_text(run: Run) -> str:
+    """One sentence on the prior's scale λ (the setup's as given, or chosen from the data; empty without a prior)."""
+    if not run.options.use_prior:
         return ""
-    prior = s.rig.setup.prior
-    return (f" The prior's scale was chosen from the data (the evidence): {scale.value:.3g} times the setup's, "
-            f"{scale.value * prior.length_sigma * 1e3:.3g} mm and {math.degrees(scale.value * prior.angle_sigma):.3g} "
-            f"deg per physical error; the data determine {scale.effective_parameters:.1f} robot directions.")
+    scale, prior = run.calibration.prior_scale, run.stack.setup.prior
+    size = (f"{scale.value * prior.length_sigma * 1e3:.3g} mm and {math.degrees(scale.value * prior.angle_sigma):.3g} "
+            f"deg per physical error; the data determine {scale.effective_parameters:.1f} robot directions")
+    if scale.rule == "setup":
+        return f"The prior is the setup's as given (λ = 1): {size}."
+    return f"The prior's scale was chosen from the data (the evidence): λ = {scale.value:.3g} times the setup's, {size}."
 
 
 # ------------------------------------------------------------------ writing

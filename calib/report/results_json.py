@@ -16,11 +16,10 @@ from typing import Mapping
 import numpy as np
 
 from calib.analysis.auto_selection import BaseSelection
-from calib.estimators.evidence import PriorScale
 from calib.model.rig import Rig
-from calib.runs.kinds import PlacementRow, SigmaEstimate
+from calib.runs.fit import SigmaEstimate, default_selection
+from calib.runs.kinds import PlacementRow
 from calib.runs.run import Run, SetRun
-from calib.runs.sets import default_selection
 from calib.runs.study import StudyRun
 from calib.study.figures import StudyCase, StudyFigures
 
@@ -158,7 +157,7 @@ def _outliers_json(s: SetRun) -> dict:
             "rejected_lines": list(s.rejected_lines)}
 
 
-def set_entry(s: SetRun, several: bool = False) -> dict:
+def set_entry(s: SetRun) -> dict:
     """One measurement set of the run: its kind, files, poses, σ (value and how obtained), figures, placements,
     split, outliers and geometry.
 
@@ -169,7 +168,7 @@ def set_entry(s: SetRun, several: bool = False) -> dict:
     return {"kind": s.kind, "poses": len(data), "test_poses": len(test) if test is not None else 0,
             "measurements": str(data.source) if data.source else None,
             "test_measurements": str(test.source) if test is not None and test.source else None,
-            "sigma": sigma_entry(s.calibration.sigma_estimate, several),
+            "sigma": sigma_entry(s.calibration.sigma_estimate),
             "figures": [{"set": f.set, "model": f.model, "poses": f.poses, **f.figures} for f in s.figures],
             "placements": {k: [_placement_json(row) for row in f] for k, f in s.placements.items()},
             "split": _split_json(s), "outliers": _outliers_json(s), "geometry": s.geometry.as_dict()}
@@ -200,7 +199,7 @@ def calibration_results(run: Run) -> dict:
         "converged": r.converged, "stop_reason": r.stop_reason, "message": r.message,
         "estimate_is_last_good": not r.converged or not r.best_estimate_is_last,
         "iterations": r.iterations, "wall_time_s": r.wall_time,
-        **({"sigma_m": cal.sigma, "split": _split_json(one)} if one is not None else {}),
+        **({"sigma_m": one.calibration.sigma, "split": _split_json(one)} if one is not None else {}),
         **selection_entry(run.base, run.auto_selection),
         "units": {"distances": "mm", "parameters": "m, rad", "nuisance": "m, rad", "sigma": "m"},
         "parameter_count": count,
@@ -209,7 +208,7 @@ def calibration_results(run: Run) -> dict:
                   "rank_without_gauge": cal.selection.rank, "rank_total": cal.selection.total_rank,
                   "dropped": [d.describe() for d in cal.selection.null]},
         "not_seen": [{"direction": d.describe(), "terms": [[n, c] for n, c in d.terms]} for d in cal.blind],
-        "sets": {name: set_entry(s, run.several) for name, s in run.sets.items()},
+        "sets": {name: set_entry(s) for name, s in run.sets.items()},
         **({"outliers": _outliers_json(one)} if one is not None else {}),
         "parameters": [{"name": p.name, "symbol": p.symbol, "unit": p.unit, "estimate": float(v),
                         "std": plain(float(s)), **({"paper_index": index[p.name]} if index.get(p.name) else {})}
@@ -220,27 +219,26 @@ def calibration_results(run: Run) -> dict:
     return plain(doc)
 
 
-SIGMA_RULES = {"estimated": "estimated from the training residuals (sqrt(sum e^2 / dof), linear loss; "
-                            "1.4826 median |e|, robust loss), iterated with the fit",
-               "floor": "the estimate fell to its floor (1e-3 of the setup's sigma): the data are fitted exactly",
-               "evidence": "chosen with the prior's scale by the evidence: sqrt(sum e^2 / (rows - nuisance - gamma))",
-               "setup": "the setup's measurement.sigma, kept fixed", "given": "given as an option, kept fixed"}
-"""How one set's σ was obtained, in words (:func:`calib.runs.kinds.fit`)."""
-SETS_SIGMA_RULES = {"estimated": "from the set's own residuals, sqrt(RSS / redundancy), iterated with the fit",
-                    "floor": "the estimate's floor, 1e-3 of the setup's: the set is fitted exactly",
-                    "setup": "the setup's, kept fixed (--fixed-sigma)",
-                    "setup (no degrees of freedom)": "the setup's: the set has no redundancy"}
-"""How each set's σ was obtained when there are several, in words (:func:`calib.runs.sets.fit_sets`)."""
+SIGMA_RULES = {"estimated": "from the set's own residuals, sqrt(sum e^2 / r) with r its redundancy (its rows less "
+                            "its nuisance's rank and its share of the directions the data determine, prior included; "
+                            "inliers only with a robust loss), iterated with the fit at the setup's prior scale",
+               "evidence": "the same rule with the prior's scale chosen from the data too (lambda^2 = |u|^2 / gamma): "
+                           "sqrt(sum e^2 / r), r = rows - nuisance rank - the set's share of gamma",
+               "floor": "the estimate fell to its floor (1e-3 of the setup's sigma): the set is fitted exactly",
+               "setup": "the setup's sigma, kept fixed (--fixed-sigma)", "given": "given as an option, kept fixed",
+               "setup (online EKF)": "the setup's sigma and prior, kept: the online EKF passes once over the poses and "
+                                     "cannot revisit them",
+               "setup (no degrees of freedom)": "the setup's: the set's redundancy is below 1"}
+"""How a set's σ was obtained, in words (:mod:`calib.runs.fit`)."""
 
 
-def sigma_entry(est: SigmaEstimate | None, several: bool = False) -> dict | None:
-    """How a set's σ was obtained (:class:`~calib.runs.kinds.SigmaEstimate`), with the rule in words (``dof``:
-    the degrees of freedom; with several sets, the set's redundancy)."""
+def sigma_entry(est: SigmaEstimate | None) -> dict | None:
+    """How a set's σ was obtained (:class:`~calib.runs.fit.SigmaEstimate`), with the rule in words (``dof``: the
+    set's redundancy, rounded)."""
     if est is None:
         return None
-    rules = SETS_SIGMA_RULES if several else SIGMA_RULES
     return {"value_m": est.value, "source": est.source, "setup_m": est.setup, "iterations": est.iterations,
-            "dof": est.dof, "rule": rules.get(est.source, est.source)}
+            "dof": est.dof, "rule": SIGMA_RULES.get(est.source, est.source)}
 
 
 def prior_scale_entry(run: Run) -> dict | None:
@@ -248,7 +246,7 @@ def prior_scale_entry(run: Run) -> dict | None:
     a prior: ``value`` times ``[prior]`` (10 mm, 1 deg by default) per physical error."""
     if not run.options.use_prior:
         return None
-    scale = getattr(run.calibration, "prior_scale", PriorScale())  # several sets: the setup's prior as given
+    scale = run.calibration.prior_scale
     prior = run.stack.setup.prior
     rules = {"setup": "the setup's [prior] as given",
              "evidence": "chosen from the data: the fixed point of the evidence (lambda^2 = |u|^2 / gamma), "

@@ -127,8 +127,9 @@ def sets_table(run: Run, terminal: bool = False) -> Table:
         rows.append((name, s.kind, str(len(s.data)), f"{1e3 * est.value:.4g}", est.source, f"{1e3 * est.setup:.4g}",
                      str(est.dof)))
     note = "" if terminal else ("Each set's rows are weighed by its own σ; σ is estimated from the set's residuals "
-                                "over its redundancy (its rows less its share of the unknowns), unless "
-                                "--fixed-sigma keeps the setup's (docs/fusion.md).")
+                                "over its redundancy (its rows less its nuisance's rank and its share of the "
+                                "directions the data determine, the prior included), unless --fixed-sigma keeps the "
+                                "setup's (docs/fusion.md).")
     return Table("Measurement sets", ("Set", "Kind", "Poses", "σ [mm]", "σ from", "Setup σ [mm]", "Redundancy"),
                  tuple(rows), note=note)
 

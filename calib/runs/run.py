@@ -6,8 +6,8 @@ of one rig) and one data set per set (:class:`~calib.measurements.stack.SetsData
 
 1. splits each set (its ``--test`` data, or ``options.test_fraction`` of its poses by the kind's rule,
    :func:`calib.runs.kinds.split_data`);
-2. fits (:func:`fit_stack`), or fits rejecting outliers (:func:`fit_rejecting`), with the prior on the physical
-   errors and each set's σ from its own residuals;
+2. fits (:func:`calib.runs.fit.fit_stack`), or fits rejecting outliers (:func:`fit_rejecting`), with the prior
+   on the physical errors, its scale and each set's σ from the data;
 3. gives each set its block (:class:`SetRun`): its view of the fit, outlying poses, registration-only and
    calibrated figures (training and held out, with the Cramér–Rao prediction), placements, geometry and the
    estimated frames the calibrated URDF gets.
@@ -30,35 +30,20 @@ from calib.measurements.kinds.base import fixed_links_of, item_names_of
 from calib.measurements.kinds.geometry import KindGeometry, geometry
 from calib.measurements.stack import RigStack, SetsData
 from calib.model.rig import Rig
-from calib.runs.kinds import (FigureRow, HeldOutResiduals, KindCalibration, KindRunOptions, PlacementRow,
-                              PoseOutliers, Rejection, SetFigures, Split, _all_item_distances, _robust_sigma,
-                              figure_rows, fit, held_out_residuals, placement_figures, pose_outliers, split_data)
-from calib.runs.sets import SetsCalibration, fit_sets
+from calib.runs.fit import Calibration, KindRunOptions, SetFit, fit_stack
+from calib.runs.kinds import (FigureRow, HeldOutResiduals, PlacementRow, PoseOutliers, Rejection, SetFigures, Split,
+                              _all_item_distances, _robust_sigma, figure_rows, held_out_residuals, placement_figures,
+                              pose_outliers, split_data)
 
 
-def fit_stack(stack: RigStack, data: SetsData, options: KindRunOptions = KindRunOptions()
-              ) -> KindCalibration | SetsCalibration:
-    """The fit of every set at once, with the prior on the physical errors and σ from the residuals.
-
-    One set: :func:`calib.runs.kinds.fit` (σ = sqrt(RSS / dof), re-estimated within the one damped run);
-    several: :func:`calib.runs.sets.fit_sets` (each set's σ by its redundancy, variance components).
-    """
-    if len(stack.names) == 1:
-        name = stack.names[0]
-        return fit(stack.rigs[name], data.sets[name], options)
-    return fit_sets(stack, data, options)
-
-
-def set_calibrations(stack: RigStack, cal: KindCalibration | SetsCalibration) -> dict[str, KindCalibration]:
-    """``{set name: the fit seen from that set}``: its rig's ``dk``, its nuisance, its σ and its block of the
-    covariance (one set: the fit itself)."""
-    if isinstance(cal, KindCalibration):
-        return {stack.names[0]: cal}
-    return {name: cal.set_calibration(name) for name in stack.names}
+def set_calibrations(cal: Calibration) -> dict[str, SetFit]:
+    """``{set name: the fit seen from that set}`` (:meth:`Calibration.of`): its rig's ``dk``, its nuisance, its σ
+    and its block of the covariance."""
+    return {name: cal.of(name) for name in cal.names}
 
 
 def fit_rejecting(stack: RigStack, data: SetsData, options: KindRunOptions = KindRunOptions()
-                  ) -> tuple[KindCalibration | SetsCalibration, dict[str, Rejection]]:
+                  ) -> tuple[Calibration, dict[str, Rejection]]:
     """:func:`fit_stack`, then drop the poses with an outlying item and refit, until the kept poses stop changing.
 
     Each round tests every pose of every set, those dropped earlier included, against the latest estimate (their
@@ -66,7 +51,7 @@ def fit_rejecting(stack: RigStack, data: SetsData, options: KindRunOptions = Kin
     such as a placement all of whose poses were dropped), so that a pose dropped while outliers still pulled the
     fit comes back. A set's threshold is ``options.outlier_threshold`` times its given σ, or its robust
     ``1.4826 · median |e| · sqrt(m / dof)`` over its kept poses (outliers do not inflate it; the factor restores
-    what the fit absorbed; ``dof`` is a set's redundancy when there are several).
+    what the fit absorbed; ``dof`` is the set's redundancy).
 
     Raises:
         IdentifiabilityError: too few poses would remain to determine the estimate.
@@ -79,7 +64,7 @@ def fit_rejecting(stack: RigStack, data: SetsData, options: KindRunOptions = Kin
         rounds += 1
         sub = SetsData({name: data.sets[name].subset(kept[name]) for name in names})
         cal = fit_stack(stack, sub, options)
-        per = set_calibrations(stack, cal)
+        per = set_calibrations(cal)
         new, rows = {}, 0.0
         for name in names:
             c = per[name]
@@ -140,7 +125,7 @@ class SetRun:
     rig: Rig
     data: object
     test: object | None
-    calibration: KindCalibration
+    calibration: SetFit
     outliers: PoseOutliers
     calibration_figures: tuple[PlacementRow, ...] | None
     testing: SetFigures | None
@@ -176,7 +161,7 @@ class SetRun:
         return {name: f for name, f in named if f is not None and not isinstance(f, HeldOutResiduals)}
 
 
-def set_run(name: str, rig: Rig, data, test, cal: KindCalibration, options: KindRunOptions, split: Split,
+def set_run(name: str, rig: Rig, data, test, cal: SetFit, options: KindRunOptions, split: Split,
             rejection: Rejection | None = None) -> SetRun:
     """The block of set ``name`` from its view of the fit ``cal`` (:func:`set_calibrations`)."""
     base, result = cal.rig, cal.result
@@ -200,9 +185,8 @@ class Run:
     Attributes:
         stack: The nominal rigs of the setup's sets (the candidates; one set: :meth:`RigStack.of` its rig).
         options: The options.
-        calibration: The fit of every set at once: gauge, base set, result over ``[dk; nuisance of every set]``
-            (one set: :class:`~calib.runs.kinds.KindCalibration` with its σ; several:
-            :class:`~calib.runs.sets.SetsCalibration` with each set's σ).
+        calibration: The fit of every set at once (:class:`~calib.runs.fit.Calibration`): gauge, base set,
+            result over ``[dk; nuisance of every set]``, each set's σ and the prior's scale.
         sets: ``{set name: SetRun}`` in the setup's order.
         auto_selection: What ``preset = "auto"`` chose (:mod:`calib.analysis.auto_selection`), or None.
 
@@ -211,7 +195,7 @@ class Run:
 
     stack: RigStack
     options: KindRunOptions
-    calibration: KindCalibration | SetsCalibration
+    calibration: Calibration
     sets: dict[str, SetRun]
     auto_selection: object | None = None
 
@@ -243,8 +227,9 @@ class Run:
 
     @property
     def base(self) -> Rig | RigStack:
-        """The rig (or stack) whose parameters were estimated (``result.dk``'s layout)."""
-        return self.calibration.rig
+        """The rig of a run of one set (the stack of a run of several) whose parameters were estimated
+        (``result.dk``'s layout)."""
+        return self.calibration.rig if self.several else self.only.base
 
     @property
     def result(self) -> CalibrationResult:
@@ -316,7 +301,7 @@ def calibrate(stack: RigStack, data: SetsData, options: KindRunOptions = KindRun
         train = SetsData({name: d.subset(rejections[name].kept) for name, d in train.sets.items()})
     else:
         cal = fit_stack(stack, train, options)
-    per = set_calibrations(stack, cal)
+    per = set_calibrations(cal)
     sets = {name: set_run(name, stack.rigs[name], train.sets[name], held.get(name), per[name], options,
                           splits[name], rejections.get(name)) for name in stack.names}
     return Run(stack, options, cal, sets, auto_selection)

@@ -88,7 +88,11 @@ def residual_of(observation: Observation, dk: np.ndarray, nu: np.ndarray, evalua
 def scaled_normal_equations(observation: Observation, dk: np.ndarray, nu: np.ndarray,
                             scale: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
     """The cost ``e·e``, ``H = AᵀA`` and ``g = Aᵀe`` of ``A = J · diag(scale)`` (p + k,) at ``(dk, nu)``: from the
-    observation's own ``normal_equations`` when it has one (without building ``J``), else from ``evaluate``."""
+    observation's own ``normal_equations`` when it has one (without building ``J``), else from ``evaluate``; an
+    observation of several sets gives its own sum (``scaled_normal_equations``: each set's structure kept)."""
+    stacked = getattr(observation, "scaled_normal_equations", None)
+    if stacked is not None:
+        return stacked(dk, nu, scale)
     own = getattr(observation, "normal_equations", None)
     if own is None:
         e, J = observation.evaluate(dk, nu)
