@@ -77,7 +77,7 @@ def test_noise_free_data_stay_exact(ur10):
     with every estimate fixed to 1e-9 m."""
     train, test = _tracked(ur10, 100, (0.010, 1.0), 0.0, 7)
     run = calibrate_kind(ur10, train, EVIDENCE, test=test)
-    assert run.calibration.sigma == pytest.approx(SIGMA_FLOOR * 1e-4)
+    assert run.only.calibration.sigma == pytest.approx(SIGMA_FLOOR * 1e-4)
     assert 0.1 < run.calibration.prior_scale.value < 10
     held = next(f.figures for f in run.figures if f.set == "testing" and f.model == "calibrated")
     assert held["max_mm"] < 1e-6

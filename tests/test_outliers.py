@@ -116,7 +116,7 @@ def test_one_sigma_with_outliers(mybot, contaminated):
     run = calibrate_kind(mybot, data, KindRunOptions(loss="huber", use_prior=False))
     plain = calibrate(mybot, data, options=LMOptions(loss="huber"))
     assert plain.sigma > 3 * mybot.setup.noise.sigma
-    assert run.calibration.sigma == run.outliers.sigma == pytest.approx(mybot.setup.noise.sigma, rel=0.15)
+    assert run.only.calibration.sigma == run.outliers.sigma == pytest.approx(mybot.setup.noise.sigma, rel=0.15)
     assert run.result.std == pytest.approx(plain.std * run.result.sigma / plain.sigma, rel=0.05)
     assert {o.pose for o in run.outliers.poses} == {int(m) // len(mybot.frame_names) for m in moved}
     assert all(o.item in mybot.frame_names for o in run.outliers.poses)
@@ -133,7 +133,7 @@ def test_the_run_rejects_the_moved_spots(mybot, contaminated):
     bad = {int(m) // len(mybot.frame_names) for m in moved}
     assert set(run.rejection.rejected.tolist()) == bad and run.rejection.stable
     assert len(run.data) == len(data) - len(bad) and len(run.outliers) == 0
-    assert run.calibration.sigma == pytest.approx(mybot.setup.noise.sigma, rel=0.15)
+    assert run.only.calibration.sigma == pytest.approx(mybot.setup.noise.sigma, rel=0.15)
 
 
 def test_the_run_rejects_outlying_marker_poses():
@@ -159,8 +159,8 @@ def test_the_run_rejects_outlying_marker_poses():
     measured[bad] += 0.020 / np.sqrt(3)
     data = replace(data, points=measured)
     plain = calibrate_kind(rig, data)
-    assert plain.calibration.sigma > 3 * 2e-4
+    assert plain.only.calibration.sigma > 3 * 2e-4
     run = calibrate_kind(rig, data, KindRunOptions(reject=True))
     rejected = set(run.rejection.rejected.tolist())
     assert set(bad.tolist()) <= rejected and len(rejected) <= len(bad) + 1, rejected
-    assert run.calibration.sigma == pytest.approx(2e-4, rel=0.2)
+    assert run.only.calibration.sigma == pytest.approx(2e-4, rel=0.2)

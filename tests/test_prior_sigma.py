@@ -60,9 +60,10 @@ def test_mukca_leave_one_out_with_defaults(mukca):
 
 
 def test_mukca_sigma_is_estimated_and_reported(mukca):
-    """σ comes from the residuals (the setup's 0.2 mm is the start): at the setup's prior, the training RMS per
-    coordinate over the degrees of freedom; with the prior's scale from the data (the default), over the rows less
-    the nuisance and the γ directions the data determine; ``fixed_sigma`` keeps the setup's."""
+    """σ comes from the residuals (the setup's 0.2 mm is the start), the training RMS per coordinate over the
+    redundancy: the rows less the nuisance and the γ directions the data determine (at the setup's prior, γ at
+    λ = 1, a little below the rank: the prior decides the rest); with the prior's scale from the data (the
+    default) the same rule at the chosen λ; ``fixed_sigma`` keeps the setup's."""
     rig, data = mukca
     train = data.of_placements(data.placements[1:])
     cal = fit(rig, train, KindRunOptions(prior_scale="setup"))
@@ -70,7 +71,10 @@ def test_mukca_sigma_is_estimated_and_reported(mukca):
     e = np.asarray(cal.result.residuals).ravel()
     rows = Problem(cal.rig, train).n_data
     pair_rows = rows - e.size
-    assert est.source == "estimated" and est.setup == 2e-4 and est.dof == rows - cal.selection.rank - 3 * 10
+    gamma = cal.prior_scale.effective_parameters
+    assert cal.prior_scale.rule == "setup" and cal.prior_scale.value == 1.0
+    assert cal.selection.rank - 3 < gamma < cal.selection.rank
+    assert est.source == "estimated" and est.setup == 2e-4 and est.dof == round(rows - 3 * 10 - gamma)
     observation = Problem(cal.rig, train).observation
     full = observation.evaluate(cal.result.dk, cal.result.nuisance_estimate)[0]
     assert pair_rows == len(observation.pairs)

@@ -232,8 +232,8 @@ def test_one_sigma_in_the_report(panda_calibration_output):
     report = panda_calibration_output.files["report.md"]
     figures = set(re.findall(r"σ = ([\d.]+) mm", report))
     run = panda_calibration_output.run
-    assert figures == {f"{run.calibration.sigma * 1e3:.4g}"}, figures
-    assert run.outliers.sigma == run.calibration.sigma == run.result.sigma
+    assert figures == {f"{run.only.calibration.sigma * 1e3:.4g}"}, figures
+    assert run.outliers.sigma == run.only.calibration.sigma == run.result.sigma
     assert run.result.sigma == pytest.approx(0.002 / np.sqrt(3), rel=0.1)
     assert "chosen with the prior's scale by the evidence" in report and "times the setup's" in report
 
@@ -251,8 +251,8 @@ def test_one_sigma_in_a_kind_report():
     data = read_mukca(folder / "panda_3")
     output = calibration_outputs(calibrate_kind(rig, data.of_placements(data.placements[1:3])))
     figures = set(re.findall(r"σ = ([\d.]+) mm", output.files["report.md"]))
-    assert figures == {f"{output.run.calibration.sigma * 1e3:.4g}"}, figures
-    assert output.run.outliers.sigma == output.run.calibration.sigma
+    assert figures == {f"{output.run.only.calibration.sigma * 1e3:.4g}"}, figures
+    assert output.run.outliers.sigma == output.run.only.calibration.sigma
 
 
 def test_report_and_json_count_the_same_parameters(tmp_path):

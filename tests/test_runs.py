@@ -120,7 +120,7 @@ def test_calibration_run_steps_and_figures(calibration, mybot):
     assert cal["rms_mm"] < nominal["rms_mm"] / 10
     # σ from the residuals: Gaussian 0.5 mm; the held-out RMS against its Cramér–Rao prediction (45 spots: the
     # sample RMS has a relative spread of about 10 %)
-    assert run.calibration.sigma_estimate.source == "evidence" and abs(run.calibration.sigma / 5e-4 - 1) < 0.15
+    assert run.only.calibration.sigma_estimate.source == "evidence" and abs(run.only.calibration.sigma / 5e-4 - 1) < 0.15
     assert abs(cal["rms_mm"] / cal["predicted_rms_mm"] - 1) < 0.3, cal
     entry = next(iter(doc["sets"].values()))
     assert doc["schema"] == SCHEMA and entry["kind"] == "spots" and entry["sigma"]["source"] == "evidence"

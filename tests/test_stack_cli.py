@@ -44,7 +44,7 @@ def test_run_two_sets_writes_figures_per_set(files, tmp_path):
     assert r.exit_code == 0, r.output
     doc = json.loads((out / "results.json").read_text())
     assert doc["sets"]["laser"]["kind"] == "spots" and doc["sets"]["tracker"]["kind"] == "points"
-    assert doc["sets"]["laser"]["sigma"]["source"] == "estimated"
+    assert doc["sets"]["laser"]["sigma"]["source"] == "evidence" and doc["prior_scale"]["rule"] == "evidence"
     assert doc["sets"]["tracker"]["sigma"]["value_m"] == pytest.approx(5e-5, rel=0.3)
     rows = {(f["set"], f["model"]): f["rms_mm"] for f in doc["sets"]["laser"]["figures"]}
     assert rows[("testing", "calibrated")] < 0.1 * rows[("testing", "registration only")]

@@ -22,6 +22,7 @@ import numpy as np
 
 from calib.errors import InputError
 from calib.measurements.dataset import MeasurementSet
+from calib.measurements.kinds.base import pose_groups_of
 from calib.measurements.kinds.laser_screen import laser_screen
 from calib.model.rig import Rig
 from . import result as R
@@ -193,14 +194,7 @@ def online_ekf_rows(problem: Problem, prior: Prior | None, sigma: float, options
     x[:p] = prior.mean
     obs = problem.observation
     n = len(problem.data)
-    own = getattr(obs, "pose_groups", None)  # several sets: each set's poses in turn
-    if own is not None:
-        groups = own()
-    else:
-        per_pose = obs.data_residual(np.zeros(obs.n_data)).size // n
-        groups = [np.arange(i * per_pose, (i + 1) * per_pose) for i in range(n)]
-        if obs.n_data > n * per_pose:
-            groups.append(np.arange(n * per_pose, obs.n_data))
+    groups = pose_groups_of(obs, n)  # several sets: each set's poses in turn
     history, P0, start_x = [], P.copy(), x.copy()
     for rows in groups:
         x_prior = x.copy()

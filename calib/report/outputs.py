@@ -314,7 +314,8 @@ def _sigma_line(s, several: bool = False) -> str:
     est = s.calibration.sigma_estimate
     how = {"estimated": "estimated from the set's own residuals over its redundancy, iterated with the fit",
            "floor": "the estimate's floor, 1e-3 of the setup's: the data are fitted exactly",
-           "evidence": "estimated from the set's own residuals over its redundancy, with the prior's scale",
+           "evidence": "estimated from the set's own residuals over its redundancy, chosen with the prior's scale by "
+                       "the evidence",
            "setup": "the setup's, kept fixed", "given": "given, kept fixed",
            "setup (online EKF)": "the setup's, kept: the online EKF passes once over the poses"}
     text = how.get(est.source, est.source) if est is not None else "the setup's"

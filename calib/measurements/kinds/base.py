@@ -102,6 +102,20 @@ def scaled_normal_equations(observation: Observation, dk: np.ndarray, nu: np.nda
     return float(e @ e), H * np.outer(scale, scale), g * scale
 
 
+def pose_groups_of(observation: Observation, n_poses: int) -> list[np.ndarray]:
+    """The rows of each pose, then the rows that belong to no single pose (a sockets placement's distances): the
+    observation's own ``pose_groups`` (several sets: each set's poses in turn), else ``data_residual``'s rows
+    split evenly over the ``n_poses`` poses."""
+    own = getattr(observation, "pose_groups", None)
+    if own is not None:
+        return own()
+    per_pose = observation.data_residual(np.zeros(observation.n_data)).size // n_poses
+    groups = [np.arange(i * per_pose, (i + 1) * per_pose) for i in range(n_poses)]
+    if observation.n_data > n_poses * per_pose:
+        groups.append(np.arange(n_poses * per_pose, observation.n_data))
+    return groups
+
+
 def fixed_links_of(observation: Observation, nu: np.ndarray) -> list[tuple[str, str, np.ndarray]]:
     """``(name, parent link, (4, 4) placement)`` of each frame the observation's nuisance ``nu`` places on the robot
     (markers, a tracked tool frame, a touching point): its ``fixed_links``, or none."""
