@@ -17,8 +17,9 @@ the log evidence is, up to a constant (:meth:`EvidenceTerms.log_evidence`),
 ``n`` the data rows less the nuisance's rank and ``q = zᵀ P z``. Its stationary points satisfy MacKay's
 equations ``λ² = |u|² / γ`` and ``σ² = |e|² / (n - γ)`` at the MAP ``u`` (residual ``e``), with
 ``γ = Σ h_i / (h_i + σ²/λ²)`` the number of robot directions the data determine; directions the data do not
-see (``h_i = 0``: redundant candidates) do not enter. :func:`evidence_refit` iterates those equations, each
-time at the nonlinear estimate refitted at the new ``(λ, σ)``. It does not maximise the linearised evidence
+see (``h_i = 0``: redundant candidates) do not enter. :func:`calib.runs.fit.fit_stack` iterates those equations
+(for several measurement sets, each set's σ over its redundancy), each time at the nonlinear estimate refitted at
+the new ``(λ, σ)``. It does not maximise the linearised evidence
 globally: where the linear model fits the data exactly far from the estimate (a Z1 on one known table: the
 point's height is linear in the link lengths, and a length along the plane's normal is one of them), that
 maximum is at ``σ → 0`` and a huge λ, which the nonlinear problem does not support.
@@ -28,13 +29,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
-from calib.model.prior import Prior
-from .problem import Problem
-from .result import CalibrationResult
 
 SCALE_BOUNDS = (0.01, 100.0)
 """λ stays within these bounds [-]: at most 100 times tighter or looser than the setup's prior."""
@@ -109,9 +106,9 @@ class PriorScale:
     Attributes:
         value: ``λ`` [-]: the prior on the physical errors was ``λ`` times the setup's (10 mm, 1 deg by default).
         rule: ``"setup"`` (``λ = 1``) or ``"evidence"`` (maximum of the marginal likelihood, this module).
-        effective_parameters: γ, the robot directions the data determine at that prior (NaN for ``"setup"``).
-        fits: Fits made to choose it (after the first, at ``λ = 1``).
-        dof: σ's degrees of freedom by the evidence: data rows less the nuisance's rank and γ (NaN for ``"setup"``).
+        effective_parameters: γ, the robot directions the data determine at that prior (NaN without a prior).
+        fits: Refits made after the first fit, to settle λ and every set's σ (:mod:`calib.runs.fit`).
+        dof: The sets' redundancies added up: data rows less the nuisance's rank and γ (NaN without a prior).
     """
 
     value: float = 1.0
@@ -121,56 +118,4 @@ class PriorScale:
     dof: float = math.nan
 
 
-SCALE_RTOL = 0.01
-"""λ (and σ) are re-chosen until they change by less than this fraction."""
-MAX_FITS = 8
-"""At most this many refits."""
-
-
-def evidence_refit(problem: Problem, prior: Prior, result: CalibrationResult,
-                   solve: Callable[[Prior, float, np.ndarray], CalibrationResult], floor: float,
-                   sigma_rule: Callable[[CalibrationResult], float] | None = None
-                   ) -> tuple[CalibrationResult, float, PriorScale]:
-    """MacKay's fixed point of the evidence at the estimate: re-choose λ (and σ), refit warm started, until settled.
-
-    At the MAP of the current ``(λ, σ)``: ``γ = Σ h_i / (h_i + σ²/λ²)``, then ``λ² = |u|² / γ`` and
-    ``σ² = |e|² / (n - γ)`` (``u = R (dk - mean)``, ``e`` the data residual), λ within :data:`SCALE_BOUNDS` and
-    σ at least ``floor``. The fixed point is a stationary point of the evidence of the problem linearised there;
-    evaluated at the nonlinear estimate itself, it never extrapolates the linearisation to a far-away exact fit.
-
-    Args:
-        problem: The data's problem (no prior): its normal equations give ``h``.
-        prior: The setup's prior on the estimated parameters (``λ = 1``).
-        result: The fit at ``λ = 1`` (its σ the start).
-        solve: ``solve(prior, sigma, x0)``: the estimator's fit with that prior weighed at σ [m], from ``x0``.
-        floor: Least σ [m].
-        sigma_rule: σ of a fit by another rule (then only λ follows the evidence); None = σ by the evidence.
-
-    Returns:
-        The last fit, its σ [m], and the :class:`PriorScale`.
-    """
-    p = problem.n_robot
-    root = prior.root_matrix
-    column_scale = problem.scale(0.010, math.radians(1.0))
-    scale, sigma, fits = 1.0, float(result.sigma), 0
-    while True:
-        x = result.estimate
-        cost, H, g = problem.data_normal_equations(x, column_scale)
-        u = root @ (x[:p] - prior.mean)
-        terms = evidence_terms(H, g, cost, problem.n_data, p, root, column_scale, u)
-        gamma = terms.effective_parameters(scale, sigma)
-        new_scale = min(max(math.sqrt(float(u @ u) / max(gamma, 1e-12)), SCALE_BOUNDS[0]), SCALE_BOUNDS[1])
-        e = np.asarray(result.residuals, dtype=float).ravel()
-        new_sigma = max(math.sqrt(float(e @ e) / max(terms.n - gamma, 1.0)), floor) if sigma_rule is None else sigma
-        settled = abs(new_scale - scale) <= SCALE_RTOL * scale and abs(new_sigma - sigma) <= SCALE_RTOL * sigma
-        if settled or fits >= MAX_FITS:
-            break
-        scale, sigma = new_scale, new_sigma
-        result = solve(prior.scaled(scale), sigma, x)
-        fits += 1
-        if sigma_rule is not None:
-            sigma = max(sigma_rule(result), floor)
-    return result, sigma, PriorScale(scale, "evidence", gamma, fits, terms.n - gamma)
-
-
-__all__ = ["EvidenceTerms", "evidence_terms", "SCALE_BOUNDS", "PriorScale", "evidence_refit"]
+__all__ = ["EvidenceTerms", "evidence_terms", "SCALE_BOUNDS", "PriorScale"]
