@@ -252,6 +252,10 @@ class StackedObservation:
         self.nuisance = Nuisance(tuple(names), tuple(units), np.concatenate(initial) if initial else np.zeros(0),
                                  groups)
         self.n_data = rows
+        only = next(iter(self.observations)) if len(self.observations) == 1 else None
+        self._own = only is not None and self.weights[only] == 1.0 and \
+            np.array_equal(self.columns[only], np.arange(len(stack.parameters)))
+        """One set in its own units and layout: its rows and columns are the stack's, passed on as they are."""
 
     def with_sigmas(self, sigmas: dict[str, float], reference: float | None = None) -> "StackedObservation":
         """The same observation (the sets' observations and caches) weighed with other σ [m], its rows in units of
@@ -266,6 +270,8 @@ class StackedObservation:
 
     def evaluate(self, dk: np.ndarray, nu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Weighted ``e`` (n_data,) and ``J`` (n_data, p + k) at ``(dk, nu)``."""
+        if self._own:
+            return next(iter(self.observations.values())).evaluate(dk, nu)
         p = len(dk)
         e = np.zeros(self.n_data)
         J = np.zeros((self.n_data, p + len(self.nuisance)))
@@ -284,6 +290,9 @@ class StackedObservation:
         ``A = J · diag(scale)`` (p + k,), in the stacked layout (zero off the set's columns), from the set's own
         :func:`~calib.measurements.kinds.base.scaled_normal_equations` (its structure kept: sockets, ...)."""
         p, size = len(dk), len(scale)
+        if self._own:
+            name, o = next(iter(self.observations.items()))
+            return {name: scaled_normal_equations(o, dk, nu, scale)}
         out = {}
         for name, (dk_s, nu_s) in self.split(dk, nu).items():
             k = self.nuisance_slices[name]
