@@ -102,14 +102,22 @@ class RigStack:
             names = tuple(n for n in _union_order(self.origins) if n in wanted)
         return from_names(names, [o.joint for o in self.origins], self._labels, model)
 
+    @cached_property
+    def _candidates(self) -> dict[str, frozenset[str]]:
+        """``{set name: the names of every candidate on its chain}`` (its rig's ``"full"`` selection)."""
+        return {name: frozenset(rig.parameter_set("full").names) for name, rig in self.rigs.items()}
+
     def with_parameters(self, parameters: ParameterSet) -> "RigStack":
         """The stack with another union selection; each set's rig keeps the names on its chain."""
         rigs = {}
         for name, rig in self.rigs.items():
-            own = set(rig.parameter_set("full").names)
+            own = self._candidates[name]
             chosen = tuple(n for n in parameters.names if n in own)
             rigs[name] = rig.with_parameters(rig.parameter_set("custom", chosen, error_model=parameters.error_model))
-        return RigStack(self.setup, rigs, parameters, self.origins, self.preset)
+        out = RigStack(self.setup, rigs, parameters, self.origins, self.preset)
+        out.__dict__["_candidates"] = self._candidates  # the same chains: the same candidates and labels
+        out.__dict__["_labels"] = self._labels
+        return out
 
     def subset(self, names: tuple[str, ...]) -> "RigStack":
         """The stack of the sets ``names`` alone, with the part of :attr:`parameters` on their chains."""
