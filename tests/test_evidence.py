@@ -91,7 +91,7 @@ Z1_SETUP = ('[measurement]\nkind = "plane"\npoint_link = "gripperStator"\noffset
 def test_one_known_table_no_longer_drags_the_arm_to_the_prior(tmp_path):
     """A Z1 touching a known table, 60 touches at 0.1 mm, its link lengths and joint offsets 2 mm / 0.2 deg off
     (scripts/z1_table_study.py): with the setup's 10 mm / 1 deg the noise moves the weakly seen scale up to the
-    prior and the tool point is 11.9 mm wrong away from the table; λ from the data tightens the prior to the
+    prior and the tool point is 12.2 mm wrong away from the table; λ from the data tightens the prior to the
     errors' size and leaves 0.14 mm."""
     setup = tmp_path / "z1.toml"
     setup.write_text(Z1_SETUP)
