@@ -5,7 +5,9 @@ default every-candidate one, and link lengths with joint offsets) and each table
 ``[measurement] planes = { table = { normal = [0, 0, 1], d = 0.030 } }``), at 0 and 0.1 mm noise: whether the run
 is refused, and the tool point's RMS error against the true robot over 184 random poses of the workspace, after a
 rigid fit (the calibrated and the nominal robot), in mm; with the default prior (its scale chosen from the data,
-:mod:`calib.estimators.evidence`) and with the setup's 10 mm / 1 deg as given.
+:mod:`calib.estimators.evidence`) and with the setup's 10 mm / 1 deg as given; and the run's own check away from
+the data (:mod:`calib.analysis.workspace_check`: the measured link's origin over 200 poses within the joint ranges,
+predicted error against the correction).
 
 Usage: python scripts/z1_table_study.py
 """
@@ -20,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from calib.analysis.gauge import gauge_names
+from calib.analysis.workspace_check import workspace_check
 from calib.errors import IdentifiabilityError
 from calib.measurements.kinds import plane
 from calib.model.bundled import example_robot_data_dir
@@ -69,7 +72,11 @@ def case(folder: Path, text: str, noise: float, options: KindRunOptions = KindRu
     true = points(dk, np.array([0.05, 0.0, 0.0]))
     nominal = rigid_rms(points(np.zeros_like(dk), np.array([0.05, 0.0, 0.0])), true)
     calibrated = rigid_rms(points(dk_hat, cal.result.nuisance_estimate[:3]), true)
-    return f"calibrated {1e3 * calibrated:.3f} mm (nominal {1e3 * nominal:.3f} mm)"
+    p = len(cal.rig.parameters)
+    check = workspace_check(cal.rig, cal.result.dk, cal.result.covariance[:p, :p])
+    verdict = "passes" if check.determined else "**fails**"
+    return (f"calibrated {1e3 * calibrated:.3f} mm (nominal {1e3 * nominal:.3f} mm); check {verdict}: "
+            f"{1e3 * check.predicted:.2f} mm predicted for a {1e3 * check.correction:.2f} mm correction")
 
 
 def main() -> None:

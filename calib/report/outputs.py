@@ -279,6 +279,7 @@ def report_intro(run: Run) -> list[str]:
              + (", the prior holds the rest" if count["rank"] < count["estimated"] else "") + " (docs/running.md)."
              + _not_seen(run.calibration.blind),
              *(_sigma_line(s, run.several) for s in run.sets.values()),
+             *(_away_line(s, run.several) for s in run.sets.values() if s.workspace is not None),
              f"`scene.html` shows the first {SCENE_POSES} calibration poses{' of each set' if run.several else ''} "
              "in 3-D (meshcat, no server needed) with the calibrated kinematics (docs/visualization.md)."]
     held = any(s.testing is not None or any(f.set.startswith("testing") for f in s.figures)
@@ -306,6 +307,13 @@ def _held_out_source(s, options) -> str:
     if s.test is not None:
         return f"test fraction {options.test_fraction:g}, seed {options.seed}"
     return "none held out"
+
+
+def _away_line(s, several: bool = False) -> str:
+    """One sentence: the correction against its predicted error away from the data (results.json
+    ``away_from_data``, :mod:`calib.analysis.workspace_check`)."""
+    text = s.workspace.sentence() + " (results.json `away_from_data`; docs/identifiability.md, \"Away from the data\")"
+    return f"Set `{s.name}`: {text}" if several else text
 
 
 def _sigma_line(s, several: bool = False) -> str:

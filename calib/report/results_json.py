@@ -172,7 +172,8 @@ def set_entry(s: SetRun, several: bool = False) -> dict:
             "sigma": sigma_entry(s.calibration.sigma_estimate, several),
             "figures": [{"set": f.set, "model": f.model, "poses": f.poses, **f.figures} for f in s.figures],
             "placements": {k: [_placement_json(row) for row in f] for k, f in s.placements.items()},
-            "split": _split_json(s), "outliers": _outliers_json(s), "geometry": s.geometry.as_dict()}
+            "split": _split_json(s), "outliers": _outliers_json(s), "geometry": s.geometry.as_dict(),
+            "away_from_data": s.workspace.as_dict() if s.workspace is not None else None}
 
 
 def calibration_results(run: Run) -> dict:

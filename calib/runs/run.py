@@ -18,10 +18,12 @@ calibrated URDF).
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import numpy as np
 
+from calib.analysis.workspace_check import WorkspaceCheck, workspace_check
 from calib.errors import IdentifiabilityError
 from calib.estimators import CalibrationResult
 from calib.estimators.problem import Problem
@@ -34,6 +36,8 @@ from calib.runs.kinds import (FigureRow, HeldOutResiduals, KindCalibration, Kind
                               PoseOutliers, Rejection, SetFigures, Split, _all_item_distances, _robust_sigma,
                               figure_rows, fit, held_out_residuals, placement_figures, pose_outliers, split_data)
 from calib.runs.sets import SetsCalibration, fit_sets
+
+log = logging.getLogger(__name__)
 
 
 def fit_stack(stack: RigStack, data: SetsData, options: KindRunOptions = KindRunOptions()
@@ -134,6 +138,8 @@ class SetRun:
         figures: Registration-only and calibrated figures (:func:`calib.runs.kinds.figure_rows`).
         split: Which input poses calibrated and which were held out.
         rejection: What outlier rejection dropped (``options.reject``), or None.
+        workspace: The correction against its predicted error over the joint ranges
+            (:func:`calib.analysis.workspace_check.workspace_check`), or None.
     """
 
     name: str
@@ -149,6 +155,7 @@ class SetRun:
     figures: tuple[FigureRow, ...]
     split: Split
     rejection: Rejection | None = None
+    workspace: WorkspaceCheck | None = None
 
     @property
     def result(self) -> CalibrationResult:
@@ -188,9 +195,13 @@ def set_run(name: str, rig: Rig, data, test, cal: KindCalibration, options: Kind
     if test is not None:
         testing = placement_figures(base, test, result.dk) or held_out_residuals(base, data, test, result)
     links = fixed_links_of(observation, result.nuisance_estimate)
+    p = len(base.parameters)
+    away = workspace_check(base, result.dk, result.covariance[:p, :p])
+    if not away.determined:
+        log.warning("measurement set %s: %s", name, away.sentence(capital=False))
     return SetRun(name, rig, data, test, cal, outliers, placements, testing,
                   geometry(observation, result.nuisance_estimate), tuple(links),
-                  figure_rows(base, data, result, test, cal.sigma), split, rejection)
+                  figure_rows(base, data, result, test, cal.sigma), split, rejection, away)
 
 
 @dataclass(frozen=True, eq=False)

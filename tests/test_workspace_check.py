@@ -1,0 +1,101 @@
+"""The check of a calibration away from its data (calib.analysis.workspace_check): its predicted error is the
+Monte Carlo error over the joint ranges, and it tells one table's every-candidate fit (no better than the
+nominal robot away from the table) from the fit of the lengths that table sees."""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import pytest
+
+from calib.analysis.gauge import gauge_names
+from calib.analysis.workspace_check import NOT_DETERMINED, rigid_basis, workspace_check
+from calib.measurements.kind_simulation import simulate_kind
+from calib.measurements.kinds import plane
+from calib.model.bundled import example_robot_data_dir, robots_dir
+from calib.model.rig import load_rig
+from calib.runs.kinds import KindRunOptions, fit
+
+Z1 = example_robot_data_dir() / "z1_description/urdf/z1.urdf"
+Z1_TABLE = ('[measurement]\nkind = "plane"\npoint_link = "gripperStator"\noffset = [0.05, 0.0, 0.0]\nsigma = 0.0001\n'
+            'planes = { table = { normal = [0, 0, 1], d = 0.030 } }\n')
+LENGTHS = ('[parameters]\npreset = "custom"\nestimate = ["joint2.z", "joint3.x", "joint4.x", "joint4.z", "joint5.x", '
+           '"joint2.beta", "joint3.beta"]\n')
+
+
+def _rigid_rms(a: np.ndarray, b: np.ndarray) -> float:
+    """RMS distance [m] of points (m, 3) once the (linearised) rigid motion between them is removed."""
+    Q = rigid_basis(a)
+    d = (a - b).reshape(-1)
+    d = d - Q @ (Q.T @ d)
+    return float(np.sqrt(np.sum(d**2) / len(a)))
+
+
+def test_predicted_error_is_the_monte_carlo_error(tmp_path):
+    """UR10 tracker, 12 poses at 0.3 mm, true errors drawn from the prior itself (2 mm / 0.2 deg, as given):
+    over 30 draws the mean squared error of the calibrated tool frame against the true one, over the check's
+    200 poses with one rigid motion removed, is the mean squared prediction (measured: ratio 1.01)."""
+    text = (robots_dir() / "ur10_points" / "ur10_points.toml").read_text().replace("sigma = 0.0001", "sigma = 0.0003")
+    setup = tmp_path / "ur10.toml"
+    setup.write_text(text + '\n[prior]\nlength_sigma = 0.002\nangle_sigma_deg = 0.2\nscale = "setup"\n')
+    rig = load_rig(example_robot_data_dir() / "ur_description/urdf/ur10_robot.urdf", setup)
+    gauge = [i for i, name in enumerate(rig.parameters.names) if name in set(gauge_names(rig))]
+    scale = rig.parameters.scale(0.002, np.deg2rad(0.2))
+    lo, hi = rig.sampling_ranges.T
+    q = np.random.default_rng(0).uniform(lo, hi, (200, len(lo)))  # the check's own poses (seed 0)
+    rng = np.random.default_rng(1)
+    actual, predicted = [], []
+    for _ in range(30):
+        dk = rng.normal(size=len(rig.parameters)) * scale
+        dk[gauge] = 0.0
+        cal = fit(rig, simulate_kind(rig, 12, rng, errors=dk).data, KindRunOptions(fixed_sigma=True))
+        p = len(cal.rig.parameters)
+        check = workspace_check(cal.rig, cal.result.dk, cal.result.covariance[:p, :p])
+        a = cal.rig.model.tool_placements(q, cal.result.dk)[..., :3, 3].reshape(-1, 3)
+        b = rig.model.tool_placements(q, dk)[..., :3, 3].reshape(-1, 3)
+        actual.append(_rigid_rms(a, b) ** 2)
+        predicted.append(check.predicted ** 2)
+    ratio = np.mean(actual) / np.mean(predicted)
+    assert 0.8 < ratio < 1.25, ratio
+
+
+@pytest.mark.parametrize("selection, determined", [("", False), (LENGTHS, True)])
+def test_one_table_every_candidate_is_not_determined(tmp_path, selection, determined):
+    """The Z1 on one known table, 60 touches at 0.1 mm, errors 2 mm / 0.2 deg on every parameter
+    (scripts/z1_table_study.py, seed 0): with every candidate the calibrated tool point is 3.19 mm wrong where the
+    nominal one is 2.67 mm, and the check fails (3.13 mm predicted for a 1.91 mm correction); the seven lengths and
+    offsets the table sees give 0.14 mm, and the check passes (1.28 mm for 2.63 mm)."""
+    logging.disable(logging.WARNING)
+    try:
+        setup = tmp_path / "z1.toml"
+        setup.write_text(Z1_TABLE + selection)
+        rig = load_rig(Z1, setup)
+        rng = np.random.default_rng(0)
+        dk = rng.uniform(-1, 1, len(rig.parameters)) * rig.parameters.scale(0.002, np.deg2rad(0.2))
+        dk[[i for i, name in enumerate(rig.parameters.names) if name in set(gauge_names(rig))]] = 0.0
+        lo, hi = rig.sampling_ranges.T
+        data = plane.simulate(rig, rng.uniform(lo, hi, (300, len(lo))), dk, np.array([0.05, 0.0, 0.0]),
+                              {"table": (np.array([0.0, 0.0, 1.0]), 0.030)}, np.array(["table"] * 300), rng, 1e-4)
+        data = data.subset(np.flatnonzero(np.all((data.q >= lo) & (data.q <= hi), axis=1))[:60])
+        cal = fit(rig, data)
+    finally:
+        logging.disable(logging.NOTSET)
+    p = len(cal.rig.parameters)
+    check = workspace_check(cal.rig, cal.result.dk, cal.result.covariance[:p, :p])
+    assert check.determined is determined
+    assert (check.ratio > NOT_DETERMINED) is not determined
+    assert check.as_dict()["determined"] is determined
+    assert ("not established" in check.sentence()) is not determined
+
+
+def test_no_correction_and_unknown_covariance(tmp_path):
+    """The nominal estimate corrects nothing: any predicted error fails the check; a covariance that is not finite
+    gives no prediction (NaN), and the check does not claim a failure it cannot measure."""
+    rig = load_rig(example_robot_data_dir() / "ur_description/urdf/ur10_robot.urdf",
+                   robots_dir() / "ur10_points" / "ur10_points.toml")
+    p = len(rig.parameters)
+    check = workspace_check(rig, np.zeros(p), 1e-8 * np.eye(p), poses=20)
+    assert check.correction == 0.0 and check.predicted > 0 and not check.determined
+    unknown = workspace_check(rig, np.full(p, 1e-3), np.full((p, p), np.nan), poses=20)
+    assert np.isnan(unknown.predicted) and unknown.correction > 0 and unknown.determined
