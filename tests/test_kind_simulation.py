@@ -28,6 +28,7 @@ from calib.model.rig import load_rig
 
 ROOT = Path(__file__).parent
 UR10 = example_robot_data_dir() / "ur_description/urdf/ur10_robot.urdf"
+Z1 = example_robot_data_dir() / "z1_description/urdf/z1.urdf"
 PANDA = mukca_panda_dir() / "mukca_panda.urdf"
 FLUSH_SETUP = """# A UR10 pressing a flat face 5 cm beyond tool0 flush on the default planes.
 [measurement]
@@ -43,10 +44,23 @@ preset = "full"
 [sampling]
 ranges = { shoulder_pan_joint = [-3.1, 3.1], shoulder_lift_joint = [-3.1, 3.1], wrist_1_joint = [-3.1, 3.1], wrist_2_joint = [-3.1, 3.1], wrist_3_joint = [-3.1, 3.1] }
 """
+PLANE_SETUP = """# A Z1 touching a table of known height with a point 5 cm along its gripper; its link lengths and joint
+# offsets estimated (touches on planes alone never see the arm's scale when the base may move: tests/test_plane_rank.py).
+[measurement]
+kind = "plane"
+point_link = "gripperStator"
+offset = [0.05, 0.0, 0.0]
+sigma = 0.0001
+planes = { table = { normal = [0, 0, 1], d = 0.030 } }
+
+[parameters]
+preset = "custom"
+estimate = ["joint2.z", "joint3.x", "joint4.x", "joint4.z", "joint5.x", "joint2.beta", "joint3.beta"]
+"""
 CASES = {  # kind: (URDF, setup, poses, calibrated URDF frame of the measured point, (truth link, offset) in it)
     "points": (UR10, ROOT.parent / "robots/ur10_points/ur10_points.toml", 20, "m1", ("tool0", [0.0, 0.0, 0.0])),
     "poses": (UR10, ROOT / "data/ur10_poses.toml", 15, "tracked_frame", ("tool0", [0.0, 0.0, 0.0])),
-    "plane": (UR10, ROOT / "data/ur10_plane.toml", 60, "plane_point", ("tool0", [0.0, 0.0, 0.1])),
+    "plane": (Z1, PLANE_SETUP, 60, "plane_point", ("gripperStator", [0.05, 0.0, 0.0])),
     "flush": (UR10, FLUSH_SETUP, 24, "flush_contact", ("tool0", [0.0, 0.0, 0.05])),
     "sockets": (PANDA, PANDA.with_suffix(".toml"), 18, "ball_link", ("ball_link", [0.0, 0.0, 0.0])),
 }
@@ -73,7 +87,10 @@ def _positions(urdf: Path, frame: str, offset, q: np.ndarray, names: tuple[str, 
     of the joints ``names`` (the others at their neutral value)."""
     model = pin.buildModelFromUrdf(str(urdf))
     data = model.createData()
-    fid = model.getFrameId(frame)
+    try:
+        fid = model.getFrameId(frame)
+    except ValueError:  # a link and its joint frame share the name (the Z1): the link's body frame
+        fid = model.getFrameId(frame, pin.FrameType.BODY)
     assert fid < model.nframes, frame
     index = [model.joints[model.getJointId(name)].idx_q for name in names]
     out = []
@@ -144,12 +161,13 @@ def _similarity(a: np.ndarray, b: np.ndarray) -> tuple[float, np.ndarray, np.nda
     return s, R, cb - s * R @ ca
 
 
-@pytest.mark.parametrize("kind", ["points", "poses", "sockets", "plane"])
+@pytest.mark.parametrize("kind", ["points", "poses", "sockets"])
 def test_run_recovers_the_true_urdf(kind, round_trips):
     """The calibrated URDF's measured point is the true URDF's at 30 other poses, after a rigid fit, to 1e-8 m.
 
-    Planes whose distances are all estimated cannot see the arm's overall scale (scaling every length moves each
-    touch along its plane's distance): there the fit is a similarity, and the scale is what the run's prior left."""
+    Not for planes: touches on planes never see the arm's scale while the base may move (refused,
+    tests/test_plane_rank.py), and the Z1's seven lengths on one known table fit the touches exactly at other
+    lengths too (docs/real-data.md, "Planes and the arm's scale")."""
     folder, setup = round_trips[kind]
     urdf, _, _, frame, (link, offset) = CASES[kind]
     rig = load_rig(urdf, setup)
@@ -159,8 +177,8 @@ def test_run_recovers_the_true_urdf(kind, round_trips):
     calibrated = _positions(folder / "out" / f"{urdf.stem}_calibrated.urdf", frame, [0.0, 0.0, 0.0], q, names)
     true = _positions(folder / "data.truth.urdf", link, offset, q, names)
     nominal = _positions(urdf, link, offset, q, names)
-    s, R, t = _similarity(calibrated, true) if kind == "plane" else (1.0, *rigid_fit(calibrated, true))
-    error = np.linalg.norm(s * calibrated @ R.T + t - true, axis=1).max()
+    R, t = rigid_fit(calibrated, true)
+    error = np.linalg.norm(calibrated @ R.T + t - true, axis=1).max()
     R, t = rigid_fit(nominal, true)
     assert np.linalg.norm(nominal @ R.T + t - true, axis=1).max() > 1e-2  # the errors matter
     assert error < 1e-8, error

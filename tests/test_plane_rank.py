@@ -3,19 +3,23 @@
 With every plane's distance estimated, one horizontal table leaves the arm's overall scale (its link lengths
 together) seen so weakly that noise moves the fit along it: on the Z1 with 60 touches at 0.1 mm the calibrated
 URDF came out 16 mm wrong away from the table where the nominal one is 4 mm wrong. The run must refuse, naming
-that direction; three planes at different tilts (the UR10 case) see it and are accepted.
+that direction. Three planes at different tilts (the UR10 case) do not see it either when every distance is
+estimated (the scale is then an exact invariance of the touches); with one distance known they see everything.
 """
 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from typer.testing import CliRunner
 
 from calib.analysis.gauge import unseen_directions
 from calib.cli import app
+from calib.errors import IdentifiabilityError
 from calib.measurements.kinds import plane
 from calib.model.bundled import example_robot_data_dir
 from calib.model.rig import load_rig
+from calib.runs.fit import refuse_unseen
 
 Z1 = example_robot_data_dir() / "z1_description/urdf/z1.urdf"
 UR10 = example_robot_data_dir() / "ur_description/urdf/ur10_robot.urdf"
@@ -71,9 +75,13 @@ def test_the_run_is_refused_before_the_fit(tmp_path):
     assert not out.exists() or not any(out.iterdir())
 
 
-def test_three_tilted_planes_see_every_direction():
-    """The UR10 touching a table, a wall and a slope: no direction is refused."""
-    rig = load_rig(UR10, DATA / "ur10_plane.toml")
+def _ur10_three_planes(extra: str = "", tmp_path=None):
+    """The UR10 touching a table, a wall and a slope: 300 touches at 0.1 mm, errors up to 10 mm / 1 deg."""
+    setup = DATA / "ur10_plane.toml"
+    if extra:
+        setup = tmp_path / "ur10_plane.toml"
+        setup.write_text((DATA / "ur10_plane.toml").read_text().replace('sigma = 0.0001\n', 'sigma = 0.0001\n' + extra))
+    rig = load_rig(UR10, setup)
     rng = np.random.default_rng(1)
     dk = rng.uniform(-1, 1, len(rig.parameters)) * rig.parameters.scale(0.01, np.deg2rad(1))
     lo, hi = rig.sampling_ranges.T
@@ -81,7 +89,53 @@ def test_three_tilted_planes_see_every_direction():
               "slope": (np.array([0.0, 0.6, 0.8]), 0.5)}
     data = plane.simulate(rig, rng.uniform(lo, hi, (300, len(lo))), dk, np.array([0.01, -0.02, 0.11]), planes,
                           np.array(list(planes))[np.arange(300) % 3], rng, 1e-4)
-    assert unseen_directions(rig, data) == ()
+    return rig, data
+
+
+def test_three_planes_of_unknown_distances_do_not_see_the_scale():
+    """The UR10 on a table, a wall and a slope, every distance estimated: the arm scaled about its first joint with
+    the planes moved along their normals fits the touches exactly as well (calib.model.similarity), so the rank
+    rule names that one direction, as the kind's invariance, and `calib run` refuses it (IdentifiabilityError)."""
+    rig, data = _ur10_three_planes()
+    found = unseen_directions(rig, data)
+    assert len(found) == 1 and found[0].symmetry and np.isinf(found[0].std)
+    assert {name for name, _ in found[0].terms} & {"elbow_joint.z", "wrist_1_joint.z"}
+    with pytest.raises(IdentifiabilityError, match="overall scale") as error:
+        refuse_unseen(rig, data)
+    assert "measurement.planes" in error.value.hint
+
+
+def test_known_distances_do_not_see_the_scale_while_the_base_may_move(tmp_path):
+    """The same touches with the table's distance known (fixed) and the wall's and slope's given with a prior: a
+    known plane ends the gauge, so the base's placement is estimated, and the arm scaled about a point of every
+    known plane, the whole chain moved to keep that point, still fits: refused the same way."""
+    rig, data = _ur10_three_planes('planes = { table = { normal = [0, 0, 1], d = 0.1 }, '
+                                   'wall = { normal = [1, 0, 0], d = 0.6, sigma_d = 0.05, sigma_normal = 0.05 }, '
+                                   'slope = { normal = [0, 0.6, 0.8], d = 0.5, sigma_d = 0.05, sigma_normal = 0.05 } }\n',
+                                   tmp_path)
+    found = unseen_directions(rig, data)
+    assert len(found) == 1 and found[0].symmetry
+
+
+def test_the_scale_symmetry_is_exact():
+    """calib.measurements.kinds.plane.symmetries on noise-free touches of the nominal UR10: the residuals' derivative
+    along it is zero to rounding (1e-12 of |J| |xi|), with every distance unknown and with known planes."""
+    from calib.measurements.kind_simulation import simulate_kind
+
+    for extra in ("", 'planes = { table = { normal = [0, 0, 1], d = -0.18 }, wall = { normal = [1, 0, 0], d = 0.085 } }\n'):
+        setup = DATA / "ur10_plane.toml"
+        rig = load_rig(UR10, setup) if not extra else None
+        if extra:
+            import tempfile
+            folder = __import__("pathlib").Path(tempfile.mkdtemp())
+            (folder / "p.toml").write_text(setup.read_text().replace('sigma = 0.0001\n', 'sigma = 0.0001\n' + extra))
+            rig = load_rig(UR10, folder / "p.toml")
+        data = simulate_kind(rig, 60, np.random.default_rng(0), errors="none", noise=False).data
+        observation = plane.observe(rig, data)
+        xi = plane.symmetries(rig, observation)
+        e, J = observation.evaluate(np.zeros(len(rig.parameters)), observation.nuisance.initial)
+        assert xi.shape == (1, J.shape[1]) and np.abs(e).max() < 1e-9
+        assert np.linalg.norm(J @ xi[0]) < 1e-12 * np.linalg.norm(J) * np.linalg.norm(xi[0])
 
 
 KNOWN_TABLE = 'planes = { table = { normal = [0, 0, 1], d = 0.030 } }\n'
@@ -99,18 +153,23 @@ HORIZONTAL = {"joint2.x", "joint2.y", "joint3.y", "joint4.y", "joint5.y", "joint
 """The Z1's origin offsets that only move the point horizontally (joint 1 turns about z, joints 2-5 about y)."""
 
 
-def test_a_known_table_makes_the_scale_seen(tmp_path):
-    """The same 60 touches: with the table's distance given (fixed, or with a σ) the scale is seen; what is left
-    unseen is exactly what a horizontal table cannot see at all (std inf): horizontal offsets of the joints, which
-    the run keeps at nominal and names."""
+def test_a_known_table_does_not_make_the_scale_seen_while_the_base_may_move(tmp_path):
+    """The same 60 touches with the table's distance given (fixed, or with a σ): a known plane ends the gauge, so
+    the base's placement is estimated and the arm scaled about a point of the table (the chain moved to keep it)
+    still fits every touch: the rank rule names that invariance; besides it, what a horizontal table cannot see
+    at all (std inf), horizontal offsets of the joints among them. With the base kept at nominal (the seven lengths and
+    offsets) the scale is seen."""
     _, _, _, data = _z1_table(tmp_path)
     fixed, _ = _z1_rig(tmp_path, KNOWN_TABLE)
     with_sigma, _ = _z1_rig(tmp_path, KNOWN_TABLE.replace("d = 0.030", "d = 0.030, sigma_d = 0.0005"), "z1_s.toml")
     for rig in (fixed, with_sigma):
         unseen = unseen_directions(rig, data)
-        assert len(unseen) == 2 and all(np.isinf(u.std) for u in unseen)
-        assert {name for u in unseen for name, _ in u.terms} <= HORIZONTAL
-        assert unseen[0].rank == unseen[0].reference_rank - 2
+        assert sum(u.symmetry for u in unseen) == 1
+        blind = [u for u in unseen if not u.symmetry]
+        assert len(blind) == 2 and all(np.isinf(u.std) for u in blind)
+        assert {name for u in blind for name, _ in u.terms} & HORIZONTAL
+    lengths, _ = _z1_rig(tmp_path, KNOWN_TABLE + LENGTHS, "z1_l.toml")
+    assert not any(u.symmetry for u in unseen_directions(lengths, data.subset(np.arange(len(data)))))
     obs = plane.PlaneObservation(fixed, data)
     assert not any(n.startswith("plane.") for n in obs.nuisance.names)  # fixed: no plane unknowns
     assert obs.distances(obs.nuisance.initial)[0] == 0.030
@@ -179,11 +238,9 @@ def Problem_observation(cal, data):
     return Problem(cal.rig, data).observation
 
 
-def test_a_known_table_names_what_it_cannot_see(tmp_path):
-    """`calib run` with the known table and every candidate: the two horizontal directions the table cannot see at
-    all are kept at nominal, not refused (no noise moves them): one warning line, the report and results.json's
-    ``not_seen`` name them; the scale is seen, so nothing is refused."""
-    import json
+def test_a_known_table_with_every_candidate_is_refused(tmp_path):
+    """`calib run` with the known table and every candidate: the arm's scale about the table is refused (exit 2,
+    naming it and the fix: the base kept at nominal, or a kind that measures a length); nothing is written."""
     import logging
 
     logging.getLogger("calib").setLevel(logging.WARNING)
@@ -193,13 +250,9 @@ def test_a_known_table_names_what_it_cannot_see(tmp_path):
     result = CliRunner().invoke(app, ["run", "--urdf", str(Z1), "--setup", str(setup), "--measurements", str(csv),
                                       "--out", str(out)])
     text = " ".join(result.output.split())
-    assert result.exit_code == 0, result.output
-    assert "do not see 2 directions" in text and "joint2.x" in text
-    doc = json.loads((out / "results.json").read_text())
-    assert len(doc["not_seen"]) == 2
-    assert {n for d in doc["not_seen"] for n, _ in d["terms"]} <= HORIZONTAL
-    report = " ".join((out / "report.md").read_text().split())
-    assert "do not see 2 directions that move the tool point at all" in report and "joint2.x" in report
+    assert result.exit_code == 2, result.output
+    assert "the overall scale" in text and "first origins' x, y, z" in text and "Traceback" not in text
+    assert not out.exists() or not any(out.iterdir())
 
 
 def test_the_refusal_hint_fits_a_known_plane(tmp_path):

@@ -1,13 +1,13 @@
 """The check of a calibration away from its data (calib.analysis.workspace_check): its predicted error is the
-Monte Carlo error over the joint ranges, and it tells one table's every-candidate fit (no better than the
-nominal robot away from the table) from the fit of the lengths that table sees."""
+Monte Carlo error over the joint ranges; it passes the lengths one known table sees and fails TIAGo's full model
+on its 37 real postures."""
 
 from __future__ import annotations
 
 import logging
+from pathlib import Path
 
 import numpy as np
-import pytest
 
 from calib.analysis.gauge import gauge_names
 from calib.analysis.workspace_check import NOT_DETERMINED, rigid_basis, workspace_check
@@ -60,20 +60,17 @@ def test_predicted_error_is_the_monte_carlo_error(tmp_path):
     assert 0.8 < ratio < 1.25, ratio
 
 
-@pytest.mark.parametrize("selection, determined", [("", False), (LENGTHS, True)])
-def test_one_table_every_candidate_is_not_determined(tmp_path, selection, determined):
-    """The Z1 on one known table, 60 touches at 0.1 mm, errors 2 mm / 0.2 deg on every parameter
-    (scripts/z1_table_study.py, seed 0): with every candidate the calibrated tool point is 3.19 mm wrong where the
-    nominal one is 2.67 mm, and the check fails (3.13 mm predicted for a 1.91 mm correction); the seven lengths and
-    offsets the table sees give 0.14 mm, and the check passes (1.28 mm for 2.63 mm)."""
+def test_one_table_lengths_are_determined(tmp_path):
+    """The Z1 on one known table, 60 touches at 0.1 mm, its seven lengths and offsets 2 mm / 0.2 deg off
+    (scripts/z1_table_study.py, seed 0): the calibrated tool point is 0.14 mm from the truth where the nominal one
+    is 2.7 mm, and the check passes (1.28 mm predicted for a 2.63 mm correction)."""
     logging.disable(logging.WARNING)
     try:
         setup = tmp_path / "z1.toml"
-        setup.write_text(Z1_TABLE + selection)
+        setup.write_text(Z1_TABLE + LENGTHS)
         rig = load_rig(Z1, setup)
         rng = np.random.default_rng(0)
         dk = rng.uniform(-1, 1, len(rig.parameters)) * rig.parameters.scale(0.002, np.deg2rad(0.2))
-        dk[[i for i, name in enumerate(rig.parameters.names) if name in set(gauge_names(rig))]] = 0.0
         lo, hi = rig.sampling_ranges.T
         data = plane.simulate(rig, rng.uniform(lo, hi, (300, len(lo))), dk, np.array([0.05, 0.0, 0.0]),
                               {"table": (np.array([0.0, 0.0, 1.0]), 0.030)}, np.array(["table"] * 300), rng, 1e-4)
@@ -83,10 +80,26 @@ def test_one_table_every_candidate_is_not_determined(tmp_path, selection, determ
         logging.disable(logging.NOTSET)
     p = len(cal.rig.parameters)
     check = workspace_check(cal.rig, cal.result.dk, cal.result.covariance[:p, :p])
-    assert check.determined is determined
-    assert (check.ratio > NOT_DETERMINED) is not determined
-    assert check.as_dict()["determined"] is determined
-    assert ("not established" in check.sentence()) is not determined
+    assert check.determined and check.ratio < NOT_DETERMINED and "not established" not in check.sentence()
+
+
+def test_tiago_full_model_is_not_determined():
+    """TIAGo's mocap marker, 37 real postures, the full model (tests/data/figaroh_tiago): the check fails (about
+    11 mm correction, 12.8 mm predicted), as the cross-validation does on the postures themselves (docs/real-data.md:
+    3.52 mm held out against the registration-only 3.37 mm)."""
+    from calib.measurements.kinds import read_data
+
+    folder = Path(__file__).parent / "data" / "figaroh_tiago"
+    logging.disable(logging.WARNING)
+    try:
+        rig = load_rig(folder / "tiago_48_schunk.urdf", folder / "tiago.toml")
+        cal = fit(rig, read_data(folder / "tiago_train_bl.csv", rig))
+    finally:
+        logging.disable(logging.NOTSET)
+    p = len(cal.rig.parameters)
+    check = workspace_check(cal.rig, cal.result.dk, cal.result.covariance[:p, :p])
+    assert not check.determined and check.as_dict()["determined"] is False
+    assert "not established" in check.sentence()
 
 
 def test_no_correction_and_unknown_covariance(tmp_path):

@@ -232,12 +232,16 @@ class UnseenDirection:
             and the point's offset projected out): what a tracker of that point would determine.
         std: Predicted RMS error of the point along this direction, per pose, at the kind's σ [m]; inf when the
             data do not see it at all.
+        symmetry: A kind's invariance (:func:`_symmetric_rows`: a plane set's overall scale): the data see it at
+            the start only through the nominal robot's misfit and at no robot that fits them, so the fit moves
+            along it with nothing to hold it but the prior; it is refused like a weakly seen direction.
     """
 
     terms: tuple[tuple[str, float], ...]
     rank: int
     reference_rank: int
     std: float = 0.0
+    symmetry: bool = False
 
     def describe(self) -> str:
         """For instance ``0.45 link02.x + 0.44 link03.x - 0.30 link04.z`` (scaled units)."""
@@ -314,11 +318,16 @@ def unseen_directions(rig: Rig | RigStack, data, *, length_scale: float = 0.010,
         _, J = problem.evaluate(problem.x0)
         R22, _ = _projected_robot_block(weight[:, None] * J * problem.scale(length_scale, angle_scale), p)
     A = R22[:, keep]
+    symmetric, invariant = _symmetric_rows(sets, problem, length_scale, angle_scale)
+    if symmetric is not None:  # each set's exact invariances taken out of its rows (the kinds' ``symmetries``)
+        A = _projected_robot_block(weight[:, None] * symmetric, p)[0][:, keep]
     R_ref, s_ref_all = _projected_robot_block(np.vstack(trackers), p)
     B = R_ref[:, keep]
     threshold_ref = rank_threshold(s_ref_all, 1.0, STD_MULTIPLE, rtol)
     _, sb, Vbt = np.linalg.svd(B, full_matrices=False)
     reference_rank = int(np.sum(sb > threshold_ref))
+    if symmetric is not None:  # what no tracker sees (a rigid motion, a re-parameterisation) may come along for free
+        A = _without(A, A @ np.linalg.svd(B, full_matrices=True)[2][reference_rank:].T)
     # z: a unit motion of the points (over every pose, in σ); C z: the data's response [σ of residual per σ of motion]
     C = A @ (Vbt[:reference_rank].T / sb[:reference_rank])
     # every direction of the reference's range, the data's exact nulls included (C may have fewer rows than columns)
@@ -326,6 +335,16 @@ def unseen_directions(rig: Rig | RigStack, data, *, length_scale: float = 0.010,
     c = np.zeros(reference_rank)
     c[: len(c_rows)] = c_rows[:reference_rank]
     exact = c <= 1e-8 * max(float(c[0]) if len(c) else 0.0, 1e-300)  # no data gradient at all along it
+    symmetry = np.zeros(reference_rank, dtype=bool)
+    for u in invariant:  # a kind's invariance among the exact nulls: one direction of its own, named as such
+        z = sb[:reference_rank] * (Vbt[:reference_rank] @ (u / problem.scale(length_scale, angle_scale)[:p])[keep])
+        rows = np.flatnonzero(exact & ~symmetry)
+        coef = Zt[rows] @ z
+        if not len(rows) or np.linalg.norm(coef) < 0.99 * np.linalg.norm(z):
+            continue
+        basis = np.linalg.svd(np.eye(len(rows)) - np.outer(coef, coef) / (coef @ coef))[0][:, : len(rows) - 1]
+        Zt[rows] = np.vstack([coef / np.linalg.norm(coef), basis.T]) @ Zt[rows]
+        symmetry[rows[0]] = True
     # each direction as scaled errors: at its predicted std (1 / c in σ) when seen, at unit motion when not
     X = (Vbt[:reference_rank].T / sb[:reference_rank]) @ Zt.T / np.where(exact, 1.0, np.maximum(c, 1e-300))
     n_poses = sum(len(s.data.q) for s in sets)
@@ -342,8 +361,67 @@ def unseen_directions(rig: Rig | RigStack, data, *, length_scale: float = 0.010,
         v = v * np.sign(v[np.argmax(np.abs(v))])
         order = [i for i in np.argsort(-np.abs(v), kind="stable") if abs(v[i]) >= 0.1 * np.max(np.abs(v))]
         out.append(UnseenDirection(tuple((free_names[i], float(v[i])) for i in order[:max_terms]),
-                                   reference_rank - len(unseen), reference_rank, float(std[k])))
+                                   reference_rank - len(unseen), reference_rank, float(std[k]), bool(symmetry[k])))
     return tuple(out)
+
+
+def _without(A: np.ndarray, W: np.ndarray) -> np.ndarray:
+    """``A`` with the span of ``W``'s columns (to 1e-10 of the largest) projected out of its columns."""
+    if W.size == 0:
+        return A
+    U, w, _ = np.linalg.svd(W, full_matrices=False)
+    U = U[:, w > 1e-10 * max(float(w[0]) if len(w) else 0.0, np.linalg.norm(A), 1e-300)]
+    return A - U @ (U.T @ A)
+
+
+def _symmetric_rows(sets, problem, length_scale: float, angle_scale: float) -> tuple[np.ndarray | None, list]:
+    """The column-scaled Jacobian at the start with each set's exact invariances removed from its rows (None when
+    no set has any), and the invariances' robot parts ((p,) each, unscaled, in the stack's ``dk`` layout).
+
+    A kind's optional ``symmetries(rig, observation)`` gives (k, p_set + nuisance_set) motions of its
+    ``[dk; nuisance]`` that multiply every residual of the set by one factor (a plane set's overall scale,
+    :func:`calib.measurements.kinds.plane.symmetries`): at any robot that fits the data their derivative is zero,
+    although at the start it is the start's misfit ``w = J u``. That one direction ``w`` of the set's rows is
+    removed (``J - ŵ ŵᵀ J``, one row's worth of information), so that the set sees none of ``u``, as at the
+    solution, and still sees nothing of what it did not see (``J n = 0`` stays); another set's rows may see it.
+    """
+    from calib.measurements.kinds import kind_of
+
+    found = []
+    for s in sets:
+        hook = getattr(kind_of(s.rig), "symmetries", None)
+        xi = hook(s.rig, s.observation) if hook is not None else np.zeros((0, 0))
+        if len(xi):
+            found.append((s, xi))
+    if not found:
+        return None, []
+    _, J = problem.evaluate(problem.x0)
+    scale = problem.scale(length_scale, angle_scale)
+    A = J[: problem.n_data] * scale
+    p = problem.n_robot
+    slices = getattr(problem.observation, "nuisance_slices", None)
+    invariant = []
+    for s, xi in found:
+        columns = np.asarray(s.columns)
+        if slices is None:
+            nuisance = np.arange(p, A.shape[1])
+        else:
+            own = slices[next(name for name, o in problem.observation.observations.items() if o is s.observation)]
+            nuisance = p + np.arange(A.shape[1] - p)[own]
+        where = np.concatenate([columns, nuisance])
+        for direction in xi:
+            robot = np.zeros(p)
+            robot[columns] = direction[: len(columns)]
+            invariant.append(robot)
+            u = np.zeros(A.shape[1])
+            u[where] = direction / scale[where]
+            u /= np.linalg.norm(u)
+            rows = A[s.rows]
+            w = rows @ u  # the rows' response along it; removing that one direction of the rows keeps the nulls
+            if np.linalg.norm(w) > 0:
+                w /= np.linalg.norm(w)
+                A[s.rows] = rows - np.outer(w, w @ rows)
+    return A, invariant
 
 
 @dataclass(frozen=True)

@@ -308,8 +308,8 @@ def refuse_unseen(rig: Rig | RigStack, data, problem=None) -> tuple[UnseenDirect
     is their ``Problem`` when the caller has one (its Jacobian is reused).
     """
     every = unseen_directions(rig, data, problem=problem)
-    unseen = tuple(d for d in every if not math.isinf(d.std))
-    blind = tuple(d for d in every if math.isinf(d.std))
+    unseen = tuple(d for d in every if not math.isinf(d.std) or d.symmetry)
+    blind = tuple(d for d in every if math.isinf(d.std) and not d.symmetry)
     several, _ = _wording(rig)
     who = f"the measurement sets ({', '.join(rig.names)}) together" if several else "the data"
     if blind:
@@ -320,7 +320,7 @@ def refuse_unseen(rig: Rig | RigStack, data, problem=None) -> tuple[UnseenDirect
     if not unseen:
         return blind
     first = unseen[0]
-    shown = "; ".join(f"{d.describe()} (predicted {1e3 * d.std:.0f} mm)" for d in unseen[:4]) + (
+    shown = "; ".join(f"{d.describe()} ({_seen_how(d)})" for d in unseen[:4]) + (
         f"; and {len(unseen) - 4} more" if len(unseen) > 4 else "")
     point = "the sets' tool points" if several else "the tool point"
     tracker = "trackers of each set's point on its poses give" if several else \
@@ -333,6 +333,13 @@ def refuse_unseen(rig: Rig | RigStack, data, problem=None) -> tuple[UnseenDirect
         unidentifiable=tuple(d.terms[0][0] for d in unseen), path=rig.setup.path, key="measurement",
         hint=f"Add measurements that see it ({'; '.join(_unseen_fixes(rig))}), or estimate a smaller selection "
              "(parameters.estimate without these parameters).")
+
+
+def _seen_how(d: UnseenDirection) -> str:
+    """How weakly the data see a refused direction, in a few words."""
+    if d.symmetry:
+        return "the overall scale: no robot that fits the data sees it"
+    return f"predicted {1e3 * d.std:.0f} mm"
 
 
 def _unseen_fixes(rig: Rig | RigStack) -> list[str]:

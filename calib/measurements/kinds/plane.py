@@ -66,16 +66,61 @@ def gauge(rig: Rig) -> str | None:
     return None if known_planes(rig) else GAUGE
 
 
+SCALE_FIX = ("for the overall scale: a plane's distance known from the base{planes}, with the base's placement "
+             "kept at nominal (parameters.estimate without the first origins' x, y, z), or a kind that measures a "
+             "length (points, sockets with a known distance, laser spots)")
+"""How a plane set sees the arm's size (:func:`symmetries`): touches alone never do while the base may move."""
+
+
 def unseen_fix(rig: Rig) -> str:
     """What a plane set can add to see a direction it does not (the rank rule's hint)."""
     known = known_planes(rig)
     if known:
         return (f"touches on a second plane at another tilt ({'the known planes are ' if len(known) > 1 else 'the '}"
                 f"{'known plane is ' if len(known) == 1 else ''}{', '.join(known)}; a plane of another height alone "
-                "does not see a horizontal offset)")
-    return ("a second plane at another tilt (another height alone does not see a scale), or a known plane in the "
-            "setup, measurement.planes = { table = { normal = [0, 0, 1], d = 0.030 } } (fixed, or with sigma_d [m] / "
-            "sigma_normal [rad] as a prior)")
+                f"does not see a horizontal offset); {SCALE_FIX.format(planes='')}")
+    planes = (", measurement.planes = { table = { normal = [0, 0, 1], d = 0.030 } } (fixed, or with sigma_d [m] / "
+              "sigma_normal [rad] as a prior)")
+    return ("a second plane at another tilt (another height alone does not see a horizontal offset); "
+            f"{SCALE_FIX.format(planes=planes)}")
+
+
+def symmetries(rig: Rig, observation: "PlaneObservation") -> np.ndarray:
+    """(k, p + nuisance) motions of ``[dk; nuisance]`` that multiply every residual by one factor (k = 0 or 1).
+
+    The robot scaled about a centre ``c0`` that lies on every known plane (the first movable joint when no plane is
+    known; else the point of the known planes nearest to it, the whole chain then moving through its first
+    origin), the point's offset scaled with it and every unknown plane moved to ``s d + (1 - s) n·c0``: the touches
+    cannot tell the arm's size (docs/real-data.md, "Planes and the arm's scale"). None when the selection cannot
+    write it (:func:`calib.model.similarity.scale_direction`: the base's placement fixed while the known planes
+    miss the pivot, a prismatic joint) or more than three known planes have no common point. The rank rule
+    (:func:`calib.analysis.gauge.unseen_directions`) takes it as seen by no row of this set.
+    """
+    from calib.model.similarity import scale_direction, scale_pivot
+
+    nu = observation.nuisance.initial
+    p = len(rig.parameters)
+    none = np.zeros((0, p + len(nu)))
+    c = scale_pivot(rig)
+    if c is None:
+        return none
+    normals, d = observation.normals(nu)[0], observation.distances(nu)
+    known = [k for k, plane in enumerate(observation.planes.known) if plane is not None]
+    centre = c
+    if known:
+        N, dk = normals[known], d[known]
+        centre = c + np.linalg.pinv(N) @ (dk - N @ c)
+        if np.abs(N @ centre - dk).max() > 1e-9:
+            return none
+    v = scale_direction(rig, centre)
+    if v is None:
+        return none
+    xi = np.zeros(p + len(nu))
+    xi[:p], xi[p: p + 3] = v, nu[:3]
+    for k, col in enumerate(observation.planes.cols):
+        if col >= 0:
+            xi[p + col + 2] = d[k] - normals[k] @ centre
+    return xi[None]
 
 
 @dataclass(frozen=True)
