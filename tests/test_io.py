@@ -185,12 +185,12 @@ def test_cli_never_overwrites_an_input(robot_copy):
 
 def test_cli_ctrl_c_writes_nothing(robot_copy, tmp_path, monkeypatch):
     """A Ctrl-C during the simulation exits 130 and leaves no output and no temporary file."""
-    import calib.measurements.kind_simulation
+    import calib.measurements.simulated
 
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(calib.measurements.kind_simulation, "simulate_kind", interrupted)
+    monkeypatch.setattr(calib.measurements.simulated, "simulate_data", interrupted)
     out = tmp_path / "data.csv"
     result = simulate("--urdf", str(robot_copy), "--out", str(out))
     assert result.exit_code == 130 and not out.exists() and debris(tmp_path) == []

@@ -305,7 +305,8 @@ def test_one_builder_draws_every_kind(kind, tmp_path):
     """For every registered kind, simulated noise-free data with the paper's errors: the one scene builder draws
     each of the kind's marks (a recorded node per mark), the robot, and with the true errors as the calibration
     the kind's residual vanishes (< 1 µm) where the nominal one is millimetres."""
-    from calib.measurements.kind_simulation import simulate_kind
+    from calib.measurements.simulated import simulate_data
+    from calib.measurements.stack import RigStack
     from calib.measurements.kinds import KINDS
     from calib.model.bundled import mybot_urdf
     from calib.viz.draw import mark_nodes
@@ -318,7 +319,8 @@ def test_one_builder_draws_every_kind(kind, tmp_path):
     logging.disable(logging.WARNING)
     try:
         rig = load_rig(mybot_urdf()) if urdf is None else load_rig(urdf, setup)
-        sim = simulate_kind(rig, n, np.random.default_rng(5), errors="paper", noise=False)
+        sim = simulate_data(RigStack.of(rig), n, np.random.default_rng(5), errors="paper", noise=False)
+        sim = sim.of_set(sim.stack.names[0])
         nominal = build_scene(rig, sim.data, simulated_seed=5)
         true = build_scene(rig, sim.data, sim.dk_true, calibrated_urdf=calibrated_urdf(rig, sim.dk_true))
         recorded = _objects(viz.record(true))

@@ -37,14 +37,11 @@ def simulate(
     """Write a simulated measurement file of the setup's kind, the JSON of its truth (robot errors and the
     instrument's nuisance) and the true robot's URDF (and, with --images, the camera's images)."""
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
-    import dataclasses
-
     import numpy as np
 
-    from calib.analysis.auto_selection import load_calibration_rig
+    from calib.cli.sets import load_stack, sets_phrase
     from calib.files import check_writable
-    from calib.measurements.kinds import kind_of
-    from calib.measurements.kind_simulation import simulate_kind, write_kind_simulation
+    from calib.measurements.simulated import simulate_data, simulation_files, truth_files, write_simulated_data
     from calib.measurements.simulation import ERROR_CHOICES
     from calib.model.noise import parse_noise
     from calib.model.rig import default_setup_path
@@ -56,35 +53,51 @@ def simulate(
     except ValueError as e:
         raise InputError(f"{e}.", key="--noise") from None
     urdf, setup = resolve_rig_paths(urdf, setup)
-    from calib.cli.sets import setup_set_names, simulate_sets_command
+    from calib.cli.sets import setup_set_names
 
     names = setup_set_names(urdf, setup)
-    if len(names) > 1:  # several measurement sets: data.NAME.csv per set, one truth (calib.cli.sets)
-        return simulate_sets_command(urdf, setup, names, poses=poses, seed=seed, errors=errors, noise=noise_model,
-                                     out=out, images=images, force=force)
-    truth, truth_urdf = out.with_suffix(".truth.json"), out.with_suffix(".truth.urdf")
     inputs = [urdf, setup if setup is not None else default_setup_path(urdf)]
-    for path in (out, truth, truth_urdf):
+    for path in (*simulation_files(names, out).values(), *truth_files(out)):
         check_writable(path, force=force, inputs=inputs)
-    rig, selection = load_calibration_rig(urdf, setup)
-    print_selection(selection, verbose)
+    stack, _ = load_stack(urdf, setup, verbose)
     with_noise = noise_model is None or noise_model.kind != "none"
     if noise_model is not None and with_noise:
-        if not getattr(kind_of(rig), "NOISE_MODEL", False):
-            raise InputError(f"--noise {noise} sets a camera noise model; measurement.kind = \"{rig.kind}\" adds "
-                             "measurement.sigma (give --noise 0 for noise-free data).", key="--noise")
-        rig = dataclasses.replace(rig, setup=dataclasses.replace(rig.setup, noise=noise_model))
+        stack = _with_noise_model(stack, noise_model, noise)
+    if images is not None and len(names) > 1:  # images
+        raise InputError(f"--images renders one camera's view; this setup has {sets_phrase(names)}.",
+                         key="--images", hint="Simulate the spots set from a setup of that set alone.")
+    rig = stack.rigs[names[0]]
     if images is not None and rig.setup.screen is None:  # images
         raise InputError(f"--images renders a camera's view of the screen; measurement.kind = \"{rig.kind}\" has "
                          "no screen.", key="--images")
     renderer = image_renderer(rig, images, render, seed, force)  # images: checked before any work
-    sim = simulate_kind(rig, poses, np.random.default_rng(seed), errors=errors, noise=with_noise)
-    write_kind_simulation(rig, sim, out, truth, truth_urdf, force=force, inputs=inputs, seed=seed, errors=errors)
-    console.print(f"wrote {out} ({len(sim.data)} poses, measurement kind {rig.kind}, noise "
-                  f"{sim.nuisance.get('noise', 'none')}), {truth} and {truth_urdf}", markup=False, highlight=False,
+    sim = simulate_data(stack, poses, np.random.default_rng(seed), errors=errors, noise=with_noise)
+    written = write_simulated_data(sim, out, force=force, inputs=inputs, seed=seed, errors=errors)
+    what = [f"{path} ({len(sim.data.sets[name])} poses, measurement kind {stack.rigs[name].kind}, noise "
+            f"{sim.nuisance[name].get('noise', 'none')})" for name, path in zip(names, written)]
+    console.print(f"wrote {', '.join(what)}, {written[-2]} and {written[-1]}", markup=False, highlight=False,
                   soft_wrap=True)
     if renderer is not None:  # images
-        renderer(sim)
+        renderer(sim.of_set(names[0]))
+
+
+def _with_noise_model(stack, model, flag: str):
+    """The stack with the camera noise ``model`` (``--noise flag``) on the sets whose kind takes a noise model (laser
+    spots); InputError naming ``--noise`` when none does (the others add their ``measurement.sigma``)."""
+    import dataclasses
+
+    from calib.measurements.kinds import kind_of
+
+    takes = [n for n, rig in stack.rigs.items() if getattr(kind_of(rig), "NOISE_MODEL", False)]
+    if not takes:
+        sets = "; ".join(f"measurement{'' if len(stack.names) == 1 else '.' + n}.kind = \"{rig.kind}\""
+                         for n, rig in stack.rigs.items())
+        raise InputError(f"--noise {flag} sets a camera noise model; {sets} adds "
+                         f"{'its' if len(stack.names) == 1 else 'their'} measurement.sigma.", key="--noise",
+                         hint="Give --noise 0 for noise-free data.")
+    rigs = {n: dataclasses.replace(rig, setup=dataclasses.replace(rig.setup, noise=model)) if n in takes else rig
+            for n, rig in stack.rigs.items()}
+    return dataclasses.replace(stack, rigs=rigs)
 
 
 STUDY_FLAGS = {"trials": "--trials", "jobs": "--jobs", "poses": "--poses", "errors": "--errors", "noise": "--noise"}

@@ -64,11 +64,7 @@ def show(
     if html is not None:
         check_writable(html, force=force, inputs=inputs)
     options = viz.SceneOptions(error_scale=error_scale, all_links=all_links)
-    if len(names) > 1:  # several measurement sets: one scene of every set (calib.viz.scene.stack_scene)
-        scene = _sets_scene(urdf, setup, files, results, calibrated_urdf, options, poses, seed)
-    else:
-        rig, _ = load_calibration_rig(urdf, setup)  # preset auto: the base set, as calib run estimated it
-        scene = _scene(rig, files.get(names[0]), results, calibrated_urdf, setup, options, poses, seed)
+    scene = _scene(urdf, setup, files, results, calibrated_urdf, options, poses, seed)
     for line in viz.summary(scene):
         _say(line)
     if html is not None:
@@ -91,71 +87,52 @@ def show(
         signal.signal(signal.SIGTERM, previous)
 
 
-def _scene(rig, measurements, results, calibrated_urdf, setup, options, poses, seed):
-    """The scene of the measurement file, or of simulated data, of the setup's kind, with the calibration if
-    given."""
-    # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
-    from calib.measurements.kinds import read_data
-    from calib.viz import show as viz
-
-    data = read_data(measurements, rig) if measurements is not None else _simulated(rig, poses, seed)
-    cal_rig, dk, calibrated = viz.load_calibration(rig, results=results, calibrated_urdf=calibrated_urdf, setup=setup)
-    geometry = viz.results_geometry(results) if results is not None else None
-    urdf_text = _calibrated_urdf(cal_rig, dk) if dk is not None else None
-    return viz.build_scene(cal_rig, data, dk, calibrated=calibrated, calibrated_urdf=urdf_text,
-                           geometry_given=geometry, options=options,
-                           simulated_seed=None if measurements is not None else seed)
-
-
-def _sets_scene(urdf, setup, files, results, calibrated_urdf, options, poses, seed):
-    """The scene of every measurement set of the setup: their files (``{set name: file}``) or simulated poses of
-    each, with the calibration of a ``results.json`` of several sets if given."""
+def _scene(urdf, setup, files, results, calibrated_urdf, options, poses, seed):
+    """The scene of every measurement set of the setup (one set: its own scene; several: merged,
+    :func:`calib.viz.scene.build_scene`): their files (``{set name: file}``) or ``poses`` simulated poses of each
+    (the paper's errors, the setup's noise, ``seed``), with the calibration of a ``results.json`` or a calibrated
+    URDF (one set only) if given."""
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     import numpy as np
 
+    from calib.cli.sets import load_stack, sets_phrase
     from calib.errors import InputError
     from calib.measurements.kinds import read_data
-    from calib.measurements.sets_simulation import simulate_sets
-    from calib.measurements.stack import SetsData, build_stack, stacked_urdf
-    from calib.model.rig import default_setup_path
-    from calib.model.setup_file import load_setup
-    from calib.model.urdf import load_robot
+    from calib.measurements.simulated import simulate_data
+    from calib.measurements.stack import SetsData, stacked_urdf
     from calib.viz import show as viz
 
-    stack = build_stack(load_robot(urdf), load_setup(setup if setup is not None else default_setup_path(urdf)))
-    if calibrated_urdf is not None:
-        raise InputError(f"--calibrated-urdf gives one rig; this setup has {len(stack.names)} measurement sets "
-                         f"({', '.join(stack.names)}).", key="--calibrated-urdf",
-                         hint="Give --results results.json of `calib run` on these sets.")
+    stack, _ = load_stack(urdf, setup)  # preset auto: the base set, as calib run estimated it
+    if calibrated_urdf is not None and len(stack.names) > 1:
+        raise InputError(f"--calibrated-urdf gives one rig; this setup has {sets_phrase(stack.names)}.",
+                         key="--calibrated-urdf", hint="Give --results results.json of `calib run` on these sets.")
     if files:
         data = SetsData({name: read_data(files[name], rig) for name, rig in stack.rigs.items()})
     else:
-        data = simulate_sets(stack, poses, np.random.default_rng(seed), errors="paper").data
-    dk = urdf_text = geometry = None
+        data = simulate_data(stack, poses, np.random.default_rng(seed), errors="paper").data
+    dk = urdf_text = calibrated = None
+    geometry = {}
     if results is not None:
         stack, dk = viz.results_calibration(results, stack)
-        geometry = viz.results_set_geometries(results, stack.names)
+        geometry = _results_geometry(results, stack.names)
         urdf_text = stacked_urdf(stack, dk)
-    return viz.build_scene(stack, data, dk, calibrated_urdf=urdf_text, geometry_given=geometry, options=options,
-                           simulated_seed=None if files else seed)
+    elif calibrated_urdf is not None:
+        rig = stack.rigs[stack.names[0]]
+        calibrated = viz.load_calibration(rig, calibrated_urdf=calibrated_urdf, setup=setup)[2]
+    return viz.build_scene(stack, data, dk, calibrated=calibrated, calibrated_urdf=urdf_text,
+                           geometry_given=geometry, options=options, simulated_seed=None if files else seed)
 
 
-def _simulated(rig, poses: int, seed: int):
-    """``poses`` simulated poses valid for the setup's kind, with the paper's errors and the setup's noise, seeded."""
-    # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
-    import numpy as np
+def _results_geometry(results, names: tuple[str, ...]) -> dict:
+    """``{set name: estimated geometry}`` of a ``results.json`` (``sets.NAME.geometry``; a file of one set may
+    give it at the top level only)."""
+    from calib.viz import show as viz
 
-    from calib.measurements.kind_simulation import simulate_kind
-
-    return simulate_kind(rig, poses, np.random.default_rng(seed), errors="paper").data
-
-
-def _calibrated_urdf(rig, dk) -> str:
-    """The calibrated URDF text of a results file, for the robot's visual geometry."""
-    # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
-    from calib.model.urdf_writer import calibrated_urdf
-
-    return calibrated_urdf(rig, dk)
+    geometry = viz.results_set_geometries(results, names)
+    if not geometry and len(names) == 1:
+        one = viz.results_geometry(results)
+        return {} if one is None else {names[0]: one}
+    return geometry
 
 
 def _say(text: str) -> None:

@@ -112,7 +112,7 @@ def build_scene(rig: Rig | RigStack, measurements, dk: np.ndarray | None = None,
         rig: The nominal rig (with a results file's parameter selection when ``dk`` is given), or the rigs of
             several sets (a :class:`~calib.measurements.stack.RigStack`).
         measurements: The poses and their measurements (a data set of any kind: spots, sockets, ...), or one per
-            set (:class:`~calib.measurements.stack.SetsData`, see :func:`stack_scene`).
+            set (:class:`~calib.measurements.stack.SetsData`, see :func:`stack_scene`; one set: its own scene).
         dk: (p,) calibrated errors in ``rig.parameters`` order [m, rad].
         calibrated: A rig of the calibrated robot (from a calibrated URDF), instead of ``dk``.
         calibrated_urdf: With ``dk``: the calibrated URDF text (:func:`calib.model.urdf_writer.calibrated_urdf`),
@@ -128,7 +128,14 @@ def build_scene(rig: Rig | RigStack, measurements, dk: np.ndarray | None = None,
             that do not belong to the rig, or results of another kind.
     """
     options = options or SceneOptions()
+    if isinstance(measurements, SetsData) and len(measurements.sets) == 1:  # a stack of one: the set's own scene
+        (name, data), = measurements.sets.items()
+        return build_scene(rig.rigs[name], data, None if dk is None else rig.split(dk)[name], calibrated=calibrated,
+                           calibrated_urdf=calibrated_urdf, geometry_given=(geometry_given or {}).get(name),
+                           options=options, simulated_seed=simulated_seed)
     if isinstance(measurements, SetsData):
+        if calibrated is not None:
+            raise InputError("a calibrated robot (one rig) is drawn with one measurement set, not several.")
         return stack_scene(rig, measurements, dk, calibrated_urdf=calibrated_urdf, geometry_given=geometry_given,
                            options=options, simulated_seed=simulated_seed)
     if dk is not None and calibrated is not None:

@@ -19,7 +19,7 @@ Each kind is one module with the same small interface:
   :mod:`calib.measurements.kinds.ik`), ...;
 * ``simulate_set(rig, q, dk, rng, noise=True)``: ``(data, truth)``, the kind's data at ``q`` and its instrument's
   truth as JSON-able values (setup keys and defaults: :mod:`calib.measurements.kinds.instrument`), used by
-  ``calib simulate``, ``calib analyze`` and ``calib poses`` (:mod:`calib.measurements.kind_simulation`);
+  ``calib simulate``, ``calib analyze`` and ``calib poses`` (:mod:`calib.measurements.simulated`);
 * optionally ``NOISE_MODEL = True``: the kind's noise is the setup's ``[noise]`` (``calib simulate --noise``).
 * ``view(models, data, options, fitted, simulated_seed)``: what the 3-D view draws of ``data``
   (:class:`~calib.measurements.kinds.marks.View`: marks as plain data, the terminal summary, the framing);
