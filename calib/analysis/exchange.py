@@ -116,11 +116,13 @@ def greedy(G: np.ndarray, count: int, Lam: np.ndarray, criterion: Criterion) -> 
 
 
 def exchange(G: np.ndarray, design: list[int], Lam: np.ndarray, criterion: Criterion, max_passes: int,
-             tol: float, valid=None, tries: int = 8) -> tuple[list[int], list[float], int, str]:
+             tol: float, valid=None, tries: int = 8, group: np.ndarray | None = None
+             ) -> tuple[list[int], list[float], int, str]:
     """Swap each design point for the best outside candidate while that improves the score.
 
     With ``valid`` (design -> bool), a swap is only made when the new design stays valid: the ``tries`` best
-    improving candidates are tried in turn.
+    improving candidates are tried in turn. With ``group`` ((n,) a label per candidate: its measurement set), a
+    point is only swapped for a candidate of its own group, so that each group keeps its count.
 
     Returns:
         design, score after each pass (the first entry: before any), number
@@ -136,6 +138,8 @@ def exchange(G: np.ndarray, design: list[int], Lam: np.ndarray, criterion: Crite
             M0 = information(G, others, Lam)
             allowed = np.ones(len(G), dtype=bool)
             allowed[others] = False
+            if group is not None:
+                allowed &= group == group[design[pos]]
             scores = criterion.scores(M0, G, allowed)
             bar = current + tol * abs(current)  # a fraction of the score, whatever its unit (m² for i)
             for best in np.argsort(-scores, kind="stable")[: 1 if valid is None else tries]:  # [0] is argmax

@@ -11,20 +11,6 @@ from calib.cli.common import (FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, con
                               print_selection, VERBOSE_OPT, refuse, resolve_rig_paths)
 from calib.errors import InputError
 
-def _design_data(rig, measurements: Optional[Path], poses: Optional[int], seed: int):
-    """The design to analyse: a measurement file's (its poses and labels), or N random poses valid for the kind
-    (default 150) with their noise-free nominal data."""
-    # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
-    import numpy as np
-
-    from calib.analysis.kind_analysis import sample_design_data
-    from calib.measurements.kinds import read_data
-
-    if measurements is not None:
-        return read_data(measurements, rig)
-    return sample_design_data(rig, 150 if poses is None else poses, np.random.default_rng(seed))
-
-
 @app.command()
 @guarded
 def analyze(
@@ -49,59 +35,63 @@ def analyze(
     verbose: bool = VERBOSE_OPT,
     force: bool = FORCE_OPT,
 ) -> None:
-    """Identifiability for any measurement kind: rank after the gauge and the nuisance, singular values,
-    observability indices, null space, correlations, base parameters, and the predicted held-out accuracy."""
+    """Identifiability for any measurement kind and any number of measurement sets: rank after the gauge and the
+    nuisance, singular values, observability indices, null space, correlations, base parameters, and the predicted
+    held-out accuracy; with several sets, of each set alone and of all together."""
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     import json
 
     import numpy as np
 
-    from calib.analysis.identifiability import AnalysisOptions
-    from calib.analysis.kind_analysis import analyze_kind, sample_design_data
     from calib.analysis.base_parameters import write_base_setup
+    from calib.analysis.design_analysis import analyze_design, sample_sets
+    from calib.analysis.identifiability import AnalysisOptions
+    from calib.cli.sets import load_stack, set_files, setup_set_names
     from calib.files import atomic_write, check_writable
-    from calib.analysis.auto_selection import load_calibration_rig
+    from calib.measurements.kinds import read_data
+    from calib.measurements.stack import SetsData
     from calib.model.rig import default_setup_path
-
-    from calib.cli.common import given
-    from calib.cli.sets import analyze_sets_command, set_files, setup_set_names
 
     urdf, setup = resolve_rig_paths(urdf, setup)
     names = setup_set_names(urdf, setup)
-    if len(names) > 1:  # several measurement sets: each alone and all together (calib.cli.sets)
-        return analyze_sets_command(urdf, setup, names, measurements, poses=poses, seed=seed, json_out=json_out,
-                                    force=force, refused={"--full": full, "--base-setup": base_setup is not None,
-                                                          "--base-method": given(ctx, "base_method")})
-    measurements = set_files(measurements, names, "--measurements", required=False).get(names[0])
-    if measurements is not None and poses is not None:
-        raise InputError("give either --measurements FILE or --poses N, not both.", key="--poses")
-    if measurements is not None:
+    files = set_files(measurements, names, "--measurements", required=len(names) > 1 and bool(measurements))
+    several = len(names) > 1
+    if files and poses is not None:
+        raise InputError(f"give either --measurements {'NAME=' if several else ''}FILE or --poses N, not both.",
+                         key="--poses")
+    if files:
         refuse(ctx, {"seed": "--seed"}, "with --measurements (it seeds the random poses)")
     options = AnalysisOptions(base_method=base_method)
-    urdf, setup = resolve_rig_paths(urdf, setup)
-    inputs = [urdf, setup if setup is not None else default_setup_path(urdf), measurements]
+    inputs = [urdf, setup if setup is not None else default_setup_path(urdf), *files.values()]
     for out in (json_out, base_setup):
         if out is not None:
             check_writable(out, force=force, inputs=inputs)
-    rig, selection = load_calibration_rig(urdf, setup)
-    print_selection(selection, verbose)
+    stack, _ = load_stack(urdf, setup, verbose)
     if full:
-        rig = rig.with_parameters(rig.parameter_set("full"))  # the generic model, gimbal-free (local)
-    data = _design_data(rig, measurements, poses, seed)
-    reference = sample_design_data(rig, len(data), np.random.default_rng([seed, 1]))  # held-out poses, seeded
-    analysis = analyze_kind(rig, data, options, reference)
-    report = analysis.report
+        local = stack.rigs[names[0]].parameter_set("full").error_model  # the generic model, gimbal-free (local)
+        stack = stack.with_parameters(stack.parameter_set("full", error_model=local))
+    rng = np.random.default_rng(seed)
+    if files:
+        data = SetsData({name: read_data(files[name], rig) for name, rig in stack.rigs.items()})
+    else:
+        data = sample_sets(stack, 150 if poses is None else poses, rng)
+    reference = sample_sets(stack, {n: len(d) for n, d in data.sets.items()}, np.random.default_rng([seed, 1]))
+    analysis = analyze_design(stack, data, options, reference)  # held-out poses of each set: seeded
+    report = analysis.joint.report
     console.print(analysis.to_text(), markup=False, highlight=False, soft_wrap=True)
     if json_out is not None:
-        atomic_write(json_out, json.dumps(analysis.as_dict(), indent=2) + "\n", force=force, inputs=inputs)
+        doc = analysis.as_dict()
+        for name, entry in doc["sets"].items():
+            entry["file"] = str(files[name]) if name in files else None
+        atomic_write(json_out, json.dumps({**doc, "seed": seed}, indent=2) + "\n", force=force, inputs=inputs)
         console.print(f"wrote {json_out}", markup=False, highlight=False, soft_wrap=True)
     if base_setup is not None:
-        source = (f"measurements {measurements}" if measurements is not None else
+        source = (", ".join(f"measurements {p}" for p in files.values()) if files else
                   f"{len(data)} random poses, seed {seed}")
-        write_base_setup(rig, report.base, base_setup, force=force,
+        write_base_setup(stack, report.base, base_setup, force=force,
                          comments=[f"base parameter set ({len(report.base)} of {report.n_parameters}, rule "
                                    f"'{base_method}') from calib analyze on {source}",
-                                   f"copied from {rig.setup.path}; only [parameters] differs"])
+                                   f"copied from {stack.setup.path}; only [parameters] differs"])
         console.print(f"wrote {base_setup} ({len(report.base)} parameters)", markup=False, highlight=False,
                       soft_wrap=True)
 
@@ -112,28 +102,36 @@ def poses_command(
     ctx: typer.Context,
     urdf: Optional[Path] = URDF_OPT,
     setup: Optional[Path] = SETUP_OPT,
-    count: int = typer.Option(..., "--count", min=1, help="Number of poses to choose."),
+    count: List[str] = typer.Option(..., "--count", help="Number of poses to choose (per set with several "
+                                                         "measurement sets; NAME=N for one set's own)."),
     criterion: str = typer.Option("d", "--criterion", help="d (log det), o1, o3 (smallest singular value) or i "
                                                            "(mean predicted spot variance over reference poses)."),
     pool: Optional[int] = typer.Option(None, "--pool", min=1, help="Candidate poses drawn with --seed (default 2000 "
                                                                    "with a screen, 300 for the kinds whose poses "
-                                                                   "come from inverse kinematics)."),
-    reference: int = typer.Option(500, "--reference", min=1, help="Reference poses for -c i and for the report."),
+                                                                   "come from inverse kinematics and per set for "
+                                                                   "several sets)."),
+    reference: int = typer.Option(500, "--reference", min=1, help="Reference poses for -c i and for the report "
+                                                                  "(per set)."),
     seed: int = SEED_OPT,
     limit_margin: float = typer.Option(0.0, "--limit-margin", min=0.0, help="Extra joint-limit margin [rad or m]."),
     screen_margin: float = typer.Option(0.0, "--screen-margin", min=0.0, help="Spots this far inside the screen [m]."),
     robust_sigmas: float = typer.Option(2.0, "--robust-sigmas", min=0.0, help="Candidates stay measurable when spots "
                                         "and incidences move by this many prior sigmas (0 = nominal only)."),
     prior: bool = typer.Option(False, "--prior/--no-prior", help="Bayesian design: include the setup's [prior]."),
-    given: Optional[Path] = typer.Option(None, "--given", help="Poses already measured (measurement or pose file): "
-                                                               "choose --count more that complement them."),
-    exclude: Optional[Path] = typer.Option(None, "--exclude", help="Pose file whose poses must not be chosen, e.g. "
-                                                                   "an earlier selection whose poses were lost."),
-    out: Optional[Path] = typer.Option(None, "--out", help="Write the poses as a CSV of joint values [rad]."),
+    given: Optional[List[str]] = typer.Option(None, "--given", help="Poses already measured (measurement or pose "
+                                                                    "file; several sets: NAME=FILE per set): choose "
+                                                                    "--count more that complement them."),
+    exclude: Optional[List[str]] = typer.Option(None, "--exclude", help="Pose file whose poses must not be chosen, "
+                                                                        "e.g. an earlier selection whose poses were "
+                                                                        "lost (several sets: NAME=FILE)."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Write the poses as a CSV of joint values [rad] (several "
+                                                           "sets: <out stem>.NAME.csv per set, in its kind's file "
+                                                           "format)."),
     force: bool = FORCE_OPT,
 ) -> None:
     """Choose poses to measure: greedy + exchange on an observability criterion, from a pool of poses valid for the
-    setup's measurement kind (spots on the screen, a ball in a socket, a point on a plane, ...)."""
+    setup's measurement kind (spots on the screen, a ball in a socket, a point on a plane, ...); with several
+    measurement sets, poses for each set from its own kind's pool, judged on the information of all of them."""
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     import numpy as np
 
@@ -143,8 +141,9 @@ def poses_command(
     from calib.files import check_writable
     from calib.analysis.pose_selection import (PoolOptions, SelectionOptions, candidate_pool, design_covariance,
                                               select_poses, without_poses)
-    from calib.analysis.auto_selection import load_calibration_rig
+    from calib.cli.sets import load_stack, set_files, setup_set_names
     from calib.measurements.dataset import read_poses, write_poses
+    from calib.measurements.simulated import simulation_files
     from calib.model.rig import default_setup_path
 
     from calib.analysis.pose_selection import CRITERIA
@@ -153,19 +152,30 @@ def poses_command(
         raise InputError(f"--criterion must be one of {', '.join(CRITERIA)}, not '{criterion}'.", key="--criterion")
     options = SelectionOptions(criterion=criterion)
     urdf, setup = resolve_rig_paths(urdf, setup)
-    inputs = [urdf, setup if setup is not None else default_setup_path(urdf), given, exclude]
-    if out is not None:
-        check_writable(out, force=force, inputs=inputs)
-    rig, _ = load_calibration_rig(urdf, setup)
-    if rig.setup.screen is None:  # no screen: the kind's own valid poses and its nuisance (calib.analysis.kind_pose_selection)
+    names = setup_set_names(urdf, setup)
+    counts = _set_counts(count, names)
+    given_files = set_files(given, names, "--given", required=False)
+    exclude_files = set_files(exclude, names, "--exclude", required=False)
+    inputs = [urdf, setup if setup is not None else default_setup_path(urdf), *given_files.values(),
+              *exclude_files.values()]
+    outs = simulation_files(names, out) if out is not None else {}
+    for path in outs.values():
+        check_writable(path, force=force, inputs=inputs)
+    stack, _ = load_stack(urdf, setup)
+    rig = stack.rigs[names[0]]
+    if len(names) > 1 or rig.setup.screen is None:  # each set's kind's own valid poses and its nuisance
         from calib.cli.common import given as was_given
 
         refuse(ctx, {"screen_margin": "--screen-margin", "robust_sigmas": "--robust-sigmas",
                      "limit_margin": "--limit-margin"},
-               f"to measurement.kind = \"{rig.kind}\" (they shape a pool of spots on a screen)")
-        _kind_poses(rig, count, options, 300 if pool is None else pool, seed, prior, exclude, out, force, inputs,
-                    given=given, reference=reference if was_given(ctx, "reference") else None)
+               f"to measurement.kind = \"{rig.kind}\" (they shape a pool of spots on a screen)" if len(names) == 1
+               else "to a setup of several measurement sets (they shape the pool of a single set of spots)")
+        _set_poses(stack, counts, options, 300 if pool is None else pool, seed, prior, exclude_files, outs, force,
+                   inputs, given=given_files, reference=reference if was_given(ctx, "reference") else None)
         return
+    count = counts[names[0]]
+    given = given_files.get(names[0])
+    exclude = exclude_files.get(names[0])
     pool = 2000 if pool is None else pool
     if count > pool:
         raise InputError(f"--count {count} is larger than the pool of {pool} candidates.", key="--count")
@@ -203,58 +213,122 @@ def poses_command(
         console.print(f"wrote {out}", markup=False, highlight=False, soft_wrap=True)
 
 
-def _kind_poses(rig, count: int, options, pool: int, seed: int, prior: bool, exclude: Optional[Path],
-                out: Optional[Path], force: bool, inputs: list, *, given: Optional[Path] = None,
-                reference: Optional[int] = None) -> None:
-    """`calib poses` for a kind without a screen: a pool of its valid poses, the criterion's choice (with the poses
-    of ``given`` counted), the kind's file. The I-criterion and the predicted figure use ``reference`` poses of the
-    kind drawn after the pool, or the pool itself."""
+def _set_counts(values: list[str], names: tuple[str, ...]) -> dict[str, int]:
+    """``{set name: poses to choose}`` from ``--count``: ``N`` for every set, ``NAME=N`` for one set's own.
+
+    Raises:
+        InputError: naming ``--count``: a value that is not a positive integer, an unknown set, a set given twice.
+    """
+    from calib.cli.sets import SET_ARGUMENT
+    from calib.errors import suggest
+
+    default, own = None, {}
+    for value in values:
+        match = SET_ARGUMENT.match(value)
+        name, number = match.groups() if match is not None else (None, value)
+        if name is not None and name not in names:
+            raise InputError(f"--count {value}: '{name}' is not a measurement set of this setup."
+                             f"{suggest(name, names)}", key="--count", hint=f"The setup's sets: {', '.join(names)}.")
+        try:
+            n = int(number)
+        except ValueError:
+            n = 0
+        if n < 1:
+            raise InputError(f"--count {value}: the number of poses must be a positive integer.", key="--count")
+        if (name is None and default is not None) or name in own:
+            raise InputError(f"--count gives {'set ' + repr(name) if name else 'the number of poses'} twice.",
+                             key="--count")
+        if name is None:
+            default = n
+        else:
+            own[name] = n
+    missing = [n for n in names if n not in own and default is None]
+    if missing:
+        raise InputError(f"--count gives no number of poses for the set{'s' if len(missing) > 1 else ''} "
+                         f"{', '.join(missing)}.", key="--count", hint="Give --count N for every set, or "
+                                                                       "--count NAME=N per set.")
+    return {n: own.get(n, default) for n in names}
+
+
+def _set_poses(stack, counts: dict[str, int], options, pool: int, seed: int, prior: bool, exclude: dict,
+               outs: dict, force: bool, inputs: list, *, given: dict, reference: Optional[int] = None) -> None:
+    """`calib poses` from each set's own valid poses (one set of a kind without a screen, or several sets of any
+    kinds): a pool of ``pool`` poses per set, the criterion's choice on the stacked information (with the poses of
+    ``given`` counted), each set's file in its kind's format. The I-criterion and the predicted figures use
+    ``reference`` poses of each kind drawn after the pools, or the pools themselves."""
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     import numpy as np
 
-    from calib.analysis.kind_analysis import analyze_kind, sample_design_data
-    from calib.analysis.kind_pose_selection import select_kind_poses
+    from calib.analysis.design_analysis import analyze_case, sample_sets
+    from calib.analysis.set_pose_selection import select_set_poses
     from calib.estimators import Prior
-    from calib.files import atomic_write
+    from calib.files import atomic_write_all
     from calib.measurements.kinds import read_data
+    from calib.measurements.stack import SetsData
 
-    if count > pool:
-        raise InputError(f"--count {count} is larger than the pool of {pool} candidates.", key="--count")
+    names, one = stack.names, len(stack.names) == 1
+    for name, n in counts.items():
+        if n > pool:
+            raise InputError(f"--count {n}{'' if one else f' (set {name})'} is larger than the pool of {pool} "
+                             "candidates.", key="--count")
     rng = np.random.default_rng(seed)
-    candidates = sample_design_data(rig, pool, rng)
-    measured = read_data(given, rig) if given is not None else None
-    ref = candidates if reference is None else sample_design_data(rig, reference, rng)
-    if exclude is not None:
-        gone = read_data(exclude, rig).q
-        far = np.array([not np.any(np.all(np.abs(gone - q) <= 1e-9, axis=1)) for q in candidates.q], dtype=bool)
-        candidates = candidates.subset(np.flatnonzero(far))
-        if count > len(candidates):
-            raise InputError(f"--count {count} is larger than the {len(candidates)} candidates left after "
-                             f"--exclude {exclude}.", key="--count")
-    the_prior = Prior.from_spec(rig) if prior else None
+    candidates = sample_sets(stack, pool, rng)
+    measured = {name: read_data(path, stack.rigs[name]) for name, path in given.items()}
+    ref = candidates if reference is None else sample_sets(stack, reference, rng)
+    pools = dict(candidates.sets)
+    for name, path in exclude.items():
+        gone = read_data(path, stack.rigs[name]).q
+        far = np.array([not np.any(np.all(np.abs(gone - q) <= 1e-9, axis=1)) for q in pools[name].q], dtype=bool)
+        pools[name] = pools[name].subset(np.flatnonzero(far))
+        if counts[name] > len(pools[name]):
+            raise InputError(f"--count {counts[name]} is larger than the {len(pools[name])} candidates left after "
+                             f"--exclude {path}.", key="--count")
+    pools = SetsData(pools)
+    the_prior = Prior.from_spec(stack if not one else stack.rigs[names[0]]) if prior else None
     try:
-        sel = select_kind_poses(rig, candidates, count, options, prior=the_prior, given=measured, reference=ref)
+        sel = select_set_poses(stack, pools, counts, options, prior=the_prior,
+                               given=SetsData(measured) if measured else None, reference=ref)
     except ValueError as e:  # a given file of other joints or markers than the pool's
-        raise InputError(f"{given}: its poses cannot be counted with the candidates ({e}).", key="--given") from None
-    chosen = candidates.subset(sel.index)
+        files = ", ".join(str(given[n]) for n in measured)
+        raise InputError(f"{files}: its poses cannot be counted with the candidates ({e}).", key="--given") from None
+    chosen = {name: pools.sets[name].subset(rows) for name, rows in sel.chosen.items()}
 
-    def with_given(data):
-        return data if measured is None else measured.appended(data)
+    def with_given(data: dict) -> SetsData:
+        return SetsData({n: measured[n].appended(d) if n in measured else d for n, d in data.items()})
 
-    figures = {name: analyze_kind(rig, with_given(data), reference=ref)
-               for name, data in (("selected", chosen), ("random", candidates.subset(np.arange(count))))}
+    random = {name: pools.sets[name].subset(np.arange(counts[name])) for name in names}
+    figures = {label: analyze_case(stack, with_given(data), reference=ref)
+               for label, data in (("selected", chosen), ("random", random))}
     named = {"d": "Ds-optimality", "o1": "Ds-optimality (o1)", "o3": "E-optimality of the robot block (o3)",
              "i": "I-optimality (i)"}[options.criterion]
     value = "" if options.criterion in ("d", "o1") else (
         f"smallest singular value {1e3 * sel.value:.4g} mm per scaled unit, " if options.criterion == "o3" else
         f"mean predicted model error {1e3 * sel.value:.4g} mm, ")
-    lines = [(f"given {len(measured)} measured poses, " if measured is not None else "") +
-             f"chose {count} of {len(candidates)} candidate poses valid for measurement kind {rig.kind} by {named} "
-             f"(seed {seed}): {value}log det {sel.log_det:.2f} after greedy {sel.greedy_log_det:.2f}, {sel.exchanges} "
-             f"exchanges ({sel.stop_reason}), {sel.wall_time:.2f} s",
-             f"predicted held-out RMS model error over {len(ref)} {'candidate' if reference is None else 'reference'}"
-             f" poses (Cramér-Rao, nuisance re-fitted): {1e3 * figures['selected'].predicted_rms:.4g} mm (the first "
-             f"{count} candidates, a random design: {1e3 * figures['random'].predicted_rms:.4g} mm)"]
+    n_given = sum(len(d) for d in measured.values())
+    if one:
+        what = (f"chose {counts[names[0]]} of {len(pools.sets[names[0]])} candidate poses valid for measurement kind "
+                f"{stack.rigs[names[0]].kind}")
+        n_ref = f"{len(ref.sets[names[0]])} {'candidate' if reference is None else 'reference'} poses"
+
+        def rms(label: str) -> str:
+            return f"{1e3 * figures[label].predicted[names[0]].rms:.4g} mm"
+
+        first = f"the first {counts[names[0]]} candidates"
+    else:
+        what = "chose " + ", ".join(f"{counts[n]} of {len(pools.sets[n])} candidate poses of set {n} (measurement "
+                                    f"kind {stack.rigs[n].kind})" for n in names) + " on the information of every set"
+        n_ref = (f"{'the candidate' if reference is None else f'{reference} reference'} poses of each set, every "
+                 "set's data together")
+
+        def rms(label: str) -> str:
+            return ", ".join(f"{n} {1e3 * figures[label].predicted[n].rms:.4g} mm" for n in names)
+
+        first = "each set's first candidates"
+    lines = [(f"given {n_given} measured poses, " if measured else "") +
+             f"{what} by {named} (seed {seed}): {value}log det {sel.log_det:.2f} after greedy "
+             f"{sel.greedy_log_det:.2f}, {sel.exchanges} exchanges ({sel.stop_reason}), {sel.wall_time:.2f} s",
+             f"predicted held-out RMS model error over {n_ref} (Cramér-Rao, nuisance re-fitted): {rms('selected')} "
+             f"({first}, a random design: {rms('random')})"]
     console.print("\n".join(lines), markup=False, highlight=False, soft_wrap=True)
     report = figures["selected"].report
     if not report.identifiable and the_prior is None:
@@ -262,17 +336,21 @@ def _kind_poses(rig, count: int, options, pool: int, seed: int, prior: bool, exc
                           f"{report.n_parameters} once the gauge and the nuisance are set aside); not identifiable: "
                           + "; ".join(d.describe() for d in report.null_space[:8])
                           + ". See `calib analyze`, or use --prior.", markup=False, highlight=False, soft_wrap=True)
-    if out is not None:
-        comments = (f"{count} poses chosen by calib poses --criterion {options.criterion} --seed {seed} --pool {pool}"
-                    + (" --prior" if prior else "") + (f" --given {given}" if given is not None else ""),
+    if outs:
+        given_text = "".join(f" --given {p}" for p in given.values())
+        comments = (f"{' + '.join(str(counts[n]) for n in names)} poses chosen by calib poses --criterion "
+                    f"{options.criterion} --seed {seed} --pool {pool}" + (" --prior" if prior else "") + given_text,
                     "planned poses: joint values [rad or m] of the nominal robot; any measured columns hold the "
                     "nominal robot's predictions, to be replaced by measurements", *lines)
-        atomic_write(out, chosen.to_csv(comments), force=force, inputs=inputs)
-        console.print(f"wrote {out}", markup=False, highlight=False, soft_wrap=True)
-        try:  # the kind's reader: a socket with one pose, a plane with too few touches, ... (with --given, the
-            read_data(out, rig) if measured is None else None  # selection made a complete file with its poses)
-        except InputError as e:
-            err_console.print(f"warning: the chosen poses do not make a complete file of measurement kind {rig.kind}: "
-                              f"{e.format()} Choose more poses (--count).", markup=False, highlight=False,
-                              soft_wrap=True)
+        written = atomic_write_all({outs[n]: chosen[n].to_csv(comments) for n in names}, force=force, inputs=inputs)
+        console.print(f"wrote {', '.join(str(p) for p in written)}", markup=False, highlight=False, soft_wrap=True)
+        for name in names:
+            if name in measured:
+                continue  # the selection made a complete file with the given poses
+            try:  # the kind's reader: a socket with one pose, a plane with too few touches, ...
+                read_data(outs[name], stack.rigs[name])
+            except InputError as e:
+                err_console.print(f"warning: the chosen poses{'' if one else f' of set {name}'} do not make a "
+                                  f"complete file of measurement kind {stack.rigs[name].kind}: {e.format()} Choose "
+                                  "more poses (--count).", markup=False, highlight=False, soft_wrap=True)
 # --- end analyze/poses ---
