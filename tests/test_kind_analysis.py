@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from calib.analysis.kind_analysis import analyze_kind
+from calib.analysis.design_analysis import analyze_case
+from calib.measurements.stack import RigStack, SetsData
 from calib.cli import app
 from calib.estimators.problem import Problem
 from calib.measurements.kinds import observe, plane, points
@@ -72,6 +73,13 @@ def test_analyze_a_files_poses(tmp_path):
     assert result.exit_code == 0, result.output
     doc = json.loads((tmp_path / "a.json").read_text())
     assert doc["n_poses"] == 12 and doc["kind"] == "sockets" and doc["n_rows"] == 3 * 12 + 3  # three pairs' distances
+
+
+def analyze_kind(rig, data, reference=None):
+    """:func:`analyze_case` on a stack of one set."""
+    stack = RigStack.of(rig)
+    return analyze_case(stack, SetsData({stack.names[0]: data}),
+                        reference=None if reference is None else SetsData({stack.names[0]: reference}))
 
 
 def test_planes_miss_the_scale_a_tracker_sees():

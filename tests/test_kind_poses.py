@@ -9,11 +9,12 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from calib.analysis.kind_analysis import analyze_kind, sample_design_data
-from calib.analysis.kind_pose_selection import information_blocks, select_kind_poses
+from calib.analysis.design_analysis import analyze_case, sample_design_data
+from calib.analysis.set_pose_selection import information_blocks, select_set_poses
 from calib.cli import app
 from calib.measurements.kinds import read_data
 from calib.model.bundled import example_robot_data_dir, mukca_panda_dir
+from calib.measurements.stack import RigStack, SetsData
 from calib.model.rig import load_rig
 
 ROOT = Path(__file__).parent
@@ -45,6 +46,23 @@ def _setup(kind: str, folder: Path) -> Path:
     path = folder / f"{kind}.toml"
     path.write_text(given)
     return path
+
+
+def select_kind_poses(rig, pool, count, options=None, *, prior=None, given=None, reference=None):
+    """:func:`select_set_poses` on a stack of one set."""
+    from calib.analysis.pose_selection import SelectionOptions
+
+    stack = RigStack.of(rig)
+    one = lambda data: None if data is None else SetsData({stack.names[0]: data})  # noqa: E731
+    return select_set_poses(stack, one(pool), count, options or SelectionOptions(), prior=prior, given=one(given),
+                            reference=one(reference))
+
+
+def analyze_kind(rig, data, reference=None):
+    """:func:`analyze_case` on a stack of one set."""
+    stack = RigStack.of(rig)
+    return analyze_case(stack, SetsData({stack.names[0]: data}),
+                        reference=None if reference is None else SetsData({stack.names[0]: reference}))
 
 
 @pytest.mark.parametrize("kind", list(CASES))
@@ -85,7 +103,8 @@ def test_information_blocks_add_up_to_the_design():
     from calib.estimators.problem import Problem
     rig = load_rig(PANDA)
     data = sample_design_data(rig, 12, np.random.default_rng(0))
-    G, fixed, p = information_blocks(rig, data)
+    blocks = information_blocks(RigStack.of(rig), SetsData({"sockets": data}))
+    G, fixed, p = blocks.G, blocks.fixed, blocks.p
     problem = Problem(rig, data)
     _, J = problem.evaluate(problem.x0)
     keep = [i for i, n in enumerate(rig.parameters.names) if n not in set(gauge_names(rig))]
@@ -103,7 +122,8 @@ def test_bad_poses_input_exits_2(flag, tmp_path):
     written."""
     flag = [f.replace("{missing}", str(tmp_path / "missing.csv")) for f in flag]
     out = tmp_path / "p.csv"
-    args = ["poses", "--urdf", str(UR10), "--setup", str(CASES["points"][1]), "--count", "5", "--pool", "40",
+    count = [] if flag[0] == "--count" else ["--count", "5"]
+    args = ["poses", "--urdf", str(UR10), "--setup", str(CASES["points"][1]), *count, "--pool", "40",
             "--out", str(out), *flag]
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 2, result.output

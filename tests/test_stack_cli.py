@@ -132,21 +132,41 @@ def test_simulate_refuses_a_noise_model_no_set_takes(tmp_path):
 
 
 def test_analyze_shows_each_set_alone_and_all_together(files, tmp_path):
-    """`calib analyze` on two sets: the rank and the predicted frame errors of each set alone and of both; the
-    tracker alone leaves the base to its gauge, both together see all 34 errors and predict smaller laser-frame
-    errors than the spots alone."""
+    """`calib analyze` on two sets: the rank and the predicted held-out figure of each set alone and of both; the
+    tracker alone leaves the base to its gauge, both together see all 34 errors and predict smaller held-out errors
+    for each set than that set alone; the joint case is at the top of the JSON, as one set's analysis is."""
     out = tmp_path / "analysis.json"
     r = invoke("analyze", "--setup", files / "fused.toml", "--measurements", f"laser={files / 'laser_train.csv'}",
                "--measurements", f"tracker={files / 'tracker_train.csv'}", "--json", out)
     assert r.exit_code == 0, r.output
-    cases = {c["case"]: c for c in json.loads(out.read_text())["cases"]}
-    assert set(cases) == {"laser", "tracker", "all"}
+    doc = json.loads(out.read_text())
+    cases = {c["case"]: c for c in doc["cases"]}
+    assert list(cases) == ["laser", "tracker", "all"] and doc["case"] == "all" and doc["rank"] == cases["all"]["rank"]
     assert cases["all"]["rank"] == cases["laser"]["rank"] == 34 and cases["tracker"]["rank"] < 34
     assert cases["tracker"]["gauge"] and not cases["all"]["gauge"]
-    laser = {name: c["predicted_frame_error_mm"]["laser"] for name, c in cases.items()}
-    assert laser["all"] < 0.9 * laser["laser"] < laser["tracker"]
-    r = invoke("analyze", "--setup", files / "fused.toml", "--full")
-    assert r.exit_code == 2 and "--full" in r.output
+    assert doc["sets"]["tracker"] == {"kind": "points", "poses": 20, "file": str(files / "tracker_train.csv")}
+    for name in ("laser", "tracker"):
+        alone, both = (cases[c]["predicted_sets"][name]["held_out_rms_m"] for c in (name, "all"))
+        assert 0 < both < 0.9 * alone, name
+        assert name not in cases["tracker" if name == "laser" else "laser"]["predicted_sets"]
+    assert cases["laser"]["predicted"]["held_out_rms_m"] == cases["laser"]["predicted_sets"]["laser"]["held_out_rms_m"]
+    text = " ".join(r.output.split())
+    assert "all together: measurement sets laser (spots) + tracker (points) together" in text
+    assert f"laser {1e3 * cases['all']['predicted_sets']['laser']['held_out_rms_m']:.4g} mm" in text
+
+
+def test_analyze_two_sets_full_and_base_setup(files, tmp_path):
+    """--full analyses the union's generic model (every origin's six errors) and --base-setup writes a setup of both
+    sets that estimates the joint base set: built again, its selection is that base set."""
+    base = tmp_path / "base.toml"
+    r = invoke("analyze", "--setup", files / "fused.toml", "--full", "--poses", 30, "--json", tmp_path / "a.json",
+               "--base-setup", base)
+    assert r.exit_code == 0, r.output
+    doc = json.loads((tmp_path / "a.json").read_text())
+    assert doc["n_candidates"] > 34 and len(doc["base_parameters"]) == doc["rank"] < doc["n_candidates"]
+    from calib.model.setup_file import load_setup
+    stack = build_stack(load_robot(mybot_urdf()), load_setup(base))
+    assert stack.names == ("laser", "tracker") and stack.parameters.names == tuple(doc["base_parameters"])
 
 
 def test_show_draws_every_set(files, tmp_path):

@@ -218,9 +218,10 @@ class DesignAnalysis:
                           "no data of the set):", *table, "", "all together:", self.joint.to_text()])
 
     def as_dict(self) -> dict:
-        """The joint case's keys (one set: that set's analysis), ``sets`` and ``alone`` (each set alone)."""
+        """The joint case's keys at the top (one set: that set's analysis), then ``sets`` (each set's kind and poses)
+        and ``cases``: each set alone, then all together (one set: its one case)."""
         return {**self.joint.as_dict(), "sets": {n: {"kind": k, "poses": m} for n, (k, m) in self.sets.items()},
-                "alone": [c.as_dict() for c in self.alone]}
+                "cases": [c.as_dict() for c in self.cases]}
 
 
 def base_covariance(d: Design, report: IdentifiabilityReport) -> tuple[list[int], np.ndarray]:
