@@ -202,3 +202,21 @@ def test_test_fraction_holds_out_poses_of_every_set(files, tmp_path):
     for s in doc["sets"].values():
         poses = {(f["set"], f["model"]): f["poses"] for f in s["figures"]}
         assert poses[("calibration", "calibrated")] == 15 and poses[("testing", "calibrated")] == 5
+
+
+@pytest.mark.parametrize("args, words", [
+    (("--measurements", "L"), "NAME=FILE once per set"),
+    (("--measurements", "lazer=L", "--measurements", "tracker=T"), "'lazer' is not a measurement set"),
+    (("--measurements", "laser=L"), "no file for the set tracker"),
+    (("--measurements", "laser=L", "--measurements", "tracker=T", "--poses", "5"), "--poses"),
+    (("--measurements", "laser=L", "--measurements", "tracker=T", "--seed", "2"), "--seed"),
+    (("--measurements", "laser=missing.csv", "--measurements", "tracker=T"), "missing.csv"),
+])
+def test_analyze_two_sets_bad_input_exits_2(files, tmp_path, args, words):
+    """`calib analyze` on two sets: a bare FILE, an unknown set, a set without its file, --poses or --seed with the
+    files, a missing file: exit 2 naming the flag or the file, no JSON written."""
+    args = [a.replace("=L", f"={files / 'laser_train.csv'}").replace("=T", f"={files / 'tracker_train.csv'}")
+            .replace("missing.csv", str(tmp_path / "missing.csv")) for a in args]
+    r = invoke("analyze", "--setup", files / "fused.toml", *args, "--json", tmp_path / "a.json")
+    assert r.exit_code == 2, r.output
+    assert words in " ".join(r.output.split()) and "Traceback" not in r.output and not (tmp_path / "a.json").exists()

@@ -177,7 +177,7 @@ def run(
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     from calib.model.rig import default_setup_path
     from calib.report.outputs import check_outputs, output_names
-    from calib.cli.sets import set_files, setup_set_names
+    from calib.cli.sets import load_stack, set_files, setup_set_names
 
     urdf, setup = resolve_rig_paths(urdf, setup)
     names = setup_set_names(urdf, setup)
@@ -212,7 +212,7 @@ def run(
         job = _study_job(seed, trials, jobs, poses, errors, noise)
     inputs = [urdf, setup, *files.values(), *held.values(), default_setup_path(urdf),
               *(image_inputs(images) if images is not None else ())]
-    stack, selection = _load(urdf, setup, several, verbose)
+    stack, selection = load_stack(urdf, setup, verbose)
     rig = next(iter(stack.rigs.values()))
     from calib.measurements.kinds import require, spots
 
@@ -227,23 +227,6 @@ def run(
     check_outputs(out, names, force=force, inputs=inputs)
     write_run(job(stack, selection) if not study else job(rig, selection), out, force=force, inputs=inputs,
               unconverged=" The outputs hold the last good estimate, labelled as such in results.json.")
-
-
-def _load(urdf, setup, several: bool, verbose: bool):
-    """``(stack, auto selection)``: the setup's sets' rigs; one set's rig with ``preset = "auto"`` resolved
-    (:func:`calib.analysis.auto_selection.load_calibration_rig`, printed with ``verbose``)."""
-    from calib.measurements.stack import RigStack, build_stack
-    from calib.model.rig import default_setup_path
-    from calib.model.setup_file import load_setup
-    from calib.model.urdf import load_robot
-
-    if several:
-        return build_stack(load_robot(urdf), load_setup(setup if setup is not None else default_setup_path(urdf))), None
-    from calib.analysis.auto_selection import load_calibration_rig
-
-    rig, selection = load_calibration_rig(urdf, setup)
-    print_selection(selection, verbose)
-    return RigStack.of(rig), selection
 
 
 def _calibration_job(measurements, test, seed, method, test_fraction, loss, prior, noise_sigma, fixed_sigma, reject,
