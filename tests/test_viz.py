@@ -21,7 +21,6 @@ from typer.testing import CliRunner
 
 from calib.viz import show as viz
 from calib.cli import app
-from calib.cli.show import _simulated as simulated  # what `calib show` draws without --measurements
 from calib.model.bundled import example_robot_data_dir, mybot_urdf
 from calib.errors import InputError
 from calib.files import OutputExists
@@ -34,6 +33,15 @@ from calib.viz.draw import decompose, segments
 from calib.viz.results import results_calibration
 from calib.viz.robot import drawn_links
 from calib.viz.scene import Palette, SceneOptions, auto_error_scale, build_scene, rgb
+
+
+def simulated(rig, poses: int, seed: int):
+    """What `calib show` draws without --measurements: ``poses`` seeded poses with the paper's errors and noise."""
+    from calib.measurements.simulated import simulate_data
+    from calib.measurements.stack import RigStack
+
+    sim = simulate_data(RigStack.of(rig), poses, np.random.default_rng(seed), errors="paper")
+    return sim.data.sets[sim.stack.names[0]]
 
 
 def spots(scene):
