@@ -9,6 +9,7 @@ import typer
 
 from calib.cli.common import (FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, console, guarded, refuse,
                               resolve_rig_paths)
+from calib.errors import InputError
 
 @app.command()
 @guarded
@@ -50,6 +51,8 @@ def show(
 
     if measurements is not None:
         refuse(ctx, {"poses": "--poses", "seed": "--seed"}, "with --measurements (they set up simulated poses)")
+    if results is not None and calibrated_urdf is not None:
+        raise InputError("give either --results or --calibrated-urdf, not both.", key="--results")
     if html is None:
         refuse(ctx, {"serve": "--serve"}, "without --html (the live viewer is the default)")
     elif not serve:
@@ -96,7 +99,6 @@ def _scene(urdf, setup, files, results, calibrated_urdf, options, poses, seed):
     import numpy as np
 
     from calib.cli.sets import load_stack, sets_phrase
-    from calib.errors import InputError
     from calib.measurements.kinds import read_data
     from calib.measurements.simulated import simulate_data
     from calib.measurements.stack import SetsData, stacked_urdf
