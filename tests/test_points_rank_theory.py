@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from calib.analysis.gauge import select_base
-from calib.measurements.kind_simulation import simulate_kind
+from calib.measurements.simulated import simulate_data
 from calib.model.bundled import example_robot_data_dir, robots_dir
 from calib.model.chain import point_velocities
 from calib.model.rig import load_rig
@@ -59,7 +59,7 @@ def test_nominal_ur10_loses_one_to_its_parallel_axes_and_two_to_a_point_on_its_l
 def test_select_base_counts_the_rest_after_the_nuisance(ur10):
     logging.disable(logging.WARNING)
     try:
-        data = simulate_kind(ur10, 100, np.random.default_rng(0), errors="none", noise=False).data
+        data = simulate_data(ur10, 100, np.random.default_rng(0), errors="none", noise=False).one.data
     finally:
         logging.disable(logging.NOTSET)
     selection = select_base(ur10, data)

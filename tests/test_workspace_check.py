@@ -11,7 +11,7 @@ import pytest
 
 from calib.analysis.gauge import gauge_names
 from calib.analysis.workspace_check import NOT_DETERMINED, rigid_basis, workspace_check
-from calib.measurements.kind_simulation import simulate_kind
+from calib.measurements.simulated import simulate_data
 from calib.measurements.kinds import plane
 from calib.model.bundled import example_robot_data_dir, robots_dir
 from calib.model.rig import load_rig
@@ -49,7 +49,7 @@ def test_predicted_error_is_the_monte_carlo_error(tmp_path):
     for _ in range(30):
         dk = rng.normal(size=len(rig.parameters)) * scale
         dk[gauge] = 0.0
-        cal = fit(rig, simulate_kind(rig, 12, rng, errors=dk).data, KindRunOptions(fixed_sigma=True))
+        cal = fit(rig, simulate_data(rig, 12, rng, errors=dk).one.data, KindRunOptions(fixed_sigma=True))
         p = len(cal.rig.parameters)
         check = workspace_check(cal.rig, cal.result.dk, cal.result.covariance[:p, :p])
         a = cal.rig.model.tool_placements(q, cal.result.dk)[..., :3, 3].reshape(-1, 3)

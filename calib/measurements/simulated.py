@@ -24,6 +24,7 @@ from calib.files import atomic_write_all
 from calib.measurements.kinds import kind_of
 from calib.measurements.simulation import make_errors
 from calib.measurements.stack import RigStack, SetsData, stacked_urdf
+from calib.model.rig import Rig
 
 
 @dataclass(frozen=True)
@@ -67,14 +68,25 @@ class SimulatedData:
         """The part of set ``name``: its data, its chain's true errors and its nuisance truth."""
         return SetSimulation(self.data.sets[name], self.stack.split(self.dk_true)[name], self.nuisance[name])
 
+    @property
+    def one(self) -> SetSimulation:
+        """The part of the only set (a stack of one).
 
-def simulate_data(stack: RigStack, n_poses: int | dict[str, int], rng: np.random.Generator, *,
+        Raises:
+            ValueError: the stack has several sets (use :meth:`of_set`).
+        """
+        if len(self.stack.names) != 1:
+            raise ValueError(f"{len(self.stack.names)} sets were simulated; use of_set(name)")
+        return self.of_set(self.stack.names[0])
+
+
+def simulate_data(stack: RigStack | Rig, n_poses: int | dict[str, int], rng: np.random.Generator, *,
                   errors: str | np.ndarray = "paper", noise: bool = True,
                   q: dict[str, np.ndarray] | None = None) -> SimulatedData:
     """Simulate every set of ``stack`` with one truth: errors, then each set's poses and measurements.
 
     Args:
-        stack: The sets' rigs (:meth:`RigStack.of` for one rig).
+        stack: The sets' rigs, or one rig (a stack of one, :meth:`RigStack.of`).
         n_poses: Poses per set, or ``{set name: poses}`` (ignored for a set whose poses ``q`` gives).
         rng: The only source of randomness: errors, then set by set its poses and its noise.
         errors: ``"none"``, ``"paper"``, ``"random"`` or a (p,) vector over the union
@@ -83,6 +95,8 @@ def simulate_data(stack: RigStack, n_poses: int | dict[str, int], rng: np.random
             others).
         q: ``{set name: (n, n_joints) poses}`` to use instead of sampling.
     """
+    if isinstance(stack, Rig):
+        stack = RigStack.of(stack)
     dk = make_errors(stack, errors, rng)
     split = stack.split(dk)
     sets, truth = {}, {}
