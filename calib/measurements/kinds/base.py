@@ -88,7 +88,11 @@ def residual_of(observation: Observation, dk: np.ndarray, nu: np.ndarray, evalua
 def scaled_normal_equations(observation: Observation, dk: np.ndarray, nu: np.ndarray,
                             scale: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
     """The cost ``e·e``, ``H = AᵀA`` and ``g = Aᵀe`` of ``A = J · diag(scale)`` (p + k,) at ``(dk, nu)``: from the
-    observation's own ``normal_equations`` when it has one (without building ``J``), else from ``evaluate``."""
+    observation's own ``normal_equations`` when it has one (without building ``J``), else from ``evaluate``; an
+    observation of several sets gives its own sum (``scaled_normal_equations``: each set's structure kept)."""
+    stacked = getattr(observation, "scaled_normal_equations", None)
+    if stacked is not None:
+        return stacked(dk, nu, scale)
     own = getattr(observation, "normal_equations", None)
     if own is None:
         e, J = observation.evaluate(dk, nu)
@@ -96,6 +100,20 @@ def scaled_normal_equations(observation: Observation, dk: np.ndarray, nu: np.nda
         return float(e @ e), A.T @ A, A.T @ e
     e, H, g = own(dk, nu)
     return float(e @ e), H * np.outer(scale, scale), g * scale
+
+
+def pose_groups_of(observation: Observation, n_poses: int) -> list[np.ndarray]:
+    """The rows of each pose, then the rows that belong to no single pose (a sockets placement's distances): the
+    observation's own ``pose_groups`` (several sets: each set's poses in turn), else ``data_residual``'s rows
+    split evenly over the ``n_poses`` poses."""
+    own = getattr(observation, "pose_groups", None)
+    if own is not None:
+        return own()
+    per_pose = observation.data_residual(np.zeros(observation.n_data)).size // n_poses
+    groups = [np.arange(i * per_pose, (i + 1) * per_pose) for i in range(n_poses)]
+    if observation.n_data > n_poses * per_pose:
+        groups.append(np.arange(n_poses * per_pose, observation.n_data))
+    return groups
 
 
 def fixed_links_of(observation: Observation, nu: np.ndarray) -> list[tuple[str, str, np.ndarray]]:
