@@ -220,3 +220,22 @@ def test_analyze_two_sets_bad_input_exits_2(files, tmp_path, args, words):
     r = invoke("analyze", "--setup", files / "fused.toml", *args, "--json", tmp_path / "a.json")
     assert r.exit_code == 2, r.output
     assert words in " ".join(r.output.split()) and "Traceback" not in r.output and not (tmp_path / "a.json").exists()
+
+
+def test_a_stack_of_one_set_draws_that_sets_own_scene():
+    """`calib show`'s one path: build_scene on a stack of one set and its SetsData gives the scene of the rig and
+    its data (same summary, same marks, same poses), with the same calibration drawn."""
+    from calib.measurements.simulated import simulate_data
+    from calib.measurements.stack import RigStack, SetsData
+    from calib.model.rig import load_rig
+    from calib.model.urdf_writer import calibrated_urdf
+    from calib.viz.scene import build_scene
+
+    rig = load_rig(mybot_urdf())
+    sim = simulate_data(rig, 4, np.random.default_rng(3))
+    urdf = calibrated_urdf(rig, sim.dk_true)
+    one = build_scene(rig, sim.one.data, sim.dk_true, calibrated_urdf=urdf)
+    stacked = build_scene(RigStack.of(rig), SetsData(dict(sim.data.sets)), sim.dk_true, calibrated_urdf=urdf)
+    assert stacked.view.summary == one.view.summary and np.array_equal(stacked.q, one.q)
+    assert [m.path for m in stacked.view.marks] == [m.path for m in one.view.marks]
+    assert stacked.view.rms == one.view.rms and stacked.view.rms["calibrated"] < stacked.view.rms["nominal"]
