@@ -120,7 +120,7 @@ def test_known_distances_do_not_see_the_scale_while_the_base_may_move(tmp_path):
 def test_the_scale_symmetry_is_exact():
     """calib.measurements.kinds.plane.symmetries on noise-free touches of the nominal UR10: the residuals' derivative
     along it is zero to rounding (1e-12 of |J| |xi|), with every distance unknown and with known planes."""
-    from calib.measurements.kind_simulation import simulate_kind
+    from calib.measurements.simulated import simulate_data
 
     for extra in ("", 'planes = { table = { normal = [0, 0, 1], d = -0.18 }, wall = { normal = [1, 0, 0], d = 0.085 } }\n'):
         setup = DATA / "ur10_plane.toml"
@@ -130,7 +130,7 @@ def test_the_scale_symmetry_is_exact():
             folder = __import__("pathlib").Path(tempfile.mkdtemp())
             (folder / "p.toml").write_text(setup.read_text().replace('sigma = 0.0001\n', 'sigma = 0.0001\n' + extra))
             rig = load_rig(UR10, folder / "p.toml")
-        data = simulate_kind(rig, 60, np.random.default_rng(0), errors="none", noise=False).data
+        data = simulate_data(rig, 60, np.random.default_rng(0), errors="none", noise=False).one.data
         observation = plane.observe(rig, data)
         xi = plane.symmetries(rig, observation)
         e, J = observation.evaluate(np.zeros(len(rig.parameters)), observation.nuisance.initial)

@@ -217,8 +217,7 @@ def without_gauge(rig: Rig) -> Rig:
 
 UNSEEN_MULTIPLE = 3.0
 """A direction is unseen when its predicted RMS point error exceeds this many prior length scales (30 mm by
-default). Measured: the Z1 on one table, 60 touches at 0.1 mm, gives 76 mm (refused); the UR10 on three tilted
-planes, 300 touches, gives 12 mm at most (accepted)."""
+default)."""
 
 
 @dataclass(frozen=True)
