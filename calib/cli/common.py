@@ -76,7 +76,8 @@ def guarded(func: Callable) -> Callable:
         except InputError as e:
             if _state["debug"]:
                 raise
-            err_console.print(f"error: {e.format()}", markup=False, highlight=False)  # keeps [section] names
+            # keeps [section] names; soft wrap: a file name or a header line is never broken inside a word
+            err_console.print(f"error: {e.format()}", markup=False, highlight=False, soft_wrap=True)
             raise typer.Exit(2) from None
         except CalibError as e:
             if _state["debug"]:

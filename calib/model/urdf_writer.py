@@ -41,12 +41,19 @@ def calibrated_urdf(rig: Rig, dk: np.ndarray) -> str:
     return edit_urdf(_source(rig), origin_edits(rig, dk))
 
 
+UNCHANGED = 1e-12
+"""Errors at most this large [m, rad] leave an origin's text as written: a redundant parameter's estimate of 1e-16
+is rounding, not a correction."""
+
+
 def origin_edits(rig: Rig, dk: np.ndarray) -> list[OriginEdit]:
-    """The URDF origins that ``dk`` changes: ``xyz`` when a translation error is nonzero, ``rpy`` when an angle is."""
+    """The URDF origins that ``dk`` changes: ``xyz`` when a translation error exceeds :data:`UNCHANGED` (m), ``rpy``
+    when an angle does (rad); an origin within it keeps its text as written (no rounding noise on what the data left
+    alone)."""
     offsets = rig.parameters.offsets(np.asarray(dk, dtype=float))
     edits = []
     for origin, offset, M in zip(rig.origins, offsets, rig.actual_placements(dk)):
-        moved, turned = bool(np.any(offset[:3] != 0.0)), bool(np.any(offset[3:] != 0.0))
+        moved, turned = bool(np.any(np.abs(offset[:3]) > UNCHANGED)), bool(np.any(np.abs(offset[3:]) > UNCHANGED))
         if origin.joint in rig.robot.joints and (moved or turned):
             edits.append(OriginEdit(origin.joint, xyz=tuple(M[:3, 3]) if moved else None,
                                     rpy=tuple(matrix_rpy(M[:3, :3])) if turned else None))

@@ -175,8 +175,18 @@ def figure_rows(rig: Rig, data, result: CalibrationResult, test=None, sigma: flo
     items = item_distances(held.data_residual(e), len(test)).size
     run_sigma = result.sigma if sigma is None else sigma
     doc["predicted_rms_mm"] = 1e3 * predicted_rms(held, result.dk, nu, result.covariance, run_sigma, items, refit)
+    if np.isfinite(doc["predicted_rms_mm"]) and doc.get("rms_mm", 0.0) > HELD_OUT_WARNING * doc["predicted_rms_mm"] > 0:
+        log.warning("%s: the held-out RMS %.3g mm is %.0f times its Cramér-Rao prediction %.3g mm: the held-out poses "
+                    "may come from another robot or instrument (with --errors random, `calib simulate` with another "
+                    "seed simulates another robot: use --test-fraction, or --errors paper), or the model misses errors "
+                    "that they show (docs/running.md).", test.source or "the held-out set", doc["rms_mm"],
+                    doc["rms_mm"] / doc["predicted_rms_mm"], doc["predicted_rms_mm"])
     rows.append(FigureRow("testing", "calibrated", len(test), doc))
     return tuple(rows)
+
+
+HELD_OUT_WARNING = 3.0
+"""A held-out RMS above this many times its prediction is named in one warning line."""
 
 
 SetFigures = tuple[PlacementRow, ...] | HeldOutResiduals
