@@ -398,16 +398,10 @@ def _symmetric_rows(sets, problem, length_scale: float, angle_scale: float) -> t
     scale = problem.scale(length_scale, angle_scale)
     A = J[: problem.n_data] * scale
     p = problem.n_robot
-    slices = getattr(problem.observation, "nuisance_slices", None)
     invariant = []
     for s, xi in found:
         columns = np.asarray(s.columns)
-        if slices is None:
-            nuisance = np.arange(p, A.shape[1])
-        else:
-            own = slices[next(name for name, o in problem.observation.observations.items() if o is s.observation)]
-            nuisance = p + np.arange(A.shape[1] - p)[own]
-        where = np.concatenate([columns, nuisance])
+        where = np.concatenate([columns, p + s.nuisance_columns])
         for direction in xi:
             robot = np.zeros(p)
             robot[columns] = direction[: len(columns)]
@@ -435,17 +429,21 @@ class _MeasuredSet:
     columns: np.ndarray
     sigma: float
     metres: float
+    nuisance_columns: np.ndarray = None
+    """(k_set,) its nuisance's indices in the stacked nuisance vector."""
 
 
 def _measured_sets(rig: Rig | RigStack, data, observation) -> tuple[_MeasuredSet, ...]:
     """The sets of ``data``: the stack's (rows weighed by each set's ``weights``) or the one set of a rig (rows in
     metres)."""
     if isinstance(rig, RigStack):
+        k = len(observation.nuisance.names)
         return tuple(_MeasuredSet(rig.rigs[name], data.sets[name], observation.observations[name],
                                   observation.rows[name], observation.columns[name], observation.sigmas[name],
-                                  1.0 / observation.weights[name]) for name in rig.names)
+                                  1.0 / observation.weights[name], np.arange(k)[observation.nuisance_slices[name]])
+                     for name in rig.names)
     return (_MeasuredSet(rig, data, observation, slice(0, observation.n_data), np.arange(len(rig.parameters)),
-                         float(observation.sigma), 1.0),)
+                         float(observation.sigma), 1.0, np.arange(len(observation.nuisance.names))),)
 
 
 def _point_tracker(s: _MeasuredSet, p: int, scale: np.ndarray, length_scale: float) -> tuple[np.ndarray, np.ndarray]:
