@@ -173,4 +173,54 @@ def evidence_refit(problem: Problem, prior: Prior, result: CalibrationResult,
     return result, sigma, PriorScale(scale, "evidence", gamma, fits, terms.n - gamma)
 
 
-__all__ = ["EvidenceTerms", "evidence_terms", "SCALE_BOUNDS", "PriorScale", "evidence_refit"]
+class EvidenceRule:
+    """MacKay's equations of :func:`evidence_refit` within one run: a :data:`~calib.estimators.lm_normal.Retune`
+    of :func:`calib.estimators.lm_normal.normal_lm`.
+
+    Near a minimum of the current ``(λ, σ)`` (and again where the run would stop) the run calls it with the data's
+    normal equations there: it re-chooses ``λ`` (within :data:`SCALE_BOUNDS`) and ``σ`` (at least ``floor``) from
+    them and returns the problem with the prior re-weighed, or None once both changed by less than
+    :data:`SCALE_RTOL`. The run then stops at the MAP of the last ``(λ, σ)``, where the equations give both back to
+    that tolerance: the fixed point of :func:`evidence_refit`, without a fit per step. Started at ``λ = 1`` and the
+    problem's σ; after the run, :attr:`scale` and :attr:`sigma` are the last values, :meth:`prior_scale` their
+    record.
+
+    Args:
+        prior: The setup's prior on the estimated parameters (``λ = 1``).
+        floor: Least σ [m].
+    """
+
+    def __init__(self, prior: Prior, floor: float, sigma: float) -> None:
+        self.prior, self.floor = prior, float(floor)
+        self.scale, self.sigma = 1.0, float(sigma)
+        self.updates, self.gamma, self.dof = 0, math.nan, math.nan
+
+    def __call__(self, problem: Problem, x: np.ndarray, cost: float, H: np.ndarray, g: np.ndarray,
+                 column_scale: np.ndarray) -> Problem | None:
+        p = problem.n_robot
+        root = self.prior.root_matrix
+        u = root @ (x[:p] - self.prior.mean)
+        terms = evidence_terms(H, g, cost, problem.n_data, p, root, column_scale, u)
+        self.gamma = terms.effective_parameters(self.scale, self.sigma)
+        self.dof = terms.n - self.gamma
+        new_scale = min(max(math.sqrt(float(u @ u) / max(self.gamma, 1e-12)), SCALE_BOUNDS[0]), SCALE_BOUNDS[1])
+        new_sigma = max(math.sqrt(cost / max(terms.n - self.gamma, 1.0)), self.floor)
+        if abs(new_scale - self.scale) <= SCALE_RTOL * self.scale and \
+                abs(new_sigma - self.sigma) <= SCALE_RTOL * self.sigma:
+            return None
+        if self.updates >= MAX_UPDATES:
+            return None
+        self.scale, self.sigma, self.updates = new_scale, new_sigma, self.updates + 1
+        return Problem(problem.rig, problem.data, self.prior.scaled(new_scale), new_sigma,
+                       observation=problem.observation)
+
+    def prior_scale(self) -> PriorScale:
+        """The record of the chosen λ (``fits`` 0: no refit)."""
+        return PriorScale(self.scale, "evidence", self.gamma, 0, self.dof)
+
+
+MAX_UPDATES = 50
+"""At most this many ``(λ, σ)`` updates within one run of :class:`EvidenceRule`."""
+
+
+__all__ = ["EvidenceTerms", "evidence_terms", "SCALE_BOUNDS", "PriorScale", "evidence_refit", "EvidenceRule"]

@@ -70,7 +70,8 @@ minimum: the residuals are then those of a fit, not of the start)."""
 
 
 def normal_lm(problem: Problem, options: NormalLMOptions = NormalLMOptions(), *, sigma: float | None = None,
-              x0: np.ndarray | None = None, noise: Callable[[float], float] | None = None) -> R.CalibrationResult:
+              x0: np.ndarray | None = None, noise: Callable[[float], float] | None = None,
+              retune: Retune | None = None) -> R.CalibrationResult:
     """Estimate ``[dk; nuisance]`` by damped least squares on the normal equations (linear loss).
 
     Args:
@@ -78,26 +79,29 @@ def normal_lm(problem: Problem, options: NormalLMOptions = NormalLMOptions(), *,
         options: Scaling, tolerances, damping.
         sigma: Known noise standard deviation [m]; None = estimated from the residuals.
         x0: Starting point (p + k,); default the nominal robot and the kind's initial nuisance values.
-        noise: With a prior: σ [m] from the data rows' cost ``Σ e²`` [m²], re-estimated at each accepted step
+        noise: With a prior: σ [m] from the data rows' cost ``Σ e²`` [m²], re-estimated near a minimum
             (the result's ``sigma`` is then the last one, and ``extra["sigma_updates"]`` counts the changes).
+        retune: With a prior: ``retune(problem, x, cost, H, g, scale)`` from the data rows' normal equations at
+            ``x`` (column-scaled by ``scale``) returns the problem with its prior re-weighed (another σ, another
+            prior scale), or None once those have settled (:class:`Retune`); replaces ``noise``.
     """
     start = time.perf_counter()
     scale = problem.scale(options.length_scale, options.angle_scale)
     x = problem.x0 if x0 is None else np.array(x0, dtype=float)
     p = problem.n_robot
-    adaptive = noise is not None and problem.prior is not None
+    if retune is None and noise is not None:
+        retune = _noise_rule(noise)
+    tuned = retune is not None and problem.prior is not None
 
-    def equations(x: np.ndarray, problem: Problem) -> tuple[float, float, np.ndarray, np.ndarray]:
-        if not adaptive:
-            return (float("nan"), *problem.normal_equations(x, scale))
-        cost_d, H, g = problem.data_normal_equations(x, scale)
-        cost_p, H_p, g_p = problem.prior_normal_equations(x[:p], scale[:p])
-        H[:p, :p] += H_p
-        g[:p] += g_p
-        return cost_d, cost_d + cost_p, H, g
+    def equations(x: np.ndarray, problem: Problem):
+        """``(data, cost, H, g)``: the data rows' ``(cost, H, g)`` (None without ``retune``) and the whole's."""
+        if not tuned:
+            return (None, *problem.normal_equations(x, scale))
+        data = problem.data_normal_equations(x, scale)
+        return (data, *_with_prior(problem, data, x[:p], scale[:p]))
 
-    data_cost, cost, H, g = equations(x, problem)
-    updates, settled = 0, not adaptive
+    data, cost, H, g = equations(x, problem)
+    updates = 0
     costs, mu, nu, iterations = [cost], None, 2.0, 1
     reason, message = R.MAX_ITERATIONS, f"no convergence in {options.max_iterations} evaluations."
     while iterations < options.max_iterations:
@@ -124,7 +128,7 @@ def normal_lm(problem: Problem, options: NormalLMOptions = NormalLMOptions(), *,
         if accepted:
             small_gain = cost - cost_new <= options.ftol * cost
             cost_before = cost
-            x, H, g, cost, data_cost = x_new, H_new, g_new, cost_new, data_new
+            x, data, H, g, cost = x_new, data_new, H_new, g_new, cost_new
             costs.append(cost)
             mu *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
             nu = 2.0
@@ -132,17 +136,12 @@ def normal_lm(problem: Problem, options: NormalLMOptions = NormalLMOptions(), *,
             small_gain = bool(np.isfinite(cost_new)) and predicted <= options.ftol * cost and \
                 abs(cost - cost_new) <= options.ftol * cost
             cost_before = cost
-        if adaptive and (small_step or (accepted and cost_before - cost_new <= NEAR * cost_before)
-                         or (not accepted and small_gain)):
-            new = noise(data_cost)
-            settled = abs(new - problem.sigma) <= SIGMA_RTOL * problem.sigma
-            if not settled:  # reweigh the prior's block at the new σ; the data's block is unchanged
-                old_p = problem.prior_normal_equations(x[:p], scale[:p])
-                problem, updates = problem.with_sigma(new), updates + 1
-                new_p = problem.prior_normal_equations(x[:p], scale[:p])
-                H[:p, :p] += new_p[1] - old_p[1]
-                g[:p] += new_p[2] - old_p[2]
-                cost += new_p[0] - old_p[0]
+        if tuned and (small_step or (accepted and cost_before - cost_new <= NEAR * cost_before)
+                      or (not accepted and small_gain)):
+            retuned = retune(problem, x, *data, scale)
+            if retuned is not None:  # the prior re-weighed; the data's block is unchanged
+                problem, updates = retuned, updates + 1
+                cost, H, g = _with_prior(problem, data, x[:p], scale[:p])
                 continue
         if small_gain or small_step:
             reason = R.SOLVER
@@ -151,9 +150,34 @@ def normal_lm(problem: Problem, options: NormalLMOptions = NormalLMOptions(), *,
         if not accepted:
             mu, nu = mu * nu, 2 * nu
     extra = {"solver": "normal-equations LM"}
-    if adaptive:
+    if tuned:
         sigma = problem.sigma
         extra["sigma_updates"] = updates
-    return R.finish(problem, "lm", x, sigma=sigma, iterations=iterations, wall_time=time.perf_counter() - start,
-                    converged=reason == R.SOLVER, stop_reason=reason, message=message, cost_history=costs,
-                    extra=extra)
+    result = R.finish(problem, "lm", x, sigma=sigma, iterations=iterations, wall_time=time.perf_counter() - start,
+                      converged=reason == R.SOLVER, stop_reason=reason, message=message, cost_history=costs,
+                      extra=extra)
+    return result
+
+
+Retune = Callable[[Problem, np.ndarray, float, np.ndarray, np.ndarray, np.ndarray], "Problem | None"]
+"""``retune(problem, x, cost, H, g, scale)``: the data rows' cost ``Σ e²`` [m²], ``H = AᵀA`` and ``g = Aᵀe`` of
+``A = J diag(scale)`` at ``x`` (p + k,) give the problem with its prior re-weighed, or None when settled."""
+
+
+def _with_prior(problem: Problem, data: tuple[float, np.ndarray, np.ndarray], dk: np.ndarray, scale: np.ndarray
+                ) -> tuple[float, np.ndarray, np.ndarray]:
+    """The whole problem's ``(cost, H, g)`` from its data rows' ``data`` and its prior's rows at ``dk``."""
+    cost_d, H_d, g_d = data
+    cost_p, H_p, g_p = problem.prior_normal_equations(dk, scale)
+    H, g, p = H_d.copy(), g_d.copy(), len(dk)
+    H[:p, :p] += H_p
+    g[:p] += g_p
+    return cost_d + cost_p, H, g
+
+
+def _noise_rule(noise: Callable[[float], float]) -> Retune:
+    """``noise`` as a :data:`Retune`: σ from the data rows' cost, settled within :data:`SIGMA_RTOL`."""
+    def retune(problem: Problem, x, cost: float, H, g, scale) -> Problem | None:
+        new = noise(cost)
+        return None if abs(new - problem.sigma) <= SIGMA_RTOL * problem.sigma else problem.with_sigma(new)
+    return retune

@@ -29,7 +29,7 @@ from calib.analysis.outliers import MAD_TO_SIGMA, THRESHOLD, inlier_sigma
 from calib.errors import IdentifiabilityError, InputError
 from calib.estimators import CalibrationResult, EKFOptions, GaussNewtonOptions, LMOptions, Prior, check_method
 from calib.estimators.ekf import ekf
-from calib.estimators.evidence import PriorScale, evidence_refit
+from calib.estimators.evidence import EvidenceRule, PriorScale, evidence_refit
 from calib.estimators.lm import levenberg_marquardt
 from calib.estimators.lse import gauss_newton
 from calib.estimators.online import online_ekf_rows
@@ -475,6 +475,8 @@ def fit(rig: Rig, data, options: KindRunOptions = KindRunOptions()) -> KindCalib
     if options.loss == "linear" and options.method == "lm":  # σ re-estimated within one run (lm_normal's ``noise``)
         problem = Problem(base, data, prior=prior, sigma=setup_sigma if prior is not None else None,
                           observation=observation)
+        if prior is not None and EVIDENCE_SIGMA and (options.prior_scale or rig.setup.prior.scale) == "evidence":
+            return _fit_by_evidence(problem, prior, KindCalibration(selection, None, setup_sigma, base, blind=blind))
         result = normal_lm(problem, sigma=None if prior is None else setup_sigma,
                            noise=lambda cost: max(floor, float(np.sqrt(cost / dof))))
         value, source = estimate_sigma(result, dof, options.loss, setup_sigma)
@@ -529,6 +531,19 @@ def scaled_by_evidence(cal: KindCalibration, data, observation, prior: Prior, op
     estimate = replace(cal.sigma_estimate, value=float(sigma), source=source,
                        iterations=cal.sigma_estimate.iterations + scale.fits, dof=dof)
     return replace(cal, result=result, sigma=float(sigma), sigma_estimate=estimate, prior_scale=scale)
+
+
+def _fit_by_evidence(problem: Problem, prior: Prior, cal: KindCalibration) -> KindCalibration:
+    """``cal`` fitted with λ and σ chosen by the evidence within the one run (the linear loss's LM: lm_normal's
+    ``retune`` with :class:`calib.estimators.evidence.EvidenceRule`): the fixed point :func:`scaled_by_evidence`
+    reaches by refits."""
+    setup_sigma, floor = float(problem.sigma), SIGMA_FLOOR * float(problem.sigma)
+    rule = EvidenceRule(prior, floor, setup_sigma)
+    result = normal_lm(problem, sigma=setup_sigma, retune=rule)
+    sigma = float(result.sigma)
+    source = "floor" if sigma <= floor * (1 + 1e-9) else "evidence"
+    estimate = SigmaEstimate(sigma, source, setup_sigma, 1 + rule.updates, int(round(rule.dof)))
+    return replace(cal, result=result, sigma=sigma, sigma_estimate=estimate, prior_scale=rule.prior_scale())
 
 
 def estimate_sigma(result: CalibrationResult, dof: int, loss: str, setup_sigma: float) -> tuple[float, str]:
