@@ -188,10 +188,12 @@ class EvidenceRule:
     Args:
         prior: The setup's prior on the estimated parameters (``λ = 1``).
         floor: Least σ [m].
+        sigma: The starting σ [m] (the problem's).
+        fixed_sigma: Keep σ; only λ follows the evidence.
     """
 
-    def __init__(self, prior: Prior, floor: float, sigma: float) -> None:
-        self.prior, self.floor = prior, float(floor)
+    def __init__(self, prior: Prior, floor: float, sigma: float, fixed_sigma: bool = False) -> None:
+        self.prior, self.floor, self.fixed_sigma = prior, float(floor), fixed_sigma
         self.scale, self.sigma = 1.0, float(sigma)
         self.updates, self.gamma, self.dof = 0, math.nan, math.nan
 
@@ -204,7 +206,8 @@ class EvidenceRule:
         self.gamma = terms.effective_parameters(self.scale, self.sigma)
         self.dof = terms.n - self.gamma
         new_scale = min(max(math.sqrt(float(u @ u) / max(self.gamma, 1e-12)), SCALE_BOUNDS[0]), SCALE_BOUNDS[1])
-        new_sigma = max(math.sqrt(cost / max(terms.n - self.gamma, 1.0)), self.floor)
+        new_sigma = self.sigma if self.fixed_sigma else max(math.sqrt(cost / max(terms.n - self.gamma, 1.0)),
+                                                            self.floor)
         if abs(new_scale - self.scale) <= SCALE_RTOL * self.scale and \
                 abs(new_sigma - self.sigma) <= SCALE_RTOL * self.sigma:
             return None

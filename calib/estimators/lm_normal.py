@@ -12,16 +12,23 @@ MUKCa's data); the damping keeps the system positive definite when the
 selection is redundant.
 
 Damping follows Nielsen's rule: a step is accepted when the cost decreases;
-then ``μ ← μ · max(1/3, 1 - (2ρ - 1)³)`` with ``ρ`` the actual over the
-predicted decrease, else ``μ ← μ ν`` and ``ν ← 2ν``. It stops when the relative
+then ``μ ← μ · max(1/10, 1 - (2ρ - 1)³)`` with ``ρ`` the actual over the
+predicted decrease (Nielsen's bound is 1/3: near a minimum of a nearly linear problem, 1/10 reaches
+Gauss-Newton's steps in fewer evaluations), else ``μ ← μ ν`` and ``ν ← 2ν``. It stops when the relative
 cost decrease, the scaled step or the gradient falls below its tolerance, for a rejected step as for an
 accepted one (as MINPACK does): at a minimum reached to rounding, every step is rejected, and without that
 test ``μ`` would double until it overflowed (``inf · 0`` in ``μ I``: a RuntimeWarning, then NaN steps).
+It also stops, before evaluating a step, when no step can lower the cost by ``ftol``: the Gauss-Newton
+decrement ``gᵀ H⁻¹ g``, the undamped step's predicted decrease, is below ``ftol`` times the cost (the
+evaluation that would only confirm it is saved).
 
-With ``noise`` (a rule from the data rows' cost to σ), the noise σ that weighs the prior against the data
-is re-estimated after every accepted step, and the prior's block of ``AᵀA`` reweighed (the data's block does
-not depend on σ): one run reaches the fixed point of "fit, then σ from the residuals", in about as many
-iterations as one fit with σ known. It stops only once σ has settled (changed by less than 1 %).
+With ``retune`` (a rule from the data rows' normal equations to a re-weighed prior: another σ, another prior
+scale), the weights are re-chosen near a minimum (once an accepted step gains less than :data:`NEAR`, and
+wherever the run would stop), and the prior's block of ``AᵀA`` re-weighed (the data's block does not depend on
+them): one run reaches the fixed point of "fit, then re-choose σ (and λ)", in about as many iterations as one
+fit with them known. It stops only once the rule says they have settled. ``noise`` (σ from the data rows'
+cost) is the rule of σ alone, settled when it changes by less than 1 %; :class:`calib.estimators.evidence.
+EvidenceRule` chooses σ and the prior's scale by the evidence.
 """
 
 from __future__ import annotations
@@ -43,7 +50,8 @@ class NormalLMOptions:
     Attributes:
         length_scale: Typical size of a length unknown [m] (variable scaling).
         angle_scale: Typical size of an angle unknown [rad].
-        ftol: Stop when an accepted step lowers the cost by less than this fraction.
+        ftol: Stop when an accepted step lowers the cost by less than this fraction, or no step can (the
+            Gauss-Newton decrement).
         xtol: Stop when the scaled step is below ``xtol · (xtol + ||scaled x||)``.
         gtol: Stop when the scaled gradient's largest entry is below this [m].
         tau: Initial damping, relative to the largest diagonal entry of ``AᵀA``.
@@ -64,9 +72,12 @@ MAX_DAMPING = 1e20
 step is then rounding noise. Without a bound, ``μ`` doubles on each rejected step until it overflows."""
 SIGMA_RTOL = 0.01
 """With ``noise``: σ has settled when it changes by less than this fraction."""
-NEAR = 1e-3
-"""With ``noise``: σ is re-estimated once an accepted step lowers the cost by less than this fraction (near a
-minimum: the residuals are then those of a fit, not of the start)."""
+NEAR = 0.1
+"""With ``retune``: the weights are re-chosen once an accepted step lowers the cost by less than this fraction
+(near a minimum: the residuals are then those of a fit, not of the start; 0.1 on MUKCa's sockets: the first
+re-choice after 4-5 steps, the fixed point in 6-7 evaluations against 8-9 with 0.01)."""
+MU_DROP = 0.1
+"""An accepted step divides the damping by at most this factor (Nielsen's rule uses 1/3)."""
 
 
 def normal_lm(problem: Problem, options: NormalLMOptions = NormalLMOptions(), *, sigma: float | None = None,
@@ -101,13 +112,21 @@ def normal_lm(problem: Problem, options: NormalLMOptions = NormalLMOptions(), *,
         return (data, *_with_prior(problem, data, x[:p], scale[:p]))
 
     data, cost, H, g = equations(x, problem)
-    updates = 0
+    updates, settled_at = 0, None
     costs, mu, nu, iterations = [cost], None, 2.0, 1
     reason, message = R.MAX_ITERATIONS, f"no convergence in {options.max_iterations} evaluations."
     while iterations < options.max_iterations:
         if np.max(np.abs(g)) < options.gtol:
             reason, message = R.SOLVER, "the gradient is below gtol."
             break
+        if _decrement(H, g) <= options.ftol * cost:  # no step can gain ftol: a minimum
+            retuned = retune(problem, x, *data, scale) if tuned and settled_at is not x else None
+            if retuned is None:
+                reason, message = R.SOLVER, "no step can lower the cost by ftol (the Gauss-Newton decrement)."
+                break
+            problem, updates = retuned, updates + 1
+            cost, H, g = _with_prior(problem, data, x[:p], scale[:p])
+            continue
         mu = options.tau * float(np.max(np.diag(H))) if mu is None else mu
         if not mu < MAX_DAMPING * max(1.0, float(np.max(np.diag(H)))):  # no step of any length lowers the cost
             reason, message = R.NO_PROGRESS, "no step lowers the cost (the damping reached its bound)."
@@ -130,7 +149,7 @@ def normal_lm(problem: Problem, options: NormalLMOptions = NormalLMOptions(), *,
             cost_before = cost
             x, data, H, g, cost = x_new, data_new, H_new, g_new, cost_new
             costs.append(cost)
-            mu *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
+            mu *= max(MU_DROP, 1.0 - (2.0 * rho - 1.0) ** 3)
             nu = 2.0
         else:  # at the minimum to rounding, the steps are rejected: a tiny one, or one whose gains are tiny, ends it
             small_gain = bool(np.isfinite(cost_new)) and predicted <= options.ftol * cost and \
@@ -143,6 +162,7 @@ def normal_lm(problem: Problem, options: NormalLMOptions = NormalLMOptions(), *,
                 problem, updates = retuned, updates + 1
                 cost, H, g = _with_prior(problem, data, x[:p], scale[:p])
                 continue
+            settled_at = x  # settled here: the decrement's stop needs no second call at the same point
         if small_gain or small_step:
             reason = R.SOLVER
             message = "the cost stopped decreasing (ftol)." if small_gain else "the step is below xtol."
@@ -173,6 +193,17 @@ def _with_prior(problem: Problem, data: tuple[float, np.ndarray, np.ndarray], dk
     H[:p, :p] += H_p
     g[:p] += g_p
     return cost_d + cost_p, H, g
+
+
+def _decrement(H: np.ndarray, g: np.ndarray) -> float:
+    """``gᵀ H⁻¹ g``: the largest decrease of the cost ``e·e`` any step can give on the linearised problem (the
+    undamped Gauss-Newton step's), or inf when ``H`` is not positive definite."""
+    try:
+        lower = np.linalg.cholesky(H)
+    except np.linalg.LinAlgError:
+        return float("inf")
+    w = np.linalg.solve(lower, g)
+    return float(w @ w)
 
 
 def _noise_rule(noise: Callable[[float], float]) -> Retune:

@@ -465,7 +465,12 @@ def fit(rig: Rig, data, options: KindRunOptions = KindRunOptions()) -> KindCalib
             return cal
         return scaled_by_evidence(cal, data, observation, prior, options, dof)
 
-    if options.sigma is not None or options.fixed_sigma or dof <= 0 or online:
+    given = options.sigma is not None or options.fixed_sigma
+    if (prior is not None and not online and options.loss == "linear" and options.method == "lm"
+            and (options.prior_scale or rig.setup.prior.scale) == "evidence" and (EVIDENCE_SIGMA or given)):
+        return _fit_by_evidence(base, data, observation, prior, options, dof,
+                                KindCalibration(selection, None, setup_sigma, base, blind=blind))
+    if given or dof <= 0 or online:
         sigma = options.sigma if options.sigma is not None else setup_sigma
         source = "given" if options.sigma is not None else ("setup" if options.fixed_sigma or online
                                                             else "setup (no degrees of freedom)")
@@ -475,8 +480,6 @@ def fit(rig: Rig, data, options: KindRunOptions = KindRunOptions()) -> KindCalib
     if options.loss == "linear" and options.method == "lm":  # σ re-estimated within one run (lm_normal's ``noise``)
         problem = Problem(base, data, prior=prior, sigma=setup_sigma if prior is not None else None,
                           observation=observation)
-        if prior is not None and EVIDENCE_SIGMA and (options.prior_scale or rig.setup.prior.scale) == "evidence":
-            return _fit_by_evidence(problem, prior, KindCalibration(selection, None, setup_sigma, base, blind=blind))
         result = normal_lm(problem, sigma=None if prior is None else setup_sigma,
                            noise=lambda cost: max(floor, float(np.sqrt(cost / dof))))
         value, source = estimate_sigma(result, dof, options.loss, setup_sigma)
@@ -533,16 +536,24 @@ def scaled_by_evidence(cal: KindCalibration, data, observation, prior: Prior, op
     return replace(cal, result=result, sigma=float(sigma), sigma_estimate=estimate, prior_scale=scale)
 
 
-def _fit_by_evidence(problem: Problem, prior: Prior, cal: KindCalibration) -> KindCalibration:
-    """``cal`` fitted with λ and σ chosen by the evidence within the one run (the linear loss's LM: lm_normal's
-    ``retune`` with :class:`calib.estimators.evidence.EvidenceRule`): the fixed point :func:`scaled_by_evidence`
-    reaches by refits."""
-    setup_sigma, floor = float(problem.sigma), SIGMA_FLOOR * float(problem.sigma)
-    rule = EvidenceRule(prior, floor, setup_sigma)
-    result = normal_lm(problem, sigma=setup_sigma, retune=rule)
-    sigma = float(result.sigma)
-    source = "floor" if sigma <= floor * (1 + 1e-9) else "evidence"
-    estimate = SigmaEstimate(sigma, source, setup_sigma, 1 + rule.updates, int(round(rule.dof)))
+def _fit_by_evidence(rig: Rig, data, observation, prior: Prior, options: KindRunOptions, dof: int,
+                     cal: KindCalibration) -> KindCalibration:
+    """``cal`` fitted with the prior's scale λ (and σ, unless an option fixes it) chosen by the evidence within one
+    run of the linear loss's LM (lm_normal's ``retune``, :class:`calib.estimators.evidence.EvidenceRule`): the
+    fixed point :func:`scaled_by_evidence` reaches by refits, without a fit per step."""
+    setup_sigma = float(observation.sigma)
+    given = options.sigma is not None or options.fixed_sigma
+    sigma = float(options.sigma) if options.sigma is not None else setup_sigma
+    floor = SIGMA_FLOOR * setup_sigma
+    rule = EvidenceRule(prior, floor, sigma, fixed_sigma=given)
+    result = normal_lm(Problem(rig, data, prior=prior, sigma=sigma, observation=observation), sigma=sigma,
+                       retune=rule)
+    if given:
+        estimate = SigmaEstimate(sigma, "given" if options.sigma is not None else "setup", setup_sigma, 1, int(dof))
+    else:
+        sigma = float(result.sigma)
+        estimate = SigmaEstimate(sigma, "floor" if sigma <= floor * (1 + 1e-9) else "evidence", setup_sigma,
+                                 1 + rule.updates, int(round(rule.dof)))  # the evidence's dof: rows - nuisance - γ
     return replace(cal, result=result, sigma=sigma, sigma_estimate=estimate, prior_scale=rule.prior_scale())
 
 
