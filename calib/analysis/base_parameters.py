@@ -122,7 +122,7 @@ def base_columns(A: np.ndarray, rank: int, method: str, parameters: ParameterSet
 
 
 def null_directions(A: np.ndarray, base: tuple[int, ...], names: tuple[str, ...], term_threshold: float = 0.1,
-                    max_terms: int = 4) -> tuple[NullDirection, ...]:
+                    max_terms: int = 4, beta: np.ndarray | None = None) -> tuple[NullDirection, ...]:
     """One null direction per column not in ``base``, named by its dominant members.
 
     Args:
@@ -131,12 +131,15 @@ def null_directions(A: np.ndarray, base: tuple[int, ...], names: tuple[str, ...]
         names: (p,) parameter names.
         term_threshold: Members below this fraction of the largest are left out.
         max_terms: At most this many members per direction.
+        beta: (len(base), p - len(base)) the least-squares fit of the other columns (ascending) by the base ones,
+            when the caller has it; None = computed.
     """
     redundant = [i for i in range(A.shape[1]) if i not in set(base)]
     if not redundant:
         return ()
     B = list(base)
-    beta = np.linalg.lstsq(A[:, B], A[:, redundant], rcond=None)[0] if B else np.zeros((0, len(redundant)))
+    if beta is None:
+        beta = np.linalg.lstsq(A[:, B], A[:, redundant], rcond=None)[0] if B else np.zeros((0, len(redundant)))
     V = np.zeros((len(redundant), A.shape[1]))  # one direction per row: 1 on its column, -beta on the base ones
     V[np.arange(len(redundant)), redundant] = 1.0
     V[:, B] = -beta.T

@@ -132,14 +132,14 @@ def select_base(rig: Rig, data, *, length_scale: float = 0.010, angle_scale: flo
     s = np.linalg.svd(A_free, compute_uv=False)
     rank = int(np.sum(s > rtol * s_max))
     cols = base_columns(A_free, rank, "ordered", free.parameters, intermediate_fixed_origins(free))
-    null = null_directions(A_free, cols, free_names)
+    rest = [i for i in range(len(free_names)) if i not in set(cols)]
+    K_unit = np.linalg.lstsq(A_free[:, list(cols)], A_free[:, rest], rcond=None)[0] if cols and rest else None
+    null = null_directions(A_free, cols, free_names, beta=K_unit)
     base = free.with_parameters(free.parameter_set("custom", tuple(free_names[i] for i in cols),
                                                    error_model=rig.parameters.error_model))
-    rest = [i for i in range(len(free_names)) if i not in set(cols)]
     scale = free.parameters.scale(length_scale, angle_scale)
     K = np.zeros((len(cols), len(rest)))
-    if cols and rest:
-        K_unit = np.linalg.lstsq(A_free[:, list(cols)], A_free[:, rest], rcond=None)[0]
+    if K_unit is not None:
         K = scale[list(cols), None] * K_unit / scale[None, rest]
     return GaugeSelection(base, gauge, ratios, rank, null, int(np.sum(s_all > rtol * s_max)),
                           tuple(free_names[i] for i in rest), K)
@@ -189,10 +189,12 @@ def _design(problem, length_scale: float, angle_scale: float) -> tuple[np.ndarra
 def _projected_robot_block(A: np.ndarray, p: int) -> tuple[np.ndarray, np.ndarray]:
     """The robot columns with the nuisance columns projected out, compressed to at most ``p + k`` rows.
 
-    One Householder QR of ``[A_nuisance | A_robot]`` gives ``R = [[R11, R12], [0, R22]]``:
-    ``R22`` is ``Q2ᵀ (I - P) A_robot`` with ``Q2`` orthonormal and ``P`` the projector on the
-    nuisance columns, so its column norms, singular values, the ``|R_kk|`` of any QR of its columns and
-    least-squares fits between its columns are those of the (m, p) projected block itself.
+    The R factor of ``[A_nuisance | A_robot]``, ``R = [[R11, R12], [0, R22]]``: ``R22`` is ``Q2ᵀ (I - P) A_robot``
+    with ``Q2`` orthonormal and ``P`` the projector on the nuisance columns, so its column norms, singular values,
+    the ``|R_kk|`` of any QR of its columns and least-squares fits between its columns are those of the (m, p)
+    projected block itself. For a tall ``A`` it is computed by blocks (:func:`_eliminated`: the nuisance columns'
+    QR alone, the robot columns projected against its ``Q`` twice, then the QR of the projected block), about half
+    the work of one QR of all the columns and the same factor to rounding, up to the signs of its rows.
 
     Args:
         A: (m, p + k) unit-scaled Jacobian, robot columns first.
@@ -203,9 +205,26 @@ def _projected_robot_block(A: np.ndarray, p: int) -> tuple[np.ndarray, np.ndarra
         s_all: (min(m, p + k),) singular values of ``A``, largest first.
     """
     k = A.shape[1] - p
-    R = np.linalg.qr(np.hstack([A[:, p:], A[:, :p]]), mode="r")  # (min(m, p + k), p + k)
-    s_all = np.linalg.svd(R, compute_uv=False)
-    return R[min(k, len(R)):, k:], s_all
+    if k == 0 or A.shape[0] < A.shape[1]:
+        R = np.linalg.qr(np.hstack([A[:, p:], A[:, :p]]), mode="r")  # (min(m, p + k), p + k)
+        return R[min(k, len(R)):, k:], np.linalg.svd(R, compute_uv=False)
+    R11, R12, X = _eliminated(A[:, p:], A[:, :p])
+    R22 = np.linalg.qr(X, mode="r")  # (p, p)
+    R = np.zeros((k + p, k + p))
+    R[:k, :k], R[:k, k:], R[k:, k:] = R11, R12, R22
+    return R22, np.linalg.svd(R, compute_uv=False)
+
+
+def _eliminated(A_n: np.ndarray, A_r: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(R11, R12, X)``: ``A_n = Q R11`` (thin QR, (m, k) tall), ``R12 = Qᵀ A_r`` and the projected block
+    ``X = (I - Q Qᵀ) A_r`` (m, p), projected twice (classical Gram-Schmidt with one re-orthogonalisation: the second
+    pass removes what rounding left of the first, so that ``X`` is orthogonal to ``Q`` to rounding)."""
+    Q, R11 = np.linalg.qr(A_n)
+    R12 = Q.T @ A_r
+    X = A_r - Q @ R12
+    again = Q.T @ X
+    X -= Q @ again
+    return R11, R12 + again, X
 
 
 def without_gauge(rig: Rig) -> Rig:
@@ -297,24 +316,18 @@ def unseen_directions(rig: Rig | RigStack, data, *, length_scale: float = 0.010,
     sets = _measured_sets(rig, data, problem.observation)
     scale = rig.parameters.scale(length_scale, angle_scale)
     weight = np.zeros(problem.n_data)  # the data's rows in units of each set's σ (at least SIGMA_FLOOR)
-    trackers, moved = [], []
-    for s in sets:
-        sigma = max(s.sigma, SIGMA_FLOOR)
+    sigmas = [max(s.sigma, SIGMA_FLOOR) for s in sets]
+    for s, sigma in zip(sets, sigmas):
         weight[s.rows] = s.metres / sigma
-        robot, rigid = _point_tracker(s, p, scale, length_scale)
-        block = np.zeros((len(robot), p + 9 * len(sets)))
-        block[:, :p], block[:, p + 9 * len(trackers): p + 9 * (len(trackers) + 1)] = robot, rigid
-        trackers.append(block / sigma)
-        # the set's point motion per scaled unit [m], its own rigid base and offset projected out
-        Q = np.linalg.qr(rigid)[0]
-        moved.append((robot - Q @ (Q.T @ robot))[:, keep])
+    # per set, the point's motion per scaled unit [m] with its own rigid base and offset projected out
+    R_ref, s_ref_all, moved = _tracker_block([_point_tracker(s, p, scale, length_scale) for s in sets], sigmas, p)
+    moved = [m[:, keep] for m in moved]
     if np.all(weight == weight[0]):  # one σ for every row (one set): the same projection, scaled
         R22 = weight[0] * _design(problem, length_scale, angle_scale)[0]
     else:
         _, J = problem.evaluate(problem.x0)
         R22, _ = _projected_robot_block(weight[:, None] * J * problem.scale(length_scale, angle_scale), p)
     A = R22[:, keep]
-    R_ref, s_ref_all = _projected_robot_block(np.vstack(trackers), p)
     B = R_ref[:, keep]
     threshold_ref = rank_threshold(s_ref_all, 1.0, STD_MULTIPLE, rtol)
     _, sb, Vbt = np.linalg.svd(B, full_matrices=False)
@@ -370,6 +383,36 @@ def _measured_sets(rig: Rig | RigStack, data, observation) -> tuple[_MeasuredSet
                          float(observation.sigma), 1.0),)
 
 
+def _tracker_block(trackers: list[tuple[np.ndarray, np.ndarray]], sigmas: list[float], p: int
+                   ) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+    """The stacked trackers of the sets (:func:`_point_tracker`, rows in units of each set's σ) with every set's
+    rigid base and offset projected out.
+
+    Returns:
+        R_ref: The :func:`_projected_robot_block` of ``[robot | rigid per set]``.
+        s_ref_all: Its singular values, of every column.
+        moved: Per set, (3 n, p) the point's motion per scaled unit with its own rigid columns projected out [m].
+    """
+    if any(len(robot) < rigid.shape[1] for robot, rigid in trackers) or \
+            sum(len(robot) for robot, _ in trackers) < p + 9 * len(trackers):  # too few poses for the blocks
+        moved, blocks = [], []
+        for i, ((robot, rigid), sigma) in enumerate(zip(trackers, sigmas)):
+            block = np.zeros((len(robot), p + 9 * len(trackers)))
+            block[:, :p], block[:, p + 9 * i: p + 9 * (i + 1)] = robot, rigid
+            blocks.append(block / sigma)
+            Q = np.linalg.qr(rigid)[0]
+            moved.append(robot - Q @ (Q.T @ robot))
+        return (*_projected_robot_block(np.vstack(blocks), p), moved)
+    parts = [_eliminated(rigid, robot) for robot, rigid in trackers]  # the rigid columns of each set's own rows
+    k = 9 * len(trackers)
+    R = np.zeros((k + p, k + p))
+    for i, ((R11, R12, _), sigma) in enumerate(zip(parts, sigmas)):
+        R[9 * i: 9 * (i + 1), 9 * i: 9 * (i + 1)], R[9 * i: 9 * (i + 1), k:] = R11 / sigma, R12 / sigma
+    R22 = np.linalg.qr(np.vstack([X / sigma for (_, _, X), sigma in zip(parts, sigmas)]), mode="r")
+    R[k:, k:] = R22
+    return R22, np.linalg.svd(R, compute_uv=False), [X for _, _, X in parts]
+
+
 def _point_tracker(s: _MeasuredSet, p: int, scale: np.ndarray, length_scale: float) -> tuple[np.ndarray, np.ndarray]:
     """What a tracker of set ``s``'s measured point would see at its poses.
 
@@ -385,8 +428,11 @@ def _point_tracker(s: _MeasuredSet, p: int, scale: np.ndarray, length_scale: flo
     oMl = oMl[:, 0]
     pts = oMl[:, :3, :3] @ offset + oMl[:, :3, 3]
     J_point = point_velocities(pts[:, None], J_joint)[:, 0]  # (n, 3, p_set)
-    robot = np.zeros((len(pts), 3, p))
-    robot[:, :, s.columns] = J_point * scale[s.columns]
+    if np.array_equal(s.columns, np.arange(p)):  # the set's columns are the union's (one set)
+        robot = J_point * scale[s.columns]
+    else:
+        robot = np.zeros((len(pts), 3, p))
+        robot[:, :, s.columns] = J_point * scale[s.columns]
     rigid = np.zeros((len(pts), 3, 9))
     rigid[:, :, :3] = np.eye(3)
     rigid[:, 0, 4], rigid[:, 0, 5] = pts[:, 2], -pts[:, 1]  # d(w x p)/dw = -[p]x
