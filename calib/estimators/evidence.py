@@ -196,6 +196,7 @@ class EvidenceRule:
         self.prior, self.floor, self.fixed_sigma = prior, float(floor), fixed_sigma
         self.scale, self.sigma = 1.0, float(sigma)
         self.updates, self.gamma, self.dof = 0, math.nan, math.nan
+        self.weight_rtol = 2 * SCALE_RTOL * (1 if fixed_sigma else 2)  # the prior's weight (σ/λ)² when settled
 
     def __call__(self, problem: Problem, x: np.ndarray, cost: float, H: np.ndarray, g: np.ndarray,
                  column_scale: np.ndarray) -> Problem | None:

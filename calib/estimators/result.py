@@ -106,10 +106,14 @@ def covariance(J: np.ndarray, sigma: float) -> np.ndarray:
     infinite variance on the parameters they involve, so that their standard
     deviations say so; with fewer rows than parameters there always are some.
     """
-    scale = np.linalg.norm(J, axis=0)
+    return information_covariance(J.T @ J, sigma)
+
+
+def information_covariance(N: np.ndarray, sigma: float) -> np.ndarray:
+    """:func:`covariance` from ``N = JᵀJ`` (p, p) (an estimator's normal equations: the tall ``J`` not needed)."""
+    scale = np.sqrt(np.clip(np.diag(N), 0.0, None))
     scale[scale == 0] = 1.0
-    Js = J / scale
-    lam, V = np.linalg.eigh(Js.T @ Js)
+    lam, V = np.linalg.eigh(N / np.outer(scale, scale))
     keep = lam > RANK_RTOL * lam[-1] if lam.size and lam[-1] > 0 else np.zeros_like(lam, dtype=bool)
     W = V[:, keep] / np.sqrt(lam[keep])
     C = (W @ W.T) / np.outer(scale, scale) * sigma**2
@@ -121,9 +125,13 @@ def covariance(J: np.ndarray, sigma: float) -> np.ndarray:
 
 def finish(problem: Problem, method: str, dk: np.ndarray, *, sigma: float | None, iterations: int, wall_time: float,
            converged: bool, stop_reason: str, message: str, cost_history: list[float],
-           best_is_last: bool = True, extra: dict | None = None, jacobian: np.ndarray | None = None) -> CalibrationResult:
-    """Build the result: residuals at ``dk``, and the covariance from ``jacobian`` (default: J at ``dk``)."""
-    if jacobian is None:
+           best_is_last: bool = True, extra: dict | None = None, jacobian: np.ndarray | None = None,
+           information: np.ndarray | None = None) -> CalibrationResult:
+    """Build the result: residuals at ``dk``, and the covariance from ``jacobian`` (default: J at ``dk``) or from
+    ``information``, ``JᵀJ`` at ``dk`` (p + k, p + k; the prior's rows included)."""
+    if information is not None:
+        e, J = problem.residual(dk), None
+    elif jacobian is None:
         e, J = problem.evaluate(dk)
     else:
         e, J = problem.residual(dk), jacobian
@@ -133,7 +141,8 @@ def finish(problem: Problem, method: str, dk: np.ndarray, *, sigma: float | None
     if estimated:
         dof = m - p
         sigma = float(np.sqrt(np.sum(residuals**2) / dof)) if dof > 0 else float("nan")
-    C = covariance(J, problem.sigma if problem.prior is not None else sigma)
+    weight = problem.sigma if problem.prior is not None else sigma
+    C = covariance(J, weight) if J is not None else information_covariance(information, weight)
     if problem.prior is not None and problem.sigma != sigma:
         C = C * (sigma / problem.sigma) ** 2
     return CalibrationResult(method=method, parameters=problem.rig.parameters, estimate=np.array(dk, dtype=float),

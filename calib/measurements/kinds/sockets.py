@@ -295,6 +295,16 @@ class SocketObservation:
             J[rows, n_dk + 3 * b[:, None] + np.arange(3)] = -u
         return e, J
 
+    def residual(self, dk: np.ndarray, nu: np.ndarray) -> np.ndarray:
+        """``e`` (3n + pairs,) at ``(dk, nu)``, as :meth:`evaluate`'s, without the Jacobian."""
+        c = np.asarray(nu, dtype=float).reshape(-1, 3)
+        p = self.points(dk)
+        e = np.empty(self.n_data)
+        e[: 3 * len(p)] = (c[self.group] - p).ravel()
+        if len(self.pairs):
+            e[3 * len(p):] = self._pair_rows(c)[0]
+        return e
+
     def normal_equations(self, dk: np.ndarray, nu: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``e`` (3n + pairs,), ``JᵀJ`` and ``Jᵀe`` ((p + 3 groups) square and long) at ``(dk, nu)``.
 
