@@ -137,6 +137,8 @@ def select_base(rig: Rig, data, *, length_scale: float = 0.010, angle_scale: flo
     null = null_directions(A_free, cols, free_names, beta=K_unit)
     base = free.with_parameters(free.parameter_set("custom", tuple(free_names[i] for i in cols),
                                                    error_model=rig.parameters.error_model))
+    if isinstance(rig, Rig):  # the base model's nominal kinematics are the candidates' (already computed)
+        base.model.share_nominal(rig.model)
     scale = free.parameters.scale(length_scale, angle_scale)
     K = np.zeros((len(cols), len(rest)))
     if K_unit is not None:

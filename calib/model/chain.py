@@ -197,6 +197,8 @@ class KinematicModel:
             model.addFrame(pin.Frame(name, parent, pin.SE3(pending @ M), pin.FrameType.OP_FRAME)) for name, M in tools)
         self._parent = parent
         self._nominal: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # (q, oMi, J) at dk = 0
+        self._nominal_source: tuple[KinematicModel, np.ndarray] | None = None  # (model, its columns of ours)
+        self._tools, self._world_M_root = tools, np.asarray(world_M_root, dtype=float)
         self._jMf = np.array([model.frames[f].placement.homogeneous for f in self.frame_ids]).reshape(-1, 4, 4)
         self.model = model
         self.actuated = tuple(actuated)
@@ -252,9 +254,31 @@ class KinematicModel:
             return self._batch.evaluate(self, q, dk, jacobian=True)
         kept = self._nominal
         if kept is None or kept[0].shape != np.shape(q) or not np.array_equal(kept[0], q):
-            last, J = self._batch.evaluate(self, q, dk, jacobian=True)
+            if self._nominal_source is not None:  # a larger selection of the same chain: its columns of ours
+                source, columns = self._nominal_source
+                last, J = source.last_placements_and_joint_jacobian(q, np.zeros(len(source.parameters)))
+                J = np.ascontiguousarray(J[:, :, columns])
+            else:
+                last, J = self._batch.evaluate(self, q, dk, jacobian=True)
             kept = self._nominal = (np.array(q, dtype=float), last, J)
         return kept[1].copy(), kept[2].copy()
+
+    def share_nominal(self, source: "KinematicModel") -> None:
+        """Take the nominal kinematics (``dk`` all zero) from ``source``, a model of the same chain, tools and
+        world frame whose selection holds this one's: its placements, and its Jacobian's columns of this
+        selection (at ``dk = 0`` a column does not depend on which other errors are selected; the two models'
+        products differ by rounding). A base set's model then starts where its candidates' left off.
+
+        Raises:
+            ValueError: ``source`` is another chain, or lacks one of this model's parameters.
+        """
+        same = (source.origins is self.origins and source._tools is self._tools
+                and np.array_equal(source._world_M_root, self._world_M_root)
+                and source.parameters.error_model == self.parameters.error_model)
+        where = {(p.origin, p.kind): i for i, p in enumerate(source.parameters)}
+        if not same or any((p.origin, p.kind) not in where for p in self.parameters):
+            raise ValueError("share_nominal needs a model of the same chain whose selection holds this one's")
+        self._nominal_source = (source, np.array([where[(p.origin, p.kind)] for p in self.parameters], dtype=int))
 
     def reference_placements_and_joint_jacobian(self, q: np.ndarray, dk: np.ndarray
                                                 ) -> tuple[np.ndarray, np.ndarray]:
