@@ -98,17 +98,23 @@ def median_ms(fn, repeats: int) -> float:
     return statistics.median(times)
 
 
-def interleaved_medians_ms(fns: dict, repeats: int) -> dict:
+def interleaved_medians_ms(fns: dict, repeats: int, untimed: dict | None = None) -> dict:
     """Median wall time [ms] of each ``fns[name]()``, the calls taken in turn (one of each per round, after one
-    warm-up each), so that a change in the machine's load falls on all of them alike."""
+    warm-up each), so that a change in the machine's load falls on all of them alike; ``untimed[name]()``, when
+    given, runs after each call of ``fns[name]``, not timed (its preparation for the next call)."""
     times: dict[str, list[float]] = {name: [] for name in fns}
-    for fn in fns.values():
+    untimed = untimed or {}
+    for name, fn in fns.items():
         fn()
+        if name in untimed:
+            untimed[name]()
     for _ in range(repeats):
         for name, fn in fns.items():
             t = time.perf_counter()
             fn()
             times[name].append((time.perf_counter() - t) * 1e3)
+            if name in untimed:
+                untimed[name]()
     return {name: statistics.median(t) for name, t in times.items()}
 
 
@@ -237,25 +243,34 @@ def startup(runs: int) -> dict:
 
 
 def mukca(repeats: int) -> dict:
-    """Calibration on five of MUKCa's six placements, and its same-run floor."""
+    """Calibration on five of MUKCa's six placements, its parts and its same-run floor."""
     import logging
 
-    from calib.analysis.gauge import base_prior, select_base
+    from calib.analysis.gauge import base_prior, select_base, unseen_directions
+    from calib.estimators.evidence import EvidenceRule
     from calib.estimators.lm_normal import normal_lm
     from calib.measurements.mukca import read_mukca
     from calib.model.bundled import mukca_panda_dir
-    from calib.runs.kinds import KindRunOptions, fit
+    from calib.runs.kinds import SIGMA_FLOOR, KindRunOptions, fit
 
     logging.disable(logging.WARNING)  # the shipped URDF references meshes that are not shipped
     folder = mukca_panda_dir()
     rig = load_rig(folder / "mukca_panda.urdf", folder / "mukca_panda.toml")
     data = read_mukca(folder / "panda_3")
     train = data.of_placements(data.placements[1:])
+    cal = fit(rig, train)
     selection = select_base(rig, train)
     base, prior = selection.rig, base_prior(selection)
     result = normal_lm(Problem(base, train, prior=prior, sigma=2e-4), sigma=2e-4)
     model, pdata = base.model.model, base.model.data
     Q = base.model.configurations(train.q, result.dk)
+    shared = Problem(rig, train)  # the candidates' problem of a fit: the base selection's projection kept
+    select_base(rig, train, problem=shared)
+    cold = []  # freshly loaded rigs (their model built, no kinematics kept): a `calib run` process's one fit
+
+    def fresh():
+        cold.append(rig.with_parameters(rig.parameters))
+        cold[-1].model  # noqa: B018 (built outside the timed call)
 
     def bare():
         for qa in Q:
@@ -265,24 +280,40 @@ def mukca(repeats: int) -> dict:
         dk = result.dk * (1.0 + 1e-9 * next(counter))
         return observation.evaluate(dk, result.nuisance_estimate)
 
+    def estimate():  # the default fit's estimation: λ and σ chosen by the evidence within the one run
+        problem = Problem(base, train, prior=prior, sigma=2e-4)
+        return normal_lm(problem, sigma=2e-4, retune=EvidenceRule(prior, SIGMA_FLOOR * 2e-4, 2e-4))
+
     counter = itertools.count()
     observation = Problem(base, train).observation
+    fresh()
+    cpu: list[float] = []
+
+    def timed_fit():
+        c = time.thread_time()
+        fit(rig, train)
+        cpu.append((time.thread_time() - c) * 1e3)
+
     out = interleaved_medians_ms({
-        "mukca_5_placements_ms": lambda: fit(rig, train),
+        "mukca_5_placements_ms": timed_fit,
+        "mukca_5_placements_cold_ms": lambda: fit(cold.pop(), train),
         "mukca_5_placements_fixed_sigma_ms": lambda: fit(rig, train, KindRunOptions(fixed_sigma=True)),
         "mukca_select_ms": lambda: select_base(rig, train),
-        "mukca_estimate_ms": lambda: normal_lm(Problem(base, train, prior=prior, sigma=2e-4), sigma=2e-4),
+        "mukca_rank_rule_ms": lambda: unseen_directions(rig, train, problem=shared),
+        "mukca_base_model_ms": lambda: base.model_in(np.eye(4)),
+        "mukca_estimate_ms": estimate,
+        "mukca_estimate_fixed_sigma_ms": lambda: normal_lm(Problem(base, train, prior=prior, sigma=2e-4),
+                                                           sigma=2e-4),
         "mukca_minpack_ms": lambda: calibrate(base, train, "lm", sigma=2e-4, prior=prior),
         "mukca_floor_ms": bare,
         "mukca_evaluation_ms": evaluation,
         "mukca_kinematics_ms": lambda: base.model.last_placements_and_joint_jacobian(train.q, result.dk),
         "mukca_per_pose_kinematics_ms": lambda: base.model.reference_placements_and_joint_jacobian(train.q, result.dk),
-    }, repeats)
-    out.update({"mukca_evaluations": result.iterations, "mukca_poses": len(train),
-                "mukca_fit_over_floor": out["mukca_5_placements_ms"] / out["mukca_floor_ms"]})
+    }, repeats, untimed={"mukca_5_placements_cold_ms": fresh})
+    out.update({"mukca_5_placements_cpu_ms": statistics.median(cpu[1:]),
+                "mukca_evaluations": cal.result.iterations, "mukca_evaluations_fixed_sigma": result.iterations,
+                "mukca_poses": len(train), "mukca_fit_over_floor": out["mukca_5_placements_ms"] / out["mukca_floor_ms"]})
     return out
-
-
 
 
 def image_bench(repeats: int) -> dict:
