@@ -231,6 +231,7 @@ class SocketObservation:
         self._pair_index = np.array([(a, b) for a, b, _ in self.pairs], dtype=int).reshape(-1, 2)
         self._indicator = (self.group[None, :] == np.arange(len(self.groups))[:, None]).astype(float)  # (groups, n)
         self._counts = self._indicator.sum(axis=1)
+        self._count_block = np.diag(np.repeat(self._counts, 3))  # the centres' block of JᵀJ without the pairs
         self._pair_distance = np.array([d for _, _, d in self.pairs], dtype=float)
         self._last: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
@@ -326,22 +327,19 @@ class SocketObservation:
         sums = (self._indicator @ D.reshape(n, 3 * n_dk)).reshape(3 * g, n_dk)  # per socket and axis
         H[n_dk:, :n_dk] = -sums
         H[:n_dk, n_dk:] = -sums.T
-        H[n_dk:, n_dk:] = np.diag(np.repeat(self._counts, 3))
+        H[n_dk:, n_dk:] = self._count_block
         grad = np.empty(n_dk + 3 * g)
         grad[:n_dk] = Dr.T @ e[: 3 * n]
         grad[n_dk:] = -(self._indicator @ r).ravel()
-        if len(self.pairs):
+        if len(self.pairs):  # the pairs' rows: w u on c_a, -w u on c_b (U, pairs x 3 groups)
             e_pair, u, a, b = self._pair_rows(c)
             e[3 * n:] = e_pair
-            uu = u[:, :, None] * u[:, None, :]
-            for k in range(len(self.pairs)):
-                ia, ib = n_dk + 3 * a[k], n_dk + 3 * b[k]
-                H[ia:ia + 3, ia:ia + 3] += uu[k]
-                H[ib:ib + 3, ib:ib + 3] += uu[k]
-                H[ia:ia + 3, ib:ib + 3] -= uu[k]
-                H[ib:ib + 3, ia:ia + 3] -= uu[k]
-                grad[ia:ia + 3] += u[k] * e_pair[k]
-                grad[ib:ib + 3] -= u[k] * e_pair[k]
+            U = np.zeros((len(self.pairs), g, 3))
+            U[np.arange(len(self.pairs)), a] = u
+            U[np.arange(len(self.pairs)), b] = -u
+            U = U.reshape(len(self.pairs), 3 * g)
+            H[n_dk:, n_dk:] += U.T @ U
+            grad[n_dk:] += U.T @ e_pair
         return e, H, grad
 
     def data_residual(self, e: np.ndarray) -> np.ndarray:
