@@ -244,7 +244,7 @@ class KinematicModel:
         :meth:`reference_placements_and_joint_jacobian` to rounding.
 
         The nominal robot's (``dk`` all zero) is kept for the last ``q``: the start of a fit is asked for again by the
-        base selection, the rank rule and the observations built on the same data (copies are returned).
+        base selection, the rank rule and the observations built on the same data (read-only arrays are returned).
 
         Returns:
             oMi: (n, 4, 4) placements.
@@ -260,8 +260,9 @@ class KinematicModel:
                 J = np.ascontiguousarray(J[:, :, columns])
             else:
                 last, J = self._batch.evaluate(self, q, dk, jacobian=True)
+            last.flags.writeable = J.flags.writeable = False  # returned as they are, to every caller
             kept = self._nominal = (np.array(q, dtype=float), last, J)
-        return kept[1].copy(), kept[2].copy()
+        return kept[1], kept[2]
 
     def share_nominal(self, source: "KinematicModel") -> None:
         """Take the nominal kinematics (``dk`` all zero) from ``source``, a model of the same chain, tools and
