@@ -156,3 +156,29 @@ def test_cross_is_numpy_cross_along_the_vector_axis(rng):
     ref = np.cross(np.broadcast_to(a, (5, 2, 3, 4)), np.broadcast_to(b, (5, 2, 3, 4)), axis=-2)
     np.testing.assert_allclose(cross(a, b), ref, rtol=0, atol=1e-15)
     np.testing.assert_allclose(cross(a, b), skew(a[..., 0]) @ b, rtol=0, atol=1e-15)
+
+
+def test_shared_nominal_equals_the_models_own():
+    """A base set's model that takes the nominal kinematics of its candidates' model (``share_nominal``) gives its
+    own placements and joint Jacobian to 1e-12, also when its last joint is not the candidates' (no error of the
+    last origins selected: the placement is moved through a tool frame); other points than the nominal are its own."""
+    from calib.model.bundled import robots_dir
+
+    rig = load_rig(example_robot_data_dir() / "ur_description/urdf/ur10_robot.urdf",
+                   robots_dir() / "ur10_points" / "ur10_points.toml")
+    full = rig.with_parameters(rig.parameter_set("full"))
+    last = {p.origin for p in full.parameters}
+    keep = tuple(p.name for p in full.parameters if p.origin < max(last) - 1 and p.kind in ("x", "theta"))
+    sub = full.with_parameters(full.parameter_set("custom", keep, error_model=full.parameters.error_model))
+    q = np.random.default_rng(0).uniform(*rig.sampling_ranges.T, (20, len(rig.joints)))
+    own = sub.with_parameters(sub.parameters).model.last_placements_and_joint_jacobian(q, np.zeros(len(keep)))
+    sub.model.share_nominal(full.model)
+    shared = sub.model.last_placements_and_joint_jacobian(q, np.zeros(len(keep)))
+    np.testing.assert_allclose(shared[0], own[0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(shared[1], own[1], rtol=0, atol=1e-12)
+    assert not shared[1].flags.writeable  # kept: returned read-only, not copied
+    dk = np.full(len(keep), 1e-3)
+    np.testing.assert_array_equal(sub.model.last_placements_and_joint_jacobian(q, dk)[0],
+                                  sub.with_parameters(sub.parameters).model.last_placements_and_joint_jacobian(q, dk)[0])
+    with pytest.raises(ValueError):
+        full.model.share_nominal(sub.model)  # the source must hold every parameter of the model

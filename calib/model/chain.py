@@ -197,7 +197,7 @@ class KinematicModel:
             model.addFrame(pin.Frame(name, parent, pin.SE3(pending @ M), pin.FrameType.OP_FRAME)) for name, M in tools)
         self._parent = parent
         self._nominal: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # (q, oMi, J) at dk = 0
-        self._nominal_source: tuple[KinematicModel, np.ndarray] | None = None  # (model, its columns of ours)
+        self._nominal_source: tuple[KinematicModel, np.ndarray, np.ndarray] | None = None  # share_nominal
         self._tools, self._world_M_root = tools, np.asarray(world_M_root, dtype=float)
         self._jMf = np.array([model.frames[f].placement.homogeneous for f in self.frame_ids]).reshape(-1, 4, 4)
         self.model = model
@@ -255,9 +255,9 @@ class KinematicModel:
         kept = self._nominal
         if kept is None or kept[0].shape != np.shape(q) or not np.array_equal(kept[0], q):
             if self._nominal_source is not None:  # a larger selection of the same chain: its columns of ours
-                source, columns = self._nominal_source
+                source, columns, last_M_last = self._nominal_source
                 last, J = source.last_placements_and_joint_jacobian(q, np.zeros(len(source.parameters)))
-                J = np.ascontiguousarray(J[:, :, columns])
+                last, J = last @ last_M_last, np.ascontiguousarray(J[:, :, columns])
             else:
                 last, J = self._batch.evaluate(self, q, dk, jacobian=True)
             last.flags.writeable = J.flags.writeable = False  # returned as they are, to every caller
@@ -266,9 +266,11 @@ class KinematicModel:
 
     def share_nominal(self, source: "KinematicModel") -> None:
         """Take the nominal kinematics (``dk`` all zero) from ``source``, a model of the same chain, tools and
-        world frame whose selection holds this one's: its placements, and its Jacobian's columns of this
-        selection (at ``dk = 0`` a column does not depend on which other errors are selected; the two models'
-        products differ by rounding). A base set's model then starts where its candidates' left off.
+        world frame whose selection holds this one's: its Jacobian's columns of this selection (at ``dk = 0`` a
+        column does not depend on which other errors are selected, and the joints after the last actuated one are
+        rigidly attached: they share ``(v_O, w)``), and its last joint's placements moved to this model's last
+        joint (the two need not be the same joint: the one after the last selected error); the two models'
+        products differ by rounding. A base set's model then starts where its candidates' left off.
 
         Raises:
             ValueError: ``source`` is another chain, or lacks one of this model's parameters.
@@ -279,7 +281,9 @@ class KinematicModel:
         where = {(p.origin, p.kind): i for i, p in enumerate(source.parameters)}
         if not same or any((p.origin, p.kind) not in where for p in self.parameters):
             raise ValueError("share_nominal needs a model of the same chain whose selection holds this one's")
-        self._nominal_source = (source, np.array([where[(p.origin, p.kind)] for p in self.parameters], dtype=int))
+        columns = np.array([where[(p.origin, p.kind)] for p in self.parameters], dtype=int)
+        last_M_last = source._jMf[0] @ _inverse(self._jMf[0])  # source's last joint -> ours, through a tool frame
+        self._nominal_source = (source, columns, last_M_last)
 
     def reference_placements_and_joint_jacobian(self, q: np.ndarray, dk: np.ndarray
                                                 ) -> tuple[np.ndarray, np.ndarray]:
@@ -435,6 +439,14 @@ class _BatchChain:
         out = (G.reshape(-1, 6) @ local[:, :, lo:hi].reshape(6, -1)).reshape(n, 3, 2, m)
         J[:, :3, lo:hi] = out[:, :, 0]
         J[:, 3:, lo:hi] = out[:, :, 1]
+
+
+def _inverse(M: np.ndarray) -> np.ndarray:
+    """(4, 4) the inverse of a rigid placement ``M``."""
+    out = np.eye(4)
+    out[:3, :3] = M[:3, :3].T
+    out[:3, 3] = -M[:3, :3].T @ M[:3, 3]
+    return out
 
 
 def _adjoints(R: np.ndarray, t: np.ndarray) -> np.ndarray:
