@@ -18,7 +18,9 @@ the log evidence is, up to a constant (:meth:`EvidenceTerms.log_evidence`),
 equations ``λ² = |u|² / γ`` and ``σ² = |e|² / (n - γ)`` at the MAP ``u`` (residual ``e``), with
 ``γ = Σ h_i / (h_i + σ²/λ²)`` the number of robot directions the data determine; directions the data do not
 see (``h_i = 0``: redundant candidates) do not enter. :func:`evidence_refit` iterates those equations, each
-time at the nonlinear estimate refitted at the new ``(λ, σ)``. It does not maximise the linearised evidence
+time at the nonlinear estimate refitted at the new ``(λ, σ)``; :class:`EvidenceRule` iterates them within one run
+of :func:`calib.estimators.lm_normal.normal_lm`, from the run's own normal equations near each minimum, to the
+same fixed point without a fit per step. It does not maximise the linearised evidence
 globally: where the linear model fits the data exactly far from the estimate (a Z1 on one known table: the
 point's height is linear in the link lengths, and a length along the plane's normal is one of them), that
 maximum is at ``σ → 0`` and a huge λ, which the nonlinear problem does not support.

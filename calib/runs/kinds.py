@@ -435,7 +435,8 @@ def fit(rig: Rig, data, options: KindRunOptions = KindRunOptions()) -> KindCalib
     The prior is the setup's on the physical errors: on every non-gauge candidate (``selection = "all"``)
     or its marginal on the base set (:func:`calib.analysis.gauge.base_prior`). σ is estimated from the
     residuals (:func:`estimate_sigma`) unless an option fixes it. With ``prior_scale = "evidence"`` the prior's
-    scale is then chosen from the data (:func:`scaled_by_evidence`).
+    scale is chosen from the data: with σ, within the one LM run of the linear loss (:func:`_fit_by_evidence`),
+    else by refits (:func:`scaled_by_evidence`).
 
     The linear loss uses Levenberg-Marquardt on the normal equations (:mod:`calib.estimators.lm_normal`,
     the same minimum as scipy's MINPACK LM in a fraction of the time on these tall problems); a robust
