@@ -322,7 +322,7 @@ def unseen_directions(rig: Rig | RigStack, data, *, length_scale: float = 0.010,
     for s, sigma in zip(sets, sigmas):
         weight[s.rows] = s.metres / sigma
     # per set, the point's motion per scaled unit [m] with its own rigid base and offset projected out
-    R_ref, s_ref_all, moved = _tracker_block([_point_tracker(s, p, scale, length_scale) for s in sets], sigmas, p)
+    R_ref, R_all, moved = _tracker_block([_point_tracker(s, p, scale, length_scale) for s in sets], sigmas, p)
     moved = [m[:, keep] for m in moved]
     if np.all(weight == weight[0]):  # one σ for every row (one set): the same projection, scaled
         R22 = weight[0] * _design(problem, length_scale, angle_scale)[0]
@@ -331,7 +331,10 @@ def unseen_directions(rig: Rig | RigStack, data, *, length_scale: float = 0.010,
         R22, _ = _projected_robot_block(weight[:, None] * J * problem.scale(length_scale, angle_scale), p)
     A = R22[:, keep]
     B = R_ref[:, keep]
-    threshold_ref = rank_threshold(s_ref_all, 1.0, STD_MULTIPLE, rtol)
+    if rtol * np.linalg.norm(R_all) <= 1.0 / STD_MULTIPLE:  # s_max <= the Frobenius norm: rtol · s_max cannot bind
+        threshold_ref = rank_threshold(np.zeros(1), 1.0, STD_MULTIPLE, rtol)
+    else:
+        threshold_ref = rank_threshold(np.linalg.svd(R_all, compute_uv=False), 1.0, STD_MULTIPLE, rtol)
     _, sb, Vbt = np.linalg.svd(B, full_matrices=False)
     reference_rank = int(np.sum(sb > threshold_ref))
     # z: a unit motion of the points (over every pose, in σ); C z: the data's response [σ of residual per σ of motion]
@@ -392,27 +395,28 @@ def _tracker_block(trackers: list[tuple[np.ndarray, np.ndarray]], sigmas: list[f
 
     Returns:
         R_ref: The :func:`_projected_robot_block` of ``[robot | rigid per set]``.
-        s_ref_all: Its singular values, of every column.
+        R: The R factor of all its columns (``R_ref`` its last block), whose singular values are the tracker's.
         moved: Per set, (3 n, p) the point's motion per scaled unit with its own rigid columns projected out [m].
     """
+    k = 9 * len(trackers)
     if any(len(robot) < rigid.shape[1] for robot, rigid in trackers) or \
-            sum(len(robot) for robot, _ in trackers) < p + 9 * len(trackers):  # too few poses for the blocks
+            sum(len(robot) for robot, _ in trackers) < p + k:  # too few poses for the blocks
         moved, blocks = [], []
         for i, ((robot, rigid), sigma) in enumerate(zip(trackers, sigmas)):
-            block = np.zeros((len(robot), p + 9 * len(trackers)))
-            block[:, :p], block[:, p + 9 * i: p + 9 * (i + 1)] = robot, rigid
+            block = np.zeros((len(robot), k + p))
+            block[:, 9 * i: 9 * (i + 1)], block[:, k:] = rigid, robot
             blocks.append(block / sigma)
             Q = np.linalg.qr(rigid)[0]
             moved.append(robot - Q @ (Q.T @ robot))
-        return (*_projected_robot_block(np.vstack(blocks), p), moved)
+        R = np.linalg.qr(np.vstack(blocks), mode="r")
+        return R[min(k, len(R)):, k:], R, moved
     parts = [_eliminated(rigid, robot) for robot, rigid in trackers]  # the rigid columns of each set's own rows
-    k = 9 * len(trackers)
     R = np.zeros((k + p, k + p))
     for i, ((R11, R12, _), sigma) in enumerate(zip(parts, sigmas)):
         R[9 * i: 9 * (i + 1), 9 * i: 9 * (i + 1)], R[9 * i: 9 * (i + 1), k:] = R11 / sigma, R12 / sigma
     R22 = np.linalg.qr(np.vstack([X / sigma for (_, _, X), sigma in zip(parts, sigmas)]), mode="r")
     R[k:, k:] = R22
-    return R22, np.linalg.svd(R, compute_uv=False), [X for _, _, X in parts]
+    return R22, R, [X for _, _, X in parts]
 
 
 def _point_tracker(s: _MeasuredSet, p: int, scale: np.ndarray, length_scale: float) -> tuple[np.ndarray, np.ndarray]:
