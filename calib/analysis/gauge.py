@@ -195,7 +195,7 @@ def _projected_robot_block(A: np.ndarray, p: int) -> tuple[np.ndarray, np.ndarra
     with ``Q2`` orthonormal and ``P`` the projector on the nuisance columns, so its column norms, singular values,
     the ``|R_kk|`` of any QR of its columns and least-squares fits between its columns are those of the (m, p)
     projected block itself. For a tall ``A`` it is computed by blocks (:func:`_eliminated`: the nuisance columns'
-    QR alone, the robot columns projected against its ``Q`` twice, then the QR of the projected block), about half
+    QR alone, the robot columns projected against its ``Q``, then the QR of the projected block), about half
     the work of one QR of all the columns and the same factor to rounding, up to the signs of its rows.
 
     Args:
@@ -219,14 +219,12 @@ def _projected_robot_block(A: np.ndarray, p: int) -> tuple[np.ndarray, np.ndarra
 
 def _eliminated(A_n: np.ndarray, A_r: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(R11, R12, X)``: ``A_n = Q R11`` (thin QR, (m, k) tall), ``R12 = Qᵀ A_r`` and the projected block
-    ``X = (I - Q Qᵀ) A_r`` (m, p), projected twice (classical Gram-Schmidt with one re-orthogonalisation: the second
-    pass removes what rounding left of the first, so that ``X`` is orthogonal to ``Q`` to rounding)."""
+    ``X = (I - Q Qᵀ) A_r`` (m, p), to an absolute error of rounding times ``|A_r|``, as Householder's R22: its
+    Gram matrix, column norms and singular values are what the callers use, never ``X`` normalised (so that no
+    second projection is needed, as it would be to make an orthonormal basis of small columns)."""
     Q, R11 = np.linalg.qr(A_n)
     R12 = Q.T @ A_r
-    X = A_r - Q @ R12
-    again = Q.T @ X
-    X -= Q @ again
-    return R11, R12 + again, X
+    return R11, R12, A_r - Q @ R12
 
 
 def without_gauge(rig: Rig) -> Rig:
