@@ -112,7 +112,8 @@ class PriorScale:
         value: ``λ`` [-]: the prior on the physical errors was ``λ`` times the setup's (10 mm, 1 deg by default).
         rule: ``"setup"`` (``λ = 1``) or ``"evidence"`` (maximum of the marginal likelihood, this module).
         effective_parameters: γ, the robot directions the data determine at that prior (NaN for ``"setup"``).
-        fits: Fits made to choose it (after the first, at ``λ = 1``).
+        fits: Refits made to choose it (after the first fit, at ``λ = 1``); 0 when it was chosen within the one
+            LM run (:class:`EvidenceRule`).
         dof: σ's degrees of freedom by the evidence: data rows less the nuisance's rank and γ (NaN for ``"setup"``).
     """
 

@@ -68,7 +68,7 @@ class Prior:
         """
         spec = rig.setup.prior if spec is None else spec
         sigma = rig.parameters.scale(spec.length_sigma, spec.angle_sigma)
-        known = rig.parameter_set("full").names
+        known = rig.parameter_set("full").names if spec.overrides else ()  # only to check the overrides' names
         for name, value in spec.overrides.items():
             if name not in known:
                 raise SetupError(f"'prior.sigma.{name}' names no parameter of this chain.{suggest(name, known)}",
