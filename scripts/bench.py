@@ -18,13 +18,18 @@ Medians over repeats, in milliseconds:
   (medians of ``--startup-runs`` runs each, and the median of the per-pair ratios).
 
 * ``mukca_5_placements_ms``: calibration of MUKCa's real Panda sockets data on five placements
-  (321 poses, 26 base parameters + 30 socket coordinates, the physical prior's marginal, σ estimated from
-  the residuals), as ``calib run`` does it, against ``mukca_5_placements_fixed_sigma_ms`` (the same with
-  ``--fixed-sigma``: one fit at the setup's σ, the cost of the run before σ was estimated), in the same run:
-  ``mukca_select_ms`` (gauge and base set) plus ``mukca_estimate_ms`` (normal-equations LM);
-  ``mukca_minpack_ms`` is scipy's MINPACK LM on the same problem, for comparison; with
+  (321 poses, 26 base parameters + 30 socket coordinates, the physical prior's marginal, its scale λ and σ chosen
+  from the data), as ``calib run`` does it (``mukca_5_placements_cpu_ms``: its CPU time, ``time.thread_time``),
+  against ``mukca_5_placements_cold_ms`` (the same on a freshly loaded rig, whose nominal kinematics are not yet
+  kept: one ``calib run`` process's fit) and ``mukca_5_placements_fixed_sigma_ms`` (``--fixed-sigma``: λ alone
+  chosen), in the same run; its parts as the fit runs them: ``mukca_select_ms`` (gauge and base set, the base
+  set's model included), ``mukca_rank_rule_ms`` (``unseen_directions`` on the fit's candidates problem),
+  ``mukca_base_model_ms`` (building the base set's model) and ``mukca_estimate_ms`` (the normal-equations LM,
+  λ and σ re-chosen within the run; ``mukca_estimate_fixed_sigma_ms``: at the setup's σ and prior scale);
+  ``mukca_minpack_ms`` is scipy's MINPACK LM on the same problem at the setup's σ, for comparison; with
   ``mukca_floor_ms``, one bare ``pin.computeJointJacobians`` pass over the same poses on the same
-  augmented model, and ``mukca_evaluations`` (Jacobian evaluations of the solver);
+  augmented model, and ``mukca_evaluations`` (normal-equations evaluations of the default fit;
+  ``mukca_evaluations_fixed_sigma`` at the setup's σ and prior scale);
   ``mukca_evaluation_ms`` is one residual and Jacobian of the sockets problem, ``mukca_kinematics_ms``
   its placements and joint Jacobian (all poses at once), ``mukca_per_pose_kinematics_ms`` the same by one
   ``pin.computeJointJacobians`` per pose (the reference path), and ``mukca_fit_over_floor`` the ratio of
