@@ -75,7 +75,7 @@ SIGMA_RTOL = 0.01
 NEAR = 0.1
 """With ``retune``: the weights are re-chosen once an accepted step lowers the cost by less than this fraction
 (near a minimum: the residuals are then those of a fit, not of the start; 0.1 on MUKCa's sockets: the first
-re-choice after 4-5 steps, the fixed point in 6-7 evaluations against 8-9 with 0.01)."""
+re-choice after 3-4 steps, the fixed point in 6 evaluations against 8 with 0.01)."""
 SETTLED = 1e-2
 """With ``retune``, once the weights have settled: the run stops when the Gauss-Newton decrement is below this
 fraction of the decrement of the prior's gradient times the weights' relative tolerance (the retune's
