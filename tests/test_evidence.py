@@ -77,7 +77,7 @@ def test_noise_free_data_stay_exact(ur10):
     with every estimate fixed to 1e-9 m."""
     train, test = _tracked(ur10, 100, (0.010, 1.0), 0.0, 7)
     run = calibrate_kind(ur10, train, EVIDENCE, test=test)
-    assert run.calibration.sigma == pytest.approx(SIGMA_FLOOR * 1e-4)
+    assert run.only.calibration.sigma == pytest.approx(SIGMA_FLOOR * 1e-4)
     assert 0.1 < run.calibration.prior_scale.value < 10
     held = next(f.figures for f in run.figures if f.set == "testing" and f.model == "calibrated")
     assert held["max_mm"] < 1e-6
@@ -91,7 +91,7 @@ Z1_SETUP = ('[measurement]\nkind = "plane"\npoint_link = "gripperStator"\noffset
 def test_one_known_table_no_longer_drags_the_arm_to_the_prior(tmp_path):
     """A Z1 touching a known table, 60 touches at 0.1 mm, its link lengths and joint offsets 2 mm / 0.2 deg off
     (scripts/z1_table_study.py): with the setup's 10 mm / 1 deg the noise moves the weakly seen scale up to the
-    prior and the tool point is 11.9 mm wrong away from the table; λ from the data tightens the prior to the
+    prior and the tool point is 12.2 mm wrong away from the table; λ from the data tightens the prior to the
     errors' size and leaves 0.14 mm."""
     setup = tmp_path / "z1.toml"
     setup.write_text(Z1_SETUP)

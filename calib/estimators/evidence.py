@@ -17,10 +17,11 @@ the log evidence is, up to a constant (:meth:`EvidenceTerms.log_evidence`),
 ``n`` the data rows less the nuisance's rank and ``q = zᵀ P z``. Its stationary points satisfy MacKay's
 equations ``λ² = |u|² / γ`` and ``σ² = |e|² / (n - γ)`` at the MAP ``u`` (residual ``e``), with
 ``γ = Σ h_i / (h_i + σ²/λ²)`` the number of robot directions the data determine; directions the data do not
-see (``h_i = 0``: redundant candidates) do not enter. :func:`evidence_refit` iterates those equations, each
-time at the nonlinear estimate refitted at the new ``(λ, σ)``; :class:`EvidenceRule` iterates them within one run
-of :func:`calib.estimators.lm_normal.normal_lm`, from the run's own normal equations near each minimum, to the
-same fixed point without a fit per step. It does not maximise the linearised evidence
+see (``h_i = 0``: redundant candidates) do not enter. :func:`calib.runs.fit.fit_stack` iterates those equations
+(for several measurement sets, each set's σ over its redundancy), each time at the nonlinear estimate refitted at
+the new ``(λ, σ)``; for one set with the linear loss, :class:`EvidenceRule` iterates them within one run of
+:func:`calib.estimators.lm_normal.normal_lm`, from the run's own normal equations. It does not maximise the
+linearised evidence
 globally: where the linear model fits the data exactly far from the estimate (a Z1 on one known table: the
 point's height is linear in the link lengths, and a length along the plane's normal is one of them), that
 maximum is at ``σ → 0`` and a huge λ, which the nonlinear problem does not support.
@@ -30,13 +31,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
 from calib.model.prior import Prior
 from .problem import Problem
-from .result import CalibrationResult
 
 SCALE_BOUNDS = (0.01, 100.0)
 """λ stays within these bounds [-]: at most 100 times tighter or looser than the setup's prior."""
@@ -111,10 +110,10 @@ class PriorScale:
     Attributes:
         value: ``λ`` [-]: the prior on the physical errors was ``λ`` times the setup's (10 mm, 1 deg by default).
         rule: ``"setup"`` (``λ = 1``) or ``"evidence"`` (maximum of the marginal likelihood, this module).
-        effective_parameters: γ, the robot directions the data determine at that prior (NaN for ``"setup"``).
-        fits: Refits made to choose it (after the first fit, at ``λ = 1``); 0 when it was chosen within the one
-            LM run (:class:`EvidenceRule`).
-        dof: σ's degrees of freedom by the evidence: data rows less the nuisance's rank and γ (NaN for ``"setup"``).
+        effective_parameters: γ, the robot directions the data determine at that prior (NaN without a prior).
+        fits: Refits made after the first fit, to settle λ and every set's σ (:mod:`calib.runs.fit`); 0 when
+            they were settled within the one LM run (:class:`EvidenceRule`).
+        dof: The sets' redundancies added up: data rows less the nuisance's rank and γ (NaN without a prior).
     """
 
     value: float = 1.0
@@ -124,82 +123,35 @@ class PriorScale:
     dof: float = math.nan
 
 
-SCALE_RTOL = 0.01
-"""λ (and σ) are re-chosen until they change by less than this fraction."""
-MAX_FITS = 8
-"""At most this many refits."""
-
-
-def evidence_refit(problem: Problem, prior: Prior, result: CalibrationResult,
-                   solve: Callable[[Prior, float, np.ndarray], CalibrationResult], floor: float,
-                   sigma_rule: Callable[[CalibrationResult], float] | None = None
-                   ) -> tuple[CalibrationResult, float, PriorScale]:
-    """MacKay's fixed point of the evidence at the estimate: re-choose λ (and σ), refit warm started, until settled.
-
-    At the MAP of the current ``(λ, σ)``: ``γ = Σ h_i / (h_i + σ²/λ²)``, then ``λ² = |u|² / γ`` and
-    ``σ² = |e|² / (n - γ)`` (``u = R (dk - mean)``, ``e`` the data residual), λ within :data:`SCALE_BOUNDS` and
-    σ at least ``floor``. The fixed point is a stationary point of the evidence of the problem linearised there;
-    evaluated at the nonlinear estimate itself, it never extrapolates the linearisation to a far-away exact fit.
-
-    Args:
-        problem: The data's problem (no prior): its normal equations give ``h``.
-        prior: The setup's prior on the estimated parameters (``λ = 1``).
-        result: The fit at ``λ = 1`` (its σ the start).
-        solve: ``solve(prior, sigma, x0)``: the estimator's fit with that prior weighed at σ [m], from ``x0``.
-        floor: Least σ [m].
-        sigma_rule: σ of a fit by another rule (then only λ follows the evidence); None = σ by the evidence.
-
-    Returns:
-        The last fit, its σ [m], and the :class:`PriorScale`.
-    """
-    p = problem.n_robot
-    root = prior.root_matrix
-    column_scale = problem.scale(0.010, math.radians(1.0))
-    scale, sigma, fits = 1.0, float(result.sigma), 0
-    while True:
-        x = result.estimate
-        cost, H, g = problem.data_normal_equations(x, column_scale)
-        u = root @ (x[:p] - prior.mean)
-        terms = evidence_terms(H, g, cost, problem.n_data, p, root, column_scale, u)
-        gamma = terms.effective_parameters(scale, sigma)
-        new_scale = min(max(math.sqrt(float(u @ u) / max(gamma, 1e-12)), SCALE_BOUNDS[0]), SCALE_BOUNDS[1])
-        e = np.asarray(result.residuals, dtype=float).ravel()
-        new_sigma = max(math.sqrt(float(e @ e) / max(terms.n - gamma, 1.0)), floor) if sigma_rule is None else sigma
-        settled = abs(new_scale - scale) <= SCALE_RTOL * scale and abs(new_sigma - sigma) <= SCALE_RTOL * sigma
-        if settled or fits >= MAX_FITS:
-            break
-        scale, sigma = new_scale, new_sigma
-        result = solve(prior.scaled(scale), sigma, x)
-        fits += 1
-        if sigma_rule is not None:
-            sigma = max(sigma_rule(result), floor)
-    return result, sigma, PriorScale(scale, "evidence", gamma, fits, terms.n - gamma)
-
-
 class EvidenceRule:
-    """MacKay's equations of :func:`evidence_refit` within one run: a :data:`~calib.estimators.lm_normal.Retune`
-    of :func:`calib.estimators.lm_normal.normal_lm`.
+    """MacKay's equations within one run: a :data:`~calib.estimators.lm_normal.Retune` of
+    :func:`calib.estimators.lm_normal.normal_lm` for one measurement set.
 
     Near a minimum of the current ``(λ, σ)`` (and again where the run would stop) the run calls it with the data's
     normal equations there: it re-chooses ``λ`` (within :data:`SCALE_BOUNDS`) and ``σ`` (at least ``floor``) from
-    them and returns the problem with the prior re-weighed, or None once both changed by less than
-    :data:`SCALE_RTOL`. The run then stops at the MAP of the last ``(λ, σ)``, where the equations give both back to
-    that tolerance: the fixed point of :func:`evidence_refit`, without a fit per step. Started at ``λ = 1`` and the
-    problem's σ; after the run, :attr:`scale` and :attr:`sigma` are the last values, :meth:`prior_scale` their
-    record.
+    them, ``γ = Σ h_i / (h_i + σ²/λ²)``, ``λ² = |u|² / γ``, ``σ² = |e|² / (n - γ)``, and returns the problem with the
+    prior re-weighed, or None once both changed by less than ``rtol``. The run then stops at the MAP of the last
+    ``(λ, σ)``, where the equations give both back to that tolerance: the fixed point that refitting at each new
+    ``(λ, σ)`` reaches (:func:`calib.runs.fit.fit_stack`), without a fit per step. Started at ``λ = 1`` and the
+    problem's σ; after the run, :attr:`scale`, :attr:`sigma`, :attr:`gamma` and :attr:`dof` (``n - γ``, the
+    rows less the nuisance's rank and γ: the set's redundancy) are the last values.
 
     Args:
         prior: The setup's prior on the estimated parameters (``λ = 1``).
         floor: Least σ [m].
         sigma: The starting σ [m] (the problem's).
         fixed_sigma: Keep σ; only λ follows the evidence.
+        fixed_scale: Keep ``λ = 1``; only σ follows (over the redundancy ``n - γ``).
+        rtol: λ and σ have settled when they change by less than this fraction.
     """
 
-    def __init__(self, prior: Prior, floor: float, sigma: float, fixed_sigma: bool = False) -> None:
-        self.prior, self.floor, self.fixed_sigma = prior, float(floor), fixed_sigma
-        self.scale, self.sigma = 1.0, float(sigma)
-        self.updates, self.gamma, self.dof = 0, math.nan, math.nan
-        self.weight_rtol = 2 * SCALE_RTOL * (1 if fixed_sigma else 2)  # the prior's weight (σ/λ)² when settled
+    def __init__(self, prior: Prior, floor: float, sigma: float, fixed_sigma: bool = False,
+                 fixed_scale: bool = False, rtol: float = 0.01) -> None:
+        self.prior, self.floor, self.fixed_sigma, self.fixed_scale = prior, float(floor), fixed_sigma, fixed_scale
+        self.scale, self.sigma, self.rtol = 1.0, float(sigma), float(rtol)
+        self.updates, self.gamma, self.dof, self.u2 = 0, math.nan, math.nan, math.nan
+        # the prior's weight (σ/λ)² moves by twice the relative change of each that moves
+        self.weight_rtol = 2 * self.rtol * ((not fixed_sigma) + (not fixed_scale))
 
     def __call__(self, problem: Problem, x: np.ndarray, cost: float, H: np.ndarray, g: np.ndarray,
                  column_scale: np.ndarray) -> Problem | None:
@@ -208,12 +160,12 @@ class EvidenceRule:
         u = root @ (x[:p] - self.prior.mean)
         terms = evidence_terms(H, g, cost, problem.n_data, p, root, column_scale, u)
         self.gamma = terms.effective_parameters(self.scale, self.sigma)
-        self.dof = terms.n - self.gamma
-        new_scale = min(max(math.sqrt(float(u @ u) / max(self.gamma, 1e-12)), SCALE_BOUNDS[0]), SCALE_BOUNDS[1])
-        new_sigma = self.sigma if self.fixed_sigma else max(math.sqrt(cost / max(terms.n - self.gamma, 1.0)),
-                                                            self.floor)
-        if abs(new_scale - self.scale) <= SCALE_RTOL * self.scale and \
-                abs(new_sigma - self.sigma) <= SCALE_RTOL * self.sigma:
+        self.dof, self.u2 = terms.n - self.gamma, float(u @ u)
+        new_scale = self.scale if self.fixed_scale else \
+            min(max(math.sqrt(self.u2 / max(self.gamma, 1e-12)), SCALE_BOUNDS[0]), SCALE_BOUNDS[1])
+        new_sigma = self.sigma if self.fixed_sigma else max(math.sqrt(cost / max(self.dof, 1.0)), self.floor)
+        if abs(new_scale - self.scale) <= self.rtol * self.scale and \
+                abs(new_sigma - self.sigma) <= self.rtol * self.sigma:
             return None
         if self.updates >= MAX_UPDATES:
             return None
@@ -221,13 +173,9 @@ class EvidenceRule:
         return Problem(problem.rig, problem.data, self.prior.scaled(new_scale), new_sigma,
                        observation=problem.observation)
 
-    def prior_scale(self) -> PriorScale:
-        """The record of the chosen λ (``fits`` 0: no refit)."""
-        return PriorScale(self.scale, "evidence", self.gamma, 0, self.dof)
-
 
 MAX_UPDATES = 50
 """At most this many ``(λ, σ)`` updates within one run of :class:`EvidenceRule`."""
 
 
-__all__ = ["EvidenceTerms", "evidence_terms", "SCALE_BOUNDS", "PriorScale", "evidence_refit", "EvidenceRule"]
+__all__ = ["EvidenceTerms", "evidence_terms", "SCALE_BOUNDS", "PriorScale", "EvidenceRule"]
