@@ -150,8 +150,6 @@ class EvidenceRule:
         self.prior, self.floor, self.fixed_sigma, self.fixed_scale = prior, float(floor), fixed_sigma, fixed_scale
         self.scale, self.sigma, self.rtol = 1.0, float(sigma), float(rtol)
         self.updates, self.gamma, self.dof, self.u2 = 0, math.nan, math.nan, math.nan
-        # the prior's weight (σ/λ)² moves by twice the relative change of each that moves
-        self.weight_rtol = 2 * self.rtol * ((not fixed_sigma) + (not fixed_scale))
 
     def __call__(self, problem: Problem, x: np.ndarray, cost: float, H: np.ndarray, g: np.ndarray,
                  column_scale: np.ndarray) -> Problem | None:

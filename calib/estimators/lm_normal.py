@@ -19,8 +19,9 @@ cost decrease, the scaled step or the gradient falls below its tolerance, for a 
 accepted one (as MINPACK does): at a minimum reached to rounding, every step is rejected, and without that
 test ``μ`` would double until it overflowed (``inf · 0`` in ``μ I``: a RuntimeWarning, then NaN steps).
 It also stops, before evaluating a step, when no step can lower the cost by ``ftol``: the Gauss-Newton
-decrement ``gᵀ H⁻¹ g``, the undamped step's predicted decrease, is below ``ftol`` times the cost (the
-evaluation that would only confirm it is saved).
+decrement ``gᵀ H⁻¹ g``, the undamped step's predicted decrease, is below ``ftol`` times the cost. That last
+step is then taken without an evaluation (it only confirms the minimum; near it the linearised problem is exact
+to that order), so that the estimate is the minimum to well below the cost's tolerance.
 
 With ``retune`` (a rule from the data rows' normal equations to a re-weighed prior: another σ, another prior
 scale), the weights are re-chosen near a minimum (once an accepted step gains less than :data:`NEAR`, and
@@ -75,11 +76,7 @@ SIGMA_RTOL = 0.01
 NEAR = 0.1
 """With ``retune``: the weights are re-chosen once an accepted step lowers the cost by less than this fraction
 (near a minimum: the residuals are then those of a fit, not of the start; 0.1 on MUKCa's sockets: the first
-re-choice after 3-4 steps, the fixed point in 6 evaluations against 8 with 0.01)."""
-SETTLED = 1e-2
-"""With ``retune``, once the weights have settled: the run stops when the Gauss-Newton decrement is below this
-fraction of the decrement of the prior's gradient times the weights' relative tolerance (the retune's
-``weight_rtol``): the step left then moves the estimate by at most a tenth of what that tolerance leaves open."""
+re-choice after 3-4 steps, the fixed point in 7 evaluations against 9 with 0.01)."""
 MU_DROP = 0.1
 """An accepted step divides the damping by at most this factor (Nielsen's rule uses 1/3)."""
 
@@ -117,28 +114,22 @@ def normal_lm(problem: Problem, options: NormalLMOptions = NormalLMOptions(), *,
 
     data, cost, H, g = equations(x, problem)
     updates, settled_at, near = 0, None, x0 is not None  # near: a warm start may be at the minimum already
-    weight_rtol = float(getattr(retune, "weight_rtol", 0.0)) if tuned else 0.0
     costs, mu, nu, iterations = [cost], None, 2.0, 1
     reason, message = R.MAX_ITERATIONS, f"no convergence in {options.max_iterations} evaluations."
     while iterations < options.max_iterations:
         if np.max(np.abs(g)) < options.gtol:
             reason, message = R.SOLVER, "the gradient is below gtol."
             break
-        if near:  # the Gauss-Newton decrement: what any step could still gain, and what the weights' tolerance moves
-            prior_g = np.zeros_like(g) if not tuned else np.concatenate([g[:p] - data[2][:p], np.zeros(len(g) - p)])
-            decrement, loose = _decrements(H, g, weight_rtol * prior_g)
-            if decrement <= options.ftol * cost:  # no step can gain ftol: a minimum
-                retuned = retune(problem, x, *data, scale) if tuned and settled_at is not x else None
-                if retuned is None:
-                    reason, message = R.SOLVER, "no step can lower the cost by ftol (the Gauss-Newton decrement)."
-                    break
-                problem, updates = retuned, updates + 1
-                cost, H, g = _with_prior(problem, data, x[:p], scale[:p])
-                continue
-            if settled_at is x and decrement <= SETTLED * loose:
-                reason, message = R.SOLVER, ("the step left is below the weights' tolerance (the Gauss-Newton "
-                                             "decrement).")
+        decrement, newton = _decrement(H, g) if near else (float("inf"), None)
+        if decrement <= options.ftol * cost:  # no step can gain ftol: a minimum
+            retuned = retune(problem, x, *data, scale) if tuned and settled_at is not x else None
+            if retuned is None:  # the last Gauss-Newton step, too small to be worth an evaluation, is taken
+                x = x + scale * newton
+                reason, message = R.SOLVER, "no step can lower the cost by ftol (the Gauss-Newton decrement)."
                 break
+            problem, updates = retuned, updates + 1
+            cost, H, g = _with_prior(problem, data, x[:p], scale[:p])
+            continue
         mu = options.tau * float(np.max(np.diag(H))) if mu is None else mu
         if not mu < MAX_DAMPING * max(1.0, float(np.max(np.diag(H)))):  # no step of any length lowers the cost
             reason, message = R.NO_PROGRESS, "no step lowers the cost (the damping reached its bound)."
@@ -194,8 +185,7 @@ def normal_lm(problem: Problem, options: NormalLMOptions = NormalLMOptions(), *,
 
 Retune = Callable[[Problem, np.ndarray, float, np.ndarray, np.ndarray, np.ndarray], "Problem | None"]
 """``retune(problem, x, cost, H, g, scale)``: the data rows' cost ``Σ e²`` [m²], ``H = AᵀA`` and ``g = Aᵀe`` of
-``A = J diag(scale)`` at ``x`` (p + k,) give the problem with its prior re-weighed, or None when settled. Its
-optional attribute ``weight_rtol`` is the relative tolerance of the prior's weight once settled (:data:`SETTLED`)."""
+``A = J diag(scale)`` at ``x`` (p + k,) give the problem with its prior re-weighed, or None when settled."""
 
 
 def _with_prior(problem: Problem, data: tuple[float, np.ndarray, np.ndarray], dk: np.ndarray, scale: np.ndarray
@@ -209,23 +199,20 @@ def _with_prior(problem: Problem, data: tuple[float, np.ndarray, np.ndarray], dk
     return cost_d + cost_p, H, g
 
 
-def _decrements(H: np.ndarray, g: np.ndarray, h: np.ndarray) -> tuple[float, float]:
-    """``gᵀ H⁻¹ g`` and ``hᵀ H⁻¹ h``: the largest decrease of the cost ``e·e`` any step can give on the linearised
-    problem (the undamped Gauss-Newton step's), and the same for the gradient ``h``; inf when ``H`` is not positive
-    definite."""
+def _decrement(H: np.ndarray, g: np.ndarray) -> tuple[float, np.ndarray | None]:
+    """``gᵀ H⁻¹ g``, the largest decrease of the cost ``e·e`` any step can give on the linearised problem, and that
+    step ``H⁻¹ g`` (undamped Gauss-Newton, scaled units); ``(inf, None)`` when ``H`` is not positive definite."""
     try:
         lower = np.linalg.cholesky(H)
     except np.linalg.LinAlgError:
-        return float("inf"), float("inf")
-    w = np.linalg.solve(lower, np.stack([g, h], axis=1))
-    return float(w[:, 0] @ w[:, 0]), float(w[:, 1] @ w[:, 1])
+        return float("inf"), None
+    w = np.linalg.solve(lower, g)
+    return float(w @ w), np.linalg.solve(lower.T, w)
 
 
 def _noise_rule(noise: Callable[[float], float]) -> Retune:
-    """``noise`` as a :data:`Retune`: σ from the data rows' cost, settled within :data:`SIGMA_RTOL` (the prior's
-    weight ``σ²`` within twice that)."""
+    """``noise`` as a :data:`Retune`: σ from the data rows' cost, settled within :data:`SIGMA_RTOL`."""
     def retune(problem: Problem, x, cost: float, H, g, scale) -> Problem | None:
         new = noise(cost)
         return None if abs(new - problem.sigma) <= SIGMA_RTOL * problem.sigma else problem.with_sigma(new)
-    retune.weight_rtol = 2 * SIGMA_RTOL
     return retune
