@@ -76,7 +76,7 @@ SIGMA_RTOL = 0.01
 NEAR = 0.1
 """With ``retune``: the weights are re-chosen once an accepted step lowers the cost by less than this fraction
 (near a minimum: the residuals are then those of a fit, not of the start; 0.1 on MUKCa's sockets: the first
-re-choice after 3-4 steps, the fixed point in 7 evaluations against 9 with 0.01)."""
+re-choice after 3-4 steps, the fixed point in 6-7 evaluations against 8 with 0.01)."""
 MU_DROP = 0.1
 """An accepted step divides the damping by at most this factor (Nielsen's rule uses 1/3)."""
 
