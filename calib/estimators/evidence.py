@@ -19,7 +19,9 @@ equations ``λ² = |u|² / γ`` and ``σ² = |e|² / (n - γ)`` at the MAP ``u``
 ``γ = Σ h_i / (h_i + σ²/λ²)`` the number of robot directions the data determine; directions the data do not
 see (``h_i = 0``: redundant candidates) do not enter. :func:`calib.runs.fit.fit_stack` iterates those equations
 (for several measurement sets, each set's σ over its redundancy), each time at the nonlinear estimate refitted at
-the new ``(λ, σ)``. It does not maximise the linearised evidence
+the new ``(λ, σ)``; for one set with the linear loss, :class:`EvidenceRule` iterates them within one run of
+:func:`calib.estimators.lm_normal.normal_lm`, from the run's own normal equations. It does not maximise the
+linearised evidence
 globally: where the linear model fits the data exactly far from the estimate (a Z1 on one known table: the
 point's height is linear in the link lengths, and a length along the plane's normal is one of them), that
 maximum is at ``σ → 0`` and a huge λ, which the nonlinear problem does not support.
@@ -32,6 +34,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from calib.model.prior import Prior
+from .problem import Problem
 
 SCALE_BOUNDS = (0.01, 100.0)
 """λ stays within these bounds [-]: at most 100 times tighter or looser than the setup's prior."""
@@ -107,7 +111,8 @@ class PriorScale:
         value: ``λ`` [-]: the prior on the physical errors was ``λ`` times the setup's (10 mm, 1 deg by default).
         rule: ``"setup"`` (``λ = 1``) or ``"evidence"`` (maximum of the marginal likelihood, this module).
         effective_parameters: γ, the robot directions the data determine at that prior (NaN without a prior).
-        fits: Refits made after the first fit, to settle λ and every set's σ (:mod:`calib.runs.fit`).
+        fits: Refits made after the first fit, to settle λ and every set's σ (:mod:`calib.runs.fit`); 0 when
+            they were settled within the one LM run (:class:`EvidenceRule`).
         dof: The sets' redundancies added up: data rows less the nuisance's rank and γ (NaN without a prior).
     """
 
@@ -118,4 +123,57 @@ class PriorScale:
     dof: float = math.nan
 
 
-__all__ = ["EvidenceTerms", "evidence_terms", "SCALE_BOUNDS", "PriorScale"]
+class EvidenceRule:
+    """MacKay's equations within one run: a :data:`~calib.estimators.lm_normal.Retune` of
+    :func:`calib.estimators.lm_normal.normal_lm` for one measurement set.
+
+    Near a minimum of the current ``(λ, σ)`` (and again where the run would stop) the run calls it with the data's
+    normal equations there: it re-chooses ``λ`` (within :data:`SCALE_BOUNDS`) and ``σ`` (at least ``floor``) from
+    them, ``γ = Σ h_i / (h_i + σ²/λ²)``, ``λ² = |u|² / γ``, ``σ² = |e|² / (n - γ)``, and returns the problem with the
+    prior re-weighed, or None once both changed by less than ``rtol``. The run then stops at the MAP of the last
+    ``(λ, σ)``, where the equations give both back to that tolerance: the fixed point that refitting at each new
+    ``(λ, σ)`` reaches (:func:`calib.runs.fit.fit_stack`), without a fit per step. Started at ``λ = 1`` and the
+    problem's σ; after the run, :attr:`scale`, :attr:`sigma`, :attr:`gamma` and :attr:`dof` (``n - γ``, the
+    rows less the nuisance's rank and γ: the set's redundancy) are the last values.
+
+    Args:
+        prior: The setup's prior on the estimated parameters (``λ = 1``).
+        floor: Least σ [m].
+        sigma: The starting σ [m] (the problem's).
+        fixed_sigma: Keep σ; only λ follows the evidence.
+        fixed_scale: Keep ``λ = 1``; only σ follows (over the redundancy ``n - γ``).
+        rtol: λ and σ have settled when they change by less than this fraction.
+    """
+
+    def __init__(self, prior: Prior, floor: float, sigma: float, fixed_sigma: bool = False,
+                 fixed_scale: bool = False, rtol: float = 0.01) -> None:
+        self.prior, self.floor, self.fixed_sigma, self.fixed_scale = prior, float(floor), fixed_sigma, fixed_scale
+        self.scale, self.sigma, self.rtol = 1.0, float(sigma), float(rtol)
+        self.updates, self.gamma, self.dof, self.u2 = 0, math.nan, math.nan, math.nan
+
+    def __call__(self, problem: Problem, x: np.ndarray, cost: float, H: np.ndarray, g: np.ndarray,
+                 column_scale: np.ndarray) -> Problem | None:
+        p = problem.n_robot
+        root = self.prior.root_matrix
+        u = root @ (x[:p] - self.prior.mean)
+        terms = evidence_terms(H, g, cost, problem.n_data, p, root, column_scale, u)
+        self.gamma = terms.effective_parameters(self.scale, self.sigma)
+        self.dof, self.u2 = terms.n - self.gamma, float(u @ u)
+        new_scale = self.scale if self.fixed_scale else \
+            min(max(math.sqrt(self.u2 / max(self.gamma, 1e-12)), SCALE_BOUNDS[0]), SCALE_BOUNDS[1])
+        new_sigma = self.sigma if self.fixed_sigma else max(math.sqrt(cost / max(self.dof, 1.0)), self.floor)
+        if abs(new_scale - self.scale) <= self.rtol * self.scale and \
+                abs(new_sigma - self.sigma) <= self.rtol * self.sigma:
+            return None
+        if self.updates >= MAX_UPDATES:
+            return None
+        self.scale, self.sigma, self.updates = new_scale, new_sigma, self.updates + 1
+        return Problem(problem.rig, problem.data, self.prior.scaled(new_scale), new_sigma,
+                       observation=problem.observation)
+
+
+MAX_UPDATES = 50
+"""At most this many ``(λ, σ)`` updates within one run of :class:`EvidenceRule`."""
+
+
+__all__ = ["EvidenceTerms", "evidence_terms", "SCALE_BOUNDS", "PriorScale", "EvidenceRule"]

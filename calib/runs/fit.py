@@ -51,7 +51,7 @@ from calib.analysis.outliers import THRESHOLD, inlier_sigma
 from calib.errors import IdentifiabilityError, InputError
 from calib.estimators import CalibrationResult, EKFOptions, GaussNewtonOptions, LMOptions, Prior, check_method
 from calib.estimators.ekf import ekf
-from calib.estimators.evidence import SCALE_BOUNDS, PriorScale
+from calib.estimators.evidence import SCALE_BOUNDS, EvidenceRule, PriorScale
 from calib.estimators.lm import levenberg_marquardt
 from calib.estimators.lm_normal import NormalLMOptions, normal_lm
 from calib.estimators.lse import gauss_newton
@@ -509,6 +509,9 @@ def fit_stack(stack: RigStack, data: SetsData, options: KindRunOptions = KindRun
     fixed = given or options.fixed_sigma or online
     evidence = (options.prior_scale or stack.setup.prior.scale) == "evidence" and prior is not None and not online
     dof = observation.n_data - selection.rank - len(observation.nuisance)
+    if (len(names) == 1 and prior is not None and not online and options.loss == "linear"
+            and options.method == "lm" and (evidence or not fixed) and (dof > 0 or fixed)):
+        return _fit_within_one_run(stack, data, selection, base, observation, prior, options, evidence, blind)
 
     # the start: the fit at λ = 1, the setup's σ (times one common factor from the data with the linear lm)
     iterations = 1
@@ -566,6 +569,32 @@ def fit_stack(stack: RigStack, data: SetsData, options: KindRunOptions = KindRun
                                float(setup[n]), iterations + fits, int(round(terms.redundancy[n]))) for n in names}
     prior_scale = PriorScale() if prior is None else PriorScale(
         scale, "evidence" if evidence else "setup", terms.gamma, fits, sum(terms.redundancy.values()))
+    return Calibration(selection, result, base, sigmas, observation, prior_scale, blind)
+
+
+def _fit_within_one_run(stack: RigStack, data: SetsData, selection: GaugeSelection, base: RigStack,
+                        observation: StackedObservation, prior: Prior, options: KindRunOptions, evidence: bool,
+                        blind: tuple[UnseenDirection, ...]) -> Calibration:
+    """The rule of one set with the linear loss's LM, settled within the one run: λ and σ re-chosen from the run's
+    own normal equations near each minimum (:class:`calib.estimators.evidence.EvidenceRule`, lm_normal's
+    ``retune``), the same fixed point as the refits of :func:`fit_stack` to :data:`SIGMA_RTOL`, without a fit per
+    step."""
+    name = stack.names[0]
+    setup = float(observation.sigmas[name])
+    given = options.sigma is not None
+    sigma = float(options.sigma) if given else setup
+    floor = SIGMA_FLOOR * setup
+    observation = observation.with_sigmas({name: sigma}, sigma)
+    rule = EvidenceRule(prior, floor, sigma, fixed_sigma=given or options.fixed_sigma, fixed_scale=not evidence,
+                        rtol=SIGMA_RTOL)
+    result = normal_lm(Problem(base, data, prior=prior, sigma=sigma, observation=observation), sigma=sigma,
+                       retune=rule)
+    observation = observation.with_sigmas({name: float(result.sigma)}, float(result.sigma))
+    terms = Shares({name: rule.dof}, rule.gamma, rule.u2)
+    value = float(result.sigma)
+    sigmas = {name: SigmaEstimate(value, _source(name, value, floor, terms, options, evidence), setup,
+                                  1 + rule.updates, int(round(rule.dof)))}
+    prior_scale = PriorScale(rule.scale, "evidence" if evidence else "setup", rule.gamma, 0, rule.dof)
     return Calibration(selection, result, base, sigmas, observation, prior_scale, blind)
 
 
