@@ -21,6 +21,7 @@ from calib.model.transforms import xyz_rpy_matrix
 from calib.report.results_json import calibration_results
 from calib.runs.kinds import SIGMA_FLOOR, KindRunOptions, fit
 from calib.runs.run import calibrate_kind
+from plane_helpers import z1_table_touches
 
 TRACKER = xyz_rpy_matrix([2.0, 0.5, -0.3], [0.3, -0.2, 2.0])
 OFFSET = np.array([[0.03, -0.02, 0.08]])
@@ -96,12 +97,8 @@ def test_one_known_table_no_longer_drags_the_arm_to_the_prior(tmp_path):
     setup = tmp_path / "z1.toml"
     setup.write_text(Z1_SETUP)
     rig = load_rig(example_robot_data_dir() / "z1_description/urdf/z1.urdf", setup)
-    rng = np.random.default_rng(0)
-    dk = rng.uniform(-1, 1, len(rig.parameters)) * rig.parameters.scale(0.002, np.deg2rad(0.2))
+    dk, data = z1_table_touches(rig)
     lo, hi = rig.sampling_ranges.T
-    data = plane.simulate(rig, rng.uniform(lo, hi, (300, len(lo))), dk, np.array([0.05, 0.0, 0.0]),
-                          {"table": (np.array([0.0, 0.0, 1.0]), 0.030)}, np.array(["table"] * 300), rng, 1e-4)
-    data = data.subset(np.flatnonzero(np.all((data.q >= lo) & (data.q <= hi), axis=1))[:60])
     q = np.random.default_rng(5).uniform(lo, hi, (184, len(lo)))
 
     def error(options: KindRunOptions) -> float:  # the tool point against the truth over the workspace [m]

@@ -20,6 +20,7 @@ from calib.measurements.kinds import plane
 from calib.model.bundled import example_robot_data_dir
 from calib.model.rig import load_rig
 from calib.runs.fit import refuse_unseen
+from plane_helpers import z1_table_touches
 
 Z1 = example_robot_data_dir() / "z1_description/urdf/z1.urdf"
 UR10 = example_robot_data_dir() / "ur_description/urdf/ur10_robot.urdf"
@@ -38,13 +39,7 @@ def _z1_table(tmp_path, n=60):
     setup = tmp_path / "z1_plane.toml"
     setup.write_text(SETUP)
     rig = load_rig(Z1, setup)
-    rng = np.random.default_rng(0)
-    dk = rng.uniform(-1, 1, len(rig.parameters)) * rig.parameters.scale(0.002, np.deg2rad(0.2))
-    lo, hi = rig.sampling_ranges.T
-    data = plane.simulate(rig, rng.uniform(lo, hi, (300, len(lo))), dk, np.array([0.05, 0.0, 0.0]),
-                          {"table": (np.array([0.0, 0.0, 1.0]), 0.030)}, np.array(["table"] * 300), rng, 1e-4)
-    inside = np.flatnonzero(np.all((data.q >= lo) & (data.q <= hi), axis=1))
-    data = data.subset(inside[:n])
+    _, data = z1_table_touches(rig, n)
     path = tmp_path / "z1_plane.csv"
     path.write_text(data.to_csv())
     return rig, setup, path, data

@@ -12,10 +12,10 @@ import numpy as np
 from calib.analysis.gauge import gauge_names
 from calib.analysis.workspace_check import NOT_DETERMINED, rigid_basis, workspace_check
 from calib.measurements.simulated import simulate_data
-from calib.measurements.kinds import plane
 from calib.model.bundled import example_robot_data_dir, robots_dir
 from calib.model.rig import load_rig
 from calib.runs.kinds import KindRunOptions, fit
+from plane_helpers import z1_table_touches
 
 Z1 = example_robot_data_dir() / "z1_description/urdf/z1.urdf"
 Z1_TABLE = ('[measurement]\nkind = "plane"\npoint_link = "gripperStator"\noffset = [0.05, 0.0, 0.0]\nsigma = 0.0001\n'
@@ -69,12 +69,7 @@ def test_one_table_lengths_are_determined(tmp_path):
         setup = tmp_path / "z1.toml"
         setup.write_text(Z1_TABLE + LENGTHS)
         rig = load_rig(Z1, setup)
-        rng = np.random.default_rng(0)
-        dk = rng.uniform(-1, 1, len(rig.parameters)) * rig.parameters.scale(0.002, np.deg2rad(0.2))
-        lo, hi = rig.sampling_ranges.T
-        data = plane.simulate(rig, rng.uniform(lo, hi, (300, len(lo))), dk, np.array([0.05, 0.0, 0.0]),
-                              {"table": (np.array([0.0, 0.0, 1.0]), 0.030)}, np.array(["table"] * 300), rng, 1e-4)
-        data = data.subset(np.flatnonzero(np.all((data.q >= lo) & (data.q <= hi), axis=1))[:60])
+        _, data = z1_table_touches(rig)
         cal = fit(rig, data)
     finally:
         logging.disable(logging.NOTSET)
