@@ -52,3 +52,24 @@ def test_error_messages_are_not_broken_inside_words(tmp_path):
     result = CliRunner().invoke(app, ["run", "--measurements", str(bad), "--out", str(tmp_path / "out")])
     assert result.exit_code == 2
     assert "j7_typo_in_a_long_joint_name" in result.output
+
+
+def test_prior_scale_flag(tmp_path):
+    """`--prior-scale setup` keeps the setup's prior as given (λ = 1 in results.json); the default chooses λ from
+    the data; a bad value exits 2 naming the flag."""
+    import json
+    from pathlib import Path
+
+    folder = Path(__file__).parent / "data" / "figaroh_tiago"
+    base = ["run", "--urdf", str(folder / "tiago_48_schunk.urdf"), "--setup", str(folder / "tiago.toml"),
+            "--measurements", str(folder / "tiago_train_bl.csv")]
+    runner = CliRunner()
+    values = {}
+    for scale in ("setup", None):
+        out = tmp_path / f"out_{scale}"
+        result = runner.invoke(app, base + ["--out", str(out)] + ([] if scale is None else ["--prior-scale", scale]))
+        assert result.exit_code == 0, result.output
+        values[scale] = json.loads((out / "results.json").read_text())["prior_scale"]["value"]
+    assert values["setup"] == 1.0 and abs(values[None] - 1.0) > 0.1
+    bad = runner.invoke(app, base + ["--out", str(tmp_path / "bad"), "--prior-scale", "huge"])
+    assert bad.exit_code == 2 and "--prior-scale" in bad.output and "Traceback" not in bad.output

@@ -104,10 +104,10 @@ STUDY_FLAGS = {"trials": "--trials", "jobs": "--jobs", "poses": "--poses", "erro
 """Flags of the simulated study only."""
 MEASUREMENT_FLAGS = {"method": "--method", "test_fraction": "--test-fraction", "loss": "--loss", "prior": "--prior",
                      "noise_sigma": "--noise-sigma", "reject": "--reject", "outlier_sigmas": "--outlier-sigmas",
-                     "fixed_sigma": "--fixed-sigma", "test": "--test", "plots": "--plots"}
+                     "fixed_sigma": "--fixed-sigma", "test": "--test", "plots": "--plots", "prior_scale": "--prior-scale"}
 """Flags of the calibration from --measurements only."""
 OPTION_FLAGS = {"method": "--method", "loss": "--loss", "use_prior": "--prior", "sigma": "--noise-sigma",
-                "test_fraction": "--test-fraction", "fixed_sigma": "--fixed-sigma"}
+                "test_fraction": "--test-fraction", "fixed_sigma": "--fixed-sigma", "prior_scale": "--prior-scale"}
 """The flag of each KindRunOptions field, for messages."""
 TEST_FRACTION = 0.0
 """Default held-out fraction of a calibration without --test FILE: none, for every kind (a small real set needs
@@ -145,6 +145,9 @@ def run(
                                                                   "instrument's noise: [noise] for laser spots, "
                                                                   "measurement.sigma for the others) instead of "
                                                                   "estimating σ from the residuals."),
+    prior_scale: Optional[str] = typer.Option(None, "--prior-scale", help="With --measurements: 'evidence' (one "
+                                              "multiplier of the prior's scales chosen from the data) or 'setup' (the "
+                                              "prior as given). Default: the setup's [prior] scale (evidence)."),
     reject: bool = typer.Option(False, "--reject", help="With --measurements: iterative outlier rejection: drop "
                                                         "poses with an item (a spot, a marker, a pose) beyond "
                                                         "--outlier-sigmas, refit, until stable."),
@@ -202,7 +205,7 @@ def run(
                                   "them.")
         fraction = 0.0 if held else test_fraction
         job = _calibration_job(files, held, seed, method, fraction, loss, prior, noise_sigma, fixed_sigma,
-                               reject, outlier_sigmas, images, jobs, out, plots)
+                               reject, outlier_sigmas, images, jobs, out, plots, prior_scale)
     else:
         if several:
             raise InputError(f"this setup has {len(names)} measurement sets ({', '.join(names)}): calibrate with "
@@ -230,7 +233,7 @@ def run(
 
 
 def _calibration_job(measurements, test, seed, method, test_fraction, loss, prior, noise_sigma, fixed_sigma, reject,
-                     outlier_sigmas, images=None, jobs=1, out=None, plots=False):
+                     outlier_sigmas, images=None, jobs=1, out=None, plots=False, prior_scale=None):
     """Check the options now (the library does), calibrate once the setup's rigs are loaded: one job for one
     measurement set or several, of any kind.
 
@@ -247,7 +250,7 @@ def _calibration_job(measurements, test, seed, method, test_fraction, loss, prio
     try:
         options = KindRunOptions(loss=loss, use_prior=prior, sigma=noise_sigma, fixed_sigma=fixed_sigma, method=method,
                                  outlier_threshold=outlier_sigmas, test_fraction=test_fraction, seed=seed,
-                                 reject=reject)
+                                 reject=reject, prior_scale=prior_scale)
     except InputError as e:  # the library checked it: name the flag instead of the option
         raise InputError(e.message, key=OPTION_FLAGS.get(e.key, e.key), hint=e.hint) from None
     except ValueError as e:
