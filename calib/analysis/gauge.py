@@ -339,10 +339,10 @@ def unseen_directions(rig: Rig | RigStack, data, *, length_scale: float = 0.010,
         threshold_ref = rank_threshold(np.zeros(1), 1.0, STD_MULTIPLE, rtol)
     else:
         threshold_ref = rank_threshold(np.linalg.svd(R_all, compute_uv=False), 1.0, STD_MULTIPLE, rtol)
-    _, sb, Vbt = np.linalg.svd(B, full_matrices=False)
+    _, sb, Vbt = np.linalg.svd(B, full_matrices=symmetric is not None)  # full: the null space too
     reference_rank = int(np.sum(sb > threshold_ref))
     if symmetric is not None:  # what no tracker sees (a rigid motion, a re-parameterisation) may come along for free
-        A = _without(A, A @ np.linalg.svd(B, full_matrices=True)[2][reference_rank:].T)
+        A = _without(A, A @ Vbt[reference_rank:].T)
     # z: a unit motion of the points (over every pose, in σ); C z: the data's response [σ of residual per σ of motion]
     C = A @ (Vbt[:reference_rank].T / sb[:reference_rank])
     # every direction of the reference's range, the data's exact nulls included (C may have fewer rows than columns)
@@ -501,7 +501,7 @@ def _point_tracker(s: _MeasuredSet, p: int, scale: np.ndarray, length_scale: flo
         rigid: (3 n, 9) its motion per ``length_scale`` of a rigid base (translation, rotation) and of the
             point's offset in its link (both unknown to the tracker) [m].
     """
-    from calib.model.chain import point_velocities
+    from calib.model.chain import point_velocities, rigid_motion_columns
 
     offset = reference_offset(s.observation)
     oMl, J_joint = s.rig.model.tool_placements_and_joint_jacobian(s.data.q, np.zeros(len(s.columns)))
@@ -514,9 +514,6 @@ def _point_tracker(s: _MeasuredSet, p: int, scale: np.ndarray, length_scale: flo
         robot = np.zeros((len(pts), 3, p))
         robot[:, :, s.columns] = J_point * scale[s.columns]
     rigid = np.zeros((len(pts), 3, 9))
-    rigid[:, :, :3] = np.eye(3)
-    rigid[:, 0, 4], rigid[:, 0, 5] = pts[:, 2], -pts[:, 1]  # d(w x p)/dw = -[p]x
-    rigid[:, 1, 3], rigid[:, 1, 5] = -pts[:, 2], pts[:, 0]
-    rigid[:, 2, 3], rigid[:, 2, 4] = pts[:, 1], -pts[:, 0]
+    rigid[:, :, :6] = rigid_motion_columns(pts)
     rigid[:, :, 6:] = oMl[:, :3, :3]
     return robot.reshape(-1, p), rigid.reshape(-1, 9) * length_scale

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calib.model.chain import point_velocities
+from calib.model.chain import point_velocities, rigid_motion_columns
 from calib.model.rig import Rig
 
 NOT_DETERMINED = 1.0 / math.sqrt(2.0)
@@ -88,15 +88,8 @@ class WorkspaceCheck:
 
 
 def rigid_basis(points: np.ndarray) -> np.ndarray:
-    """(3 m, 6) orthonormal basis of the rigid motions (translation, rotation about the centroid) of ``points``
-    (m, 3) [m], stacked point after point."""
-    c = points - points.mean(axis=0)
-    B = np.zeros((len(points), 3, 6))
-    B[:, :, :3] = np.eye(3)
-    B[:, 0, 4], B[:, 0, 5] = c[:, 2], -c[:, 1]  # w x c, column by column
-    B[:, 1, 3], B[:, 1, 5] = -c[:, 2], c[:, 0]
-    B[:, 2, 3], B[:, 2, 4] = c[:, 1], -c[:, 0]
-    return np.linalg.qr(B.reshape(-1, 6))[0]
+    """(3 m, 6) orthonormal basis of the rigid motions of ``points`` (m, 3) [m], stacked point after point."""
+    return np.linalg.qr(rigid_motion_columns(points).reshape(-1, 6))[0]
 
 
 def workspace_check(rig: Rig, dk: np.ndarray, covariance: np.ndarray, *, poses: int = POSES,

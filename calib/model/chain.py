@@ -457,6 +457,17 @@ def _adjoints(R: np.ndarray, t: np.ndarray) -> np.ndarray:
     return A
 
 
+def rigid_motion_columns(p: np.ndarray) -> np.ndarray:
+    """(n, 3, 6) velocities of world points ``p`` (n, 3) [m] under a rigid motion ``(v; w)`` of the world:
+    ``v + w x p`` per translation and rotation component."""
+    out = np.zeros((len(p), 3, 6))
+    out[:, :, :3] = np.eye(3)
+    out[:, 0, 4], out[:, 0, 5] = p[:, 2], -p[:, 1]  # d(w x p)/dw = -[p]x
+    out[:, 1, 3], out[:, 1, 5] = -p[:, 2], p[:, 0]
+    out[:, 2, 3], out[:, 2, 4] = p[:, 1], -p[:, 0]
+    return out
+
+
 def point_velocities(p: np.ndarray, J: np.ndarray) -> np.ndarray:
     """d p / d dk of world points rigidly attached to the tools' joint.
 
