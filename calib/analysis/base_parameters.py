@@ -35,12 +35,12 @@ from pathlib import Path
 from typing import Iterable
 
 import numpy as np
-import tomli_w
 
 from calib.errors import InputError
 from calib.files import atomic_write
 from calib.model.parameters import ParameterSet
 from calib.model.rig import Rig
+from calib.model.setup_text import edit_setup
 
 BASE_METHODS = ("qr", "ordered")
 KIND_PREFERENCE = {"x": 0, "z": 0, "alpha": 0, "theta": 0, "beta": 1, "y": 2}
@@ -159,9 +159,11 @@ def write_base_setup(rig: Rig, names: Iterable[str], path: str | Path, *, force:
                      comments: Iterable[str] = ()) -> Path:
     """Write a copy of the rig's setup file that estimates exactly ``names``.
 
-    The copy keeps every other section and sets ``[parameters] preset =
-    "custom"`` with ``estimate = names`` and the rig's ``error_model``, so
-    that ``calib run --setup path`` calibrates the base set.
+    The copy is the setup's text with comments, key order and layout kept
+    (:func:`calib.model.setup_text.edit_setup`); its ``[parameters]`` table
+    holds ``preset = "custom"`` with ``estimate = names`` and the rig's
+    ``error_model``, and no other key, so that ``calib run --setup path``
+    calibrates the base set. ``comments`` go first, one ``#`` line each.
 
     Raises:
         InputError: the rig's setup was not read from a file, or a name is not
@@ -172,7 +174,10 @@ def write_base_setup(rig: Rig, names: Iterable[str], path: str | Path, *, force:
         raise InputError("the rig's setup was built in code, not read from a file; there is nothing to copy.",
                          hint="Load the rig with load_rig(urdf, setup_file).")
     rig.parameter_set("custom", tuple(names))  # raises SetupError naming an unknown parameter
-    data = tomllib.loads(Path(rig.setup.path).read_text(encoding="utf-8"))
-    data["parameters"] = {"preset": "custom", "error_model": rig.parameters.error_model, "estimate": names}
+    text = Path(rig.setup.path).read_text(encoding="utf-8")
+    values = {("parameters", "preset"): "custom", ("parameters", "error_model"): rig.parameters.error_model,
+              ("parameters", "estimate"): names}
+    others = [("parameters", key) for key in tomllib.loads(text).get("parameters", {}) if key not in
+              ("preset", "error_model", "estimate")]
     header = "".join(f"# {line}\n" for line in comments)
-    return atomic_write(path, header + tomli_w.dumps(data), force=force, inputs=[rig.setup.path])
+    return atomic_write(path, header + edit_setup(text, values, drop=others), force=force, inputs=[rig.setup.path])

@@ -394,8 +394,10 @@ def measurement_sets(table: dict, path: Path | None = None) -> dict[str, Measure
             raise SetupError(f"measurement set name '{name}' {why} (it names the set's file, data.NAME.csv).",
                              path=path, key=key, hint="Rename the table, e.g. [measurement.tracker].")
         if "kind" not in sub:
+            typo = next((k for k in sub if suggest(k, ("kind",))), None)
             raise SetupError(f"'{key}.kind' is missing: each [measurement.NAME] set names its kind "
-                             "(docs/measurements.md).", path=path, key=f"{key}.kind",
+                             "(docs/measurements.md)." + (f" '{key}.{typo}': did you mean 'kind'?" if typo else ""),
+                             path=path, key=f"{key}.{typo or 'kind'}",
                              hint="For a single measurement, put its keys in [measurement] with its kind.")
         sets[name] = _measurement(sub, path, name)
     return sets
@@ -417,9 +419,10 @@ def _measurement(table: dict, path: Path | None, name: str = "") -> MeasurementS
     if not ends:  # the laser module and the screen are the instrument
         if options:
             extra = next(iter(options))
-            raise SetupError(f"unknown key '{prefix}.{extra}': the table names no measured link (a key ending in "
-                             f"'{LINK_SUFFIX}', or '{FRAMES_KEY}'), so the chain ends at the laser module, whose "
-                             "options are in [module] and [screen].", path=path, key=f"{prefix}.{extra}",
+            raise SetupError(f"unknown key '{prefix}.{extra}'.{suggest(extra, _link_spellings(extra))} The table "
+                             f"names no measured link (a key ending in '{LINK_SUFFIX}', or '{FRAMES_KEY}'), so the "
+                             "chain ends at the laser module, whose options are in [module] and [screen].", path=path,
+                             key=f"{prefix}.{extra}",
                              hint=f"Name the link that kind = \"{kind}\" measures with its key "
                                   "(docs/measurements.md), or drop the key.")
         return MeasurementSpec(kind=kind, limit_tolerance=tolerance, name=name, table=prefix)
@@ -441,6 +444,13 @@ def _measurement(table: dict, path: Path | None, name: str = "") -> MeasurementS
         link = value
     return MeasurementSpec(kind=kind, link=link, chain_end=key, options=options, limit_tolerance=tolerance, name=name,
                            table=prefix)
+
+
+def _link_spellings(key: str) -> tuple[str, ...]:
+    """The keys that name a measured link and that ``key`` may be a misspelling of: ``key`` with its last word
+    spelt :data:`LINK_SUFFIX` (``point_lnk`` -> ``point_link``), and :data:`FRAMES_KEY`."""
+    stem = key.rpartition("_")[0]
+    return ((f"{stem}{LINK_SUFFIX}",) if stem else ()) + (FRAMES_KEY,)
 
 
 def _limit_tolerance(table: dict, path: Path | None, prefix: str = "measurement") -> float:

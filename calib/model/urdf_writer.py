@@ -18,16 +18,15 @@ imports yourdfpy.
 from __future__ import annotations
 
 import datetime
-import tomllib
 from pathlib import Path
 from typing import Iterable
 
 import numpy as np
-import tomli_w
 from lxml import etree
 
 from calib.files import atomic_write
 from calib.model.rig import Rig, module_is_in_setup  # noqa: F401 (re-exported: callers import it from here)
+from calib.model.setup_text import edit_setup
 from calib.model.transforms import matrix_rpy
 from calib.model.urdf_text import AddedLink, OriginEdit, edit_urdf
 
@@ -74,15 +73,30 @@ def write_calibrated_urdf(path: str | Path, rig: Rig, dk: np.ndarray, *, force: 
 
 
 def calibrated_setup(rig: Rig, dk: np.ndarray) -> str:
-    """Setup TOML with the module placement corrected; for setups that attach the module."""
+    """Setup TOML with the module placement corrected; for setups that attach the module.
+
+    The text is the rig's setup file as written, comments, key order and layout kept
+    (:func:`calib.model.setup_text.edit_setup`), after one comment line that says what changed:
+    ``module.xyz`` when a translation error of the module exceeds :data:`UNCHANGED` (m), ``module.rpy`` when
+    an angle does (rad), each the (4, 4) actual placement's xyz / URDF rpy with ``repr`` precision; a value the
+    calibration leaves alone keeps its text.
+    """
     if rig.setup.path is None:
         raise ValueError("the rig's setup has no file to start from")
-    doc = tomllib.loads(Path(rig.setup.path).read_text(encoding="utf-8"))
+    text = Path(rig.setup.path).read_text(encoding="utf-8")
+    offset = rig.parameters.offsets(np.asarray(dk, dtype=float))[-1]
     M = rig.actual_placements(dk)[-1]
-    doc["module"]["xyz"] = [float(v) for v in M[:3, 3]]
-    doc["module"]["rpy"] = [float(v) for v in matrix_rpy(M[:3, :3])]
-    header = "# Calibrated by calib: module.xyz and module.rpy hold the estimated laser-module placement.\n"
-    return header + tomli_w.dumps(doc)
+    values = {}
+    if np.any(np.abs(offset[:3]) > UNCHANGED):
+        values[("module", "xyz")] = [float(v) for v in M[:3, 3]]
+    if np.any(np.abs(offset[3:]) > UNCHANGED):
+        values[("module", "rpy")] = [float(v) for v in matrix_rpy(M[:3, :3])]
+    changed = " and ".join(".".join(key) for key in values)
+    header = (f"# Calibrated by calib: {changed} hold{'s' if len(values) == 1 else ''} the estimated laser-module "
+              "placement; everything else is as written.\n" if values else
+              "# Calibrated by calib: the laser-module placement is as written (the calibration did not change "
+              "it).\n")
+    return header + edit_setup(text, values)
 
 
 def with_fixed_links(urdf_text: str, links: Iterable[tuple[str, str, np.ndarray]], *,

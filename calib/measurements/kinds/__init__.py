@@ -12,6 +12,8 @@ Each kind is one module with the same small interface:
 * optionally ``held_out_indices(data, fraction, rng)``: which poses ``--test-fraction`` holds out (default:
   poses at random; sockets: whole placements).
 * ``MEASURED``: what the kind measures, for messages (``"the ball positions"``);
+* ``_KEYS``: the kind's own ``[measurement]`` keys (its chain end's included; :func:`kind_of` refuses any other,
+  suggesting the closest);
 * ``CHAIN_END``: the ``[measurement]`` key that names the link the chain ends at (``"point_link"``), or None
   for a kind measured with the laser module (its chain ends at ``[module]``; :func:`kind_of` checks it);
 * ``sample_poses(rig, n, rng, dk=None)``: (n, n_joints) poses valid for the kind on the actual robot ``dk`` (the
@@ -37,7 +39,7 @@ import numpy as np
 
 from calib.errors import InputError, SetupError, suggest
 from calib.measurements.kinds import flush, plane, points, poses, sockets, spots
-from calib.measurements.kinds.base import Nuisance, Observation
+from calib.measurements.kinds.base import Nuisance, Observation, check_table_keys
 from calib.measurements.kinds.elastic import with_elasticity
 from calib.measurements.kinds.geometry import KindGeometry, geometry
 from calib.measurements.kinds.marks import Model, SceneOptions, View
@@ -49,13 +51,19 @@ KINDS: dict[str, ModuleType] = {m.NAME: m for m in (spots, sockets, points, pose
 
 
 def kind_of(rig: Rig) -> ModuleType:
-    """The kind module that the rig's setup names, its chain end checked (:func:`check_chain_end`).
+    """The kind module that the rig's setup names, its chain end (:func:`check_chain_end`) and its table's keys
+    (:func:`~calib.measurements.kinds.base.check_table_keys`, the module's ``_KEYS``) checked.
 
     Raises:
-        SetupError: no kind has the set's name, or the set does not name its measured link with the kind's key.
+        SetupError: no kind has the set's name, the set does not name its measured link with the kind's key, or its
+            table has a key the kind does not read (a misspelt one named with its likely spelling).
     """
-    module = kind_named(rig.kind, rig.setup.measurement.table, rig.setup.path)
-    check_chain_end(module, rig.setup.measurement, rig.setup.path)
+    spec, path = rig.setup.measurement, rig.setup.path
+    module = kind_named(rig.kind, spec.table, path)
+    known = getattr(module, "_KEYS", ())
+    check_table_keys(spec, known, path, typos_only=True)  # a misspelt key first: it may be why the chain end is not
+    check_chain_end(module, spec, path)
+    check_table_keys(spec, known, path)
     return module
 
 

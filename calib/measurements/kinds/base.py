@@ -15,6 +15,8 @@ from typing import Protocol
 
 import numpy as np
 
+from calib.errors import SetupError, suggest
+
 
 @dataclass(frozen=True)
 class Nuisance:
@@ -73,6 +75,36 @@ class Observation(Protocol):
 
     # Optional: ``normal_equations(dk, nu) -> (e, JᵀJ, Jᵀe)`` from the kind's own structure, without building
     # ``J`` (:meth:`calib.estimators.problem.Problem.normal_equations` uses it when present).
+
+
+TABLE_KEYS = ("kind", "limit_tolerance")
+"""The keys every ``[measurement]`` table may have, read by :mod:`calib.model.setup_file` whatever its kind."""
+
+
+def check_table_keys(spec, known: tuple[str, ...], path=None, *, typos_only: bool = False) -> None:
+    """Refuse a key of a set's ``[measurement]`` (or ``[measurement.NAME]``) table that its kind does not read.
+
+    Args:
+        spec: The set's :class:`~calib.model.setup_file.MeasurementSpec` (its ``options`` are the table's keys but
+            ``kind`` and ``limit_tolerance``; the key naming the measured link is checked by the registry's
+            ``check_chain_end``, not here).
+        known: The kind's own keys (its module's ``_KEYS``).
+        path: The setup file, for the message.
+        typos_only: Refuse only a key close to a known one (a misspelling, named with its likely spelling).
+
+    Raises:
+        SetupError: naming the file and the key ``TABLE.KEY``, the closest known key when there is one, and every
+            key the table may have.
+    """
+    candidates = (*TABLE_KEYS, *known)
+    for key in spec.options:
+        if key in known or key == spec.chain_end:
+            continue
+        close = suggest(key, candidates)
+        if typos_only and not close:
+            continue
+        raise SetupError(f"unknown key '{spec.table}.{key}' for kind = \"{spec.kind}\".{close}", path=path,
+                         key=f"{spec.table}.{key}", hint=f"Known keys in [{spec.table}]: {', '.join(candidates)}.")
 
 
 def residual_of(observation: Observation, dk: np.ndarray, nu: np.ndarray, evaluated=None) -> np.ndarray:

@@ -38,7 +38,7 @@ import numpy as np
 
 from calib.errors import SetupError
 from calib.measurements.kinds import ik
-from calib.measurements.kinds.base import gauss_newton_nuisance
+from calib.measurements.kinds.base import check_table_keys, gauss_newton_nuisance
 from calib.measurements.kinds.instrument import planes as setup_or_default_planes
 # the plane kind's gauge rule and rank-rule hint are the flush kind's too (module attributes: gauge, unseen_fix)
 from calib.measurements.kinds.plane import (KnownPlane, Planes, PlaneSet, gauge, known_planes, plane_basis,
@@ -90,10 +90,7 @@ def options(rig: Rig) -> FlushOptions:
         SetupError: an unknown key, an ``offset`` that is not 3 numbers, or a bad ``sigma`` / ``sigma_angle``.
     """
     table, path = rig.setup.measurement.options, rig.setup.path
-    for key in table:
-        if key not in _KEYS:
-            raise SetupError(f"unknown key 'measurement.{key}' for kind = \"flush\".", path=path,
-                             key=f"measurement.{key}", hint=f"Known keys: kind, limit_tolerance, {', '.join(_KEYS)}.")
+    check_table_keys(rig.setup.measurement, _KEYS, path)
     offset = setup_offset(table, path)
     values = {}
     for key, default, limit, unit in (("sigma", 0.001, 0.1, "metres"), ("sigma_angle", 0.001, 0.5, "radians")):

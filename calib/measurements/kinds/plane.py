@@ -37,7 +37,7 @@ import numpy as np
 from calib.measurements.records import PoseRecords
 from calib.errors import MeasurementFileError, SetupError
 from calib.measurements.kinds import ik
-from calib.measurements.kinds.base import Nuisance, gauss_newton_nuisance
+from calib.measurements.kinds.base import Nuisance, check_table_keys, gauss_newton_nuisance
 from calib.measurements.kinds.instrument import planes as setup_or_default_planes
 from calib.measurements.table_file import read_table, table_csv
 from calib.measurements.units import check_setup_lengths
@@ -138,10 +138,7 @@ def options(rig: Rig) -> PlaneOptions:
         SetupError: an unknown key, an ``offset`` that is not 3 numbers, or a bad ``sigma``.
     """
     table, path = rig.setup.measurement.options, rig.setup.path
-    for key in table:
-        if key not in _KEYS:
-            raise SetupError(f"unknown key 'measurement.{key}' for kind = \"plane\".", path=path,
-                             key=f"measurement.{key}", hint=f"Known keys: kind, {', '.join(_KEYS)}.")
+    check_table_keys(rig.setup.measurement, _KEYS, path)
     offset = setup_offset(table, path)
     check_setup_lengths(offset, path, "measurement.offset")
     sigma = table.get("sigma", 0.0001)

@@ -35,7 +35,7 @@ import numpy as np
 
 from calib.measurements.records import PoseRecords
 from calib.errors import SetupError
-from calib.measurements.kinds.base import Nuisance, gauss_newton_nuisance
+from calib.measurements.kinds.base import Nuisance, check_table_keys, gauss_newton_nuisance
 from calib.measurements.kinds.instrument import placement
 from calib.measurements.table_file import read_table, table_csv
 from calib.measurements.units import check_positions, check_setup_lengths
@@ -81,10 +81,7 @@ def options(rig: Rig) -> PointOptions:
         SetupError: an unknown key, an offset for an unknown marker or not 3 numbers, a bad ``sigma``.
     """
     table, path = rig.setup.measurement.options, rig.setup.path
-    for key in table:
-        if key not in _KEYS:
-            raise SetupError(f"unknown key 'measurement.{key}' for kind = \"points\".", path=path,
-                             key=f"measurement.{key}", hint=f"Known keys: kind, {', '.join(_KEYS)}.")
+    check_table_keys(rig.setup.measurement, _KEYS, path)
     markers = tuple(table["markers"])
     given = table.get("offsets", {})
     if not isinstance(given, dict):

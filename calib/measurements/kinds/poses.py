@@ -35,7 +35,7 @@ import pinocchio as pin
 
 from calib.measurements.records import PoseRecords
 from calib.errors import MeasurementFileError, SetupError
-from calib.measurements.kinds.base import Nuisance, gauss_newton_nuisance, small_rotation, vee
+from calib.measurements.kinds.base import Nuisance, check_table_keys, gauss_newton_nuisance, small_rotation, vee
 from calib.measurements.kinds.instrument import placement
 from calib.measurements.kinds.points import rigid_fit
 from calib.measurements.table_file import read_table, table_csv
@@ -80,10 +80,7 @@ def options(rig: Rig) -> PoseOptions:
         SetupError: an unknown key, or a ``sigma`` / ``sigma_angle`` that is not positive.
     """
     table, path = rig.setup.measurement.options, rig.setup.path
-    for key in table:
-        if key not in _KEYS:
-            raise SetupError(f"unknown key 'measurement.{key}' for kind = \"poses\".", path=path,
-                             key=f"measurement.{key}", hint=f"Known keys: kind, {', '.join(_KEYS)}.")
+    check_table_keys(rig.setup.measurement, _KEYS, path)
     values = {}
     for key, default, limit in (("sigma", 0.0001, 0.1), ("sigma_angle", 0.0005, 0.5)):
         v = table.get(key, default)
