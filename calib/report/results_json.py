@@ -162,14 +162,17 @@ def set_entry(s: SetRun) -> dict:
     split, outliers and geometry.
 
     ``figures`` rows are the training and held-out figures of each model, the "registration only" baseline
-    (the nominal robot, the nuisance fitted) first; a calibrated held-out row has ``predicted_rms_mm``.
+    (the nominal robot, the nuisance fitted) first; a calibrated held-out row has ``predicted_rms_mm``. A row whose
+    nuisance, fitted to its own poses, fits them exactly has null figures and a ``reason``
+    (:func:`calib.runs.kinds.exact_fit`).
     """
     data, test = s.data, s.test
     return {"kind": s.kind, "poses": len(data), "test_poses": len(test) if test is not None else 0,
             "measurements": str(data.source) if data.source else None,
             "test_measurements": str(test.source) if test is not None and test.source else None,
             "sigma": sigma_entry(s.calibration.sigma_estimate),
-            "figures": [{"set": f.set, "model": f.model, "poses": f.poses, **f.figures} for f in s.figures],
+            "figures": [{"set": f.set, "model": f.model, "poses": f.poses, **f.figures,
+                         **({"reason": f.reason} if f.reason is not None else {})} for f in s.figures],
             "placements": {k: [_placement_json(row) for row in f] for k, f in s.placements.items()},
             "split": _split_json(s), "outliers": _outliers_json(s), "geometry": s.geometry.as_dict(),
             "away_from_data": s.workspace.as_dict() if s.workspace is not None else None}

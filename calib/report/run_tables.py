@@ -39,10 +39,13 @@ def placement_table(title: str, rows: tuple[PlacementRow, ...], terminal: bool =
 def figure_table(run: SetRun, terminal: bool = False, title: str = "Figures") -> Table:
     """Registration-only and calibrated figures of a set's poses, as the kind states them (``terminal``: short)."""
     names = list(dict.fromkeys(k for row in run.figures for k, v in row.figures.items()
-                               if isinstance(v, (int, float)) and not isinstance(v, bool)))
+                               if v is None and row.reason is not None or
+                               isinstance(v, (int, float)) and not isinstance(v, bool)))
     short = {"registration only": "reg. only", "calibrated": "cal.", "calibration": "cal."} if terminal else {}
     cells = tuple((short.get(row.set, row.set).replace("testing: ", "test: "), short.get(row.model, row.model),
-                   str(row.poses), *(_figure(row.figures.get(name)) for name in names)) for row in run.figures)
+                   str(row.poses), *("n/a" if row.reason is not None and name in row.figures else
+                                     _figure(row.figures.get(name)) for name in names)) for row in run.figures)
+    reasons = [f"n/a ({row.set}, {row.model}): {row.reason}" for row in run.figures if row.reason is not None]
     note = ("Registration only: the nominal robot, the kind's nuisance (tracker, planes, centres) fitted to the set. "
             "Held out, the calibrated rows keep every estimate fixed (a held-out set with nuisance of its own, "
             "such as other socket placements, refits it with the robot fixed); a re-registered row refits the "
@@ -51,6 +54,9 @@ def figure_table(run: SetRun, terminal: bool = False, title: str = "Figures") ->
     if terminal:
         note = ("reg. only: nominal robot, nuisance fitted to the set; cal.: calibrated; predicted: Cramér–Rao "
                 "(report.md says more).")
+    if reasons:
+        note += " " + "; ".join(reasons) + ("." if terminal else
+                                             " (results.json: null figures and this `reason`).")
     header = tuple(_short(_header(name)) if terminal else _header(name) for name in names)
     return Table(title, ("Set", "Model", "Poses", *header), cells, note=note)
 

@@ -115,13 +115,49 @@ class FigureRow:
         poses: Number of poses.
         figures: ``{name with its unit: value}``, as the kind states them (``rms_mm``, ``height_rms_mm``, ...); a
             calibrated held-out row also has ``predicted_rms_mm``, the Cramér–Rao prediction of its ``rms_mm``
-            (:mod:`calib.analysis.held_out_accuracy`).
+            (:mod:`calib.analysis.held_out_accuracy`). Every value is None in a row that has a :attr:`reason`.
+        reason: Why the row has no figures, or None: a nuisance fitted to the row's own poses that fits them exactly
+            (as many unknowns as rows, :func:`exact_fit`), so that its residual of 0 says nothing of the robot.
     """
 
     set: str
     model: str
     poses: int
-    figures: dict[str, float]
+    figures: dict[str, float | None]
+    reason: str | None = None
+
+
+def exact_fit(observation, dk: np.ndarray, nu: np.ndarray) -> str | None:
+    """Why a nuisance fitted to the observation's own rows measures nothing, or None.
+
+    When the rows of ``e`` (r) are no more than the rank of the nuisance's columns of ``J`` at ``(dk, nu)``, the
+    nuisance fits every row exactly, whatever the robot: e.g. 2 held-out poses of a tracker (12 rows) and its
+    pose and marker offset (12 unknowns). The rank is numerical (singular values above ``max(shape) eps``
+    times the largest).
+    """
+    if observation.n_data > len(observation.nuisance):  # more rows than unknowns: never exact
+        return None
+    e, J = observation.evaluate(dk, nu)
+    columns = np.asarray(J)[:, len(dk):]
+    rows = len(e)
+    if columns.size == 0 or rows == 0:
+        return None
+    s = np.linalg.svd(columns, compute_uv=False)
+    rank = int(np.sum(s > max(columns.shape) * np.finfo(float).eps * s[0])) if s[0] > 0 else 0
+    if rows > rank:
+        return None
+    return (f"{rows} residual rows, and the {columns.shape[1]} nuisance unknowns fitted to them (rank {rank}) fit "
+            "them exactly whatever the robot: the residual is 0 and says nothing")
+
+
+def fitted_row(set_name: str, model: str, poses: int, observation, dk: np.ndarray, nu: np.ndarray) -> FigureRow:
+    """A row whose nuisance ``nu`` was fitted to the observation's own rows: its figures, or None and the reason
+    when that nuisance fits them exactly (:func:`exact_fit`)."""
+    figures = set_figures(observation, dk, nu)
+    reason = exact_fit(observation, dk, nu)
+    if reason is not None:
+        figures = {name: None for name in figures}
+    return FigureRow(set_name, model, poses, figures, reason)
 
 
 def set_figures(observation, dk: np.ndarray, nu: np.ndarray) -> dict[str, float]:
@@ -152,15 +188,14 @@ def figure_rows(rig: Rig, data, result: CalibrationResult, test=None, sigma: flo
     zero = np.zeros(len(rig.parameters))
     observation = Problem(rig, data).observation
     plain = plain_of(observation)  # registration only: no joint compliances either
-    rows = [FigureRow("calibration", "registration only", len(data),
-                      set_figures(plain, zero, plain.fit_nuisance(zero))),
+    rows = [fitted_row("calibration", "registration only", len(data), plain, zero, plain.fit_nuisance(zero)),
             FigureRow("calibration", "calibrated", len(data),
                       set_figures(observation, result.dk, result.nuisance_estimate))]
     if test is None:
         return tuple(rows)
     own = Problem(rig, test).observation
     own = plain_of(own)
-    rows.append(FigureRow("testing", "registration only", len(test), set_figures(own, zero, own.fit_nuisance(zero))))
+    rows.append(fitted_row("testing", "registration only", len(test), own, zero, own.fit_nuisance(zero)))
     scores = held_out_scores_of(observation)
     if scores is not None:
         for name, doc in scores(test, result.dk, result.nuisance_estimate).items():
@@ -170,6 +205,12 @@ def figure_rows(rig: Rig, data, result: CalibrationResult, test=None, sigma: flo
         return tuple(rows)
     held, refit = held_out_observation(observation, test)
     nu = held.fit_nuisance(result.dk) if refit else result.nuisance_estimate
+    if refit:  # the held-out set's own nuisance, fitted to it: it may fit it exactly
+        row = fitted_row("testing", "calibrated", len(test), held, result.dk, nu)
+        if row.reason is not None:
+            rows.append(FigureRow(row.set, row.model, row.poses, {**row.figures, "predicted_rms_mm": None},
+                                  row.reason))
+            return tuple(rows)
     doc = set_figures(held, result.dk, nu)
     e, _ = held.evaluate(result.dk, nu)
     items = item_distances(held.data_residual(e), len(test)).size
@@ -331,6 +372,6 @@ def split_data(rig: Rig, data, options: KindRunOptions, test=None):
 
 
 __all__ = ["SigmaEstimate", "SIGMA_FLOOR", "KindRunOptions", "Calibration", "SetFit", "PoseOutlier", "PoseOutliers",
-           "PlacementRow", "HeldOutResiduals", "FigureRow", "figure_rows", "set_figures", "fit", "fit_stack",
+           "PlacementRow", "HeldOutResiduals", "FigureRow", "exact_fit", "figure_rows", "set_figures", "fit", "fit_stack",
            "pose_outliers", "placement_figures", "held_out_residuals", "Split", "Rejection", "item_distances",
            "split_data", "held_out_observation", "refuse_undetermined", "refuse_unseen"]

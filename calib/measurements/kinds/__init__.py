@@ -11,6 +11,8 @@ Each kind is one module with the same small interface:
   ``data`` cannot evaluate, before any fit.
 * optionally ``held_out_indices(data, fraction, rng)``: which poses ``--test-fraction`` holds out (default:
   poses at random; sockets: whole placements).
+* ``LAYOUT``: a :class:`~calib.measurements.kinds.base.FileLayout`, the columns of its file besides the joints
+  (:func:`read_data` names the kind a file of another kind looks like);
 * ``MEASURED``: what the kind measures, for messages (``"the ball positions"``);
 * ``_KEYS``: the kind's own ``[measurement]`` keys (its chain end's included; :func:`kind_of` refuses any other,
   suggesting the closest);
@@ -37,9 +39,11 @@ from types import ModuleType
 
 import numpy as np
 
-from calib.errors import InputError, SetupError, suggest
+import csv
+
+from calib.errors import InputError, MeasurementFileError, SetupError, suggest
 from calib.measurements.kinds import flush, plane, points, poses, sockets, spots
-from calib.measurements.kinds.base import Nuisance, Observation, check_table_keys
+from calib.measurements.kinds.base import FileLayout, Nuisance, Observation, check_table_keys
 from calib.measurements.kinds.elastic import with_elasticity
 from calib.measurements.kinds.geometry import KindGeometry, geometry
 from calib.measurements.kinds.marks import Model, SceneOptions, View
@@ -114,9 +118,61 @@ def require(rig: Rig, module: ModuleType, what: str, key: str, hint: str) -> Non
                          f"\"{rig.kind}\".", key=key, hint=hint)
 
 
+LAYOUTS: dict[str, FileLayout] = {sockets.NAME: FileLayout(("placement", "socket"))}
+"""The file layout of a kind whose module does not say it (``LAYOUT``)."""
+
+
+def layout_of(module: ModuleType) -> FileLayout:
+    """The columns of a kind's measurement file besides the joints: its module's ``LAYOUT``, else :data:`LAYOUTS`'."""
+    return getattr(module, "LAYOUT", None) or LAYOUTS[module.NAME]
+
+
 def read_data(path: str | Path, rig: Rig):
-    """Read a measurement file of the rig's kind."""
-    return kind_of(rig).read(path, rig)
+    """Read a measurement file of the rig's kind.
+
+    Raises:
+        MeasurementFileError: the kind's reader's (naming the file, line and column); but when the file's header is
+            the layout of other kinds (:func:`layout_of`) and not the rig's kind's, a message that says which kind
+            the file looks like and which kind the setup's set is.
+    """
+    module = kind_of(rig)
+    try:
+        return module.read(path, rig)
+    except MeasurementFileError as e:
+        header = _header_of(path)
+        if header is None:
+            raise
+        line, names = header
+        extra = [n for n in names if n not in rig.robot.joints]
+        if not extra or layout_of(module).matches(extra):
+            raise
+        like = [m for m in KINDS.values() if layout_of(m).matches(extra)]
+        if not like:
+            raise
+        spec = rig.setup.measurement
+        kinds = " or ".join(f"`{m.NAME}`" for m in like)
+        where = f"measurement `{spec.name}` ([{spec.table}])" if spec.name else f"[{spec.table}]"
+        raise MeasurementFileError(
+            f"the file looks like a {kinds} file ({layout_of(like[0]).describe()}), but the setup's {where} is kind "
+            f"`{module.NAME}`, whose file has the columns {layout_of(module).describe()}.", path=path, line=line,
+            hint="Give the file of the setup's kind, or the setup that goes with this file (docs/measurements.md)."
+        ) from e
+
+
+def _header_of(path: str | Path) -> tuple[int, list[str]] | None:
+    """The line number and the stripped column names of a CSV file's header (its first line that is neither blank
+    nor a ``#`` comment), or None when the file cannot be read as text."""
+    try:
+        text = Path(path).read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError):
+        return None
+    for number, line in enumerate(text.splitlines(), start=1):
+        if line.strip() and not line.strip().startswith("#"):
+            try:
+                return number, [name.strip() for name in next(csv.reader([line]))]
+            except csv.Error:
+                return None
+    return None
 
 
 def check_held_out(rig: Rig, data, test) -> None:
@@ -179,5 +235,5 @@ def view(models: tuple[Model, ...], data, options: SceneOptions | None = None, g
     return module.view(models, data, options or SceneOptions(), fitted, simulated_seed)
 
 
-__all__ = ["KINDS", "kind_named", "Nuisance", "Observation", "check_chain_end", "check_held_out", "held_out_indices", "kind_of", "module_of",
+__all__ = ["KINDS", "LAYOUTS", "FileLayout", "kind_named", "layout_of", "Nuisance", "Observation", "check_chain_end", "check_held_out", "held_out_indices", "kind_of", "module_of",
            "observe", "read_data", "require", "view"]

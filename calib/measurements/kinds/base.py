@@ -77,6 +77,41 @@ class Observation(Protocol):
     # ``J`` (:meth:`calib.estimators.problem.Problem.normal_equations` uses it when present).
 
 
+@dataclass(frozen=True)
+class FileLayout:
+    """The columns of a kind's measurement file besides the joint columns (a kind module's ``LAYOUT``).
+
+    Attributes:
+        columns: Exactly these columns, in any order (``("placement", "socket")``); or, when empty,
+        per_item: for each item (a laser, a marker), its name followed by each of these suffixes
+            (``("_y", "_z")``: ``l1_y,l1_z,l2_y,l2_z``).
+        item: What an item is, for messages (``"laser"``).
+    """
+
+    columns: tuple[str, ...] = ()
+    per_item: tuple[str, ...] = ()
+    item: str = "item"
+
+    def matches(self, names) -> bool:
+        """True when ``names`` (a header's columns, the joints' left out) are this layout's."""
+        names = set(names)
+        if self.columns:
+            return names == set(self.columns)
+        items: dict[str, set[str]] = {}
+        for name in names:
+            suffix = next((s for s in self.per_item if name.endswith(s) and len(name) > len(s)), None)
+            if suffix is None:
+                return False
+            items.setdefault(name[: -len(suffix)], set()).add(suffix)
+        return bool(items) and all(found == set(self.per_item) for found in items.values())
+
+    def describe(self) -> str:
+        """The columns in words: ``<joints>,placement,socket`` or ``<joints>,<laser>_y,<laser>_z per laser``."""
+        if self.columns:
+            return f"<joints>,{','.join(self.columns)}"
+        return f"<joints>,{','.join(f'<{self.item}>{s}' for s in self.per_item)} per {self.item}"
+
+
 TABLE_KEYS = ("kind", "limit_tolerance")
 """The keys every ``[measurement]`` table may have, read by :mod:`calib.model.setup_file` whatever its kind."""
 

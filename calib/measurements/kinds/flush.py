@@ -38,7 +38,7 @@ import numpy as np
 
 from calib.errors import SetupError
 from calib.measurements.kinds import ik
-from calib.measurements.kinds.base import check_table_keys, gauss_newton_nuisance
+from calib.measurements.kinds.base import FileLayout, check_table_keys, gauss_newton_nuisance
 from calib.measurements.kinds.instrument import planes as setup_or_default_planes
 # the plane kind's gauge rule and rank-rule hint are the flush kind's too (module attributes: gauge, unseen_fix)
 from calib.measurements.kinds.plane import (KnownPlane, Planes, PlaneSet, gauge, known_planes, plane_basis,
@@ -110,6 +110,8 @@ class FlushSet(PlaneSet):
 
 
 DATA = FlushSet
+LAYOUT = FileLayout(("plane",))
+"""The file's columns besides the joints: the plane's label (a plane file's layout)."""
 
 
 def read(path: str | Path, rig: Rig) -> FlushSet:

@@ -37,7 +37,7 @@ import numpy as np
 from calib.measurements.records import PoseRecords
 from calib.errors import MeasurementFileError, SetupError
 from calib.measurements.kinds import ik
-from calib.measurements.kinds.base import Nuisance, check_table_keys, gauss_newton_nuisance
+from calib.measurements.kinds.base import FileLayout, Nuisance, check_table_keys, gauss_newton_nuisance
 from calib.measurements.kinds.instrument import planes as setup_or_default_planes
 from calib.measurements.table_file import read_table, table_csv
 from calib.measurements.units import check_setup_lengths
@@ -192,6 +192,8 @@ class PlaneSet(PoseRecords):
 
 
 DATA = PlaneSet
+LAYOUT = FileLayout(("plane",))
+"""The file's columns besides the joints: the plane's label."""
 MIN_POSES = 4
 """Fewer poses on one plane than this cannot tell its tilt from the robot's errors."""
 

@@ -35,7 +35,7 @@ import numpy as np
 
 from calib.measurements.records import PoseRecords
 from calib.errors import SetupError
-from calib.measurements.kinds.base import Nuisance, check_table_keys, gauss_newton_nuisance
+from calib.measurements.kinds.base import FileLayout, Nuisance, check_table_keys, gauss_newton_nuisance
 from calib.measurements.kinds.instrument import placement
 from calib.measurements.table_file import read_table, table_csv
 from calib.measurements.units import check_positions, check_setup_lengths
@@ -132,6 +132,8 @@ class PointSet(PoseRecords):
 
 
 DATA = PointSet
+LAYOUT = FileLayout(per_item=tuple(f"_{a}" for a in _AXES), item="marker")
+"""The file's columns besides the joints: ``<marker>_x,<marker>_y,<marker>_z`` per marker."""
 
 
 def columns(markers: tuple[str, ...]) -> tuple[str, ...]:

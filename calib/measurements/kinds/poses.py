@@ -35,7 +35,7 @@ import pinocchio as pin
 
 from calib.measurements.records import PoseRecords
 from calib.errors import MeasurementFileError, SetupError
-from calib.measurements.kinds.base import Nuisance, check_table_keys, gauss_newton_nuisance, small_rotation, vee
+from calib.measurements.kinds.base import FileLayout, Nuisance, check_table_keys, gauss_newton_nuisance, small_rotation, vee
 from calib.measurements.kinds.instrument import placement
 from calib.measurements.kinds.points import rigid_fit
 from calib.measurements.table_file import read_table, table_csv
@@ -119,6 +119,8 @@ class PoseSet(PoseRecords):
 
 
 DATA = PoseSet
+LAYOUT = FileLayout(COLUMNS)
+"""The file's columns besides the joints: :data:`COLUMNS`."""
 
 
 def read(path: str | Path, rig: Rig) -> PoseSet:

@@ -17,7 +17,7 @@ import pinocchio as pin
 
 from calib.errors import InputError
 from calib.measurements.dataset import MeasurementSet, read_measurements
-from calib.measurements.kinds.base import Nuisance
+from calib.measurements.kinds.base import FileLayout, Nuisance
 from calib.measurements.kinds.laser_screen import LaserScreen, laser_screen
 from calib.measurements.kinds.marks import (Box, Camera, Legend, Marker, Model, Outline, Patch, Rings, SceneOptions,
                                             Segments, View, auto_error_scale, mark_points, node_label)
@@ -33,6 +33,8 @@ CHAIN_END = None
 """Measured with the laser module: the chain ends at the module (``[module]``), and ``[measurement]`` names
 no link."""
 DATA = MeasurementSet
+LAYOUT = FileLayout(per_item=("_y", "_z"), item="laser")
+"""The file's columns besides the joints: ``<laser>_y,<laser>_z`` per laser."""
 NOISE_MODEL = True
 """The kind's noise is the setup's ``[noise]`` model (``calib simulate --noise``), not a ``measurement.sigma``."""
 DEFAULT_SELECTION = "base"
