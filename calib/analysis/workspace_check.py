@@ -10,7 +10,9 @@ Over poses drawn uniformly within the joint ranges (:attr:`calib.model.rig.Rig.s
 motion of all the tool frames removed (what a check of the calibrated robot against the true one removes: the
 base's placement is not the calibration's business), it compares:
 
-* the **correction**: the RMS distance between the tool frames of the calibrated and of the nominal robot;
+* the **correction**: the RMS distance between the tool frames of the calibrated and of the nominal robot (their
+  origins: the lasers' for laser spots, the measured link's for the other kinds, not the marker, tool or touch
+  point offset from it; :func:`checked_frames` says which in the report);
 * the **predicted error**: the RMS distance the estimate's covariance predicts between the calibrated and the
   true robot's frames (Cramér-Rao, as :func:`calib.analysis.frame_error.predicted_frame_error`, the prior and
   the nuisance's uncertainty included since the covariance is the posterior's, marginal over the nuisance).
@@ -48,12 +50,15 @@ class WorkspaceCheck:
             NaN when the covariance is not finite (no noise estimate).
         poses: Poses drawn uniformly within the joint ranges.
         seed: The seed of their draw.
+        frames: What the distances are measured at, in words (:func:`checked_frames`): the lasers' origins, or the
+            measured link's origin (not a marker, tool or touch point offset from it).
     """
 
     correction: float
     predicted: float
     poses: int
     seed: int
+    frames: str = "the rig's tool frames"
 
     @property
     def ratio(self) -> float:
@@ -69,7 +74,7 @@ class WorkspaceCheck:
     def as_dict(self) -> dict:
         return {"correction_mm": 1e3 * self.correction, "predicted_mm": 1e3 * self.predicted,
                 "ratio": self.ratio, "threshold": NOT_DETERMINED, "determined": self.determined,
-                "poses": self.poses, "seed": self.seed, "rigid_motion_removed": True}
+                "poses": self.poses, "seed": self.seed, "rigid_motion_removed": True, "measured_at": self.frames}
 
     def sentence(self, capital: bool = True) -> str:
         """One line for the report (``capital``: starting with a capital letter): the two figures and what they
@@ -77,7 +82,8 @@ class WorkspaceCheck:
         predicted = (f"{1e3 * self.predicted:.3g} mm" if math.isfinite(self.predicted) else
                      "not known (the covariance is not finite: directions with no bound from the data or the prior)")
         figures = (f"over {self.poses} poses drawn within the joint ranges (one rigid motion removed), the calibration "
-                   f"moves the tool frames by {1e3 * self.correction:.3g} mm RMS and its predicted error is {predicted}")
+                   f"moves {self.frames} by {1e3 * self.correction:.3g} mm RMS and its predicted error there is "
+                   f"{predicted}")
         if capital:
             figures = f"{figures[0].upper()}{figures[1:]}"
         if self.determined:
@@ -85,6 +91,16 @@ class WorkspaceCheck:
         return (f"{figures}: the correction is not established by the data away from the "
                 "measured poses, and the calibrated robot may be no better than the nominal one there. Measure poses "
                 "spread over the joint ranges, add a second kind of measurement, or estimate fewer parameters.")
+
+
+def checked_frames(rig: Rig) -> str:
+    """What :func:`workspace_check` measures at, in words: the rig's tool frames' origins, which are the lasers'
+    (a set measured with the laser module) or the origin of the measured link (the set's ``[measurement]`` link:
+    a marker's, a tool point's or a touch point's offset from it is the kind's nuisance, not part of the check)."""
+    link = rig.setup.measurement.link
+    if link is None:
+        return f"the lasers' origins ({', '.join(rig.frame_names)})"
+    return f"the origin of the measured link '{link}'"
 
 
 def rigid_basis(points: np.ndarray) -> np.ndarray:
@@ -122,7 +138,7 @@ def workspace_check(rig: Rig, dk: np.ndarray, covariance: np.ndarray, *, poses: 
         M = G @ (V * np.sqrt(np.clip(w, 0.0, None)))
         M = M - Q @ (Q.T @ M)
         predicted = float(np.sqrt(np.sum(M**2) / m))
-    return WorkspaceCheck(float(np.sqrt(np.sum(d**2) / m)), predicted, poses, seed)
+    return WorkspaceCheck(float(np.sqrt(np.sum(d**2) / m)), predicted, poses, seed, checked_frames(rig))
 
 
-__all__ = ["NOT_DETERMINED", "POSES", "WorkspaceCheck", "rigid_basis", "workspace_check"]
+__all__ = ["NOT_DETERMINED", "POSES", "WorkspaceCheck", "checked_frames", "rigid_basis", "workspace_check"]

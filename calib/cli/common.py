@@ -46,18 +46,28 @@ def _main(debug: bool = typer.Option(False, "--debug", help="Show Python traceba
     _configure_logging(logging.DEBUG if debug else logging.WARNING)
 
 
+class _ConsoleHandler(logging.Handler):
+    """Log records as ``warning: message`` lines on ``err_console``, soft-wrapped like the errors: the terminal
+    folds a long line, and a file name in it is never broken."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            err_console.print(f"{record.levelname.lower()}: {self.format(record)}", markup=False, highlight=False,
+                              soft_wrap=True)
+        except Exception:  # logging must not raise
+            self.handleError(record)
+
+
 def _configure_logging(level: int) -> None:
-    """Library log records go to stderr through rich, once per process.
+    """Library log records go to stderr through ``err_console`` (:class:`_ConsoleHandler`), once per process.
 
-    The handler writes through ``err_console``, which looks up ``sys.stderr``
-    at each write, so it keeps working when a test runner swaps the streams.
+    ``err_console`` looks up ``sys.stderr`` at each write, so the handler keeps working when a test runner swaps
+    the streams.
     """
-    from rich.logging import RichHandler  # loaded once logging is set up, not for `calib --help`
-
     logger = logging.getLogger("calib")
     logger.setLevel(level)
-    if not any(isinstance(h, RichHandler) for h in logger.handlers):
-        logger.addHandler(RichHandler(console=err_console, show_time=False, show_path=False, markup=False))
+    if not any(isinstance(h, _ConsoleHandler) for h in logger.handlers):
+        logger.addHandler(_ConsoleHandler())
         logger.propagate = False
 
 
@@ -82,7 +92,7 @@ def guarded(func: Callable) -> Callable:
         except CalibError as e:
             if _state["debug"]:
                 raise
-            err_console.print(f"error: {e}")
+            err_console.print(f"error: {e}", markup=False, highlight=False, soft_wrap=True)
             raise typer.Exit(1) from None
         except KeyboardInterrupt:
             err_console.print("interrupted: no partial output was written.", markup=False)
