@@ -71,3 +71,38 @@ def test_enough_held_out_poses_keep_their_figure(pr2):
     row = rows[("testing", "registration only")]
     assert row["poses"] == 10 and row["rms_mm"] > 1.0 and "reason" not in row
     assert "n/a" not in report
+
+
+def test_a_held_out_socket_with_one_pose_is_n_a_for_both_models():
+    """One held-out pose in a socket of its own placement: 3 rows, and the socket's centre (3 unknowns), refitted
+    for both the nominal and the calibrated robot, fits them exactly: both held-out rows are n/a, with no
+    prediction; the calibration rows keep their figures."""
+    import logging
+    import sys
+    from pathlib import Path
+
+    import numpy as np
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from socket_helpers import simulated_sockets
+
+    from calib.model.bundled import mukca_panda_dir
+    from calib.model.rig import load_rig
+    from calib.runs.kinds import figure_rows, fit
+
+    logging.disable(logging.WARNING)  # the shipped URDF references meshes that are not shipped
+    try:
+        rig = load_rig(mukca_panda_dir() / "mukca_panda.urdf", mukca_panda_dir() / "mukca_panda.toml")
+        _, _, data = simulated_sockets(rig, np.random.default_rng(0), poses_per_socket=6)
+        train, test = data.of_placements(["p0", "p1"]), data.of_placements(["p2"]).subset(np.array([0]))
+        cal = fit(rig, train)
+        rows = {(r.set, r.model): r for r in figure_rows(cal.rig, train, cal.result, test)}
+    finally:
+        logging.disable(logging.NOTSET)
+    for model in ("registration only", "calibrated"):
+        row = rows[("testing", model)]
+        assert row.poses == 1 and row.reason is not None and row.reason.startswith("3 residual rows, and the 3 ")
+        assert all(v is None for v in row.figures.values()) and "rms_mm" in row.figures
+    assert rows[("testing", "calibrated")].figures["predicted_rms_mm"] is None
+    assert rows[("calibration", "registration only")].figures["rms_mm"] > 0.1
+    assert rows[("calibration", "calibrated")].reason is None

@@ -111,3 +111,31 @@ def test_edit_setup_adds_missing_keys_and_tables():
     out = edit_setup(text, {("a", "b"): 2, ("t", "x"): [3.5, 4.25], ("t", "z"): "new", ("v", "w"): [1.0]},
                      drop=[("u", "y"), ("u", "missing")])
     assert out == 'a.b = 2  # dotted\n\n[t]\nx = [3.5, 4.25]  # two\nz = "new"\n\n[u]\n\n[v]\nw = [1.0]\n'
+
+
+def test_calib_run_writes_the_users_setup_with_the_module_corrected(tmp_path):
+    """`calib run` beside the calibrated URDF: the user's file, its comments and layout, the module's numbers
+    changed to the estimate (results.json's), nothing else."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from calib.cli import app
+
+    setup = tmp_path / "rig.toml"
+    setup.write_text(SETUP)
+    data, out = tmp_path / "data.csv", tmp_path / "out"
+    for args in (["simulate", "--poses", "40", "--out", str(data)], ["run", "--measurements", str(data), "--out",
+                                                                      str(out)]):
+        result = CliRunner().invoke(app, [*args, "--urdf", str(PANDA), "--setup", str(setup)])
+        assert result.exit_code == 0, result.output
+    text = (out / "panda_calibrated.toml").read_text()
+    body, original = _body(text), SETUP.splitlines()
+    changed = [i for i, (a, b) in enumerate(zip(body, original)) if a != b]
+    assert len(body) == len(original) and changed and all(original[i].startswith(("xyz", "    0.0,")) for i in changed)
+    estimate = {p["name"]: p["estimate"] for p in json.loads((out / "results.json").read_text())["parameters"]}
+    rig = load_rig(PANDA, setup)
+    dk = np.array([estimate[name] for name in rig.parameters.names])
+    M = rig.actual_placements(dk)[-1]
+    written = parse_setup_text(text).module
+    np.testing.assert_allclose(homogeneous(rpy_matrix(written.rpy), written.xyz), M, atol=1e-15)
