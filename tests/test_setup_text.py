@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,7 +15,7 @@ from calib.model.rig import load_rig
 from calib.model.setup_file import parse_setup_text
 from calib.model.setup_text import edit_setup
 from calib.model.transforms import homogeneous, rpy_matrix
-from calib.model.urdf_writer import calibrated_setup
+from calib.model.urdf_writer import calibrated_setup, calibrated_urdf
 
 PANDA = example_robot_data_dir() / "panda_description/urdf/panda.urdf"
 
@@ -139,3 +140,42 @@ def test_calib_run_writes_the_users_setup_with_the_module_corrected(tmp_path):
     M = rig.actual_placements(dk)[-1]
     written = parse_setup_text(text).module
     np.testing.assert_allclose(homogeneous(rpy_matrix(written.rpy), written.xyz), M, atol=1e-15)
+
+
+GIMBAL = Path(__file__).parent / "data" / "gimbal.urdf"
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_angles_at_pitch_90_deg_are_written_near_the_files(sign):
+    """The module at pitch exactly 90 deg (tests/data/gimbal.toml) and the URDF's joints at ±90 deg and 180 deg,
+    their pitch changed by 0.01 rad (the beta errors): the written rpy stay within 0.05 rad of the file's, not on
+    the other roll-pitch-yaw branch (roll and yaw off by π), and still give the actual rotation to 1e-12. (A turn
+    about the other axes at pitch 90 deg may move roll and yaw far, in opposite senses: only their difference is
+    near the file's; either branch then reproduces the rotation.)"""
+    from lxml import etree
+
+    rig = load_rig(GIMBAL, GIMBAL.with_suffix(".toml"))
+    rig = rig.with_parameters(rig.parameter_set("full"))
+    dk = np.where([p.name.endswith(".beta") for p in rig.parameters], sign * 0.01, 0.0)
+    actual = rig.actual_placements(dk)
+    written = parse_setup_text(calibrated_setup(rig, dk)).module.rpy
+    assert np.abs(written - [0.0, np.pi / 2, 0.0]).max() < 0.05, written
+    np.testing.assert_allclose(rpy_matrix(written), actual[-1][:3, :3], atol=1e-12)
+    urdf = etree.fromstring(calibrated_urdf(rig, dk).encode())
+    nominal = etree.fromstring(GIMBAL.read_bytes())
+    for origin, M in zip(rig.origins[:-1], actual[:-1]):
+        before = [float(v) for v in nominal.find(f"joint[@name='{origin.joint}']/origin").get("rpy").split()]
+        after = np.array([float(v) for v in urdf.find(f"joint[@name='{origin.joint}']/origin").get("rpy").split()])
+        assert np.abs(after - before).max() < 0.05, (origin.joint, before, after)
+        np.testing.assert_allclose(rpy_matrix(after), M[:3, :3], atol=1e-12)
+
+
+def test_rpy_near_reproduces_the_rotation_from_any_reference():
+    from calib.model.transforms import rpy_near
+
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        rpy, reference = rng.uniform(-4, 4, 3), rng.uniform(-4, 4, 3)
+        near = rpy_near(rpy_matrix(rpy), reference)
+        np.testing.assert_allclose(rpy_matrix(near), rpy_matrix(rpy), atol=1e-12)
+        assert np.all(np.abs(near - reference) <= np.pi + 1e-12)

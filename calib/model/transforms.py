@@ -100,6 +100,26 @@ def matrix_rpy(R: np.ndarray) -> np.ndarray:
     return np.array([np.arctan2(-R[1, 2], R[1, 1]), pitch, 0.0])
 
 
+def rpy_near(R: np.ndarray, reference) -> np.ndarray:
+    """URDF roll-pitch-yaw [rad] of a (3, 3) rotation, written as close to ``reference`` (3,) [rad] as it can be.
+
+    A rotation has two roll-pitch-yaw triples, :func:`matrix_rpy`'s ``(r, p, y)`` and ``(r + π, π - p, y + π)``,
+    each angle also up to 2π. Of these, the one nearest ``reference`` (the value a file had: each angle within π
+    of it, the triple of least squared distance) is returned, :func:`matrix_rpy`'s own values when they are it, so that a rotation the calibration turned by a
+    little is written as a little change of the file's numbers (a module at pitch 90°: ``[0, 1.59, -0.02]``, not
+    ``[π, 1.55, 3.12]``). ``rpy_matrix`` of the result is ``R`` to rounding.
+    """
+    reference = np.asarray(reference, dtype=float)
+    r, p, y = matrix_rpy(R)
+    best = None
+    for candidate in (np.array([r, p, y]), np.array([r + np.pi, np.pi - p, y + np.pi])):
+        turns = np.round((reference - candidate) / (2 * np.pi))  # whole turns towards the reference
+        near = np.where(turns == 0, candidate, candidate + 2 * np.pi * turns)  # no turn: the values as computed
+        if best is None or np.sum((near - reference) ** 2) < np.sum((best - reference) ** 2):
+            best = near
+    return best
+
+
 def xyz_rpy_matrix(xyz: np.ndarray, rpy: np.ndarray) -> np.ndarray:
     """(4, 4) transform of a URDF ``<origin xyz=... rpy=...>``."""
     return homogeneous(rpy_matrix(rpy), np.asarray(xyz, dtype=float))

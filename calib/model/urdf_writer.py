@@ -9,8 +9,8 @@ links a kind adds (markers, a tracked frame), each after a comment that says
 calib added it, when, and from which results file. The new origin is the
 (4, 4) placement of the actual robot in the selection's error model
 (:meth:`calib.model.rig.Rig.actual_placements`: ``"euler"`` or ``"local"``),
-converted to URDF xyz/rpy by :func:`calib.model.transforms.matrix_rpy` and
-written with ``repr`` precision. Origins that are not in the URDF (a laser
+converted to URDF xyz/rpy by :func:`calib.model.transforms.rpy_near` (the roll-pitch-yaw triple nearest the one
+the file wrote) and written with ``repr`` precision. Origins that are not in the URDF (a laser
 module placed by the setup) go to the calibrated setup instead. Nothing here
 imports yourdfpy.
 """
@@ -27,7 +27,7 @@ from lxml import etree
 from calib.files import atomic_write
 from calib.model.rig import Rig, module_is_in_setup  # noqa: F401 (re-exported: callers import it from here)
 from calib.model.setup_text import edit_setup
-from calib.model.transforms import matrix_rpy
+from calib.model.transforms import matrix_rpy, rpy_near
 from calib.model.urdf_text import AddedLink, OriginEdit, edit_urdf
 
 
@@ -55,8 +55,25 @@ def origin_edits(rig: Rig, dk: np.ndarray) -> list[OriginEdit]:
         moved, turned = bool(np.any(np.abs(offset[:3]) > UNCHANGED)), bool(np.any(np.abs(offset[3:]) > UNCHANGED))
         if origin.joint in rig.robot.joints and (moved or turned):
             edits.append(OriginEdit(origin.joint, xyz=tuple(M[:3, 3]) if moved else None,
-                                    rpy=tuple(matrix_rpy(M[:3, :3])) if turned else None))
+                                    rpy=tuple(rpy_near(M[:3, :3], _written_rpy(rig, origin.joint))) if turned
+                                    else None))
     return edits
+
+
+def _written_rpy(rig: Rig, joint: str) -> np.ndarray:
+    """(3,) the ``rpy`` the URDF writes for ``joint``'s origin [rad] (the nominal origin's :func:`matrix_rpy` when
+    the text has none or cannot be read as three numbers)."""
+    for element in rig.robot.xml.findall("joint"):  # the robot's own joints, not a <transmission>'s
+        if element.get("name") == joint:
+            origin = element.find("origin")
+            try:
+                values = [float(v) for v in (origin.get("rpy") or "").split()] if origin is not None else []
+            except ValueError:
+                values = []
+            if len(values) == 3:
+                return np.array(values)
+            break
+    return matrix_rpy(rig.robot.joints[joint].origin[:3, :3])
 
 
 def _source(rig: Rig) -> bytes:
@@ -90,7 +107,7 @@ def calibrated_setup(rig: Rig, dk: np.ndarray) -> str:
     if np.any(np.abs(offset[:3]) > UNCHANGED):
         values[("module", "xyz")] = [float(v) for v in M[:3, 3]]
     if np.any(np.abs(offset[3:]) > UNCHANGED):
-        values[("module", "rpy")] = [float(v) for v in matrix_rpy(M[:3, :3])]
+        values[("module", "rpy")] = [float(v) for v in rpy_near(M[:3, :3], rig.setup.module.rpy)]
     changed = " and ".join(".".join(key) for key in values)
     header = (f"# Calibrated by calib: {changed} hold{'s' if len(values) == 1 else ''} the estimated laser-module "
               "placement; everything else is as written.\n" if values else
