@@ -12,14 +12,14 @@ shifted so that the camera's orbit centre (meshcat's world origin) is the middle
 
 from __future__ import annotations
 
-import meshcat
-import meshcat.geometry as mg
 import numpy as np
 import pinocchio as pin
 
 from calib.measurements.kinds.marks import (Box, Legend, Lines, Mark, Marker, Outline, Patch, Rings, Segments,
                                             Spheres, Triads, rgb)
 from calib.viz.legend import legend_png
+from calib.viz.meshcat_package import geometry as mg
+from calib.viz.meshcat_package import meshcat
 from calib.viz.robot import RobotView
 from calib.viz.scene import Scene
 

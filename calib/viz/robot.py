@@ -17,7 +17,6 @@ import sys
 import warnings
 from pathlib import Path
 
-import meshcat
 import numpy as np
 import pinocchio as pin
 from lxml import etree
@@ -26,6 +25,7 @@ from calib.errors import UrdfError
 from calib.model.bundled import example_robot_data_dir
 from calib.model.urdf import is_shipped
 from calib.measurements.kinds.marks import Model
+from calib.viz.meshcat_package import meshcat
 
 log = logging.getLogger(__name__)
 

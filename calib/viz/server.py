@@ -102,7 +102,7 @@ calibRun();
 
 def viewer_js() -> str:
     """The meshcat viewer's JavaScript bundle (three.js included), from the meshcat package."""
-    import meshcat  # with its tornado server stack: loaded only when a scene is served or inlined
+    from calib.viz.meshcat_package import meshcat  # with its server stack: loaded when a scene is served or inlined
 
     return (Path(meshcat.__file__).parent / "viewer" / "dist" / "main.min.js").read_text(encoding="utf-8")
 

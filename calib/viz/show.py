@@ -33,12 +33,12 @@ import time
 from pathlib import Path
 from typing import Iterable
 
-import meshcat
 import numpy as np
 
 from calib.files import atomic_write, check_writable
 from calib.model.rig import Rig
 from calib.viz.draw import draw
+from calib.viz.meshcat_package import meshcat
 from calib.viz.results import load_calibration, results_calibration, results_geometry, results_set_geometries
 from calib.viz.scene import Palette, Scene, SceneOptions, build_scene
 from calib.viz.server import MeshcatServer, SceneRecorder, ViewerError, static_html
