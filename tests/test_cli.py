@@ -269,3 +269,21 @@ def test_spots_take_every_calibration_flag(tmp_path, small_csv):
     r = invoke("show", "--measurements", small_csv, "--results", tmp_path / "free" / "results.json", "--html", html)
     assert r.exit_code == 0, r.output
     assert html.stat().st_size > 100_000
+
+
+def test_main_exits_with_the_commands_code_after_the_exit_handlers(tmp_path):
+    """The console entry point (which skips the interpreter's teardown) runs the exit handlers, flushes what was
+    printed and exits with the command's code: 0 for --help, 2 for a missing setup file."""
+    import subprocess
+    import sys
+
+    program = ("import atexit, sys\n"
+               "atexit.register(lambda: print('exit handler ran', flush=True))\n"
+               "from calib.cli import main\n"
+               "sys.argv = ['calib', *sys.argv[1:]]\n"
+               "main()\n")
+    ok = subprocess.run([sys.executable, "-c", program, "--help"], capture_output=True, text=True, timeout=120)
+    assert ok.returncode == 0 and "Usage" in ok.stdout and ok.stdout.rstrip().endswith("exit handler ran")
+    bad = subprocess.run([sys.executable, "-c", program, "run", "--setup", str(tmp_path / "none.toml"), "--out",
+                          str(tmp_path / "out")], capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "does not exist" in bad.stderr and "exit handler ran" in bad.stdout

@@ -8,9 +8,11 @@ converge ends with exit code 1.
 
 from __future__ import annotations
 
+import atexit
 import gc
 import os
 import sys
+import threading
 
 # each module registers its commands on `app`; `calib --help` lists them in this order
 from calib.cli import init, run, show, analysis, images, importers  # noqa: F401, I001
@@ -24,21 +26,33 @@ INTERRUPTED = 130
 def main() -> None:
     """Console-script entry point.
 
-    After Ctrl-C (exit code 130) the process ends at once, without the interpreter's teardown of the loaded
-    libraries (over a second for matplotlib alone on a busy machine): every output is written atomically, so
-    nothing is left to finish, and the worker processes are already gone (:mod:`calib.workers`).
+    The process ends without the interpreter's teardown of the loaded libraries: clearing a thousand modules and
+    every object they hold takes 0.1-0.2 s after any command that loaded numpy, Pinocchio and meshcat (over a
+    second for matplotlib alone on a busy machine after Ctrl-C, exit code 130). Every output is written
+    atomically, so nothing is left to finish: the exit handlers (``atexit``: a viewer's server, logging's
+    handlers, the worker pools' finalizers) run, the streams are flushed, and the process exits with the
+    command's code. With another thread still running, Python's own exit waits for it as usual.
     """
     try:
         app()
     except SystemExit as e:
-        if e.code != INTERRUPTED:
-            raise
-    else:
-        return
-    gc.collect()  # the interrupted frames are gone with the exception: free what they held (a pool's semaphores)
+        code = e.code
+        if code == INTERRUPTED:
+            gc.collect()  # the interrupted frames are gone with the exception: free what they held (semaphores)
+            _exit_now(INTERRUPTED, handlers=False)
+        if (code is None or isinstance(code, int)) and threading.active_count() == 1:
+            _exit_now(code or 0)
+        raise
+
+
+def _exit_now(code: int, handlers: bool = True) -> None:
+    """End the process with ``code``: the exit handlers run (unless ``handlers`` is False: after Ctrl-C, the
+    worker processes are already gone, :mod:`calib.workers`), the streams flushed, no teardown."""
+    if handlers:
+        atexit._run_exitfuncs()  # what the interpreter's exit runs first; the module teardown after it is skipped
     sys.stdout.flush()
     sys.stderr.flush()
-    os._exit(INTERRUPTED)
+    os._exit(code)
 
 
 __all__ = ["app", "main"]
