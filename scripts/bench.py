@@ -220,7 +220,9 @@ def print_targets(out: dict) -> None:
     for key, bound, what in TARGETS:
         if key in flat:
             verdict = "met" if flat[key] <= bound else "NOT met"
-            print(f"  {what:64s} {flat[key]:9.3f}  target <= {bound:g}: {verdict}")
+            cpu = key[: -len("_s")] + "_cpu_s" if key.endswith("_s") else None  # a whole process's CPU time
+            busy = f"  (CPU {flat[cpu]:.3f} s)" if cpu in flat else ""
+            print(f"  {what:64s} {flat[key]:9.3f}  target <= {bound:g}: {verdict}{busy}")
 
 
 def startup(runs: int) -> dict:
