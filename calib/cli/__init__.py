@@ -50,8 +50,11 @@ def _exit_now(code: int, handlers: bool = True) -> None:
     worker processes are already gone, :mod:`calib.workers`), the streams flushed, no teardown."""
     if handlers:
         atexit._run_exitfuncs()  # what the interpreter's exit runs first; the module teardown after it is skipped
-    sys.stdout.flush()
-    sys.stderr.flush()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (BrokenPipeError, ValueError):  # the reader is gone (`calib ... | head`), or the stream closed
+            pass
     os._exit(code)
 
 
