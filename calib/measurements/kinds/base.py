@@ -15,6 +15,8 @@ from typing import Protocol
 
 import numpy as np
 
+from calib.errors import SetupError, suggest
+
 
 @dataclass(frozen=True)
 class Nuisance:
@@ -73,6 +75,71 @@ class Observation(Protocol):
 
     # Optional: ``normal_equations(dk, nu) -> (e, JᵀJ, Jᵀe)`` from the kind's own structure, without building
     # ``J`` (:meth:`calib.estimators.problem.Problem.normal_equations` uses it when present).
+
+
+@dataclass(frozen=True)
+class FileLayout:
+    """The columns of a kind's measurement file besides the joint columns (a kind module's ``LAYOUT``).
+
+    Attributes:
+        columns: Exactly these columns, in any order (``("placement", "socket")``); or, when empty,
+        per_item: for each item (a laser, a marker), its name followed by each of these suffixes
+            (``("_y", "_z")``: ``l1_y,l1_z,l2_y,l2_z``).
+        item: What an item is, for messages (``"laser"``).
+    """
+
+    columns: tuple[str, ...] = ()
+    per_item: tuple[str, ...] = ()
+    item: str = "item"
+
+    def matches(self, names) -> bool:
+        """True when ``names`` (a header's columns, the joints' left out) are this layout's."""
+        names = set(names)
+        if self.columns:
+            return names == set(self.columns)
+        items: dict[str, set[str]] = {}
+        for name in names:
+            suffix = next((s for s in self.per_item if name.endswith(s) and len(name) > len(s)), None)
+            if suffix is None:
+                return False
+            items.setdefault(name[: -len(suffix)], set()).add(suffix)
+        return bool(items) and all(found == set(self.per_item) for found in items.values())
+
+    def describe(self) -> str:
+        """The columns in words: ``<joints>,placement,socket`` or ``<joints>,<laser>_y,<laser>_z per laser``."""
+        if self.columns:
+            return f"<joints>,{','.join(self.columns)}"
+        return f"<joints>,{','.join(f'<{self.item}>{s}' for s in self.per_item)} per {self.item}"
+
+
+TABLE_KEYS = ("kind", "limit_tolerance")
+"""The keys every ``[measurement]`` table may have, read by :mod:`calib.model.setup_file` whatever its kind."""
+
+
+def check_table_keys(spec, known: tuple[str, ...], path=None, *, typos_only: bool = False) -> None:
+    """Refuse a key of a set's ``[measurement]`` (or ``[measurement.NAME]``) table that its kind does not read.
+
+    Args:
+        spec: The set's :class:`~calib.model.setup_file.MeasurementSpec` (its ``options`` are the table's keys but
+            ``kind`` and ``limit_tolerance``; the key naming the measured link is checked by the registry's
+            ``check_chain_end``, not here).
+        known: The kind's own keys (its module's ``_KEYS``).
+        path: The setup file, for the message.
+        typos_only: Refuse only a key close to a known one (a misspelling, named with its likely spelling).
+
+    Raises:
+        SetupError: naming the file and the key ``TABLE.KEY``, the closest known key when there is one, and every
+            key the table may have.
+    """
+    candidates = (*TABLE_KEYS, *known)
+    for key in spec.options:
+        if key in known or key == spec.chain_end:
+            continue
+        close = suggest(key, candidates)
+        if typos_only and not close:
+            continue
+        raise SetupError(f"unknown key '{spec.table}.{key}' for kind = \"{spec.kind}\".{close}", path=path,
+                         key=f"{spec.table}.{key}", hint=f"Known keys in [{spec.table}]: {', '.join(candidates)}.")
 
 
 def residual_of(observation: Observation, dk: np.ndarray, nu: np.ndarray, evaluated=None) -> np.ndarray:
