@@ -269,7 +269,7 @@ class UnseenDirection:
 
 def unseen_directions(rig: Rig | RigStack, data, *, length_scale: float = 0.010,
                       angle_scale: float = float(np.deg2rad(1.0)), rtol: float = 1e-8,
-                      max_terms: int = 4, problem=None) -> tuple[UnseenDirection, ...]:
+                      max_terms: int = 4, problem=None, at: np.ndarray | None = None) -> tuple[UnseenDirection, ...]:
     """The directions of the non-gauge selection that the data cannot see but the tool point's position can.
 
     The rank rule of the kinds with nuisance parameters, for one measurement set or several (a
@@ -303,6 +303,9 @@ def unseen_directions(rig: Rig | RigStack, data, *, length_scale: float = 0.010,
             :mod:`calib.analysis.identifiability`).
         max_terms: Members named per direction.
         problem: ``Problem(rig, data)`` when the caller has one (shared with :func:`select_base`).
+        at: (p + k,) ``[dk; nuisance]`` at which to linearise, in the problem's layout; default its start (the
+            nominal robot). Elsewhere (a fitted robot: :func:`calib.runs.fit.refuse_moved_unseen`) the kinds'
+            invariances are not taken out: at a robot that fits the data the data's rows see none of them anyway.
 
     Returns:
         One :class:`UnseenDirection` per such direction (none when the data see everything the points do).
@@ -317,21 +320,23 @@ def unseen_directions(rig: Rig | RigStack, data, *, length_scale: float = 0.010,
     problem = _problem(rig, data, problem)
     p = problem.n_robot
     sets = _measured_sets(rig, data, problem.observation)
+    x = problem.x0 if at is None else np.asarray(at, dtype=float)
     scale = rig.parameters.scale(length_scale, angle_scale)
     weight = np.zeros(problem.n_data)  # the data's rows in units of each set's σ (at least SIGMA_FLOOR)
     sigmas = [max(s.sigma, SIGMA_FLOOR) for s in sets]
     for s, sigma in zip(sets, sigmas):
         weight[s.rows] = s.metres / sigma
     # per set, the point's motion per scaled unit [m] with its own rigid base and offset projected out
-    R_ref, R_all, moved = _tracker_block([_point_tracker(s, p, scale, length_scale) for s in sets], sigmas, p)
+    R_ref, R_all, moved = _tracker_block([_point_tracker(s, p, scale, length_scale, x[:p]) for s in sets], sigmas, p)
     moved = [m[:, keep] for m in moved]
-    if np.all(weight == weight[0]):  # one σ for every row (one set): the same projection, scaled
+    if at is None and np.all(weight == weight[0]):  # one σ for every row (one set): the same projection, scaled
         R22 = weight[0] * _design(problem, length_scale, angle_scale)[0]
     else:
-        _, J = problem.evaluate(problem.x0)
-        R22, _ = _projected_robot_block(weight[:, None] * J * problem.scale(length_scale, angle_scale), p)
+        _, J = problem.evaluate(x)
+        R22, _ = _projected_robot_block(weight[:, None] * J[: problem.n_data] * problem.scale(length_scale, angle_scale),
+                                        p)
     A = R22[:, keep]
-    symmetric, invariant = _symmetric_rows(sets, problem, length_scale, angle_scale)
+    symmetric, invariant = _symmetric_rows(sets, problem, length_scale, angle_scale) if at is None else (None, [])
     if symmetric is not None:  # each set's exact invariances taken out of its rows (the kinds' ``symmetries``)
         A = _projected_robot_block(weight[:, None] * symmetric, p)[0][:, keep]
     B = R_ref[:, keep]
@@ -339,10 +344,9 @@ def unseen_directions(rig: Rig | RigStack, data, *, length_scale: float = 0.010,
         threshold_ref = rank_threshold(np.zeros(1), 1.0, STD_MULTIPLE, rtol)
     else:
         threshold_ref = rank_threshold(np.linalg.svd(R_all, compute_uv=False), 1.0, STD_MULTIPLE, rtol)
-    _, sb, Vbt = np.linalg.svd(B, full_matrices=symmetric is not None)  # full: the null space too
+    _, sb, Vbt = np.linalg.svd(B, full_matrices=True)  # full: the null space too
     reference_rank = int(np.sum(sb > threshold_ref))
-    if symmetric is not None:  # what no tracker sees (a rigid motion, a re-parameterisation) may come along for free
-        A = _without(A, A @ Vbt[reference_rank:].T)
+    A = _without(A, A @ Vbt[reference_rank:].T)  # what no tracker sees (a rigid motion, ...) may come along for free
     # z: a unit motion of the points (over every pose, in σ); C z: the data's response [σ of residual per σ of motion]
     C = A @ (Vbt[:reference_rank].T / sb[:reference_rank])
     # every direction of the reference's range, the data's exact nulls included (C may have fewer rows than columns)
@@ -493,8 +497,10 @@ def _tracker_block(trackers: list[tuple[np.ndarray, np.ndarray]], sigmas: list[f
     return R22, R, [X for _, _, X in parts]
 
 
-def _point_tracker(s: _MeasuredSet, p: int, scale: np.ndarray, length_scale: float) -> tuple[np.ndarray, np.ndarray]:
-    """What a tracker of set ``s``'s measured point would see at its poses.
+def _point_tracker(s: _MeasuredSet, p: int, scale: np.ndarray, length_scale: float, dk: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """What a tracker of set ``s``'s measured point would see at its poses, the robot's errors at ``dk`` (p,) (the
+    union's layout).
 
     Returns:
         robot: (3 n, p) the point's motion per scaled unit of each union parameter [m] (zero off the set's chain).
@@ -504,7 +510,7 @@ def _point_tracker(s: _MeasuredSet, p: int, scale: np.ndarray, length_scale: flo
     from calib.model.chain import point_velocities, rigid_motion_columns
 
     offset = reference_offset(s.observation)
-    oMl, J_joint = s.rig.model.tool_placements_and_joint_jacobian(s.data.q, np.zeros(len(s.columns)))
+    oMl, J_joint = s.rig.model.tool_placements_and_joint_jacobian(s.data.q, dk[s.columns])
     oMl = oMl[:, 0]
     pts = oMl[:, :3, :3] @ offset + oMl[:, :3, 3]
     J_point = point_velocities(pts[:, None], J_joint)[:, 0]  # (n, 3, p_set)

@@ -335,6 +335,45 @@ def refuse_unseen(rig: Rig | RigStack, data, problem=None) -> tuple[UnseenDirect
              "(parameters.estimate without these parameters).")
 
 
+def refuse_moved_unseen(stack: RigStack, data: SetsData, candidates: Problem, calibration: "Calibration") -> None:
+    """Raise :class:`IdentifiabilityError` when the data see fewer directions at the fitted robot than at the nominal.
+
+    :func:`refuse_unseen` linearises at the nominal robot. Where every robot along some direction fits the data
+    equally well, and the kind declares no such invariance (the Z1's five lengths on one known table: the arm scaled
+    about the table's point on the first joint's axis, joint 2's height taking the base's shift and the point's
+    offset the last links'), the nominal robot's misfit makes the direction look seen there. At the fit that misfit
+    is gone, and with it the sight: the same rule, at the fitted ``[dk; nuisance]`` (the candidates' layout, the
+    base set's dependents and the gauge at zero) and the same σ, finds more unseen directions than the blind ones
+    before. The fit then moved along them on the start's misfit and the prior alone, and the calibrated URDF can be
+    wrong away from the data however well it fits them.
+    """
+    names = stack.parameters.names
+    index = {name: i for i, name in enumerate(names)}
+    x = candidates.x0.copy()
+    for name, value in zip(calibration.rig.parameters.names, calibration.result.dk):
+        x[index[name]] = value
+    nuisance = candidates.nuisance.names
+    fitted = dict(zip(calibration.result.nuisance.names, calibration.result.nuisance_estimate))
+    x[len(names):] = [fitted.get(name, x[len(names) + i]) for i, name in enumerate(nuisance)]
+    at_fit = unseen_directions(stack, data, problem=candidates, at=x)
+    if len(at_fit) <= len(calibration.blind):
+        return
+    several, _ = _wording(stack)
+    who = f"the measurement sets ({', '.join(stack.names)}) together" if several else "the data"
+    n = len(at_fit) - len(calibration.blind)
+    shown = "; ".join(f"{d.describe()} ({_seen_how(d)})" for d in at_fit[:4]) + (
+        f"; and {len(at_fit) - 4} more" if len(at_fit) > 4 else "")
+    raise IdentifiabilityError(
+        f"at the fitted robot {who} see {n} direction{'s' if n > 1 else ''} of the {len(stack.parameters)} selected "
+        f"parameters fewer than at the nominal one, where the nominal robot's misfit made "
+        f"{'them' if n > 1 else 'it'} look seen (scaled units 10 mm, 1 deg): {shown}. The fit moved along "
+        f"{'them' if n > 1 else 'it'} with nothing but the prior to hold {'them' if n > 1 else 'it'}: the "
+        "calibrated URDF may be wrong away from the data however well it fits them, so nothing is written.",
+        unidentifiable=tuple(d.terms[0][0] for d in at_fit), path=stack.setup.path, key="measurement",
+        hint=f"Add measurements that see it ({'; '.join(_unseen_fixes(stack))}), or estimate a smaller selection "
+             "(parameters.estimate without these parameters).")
+
+
 def _seen_how(d: UnseenDirection) -> str:
     """How weakly the data see a refused direction, in a few words."""
     if d.symmetry:
@@ -511,7 +550,9 @@ def fit_stack(stack: RigStack, data: SetsData, options: KindRunOptions = KindRun
     dof = observation.n_data - selection.rank - len(observation.nuisance)
     if (len(names) == 1 and prior is not None and not online and options.loss == "linear"
             and options.method == "lm" and (evidence or not fixed) and (dof > 0 or fixed)):
-        return _fit_within_one_run(stack, data, selection, base, observation, prior, options, evidence, blind)
+        calibration = _fit_within_one_run(stack, data, selection, base, observation, prior, options, evidence, blind)
+        refuse_moved_unseen(stack, data, candidates, calibration)
+        return calibration
 
     # the start: the fit at λ = 1, the setup's σ (times one common factor from the data with the linear lm)
     iterations = 1
@@ -569,7 +610,9 @@ def fit_stack(stack: RigStack, data: SetsData, options: KindRunOptions = KindRun
                                float(setup[n]), iterations + fits, int(round(terms.redundancy[n]))) for n in names}
     prior_scale = PriorScale() if prior is None else PriorScale(
         scale, "evidence" if evidence else "setup", terms.gamma, fits, sum(terms.redundancy.values()))
-    return Calibration(selection, result, base, sigmas, observation, prior_scale, blind)
+    calibration = Calibration(selection, result, base, sigmas, observation, prior_scale, blind)
+    refuse_moved_unseen(stack, data, candidates, calibration)
+    return calibration
 
 
 def _fit_within_one_run(stack: RigStack, data: SetsData, selection: GaugeSelection, base: RigStack,
@@ -621,4 +664,5 @@ def fit(rig: Rig, data, options: KindRunOptions = KindRunOptions()) -> SetFit:
 
 
 __all__ = ["KindRunOptions", "SigmaEstimate", "SIGMA_FLOOR", "SIGMA_RTOL", "Calibration", "SetFit", "Shares",
-           "default_selection", "fit", "fit_stack", "refuse_undetermined", "refuse_unseen", "shares"]
+           "default_selection", "fit", "fit_stack", "refuse_moved_unseen", "refuse_undetermined", "refuse_unseen",
+           "shares"]
