@@ -30,28 +30,35 @@ ROOT = Path(__file__).parent
 UR10 = example_robot_data_dir() / "ur_description/urdf/ur10_robot.urdf"
 Z1 = example_robot_data_dir() / "z1_description/urdf/z1.urdf"
 PANDA = mukca_panda_dir() / "mukca_panda.urdf"
-FLUSH_SETUP = """# A UR10 pressing a flat face 5 cm beyond tool0 flush on the default planes.
+FLUSH_SETUP = """# A UR10 pressing a flat face 5 cm beyond tool0 flush on a table and a wall, both known; its joint offsets, the
+# two long links' lengths and the shoulder's side offset estimated. Flush contacts on planes of unknown distance, or
+# on one known table, never see the arm's scale (tests/test_plane_rank.py), and with the base kept at nominal every
+# candidate still leaves one direction that moves the face which these contacts do not see.
 [measurement]
 kind = "flush"
 contact_link = "tool0"
 offset = [0.0, 0.0, 0.05]
 sigma = 0.0001
 sigma_angle = 0.0005
+planes = { table = { normal = [0, 0, 1], d = 0.2 }, wall = { normal = [1, 0, 0], d = 0.6 } }
 
 [parameters]
-preset = "full"
+preset = "custom"
+estimate = ["shoulder_pan_joint.theta", "shoulder_lift_joint.theta", "elbow_joint.theta", "wrist_1_joint.theta",
+            "wrist_2_joint.theta", "elbow_joint.z", "wrist_1_joint.z", "shoulder_lift_joint.y"]
 
 [sampling]
 ranges = { shoulder_pan_joint = [-3.1, 3.1], shoulder_lift_joint = [-3.1, 3.1], wrist_1_joint = [-3.1, 3.1], wrist_2_joint = [-3.1, 3.1], wrist_3_joint = [-3.1, 3.1] }
 """
-PLANE_SETUP = """# A Z1 touching a table of known height with a point 5 cm along its gripper; its link lengths and joint
-# offsets estimated (touches on planes alone never see the arm's scale when the base may move: tests/test_plane_rank.py).
+PLANE_SETUP = """# A Z1 touching a table and a wall, both known, with a point 5 cm along its gripper; its link lengths and
+# joint offsets estimated (touches on planes alone never see the arm's scale when the base may move, nor on one known
+# table, about whose point on joint 1's axis the arm may grow: tests/test_plane_rank.py).
 [measurement]
 kind = "plane"
 point_link = "gripperStator"
 offset = [0.05, 0.0, 0.0]
 sigma = 0.0001
-planes = { table = { normal = [0, 0, 1], d = 0.030 } }
+planes = { table = { normal = [0, 0, 1], d = 0.030 }, wall = { normal = [1, 0, 0], d = 0.30 } }
 
 [parameters]
 preset = "custom"
@@ -161,13 +168,12 @@ def _similarity(a: np.ndarray, b: np.ndarray) -> tuple[float, np.ndarray, np.nda
     return s, R, cb - s * R @ ca
 
 
-@pytest.mark.parametrize("kind", ["points", "poses", "sockets"])
+@pytest.mark.parametrize("kind", ["points", "poses", "sockets", "plane", "flush"])
 def test_run_recovers_the_true_urdf(kind, round_trips):
     """The calibrated URDF's measured point is the true URDF's at 30 other poses, after a rigid fit, to 1e-8 m.
 
-    Not for planes: touches on planes never see the arm's scale while the base may move (refused,
-    tests/test_plane_rank.py), and the Z1's seven lengths on one known table fit the touches exactly at other
-    lengths too (docs/real-data.md, "Planes and the arm's scale")."""
+    For planes and flush contacts, with selections the rank rule accepts: touches on planes never see the arm's
+    scale while the base may move, nor on one known table (refused, tests/test_plane_rank.py)."""
     folder, setup = round_trips[kind]
     urdf, _, _, frame, (link, offset) = CASES[kind]
     rig = load_rig(urdf, setup)

@@ -261,3 +261,76 @@ def test_the_refusal_hint_fits_a_known_plane(tmp_path):
     assert "measurement.planes = {" not in hint
     unknown, _ = _z1_rig(tmp_path, "", "z1_unknown.toml")
     assert "measurement.planes = { table = { normal = [0, 0, 1], d = 0.030 } }" in " ".join(_unseen_fixes(unknown))
+
+
+def _z1_lengths_paper_errors(tmp_path, seed: int = 1):
+    """The Z1's seven lengths and offsets on the known table z = 30 mm, errors up to 10 mm / 1 deg on each, 60
+    noise-free touches (the point 5 cm along the gripper)."""
+    rig, _ = _z1_rig(tmp_path, KNOWN_TABLE + LENGTHS, "z1_paper.toml")
+    rng = np.random.default_rng(seed)
+    dk = rng.uniform(-1, 1, len(rig.parameters)) * rig.parameters.scale(0.010, np.deg2rad(1.0))
+    lo, hi = rig.sampling_ranges.T
+    data = plane.simulate(rig, rng.uniform(lo, hi, (300, len(lo))), dk, np.array([0.05, 0.0, 0.0]),
+                          {"table": (np.array([0.0, 0.0, 1.0]), 0.030)}, np.array(["table"] * 300), rng, 0.0)
+    inside = np.flatnonzero(np.all((data.q >= lo) & (data.q <= hi), axis=1))
+    return rig, dk, data.subset(inside[:60])
+
+
+def test_the_seven_lengths_on_one_known_table_are_refused(tmp_path):
+    """Every robot scaled about the table's point on joint 1's axis fits the touches: joint 2's height takes the
+    base's shift along that axis, the point's offset the last links' translations along joint 6's axis. The
+    calibrated robot fits 60 noise-free touches to 1e-12 with lengths up to 8 mm off (the prior picks one robot of
+    the family) and its point is 10 mm off elsewhere: the rank rule before the fit refuses the selection, naming
+    the lengths."""
+    rig, dk, data = _z1_lengths_paper_errors(tmp_path)
+    from calib.estimators.problem import Problem
+
+    problem = Problem(rig, data)
+    e, J = problem.evaluate(np.concatenate([dk, [0.05, 0.0, 0.0]]))  # the truth fits, with a null direction
+    s = np.linalg.svd(J, compute_uv=False)
+    assert np.abs(e).max() < 1e-12 and s[-1] < 1e-12 * s[0]
+    unseen = unseen_directions(rig, data)
+    assert len(unseen) == 1 and not unseen[0].symmetry and unseen[0].std > 1.0
+    assert {name for name, _ in unseen[0].terms} >= {"joint3.x", "joint4.x"}
+    with pytest.raises(IdentifiabilityError, match="cannot see 1 direction"):
+        refuse_unseen(rig, data)
+
+
+def test_a_fit_that_moved_along_an_invariance_is_refused_after_it(tmp_path, monkeypatch):
+    """The safety net behind the rank rule: a kind that does not declare its invariance (the plane kind with its
+    ``symmetries`` hook removed) on the UR10's table, wall and slope, every distance estimated. At the nominal robot
+    the misfit makes the arm's scale look seen, and the fit moves along it; at the fitted robot the same rule sees
+    one direction fewer, and the run refuses (IdentifiabilityError, nothing returned)."""
+    from calib.measurements.stack import RigStack, SetsData
+    from calib.runs.fit import fit_stack, refuse_moved_unseen
+    from calib.runs.run import calibrate
+
+    monkeypatch.delattr(plane, "symmetries")
+    rig, data = _ur10_three_planes()
+    assert not unseen_directions(rig, data)  # before the fit: nothing looks unseen
+    stack = RigStack.of(rig)
+    sets = SetsData({stack.names[0]: data})
+    cal = fit_stack(stack, sets)
+    with pytest.raises(IdentifiabilityError, match="at the fitted robot the data see 1 direction"):
+        refuse_moved_unseen(stack, sets, cal)
+    with pytest.raises(IdentifiabilityError, match="at the fitted robot"):
+        calibrate(stack, sets)
+
+
+def test_a_fit_the_data_determine_passes_the_check_after_it():
+    """MUKCa's real Panda sockets (five placements, every candidate, the default base set): the check after the
+    fit finds nothing new."""
+    import logging
+
+    from calib.measurements.mukca import read_mukca
+    from calib.measurements.stack import RigStack, SetsData
+    from calib.model.bundled import mukca_panda_dir
+    from calib.runs.fit import fit_stack, refuse_moved_unseen
+
+    logging.getLogger("calib").setLevel(logging.ERROR)  # the shipped URDF names meshes that are not shipped
+    folder = mukca_panda_dir()
+    rig = load_rig(folder / "mukca_panda.urdf", folder / "mukca_panda.toml")
+    data = read_mukca(folder / "panda_3")
+    stack = RigStack.of(rig)
+    sets = SetsData({stack.names[0]: data.of_placements(data.placements[1:])})
+    refuse_moved_unseen(stack, sets, fit_stack(stack, sets))

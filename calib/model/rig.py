@@ -149,9 +149,11 @@ class Rig:
 
     def parameter_set(self, preset: str, names: tuple[str, ...] = (), error_model: str | None = None) -> ParameterSet:
         """A selection on this chain: ``"paper"``, ``"full"`` (also what ``"auto"`` starts from) or
-        ``"custom"`` with ``names``; ``error_model`` None = the preset's default (:func:`error_model_of`)."""
+        ``"custom"`` with ``names``; ``error_model`` None = the preset's default (:func:`error_model_of`). The
+        presets leave out the setup's ``[parameters] keep_nominal``."""
         return _preset(preset, names, self.origins, self._labels, self.setup.path,
-                       error_model_of(preset, error_model, self.setup.path))
+                       error_model_of(preset, error_model, self.setup.path),
+                       self.setup.keep_nominal if preset != "custom" else ())
 
     # ------------------------------------------------------------ numerics
     def as_dk(self, dk: np.ndarray | None) -> np.ndarray:
@@ -277,7 +279,7 @@ def build_rig(robot: Robot, setup: Setup) -> Rig:
     labels = _labels(origins, joints)
     preset = default_preset(robot, setup)
     parameters = _preset(preset if preset != "auto" else "full", setup.estimate, origins, labels, setup.path,
-                         error_model_of(preset, setup.error_model, setup.path))
+                         error_model_of(preset, setup.error_model, setup.path), setup.keep_nominal)
     rig = Rig(robot, setup, chain, origins, lasers, parameters, joints, labels, preset)
     rig.sampling_ranges  # noqa: B018 - checked now: the laser spots sample poses to reach the screen
     return rig
@@ -324,7 +326,7 @@ def _build_tool_rig(robot: Robot, setup: Setup) -> Rig:
     labels = _labels(origins, joints)
     preset = default_preset(robot, setup)
     parameters = _preset(preset if preset != "auto" else "full", setup.estimate, origins, labels, setup.path,
-                         error_model_of(preset, setup.error_model, setup.path))
+                         error_model_of(preset, setup.error_model, setup.path), setup.keep_nominal)
     return Rig(robot, setup, chain, origins, ((spec.link, np.eye(4)),), parameters, joints, labels, preset)
 
 
@@ -385,7 +387,39 @@ def error_model_of(preset: str, error_model: str | None, path: Path | None = Non
 
 
 def _preset(preset: str, names: tuple[str, ...], origins: tuple[Origin, ...], labels: tuple[str, ...],
-            path: Path | None, error_model: str = "euler") -> ParameterSet:
+            path: Path | None, error_model: str = "euler", keep_nominal: tuple[str, ...] = ()) -> ParameterSet:
+    """The preset's selection on the chain, less the candidates ``keep_nominal`` names (:func:`_kept`)."""
+    chosen = _preset_selection(preset, names, origins, labels, path, error_model)
+    if not keep_nominal:
+        return chosen
+    kept = _kept(keep_nominal, [o.joint for o in origins], path)
+    return ParameterSet(tuple(p for p in chosen if p.name not in kept), chosen.n_origins, chosen.error_model)
+
+
+def _kept(names: tuple[str, ...], joints: list[str], path: Path | None) -> set[str]:
+    """The parameter names of ``[parameters] keep_nominal`` (``<joint>.xyz``: the three translations).
+
+    Raises:
+        SetupError: a name that is no candidate of the chain (with the closest ones).
+    """
+    known = [f"{j}.{k}" for j in joints for k in ORIGIN_KINDS]
+    out = set()
+    for name in names:
+        joint, _, kind = name.rpartition(".")
+        expanded = [f"{joint}.{axis}" for axis in "xyz"] if kind == "xyz" else [name]
+        for each in expanded:
+            if each not in known:
+                raise SetupError(f"'{name}' in parameters.keep_nominal is not a parameter of this chain."
+                                 f"{suggest(name, known + [f'{j}.xyz' for j in joints])}", path=path,
+                                 key="parameters.keep_nominal",
+                                 hint=f"Names are <joint>.<kind> with kind x, y, z, alpha, beta or theta, or "
+                                      f"<joint>.xyz; joints on the chain: {', '.join(joints)}.")
+            out.add(each)
+    return out
+
+
+def _preset_selection(preset: str, names: tuple[str, ...], origins: tuple[Origin, ...], labels: tuple[str, ...],
+                      path: Path | None, error_model: str) -> ParameterSet:
     joints = [o.joint for o in origins]
     if preset == "custom":
         try:

@@ -167,6 +167,8 @@ class Setup:
             spots default to ``"full"``, of which their run keeps a base set).
         error_model: ``"euler"`` or ``"local"``; None = the preset's default.
         estimate: Parameter names for the ``custom`` preset, in ``dk`` order.
+        keep_nominal: Candidates of the ``full``, ``auto`` or ``paper`` preset kept at the URDF's values (not
+            estimated): ``<joint>.<kind>`` names, or ``<joint>.xyz`` for the origin's three translations.
         ranges: ``{joint: (lower, upper)}`` sampling ranges [rad or m]; joints
             not listed use their URDF limits.
         min_limit_margin: Sampled poses keep this distance from the ranges' ends [rad or m].
@@ -186,6 +188,7 @@ class Setup:
     screen: ScreenSpec | None
     preset: str | None = None
     estimate: tuple[str, ...] = ()
+    keep_nominal: tuple[str, ...] = ()
     error_model: str | None = None
     ranges: dict[str, tuple[float, float]] = field(default_factory=dict)
     min_limit_margin: float = 0.0
@@ -339,7 +342,7 @@ def parse_setup(data: dict, path: Path | None = None) -> Setup:
         kwargs["preset"], kwargs["error_model"] = "full", "euler"
     if "parameters" in data:
         parameters = _parameters(_Reader(top.get("parameters", top.table_of), "parameters", path,
-                                         ("preset", "estimate", "error_model", "elasticity")))
+                                         ("preset", "estimate", "keep_nominal", "error_model", "elasticity")))
         kwargs.update({key: value for key, value in parameters.items() if value is not None})  # None: the default
         if len(sets) > 1:
             _check_several_sets(top, parameters)
@@ -507,11 +510,15 @@ def _parameters(r: _Reader) -> dict:
         r.fail("estimate", "'parameters.estimate' must list the parameters when preset = \"custom\".")
     if preset != "custom" and estimate:
         r.fail("estimate", "'parameters.estimate' only goes with preset = \"custom\".")
+    keep = r.get("keep_nominal", r.strings, ())
+    if preset == "custom" and keep:
+        r.fail("keep_nominal", "'parameters.keep_nominal' goes with the presets full, auto and paper; with preset = "
+                               "\"custom\", leave those parameters out of parameters.estimate.")
     error_model = r.get("error_model", r.string, None)
     if error_model is not None and error_model not in ERROR_MODELS:
         r.fail("error_model", f"'parameters.error_model' must be euler or local, not '{error_model}'."
                f"{suggest(error_model, ERROR_MODELS)}")
-    return {"preset": preset, "estimate": estimate, "error_model": error_model,
+    return {"preset": preset, "estimate": estimate, "keep_nominal": keep or None, "error_model": error_model,
             "elasticity": r.get("elasticity", r.strings, None)}
 
 

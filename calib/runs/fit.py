@@ -335,7 +335,7 @@ def refuse_unseen(rig: Rig | RigStack, data, problem=None) -> tuple[UnseenDirect
              "(parameters.estimate without these parameters).")
 
 
-def refuse_moved_unseen(stack: RigStack, data: SetsData, candidates: Problem, calibration: "Calibration") -> None:
+def refuse_moved_unseen(stack: RigStack, data: SetsData, calibration: "Calibration") -> None:
     """Raise :class:`IdentifiabilityError` when the data see fewer directions at the fitted robot than at the nominal.
 
     :func:`refuse_unseen` linearises at the nominal robot. Where every robot along some direction fits the data
@@ -345,8 +345,11 @@ def refuse_moved_unseen(stack: RigStack, data: SetsData, candidates: Problem, ca
     is gone, and with it the sight: the same rule, at the fitted ``[dk; nuisance]`` (the candidates' layout, the
     base set's dependents and the gauge at zero) and the same σ, finds more unseen directions than the blind ones
     before. The fit then moved along them on the start's misfit and the prior alone, and the calibrated URDF can be
-    wrong away from the data however well it fits them.
+    wrong away from the data however well it fits them. A check of the run (:func:`calib.runs.run.calibrate`), after
+    :func:`fit_stack`, which it would slow by a third on MUKCa's sockets (docs/performance.md).
     """
+    start = stack.observe(data)
+    candidates = Problem(stack, data, observation=start.with_sigmas(start.sigmas, start.sigmas[stack.names[0]]))
     names = stack.parameters.names
     index = {name: i for i, name in enumerate(names)}
     x = candidates.x0.copy()
@@ -550,9 +553,7 @@ def fit_stack(stack: RigStack, data: SetsData, options: KindRunOptions = KindRun
     dof = observation.n_data - selection.rank - len(observation.nuisance)
     if (len(names) == 1 and prior is not None and not online and options.loss == "linear"
             and options.method == "lm" and (evidence or not fixed) and (dof > 0 or fixed)):
-        calibration = _fit_within_one_run(stack, data, selection, base, observation, prior, options, evidence, blind)
-        refuse_moved_unseen(stack, data, candidates, calibration)
-        return calibration
+        return _fit_within_one_run(stack, data, selection, base, observation, prior, options, evidence, blind)
 
     # the start: the fit at λ = 1, the setup's σ (times one common factor from the data with the linear lm)
     iterations = 1
@@ -610,9 +611,7 @@ def fit_stack(stack: RigStack, data: SetsData, options: KindRunOptions = KindRun
                                float(setup[n]), iterations + fits, int(round(terms.redundancy[n]))) for n in names}
     prior_scale = PriorScale() if prior is None else PriorScale(
         scale, "evidence" if evidence else "setup", terms.gamma, fits, sum(terms.redundancy.values()))
-    calibration = Calibration(selection, result, base, sigmas, observation, prior_scale, blind)
-    refuse_moved_unseen(stack, data, candidates, calibration)
-    return calibration
+    return Calibration(selection, result, base, sigmas, observation, prior_scale, blind)
 
 
 def _fit_within_one_run(stack: RigStack, data: SetsData, selection: GaugeSelection, base: RigStack,

@@ -42,7 +42,7 @@ from calib.measurements.kinds.base import gauss_newton_nuisance
 from calib.measurements.kinds.instrument import planes as setup_or_default_planes
 # the plane kind's gauge rule and rank-rule hint are the flush kind's too (module attributes: gauge, unseen_fix)
 from calib.measurements.kinds.plane import (KnownPlane, Planes, PlaneSet, gauge, known_planes, plane_basis,
-                                            read_plane_poses, setup_offset, unseen_fix)
+                                            read_plane_poses, scale_symmetry, setup_offset, unseen_fix)
 from calib.model.chain import point_velocities, skew
 from calib.model.rig import Rig
 from calib.model.transforms import rot
@@ -338,6 +338,21 @@ def link_M_contact(offset: np.ndarray, tilts: np.ndarray) -> np.ndarray:
     M = np.eye(4)
     M[:3, :3], M[:3, 3] = rot("x", tilts[0]) @ rot("y", tilts[1]), offset
     return M
+
+
+def symmetries(rig: Rig, observation: FlushObservation) -> np.ndarray:
+    """(k, p + nuisance) motions of ``[dk; nuisance]`` that multiply every height by one factor and keep every
+    tilt (k = 0 or 1): the arm's scale, as for the plane kind (:func:`calib.measurements.kinds.plane.scale_symmetry`).
+
+    The fixed offset does not grow with the arm, but at a flush contact its part along the plane's normal is the
+    same at every pose, ``(Rx(cx) Ry(cy) e_z) · offset``, and the planes take it; the angles do not change. So flush
+    contacts on planes of unknown distance do not see the arm's size either, nor those on one known table about
+    whose point on the first joint's axis the arm can grow (tests/test_plane_rank.py).
+    """
+    inner = getattr(observation, "inner", observation)  # an elastic observation's kind's own
+    tilts = inner.nuisance.initial[:2]
+    normal = rot("x", tilts[0]) @ rot("y", tilts[1]) @ np.array([0.0, 0.0, 1.0])
+    return scale_symmetry(rig, observation, float(normal @ inner.options.offset))
 
 
 def observe(rig: Rig, data: FlushSet) -> FlushObservation:

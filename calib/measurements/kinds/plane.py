@@ -66,10 +66,18 @@ def gauge(rig: Rig) -> str | None:
     return None if known_planes(rig) else GAUGE
 
 
-SCALE_FIX = ("for the overall scale: a plane's distance known from the base{planes}, with the base's placement "
-             "kept at nominal (parameters.estimate without the first origins' x, y, z), or a kind that measures a "
-             "length (points, sockets with a known distance, laser spots)")
+SCALE_FIX = ("for the overall scale: the distances of two planes at different tilts known from the base{planes}, "
+             "with the base's placement kept at nominal ([parameters] keep_nominal = [{keep}]; about one known "
+             "plane's point on the first joint's axis the arm can still grow), or a kind that measures a length "
+             "(points, sockets with a known distance, laser spots)")
 """How a plane set sees the arm's size (:func:`symmetries`): touches alone never do while the base may move."""
+
+
+def _base_translations(rig: Rig) -> str:
+    """``"j0.xyz", "j1.xyz"``: the translations of the origins up to the first movable joint's, as the setup writes
+    them (``[parameters] keep_nominal``)."""
+    f = next((i for i, o in enumerate(rig.origins) if o.motion != "fixed"), 0)
+    return ", ".join(f'"{o.joint}.xyz"' for o in rig.origins[: f + 1])
 
 
 def unseen_fix(rig: Rig) -> str:
@@ -78,11 +86,11 @@ def unseen_fix(rig: Rig) -> str:
     if known:
         return (f"touches on a second plane at another tilt ({'the known planes are ' if len(known) > 1 else 'the '}"
                 f"{'known plane is ' if len(known) == 1 else ''}{', '.join(known)}; a plane of another height alone "
-                f"does not see a horizontal offset); {SCALE_FIX.format(planes='')}")
+                f"does not see a horizontal offset); {SCALE_FIX.format(planes='', keep=_base_translations(rig))}")
     planes = (", measurement.planes = { table = { normal = [0, 0, 1], d = 0.030 } } (fixed, or with sigma_d [m] / "
               "sigma_normal [rad] as a prior)")
     return ("a second plane at another tilt (another height alone does not see a horizontal offset); "
-            f"{SCALE_FIX.format(planes=planes)}")
+            f"{SCALE_FIX.format(planes=planes, keep=_base_translations(rig))}")
 
 
 def symmetries(rig: Rig, observation: "PlaneObservation") -> np.ndarray:
@@ -96,11 +104,29 @@ def symmetries(rig: Rig, observation: "PlaneObservation") -> np.ndarray:
     miss the pivot, a prismatic joint) or more than three known planes have no common point. The rank rule
     (:func:`calib.analysis.gauge.unseen_directions`) takes it as seen by no row of this set.
     """
+    xi = scale_symmetry(rig, observation, 0.0)
+    if len(xi):  # the point's offset grows with the arm
+        xi[0, len(rig.parameters): len(rig.parameters) + 3] = getattr(observation, "inner", observation).nuisance.initial[:3]
+    return xi
+
+
+def scale_symmetry(rig: Rig, observation, shift: float) -> np.ndarray:
+    """(k, p + nuisance) the arm's scale as a motion of ``[dk; nuisance]`` (k = 0 or 1), every plane kind's rule.
+
+    The robot scaled about ``c0`` (:func:`calib.model.similarity.scale_direction`) moves a point ``p`` of the chain
+    to ``c0 + s (p - c0)``; each unknown plane moves to ``s d + (1 - s) (n·c0 + shift)``, and ``c0`` is chosen with
+    ``n·c0 = d - shift`` on every known plane. ``shift`` [m] is the part of the measured point's height that does
+    not grow with the arm (the flush kind's fixed offset along the face's normal; 0 when the offset is nuisance and
+    grows too, which the caller writes). The nuisance's other entries are left at zero, the compliances of an
+    elastic observation (:class:`calib.measurements.kinds.elastic.ElasticObservation`, whose kind's observation is
+    ``inner``) among them: at zero compliance the scale moves no deflection to first order.
+    """
     from calib.model.similarity import scale_direction, scale_pivot
 
-    nu = observation.nuisance.initial
     p = len(rig.parameters)
-    none = np.zeros((0, p + len(nu)))
+    none = np.zeros((0, p + len(observation.nuisance.initial)))
+    observation = getattr(observation, "inner", observation)
+    nu = observation.nuisance.initial
     c = scale_pivot(rig)
     if c is None:
         return none
@@ -108,19 +134,19 @@ def symmetries(rig: Rig, observation: "PlaneObservation") -> np.ndarray:
     known = [k for k, plane in enumerate(observation.planes.known) if plane is not None]
     centre = c
     if known:
-        N, dk = normals[known], d[known]
+        N, dk = normals[known], d[known] - shift
         centre = c + np.linalg.pinv(N) @ (dk - N @ c)
         if np.abs(N @ centre - dk).max() > 1e-9:
             return none
     v = scale_direction(rig, centre)
     if v is None:
         return none
-    xi = np.zeros(p + len(nu))
-    xi[:p], xi[p: p + 3] = v, nu[:3]
+    xi = np.zeros_like(none[:1])
+    xi[0, :p] = v
     for k, col in enumerate(observation.planes.cols):
         if col >= 0:
-            xi[p + col + 2] = d[k] - normals[k] @ centre
-    return xi[None]
+            xi[0, p + col + 2] = d[k] - normals[k] @ centre - shift
+    return xi
 
 
 @dataclass(frozen=True)
