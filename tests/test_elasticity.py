@@ -139,15 +139,16 @@ def test_unknown_elastic_joint_is_named():
 
 
 def test_rank_rule_sees_talos_directions_with_and_without_compliances():
-    """One cross-validation fold of TALOS's table contacts (16 postures, 48 rows): without elasticity two weakly
-    seen directions are refused; with 15 compliances the nuisance leaves the data a rank of 28 below the contact
-    tracker's 39, and the 11 directions not seen at all are returned (infinite std) instead of being dropped by a
-    reduced SVD, as they were when this fold passed the rule silently."""
+    """One cross-validation fold of TALOS's table contacts (16 postures, 48 rows). Of the 39 directions a tracker of
+    the contact would see, the data see 24 whatever the 114 parameters do besides (what no tracker sees, such as the
+    last links' angles that the tilts see, may come along for free); the 15 others are not seen at all (infinite
+    std: the prior keeps them at nominal), so the fold is accepted with a warning and nothing is refused. The 15
+    compliances, nuisance beside the table and the tilts, take 15 more of the data's rank: 9 left, 30 not seen,
+    returned (not dropped by a reduced SVD)."""
     import tempfile
     from dataclasses import replace
 
     from calib.analysis.gauge import unseen_directions
-    from calib.errors import IdentifiabilityError
     from calib.measurements.figaroh import read_figaroh
     from calib.measurements.kinds import read_data
     from calib.runs.kinds import refuse_unseen
@@ -161,9 +162,9 @@ def test_rank_rule_sees_talos_directions_with_and_without_compliances():
     held = np.sort(np.random.default_rng(0).permutation(len(data))[0::5])
     fold = data.subset(np.setdiff1d(np.arange(len(data)), held))
     plain = unseen_directions(rig, fold)
-    assert len(plain) == 2 and all(np.isfinite(d.std) for d in plain) and plain[0].reference_rank == 39
-    with pytest.raises(IdentifiabilityError):
-        refuse_unseen(rig, fold)
+    assert len(plain) == 15 and all(np.isinf(d.std) for d in plain)
+    assert plain[0].reference_rank == 39 and plain[0].rank == 24
+    assert refuse_unseen(rig, fold) == plain  # returned for the report, not refused
     elastic = replace(rig, setup=replace(rig.setup, elasticity=rig.joint_names))
     blind = unseen_directions(elastic, fold)
-    assert len(blind) == 11 and all(np.isinf(d.std) for d in blind) and blind[0].rank == 28
+    assert len(blind) == 30 and all(np.isinf(d.std) for d in blind) and blind[0].rank == 9

@@ -1,5 +1,5 @@
 """The prior's scale from the data (calib.estimators.evidence): the fixed point is the evidence's stationary point,
-it follows the size of the true errors, keeps noise-free fits exact, and tames one weakly seen table."""
+it follows the size of the true errors and keeps noise-free fits exact."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import pytest
 from calib.errors import InputError, SetupError
 from calib.estimators.evidence import evidence_terms
 from calib.estimators.problem import Problem
-from calib.measurements.kinds import plane, points
+from calib.measurements.kinds import points
 from calib.model.bundled import example_robot_data_dir, robots_dir
 from calib.model.prior import Prior
 from calib.model.rig import load_rig
@@ -21,7 +21,6 @@ from calib.model.transforms import xyz_rpy_matrix
 from calib.report.results_json import calibration_results
 from calib.runs.kinds import SIGMA_FLOOR, KindRunOptions, fit
 from calib.runs.run import calibrate_kind
-from plane_helpers import z1_table_touches
 
 TRACKER = xyz_rpy_matrix([2.0, 0.5, -0.3], [0.3, -0.2, 2.0])
 OFFSET = np.array([[0.03, -0.02, 0.08]])
@@ -82,35 +81,6 @@ def test_noise_free_data_stay_exact(ur10):
     assert 0.1 < run.calibration.prior_scale.value < 10
     held = next(f.figures for f in run.figures if f.set == "testing" and f.model == "calibrated")
     assert held["max_mm"] < 1e-6
-
-
-Z1_SETUP = ('[measurement]\nkind = "plane"\npoint_link = "gripperStator"\noffset = [0.05, 0.0, 0.0]\nsigma = 0.0001\n'
-            'planes = { table = { normal = [0, 0, 1], d = 0.030 } }\n[parameters]\npreset = "custom"\n'
-            'estimate = ["joint2.z", "joint3.x", "joint4.x", "joint4.z", "joint5.x", "joint2.beta", "joint3.beta"]\n')
-
-
-def test_one_known_table_no_longer_drags_the_arm_to_the_prior(tmp_path):
-    """A Z1 touching a known table, 60 touches at 0.1 mm, its link lengths and joint offsets 2 mm / 0.2 deg off
-    (scripts/z1_table_study.py): with the setup's 10 mm / 1 deg the noise moves the weakly seen scale up to the
-    prior and the tool point is 12.2 mm wrong away from the table; λ from the data tightens the prior to the
-    errors' size and leaves 0.14 mm."""
-    setup = tmp_path / "z1.toml"
-    setup.write_text(Z1_SETUP)
-    rig = load_rig(example_robot_data_dir() / "z1_description/urdf/z1.urdf", setup)
-    dk, data = z1_table_touches(rig)
-    lo, hi = rig.sampling_ranges.T
-    q = np.random.default_rng(5).uniform(lo, hi, (184, len(lo)))
-
-    def error(options: KindRunOptions) -> float:  # the tool point against the truth over the workspace [m]
-        cal = fit(rig, data, options)
-        a = rig.model.tool_placements(q, cal.result.dk)[:, 0]
-        b = rig.model.tool_placements(q, dk)[:, 0]
-        pa = a[:, :3, :3] @ cal.result.nuisance_estimate[:3] + a[:, :3, 3]
-        pb = b[:, :3, :3] @ np.array([0.05, 0.0, 0.0]) + b[:, :3, 3]
-        return float(np.sqrt(np.mean(np.sum((pa - pb) ** 2, axis=1))))
-
-    assert error(KindRunOptions(prior_scale="setup")) > 5e-3
-    assert error(EVIDENCE) < 5e-4
 
 
 def test_setup_key_option_and_results(tmp_path, ur10):

@@ -20,7 +20,7 @@ from calib.measurements.kinds import plane
 from calib.model.bundled import example_robot_data_dir
 from calib.model.rig import load_rig
 from calib.runs.fit import refuse_unseen
-from plane_helpers import z1_table_touches
+from plane_helpers import KNOWN_TABLE_AND_WALL, TABLE, TABLE_AND_WALL, z1_table_touches
 
 Z1 = example_robot_data_dir() / "z1_description/urdf/z1.urdf"
 UR10 = example_robot_data_dir() / "ur_description/urdf/ur10_robot.urdf"
@@ -153,7 +153,8 @@ def test_a_known_table_does_not_make_the_scale_seen_while_the_base_may_move(tmp_
     the base's placement is estimated and the arm scaled about a point of the table (the chain moved to keep it)
     still fits every touch: the rank rule names that invariance; besides it, what a horizontal table cannot see
     at all (std inf), horizontal offsets of the joints among them. With the base kept at nominal (the seven lengths and
-    offsets) the scale is seen."""
+    offsets) the arm can still grow about the table's point on joint 1's axis: one direction, which the kind's
+    scale cannot write with these parameters (test_the_seven_lengths_on_one_known_table_are_refused)."""
     _, _, _, data = _z1_table(tmp_path)
     fixed, _ = _z1_rig(tmp_path, KNOWN_TABLE)
     with_sigma, _ = _z1_rig(tmp_path, KNOWN_TABLE.replace("d = 0.030", "d = 0.030, sigma_d = 0.0005"), "z1_s.toml")
@@ -164,7 +165,7 @@ def test_a_known_table_does_not_make_the_scale_seen_while_the_base_may_move(tmp_
         assert len(blind) == 2 and all(np.isinf(u.std) for u in blind)
         assert {name for u in blind for name, _ in u.terms} & HORIZONTAL
     lengths, _ = _z1_rig(tmp_path, KNOWN_TABLE + LENGTHS, "z1_l.toml")
-    assert not any(u.symmetry for u in unseen_directions(lengths, data.subset(np.arange(len(data)))))
+    assert len(unseen_directions(lengths, z1_table_touches(lengths)[1])) == 1  # its own errors only
     obs = plane.PlaneObservation(fixed, data)
     assert not any(n.startswith("plane.") for n in obs.nuisance.names)  # fixed: no plane unknowns
     assert obs.distances(obs.nuisance.initial)[0] == 0.030
@@ -182,22 +183,18 @@ def test_the_refusal_names_a_known_plane(tmp_path):
     assert "sigma_d" in text
 
 
-def _lengths_case(tmp_path, extra: str, noise: float):
-    """Link lengths and joint offsets of the Z1 (errors 2 mm / 0.2 deg), 60 touches of the table z = 30 mm."""
+def _lengths_case(tmp_path, extra: str, noise: float, planes: dict = TABLE):
+    """Link lengths and joint offsets of the Z1 (errors 2 mm / 0.2 deg), 60 touches of ``planes`` (the table
+    z = 30 mm by default)."""
     rig, _ = _z1_rig(tmp_path, extra + LENGTHS, "z1_lengths.toml")
-    rng = np.random.default_rng(0)
-    dk = rng.uniform(-1, 1, len(rig.parameters)) * rig.parameters.scale(0.002, np.deg2rad(0.2))
-    lo, hi = rig.sampling_ranges.T
-    data = plane.simulate(rig, rng.uniform(lo, hi, (300, len(lo))), dk, np.array([0.05, 0.0, 0.0]),
-                          {"table": (np.array([0.0, 0.0, 1.0]), 0.030)}, np.array(["table"] * 300), rng, noise)
-    inside = np.flatnonzero(np.all((data.q >= lo) & (data.q <= hi), axis=1))
-    return rig, dk, data.subset(inside[:60])
+    dk, data = z1_table_touches(rig, noise=noise, planes=planes)
+    return rig, dk, data
 
 
-def test_a_known_table_recovers_the_link_lengths(tmp_path):
+def test_a_known_table_and_wall_recover_the_link_lengths(tmp_path):
     """Without the table's distance the selection is refused (the scale, and the height of joint 2, are not
-    seen); with it, noise-free touches give the tool point within 0.2 mm of the truth over the workspace, where
-    the nominal robot is 2.8 mm off, and the table stays where the setup says."""
+    seen); with the table and a wall known, noise-free touches of both give the tool point to 1e-6 m of the truth
+    over the workspace, where the nominal robot is 2.8 mm off, and the planes stay where the setup says."""
     from calib.errors import IdentifiabilityError
     from calib.measurements.kinds.geometry import geometry
     from calib.runs.kinds import fit
@@ -208,7 +205,7 @@ def test_a_known_table_recovers_the_link_lengths(tmp_path):
         raise AssertionError("the selection without a known table was accepted")
     except IdentifiabilityError as error:
         assert "joint2.z" in str(error)
-    rig, dk, data = _lengths_case(tmp_path, KNOWN_TABLE, 0.0)
+    rig, dk, data = _lengths_case(tmp_path, KNOWN_TABLE_AND_WALL, 0.0, TABLE_AND_WALL)
     cal = fit(rig, data)
     assert cal.result.converged
     lo, hi = rig.sampling_ranges.T
@@ -222,9 +219,10 @@ def test_a_known_table_recovers_the_link_lengths(tmp_path):
     rms = lambda p: float(np.sqrt(np.mean(np.sum((p - true) ** 2, axis=1))))  # noqa: E731
     nominal = rms(points(np.zeros_like(dk), np.array([0.05, 0.0, 0.0])))
     calibrated = rms(points(cal.result.dk, cal.result.nuisance_estimate[:3]))
-    assert nominal > 2.5e-3 and calibrated < 0.2e-3, (nominal, calibrated)
-    normal, d = geometry(Problem_observation(cal, data), cal.result.nuisance_estimate).planes["table"]
-    assert d == 0.030 and np.allclose(normal, [0.0, 0.0, 1.0])
+    assert nominal > 2.5e-3 and calibrated < 1e-6, (nominal, calibrated)
+    planes = geometry(Problem_observation(cal, data), cal.result.nuisance_estimate).planes
+    assert planes["table"][1] == 0.030 and np.allclose(planes["table"][0], [0.0, 0.0, 1.0])
+    assert planes["wall"][1] == 0.30 and np.allclose(planes["wall"][0], [1.0, 0.0, 0.0])
 
 
 def Problem_observation(cal, data):
@@ -246,7 +244,8 @@ def test_a_known_table_with_every_candidate_is_refused(tmp_path):
                                       "--out", str(out)])
     text = " ".join(result.output.split())
     assert result.exit_code == 2, result.output
-    assert "the overall scale" in text and "first origins' x, y, z" in text and "Traceback" not in text
+    assert "the overall scale" in text and 'keep_nominal = ["base_static_joint.xyz", "joint1.xyz"]' in text
+    assert "Traceback" not in text
     assert not out.exists() or not any(out.iterdir())
 
 

@@ -1,6 +1,6 @@
 """The check of a calibration away from its data (calib.analysis.workspace_check): its predicted error is the
-Monte Carlo error over the joint ranges; it passes the lengths one known table sees and fails TIAGo's full model
-on its 37 real postures."""
+Monte Carlo error over the joint ranges; it passes the lengths a known table and wall see and fails TIAGo's full
+model on its 37 real postures."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ from calib.measurements.simulated import simulate_data
 from calib.model.bundled import example_robot_data_dir, robots_dir
 from calib.model.rig import load_rig
 from calib.runs.kinds import KindRunOptions, fit
-from plane_helpers import z1_table_touches
+from plane_helpers import KNOWN_TABLE_AND_WALL, TABLE_AND_WALL, z1_table_touches
 
 Z1 = example_robot_data_dir() / "z1_description/urdf/z1.urdf"
 Z1_TABLE = ('[measurement]\nkind = "plane"\npoint_link = "gripperStator"\noffset = [0.05, 0.0, 0.0]\nsigma = 0.0001\n'
@@ -60,16 +60,17 @@ def test_predicted_error_is_the_monte_carlo_error(tmp_path):
     assert 0.8 < ratio < 1.25, ratio
 
 
-def test_one_table_lengths_are_determined(tmp_path):
-    """The Z1 on one known table, 60 touches at 0.1 mm, its seven lengths and offsets 2 mm / 0.2 deg off
-    (scripts/z1_table_study.py, seed 0): the calibrated tool point is 0.14 mm from the truth where the nominal one
-    is 2.7 mm, and the check passes (1.28 mm predicted for a 2.63 mm correction)."""
+def test_table_and_wall_lengths_are_determined(tmp_path):
+    """The Z1 on a known table and wall, 60 touches at 0.1 mm, its seven lengths and offsets 2 mm / 0.2 deg off
+    (scripts/z1_table_study.py, seed 0): the calibrated tool point is 0.09 mm from the truth where the nominal one
+    is 2.8 mm, and the check passes (0.09 mm predicted for a 2.58 mm correction)."""
     logging.disable(logging.WARNING)
     try:
         setup = tmp_path / "z1.toml"
-        setup.write_text(Z1_TABLE + LENGTHS)
+        setup.write_text(Z1_TABLE.replace("planes = { table = { normal = [0, 0, 1], d = 0.030 } }\n",
+                                          KNOWN_TABLE_AND_WALL) + LENGTHS)
         rig = load_rig(Z1, setup)
-        _, data = z1_table_touches(rig)
+        _, data = z1_table_touches(rig, planes=TABLE_AND_WALL)
         cal = fit(rig, data)
     finally:
         logging.disable(logging.NOTSET)

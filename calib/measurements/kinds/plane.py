@@ -141,7 +141,7 @@ def scale_symmetry(rig: Rig, observation, shift: float) -> np.ndarray:
     v = scale_direction(rig, centre)
     if v is None:
         return none
-    xi = np.zeros_like(none[:1])
+    xi = np.zeros((1, none.shape[1]))
     xi[0, :p] = v
     for k, col in enumerate(observation.planes.cols):
         if col >= 0:
