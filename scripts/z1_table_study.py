@@ -1,8 +1,10 @@
-"""A Z1 (example-robot-data) touching one table at z = 30 mm: what a known table distance buys.
+"""A Z1 (example-robot-data) touching a table at z = 30 mm, or the table and a wall at x = 0.30 m: what known planes buy.
 
 60 simulated touches, errors 2 mm / 0.2 deg, the tool point 5 cm along the gripper. For each selection (the
-default every-candidate one, and link lengths with joint offsets) and each table (distance estimated, or known:
-``[measurement] planes = { table = { normal = [0, 0, 1], d = 0.030 } }``), at 0 and 0.1 mm noise: whether the run
+default every-candidate one, the same with the base's placement kept at nominal (``[parameters] keep_nominal``),
+and link lengths with joint offsets) and each set of planes (the table with its
+distance estimated, the table known: ``[measurement] planes = { table = { normal = [0, 0, 1], d = 0.030 } }``, the
+table and the wall both known, the touches shared between them), at 0 and 0.1 mm noise: whether the run
 is refused, and the tool point's RMS error against the true robot over 184 random poses of the workspace, after a
 rigid fit (the calibrated and the nominal robot), in mm; with the default prior (its scale chosen from the data,
 :mod:`calib.estimators.evidence`) and with the setup's 10 mm / 1 deg as given; and the run's own check away from
@@ -32,6 +34,10 @@ from calib.runs.kinds import KindRunOptions, fit
 Z1 = example_robot_data_dir() / "z1_description/urdf/z1.urdf"
 SETUP = '[measurement]\nkind = "plane"\npoint_link = "gripperStator"\noffset = [0.05, 0.0, 0.0]\nsigma = 0.0001\n'
 KNOWN = 'planes = { table = { normal = [0, 0, 1], d = 0.030 } }\n'
+KNOWN_WALL = 'planes = { table = { normal = [0, 0, 1], d = 0.030 }, wall = { normal = [1, 0, 0], d = 0.30 } }\n'
+BASE = '[parameters]\nkeep_nominal = ["base_static_joint.xyz", "joint1.xyz"]\n'
+TABLE = {"table": (np.array([0.0, 0.0, 1.0]), 0.030)}
+TABLE_AND_WALL = {**TABLE, "wall": (np.array([1.0, 0.0, 0.0]), 0.30)}
 LENGTHS = ('[parameters]\npreset = "custom"\nestimate = ["joint2.z", "joint3.x", "joint4.x", "joint4.z", "joint5.x", '
            '"joint2.beta", "joint3.beta"]\n')
 
@@ -44,7 +50,7 @@ def rigid_rms(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum(((a - ca) @ R.T + cb - b) ** 2, axis=1))))
 
 
-def case(folder: Path, text: str, noise: float, options: KindRunOptions = KindRunOptions()) -> str:
+def case(folder: Path, text: str, noise: float, options: KindRunOptions = KindRunOptions(), planes: dict = TABLE) -> str:
     setup = folder / "z1.toml"
     setup.write_text(text)
     rig = load_rig(Z1, setup)
@@ -53,14 +59,17 @@ def case(folder: Path, text: str, noise: float, options: KindRunOptions = KindRu
     gauge = set(gauge_names(rig))
     dk[[i for i, name in enumerate(rig.parameters.names) if name in gauge]] = 0.0  # the base where the URDF says
     lo, hi = rig.sampling_ranges.T
-    data = plane.simulate(rig, rng.uniform(lo, hi, (300, len(lo))), dk, np.array([0.05, 0.0, 0.0]),
-                          {"table": (np.array([0.0, 0.0, 1.0]), 0.030)}, np.array(["table"] * 300), rng, noise)
+    data = plane.simulate(rig, rng.uniform(lo, hi, (300, len(lo))), dk, np.array([0.05, 0.0, 0.0]), planes,
+                          np.array(list(planes))[np.arange(300) % len(planes)], rng, noise)
     inside = np.flatnonzero(np.all((data.q >= lo) & (data.q <= hi), axis=1))
     data = data.subset(inside[:60])
     try:
         cal = fit(rig, data, options)
     except IdentifiabilityError as error:
-        return f"refused ({str(error).split(': ', 1)[1][:60]}...)"
+        text = str(error)
+        how = "the overall scale" if "the overall scale: no robot" in text else \
+            "undetermined" if "cannot determine" in text else text[text.index("(predicted") + 1: text.index(" mm)") + 3]
+        return f"refused ({how}: {', '.join(f'`{name}`' for name in error.unidentifiable[:3])})"
     estimate = dict(zip(cal.rig.parameters.names, cal.result.dk))
     dk_hat = np.array([estimate.get(name, 0.0) for name in rig.parameters.names])
     q = np.random.default_rng(5).uniform(lo, hi, (184, len(lo)))
@@ -81,15 +90,17 @@ def case(folder: Path, text: str, noise: float, options: KindRunOptions = KindRu
 
 def main() -> None:
     logging.disable(logging.WARNING)
-    print("| selection | table | noise | default (prior scale from the data) | the setup's prior as given |\n"
+    print("| selection | planes | noise | default (prior scale from the data) | the setup's prior as given |\n"
           "|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
-        for selection, extra in (("every candidate (default)", ""), ("link lengths and joint offsets", LENGTHS)):
-            for table, known in (("distance estimated", ""), ("known (fixed)", KNOWN)):
+        for selection, extra in (("every candidate (default)", ""), ("every candidate, the base kept at nominal", BASE),
+                                 ("link lengths and joint offsets", LENGTHS)):
+            for table, known, planes in (("table, distance estimated", "", TABLE), ("table known", KNOWN, TABLE),
+                                         ("table and wall known", KNOWN_WALL, TABLE_AND_WALL)):
                 for noise in (0.0, 1e-4):
                     text = SETUP + known + extra
-                    print(f"| {selection} | {table} | {1e3 * noise:g} mm | {case(Path(tmp), text, noise)} | "
-                          f"{case(Path(tmp), text, noise, KindRunOptions(prior_scale='setup'))} |")
+                    print(f"| {selection} | {table} | {1e3 * noise:g} mm | {case(Path(tmp), text, noise, planes=planes)} | "
+                          f"{case(Path(tmp), text, noise, KindRunOptions(prior_scale='setup'), planes)} |")
                     sys.stdout.flush()
 
 

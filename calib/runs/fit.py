@@ -381,6 +381,8 @@ def _seen_how(d: UnseenDirection) -> str:
     """How weakly the data see a refused direction, in a few words."""
     if d.symmetry:
         return "the overall scale: no robot that fits the data sees it"
+    if math.isinf(d.std):
+        return "not seen at all"
     return f"predicted {1e3 * d.std:.0f} mm"
 
 

@@ -1,0 +1,47 @@
+"""``[parameters] keep_nominal``: candidates of a preset kept at the URDF's values."""
+
+from __future__ import annotations
+
+import pytest
+from typer.testing import CliRunner
+
+from calib.cli import app
+from calib.errors import SetupError
+from calib.model.bundled import example_robot_data_dir
+from calib.model.rig import load_rig
+
+UR10 = example_robot_data_dir() / "ur_description/urdf/ur10_robot.urdf"
+SETUP = '[measurement]\nkind = "points"\nmarkers = { m1 = "tool0" }\nsigma = 0.0001\n[parameters]\npreset = "full"\n'
+
+
+def test_the_named_candidates_leave_the_selection(tmp_path):
+    """``<joint>.xyz`` drops an origin's three translations and a name drops one; the rest keep their order."""
+    full = tmp_path / "full.toml"
+    full.write_text(SETUP)
+    kept = tmp_path / "kept.toml"
+    kept.write_text(SETUP + 'keep_nominal = ["world_joint.xyz", "shoulder_pan_joint.z"]\n')
+    every = load_rig(UR10, full).parameters.names
+    names = load_rig(UR10, kept).parameters.names
+    gone = {"world_joint.x", "world_joint.y", "world_joint.z", "shoulder_pan_joint.z"}
+    assert gone <= set(every) and names == tuple(n for n in every if n not in gone)
+    assert load_rig(UR10, kept).parameter_set("full").names == names  # the preset's selection honours it too
+
+
+def test_an_unknown_name_is_refused_with_the_closest(tmp_path):
+    setup = tmp_path / "bad.toml"
+    setup.write_text(SETUP + 'keep_nominal = ["wrld_joint.xyz"]\n')
+    with pytest.raises(SetupError) as error:
+        load_rig(UR10, setup)
+    assert error.value.key == "parameters.keep_nominal" and "world_joint.xyz" in str(error.value)
+    result = CliRunner().invoke(app, ["analyze", "--urdf", str(UR10), "--setup", str(setup), "--poses", "20"])
+    assert result.exit_code == 2 and "Traceback" not in result.output
+    assert "keep_nominal" in result.output
+
+
+def test_custom_selections_leave_names_out_instead(tmp_path):
+    setup = tmp_path / "custom.toml"
+    setup.write_text(SETUP.replace('preset = "full"', 'preset = "custom"\nestimate = ["elbow_joint.z"]')
+                     + 'keep_nominal = ["world_joint.xyz"]\n')
+    with pytest.raises(SetupError) as error:
+        load_rig(UR10, setup)
+    assert error.value.key == "parameters.keep_nominal" and "parameters.estimate" in str(error.value)
