@@ -335,6 +335,7 @@ def refuse_unseen(rig: Rig | RigStack, data, problem=None) -> tuple[UnseenDirect
              "(parameters.estimate without these parameters).")
 
 
+@single_threaded
 def refuse_moved_unseen(stack: RigStack, data: SetsData, calibration: "Calibration") -> None:
     """Raise :class:`IdentifiabilityError` when the data see fewer directions at the fitted robot than at the nominal.
 
@@ -346,7 +347,7 @@ def refuse_moved_unseen(stack: RigStack, data: SetsData, calibration: "Calibrati
     base set's dependents and the gauge at zero) and the same σ, finds more unseen directions than the blind ones
     before. The fit then moved along them on the start's misfit and the prior alone, and the calibrated URDF can be
     wrong away from the data however well it fits them. A check of the run (:func:`calib.runs.run.calibrate`), after
-    :func:`fit_stack`, which it would slow by a third on MUKCa's sockets (docs/performance.md).
+    :func:`fit_stack`, which it would slow by half on MUKCa's sockets (docs/real-data.md).
     """
     start = stack.observe(data)
     candidates = Problem(stack, data, observation=start.with_sigmas(start.sigmas, start.sigmas[stack.names[0]]))
