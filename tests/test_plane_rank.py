@@ -20,7 +20,7 @@ from calib.measurements.kinds import plane
 from calib.model.bundled import example_robot_data_dir
 from calib.model.rig import load_rig
 from calib.runs.fit import refuse_unseen
-from plane_helpers import z1_table_touches
+from plane_helpers import KNOWN_TABLE_AND_WALL, TABLE, TABLE_AND_WALL, z1_table_touches
 
 Z1 = example_robot_data_dir() / "z1_description/urdf/z1.urdf"
 UR10 = example_robot_data_dir() / "ur_description/urdf/ur10_robot.urdf"
@@ -153,7 +153,8 @@ def test_a_known_table_does_not_make_the_scale_seen_while_the_base_may_move(tmp_
     the base's placement is estimated and the arm scaled about a point of the table (the chain moved to keep it)
     still fits every touch: the rank rule names that invariance; besides it, what a horizontal table cannot see
     at all (std inf), horizontal offsets of the joints among them. With the base kept at nominal (the seven lengths and
-    offsets) the scale is seen."""
+    offsets) the arm can still grow about the table's point on joint 1's axis: one direction, which the kind's
+    scale cannot write with these parameters (test_the_seven_lengths_on_one_known_table_are_refused)."""
     _, _, _, data = _z1_table(tmp_path)
     fixed, _ = _z1_rig(tmp_path, KNOWN_TABLE)
     with_sigma, _ = _z1_rig(tmp_path, KNOWN_TABLE.replace("d = 0.030", "d = 0.030, sigma_d = 0.0005"), "z1_s.toml")
@@ -164,7 +165,7 @@ def test_a_known_table_does_not_make_the_scale_seen_while_the_base_may_move(tmp_
         assert len(blind) == 2 and all(np.isinf(u.std) for u in blind)
         assert {name for u in blind for name, _ in u.terms} & HORIZONTAL
     lengths, _ = _z1_rig(tmp_path, KNOWN_TABLE + LENGTHS, "z1_l.toml")
-    assert not any(u.symmetry for u in unseen_directions(lengths, data.subset(np.arange(len(data)))))
+    assert len(unseen_directions(lengths, z1_table_touches(lengths)[1])) == 1  # its own errors only
     obs = plane.PlaneObservation(fixed, data)
     assert not any(n.startswith("plane.") for n in obs.nuisance.names)  # fixed: no plane unknowns
     assert obs.distances(obs.nuisance.initial)[0] == 0.030
@@ -182,22 +183,18 @@ def test_the_refusal_names_a_known_plane(tmp_path):
     assert "sigma_d" in text
 
 
-def _lengths_case(tmp_path, extra: str, noise: float):
-    """Link lengths and joint offsets of the Z1 (errors 2 mm / 0.2 deg), 60 touches of the table z = 30 mm."""
+def _lengths_case(tmp_path, extra: str, noise: float, planes: dict = TABLE):
+    """Link lengths and joint offsets of the Z1 (errors 2 mm / 0.2 deg), 60 touches of ``planes`` (the table
+    z = 30 mm by default)."""
     rig, _ = _z1_rig(tmp_path, extra + LENGTHS, "z1_lengths.toml")
-    rng = np.random.default_rng(0)
-    dk = rng.uniform(-1, 1, len(rig.parameters)) * rig.parameters.scale(0.002, np.deg2rad(0.2))
-    lo, hi = rig.sampling_ranges.T
-    data = plane.simulate(rig, rng.uniform(lo, hi, (300, len(lo))), dk, np.array([0.05, 0.0, 0.0]),
-                          {"table": (np.array([0.0, 0.0, 1.0]), 0.030)}, np.array(["table"] * 300), rng, noise)
-    inside = np.flatnonzero(np.all((data.q >= lo) & (data.q <= hi), axis=1))
-    return rig, dk, data.subset(inside[:60])
+    dk, data = z1_table_touches(rig, noise=noise, planes=planes)
+    return rig, dk, data
 
 
-def test_a_known_table_recovers_the_link_lengths(tmp_path):
+def test_a_known_table_and_wall_recover_the_link_lengths(tmp_path):
     """Without the table's distance the selection is refused (the scale, and the height of joint 2, are not
-    seen); with it, noise-free touches give the tool point within 0.2 mm of the truth over the workspace, where
-    the nominal robot is 2.8 mm off, and the table stays where the setup says."""
+    seen); with the table and a wall known, noise-free touches of both give the tool point to 1e-6 m of the truth
+    over the workspace, where the nominal robot is 2.8 mm off, and the planes stay where the setup says."""
     from calib.errors import IdentifiabilityError
     from calib.measurements.kinds.geometry import geometry
     from calib.runs.kinds import fit
@@ -208,7 +205,7 @@ def test_a_known_table_recovers_the_link_lengths(tmp_path):
         raise AssertionError("the selection without a known table was accepted")
     except IdentifiabilityError as error:
         assert "joint2.z" in str(error)
-    rig, dk, data = _lengths_case(tmp_path, KNOWN_TABLE, 0.0)
+    rig, dk, data = _lengths_case(tmp_path, KNOWN_TABLE_AND_WALL, 0.0, TABLE_AND_WALL)
     cal = fit(rig, data)
     assert cal.result.converged
     lo, hi = rig.sampling_ranges.T
@@ -222,9 +219,10 @@ def test_a_known_table_recovers_the_link_lengths(tmp_path):
     rms = lambda p: float(np.sqrt(np.mean(np.sum((p - true) ** 2, axis=1))))  # noqa: E731
     nominal = rms(points(np.zeros_like(dk), np.array([0.05, 0.0, 0.0])))
     calibrated = rms(points(cal.result.dk, cal.result.nuisance_estimate[:3]))
-    assert nominal > 2.5e-3 and calibrated < 0.2e-3, (nominal, calibrated)
-    normal, d = geometry(Problem_observation(cal, data), cal.result.nuisance_estimate).planes["table"]
-    assert d == 0.030 and np.allclose(normal, [0.0, 0.0, 1.0])
+    assert nominal > 2.5e-3 and calibrated < 1e-6, (nominal, calibrated)
+    planes = geometry(Problem_observation(cal, data), cal.result.nuisance_estimate).planes
+    assert planes["table"][1] == 0.030 and np.allclose(planes["table"][0], [0.0, 0.0, 1.0])
+    assert planes["wall"][1] == 0.30 and np.allclose(planes["wall"][0], [1.0, 0.0, 0.0])
 
 
 def Problem_observation(cal, data):
@@ -246,7 +244,8 @@ def test_a_known_table_with_every_candidate_is_refused(tmp_path):
                                       "--out", str(out)])
     text = " ".join(result.output.split())
     assert result.exit_code == 2, result.output
-    assert "the overall scale" in text and "first origins' x, y, z" in text and "Traceback" not in text
+    assert "the overall scale" in text and 'keep_nominal = ["base_static_joint.xyz", "joint1.xyz"]' in text
+    assert "Traceback" not in text
     assert not out.exists() or not any(out.iterdir())
 
 
@@ -261,3 +260,76 @@ def test_the_refusal_hint_fits_a_known_plane(tmp_path):
     assert "measurement.planes = {" not in hint
     unknown, _ = _z1_rig(tmp_path, "", "z1_unknown.toml")
     assert "measurement.planes = { table = { normal = [0, 0, 1], d = 0.030 } }" in " ".join(_unseen_fixes(unknown))
+
+
+def _z1_lengths_paper_errors(tmp_path, seed: int = 1):
+    """The Z1's seven lengths and offsets on the known table z = 30 mm, errors up to 10 mm / 1 deg on each, 60
+    noise-free touches (the point 5 cm along the gripper)."""
+    rig, _ = _z1_rig(tmp_path, KNOWN_TABLE + LENGTHS, "z1_paper.toml")
+    rng = np.random.default_rng(seed)
+    dk = rng.uniform(-1, 1, len(rig.parameters)) * rig.parameters.scale(0.010, np.deg2rad(1.0))
+    lo, hi = rig.sampling_ranges.T
+    data = plane.simulate(rig, rng.uniform(lo, hi, (300, len(lo))), dk, np.array([0.05, 0.0, 0.0]),
+                          {"table": (np.array([0.0, 0.0, 1.0]), 0.030)}, np.array(["table"] * 300), rng, 0.0)
+    inside = np.flatnonzero(np.all((data.q >= lo) & (data.q <= hi), axis=1))
+    return rig, dk, data.subset(inside[:60])
+
+
+def test_the_seven_lengths_on_one_known_table_are_refused(tmp_path):
+    """Every robot scaled about the table's point on joint 1's axis fits the touches: joint 2's height takes the
+    base's shift along that axis, the point's offset the last links' translations along joint 6's axis. The
+    calibrated robot fits 60 noise-free touches to 1e-12 with lengths up to 8 mm off (the prior picks one robot of
+    the family) and its point is 10 mm off elsewhere: the rank rule before the fit refuses the selection, naming
+    the lengths."""
+    rig, dk, data = _z1_lengths_paper_errors(tmp_path)
+    from calib.estimators.problem import Problem
+
+    problem = Problem(rig, data)
+    e, J = problem.evaluate(np.concatenate([dk, [0.05, 0.0, 0.0]]))  # the truth fits, with a null direction
+    s = np.linalg.svd(J, compute_uv=False)
+    assert np.abs(e).max() < 1e-12 and s[-1] < 1e-12 * s[0]
+    unseen = unseen_directions(rig, data)
+    assert len(unseen) == 1 and not unseen[0].symmetry and unseen[0].std > 1.0
+    assert {name for name, _ in unseen[0].terms} >= {"joint3.x", "joint4.x"}
+    with pytest.raises(IdentifiabilityError, match="cannot see 1 direction"):
+        refuse_unseen(rig, data)
+
+
+def test_a_fit_that_moved_along_an_invariance_is_refused_after_it(tmp_path, monkeypatch):
+    """The safety net behind the rank rule: a kind that does not declare its invariance (the plane kind with its
+    ``symmetries`` hook removed) on the UR10's table, wall and slope, every distance estimated. At the nominal robot
+    the misfit makes the arm's scale look seen, and the fit moves along it; at the fitted robot the same rule sees
+    one direction fewer, and the run refuses (IdentifiabilityError, nothing returned)."""
+    from calib.measurements.stack import RigStack, SetsData
+    from calib.runs.fit import fit_stack, refuse_moved_unseen
+    from calib.runs.run import calibrate
+
+    monkeypatch.delattr(plane, "symmetries")
+    rig, data = _ur10_three_planes()
+    assert not unseen_directions(rig, data)  # before the fit: nothing looks unseen
+    stack = RigStack.of(rig)
+    sets = SetsData({stack.names[0]: data})
+    cal = fit_stack(stack, sets)
+    with pytest.raises(IdentifiabilityError, match="at the fitted robot the data see 1 direction"):
+        refuse_moved_unseen(stack, sets, cal)
+    with pytest.raises(IdentifiabilityError, match="at the fitted robot"):
+        calibrate(stack, sets)
+
+
+def test_a_fit_the_data_determine_passes_the_check_after_it():
+    """MUKCa's real Panda sockets (five placements, every candidate, the default base set): the check after the
+    fit finds nothing new."""
+    import logging
+
+    from calib.measurements.mukca import read_mukca
+    from calib.measurements.stack import RigStack, SetsData
+    from calib.model.bundled import mukca_panda_dir
+    from calib.runs.fit import fit_stack, refuse_moved_unseen
+
+    logging.getLogger("calib").setLevel(logging.ERROR)  # the shipped URDF names meshes that are not shipped
+    folder = mukca_panda_dir()
+    rig = load_rig(folder / "mukca_panda.urdf", folder / "mukca_panda.toml")
+    data = read_mukca(folder / "panda_3")
+    stack = RigStack.of(rig)
+    sets = SetsData({stack.names[0]: data.of_placements(data.placements[1:])})
+    refuse_moved_unseen(stack, sets, fit_stack(stack, sets))

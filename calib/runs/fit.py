@@ -335,10 +335,55 @@ def refuse_unseen(rig: Rig | RigStack, data, problem=None) -> tuple[UnseenDirect
              "(parameters.estimate without these parameters).")
 
 
+@single_threaded
+def refuse_moved_unseen(stack: RigStack, data: SetsData, calibration: "Calibration") -> None:
+    """Raise :class:`IdentifiabilityError` when the data see fewer directions at the fitted robot than at the nominal.
+
+    :func:`refuse_unseen` linearises at the nominal robot. Where every robot along some direction fits the data
+    equally well, and the kind declares no such invariance (the Z1's five lengths on one known table: the arm scaled
+    about the table's point on the first joint's axis, joint 2's height taking the base's shift and the point's
+    offset the last links'), the nominal robot's misfit makes the direction look seen there. At the fit that misfit
+    is gone, and with it the sight: the same rule, at the fitted ``[dk; nuisance]`` (the candidates' layout, the
+    base set's dependents and the gauge at zero) and the same σ, finds more unseen directions than the blind ones
+    before. The fit then moved along them on the start's misfit and the prior alone, and the calibrated URDF can be
+    wrong away from the data however well it fits them. A check of the run (:func:`calib.runs.run.calibrate`), after
+    :func:`fit_stack`, which it would slow by half on MUKCa's sockets (docs/real-data.md).
+    """
+    start = stack.observe(data)
+    candidates = Problem(stack, data, observation=start.with_sigmas(start.sigmas, start.sigmas[stack.names[0]]))
+    names = stack.parameters.names
+    index = {name: i for i, name in enumerate(names)}
+    x = candidates.x0.copy()
+    for name, value in zip(calibration.rig.parameters.names, calibration.result.dk):
+        x[index[name]] = value
+    nuisance = candidates.nuisance.names
+    fitted = dict(zip(calibration.result.nuisance.names, calibration.result.nuisance_estimate))
+    x[len(names):] = [fitted.get(name, x[len(names) + i]) for i, name in enumerate(nuisance)]
+    at_fit = unseen_directions(stack, data, problem=candidates, at=x)
+    if len(at_fit) <= len(calibration.blind):
+        return
+    several, _ = _wording(stack)
+    who = f"the measurement sets ({', '.join(stack.names)}) together" if several else "the data"
+    n = len(at_fit) - len(calibration.blind)
+    shown = "; ".join(f"{d.describe()} ({_seen_how(d)})" for d in at_fit[:4]) + (
+        f"; and {len(at_fit) - 4} more" if len(at_fit) > 4 else "")
+    raise IdentifiabilityError(
+        f"at the fitted robot {who} see {n} direction{'s' if n > 1 else ''} of the {len(stack.parameters)} selected "
+        f"parameters fewer than at the nominal one, where the nominal robot's misfit made "
+        f"{'them' if n > 1 else 'it'} look seen (scaled units 10 mm, 1 deg): {shown}. The fit moved along "
+        f"{'them' if n > 1 else 'it'} with nothing but the prior to hold {'them' if n > 1 else 'it'}: the "
+        "calibrated URDF may be wrong away from the data however well it fits them, so nothing is written.",
+        unidentifiable=tuple(d.terms[0][0] for d in at_fit), path=stack.setup.path, key="measurement",
+        hint=f"Add measurements that see it ({'; '.join(_unseen_fixes(stack))}), or estimate a smaller selection "
+             "(parameters.estimate without these parameters).")
+
+
 def _seen_how(d: UnseenDirection) -> str:
     """How weakly the data see a refused direction, in a few words."""
     if d.symmetry:
         return "the overall scale: no robot that fits the data sees it"
+    if math.isinf(d.std):
+        return "not seen at all"
     return f"predicted {1e3 * d.std:.0f} mm"
 
 
@@ -621,4 +666,5 @@ def fit(rig: Rig, data, options: KindRunOptions = KindRunOptions()) -> SetFit:
 
 
 __all__ = ["KindRunOptions", "SigmaEstimate", "SIGMA_FLOOR", "SIGMA_RTOL", "Calibration", "SetFit", "Shares",
-           "default_selection", "fit", "fit_stack", "refuse_undetermined", "refuse_unseen", "shares"]
+           "default_selection", "fit", "fit_stack", "refuse_moved_unseen", "refuse_undetermined", "refuse_unseen",
+           "shares"]
