@@ -200,3 +200,37 @@ def test_round_trip_with_the_table_known(rig, real, tmp_path):
     assert np.abs(run.result.nuisance_estimate - tilts).max() < 1e-7
     normal, d_fit = run.geometry.planes["table"]
     assert np.allclose(normal, n, atol=1e-15) and d_fit == d
+
+
+@pytest.mark.parametrize("ratio", [1.0, 5.0, 20.0])
+def test_sigma_and_outliers_in_metres_of_equal_noise(tmp_path, ratio):
+    """A UR10 flush on a known table and wall, 40 contacts at the setup's noise (0.1 mm, ``sigma_angle`` = ratio ×
+    0.1 mm-equivalent rad): σ is estimated on the rows the fit weighs (the tilts times ``sigma / sigma_angle``),
+    so it is the setup's within 25 % and no contact is an outlier at 3.5 σ, whatever the ratio; fused with a tracker
+    the flush set keeps that σ (measured in radians, the tilts made σ follow the ratio: 0.44 mm at 5×)."""
+    from calib.measurements.simulated import simulate_data
+    from calib.measurements.stack import SetsData, build_stack
+    from calib.model.bundled import example_robot_data_dir
+    from calib.model.setup_file import load_setup
+    from calib.model.urdf import load_robot
+    from calib.runs.run import calibrate
+
+    import test_kind_simulation as cases
+
+    ur10 = example_robot_data_dir() / "ur_description/urdf/ur10_robot.urdf"
+    text = cases.FLUSH_SETUP.replace("sigma_angle = 0.0005", f"sigma_angle = {1e-4 * ratio}")
+    setup = tmp_path / "flush.toml"
+    setup.write_text(text)
+    rig = load_rig(ur10, setup)
+    data = simulate_data(rig, 40, np.random.default_rng(3), errors="paper", noise=True).one.data
+    run = calibrate_kind(rig, data)
+    assert run.only.calibration.sigma == pytest.approx(1e-4, rel=0.25)
+    assert len(run.only.outliers.poses) <= 1
+    fused = tmp_path / "fused.toml"
+    body = text.split("[parameters]")[0].replace("[measurement]", "[measurement.touch]")
+    fused.write_text(body + '[measurement.tracker]\nkind = "points"\nmarkers = { m1 = "tool0" }\nsigma = 0.0001\n'
+                     + "[parameters]" + text.split("[parameters]")[1])
+    stack = build_stack(load_robot(ur10), load_setup(fused))
+    sim = simulate_data(stack, 40, np.random.default_rng(4), errors="paper", noise=True)
+    fused_run = calibrate(stack, sim.data)
+    assert fused_run.sets["touch"].calibration.sigma == pytest.approx(1e-4, rel=0.3)

@@ -22,7 +22,7 @@ import numpy as np
 
 from calib.errors import SetupError
 from calib.measurements.kinds import observe as observe_kind
-from calib.measurements.kinds.base import Nuisance, residual_of, scaled_normal_equations
+from calib.measurements.kinds.base import Nuisance, noise_residual_of, residual_of, scaled_normal_equations
 from calib.model.chain import Origin
 from calib.model.parameters import ParameterSet, from_names
 from calib.model.rig import Rig, build_rig
@@ -356,6 +356,13 @@ class StackedObservation:
         (the set's ``data_residual``: (n, L, 2) for spots; a sockets set without its distance rows)."""
         e = np.asarray(e, dtype=float)
         return {name: o.data_residual(e[self.rows[name]] / self.weights[name]) for name, o in self.observations.items()}
+
+    def set_noise_residuals(self, e: np.ndarray) -> dict[str, np.ndarray]:
+        """``{set name: its measurement rows in metres of equal noise}`` of stacked weighted rows ``e``
+        (:func:`calib.measurements.kinds.base.noise_residual_of`: what each set's σ is estimated from)."""
+        e = np.asarray(e, dtype=float)
+        return {name: noise_residual_of(o, e[self.rows[name]] / self.weights[name])
+                for name, o in self.observations.items()}
 
     def fit_nuisance(self, dk: np.ndarray) -> np.ndarray:
         """(k,) each set's nuisance fitted to its data for fixed robot errors ``dk`` (the sets' nuisance are

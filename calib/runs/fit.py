@@ -588,7 +588,7 @@ def fit_stack(stack: RigStack, data: SetsData, options: KindRunOptions = KindRun
             new_scale = min(max(math.sqrt(terms.u2 / max(terms.gamma, 1e-12)), SCALE_BOUNDS[0]), SCALE_BOUNDS[1])
         new = dict(observation.sigmas)
         if not fixed:
-            residuals = observation.set_data_residuals(result.residuals)
+            residuals = observation.set_noise_residuals(result.residuals)
             for n in names:
                 if terms.redundancy[n] >= 1.0:
                     new[n] = max(_sigma_rule(residuals[n], terms.redundancy[n], options.loss), floors[n])

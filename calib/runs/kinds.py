@@ -24,7 +24,7 @@ from calib.estimators import CalibrationResult
 from calib.estimators.problem import Problem
 from calib.analysis.held_out_accuracy import predicted_rms
 from calib.measurements.kinds import held_out_indices, kind_of, observe, sockets
-from calib.measurements.kinds.base import figures_of, held_out_of, held_out_scores_of, plain_of
+from calib.measurements.kinds.base import figures_of, held_out_of, held_out_scores_of, noise_residual_of, plain_of
 from calib.model.rig import Rig
 from calib.runs.fit import (SIGMA_FLOOR, SIGMA_RTOL, Calibration, KindRunOptions, SetFit,  # noqa: F401
                             SigmaEstimate, _unseen_fixes, fit, fit_stack, refuse_undetermined, refuse_unseen)
@@ -268,16 +268,20 @@ def item_distances(residuals: np.ndarray, n_poses: int) -> np.ndarray:
 
 
 def pose_outliers(result: CalibrationResult, data, threshold: float = THRESHOLD,
-                  sigma: float | None = None, items: tuple[str, ...] = ()) -> PoseOutliers:
+                  sigma: float | None = None, items: tuple[str, ...] = (),
+                  residuals: np.ndarray | None = None) -> PoseOutliers:
     """Poses with an item (:func:`item_distances`) whose residual length exceeds ``threshold`` σ, largest first.
 
     Args:
         sigma: Noise per coordinate [m]: the run's one σ (:func:`calib.runs.run.calibrate` passes it, so that the
             report states one σ); None = ``1.4826 · median(|e|)`` over every data coordinate.
         items: Names of the items of a pose (the observation's ``item_names``), for the report.
+        residuals: The data's rows in metres of equal noise (:func:`~calib.measurements.kinds.base.noise_residual_of`)
+            when they differ from ``result.residuals`` (flush: its tilts weighed); None = ``result.residuals``.
     """
-    distance = item_distances(result.residuals, len(data))
-    sigma = float(MAD_TO_SIGMA * np.median(np.abs(result.residuals))) if sigma is None else float(sigma)
+    residuals = result.residuals if residuals is None else residuals
+    distance = item_distances(residuals, len(data))
+    sigma = float(MAD_TO_SIGMA * np.median(np.abs(residuals))) if sigma is None else float(sigma)
     worst = distance.max(axis=1)
     which = distance.argmax(axis=1)
     bad = np.flatnonzero(worst > threshold * max(sigma, np.finfo(float).tiny))
@@ -309,7 +313,7 @@ class Rejection:
 def _robust_sigma(cal: SetFit) -> float:
     """σ per coordinate from a fit's residuals, insensitive to outliers: ``1.4826 · median |e|``, scaled by
     ``sqrt(m / dof)`` for what the fit absorbed (m residual coordinates, ``dof`` degrees of freedom)."""
-    e = np.abs(np.asarray(cal.result.residuals, dtype=float)).ravel()
+    e = np.abs(cal.calibration.observation.set_noise_residuals(cal.calibration.result.residuals)[cal.name]).ravel()
     dof = cal.sigma_estimate.dof if cal.sigma_estimate is not None else e.size
     return float(MAD_TO_SIGMA * np.median(e)) * float(np.sqrt(e.size / max(dof, 1)))
 
@@ -322,7 +326,7 @@ def _all_item_distances(cal: SetFit, kept, data) -> np.ndarray:
     if refit:
         nu = observation.fit_nuisance(dk)
     e, _ = observation.evaluate(dk, nu)
-    return item_distances(observation.data_residual(e), len(data))
+    return item_distances(noise_residual_of(observation, e), len(data))
 
 
 def placement_figures(rig: Rig, data, dk: np.ndarray) -> tuple[PlacementRow, ...] | None:

@@ -173,8 +173,10 @@ def set_run(name: str, rig: Rig, data, test, cal: SetFit, options: KindRunOption
     """The block of set ``name`` from its view of the fit ``cal`` (:func:`set_calibrations`)."""
     base, result = cal.rig, cal.result
     observation = Problem(base, data).observation
+    stacked = cal.calibration.observation
     outliers = pose_outliers(result, data, options.outlier_threshold, sigma=cal.sigma,
-                             items=item_names_of(observation))
+                             items=item_names_of(observation),
+                             residuals=stacked.set_noise_residuals(cal.calibration.result.residuals)[name])
     placements = placement_figures(base, data, result.dk)
     testing = None
     if test is not None:

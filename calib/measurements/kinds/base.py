@@ -196,6 +196,14 @@ def reference_offset(observation: Observation) -> np.ndarray:
     return np.asarray(getattr(observation, "reference_offset", np.zeros(3)), dtype=float)
 
 
+def noise_residual_of(observation: Observation, e: np.ndarray) -> np.ndarray:
+    """The measurement rows of ``e`` in metres of equal noise, grouped as ``data_residual`` groups them: what σ is
+    estimated from and outliers are measured in. The observation's own ``noise_residual`` (flush: the tilts kept
+    weighed by ``sigma / sigma_angle``), else its ``data_residual`` (every row already in metres)."""
+    own = getattr(observation, "noise_residual", None)
+    return own(e) if own is not None else observation.data_residual(e)
+
+
 def figures_of(observation: Observation, dk: np.ndarray, nu: np.ndarray) -> dict[str, float]:
     """The kind's own figures at ``(dk, nu)`` (``observation.figures(dk, nu).as_dict()``, its ``poses`` left out),
     else the RMS and largest per-pose residual length [mm]."""

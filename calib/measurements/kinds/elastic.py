@@ -18,7 +18,7 @@ import dataclasses
 import numpy as np
 
 from calib.errors import SetupError, suggest
-from calib.measurements.kinds.base import Nuisance, gauss_newton_nuisance
+from calib.measurements.kinds.base import Nuisance, gauss_newton_nuisance, noise_residual_of
 from calib.model.gravity import GravityModel
 
 STEP = 1e-6
@@ -93,6 +93,10 @@ class ElasticObservation:
 
     def data_residual(self, e: np.ndarray) -> np.ndarray:
         return self.inner.data_residual(e)
+
+    def noise_residual(self, e: np.ndarray) -> np.ndarray:
+        """The kind's rows in metres of equal noise (:func:`calib.measurements.kinds.base.noise_residual_of`)."""
+        return noise_residual_of(self.inner, e)
 
     def fit_nuisance(self, dk: np.ndarray) -> np.ndarray:
         """The kind's nuisance and the compliances that best fit the data for fixed ``dk``."""

@@ -284,6 +284,11 @@ class FlushObservation:
         r[:, 1:] /= self.options.weight
         return r
 
+    def noise_residual(self, e: np.ndarray) -> np.ndarray:
+        """(n, 3) height, ``w`` · roll and ``w`` · pitch of each pose [m of equal noise, ``w = sigma / sigma_angle``]:
+        the rows σ is estimated from and outliers are measured in (:func:`calib.measurements.kinds.base.noise_residual_of`)."""
+        return np.array(e[: 3 * len(self.data)], dtype=float).reshape(len(self.data), 3)
+
     def figures(self, dk: np.ndarray, nu: np.ndarray) -> FlushFigures:
         """Height, roll and pitch RMS of these poses at ``(dk, nu)``."""
         return FlushFigures.of(self.predicted(dk, nu))
