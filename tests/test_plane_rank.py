@@ -333,3 +333,23 @@ def test_a_fit_the_data_determine_passes_the_check_after_it():
     stack = RigStack.of(rig)
     sets = SetsData({stack.names[0]: data.of_placements(data.placements[1:])})
     refuse_moved_unseen(stack, sets, fit_stack(stack, sets))
+
+
+def test_analyze_says_what_the_run_would_refuse(tmp_path):
+    """`calib analyze` on the UR10's three planes of unknown distance reports the refusal `calib run` would stop
+    with (the overall scale, and its fix), in the text and in the JSON; with the table and wall known and the base
+    kept at nominal it says the run would fit."""
+    import json
+
+    out = tmp_path / "a.json"
+    result = CliRunner().invoke(app, ["analyze", "--urdf", str(UR10), "--setup", str(DATA / "ur10_plane.toml"),
+                                      "--poses", "60", "--json", str(out)])
+    text = " ".join(result.output.split())
+    assert result.exit_code == 0, result.output
+    assert "calib run would refuse these data before the fit" in text and "the overall scale" in text
+    doc = json.loads(out.read_text())["run_rank_rule"]
+    assert doc["accepted"] is False and "overall scale" in doc["refusal"] and "keep_nominal" in doc["hint"]
+    known = tmp_path / "known.toml"
+    known.write_text(SETUP + KNOWN_TABLE_AND_WALL + LENGTHS)
+    result = CliRunner().invoke(app, ["analyze", "--urdf", str(Z1), "--setup", str(known), "--poses", "60"])
+    assert result.exit_code == 0 and "calib run would fit these data" in " ".join(result.output.split())

@@ -32,6 +32,7 @@ import numpy as np
 
 from calib.analysis.gauge import _projected_robot_block, gauge_names
 from calib.analysis.identifiability import AnalysisOptions, IdentifiabilityReport, analyze_matrix
+from calib.analysis.rank_rule import Verdict, verdict
 from calib.measurements.kinds import kind_of
 from calib.measurements.kinds import observe as observe_kind
 from calib.measurements.stack import RigStack, SetsData
@@ -131,6 +132,8 @@ class Case:
         n_nuisance: Nuisance parameters projected out (every set's).
         n_candidates: The selection before the gauge is dropped.
         predicted: ``{set name: Prediction}`` of the case's sets; empty without reference poses.
+        verdict: What the rank rule of `calib run` says of these data before its fit
+            (:func:`calib.analysis.rank_rule.verdict`): whether it would fit them, and why not.
     """
 
     name: str
@@ -141,6 +144,7 @@ class Case:
     n_nuisance: int
     n_candidates: int
     predicted: dict[str, Prediction]
+    verdict: Verdict | None = None
 
     @property
     def kind(self) -> str:
@@ -166,6 +170,8 @@ class Case:
                                 for name, p in self.predicted.items())
             lines.append(f"predicted held-out RMS model error (Cramér-Rao, base set, {ref}, nuisance re-fitted): "
                          f"{figures} per residual row")
+        if self.verdict is not None:
+            lines.append(self.verdict.to_text())
         return "\n".join(lines)
 
     def as_dict(self) -> dict:
@@ -177,6 +183,8 @@ class Case:
             doc["predicted_sets"] = {name: p.as_dict() for name, p in self.predicted.items()}
             if len(self.sets) == 1:
                 doc["predicted"] = next(iter(self.predicted.values())).as_dict()
+        if self.verdict is not None:
+            doc["run_rank_rule"] = self.verdict.as_dict()
         return doc
 
 
@@ -298,7 +306,7 @@ def analyze_case(stack: RigStack, data: SetsData, options: AnalysisOptions = Ana
             predicted[set_name] = Prediction(predicted_rms(d, report, ref), len(reference.sets[set_name]))
     names = stack.names
     return Case(name or (names[0] if len(names) == 1 else ALL), names, dict(stack.kinds), report, d.gauge,
-                d.n_nuisance, len(stack.parameters), predicted)
+                d.n_nuisance, len(stack.parameters), predicted, verdict(stack, data))
 
 
 @single_threaded

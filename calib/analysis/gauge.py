@@ -314,7 +314,7 @@ def unseen_directions(rig: Rig | RigStack, data, *, length_scale: float = 0.010,
         max_terms: Members named per direction.
         problem: ``Problem(rig, data)`` when the caller has one (shared with :func:`select_base`).
         at: (p + k,) ``[dk; nuisance]`` at which to linearise, in the problem's layout; default its start (the
-            nominal robot). Elsewhere (a fitted robot: :func:`calib.runs.fit.refuse_moved_unseen`) the kinds'
+            nominal robot). Elsewhere (a fitted robot: :func:`calib.analysis.rank_rule.refuse_moved_unseen`) the kinds'
             invariances are not taken out: at a robot that fits the data the data's rows see none of them anyway.
 
     Returns:

@@ -44,10 +44,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from calib.analysis.gauge import (GaugeSelection, UnseenDirection, base_prior, select_base, unseen_directions,
-                                  without_gauge)
+from calib.analysis.gauge import GaugeSelection, UnseenDirection, base_prior, select_base, without_gauge
 from calib.analysis.identifiability import AnalysisOptions, check_identifiable
 from calib.analysis.outliers import THRESHOLD, inlier_sigma
+from calib.analysis.rank_rule import refuse_moved_unseen, refuse_undetermined, refuse_unseen
 from calib.errors import IdentifiabilityError, InputError
 from calib.estimators import CalibrationResult, EKFOptions, GaussNewtonOptions, LMOptions, Prior, check_method
 from calib.estimators.ekf import ekf
@@ -262,142 +262,6 @@ def default_selection(stack: RigStack) -> str:
     bounding what the stacked data leave redundant)."""
     rules = {getattr(KINDS[kind], "DEFAULT_SELECTION", "base") for kind in stack.kinds.values()}
     return rules.pop() if len(rules) == 1 else "all"
-
-
-def _wording(rig: Rig | RigStack) -> tuple[bool, Rig | RigStack]:
-    """``(several, the one set's rig or the stack)``: how the rank rules name the data."""
-    if isinstance(rig, RigStack) and len(rig.rigs) == 1:
-        return False, next(iter(rig.rigs.values()))
-    return isinstance(rig, RigStack), rig
-
-
-def refuse_undetermined(rig: Rig | RigStack, selection: GaugeSelection) -> None:
-    """Raise :class:`IdentifiabilityError` when a custom selection holds directions the data cannot determine.
-
-    A direction is undetermined once the nuisance is fitted (``selection.null``): for a marker of unknown offset,
-    the last joint's rotation about its own axis; for a flush contact, a rotation the contact tilts reproduce.
-    ``rig`` may be several measurement sets (a :class:`~calib.measurements.stack.RigStack`), each set's nuisance
-    fitted.
-    """
-    if not selection.null:
-        return
-    several, one = _wording(rig)
-    shown = "; ".join(d.describe() for d in selection.null[:6])
-    more = f"; and {len(selection.null) - 6} more" if len(selection.null) > 6 else ""
-    who = f"the measurement sets ({', '.join(rig.names)}) together" if several else "the data"
-    own = "each set's own unknowns are" if several else f"the {one.kind} kind's own unknowns are"
-    raise IdentifiabilityError(
-        f"{who} cannot determine {len(selection.null)} of the {len(rig.parameters)} selected parameters once "
-        f"{own} fitted: {shown}{more}.", unidentifiable=tuple(d.names[0] for d in selection.null),
-        path=rig.setup.path, key="parameters.estimate",
-        hint=f"Remove them from parameters.estimate, {'add a set that sees them, ' if several else ''}or use "
-             'preset = "full" (every candidate, the prior bounding the redundant directions).')
-
-
-def refuse_unseen(rig: Rig | RigStack, data, problem=None) -> tuple[UnseenDirection, ...]:
-    """Raise :class:`IdentifiabilityError` when the data see a direction that moves the tool point so weakly that
-    the noise moves the fit along it; return the directions they do not see at all.
-
-    The rank rule of :func:`calib.analysis.gauge.unseen_directions`, before any fit: the error names each weakly
-    seen direction by its largest members and the fixes. A direction the data do not see at all (``std`` inf)
-    gets no gradient: the prior holds it at its nominal value, so the calibrated URDF is no worse there than the
-    nominal one, and no better. Those are returned (and logged as one warning line) for the report and
-    ``results.json`` to name; a custom selection that the data cannot determine is refused before this, by
-    :func:`refuse_undetermined`. ``rig`` and ``data`` may be several measurement sets (a
-    :class:`~calib.measurements.stack.RigStack` and its :class:`~calib.measurements.stack.SetsData`); ``problem``
-    is their ``Problem`` when the caller has one (its Jacobian is reused).
-    """
-    every = unseen_directions(rig, data, problem=problem)
-    unseen = tuple(d for d in every if not math.isinf(d.std) or d.symmetry)
-    blind = tuple(d for d in every if math.isinf(d.std) and not d.symmetry)
-    several, _ = _wording(rig)
-    who = f"the measurement sets ({', '.join(rig.names)}) together" if several else "the data"
-    if blind:
-        log.warning("%s do not see %d direction%s of the selected parameters at all (the prior keeps %s at nominal: "
-                    "the calibrated URDF is no better there than the nominal one): %s%s", who, len(blind),
-                    "s" if len(blind) > 1 else "", "them" if len(blind) > 1 else "it",
-                    "; ".join(d.describe() for d in blind[:4]), f"; and {len(blind) - 4} more" if len(blind) > 4 else "")
-    if not unseen:
-        return blind
-    first = unseen[0]
-    shown = "; ".join(f"{d.describe()} ({_seen_how(d)})" for d in unseen[:4]) + (
-        f"; and {len(unseen) - 4} more" if len(unseen) > 4 else "")
-    point = "the sets' tool points" if several else "the tool point"
-    tracker = "trackers of each set's point on its poses give" if several else \
-        "tracker of the point on the same poses gives"
-    raise IdentifiabilityError(
-        f"{who} cannot see {len(unseen)} direction{'s' if len(unseen) > 1 else ''} of the {len(rig.parameters)} "
-        f"selected parameters that move{'s' if len(unseen) == 1 else ''} {point} (rank {first.rank} where "
-        f"{'' if several else 'a '}{tracker} {first.reference_rank}; scaled units 10 mm, 1 deg): {shown}. "
-        "The fit would converge and the calibrated URDF be wrong away from the data.",
-        unidentifiable=tuple(d.terms[0][0] for d in unseen), path=rig.setup.path, key="measurement",
-        hint=f"Add measurements that see it ({'; '.join(_unseen_fixes(rig))}), or estimate a smaller selection "
-             "(parameters.estimate without these parameters).")
-
-
-@single_threaded
-def refuse_moved_unseen(stack: RigStack, data: SetsData, calibration: "Calibration") -> None:
-    """Raise :class:`IdentifiabilityError` when the data see fewer directions at the fitted robot than at the nominal.
-
-    :func:`refuse_unseen` linearises at the nominal robot. Where every robot along some direction fits the data
-    equally well, and the kind declares no such invariance (the Z1's five lengths on one known table: the arm scaled
-    about the table's point on the first joint's axis, joint 2's height taking the base's shift and the point's
-    offset the last links'), the nominal robot's misfit makes the direction look seen there. At the fit that misfit
-    is gone, and with it the sight: the same rule, at the fitted ``[dk; nuisance]`` (the candidates' layout, the
-    base set's dependents and the gauge at zero) and the same σ, finds more unseen directions than the blind ones
-    before. The fit then moved along them on the start's misfit and the prior alone, and the calibrated URDF can be
-    wrong away from the data however well it fits them. A check of the run (:func:`calib.runs.run.calibrate`), after
-    :func:`fit_stack`, which it would slow by half on MUKCa's sockets (docs/real-data.md).
-    """
-    start = stack.observe(data)
-    candidates = Problem(stack, data, observation=start.with_sigmas(start.sigmas, start.sigmas[stack.names[0]]))
-    names = stack.parameters.names
-    index = {name: i for i, name in enumerate(names)}
-    x = candidates.x0.copy()
-    for name, value in zip(calibration.rig.parameters.names, calibration.result.dk):
-        x[index[name]] = value
-    nuisance = candidates.nuisance.names
-    fitted = dict(zip(calibration.result.nuisance.names, calibration.result.nuisance_estimate))
-    x[len(names):] = [fitted.get(name, x[len(names) + i]) for i, name in enumerate(nuisance)]
-    at_fit = unseen_directions(stack, data, problem=candidates, at=x)
-    if len(at_fit) <= len(calibration.blind):
-        return
-    several, _ = _wording(stack)
-    who = f"the measurement sets ({', '.join(stack.names)}) together" if several else "the data"
-    n = len(at_fit) - len(calibration.blind)
-    shown = "; ".join(f"{d.describe()} ({_seen_how(d)})" for d in at_fit[:4]) + (
-        f"; and {len(at_fit) - 4} more" if len(at_fit) > 4 else "")
-    raise IdentifiabilityError(
-        f"at the fitted robot {who} see {n} direction{'s' if n > 1 else ''} of the {len(stack.parameters)} selected "
-        f"parameters fewer than at the nominal one, where the nominal robot's misfit made "
-        f"{'them' if n > 1 else 'it'} look seen (scaled units 10 mm, 1 deg): {shown}. The fit moved along "
-        f"{'them' if n > 1 else 'it'} with nothing but the prior to hold {'them' if n > 1 else 'it'}: the "
-        "calibrated URDF may be wrong away from the data however well it fits them, so nothing is written.",
-        unidentifiable=tuple(d.terms[0][0] for d in at_fit), path=stack.setup.path, key="measurement",
-        hint=f"Add measurements that see it ({'; '.join(_unseen_fixes(stack))}), or estimate a smaller selection "
-             "(parameters.estimate without these parameters).")
-
-
-def _seen_how(d: UnseenDirection) -> str:
-    """How weakly the data see a refused direction, in a few words."""
-    if d.symmetry:
-        return "the overall scale: no robot that fits the data sees it"
-    if math.isinf(d.std):
-        return "not seen at all"
-    return f"predicted {1e3 * d.std:.0f} mm"
-
-
-def _unseen_fixes(rig: Rig | RigStack) -> list[str]:
-    """The sets' own ways to see more (a kind's ``unseen_fix(rig)``), then a second kind of measurement."""
-    several, one = _wording(rig)
-    rigs = rig.rigs if several else {None: one}
-    fixes = []
-    for name, each in rigs.items():
-        fix = getattr(kind_of(each), "unseen_fix", None)
-        if fix is not None:
-            text = fix(each)
-            fixes.append(text if name is None else f"set {name}: {text}".replace("measurement.", f"measurement.{name}."))
-    return fixes + ["a second kind of measurement"]
 
 
 def _solve(rig: RigStack, data: SetsData, observation: StackedObservation, prior: Prior | None,

@@ -26,8 +26,9 @@ from calib.analysis.held_out_accuracy import predicted_rms
 from calib.measurements.kinds import held_out_indices, kind_of, observe, sockets
 from calib.measurements.kinds.base import figures_of, held_out_of, held_out_scores_of, noise_residual_of, plain_of
 from calib.model.rig import Rig
+from calib.analysis.rank_rule import _unseen_fixes, refuse_undetermined, refuse_unseen  # noqa: F401
 from calib.runs.fit import (SIGMA_FLOOR, SIGMA_RTOL, Calibration, KindRunOptions, SetFit,  # noqa: F401
-                            SigmaEstimate, _unseen_fixes, fit, fit_stack, refuse_undetermined, refuse_unseen)
+                            SigmaEstimate, fit, fit_stack)
 
 log = logging.getLogger(__name__)
 

@@ -32,7 +32,8 @@ from calib.measurements.kinds.base import fixed_links_of, item_names_of
 from calib.measurements.kinds.geometry import KindGeometry, geometry
 from calib.measurements.stack import RigStack, SetsData
 from calib.model.rig import Rig
-from calib.runs.fit import Calibration, KindRunOptions, SetFit, fit_stack, refuse_moved_unseen
+from calib.analysis.rank_rule import refuse_moved_unseen
+from calib.runs.fit import Calibration, KindRunOptions, SetFit, fit_stack
 from calib.runs.kinds import (FigureRow, HeldOutResiduals, PlacementRow, PoseOutliers, Rejection, SetFigures, Split,
                               _all_item_distances, _robust_sigma, figure_rows, held_out_residuals, placement_figures,
                               pose_outliers, split_data)
@@ -298,7 +299,7 @@ def calibrate(stack: RigStack, data: SetsData, options: KindRunOptions = KindRun
         MeasurementFileError: a held-out set its calibration set cannot evaluate (checked before the fit).
         InputError: a held-out set and a test fraction both, or a fraction that holds out nothing.
         IdentifiabilityError: the data cannot determine the selection (before the fit), or see fewer directions
-            at the fitted robot than at the nominal one (:func:`~calib.runs.fit.refuse_moved_unseen`; nothing is
+            at the fitted robot than at the nominal one (:func:`~calib.analysis.rank_rule.refuse_moved_unseen`; nothing is
             written).
     """
     test = dict(test or {})
