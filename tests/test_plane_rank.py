@@ -353,3 +353,25 @@ def test_analyze_says_what_the_run_would_refuse(tmp_path):
     known.write_text(SETUP + KNOWN_TABLE_AND_WALL + LENGTHS)
     result = CliRunner().invoke(app, ["analyze", "--urdf", str(Z1), "--setup", str(known), "--poses", "60"])
     assert result.exit_code == 0 and "calib run would fit these data" in " ".join(result.output.split())
+
+
+def test_a_known_plane_no_pose_touches_is_named(tmp_path, caplog, monkeypatch):
+    """A file whose wall touches are labelled 'wal' while the setup knows 'wall': the reader warns, naming the file,
+    the known plane and the likely misspelling (those poses are then on a plane of unknown place)."""
+    import logging
+
+    from calib.measurements.kinds import read_data
+
+    rig, _ = _z1_rig(tmp_path, KNOWN_TABLE_AND_WALL, "z1_tw.toml")
+    _, data = z1_table_touches(rig, planes=TABLE_AND_WALL)
+    path = tmp_path / "touches.csv"
+    path.write_text(data.to_csv().replace(",wall\n", ",wal\n"))
+    monkeypatch.setattr(logging.getLogger("calib"), "propagate", True)  # the CLI's tests turn it off
+    with caplog.at_level(logging.WARNING, logger="calib"):
+        read_data(path, rig)
+    text = " ".join(caplog.text.split())
+    assert "touches.csv: no pose touches the setup's known plane 'wall'" in text and "did you mean 'wall'?" in text
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="calib"):
+        read_data(path.write_text(data.to_csv()) and path, rig)
+    assert "no pose touches" not in caplog.text

@@ -423,8 +423,9 @@ def _measurement(table: dict, path: Path | None, name: str = "") -> MeasurementS
         if options:
             extra = next(iter(options))
             raise SetupError(f"unknown key '{prefix}.{extra}'.{suggest(extra, _link_spellings(extra))} The table "
-                             f"names no measured link (a key ending in '{LINK_SUFFIX}', or '{FRAMES_KEY}'), so the "
-                             "chain ends at the laser module, whose options are in [module] and [screen].", path=path,
+                             f"names no measured link (a key ending in '{LINK_SUFFIX}', or '{FRAMES_KEY}'), which "
+                             "every kind but the laser spots needs (their chain ends at the laser module of [module] "
+                             "and [screen]).", path=path,
                              key=f"{prefix}.{extra}",
                              hint=f"Name the link that kind = \"{kind}\" measures with its key "
                                   "(docs/measurements.md), or drop the key.")

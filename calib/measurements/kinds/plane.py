@@ -28,6 +28,8 @@ Residual per pose: ``d - n · p_i``, the signed distance of the plane from the p
 
 from __future__ import annotations
 
+import logging
+
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from calib.measurements.records import PoseRecords
-from calib.errors import MeasurementFileError, SetupError
+from calib.errors import MeasurementFileError, SetupError, closest
 from calib.measurements.kinds import ik
 from calib.measurements.kinds.base import FileLayout, Nuisance, check_table_keys, gauss_newton_nuisance
 from calib.measurements.kinds.instrument import planes as setup_or_default_planes
@@ -56,6 +58,8 @@ GAUGE = "base"
 knows one (:func:`gauge`)."""
 DEFAULT_SELECTION = "all"
 _KEYS = ("point_link", "offset", "sigma", "planes")
+
+log = logging.getLogger(__name__)
 
 
 def gauge(rig: Rig) -> str | None:
@@ -248,7 +252,22 @@ def read_plane_poses(path: str | Path, rig: Rig, cls: type[PlaneSet]) -> PlaneSe
         if len(rows) < MIN_POSES:
             raise MeasurementFileError(f"plane '{label}' has {len(rows)} pose(s); at least {MIN_POSES} are needed.",
                                        path=data.source, line=int(data.lines[rows[0]]), column="plane")
+    _warn_unused_known_planes(data, rig)
     return data
+
+
+def _warn_unused_known_planes(data: PlaneSet, rig: Rig) -> None:
+    """One warning per known plane of the setup that no pose of the file touches, naming the file's label it is
+    likely a misspelling of (that label's poses are then on a plane of unknown place)."""
+    labels, known = list(data.planes), known_planes(rig)
+    for name in known:
+        if name in labels:
+            continue
+        near = closest(name, [label for label in labels if label not in known])
+        guess = (f"; its label '{near[0]}' ({int(np.sum(data.plane == near[0]))} poses) is taken as a plane of unknown "
+                 f"place: did you mean '{name}'?") if near else ""
+        log.warning("%s: no pose touches the setup's known plane '%s' (the file's planes: %s)%s", data.source, name,
+                    ", ".join(labels), guess)
 
 
 def check_held_out(train: PlaneSet, test: PlaneSet) -> None:
