@@ -1,4 +1,4 @@
-"""calib.analysis.gauge: the base set's model starts where its candidates' left off, for a rig and a stack."""
+"""calib.analysis.gauge: the base set's model starts where its candidates' left off."""
 
 from __future__ import annotations
 
@@ -10,7 +10,6 @@ import pytest
 from calib.analysis.gauge import select_base
 from calib.estimators.problem import Problem
 from calib.measurements.mukca import read_mukca
-from calib.measurements.stack import RigStack, SetsData
 from calib.model.bundled import mukca_panda_dir
 from calib.model.rig import load_rig
 
@@ -25,16 +24,12 @@ def mukca():
     logging.disable(logging.NOTSET)
 
 
-@pytest.mark.parametrize("stacked", [False, True])
-def test_base_model_takes_the_candidates_nominal_kinematics(mukca, stacked):
-    """After the base selection, the base set's model (each set's, in a stack) gives the candidates' nominal
-    placements and Jacobian columns, equal to its own computation to 1e-12, without a kinematics pass of its own."""
+def test_base_model_takes_the_candidates_nominal_kinematics(mukca):
+    """After the base selection on a rig, the base set's model gives the candidates' nominal placements and
+    Jacobian columns, equal to its own computation to 1e-12, without a kinematics pass of its own."""
     rig, data = mukca
     rig = rig.with_parameters(rig.parameters)  # a fresh rig: nothing kept from another test
-    candidates = RigStack.of(rig) if stacked else rig
-    given = SetsData({candidates.names[0]: data}) if stacked else data
-    selection = select_base(candidates, given, problem=Problem(candidates, given))
-    base = next(iter(selection.rig.rigs.values())) if stacked else selection.rig
+    base = select_base(rig, data, problem=Problem(rig, data)).rig
     assert base.model._nominal_source is not None and base.model._nominal_source[0] is rig.model
     nominal = np.zeros(len(base.parameters))
     shared = base.model.last_placements_and_joint_jacobian(data.q, nominal)

@@ -136,25 +136,14 @@ def select_base(rig: Rig, data, *, length_scale: float = 0.010, angle_scale: flo
     K_unit = np.linalg.lstsq(A_free[:, list(cols)], A_free[:, rest], rcond=None)[0] if cols and rest else None
     null = null_directions(A_free, cols, free_names, beta=K_unit)
     base = rig.with_parameters(rig.parameter_set("custom", tuple(free_names[i] for i in cols), error_model=error_model))
-    _share_nominal(base, rig)
+    if isinstance(rig, Rig):  # the base model's nominal kinematics are the candidates' (already computed)
+        base.model.share_nominal(rig.model)
     scale = free.scale(length_scale, angle_scale)
     K = np.zeros((len(cols), len(rest)))
     if K_unit is not None:
         K = scale[list(cols), None] * K_unit / scale[None, rest]
     return GaugeSelection(base, gauge, ratios, rank, null, int(np.sum(s_all > rtol * s_max)),
                           tuple(free_names[i] for i in rest), K)
-
-
-def _share_nominal(base: Rig | RigStack, candidates: Rig | RigStack) -> None:
-    """The base set's models take their nominal kinematics from the candidates' (already computed for the base
-    selection; :meth:`~calib.model.chain.KinematicModel.share_nominal`), per set of a stack: each set's from that
-    set's candidates, where their model was built (a kind evaluated it: laser spots use a model in the screen's
-    frame instead, and build none)."""
-    pairs = zip(base.rigs.values(), candidates.rigs.values()) if isinstance(candidates, RigStack) else \
-        [(base, candidates)]
-    for rig, source in pairs:
-        if "model" in vars(source):  # Rig.model is a cached property
-            rig.model.share_nominal(source.model)
 
 
 def base_prior(selection: GaugeSelection) -> Prior:
