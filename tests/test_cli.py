@@ -287,3 +287,14 @@ def test_main_exits_with_the_commands_code_after_the_exit_handlers(tmp_path):
     bad = subprocess.run([sys.executable, "-c", program, "run", "--setup", str(tmp_path / "none.toml"), "--out",
                           str(tmp_path / "out")], capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "does not exist" in bad.stderr and "exit handler ran" in bad.stdout
+
+
+def test_a_profiled_command_ends_the_usual_way(tmp_path):
+    """Under ``python -m cProfile`` the entry point leaves the exit to Python, so the profile is written."""
+    import subprocess
+    import sys
+
+    stats = tmp_path / "help.prof"
+    proc = subprocess.run([sys.executable, "-m", "cProfile", "-o", str(stats), "-m", "calib", "--help"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0 and "Usage" in proc.stdout and stats.stat().st_size > 0

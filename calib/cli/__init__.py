@@ -31,7 +31,8 @@ def main() -> None:
     second for matplotlib alone on a busy machine after Ctrl-C, exit code 130). Every output is written
     atomically, so nothing is left to finish: the exit handlers (``atexit``: a viewer's server, logging's
     handlers, the worker pools' finalizers) run, the streams are flushed, and the process exits with the
-    command's code. With another thread still running, Python's own exit waits for it as usual.
+    command's code. With another thread still running, or a profiler or tracer attached (:func:`_observed`), the
+    process ends the usual way.
     """
     try:
         app()
@@ -40,9 +41,15 @@ def main() -> None:
         if code == INTERRUPTED:
             gc.collect()  # the interrupted frames are gone with the exception: free what they held (semaphores)
             _exit_now(INTERRUPTED, handlers=False)
-        if (code is None or isinstance(code, int)) and threading.active_count() == 1:
+        if (code is None or isinstance(code, int)) and threading.active_count() == 1 and not _observed():
             _exit_now(code or 0)
         raise
+
+
+def _observed() -> bool:
+    """A profiler or a tracer is attached (``python -m cProfile``, coverage): it writes its results once the program
+    returns, so the process must end the usual way."""
+    return sys.getprofile() is not None or sys.gettrace() is not None
 
 
 def _exit_now(code: int, handlers: bool = True) -> None:
