@@ -90,8 +90,7 @@ def _unseen(rig: Rig | RigStack, every: tuple[UnseenDirection, ...]
     several, _ = _wording(rig)
     who = f"the measurement sets ({', '.join(rig.names)}) together" if several else "the data"
     first = unseen[0]
-    shown = "; ".join(f"{d.describe()} ({_seen_how(d)})" for d in unseen[:4]) + (
-        f"; and {len(unseen) - 4} more" if len(unseen) > 4 else "")
+    shown = _shown(unseen)
     point = "the sets' tool points" if several else "the tool point"
     tracker = "trackers of each set's point on its poses give" if several else \
         "tracker of the point on the same poses gives"
@@ -101,8 +100,19 @@ def _unseen(rig: Rig | RigStack, every: tuple[UnseenDirection, ...]
         f"{'' if several else 'a '}{tracker} {first.reference_rank}; scaled units 10 mm, 1 deg): {shown}. "
         "The fit would converge and the calibrated URDF be wrong away from the data.",
         unidentifiable=tuple(d.terms[0][0] for d in unseen), path=rig.setup.path, key="measurement",
-        hint=f"Add measurements that see it ({'; '.join(_unseen_fixes(rig))}), or estimate a smaller selection "
-             "(parameters.estimate without these parameters).")
+        hint=_unseen_hint(rig))
+
+
+def _shown(directions: tuple[UnseenDirection, ...]) -> str:
+    """The first four directions with how weakly they are seen, for a refusal."""
+    return "; ".join(f"{d.describe()} ({_seen_how(d)})" for d in directions[:4]) + (
+        f"; and {len(directions) - 4} more" if len(directions) > 4 else "")
+
+
+def _unseen_hint(rig: Rig | RigStack) -> str:
+    """The fixes of a refused direction: the sets' own ways to see more, or a smaller selection."""
+    return (f"Add measurements that see it ({'; '.join(_unseen_fixes(rig))}), or estimate a smaller selection "
+            "(parameters.estimate without these parameters).")
 
 
 @dataclass(frozen=True)
@@ -185,8 +195,7 @@ def refuse_moved_unseen(stack: RigStack, data: SetsData, calibration: "Calibrati
     several, _ = _wording(stack)
     who = f"the measurement sets ({', '.join(stack.names)}) together" if several else "the data"
     n = len(at_fit) - len(calibration.blind)
-    shown = "; ".join(f"{d.describe()} ({_seen_how(d)})" for d in at_fit[:4]) + (
-        f"; and {len(at_fit) - 4} more" if len(at_fit) > 4 else "")
+    shown = _shown(at_fit)
     raise IdentifiabilityError(
         f"at the fitted robot {who} see {n} direction{'s' if n > 1 else ''} of the {len(stack.parameters)} selected "
         f"parameters fewer than at the nominal one, where the nominal robot's misfit made "
@@ -194,8 +203,7 @@ def refuse_moved_unseen(stack: RigStack, data: SetsData, calibration: "Calibrati
         f"{'them' if n > 1 else 'it'} with nothing but the prior to hold {'them' if n > 1 else 'it'}: the "
         "calibrated URDF may be wrong away from the data however well it fits them, so nothing is written.",
         unidentifiable=tuple(d.terms[0][0] for d in at_fit), path=stack.setup.path, key="measurement",
-        hint=f"Add measurements that see it ({'; '.join(_unseen_fixes(stack))}), or estimate a smaller selection "
-             "(parameters.estimate without these parameters).")
+        hint=_unseen_hint(stack))
 
 
 def _seen_how(d: UnseenDirection) -> str:
