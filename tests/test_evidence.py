@@ -81,6 +81,10 @@ def test_noise_free_data_stay_exact(ur10):
     assert 0.1 < run.calibration.prior_scale.value < 10
     held = next(f.figures for f in run.figures if f.set == "testing" and f.model == "calibrated")
     assert held["max_mm"] < 1e-6
+    # with the prior in the normal equations the covariance is finite, σ at its floor or not: what the data do
+    # not see keeps about the prior's variance (λ times 10 mm / 1 deg), not an infinite one
+    std = np.sqrt(np.diag(run.calibration.result.covariance))
+    assert np.all(np.isfinite(std)) and std.max() < 2 * run.calibration.prior_scale.value * 0.010
 
 
 def test_setup_key_option_and_results(tmp_path, ur10):

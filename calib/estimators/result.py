@@ -96,6 +96,10 @@ def information(J: np.ndarray) -> np.ndarray:
 
 RANK_RTOL = 1e-12
 """Eigenvalues of the scaled ``JᵀJ`` below this fraction of the largest count as zero."""
+PRIOR_RANK_RTOL = 1e-15
+"""The same with a prior's rows in ``JᵀJ``: positive definite by construction, its eigenvalues are exact to about
+``p · eps`` of the largest, so only what rounding cannot tell from zero counts as zero. A direction the data do not
+see then has the prior's variance, not an infinite one, however small σ is (noise-free data: σ at its floor)."""
 
 
 def covariance(J: np.ndarray, sigma: float) -> np.ndarray:
@@ -109,12 +113,13 @@ def covariance(J: np.ndarray, sigma: float) -> np.ndarray:
     return information_covariance(J.T @ J, sigma)
 
 
-def information_covariance(N: np.ndarray, sigma: float) -> np.ndarray:
-    """:func:`covariance` from ``N = JᵀJ`` (p, p) (an estimator's normal equations: the tall ``J`` not needed)."""
+def information_covariance(N: np.ndarray, sigma: float, rtol: float = RANK_RTOL) -> np.ndarray:
+    """:func:`covariance` from ``N = JᵀJ`` (p, p) (an estimator's normal equations: the tall ``J`` not needed);
+    eigenvalues below ``rtol`` of the largest count as zero (:data:`PRIOR_RANK_RTOL` when ``N`` holds a prior)."""
     scale = np.sqrt(np.clip(np.diag(N), 0.0, None))
     scale[scale == 0] = 1.0
     lam, V = np.linalg.eigh(N / np.outer(scale, scale))
-    keep = lam > RANK_RTOL * lam[-1] if lam.size and lam[-1] > 0 else np.zeros_like(lam, dtype=bool)
+    keep = lam > rtol * lam[-1] if lam.size and lam[-1] > 0 else np.zeros_like(lam, dtype=bool)
     W = V[:, keep] / np.sqrt(lam[keep])
     C = (W @ W.T) / np.outer(scale, scale) * sigma**2
     if not np.all(keep):
@@ -142,7 +147,8 @@ def finish(problem: Problem, method: str, dk: np.ndarray, *, sigma: float | None
         dof = m - p
         sigma = float(np.sqrt(np.sum(residuals**2) / dof)) if dof > 0 else float("nan")
     weight = problem.sigma if problem.prior is not None else sigma
-    C = covariance(J, weight) if J is not None else information_covariance(information, weight)
+    rtol = PRIOR_RANK_RTOL if problem.prior is not None else RANK_RTOL  # with a prior, N is positive definite
+    C = information_covariance(J.T @ J if J is not None else information, weight, rtol)
     if problem.prior is not None and problem.sigma != sigma:
         C = C * (sigma / problem.sigma) ** 2
     return CalibrationResult(method=method, parameters=problem.rig.parameters, estimate=np.array(dk, dtype=float),
