@@ -88,7 +88,8 @@ def unseen_fix(rig: Rig) -> str:
     """What a plane set can add to see a direction it does not (the rank rule's hint)."""
     known = known_planes(rig)
     if known:
-        return (f"touches on a second plane at another tilt ({'the known planes are ' if len(known) > 1 else 'the '}"
+        return (f"touches on {'another' if len(known) > 1 else 'a second'} plane at another tilt "
+                f"({'the known planes are ' if len(known) > 1 else 'the '}"
                 f"{'known plane is ' if len(known) == 1 else ''}{', '.join(known)}; a plane of another height alone "
                 f"does not see a horizontal offset); {SCALE_FIX.format(planes='', keep=_base_translations(rig))}")
     planes = (", measurement.planes = { table = { normal = [0, 0, 1], d = 0.030 } } (fixed, or with sigma_d [m] / "
