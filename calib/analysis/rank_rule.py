@@ -20,7 +20,7 @@ from calib.measurements.stack import RigStack, SetsData
 from calib.model.rig import Rig
 from calib.threads import single_threaded
 
-log = logging.getLogger("calib.runs.fit")  # the run's messages, where the fit logged them
+log = logging.getLogger(__name__)
 
 
 def _wording(rig: Rig | RigStack) -> tuple[bool, Rig | RigStack]:
@@ -68,10 +68,8 @@ def refuse_unseen(rig: Rig | RigStack, data, problem=None) -> tuple[UnseenDirect
     """
     blind, error = _unseen(rig, unseen_directions(rig, data, problem=problem))
     if blind:
-        several, _ = _wording(rig)
-        who = f"the measurement sets ({', '.join(rig.names)}) together" if several else "the data"
         log.warning("%s do not see %d direction%s of the selected parameters at all (the prior keeps %s at nominal: "
-                    "the calibrated URDF is no better there than the nominal one): %s%s", who, len(blind),
+                    "the calibrated URDF is no better there than the nominal one): %s%s", _who(rig), len(blind),
                     "s" if len(blind) > 1 else "", "them" if len(blind) > 1 else "it",
                     "; ".join(d.describe() for d in blind[:4]), f"; and {len(blind) - 4} more" if len(blind) > 4 else "")
     if error is not None:
@@ -88,19 +86,28 @@ def _unseen(rig: Rig | RigStack, every: tuple[UnseenDirection, ...]
     if not unseen:
         return blind, None
     several, _ = _wording(rig)
-    who = f"the measurement sets ({', '.join(rig.names)}) together" if several else "the data"
     first = unseen[0]
-    shown = _shown(unseen)
     point = "the sets' tool points" if several else "the tool point"
     tracker = "trackers of each set's point on its poses give" if several else \
         "tracker of the point on the same poses gives"
-    return blind, IdentifiabilityError(
-        f"{who} cannot see {len(unseen)} direction{'s' if len(unseen) > 1 else ''} of the {len(rig.parameters)} "
+    return blind, _refusal(
+        rig, unseen,
+        f"{_who(rig)} cannot see {len(unseen)} direction{'s' if len(unseen) > 1 else ''} of the {len(rig.parameters)} "
         f"selected parameters that move{'s' if len(unseen) == 1 else ''} {point} (rank {first.rank} where "
-        f"{'' if several else 'a '}{tracker} {first.reference_rank}; scaled units 10 mm, 1 deg): {shown}. "
-        "The fit would converge and the calibrated URDF be wrong away from the data.",
-        unidentifiable=tuple(d.terms[0][0] for d in unseen), path=rig.setup.path, key="measurement",
-        hint=_unseen_hint(rig))
+        f"{'' if several else 'a '}{tracker} {first.reference_rank}; scaled units 10 mm, 1 deg): {_shown(unseen)}. "
+        "The fit would converge and the calibrated URDF be wrong away from the data.")
+
+
+def _who(rig: Rig | RigStack) -> str:
+    """How the refusals name the data: "the data", or the measurement sets together."""
+    several, _ = _wording(rig)
+    return f"the measurement sets ({', '.join(rig.names)}) together" if several else "the data"
+
+
+def _refusal(rig: Rig | RigStack, directions: tuple[UnseenDirection, ...], message: str) -> IdentifiabilityError:
+    """The error of a refused set of directions: ``message``, their largest members, the setup and the fixes."""
+    return IdentifiabilityError(message, unidentifiable=tuple(d.terms[0][0] for d in directions),
+                                path=rig.setup.path, key="measurement", hint=_unseen_hint(rig))
 
 
 def _shown(directions: tuple[UnseenDirection, ...]) -> str:
@@ -192,18 +199,15 @@ def refuse_moved_unseen(stack: RigStack, data: SetsData, calibration: "Calibrati
     at_fit = unseen_directions(stack, data, problem=candidates, at=x)
     if len(at_fit) <= len(calibration.blind):
         return
-    several, _ = _wording(stack)
-    who = f"the measurement sets ({', '.join(stack.names)}) together" if several else "the data"
     n = len(at_fit) - len(calibration.blind)
-    shown = _shown(at_fit)
-    raise IdentifiabilityError(
-        f"at the fitted robot {who} see {n} direction{'s' if n > 1 else ''} of the {len(stack.parameters)} selected "
-        f"parameters fewer than at the nominal one, where the nominal robot's misfit made "
-        f"{'them' if n > 1 else 'it'} look seen (scaled units 10 mm, 1 deg): {shown}. The fit moved along "
-        f"{'them' if n > 1 else 'it'} with nothing but the prior to hold {'them' if n > 1 else 'it'}: the "
-        "calibrated URDF may be wrong away from the data however well it fits them, so nothing is written.",
-        unidentifiable=tuple(d.terms[0][0] for d in at_fit), path=stack.setup.path, key="measurement",
-        hint=_unseen_hint(stack))
+    them = "them" if n > 1 else "it"
+    raise _refusal(
+        stack, at_fit,
+        f"at the fitted robot {_who(stack)} see {n} direction{'s' if n > 1 else ''} of the {len(stack.parameters)} "
+        f"selected parameters fewer than at the nominal one, where the nominal robot's misfit made {them} look seen "
+        f"(scaled units 10 mm, 1 deg): {_shown(at_fit)}. The fit moved along {them} with nothing but the prior to "
+        f"hold {them}: the calibrated URDF may be wrong away from the data however well it fits them, so nothing is "
+        "written.")
 
 
 def _seen_how(d: UnseenDirection) -> str:
