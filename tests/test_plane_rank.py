@@ -9,6 +9,9 @@ estimated (the scale is then an exact invariance of the touches); with one dista
 
 from __future__ import annotations
 
+import re
+import tomllib
+
 import numpy as np
 import pytest
 from typer.testing import CliRunner
@@ -66,7 +69,8 @@ def test_the_run_is_refused_before_the_fit(tmp_path):
     assert result.exit_code == 2, result.output
     assert "Traceback" not in result.output
     assert "cannot see 1 direction" in text and "joint3.x" in text and "joint4.x" in text
-    assert "a second plane" in text and "smaller selection" in text
+    assert "for the arm's overall scale" in text and "smaller selection" in text
+    assert "a second plane" not in text  # another unknown plane does not see the scale: not offered as its fix
     assert not out.exists() or not any(out.iterdir())
 
 
@@ -179,8 +183,13 @@ def test_the_refusal_names_a_known_plane(tmp_path):
     result = CliRunner().invoke(app, ["run", "--urdf", str(Z1), "--setup", str(setup), "--measurements", str(csv),
                                       "--out", str(tmp_path / "out")])
     text = " ".join(result.output.split())
-    assert result.exit_code == 2 and "measurement.planes = { table = { normal = [0, 0, 1], d = 0.030 } }" in text
-    assert "sigma_d" in text
+    assert result.exit_code == 2, result.output
+    # the data's own plane, written as the setup's key at the nominal robot's estimate (the table is z = 30 mm)
+    found = re.search(r"measurement\.planes = (\{ table = \{ normal = \[[^]]*\], d = [-0-9.]+ \} \})", text)
+    assert found, text
+    table = tomllib.loads(f"planes = {found.group(1)}")["planes"]["table"]
+    assert abs(table["d"] - 0.030) < 0.002 and np.allclose(table["normal"], [0, 0, 1], atol=0.01)
+    assert "sigma_d" in text and "your measured values" in text
 
 
 def _lengths_case(tmp_path, extra: str, noise: float, planes: dict = TABLE):
@@ -256,10 +265,10 @@ def test_the_refusal_hint_fits_a_known_plane(tmp_path):
 
     rig, _ = _z1_rig(tmp_path, KNOWN_TABLE)
     hint = " ".join(_unseen_fixes(rig))
-    assert "second plane at another tilt" in hint and "the known plane is table" in hint
+    assert "another plane at another tilt than the known plane table" in hint and "the setup knows table" in hint
     assert "measurement.planes = {" not in hint
     unknown, _ = _z1_rig(tmp_path, "", "z1_unknown.toml")
-    assert "measurement.planes = { table = { normal = [0, 0, 1], d = 0.030 } }" in " ".join(_unseen_fixes(unknown))
+    assert "measurement.planes = { <label> = { normal = [nx, ny, nz], d = <m> } }" in " ".join(_unseen_fixes(unknown))
 
 
 def _z1_lengths_paper_errors(tmp_path, seed: int = 1):

@@ -66,7 +66,7 @@ def refuse_unseen(rig: Rig | RigStack, data, problem=None) -> tuple[UnseenDirect
     :class:`~calib.measurements.stack.RigStack` and its :class:`~calib.measurements.stack.SetsData`); ``problem``
     is their ``Problem`` when the caller has one (its Jacobian is reused).
     """
-    blind, error = _unseen(rig, unseen_directions(rig, data, problem=problem))
+    blind, error = _unseen(rig, data, unseen_directions(rig, data, problem=problem))
     if blind:
         log.warning("%s do not see %d direction%s of the selected parameters at all (the prior keeps %s at nominal: "
                     "the calibrated URDF is no better there than the nominal one): %s%s", _who(rig), len(blind),
@@ -77,7 +77,7 @@ def refuse_unseen(rig: Rig | RigStack, data, problem=None) -> tuple[UnseenDirect
     return blind
 
 
-def _unseen(rig: Rig | RigStack, every: tuple[UnseenDirection, ...]
+def _unseen(rig: Rig | RigStack, data, every: tuple[UnseenDirection, ...]
             ) -> tuple[tuple[UnseenDirection, ...], IdentifiabilityError | None]:
     """``(blind, refusal)`` of the rank rule's directions: those not seen at all, and the error that names the
     weakly seen ones and the kinds' invariances (None when there are none)."""
@@ -91,7 +91,7 @@ def _unseen(rig: Rig | RigStack, every: tuple[UnseenDirection, ...]
     tracker = "trackers of each set's point on its poses give" if several else \
         "tracker of the point on the same poses gives"
     return blind, _refusal(
-        rig, unseen,
+        rig, data, unseen,
         f"{_who(rig)} cannot see {len(unseen)} direction{'s' if len(unseen) > 1 else ''} of the {len(rig.parameters)} "
         f"selected parameters that move{'s' if len(unseen) == 1 else ''} {point} (rank {first.rank} where "
         f"{'' if several else 'a '}{tracker} {first.reference_rank}; scaled units 10 mm, 1 deg): {_shown(unseen)}. "
@@ -104,10 +104,10 @@ def _who(rig: Rig | RigStack) -> str:
     return f"the measurement sets ({', '.join(rig.names)}) together" if several else "the data"
 
 
-def _refusal(rig: Rig | RigStack, directions: tuple[UnseenDirection, ...], message: str) -> IdentifiabilityError:
+def _refusal(rig: Rig | RigStack, data, directions: tuple[UnseenDirection, ...], message: str) -> IdentifiabilityError:
     """The error of a refused set of directions: ``message``, their largest members, the setup and the fixes."""
     return IdentifiabilityError(message, unidentifiable=tuple(d.terms[0][0] for d in directions),
-                                path=rig.setup.path, key="measurement", hint=_unseen_hint(rig))
+                                path=rig.setup.path, key="measurement", hint=_unseen_hint(rig, data, directions))
 
 
 def _shown(directions: tuple[UnseenDirection, ...]) -> str:
@@ -116,9 +116,10 @@ def _shown(directions: tuple[UnseenDirection, ...]) -> str:
         f"; and {len(directions) - 4} more" if len(directions) > 4 else "")
 
 
-def _unseen_hint(rig: Rig | RigStack) -> str:
-    """The fixes of a refused direction: the sets' own ways to see more, or a smaller selection."""
-    return (f"Add measurements that see it ({'; '.join(_unseen_fixes(rig))}), or estimate a smaller selection "
+def _unseen_hint(rig: Rig | RigStack, data=None, directions: tuple[UnseenDirection, ...] = ()) -> str:
+    """The fixes of refused directions: the sets' own ways to see more, or a smaller selection."""
+    return (f"Add measurements that see {'them' if len(directions) > 1 else 'it'}: "
+            f"{'; '.join(_unseen_fixes(rig, data, directions))}. Or estimate a smaller selection "
             "(parameters.estimate without these parameters).")
 
 
@@ -166,7 +167,7 @@ def verdict(rig: Rig | RigStack, data) -> Verdict:
             refuse_undetermined(rig, select_base(rig, data))
         except IdentifiabilityError as error:
             return Verdict(error, ())
-    blind, error = _unseen(rig, unseen_directions(rig, data))
+    blind, error = _unseen(rig, data, unseen_directions(rig, data))
     return Verdict(error, blind)
 
 
@@ -202,7 +203,7 @@ def refuse_moved_unseen(stack: RigStack, data: SetsData, calibration: "Calibrati
     n = len(at_fit) - len(calibration.blind)
     them = "them" if n > 1 else "it"
     raise _refusal(
-        stack, at_fit,
+        stack, data, at_fit,
         f"at the fitted robot {_who(stack)} see {n} direction{'s' if n > 1 else ''} of the {len(stack.parameters)} "
         f"selected parameters fewer than at the nominal one, where the nominal robot's misfit made {them} look seen "
         f"(scaled units 10 mm, 1 deg): {_shown(at_fit)}. The fit moved along {them} with nothing but the prior to "
@@ -219,15 +220,18 @@ def _seen_how(d: UnseenDirection) -> str:
     return f"predicted {1e3 * d.std:.0f} mm"
 
 
-def _unseen_fixes(rig: Rig | RigStack) -> list[str]:
-    """The sets' own ways to see more (a kind's ``unseen_fix(rig)``), then a second kind of measurement."""
+def _unseen_fixes(rig: Rig | RigStack, data=None, directions: tuple[UnseenDirection, ...] = ()) -> list[str]:
+    """The sets' own ways to see more (a kind's ``unseen_fix(rig, data, directions)``, each set given its own data
+    when ``data`` is known), then a second kind of measurement."""
     several, one = _wording(rig)
     rigs = rig.rigs if several else {None: one}
+    sets = getattr(data, "sets", None)
     fixes = []
     for name, each in rigs.items():
         fix = getattr(kind_of(each), "unseen_fix", None)
         if fix is not None:
-            text = fix(each)
+            own = data if sets is None else (sets.get(name) if name is not None else next(iter(sets.values())))
+            text = fix(each, own, directions)
             fixes.append(text if name is None else f"set {name}: {text}".replace("measurement.", f"measurement.{name}."))
     return fixes + ["a second kind of measurement"]
 

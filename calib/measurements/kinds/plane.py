@@ -70,13 +70,6 @@ def gauge(rig: Rig) -> str | None:
     return None if known_planes(rig) else GAUGE
 
 
-SCALE_FIX = ("for the overall scale: the distances of two planes at different tilts known from the base{planes}, "
-             "with the base's placement kept at nominal ([parameters] keep_nominal = [{keep}]; about one known "
-             "plane's point on the first joint's axis the arm can still grow), or a kind that measures a length "
-             "(points, sockets with a known distance, laser spots)")
-"""How a plane set sees the arm's size (:func:`symmetries`): touches alone never do while the base may move."""
-
-
 def _base_translations(rig: Rig) -> str:
     """``"j0.xyz", "j1.xyz"``: the translations of the origins up to the first movable joint's, as the setup writes
     them (``[parameters] keep_nominal``)."""
@@ -84,18 +77,51 @@ def _base_translations(rig: Rig) -> str:
     return ", ".join(f'"{o.joint}.xyz"' for o in rig.origins[: f + 1])
 
 
-def unseen_fix(rig: Rig) -> str:
-    """What a plane set can add to see a direction it does not (the rank rule's hint)."""
+def _start_planes(rig: Rig, data) -> str:
+    """``table = { normal = [0.000, 0.000, 1.000], d = 0.0301 }, ...``: the data's unknown planes as the setup's
+    ``planes`` key writes them, at the nominal robot's estimate (the start of the fit); ``""`` without data."""
+    if data is None:
+        return ""
+    from calib.measurements.kinds import observe
+
+    observation = getattr(observe(rig, data), "inner", None) or observe(rig, data)
+    nu = observation.nuisance.initial
+    normals, d = observation.normals(nu)[0], observation.distances(nu)
+    return ", ".join(f"{label} = {{ normal = [{', '.join(f'{c:.3f}' for c in normals[k])}], d = {d[k]:.4f} }}"
+                     for k, (label, known) in enumerate(zip(observation.planes.labels, observation.planes.known))
+                     if known is None)
+
+
+def unseen_fix(rig: Rig, data=None, directions: tuple = ()) -> str:
+    """What a plane set can add to see the directions it does not (the rank rule's hint).
+
+    Args:
+        rig: The set's rig.
+        data: The set's data (its unknown planes are then written out at the nominal robot's estimate), or None.
+        directions: The refused :class:`~calib.analysis.gauge.UnseenDirection` (the arm's scale among them when one
+            is a ``symmetry``; none given: every fix).
+    """
     known = known_planes(rig)
-    if known:
-        return (f"touches on {'another' if len(known) > 1 else 'a second'} plane at another tilt "
-                f"({'the known planes are ' if len(known) > 1 else 'the '}"
-                f"{'known plane is ' if len(known) == 1 else ''}{', '.join(known)}; a plane of another height alone "
-                f"does not see a horizontal offset); {SCALE_FIX.format(planes='', keep=_base_translations(rig))}")
-    planes = (", measurement.planes = { table = { normal = [0, 0, 1], d = 0.030 } } (fixed, or with sigma_d [m] / "
-              "sigma_normal [rad] as a prior)")
-    return ("a second plane at another tilt (another height alone does not see a horizontal offset); "
-            f"{SCALE_FIX.format(planes=planes, keep=_base_translations(rig))}")
+    scale = not directions or any(d.symmetry for d in directions) or len(known) < 2
+    tilt = not directions or any(not d.symmetry for d in directions)
+    fixes = []
+    if tilt:
+        fixes.append(f"touches on {'another' if known else 'a second'} plane at another tilt"
+                     + (f" than the known plane{'s' if len(known) > 1 else ''} {', '.join(known)}" if known else "")
+                     + " (a plane of another height alone does not see a horizontal offset)")
+    if scale:
+        unknown = _start_planes(rig, data)
+        planes = (f"measurement.planes = {{ {unknown} }} with your measured values (shown: the nominal robot's "
+                  "estimates, which carry its errors)" if unknown else
+                  "measurement.planes = { <label> = { normal = [nx, ny, nz], d = <m> } }")
+        fixes.append(
+            "for the arm's overall scale, the distances from the base of two planes at different tilts"
+            + (f" (the setup knows {', '.join(known)}; " if known else f" ({planes}; ")
+            + "fixed, or with sigma_d [m] / sigma_normal [rad] as a prior), with the base's placement kept at "
+            f"nominal ([parameters] keep_nominal = [{_base_translations(rig)}]): about one known plane's point on "
+            "the first joint's axis the arm can still grow; or a set of a kind that measures a length (points, "
+            "sockets with a known distance, laser spots)")
+    return "; ".join(fixes)
 
 
 def symmetries(rig: Rig, observation: "PlaneObservation") -> np.ndarray:
