@@ -45,3 +45,20 @@ def test_custom_selections_leave_names_out_instead(tmp_path):
     with pytest.raises(SetupError) as error:
         load_rig(UR10, setup)
     assert error.value.key == "parameters.keep_nominal" and "parameters.estimate" in str(error.value)
+
+
+def test_a_prior_on_a_kept_candidate_is_refused(tmp_path):
+    """``[prior.sigma]`` of a parameter that keep_nominal keeps contradicts it: exit 2 naming the override's key,
+    while an override of an estimated parameter of the same setup stays valid."""
+    kept = SETUP + 'keep_nominal = ["world_joint.xyz"]\n'
+    setup = tmp_path / "both.toml"
+    setup.write_text(kept + '[prior.sigma]\n"world_joint.y" = 0.001\n')
+    with pytest.raises(SetupError) as error:
+        load_rig(UR10, setup)
+    assert error.value.key == "prior.sigma.world_joint.y" and "keep_nominal" in str(error.value)
+    result = CliRunner().invoke(app, ["analyze", "--urdf", str(UR10), "--setup", str(setup), "--poses", "20"])
+    assert result.exit_code == 2 and "Traceback" not in result.output and "prior.sigma.world_joint.y" in result.output
+    fine = tmp_path / "fine.toml"
+    fine.write_text(kept + '[prior.sigma]\n"elbow_joint.z" = 0.001\n')
+    rig = load_rig(UR10, fine)
+    assert "elbow_joint.z" in rig.parameters.names and "world_joint.y" not in rig.parameters.names

@@ -280,6 +280,7 @@ def build_rig(robot: Robot, setup: Setup) -> Rig:
     preset = default_preset(robot, setup)
     parameters = _preset(preset if preset != "auto" else "full", setup.estimate, origins, labels, setup.path,
                          error_model_of(preset, setup.error_model, setup.path), setup.keep_nominal)
+    _check_kept_priors(setup, origins)
     rig = Rig(robot, setup, chain, origins, lasers, parameters, joints, labels, preset)
     rig.sampling_ranges  # noqa: B018 - checked now: the laser spots sample poses to reach the screen
     return rig
@@ -327,6 +328,7 @@ def _build_tool_rig(robot: Robot, setup: Setup) -> Rig:
     preset = default_preset(robot, setup)
     parameters = _preset(preset if preset != "auto" else "full", setup.estimate, origins, labels, setup.path,
                          error_model_of(preset, setup.error_model, setup.path), setup.keep_nominal)
+    _check_kept_priors(setup, origins)
     return Rig(robot, setup, chain, origins, ((spec.link, np.eye(4)),), parameters, joints, labels, preset)
 
 
@@ -394,6 +396,24 @@ def _preset(preset: str, names: tuple[str, ...], origins: tuple[Origin, ...], la
         return chosen
     kept = _kept(keep_nominal, [o.joint for o in origins], path)
     return ParameterSet(tuple(p for p in chosen if p.name not in kept), chosen.n_origins, chosen.error_model)
+
+
+def _check_kept_priors(setup, origins: tuple[Origin, ...]) -> None:
+    """Refuse a ``[prior.sigma]`` override of a parameter that ``[parameters] keep_nominal`` keeps at the URDF's value.
+
+    Raises:
+        SetupError: naming the override's key (the two keys of one setup contradict each other: one says the
+            parameter is estimated with that prior, the other that it is not estimated).
+    """
+    if not setup.keep_nominal or not setup.prior.overrides:
+        return
+    kept = _kept(setup.keep_nominal, [o.joint for o in origins], setup.path)
+    both = [name for name in setup.prior.overrides if name in kept]
+    if both:
+        raise SetupError(f"'prior.sigma.{both[0]}' gives a prior to a parameter that parameters.keep_nominal keeps at "
+                         "the URDF's value" + (f" (and so do {', '.join(both[1:])})" if len(both) > 1 else "") + ".",
+                         path=setup.path, key=f"prior.sigma.{both[0]}",
+                         hint="Remove it from keep_nominal to estimate it with that prior, or remove the override.")
 
 
 def _kept(names: tuple[str, ...], joints: list[str], path: Path | None) -> set[str]:
