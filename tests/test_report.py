@@ -297,3 +297,25 @@ def test_parameter_chart_keeps_the_largest_errors_in_scaled_units():
     keep = largest(estimate, is_length)
     assert keep.tolist() == sorted(big.tolist())
     assert largest(estimate[:MAX_BARS], is_length[:MAX_BARS]).tolist() == list(range(MAX_BARS))
+
+
+def test_the_calibrated_setup_is_the_input_setup_under_a_true_header(tmp_path):
+    """Beside the calibrated URDF of a kind that fits its instrument (a UR10 tracker), the setup is the input setup
+    byte for byte under a comment that says where the robot and the fitted instrument are; it loads as it is."""
+    from calib.model.bundled import example_robot_data_dir
+    from calib.model.rig import load_rig
+    from calib.report.outputs import _calibrated_files
+
+    urdf = example_robot_data_dir() / "ur_description/urdf/ur10_robot.urdf"
+    setup = tmp_path / "ur10.toml"
+    text = '# my tracker\n[measurement]\nkind = "points"\nmarkers = { m1 = "tool0" }\nsigma = 0.0001  # [m]\n'
+    setup.write_text(text)
+    rig = load_rig(urdf, setup)
+    files = _calibrated_files(rig, "<robot/>", None)
+    written = files["ur10_robot_calibrated.toml"]
+    header, body = written[: -len(text)], written[-len(text):]
+    assert body == text and header.startswith("# Setup of the calibrated URDF")
+    assert "results.json's" in header and "module" not in header
+    assert all(line.startswith("#") for line in header.splitlines())
+    (tmp_path / "again.toml").write_text(written)
+    assert load_rig(urdf, tmp_path / "again.toml").parameters.names == rig.parameters.names

@@ -138,7 +138,9 @@ def _calibrated_files(rig: Rig | RigStack, urdf_text: str, setup_text: str | Non
     files = {urdf_name(rig): urdf_text}
     if rig.setup.path is not None:
         files[setup_name(rig)] = setup_text if setup_text is not None else (
-            "# Setup of the calibrated URDF beside it (copied unchanged: the URDF holds the calibrated module).\n"
+            "# Setup of the calibrated URDF beside it, copied unchanged: the calibrated robot is in the URDF's joint\n"
+            "# origins; what the run fitted of the instrument (tracker, sockets, planes, ...) is in results.json's\n"
+            "# geometry block.\n"
             + Path(rig.setup.path).read_text(encoding="utf-8"))
     return files
 
