@@ -119,3 +119,31 @@ def test_cli_exits_2_naming_the_file_and_the_key(tmp_path, text, key, meant):
     text = " ".join(result.output.split())
     assert f"{path}, key '{key}': unknown key '{key}'" in text and f"Did you mean '{meant}'?" in text
     assert "Traceback" not in result.output
+
+
+BAD_VALUES = {  # kind: (the set's table after `kind = ...`, the key of the bad value)
+    "points": (f'markers = {{ m1 = "{TOOL}" }}\noffsets = {{ m1 = [1, 2] }}\n', "offsets.m1"),
+    "sockets": (f'point_link = "{TOOL}"\ndistances = [["a", "a", 0.1]]\n', "distances"),
+    "poses": (f'tool_link = "{TOOL}"\nsigma_angle = -1\n', "sigma_angle"),
+    "plane": (f'point_link = "{TOOL}"\noffset = [1, 2]\n', "offset"),
+    "flush": (f'contact_link = "{TOOL}"\nsigma_angle = -1\n', "sigma_angle"),
+}
+
+
+@pytest.mark.parametrize("named", [False, True], ids=["measurement", "measurement.NAME"])
+@pytest.mark.parametrize("kind", sorted(set(KINDS) - {"spots"}))
+def test_a_bad_value_names_its_own_sets_table(tmp_path, kind, named):
+    """A value a kind refuses is named in the set's own table: ``measurement.touch.offset`` in a setup of named
+    sets, ``measurement.offset`` in a single ``[measurement]``; the file too, exit code 2 from the CLI."""
+    assert set(BAD_VALUES) == set(KINDS) - {"spots"}  # a new kind gets a row here
+    body, key = BAD_VALUES[kind]
+    table = "measurement.touch" if named else "measurement"
+    path, load = _load(tmp_path, f'[{table}]\nkind = "{kind}"\n{body}')
+    rig = load_rig(PR2, path)
+    with pytest.raises(SetupError) as err:
+        kind_of(rig).options(rig)  # the kind's own reading of its table
+    assert err.value.key == f"{table}.{key}" and err.value.path == path, str(err.value)
+    assert f"'{table}.{key}" in err.value.message
+    result = CliRunner().invoke(app, ["analyze", "--urdf", str(PR2), "--setup", str(path), "--poses", "10"])
+    assert result.exit_code == 2 and "Traceback" not in result.output
+    assert f"key '{table}.{key}'" in " ".join(result.output.split())

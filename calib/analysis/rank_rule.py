@@ -232,7 +232,7 @@ def _unseen_fixes(rig: Rig | RigStack, data=None, directions: tuple[UnseenDirect
         if fix is not None:
             own = data if sets is None else (sets.get(name) if name is not None else next(iter(sets.values())))
             text = fix(each, own, directions)
-            fixes.append(text if name is None else f"set {name}: {text}".replace("measurement.", f"measurement.{name}."))
+            fixes.append(text if name is None else f"set {name}: {text}")  # the kind names its own table
     return fixes + ["a second kind of measurement"]
 
 

@@ -89,16 +89,17 @@ def options(rig: Rig) -> FlushOptions:
     Raises:
         SetupError: an unknown key, an ``offset`` that is not 3 numbers, or a bad ``sigma`` / ``sigma_angle``.
     """
+    where = rig.setup.measurement.table  # the set's table in the setup, for its errors
     table, path = rig.setup.measurement.options, rig.setup.path
     check_table_keys(rig.setup.measurement, _KEYS, path)
-    offset = setup_offset(table, path)
+    offset = setup_offset(table, path, rig.setup.measurement.table)
     values = {}
     for key, default, limit, unit in (("sigma", 0.001, 0.1, "metres"), ("sigma_angle", 0.001, 0.5, "radians")):
         value = table.get(key, default)
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not (0 < value < limit) \
                 or not math.isfinite(value):
-            raise SetupError(f"'measurement.{key}' must be a positive number of {unit} below {limit:g}, not "
-                             f"{value!r}.", path=path, key=f"measurement.{key}")
+            raise SetupError(f"'{where}.{key}' must be a positive number of {unit} below {limit:g}, not "
+                             f"{value!r}.", path=path, key=f"{where}.{key}")
         values[key] = float(value)
     return FlushOptions(np.array(offset, dtype=float), **values)
 
@@ -503,19 +504,20 @@ def sample_poses(rig: Rig, n: int, rng: np.random.Generator, dk: np.ndarray | No
         SetupError: fewer than :data:`calib.measurements.kinds.plane.MIN_POSES` poses per plane, or a plane out
             of reach.
     """
+    where = rig.setup.measurement.table  # the set's table in the setup, for its errors
     from calib.measurements.kinds.plane import MIN_POSES
 
     labels, normals, d = _planes(rig)
     if n < MIN_POSES * len(labels):
         raise SetupError(f"{n} poses give a plane fewer than {MIN_POSES}: the {len(labels)} planes need at least "
-                         f"{MIN_POSES * len(labels)}.", path=rig.setup.path, key="measurement.planes")
+                         f"{MIN_POSES * len(labels)}.", path=rig.setup.path, key=f"{where}.planes")
     dk = np.zeros(len(rig.parameters)) if dk is None else np.asarray(dk, dtype=float)
     offset = options(rig).offset
 
     gap = _contact_gap(rig, dk, offset, normals, d, np.zeros((len(labels), 3)))
 
     q, _ = ik.reach_targets(rig, gap, len(labels), n, rng, lambda k: f"plane '{labels[k]}' (flush)",
-                            "measurement.planes")
+                            f"{where}.planes")
     return q
 
 
@@ -528,6 +530,7 @@ def simulate_set(rig: Rig, q: np.ndarray, dk: np.ndarray, rng: np.random.Generat
         The set, and its truth: ``tilts`` [rad] (zero), ``planes`` {label: {"normal": [..], "d": ..}} in the
         chain's base frame, ``noise``.
     """
+    where = rig.setup.measurement.table  # the set's table in the setup, for its errors
     opts = options(rig)
     labels, normals, d = _planes(rig)
     oMl = rig.model.tool_placements(q, dk)[:, 0]
@@ -538,7 +541,7 @@ def simulate_set(rig: Rig, q: np.ndarray, dk: np.ndarray, rng: np.random.Generat
     if noise:
         targets = np.column_stack([rng.normal(0, opts.sigma, len(q)), rng.normal(0, opts.sigma_angle, (len(q), 2))])
         q = ik.resolve(rig, _contact_gap(rig, dk, opts.offset, normals[nearest], d[nearest], targets), q,
-                       "the noisy flush poses", "measurement.sigma")
+                       "the noisy flush poses", f"{where}.sigma")
     data = FlushSet(rig.joint_names, q, np.array(labels)[nearest])
     truth = {"tilts": [0.0, 0.0], "planes": {k: {"normal": n.tolist(), "d": float(v)} for k, n, v in
                                               zip(labels, normals, d)},

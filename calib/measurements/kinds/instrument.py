@@ -36,10 +36,11 @@ def placement(rig: Rig, key: str, default: np.ndarray) -> np.ndarray:
     Raises:
         SetupError: not a table of ``xyz`` and ``rpy`` of 3 numbers each.
     """
+    where = rig.setup.measurement.table  # the set's table in the setup, for its errors
     table = rig.setup.measurement.options.get(key)
     if table is None:
         return np.array(default, dtype=float)
-    full = f"measurement.{key}"
+    full = f"{where}.{key}"
     if not isinstance(table, dict) or set(table) - {"xyz", "rpy"} or not all(
             _numbers(table.get(k, [0.0, 0.0, 0.0]), 3) for k in ("xyz", "rpy")):
         raise SetupError(f"'{full}' must be {{ xyz = [x, y, z], rpy = [roll, pitch, yaw] }} [m, rad], not {table!r}.",
@@ -66,15 +67,16 @@ def setup_planes(rig: Rig) -> dict[str, tuple[np.ndarray, float]] | None:
     Raises:
         SetupError: a plane that is not ``{ normal = [x, y, z], d = number }`` or a zero normal.
     """
+    where = rig.setup.measurement.table  # the set's table in the setup, for its errors
     table = rig.setup.measurement.options.get("planes")
     if table is None:
         return None
     if not isinstance(table, dict) or not table:
-        raise SetupError("'measurement.planes' must be a table of <label> = { normal = [x, y, z], d = metres }.",
-                         path=rig.setup.path, key="measurement.planes")
+        raise SetupError(f"'{where}.planes' must be a table of <label> = {{ normal = [x, y, z], d = metres }}.",
+                         path=rig.setup.path, key=f"{where}.planes")
     out = {}
     for label, plane in table.items():
-        key = f"measurement.planes.{label}"
+        key = f"{where}.planes.{label}"
         ok = (isinstance(plane, dict) and set(plane) <= {"normal", "d", "sigma_d", "sigma_normal"}
               and _numbers(plane.get("normal"), 3)
               and _numbers([plane.get("d")], 1))
@@ -109,18 +111,19 @@ def setup_sockets(rig: Rig) -> dict[tuple[str, str], np.ndarray] | None:
     Raises:
         SetupError: an entry that is not 3 numbers.
     """
+    where = rig.setup.measurement.table  # the set's table in the setup, for its errors
     table = rig.setup.measurement.options.get("sockets")
     if table is None:
         return None
     if not isinstance(table, dict) or not table or not all(isinstance(v, dict) and v for v in table.values()):
-        raise SetupError("'measurement.sockets' must be a table of <placement> = { <socket> = [x, y, z] } [m].",
-                         path=rig.setup.path, key="measurement.sockets")
+        raise SetupError(f"'{where}.sockets' must be a table of <placement> = {{ <socket> = [x, y, z] }} [m].",
+                         path=rig.setup.path, key=f"{where}.sockets")
     out = {}
     for place, sockets in table.items():
         for name, centre in sockets.items():
             if not _numbers(centre, 3):
-                raise SetupError(f"'measurement.sockets.{place}.{name}' must be [x, y, z] in metres, not {centre!r}.",
-                                 path=rig.setup.path, key=f"measurement.sockets.{place}.{name}")
+                raise SetupError(f"'{where}.sockets.{place}.{name}' must be [x, y, z] in metres, not {centre!r}.",
+                                 path=rig.setup.path, key=f"{where}.sockets.{place}.{name}")
             out[(str(place), str(name))] = np.array(centre, dtype=float)
     return out
 

@@ -101,6 +101,7 @@ def unseen_fix(rig: Rig, data=None, directions: tuple = ()) -> str:
         directions: The refused :class:`~calib.analysis.gauge.UnseenDirection` (the arm's scale among them when one
             is a ``symmetry``; none given: every fix).
     """
+    where = rig.setup.measurement.table  # the set's table in the setup, for its errors
     known = known_planes(rig)
     scale = not directions or any(d.symmetry for d in directions) or len(known) < 2
     tilt = not directions or any(not d.symmetry for d in directions)
@@ -111,9 +112,9 @@ def unseen_fix(rig: Rig, data=None, directions: tuple = ()) -> str:
                      + " (a plane of another height alone does not see a horizontal offset)")
     if scale:
         unknown = _start_planes(rig, data)
-        planes = (f"measurement.planes = {{ {unknown} }} with your measured values (shown: the nominal robot's "
+        planes = (f"{where}.planes = {{ {unknown} }} with your measured values (shown: the nominal robot's "
                   "estimates, which carry its errors)" if unknown else
-                  "measurement.planes = { <label> = { normal = [nx, ny, nz], d = <m> } }")
+                  f"{where}.planes = {{ <label> = {{ normal = [nx, ny, nz], d = <m> }} }}")
         fixes.append(
             "for the arm's overall scale, the distances from the base of two planes at different tilts"
             + (f" (the setup knows {', '.join(known)}; " if known else f" ({planes}; ")
@@ -194,19 +195,21 @@ def options(rig: Rig) -> PlaneOptions:
     Raises:
         SetupError: an unknown key, an ``offset`` that is not 3 numbers, or a bad ``sigma``.
     """
+    where = rig.setup.measurement.table  # the set's table in the setup, for its errors
     table, path = rig.setup.measurement.options, rig.setup.path
     check_table_keys(rig.setup.measurement, _KEYS, path)
-    offset = setup_offset(table, path)
-    check_setup_lengths(offset, path, "measurement.offset")
+    offset = setup_offset(table, path, rig.setup.measurement.table)
+    check_setup_lengths(offset, path, f"{where}.offset")
     sigma = table.get("sigma", 0.0001)
     if isinstance(sigma, bool) or not isinstance(sigma, (int, float)) or not (0 < sigma < 0.1) or not math.isfinite(sigma):
-        raise SetupError(f"'measurement.sigma' must be a positive number of metres below 0.1, not {sigma!r}.",
-                         path=path, key="measurement.sigma")
+        raise SetupError(f"'{where}.sigma' must be a positive number of metres below 0.1, not {sigma!r}.",
+                         path=path, key=f"{where}.sigma")
     return PlaneOptions(np.array(offset, dtype=float), float(sigma))
 
 
-def setup_offset(table: dict, path) -> list[float]:
-    """``measurement.offset``: the touching point (or contact frame) in its link, [x, y, z] [m] (default 0).
+def setup_offset(table: dict, path, name: str = "measurement") -> list[float]:
+    """``measurement.offset``: the touching point (or contact frame) in its link, [x, y, z] [m] (default 0);
+    ``name`` is the set's table (``measurement`` or ``measurement.NAME``), for the error.
 
     Raises:
         SetupError: anything but three numbers.
@@ -214,8 +217,8 @@ def setup_offset(table: dict, path) -> list[float]:
     offset = table.get("offset", [0.0, 0.0, 0.0])
     if not (isinstance(offset, list) and len(offset) == 3 and all(isinstance(v, (int, float)) and
                                                                    not isinstance(v, bool) for v in offset)):
-        raise SetupError(f"'measurement.offset' must be [x, y, z] in metres, not {offset!r}.", path=path,
-                         key="measurement.offset")
+        raise SetupError(f"'{name}.offset' must be [x, y, z] in metres, not {offset!r}.", path=path,
+                         key=f"{name}.offset")
     return offset
 
 
@@ -343,6 +346,7 @@ def known_planes(rig: Rig) -> dict[str, KnownPlane]:
         SetupError: a malformed plane (:func:`calib.measurements.kinds.instrument.setup_planes`) or a ``sigma_d`` /
             ``sigma_normal`` that is not a positive number.
     """
+    where = rig.setup.measurement.table  # the set's table in the setup, for its errors
     from calib.measurements.kinds.instrument import setup_planes
 
     given = setup_planes(rig)
@@ -355,9 +359,9 @@ def known_planes(rig: Rig) -> dict[str, KnownPlane]:
             value = table[label].get(key)
             if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float)) or
                                       not (0 < value < math.inf)):
-                raise SetupError(f"'measurement.planes.{label}.{key}' must be a positive number "
+                raise SetupError(f"'{where}.planes.{label}.{key}' must be a positive number "
                                  f"({'metres' if key == 'sigma_d' else 'radians'}), not {value!r}.",
-                                 path=rig.setup.path, key=f"measurement.planes.{label}.{key}")
+                                 path=rig.setup.path, key=f"{where}.planes.{label}.{key}")
             sigmas[key] = None if value is None else float(value)
         out[label] = KnownPlane(normal, d, **sigmas)
     return out
@@ -650,11 +654,12 @@ def sample_poses(rig: Rig, n: int, rng: np.random.Generator, dk: np.ndarray | No
     Raises:
         SetupError: fewer than :data:`MIN_POSES` poses per plane, or a plane out of reach.
     """
+    where = rig.setup.measurement.table  # the set's table in the setup, for its errors
     offset = options(rig).offset
     planes = setup_or_default_planes(rig, offset)
     if n < MIN_POSES * len(planes):
         raise SetupError(f"{n} poses give a plane fewer than {MIN_POSES}: the {len(planes)} planes need at least "
-                         f"{MIN_POSES * len(planes)}.", path=rig.setup.path, key="measurement.planes")
+                         f"{MIN_POSES * len(planes)}.", path=rig.setup.path, key=f"{where}.planes")
     dk = np.zeros(len(rig.parameters)) if dk is None else np.asarray(dk, dtype=float)
     labels = list(planes)
     normals = np.array([planes[k][0] for k in labels])
@@ -664,7 +669,7 @@ def sample_poses(rig: Rig, n: int, rng: np.random.Generator, dk: np.ndarray | No
         return _heights(rig, dk, offset, normals, d)(q, targets)
 
     q, _ = ik.reach_targets(rig, residual, len(labels), n, rng, lambda k: f"plane '{labels[k]}'",
-                            "measurement.planes")
+                            f"{where}.planes")
     return q
 
 
@@ -677,6 +682,7 @@ def simulate_set(rig: Rig, q: np.ndarray, dk: np.ndarray, rng: np.random.Generat
         The set, and its truth: ``offset`` [m], ``planes`` {label: {"normal": [..], "d": ..}} in the chain's base
         frame, ``noise``.
     """
+    where = rig.setup.measurement.table  # the set's table in the setup, for its errors
     opts = options(rig)
     planes = setup_or_default_planes(rig, opts.offset)
     labels = list(planes)
@@ -689,7 +695,7 @@ def simulate_set(rig: Rig, q: np.ndarray, dk: np.ndarray, rng: np.random.Generat
     if noise:
         target = d[nearest] + rng.normal(0, opts.sigma, len(q))
         q = ik.resolve(rig, _heights(rig, dk, opts.offset, normals[nearest], target), q, "the noisy plane poses",
-                       "measurement.sigma")
+                       f"{where}.sigma")
     data = PlaneSet(rig.joint_names, q, np.array(labels)[nearest])
     truth = {"offset": opts.offset.tolist(), "planes": {k: {"normal": n.tolist(), "d": v} for k, (n, v) in planes.items()},
              "noise": f"gauss:{opts.sigma:g}" if noise else "none"}

@@ -80,18 +80,19 @@ def options(rig: Rig) -> PointOptions:
     Raises:
         SetupError: an unknown key, an offset for an unknown marker or not 3 numbers, a bad ``sigma``.
     """
+    where = rig.setup.measurement.table  # the set's table in the setup, for its errors
     table, path = rig.setup.measurement.options, rig.setup.path
     check_table_keys(rig.setup.measurement, _KEYS, path)
     markers = tuple(table["markers"])
     given = table.get("offsets", {})
     if not isinstance(given, dict):
-        raise SetupError("'measurement.offsets' must be a table of marker = [x, y, z].", path=path,
-                         key="measurement.offsets")
+        raise SetupError(f"'{where}.offsets' must be a table of marker = [x, y, z].", path=path,
+                         key=f"{where}.offsets")
     offsets = np.zeros((len(markers), 3))
     for name, value in given.items():
-        key = f"measurement.offsets.{name}"
+        key = f"{where}.offsets.{name}"
         if name not in markers:
-            raise SetupError(f"'{key}' names no marker of 'measurement.markers'.", path=path, key=key)
+            raise SetupError(f"'{key}' names no marker of '{where}.markers'.", path=path, key=key)
         if not (isinstance(value, list) and len(value) == 3 and all(isinstance(v, (int, float)) and
                                                                      not isinstance(v, bool) for v in value)):
             raise SetupError(f"'{key}' must be [x, y, z] in metres, not {value!r}.", path=path, key=key)
@@ -99,8 +100,8 @@ def options(rig: Rig) -> PointOptions:
         offsets[markers.index(name)] = value
     sigma = table.get("sigma", DEFAULT_SIGMA)
     if isinstance(sigma, bool) or not isinstance(sigma, (int, float)) or not (0 < sigma < 0.1) or not math.isfinite(sigma):
-        raise SetupError(f"'measurement.sigma' must be a positive number of metres below 0.1, not {sigma!r}.",
-                         path=path, key="measurement.sigma")
+        raise SetupError(f"'{where}.sigma' must be a positive number of metres below 0.1, not {sigma!r}.",
+                         path=path, key=f"{where}.sigma")
     return PointOptions(markers, offsets, float(sigma))
 
 

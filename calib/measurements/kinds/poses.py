@@ -79,14 +79,15 @@ def options(rig: Rig) -> PoseOptions:
     Raises:
         SetupError: an unknown key, or a ``sigma`` / ``sigma_angle`` that is not positive.
     """
+    where = rig.setup.measurement.table  # the set's table in the setup, for its errors
     table, path = rig.setup.measurement.options, rig.setup.path
     check_table_keys(rig.setup.measurement, _KEYS, path)
     values = {}
     for key, default, limit in (("sigma", 0.0001, 0.1), ("sigma_angle", 0.0005, 0.5)):
         v = table.get(key, default)
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not (0 < v < limit) or not math.isfinite(v):
-            raise SetupError(f"'measurement.{key}' must be a positive number below {limit}, not {v!r}.", path=path,
-                             key=f"measurement.{key}")
+            raise SetupError(f"'{where}.{key}' must be a positive number below {limit}, not {v!r}.", path=path,
+                             key=f"{where}.{key}")
         values[key] = float(v)
     return PoseOptions(**values)
 

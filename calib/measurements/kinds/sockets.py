@@ -92,35 +92,36 @@ def options(rig: Rig) -> SocketOptions:
     Raises:
         SetupError: an unknown key, a malformed ``distances`` entry or a non-positive ``sigma``.
     """
+    where = rig.setup.measurement.table  # the set's table in the setup, for its errors
     table, path = rig.setup.measurement.options, rig.setup.path
     for key in table:
         if key not in _KEYS:
-            raise SetupError(f"unknown key 'measurement.{key}' for kind = \"sockets\".", path=path,
-                             key=f"measurement.{key}", hint=f"Known keys: kind, {', '.join(_KEYS)}.")
+            raise SetupError(f"unknown key '{where}.{key}' for kind = \"sockets\".", path=path,
+                             key=f"{where}.{key}", hint=f"Known keys: kind, {', '.join(_KEYS)}.")
     pairs = []
     given = table.get("distances", [])
     if not isinstance(given, list):
-        raise SetupError(f"'measurement.distances' must be a list of [\"socket_a\", \"socket_b\", distance_m], not "
-                         f"{given!r}.", path=path, key="measurement.distances",
+        raise SetupError(f"'{where}.distances' must be a list of [\"socket_a\", \"socket_b\", distance_m], not "
+                         f"{given!r}.", path=path, key=f"{where}.distances",
                          hint='For example distances = [["0", "1", 0.05]].')
     for i, entry in enumerate(given):
         ok = (isinstance(entry, list) and len(entry) == 3 and all(isinstance(v, str) for v in entry[:2])
               and isinstance(entry[2], (int, float)) and not isinstance(entry[2], bool) and entry[2] > 0)
         if not ok or entry[0] == entry[1]:
-            raise SetupError(f"'measurement.distances[{i}]' must be [\"socket_a\", \"socket_b\", distance_m] with two "
+            raise SetupError(f"'{where}.distances[{i}]' must be [\"socket_a\", \"socket_b\", distance_m] with two "
                              f"different socket labels and a positive distance, not {entry!r}.", path=path,
-                             key="measurement.distances")
-        check_setup_lengths([entry[2]], path, "measurement.distances")
+                             key=f"{where}.distances")
+        check_setup_lengths([entry[2]], path, f"{where}.distances")
         pairs.append((entry[0], entry[1], float(entry[2])))
     sigma = table.get("sigma", DEFAULT_SIGMA)
     if isinstance(sigma, bool) or not isinstance(sigma, (int, float)) or not (0 < sigma < 0.1) or not math.isfinite(sigma):
-        raise SetupError(f"'measurement.sigma' must be a positive number of metres below 0.1, not {sigma!r}.",
-                         path=path, key="measurement.sigma")
+        raise SetupError(f"'{where}.sigma' must be a positive number of metres below 0.1, not {sigma!r}.",
+                         path=path, key=f"{where}.sigma")
     distance_sigma = table.get("distance_sigma")
     if distance_sigma is not None and (isinstance(distance_sigma, bool) or not isinstance(distance_sigma, (int, float))
                                        or not (0 < distance_sigma < 0.1) or not math.isfinite(distance_sigma)):
-        raise SetupError(f"'measurement.distance_sigma' must be a positive number of metres below 0.1, not "
-                         f"{distance_sigma!r}.", path=path, key="measurement.distance_sigma")
+        raise SetupError(f"'{where}.distance_sigma' must be a positive number of metres below 0.1, not "
+                         f"{distance_sigma!r}.", path=path, key=f"{where}.distance_sigma")
     return SocketOptions(tuple(pairs), float(sigma), None if distance_sigma is None else float(distance_sigma))
 
 
@@ -180,6 +181,7 @@ def read(path: str | Path, rig: Rig) -> SocketSet:
 def check(data: SocketSet, rig: Rig) -> None:
     """Refuse a socket with one pose, a placement with one socket when distances are given, and a distance
     between sockets that the data does not hold."""
+    where = rig.setup.measurement.table  # the set's table in the setup, for its errors
     opts = options(rig)
     for placement in data.placements:
         here = data.placement == placement
@@ -200,9 +202,9 @@ def check(data: SocketSet, rig: Rig) -> None:
     for i, (a, b, _) in enumerate(opts.distances):
         unknown = [label for label in (a, b) if label not in known]
         if unknown:
-            raise SetupError(f"'measurement.distances[{i}]' names socket '{unknown[0]}', which no pose of "
+            raise SetupError(f"'{where}.distances[{i}]' names socket '{unknown[0]}', which no pose of "
                              f"{data.source or 'the data'} is in: the scale constraint would be lost.",
-                             path=rig.setup.path, key="measurement.distances",
+                             path=rig.setup.path, key=f"{where}.distances",
                              hint=f"The data's sockets: {', '.join(sorted(known))}.")
 
 
@@ -537,10 +539,11 @@ def sample_poses(rig: Rig, n: int, rng: np.random.Generator, dk: np.ndarray | No
     Raises:
         SetupError: fewer than two poses per socket, or a socket out of reach.
     """
+    where = rig.setup.measurement.table  # the set's table in the setup, for its errors
     planned = planned_sockets(rig)
     if n < 2 * len(planned):
         raise SetupError(f"{n} poses give a socket fewer than two poses: the {len(planned)} planned sockets need at "
-                         f"least {2 * len(planned)}.", path=rig.setup.path, key="measurement.sockets")
+                         f"least {2 * len(planned)}.", path=rig.setup.path, key=f"{where}.sockets")
     dk = np.zeros(len(rig.parameters)) if dk is None else np.asarray(dk, dtype=float)
     keys, centres = list(planned), np.array(list(planned.values()))
     placements = rig.actual_placements(dk)
@@ -551,14 +554,14 @@ def sample_poses(rig: Rig, n: int, rng: np.random.Generator, dk: np.ndarray | No
         if np.linalg.norm(c - placements[0, :3, 3]) > reach:
             raise SetupError(f"socket '{keys[k][1]}' of placement '{keys[k][0]}' at {c.tolist()} m is out of reach: "
                              f"farther from the base than the arm's {reach:.3f} m of links.", path=rig.setup.path,
-                             key="measurement.sockets", hint="Move it within the arm's reach.")
+                             key=f"{where}.sockets", hint="Move it within the arm's reach.")
 
     def residual(q: np.ndarray, targets: np.ndarray) -> np.ndarray:
         return rig.model.tool_placements(q, dk)[:, 0, :3, 3] - centres[targets]
 
     q, _ = ik.reach_targets(rig, residual, len(keys), n, rng,
                             lambda k: f"socket '{keys[k][1]}' of placement '{keys[k][0]}' at {centres[k].tolist()} m",
-                            "measurement.sockets")
+                            f"{where}.sockets")
     return q
 
 
@@ -571,6 +574,7 @@ def simulate_set(rig: Rig, q: np.ndarray, dk: np.ndarray, rng: np.random.Generat
         The set, and its truth: ``socket_centres`` {"placement.socket": [x, y, z]} [m] in the chain's base
         frame, ``noise``.
     """
+    where = rig.setup.measurement.table  # the set's table in the setup, for its errors
     planned = planned_sockets(rig)
     keys, centres = list(planned), np.array(list(planned.values()))
     ball = rig.model.tool_placements(q, dk)[:, 0, :3, 3]
@@ -578,7 +582,7 @@ def simulate_set(rig: Rig, q: np.ndarray, dk: np.ndarray, rng: np.random.Generat
     q = np.array(q, dtype=float)
     if noise:
         targets = centres[nearest] + rng.normal(0, options(rig).sigma, (len(q), 3))
-        q = ik.resolve(rig, _ball_gap(rig, dk, targets), q, "the noisy socket poses", "measurement.sigma")
+        q = ik.resolve(rig, _ball_gap(rig, dk, targets), q, "the noisy socket poses", f"{where}.sigma")
     data = SocketSet(rig.joint_names, q, np.array([keys[k][0] for k in nearest]),
                      np.array([keys[k][1] for k in nearest]))
     check(data, rig)
