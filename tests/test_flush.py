@@ -234,3 +234,40 @@ def test_sigma_and_outliers_in_metres_of_equal_noise(tmp_path, ratio):
     sim = simulate_data(stack, 40, np.random.default_rng(4), errors="paper", noise=True)
     fused_run = calibrate(stack, sim.data)
     assert fused_run.sets["touch"].calibration.sigma == pytest.approx(1e-4, rel=0.3)
+
+
+def test_the_refused_scale_hint_writes_the_datas_planes(tmp_path):
+    """A UR10 pressing flush on a table and a wall whose distances the setup does not give: the run is refused as the
+    overall scale (every candidate estimated), and its hint writes both planes as the setup's ``planes`` key at the
+    nominal robot's estimate (valid TOML, near the planes the contacts were simulated on: z = 0.2 m, x = 0.6 m)."""
+    import re
+    import tomllib
+
+    from test_kind_simulation import FLUSH_SETUP, UR10
+    from typer.testing import CliRunner
+
+    from calib.cli import app
+
+    known = tmp_path / "known.toml"
+    known.write_text(FLUSH_SETUP)
+    unknown = tmp_path / "unknown.toml"
+    body = FLUSH_SETUP.replace(
+        "planes = { table = { normal = [0, 0, 1], d = 0.2 }, wall = { normal = [1, 0, 0], d = 0.6 } }\n", "")
+    unknown.write_text(body.split("[parameters]")[0] + '[parameters]\npreset = "full"\n[sampling]' +
+                       body.split("[sampling]")[1])  # every candidate: the selection can write the scale
+    runner = CliRunner()
+    made = runner.invoke(app, ["simulate", "--urdf", str(UR10), "--setup", str(known), "--poses", "24", "--seed", "2",
+                               "--out", str(tmp_path / "data.csv")])
+    assert made.exit_code == 0, made.output
+    result = runner.invoke(app, ["run", "--urdf", str(UR10), "--setup", str(unknown), "--measurements",
+                                 str(tmp_path / "data.csv"), "--out", str(tmp_path / "out")])
+    text = " ".join(result.output.split())
+    assert result.exit_code == 2 and "Traceback" not in result.output, result.output
+    assert "overall scale" in text
+    found = re.search(r"measurement\.planes = (\{ table = \{[^}]*\}, wall = \{[^}]*\} \})", text)
+    assert found, text
+    planes = tomllib.loads(f"planes = {found.group(1)}")["planes"]
+    assert abs(planes["table"]["d"] - 0.2) < 0.02 and abs(planes["wall"]["d"] - 0.6) < 0.02
+    assert np.allclose(planes["table"]["normal"], [0, 0, 1], atol=0.02)
+    assert np.allclose(planes["wall"]["normal"], [1, 0, 0], atol=0.02)
+    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())

@@ -225,7 +225,7 @@ def _unseen_fixes(rig: Rig | RigStack, data=None, directions: tuple[UnseenDirect
     when ``data`` is known), then a second kind of measurement."""
     several, one = _wording(rig)
     rigs = rig.rigs if several else {None: one}
-    sets = getattr(data, "sets", None)
+    sets = data.sets if isinstance(data, SetsData) else None
     fixes = []
     for name, each in rigs.items():
         fix = getattr(kind_of(each), "unseen_fix", None)

@@ -140,10 +140,8 @@ def _union_order(origins: tuple[Origin, ...]) -> tuple[str, ...]:
 
 
 def check_set_options(rig: Rig) -> None:
-    """Check a named set's kind keys now (the kind's ``options``), its errors naming the set's own table.
-
-    A kind names its keys ``measurement.KEY``; in a ``[measurement.NAME]`` table they are
-    ``measurement.NAME.KEY``, and the error says so.
+    """Check a named set's kind keys now (the kind's ``options``), before anything is computed; a kind's errors
+    name the set's own table (``measurement.NAME.KEY``).
 
     Raises:
         SetupError: the kind refuses one of the set's keys.
@@ -151,18 +149,8 @@ def check_set_options(rig: Rig) -> None:
     from calib.measurements.kinds import kind_of
 
     check = getattr(kind_of(rig), "options", None)
-    if check is None:
-        return
-    table = rig.setup.measurement.table
-    try:
+    if check is not None:
         check(rig)
-    except SetupError as e:
-        if table == "measurement" or e.key is None or not e.key.startswith("measurement."):
-            raise
-        own = table + "."
-        raise SetupError(e.message.replace("'measurement.", f"'{own}"), path=e.path, line=e.line, column=e.column,
-                         key=own + e.key[len("measurement."):],
-                         hint=e.hint.replace("'measurement.", f"'{own}") if e.hint else None) from e
 
 
 def build_stack(robot: Robot, setup: Setup) -> RigStack:

@@ -40,9 +40,9 @@ from calib.errors import SetupError
 from calib.measurements.kinds import ik
 from calib.measurements.kinds.base import FileLayout, check_table_keys, gauss_newton_nuisance
 from calib.measurements.kinds.instrument import planes as setup_or_default_planes
-# the plane kind's gauge rule and rank-rule hint are the flush kind's too (module attributes: gauge, unseen_fix)
+# the plane kind's gauge rule is the flush kind's too (module attribute: gauge), and its rank-rule hint (planes_fix)
 from calib.measurements.kinds.plane import (KnownPlane, Planes, PlaneSet, gauge, known_planes, plane_basis,
-                                            read_plane_poses, scale_symmetry, setup_offset, unseen_fix)
+                                            planes_fix, read_plane_poses, scale_symmetry, setup_offset)
 from calib.model.chain import point_velocities, skew
 from calib.model.rig import Rig
 from calib.model.transforms import rot
@@ -362,6 +362,12 @@ def symmetries(rig: Rig, observation: FlushObservation) -> np.ndarray:
 
 def observe(rig: Rig, data: FlushSet) -> FlushObservation:
     return FlushObservation(rig, data)
+
+
+def unseen_fix(rig: Rig, data: FlushSet | None = None, directions: tuple = ()) -> str:
+    """What a flush set can add to see the directions it does not: the plane kind's fixes
+    (:func:`calib.measurements.kinds.plane.planes_fix`), its planes at the nominal robot's estimate."""
+    return planes_fix(rig, None if data is None else FlushObservation(rig, data), directions)
 
 
 

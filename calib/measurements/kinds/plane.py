@@ -77,14 +77,11 @@ def _base_translations(rig: Rig) -> str:
     return ", ".join(f'"{o.joint}.xyz"' for o in rig.origins[: f + 1])
 
 
-def _start_planes(rig: Rig, data) -> str:
-    """``table = { normal = [0.000, 0.000, 1.000], d = 0.0301 }, ...``: the data's unknown planes as the setup's
-    ``planes`` key writes them, at the nominal robot's estimate (the start of the fit); ``""`` without data."""
-    if data is None:
+def _start_planes(observation) -> str:
+    """``table = { normal = [0.000, 0.000, 1.000], d = 0.0301 }, ...``: the observation's unknown planes as the
+    setup's ``planes`` key writes them, at the nominal robot's estimate (the start of the fit); ``""`` for None."""
+    if observation is None:
         return ""
-    from calib.measurements.kinds import observe
-
-    observation = getattr(observe(rig, data), "inner", None) or observe(rig, data)
     nu = observation.nuisance.initial
     normals, d = observation.normals(nu)[0], observation.distances(nu)
     return ", ".join(f"{label} = {{ normal = [{', '.join(f'{c:.3f}' for c in normals[k])}], d = {d[k]:.4f} }}"
@@ -101,6 +98,11 @@ def unseen_fix(rig: Rig, data=None, directions: tuple = ()) -> str:
         directions: The refused :class:`~calib.analysis.gauge.UnseenDirection` (the arm's scale among them when one
             is a ``symmetry``; none given: every fix).
     """
+    return planes_fix(rig, None if data is None else PlaneObservation(rig, data), directions)
+
+
+def planes_fix(rig: Rig, observation, directions: tuple = ()) -> str:
+    """:func:`unseen_fix` of a kind of touches on planes, from its observation at the nominal robot (or None)."""
     where = rig.setup.measurement.table  # the set's table in the setup, for its errors
     known = known_planes(rig)
     scale = not directions or any(d.symmetry for d in directions) or len(known) < 2
@@ -111,7 +113,7 @@ def unseen_fix(rig: Rig, data=None, directions: tuple = ()) -> str:
                      + (f" than the known plane{'s' if len(known) > 1 else ''} {', '.join(known)}" if known else "")
                      + " (a plane of another height alone does not see a horizontal offset)")
     if scale:
-        unknown = _start_planes(rig, data)
+        unknown = _start_planes(observation)
         planes = (f"{where}.planes = {{ {unknown} }} with your measured values (shown: the nominal robot's "
                   "estimates, which carry its errors)" if unknown else
                   f"{where}.planes = {{ <label> = {{ normal = [nx, ny, nz], d = <m> }} }}")
