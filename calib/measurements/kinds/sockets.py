@@ -45,7 +45,7 @@ import numpy as np
 from calib.measurements.records import PoseRecords
 from calib.errors import MeasurementFileError, SetupError
 from calib.measurements.kinds import ik
-from calib.measurements.kinds.base import Nuisance, gauss_newton_nuisance
+from calib.measurements.kinds.base import Nuisance, check_table_keys, gauss_newton_nuisance
 from calib.measurements.kinds.instrument import default_sockets, setup_sockets
 from calib.measurements.table_file import read_table, table_csv
 from calib.measurements.units import check_setup_lengths
@@ -94,10 +94,7 @@ def options(rig: Rig) -> SocketOptions:
     """
     where = rig.setup.measurement.table  # the set's table in the setup, for its errors
     table, path = rig.setup.measurement.options, rig.setup.path
-    for key in table:
-        if key not in _KEYS:
-            raise SetupError(f"unknown key '{where}.{key}' for kind = \"sockets\".", path=path,
-                             key=f"{where}.{key}", hint=f"Known keys: kind, {', '.join(_KEYS)}.")
+    check_table_keys(rig.setup.measurement, _KEYS, path)  # the registry's check, with its did-you-mean
     pairs = []
     given = table.get("distances", [])
     if not isinstance(given, list):
