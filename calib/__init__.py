@@ -35,7 +35,7 @@ _MODULES = {
     "calib.analysis.auto_selection": ("select_base", "BaseSelection", "load_calibration_rig", "resolve_parameters"),
     "calib.measurements.starter": ("starter_setup", "StarterOptions", "StarterSetup"),
     "calib.analysis.pose_selection": ("select_poses", "SelectionOptions", "PoseSelection"),
-    "calib.analysis.pose_pool": ("candidate_pool",),
+    "calib.measurements.kinds.spot_pool": ("candidate_pool",),
     "calib.analysis.outliers": ("find_outliers", "reject_outliers"),
     "calib.analysis.accuracy": ("distance_stats", "predicted_mean", "predicted_distances"),
     "calib.runs.study": ("paper_study", "StudyRun"),
@@ -58,7 +58,7 @@ if TYPE_CHECKING:  # the same names, for IDEs and type checkers; at run time the
     from calib.analysis.auto_selection import BaseSelection, load_calibration_rig, resolve_parameters, select_base
     from calib.analysis.identifiability import AnalysisOptions, IdentifiabilityReport, analyze, check_identifiable
     from calib.analysis.outliers import find_outliers, reject_outliers
-    from calib.analysis.pose_pool import candidate_pool
+    from calib.measurements.kinds.spot_pool import candidate_pool
     from calib.analysis.pose_selection import PoseSelection, SelectionOptions, select_poses
     from calib.errors import CalibError, IdentifiabilityError, InputError, NotMeasurable
     from calib.estimators import (METHODS, CalibrationResult, EKFOptions, GaussNewtonOptions, LMOptions, OnlineEKF,

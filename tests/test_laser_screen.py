@@ -9,7 +9,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from calib.analysis.pose_pool import _robustly_measurable
+from calib.measurements.kinds.spot_pool import _robustly_measurable
 from calib.errors import SetupError
 from calib.measurements.kinds.laser_screen import laser_screen
 from calib.measurements.screen import intersect

@@ -12,8 +12,8 @@ from calib.errors import InputError
 from calib.estimators import Prior
 from calib.files import OutputExists
 from calib.analysis.pose_selection import (PoolOptions, SelectionOptions, candidate_pool, design_value, information_blocks,
-                         prior_information, reference_weight, select_poses)
-from calib.measurements.dataset import read_poses, write_poses
+                         prior_information, reference_weight, select_poses, without_poses)
+from calib.measurements.dataset import MeasurementSet, read_poses, write_poses
 from calib.measurements.kinds.laser_screen import laser_screen
 
 
@@ -162,3 +162,85 @@ def test_cli_poses_matches_api(mybot, tmp_path):
     assert again.exit_code == 2  # refuses to overwrite without --force
     bad = CliRunner().invoke(app, ["poses", "--count", "3", "--criterion", "x"], catch_exceptions=False)
     assert bad.exit_code == 2
+
+
+def test_cli_poses_file_is_the_joint_columns_and_reproducible(mybot, tmp_path):
+    """One set of spots: the file is a pose file (comments, then the joint names, then one row of joint values per
+    pose, no spot columns), it records the pool's options, and the same seed writes the same poses."""
+    args = ["poses", "--count", "6", "--pool", "200", "--seed", "7"]
+    for name in ("a.csv", "b.csv"):
+        result = CliRunner().invoke(app, [*args, "--out", str(tmp_path / name)], catch_exceptions=False)
+        assert result.exit_code == 0, result.output
+    lines = (tmp_path / "a.csv").read_text().splitlines()
+    rows = [line for line in lines if not line.startswith("#")]
+    assert rows[0] == ",".join(mybot.joint_names) and len(rows) == 7
+    assert "--seed 7 --pool 200 --limit-margin 0 --screen-margin 0 --robust-sigmas 2" in lines[0]
+    np.testing.assert_array_equal(read_poses(tmp_path / "a.csv", mybot), read_poses(tmp_path / "b.csv", mybot))
+
+
+def test_cli_given_and_exclude_replace_lost_poses(mybot, tmp_path):
+    """`--given` (a pose file, or a measurement file with its spots) and `--exclude`: the replacements are the
+    poses select_poses() chooses from the same pool without the excluded poses, given the measured ones; none of
+    them was excluded; the report counts the given poses."""
+    chosen = tmp_path / "chosen.csv"
+    base = ["poses", "--pool", "300", "--seed", "4"]
+    assert CliRunner().invoke(app, [*base, "--count", "8", "--out", str(chosen)]).exit_code == 0
+    q = read_poses(chosen, mybot)
+    measured = tmp_path / "measured.csv"
+    write_poses(measured, mybot, q[:5])
+    spots_file = tmp_path / "spots.csv"
+    spots_file.write_text(MeasurementSet(mybot.joint_names, mybot.frame_names, q[:5],
+                                         laser_screen(mybot).spots(q[:5])).to_csv())
+    pool = without_poses(candidate_pool(mybot, np.random.default_rng(4), PoolOptions(size=300)), q)
+    expected = select_poses(mybot, pool, 3, given=q[:5]).q
+    for given in (measured, spots_file):
+        out = tmp_path / f"more_{given.stem}.csv"
+        result = CliRunner().invoke(app, [*base, "--count", "3", "--given", str(given), "--exclude", str(chosen),
+                                          "--out", str(out)])
+        assert result.exit_code == 0, result.output
+        assert "given 5 measured poses" in result.output
+        more = read_poses(out, mybot)
+        np.testing.assert_array_equal(more, expected)
+        assert not any(np.any(np.all(np.abs(q - row) < 1e-12, axis=1)) for row in more)
+
+
+def test_cli_warns_when_the_poses_cannot_determine_every_parameter(tmp_path):
+    """3 poses (18 rows) cannot determine MyBot's 34 parameters: a warning with the rank and the way out (--prior);
+    with --prior, none."""
+    args = ["poses", "--count", "3", "--pool", "100", "--seed", "2"]
+    plain = CliRunner().invoke(app, args)
+    assert plain.exit_code == 0, plain.output
+    text = " ".join(plain.output.split())
+    assert "warning: these poses cannot determine every parameter (rank 18 of 34" in text and "--prior" in text
+    prior = CliRunner().invoke(app, [*args, "--prior"])
+    assert prior.exit_code == 0 and "warning" not in prior.output, prior.output
+
+
+@pytest.mark.parametrize("criterion", ["d", "o3", "i"])
+def test_common_selection_is_as_good_as_select_poses(mybot, criterion):
+    """select_set_poses on one set of spots (what `calib poses` runs) against select_poses on the same 300
+    candidates and the same reference, 12 poses: the same design for d, and for o3 and i a design at least as good
+    on the criterion itself."""
+    from calib.analysis.design_analysis import candidate_sets
+    from calib.analysis.set_pose_selection import select_set_poses
+    from calib.measurements.kinds import spots
+    from calib.measurements.stack import RigStack, SetsData
+
+    stack = RigStack.of(mybot)
+    name = stack.names[0]
+    pool = candidate_sets(stack, 300, np.random.default_rng(21))
+    q = pool.sets[name].q
+    np.testing.assert_array_equal(q, candidate_pool(mybot, np.random.default_rng(21), PoolOptions(size=300)))
+    ref_q = candidate_pool(mybot, np.random.default_rng(22), PoolOptions(size=150, robust_sigmas=0.0))
+    ref = SetsData({name: spots.simulate_set(mybot, ref_q, np.zeros(len(mybot.parameters)), None, False)[0]})
+    opts = SelectionOptions(criterion=criterion)
+    old = select_poses(mybot, q, 12, opts, reference=ref_q)
+    new = select_set_poses(stack, pool, 12, opts, reference=ref)
+    value = design_value(mybot, q[new.index], opts, reference=ref_q)
+    assert value == pytest.approx(new.value, rel=1e-6)  # both report the criterion the same way
+    if criterion == "d":
+        np.testing.assert_array_equal(np.sort(new.index), np.sort(old.index))
+    elif criterion == "o3":
+        assert value >= old.value * (1 - 1e-9)
+    else:
+        assert value <= old.value * (1 + 1e-9)

@@ -10,11 +10,12 @@ import pytest
 from typer.testing import CliRunner
 
 from calib.analysis import exchange
-from calib.analysis.design_analysis import analyze_case, sample_sets
+from calib.analysis.design_analysis import analyze_case, candidate_sets, sample_sets
 from calib.analysis.pose_selection import SelectionOptions
 from calib.analysis.set_pose_selection import information_blocks, select_set_poses
 from calib.cli import app
-from calib.measurements.kinds import read_data
+from calib.measurements.dataset import read_poses
+from calib.measurements.kinds import read_data, read_planned
 from calib.measurements.kinds.laser_screen import laser_screen
 from calib.measurements.stack import SetsData, build_stack
 from calib.model.bundled import mybot_urdf
@@ -99,8 +100,9 @@ def test_given_poses_of_one_set_count(stack, pools):
 
 
 def test_cli_writes_one_file_per_set_valid_for_its_kind(tmp_path):
-    """`calib poses --count 8 --out poses.csv` on two sets: poses.laser.csv and poses.tracker.csv, each its kind's
-    file with 8 poses of that set's pool; every spots pose puts every beam on the screen."""
+    """`calib poses --count 8 --out poses.csv` on two sets: poses.laser.csv, a pose file (the joint columns alone,
+    as for one set of spots), and poses.tracker.csv, the points kind's file, each with 8 poses of that set's own
+    candidates (the spots' robust pool); every spots pose puts every beam on the screen."""
     setup = tmp_path / "fused.toml"
     setup.write_text(TWO_SETS)
     r = invoke("poses", "--setup", setup, "--count", 8, "--pool", 100, "--seed", 1, "--out", tmp_path / "poses.csv")
@@ -108,13 +110,16 @@ def test_cli_writes_one_file_per_set_valid_for_its_kind(tmp_path):
     text = " ".join(r.output.split())
     assert "8 of 100 candidate poses of set laser (measurement kind spots)" in text and "a random design" in text
     stack = build_stack(load_robot(mybot_urdf()), parse_setup_text(TWO_SETS))
-    pools = sample_sets(stack, 100, np.random.default_rng(1))
+    pools = candidate_sets(stack, 100, np.random.default_rng(1))
     for name, rig in stack.rigs.items():
-        data = read_data(tmp_path / f"poses.{name}.csv", rig)
+        data = read_planned(tmp_path / f"poses.{name}.csv", rig)
         assert len(data) == 8
         assert all(np.any(np.all(np.abs(pools.sets[name].q - q) < 1e-12, axis=1)) for q in data.q)
-    laser = read_data(tmp_path / "poses.laser.csv", stack.rigs["laser"])
-    assert laser_screen(stack.rigs["laser"]).measurable(laser.q).all()
+    assert len(read_data(tmp_path / "poses.tracker.csv", stack.rigs["tracker"])) == 8
+    header = [line for line in (tmp_path / "poses.laser.csv").read_text().splitlines() if not line.startswith("#")]
+    assert header[0] == ",".join(stack.rigs["laser"].joint_names)
+    laser = read_poses(tmp_path / "poses.laser.csv", stack.rigs["laser"])
+    assert laser_screen(stack.rigs["laser"]).measurable(laser).all()
     assert not (tmp_path / "poses.csv").exists()
     # the chosen files are measured, then complemented: --given NAME=FILE per set
     r = invoke("poses", "--setup", setup, "--count", "tracker=3", "--count", "laser=2", "--pool", 100, "--seed", 2,
@@ -131,12 +136,11 @@ def test_cli_writes_one_file_per_set_valid_for_its_kind(tmp_path):
     (("--count", "0"), "positive integer"),
     (("--count", "3", "--given", "G"), "NAME=FILE once per set"),
     (("--count", "3", "--given", "laser=missing.csv"), "missing.csv"),
-    (("--count", "3", "--screen-margin", "0.01"), "--screen-margin"),
     (("--count", "300", "--pool", "50"), "larger than the pool"),
 ])
 def test_bad_input_exits_2_naming_the_flag(tmp_path, args, words):
-    """A bad count, an unknown set, a bare --given FILE with two sets, a missing given file, a flag of a single spots
-    pool: exit 2 naming the flag or the file, no traceback, nothing written."""
+    """A bad count, an unknown set, a bare --given FILE with two sets, a missing given file, a pool larger than the
+    count: exit 2 naming the flag or the file, no traceback, nothing written."""
     setup = tmp_path / "fused.toml"
     setup.write_text(TWO_SETS)
     args = [a.replace("missing.csv", str(tmp_path / "missing.csv")) for a in args]
@@ -144,3 +148,44 @@ def test_bad_input_exits_2_naming_the_flag(tmp_path, args, words):
     assert r.exit_code == 2, r.output
     assert words in " ".join(r.output.split()) and "Traceback" not in r.output
     assert not list(tmp_path.glob("p.*"))
+
+
+UR10_TWO = """[parameters]
+preset = "full"
+
+[measurement.tracker]
+kind = "points"
+markers = { m1 = "tool0" }
+sigma = 0.0001
+
+[measurement.touch]
+kind = "plane"
+point_link = "tool0"
+"""
+
+
+def test_pool_flags_shape_the_spots_set_and_are_refused_without_one(tmp_path):
+    """--screen-margin and --robust-sigmas on two sets that include spots shape that set's pool: every chosen spot
+    lies 0.4 m inside the screen, and the file records the values; on two sets without spots (a UR10 tracker and
+    touches) they are refused, exit 2, naming both flags and the kind whose pool they shape, nothing written."""
+    setup = tmp_path / "fused.toml"
+    setup.write_text(TWO_SETS)
+    r = invoke("poses", "--setup", setup, "--count", 6, "--pool", 60, "--seed", 3, "--screen-margin", 0.4,
+               "--robust-sigmas", 0, "--out", tmp_path / "m.csv")
+    assert r.exit_code == 0, r.output
+    rig = build_stack(load_robot(mybot_urdf()), parse_setup_text(TWO_SETS)).rigs["laser"]
+    q = read_poses(tmp_path / "m.laser.csv", rig)
+    screen = laser_screen(rig)
+    bounds = screen.screen.bounds
+    spots = screen.spots(q)
+    assert len(q) == 6 and np.all(spots >= bounds[:, 0] + 0.4) and np.all(spots <= bounds[:, 1] - 0.4)
+    assert "--screen-margin 0.4 --robust-sigmas 0" in (tmp_path / "m.laser.csv").read_text()
+    other = tmp_path / "ur10.toml"
+    other.write_text(UR10_TWO)
+    from test_kind_poses import UR10
+    r = invoke("poses", "--urdf", UR10, "--setup", other, "--count", 8, "--screen-margin", 0.1, "--robust-sigmas", 1,
+               "--out", tmp_path / "u.csv")
+    text = " ".join(r.output.split())
+    assert r.exit_code == 2 and "Traceback" not in r.output, r.output
+    assert "--screen-margin, --robust-sigmas do not apply" in text and "kind points, plane" in text, text
+    assert "candidate pool of measurement kind spots" in text and not list(tmp_path.glob("u.*"))

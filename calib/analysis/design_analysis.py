@@ -33,7 +33,7 @@ import numpy as np
 from calib.analysis.gauge import _projected_robot_block, gauge_names
 from calib.analysis.identifiability import AnalysisOptions, IdentifiabilityReport, analyze_matrix
 from calib.analysis.rank_rule import Verdict, verdict
-from calib.measurements.kinds import kind_of
+from calib.measurements.kinds import candidate_poses, kind_of
 from calib.measurements.kinds import observe as observe_kind
 from calib.measurements.stack import RigStack, SetsData
 from calib.model.rig import Rig
@@ -257,7 +257,7 @@ def predicted_rms(d: Design, report: IdentifiabilityReport, reference: Design) -
     for j, name in enumerate(report.base):
         if name in names:
             B[:, j] = reference.A[:, names.index(name)]
-    return float(np.sqrt(np.trace(B @ C @ B.T) / reference.n_rows))
+    return float(np.sqrt(np.sum((B @ C) * B) / reference.n_rows))  # trace(B C Bᵀ), without the (m, m) product
 
 
 def sample_design_data(rig: Rig, n: int, rng: np.random.Generator):
@@ -273,6 +273,19 @@ def sample_sets(stack: RigStack, n: int | dict[str, int], rng: np.random.Generat
     nominal data (:func:`sample_design_data`), all drawn from ``rng``."""
     return SetsData({name: sample_design_data(rig, n[name] if isinstance(n, dict) else n, rng)
                      for name, rig in stack.rigs.items()})
+
+
+def candidate_sets(stack: RigStack, n: int | dict[str, int], rng: np.random.Generator,
+                   options: dict[str, dict[str, float]] | None = None) -> SetsData:
+    """For every set in the setup's order, ``n`` (or ``n[name]``) candidate poses of its kind for ``calib poses``
+    (:func:`calib.measurements.kinds.candidate_poses`, with ``options[name]`` of its pool options) and their
+    noise-free nominal data, all drawn from ``rng``."""
+    options = options or {}
+    out = {}
+    for name, rig in stack.rigs.items():
+        q = candidate_poses(rig, n[name] if isinstance(n, dict) else n, rng, options.get(name))
+        out[name] = kind_of(rig).simulate_set(rig, q, np.zeros(len(rig.parameters)), rng, False)[0]
+    return SetsData(out)
 
 
 def _measured(stack: RigStack) -> str:
@@ -329,4 +342,4 @@ def analyze_design(stack: RigStack, data: SetsData, options: AnalysisOptions = A
 
 
 __all__ = ["ALL", "Case", "Design", "DesignAnalysis", "Prediction", "analyze_case", "analyze_design",
-           "base_covariance", "design", "predicted_rms", "sample_design_data", "sample_sets"]
+           "base_covariance", "candidate_sets", "design", "predicted_rms", "sample_design_data", "sample_sets"]

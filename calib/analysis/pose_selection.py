@@ -1,4 +1,9 @@
-"""Pose selection: which poses to measure. 
+"""Pose selection on laser spots alone: which poses to measure, from an array of candidate poses.
+
+``calib poses`` runs :func:`calib.analysis.set_pose_selection.select_set_poses` for every kind, with
+:class:`SelectionOptions` and :data:`CRITERIA` of this module; on one set of spots it makes the same D-optimal
+choice as :func:`select_poses` from the same pool (``tests/test_poses.py``). :func:`select_poses` is the library form
+on an array of poses, without files or nuisance (``scripts/pose_study.py``).
 
 From a seeded pool of measurable candidate poses, choose N that maximise an
 observability criterion of the information matrix
@@ -49,7 +54,7 @@ from calib.threads import single_threaded
 from calib.errors import InputError
 from calib.model.prior import Prior
 from calib.analysis import exchange as _design
-from calib.analysis.pose_pool import PoolOptions, candidate_pool, without_poses
+from calib.measurements.kinds.spot_pool import PoolOptions, candidate_pool, without_poses
 from calib.model.rig import Rig
 
 CRITERIA = ("d", "o1", "o3", "i")

@@ -1,7 +1,8 @@
 """Pose selection for measurement sets of any kind, one or several: which poses each set should measure.
 
-Each set's pool is its own kind's valid poses (:func:`calib.analysis.design_analysis.sample_design_data`: a ball in
-a socket, a point on a plane, spots on the screen, ...). A pose's rows of its set's Jacobian over
+This is what ``calib poses`` runs for every setup, one set of laser spots included. Each set's pool is its own kind's
+candidates (:func:`calib.analysis.design_analysis.candidate_sets`: a ball in a socket, a point on a plane, spots that
+stay on the screen under the prior's errors, ...). A pose's rows of its set's Jacobian over
 ``[dk; nu_1; nu_2; ...]`` (the union of the sets' robot errors with the gauge dropped, in the prior's scaled
 units; every set's nuisance, in the same length and angle units; rows divided by the set's σ) are its information
 block ``G_i``; a set's rows that belong to no pose (sockets' known distances) are counted in ``Λ`` with a ridge
@@ -66,6 +67,9 @@ class SetPoseSelection:
         value: Its value for the design: ``log det`` for ``d`` / ``o1``; for ``o3`` the smallest singular value of
             the robot block's information in units of the first set's σ [m per scaled unit]; for ``i`` the RMS
             predicted model error of a reference row [m].
+        start: Where the kept exchange run started: ``"greedy"`` (the greedy design, or each set's first poses
+            when it makes no complete file) or, for ``o3`` and ``i``, ``"d-optimal"`` (the Ds-optimal design,
+            greedy + exchange), when that run ended better on the criterion.
     """
 
     chosen: dict[str, np.ndarray]
@@ -76,6 +80,7 @@ class SetPoseSelection:
     wall_time: float
     criterion: str = "d"
     value: float = float("nan")
+    start: str = "greedy"
 
     @property
     def index(self) -> np.ndarray:
@@ -137,14 +142,16 @@ def information_blocks(stack: RigStack, data: SetsData, options: SelectionOption
 
 
 def readable(rig: Rig, data) -> bool:
-    """True when ``data`` written as the kind's file reads back (a socket with two poses, a plane with four, ...)."""
-    from calib.measurements.kinds import read_data
+    """True when ``data`` written as the kind's file of planned poses reads back
+    (:func:`calib.measurements.kinds.planned_csv`, :func:`~calib.measurements.kinds.read_planned`: a socket with
+    two poses, a plane with four, ...)."""
+    from calib.measurements.kinds import planned_csv, read_planned
 
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / "design.csv"
-        path.write_text(data.to_csv(), encoding="utf-8")
+        path.write_text(planned_csv(rig, data), encoding="utf-8")
         try:
-            read_data(path, rig)
+            read_planned(path, rig)
         except InputError:
             return False
     return True
@@ -152,23 +159,37 @@ def readable(rig: Rig, data) -> bool:
 
 class _SchurE(_design.Criterion):
     """``λ_min`` of the Schur complement of the nuisance block (E-optimality of the robot with the nuisance estimated),
-    exact on a shortlist: the best candidates by Ds gain."""
+    exact on a shortlist: the best candidates by Ds gain and by the first-order growth of ``λ_min``.
+
+    With ``v`` the unit eigenvector of ``λ_min(S)`` and ``u = [v; -M_nn⁻¹ M_nr v]``, ``vᵀ S v = uᵀ M u``, and adding
+    a pose grows ``λ_min`` by ``|G_i u|²`` to first order (as :class:`calib.analysis.exchange.EOptimal` without
+    nuisance)."""
 
     def __init__(self, p: int, shortlist: int) -> None:
         self.p, self.shortlist = p, shortlist
 
     def scores(self, M0, G, allowed):
-        idx = np.flatnonzero(allowed)
-        gain = _design.DsOptimal(self.p).scores(M0, G, allowed)[idx]
-        short = idx[np.argsort(-gain, kind="stable")[: min(self.shortlist, len(idx))]]
+        p, idx = self.p, np.flatnonzero(allowed)
+        gain = _design.DsOptimal(p).scores(M0, G, allowed)[idx]
+        v = np.linalg.eigh(self._schur(M0))[1][:, 0]
+        u = v if M0.shape[0] == p else np.concatenate([v, -np.linalg.solve(M0[p:, p:], M0[p:, :p] @ v)])
+        growth = np.sum((G[idx] @ u) ** 2, axis=1)
+        k = min(self.shortlist, len(idx))
+        short = np.union1d(idx[np.argsort(-gain, kind="stable")[:k]], idx[np.argsort(-growth, kind="stable")[:k]])
         out = np.full(len(G), -np.inf)
-        out[short] = [self.score(M0 + G[i].T @ G[i]) for i in short]
+        Ms = M0[None] + np.einsum("nap,naq->npq", G[short], G[short])
+        out[short] = np.linalg.eigvalsh(self._schur(Ms))[:, 0]
         return out
 
-    def score(self, M):
+    def _schur(self, M):
+        """``S`` of one information matrix (w, w), or of a stack of them (n, w, w)."""
         p = self.p
-        S = M[:p, :p] if M.shape[0] == p else M[:p, :p] - M[:p, p:] @ np.linalg.solve(M[p:, p:], M[p:, :p])
-        return float(np.linalg.eigvalsh(S)[0])
+        if M.shape[-1] == p:
+            return M
+        return M[..., :p, :p] - M[..., :p, p:] @ np.linalg.solve(M[..., p:, p:], M[..., p:, :p])
+
+    def score(self, M):
+        return float(np.linalg.eigvalsh(self._schur(M))[0])
 
 
 def reference_weight(stack: RigStack, reference: SetsData, options: SelectionOptions = SelectionOptions()
@@ -309,6 +330,7 @@ def select_set_poses(stack: RigStack, pools: SetsData, count: int | dict[str, in
     ds = _design.DsOptimal(p)
     quota = np.array([counts[name] for name in stack.names])
     greedy = _greedy(G, group, quota, Lam, criterion)
+    d_greedy = greedy
     if options.criterion in ("o3", "i"):  # their greedy starts blind (pose_selection's reason): keep the better
         d_greedy = _greedy(G, group, quota, Lam, ds)
         if criterion.score(_design.information(G, np.array(d_greedy), Lam)) > criterion.score(
@@ -341,15 +363,21 @@ def select_set_poses(stack: RigStack, pools: SetsData, count: int | dict[str, in
         raise InputError(f"{sum(counts.values())} poses cannot make a complete file{what} of measurement kind "
                          f"{' / '.join(dict.fromkeys(stack.kinds.values()))} (see its reader's rule: a socket needs "
                          "two poses, a plane four).", key="--count", hint="Choose more poses (--count).")
-    design, history, swaps, reason = _design.exchange(G, start_design, Lam, criterion, options.max_passes,
-                                                      options.tol, valid, group=group)
+    starts = {"greedy": start_design}
+    if options.criterion in ("o3", "i") and valid(d_greedy):  # and from the D-optimal design (the module's reason)
+        starts["d-optimal"] = _design.exchange(G, d_greedy, Lam, ds, options.max_passes, options.tol, valid,
+                                               group=group)[0]
+    runs = {name: _design.exchange(G, d, Lam, criterion, options.max_passes, options.tol, valid, group=group)
+            for name, d in starts.items()}
+    kept = max(runs, key=lambda name: runs[name][1][-1])  # the first of equals: the criterion's own greedy start
+    design, history, swaps, reason = runs[kept]
     if options.max_passes == 0:
         reason = "greedy_only"
     M = _design.information(G, np.array(design), Lam)
     value = _value(options.criterion, criterion.score(M), blocks.sigma)
     chosen = {name: np.array(rows, dtype=int) for name, rows in per_set(design).items()}
     return SetPoseSelection(chosen, ds.score(M), ds.score(_design.information(G, np.array(greedy), Lam)), swaps,
-                            reason, time.perf_counter() - start, options.criterion, value)
+                            reason, time.perf_counter() - start, options.criterion, value, kept)
 
 
 __all__ = ["SetPoseSelection", "information_blocks", "readable", "reference_weight", "select_set_poses"]

@@ -1,4 +1,5 @@
-"""The `calib analyze` and `calib poses` commands (registered on :data:`calib.cli.common.app`); a thin layer over calib.analysis.identifiability and calib.analysis.pose_selection."""
+"""The `calib analyze` and `calib poses` commands (registered on :data:`calib.cli.common.app`); a thin layer over
+calib.analysis.design_analysis and calib.analysis.set_pose_selection."""
 
 from __future__ import annotations
 
@@ -96,6 +97,10 @@ def analyze(
                       soft_wrap=True)
 
 
+POOL_FLAGS = {"limit_margin": "--limit-margin", "screen_margin": "--screen-margin", "robust_sigmas": "--robust-sigmas"}
+"""The options of a kind's candidate pool (:func:`calib.measurements.kinds.pool_options`) and their flags."""
+
+
 @app.command("poses")
 @guarded
 def poses_command(
@@ -105,18 +110,21 @@ def poses_command(
     count: List[str] = typer.Option(..., "--count", help="Number of poses to choose (per set with several "
                                                          "measurement sets; NAME=N for one set's own)."),
     criterion: str = typer.Option("d", "--criterion", help="d (log det), o1, o3 (smallest singular value) or i "
-                                                           "(mean predicted spot variance over reference poses)."),
-    pool: Optional[int] = typer.Option(None, "--pool", min=1, help="Candidate poses drawn with --seed (default 2000 "
-                                                                   "with a screen, 300 for the kinds whose poses "
-                                                                   "come from inverse kinematics and per set for "
-                                                                   "several sets)."),
-    reference: int = typer.Option(500, "--reference", min=1, help="Reference poses for -c i and for the report "
-                                                                  "(per set)."),
+                                                           "(mean predicted model error over reference poses)."),
+    pool: Optional[int] = typer.Option(None, "--pool", min=1, help="Candidate poses per set drawn with --seed "
+                                                                   "(default: the kind's, 2000 for laser spots, 300 "
+                                                                   "for the others, whose poses mostly come from "
+                                                                   "inverse kinematics)."),
+    reference: int = typer.Option(500, "--reference", min=1, help="Reference poses per set for -c i and for the "
+                                                                  "report (default: the candidates themselves)."),
     seed: int = SEED_OPT,
-    limit_margin: float = typer.Option(0.0, "--limit-margin", min=0.0, help="Extra joint-limit margin [rad or m]."),
-    screen_margin: float = typer.Option(0.0, "--screen-margin", min=0.0, help="Spots this far inside the screen [m]."),
-    robust_sigmas: float = typer.Option(2.0, "--robust-sigmas", min=0.0, help="Candidates stay measurable when spots "
-                                        "and incidences move by this many prior sigmas (0 = nominal only)."),
+    limit_margin: Optional[float] = typer.Option(None, "--limit-margin", min=0.0, help="Laser spots' pool: extra "
+                                                 "joint-limit margin [rad or m] (default 0)."),
+    screen_margin: Optional[float] = typer.Option(None, "--screen-margin", min=0.0, help="Laser spots' pool: spots "
+                                                  "this far inside the screen [m] (default 0)."),
+    robust_sigmas: Optional[float] = typer.Option(None, "--robust-sigmas", min=0.0, help="Laser spots' pool: "
+                                                  "candidates stay measurable when spots and incidences move by this "
+                                                  "many prior sigmas (0 = nominal only; default 2)."),
     prior: bool = typer.Option(False, "--prior/--no-prior", help="Bayesian design: include the setup's [prior]."),
     given: Optional[List[str]] = typer.Option(None, "--given", help="Poses already measured (measurement or pose "
                                                                     "file; several sets: NAME=FILE per set): choose "
@@ -124,29 +132,22 @@ def poses_command(
     exclude: Optional[List[str]] = typer.Option(None, "--exclude", help="Pose file whose poses must not be chosen, "
                                                                         "e.g. an earlier selection whose poses were "
                                                                         "lost (several sets: NAME=FILE)."),
-    out: Optional[Path] = typer.Option(None, "--out", help="Write the poses as a CSV of joint values [rad] (several "
-                                                           "sets: <out stem>.NAME.csv per set, in its kind's file "
-                                                           "format)."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Write the poses: laser spots' as a CSV of joint values "
+                                                           "[rad or m], the other kinds' in their file format with "
+                                                           "the nominal robot's values (several sets: <out "
+                                                           "stem>.NAME.csv per set)."),
     force: bool = FORCE_OPT,
 ) -> None:
-    """Choose poses to measure: greedy + exchange on an observability criterion, from a pool of poses valid for the
-    setup's measurement kind (spots on the screen, a ball in a socket, a point on a plane, ...); with several
-    measurement sets, poses for each set from its own kind's pool, judged on the information of all of them."""
-    # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
-    import numpy as np
-
-    from calib.analysis.accuracy import predicted_mean
-    from calib.analysis.identifiability import analyze as analyze_poses
-    from calib.estimators import Prior
-    from calib.files import check_writable
-    from calib.analysis.pose_selection import (PoolOptions, SelectionOptions, candidate_pool, design_covariance,
-                                              select_poses, without_poses)
+    """Choose poses to measure: greedy + exchange on an observability criterion, from a pool of poses valid for
+    each measurement set's kind (spots on the screen, a ball in a socket, a point on a plane, ...), judged on the
+    information of every set together with each set's nuisance estimated."""
+    from calib.analysis.pose_selection import CRITERIA, SelectionOptions
+    from calib.cli.common import given as was_given
     from calib.cli.sets import load_stack, set_files, setup_set_names
-    from calib.measurements.dataset import read_poses, write_poses
+    from calib.files import check_writable
+    from calib.measurements.kinds import KINDS, kind_of, pool_options, pool_size
     from calib.measurements.simulated import simulation_files
     from calib.model.rig import default_setup_path
-
-    from calib.analysis.pose_selection import CRITERIA
 
     if criterion not in CRITERIA:
         raise InputError(f"--criterion must be one of {', '.join(CRITERIA)}, not '{criterion}'.", key="--criterion")
@@ -162,55 +163,19 @@ def poses_command(
     for path in outs.values():
         check_writable(path, force=force, inputs=inputs)
     stack, _ = load_stack(urdf, setup)
-    rig = stack.rigs[names[0]]
-    if len(names) > 1 or rig.setup.screen is None:  # each set's kind's own valid poses and its nuisance
-        from calib.cli.common import given as was_given
-
-        refuse(ctx, {"screen_margin": "--screen-margin", "robust_sigmas": "--robust-sigmas",
-                     "limit_margin": "--limit-margin"},
-               f"to measurement.kind = \"{rig.kind}\" (they shape a pool of spots on a screen)" if len(names) == 1
-               else "to a setup of several measurement sets (they shape the pool of a single set of spots)")
-        _set_poses(stack, counts, options, 300 if pool is None else pool, seed, prior, exclude_files, outs, force,
-                   inputs, given=given_files, reference=reference if was_given(ctx, "reference") else None)
-        return
-    count = counts[names[0]]
-    given = given_files.get(names[0])
-    exclude = exclude_files.get(names[0])
-    pool = 2000 if pool is None else pool
-    if count > pool:
-        raise InputError(f"--count {count} is larger than the pool of {pool} candidates.", key="--count")
-    given_q = read_poses(given, rig) if given is not None else np.zeros((0, len(rig.joints)))
-    rng = np.random.default_rng(seed)
-    pool_q = candidate_pool(rig, rng, PoolOptions(size=pool, limit_margin=limit_margin, screen_margin=screen_margin,
-                                                  robust_sigmas=robust_sigmas))
-    ref_q = candidate_pool(rig, rng, PoolOptions(size=reference, limit_margin=limit_margin, robust_sigmas=0.0))
-    if exclude is not None:
-        pool_q = without_poses(pool_q, read_poses(exclude, rig))
-    the_prior = Prior.from_spec(rig) if prior else None
-    sel = select_poses(rig, pool_q, count, options, prior=the_prior, reference=ref_q, given=given_q)
-    zero = np.zeros(len(rig.parameters))
-    mm = {name: 1e3 * float(np.mean(predicted_mean(rig, ref_q, zero,
-                                                   design_covariance(rig, np.vstack([given_q, q]), the_prior))))
-          for name, q in (("selected", sel.q), ("random", pool_q[:count]))}
-    lines = [(f"given {len(given_q)} measured poses, " if len(given_q) else "") +
-             f"chose {count} of {len(pool_q)} measurable candidates by criterion '{criterion}' (seed {seed}): value "
-             f"{sel.value:.6g} after greedy {sel.greedy_value:.6g}, {sel.exchanges} exchanges ({sel.stop_reason}), "
-             f"log det {sel.log_det:.2f}, {sel.wall_time:.2f} s",
-             f"predicted mean spot error over {reference} reference poses: {mm['selected']:.3f} mm "
-             f"(the first {count} pool poses, a random design: {mm['random']:.3f} mm)"]
-    console.print("\n".join(lines), markup=False, highlight=False, soft_wrap=True)
-    report = analyze_poses(rig, np.vstack([given_q, sel.q]))
-    if not report.identifiable and the_prior is None:
-        err_console.print("warning: these poses cannot determine every parameter (rank "
-                          f"{report.rank} of {report.n_parameters}); not identifiable: "
-                          + "; ".join(d.describe() for d in report.null_space)
-                          + ". See `calib analyze`, or use --prior.", markup=False, highlight=False, soft_wrap=True)
-    if out is not None:
-        write_poses(out, rig, sel.q, force=force, inputs=inputs,
-                    comments=[f"{count} poses chosen by calib poses --criterion {criterion} --seed {seed} --pool {pool}"
-                              f" --robust-sigmas {robust_sigmas:g}" + (" --prior" if prior else ""),
-                              "joint values [rad or m], in the measurement file's joint columns", *lines])
-        console.print(f"wrote {out}", markup=False, highlight=False, soft_wrap=True)
+    taken = {name: pool_options(kind_of(rig)) for name, rig in stack.rigs.items()}
+    unused = {option: flag for option, flag in POOL_FLAGS.items() if not any(option in t for t in taken.values())}
+    takers = ", ".join(k for k, m in KINDS.items() if any(option in pool_options(m) for option in unused))
+    refuse(ctx, unused, (f"to measurement.kind = \"{stack.rigs[names[0]].kind}\"" if len(names) == 1 else
+                         "to a setup whose measurement sets are of kind "
+                         + ", ".join(dict.fromkeys(stack.kinds.values())))
+           + f" (options of the candidate pool of measurement kind {takers})")
+    values = {"limit_margin": limit_margin, "screen_margin": screen_margin, "robust_sigmas": robust_sigmas}
+    chosen_options = {name: {o: v for o, v in values.items() if v is not None and o in t} for name, t in taken.items()}
+    pools = {name: pool if pool is not None else pool_size(rig) for name, rig in stack.rigs.items()}
+    _set_poses(stack, counts, options, pools, seed, prior, exclude_files, outs, force, inputs, given=given_files,
+               reference=reference if was_given(ctx, "reference") else None, pool_options=chosen_options,
+               pool_given=pool is not None)
 
 
 def _set_counts(values: list[str], names: tuple[str, ...]) -> dict[str, int]:
@@ -250,34 +215,37 @@ def _set_counts(values: list[str], names: tuple[str, ...]) -> dict[str, int]:
     return {n: own.get(n, default) for n in names}
 
 
-def _set_poses(stack, counts: dict[str, int], options, pool: int, seed: int, prior: bool, exclude: dict,
-               outs: dict, force: bool, inputs: list, *, given: dict, reference: Optional[int] = None) -> None:
-    """`calib poses` from each set's own valid poses (one set of a kind without a screen, or several sets of any
-    kinds): a pool of ``pool`` poses per set, the criterion's choice on the stacked information (with the poses of
-    ``given`` counted), each set's file in its kind's format. The I-criterion and the predicted figures use
-    ``reference`` poses of each kind drawn after the pools, or the pools themselves."""
+def _set_poses(stack, counts: dict[str, int], options, pools_n: dict[str, int], seed: int, prior: bool,
+               exclude: dict, outs: dict, force: bool, inputs: list, *, given: dict, reference: Optional[int] = None,
+               pool_options: Optional[dict] = None, pool_given: bool = False) -> None:
+    """`calib poses` from each set's own candidates: ``pools_n[name]`` poses of its kind
+    (:func:`calib.analysis.design_analysis.candidate_sets`, with ``pool_options[name]``), the criterion's choice
+    on the stacked information (with the poses of ``given`` counted), each set's file of planned poses in its
+    kind's format. The I-criterion and the predicted figures use ``reference`` poses of each kind drawn after the
+    pools, or the pools themselves."""
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     import numpy as np
 
-    from calib.analysis.design_analysis import analyze_case, sample_sets
+    from calib.analysis.design_analysis import analyze_case, candidate_sets, sample_sets
     from calib.analysis.set_pose_selection import select_set_poses
     from calib.estimators import Prior
     from calib.files import atomic_write_all
-    from calib.measurements.kinds import read_data
+    from calib.measurements.kinds import kind_of, planned_csv, read_planned
+    from calib.measurements.kinds import pool_options as options_of
     from calib.measurements.stack import SetsData
 
     names, one = stack.names, len(stack.names) == 1
     for name, n in counts.items():
-        if n > pool:
-            raise InputError(f"--count {n}{'' if one else f' (set {name})'} is larger than the pool of {pool} "
-                             "candidates.", key="--count")
+        if n > pools_n[name]:
+            raise InputError(f"--count {n}{'' if one else f' (set {name})'} is larger than the pool of "
+                             f"{pools_n[name]} candidates.", key="--count")
     rng = np.random.default_rng(seed)
-    candidates = sample_sets(stack, pool, rng)
-    measured = {name: read_data(path, stack.rigs[name]) for name, path in given.items()}
+    candidates = candidate_sets(stack, pools_n, rng, pool_options)
+    measured = {name: read_planned(path, stack.rigs[name]) for name, path in given.items()}
     ref = candidates if reference is None else sample_sets(stack, reference, rng)
     pools = dict(candidates.sets)
     for name, path in exclude.items():
-        gone = read_data(path, stack.rigs[name]).q
+        gone = read_planned(path, stack.rigs[name]).q
         far = np.array([not np.any(np.all(np.abs(gone - q) <= 1e-9, axis=1)) for q in pools[name].q], dtype=bool)
         pools[name] = pools[name].subset(np.flatnonzero(far))
         if counts[name] > len(pools[name]):
@@ -337,18 +305,24 @@ def _set_poses(stack, counts: dict[str, int], options, pool: int, seed: int, pri
                           + "; ".join(d.describe() for d in report.null_space[:8])
                           + ". See `calib analyze`, or use --prior.", markup=False, highlight=False, soft_wrap=True)
     if outs:
-        given_text = "".join(f" --given {p}" for p in given.values())
-        comments = (f"{' + '.join(str(counts[n]) for n in names)} poses chosen by calib poses --criterion "
-                    f"{options.criterion} --seed {seed} --pool {pool}" + (" --prior" if prior else "") + given_text,
+        effective = {}  # every pool option of the sets' kinds, with the value it had
+        for name, rig in stack.rigs.items():
+            effective.update({**options_of(kind_of(rig)), **(pool_options or {}).get(name, {})})
+        command = (f"calib poses --criterion {options.criterion} --seed {seed}"
+                   + (f" --pool {next(iter(pools_n.values()))}" if pool_given else "")
+                   + "".join(f" --{o.replace('_', '-')} {v:g}" for o, v in effective.items())
+                   + (" --prior" if prior else "") + "".join(f" --given {p}" for p in given.values()))
+        comments = (f"{' + '.join(str(counts[n]) for n in names)} poses chosen by {command}",
                     "planned poses: joint values [rad or m] of the nominal robot; any measured columns hold the "
                     "nominal robot's predictions, to be replaced by measurements", *lines)
-        written = atomic_write_all({outs[n]: chosen[n].to_csv(comments) for n in names}, force=force, inputs=inputs)
+        written = atomic_write_all({outs[n]: planned_csv(stack.rigs[n], chosen[n], comments) for n in names},
+                                   force=force, inputs=inputs)
         console.print(f"wrote {', '.join(str(p) for p in written)}", markup=False, highlight=False, soft_wrap=True)
         for name in names:
             if name in measured:
                 continue  # the selection made a complete file with the given poses
             try:  # the kind's reader: a socket with one pose, a plane with too few touches, ...
-                read_data(outs[name], stack.rigs[name])
+                read_planned(outs[name], stack.rigs[name])
             except InputError as e:
                 err_console.print(f"warning: the chosen poses{'' if one else f' of set {name}'} do not make a "
                                   f"complete file of measurement kind {stack.rigs[name].kind}: {e.format()} Choose "

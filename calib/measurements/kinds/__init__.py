@@ -25,6 +25,12 @@ Each kind is one module with the same small interface:
   truth as JSON-able values (setup keys and defaults: :mod:`calib.measurements.kinds.instrument`), used by
   ``calib simulate``, ``calib analyze`` and ``calib poses`` (:mod:`calib.measurements.simulated`);
 * optionally ``NOISE_MODEL = True``: the kind's noise is the setup's ``[noise]`` (``calib simulate --noise``).
+* optionally, for ``calib poses``: ``POOL_SIZE``, the candidates it draws by default (else :data:`DEFAULT_POOL`);
+  ``POOL_OPTIONS``, ``{name: default}`` of the options that shape its pool (``calib poses --NAME``, ``_`` spelt
+  ``-``), with ``candidate_poses(rig, n, rng, **options)`` drawing it (else ``sample_poses`` on the nominal robot);
+  ``read_planned(path, rig)``, the data set of a file of planned or measured poses (else :func:`read_data`) and
+  ``planned_csv(data, comments)``, the text of a file of planned poses (else ``data.to_csv``): see
+  :func:`candidate_poses`.
 * ``view(models, data, options, fitted, simulated_seed)``: what the 3-D view draws of ``data``
   (:class:`~calib.measurements.kinds.marks.View`: marks as plain data, the terminal summary, the framing);
   ``fitted()`` gives the drawn model's nuisance geometry (:func:`view` below).
@@ -193,6 +199,61 @@ def held_out_indices(rig: Rig, data, fraction: float, seed: int) -> np.ndarray:
     return np.sort(rng.permutation(n)[: int(round(fraction * n))])
 
 
+DEFAULT_POOL = 300
+"""Candidate poses per set that ``calib poses`` draws for a kind whose module has no ``POOL_SIZE``: most kinds'
+valid poses come from inverse kinematics, a few milliseconds each."""
+
+
+def pool_size(rig: Rig) -> int:
+    """The number of candidate poses ``calib poses`` draws by default for the rig's kind (``POOL_SIZE`` of its
+    module, else :data:`DEFAULT_POOL`)."""
+    return int(getattr(kind_of(rig), "POOL_SIZE", DEFAULT_POOL))
+
+
+def pool_options(module: ModuleType) -> dict[str, float]:
+    """``{name: default}`` of the options that shape the kind's candidate pool (``POOL_OPTIONS`` of its module;
+    none by default)."""
+    return dict(getattr(module, "POOL_OPTIONS", {}))
+
+
+def candidate_poses(rig: Rig, n: int, rng: np.random.Generator, options: dict[str, float] | None = None
+                    ) -> np.ndarray:
+    """(n, n_joints) candidate poses [rad or m] for ``calib poses``, valid for the rig's kind on the nominal robot:
+    its module's ``candidate_poses(rig, n, rng, **options)`` (laser spots: poses that stay measurable under the
+    prior's errors), else its ``sample_poses``.
+
+    Args:
+        options: Values of some of the kind's pool options (:func:`pool_options`); the others keep their defaults.
+
+    Raises:
+        InputError: an option the kind does not take.
+    """
+    module, options = kind_of(rig), dict(options or {})
+    unknown = sorted(set(options) - set(pool_options(module)))
+    if unknown:
+        raise InputError(f"the candidate pool of measurement kind {module.NAME} takes no option "
+                         f"{', '.join(unknown)}.", key=unknown[0])
+    draw = getattr(module, "candidate_poses", None)
+    if draw is None:
+        return module.sample_poses(rig, n, rng)
+    return draw(rig, n, rng, **{**pool_options(module), **options})
+
+
+def read_planned(path: str | Path, rig: Rig):
+    """A file of poses to plan with (``calib poses --given``, ``--exclude``) as a data set of the rig's kind: its
+    module's ``read_planned`` (laser spots: the joint columns alone, or a measurement file, the measured values
+    replaced by the nominal robot's), else :func:`read_data`."""
+    reader = getattr(kind_of(rig), "read_planned", None)
+    return read_data(path, rig) if reader is None else reader(path, rig)
+
+
+def planned_csv(rig: Rig, data, comments=()) -> str:
+    """The text of a file of planned poses (``calib poses --out``): its kind module's ``planned_csv`` (laser spots:
+    the joint columns alone), else the kind's measurement file with the nominal robot's values."""
+    writer = getattr(kind_of(rig), "planned_csv", None)
+    return data.to_csv(comments) if writer is None else writer(data, comments)
+
+
 def module_of(data) -> ModuleType:
     """The kind module whose data-set class ``data`` is."""
     for module in KINDS.values():
@@ -235,5 +296,6 @@ def view(models: tuple[Model, ...], data, options: SceneOptions | None = None, g
     return module.view(models, data, options or SceneOptions(), fitted, simulated_seed)
 
 
-__all__ = ["KINDS", "LAYOUTS", "FileLayout", "kind_named", "layout_of", "Nuisance", "Observation", "check_chain_end", "check_held_out", "held_out_indices", "kind_of", "module_of",
-           "observe", "read_data", "require", "view"]
+__all__ = ["DEFAULT_POOL", "KINDS", "LAYOUTS", "FileLayout", "kind_named", "layout_of", "Nuisance", "Observation",
+           "candidate_poses", "check_chain_end", "check_held_out", "held_out_indices", "kind_of", "module_of",
+           "observe", "planned_csv", "pool_options", "pool_size", "read_data", "read_planned", "require", "view"]

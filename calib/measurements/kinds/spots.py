@@ -16,9 +16,10 @@ import numpy as np
 import pinocchio as pin
 
 from calib.errors import InputError
-from calib.measurements.dataset import MeasurementSet, read_measurements
+from calib.measurements.dataset import MeasurementSet, csv_text, read_measurements, read_poses
 from calib.measurements.kinds.base import FileLayout, Nuisance
 from calib.measurements.kinds.laser_screen import LaserScreen, laser_screen
+from calib.measurements.kinds.spot_pool import PoolOptions, candidate_pool
 from calib.measurements.kinds.marks import (Box, Camera, Legend, Marker, Model, Outline, Patch, Rings, SceneOptions,
                                             Segments, View, auto_error_scale, mark_points, node_label)
 from calib.measurements.simulation import sample_poses as measurable_poses
@@ -366,6 +367,43 @@ def sample_poses(rig: Rig, n: int, rng: np.random.Generator, dk: np.ndarray | No
     """(n, n_joints) poses whose every beam is measurable, for the nominal robot and the actual one (``dk``)
     (:func:`calib.measurements.simulation.sample_poses`)."""
     return measurable_poses(rig, n, rng, dk_true=dk)
+
+
+POOL_SIZE = 2000
+"""Candidate poses ``calib poses`` draws by default: drawing them costs one forward kinematics each, and a large pool
+lets the design reach the screen's corners and its steep incidences."""
+POOL_OPTIONS = {"limit_margin": 0.0, "screen_margin": 0.0, "robust_sigmas": 2.0}
+"""The options of the candidate pool (``calib poses --limit-margin``, ``--screen-margin``, ``--robust-sigmas``) and
+their defaults: :class:`calib.measurements.kinds.spot_pool.PoolOptions` (an extra joint-limit margin [rad or m], every spot this
+far inside the screen [m], every beam still measurable when the spots and incidences move by this many prior
+standard deviations)."""
+
+
+def candidate_poses(rig: Rig, n: int, rng: np.random.Generator, *, limit_margin: float, screen_margin: float,
+                    robust_sigmas: float) -> np.ndarray:
+    """(n, n_joints) candidates for ``calib poses``: measurable poses of the nominal robot that stay measurable
+    when its spots and incidences move by ``robust_sigmas`` first-order standard deviations of the setup's prior
+    (:func:`calib.measurements.kinds.spot_pool.candidate_pool`; an optimal design likes the screen's edges, which the actual
+    robot, off by its errors, loses first).
+
+    Raises:
+        InputError: margins that leave no room; SetupError: too few draws measurable with them.
+    """
+    return candidate_pool(rig, rng, PoolOptions(size=n, limit_margin=limit_margin, screen_margin=screen_margin,
+                                                robust_sigmas=robust_sigmas))
+
+
+def read_planned(path: str | Path, rig: Rig) -> MeasurementSet:
+    """The poses of a pose file (``calib poses --out``: the joint columns alone) or of a measurement file (its spots
+    ignored, :func:`calib.measurements.dataset.read_poses`), with the nominal robot's spots."""
+    q = read_poses(path, rig)
+    return MeasurementSet(rig.joint_names, rig.frame_names, q, laser_screen(rig).spots(q, check=False), Path(path))
+
+
+def planned_csv(data: MeasurementSet, comments=()) -> str:
+    """A pose file: ``#`` comments, the header of the joint names, one row of joint values [rad or m] per pose (the
+    spots are what is to be measured; :func:`calib.measurements.dataset.write_poses`' format)."""
+    return csv_text(data.joint_names, data.q, comments)
 
 
 def simulate_set(rig: Rig, q: np.ndarray, dk: np.ndarray, rng: np.random.Generator, noise: bool = True

@@ -1,4 +1,5 @@
-"""The candidate pool: poses the camera can see, robustly.
+"""Laser spots' candidate pool for ``calib poses`` (the spots kind's ``candidate_poses``): poses the camera can see,
+robustly.
 
 A pose is a candidate when every beam of the nominal robot is measurable
 (in front, within the incidence limit, inside the screen bounds), with
