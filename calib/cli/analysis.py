@@ -115,8 +115,10 @@ def poses_command(
                                                                    "(default: the kind's, 2000 for laser spots, 300 "
                                                                    "for the others, whose poses mostly come from "
                                                                    "inverse kinematics)."),
-    reference: int = typer.Option(500, "--reference", min=1, help="Reference poses per set for -c i and for the "
-                                                                  "report (default: the candidates themselves)."),
+    reference: Optional[int] = typer.Option(None, "--reference", min=1, help="Reference poses per set for -c i and "
+                                                                            "for the report, drawn after the "
+                                                                            "candidates (default: the candidates "
+                                                                            "themselves)."),
     seed: int = SEED_OPT,
     limit_margin: Optional[float] = typer.Option(None, "--limit-margin", min=0.0, help="Laser spots' pool: extra "
                                                  "joint-limit margin [rad or m] (default 0)."),
@@ -142,7 +144,6 @@ def poses_command(
     each measurement set's kind (spots on the screen, a ball in a socket, a point on a plane, ...), judged on the
     information of every set together with each set's nuisance estimated."""
     from calib.analysis.pose_selection import CRITERIA, SelectionOptions
-    from calib.cli.common import given as was_given
     from calib.cli.sets import load_stack, set_files, setup_set_names
     from calib.files import check_writable
     from calib.measurements.kinds import KINDS, kind_of, pool_options, pool_size
@@ -174,7 +175,7 @@ def poses_command(
     chosen_options = {name: {o: v for o, v in values.items() if v is not None and o in t} for name, t in taken.items()}
     pools = {name: pool if pool is not None else pool_size(rig) for name, rig in stack.rigs.items()}
     _set_poses(stack, counts, options, pools, seed, prior, exclude_files, outs, force, inputs, given=given_files,
-               reference=reference if was_given(ctx, "reference") else None, pool_options=chosen_options,
+               reference=reference, pool_options=chosen_options,
                pool_given=pool is not None)
 
 
