@@ -137,3 +137,42 @@ def test_a_bad_measurement_file_exits_2(tmp_path):
                    "0,0,0,0,0,0\n")
     result = run("analyze", "--urdf", UR10, "--setup", POINTS, "--measurements", bad)
     assert result.exit_code == 2 and "bad.csv" in result.output and "Traceback" not in result.output
+
+
+def _base_set_only(case_design, report, reference_design):
+    """The held-out prediction from the base set's covariance alone (as if the directions the design leaves to the
+    prior had no error)."""
+    from calib.analysis.design_analysis import base_covariance
+
+    cols, C = base_covariance(case_design, report)
+    names = reference_design.rig.parameters.names
+    B = np.column_stack([reference_design.A[:, names.index(n)] if n in names else np.zeros(len(reference_design.A))
+                         for n in report.base])
+    return float(np.sqrt(np.sum((B @ C) * B) / reference_design.n_rows))
+
+
+def test_a_design_that_misses_directions_predicts_their_prior_share():
+    """UR10 tracker, every candidate: five poses leave directions that 100 other poses see. Their held-out
+    prediction counts those at the prior's scale (about a centimetre), where the base set alone predicted a tenth
+    of a millimetre as if their errors did not exist; 100 poses see all that any pose sees, and the full preset's
+    re-parameterisations (seen by no pose) add nothing to their prediction."""
+    from calib.analysis.design_analysis import design, predicted_rms
+
+    rig = load_rig(UR10, POINTS)
+    rig = rig.with_parameters(rig.parameter_set("full"))
+    stack = RigStack.of(rig)
+    name = stack.names[0]
+    zero = np.zeros(len(rig.parameters))
+    rng = np.random.default_rng(4)
+    reference = points.simulate_set(rig, points.sample_poses(rig, 100, rng), zero, None, False)[0]
+    ref = design(stack, SetsData({name: reference}))
+    figures = {}
+    for n in (5, 100):
+        data = SetsData({name: points.simulate_set(rig, points.sample_poses(rig, n, rng), zero, None, False)[0]})
+        d, case = design(stack, data), analyze_case(stack, data)
+        assert case.report.rank < len(d.rig.parameters)  # the full preset is redundant at any number of poses
+        figures[n] = (predicted_rms(d, case.report, ref), _base_set_only(d, case.report, ref), case.report.rank)
+    few, many = figures[5], figures[100]
+    assert few[2] < many[2]
+    assert few[0] > 5e-3 and few[1] < few[0] / 10, few
+    assert many[0] < 1e-3 and many[0] == pytest.approx(many[1], rel=1e-6), many

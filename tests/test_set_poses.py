@@ -189,3 +189,28 @@ def test_pool_flags_shape_the_spots_set_and_are_refused_without_one(tmp_path):
     assert r.exit_code == 2 and "Traceback" not in r.output, r.output
     assert "--screen-margin, --robust-sigmas do not apply" in text and "kind points, plane" in text, text
     assert "candidate pool of measurement kind spots" in text and not list(tmp_path.glob("u.*"))
+
+
+def test_too_few_poses_for_a_sets_file_name_the_set_and_the_readers_rule(tmp_path):
+    """--count 8 on a UR10 tracker and touches of three planes: the touch set's 8 poses cannot give each plane the
+    four a plane file needs; the error names the set, its kind and the reader's own reason, and asks for that set's
+    count; nothing is written. With touch=12, the poses are chosen, and no warning: 8 tracker poses see all that the
+    candidates see (the full preset's re-parameterisations are no design's fault); with 5 tracker poses the warning
+    gives both ranks."""
+    from test_kind_poses import UR10
+
+    setup = tmp_path / "ur10.toml"
+    setup.write_text(UR10_TWO)
+    r = invoke("poses", "--urdf", UR10, "--setup", setup, "--count", 8, "--out", tmp_path / "u.csv")
+    text = " ".join(r.output.split())
+    assert r.exit_code == 2 and "Traceback" not in r.output, r.output
+    assert "8 poses of set touch (measurement kind plane) cannot make a complete file: plane" in text, text
+    assert "at least 4 are needed" in text and "--count touch=N" in text and not list(tmp_path.glob("u.*"))
+    r = invoke("poses", "--urdf", UR10, "--setup", setup, "--count", 8, "--count", "touch=12", "--out",
+               tmp_path / "u.csv")
+    assert r.exit_code == 0 and "warning" not in r.output, r.output
+    r = invoke("poses", "--urdf", UR10, "--setup", setup, "--count", 5, "--count", "touch=12", "--out",
+               tmp_path / "v.csv")
+    text = " ".join(r.output.split())
+    assert r.exit_code == 0, r.output
+    assert "warning: these poses cannot determine every parameter" in text and "candidates determine 15" in text, text

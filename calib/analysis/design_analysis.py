@@ -168,8 +168,8 @@ class Case:
             ref = f"{n_ref.pop()} reference poses" if len(n_ref) == 1 else "reference poses of each set"
             figures = ", ".join((f"{name} " if len(self.sets) > 1 else "") + f"{1e3 * p.rms:.4g} mm"
                                 for name, p in self.predicted.items())
-            lines.append(f"predicted held-out RMS model error (Cramér-Rao, base set, {ref}, nuisance re-fitted): "
-                         f"{figures} per residual row")
+            lines.append("predicted held-out RMS model error (Cramér-Rao on the base set, what the poses leave to "
+                         f"the prior at its scale, {ref}, nuisance re-fitted): {figures} per residual row")
         if self.verdict is not None:
             lines.append(self.verdict.to_text())
         return "\n".join(lines)
@@ -222,8 +222,9 @@ class DesignAnalysis:
         sets = ", ".join(f"{n} ({k}, {m} poses)" for n, (k, m) in self.sets.items())
         return "\n".join([f"measurement sets: {sets}. Each set alone and all together: the rank of the robot errors "
                           "after the gauge and every set's nuisance, and the predicted held-out RMS model error of "
-                          "each set's residual rows (Cramér-Rao, base set, nuisance re-fitted; - where the case has "
-                          "no data of the set):", *table, "", "all together:", self.joint.to_text()])
+                          "each set's residual rows (Cramér-Rao on the base set, what the poses leave to the prior "
+                          "at its scale, nuisance re-fitted; - where the case has no data of the set):", *table, "",
+                          "all together:", self.joint.to_text()])
 
     def as_dict(self) -> dict:
         """The joint case's keys at the top (one set: that set's analysis), then ``sets`` (each set's kind and poses)
@@ -244,20 +245,32 @@ def base_covariance(d: Design, report: IdentifiabilityReport) -> tuple[list[int]
 
 
 def predicted_rms(d: Design, report: IdentifiabilityReport, reference: Design) -> float:
-    """RMS model error [m] of ``reference``'s residual rows predicted from ``d``'s base-set covariance.
+    """RMS model error [m] of ``reference``'s residual rows predicted from ``d``'s base-set covariance, and from the
+    prior on the directions ``d`` leaves to it.
 
-    ``reference`` is one set's design; its columns are matched to ``d``'s base set by name (a base parameter the
-    reference does not have, off its chain or in its own gauge, moves its rows by nothing).
+    ``reference`` is one set's design; its columns are matched to ``d``'s by name (a parameter the reference does
+    not have, off its chain or in its own gauge, moves its rows by nothing). The base set's Cramér-Rao covariance
+    covers the directions ``d`` sees. A direction it does not see (its null space, from ``report.rank`` on: what the
+    rank rule leaves to the prior) keeps an error of one scaled unit (the analysis' length and angle scales, the
+    default prior's 10 mm and 1 deg), which moves the reference's rows by their response to it: nothing for the
+    re-parameterisations of a redundant selection, which no pose sees, but the full unit for a direction that few
+    poses miss and other poses see (a tracker's three poses), where the base set alone would predict as if that
+    error did not exist.
     """
     cols, C = base_covariance(d, report)
     if not cols:
         return math.inf
     names = reference.rig.parameters.names
-    B = np.zeros((reference.A.shape[0], len(cols)))
-    for j, name in enumerate(report.base):
+    R = np.zeros((reference.A.shape[0], d.A.shape[1]))  # the reference's rows on d's columns [m per scaled unit]
+    for j, name in enumerate(d.rig.parameters.names):
         if name in names:
-            B[:, j] = reference.A[:, names.index(name)]
-    return float(np.sqrt(np.sum((B @ C) * B) / reference.n_rows))  # trace(B C Bᵀ), without the (m, m) product
+            R[:, j] = reference.A[:, names.index(name)]
+    B = R[:, cols]
+    left = 0.0
+    if report.rank < d.A.shape[1]:
+        null = np.linalg.svd(d.A, full_matrices=True)[2][report.rank:]  # (p - rank, p), unit vectors
+        left = float(np.sum((R @ null.T) ** 2))
+    return float(np.sqrt((np.sum((B @ C) * B) + left) / reference.n_rows))  # trace(B C Bᵀ) + the prior's share
 
 
 def sample_design_data(rig: Rig, n: int, rng: np.random.Generator):

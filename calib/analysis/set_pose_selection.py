@@ -145,6 +145,12 @@ def readable(rig: Rig, data) -> bool:
     """True when ``data`` written as the kind's file of planned poses reads back
     (:func:`calib.measurements.kinds.planned_csv`, :func:`~calib.measurements.kinds.read_planned`: a socket with
     two poses, a plane with four, ...)."""
+    return why_unreadable(rig, data) is None
+
+
+def why_unreadable(rig: Rig, data) -> str | None:
+    """Why ``data`` written as the kind's file of planned poses does not read back (the reader's own message, its
+    temporary file's name left out), or None when it does (:func:`readable`)."""
     from calib.measurements.kinds import planned_csv, read_planned
 
     with tempfile.TemporaryDirectory() as folder:
@@ -152,9 +158,9 @@ def readable(rig: Rig, data) -> bool:
         path.write_text(planned_csv(rig, data), encoding="utf-8")
         try:
             read_planned(path, rig)
-        except InputError:
-            return False
-    return True
+        except InputError as error:
+            return error.message
+    return None
 
 
 class _SchurE(_design.Criterion):
@@ -346,12 +352,16 @@ def select_set_poses(stack: RigStack, pools: SetsData, count: int | dict[str, in
             out[stack.names[group[i]]].append(int(i - pool_start[group[i]]))
         return out
 
+    def with_given(name: str, rows: list[int]):
+        """Set ``name``'s data of a design: its given poses, then the design's rows of its pool."""
+        return both.sets[name].subset(np.array(list(range(n_given[name])) + [n_given[name] + r for r in rows],
+                                               dtype=int))
+
     def valid(design: list[int]) -> bool:
-        for s, (name, rows) in enumerate(per_set(design).items()):
+        for name, rows in per_set(design).items():
             key = (name, tuple(sorted(rows)))
             if key not in checked:
-                rows_both = list(range(n_given[name])) + [n_given[name] + r for r in rows]
-                checked[key] = readable(stack.rigs[name], both.sets[name].subset(np.array(rows_both)))
+                checked[key] = readable(stack.rigs[name], with_given(name, rows))
             if not checked[key]:
                 return False
         return True
@@ -359,10 +369,12 @@ def select_set_poses(stack: RigStack, pools: SetsData, count: int | dict[str, in
     first = [int(pool_start[s] + i) for s, name in enumerate(stack.names) for i in range(counts[name])]
     start_design = greedy if valid(greedy) else first  # each pool's first poses: round robin, valid
     if not valid(start_design):
-        what = "" if len(stack.names) == 1 else " of a set"
-        raise InputError(f"{sum(counts.values())} poses cannot make a complete file{what} of measurement kind "
-                         f"{' / '.join(dict.fromkeys(stack.kinds.values()))} (see its reader's rule: a socket needs "
-                         "two poses, a plane four).", key="--count", hint="Choose more poses (--count).")
+        name, why = next((name, why) for name, rows in per_set(start_design).items()
+                         if (why := why_unreadable(stack.rigs[name], with_given(name, rows))) is not None)
+        who = "" if len(stack.names) == 1 else f" of set {name}"
+        raise InputError(f"{counts[name] + n_given[name]} poses{who} (measurement kind {stack.rigs[name].kind}) cannot "
+                         f"make a complete file: {why}", key="--count",
+                         hint="Choose more poses (--count" + ("" if len(stack.names) == 1 else f" {name}=N") + ").")
     starts = {"greedy": start_design}
     if options.criterion in ("o3", "i") and valid(d_greedy):  # and from the D-optimal design (the module's reason)
         starts["d-optimal"] = _design.exchange(G, d_greedy, Lam, ds, options.max_passes, options.tol, valid,

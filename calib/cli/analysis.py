@@ -301,10 +301,18 @@ def _set_poses(stack, counts: dict[str, int], options, pools_n: dict[str, int], 
     console.print("\n".join(lines), markup=False, highlight=False, soft_wrap=True)
     report = figures["selected"].report
     if not report.identifiable and the_prior is None:
-        err_console.print(f"warning: these poses cannot determine every parameter (rank {report.rank} of "
-                          f"{report.n_parameters} once the gauge and the nuisance are set aside); not identifiable: "
-                          + "; ".join(d.describe() for d in report.null_space[:8])
-                          + ". See `calib analyze`, or use --prior.", markup=False, highlight=False, soft_wrap=True)
+        # what no pose of the pool sees either (a redundant selection's re-parameterisations) is not the design's doing
+        seen = report if report.rank == report.n_parameters else \
+            analyze_case(stack, with_given(dict(pools.sets))).report
+        lost = [d for d in report.null_space if d.dependent not in {n.dependent for n in seen.null_space}]
+        if report.rank < seen.rank:
+            pool_rank = (f", where the {sum(len(d) for d in pools.sets.values())} candidates determine {seen.rank}"
+                         if seen.rank < report.n_parameters else "")
+            err_console.print(
+                f"warning: these poses cannot determine every parameter (rank {report.rank} of {report.n_parameters} "
+                f"once the gauge and the nuisance are set aside{pool_rank}); not identifiable: "
+                + "; ".join(d.describe() for d in (lost or report.null_space)[:8])
+                + ". See `calib analyze`, or use --prior.", markup=False, highlight=False, soft_wrap=True)
     if outs:
         effective = {}  # every pool option of the sets' kinds, with the value it had
         for name, rig in stack.rigs.items():
