@@ -25,12 +25,14 @@ def mukca():
 
 
 def test_base_model_takes_the_candidates_nominal_kinematics(mukca):
-    """After the base selection on a rig, the base set's model gives the candidates' nominal placements and
-    Jacobian columns, equal to its own computation to 1e-12, without a kinematics pass of its own."""
+    """After the base selection on a rig, the base set's model is made from the candidates' (their Pinocchio model)
+    and gives their nominal placements and Jacobian columns, equal to a model of its own to 1e-12, without a
+    kinematics pass of its own."""
     rig, data = mukca
     rig = rig.with_parameters(rig.parameters)  # a fresh rig: nothing kept from another test
     base = select_base(rig, data, problem=Problem(rig, data)).rig
     assert base.model._nominal_source is not None and base.model._nominal_source[0] is rig.model
+    assert base.model.model is rig.model.model
     nominal = np.zeros(len(base.parameters))
     shared = base.model.last_placements_and_joint_jacobian(data.q, nominal)
     own = base.with_parameters(base.parameters).model.last_placements_and_joint_jacobian(data.q, nominal)

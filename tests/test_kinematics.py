@@ -150,6 +150,23 @@ def test_jac1_is_pinocchio_frame_jacobian(mybot, rng):
     np.testing.assert_allclose(J, (jac2(p, z) @ jac1).reshape(3, 6, 34), atol=1e-13)
 
 
+def test_point_and_frame_velocities_are_v_minus_cross_bit_for_bit(rng):
+    """``point_velocities`` and ``frame_jacobians`` (written component by component, in place) are
+    ``v - cross(p, w)`` to the last bit, signs of zeros included (the laser spots' arithmetic stays bit for bit)."""
+    from calib.model.chain import frame_jacobians, point_velocities
+
+    J = rng.normal(size=(7, 6, 5))
+    J[:, 3:, 0] = 0.0  # a prismatic column: w = 0
+    J[2, :, 1] = -0.0
+    p = rng.normal(size=(7, 3, 3))
+    p[1] = 0.0
+    expected = J[:, None, :3] - cross(p[..., None], J[:, None, 3:])
+    for got in (point_velocities(p, J), frame_jacobians(p, J)[:, :, :3]):
+        np.testing.assert_array_equal(got, expected)
+        np.testing.assert_array_equal(np.signbit(got), np.signbit(expected))
+    np.testing.assert_array_equal(frame_jacobians(p, J)[:, :, 3:], np.broadcast_to(J[:, None, 3:], (7, 3, 3, 5)))
+
+
 def test_cross_is_numpy_cross_along_the_vector_axis(rng):
     """``cross`` of (..., 3, k) stacks, broadcast, equals ``np.cross`` column by column."""
     a, b = rng.normal(size=(5, 2, 3, 1)), rng.normal(size=(5, 1, 3, 4))
@@ -158,10 +175,11 @@ def test_cross_is_numpy_cross_along_the_vector_axis(rng):
     np.testing.assert_allclose(cross(a, b), skew(a[..., 0]) @ b, rtol=0, atol=1e-15)
 
 
-def test_shared_nominal_equals_the_models_own():
-    """A base set's model that takes the nominal kinematics of its candidates' model (``share_nominal``) gives its
-    own placements and joint Jacobian to 1e-12, also when its last joint is not the candidates' (no error of the
-    last origins selected: the placement is moved through a tool frame); other points than the nominal are its own."""
+def test_selected_model_equals_the_models_own():
+    """A model made from a larger selection's parts (``selecting``: a base set's from its candidates') gives the
+    placements and joint Jacobian of a model built for its selection, to 1e-12, at the nominal robot (taken from the
+    larger model's kept pass, read-only) and elsewhere, with the larger model's Pinocchio model; its reference path
+    (one ``pin.computeJointJacobians`` per pose, the errors left out at zero) agrees too."""
     from calib.model.bundled import robots_dir
 
     rig = load_rig(example_robot_data_dir() / "ur_description/urdf/ur10_robot.urdf",
@@ -169,16 +187,19 @@ def test_shared_nominal_equals_the_models_own():
     full = rig.with_parameters(rig.parameter_set("full"))
     last = {p.origin for p in full.parameters}
     keep = tuple(p.name for p in full.parameters if p.origin < max(last) - 1 and p.kind in ("x", "theta"))
-    sub = full.with_parameters(full.parameter_set("custom", keep, error_model=full.parameters.error_model))
+    sub = full.parameter_set("custom", keep[::-1], error_model=full.parameters.error_model)  # not in chain order
+    own = full.with_parameters(sub).model
     q = np.random.default_rng(0).uniform(*rig.sampling_ranges.T, (20, len(rig.joints)))
-    own = sub.with_parameters(sub.parameters).model.last_placements_and_joint_jacobian(q, np.zeros(len(keep)))
-    sub.model.share_nominal(full.model)
-    shared = sub.model.last_placements_and_joint_jacobian(q, np.zeros(len(keep)))
-    np.testing.assert_allclose(shared[0], own[0], rtol=0, atol=1e-12)
-    np.testing.assert_allclose(shared[1], own[1], rtol=0, atol=1e-12)
-    assert not shared[1].flags.writeable  # kept: returned read-only, not copied
-    dk = np.full(len(keep), 1e-3)
-    np.testing.assert_array_equal(sub.model.last_placements_and_joint_jacobian(q, dk)[0],
-                                  sub.with_parameters(sub.parameters).model.last_placements_and_joint_jacobian(q, dk)[0])
+    full.model.last_placements_and_joint_jacobian(q, np.zeros(len(full.parameters)))  # kept by the larger model
+    view = full.model.selecting(sub)
+    assert view.model is full.model.model
+    for dk in (np.zeros(len(keep)), np.random.default_rng(1).normal(0, 1e-2, len(keep))):
+        mine, theirs = view.tool_placements_and_joint_jacobian(q, dk), own.tool_placements_and_joint_jacobian(q, dk)
+        np.testing.assert_allclose(mine[0], theirs[0], rtol=0, atol=1e-12)  # the tools (the last joints may differ)
+        np.testing.assert_allclose(mine[1], theirs[1], rtol=0, atol=1e-12)
+        reference = view.reference_placements_and_joint_jacobian(q, dk)
+        np.testing.assert_allclose(reference[0][:, None] @ view._jMf[None], theirs[0], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(reference[1], theirs[1], rtol=0, atol=1e-12)
+    assert not view.last_placements_and_joint_jacobian(q, np.zeros(len(keep)))[1].flags.writeable  # kept, not copied
     with pytest.raises(ValueError):
-        full.model.share_nominal(sub.model)  # the source must hold every parameter of the model
+        own.selecting(full.parameters)  # a model selects only among its own parameters

@@ -135,9 +135,9 @@ def select_base(rig: Rig, data, *, length_scale: float = 0.010, angle_scale: flo
     rest = [i for i in range(len(free_names)) if i not in set(cols)]
     K_unit = np.linalg.lstsq(A_free[:, list(cols)], A_free[:, rest], rcond=None)[0] if cols and rest else None
     null = null_directions(A_free, cols, free_names, beta=K_unit)
-    base = rig.with_parameters(rig.parameter_set("custom", tuple(free_names[i] for i in cols), error_model=error_model))
-    if isinstance(rig, Rig):  # the base model's nominal kinematics are the candidates' (already computed)
-        base.model.share_nominal(rig.model)
+    chosen = rig.parameter_set("custom", tuple(free_names[i] for i in cols), error_model=error_model)
+    # the base set's model is made from the candidates' (no second Pinocchio model; their nominal kinematics kept)
+    base = rig.selecting(chosen) if isinstance(rig, Rig) else rig.with_parameters(chosen, selecting=True)
     scale = free.scale(length_scale, angle_scale)
     K = np.zeros((len(cols), len(rest)))
     if K_unit is not None:

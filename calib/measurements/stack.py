@@ -107,13 +107,16 @@ class RigStack:
         """``{set name: the names of every candidate on its chain}`` (its rig's ``"full"`` selection)."""
         return {name: frozenset(rig.parameter_set("full").names) for name, rig in self.rigs.items()}
 
-    def with_parameters(self, parameters: ParameterSet) -> "RigStack":
-        """The stack with another union selection; each set's rig keeps the names on its chain."""
+    def with_parameters(self, parameters: ParameterSet, selecting: bool = False) -> "RigStack":
+        """The stack with another union selection; each set's rig keeps the names on its chain. ``selecting``: a
+        selection among this stack's, each set's rig by :meth:`~calib.model.rig.Rig.selecting` (its model made
+        from the set's own)."""
         rigs = {}
         for name, rig in self.rigs.items():
             own = self._candidates[name]
             chosen = tuple(n for n in parameters.names if n in own)
-            rigs[name] = rig.with_parameters(rig.parameter_set("custom", chosen, error_model=parameters.error_model))
+            chosen = rig.parameter_set("custom", chosen, error_model=parameters.error_model)
+            rigs[name] = rig.selecting(chosen) if selecting else rig.with_parameters(chosen)
         out = RigStack(self.setup, rigs, parameters, self.origins, self.preset)
         out.__dict__["_candidates"] = self._candidates  # the same chains: the same candidates and labels
         out.__dict__["_labels"] = self._labels

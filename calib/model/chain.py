@@ -197,7 +197,7 @@ class KinematicModel:
             model.addFrame(pin.Frame(name, parent, pin.SE3(pending @ M), pin.FrameType.OP_FRAME)) for name, M in tools)
         self._parent = parent
         self._nominal: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # (q, oMi, J) at dk = 0
-        self._nominal_source: tuple[KinematicModel, np.ndarray, np.ndarray] | None = None  # share_nominal
+        self._nominal_source: tuple[KinematicModel, np.ndarray] | None = None  # a view's source (selecting)
         self._tools, self._world_M_root = tools, np.asarray(world_M_root, dtype=float)
         self._jMf = np.array([model.frames[f].placement.homogeneous for f in self.frame_ids]).reshape(-1, 4, 4)
         self.model = model
@@ -254,36 +254,44 @@ class KinematicModel:
             return self._batch.evaluate(self, q, dk, jacobian=True)
         kept = self._nominal
         if kept is None or kept[0].shape != np.shape(q) or not np.array_equal(kept[0], q):
-            if self._nominal_source is not None:  # a larger selection of the same chain: its columns of ours
-                source, columns, last_M_last = self._nominal_source
+            if self._nominal_source is not None:  # a view of a larger selection (selecting): its columns of ours
+                source, columns = self._nominal_source
                 last, J = source.last_placements_and_joint_jacobian(q, np.zeros(len(source.parameters)))
-                last, J = last @ last_M_last, np.ascontiguousarray(J[:, :, columns])
+                J = np.ascontiguousarray(J[:, :, columns])
             else:
                 last, J = self._batch.evaluate(self, q, dk, jacobian=True)
             last.flags.writeable = J.flags.writeable = False  # returned as they are, to every caller
             kept = self._nominal = (np.array(q, dtype=float), last, J)
         return kept[1], kept[2]
 
-    def share_nominal(self, source: "KinematicModel") -> None:
-        """Take the nominal kinematics (``dk`` all zero) from ``source``, a model of the same chain, tools and
-        world frame whose selection holds this one's: its Jacobian's columns of this selection (at ``dk = 0`` a
-        column does not depend on which other errors are selected, and the joints after the last actuated one are
-        rigidly attached: they share ``(v_O, w)``), and its last joint's placements moved to this model's last
-        joint (the two need not be the same joint: the one after the last selected error); the two models'
-        products differ by rounding. A base set's model then starts where its candidates' left off.
+    def selecting(self, parameters: ParameterSet) -> "KinematicModel":
+        """The model of a selection among this one's, made from this model's parts: the same Pinocchio model, whose
+        virtual joints of the errors ``parameters`` leaves out stay at zero, and the batch kinematics of the
+        selected ones alone. No Pinocchio model is built, and this model's nominal kinematics (``dk`` all zero),
+        once computed, serve the new one too (their columns of its selection).
+
+        It is the same chain as a model built for ``parameters`` (:class:`KinematicModel`), with the errors left out
+        as joints at zero where that one folds them into the placements: the two agree to rounding (the products are
+        grouped otherwise), as a base set's model and its candidates' do.
+
+        Args:
+            parameters: The selection, every one of its parameters selected here, in the same error model.
 
         Raises:
-            ValueError: ``source`` is another chain, or lacks one of this model's parameters.
+            ValueError: a parameter this model does not select, or another error model.
         """
-        same = (source.origins is self.origins and source._tools is self._tools
-                and np.array_equal(source._world_M_root, self._world_M_root)
-                and source.parameters.error_model == self.parameters.error_model)
-        where = {(p.origin, p.kind): i for i, p in enumerate(source.parameters)}
-        if not same or any((p.origin, p.kind) not in where for p in self.parameters):
-            raise ValueError("share_nominal needs a model of the same chain whose selection holds this one's")
-        columns = np.array([where[(p.origin, p.kind)] for p in self.parameters], dtype=int)
-        last_M_last = source._jMf[0] @ _inverse(self._jMf[0])  # source's last joint -> ours, through a tool frame
-        self._nominal_source = (source, columns, last_M_last)
+        where = {(p.origin, p.kind): i for i, p in enumerate(self.parameters)}
+        if parameters.error_model != self.parameters.error_model or \
+                any((p.origin, p.kind) not in where for p in parameters):
+            raise ValueError("selecting needs a selection among this model's parameters, in its error model")
+        columns = np.array([where[(p.origin, p.kind)] for p in parameters], dtype=int)
+        out = object.__new__(KinematicModel)
+        out.__dict__.update({name: value for name, value in self.__dict__.items() if name != "data"})
+        out.parameters = parameters
+        out._nominal, out._nominal_source = None, (self, columns)
+        out._dk_cols, out._dk_q = self._dk_cols[columns], self._dk_q[columns]
+        out._batch = self._batch.selecting(columns)
+        return out
 
     def reference_placements_and_joint_jacobian(self, q: np.ndarray, dk: np.ndarray
                                                 ) -> tuple[np.ndarray, np.ndarray]:
@@ -351,6 +359,7 @@ class _BatchChain:
         self.bounds = tuple(zip(sizes[:-1].tolist(), sizes[1:].tolist()))  # each segment's slice of the order
         self.starts = tuple(starts.tolist())
         self.virtual_joint, self.virtual_axis = virtual_joint.astype(int), virtual_axis
+        self.virtual_revolute = virtual_revolute
         self.revolute_ordered = virtual_revolute[self.order]
         self.parent = parent
         self.parent_is_actuated = parent in actuated_joint
@@ -358,6 +367,14 @@ class _BatchChain:
         self.rest_placements = rest  # (parent + 1, 4, 4) every joint's placement at q = 0, from dk
         # each joint's segment start: the last actuated joint before it (an actuated joint ends the segment before it)
         self.start_of = starts[np.searchsorted(ids, np.arange(parent + 1), side="left")]
+
+    def selecting(self, columns: np.ndarray) -> "_BatchChain":
+        """The same chain with the virtual joints of ``columns`` (indices of this one's parameters) alone as the
+        parameters; the others stay at zero (:meth:`KinematicModel.selecting`)."""
+        joints = self.virtual_joint[columns]
+        return _BatchChain(self.actuated_joint, self.actuated_axis, self.actuated_revolute, joints,
+                           self.virtual_axis[columns], self.virtual_revolute[columns], self.parent,
+                           self.rest_placements.selecting(joints))
 
     def evaluate(self, chain: "KinematicModel", q: np.ndarray, dk: np.ndarray, jacobian: bool
                  ) -> tuple[np.ndarray, np.ndarray | None]:
@@ -478,16 +495,27 @@ def point_velocities(p: np.ndarray, J: np.ndarray) -> np.ndarray:
     Returns:
         (n, T, 3, p) ``v_O + w x p`` per point and parameter.
     """
-    return J[:, None, :3] - cross(p[..., None], J[:, None, 3:])
+    out = np.empty((J.shape[0], p.shape[1], 3, J.shape[-1]))
+    _minus_cross(J[:, None, :3], p[..., None], J[:, None, 3:], out)
+    return out
 
 
 def frame_jacobians(p: np.ndarray, J: np.ndarray) -> np.ndarray:
     """(n, T, 6, p) ``(v, w)`` of frames with origins ``p`` (n, T, 3), in ``pin.LOCAL_WORLD_ALIGNED``."""
     v, w = J[:, None, :3], J[:, None, 3:]  # (n, 1, 3, p)
     jac1 = np.empty((J.shape[0], p.shape[1], 6, J.shape[-1]))
-    jac1[:, :, :3] = v - cross(p[..., None], w)  # v + w x p
+    _minus_cross(v, p[..., None], w, jac1[:, :, :3])  # v + w x p
     jac1[:, :, 3:] = w
     return jac1
+
+
+def _minus_cross(v: np.ndarray, a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
+    """``out = v - a x b`` along axis -2, broadcast (``v - cross(a, b)``, the same operations in the same order, each
+    component written in place: no stacked temporaries)."""
+    for i, (j, k) in enumerate(((1, 2), (2, 0), (0, 1))):
+        c = a[..., j, :] * b[..., k, :]
+        c -= a[..., k, :] * b[..., j, :]
+        np.subtract(v[..., i, :], c, out=out[..., i, :])
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:

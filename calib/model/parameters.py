@@ -17,6 +17,7 @@ table, never by substring or position.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from typing import Iterable, Sequence
 
@@ -145,8 +146,10 @@ class ParameterSet:
         return dk
 
 
+@functools.lru_cache(maxsize=4096)
 def make_parameter(joint: str, kind: str, origin: int, label: str, paper_index: int | None = None) -> Parameter:
-    """A :class:`Parameter` with its readable symbol (``δ`` + paper letter + origin label)."""
+    """A :class:`Parameter` with its readable symbol (``δ`` + paper letter + origin label); the same arguments give
+    the same (immutable) object: a selection made again, as a base set from its candidates, makes none anew."""
     return Parameter(name=f"{joint}.{kind}", joint=joint, kind=kind, origin=origin,
                      paper_index=paper_index, symbol=f"δ{PAPER_SYMBOLS[kind]}{label}")
 

@@ -63,6 +63,15 @@ class RestPlacements:
             self.joints.append((kind, axis, jp))
         self._at_rest = [_local(kind, axis, jp, 0.0) for kind, axis, jp in self.joints]  # liMi at q = 0
 
+    def selecting(self, virtual_joint: np.ndarray) -> "RestPlacements":
+        """The same chain with ``virtual_joint`` (p',) the joints of the errors ``dk`` holds; every other joint at 0."""
+        out = object.__new__(RestPlacements)
+        out.last, out.joints, out._at_rest = self.last, self.joints, self._at_rest
+        out.value_of = [-1] * (self.last + 1)
+        for i, j in enumerate(np.asarray(virtual_joint, dtype=int).tolist()):
+            out.value_of[j] = i
+        return out
+
     def __call__(self, dk: np.ndarray) -> np.ndarray:
         """(last + 1, 4, 4) the world placement of every joint up to ``last`` at ``dk`` (p,) [m, rad]."""
         dk = np.asarray(dk, dtype=float).tolist()

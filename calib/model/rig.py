@@ -147,6 +147,14 @@ class Rig:
         return Rig(self.robot, self.setup, self.chain, self.origins, self.tool_frames, parameters,
                    self.joints, self._labels, self.preset)
 
+    def selecting(self, parameters: ParameterSet) -> "Rig":
+        """:meth:`with_parameters` for a selection among this rig's, its model made from this rig's
+        (:meth:`~calib.model.chain.KinematicModel.selecting`: no second Pinocchio model, and the nominal kinematics
+        computed here serve it too). A base set's rig from its candidates'."""
+        rig = self.with_parameters(parameters)
+        rig.__dict__["model"] = self.model.selecting(parameters)  # the cached property, set once here
+        return rig
+
     def parameter_set(self, preset: str, names: tuple[str, ...] = (), error_model: str | None = None) -> ParameterSet:
         """A selection on this chain: ``"paper"``, ``"full"`` (also what ``"auto"`` starts from) or
         ``"custom"`` with ``names``; ``error_model`` None = the preset's default (:func:`error_model_of`). The

@@ -225,15 +225,21 @@ class SocketObservation:
         self.pairs = tuple(pairs)
         self.n_data = 3 * len(data) + len(self.pairs)
         self.sigma = self.options.sigma
-        n, p = len(data), len(rig.parameters)
-        self._J_template = np.zeros((self.n_data, p + 3 * len(self.groups)))  # the constant -1 of each centre
-        self._J_template[np.arange(3 * n), p + 3 * np.repeat(self.group, 3) + np.tile(np.arange(3), n)] = -1.0
         self._pair_index = np.array([(a, b) for a, b, _ in self.pairs], dtype=int).reshape(-1, 2)
         self._indicator = (self.group[None, :] == np.arange(len(self.groups))[:, None]).astype(float)  # (groups, n)
         self._counts = self._indicator.sum(axis=1)
         self._count_block = np.diag(np.repeat(self._counts, 3))  # the centres' block of JᵀJ without the pairs
         self._pair_distance = np.array([d for _, _, d in self.pairs], dtype=float)
         self._last: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+
+    @functools.cached_property
+    def _J_template(self) -> np.ndarray:
+        """(3n + pairs, p + 3 groups) the Jacobian's constant part, the -1 of each centre (only :meth:`evaluate`
+        builds the tall Jacobian; the estimators' normal equations do not)."""
+        n, p = len(self.data), len(self.rig.parameters)
+        J = np.zeros((self.n_data, p + 3 * len(self.groups)))
+        J[np.arange(3 * n), p + 3 * np.repeat(self.group, 3) + np.tile(np.arange(3), n)] = -1.0
+        return J
 
     @functools.cached_property
     def nuisance(self) -> Nuisance:
