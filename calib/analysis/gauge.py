@@ -491,7 +491,8 @@ def _tracker_block(trackers: list[tuple[np.ndarray, np.ndarray]], sigmas: list[f
     R = np.zeros((k + p, k + p))
     for i, ((R11, R12, _), sigma) in enumerate(zip(parts, sigmas)):
         R[9 * i: 9 * (i + 1), 9 * i: 9 * (i + 1)], R[9 * i: 9 * (i + 1), k:] = R11 / sigma, R12 / sigma
-    R22 = np.linalg.qr(np.vstack([X / sigma for (_, _, X), sigma in zip(parts, sigmas)]), mode="r")
+    blocks = [X / sigma for (_, _, X), sigma in zip(parts, sigmas)]
+    R22 = np.linalg.qr(blocks[0] if len(blocks) == 1 else np.vstack(blocks), mode="r")
     R[k:, k:] = R22
     return R22, R, [X for _, _, X in parts]
 

@@ -215,7 +215,7 @@ class SocketObservation:
         keys = list(zip(data.placement.tolist(), data.socket.tolist()))
         self.groups = tuple(dict.fromkeys(keys))
         index = {g: i for i, g in enumerate(self.groups)}
-        self.group = np.array([index[k] for k in keys], dtype=int)  # (n,)
+        self.group = np.fromiter(map(index.__getitem__, keys), dtype=int, count=len(keys))  # (n,)
         pairs = []
         if with_distances:
             for placement in data.placements:
@@ -233,13 +233,11 @@ class SocketObservation:
         self._last: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     @functools.cached_property
-    def _J_template(self) -> np.ndarray:
-        """(3n + pairs, p + 3 groups) the Jacobian's constant part, the -1 of each centre (only :meth:`evaluate`
-        builds the tall Jacobian; the estimators' normal equations do not)."""
+    def _centre_entries(self) -> tuple[np.ndarray, np.ndarray]:
+        """The rows and columns of the Jacobian's constant entries, the -1 of each centre on its poses' rows (only
+        :meth:`evaluate` builds the tall Jacobian; the estimators' normal equations do not)."""
         n, p = len(self.data), len(self.rig.parameters)
-        J = np.zeros((self.n_data, p + 3 * len(self.groups)))
-        J[np.arange(3 * n), p + 3 * np.repeat(self.group, 3) + np.tile(np.arange(3), n)] = -1.0
-        return J
+        return np.arange(3 * n), p + 3 * np.repeat(self.group, 3) + np.tile(np.arange(3), n)
 
     @functools.cached_property
     def nuisance(self) -> Nuisance:
@@ -291,7 +289,8 @@ class SocketObservation:
         p, J_joint = self._kinematics(dk)
         c = np.asarray(nu, dtype=float).reshape(-1, 3)
         n, n_dk = len(p), J_joint.shape[-1]
-        J = self._J_template.copy()
+        J = np.zeros((self.n_data, n_dk + 3 * len(self.groups)))
+        J[self._centre_entries] = -1.0
         self._ball_jacobian(p, J_joint, J[: 3 * n].reshape(n, 3, -1)[:, :, :n_dk])  # written in place
         e = np.empty(self.n_data)
         e[: 3 * n] = (c[self.group] - p).ravel()
