@@ -24,15 +24,17 @@ Medians over repeats, in milliseconds:
   kept: one ``calib run`` process's fit) and ``mukca_5_placements_fixed_sigma_ms`` (``--fixed-sigma``: λ alone
   chosen), in the same run; its parts as the fit runs them: ``mukca_select_ms`` (gauge and base set, the base
   set's model included), ``mukca_rank_rule_ms`` (``unseen_directions`` on the fit's candidates problem),
-  ``mukca_base_model_ms`` (building the base set's model) and ``mukca_estimate_ms`` (the normal-equations LM,
+  ``mukca_base_model_ms`` (making the base set's model from the candidates', ``KinematicModel.selecting``: no
+  Pinocchio model is built) and ``mukca_estimate_ms`` (the normal-equations LM,
   λ and σ re-chosen within the run; ``mukca_estimate_fixed_sigma_ms``: at the setup's σ and prior scale);
   ``mukca_minpack_ms`` is scipy's MINPACK LM on the same problem at the setup's σ, for comparison; with
-  ``mukca_floor_ms``, one bare ``pin.computeJointJacobians`` pass over the same poses on the same
-  augmented model, and ``mukca_evaluations`` (normal-equations evaluations of the default fit;
+  ``mukca_floor_ms``, one bare ``pin.computeJointJacobians`` pass over the same poses on a Pinocchio model of
+  the base set's own (the fit's model is a view of the candidates', whose virtual joints of the other errors stay
+  at zero), and ``mukca_evaluations`` (normal-equations evaluations of the default fit;
   ``mukca_evaluations_fixed_sigma`` at the setup's σ and prior scale);
   ``mukca_evaluation_ms`` is one residual and Jacobian of the sockets problem, ``mukca_kinematics_ms``
   its placements and joint Jacobian (all poses at once), ``mukca_per_pose_kinematics_ms`` the same by one
-  ``pin.computeJointJacobians`` per pose (the reference path), and ``mukca_fit_over_floor`` the ratio of
+  ``pin.computeJointJacobians`` per pose (the reference path, on the base set's own model), and ``mukca_fit_over_floor`` the ratio of
   the whole calibration to the floor.
 
 The ``mukca`` figures are timed in turn, one call of each per round (``--repeats`` rounds), so that
@@ -269,8 +271,9 @@ def mukca(repeats: int) -> dict:
     selection = select_base(rig, train)
     base, prior = selection.rig, base_prior(selection)
     result = normal_lm(Problem(base, train, prior=prior, sigma=2e-4), sigma=2e-4)
-    model, pdata = base.model.model, base.model.data
-    Q = base.model.configurations(train.q, result.dk)
+    own = base.with_parameters(base.parameters).model  # the base set's own Pinocchio model (the fit's is a view)
+    model, pdata = own.model, own.data
+    Q = own.configurations(train.q, result.dk)
     shared = Problem(rig, train)  # the candidates' problem of a fit: the base selection's projection kept
     select_base(rig, train, problem=shared)
     cold = []  # freshly loaded rigs (their model built, no kinematics kept): a `calib run` process's one fit
@@ -307,7 +310,7 @@ def mukca(repeats: int) -> dict:
         "mukca_5_placements_fixed_sigma_ms": lambda: fit(rig, train, KindRunOptions(fixed_sigma=True)),
         "mukca_select_ms": lambda: select_base(rig, train),
         "mukca_rank_rule_ms": lambda: unseen_directions(rig, train, problem=shared),
-        "mukca_base_model_ms": lambda: base.model_in(np.eye(4)),
+        "mukca_base_model_ms": lambda: rig.model.selecting(base.parameters),
         "mukca_estimate_ms": estimate,
         "mukca_estimate_fixed_sigma_ms": lambda: normal_lm(Problem(base, train, prior=prior, sigma=2e-4),
                                                            sigma=2e-4),
@@ -315,7 +318,7 @@ def mukca(repeats: int) -> dict:
         "mukca_floor_ms": bare,
         "mukca_evaluation_ms": evaluation,
         "mukca_kinematics_ms": lambda: base.model.last_placements_and_joint_jacobian(train.q, result.dk),
-        "mukca_per_pose_kinematics_ms": lambda: base.model.reference_placements_and_joint_jacobian(train.q, result.dk),
+        "mukca_per_pose_kinematics_ms": lambda: own.reference_placements_and_joint_jacobian(train.q, result.dk),
     }, repeats, untimed={"mukca_5_placements_cold_ms": fresh})
     out.update({"mukca_5_placements_cpu_ms": statistics.median(cpu[1:]),
                 "mukca_evaluations": cal.result.iterations, "mukca_evaluations_fixed_sigma": result.iterations,

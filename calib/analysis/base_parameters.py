@@ -40,7 +40,6 @@ from calib.errors import InputError
 from calib.files import atomic_write
 from calib.model.parameters import ParameterSet
 from calib.model.rig import Rig
-from calib.model.setup_text import edit_setup
 
 BASE_METHODS = ("qr", "ordered")
 KIND_PREFERENCE = {"x": 0, "z": 0, "alpha": 0, "theta": 0, "beta": 1, "y": 2}
@@ -169,6 +168,8 @@ def write_base_setup(rig: Rig, names: Iterable[str], path: str | Path, *, force:
         InputError: the rig's setup was not read from a file, or a name is not
             a parameter of the chain.
     """
+    from calib.model.setup_text import edit_setup  # tomlkit: imported when a setup is written
+
     names = list(names)
     if rig.setup.path is None:
         raise InputError("the rig's setup was built in code, not read from a file; there is nothing to copy.",

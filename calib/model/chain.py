@@ -271,8 +271,10 @@ class KinematicModel:
         once computed, serve the new one too (their columns of its selection).
 
         It is the same chain as a model built for ``parameters`` (:class:`KinematicModel`), with the errors left out
-        as joints at zero where that one folds them into the placements: the two agree to rounding (the products are
-        grouped otherwise), as a base set's model and its candidates' do.
+        as joints at zero where that one folds them into the placements: the tool frames' placements and the joint
+        Jacobian agree to rounding (the products are grouped otherwise); :meth:`last_placements` are this model's
+        last joint's (a model built for fewer errors may end at an earlier joint). Each evaluation still composes
+        the joints left out (about 1 µs each in :class:`~calib.model.rest_placements.RestPlacements`).
 
         Args:
             parameters: The selection, every one of its parameters selected here, in the same error model.
