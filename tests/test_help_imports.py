@@ -22,3 +22,22 @@ def test_help_imports_no_numpy_pinocchio_or_kinds():
     report = json.loads(proc.stdout.strip().splitlines()[-1])
     assert report["exit_code"] == 0
     assert report["loaded"] == [], report["loaded"]
+
+
+ANALYZE = """
+import json, sys
+from typer.testing import CliRunner
+from calib.cli import app
+result = CliRunner().invoke(app, ["analyze", "--poses", "20"])
+print(json.dumps({"exit_code": result.exit_code, "output": result.output,
+                  "loaded": sorted(m for m in ("scipy", "tomlkit", "matplotlib") if m in sys.modules)}))
+"""
+
+
+def test_analyze_imports_no_scipy_tomlkit_or_matplotlib():
+    """`calib analyze` (MyBot's default setup) needs none of them: tomlkit only writes a setup (``--base-setup``,
+    imported there), scipy no estimator of the command runs (docs/performance.md, "Start-up")."""
+    proc = subprocess.run([sys.executable, "-c", ANALYZE], capture_output=True, text=True, timeout=300)
+    report = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert report["exit_code"] == 0, report["output"]
+    assert report["loaded"] == [], report["loaded"]
