@@ -42,6 +42,8 @@ _VIRTUAL = {
     "alpha": pin.JointModelRX, "beta": pin.JointModelRY, "theta": pin.JointModelRZ,
 }
 _AXES = {(1.0, 0.0, 0.0): "X", (0.0, 1.0, 0.0): "Y", (0.0, 0.0, 1.0): "Z"}
+_EYE4 = np.eye(4)
+_EYE4.flags.writeable = False  # the identity placement of the model's construction: only ever read
 
 
 @dataclass(frozen=True)
@@ -83,8 +85,8 @@ def _factors(origin: Origin, offset: np.ndarray, error_model: str) -> list[tuple
     x, y, z, alpha, beta, theta = origin.nominal + offset
     return [
         ("x", homogeneous(np.eye(3), [x, y, z])),
-        ("y", np.eye(4)),
-        ("z", np.eye(4)),
+        ("y", _EYE4),
+        ("z", _EYE4),
         ("alpha", homogeneous(rot("x", alpha), np.zeros(3))),
         ("beta", homogeneous(rot("y", beta), np.zeros(3))),
         ("theta", homogeneous(rot("z", theta), np.zeros(3))),
@@ -124,7 +126,7 @@ def _steps(origin: Origin, offset: np.ndarray, error_model: str) -> list[tuple[s
         return factors
     steps: list[tuple[str | None, np.ndarray]] = []
     for kind, factor in reversed(factors):
-        steps += [(kind, np.eye(4)), (None, np.linalg.inv(factor))]
+        steps += [(kind, _EYE4), (None, np.linalg.inv(factor))]
     return steps
 
 
@@ -179,7 +181,7 @@ class KinematicModel:
             sign = -1.0 if origin.reversed else 1.0
             axis = sign * np.asarray(origin.axis, dtype=float) / max(np.linalg.norm(origin.axis), 1e-300)
             if origin.reversed and origin.motion != "fixed":  # (N · X(q))⁻¹ = X(-q) · N⁻¹: the motion comes first
-                parent, pending = add_actuated(parent, origin, axis, pending), np.eye(4)
+                parent, pending = add_actuated(parent, origin, axis, pending), _EYE4
             for kind, factor in _steps(origin, offsets[o_idx], parameters.error_model):
                 pending = pending @ factor
                 if (o_idx, kind) in selected:
@@ -189,9 +191,9 @@ class KinematicModel:
                     virtual_joint[i] = parent
                     virtual_axis[i, _KIND_AXIS[kind]] = sign
                     virtual_revolute[i] = kind in ("alpha", "beta", "theta")
-                    pending = np.eye(4)
+                    pending = _EYE4
             if origin.motion != "fixed" and not origin.reversed:
-                parent, pending = add_actuated(parent, origin, axis, pending), np.eye(4)
+                parent, pending = add_actuated(parent, origin, axis, pending), _EYE4
         self.tool_names = tuple(name for name, _ in tools)
         self.frame_ids = tuple(
             model.addFrame(pin.Frame(name, parent, pin.SE3(pending @ M), pin.FrameType.OP_FRAME)) for name, M in tools)
@@ -202,9 +204,10 @@ class KinematicModel:
         self._jMf = np.array([model.frames[f].placement.homogeneous for f in self.frame_ids]).reshape(-1, 4, 4)
         self.model = model
         self.actuated = tuple(actuated)
-        self._dk_cols = np.array([model.joints[int(j)].idx_v for j in virtual_joint], dtype=int)
-        self._dk_q = np.array([model.joints[int(j)].idx_q for j in virtual_joint], dtype=int)
-        self._q_cols = np.array([model.joints[j].idx_q for j in actuated_joint], dtype=int)
+        idx_v, idx_q = model.idx_vs, model.idx_qs  # looked up by index: no copy of each joint model
+        self._dk_cols = np.array([idx_v[int(j)] for j in virtual_joint], dtype=int)
+        self._dk_q = np.array([idx_q[int(j)] for j in virtual_joint], dtype=int)
+        self._q_cols = np.array([idx_q[j] for j in actuated_joint], dtype=int)
         self._batch = _BatchChain(tuple(actuated_joint), np.array(actuated_axis).reshape(-1, 3),
                                   np.array(actuated_revolute, dtype=bool), virtual_joint, virtual_axis,
                                   virtual_revolute, parent, RestPlacements(model, parent, virtual_joint))
