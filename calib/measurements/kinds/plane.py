@@ -70,13 +70,6 @@ def gauge(rig: Rig) -> str | None:
     return None if known_planes(rig) else GAUGE
 
 
-SCALE_FIX = ("for the overall scale: the distances of two planes at different tilts known from the base{planes}, "
-             "with the base's placement kept at nominal ([parameters] keep_nominal = [{keep}]; about one known "
-             "plane's point on the first joint's axis the arm can still grow), or a kind that measures a length "
-             "(points, sockets with a known distance, laser spots)")
-"""How a plane set sees the arm's size (:func:`symmetries`): touches alone never do while the base may move."""
-
-
 def _base_translations(rig: Rig) -> str:
     """``"j0.xyz", "j1.xyz"``: the translations of the origins up to the first movable joint's, as the setup writes
     them (``[parameters] keep_nominal``)."""
@@ -84,18 +77,54 @@ def _base_translations(rig: Rig) -> str:
     return ", ".join(f'"{o.joint}.xyz"' for o in rig.origins[: f + 1])
 
 
-def unseen_fix(rig: Rig) -> str:
-    """What a plane set can add to see a direction it does not (the rank rule's hint)."""
+def _start_planes(observation) -> str:
+    """``table = { normal = [0.000, 0.000, 1.000], d = 0.0301 }, ...``: the observation's unknown planes as the
+    setup's ``planes`` key writes them, at the nominal robot's estimate (the start of the fit); ``""`` for None."""
+    if observation is None:
+        return ""
+    nu = observation.nuisance.initial
+    normals, d = observation.normals(nu)[0], observation.distances(nu)
+    return ", ".join(f"{label} = {{ normal = [{', '.join(f'{c:.3f}' for c in normals[k])}], d = {d[k]:.4f} }}"
+                     for k, (label, known) in enumerate(zip(observation.planes.labels, observation.planes.known))
+                     if known is None)
+
+
+def unseen_fix(rig: Rig, data=None, directions: tuple = ()) -> str:
+    """What a plane set can add to see the directions it does not (the rank rule's hint).
+
+    Args:
+        rig: The set's rig.
+        data: The set's data (its unknown planes are then written out at the nominal robot's estimate), or None.
+        directions: The refused :class:`~calib.analysis.gauge.UnseenDirection` (the arm's scale among them when one
+            is a ``symmetry``; none given: every fix).
+    """
+    return planes_fix(rig, None if data is None else PlaneObservation(rig, data), directions)
+
+
+def planes_fix(rig: Rig, observation, directions: tuple = ()) -> str:
+    """:func:`unseen_fix` of a kind of touches on planes, from its observation at the nominal robot (or None)."""
+    where = rig.setup.measurement.table  # the set's table in the setup, for its errors
     known = known_planes(rig)
-    if known:
-        return (f"touches on {'another' if len(known) > 1 else 'a second'} plane at another tilt "
-                f"({'the known planes are ' if len(known) > 1 else 'the '}"
-                f"{'known plane is ' if len(known) == 1 else ''}{', '.join(known)}; a plane of another height alone "
-                f"does not see a horizontal offset); {SCALE_FIX.format(planes='', keep=_base_translations(rig))}")
-    planes = (", measurement.planes = { table = { normal = [0, 0, 1], d = 0.030 } } (fixed, or with sigma_d [m] / "
-              "sigma_normal [rad] as a prior)")
-    return ("a second plane at another tilt (another height alone does not see a horizontal offset); "
-            f"{SCALE_FIX.format(planes=planes, keep=_base_translations(rig))}")
+    scale = not directions or any(d.symmetry for d in directions) or len(known) < 2
+    tilt = not directions or any(not d.symmetry for d in directions)
+    fixes = []
+    if tilt:
+        fixes.append(f"touches on {'another' if known else 'a second'} plane at another tilt"
+                     + (f" than the known plane{'s' if len(known) > 1 else ''} {', '.join(known)}" if known else "")
+                     + " (a plane of another height alone does not see a horizontal offset)")
+    if scale:
+        unknown = _start_planes(observation)
+        planes = (f"{where}.planes = {{ {unknown} }} with your measured values (shown: the nominal robot's "
+                  "estimates, which carry its errors)" if unknown else
+                  f"{where}.planes = {{ <label> = {{ normal = [nx, ny, nz], d = <m> }} }}")
+        fixes.append(
+            "for the arm's overall scale, the distances from the base of two planes at different tilts"
+            + (f" (the setup knows {', '.join(known)}; " if known else f" ({planes}; ")
+            + "fixed, or with sigma_d [m] / sigma_normal [rad] as a prior), with the base's placement kept at "
+            f"nominal ([parameters] keep_nominal = [{_base_translations(rig)}]): about one known plane's point on "
+            "the first joint's axis the arm can still grow; or a set of a kind that measures a length (points, "
+            "sockets with a known distance, laser spots)")
+    return "; ".join(fixes)
 
 
 def symmetries(rig: Rig, observation: "PlaneObservation") -> np.ndarray:
@@ -168,19 +197,21 @@ def options(rig: Rig) -> PlaneOptions:
     Raises:
         SetupError: an unknown key, an ``offset`` that is not 3 numbers, or a bad ``sigma``.
     """
+    where = rig.setup.measurement.table  # the set's table in the setup, for its errors
     table, path = rig.setup.measurement.options, rig.setup.path
     check_table_keys(rig.setup.measurement, _KEYS, path)
-    offset = setup_offset(table, path)
-    check_setup_lengths(offset, path, "measurement.offset")
+    offset = setup_offset(table, path, rig.setup.measurement.table)
+    check_setup_lengths(offset, path, f"{where}.offset")
     sigma = table.get("sigma", 0.0001)
     if isinstance(sigma, bool) or not isinstance(sigma, (int, float)) or not (0 < sigma < 0.1) or not math.isfinite(sigma):
-        raise SetupError(f"'measurement.sigma' must be a positive number of metres below 0.1, not {sigma!r}.",
-                         path=path, key="measurement.sigma")
+        raise SetupError(f"'{where}.sigma' must be a positive number of metres below 0.1, not {sigma!r}.",
+                         path=path, key=f"{where}.sigma")
     return PlaneOptions(np.array(offset, dtype=float), float(sigma))
 
 
-def setup_offset(table: dict, path) -> list[float]:
-    """``measurement.offset``: the touching point (or contact frame) in its link, [x, y, z] [m] (default 0).
+def setup_offset(table: dict, path, name: str = "measurement") -> list[float]:
+    """``measurement.offset``: the touching point (or contact frame) in its link, [x, y, z] [m] (default 0);
+    ``name`` is the set's table (``measurement`` or ``measurement.NAME``), for the error.
 
     Raises:
         SetupError: anything but three numbers.
@@ -188,8 +219,8 @@ def setup_offset(table: dict, path) -> list[float]:
     offset = table.get("offset", [0.0, 0.0, 0.0])
     if not (isinstance(offset, list) and len(offset) == 3 and all(isinstance(v, (int, float)) and
                                                                    not isinstance(v, bool) for v in offset)):
-        raise SetupError(f"'measurement.offset' must be [x, y, z] in metres, not {offset!r}.", path=path,
-                         key="measurement.offset")
+        raise SetupError(f"'{name}.offset' must be [x, y, z] in metres, not {offset!r}.", path=path,
+                         key=f"{name}.offset")
     return offset
 
 
@@ -317,6 +348,7 @@ def known_planes(rig: Rig) -> dict[str, KnownPlane]:
         SetupError: a malformed plane (:func:`calib.measurements.kinds.instrument.setup_planes`) or a ``sigma_d`` /
             ``sigma_normal`` that is not a positive number.
     """
+    where = rig.setup.measurement.table  # the set's table in the setup, for its errors
     from calib.measurements.kinds.instrument import setup_planes
 
     given = setup_planes(rig)
@@ -329,9 +361,9 @@ def known_planes(rig: Rig) -> dict[str, KnownPlane]:
             value = table[label].get(key)
             if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float)) or
                                       not (0 < value < math.inf)):
-                raise SetupError(f"'measurement.planes.{label}.{key}' must be a positive number "
+                raise SetupError(f"'{where}.planes.{label}.{key}' must be a positive number "
                                  f"({'metres' if key == 'sigma_d' else 'radians'}), not {value!r}.",
-                                 path=rig.setup.path, key=f"measurement.planes.{label}.{key}")
+                                 path=rig.setup.path, key=f"{where}.planes.{label}.{key}")
             sigmas[key] = None if value is None else float(value)
         out[label] = KnownPlane(normal, d, **sigmas)
     return out
@@ -624,11 +656,12 @@ def sample_poses(rig: Rig, n: int, rng: np.random.Generator, dk: np.ndarray | No
     Raises:
         SetupError: fewer than :data:`MIN_POSES` poses per plane, or a plane out of reach.
     """
+    where = rig.setup.measurement.table  # the set's table in the setup, for its errors
     offset = options(rig).offset
     planes = setup_or_default_planes(rig, offset)
     if n < MIN_POSES * len(planes):
         raise SetupError(f"{n} poses give a plane fewer than {MIN_POSES}: the {len(planes)} planes need at least "
-                         f"{MIN_POSES * len(planes)}.", path=rig.setup.path, key="measurement.planes")
+                         f"{MIN_POSES * len(planes)}.", path=rig.setup.path, key=f"{where}.planes")
     dk = np.zeros(len(rig.parameters)) if dk is None else np.asarray(dk, dtype=float)
     labels = list(planes)
     normals = np.array([planes[k][0] for k in labels])
@@ -638,7 +671,7 @@ def sample_poses(rig: Rig, n: int, rng: np.random.Generator, dk: np.ndarray | No
         return _heights(rig, dk, offset, normals, d)(q, targets)
 
     q, _ = ik.reach_targets(rig, residual, len(labels), n, rng, lambda k: f"plane '{labels[k]}'",
-                            "measurement.planes")
+                            f"{where}.planes")
     return q
 
 
@@ -651,6 +684,7 @@ def simulate_set(rig: Rig, q: np.ndarray, dk: np.ndarray, rng: np.random.Generat
         The set, and its truth: ``offset`` [m], ``planes`` {label: {"normal": [..], "d": ..}} in the chain's base
         frame, ``noise``.
     """
+    where = rig.setup.measurement.table  # the set's table in the setup, for its errors
     opts = options(rig)
     planes = setup_or_default_planes(rig, opts.offset)
     labels = list(planes)
@@ -663,7 +697,7 @@ def simulate_set(rig: Rig, q: np.ndarray, dk: np.ndarray, rng: np.random.Generat
     if noise:
         target = d[nearest] + rng.normal(0, opts.sigma, len(q))
         q = ik.resolve(rig, _heights(rig, dk, opts.offset, normals[nearest], target), q, "the noisy plane poses",
-                       "measurement.sigma")
+                       f"{where}.sigma")
     data = PlaneSet(rig.joint_names, q, np.array(labels)[nearest])
     truth = {"offset": opts.offset.tolist(), "planes": {k: {"normal": n.tolist(), "d": v} for k, (n, v) in planes.items()},
              "noise": f"gauss:{opts.sigma:g}" if noise else "none"}
