@@ -135,9 +135,9 @@ def select_base(rig: Rig, data, *, length_scale: float = 0.010, angle_scale: flo
     rest = [i for i in range(len(free_names)) if i not in set(cols)]
     K_unit = np.linalg.lstsq(A_free[:, list(cols)], A_free[:, rest], rcond=None)[0] if cols and rest else None
     null = null_directions(A_free, cols, free_names, beta=K_unit)
-    base = rig.with_parameters(rig.parameter_set("custom", tuple(free_names[i] for i in cols), error_model=error_model))
-    if isinstance(rig, Rig):  # the base model's nominal kinematics are the candidates' (already computed)
-        base.model.share_nominal(rig.model)
+    chosen = rig.parameter_set("custom", tuple(free_names[i] for i in cols), error_model=error_model)
+    # the base set's model is made from the candidates' (no second Pinocchio model; their nominal kinematics kept)
+    base = rig.selecting(chosen) if isinstance(rig, Rig) else rig.with_parameters(chosen, selecting=True)
     scale = free.scale(length_scale, angle_scale)
     K = np.zeros((len(cols), len(rest)))
     if K_unit is not None:
@@ -491,7 +491,8 @@ def _tracker_block(trackers: list[tuple[np.ndarray, np.ndarray]], sigmas: list[f
     R = np.zeros((k + p, k + p))
     for i, ((R11, R12, _), sigma) in enumerate(zip(parts, sigmas)):
         R[9 * i: 9 * (i + 1), 9 * i: 9 * (i + 1)], R[9 * i: 9 * (i + 1), k:] = R11 / sigma, R12 / sigma
-    R22 = np.linalg.qr(np.vstack([X / sigma for (_, _, X), sigma in zip(parts, sigmas)]), mode="r")
+    blocks = [X / sigma for (_, _, X), sigma in zip(parts, sigmas)]
+    R22 = np.linalg.qr(blocks[0] if len(blocks) == 1 else np.vstack(blocks), mode="r")
     R[k:, k:] = R22
     return R22, R, [X for _, _, X in parts]
 

@@ -214,7 +214,7 @@ class SocketObservation:
         keys = list(zip(data.placement.tolist(), data.socket.tolist()))
         self.groups = tuple(dict.fromkeys(keys))
         index = {g: i for i, g in enumerate(self.groups)}
-        self.group = np.array([index[k] for k in keys], dtype=int)  # (n,)
+        self.group = np.fromiter(map(index.__getitem__, keys), dtype=int, count=len(keys))  # (n,)
         pairs = []
         if with_distances:
             for placement in data.placements:
@@ -224,15 +224,19 @@ class SocketObservation:
         self.pairs = tuple(pairs)
         self.n_data = 3 * len(data) + len(self.pairs)
         self.sigma = self.options.sigma
-        n, p = len(data), len(rig.parameters)
-        self._J_template = np.zeros((self.n_data, p + 3 * len(self.groups)))  # the constant -1 of each centre
-        self._J_template[np.arange(3 * n), p + 3 * np.repeat(self.group, 3) + np.tile(np.arange(3), n)] = -1.0
         self._pair_index = np.array([(a, b) for a, b, _ in self.pairs], dtype=int).reshape(-1, 2)
         self._indicator = (self.group[None, :] == np.arange(len(self.groups))[:, None]).astype(float)  # (groups, n)
         self._counts = self._indicator.sum(axis=1)
         self._count_block = np.diag(np.repeat(self._counts, 3))  # the centres' block of JᵀJ without the pairs
         self._pair_distance = np.array([d for _, _, d in self.pairs], dtype=float)
         self._last: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+
+    @functools.cached_property
+    def _centre_entries(self) -> tuple[np.ndarray, np.ndarray]:
+        """The rows and columns of the Jacobian's constant entries, the -1 of each centre on its poses' rows (only
+        :meth:`evaluate` builds the tall Jacobian; the estimators' normal equations do not)."""
+        n, p = len(self.data), len(self.rig.parameters)
+        return np.arange(3 * n), p + 3 * np.repeat(self.group, 3) + np.tile(np.arange(3), n)
 
     @functools.cached_property
     def nuisance(self) -> Nuisance:
@@ -284,7 +288,8 @@ class SocketObservation:
         p, J_joint = self._kinematics(dk)
         c = np.asarray(nu, dtype=float).reshape(-1, 3)
         n, n_dk = len(p), J_joint.shape[-1]
-        J = self._J_template.copy()
+        J = np.zeros((self.n_data, n_dk + 3 * len(self.groups)))
+        J[self._centre_entries] = -1.0
         self._ball_jacobian(p, J_joint, J[: 3 * n].reshape(n, 3, -1)[:, :, :n_dk])  # written in place
         e = np.empty(self.n_data)
         e[: 3 * n] = (c[self.group] - p).ravel()
