@@ -366,15 +366,19 @@ class StackedObservation:
 
 def stacked_urdf(stack: RigStack, dk: np.ndarray) -> str:
     """The URDF text with the errors ``dk`` (the union, p,) [m, rad] of every set's chain written in place (an
-    origin shared by several sets once), the rest of the file as read (:mod:`calib.model.urdf_writer`)."""
+    origin shared by several sets once) and the ``tool`` frame of a chain that appends one
+    (:func:`~calib.model.urdf_writer.tool_frame_links`), the rest of the file as read (:mod:`calib.model.urdf_writer`)."""
     from calib.model.urdf_text import edit_urdf
-    from calib.model.urdf_writer import _source, origin_edits
+    from calib.model.urdf_writer import _source, origin_edits, tool_added_links, tool_frame_links
 
-    edits = {}
+    edits, tools = {}, {}
     for name, rig in stack.rigs.items():
         for edit in origin_edits(rig, stack.split(dk)[name]):
             edits.setdefault(edit.joint, edit)
-    return edit_urdf(_source(next(iter(stack.rigs.values()))), list(edits.values()))
+        for link in tool_frame_links(rig, stack.split(dk)[name]):
+            tools.setdefault(link[0], link)
+    return edit_urdf(_source(next(iter(stack.rigs.values()))), list(edits.values()),
+                     tool_added_links(tools.values()))
 
 
 def observe(rig, data):

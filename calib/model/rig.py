@@ -30,7 +30,9 @@ from calib.model.transforms import ORIGIN_KINDS, rpy_matrix, xyz_rpy_matrix
 MODULE_JOINT = "module"
 """Name of the laser module's joint when the setup attaches the module."""
 TOOL_JOINT = "tool"
-"""Name of the identity fixed origin appended when a measured link hangs from a movable joint."""
+"""Name of the identity fixed origin appended when a measured link hangs from a movable joint (its parameters
+``tool.x`` ... ``tool.theta``), and of the fixed link that carries its placement in a written URDF (the calibrated and
+the truth URDF, :func:`calib.model.urdf_writer.tool_frame_links`)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -326,6 +328,11 @@ def _build_tool_rig(robot: Robot, setup: Setup) -> Rig:
     check_chain(chain, robot)
     origins = tuple(origin_of(j.name, j.origin, j.type, j.axis, reversed=up) for j, up in path)
     if not path or path[-1][0].type != "fixed" or path[-1][1]:
+        if TOOL_JOINT in robot.joints or TOOL_JOINT in robot.links:
+            raise UrdfError(f"'{spec.link}' hangs from a movable joint, so the chain appends a fixed origin named "
+                            f"'{TOOL_JOINT}' after it, and the URDF already has a link or joint '{TOOL_JOINT}'.",
+                            path=robot.path, hint=f"Rename the URDF's '{TOOL_JOINT}', or measure a link whose own "
+                                                  "joint is fixed (add one to the URDF).")
         origins += (origin_of(TOOL_JOINT, np.eye(4), "fixed", np.zeros(3)),)
     joints = tuple(j for j in chain if j.movable)
     if not joints:
@@ -474,6 +481,12 @@ def _preset_selection(preset: str, names: tuple[str, ...], origins: tuple[Origin
         else:
             kinds.append(())
     return select(joints, kinds, labels, paper=True)
+
+
+def tool_is_appended(rig: Rig) -> bool:
+    """True when the measured link hangs from a movable joint and the chain ends at the appended :data:`TOOL_JOINT`
+    origin (no URDF joint carries its errors)."""
+    return rig.origins[-1].joint == TOOL_JOINT and TOOL_JOINT not in rig.robot.joints
 
 
 def module_is_in_setup(rig: Rig) -> bool:

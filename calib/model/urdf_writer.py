@@ -11,8 +11,10 @@ calib added it, when, and from which results file. The new origin is the
 (:meth:`calib.model.rig.Rig.actual_placements`: ``"euler"`` or ``"local"``),
 converted to URDF xyz/rpy by :func:`calib.model.transforms.rpy_near` (the roll-pitch-yaw triple nearest the one
 the file wrote) and written with ``repr`` precision. Origins that are not in the URDF (a laser
-module placed by the setup) go to the calibrated setup instead. Nothing here
-imports yourdfpy.
+module placed by the setup) go to the calibrated setup instead. The origin a chain appends after a measured link
+that hangs from a movable joint (:data:`calib.model.rig.TOOL_JOINT`, parameters ``tool.x`` ... ``tool.theta``) is no
+URDF joint's: it is written as a fixed link ``tool`` of the measured link (:func:`tool_frame_links`), and the frames a
+kind places in the measured link hang from it (:func:`on_tool_frame`). Nothing here imports yourdfpy.
 """
 
 from __future__ import annotations
@@ -25,7 +27,8 @@ import numpy as np
 from lxml import etree
 
 from calib.files import atomic_write
-from calib.model.rig import Rig, module_is_in_setup  # noqa: F401 (re-exported: callers import it from here)
+from calib.model.rig import TOOL_JOINT, Rig, module_is_in_setup, tool_is_appended  # noqa: F401 (re-exported)
+from calib.model.chain import actual_placement
 from calib.model.setup_text import edit_setup
 from calib.model.transforms import matrix_rpy, rpy_near
 from calib.model.urdf_text import AddedLink, OriginEdit, edit_urdf
@@ -35,9 +38,50 @@ def calibrated_urdf(rig: Rig, dk: np.ndarray) -> str:
     """URDF text of the robot with the estimated errors ``dk`` (p,) [m, rad] applied.
 
     The text is the rig's URDF file as read, with only the changed origin
-    attributes rewritten (:func:`origin_edits`).
+    attributes rewritten (:func:`origin_edits`), and, when the chain appends the
+    ``tool`` origin, its fixed link ``tool`` added (:func:`tool_frame_links`).
     """
-    return edit_urdf(_source(rig), origin_edits(rig, dk))
+    return edit_urdf(_source(rig), origin_edits(rig, dk), tool_added_links(tool_frame_links(rig, dk)))
+
+
+def tool_frame_links(rig: Rig, dk: np.ndarray | None) -> list[tuple[str, str, np.ndarray]]:
+    """``[("tool", measured link, link_M_tool (4, 4))]`` when the rig's chain appends the ``tool`` origin (the
+    measured link hangs from a movable joint, :func:`calib.model.rig.tool_is_appended`), else ``[]``.
+
+    ``link_M_tool`` is that origin's actual placement for ``dk`` (p,) [m, rad] (identity at nominal; errors within
+    :data:`UNCHANGED` read as zero): the frame the rig's model places as the measured link, in which the kind's
+    offsets (markers, a touching point, the tracked frame) are given.
+    """
+    if not tool_is_appended(rig):
+        return []
+    offset = rig.parameters.offsets(rig.as_dk(dk))[-1]
+    offset[np.abs(offset) <= UNCHANGED] = 0.0  # rounding, not a correction (as :func:`origin_edits`)
+    return [(TOOL_JOINT, rig.setup.measurement.link,
+             actual_placement(rig.origins[-1], offset, rig.parameters.error_model))]
+
+
+def tool_added_links(links) -> list[AddedLink]:
+    """The :class:`AddedLink` of each of :func:`tool_frame_links`, after its comment."""
+    out = []
+    for name, parent, M in links:
+        M = np.asarray(M, dtype=float)
+        out.append(AddedLink(name, parent, tuple(M[:3, 3] + 0.0), tuple(matrix_rpy(M[:3, :3]) + 0.0),  # no -0.0
+                             f"Added by calib: the frame '{name}' fixed to '{parent}', whose own joint is movable: its "
+                             f"placement holds the errors {name}.x ... {name}.theta, which no joint of the URDF can; "
+                             f"the frames calib places on '{parent}' (markers, a touching point, the tracked frame) "
+                             "hang from it."))
+    return out
+
+
+def on_tool_frame(rig: Rig, links: Iterable[tuple[str, str, np.ndarray]]) -> list[tuple[str, str, np.ndarray]]:
+    """``links`` (``(name, parent link, parent_M_link)``) with those fixed to the measured link moved to the ``tool``
+    frame when the chain appends it (:func:`tool_frame_links`): a kind's offsets are in the frame the model places as
+    the measured link, which is ``tool``."""
+    links = list(links)
+    if not tool_is_appended(rig):
+        return links
+    link = rig.setup.measurement.link
+    return [(name, TOOL_JOINT if parent == link else parent, M) for name, parent, M in links]
 
 
 UNCHANGED = 1e-12

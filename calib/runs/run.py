@@ -32,6 +32,7 @@ from calib.measurements.kinds.base import fixed_links_of, item_names_of
 from calib.measurements.kinds.geometry import KindGeometry, geometry
 from calib.measurements.stack import RigStack, SetsData
 from calib.model.rig import Rig
+from calib.model.urdf_writer import on_tool_frame
 from calib.analysis.rank_rule import refuse_moved_unseen
 from calib.runs.fit import Calibration, KindRunOptions, SetFit, fit_stack
 from calib.runs.kinds import (FigureRow, HeldOutResiduals, PlacementRow, PoseOutliers, Rejection, SetFigures, Split,
@@ -120,7 +121,8 @@ class SetRun:
         testing: Figures on ``test`` (per placement, or :class:`~calib.runs.kinds.HeldOutResiduals`), or None.
         geometry: The estimated frames and points of the set's nuisance (empty for laser spots).
         fixed_links: ``(name, parent link, (4, 4) placement)`` of each estimated frame the calibrated URDF gets
-            as a fixed link (markers, the tracked frame, the touching point).
+            as a fixed link (markers, the tracked frame, the touching point); fixed to the ``tool`` frame when the
+            chain appends one (:func:`calib.model.urdf_writer.on_tool_frame`).
         figures: Registration-only and calibrated figures (:func:`calib.runs.kinds.figure_rows`).
         split: Which input poses calibrated and which were held out.
         rejection: What outlier rejection dropped (``options.reject``), or None.
@@ -182,7 +184,7 @@ def set_run(name: str, rig: Rig, data, test, cal: SetFit, options: KindRunOption
     testing = None
     if test is not None:
         testing = placement_figures(base, test, result.dk) or held_out_residuals(base, data, test, result)
-    links = fixed_links_of(observation, result.nuisance_estimate)
+    links = on_tool_frame(base, fixed_links_of(observation, result.nuisance_estimate))
     p = len(base.parameters)
     away = workspace_check(base, result.dk, result.covariance[:p, :p])
     if not away.determined:
