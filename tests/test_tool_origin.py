@@ -181,3 +181,24 @@ def test_a_urdf_link_named_tool_is_refused(tmp_path):
                                              '<parent link="chest"/><child link="tool"/></joint></robot>'))
     with pytest.raises(UrdfError, match="'tool'"):
         load_rig(urdf, _setup_file(POINTS, tmp_path))
+
+
+def test_truth_setup_places_a_setup_placed_module(tmp_path):
+    """Laser spots with the module in the setup (the Panda of robots/panda): `calib simulate` writes d.truth.toml,
+    the setup with the module's true placement; the truth URDF and that setup, with no errors, give back the
+    noise-free spots to 1e-9 m (the nominal setup misses by millimetres)."""
+    from calib.measurements.kinds.laser_screen import laser_screen
+
+    urdf = example_robot_data_dir() / "panda_description/urdf/panda.urdf"
+    setup = tmp_path / "panda.toml"
+    setup.write_text((Path(__file__).parents[1] / "robots/panda/panda.toml").read_text())
+    text = invoke("simulate", "--urdf", urdf, "--setup", setup, "--poses", 12, "--noise", 0, "--out", tmp_path / "d.csv")
+    assert "d.truth.toml" in text
+    assert json.loads((tmp_path / "d.truth.json").read_text())["truth_setup"] == "d.truth.toml"
+    assert (tmp_path / "d.truth.toml").read_text().startswith("# Simulated by calib: module.xyz and module.rpy")
+    data = read_data(tmp_path / "d.csv", load_rig(urdf, setup))
+    errors = {}
+    for name, rig_setup in (("truth", tmp_path / "d.truth.toml"), ("nominal", setup)):
+        rig = load_rig(tmp_path / "d.truth.urdf", rig_setup)
+        errors[name] = np.abs(laser_screen(rig).spots(data.q, np.zeros(len(rig.parameters))) - data.spots).max()
+    assert errors["truth"] < 1e-9 and errors["nominal"] > 1e-3, errors

@@ -28,23 +28,26 @@ def simulate(
                                                               "the setup's ([noise], or measurement.sigma)."),
     out: Path = typer.Option(..., "--out", help="Measurement CSV to write (with several measurement sets, "
                                                 "<out stem>.NAME.csv per set); the truth goes to <out stem>.truth.json "
-                                                "and the true robot to <out stem>.truth.urdf."),
+                                                "and the true robot to <out stem>.truth.urdf (a laser module the "
+                                                "setup places: <out stem>.truth.toml)."),
     images: Optional[Path] = IMAGES_SIM_OPT,  # images: rendered camera views (calib.cli.images)
     render: str = RENDER_OPT,  # images
     verbose: bool = VERBOSE_OPT,
     force: bool = FORCE_OPT,
 ) -> None:
     """Write a simulated measurement file of the setup's kind, the JSON of its truth (robot errors and the
-    instrument's nuisance) and the true robot's URDF (and, with --images, the camera's images)."""
+    instrument's nuisance) and the true robot's URDF (and the setup with the true laser-module placement when the
+    setup places the module; with --images, the camera's images)."""
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     import numpy as np
 
     from calib.cli.sets import load_stack, sets_phrase
     from calib.files import check_writable
-    from calib.measurements.simulated import simulate_data, simulation_files, truth_files, write_simulated_data
+    from calib.measurements.simulated import (simulate_data, simulation_files, truth_files, truth_setup_file,
+                                              write_simulated_data)
     from calib.measurements.simulation import ERROR_CHOICES
     from calib.model.noise import parse_noise
-    from calib.model.rig import default_setup_path
+    from calib.model.rig import default_setup_path, module_is_in_setup
 
     if errors not in ERROR_CHOICES:
         raise InputError(f"--errors must be one of {', '.join(ERROR_CHOICES)}, not '{errors}'.", key="--errors")
@@ -60,6 +63,8 @@ def simulate(
     for path in (*simulation_files(names, out).values(), *truth_files(out)):
         check_writable(path, force=force, inputs=inputs)
     stack, _ = load_stack(urdf, setup, verbose)
+    if any(module_is_in_setup(rig) for rig in stack.rigs.values()):  # the module's truth goes to a setup
+        check_writable(truth_setup_file(out), force=force, inputs=inputs)
     with_noise = noise_model is None or noise_model.kind != "none"
     if noise_model is not None and with_noise:
         stack = _with_noise_model(stack, noise_model, noise)
@@ -75,7 +80,8 @@ def simulate(
     written = write_simulated_data(sim, out, force=force, inputs=inputs, seed=seed, errors=errors)
     what = [f"{path} ({len(sim.data.sets[name])} poses, measurement kind {stack.rigs[name].kind}, noise "
             f"{sim.nuisance[name].get('noise', 'none')})" for name, path in zip(names, written)]
-    console.print(f"wrote {', '.join(what)}, {written[-2]} and {written[-1]}", markup=False, highlight=False,
+    truths = [str(path) for path in written[len(names):]]  # the truth JSON and URDF (and the truth setup)
+    console.print(f"wrote {', '.join(what + truths[:-1])} and {truths[-1]}", markup=False, highlight=False,
                   soft_wrap=True)
     if renderer is not None:  # images
         renderer(sim.of_set(names[0]))

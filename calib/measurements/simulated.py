@@ -8,7 +8,8 @@ for it (``sample_poses``: a spot on the screen, a ball in a socket, a point on a
 same order, as always for one set.
 
 Files (:func:`simulation_files`): one set writes ``data.csv``; several write ``data.NAME.csv`` per set. Both write
-one ``data.truth.json`` and one ``data.truth.urdf``.
+one ``data.truth.json`` and one ``data.truth.urdf``; a setup that places the laser module (not the URDF) also gets
+``data.truth.toml``, the setup with the module's true placement (:func:`truth_setup`).
 """
 
 from __future__ import annotations
@@ -120,6 +121,23 @@ def truth_files(out: str | Path) -> tuple[Path, Path]:
     return out.with_suffix(".truth.json"), out.with_suffix(".truth.urdf")
 
 
+def truth_setup_file(out: str | Path) -> Path:
+    """The setup with the laser module's true placement beside ``out``: ``data.truth.toml``."""
+    return Path(out).with_suffix(".truth.toml")
+
+
+def truth_setup(stack: RigStack, dk: np.ndarray) -> str | None:
+    """The setup's text with the true laser-module placement of the union errors ``dk`` (p,) [m, rad]
+    (:func:`calib.model.urdf_writer.calibrated_setup`) when a set's setup places the module (the first such
+    set's), else None: the module is no part of the URDF, so the truth URDF cannot hold its errors."""
+    from calib.model.urdf_writer import calibrated_setup, module_is_in_setup
+
+    for name, rig in stack.rigs.items():
+        if rig.setup.path is not None and module_is_in_setup(rig):
+            return calibrated_setup(rig, stack.split(dk)[name], simulated=True)
+    return None
+
+
 def simulation_files(names: tuple[str, ...], out: str | Path) -> dict[str, Path]:
     """``{set name: its measurement file}``: ``out`` itself for one set, ``data.NAME.csv`` per set for several."""
     if len(names) == 1:
@@ -164,18 +182,24 @@ def _comments(sim: SimulatedData, name: str, truth: Path, urdf: Path) -> tuple[s
 def write_simulated_data(sim: SimulatedData, out: str | Path, *, force: bool = False,
                          inputs: Iterable[str | Path] = (), **info) -> list[Path]:
     """Write each set's measurement file (:func:`simulation_files`), ``data.truth.json`` and ``data.truth.urdf`` (the
-    rig's URDF with the true errors edited in, :func:`calib.measurements.stack.stacked_urdf`), all or none.
+    rig's URDF with the true errors edited in, and the ``tool`` frame of a chain that appends one,
+    :func:`calib.measurements.stack.stacked_urdf`), and ``data.truth.toml`` when the setup places the laser module
+    (:func:`truth_setup`), all or none.
 
     Returns:
-        The files written: the sets' in the setup's order, then the truth JSON and URDF.
+        The files written: the sets' in the setup's order, then the truth JSON and URDF (and setup).
     """
     truth, urdf = truth_files(out)
     files = simulation_files(sim.stack.names, out)
     contents = {path: sim.data.sets[name].to_csv(_comments(sim, name, truth, urdf)) for name, path in files.items()}
-    contents[truth] = truth_json(sim, {n: p.name for n, p in files.items()}, truth_urdf=urdf.name, **info)
+    setup = truth_setup(sim.stack, sim.dk_true)
+    extra = {"truth_setup": truth_setup_file(out).name} if setup is not None else {}
+    contents[truth] = truth_json(sim, {n: p.name for n, p in files.items()}, truth_urdf=urdf.name, **extra, **info)
     contents[urdf] = stacked_urdf(sim.stack, sim.dk_true)
+    if setup is not None:
+        contents[truth_setup_file(out)] = setup
     return atomic_write_all(contents, force=force, inputs=inputs)
 
 
 __all__ = ["SetSimulation", "SimulatedData", "set_file", "simulate_data", "simulation_files", "truth_files",
-           "truth_json", "write_simulated_data"]
+           "truth_json", "truth_setup", "truth_setup_file", "write_simulated_data"]

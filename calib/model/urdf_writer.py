@@ -133,8 +133,11 @@ def write_calibrated_urdf(path: str | Path, rig: Rig, dk: np.ndarray, *, force: 
     return atomic_write(path, calibrated_urdf(rig, dk), force=force, inputs=inputs)
 
 
-def calibrated_setup(rig: Rig, dk: np.ndarray) -> str:
+def calibrated_setup(rig: Rig, dk: np.ndarray, *, simulated: bool = False) -> str:
     """Setup TOML with the module placement corrected; for setups that attach the module.
+
+    ``simulated``: ``dk`` is a simulation's truth (``calib simulate``'s ``data.truth.toml``), and the comment line
+    says so.
 
     The text is the rig's setup file as written, comments, key order and layout kept
     (:func:`calib.model.setup_text.edit_setup`), after one comment line that says what changed:
@@ -153,10 +156,17 @@ def calibrated_setup(rig: Rig, dk: np.ndarray) -> str:
     if np.any(np.abs(offset[3:]) > UNCHANGED):
         values[("module", "rpy")] = [float(v) for v in rpy_near(M[:3, :3], rig.setup.module.rpy)]
     changed = " and ".join(".".join(key) for key in values)
-    header = (f"# Calibrated by calib: {changed} hold{'s' if len(values) == 1 else ''} the estimated laser-module "
-              "placement; everything else is as written.\n" if values else
-              "# Calibrated by calib: the laser-module placement is as written (the calibration did not change "
-              "it).\n")
+    hold = f"hold{'s' if len(values) == 1 else ''}"
+    if simulated:
+        header = (f"# Simulated by calib: {changed} {hold} the true laser-module placement of the simulation (the "
+                  "robot's in the .truth.urdf beside this file); everything else is as written.\n" if values else
+                  "# Simulated by calib: the laser-module placement is the true one as written (the simulation put "
+                  "no error on it).\n")
+    else:
+        header = (f"# Calibrated by calib: {changed} {hold} the estimated laser-module placement; everything else is "
+                  "as written.\n" if values else
+                  "# Calibrated by calib: the laser-module placement is as written (the calibration did not change "
+                  "it).\n")
     return header + edit_setup(text, values)
 
 
