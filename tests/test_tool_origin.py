@@ -102,6 +102,7 @@ def test_truth_urdf_gives_back_noise_free_points(tmp_path):
     setup, csv = simulate(tmp_path, POINTS, noise=False)
     rig = load_rig(ICUB, setup)
     truth = json.loads((tmp_path / "d.truth.json").read_text())
+    assert truth["tool_frame"] == {"link": "tool", "fixed_to": "l_hand"}
     data = read_data(csv, rig)
     tracker = np.array(truth["nuisance"]["root_M_tracker"])
     offset = np.r_[truth["nuisance"]["offsets"]["m1"], 1.0]

@@ -149,7 +149,9 @@ def truth_json(sim: SimulatedData, files: dict[str, str], **info) -> str:
     """The truth as JSON: the robot's errors (one entry per parameter, SI units) and each set's kind truth.
 
     One set's file has its kind, poses, noise and nuisance at the top level and its parameters' symbols (the layout
-    of a single ``[measurement]``); several sets' have the same per set under ``sets.NAME``, with its file.
+    of a single ``[measurement]``); several sets' have the same per set under ``sets.NAME``, with its file. A set whose
+    chain appends the ``tool`` origin names its frame (``tool_frame``: the truth URDF's link ``tool`` and the
+    measured link it is fixed to), in which its offsets are given.
     """
     stack = sim.stack
     rig = next(iter(stack.rigs.values()))
@@ -161,15 +163,23 @@ def truth_json(sim: SimulatedData, files: dict[str, str], **info) -> str:
         truth = sim.nuisance[name]
         doc = {"robot": rig.robot.name, "kind": rig.kind, "frame": rig.base, "n_poses": len(sim.data.sets[name]),
                "noise": truth.get("noise", "none"), **info, "parameters": entries,
-               "nuisance": {k: v for k, v in truth.items() if k != "noise"}}
+               "nuisance": {k: v for k, v in truth.items() if k != "noise"}, **_tool_frame(rig)}
         return json.dumps(doc, indent=2) + "\n"
     entries = [{"name": p.name, "unit": p.unit, "true": float(v)} for p, v in zip(stack.parameters, sim.dk_true)]
     sets = {name: {"kind": stack.rigs[name].kind, "file": files[name], "n_poses": len(sim.data.sets[name]),
                    "noise": truth.get("noise", "none"),
-                   "nuisance": {k: v for k, v in truth.items() if k != "noise"}}
+                   "nuisance": {k: v for k, v in truth.items() if k != "noise"}, **_tool_frame(stack.rigs[name])}
             for name, truth in sim.nuisance.items()}
     doc = {"robot": rig.robot.name, "frame": rig.base, **info, "parameters": entries, "sets": sets}
     return json.dumps(doc, indent=2) + "\n"
+
+
+def _tool_frame(rig: Rig) -> dict:
+    """``{"tool_frame": {"link": "tool", "fixed_to": measured link}}`` when the chain appends the ``tool`` origin
+    (the frame the nuisance's offsets are in, a fixed link of the truth URDF), else ``{}``."""
+    from calib.model.rig import TOOL_JOINT, tool_is_appended
+
+    return {"tool_frame": {"link": TOOL_JOINT, "fixed_to": rig.setup.measurement.link}} if tool_is_appended(rig) else {}
 
 
 def _comments(sim: SimulatedData, name: str, truth: Path, urdf: Path) -> tuple[str, str]:
