@@ -70,13 +70,16 @@ def test_points_every_estimator_reaches_lm(point_data):
     assert max(gaps.values()) < 1e-6
 
 
-def test_one_online_pass_is_the_online_estimate(point_data):
-    """One pass of the online EKF is not yet the batch estimate; the relinearised passes close the gap."""
+def test_one_online_pass_is_the_map_estimate(point_data):
+    """One pass of the online EKF, which relinearises the poses already in at every update, is the batch MAP
+    estimate (the same prior and σ; its nuisance prior aside, 1e-5 relative) and says so; the later passes have
+    nothing left to do."""
     rig, data = point_data
-    options = dict(selection="base", sigma=1e-4)
+    options = dict(selection="base", sigma=1e-4, prior_scale="setup")
     x = fit(rig, data, KindRunOptions(**options)).result.estimate
     one = fit(rig, data, KindRunOptions(method="online-ekf", **options)).result
-    assert one.extra["passes"] == 1 and np.linalg.norm(one.estimate - x) > 1e-6 * np.linalg.norm(x)
+    assert one.extra["passes"] == 1 and one.converged and one.extra["map_decrement"] < 1e-3
+    assert np.linalg.norm(one.estimate - x) < 1e-5 * np.linalg.norm(x)
 
 
 def test_robust_loss_needs_lm():

@@ -327,7 +327,7 @@ def _sigma_line(s, several: bool = False) -> str:
            "evidence": "estimated from the set's own residuals over its redundancy, chosen with the prior's scale by "
                        "the evidence",
            "setup": "the setup's, kept fixed", "given": "given, kept fixed",
-           "setup (online EKF)": "the setup's, kept: the online EKF passes once over the poses"}
+           "setup (online EKF)": "the setup's, kept: the online EKF takes the poses one at a time"}
     text = how.get(est.source, est.source) if est is not None else "the setup's"
     setup = f"; the setup's {est.setup * 1e3:.4g} mm" if est is not None and est.source != "setup" else ""
     dof = f", redundancy {est.dof}" if est is not None else ""

@@ -230,8 +230,8 @@ SIGMA_RULES = {"estimated": "from the set's own residuals, sqrt(sum e^2 / r) wit
                            "sqrt(sum e^2 / r), r = rows - nuisance rank - the set's share of gamma",
                "floor": "the estimate fell to its floor (1e-3 of the setup's sigma): the set is fitted exactly",
                "setup": "the setup's sigma, kept fixed (--fixed-sigma)", "given": "given as an option, kept fixed",
-               "setup (online EKF)": "the setup's sigma and prior, kept: the online EKF passes once over the poses and "
-                                     "cannot revisit them",
+               "setup (online EKF)": "the setup's sigma and prior, kept: the online EKF takes the poses one at a "
+                                     "time and cannot see the residuals of poses to come",
                "setup (no degrees of freedom)": "the setup's: the set's redundancy is below 1"}
 """How a set's σ was obtained, in words (:mod:`calib.runs.fit`)."""
 

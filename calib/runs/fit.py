@@ -33,7 +33,8 @@ and the fit repeated warm started at the new σ_s and λ, until every one change
 :data:`SIGMA_RTOL` (at most :data:`EVIDENCE_FITS` refits).
 
 ``sigma`` (one σ for every set), ``fixed_sigma`` and the online EKF keep the σ they are given (the online EKF
-the setup's: it passes once over the poses and cannot revisit them, so it keeps the setup's prior too).
+the setup's: it takes the poses one at a time and cannot see the residuals of poses to come, so it keeps the setup's
+prior too).
 """
 
 from __future__ import annotations
@@ -79,11 +80,11 @@ class KindRunOptions:
         fixed_sigma: Keep each set's setup σ instead of estimating it from the residuals.
         method: ``lm`` (damped least squares), ``lse`` (Gauss-Newton), ``ekf`` (the paper's batch-iterated EKF)
             or ``online-ekf`` (one pose at a time), all over ``[dk; nuisance]`` with the gauge fixed; the first
-            three reach the same MAP estimate (prior rows included), the online EKF approaches it in one pass
-            and weighs every pose with the setup's σ and the setup's prior (it cannot see the residuals of poses
-            to come).
-        online_passes: With ``online-ekf``: passes over the poses, each later one relinearised at the last
-            estimate (:func:`calib.estimators.online.online_ekf_rows`); 1 = the online estimate.
+            three reach the same MAP estimate (prior rows included), the online EKF reaches it pose by pose (each
+            update relinearises the poses already in) and weighs every pose with the setup's σ and the setup's
+            prior (it cannot see the residuals of poses to come).
+        online_passes: With ``online-ekf``: Gauss-Newton steps of the full MAP cost after the last pose, less one
+            (:func:`calib.estimators.online.online_ekf_rows`); 1 = the online estimate.
         outlier_threshold: Poses whose residual distance exceeds this many σ are listed.
         selection: ``"base"`` (the gauge fixed and a base set of the rest, :mod:`calib.analysis.gauge`) or
             ``"all"`` (the gauge fixed, every other candidate estimated: the damped solver handles the
@@ -98,7 +99,7 @@ class KindRunOptions:
         rejection_rounds: At most this many fits with ``reject``.
         prior_scale: ``"setup"`` (the setup's prior as it is) or ``"evidence"``: one multiplier λ of the setup's
             physical prior scales chosen from the data (the module docstring; not with the online EKF, which
-            cannot revisit the poses). None: the setup's ``[prior] scale``.
+            cannot see the poses to come). None: the setup's ``[prior] scale``.
     """
 
     loss: str = "linear"
@@ -151,7 +152,7 @@ half of it where only the prior does; the fixed point, the MAP estimate, does no
 WARM_START = NormalLMOptions(tau=1e-12)
 """The damping of the fits after the first (σ re-estimated: the previous estimate is near the minimum)."""
 ONLINE_SOURCE = "setup (online EKF)"
-"""The σ source of the online EKF: the setup's σ and prior, kept (one pass cannot revisit the poses)."""
+"""The σ source of the online EKF: the setup's σ and prior, kept (pose by pose, it cannot see the poses to come)."""
 
 
 @dataclass(frozen=True)

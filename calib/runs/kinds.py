@@ -177,14 +177,15 @@ def held_out_observation(observation, test):
     return held, held.nuisance.names != observation.nuisance.names
 
 
-def figure_rows(rig: Rig, data, result: CalibrationResult, test=None, sigma: float | None = None
-                ) -> tuple[FigureRow, ...]:
+def figure_rows(rig: Rig, data, result: CalibrationResult, test=None, sigma: float | None = None,
+                same_file: bool = False) -> tuple[FigureRow, ...]:
     """Registration-only and calibrated figures of the calibration data and, with ``test``, of held-out data.
 
     Registration only is the nominal robot with the kind's nuisance fitted to the set (FIGAROH's first row).
     Held out, the calibrated row keeps every estimate (or refits the held-out set's own nuisance, see
     :func:`held_out_observation`), with the Cramér–Rao prediction of its RMS at ``sigma`` (the run's σ); a kind
-    with ``held_out_scores`` gives its own rows instead.
+    with ``held_out_scores`` gives its own rows instead. A held-out RMS far above its prediction is one warning
+    (:func:`held_out_warning`; ``same_file``: the held-out poses were held out of the calibration file).
     """
     zero = np.zeros(len(rig.parameters))
     observation = Problem(rig, data).observation
@@ -217,18 +218,57 @@ def figure_rows(rig: Rig, data, result: CalibrationResult, test=None, sigma: flo
     items = item_distances(held.data_residual(e), len(test)).size
     run_sigma = result.sigma if sigma is None else sigma
     doc["predicted_rms_mm"] = 1e3 * predicted_rms(held, result.dk, nu, result.covariance, run_sigma, items, refit)
-    if np.isfinite(doc["predicted_rms_mm"]) and doc.get("rms_mm", 0.0) > HELD_OUT_WARNING * doc["predicted_rms_mm"] > 0:
-        log.warning("%s: the held-out RMS %.3g mm is %.0f times its Cramér-Rao prediction %.3g mm: the held-out poses "
-                    "may come from another robot or instrument (with --errors random, `calib simulate` with another "
-                    "seed simulates another robot: use --test-fraction, or --errors paper), or the model misses errors "
-                    "that they show (docs/running.md).", test.source or "the held-out set", doc["rms_mm"],
-                    doc["rms_mm"] / doc["predicted_rms_mm"], doc["predicted_rms_mm"])
+    warning = held_out_warning(test.source or "the held-out set", doc, rows[1].figures, same_file, result.converged,
+                               run_sigma)
+    if warning:
+        log.warning("%s", warning)
     rows.append(FigureRow("testing", "calibrated", len(test), doc))
     return tuple(rows)
 
 
 HELD_OUT_WARNING = 3.0
 """A held-out RMS above this many times its prediction is named in one warning line."""
+
+
+def held_out_warning(source: str, held: dict, calibration: dict, same_file: bool, converged: bool, sigma: float
+                     ) -> str | None:
+    """The warning line when the held-out RMS exceeds :data:`HELD_OUT_WARNING` times its Cramér–Rao prediction,
+    else None; its advice follows what the figures show.
+
+    The calibration poses' own RMS cannot exceed the held-out prediction but by chance (in-sample residuals are
+    smaller than out-of-sample ones), so when it does too, the fit does not fit its own poses: the estimate is not
+    the minimum, σ is too small for the data, or the model misses errors, whatever the held-out poses. Otherwise the
+    held-out poses differ from the calibration poses: held out of the same file, the model misses errors that they
+    show (or the calibration poses do not determine the robot there); from another file, that file may also be
+    another robot or instrument (another ``calib simulate --errors random`` seed is another robot).
+
+    Args:
+        source: The held-out set's name in the line (its file).
+        held: The held-out calibrated row's figures (``rms_mm``, ``predicted_rms_mm``) [mm].
+        calibration: The calibration set's calibrated row's figures (``rms_mm``) [mm].
+        same_file: The held-out poses were held out of the calibration file (``--test-fraction``).
+        converged: The calibration converged.
+        sigma: The run's σ per coordinate [m].
+    """
+    predicted, rms = held.get("predicted_rms_mm"), held.get("rms_mm", 0.0)
+    if predicted is None or not np.isfinite(predicted) or not rms > HELD_OUT_WARNING * predicted > 0:
+        return None
+    head = (f"{source}: the held-out RMS {rms:.3g} mm is {rms / predicted:.0f} times its Cramér-Rao prediction "
+            f"{predicted:.3g} mm")
+    own = calibration.get("rms_mm", 0.0)
+    if own > HELD_OUT_WARNING * predicted:
+        status = "the fit did not converge" if not converged else "the estimate is not the minimum of its cost"
+        return (f"{head}, and the calibration poses' own RMS {own:.3g} mm is {own / predicted:.0f} times it too: "
+                f"the fit does not fit its own poses, whatever the held-out poses: {status}, the σ of "
+                f"{1e3 * sigma:.3g} mm is below the data's noise, or the model misses errors (docs/estimators.md, "
+                "docs/running.md).")
+    if same_file:
+        return (f"{head}, while the calibration poses fit: the model misses errors that the held-out poses show, or "
+                "the calibration poses do not determine the robot where the held-out poses are (docs/running.md, "
+                "docs/identifiability.md).")
+    return (f"{head}: the held-out poses may come from another robot or instrument (with --errors random, `calib "
+            "simulate` with another seed simulates another robot: hold poses out of the one file with --test-fraction, "
+            "or use --errors paper), or the model misses errors that they show (docs/running.md).")
 
 
 SetFigures = tuple[PlacementRow, ...] | HeldOutResiduals
@@ -379,4 +419,5 @@ def split_data(rig: Rig, data, options: KindRunOptions, test=None):
 __all__ = ["SigmaEstimate", "SIGMA_FLOOR", "KindRunOptions", "Calibration", "SetFit", "PoseOutlier", "PoseOutliers",
            "PlacementRow", "HeldOutResiduals", "FigureRow", "exact_fit", "figure_rows", "set_figures", "fit", "fit_stack",
            "pose_outliers", "placement_figures", "held_out_residuals", "Split", "Rejection", "item_distances",
-           "split_data", "held_out_observation", "refuse_undetermined", "refuse_unseen"]
+           "split_data", "held_out_observation", "held_out_warning", "HELD_OUT_WARNING", "refuse_undetermined",
+           "refuse_unseen"]

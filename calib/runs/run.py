@@ -189,7 +189,8 @@ def set_run(name: str, rig: Rig, data, test, cal: SetFit, options: KindRunOption
         log.warning("measurement set %s: %s", name, away.sentence(capital=False))
     return SetRun(name, rig, data, test, cal, outliers, placements, testing,
                   geometry(observation, result.nuisance_estimate), tuple(links),
-                  figure_rows(base, data, result, test, cal.sigma), split, rejection, away)
+                  figure_rows(base, data, result, test, cal.sigma, split.test_source is None),
+                  split, rejection, away)
 
 
 @dataclass(frozen=True, eq=False)
