@@ -244,17 +244,18 @@ def online_ekf_rows(problem: Problem, prior: Prior | None, sigma: float, options
             P = I_KJ @ P @ I_KJ.T + sigma**2 * K @ K.T  # Joseph form
         history.append(x.copy())
     everything = np.arange(obs.n_data)
-    state = gn.at(x, everything)
+    state = gn.at(x, everything)  # the full MAP cost at the end: its decrement says whether this is its minimum
+    evaluations += state.evaluations
     done = 1
     while done < passes:  # relinearise every row at the last estimate: Gauss-Newton steps of the MAP cost
         x_bar = x
         x, state = gn.iterate(x, everything, 1, 0.0)
         P = state.covariance()
+        evaluations += state.evaluations
         done += 1
         history.append(x.copy())
         if np.linalg.norm(x - x_bar) <= tol * np.linalg.norm(x):
             break
-    evaluations += state.evaluations
     decrement = state.decrement
     converged = bool(decrement <= options.tolerance)
     plain = Problem(problem.rig, problem.data, observation=obs)
