@@ -239,3 +239,45 @@ def test_a_stack_of_one_set_draws_that_sets_own_scene():
     assert stacked.view.summary == one.view.summary and np.array_equal(stacked.q, one.q)
     assert [m.path for m in stacked.view.marks] == [m.path for m in one.view.marks]
     assert stacked.view.rms == one.view.rms and stacked.view.rms["calibrated"] < stacked.view.rms["nominal"]
+
+
+ON_L1 = TWO_SETS.replace('markers = { m1 = "laser_module" }', 'markers = { m1 = "l1" }')
+"""Two sets whose chains end at different links: the spots at the module, the tracker's marker on l1 below it."""
+
+
+def test_a_subset_of_sets_ending_at_different_links_is_a_stack_of_its_own():
+    """`RigStack.subset`: the origins, labels and selection of its sets alone (none of another set's chain only);
+    and every set's rig selects every name of the union on its chain (the module errors move l1 too)."""
+    stack = build_stack(load_robot(mybot_urdf()), parse_setup_text(ON_L1))
+    laser, tracker = stack.rigs["laser"], stack.rigs["tracker"]
+    assert "l1_joint" in [o.joint for o in stack.origins] and "l1_joint" not in [o.joint for o in laser.origins]
+    assert set(tracker.parameters.names) >= {n for n in laser.parameters.names}  # lm.* is on l1's chain
+    for name, rig in stack.rigs.items():
+        one = stack.subset((name,))
+        assert [o.joint for o in one.origins] == [o.joint for o in rig.origins]
+        assert len(one._labels) == len(one.origins) and set(one.parameters.names) == set(rig.parameters.names)
+    assert len(set(stack._labels)) == len(stack._labels)  # two chains' last origins: one label each
+
+
+def test_analyze_poses_and_run_on_sets_ending_at_different_links(tmp_path):
+    """`calib analyze` (text and --json), `calib poses` and `calib run` on the spots and a marker on l1."""
+    setup = tmp_path / "l1.toml"
+    setup.write_text(ON_L1)
+    r = invoke("analyze", "--setup", setup, "--poses", 20, "--json", tmp_path / "a.json")
+    assert r.exit_code == 0, r.output
+    text = " ".join(r.output.split())
+    assert "case rank laser [mm] tracker [mm]" in text and "l1_joint" in text
+    doc = json.loads((tmp_path / "a.json").read_text())
+    assert [c["case"] for c in doc["cases"]] == ["laser", "tracker", "all"]
+    assert all(c["predicted_sets"] for c in doc["cases"])
+    r = invoke("poses", "--setup", setup, "--count", 8, "--pool", 60, "--out", tmp_path / "p.csv")
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "p.laser.csv").exists() and (tmp_path / "p.tracker.csv").exists()
+    r = invoke("simulate", "--setup", setup, "--poses", 20, "--errors", "random", "--seed", 1, "--out", tmp_path / "d.csv")
+    assert r.exit_code == 0, r.output
+    r = invoke("run", "--setup", setup, "--measurements", f"laser={tmp_path / 'd.laser.csv'}",
+               "--measurements", f"tracker={tmp_path / 'd.tracker.csv'}", "--out", tmp_path / "out")
+    assert r.exit_code == 0, r.output
+    doc = json.loads((tmp_path / "out" / "results.json").read_text())
+    rows = {(f["set"], f["model"]): f["rms_mm"] for f in doc["sets"]["tracker"]["figures"]}
+    assert rows[("calibration", "calibrated")] < 0.1 * rows[("calibration", "registration only")]

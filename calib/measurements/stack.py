@@ -4,7 +4,9 @@ A setup may name several measurement sets (``[measurement.NAME]``, :func:`calib.
 each of its own kind. Each set gets its own :class:`~calib.model.rig.Rig` (the same robot and selection preset,
 its chain ending at its own link), so two sets may select different parameters: a set whose chain ends at
 another link has another last origin. The calibration estimates ONE vector ``dk`` over the union of the
-sets' parameter names (:class:`RigStack`); each set's nuisance parameters stay its own, named ``<set>.<name>``.
+sets' parameter names (:class:`RigStack`), and each set's rig selects every name of the union on its chain
+(the paper rule's module errors of one set's last origin move another set's link below it too); each set's
+nuisance parameters stay its own, named ``<set>.<name>``.
 
 :class:`StackedObservation` satisfies the :class:`~calib.measurements.kinds.base.Observation` protocol over
 ``x = [dk; nu_1; nu_2; ...]``: each set's residual and Jacobian columns are scattered into it by name, and
@@ -75,10 +77,13 @@ class RigStack:
 
     @cached_property
     def _labels(self) -> tuple[str, ...]:
-        labels = {}
+        """Each origin's label in the first set that has it; a label an earlier origin holds already (two chains'
+        last origins, each its set's ``LM``) is the origin's joint name instead."""
+        labels: dict[str, str] = {}
         for rig in self.rigs.values():
             for origin, label in zip(rig.origins, rig._labels):
-                labels.setdefault(origin.joint, label)
+                if origin.joint not in labels:
+                    labels[origin.joint] = origin.joint if label in labels.values() else label
         return tuple(labels[o.joint] for o in self.origins)
 
     def columns(self, name: str) -> np.ndarray:
@@ -123,17 +128,36 @@ class RigStack:
         return out
 
     def subset(self, names: tuple[str, ...]) -> "RigStack":
-        """The stack of the sets ``names`` alone, with the part of :attr:`parameters` on their chains."""
+        """The stack of the sets ``names`` alone: a stack of its own, as :func:`build_stack` makes it of those
+        sets: its origins the union of theirs (an origin on another set's chain only is not one of them), its
+        labels theirs, its selection the part of :attr:`parameters` on their chains (in this stack's order)."""
         rigs = {name: self.rigs[name] for name in names}
+        origins = _union_origins(rigs)
         own = set().union(*(rig.parameters.names for rig in rigs.values()))
         chosen = tuple(n for n in self.parameters.names if n in own)
-        return RigStack(self.setup, rigs, self.parameter_set("custom", chosen), self.origins, self.preset)
+        return _stack(self.setup, rigs, origins, chosen, self.parameters.error_model, self.preset)
 
     def observe(self, data: "SetsData", sigmas: dict[str, float] | None = None,
                 reference: float | None = None) -> "StackedObservation":
         """The stacked observation of ``data`` (one data set per set), its rows in units of ``reference`` [m]
         (None: whitened)."""
         return StackedObservation(self, data, sigmas, reference=reference)
+
+
+def _union_origins(rigs: dict[str, Rig]) -> tuple[Origin, ...]:
+    """The union of the rigs' origins, in order of first appearance (the first rig's chain first)."""
+    origins: dict[str, Origin] = {}
+    for rig in rigs.values():
+        for origin in rig.origins:
+            origins.setdefault(origin.joint, origin)
+    return tuple(origins.values())
+
+
+def _stack(setup: Setup, rigs: dict[str, Rig], origins: tuple[Origin, ...], names: tuple[str, ...],
+           error_model: str, preset: str) -> RigStack:
+    """The stack of ``rigs`` over ``origins`` (their union) selecting ``names`` (in that order)."""
+    empty = RigStack(setup, rigs, ParameterSet((), len(origins), error_model), origins, preset)
+    return RigStack(setup, rigs, empty.parameter_set("custom", names), origins, preset)
 
 
 def _union_order(origins: tuple[Origin, ...]) -> tuple[str, ...]:
@@ -168,11 +192,11 @@ def build_stack(robot: Robot, setup: Setup) -> RigStack:
     rigs = {name: build_rig(robot, setup.for_set(name)) for name in setup.set_names}
     for rig in rigs.values():
         check_set_options(rig)
-    origins: dict[str, tuple[Origin, str | None]] = {}
+    seen_before: dict[str, tuple[Origin, str | None]] = {}
     for name, rig in rigs.items():
         before = None
         for origin in rig.origins:
-            seen = origins.setdefault(origin.joint, (origin, before))
+            seen = seen_before.setdefault(origin.joint, (origin, before))
             if seen[1] != before or not np.allclose(seen[0].nominal, origin.nominal):
                 raise SetupError(f"the chain of set '{name}' has an origin '{origin.joint}' that is not the other "
                                  "sets' origin of that name.", path=setup.path, key=rig.setup.measurement.link_key,
@@ -183,12 +207,16 @@ def build_stack(robot: Robot, setup: Setup) -> RigStack:
     if len(models) > 1:
         raise SetupError(f"the measurement sets select parameters in different error models ({', '.join(models)}).",
                          path=setup.path, key="parameters.error_model", hint="Give parameters.error_model.")
-    union = tuple(o for o, _ in origins.values())
+    model = models.pop()
+    union = _union_origins(rigs)
     selected = set().union(*(rig.parameters.names for rig in rigs.values()))
-    first = next(iter(rigs.values()))
-    stack = RigStack(setup, rigs, ParameterSet((), len(union), models.pop()), union, first.preset)
     names = tuple(n for n in _union_order(union) if n in selected)
-    return RigStack(setup, rigs, stack.parameter_set("custom", names), union, first.preset)
+    for name, rig in rigs.items():  # each set's rig: every union parameter on its chain (one robot, one dk)
+        on_chain = set(rig.parameter_set("full").names)
+        chosen = tuple(n for n in names if n in on_chain)
+        if set(chosen) != set(rig.parameters.names):
+            rigs[name] = rig.with_parameters(rig.parameter_set("custom", chosen, error_model=model))
+    return _stack(setup, rigs, union, names, model, next(iter(rigs.values())).preset)
 
 
 @dataclass(frozen=True)
