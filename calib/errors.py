@@ -156,18 +156,26 @@ class IdentifiabilityError(InputError):
         super().__init__(message, **kw)
 
 
+LOOK_ALIKE = str.maketrans({"o": "0", "l": "1", "i": "1"})
+"""Characters a name typed from print confuses, once lower-cased: the letters o, l, i for the digits 0 and 1."""
+
+
 def closest(name: str, known: Iterable[str], n: int = 1, cutoff: float = 0.6) -> list[str]:
     """The (at most ``n``) names of ``known`` closest to ``name``, best first.
 
     A name equal to ``name`` but for letter case comes first (``m1_X`` is
-    ``m1_x``, not ``m1_z``); the rest are ranked by :func:`difflib.get_close_matches`
-    on lower-cased names, ties in the order of ``known``, those scoring below ``cutoff`` left out.
+    ``m1_x``, not ``m1_z``), then one equal to it but for look-alike characters
+    (:data:`LOOK_ALIKE`: ``left_eO`` is ``left_e0``, not ``left_e1``); the rest are ranked by
+    :func:`difflib.get_close_matches` on lower-cased names, ties in the order of ``known``, those scoring
+    below ``cutoff`` left out.
     """
     known = list(dict.fromkeys(known))
     lower: dict[str, list[str]] = {}
     for k in known:
         lower.setdefault(k.lower(), []).append(k)
     out = list(lower.get(name.lower(), []))
+    folded = name.lower().translate(LOOK_ALIKE)
+    out += [k for k in known if k not in out and k.lower().translate(LOOK_ALIKE) == folded]
     for match in get_close_matches(name.lower(), list(lower), n=n + len(out), cutoff=cutoff):
         out += [k for k in lower[match] if k not in out]
     return out[:n]

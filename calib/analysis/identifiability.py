@@ -67,6 +67,15 @@ STD_MULTIPLE = 10.0
 """Default rank rule: a direction is unidentifiable when its predicted std exceeds this many prior scales."""
 SIGMA_FLOOR = 1e-5
 """Noise [m] assumed at least, so that a noise-free setup still has a physical threshold (10 um)."""
+UNSEEN_LENGTH = 1000.0
+"""A predicted error [m] above this (1 km) is no figure but the data not seeing the direction: printed as such."""
+
+
+def predicted_length(value: float, spec: str = ".3g") -> str:
+    """A predicted error ``value`` [m] for a message: ``f"{1e3 * value:{spec}} mm"``, or ``"above 1 km"`` beyond
+    :data:`UNSEEN_LENGTH` (a direction the data see only through round-off: ``31149678605058 mm`` says nothing
+    more)."""
+    return "above 1 km" if value > UNSEEN_LENGTH else f"{1e3 * value:{spec}} mm"
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,7 @@ import math
 from dataclasses import dataclass
 
 from calib.analysis.gauge import GaugeSelection, UnseenDirection, unseen_directions
+from calib.analysis.identifiability import UNSEEN_LENGTH, predicted_length
 from calib.errors import IdentifiabilityError
 from calib.measurements.kinds import kind_of
 from calib.measurements.stack import RigStack, SetsData
@@ -217,7 +218,8 @@ def _seen_how(d: UnseenDirection) -> str:
         return "the overall scale: no robot that fits the data sees it"
     if math.isinf(d.std):
         return "not seen at all"
-    return f"predicted {1e3 * d.std:.0f} mm"
+    shown = predicted_length(d.std, ".0f")
+    return f"predicted {shown}{': not seen' if d.std > UNSEEN_LENGTH else ''}"
 
 
 def _unseen_fixes(rig: Rig | RigStack, data=None, directions: tuple[UnseenDirection, ...] = ()) -> list[str]:

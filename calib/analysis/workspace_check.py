@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from calib.analysis.identifiability import UNSEEN_LENGTH, predicted_length
 from calib.model.chain import point_velocities, rigid_motion_columns
 from calib.model.rig import Rig
 
@@ -79,8 +80,10 @@ class WorkspaceCheck:
     def sentence(self, capital: bool = True) -> str:
         """One line for the report (``capital``: starting with a capital letter): the two figures and what they
         mean."""
-        predicted = (f"{1e3 * self.predicted:.3g} mm" if math.isfinite(self.predicted) else
+        predicted = (predicted_length(self.predicted) if math.isfinite(self.predicted) else
                      "not known (the covariance is not finite: directions with no bound from the data or the prior)")
+        if self.predicted > UNSEEN_LENGTH and math.isfinite(self.predicted):
+            predicted += " (directions the data do not see and the prior does not bound)"
         figures = (f"over {self.poses} poses drawn within the joint ranges (one rigid motion removed), the calibration "
                    f"moves {self.frames} by {1e3 * self.correction:.3g} mm RMS and its predicted error there is "
                    f"{predicted}")

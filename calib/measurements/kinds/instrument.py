@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from calib.errors import SetupError
+from calib.errors import SetupError, suggest
 from calib.model.rig import Rig
 from calib.model.transforms import rot
 
@@ -77,15 +77,54 @@ def setup_planes(rig: Rig) -> dict[str, tuple[np.ndarray, float]] | None:
     out = {}
     for label, plane in table.items():
         key = f"{where}.planes.{label}"
-        ok = (isinstance(plane, dict) and set(plane) <= {"normal", "d", "sigma_d", "sigma_normal"}
-              and _numbers(plane.get("normal"), 3)
-              and _numbers([plane.get("d")], 1))
-        if not ok or np.linalg.norm(plane["normal"]) == 0:
-            raise SetupError(f"'{key}' must be {{ normal = [x, y, z], d = metres }} with a nonzero normal (and "
-                             f"optionally sigma_d [m], sigma_normal [rad]), not {plane!r}.", path=rig.setup.path, key=key)
+        problem = _plane_problem(plane)
+        if problem is not None:
+            at, what = problem
+            raise SetupError(f"'{key}{at}' {what}.", path=rig.setup.path, key=f"{key}{at}",
+                             hint="A plane is { normal = [x, y, z], d = metres } (n · p = d in the chain's base frame), "
+                                  "optionally with sigma_d [m] and sigma_normal [rad].")
         n = np.array(plane["normal"], dtype=float)
         out[str(label)] = (n / np.linalg.norm(n), float(plane["d"]))
     return out
+
+
+PLANE_KEYS = ("normal", "d", "sigma_d", "sigma_normal")
+"""The keys of one ``planes`` entry."""
+
+
+def _toml_type(value) -> str:
+    """What a TOML value is, in the words of the file (a table, a list, a string, a number, a boolean)."""
+    if isinstance(value, dict):
+        return "a table"
+    if isinstance(value, list):
+        return f"a list of {len(value)}"
+    if isinstance(value, bool):
+        return "a boolean"
+    if isinstance(value, str):
+        return "a string"
+    return "a number" if isinstance(value, (int, float)) else "a date or time"
+
+
+def _plane_problem(plane) -> tuple[str, str] | None:
+    """``(".subkey" or "", what is wrong)`` of one ``planes`` entry, or None when it is a plane."""
+    if not isinstance(plane, dict):
+        return "", f"must be a table {{ normal = [x, y, z], d = metres }}, not {_toml_type(plane)}"
+    unknown = [k for k in plane if k not in PLANE_KEYS]
+    if unknown:
+        return f".{unknown[0]}", f"is not a key of a plane ({', '.join(PLANE_KEYS)}){suggest(unknown[0], PLANE_KEYS)}"
+    missing = [k for k in ("normal", "d") if k not in plane]
+    if missing:
+        words = {"normal": "its normal, normal = [x, y, z]", "d": "its distance from the origin, d [m]"}
+        return "", "has no " + " and no ".join(f"'{k}' ({words[k]})" for k in missing)
+    normal = plane["normal"]
+    if not _numbers(normal, 3):
+        shape = "" if isinstance(normal, list) and len(normal) == 3 else f", not {_toml_type(normal)}"
+        return ".normal", f"must be 3 finite numbers [x, y, z]{shape}"
+    if np.linalg.norm(plane["normal"]) == 0:
+        return ".normal", "is zero: give the plane's normal direction, e.g. [0, 0, 1]"
+    if not _numbers([plane["d"]], 1):
+        return ".d", f"must be a number [m], not {_toml_type(plane['d'])}"
+    return None
 
 
 def default_planes(rig: Rig, offset: np.ndarray) -> dict[str, tuple[np.ndarray, float]]:
