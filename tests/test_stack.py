@@ -245,3 +245,28 @@ def test_a_custom_selection_the_sets_cannot_determine_is_refused_before_the_fit(
     with pytest.raises(IdentifiabilityError) as e:
         fit_stack(stack, data)
     assert e.value.key == "parameters.estimate" and ("lm.x" in str(e.value) or "j7.theta" in str(e.value))
+
+
+
+@pytest.mark.parametrize("parameters, spots, others", [
+    ("", "euler", "euler"),  # no preset: MyBot's spots "paper"; with a points set the kinds' pair (full, euler)
+    ('[parameters]\nkeep_nominal = ["j1.x"]\n', "euler", "euler"),
+    ('[parameters]\npreset = "full"\n', "local", "euler"),  # a kind other than spots keeps its Euler model
+    ('[parameters]\npreset = "full"\nerror_model = "local"\n', "local", "local"),
+    ('[parameters]\npreset = "paper"\n', "euler", "euler"),
+])
+def test_the_error_model_follows_the_kinds_for_one_set_and_several(parameters, spots, others):
+    """The rule of docs/setup.md (`error_model` row): a setup whose sets are all spots, one or several, selects in
+    the preset's model; one with a set of another kind, one set or several, in the Euler model unless the file says
+    otherwise. The stack and every set's rig agree."""
+    rig = RIG.replace('[parameters]\npreset = "paper"\n', "")
+    laser = '[measurement.laser]\nkind = "spots"\n'
+    tracker = "[measurement.tracker]" + TWO_SETS.split("[measurement.tracker]")[1]
+    cases = {"laser": (rig + parameters + laser, spots),
+             "laser+laser2": (rig + parameters + laser + laser.replace("laser]", "laser2]"), spots),
+             "tracker": (parameters + tracker, others), "laser+tracker": (rig + parameters + laser + tracker, others)}
+    robot = load_robot(mybot_urdf())
+    for name, (text, model) in cases.items():
+        stack = build_stack(robot, parse_setup_text(text))
+        assert stack.parameters.error_model == model, name
+        assert {r.parameters.error_model for r in stack.rigs.values()} == {model}, name

@@ -165,7 +165,9 @@ class Setup:
             the file does not say (the rig then uses ``"paper"`` for the
             embedded MyBot and ``"auto"`` for any other URDF; kinds other than
             spots default to ``"full"``, of which their run keeps a base set).
-        error_model: ``"euler"`` or ``"local"``; None = the preset's default.
+        error_model: ``"euler"`` or ``"local"``; None = the preset's default (:func:`calib.model.rig.error_model_of`).
+            ``"euler"`` unless the file says otherwise when a set is of a kind other than spots (whatever the
+            preset, for one set or several: the kinds' figures are measured in it).
         estimate: Parameter names for the ``custom`` preset, in ``dk`` order.
         keep_nominal: Candidates of the ``full``, ``auto`` or ``paper`` preset kept at the URDF's values (not
             estimated): ``<joint>.<kind>`` names, or ``<joint>.xyz`` for the origin's three translations.
