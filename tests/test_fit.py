@@ -121,3 +121,20 @@ def test_every_option_gives_one_schema_for_one_set_and_two(options):
             assert {s.source for s in cal.sigmas.values()} <= {"evidence", "estimated"}
         assert cal.prior_scale.rule == ("setup" if options.get("prior_scale") == "setup" or not options.get(
             "use_prior", True) or options.get("method") == "online-ekf" else "evidence")
+
+
+@pytest.mark.parametrize("fixed_sigma", [False, True])
+def test_data_the_nominal_robot_fits_exactly_are_calibrated_not_crashed(fixed_sigma):
+    """Noise-free data of the nominal robot itself (a simulation with no errors, or a `calib poses` file whose
+    measured columns hold the nominal predictions): the fit starts at its minimum, the σ rule still runs there (its
+    degrees of freedom counted; before, NaN, and `calib run` raised a ValueError), σ falls to its floor (or stays at
+    the setup's with --fixed-sigma), and the estimate stays at zero."""
+    rig = load_rig(UR10, UR10_SETUP)
+    zero = np.zeros(len(rig.parameters))
+    data = points.simulate_set(rig, points.sample_poses(rig, 40, np.random.default_rng(5)), zero, None, False)[0]
+    cal = fit(rig, data, KindRunOptions(fixed_sigma=fixed_sigma))
+    estimate = cal.sigma_estimate
+    assert cal.result.converged and np.abs(cal.result.dk).max() < 1e-12
+    # the rows less the nuisance (tracker pose and marker offset) and the γ robot directions the prior leaves
+    assert 3 * 40 - 9 - len(cal.rig.parameters) <= estimate.dof <= 3 * 40 - 9, estimate
+    assert (estimate.source == "setup") if fixed_sigma else (estimate.source == "floor"), estimate

@@ -117,7 +117,12 @@ def normal_lm(problem: Problem, options: NormalLMOptions = NormalLMOptions(), *,
     costs, mu, nu, iterations = [cost], None, 2.0, 1
     reason, message = R.MAX_ITERATIONS, f"no convergence in {options.max_iterations} evaluations."
     while iterations < options.max_iterations:
-        if np.max(np.abs(g)) < options.gtol:
+        if np.max(np.abs(g)) < options.gtol:  # a minimum (noise-free data start at it): the weights settled there too
+            retuned = retune(problem, x, *data, scale) if tuned and settled_at is not x else None
+            if retuned is not None:
+                problem, updates = retuned, updates + 1
+                cost, H, g = _with_prior(problem, data, x[:p], scale[:p])
+                continue
             reason, message = R.SOLVER, "the gradient is below gtol."
             break
         decrement, newton = _decrement(H, g) if near else (float("inf"), None)
