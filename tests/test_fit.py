@@ -12,7 +12,7 @@ from calib.estimators import Prior
 from calib.estimators.evidence import evidence_terms
 from calib.estimators.lm_normal import NormalLMOptions, normal_lm
 from calib.estimators.problem import Problem
-from calib.measurements.kinds import points
+from calib.measurements.kinds import points, read_data
 from calib.measurements.stack import RigStack, SetsData, build_stack
 from calib.model.bundled import example_robot_data_dir, mybot_urdf, robots_dir
 from calib.model.rig import load_rig
@@ -124,17 +124,42 @@ def test_every_option_gives_one_schema_for_one_set_and_two(options):
 
 
 @pytest.mark.parametrize("fixed_sigma", [False, True])
-def test_data_the_nominal_robot_fits_exactly_are_calibrated_not_crashed(fixed_sigma):
+def test_data_the_nominal_robot_fits_exactly_are_calibrated_not_crashed(fixed_sigma, tmp_path):
     """Noise-free data of the nominal robot itself (a simulation with no errors, or a `calib poses` file whose
     measured columns hold the nominal predictions): the fit starts at its minimum, the σ rule still runs there (its
     degrees of freedom counted; before, NaN, and `calib run` raised a ValueError), σ falls to its floor (or stays at
     the setup's with --fixed-sigma), and the estimate stays at zero."""
     rig = load_rig(UR10, UR10_SETUP)
-    zero = np.zeros(len(rig.parameters))
-    data = points.simulate_set(rig, points.sample_poses(rig, 40, np.random.default_rng(5)), zero, None, False)[0]
-    cal = fit(rig, data, KindRunOptions(fixed_sigma=fixed_sigma))
+    from typer.testing import CliRunner
+
+    from calib.cli import app
+
+    path = tmp_path / "exact.csv"
+    made = CliRunner().invoke(app, ["simulate", "--urdf", str(UR10), "--setup", str(UR10_SETUP), "--poses", "40",
+                                    "--errors", "none", "--noise", "0", "--out", str(path)])
+    assert made.exit_code == 0, made.output
+    cal = fit(rig, read_data(path, rig), KindRunOptions(fixed_sigma=fixed_sigma))
     estimate = cal.sigma_estimate
     assert cal.result.converged and np.abs(cal.result.dk).max() < 1e-12
     # the rows less the nuisance (tracker pose and marker offset) and the γ robot directions the prior leaves
     assert 3 * 40 - 9 - len(cal.rig.parameters) <= estimate.dof <= 3 * 40 - 9, estimate
     assert (estimate.source == "setup") if fixed_sigma else (estimate.source == "floor"), estimate
+
+
+def test_the_sigma_rule_settles_at_a_start_that_is_already_a_minimum():
+    """normal_lm stopping at once on its gradient test (as at the exact start of noise-free nominal data, where the
+    gradient is rounding) still lets the σ and prior-scale rule run at that point: its degrees of freedom are
+    counted (NaN before, which `calib run` could not turn into an integer) and σ is re-chosen from the data."""
+    from calib.estimators.evidence import EvidenceRule
+
+    rig = load_rig(UR10, UR10_SETUP)
+    rng = np.random.default_rng(6)
+    dk = rng.normal(size=len(rig.parameters)) * rig.parameters.scale(1e-3, np.deg2rad(0.1))
+    data = points.simulate_set(rig, points.sample_poses(rig, 30, rng), dk, rng, True)[0]
+    prior = Prior.from_spec(rig)
+    rule = EvidenceRule(prior, 1e-7, 1e-4)
+    result = normal_lm(Problem(rig, data, prior=prior, sigma=1e-4), NormalLMOptions(gtol=1e30), sigma=1e-4,
+                       retune=rule)
+    assert result.iterations == 1  # no step taken: the gradient test stopped it at the start
+    assert math.isfinite(rule.dof) and 0 < rule.dof < 3 * 30 and rule.updates >= 1
+    assert result.sigma == pytest.approx(rule.sigma) and result.sigma != 1e-4
