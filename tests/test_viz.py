@@ -542,3 +542,33 @@ def test_baxter_scene_is_small_and_all_links_draws_the_rest(tmp_path):
         sizes[name], visuals[name] = len(text.encode()), text.count("calibCommand(")
     assert sizes["default"] <= 10e6 and sizes["all"] <= 10e6
     assert visuals["all"] > visuals["default"] + 20
+
+
+def test_only_the_drawn_links_meshes_are_loaded(tmp_path):
+    """Baxter's left arm: the view loads the meshes of the drawn links alone (the other arm's and the head's are
+    not read at all), and draws exactly what loading every mesh and then dropping the others drew."""
+    import pinocchio as pin
+
+    from calib.measurements.kinds.marks import Model
+    from calib.model.rig import load_rig
+    from calib.viz.robot import RobotView, drawn_links, package_dirs
+
+    urdf = example_robot_data_dir() / "baxter_description/urdf/baxter.urdf"
+    setup = tmp_path / "baxter.toml"
+    setup.write_text('[chain]\nbase = "torso"\n[measurement]\nkind = "points"\nmarkers = { m1 = "left_hand_link" }\n')
+    rig = load_rig(urdf, setup)
+    text = urdf.read_text()
+    view = RobotView(Model("nominal", rig, np.zeros(len(rig.parameters)), text))
+    model = pin.buildModelFromXML(text)
+    every = pin.buildGeomFromUrdfString(model, text, pin.GeometryType.VISUAL, package_dirs=package_dirs(urdf))
+    keep = drawn_links(rig.robot, rig.chain)
+    expected = sorted(str(g.name) for g in every.geometryObjects if model.frames[g.parentFrame].name in keep)
+    drawn = sorted(str(g.name) for g in view.visual_model.geometryObjects)
+    assert drawn == expected and 0 < len(drawn) < every.ngeoms
+    assert not any("right" in model.frames[g.parentFrame].name for g in view.visual_model.geometryObjects)
+    from lxml import etree
+
+    from calib.viz.robot import only_visuals_of
+    loaded = etree.fromstring(only_visuals_of(text, keep).encode())  # what Pinocchio is given to load
+    with_visuals = {link.get("name") for link in loaded.iter("link") if link.find("visual") is not None}
+    assert with_visuals and with_visuals <= keep and "right_upper_shoulder" not in with_visuals

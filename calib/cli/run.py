@@ -273,7 +273,8 @@ def _calibration_job(measurements, test, seed, method, test_fraction, loss, prio
                 if e.key not in OPTION_FLAGS:
                     raise
                 raise InputError(e.message, key=OPTION_FLAGS[e.key], hint=e.hint) from None
-        output = calibration_outputs(run, plots=plots)
+        with progress("writing the report and the 3-D scene (the robot's meshes)", None):
+            output = calibration_outputs(run, plots=plots)
         return output if extraction is None else with_image_report(output, extraction)  # images: report.md, spots
 
     return job

@@ -78,6 +78,17 @@ def without_meshes(urdf_text: str) -> str:
     return etree.tostring(root, encoding="unicode")
 
 
+def only_visuals_of(urdf_text: str, links: set[str]) -> str:
+    """The URDF text with the ``<visual>`` elements of every link not in ``links`` removed, so that Pinocchio loads
+    no mesh that is not drawn (another arm's, a head's: most of a humanoid's meshes, seconds of Assimp)."""
+    root = etree.fromstring(urdf_text.encode("utf-8"))
+    for link in root.iter("link"):
+        if link.get("name") not in links:
+            for visual in link.findall("visual"):
+                link.remove(visual)
+    return etree.tostring(root, encoding="unicode")
+
+
 def drawn_links(robot, chain) -> set[str]:
     """The links drawn by default: those that move with the chain, and the base they stand on.
 
@@ -133,6 +144,8 @@ class RobotView:
             self.model = pin.buildModelFromXML(text)
         except (RuntimeError, ValueError) as e:
             raise UrdfError(f"Pinocchio cannot load the URDF: {e}", path=rig.robot.path) from e
+        if not all_links:  # the meshes of the links not drawn are not even loaded
+            text = only_visuals_of(text, drawn_links(rig.robot, rig.chain))
         try:
             self.visual_model = pin.buildGeomFromUrdfString(self.model, text, pin.GeometryType.VISUAL,
                                                             package_dirs=dirs)

@@ -107,6 +107,9 @@ def viewer_js() -> str:
     return (Path(meshcat.__file__).parent / "viewer" / "dist" / "main.min.js").read_text(encoding="utf-8")
 
 
+GZIP_LEVEL = 6
+"""zlib's default: on Baxter's 26 MB of COLLADA meshes 7.38 MB in 2.2 s, where level 9 gave 7.32 MB in 7.3 s."""
+
 BLOB_MIN_BYTES = 4096
 """A value of a ``set_object`` command at least this long (a mesh file, a vertex buffer) is stored once, gzipped."""
 
@@ -129,7 +132,7 @@ def static_html(messages: list[Message], title: str = "calib") -> str:
             else:
                 args.append(str(blobs.setdefault(piece.value, len(blobs))))
         calls.append(f"calibCommand({', '.join(args)});")
-    packed = ",\n".join(f'"{base64.b64encode(gzip.compress(b, 9, mtime=0)).decode("ascii")}"' for b in blobs)
+    packed = ",\n".join(f'"{base64.b64encode(gzip.compress(b, GZIP_LEVEL, mtime=0)).decode("ascii")}"' for b in blobs)
     return _PAGE.format(title=html.escape(title), viewer_js=viewer_js(), blobs=packed, commands="\n".join(calls))
 
 
