@@ -169,7 +169,8 @@ class Case:
             figures = ", ".join((f"{name} " if len(self.sets) > 1 else "") + f"{1e3 * p.rms:.4g} mm"
                                 for name, p in self.predicted.items())
             lines.append("predicted held-out RMS model error (Cramér-Rao on the base set, what the poses leave to "
-                         f"the prior at its scale, {ref}, nuisance re-fitted): {figures} per residual row")
+                         f"the prior at its scale, {ref}, nuisance re-fitted): {figures} per residual row, the noise not "
+                         "included (calib run's predicted RMS adds it, in the kind's own measure)")
         if self.verdict is not None:
             lines.append(self.verdict.to_text())
         return "\n".join(lines)

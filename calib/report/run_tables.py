@@ -50,10 +50,12 @@ def figure_table(run: SetRun, terminal: bool = False, title: str = "Figures") ->
             "Held out, the calibrated rows keep every estimate fixed (a held-out set with nuisance of its own, "
             "such as other socket placements, refits it with the robot fixed); a re-registered row refits the "
             "nuisance on the held-out set (optimistic). Predicted RMS: the Cramér–Rao prediction of the held-out "
-            "RMS from the estimate's covariance and the run's σ.")
+            "RMS from the estimate's covariance and the run's σ, the held-out noise included, in the column's own "
+            "measure (a marker's 3-D distance, a spot's 2-D distance, a height); `calib analyze` predicts the model "
+            "error alone, per residual row.")
     if terminal:
-        note = ("reg. only: nominal robot, nuisance fitted to the set; cal.: calibrated; predicted: Cramér–Rao "
-                "(report.md says more).")
+        note = ("reg. only: nominal robot, nuisance fitted to the set; cal.: calibrated; predicted: Cramér–Rao, "
+                "the noise included, in the column's own measure (report.md says more).")
     if reasons:
         note += " " + "; ".join(reasons) + ("." if terminal else
                                              " (results.json: null figures and this `reason`).")
