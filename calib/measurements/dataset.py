@@ -287,15 +287,18 @@ def _number(cell: str, column: str, line: int, path: Path | None) -> float:
 def _check_joints(q: np.ndarray, lines: np.ndarray, rig: Rig, path: Path | None) -> None:
     revolute = np.array([j.type == "revolute" for j in rig.joints])
     lo, hi = rig.lower - 1e-9, rig.upper + 1e-9
-    if np.any(np.abs(q[:, revolute]) > DEGREE_HINT):
-        r, c = np.argwhere(np.abs(q[:, revolute]) > DEGREE_HINT)[0]
+    tolerance = rig.setup.measurement.limit_tolerance
+    # beyond ±2π and beyond the joint's own range (a UR10's ±2π joint at its limit is radians)
+    span = np.where(np.isfinite(lo) & np.isfinite(hi), np.maximum(np.abs(lo), np.abs(hi)), 0.0)  # continuous: none
+    hint = np.maximum(DEGREE_HINT, span + tolerance)[revolute]
+    if np.any(np.abs(q[:, revolute]) > hint):
+        r, c = np.argwhere(np.abs(q[:, revolute]) > hint)[0]
         c = np.flatnonzero(revolute)[c]
         raise MeasurementFileError(f"joint value {q[r, c]:g} is beyond ±2π: it looks like degrees, but the file is in "
                                    "radians.", path=path, line=int(lines[r]), column=rig.joint_names[c],
                                    hint="Convert the joint columns to radians (multiply by π/180)."
                                    + (" A continuous joint turned more than once: wrap the value into [-π, π]."
                                       if rig.joints[c].continuous else ""))
-    tolerance = rig.setup.measurement.limit_tolerance
     bad = np.argwhere((q < lo - tolerance) | (q > hi + tolerance))
     if bad.size:
         r, c = bad[0]

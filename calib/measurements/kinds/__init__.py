@@ -90,6 +90,22 @@ def kind_named(name: str, table: str = "measurement", path: Path | None = None) 
     return module
 
 
+def starter_text(module: ModuleType, robot: str, link: str, base: str | None) -> str | None:
+    """A commented starter setup of kind ``module`` measuring at ``link`` (``calib init --kind``): its chain end's key
+    naming the link, then the kind's own keys (its ``STARTER``), ``[parameters] preset = "full"``; None for a kind
+    without ``STARTER`` (laser spots: ``calib.measurements.starter`` places its module and screen)."""
+    keys = getattr(module, "STARTER", None)
+    if keys is None:
+        return None
+    end = f'markers = {{ m1 = "{link}" }}' if module.CHAIN_END == "markers" else f'{module.CHAIN_END} = "{link}"'
+    chain = "" if base is None else f'[chain]\nbase = "{base}"                         # the link the chain starts from\n\n'
+    return (f"# Starter setup of {robot}: measurement kind {module.NAME} at {link} (written by calib init; "
+            "docs/setup.md, docs/measurements.md).\n\n"
+            f"{chain}[measurement]\nkind = \"{module.NAME}\"\n{end}\n{keys}\n\n"
+            '[parameters]\npreset = "full"                         # every error of every origin; the run keeps the '
+            'base set the data determine\n')
+
+
 def check_chain_end(module: ModuleType, spec: MeasurementSpec, path: Path | None = None) -> None:
     """Refuse a set whose chain does not end where its kind says (``CHAIN_END`` of the kind's module).
 
@@ -296,6 +312,6 @@ def view(models: tuple[Model, ...], data, options: SceneOptions | None = None, g
     return module.view(models, data, options or SceneOptions(), fitted, simulated_seed)
 
 
-__all__ = ["DEFAULT_POOL", "KINDS", "LAYOUTS", "FileLayout", "kind_named", "layout_of", "Nuisance", "Observation",
+__all__ = ["DEFAULT_POOL", "KINDS", "LAYOUTS", "FileLayout", "kind_named", "layout_of", "starter_text", "Nuisance", "Observation",
            "candidate_poses", "check_chain_end", "check_held_out", "held_out_indices", "kind_of", "module_of",
            "observe", "planned_csv", "pool_options", "pool_size", "read_data", "read_planned", "require", "view"]

@@ -59,6 +59,11 @@ GAUGE = "base"
 unless the setup knows one (:func:`gauge`, the plane kind's rule)."""
 DEFAULT_SELECTION = "all"
 _KEYS = ("contact_link", "offset", "sigma", "sigma_angle", "planes")
+STARTER = """offset = [0.0, 0.0, 0.0]                # the contact frame in its link [m]
+sigma = 0.0001                          # height noise [m]
+sigma_angle = 0.0005                    # tilt noise [rad]
+# planes = { table = { normal = [0.0, 0.0, 1.0], d = 0.72 } }  # known planes [m]: their distances see the scale"""
+"""``calib init --kind flush``: the kind's keys after its measured link, with comments."""
 CONTACT_FRAME = "flush_contact"
 """Name of the fixed link the calibrated URDF gets for the contact frame."""
 

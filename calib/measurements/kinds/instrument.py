@@ -130,14 +130,17 @@ def setup_sockets(rig: Rig) -> dict[tuple[str, str], np.ndarray] | None:
 
 def default_sockets(rig: Rig, pair: tuple[str, str, float] | None) -> dict[tuple[str, str], np.ndarray]:
     """Three placements ``p1, p2, p3`` of a two-socket fixture: socket ``a`` at the nominal ball position of the
-    first three fixed-seed draws (:func:`workspace`) whose distance from the reach's median point is below the
-    median, socket ``b`` ``d`` from it towards that point. ``pair`` is the setup's first ``distances`` entry
-    ``(a, b, d)``; without one, sockets ``0`` and ``1`` 0.1 m apart."""
+    first three fixed-seed draws (:func:`workspace`) whose distance from the reach's median point lies between its
+    40th and 60th percentiles (mid-reach: the points nearest the median point are at the base of an arm whose reach
+    is symmetric about it, a UR10's, where no pose within the joint limits puts the ball), socket ``b`` ``d`` from it
+    towards that point. ``pair`` is the setup's first ``distances`` entry ``(a, b, d)``; without one, sockets ``0``
+    and ``1`` 0.1 m apart."""
     a, b, d = pair if pair is not None else ("0", "1", 0.1)
     pts = workspace(rig, np.zeros(3))
     centre = np.median(pts, axis=0)
     r = np.linalg.norm(pts - centre, axis=1)
-    inner = pts[r < np.median(r)][:3]
+    low, high = np.quantile(r, [0.4, 0.6])
+    inner = pts[(r >= low) & (r <= high)][:3]
     out = {}
     for k, p in enumerate(inner):
         u = (centre - p) / max(np.linalg.norm(centre - p), 1e-12)

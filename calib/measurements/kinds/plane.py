@@ -58,6 +58,10 @@ GAUGE = "base"
 knows one (:func:`gauge`)."""
 DEFAULT_SELECTION = "all"
 _KEYS = ("point_link", "offset", "sigma", "planes")
+STARTER = """offset = [0.0, 0.0, 0.0]                # the touching point in its link [m]
+sigma = 0.0001                          # noise along the plane's normal [m]
+# planes = { table = { normal = [0.0, 0.0, 1.0], d = 0.030 } }  # known planes [m]: their distances see the scale"""
+"""``calib init --kind plane``: the kind's keys after its measured link, with comments."""
 
 log = logging.getLogger(__name__)
 

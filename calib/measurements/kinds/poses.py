@@ -57,6 +57,9 @@ COLUMNS = ("x", "y", "z", "qx", "qy", "qz", "qw")
 UNIT_TOLERANCE = 1e-3
 """A quaternion whose norm differs from 1 by more than this is refused."""
 _KEYS = ("tool_link", "sigma", "sigma_angle", "tracker", "tool")
+STARTER = """sigma = 0.0001                          # position noise per coordinate [m]
+sigma_angle = 0.0005                    # rotation noise per coordinate [rad]"""
+"""``calib init --kind poses``: the kind's keys after its measured link, with comments."""
 _NAMES = ("x", "y", "z", "alpha", "beta", "theta")
 
 

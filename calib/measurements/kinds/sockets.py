@@ -64,6 +64,11 @@ DEFAULT_SELECTION = "base"
 """The gauge fixed and a base set of the rest (the MUKCa figures of docs/real-data.md)."""
 DEFAULT_SIGMA = 0.0002
 _KEYS = ("point_link", "distances", "sigma", "distance_sigma", "sockets")
+STARTER = """sigma = 0.0002                          # ball-centre noise per coordinate [m]
+distances = [["0", "1", 0.100]]         # known distances between sockets of one placement [m] (measure yours):
+                                        # without one, nothing sees the arm's scale
+# sockets = { p1 = { "0" = [0.5, 0.0, 0.3], "1" = [0.5, 0.05, 0.3] } }  # planned centres [m] (calib poses, simulate)"""
+"""``calib init --kind sockets``: the kind's keys after its measured link, with comments."""
 
 
 @dataclass(frozen=True)
@@ -515,6 +520,14 @@ def _reach(rig: Rig, dk: np.ndarray, q: np.ndarray, target: np.ndarray, cols: li
             return None
         q[cols] -= np.linalg.solve(J, gap)
     return None
+
+
+def unseen_fix(rig: Rig, data=None, directions: tuple = ()) -> str:
+    """What a sockets set can add to see a direction it does not (the rank rule's hint): a known distance, which
+    sees the arm's scale (the sockets' centres alone do not)."""
+    where = rig.setup.measurement.table  # the set's table in the setup, for its errors
+    return (f"a known distance between two sockets of one placement ({where}.distances = [[\"0\", \"1\", 0.100]], "
+            "the fixture's, measured), which sees the arm's scale")
 
 
 def planned_sockets(rig: Rig) -> dict[tuple[str, str], np.ndarray]:
