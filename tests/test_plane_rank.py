@@ -384,3 +384,21 @@ def test_a_known_plane_no_pose_touches_is_named(tmp_path, caplog, monkeypatch):
     with caplog.at_level(logging.WARNING, logger="calib"):
         read_data(path.write_text(data.to_csv()) and path, rig)
     assert "no pose touches" not in caplog.text
+
+
+def test_directions_seen_by_no_pose_are_named_with_the_fix(tmp_path, caplog):
+    """The Z1's lengths on one known table: the horizontal offsets no touch of a horizontal plane sees are a warning
+    (the prior keeps them at nominal), which says how to see them: touches on a plane at another tilt."""
+    import logging
+
+    from calib.analysis.rank_rule import refuse_unseen
+
+    _, _, _, data = _z1_table(tmp_path)
+    rig, _ = _z1_rig(tmp_path, KNOWN_TABLE, "z1_known_table.toml")
+    with caplog.at_level(logging.WARNING, logger="calib"):
+        try:
+            refuse_unseen(rig, data)
+        except IdentifiabilityError:
+            pass  # the scale is refused; the warning of the directions seen at all by no pose comes first
+    text = " ".join(r.getMessage() for r in caplog.records if "at all" in r.getMessage())
+    assert "joint2.y" in text and "To see them: touches on another plane at another tilt" in text, text

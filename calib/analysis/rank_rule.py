@@ -70,9 +70,10 @@ def refuse_unseen(rig: Rig | RigStack, data, problem=None) -> tuple[UnseenDirect
     blind, error = _unseen(rig, data, unseen_directions(rig, data, problem=problem))
     if blind:
         log.warning("%s do not see %d direction%s of the selected parameters at all (the prior keeps %s at nominal: "
-                    "the calibrated URDF is no better there than the nominal one): %s%s", _who(rig), len(blind),
-                    "s" if len(blind) > 1 else "", "them" if len(blind) > 1 else "it",
-                    "; ".join(d.describe() for d in blind[:4]), f"; and {len(blind) - 4} more" if len(blind) > 4 else "")
+                    "the calibrated URDF is no better there than the nominal one): %s%s. To see %s: %s.", _who(rig),
+                    len(blind), "s" if len(blind) > 1 else "", "them" if len(blind) > 1 else "it",
+                    "; ".join(d.describe() for d in blind[:4]), f"; and {len(blind) - 4} more" if len(blind) > 4 else "",
+                    "them" if len(blind) > 1 else "it", "; ".join(_unseen_fixes(rig, data, blind)))
     if error is not None:
         raise error
     return blind
