@@ -27,19 +27,19 @@ def test_the_named_candidates_leave_the_selection(tmp_path):
     assert load_rig(UR10, kept).parameter_set("full").names == names  # the preset's selection honours it too
 
 
-def _refused(setup, key: str, says: str) -> None:
-    """Loading ``setup`` raises naming ``key`` with ``says`` in the message, and `calib analyze` exits 2 with it."""
+def _refused(setup) -> tuple[SetupError, object]:
+    """The error loading ``setup`` raises, and `calib analyze`'s result on it."""
     with pytest.raises(SetupError) as error:
         load_rig(UR10, setup)
-    assert error.value.key == key and says in str(error.value)
-    result = CliRunner().invoke(app, ["analyze", "--urdf", str(UR10), "--setup", str(setup), "--poses", "20"])
-    assert result.exit_code == 2 and "Traceback" not in result.output and key in result.output
+    return error.value, CliRunner().invoke(app, ["analyze", "--urdf", str(UR10), "--setup", str(setup), "--poses", "20"])
 
 
 def test_an_unknown_name_is_refused_with_the_closest(tmp_path):
     setup = tmp_path / "bad.toml"
     setup.write_text(SETUP + 'keep_nominal = ["wrld_joint.xyz"]\n')
-    _refused(setup, "parameters.keep_nominal", "world_joint.xyz")
+    error, result = _refused(setup)
+    assert error.key == "parameters.keep_nominal" and "world_joint.xyz" in str(error)
+    assert result.exit_code == 2 and "Traceback" not in result.output and "parameters.keep_nominal" in result.output
 
 
 def test_custom_selections_leave_names_out_instead(tmp_path):
@@ -57,7 +57,9 @@ def test_a_prior_on_a_kept_candidate_is_refused(tmp_path):
     kept = SETUP + 'keep_nominal = ["world_joint.xyz"]\n'
     setup = tmp_path / "both.toml"
     setup.write_text(kept + '[prior.sigma]\n"world_joint.y" = 0.001\n')
-    _refused(setup, "prior.sigma.world_joint.y", "keep_nominal")
+    error, result = _refused(setup)
+    assert error.key == "prior.sigma.world_joint.y" and "keep_nominal" in str(error)
+    assert result.exit_code == 2 and "Traceback" not in result.output and "prior.sigma.world_joint.y" in result.output
     fine = tmp_path / "fine.toml"
     fine.write_text(kept + '[prior.sigma]\n"elbow_joint.z" = 0.001\n')
     rig = load_rig(UR10, fine)
