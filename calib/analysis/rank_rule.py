@@ -44,7 +44,7 @@ def refuse_undetermined(rig: Rig | RigStack, selection: GaugeSelection) -> None:
     several, one = _wording(rig)
     shown = "; ".join(d.describe() for d in selection.null[:6])
     more = f"; and {len(selection.null) - 6} more" if len(selection.null) > 6 else ""
-    who = f"the measurement sets ({', '.join(rig.names)}) together" if several else "the data"
+    who = _who(rig)
     own = "each set's own unknowns are" if several else f"the {one.kind} kind's own unknowns are"
     raise IdentifiabilityError(
         f"{who} cannot determine {len(selection.null)} of the {len(rig.parameters)} selected parameters once "
