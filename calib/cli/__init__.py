@@ -9,10 +9,13 @@ converge ends with exit code 1.
 from __future__ import annotations
 
 import atexit
+import copy
 import gc
 import os
 import sys
 import threading
+
+import typer.main
 
 # each module registers its commands on `app`; `calib --help` lists them in this order
 from calib.cli import init, run, show, analysis, images, importers  # noqa: F401, I001
@@ -35,7 +38,7 @@ def main() -> None:
     process ends the usual way.
     """
     try:
-        app()
+        only(app, sys.argv[1:])()
     except SystemExit as e:
         code = e.code
         if code == INTERRUPTED:
@@ -44,6 +47,25 @@ def main() -> None:
         if (code is None or isinstance(code, int)) and threading.active_count() == 1 and not _observed():
             _exit_now(code or 0)
         raise
+
+
+def only(typer_app: typer.Typer, args: list[str]) -> typer.Typer:
+    """``typer_app`` with only the command (or group of commands) that the command line ``args`` names: typer makes
+    the click command of every registered command before it parses (reading each function's signature and
+    options: about 1 ms a command), and a run needs its own. ``typer_app`` itself when ``args`` name none of its
+    commands (``calib --help``, a misspelt name, which click's message then compares with all of them).
+
+    The app's own options (``--debug``) are flags, so the first argument that is not an option names the command.
+    """
+    name = next((a for a in args if not a.startswith("-")), None)
+    commands = [c for c in typer_app.registered_commands
+                if (c.name or typer.main.get_command_name(c.callback.__name__)) == name]
+    groups = [g for g in typer_app.registered_groups if g.name == name]
+    if not commands and not groups:
+        return typer_app
+    one = copy.copy(typer_app)
+    one.registered_commands, one.registered_groups = commands, groups
+    return one
 
 
 def _observed() -> bool:
@@ -65,4 +87,4 @@ def _exit_now(code: int, handlers: bool = True) -> None:
     os._exit(code)
 
 
-__all__ = ["app", "main"]
+__all__ = ["app", "main", "only"]

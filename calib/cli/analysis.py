@@ -1,15 +1,14 @@
 """The `calib analyze` and `calib poses` commands (registered on :data:`calib.cli.common.app`); a thin layer over
 calib.analysis.design_analysis and calib.analysis.set_pose_selection."""
 
-from __future__ import annotations
 
 from pathlib import Path
 from typing import List, Optional
 
 import typer
 
-from calib.cli.common import (FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, console, err_console, guarded,
-                              print_selection, VERBOSE_OPT, refuse, resolve_rig_paths)
+from calib.cli.common import (FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, err_console, guarded, print_selection,
+                              VERBOSE_OPT, refuse, resolve_rig_paths, say)
 from calib.errors import InputError
 
 @app.command()
@@ -79,13 +78,13 @@ def analyze(
     reference = sample_sets(stack, {n: len(d) for n, d in data.sets.items()}, np.random.default_rng([seed, 1]))
     analysis = analyze_design(stack, data, options, reference)  # held-out poses of each set: seeded
     report = analysis.joint.report
-    console.print(analysis.to_text(), markup=False, highlight=False, soft_wrap=True)
+    say(analysis.to_text())
     if json_out is not None:
         doc = analysis.as_dict()
         for name, entry in doc["sets"].items():
             entry["file"] = str(files[name]) if name in files else None
         atomic_write(json_out, json.dumps({**doc, "seed": seed}, indent=2) + "\n", force=force, inputs=inputs)
-        console.print(f"wrote {json_out}", markup=False, highlight=False, soft_wrap=True)
+        say(f"wrote {json_out}")
     if base_setup is not None:
         source = (", ".join(f"measurements {p}" for p in files.values()) if files else
                   f"{len(data)} random poses, seed {seed}")
@@ -93,8 +92,7 @@ def analyze(
                          comments=[f"base parameter set ({len(report.base)} of {report.n_parameters}, rule "
                                    f"'{base_method}') from calib analyze on {source}",
                                    f"copied from {stack.setup.path}; only [parameters] differs"])
-        console.print(f"wrote {base_setup} ({len(report.base)} parameters)", markup=False, highlight=False,
-                      soft_wrap=True)
+        say(f"wrote {base_setup} ({len(report.base)} parameters)")
 
 
 POOL_FLAGS = {"limit_margin": "--limit-margin", "screen_margin": "--screen-margin", "robust_sigmas": "--robust-sigmas"}
@@ -298,7 +296,7 @@ def _set_poses(stack, counts: dict[str, int], options, pools_n: dict[str, int], 
              f"{sel.greedy_log_det:.2f}, {sel.exchanges} exchanges ({sel.stop_reason}), {sel.wall_time:.2f} s",
              f"predicted held-out RMS model error over {n_ref} (Cramér-Rao, nuisance re-fitted): {rms('selected')} "
              f"({first}, a random design: {rms('random')})"]
-    console.print("\n".join(lines), markup=False, highlight=False, soft_wrap=True)
+    say("\n".join(lines))
     report = figures["selected"].report
     if not report.identifiable and the_prior is None:
         # what no pose of the pool sees either (a redundant selection's re-parameterisations) is not the design's doing
@@ -326,7 +324,7 @@ def _set_poses(stack, counts: dict[str, int], options, pools_n: dict[str, int], 
                     "nominal robot's predictions, to be replaced by measurements", *lines)
         written = atomic_write_all({outs[n]: planned_csv(stack.rigs[n], chosen[n], comments) for n in names},
                                    force=force, inputs=inputs)
-        console.print(f"wrote {', '.join(str(p) for p in written)}", markup=False, highlight=False, soft_wrap=True)
+        say(f"wrote {', '.join(str(p) for p in written)}")
         for name in names:
             if name in measured:
                 continue  # the selection made a complete file with the given poses

@@ -6,7 +6,6 @@ message (no traceback unless ``--debug``); a calibration that does not
 converge ends with exit code 1.
 """
 
-from __future__ import annotations
 
 import functools
 import logging
@@ -16,7 +15,6 @@ from typing import Callable, Optional
 
 import typer
 import typer.core
-from rich.console import Console
 
 from calib.errors import CalibError, InputError
 
@@ -34,9 +32,43 @@ class _Commands(typer.core.TyperGroup):
 
 app = typer.Typer(cls=_Commands, add_completion=False, no_args_is_help=True, rich_markup_mode=None,
                   help="Kinematic calibration of robot arms with a laser module and a screen (Pinocchio + URDF).")
+
+
+class _Console:
+    """A ``rich.console.Console`` made with ``options`` when it is first used: rich (about 40 ms of import) is loaded
+    by the commands that print tables, progress bars or messages on stderr, not by those that print plain text
+    (:func:`say`: ``calib analyze``)."""
+
+    def __init__(self, **options) -> None:
+        self._options, self._console = options, None
+
+    def __getattr__(self, name: str):
+        if self._console is None:
+            from rich.console import Console
+
+            self._console = Console(**self._options)
+        return getattr(self._console, name)
+
+
 # emoji=False: calib prints no ":name:" emoji, and rich's emoji table (5-10 ms of import) stays unloaded
-console = Console(width=None if sys.stdout.isatty() else 160, emoji=False)
-err_console = Console(stderr=True, emoji=False)
+console = _Console(width=None if sys.stdout.isatty() else 160, emoji=False)
+err_console = _Console(stderr=True, emoji=False)
+
+_RICH_ONLY = frozenset("\t\a\b\v\f\r")
+"""Characters rich changes in plain text: tabs (expanded to its 8 columns) and the control codes it strips."""
+
+
+def say(text: str) -> None:
+    """Print plain text on stdout, then a newline, exactly as ``console.print(text, markup=False, highlight=False,
+    soft_wrap=True)`` does (no markup, no highlighting, no wrapping), without loading rich when ``text`` has none
+    of the characters rich changes (:data:`_RICH_ONLY`)."""
+    if _RICH_ONLY.isdisjoint(text):
+        sys.stdout.write(f"{text}\n")
+        sys.stdout.flush()  # as rich does after each print: stdout and stderr keep their order
+    else:
+        console.print(text, markup=False, highlight=False, soft_wrap=True)
+
+
 _state = {"debug": False}
 
 
@@ -156,8 +188,7 @@ def print_selection(selection, verbose: bool = False) -> None:
     """What ``preset = "auto"`` chose: the count and the first :data:`DROPPED_SHOWN` dropped parameters (every one
     when ``verbose``); nothing for other presets (None)."""
     if selection is not None:
-        lines = selection.lines(None if verbose else DROPPED_SHOWN)
-        console.print("\n".join(lines), markup=False, highlight=False, soft_wrap=True)
+        say("\n".join(selection.lines(None if verbose else DROPPED_SHOWN)))
 
 
 def write_run(output, out: Path, *, force: bool, inputs, unconverged: str = "") -> None:

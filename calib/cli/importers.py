@@ -1,13 +1,12 @@
 """The `calib import` commands: other tools' data layouts as calib measurement files."""
 
-from __future__ import annotations
 
 from pathlib import Path
 from typing import Optional
 
 import typer
 
-from calib.cli.common import FORCE_OPT, SETUP_OPT, URDF_OPT, app, console, guarded, resolve_rig_paths
+from calib.cli.common import FORCE_OPT, SETUP_OPT, URDF_OPT, app, console, guarded, resolve_rig_paths, say
 
 import_app = typer.Typer(help="Convert another tool's data into a calib measurement file.", no_args_is_help=True)
 app.add_typer(import_app, name="import")
@@ -91,10 +90,9 @@ def figaroh(
                                              else "; plane is a label"))
     atomic_write(out, table.to_csv(comments), force=force, inputs=[file])
     skipped = f"; columns left out: {', '.join(table.skipped)}" if table.skipped else ""
-    console.print(f"wrote {out} ({table.layout} layout: {len(table.q)} poses, {len(table.joint_names)} joints, "
-                  f"{what}{skipped})", markup=False, highlight=False, soft_wrap=True)
-    console.print(f"starter setup (kind = \"{table.layout}\"; fill in the links):\n\n{starter_setup(table)}",
-                  markup=False, highlight=False, soft_wrap=True)
+    say(f"wrote {out} ({table.layout} layout: {len(table.q)} poses, {len(table.joint_names)} joints, "
+        f"{what}{skipped})")
+    say(f"starter setup (kind = \"{table.layout}\"; fill in the links):\n\n{starter_setup(table)}")
 
 
 @import_app.command("rosbag")
@@ -161,7 +159,7 @@ def rosbag(
                       still_image, clock_offset, stamps)
     rig = load_rig(*resolve_rig_paths(urdf, setup))
     result = import_bag(bag, rig, spec)
-    console.print("\n".join(summary_lines(result)), markup=False, highlight=False, soft_wrap=True)
+    say("\n".join(summary_lines(result)))
     files = {}
     if out is not None and result.csv is not None:
         files[out] = result.csv

@@ -1,13 +1,12 @@
 """The `calib init` command: a starter setup for any URDF (a thin layer over calib.measurements.starter)."""
 
-from __future__ import annotations
 
 from pathlib import Path
 from typing import Optional
 
 import typer
 
-from calib.cli.common import FORCE_OPT, SEED_OPT, app, console, guarded
+from calib.cli.common import FORCE_OPT, SEED_OPT, app, console, guarded, say
 from calib.errors import InputError
 
 
@@ -75,7 +74,7 @@ def init(
              f"identifiable: {len(selection.base)} of {selection.n_full} parameters (preset auto; "
              f"{len(selection.dropped)} redundant)"]
     atomic_write(out, starter.text, force=force, inputs=[urdf])
-    console.print("\n".join(lines + [f"wrote {out}"]), markup=False, highlight=False, soft_wrap=True)
+    say("\n".join(lines + [f"wrote {out}"]))
 
 
 def _write_kind_starter(urdf: Path, module, link: str, base: Optional[str], out: Path, force: bool) -> None:

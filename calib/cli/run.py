@@ -1,13 +1,12 @@
 """The `calib run` and `calib simulate` commands."""
 
-from __future__ import annotations
 
 from pathlib import Path
 from typing import List, Optional
 
 import typer
 
-from calib.cli.common import (FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, console, guarded,
+from calib.cli.common import (FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, guarded, say,
                               given, print_selection, VERBOSE_OPT, progress, refuse, resolve_rig_paths, write_run)
 from calib.cli.images import (IMAGES_RUN_OPT, IMAGES_SIM_OPT, RENDER_OPT, extract_images,  # images
                                image_inputs, image_renderer)
@@ -81,8 +80,7 @@ def simulate(
     what = [f"{path} ({len(sim.data.sets[name])} poses, measurement kind {stack.rigs[name].kind}, noise "
             f"{sim.nuisance[name].get('noise', 'none')})" for name, path in zip(names, written)]
     truths = [str(path) for path in written[len(names):]]  # the truth JSON and URDF (and the truth setup)
-    console.print(f"wrote {', '.join(what + truths[:-1])} and {truths[-1]}", markup=False, highlight=False,
-                  soft_wrap=True)
+    say(f"wrote {', '.join(what + truths[:-1])} and {truths[-1]}")
     if renderer is not None:  # images
         renderer(sim.of_set(names[0]))
 

@@ -93,7 +93,7 @@ def load_stack(urdf: Path, setup: Optional[Path], verbose: bool = False):
         return build_stack(load_robot(urdf), spec), None
     from calib.analysis.auto_selection import load_calibration_rig
 
-    rig, selection = load_calibration_rig(urdf, setup)
+    rig, selection = load_calibration_rig(urdf, spec)
     print_selection(selection, verbose)
     return RigStack.of(rig), selection
 

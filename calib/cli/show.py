@@ -1,14 +1,13 @@
 """The `calib show` command (registered on :data:`calib.cli.common.app`); a thin layer over calib.viz.show."""
 
-from __future__ import annotations
 
 from pathlib import Path
 from typing import List, Optional
 
 import typer
 
-from calib.cli.common import (FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, console, guarded, refuse,
-                              resolve_rig_paths)
+from calib.cli.common import (FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, guarded, refuse,
+                              resolve_rig_paths, say)
 from calib.errors import InputError
 
 @app.command()
@@ -69,23 +68,23 @@ def show(
     options = viz.SceneOptions(error_scale=error_scale, all_links=all_links)
     scene = _scene(urdf, setup, files, results, calibrated_urdf, options, poses, seed)
     for line in viz.summary(scene):
-        _say(line)
+        say(line)
     if html is not None:
         atomic_write(html, viz.scene_html(scene), force=force, inputs=inputs)
-        _say(f"wrote {html}")
+        say(f"wrote {html}")
         if not serve:
             return
     previous = signal.signal(signal.SIGTERM, _interrupt)
     try:
         with viz.show_scene(scene) as viewer:
-            _say(f"meshcat viewer (server pid {viewer.pid}): {viewer.url}")
-            _say("open it in a browser; " + (f"serving for {duration:g} s." if duration is not None
-                                             else "press Ctrl-C to stop."))
+            say(f"meshcat viewer (server pid {viewer.pid}): {viewer.url}")
+            say("open it in a browser; " + (f"serving for {duration:g} s." if duration is not None
+                                            else "press Ctrl-C to stop."))
             try:
                 viewer.wait(duration)
             except KeyboardInterrupt:
                 pass
-        _say("meshcat server stopped.")
+        say("meshcat server stopped.")
     finally:
         signal.signal(signal.SIGTERM, previous)
 
@@ -135,11 +134,6 @@ def _results_geometry(results, names: tuple[str, ...]) -> dict:
         one = viz.results_geometry(results)
         return {} if one is None else {names[0]: one}
     return geometry
-
-
-def _say(text: str) -> None:
-    """One line on stdout, verbatim (no markup, no wrapping: URLs stay whole)."""
-    console.print(text, markup=False, highlight=False, soft_wrap=True)
 
 
 def _interrupt(signum, frame) -> None:

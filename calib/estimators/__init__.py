@@ -1,30 +1,65 @@
 """Estimators of the error vector: LSE (eq. 14), damped LM, the paper's EKF
-(eqs. 16-17) and an online EKF. Each returns a :class:`CalibrationResult`."""
+(eqs. 16-17) and an online EKF. Each returns a :class:`CalibrationResult`.
+
+:func:`calibrate` runs any of them; each method's own function is in its module (``lse.gauss_newton``,
+``lm.levenberg_marquardt``, ``ekf.ekf``, ``online.online_ekf``). The names below that live in those modules
+(the options, :class:`Problem`, :class:`Prior`, :class:`CalibrationResult`) are imported on first use
+(``__getattr__``, as :mod:`calib` does), so that code needing :class:`Problem` alone (the analysis' rank rule:
+``calib analyze`` runs no estimator) does not load the estimators; the ``TYPE_CHECKING`` block imports the same
+names for IDEs and type checkers.
+"""
 
 from __future__ import annotations
 
-from typing import Union
+import importlib
+from typing import TYPE_CHECKING, Union
 
 from calib.errors import InputError, suggest
 from calib.threads import single_threaded
-from calib.measurements.dataset import MeasurementSet
-from calib.model.rig import Rig
-from .ekf import EKFOptions, ekf
-from .lm import LOSSES, LMOptions, levenberg_marquardt
-from .lse import GaussNewtonOptions, gauss_newton
-from .online import OnlineEKF, OnlineOptions, online_ekf
-from .problem import Prior, Problem
-from .result import CalibrationResult
+
+if TYPE_CHECKING:  # the same names, for IDEs and type checkers; at run time they load on first use
+    from calib.measurements.dataset import MeasurementSet
+    from calib.model.rig import Rig
+
+    from .ekf import EKFOptions
+    from .lm import LOSSES, LMOptions
+    from .lse import GaussNewtonOptions
+    from .online import OnlineEKF, OnlineOptions
+    from .problem import Prior, Problem
+    from .result import CalibrationResult
+
+_MODULES = {"ekf": ("EKFOptions",), "lm": ("LOSSES", "LMOptions"), "lse": ("GaussNewtonOptions",),
+            "online": ("OnlineEKF", "OnlineOptions"), "problem": ("Prior", "Problem"), "result": ("CalibrationResult",)}
+"""Where each name that loads on first use lives: ``{module of this package: names}``."""
+
+_EXPORTS = {name: module for module, names in _MODULES.items() for name in names}
+
+
+def __getattr__(name: str):
+    if name not in _EXPORTS:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)
+    globals()[name] = value  # loaded once
+    return value
+
 
 METHODS = ("lm", "lse", "ekf", "online-ekf")
 """Method names; ``lm`` is the default (see docs/estimators.md for why)."""
 
-Options = Union[LMOptions, GaussNewtonOptions, EKFOptions, OnlineOptions]
-"""The options of any method."""
+if TYPE_CHECKING:
+    Options = Union[LMOptions, GaussNewtonOptions, EKFOptions, OnlineOptions]
+    """The options of any method."""
 
-METHOD_OPTIONS: dict[str, type] = {"lm": LMOptions, "lse": GaussNewtonOptions, "ekf": EKFOptions,
-                                   "online-ekf": OnlineOptions}
-"""The options class each method takes."""
+_METHOD_OPTIONS = {"lm": ("lm", "LMOptions"), "lse": ("lse", "GaussNewtonOptions"), "ekf": ("ekf", "EKFOptions"),
+                   "online-ekf": ("online", "OnlineOptions")}
+"""Each method's module of this package and the options class it takes (:func:`options_class`)."""
+
+
+def options_class(method: str) -> type:
+    """The options class that ``method`` (one of :data:`METHODS`) takes, its module imported."""
+    module, name = _METHOD_OPTIONS[method]
+    return getattr(importlib.import_module(f"{__name__}.{module}"), name)
+
 
 METHOD_NAMES = {"lm": "damped least squares (Levenberg-Marquardt)", "lse": "Gauss-Newton (the paper's LSE)",
                 "ekf": "the paper's iterated EKF", "online-ekf": "the online EKF, one pose at a time"}
@@ -38,15 +73,15 @@ def check_method(method: str, options: Options | None = None) -> Options:
         InputError: ``method`` is unknown, or ``options`` belong to another method;
             the message names what to pass.
     """
-    if method not in METHOD_OPTIONS:
+    if method not in _METHOD_OPTIONS:
         listing = "; ".join(f"'{m}' ({METHOD_NAMES[m]})" for m in METHODS)
         raise InputError(f"unknown method {method!r}.{suggest(str(method), METHODS)}", key="method",
                          hint=f"Pass one of {listing}.")
-    expected = METHOD_OPTIONS[method]
+    expected = options_class(method)
     if options is None:
         return expected()
     if not isinstance(options, expected):
-        owner = next((m for m, cls in METHOD_OPTIONS.items() if isinstance(options, cls)), None)
+        owner = next((m for m in METHODS if isinstance(options, options_class(m))), None)
         also = f", or method={owner!r} for {type(options).__name__}" if owner else ""
         raise InputError(f"method {method!r} takes {expected.__name__}, not {type(options).__name__}.",
                          key="options", hint=f"Pass options={expected.__name__}(...) or None{also}.")
@@ -74,6 +109,12 @@ def calibrate(rig: Rig, data: MeasurementSet, method: str = "lm", *, sigma: floa
     Raises:
         InputError: an unknown method, options of another method, or a prior with ``ekf``.
     """
+    from .ekf import ekf
+    from .lm import levenberg_marquardt
+    from .lse import gauss_newton
+    from .online import online_ekf
+    from .problem import Problem
+
     options = check_method(method, options)
     if prior is not None and method == "ekf":
         raise InputError("method 'ekf' takes no prior: its initial covariance P0 plays that role.", key="prior",
@@ -92,6 +133,6 @@ def calibrate(rig: Rig, data: MeasurementSet, method: str = "lm", *, sigma: floa
     return levenberg_marquardt(problem, options, sigma=sigma)
 
 
-__all__ = ["CalibrationResult", "EKFOptions", "GaussNewtonOptions", "LMOptions", "LOSSES", "METHODS", "METHOD_OPTIONS",
-           "OnlineEKF", "OnlineOptions", "Options", "check_method", "Prior", "Problem", "calibrate", "ekf", "gauss_newton", "levenberg_marquardt",
-           "online_ekf"]
+__all__ = ["CalibrationResult", "EKFOptions", "GaussNewtonOptions", "LMOptions", "LOSSES", "METHODS", "METHOD_NAMES",
+           "OnlineEKF", "OnlineOptions", "check_method", "Prior", "Problem", "calibrate",
+           "options_class"]

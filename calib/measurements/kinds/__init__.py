@@ -40,24 +40,60 @@ Adding a kind is one module here and one line in :data:`KINDS`.
 
 from __future__ import annotations
 
+import csv
+import importlib
+import sys
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from types import ModuleType
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-import csv
-
 from calib.errors import InputError, MeasurementFileError, SetupError, suggest
-from calib.measurements.kinds import flush, plane, points, poses, sockets, spots
 from calib.measurements.kinds.base import FileLayout, Nuisance, Observation, check_table_keys
 from calib.measurements.kinds.elastic import with_elasticity
-from calib.measurements.kinds.geometry import KindGeometry, geometry
-from calib.measurements.kinds.marks import Model, SceneOptions, View
 from calib.model.rig import Rig
 from calib.model.setup_file import MeasurementSpec
 
-KINDS: dict[str, ModuleType] = {m.NAME: m for m in (spots, sockets, points, poses, plane, flush)}
-"""Kind name -> module."""
+if TYPE_CHECKING:  # the 3-D view's types: its module is imported by the kinds' views, when something is drawn
+    from calib.measurements.kinds.geometry import KindGeometry
+    from calib.measurements.kinds.marks import Model, SceneOptions, View
+
+
+class Registry(Mapping[str, ModuleType]):
+    """Kind name -> module, each module imported when it is first asked for by name.
+
+    A kind's module is the module of this package that bears its name (``NAME``). A command on one kind imports
+    that kind alone (``calib analyze`` on laser spots imports no other); iterating over the modules
+    (:meth:`values`, :meth:`items`) imports them all; iterating over the names imports none.
+    """
+
+    def __init__(self, *names: str) -> None:
+        self._names = names
+
+    def __getitem__(self, name: str) -> ModuleType:
+        if name not in self._names:
+            raise KeyError(name)
+        return importlib.import_module(f"{__name__}.{name}")
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._names)
+
+    def __len__(self) -> int:
+        return len(self._names)
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._names
+
+    def imported(self) -> list[ModuleType]:
+        """The kinds' modules imported so far, in the registry's order (none is imported here)."""
+        return [sys.modules[m] for m in (f"{__name__}.{name}" for name in self._names) if m in sys.modules]
+
+
+KINDS = Registry("spots", "sockets", "points", "poses", "plane", "flush")
+"""Kind name -> module (:class:`Registry`): the names of this package's kind modules, in the order messages list
+them."""
 
 
 def kind_of(rig: Rig) -> ModuleType:
@@ -140,7 +176,7 @@ def require(rig: Rig, module: ModuleType, what: str, key: str, hint: str) -> Non
                          f"\"{rig.kind}\".", key=key, hint=hint)
 
 
-LAYOUTS: dict[str, FileLayout] = {sockets.NAME: FileLayout(("placement", "socket"))}
+LAYOUTS: dict[str, FileLayout] = {"sockets": FileLayout(("placement", "socket"))}
 """The file layout of a kind whose module does not say it (``LAYOUT``)."""
 
 
@@ -271,10 +307,11 @@ def planned_csv(rig: Rig, data, comments=()) -> str:
 
 
 def module_of(data) -> ModuleType:
-    """The kind module whose data-set class ``data`` is."""
-    for module in KINDS.values():
-        if type(data) is module.DATA:  # exact: a kind's data class may extend another kind's (flush's plane poses)
-            return module
+    """The kind module whose data-set class ``data`` is (the kinds already imported are asked first)."""
+    for modules in (KINDS.imported(), KINDS.values()):
+        for module in modules:
+            if type(data) is module.DATA:  # exact: a kind's data class may extend another kind's (flush's plane poses)
+                return module
     raise TypeError(f"no measurement kind reads {type(data).__name__}")
 
 
@@ -303,6 +340,9 @@ def view(models: tuple[Model, ...], data, options: SceneOptions | None = None, g
     if given is not None and given.kind != module.NAME:
         raise InputError(f"the results are of kind '{given.kind}', the measurements of kind '{module.NAME}'.",
                          key="geometry")
+
+    from calib.measurements.kinds.geometry import geometry  # the nuisance geometry: only when something is drawn
+    from calib.measurements.kinds.marks import SceneOptions
 
     def fitted() -> KindGeometry:
         observation = observe(display.rig, data)

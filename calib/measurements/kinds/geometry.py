@@ -18,7 +18,6 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from calib.measurements.kinds import flush, plane, points, poses, sockets
 from calib.measurements.kinds.base import small_rotation
 
 
@@ -136,6 +135,9 @@ def geometry(observation, nu: np.ndarray) -> KindGeometry:
 
 
 def _geometry(observation, nu: np.ndarray) -> KindGeometry:
+    # the kinds with nuisance geometry, imported when a geometry is asked for (`calib analyze` asks for none)
+    from calib.measurements.kinds import flush, plane, points, poses, sockets
+
     if isinstance(observation, sockets.SocketObservation):
         c = nu.reshape(-1, 3)
         return KindGeometry("sockets", centres={g: c[i].copy() for i, g in enumerate(observation.groups)})
