@@ -46,14 +46,15 @@ def analyze(
     from calib.analysis.base_parameters import write_base_setup
     from calib.analysis.design_analysis import analyze_design, sample_sets
     from calib.analysis.identifiability import AnalysisOptions
-    from calib.cli.sets import load_stack, set_files, setup_set_names
+    from calib.cli.sets import load_stack, read_setup, set_files
     from calib.files import atomic_write, check_writable
     from calib.measurements.kinds import read_data
     from calib.measurements.stack import SetsData
     from calib.model.rig import default_setup_path
 
     urdf, setup = resolve_rig_paths(urdf, setup)
-    names = setup_set_names(urdf, setup)
+    spec = read_setup(urdf, setup)
+    names = spec.set_names
     files = set_files(measurements, names, "--measurements", required=len(names) > 1 and bool(measurements))
     several = len(names) > 1
     if files and poses is not None:
@@ -66,7 +67,7 @@ def analyze(
     for out in (json_out, base_setup):
         if out is not None:
             check_writable(out, force=force, inputs=inputs)
-    stack, _ = load_stack(urdf, setup, verbose)
+    stack, _ = load_stack(urdf, spec, verbose)
     if full:
         local = stack.rigs[names[0]].parameter_set("full").error_model  # the generic model, gimbal-free (local)
         stack = stack.with_parameters(stack.parameter_set("full", error_model=local))
@@ -142,7 +143,7 @@ def poses_command(
     each measurement set's kind (spots on the screen, a ball in a socket, a point on a plane, ...), judged on the
     information of every set together with each set's nuisance estimated."""
     from calib.analysis.pose_selection import CRITERIA, SelectionOptions
-    from calib.cli.sets import load_stack, set_files, setup_set_names
+    from calib.cli.sets import load_stack, read_setup, set_files
     from calib.files import check_writable
     from calib.measurements.kinds import KINDS, kind_of, pool_options, pool_size
     from calib.measurements.simulated import simulation_files
@@ -152,7 +153,8 @@ def poses_command(
         raise InputError(f"--criterion must be one of {', '.join(CRITERIA)}, not '{criterion}'.", key="--criterion")
     options = SelectionOptions(criterion=criterion)
     urdf, setup = resolve_rig_paths(urdf, setup)
-    names = setup_set_names(urdf, setup)
+    spec = read_setup(urdf, setup)
+    names = spec.set_names
     counts = _set_counts(count, names)
     given_files = set_files(given, names, "--given", required=False)
     exclude_files = set_files(exclude, names, "--exclude", required=False)
@@ -161,7 +163,7 @@ def poses_command(
     outs = simulation_files(names, out) if out is not None else {}
     for path in outs.values():
         check_writable(path, force=force, inputs=inputs)
-    stack, _ = load_stack(urdf, setup)
+    stack, _ = load_stack(urdf, spec)
     taken = {name: pool_options(kind_of(rig)) for name, rig in stack.rigs.items()}
     unused = {option: flag for option, flag in POOL_FLAGS.items() if not any(option in t for t in taken.values())}
     takers = ", ".join(k for k, m in KINDS.items() if any(option in pool_options(m) for option in unused))

@@ -40,7 +40,7 @@ def simulate(
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     import numpy as np
 
-    from calib.cli.sets import load_stack, sets_phrase
+    from calib.cli.sets import load_stack, read_setup, sets_phrase
     from calib.files import check_writable
     from calib.measurements.simulated import (simulate_data, simulation_files, truth_files, truth_setup_file,
                                               write_simulated_data)
@@ -55,13 +55,12 @@ def simulate(
     except ValueError as e:
         raise InputError(f"{e}.", key="--noise") from None
     urdf, setup = resolve_rig_paths(urdf, setup)
-    from calib.cli.sets import setup_set_names
-
-    names = setup_set_names(urdf, setup)
+    spec = read_setup(urdf, setup)
+    names = spec.set_names
     inputs = [urdf, setup if setup is not None else default_setup_path(urdf)]
     for path in (*simulation_files(names, out).values(), *truth_files(out)):
         check_writable(path, force=force, inputs=inputs)
-    stack, _ = load_stack(urdf, setup, verbose)
+    stack, _ = load_stack(urdf, spec, verbose)
     if any(module_is_in_setup(rig) for rig in stack.rigs.values()):  # the module's truth goes to a setup
         check_writable(truth_setup_file(out), force=force, inputs=inputs)
     with_noise = noise_model is None or noise_model.kind != "none"
@@ -184,10 +183,11 @@ def run(
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     from calib.model.rig import default_setup_path
     from calib.report.outputs import check_outputs, output_names
-    from calib.cli.sets import load_stack, set_files, setup_set_names
+    from calib.cli.sets import load_stack, read_setup, set_files
 
     urdf, setup = resolve_rig_paths(urdf, setup)
-    names = setup_set_names(urdf, setup)
+    spec = read_setup(urdf, setup)
+    names = spec.set_names
     several = len(names) > 1
     files = set_files(measurements, names, "--measurements", required=several and bool(measurements))
     held = set_files(test, names, "--test", required=False)
@@ -219,7 +219,7 @@ def run(
         job = _study_job(seed, trials, jobs, poses, errors, noise)
     inputs = [urdf, setup, *files.values(), *held.values(), default_setup_path(urdf),
               *(image_inputs(images) if images is not None else ())]
-    stack, selection = load_stack(urdf, setup, verbose)
+    stack, selection = load_stack(urdf, spec, verbose)
     rig = next(iter(stack.rigs.values()))
     from calib.measurements.kinds import require, spots
 

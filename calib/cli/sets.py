@@ -16,12 +16,18 @@ SET_ARGUMENT = re.compile(r"([A-Za-z][A-Za-z0-9_-]*)=(.+)\Z")
 """``NAME=FILE``: a set name (:data:`calib.model.setup_file.SET_NAME`), ``=``, a file."""
 
 
-def setup_set_names(urdf: Path, setup: Optional[Path]) -> tuple[str, ...]:
-    """The measurement sets' names of the setup (the file beside the URDF when ``setup`` is None)."""
+def read_setup(urdf: Path, setup: Optional[Path]):
+    """The parsed setup file (:class:`calib.model.setup_file.Setup`; the file beside the URDF when ``setup`` is
+    None), to give :func:`load_stack` once its set names are checked."""
     from calib.model.rig import default_setup_path
     from calib.model.setup_file import load_setup
 
-    return load_setup(setup if setup is not None else default_setup_path(urdf)).set_names
+    return load_setup(setup if setup is not None else default_setup_path(urdf))
+
+
+def setup_set_names(urdf: Path, setup: Optional[Path]) -> tuple[str, ...]:
+    """The measurement sets' names of the setup (the file beside the URDF when ``setup`` is None)."""
+    return read_setup(urdf, setup).set_names
 
 
 def set_files(values: list[str] | None, names: tuple[str, ...], flag: str, *, required: bool) -> dict[str, Path]:
@@ -77,18 +83,21 @@ def _one_set(values: list[str], name: str, flag: str) -> dict[str, Path]:
     return {name: Path(value)}
 
 
-def load_stack(urdf: Path, setup: Optional[Path], verbose: bool = False):
-    """``(stack, auto selection)``: the rigs of the setup's measurement sets (the setup beside the URDF when ``setup``
-    is None). One set is a stack of one, its ``preset = "auto"`` resolved
-    (:func:`calib.analysis.auto_selection.load_calibration_rig`, the choice printed; None for other presets);
-    several sets are built by :func:`calib.measurements.stack.build_stack` (which refuses ``"auto"``)."""
+def load_stack(urdf: Path, setup, verbose: bool = False):
+    """``(stack, auto selection)``: the rigs of the setup's measurement sets. One set is a stack of one, its
+    ``preset = "auto"`` resolved (:func:`calib.analysis.auto_selection.load_calibration_rig`, the choice printed;
+    None for other presets); several sets are built by :func:`calib.measurements.stack.build_stack` (which refuses
+    ``"auto"``).
+
+    Args:
+        setup: The setup file (the one beside the URDF when None), or the setup :func:`read_setup` has read.
+    """
     from calib.cli.common import print_selection
     from calib.measurements.stack import RigStack, build_stack
-    from calib.model.rig import default_setup_path
-    from calib.model.setup_file import load_setup
+    from calib.model.setup_file import Setup
     from calib.model.urdf import load_robot
 
-    spec = load_setup(setup if setup is not None else default_setup_path(urdf))
+    spec = setup if isinstance(setup, Setup) else read_setup(urdf, setup)
     if len(spec.set_names) > 1:
         return build_stack(load_robot(urdf), spec), None
     from calib.analysis.auto_selection import load_calibration_rig
@@ -103,4 +112,4 @@ def sets_phrase(names: tuple[str, ...]) -> str:
     return f"{len(names)} measurement sets ({', '.join(names)})"
 
 
-__all__ = ["SET_ARGUMENT", "load_stack", "set_files", "sets_phrase", "setup_set_names"]
+__all__ = ["SET_ARGUMENT", "load_stack", "read_setup", "set_files", "sets_phrase", "setup_set_names"]

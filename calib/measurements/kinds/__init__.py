@@ -2,7 +2,7 @@
 
 Each kind is one module with the same small interface:
 
-* ``NAME``: the ``[measurement] kind`` that selects it;
+* ``NAME``: the ``[measurement] kind`` that selects it, the module's own name (:data:`KINDS` finds it by that name);
 * ``DATA``: its data-set class (``q`` (n, n_joints), ``source``, ``lines``, ``subset``);
 * ``read(path, rig)``: its file reader, raising errors that name file, line and column;
 * ``observe(rig, data)``: an :class:`~calib.measurements.kinds.base.Observation`,
@@ -35,7 +35,7 @@ Each kind is one module with the same small interface:
   (:class:`~calib.measurements.kinds.marks.View`: marks as plain data, the terminal summary, the framing);
   ``fitted()`` gives the drawn model's nuisance geometry (:func:`view` below).
 
-Adding a kind is one module here and one line in :data:`KINDS`.
+Adding a kind is one module here and its name in :data:`KINDS`, which imports it when the kind is first asked for.
 """
 
 from __future__ import annotations
