@@ -1,6 +1,7 @@
 """The `calib analyze` and `calib poses` commands (registered on :data:`calib.cli.common.app`); a thin layer over
 calib.analysis.design_analysis and calib.analysis.set_pose_selection."""
 
+from __future__ import annotations
 
 from pathlib import Path
 from typing import List, Optional

@@ -6,6 +6,7 @@ message (no traceback unless ``--debug``); a calibration that does not
 converge ends with exit code 1.
 """
 
+from __future__ import annotations
 
 import functools
 import logging

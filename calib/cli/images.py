@@ -3,6 +3,7 @@
 A thin layer over :mod:`calib.images`: parse the options, call the library, print.
 """
 
+from __future__ import annotations
 
 import dataclasses
 from pathlib import Path

@@ -1,5 +1,6 @@
 """The `calib import` commands: other tools' data layouts as calib measurement files."""
 
+from __future__ import annotations
 
 from pathlib import Path
 from typing import Optional

@@ -1,5 +1,6 @@
 """The `calib init` command: a starter setup for any URDF (a thin layer over calib.measurements.starter)."""
 
+from __future__ import annotations
 
 from pathlib import Path
 from typing import Optional

@@ -1,5 +1,6 @@
 """The `calib run` and `calib simulate` commands."""
 
+from __future__ import annotations
 
 from pathlib import Path
 from typing import List, Optional

@@ -1,5 +1,6 @@
 """The `calib show` command (registered on :data:`calib.cli.common.app`); a thin layer over calib.viz.show."""
 
+from __future__ import annotations
 
 from pathlib import Path
 from typing import List, Optional
