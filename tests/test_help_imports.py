@@ -1,5 +1,5 @@
 """`calib --help` imports neither numpy nor Pinocchio nor the measurement kinds: the command modules import what
-they need when their command runs (docs/performance.md, "Start-up": `calib --help` at 0.7x `import pinocchio`);
+they need when their command runs (docs/performance.md, "Start-up": `calib --help` at 0.4x `import pinocchio`);
 `calib analyze` on laser spots imports no other kind, no 3-D view, no estimator and no rich."""
 
 from __future__ import annotations
