@@ -36,7 +36,7 @@ app = typer.Typer(cls=_Commands, add_completion=False, no_args_is_help=True, ric
 
 
 class _Console:
-    """A ``rich.console.Console`` made with ``options`` when it is first used: rich (about 40 ms of import) is loaded
+    """A ``rich.console.Console`` made with ``options`` when it is first used: rich (about 25 ms of import) is loaded
     by the commands that print tables, progress bars or messages on stderr, not by those that print plain text
     (:func:`say`: ``calib analyze``)."""
 
