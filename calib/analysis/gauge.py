@@ -38,6 +38,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from calib.analysis.base_parameters import NullDirection, base_columns, intermediate_fixed_origins, null_directions
+from calib.analysis.r_factor import r_factor
 from calib.measurements.kinds import kind_of
 from calib.measurements.kinds.base import reference_offset
 from calib.measurements.stack import RigStack
@@ -193,9 +194,7 @@ def _projected_robot_block(A: np.ndarray, p: int) -> tuple[np.ndarray, np.ndarra
     The R factor of ``[A_nuisance | A_robot]``, ``R = [[R11, R12], [0, R22]]``: ``R22`` is ``Q2ᵀ (I - P) A_robot``
     with ``Q2`` orthonormal and ``P`` the projector on the nuisance columns, so its column norms, singular values,
     the ``|R_kk|`` of any QR of its columns and least-squares fits between its columns are those of the (m, p)
-    projected block itself. For a tall ``A`` it is computed by blocks (:func:`_eliminated`: the nuisance columns'
-    QR alone, the robot columns projected against its ``Q``, then the QR of the projected block), about half
-    the work of one QR of all the columns and the same factor to rounding, up to the signs of its rows.
+    projected block itself. The R factor is computed by blocks of rows (:func:`calib.analysis.r_factor.r_factor`).
 
     Args:
         A: (m, p + k) unit-scaled Jacobian, robot columns first.
@@ -206,24 +205,8 @@ def _projected_robot_block(A: np.ndarray, p: int) -> tuple[np.ndarray, np.ndarra
         s_all: (min(m, p + k),) singular values of ``A``, largest first.
     """
     k = A.shape[1] - p
-    if k == 0 or A.shape[0] < A.shape[1]:
-        R = np.linalg.qr(np.hstack([A[:, p:], A[:, :p]]), mode="r")  # (min(m, p + k), p + k)
-        return R[min(k, len(R)):, k:], np.linalg.svd(R, compute_uv=False)
-    R11, R12, X = _eliminated(A[:, p:], A[:, :p])
-    R22 = np.linalg.qr(X, mode="r")  # (p, p)
-    R = np.zeros((k + p, k + p))
-    R[:k, :k], R[:k, k:], R[k:, k:] = R11, R12, R22
-    return R22, np.linalg.svd(R, compute_uv=False)
-
-
-def _eliminated(A_n: np.ndarray, A_r: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(R11, R12, X)``: ``A_n = Q R11`` (thin QR, (m, k) tall), ``R12 = Qᵀ A_r`` and the projected block
-    ``X = (I - Q Qᵀ) A_r`` (m, p), to an absolute error of rounding times ``|A_r|``, as Householder's R22: its
-    Gram matrix, column norms and singular values are what the callers use, never ``X`` normalised (so that no
-    second projection is needed, as it would be to make an orthonormal basis of small columns)."""
-    Q, R11 = np.linalg.qr(A_n)
-    R12 = Q.T @ A_r
-    return R11, R12, A_r - Q @ R12
+    R = r_factor(A, np.r_[p: p + k, :p] if k else None)  # (min(m, p + k), p + k)
+    return R[min(k, len(R)):, k:], np.linalg.svd(R, compute_uv=False)
 
 
 def without_gauge(rig: Rig) -> Rig:
@@ -465,47 +448,41 @@ def _measured_sets(rig: Rig | RigStack, data, observation) -> tuple[_MeasuredSet
                          float(observation.sigma), 1.0, np.arange(len(observation.nuisance.names))),)
 
 
-def _tracker_block(trackers: list[tuple[np.ndarray, np.ndarray]], sigmas: list[float], p: int
+def _tracker_block(trackers: list[np.ndarray], sigmas: list[float], p: int
                    ) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
     """The stacked trackers of the sets (:func:`_point_tracker`, rows in units of each set's σ) with every set's
-    rigid base and offset projected out.
+    rigid base and offset projected out, compressed to R factors (:func:`calib.analysis.r_factor.r_factor`).
 
     Returns:
-        R_ref: The :func:`_projected_robot_block` of ``[robot | rigid per set]``.
-        R: The R factor of all its columns (``R_ref`` its last block), whose singular values are the tracker's.
-        moved: Per set, (3 n, p) the point's motion per scaled unit with its own rigid columns projected out [m].
+        R_ref: The robot block ``R22`` of the R factor of ``[rigid per set | robot]`` (as
+            :func:`_projected_robot_block`'s).
+        R: That R factor (``R_ref`` its last block), whose singular values are the tracker's.
+        moved: Per set, an (r, p) factor ``M`` of the point's motion per scaled unit with its own rigid columns
+            projected out, ``X`` (3 n, p) [m]: ``MᵀM = XᵀX``, so that ``|M x| = |X x|`` for any ``x``.
     """
     k = 9 * len(trackers)
-    if any(len(robot) < rigid.shape[1] for robot, rigid in trackers) or \
-            sum(len(robot) for robot, _ in trackers) < p + k:  # too few poses for the blocks
-        moved, blocks = [], []
-        for i, ((robot, rigid), sigma) in enumerate(zip(trackers, sigmas)):
-            block = np.zeros((len(robot), k + p))
-            block[:, 9 * i: 9 * (i + 1)], block[:, k:] = rigid, robot
+    own = [r_factor(T) for T in trackers]  # each set's [rigid | robot], its own rigid columns first
+    moved = [R[9:, 9:] for R in own]
+    if len(own) == 1:
+        R = own[0] / sigmas[0]
+    else:  # each set's factor in the stack's columns: its rigid block on its own, the robot's shared
+        blocks = []
+        for i, (Ri, sigma) in enumerate(zip(own, sigmas)):
+            block = np.zeros((len(Ri), k + p))
+            block[:, 9 * i: 9 * (i + 1)], block[:, k:] = Ri[:, :9], Ri[:, 9:]
             blocks.append(block / sigma)
-            Q = np.linalg.qr(rigid)[0]
-            moved.append(robot - Q @ (Q.T @ robot))
-        R = np.linalg.qr(np.vstack(blocks), mode="r")
-        return R[min(k, len(R)):, k:], R, moved
-    parts = [_eliminated(rigid, robot) for robot, rigid in trackers]  # the rigid columns of each set's own rows
-    R = np.zeros((k + p, k + p))
-    for i, ((R11, R12, _), sigma) in enumerate(zip(parts, sigmas)):
-        R[9 * i: 9 * (i + 1), 9 * i: 9 * (i + 1)], R[9 * i: 9 * (i + 1), k:] = R11 / sigma, R12 / sigma
-    blocks = [X / sigma for (_, _, X), sigma in zip(parts, sigmas)]
-    R22 = np.linalg.qr(blocks[0] if len(blocks) == 1 else np.vstack(blocks), mode="r")
-    R[k:, k:] = R22
-    return R22, R, [X for _, _, X in parts]
+        R = r_factor(np.vstack(blocks))
+    return R[min(k, len(R)):, k:], R, moved
 
 
-def _point_tracker(s: _MeasuredSet, p: int, scale: np.ndarray, length_scale: float, dk: np.ndarray
-                   ) -> tuple[np.ndarray, np.ndarray]:
+def _point_tracker(s: _MeasuredSet, p: int, scale: np.ndarray, length_scale: float, dk: np.ndarray) -> np.ndarray:
     """What a tracker of set ``s``'s measured point would see at its poses, the robot's errors at ``dk`` (p,) (the
     union's layout).
 
     Returns:
-        robot: (3 n, p) the point's motion per scaled unit of each union parameter [m] (zero off the set's chain).
-        rigid: (3 n, 9) its motion per ``length_scale`` of a rigid base (translation, rotation) and of the
-            point's offset in its link (both unknown to the tracker) [m].
+        (3 n, 9 + p): first the point's motion per ``length_scale`` of a rigid base (translation, rotation) and of
+        the point's offset in its link (both unknown to the tracker) [m], then its motion per scaled unit of each
+        union parameter [m] (zero off the set's chain).
     """
     from calib.model.chain import point_velocities, rigid_motion_columns
 
@@ -514,12 +491,8 @@ def _point_tracker(s: _MeasuredSet, p: int, scale: np.ndarray, length_scale: flo
     oMl = oMl[:, 0]
     pts = oMl[:, :3, :3] @ offset + oMl[:, :3, 3]
     J_point = point_velocities(pts[:, None], J_joint)[:, 0]  # (n, 3, p_set)
-    if np.array_equal(s.columns, np.arange(p)):  # the set's columns are the union's (one set)
-        robot = J_point * scale[s.columns]
-    else:
-        robot = np.zeros((len(pts), 3, p))
-        robot[:, :, s.columns] = J_point * scale[s.columns]
-    rigid = np.zeros((len(pts), 3, 9))
-    rigid[:, :, :6] = rigid_motion_columns(pts)
-    rigid[:, :, 6:] = oMl[:, :3, :3]
-    return robot.reshape(-1, p), rigid.reshape(-1, 9) * length_scale
+    out = np.zeros((len(pts), 3, 9 + p))
+    out[:, :, 9 + s.columns] = J_point * scale[s.columns]
+    out[:, :, :6] = rigid_motion_columns(pts) * length_scale
+    out[:, :, 6:9] = oMl[:, :3, :3] * length_scale
+    return out.reshape(-1, 9 + p)

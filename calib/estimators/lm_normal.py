@@ -18,8 +18,8 @@ Gauss-Newton's steps in fewer evaluations), else ``μ ← μ ν`` and ``ν ← 2
 cost decrease, the scaled step or the gradient falls below its tolerance, for a rejected step as for an
 accepted one (as MINPACK does): at a minimum reached to rounding, every step is rejected, and without that
 test ``μ`` would double until it overflowed (``inf · 0`` in ``μ I``: a RuntimeWarning, then NaN steps).
-It also stops, before evaluating a step, when no step can lower the cost by ``ftol``: the Gauss-Newton
-decrement ``gᵀ H⁻¹ g``, the undamped step's predicted decrease, is below ``ftol`` times the cost. That last
+It also stops, before evaluating a step, when no step can lower the cost by ``dtol``: the Gauss-Newton
+decrement ``gᵀ H⁻¹ g``, the undamped step's predicted decrease, is below ``dtol`` times the cost. That last
 step is then taken without an evaluation (it only confirms the minimum; near it the linearised problem is exact
 to that order), so that the estimate is the minimum to well below the cost's tolerance.
 
@@ -51,8 +51,9 @@ class NormalLMOptions:
     Attributes:
         length_scale: Typical size of a length unknown [m] (variable scaling).
         angle_scale: Typical size of an angle unknown [rad].
-        ftol: Stop when an accepted step lowers the cost by less than this fraction, or no step can (the
-            Gauss-Newton decrement).
+        ftol: Stop when an accepted step lowers the cost by less than this fraction.
+        dtol: Stop, before evaluating a step, when no step can lower the cost by more than this fraction (the
+            Gauss-Newton decrement); that last step is then taken without an evaluation.
         xtol: Stop when the scaled step is below ``xtol · (xtol + ||scaled x||)``.
         gtol: Stop when the scaled gradient's largest entry is below this [m].
         tau: Initial damping, relative to the largest diagonal entry of ``AᵀA``.
@@ -62,6 +63,7 @@ class NormalLMOptions:
     length_scale: float = 0.010
     angle_scale: float = float(np.deg2rad(1.0))
     ftol: float = 1e-12
+    dtol: float = 1e-10
     xtol: float = 1e-12
     gtol: float = 1e-14
     tau: float = 1e-6
@@ -126,11 +128,11 @@ def normal_lm(problem: Problem, options: NormalLMOptions = NormalLMOptions(), *,
             reason, message = R.SOLVER, "the gradient is below gtol."
             break
         decrement, newton = _decrement(H, g) if near else (float("inf"), None)
-        if decrement <= options.ftol * cost:  # no step can gain ftol: a minimum
+        if decrement <= options.dtol * cost:  # no step can gain dtol: a minimum
             retuned = retune(problem, x, *data, scale) if tuned and settled_at is not x else None
             if retuned is None:  # the last Gauss-Newton step, too small to be worth an evaluation, is taken
                 x = x + scale * newton
-                reason, message = R.SOLVER, "no step can lower the cost by ftol (the Gauss-Newton decrement)."
+                reason, message = R.SOLVER, "no step can lower the cost by dtol (the Gauss-Newton decrement)."
                 break
             problem, updates = retuned, updates + 1
             cost, H, g = _with_prior(problem, data, x[:p], scale[:p])
