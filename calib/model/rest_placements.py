@@ -62,11 +62,12 @@ class RestPlacements:
             jp = tuple(placement.rotation.ravel().tolist()) + tuple(placement.translation.tolist())
             self.joints.append((kind, axis, jp))
         self._at_rest = [_local(kind, axis, jp, 0.0) for kind, axis, jp in self.joints]  # liMi at q = 0
+        self._identity = [m == _IDENTITY for m in self._at_rest]  # p · I is p: nothing to compose at rest
 
     def selecting(self, virtual_joint: np.ndarray) -> "RestPlacements":
         """The same chain with ``virtual_joint`` (p',) the joints of the errors ``dk`` holds; every other joint at 0."""
         out = object.__new__(RestPlacements)
-        out.last, out.joints, out._at_rest = self.last, self.joints, self._at_rest
+        out.last, out.joints, out._at_rest, out._identity = self.last, self.joints, self._at_rest, self._identity
         out.value_of = [-1] * (self.last + 1)
         for i, j in enumerate(np.asarray(virtual_joint, dtype=int).tolist()):
             out.value_of[j] = i
@@ -75,13 +76,19 @@ class RestPlacements:
     def __call__(self, dk: np.ndarray) -> np.ndarray:
         """(last + 1, 4, 4) the world placement of every joint up to ``last`` at ``dk`` (p,) [m, rad]."""
         dk = np.asarray(dk, dtype=float).tolist()
-        at_rest, value_of = self._at_rest, self.value_of
-        rows = [(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)]
+        at_rest, identity, value_of = self._at_rest, self._identity, self.value_of
+        rows = [_IDENTITY]
         append = rows.append
         p00, p01, p02, p10, p11, p12, p20, p21, p22, px, py, pz = rows[0]
         for j, (kind, axis, jp) in enumerate(self.joints, start=1):
             v = value_of[j]
-            m = at_rest[j - 1] if v < 0 or dk[v] == 0.0 else _local(kind, axis, jp, dk[v])
+            if v < 0 or dk[v] == 0.0:
+                if identity[j - 1]:  # p · I = p (Pinocchio's product of it can differ only in the sign of a zero)
+                    append(rows[-1])
+                    continue
+                m = at_rest[j - 1]
+            else:
+                m = _local(kind, axis, jp, dk[v])
             if j == 1:  # the first joint's parent is the universe: oMi = liMi
                 p00, p01, p02, p10, p11, p12, p20, p21, p22, px, py, pz = m
                 append(m)
@@ -103,6 +110,10 @@ class RestPlacements:
         out[:, :3, 3] = flat[:, 9:]
         out[:, 3, 3] = 1.0
         return out
+
+
+_IDENTITY = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
+"""The identity placement (row-major rotation, then translation)."""
 
 
 def _compose(p: tuple, m: tuple) -> tuple:
