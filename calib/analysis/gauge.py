@@ -490,12 +490,13 @@ def _point_tracker(s: _MeasuredSet, p: int, scale: np.ndarray, length_scale: flo
     oMl, J_joint = s.rig.model.tool_placements_and_joint_jacobian(s.data.q, dk[s.columns])
     oMl = oMl[:, 0]
     pts = oMl[:, :3, :3] @ offset + oMl[:, :3, 3]
-    J_point = point_velocities(pts[:, None], J_joint)[:, 0]  # (n, 3, p_set)
-    out = np.zeros((len(pts), 3, 9 + p))
-    if np.array_equal(s.columns, np.arange(p)):  # the set's columns are the union's (one set)
-        np.multiply(J_point, scale, out=out[:, :, 9:])
+    if np.array_equal(s.columns, np.arange(p)):  # the set's columns are the union's (one set): written in place
+        out = np.empty((len(pts), 3, 9 + p))
+        point_velocities(pts[:, None], J_joint, out=out[:, None, :, 9:])
+        out[:, :, 9:] *= scale
     else:
-        out[:, :, 9 + s.columns] = J_point * scale[s.columns]
+        out = np.zeros((len(pts), 3, 9 + p))
+        out[:, :, 9 + s.columns] = point_velocities(pts[:, None], J_joint)[:, 0] * scale[s.columns]
     out[:, :, :6] = rigid_motion_columns(pts) * length_scale
     out[:, :, 6:9] = oMl[:, :3, :3] * length_scale
     return out.reshape(-1, 9 + p)

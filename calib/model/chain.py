@@ -490,17 +490,19 @@ def rigid_motion_columns(p: np.ndarray) -> np.ndarray:
     return out
 
 
-def point_velocities(p: np.ndarray, J: np.ndarray) -> np.ndarray:
+def point_velocities(p: np.ndarray, J: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """d p / d dk of world points rigidly attached to the tools' joint.
 
     Args:
         p: (n, T, 3) world positions of the points [m].
         J: (n, 6, p) joint Jacobian ``(v_O; w)`` in ``pin.WORLD``.
+        out: (n, T, 3, p) where to write them (a view of a larger array); default a new array.
 
     Returns:
-        (n, T, 3, p) ``v_O + w x p`` per point and parameter.
+        (n, T, 3, p) ``v_O + w x p`` per point and parameter (``out`` when given).
     """
-    out = np.empty((J.shape[0], p.shape[1], 3, J.shape[-1]))
+    if out is None:
+        out = np.empty((J.shape[0], p.shape[1], 3, J.shape[-1]))
     _minus_cross(J[:, None, :3], p[..., None], J[:, None, 3:], out)
     return out
 
