@@ -184,11 +184,11 @@ def _design(problem, length_scale: float, angle_scale: float) -> tuple[np.ndarra
     key = (float(length_scale), float(angle_scale))
     if key not in memo:
         _, J = problem.evaluate(problem.x0)
-        memo[key] = _projected_robot_block(J * problem.scale(length_scale, angle_scale), problem.n_robot)
+        memo[key] = _projected_robot_block(J, problem.n_robot, problem.scale(length_scale, angle_scale))
     return memo[key]
 
 
-def _projected_robot_block(A: np.ndarray, p: int) -> tuple[np.ndarray, np.ndarray]:
+def _projected_robot_block(A: np.ndarray, p: int, scale: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The robot columns with the nuisance columns projected out, compressed to at most ``p + k`` rows.
 
     The R factor of ``[A_nuisance | A_robot]``, ``R = [[R11, R12], [0, R22]]``: ``R22`` is ``Q2ᵀ (I - P) A_robot``
@@ -197,15 +197,16 @@ def _projected_robot_block(A: np.ndarray, p: int) -> tuple[np.ndarray, np.ndarra
     projected block itself. The R factor is computed by blocks of rows (:func:`calib.analysis.r_factor.r_factor`).
 
     Args:
-        A: (m, p + k) unit-scaled Jacobian, robot columns first.
+        A: (m, p + k) unit-scaled Jacobian, robot columns first (or a Jacobian and its ``scale``).
         p: Number of robot columns.
+        scale: (p + k,) the unit scale of ``A``'s columns, when ``A`` is not scaled yet.
 
     Returns:
         R22: (r, p) with r = min(m, p + k) - k (at least 0).
         s_all: (min(m, p + k),) singular values of ``A``, largest first.
     """
     k = A.shape[1] - p
-    R = r_factor(A, np.r_[p: p + k, :p] if k else None)  # (min(m, p + k), p + k)
+    R = r_factor(A, np.r_[p: p + k, :p] if k else None, scale)  # (min(m, p + k), p + k)
     return R[min(k, len(R)):, k:], np.linalg.svd(R, compute_uv=False)
 
 

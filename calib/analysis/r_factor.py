@@ -18,12 +18,13 @@ BLOCK_ENTRIES = 32768
 """Entries of one block of rows (256 KiB of float64: a block and its work stay in a core's cache)."""
 
 
-def r_factor(A: np.ndarray, order: np.ndarray | None = None) -> np.ndarray:
-    """The upper-triangular ``R`` (min(m, n), n) with ``RᵀR = BᵀB`` to rounding, ``B = A[:, order]``.
+def r_factor(A: np.ndarray, order: np.ndarray | None = None, scale: np.ndarray | None = None) -> np.ndarray:
+    """The upper-triangular ``R`` (min(m, n), n) with ``RᵀR = BᵀB`` to rounding, ``B = (A · diag(scale))[:, order]``.
 
     Args:
         A: (m, n) any matrix; tall ones (m well above n) are reduced by blocks of rows.
-        order: (n,) the columns' order in ``B`` (default ``A``'s own); each block of rows is reordered on its
+        order: (n,) the columns' order in ``B`` (default ``A``'s own).
+        scale: (n,) a factor per column of ``A`` (default none). Each block of rows is scaled and reordered on its
             own, so that ``B`` is never built.
 
     Returns:
@@ -31,7 +32,9 @@ def r_factor(A: np.ndarray, order: np.ndarray | None = None) -> np.ndarray:
     """
     m, n = A.shape
     rows = max(2 * n, BLOCK_ENTRIES // max(n, 1))
+    cols = slice(None) if order is None else order
+    factor = None if scale is None else np.asarray(scale, dtype=float)[cols]
+    blocks = (A[i: i + rows, cols] if factor is None else A[i: i + rows, cols] * factor for i in range(0, m, rows))
     if m <= rows:
-        return np.linalg.qr(A if order is None else A[:, order], mode="r")
-    blocks = (A[i: i + rows] if order is None else A[i: i + rows, order] for i in range(0, m, rows))
+        return np.linalg.qr(next(blocks), mode="r")
     return r_factor(np.vstack([np.linalg.qr(block, mode="r") for block in blocks]))
