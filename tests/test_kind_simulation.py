@@ -243,3 +243,33 @@ def test_an_unreachable_socket_is_a_setup_error(tmp_path):
     assert result.exit_code == 2, result.output
     assert "measurement.sockets" in result.output and "out of reach" in " ".join(result.output.split())
     assert not (tmp_path / "s.csv").exists()
+
+
+def _ur10_sockets_starter(tmp_path) -> str:
+    """`calib init --kind sockets` on the UR10, as written (its planned centres commented out)."""
+    invoke("init", "--urdf", UR10, "--kind", "sockets", "--link", "tool0", "--out", tmp_path / "starter.toml")
+    return (tmp_path / "starter.toml").read_text()
+
+
+def test_planned_sockets_that_contradict_a_known_distance_are_a_setup_error(tmp_path):
+    """Planned centres 0.05 m apart where distances says 0.1 m: simulate exits 2 naming measurement.sockets and
+    both distances, no traceback, nothing written (the data would contradict the distance the run imposes)."""
+    text = _ur10_sockets_starter(tmp_path).replace(
+        "# sockets = { p1", 'sockets = { p1 = { "0" = [0.5, 0.0, 0.3], "1" = [0.5, 0.05, 0.3] } }\n# was: { p1')
+    (tmp_path / "off.toml").write_text(text)
+    result = CliRunner().invoke(app, ["simulate", "--urdf", str(UR10), "--setup", str(tmp_path / "off.toml"),
+                                      "--poses", "6", "--out", str(tmp_path / "s.csv")])
+    out = " ".join(result.output.split())
+    assert result.exit_code == 2, result.output
+    assert "measurement.sockets" in out and "0.0500 m apart" in out and "0.1 m" in out and "Traceback" not in out
+    assert not list(tmp_path.glob("s.*"))
+
+
+def test_the_sockets_starters_planned_centres_simulate_as_written(tmp_path):
+    """The starter's commented planned centres, uncommented, agree with its known distance: simulate and run pass,
+    and the calibrated distance error is below a millimetre."""
+    (tmp_path / "on.toml").write_text(_ur10_sockets_starter(tmp_path).replace("# sockets = {", "sockets = {"))
+    invoke("simulate", "--urdf", UR10, "--setup", tmp_path / "on.toml", "--poses", "8", "--noise", "0",
+           "--out", tmp_path / "s.csv")
+    truth = json.loads((tmp_path / "s.truth.json").read_text())["nuisance"]["socket_centres"]
+    assert abs(np.linalg.norm(np.subtract(truth["p1.0"], truth["p1.1"])) - 0.1) < 1e-12

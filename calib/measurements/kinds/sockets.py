@@ -67,7 +67,7 @@ _KEYS = ("point_link", "distances", "sigma", "distance_sigma", "sockets")
 STARTER = """sigma = 0.0002                          # ball-centre noise per coordinate [m]
 distances = [["0", "1", 0.100]]         # known distances between sockets of one placement [m] (measure yours):
                                         # without one, nothing sees the arm's scale
-# sockets = { p1 = { "0" = [0.5, 0.0, 0.3], "1" = [0.5, 0.05, 0.3] } }  # planned centres [m] (calib poses, simulate)"""
+# sockets = { p1 = { "0" = [0.5, 0.0, 0.3], "1" = [0.5, 0.1, 0.3] } }  # planned centres [m] (calib poses, simulate)"""
 """``calib init --kind sockets``: the kind's keys after its measured link, with comments."""
 
 
@@ -540,6 +540,30 @@ def planned_sockets(rig: Rig) -> dict[tuple[str, str], np.ndarray]:
     return default_sockets(rig, distances[0] if distances else None)
 
 
+def _check_planned_distances(rig: Rig, planned: dict[tuple[str, str], np.ndarray]) -> None:
+    """Refuse planned centres that contradict a known distance: a simulated fixture is the setup's truth.
+
+    Two planned sockets of one placement named by a ``distances`` pair must lie that distance apart, within the
+    distance's σ (``distance_sigma``, else ``sigma``) [m]; the default centres are placed so.
+
+    Raises:
+        SetupError: a pair farther from its known distance than that, naming ``measurement.sockets``.
+    """
+    where = rig.setup.measurement.table  # the set's table in the setup, for its errors
+    opts = options(rig)
+    tolerance = opts.sigma if opts.distance_sigma is None else opts.distance_sigma
+    for place in dict.fromkeys(p for p, _ in planned):
+        for a, b, d in opts.distances:
+            if (place, a) in planned and (place, b) in planned:
+                gap = float(np.linalg.norm(np.asarray(planned[(place, a)]) - np.asarray(planned[(place, b)])))
+                if abs(gap - d) > tolerance:
+                    raise SetupError(
+                        f"sockets '{a}' and '{b}' of placement '{place}' are planned {gap:.4f} m apart, where "
+                        f"{where}.distances says {d:g} m: the simulated fixture would contradict the distance the "
+                        f"calibration imposes.", path=rig.setup.path, key=f"{where}.sockets",
+                        hint=f"Plan them {d:g} m apart (within {tolerance:g} m), or correct {where}.distances.")
+
+
 def _ball_gap(rig: Rig, dk: np.ndarray, targets: np.ndarray):
     """The residual of :mod:`calib.measurements.kinds.ik`: ball minus ``targets`` (n, 3) (rows of the batch)."""
     def gap(q: np.ndarray, rows: np.ndarray) -> np.ndarray:
@@ -591,6 +615,7 @@ def simulate_set(rig: Rig, q: np.ndarray, dk: np.ndarray, rng: np.random.Generat
     """
     where = rig.setup.measurement.table  # the set's table in the setup, for its errors
     planned = planned_sockets(rig)
+    _check_planned_distances(rig, planned)
     keys, centres = list(planned), np.array(list(planned.values()))
     ball = rig.model.tool_placements(q, dk)[:, 0, :3, 3]
     nearest = np.argmin(np.linalg.norm(ball[:, None] - centres[None], axis=2), axis=1)
