@@ -7,6 +7,8 @@ import pytest
 
 from calib.errors import NotMeasurable
 from calib.measurements.kinds.laser_screen import laser_screen
+from calib.model.bundled import mukca_panda_dir
+from calib.model.rig import load_rig
 from calib.model.transforms import origin_matrix, rot
 
 DEG = np.pi / 180
@@ -63,6 +65,15 @@ def test_paper_parameter_order(mybot):
     assert names[-5:] == ("lm.x", "lm.z", "lm.alpha", "lm.beta", "lm.theta")
     assert [p.paper_index for p in mybot.parameters] == list(range(1, 35))
     assert mybot.parameters[29].symbol == "δaLM"
+
+
+def test_the_measured_links_origin_is_labelled_by_its_joint_not_as_the_laser_module():
+    """'LM' labels the laser module alone: a sockets chain ends at the ball's own fixed joint, named as such."""
+    folder = mukca_panda_dir()
+    rig = load_rig(folder / "mukca_panda.urdf", folder / "mukca_panda.toml")
+    assert [p.symbol for p in rig.parameters if p.name.startswith("ball_joint.")][-3:] == \
+        ["δαball_joint", "δβball_joint", "δθball_joint"]
+    assert not any(p.symbol.endswith("LM") for p in rig.parameters)
 
 
 def test_nominal_model_not_mutated(mybot, rng):

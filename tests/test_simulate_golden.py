@@ -3,7 +3,8 @@
 ``tests/data/simulate_golden/`` holds what `calib simulate --seed 3` wrote at main 951484b (before
 `calib.measurements.simulated`): the measurement file and truth JSON of a one-set spots, sockets, points, plane,
 poses and flush setup and of a two-set setup (spots + points, ``--errors random``), and the lines of each truth URDF
-that differ from the nominal URDF (``truth_urdf_edits.json``). The text must be the same and every number the same
+that differ from the nominal URDF (``truth_urdf_edits.json``). Since then the symbols of a chain's last origin
+read that joint's name (``δαball_joint``) where 951484b wrote the laser module's ``LM`` for every kind. The text must be the same and every number the same
 to 1e-12 (relative; the last digit of a float may depend on the machine's BLAS). The truth URDFs' ``rpy`` are
 the roll-pitch-yaw triples nearest the nominal URDF's (:func:`calib.model.transforms.rpy_near`): in
 ``truth_urdf_edits.json`` the origins at pitch near ±90° or yaw near π are the same rotations (to 1e-15) as the ones

@@ -286,7 +286,7 @@ def build_rig(robot: Robot, setup: Setup) -> Rig:
     if not joints:
         raise UrdfError("no revolute or prismatic joint between the root and the laser module.", path=robot.path)
     _check_ranges(setup, joints)
-    labels = _labels(origins, joints)
+    labels = _labels(origins, joints, last="LM")
     preset = default_preset(robot, setup)
     parameters = _preset(preset if preset != "auto" else "full", setup.estimate, origins, labels, setup.path,
                          error_model_of(preset, setup.error_model, setup.path), setup.keep_nominal)
@@ -371,10 +371,14 @@ def _rotation(rpy: np.ndarray) -> np.ndarray:
     return M
 
 
-def _labels(origins: tuple[Origin, ...], joints: tuple[Joint, ...]) -> tuple[str, ...]:
-    """Short labels for symbols: actuated joints numbered from 1, the module 'LM', fixed joints by name."""
+def _labels(origins: tuple[Origin, ...], joints: tuple[Joint, ...], last: str | None = None) -> tuple[str, ...]:
+    """Short labels for symbols: actuated joints numbered from 1, fixed joints by name, the last origin ``last``
+    when given (the laser module's 'LM')."""
     number = {j.name: str(i + 1) for i, j in enumerate(joints)}
-    return tuple("LM" if k == len(origins) - 1 else number.get(o.joint, o.joint) for k, o in enumerate(origins))
+    labels = [number.get(o.joint, o.joint) for o in origins]
+    if last is not None:
+        labels[-1] = last
+    return tuple(labels)
 
 
 def default_preset(robot: Robot, setup: Setup) -> str:
