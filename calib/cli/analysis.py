@@ -8,8 +8,8 @@ from typing import List, Optional
 
 import typer
 
-from calib.cli.common import (FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, console, err_console, guarded,
-                              print_selection, VERBOSE_OPT, refuse, resolve_rig_paths)
+from calib.cli.common import (FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, err_console, guarded, print_selection,
+                              VERBOSE_OPT, refuse, resolve_rig_paths, say)
 from calib.errors import InputError
 
 @app.command()
@@ -47,14 +47,15 @@ def analyze(
     from calib.analysis.base_parameters import write_base_setup
     from calib.analysis.design_analysis import analyze_design, sample_sets
     from calib.analysis.identifiability import AnalysisOptions
-    from calib.cli.sets import load_stack, set_files, setup_set_names
+    from calib.cli.sets import load_stack, read_setup, set_files
     from calib.files import atomic_write, check_writable
     from calib.measurements.kinds import read_data
     from calib.measurements.stack import SetsData
     from calib.model.rig import default_setup_path
 
     urdf, setup = resolve_rig_paths(urdf, setup)
-    names = setup_set_names(urdf, setup)
+    spec = read_setup(urdf, setup)
+    names = spec.set_names
     files = set_files(measurements, names, "--measurements", required=len(names) > 1 and bool(measurements))
     several = len(names) > 1
     if files and poses is not None:
@@ -67,7 +68,7 @@ def analyze(
     for out in (json_out, base_setup):
         if out is not None:
             check_writable(out, force=force, inputs=inputs)
-    stack, _ = load_stack(urdf, setup, verbose)
+    stack, _ = load_stack(urdf, spec, verbose)
     if full:
         local = stack.rigs[names[0]].parameter_set("full").error_model  # the generic model, gimbal-free (local)
         stack = stack.with_parameters(stack.parameter_set("full", error_model=local))
@@ -79,13 +80,13 @@ def analyze(
     reference = sample_sets(stack, {n: len(d) for n, d in data.sets.items()}, np.random.default_rng([seed, 1]))
     analysis = analyze_design(stack, data, options, reference)  # held-out poses of each set: seeded
     report = analysis.joint.report
-    console.print(analysis.to_text(), markup=False, highlight=False, soft_wrap=True)
+    say(analysis.to_text())
     if json_out is not None:
         doc = analysis.as_dict()
         for name, entry in doc["sets"].items():
             entry["file"] = str(files[name]) if name in files else None
         atomic_write(json_out, json.dumps({**doc, "seed": seed}, indent=2) + "\n", force=force, inputs=inputs)
-        console.print(f"wrote {json_out}", markup=False, highlight=False, soft_wrap=True)
+        say(f"wrote {json_out}")
     if base_setup is not None:
         source = (", ".join(f"measurements {p}" for p in files.values()) if files else
                   f"{len(data)} random poses, seed {seed}")
@@ -93,8 +94,7 @@ def analyze(
                          comments=[f"base parameter set ({len(report.base)} of {report.n_parameters}, rule "
                                    f"'{base_method}') from calib analyze on {source}",
                                    f"copied from {stack.setup.path}; only [parameters] differs"])
-        console.print(f"wrote {base_setup} ({len(report.base)} parameters)", markup=False, highlight=False,
-                      soft_wrap=True)
+        say(f"wrote {base_setup} ({len(report.base)} parameters)")
 
 
 POOL_FLAGS = {"limit_margin": "--limit-margin", "screen_margin": "--screen-margin", "robust_sigmas": "--robust-sigmas"}
@@ -144,7 +144,7 @@ def poses_command(
     each measurement set's kind (spots on the screen, a ball in a socket, a point on a plane, ...), judged on the
     information of every set together with each set's nuisance estimated."""
     from calib.analysis.pose_selection import CRITERIA, SelectionOptions
-    from calib.cli.sets import load_stack, set_files, setup_set_names
+    from calib.cli.sets import load_stack, read_setup, set_files
     from calib.files import check_writable
     from calib.measurements.kinds import KINDS, kind_of, pool_options, pool_size
     from calib.measurements.simulated import simulation_files
@@ -154,7 +154,8 @@ def poses_command(
         raise InputError(f"--criterion must be one of {', '.join(CRITERIA)}, not '{criterion}'.", key="--criterion")
     options = SelectionOptions(criterion=criterion)
     urdf, setup = resolve_rig_paths(urdf, setup)
-    names = setup_set_names(urdf, setup)
+    spec = read_setup(urdf, setup)
+    names = spec.set_names
     counts = _set_counts(count, names)
     given_files = set_files(given, names, "--given", required=False)
     exclude_files = set_files(exclude, names, "--exclude", required=False)
@@ -163,7 +164,7 @@ def poses_command(
     outs = simulation_files(names, out) if out is not None else {}
     for path in outs.values():
         check_writable(path, force=force, inputs=inputs)
-    stack, _ = load_stack(urdf, setup)
+    stack, _ = load_stack(urdf, spec)
     taken = {name: pool_options(kind_of(rig)) for name, rig in stack.rigs.items()}
     unused = {option: flag for option, flag in POOL_FLAGS.items() if not any(option in t for t in taken.values())}
     takers = ", ".join(k for k, m in KINDS.items() if any(option in pool_options(m) for option in unused))
@@ -298,7 +299,7 @@ def _set_poses(stack, counts: dict[str, int], options, pools_n: dict[str, int], 
              f"{sel.greedy_log_det:.2f}, {sel.exchanges} exchanges ({sel.stop_reason}), {sel.wall_time:.2f} s",
              f"predicted held-out RMS model error over {n_ref} (Cramér-Rao, nuisance re-fitted): {rms('selected')} "
              f"({first}, a random design: {rms('random')})"]
-    console.print("\n".join(lines), markup=False, highlight=False, soft_wrap=True)
+    say("\n".join(lines))
     report = figures["selected"].report
     if not report.identifiable and the_prior is None:
         # what no pose of the pool sees either (a redundant selection's re-parameterisations) is not the design's doing
@@ -326,7 +327,7 @@ def _set_poses(stack, counts: dict[str, int], options, pools_n: dict[str, int], 
                     "nominal robot's predictions, to be replaced by measurements", *lines)
         written = atomic_write_all({outs[n]: planned_csv(stack.rigs[n], chosen[n], comments) for n in names},
                                    force=force, inputs=inputs)
-        console.print(f"wrote {', '.join(str(p) for p in written)}", markup=False, highlight=False, soft_wrap=True)
+        say(f"wrote {', '.join(str(p) for p in written)}")
         for name in names:
             if name in measured:
                 continue  # the selection made a complete file with the given poses

@@ -7,7 +7,7 @@ from typing import Optional
 
 import typer
 
-from calib.cli.common import FORCE_OPT, SEED_OPT, app, console, guarded
+from calib.cli.common import FORCE_OPT, SEED_OPT, app, console, guarded, say
 from calib.errors import InputError
 
 
@@ -75,7 +75,7 @@ def init(
              f"identifiable: {len(selection.base)} of {selection.n_full} parameters (preset auto; "
              f"{len(selection.dropped)} redundant)"]
     atomic_write(out, starter.text, force=force, inputs=[urdf])
-    console.print("\n".join(lines + [f"wrote {out}"]), markup=False, highlight=False, soft_wrap=True)
+    say("\n".join(lines + [f"wrote {out}"]))
 
 
 def _write_kind_starter(urdf: Path, module, link: str, base: Optional[str], out: Path, force: bool) -> None:

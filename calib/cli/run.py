@@ -7,7 +7,7 @@ from typing import List, Optional
 
 import typer
 
-from calib.cli.common import (FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, console, guarded,
+from calib.cli.common import (FORCE_OPT, SEED_OPT, SETUP_OPT, URDF_OPT, app, guarded, say,
                               given, print_selection, VERBOSE_OPT, progress, refuse, resolve_rig_paths, write_run)
 from calib.cli.images import (IMAGES_RUN_OPT, IMAGES_SIM_OPT, RENDER_OPT, extract_images,  # images
                                image_inputs, image_renderer)
@@ -41,7 +41,7 @@ def simulate(
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     import numpy as np
 
-    from calib.cli.sets import load_stack, sets_phrase
+    from calib.cli.sets import load_stack, read_setup, sets_phrase
     from calib.files import check_writable
     from calib.measurements.simulated import (simulate_data, simulation_files, truth_files, truth_setup_file,
                                               write_simulated_data)
@@ -56,13 +56,12 @@ def simulate(
     except ValueError as e:
         raise InputError(f"{e}.", key="--noise") from None
     urdf, setup = resolve_rig_paths(urdf, setup)
-    from calib.cli.sets import setup_set_names
-
-    names = setup_set_names(urdf, setup)
+    spec = read_setup(urdf, setup)
+    names = spec.set_names
     inputs = [urdf, setup if setup is not None else default_setup_path(urdf)]
     for path in (*simulation_files(names, out).values(), *truth_files(out)):
         check_writable(path, force=force, inputs=inputs)
-    stack, _ = load_stack(urdf, setup, verbose)
+    stack, _ = load_stack(urdf, spec, verbose)
     if any(module_is_in_setup(rig) for rig in stack.rigs.values()):  # the module's truth goes to a setup
         check_writable(truth_setup_file(out), force=force, inputs=inputs)
     with_noise = noise_model is None or noise_model.kind != "none"
@@ -81,8 +80,7 @@ def simulate(
     what = [f"{path} ({len(sim.data.sets[name])} poses, measurement kind {stack.rigs[name].kind}, noise "
             f"{sim.nuisance[name].get('noise', 'none')})" for name, path in zip(names, written)]
     truths = [str(path) for path in written[len(names):]]  # the truth JSON and URDF (and the truth setup)
-    console.print(f"wrote {', '.join(what + truths[:-1])} and {truths[-1]}", markup=False, highlight=False,
-                  soft_wrap=True)
+    say(f"wrote {', '.join(what + truths[:-1])} and {truths[-1]}")
     if renderer is not None:  # images
         renderer(sim.of_set(names[0]))
 
@@ -186,10 +184,11 @@ def run(
     # imported when the command runs, so that `calib --help` and flag errors load no numpy/scipy/pinocchio
     from calib.model.rig import default_setup_path
     from calib.report.outputs import check_outputs, output_names
-    from calib.cli.sets import load_stack, set_files, setup_set_names
+    from calib.cli.sets import load_stack, read_setup, set_files
 
     urdf, setup = resolve_rig_paths(urdf, setup)
-    names = setup_set_names(urdf, setup)
+    spec = read_setup(urdf, setup)
+    names = spec.set_names
     several = len(names) > 1
     files = set_files(measurements, names, "--measurements", required=several and bool(measurements))
     held = set_files(test, names, "--test", required=False)
@@ -221,7 +220,7 @@ def run(
         job = _study_job(seed, trials, jobs, poses, errors, noise)
     inputs = [urdf, setup, *files.values(), *held.values(), default_setup_path(urdf),
               *(image_inputs(images) if images is not None else ())]
-    stack, selection = load_stack(urdf, setup, verbose)
+    stack, selection = load_stack(urdf, spec, verbose)
     rig = next(iter(stack.rigs.values()))
     from calib.measurements.kinds import require, spots
 
