@@ -273,3 +273,17 @@ def test_the_sockets_starters_planned_centres_simulate_as_written(tmp_path):
            "--out", tmp_path / "s.csv")
     truth = json.loads((tmp_path / "s.truth.json").read_text())["nuisance"]["socket_centres"]
     assert abs(np.linalg.norm(np.subtract(truth["p1.0"], truth["p1.1"])) - 0.1) < 1e-12
+
+
+def test_default_sockets_out_of_reach_say_they_are_calibs(tmp_path):
+    """On the SO-100 (a small arm no other test names) calib's default socket placement is out of reach: the error
+    says the sockets are the default ones, not the user's, and how to give them (exit 2, no traceback)."""
+    urdf = example_robot_data_dir() / "so_arm_description/urdf/so100.urdf"
+    invoke("init", "--urdf", urdf, "--kind", "sockets", "--link", "gripper", "--out", tmp_path / "so.toml")
+    result = CliRunner().invoke(app, ["simulate", "--urdf", str(urdf), "--setup", str(tmp_path / "so.toml"),
+                                      "--poses", "40", "--out", str(tmp_path / "s.csv")])
+    out = " ".join(result.output.split())
+    assert result.exit_code == 2, result.output
+    assert "the default socket" in out and "as the setup gives no measurement.sockets" in out, out
+    assert "Give measurement.sockets = {" in out and "Traceback" not in out
+    assert not list(tmp_path.glob("s.*"))

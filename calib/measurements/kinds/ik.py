@@ -65,7 +65,8 @@ def solve(residual: Callable[[np.ndarray, np.ndarray], np.ndarray], q0: np.ndarr
 
 
 def reach_targets(rig, residual: Callable[[np.ndarray, np.ndarray], np.ndarray], n_targets: int, n: int,
-                  rng: np.random.Generator, what: Callable[[int], str], key: str) -> tuple[np.ndarray, np.ndarray]:
+                  rng: np.random.Generator, what: Callable[[int], str], key: str,
+                  hint: str | None = None) -> tuple[np.ndarray, np.ndarray]:
     """``n`` poses in contact, target ``k`` taking poses ``k, k + n_targets, ...`` (round robin), from random
     starts within the sampling ranges (all targets solved in one batch; a pose that fails is drawn again).
 
@@ -77,6 +78,7 @@ def reach_targets(rig, residual: Callable[[np.ndarray, np.ndarray], np.ndarray],
         rng: The only source of randomness (the starting poses).
         what: ``k`` -> a description of target ``k`` for the error message.
         key: The setup key that places the targets, for the error message.
+        hint: The error's fix; default: move the target within reach, or widen the sampling ranges.
 
     Returns:
         q: (n, n_joints) joint values [rad or m].
@@ -98,8 +100,8 @@ def reach_targets(rig, residual: Callable[[np.ndarray, np.ndarray], np.ndarray],
             k = int(over[0])
             raise SetupError(f"{what(k)} is out of reach: {wanted[k] - need[k]} of {tries[k]} random starts reached "
                              f"it within the joint limits, {wanted[k]} were needed.", path=rig.setup.path, key=key,
-                             hint="Move it within the arm's reach (`calib show` displays the rig), or widen [sampling] "
-                                  "ranges.")
+                             hint=hint or "Move it within the arm's reach (`calib show` displays the rig), or widen "
+                                          "[sampling] ranges.")
         rows = np.repeat(pending, 2)  # two starts per missing pose
         tries += np.bincount(target[rows], minlength=n_targets)
         qk, ok = solve(lambda qq, r: residual(qq, target[rows][r]), rng.uniform(lo, hi, (len(rows), len(lo))),

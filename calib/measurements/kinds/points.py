@@ -56,7 +56,7 @@ DEFAULT_SELECTION = "all"
 """Every non-gauge candidate: exact where a base set is only first-order exact (docs/real-data.md)."""
 DEFAULT_SIGMA = 0.0001
 _KEYS = ("markers", "offsets", "sigma", "tracker")
-STARTER = """# offsets = { m1 = [0.0, 0.0, 0.0] }   # the marker in its link [m]; estimated when not given
+STARTER = """# offsets = { m1 = [0.0, 0.0, 0.0] }   # the marker in its link [m]: the start of its estimate (default 0)
 sigma = 0.0001                          # the tracker's noise per coordinate [m]
 # tracker = { xyz = [2.0, 0.0, 1.0], rpy = [0.0, 0.0, 3.14] }  # simulation only: where calib simulate puts it"""
 """``calib init --kind points``: the kind's keys after its measured link, with comments."""

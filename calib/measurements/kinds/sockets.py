@@ -580,6 +580,10 @@ def sample_poses(rig: Rig, n: int, rng: np.random.Generator, dk: np.ndarray | No
     """
     where = rig.setup.measurement.table  # the set's table in the setup, for its errors
     planned = planned_sockets(rig)
+    default = setup_sockets(rig) is None  # calib's placement (instrument.default_sockets), not the user's
+    whose = "the default " if default else ""
+    give = (f"Give {where}.sockets = {{ PLACEMENT = {{ SOCKET = [x, y, z], ... }} }} within the arm's reach "
+            "(`calib show` displays the rig)." if default else None)
     if n < 2 * len(planned):
         raise SetupError(f"{n} poses give a socket fewer than two poses: the {len(planned)} planned sockets need at "
                          f"least {2 * len(planned)}.", path=rig.setup.path, key=f"{where}.sockets")
@@ -591,16 +595,18 @@ def sample_poses(rig: Rig, n: int, rng: np.random.Generator, dk: np.ndarray | No
         w for o, w in zip((o for o in rig.origins if o.motion != "fixed"), span) if o.motion == "prismatic"))
     for k, c in enumerate(centres):
         if np.linalg.norm(c - placements[0, :3, 3]) > reach:
-            raise SetupError(f"socket '{keys[k][1]}' of placement '{keys[k][0]}' at {c.tolist()} m is out of reach: "
-                             f"farther from the base than the arm's {reach:.3f} m of links.", path=rig.setup.path,
-                             key=f"{where}.sockets", hint="Move it within the arm's reach.")
+            raise SetupError(f"{whose}socket '{keys[k][1]}' of placement '{keys[k][0]}' at {c.tolist()} m is out of "
+                             f"reach: farther from the base than the arm's {reach:.3f} m of links.", path=rig.setup.path,
+                             key=f"{where}.sockets", hint=give or "Move it within the arm's reach.")
 
     def residual(q: np.ndarray, targets: np.ndarray) -> np.ndarray:
         return rig.model.tool_placements(q, dk)[:, 0, :3, 3] - centres[targets]
 
     q, _ = ik.reach_targets(rig, residual, len(keys), n, rng,
-                            lambda k: f"socket '{keys[k][1]}' of placement '{keys[k][0]}' at {centres[k].tolist()} m",
-                            f"{where}.sockets")
+                            lambda k: f"{whose}socket '{keys[k][1]}' of placement '{keys[k][0]}' at "
+                                      f"{centres[k].tolist()} m" + (" (calib's, as the setup gives no "
+                                                                    f"{where}.sockets)" if default else ""),
+                            f"{where}.sockets", hint=give)
     return q
 
 
