@@ -287,3 +287,24 @@ def test_default_sockets_out_of_reach_say_they_are_calibs(tmp_path):
     assert "the default socket" in out and "as the setup gives no measurement.sockets" in out, out
     assert "Give measurement.sockets = {" in out and "Traceback" not in out
     assert not list(tmp_path.glob("s.*"))
+
+
+def test_calib_poses_says_when_its_criterion_predicts_more_than_a_random_design(tmp_path):
+    """Ds-optimality does not minimise the printed predicted RMS: on TIAGo Pro's sockets (20 of 300) the random
+    design predicts less, and the output says so and names the criterion that minimises it; that criterion's own
+    design predicts less than the random one and carries no such line."""
+    import re
+
+    urdf = example_robot_data_dir() / "tiago_pro_description/robots/tiago_pro.urdf"
+    setup = tmp_path / "tp.toml"
+    invoke("init", "--urdf", urdf, "--kind", "sockets", "--link", "gripper_right_base_link", "--base",
+           "torso_lift_link", "--out", setup)
+    figures = {}
+    for criterion in ("d", "i"):
+        out = " ".join(invoke("poses", "--urdf", urdf, "--setup", setup, "--count", 20, "--criterion", criterion,
+                              "--out", tmp_path / f"{criterion}.csv").split())
+        chosen, random = (float(x) for x in re.search(r"re-fitted\): ([\d.]+) mm .*?a random design: ([\d.]+) mm",
+                                                      out).groups())
+        figures[criterion] = chosen, random, "--criterion i (I-optimality) minimises it" in out
+    assert figures["d"][0] > figures["d"][1] and figures["d"][2], figures
+    assert figures["i"][0] < figures["i"][1] and not figures["i"][2], figures

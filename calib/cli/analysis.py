@@ -299,6 +299,10 @@ def _set_poses(stack, counts: dict[str, int], options, pools_n: dict[str, int], 
              f"{sel.greedy_log_det:.2f}, {sel.exchanges} exchanges ({sel.stop_reason}), {sel.wall_time:.2f} s",
              f"predicted held-out RMS model error over {n_ref} (Cramér-Rao, nuisance re-fitted): {rms('selected')} "
              f"({first}, a random design: {rms('random')})"]
+    worse = [n for n in names if figures["selected"].predicted[n].rms > figures["random"].predicted[n].rms]
+    if worse and options.criterion != "i":
+        lines.append(f"{named} does not minimise that figure, and the random design predicts less "
+                     f"{'here' if one else 'for ' + ', '.join(worse)}: --criterion i (I-optimality) minimises it.")
     say("\n".join(lines))
     report = figures["selected"].report
     if not report.identifiable and the_prior is None:
