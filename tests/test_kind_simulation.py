@@ -273,3 +273,40 @@ def test_the_sockets_starters_planned_centres_simulate_as_written(tmp_path):
            "--out", tmp_path / "s.csv")
     truth = json.loads((tmp_path / "s.truth.json").read_text())["nuisance"]["socket_centres"]
     assert abs(np.linalg.norm(np.subtract(truth["p1.0"], truth["p1.1"])) - 0.1) < 1e-12
+
+
+def test_a_base_set_that_fits_only_to_first_order_falls_back_to_every_candidate(tmp_path):
+    """Sockets on TIAGo Pro's right arm (a URDF no other test names), noise-free, the simulated errors of the prior's
+    size: a base set chosen at the nominal robot fits only to first order (σ 1.35 mm, 6.7 times the setup's 0.2 mm;
+    the calibrated link 26 mm off the true one after a rigid fit). The default run then estimates every non-gauge
+    candidate, says so, and recovers the true URDF; --selection base keeps the base set and its misfit."""
+    urdf = example_robot_data_dir() / "tiago_pro_description/robots/tiago_pro.urdf"
+    setup = tmp_path / "tp.toml"
+    invoke("init", "--urdf", urdf, "--kind", "sockets", "--link", "gripper_right_base_link", "--base",
+           "torso_lift_link", "--out", setup)
+    invoke("simulate", "--urdf", urdf, "--setup", setup, "--poses", 40, "--seed", 1, "--noise", 0,
+           "--out", tmp_path / "d.csv")
+    runner = CliRunner()
+    default = runner.invoke(app, ["run", "--urdf", str(urdf), "--setup", str(setup), "--measurements",
+                                  str(tmp_path / "d.csv"), "--out", str(tmp_path / "all")])
+    assert default.exit_code == 0, default.output
+    assert "the base set fits these data only to first order" in " ".join(default.output.split())
+    base = runner.invoke(app, ["run", "--urdf", str(urdf), "--setup", str(setup), "--measurements",
+                               str(tmp_path / "d.csv"), "--out", str(tmp_path / "base"), "--selection", "base"])
+    assert base.exit_code == 0, base.output
+    assert "first order" not in base.output
+    counts = {name: json.loads((tmp_path / name / "results.json").read_text())["parameter_count"]
+              for name in ("all", "base")}
+    assert counts["all"]["selection"] == "all" and counts["base"]["selection"] == "base"
+    assert counts["all"]["base_first_order_sigma_m"]["sockets"] > 1e-3 and not counts["base"]["base_first_order_sigma_m"]
+    rig = load_rig(urdf, setup)
+    lo, hi = rig.sampling_ranges.T
+    q = np.random.default_rng(7).uniform(lo, hi, (30, len(lo)))
+    link, names = "gripper_right_base_link", rig.joint_names
+    true = _positions(tmp_path / "d.truth.urdf", link, [0.0, 0.0, 0.0], q, names)
+    errors = {}
+    for name in ("all", "base"):
+        calibrated = _positions(tmp_path / name / "tiago_pro_calibrated.urdf", link, [0.0, 0.0, 0.0], q, names)
+        R, t = rigid_fit(calibrated, true)
+        errors[name] = np.linalg.norm(calibrated @ R.T + t - true, axis=1).max()
+    assert errors["all"] < 1e-8 and errors["base"] > 5e-3, errors

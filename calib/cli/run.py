@@ -108,10 +108,12 @@ STUDY_FLAGS = {"trials": "--trials", "jobs": "--jobs", "poses": "--poses", "erro
 """Flags of the simulated study only."""
 MEASUREMENT_FLAGS = {"method": "--method", "test_fraction": "--test-fraction", "loss": "--loss", "prior": "--prior",
                      "noise_sigma": "--noise-sigma", "reject": "--reject", "outlier_sigmas": "--outlier-sigmas",
-                     "fixed_sigma": "--fixed-sigma", "test": "--test", "plots": "--plots", "prior_scale": "--prior-scale"}
+                     "fixed_sigma": "--fixed-sigma", "test": "--test", "plots": "--plots",
+                     "prior_scale": "--prior-scale", "selection_rule": "--selection"}
 """Flags of the calibration from --measurements only."""
 OPTION_FLAGS = {"method": "--method", "loss": "--loss", "use_prior": "--prior", "sigma": "--noise-sigma",
-                "test_fraction": "--test-fraction", "fixed_sigma": "--fixed-sigma", "prior_scale": "--prior-scale"}
+                "test_fraction": "--test-fraction", "fixed_sigma": "--fixed-sigma", "prior_scale": "--prior-scale",
+                "selection": "--selection"}
 """The flag of each KindRunOptions field, for messages."""
 TEST_FRACTION = 0.0
 """Default held-out fraction of a calibration without --test FILE: none, for every kind (a small real set needs
@@ -152,6 +154,11 @@ def run(
     prior_scale: Optional[str] = typer.Option(None, "--prior-scale", help="With --measurements: 'evidence' (one "
                                               "multiplier of the prior's scales chosen from the data) or 'setup' (the "
                                               "prior as given). Default: the setup's [prior] scale (evidence)."),
+    selection_rule: Optional[str] = typer.Option(
+        None, "--selection", help="With --measurements: 'base' (the gauge fixed and a base set of the rest) or 'all' "
+                                  "(every candidate but the gauge). Default: the kind's: 'base' for laser spots and "
+                                  "sockets (every candidate when a base set fits only to first order), 'all' for the "
+                                  "others."),
     reject: bool = typer.Option(False, "--reject", help="With --measurements: iterative outlier rejection: drop "
                                                         "poses with an item (a spot, a marker, a pose) beyond "
                                                         "--outlier-sigmas, refit, until stable."),
@@ -210,7 +217,7 @@ def run(
                                   "them.")
         fraction = 0.0 if held else test_fraction
         job = _calibration_job(files, held, seed, method, fraction, loss, prior, noise_sigma, fixed_sigma,
-                               reject, outlier_sigmas, images, jobs, out, plots, prior_scale)
+                               reject, outlier_sigmas, images, jobs, out, plots, prior_scale, selection_rule)
     else:
         if several:
             raise InputError(f"this setup has {len(names)} measurement sets ({', '.join(names)}): calibrate with "
@@ -238,7 +245,7 @@ def run(
 
 
 def _calibration_job(measurements, test, seed, method, test_fraction, loss, prior, noise_sigma, fixed_sigma, reject,
-                     outlier_sigmas, images=None, jobs=1, out=None, plots=False, prior_scale=None):
+                     outlier_sigmas, images=None, jobs=1, out=None, plots=False, prior_scale=None, selection=None):
     """Check the options now (the library does), calibrate once the setup's rigs are loaded: one job for one
     measurement set or several, of any kind.
 
@@ -255,7 +262,7 @@ def _calibration_job(measurements, test, seed, method, test_fraction, loss, prio
     try:
         options = KindRunOptions(loss=loss, use_prior=prior, sigma=noise_sigma, fixed_sigma=fixed_sigma, method=method,
                                  outlier_threshold=outlier_sigmas, test_fraction=test_fraction, seed=seed,
-                                 reject=reject, prior_scale=prior_scale)
+                                 reject=reject, prior_scale=prior_scale, selection=selection)
     except InputError as e:  # the library checked it: name the flag instead of the option
         raise InputError(e.message, key=OPTION_FLAGS.get(e.key, e.key), hint=e.hint) from None
     except ValueError as e:

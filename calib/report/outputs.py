@@ -275,6 +275,10 @@ def report_intro(run: Run) -> list[str]:
                  f"poses, {len(s.test) if s.test is not None else 0} held-out poses, {_held_out_source(s, o)}) {how}")
         what = (f"{count['estimated']} parameters estimated ({count['selection']} selection of {count['candidates']} "
                 f"candidates) with {count['nuisance']} nuisance parameters")
+    if count["base_first_order_sigma_m"]:
+        what += (" (every candidate: a base set fitted these data only to first order, σ "
+                 + ", ".join(f"{v * 1e3:.4g} mm" + ("" if len(count["base_first_order_sigma_m"]) == 1 else f" ({n})")
+                             for n, v in count["base_first_order_sigma_m"].items()) + ")")
     intro = [first,
              f"Gauge fixed at nominal: {gauge}. {what}; the data determine {count['rank']} independent combinations "
              "of them (the rank once the nuisance is fitted)"

@@ -17,7 +17,7 @@ import numpy as np
 
 from calib.analysis.auto_selection import BaseSelection
 from calib.model.rig import Rig
-from calib.runs.fit import SigmaEstimate, default_selection
+from calib.runs.fit import SigmaEstimate
 from calib.runs.kinds import PlacementRow
 from calib.runs.run import Run, SetRun
 from calib.runs.study import StudyRun
@@ -131,12 +131,15 @@ def parameter_count(run: Run) -> dict:
     ``candidates``: the setup's selection (several sets: the union of theirs); ``gauge``: fixed at nominal;
     ``estimated``: the columns of the fit (``selection`` ``"base"``: a base set; ``"all"``: every candidate but
     the gauge); ``rank``: the directions the data determine once the nuisance is fitted (the rest the prior
-    holds); ``nuisance``: the sets' own unknowns.
+    holds); ``nuisance``: the sets' own unknowns; ``base_first_order_sigma_m``: per set, the σ a base set's fit
+    reached when it fitted only to first order and every candidate was estimated instead
+    (:func:`calib.runs.fit.fit_stack`), else empty.
     """
-    sel, o = run.calibration.selection, run.options
-    rule = o.selection or default_selection(run.stack)
-    return {"candidates": len(run.stack.parameters), "gauge": list(sel.gauge), "selection": rule,
-            "estimated": len(run.base.parameters), "rank": int(sel.rank), "nuisance": len(run.result.nuisance)}
+    cal = run.calibration
+    sel = cal.selection
+    return {"candidates": len(run.stack.parameters), "gauge": list(sel.gauge), "selection": cal.rule,
+            "estimated": len(run.base.parameters), "rank": int(sel.rank), "nuisance": len(run.result.nuisance),
+            "base_first_order_sigma_m": {n: float(v) for n, v in cal.first_order.items()}}
 
 
 def _split_json(s: SetRun) -> dict | None:

@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -121,7 +121,7 @@ class KindRunOptions:
         if not 0.0 <= self.test_fraction < 1.0:
             raise InputError(f"test_fraction must be in [0, 1), not {self.test_fraction}.", key="test_fraction")
         if self.selection not in (None, "base", "all"):
-            raise ValueError(f"selection must be 'base' or 'all', not {self.selection!r}")
+            raise InputError(f"selection must be 'base' or 'all', not {self.selection!r}.", key="selection")
         if self.sigma is not None and not self.sigma > 0:
             raise InputError(f"sigma must be a positive number of metres, not {self.sigma!r}.", key="sigma")
         check_method(self.method)
@@ -194,6 +194,9 @@ class Calibration:
         prior_scale: The multiplier λ of the setup's prior scales used, and its rule.
         blind: The directions that move a set's tool point and that no set sees at all, kept at nominal by the
             prior (:func:`refuse_unseen`).
+        rule: What was estimated: ``"base"`` (a base set) or ``"all"`` (every non-gauge candidate).
+        first_order: The σ of each set the base set's fit reached, when it fitted the data only to first order and
+            every candidate was estimated instead (:func:`fit_stack`); empty otherwise.
     """
 
     selection: GaugeSelection
@@ -203,6 +206,8 @@ class Calibration:
     observation: StackedObservation
     prior_scale: PriorScale = PriorScale()
     blind: tuple[UnseenDirection, ...] = ()
+    rule: str = "base"
+    first_order: dict[str, float] = field(default_factory=dict)
 
     @property
     def converged(self) -> bool:
@@ -381,6 +386,14 @@ def _check_full_rank(stack: RigStack, data: SetsData, options: KindRunOptions) -
         check_identifiable(rig, data.sets[name], AnalysisOptions(noise_sigma=options.sigma))
 
 
+FIRST_ORDER_RATIO = 3.0
+"""A base set's fit is suspected of fitting only to first order when a set's estimated σ exceeds this multiple of
+its setup's σ (the instrument's noise)."""
+FIRST_ORDER_GAIN = 0.5
+"""... and every candidate's fit replaces it when it brings every such set's σ below this fraction of the base
+set's."""
+
+
 @single_threaded
 def fit_stack(stack: RigStack, data: SetsData, options: KindRunOptions = KindRunOptions()) -> Calibration:
     """Fix the gauge of the stacked data, choose the base set, and estimate it with every set's nuisance.
@@ -390,6 +403,14 @@ def fit_stack(stack: RigStack, data: SetsData, options: KindRunOptions = KindRun
     module docstring's rule. The rank rules run before the fit (:func:`refuse_undetermined`,
     :func:`refuse_unseen`).
 
+    A base set is chosen at the nominal robot, where its columns span the others': with errors of the prior's size
+    the dependence is exact only to first order, and the base set may not fit what every candidate fits (1.7 mm
+    per residual row on noise-free sockets of TIAGo Pro's arm). So when the selection is the kinds' default
+    (``options.selection`` None) and a set's estimated σ exceeds :data:`FIRST_ORDER_RATIO` times its setup's, every
+    non-gauge candidate is estimated too, and that fit is kept (with a warning, and ``first_order`` the base set's
+    σ) when it brings every such set's σ below :data:`FIRST_ORDER_GAIN` of the base set's; otherwise the misfit is
+    the robot's (unmodelled errors) and the base set's fit is kept.
+
     The linear loss uses Levenberg-Marquardt on the normal equations (:mod:`calib.estimators.lm_normal`, each
     set's own structure kept); a robust loss uses scipy's ``trf`` (:func:`calib.estimators.lm.levenberg_marquardt`),
     the prior's rows kept out of the loss.
@@ -397,6 +418,28 @@ def fit_stack(stack: RigStack, data: SetsData, options: KindRunOptions = KindRun
     Raises:
         IdentifiabilityError: a custom selection the data cannot determine, or a direction they cannot see.
     """
+    rule = options.selection or default_selection(stack)
+    cal = _fit_stack(stack, data, options, rule)
+    if options.selection is not None or rule != "base":
+        return cal
+    high = {n: s.value for n, s in cal.sigmas.items()
+            if s.source in ("evidence", "estimated") and s.value > FIRST_ORDER_RATIO * s.setup}
+    if not high:
+        return cal
+    every = _fit_stack(stack, data, options, "all")
+    if any(every.sigmas[n].value > FIRST_ORDER_GAIN * value for n, value in high.items()):
+        return cal
+    for n, value in high.items():
+        log.warning(f"measurement set {n}: the base set fits these data only to first order (σ {value * 1e3:.4g} mm, "
+                    f"{value / cal.sigmas[n].setup:.1f} times the setup's {cal.sigmas[n].setup * 1e3:.4g} mm): every "
+                    f"non-gauge candidate was estimated instead (σ {every.sigmas[n].value * 1e3:.4g} mm). The "
+                    "individual values of redundant parameters are then arbitrary, their combinations determined; "
+                    "--selection base keeps the base set.")
+    return replace(every, first_order=high)
+
+
+def _fit_stack(stack: RigStack, data: SetsData, options: KindRunOptions, rule: str) -> Calibration:
+    """:func:`fit_stack` with the selection ``rule`` (``"base"`` or ``"all"``)."""
     _check_full_rank(stack, data, options)
     names = stack.names
     first = names[0]
@@ -407,7 +450,6 @@ def fit_stack(stack: RigStack, data: SetsData, options: KindRunOptions = KindRun
     if stack.preset == "custom":
         refuse_undetermined(stack, selection)
     blind = refuse_unseen(stack, data, candidates)
-    rule = options.selection or default_selection(stack)
     base = selection.rig if rule == "base" else without_gauge(stack)
     prior = None
     if options.use_prior:
@@ -421,7 +463,8 @@ def fit_stack(stack: RigStack, data: SetsData, options: KindRunOptions = KindRun
     dof = observation.n_data - selection.rank - len(observation.nuisance)
     if (len(names) == 1 and prior is not None and not online and options.loss == "linear"
             and options.method == "lm" and (evidence or not fixed) and (dof > 0 or fixed)):
-        return _fit_within_one_run(stack, data, selection, base, observation, prior, options, evidence, blind)
+        return replace(_fit_within_one_run(stack, data, selection, base, observation, prior, options, evidence, blind),
+                       rule=rule)
 
     # the start: the fit at λ = 1, the setup's σ (times one common factor from the data with the linear lm)
     iterations = 1
@@ -479,7 +522,7 @@ def fit_stack(stack: RigStack, data: SetsData, options: KindRunOptions = KindRun
                                float(setup[n]), iterations + fits, int(round(terms.redundancy[n]))) for n in names}
     prior_scale = PriorScale() if prior is None else PriorScale(
         scale, "evidence" if evidence else "setup", terms.gamma, fits, sum(terms.redundancy.values()))
-    return Calibration(selection, result, base, sigmas, observation, prior_scale, blind)
+    return Calibration(selection, result, base, sigmas, observation, prior_scale, blind, rule)
 
 
 def _fit_within_one_run(stack: RigStack, data: SetsData, selection: GaugeSelection, base: RigStack,
