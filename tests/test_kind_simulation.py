@@ -311,7 +311,7 @@ def test_calib_poses_says_when_its_criterion_predicts_more_than_a_random_design(
 
 
 def test_a_base_set_that_fits_only_to_first_order_falls_back_to_every_candidate(tmp_path):
-    """Sockets on TIAGo Pro's right arm (a URDF no other test names), noise-free, the simulated errors of the prior's
+    """Sockets on TIAGo Pro's right arm (a URDF only this file names), noise-free, the simulated errors of the prior's
     size: a base set chosen at the nominal robot fits only to first order (σ 1.35 mm, 6.7 times the setup's 0.2 mm;
     the calibrated link 26 mm off the true one after a rigid fit). The default run then estimates every non-gauge
     candidate, says so, and recovers the true URDF; --selection base keeps the base set and its misfit."""
