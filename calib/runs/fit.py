@@ -386,9 +386,10 @@ def _check_full_rank(stack: RigStack, data: SetsData, options: KindRunOptions) -
         check_identifiable(rig, data.sets[name], AnalysisOptions(noise_sigma=options.sigma))
 
 
-FIRST_ORDER_RATIO = 3.0
+FIRST_ORDER_RATIO = 1.5
 """A base set's fit is suspected of fitting only to first order when a set's estimated σ exceeds this multiple of
-its setup's σ (the instrument's noise)."""
+its setup's σ (the instrument's noise; noise-free sockets on the UR10 gave 2.6-2.8 times, on TIAGo Pro 6.7 times;
+MUKCa's real data 0.6 times). Below it, a first-order misfit is smaller than the noise."""
 FIRST_ORDER_GAIN = 0.5
 """... and every candidate's fit replaces it when it brings every such set's σ below this fraction of the base
 set's."""
