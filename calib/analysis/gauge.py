@@ -316,8 +316,8 @@ def unseen_directions(rig: Rig | RigStack, data, *, length_scale: float = 0.010,
         R22 = weight[0] * _design(problem, length_scale, angle_scale)[0]
     else:
         _, J = problem.evaluate(x)
-        R22, _ = _projected_robot_block(weight[:, None] * J[: problem.n_data] * problem.scale(length_scale, angle_scale),
-                                        p)
+        unit = problem.scale(length_scale, angle_scale)
+        R22, _ = _projected_robot_block(weight[:, None] * J[: problem.n_data], p, unit)
     A = R22[:, keep]
     symmetric, invariant = _symmetric_rows(sets, problem, length_scale, angle_scale) if at is None else (None, [])
     if symmetric is not None:  # each set's exact invariances taken out of its rows (the kinds' ``symmetries``)

@@ -420,14 +420,15 @@ def fit_stack(stack: RigStack, data: SetsData, options: KindRunOptions = KindRun
         IdentifiabilityError: a custom selection the data cannot determine, or a direction they cannot see.
     """
     rule = options.selection or default_selection(stack)
-    cal = _fit_stack(stack, data, options, rule)
+    checked = _checked(stack, data, options)
+    cal = _fit_stack(stack, data, options, rule, *checked)
     if options.selection is not None or rule != "base":
         return cal
     high = {n: s.value for n, s in cal.sigmas.items()
             if s.source in ("evidence", "estimated") and s.value > FIRST_ORDER_RATIO * s.setup}
     if not high:
         return cal
-    every = _fit_stack(stack, data, options, "all")
+    every = _fit_stack(stack, data, options, "all", *checked)
     if any(every.sigmas[n].value > FIRST_ORDER_GAIN * value for n, value in high.items()):
         return cal
     for n, value in high.items():
@@ -439,18 +440,25 @@ def fit_stack(stack: RigStack, data: SetsData, options: KindRunOptions = KindRun
     return replace(every, first_order=high)
 
 
-def _fit_stack(stack: RigStack, data: SetsData, options: KindRunOptions, rule: str) -> Calibration:
-    """:func:`fit_stack` with the selection ``rule`` (``"base"`` or ``"all"``)."""
+def _checked(stack: RigStack, data: SetsData, options: KindRunOptions
+             ) -> tuple[float, GaugeSelection, tuple[UnseenDirection, ...]]:
+    """What every selection rule's fit starts from, computed (and warned of) once: the first set's setup σ [m], the
+    gauge and base set, and the directions no set sees; after the rank rules' refusals."""
     _check_full_rank(stack, data, options)
-    names = stack.names
-    first = names[0]
     start = stack.observe(data)
-    reference = start.sigmas[first]
+    reference = start.sigmas[stack.names[0]]
     candidates = Problem(stack, data, observation=start.with_sigmas(start.sigmas, reference))
     selection = select_base(stack, data, problem=candidates)
     if stack.preset == "custom":
         refuse_undetermined(stack, selection)
-    blind = refuse_unseen(stack, data, candidates)
+    return reference, selection, refuse_unseen(stack, data, candidates)
+
+
+def _fit_stack(stack: RigStack, data: SetsData, options: KindRunOptions, rule: str, reference: float,
+               selection: GaugeSelection, blind: tuple[UnseenDirection, ...]) -> Calibration:
+    """:func:`fit_stack` with the selection ``rule`` (``"base"`` or ``"all"``), from :func:`_checked`'s results."""
+    names = stack.names
+    first = names[0]
     base = selection.rig if rule == "base" else without_gauge(stack)
     prior = None
     if options.use_prior:
