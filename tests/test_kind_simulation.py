@@ -16,7 +16,6 @@ import shutil
 from pathlib import Path
 
 import numpy as np
-import pinocchio as pin
 import pytest
 from typer.testing import CliRunner
 
@@ -25,6 +24,8 @@ from calib.measurements.kinds import kind_of, read_data
 from calib.measurements.kinds.points import rigid_fit
 from calib.model.bundled import example_robot_data_dir, mukca_panda_dir, mybot_urdf
 from calib.model.rig import load_rig
+
+from fk_helpers import placements
 
 ROOT = Path(__file__).parent
 UR10 = example_robot_data_dir() / "ur_description/urdf/ur10_robot.urdf"
@@ -92,21 +93,8 @@ def _setup(kind: str, folder: Path) -> Path:
 def _positions(urdf: Path, frame: str, offset, q: np.ndarray, names: tuple[str, ...]) -> np.ndarray:
     """(n, 3) plain Pinocchio FK of ``offset`` in ``frame`` of ``urdf`` at joint values ``q`` (n, len(names)) [m]
     of the joints ``names`` (the others at their neutral value)."""
-    model = pin.buildModelFromUrdf(str(urdf))
-    data = model.createData()
-    try:
-        fid = model.getFrameId(frame)
-    except ValueError:  # a link and its joint frame share the name (the Z1): the link's body frame
-        fid = model.getFrameId(frame, pin.FrameType.BODY)
-    assert fid < model.nframes, frame
-    index = [model.joints[model.getJointId(name)].idx_q for name in names]
-    out = []
-    for qi in q:
-        full = pin.neutral(model)
-        full[index] = qi
-        pin.framesForwardKinematics(model, data, full)
-        out.append(data.oMf[fid].act(np.asarray(offset, dtype=float)))
-    return np.array(out)
+    M = placements(urdf, frame, q, names)
+    return M[:, :3, :3] @ np.asarray(offset, dtype=float) + M[:, :3, 3]
 
 
 @pytest.fixture(scope="module")

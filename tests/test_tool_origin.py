@@ -14,7 +14,6 @@ import json
 from pathlib import Path
 
 import numpy as np
-import pinocchio as pin
 import pytest
 from typer.testing import CliRunner
 
@@ -25,6 +24,8 @@ from calib.measurements.kinds.points import rigid_fit
 from calib.model.bundled import example_robot_data_dir
 from calib.model.rig import load_rig, tool_is_appended
 from calib.model.urdf_writer import calibrated_urdf
+
+from fk_helpers import placements as fk_placements
 
 ICUB = example_robot_data_dir() / "icub_description/robots/icub.urdf"
 POINTS = """[chain]
@@ -61,18 +62,7 @@ def invoke(*args) -> str:
 def placements(urdf: Path, frame: str, base: str, q: np.ndarray, names) -> np.ndarray:
     """(n, 4, 4) ``base_M_frame`` by plain Pinocchio FK of ``urdf`` at ``q`` (n, len(names)) of the joints ``names``
     (the others at their neutral value)."""
-    model = pin.buildModelFromUrdf(str(urdf))
-    data = model.createData()
-    fid, bid = model.getFrameId(frame), model.getFrameId(base)
-    assert fid < model.nframes and bid < model.nframes, (frame, base)
-    index = [model.joints[model.getJointId(name)].idx_q for name in names]
-    out = []
-    for qi in q:
-        full = pin.neutral(model)
-        full[index] = qi
-        pin.framesForwardKinematics(model, data, full)
-        out.append((data.oMf[bid].inverse() * data.oMf[fid]).homogeneous)
-    return np.array(out)
+    return fk_placements(urdf, frame, q, names, base=base)
 
 
 def simulate(folder: Path, setup: str, noise: bool, poses: int = 40) -> tuple[Path, Path]:
